@@ -1,0 +1,222 @@
+//! A physical follower on the cyber-physical layer: its controller (steps 5–7
+//! of DESIGN.md §1) and its plant (step 8).
+//!
+//! The controller never sees ū or χ: it computes u(k) from y and the twin's
+//! reference; the adversary turns u(k) into ū(k) = u(k) + χ(k) on its way to
+//! the actuator, and only the plant sees ū.
+
+use serde::{Deserialize, Serialize};
+
+use crate::attacker::DosRule;
+use crate::breakdown::{Breakdown, Layer, Limits, Site};
+use crate::expr::Expr;
+use crate::mfac::{self, Compensator, Gains};
+use crate::topology::FollowerId;
+
+/// How agent i is guided.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AgentMode {
+    /// The double-layer scheme: track twin i's reference ỹ_i(k+1).
+    TrackTwin,
+    /// Ablation "twin layer off": single-layer DMFAC on the CPL, the TL law of
+    /// eq. (control_DoS) run on the plant with the CPL gains, DoS cutting the
+    /// CPL links. The compensator, when on, uses ξ_i(k) in place of σ_i(k)
+    /// and holds Δχ̂ while DoS withholds ξ.
+    Consensus {
+        /// Whether agent i hears the leader.
+        pinned: bool,
+        /// Under partial delivery.
+        rule: DosRule,
+    },
+}
+
+/// What agent i is made of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentConfig {
+    /// Follower id i.
+    pub id: FollowerId,
+    /// The plant y(k+1) = f(y(k), ū(k), k), over `y`, `u`, `k`.
+    pub plant: Expr,
+    /// η_c, μ_c, γ_c, λ_c, φ̂(0), ε.
+    pub gains: Gains,
+    /// The attack compensator, `None` when switched off (Δχ̂ ≡ 0).
+    pub compensator: Option<Compensator>,
+    /// Tracking the twin, or single-layer consensus.
+    pub mode: AgentMode,
+    /// Breakdown limits.
+    pub limits: Limits,
+}
+
+/// Agent i after step k: its controller's memory and its plant's output.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AgentState {
+    /// The last step computed.
+    pub k: u64,
+    /// y(k).
+    pub y: f64,
+    /// y(k+1) = f(y(k), ū(k)): the plant's physical state, kept across a
+    /// controller restart.
+    pub y_next: f64,
+    /// u(k), the command.
+    pub u: f64,
+    /// Δu(k) = u(k) − u(k−1).
+    pub du: f64,
+    /// ū(k), what the actuator received.
+    pub ubar: f64,
+    /// φ̂(k).
+    pub phi_hat: f64,
+    /// Δχ̂(k).
+    pub dchi_hat: f64,
+    /// Whether some expected link was cut at step k (single-layer mode only).
+    pub dos: bool,
+}
+
+/// What guides agent i at step k.
+#[derive(Debug, Clone, Copy)]
+pub enum Guidance<'a> {
+    /// From twin i: ỹ_i(k+1) and ỹ_i(k).
+    Reference {
+        /// ỹ_i(k+1).
+        yt_next: f64,
+        /// ỹ_i(k).
+        yt: f64,
+    },
+    /// Single-layer mode: y_j(k) of the agents heard (ascending id, `None`
+    /// when cut) and y_0(k) when pinned and delivered.
+    Neighbours {
+        /// y_j(k).
+        neighbours: &'a [Option<f64>],
+        /// y_0(k).
+        leader: Option<f64>,
+    },
+}
+
+/// The controller's output at step k, before the actuator: u(k) and the
+/// estimates it was computed with.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// The step.
+    pub k: u64,
+    /// y(k), the output the command was computed from.
+    pub y: f64,
+    /// u(k).
+    pub u: f64,
+    /// φ̂(k).
+    pub phi_hat: f64,
+    /// Δχ̂(k).
+    pub dchi_hat: f64,
+    /// Whether a link was cut (single-layer mode).
+    pub dos: bool,
+}
+
+impl AgentConfig {
+    fn site(&self, step: u64) -> Site {
+        Site {
+            step,
+            follower: Some(self.id),
+            layer: Layer::Cpl,
+        }
+    }
+
+    /// The state at k = 0: y(0), u(0), and y(1) = f(y(0), ū(0)) with
+    /// ū(0) = u(0) + χ(0); Δu(0) = Δχ̂(0) = 0.
+    pub fn initial(&self, y0: f64, u0: f64, chi0: f64) -> Result<AgentState, Breakdown> {
+        let site = self.site(0);
+        let y = site.check("y", y0, &self.limits)?;
+        let u = site.check("u", u0, &self.limits)?;
+        let ubar = site.check("ubar", u + chi0, &self.limits)?;
+        let y_next = site.eval(&self.plant, &[y, ubar, 0.0], "y", &self.limits)?;
+        Ok(AgentState {
+            k: 0,
+            y,
+            y_next,
+            u,
+            du: 0.0,
+            ubar,
+            phi_hat: self.gains.phi0,
+            dchi_hat: 0.0,
+            dos: false,
+        })
+    }
+
+    /// The controller at step k = `state.k + 1`: φ̂(k) on the compensated
+    /// increment Δu(k−1) + Δχ̂(k−1) (R8), Δχ̂(k) (R7: before u), then u(k).
+    pub fn control(
+        &self,
+        state: &AgentState,
+        guidance: Guidance<'_>,
+    ) -> Result<Command, Breakdown> {
+        let k = state.k + 1;
+        let site = self.site(k);
+        let g = &self.gains;
+        let y = state.y_next;
+        let dy = y - state.y;
+        let phi_hat = mfac::estimate_ppd(state.phi_hat, state.du + state.dchi_hat, dy, g);
+        let phi_hat = site.check("phi", phi_hat, &self.limits)?;
+        let rho = mfac::law_gain(phi_hat, g.gamma, g.lambda);
+        let (sigma, drive, dos) = match (guidance, self.mode) {
+            (Guidance::Reference { yt_next, yt }, AgentMode::TrackTwin) => {
+                (Some(yt - y), rho * (yt_next - y), false)
+            }
+            (
+                Guidance::Neighbours { neighbours, leader },
+                AgentMode::Consensus { pinned, rule },
+            ) => {
+                let complete =
+                    neighbours.iter().all(Option::is_some) && (!pinned || leader.is_some());
+                let xi = mfac::local_error(y, neighbours, leader);
+                if complete || rule == DosRule::UseReceived {
+                    (Some(xi), rho * xi, !complete)
+                } else {
+                    (None, 0.0, true)
+                }
+            }
+            (guidance, mode) => panic!("agent {} in mode {mode:?} was given {guidance:?}", self.id),
+        };
+        let dchi_hat = match (self.compensator, sigma) {
+            (None, _) => 0.0,
+            (Some(c), Some(sigma)) => {
+                mfac::estimate_attack_increment(state.dchi_hat, phi_hat, sigma, g.lambda, &c)
+            }
+            (Some(_), None) => state.dchi_hat,
+        };
+        let u = site.check("u", state.u + drive - dchi_hat, &self.limits)?;
+        Ok(Command {
+            k,
+            y,
+            u,
+            phi_hat,
+            dchi_hat,
+            dos,
+        })
+    }
+
+    /// The plant at step k: y(k+1) = f(y(k), ū(k)), with ū(k) as delivered by
+    /// the adversary.
+    pub fn actuate(
+        &self,
+        state: &AgentState,
+        command: &Command,
+        ubar: f64,
+    ) -> Result<AgentState, Breakdown> {
+        let site = self.site(command.k);
+        let ubar = site.check("ubar", ubar, &self.limits)?;
+        let y_next = site.eval(
+            &self.plant,
+            &[command.y, ubar, command.k as f64],
+            "y",
+            &self.limits,
+        )?;
+        Ok(AgentState {
+            k: command.k,
+            y: command.y,
+            y_next,
+            u: command.u,
+            du: command.u - state.u,
+            ubar,
+            phi_hat: command.phi_hat,
+            dchi_hat: command.dchi_hat,
+            dos: command.dos,
+        })
+    }
+}

@@ -1,0 +1,342 @@
+//! `twinlayer check`: the paper's sufficient conditions (Theorems 1 and 2)
+//! evaluated for a scenario, with the constants b_t, b_c taken from the file or
+//! estimated from the models over the operating range.
+
+use serde::{Deserialize, Serialize};
+
+use crate::expr::Expr;
+use crate::leader::LeaderModel;
+use crate::scenario::Scenario;
+use crate::topology::FollowerId;
+
+/// Points per axis of the grid b_t, b_c and the control direction are sampled on.
+const GRID: usize = 201;
+
+/// Where a constant came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "source", rename_all = "kebab-case")]
+pub enum Bound {
+    /// Given in `[assumptions]`.
+    Given {
+        /// The value.
+        value: f64,
+    },
+    /// max |∂f/∂u| over y, u in the operating range.
+    Estimated {
+        /// The value (infinite when a model has a pole in the range).
+        value: f64,
+        /// The follower whose model attains it.
+        follower: FollowerId,
+        /// At which y.
+        y: f64,
+    },
+}
+
+impl Bound {
+    /// The number.
+    pub fn value(&self) -> f64 {
+        match self {
+            Self::Given { value } | Self::Estimated { value, .. } => *value,
+        }
+    }
+}
+
+/// One condition of the paper, evaluated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Condition {
+    /// Where the paper states it.
+    pub source: String,
+    /// The condition as written.
+    pub condition: String,
+    /// The left-hand side's value, when it can be computed.
+    pub value: Option<f64>,
+    /// Whether it holds (`None`: not evaluated, see `note`).
+    pub holds: Option<bool>,
+    /// How it was evaluated, or why not.
+    pub note: String,
+}
+
+/// A sign change of a model's control direction found in the operating range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DirectionProblem {
+    /// Which follower.
+    pub follower: FollowerId,
+    /// `plant` or `twin`.
+    pub model: String,
+    /// A y at which ∂f/∂u has the wrong sign (or is not finite).
+    pub y: f64,
+    /// The derivative there.
+    pub derivative: f64,
+}
+
+/// What `check` found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckReport {
+    /// The range of y (and u) the models were sampled on.
+    pub operating_range: [f64; 2],
+    /// b_t (absent with the twin layer off).
+    pub b_t: Option<Bound>,
+    /// b_c.
+    pub b_c: Bound,
+    /// The theorem conditions.
+    pub conditions: Vec<Condition>,
+    /// Control-direction sign changes in the range (Assumptions 4 and 7).
+    pub direction_problems: Vec<DirectionProblem>,
+    /// Other observations.
+    pub notes: Vec<String>,
+}
+
+/// The range y0 covers over the run, widened by half its span on each side.
+pub fn default_operating_range(s: &Scenario) -> [f64; 2] {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    let mut state = s.leader.initial(&s.limits).ok();
+    while let Some(st) = state {
+        lo = lo.min(st.y0);
+        hi = hi.max(st.y0);
+        if st.k >= s.steps {
+            break;
+        }
+        state = s.leader.step(&st, &s.limits).ok();
+    }
+    for f in &s.followers {
+        lo = lo.min(f.y0).min(f.twin_y0);
+        hi = hi.max(f.y0).max(f.twin_y0);
+    }
+    let half = ((hi - lo) / 2.0).max(0.5);
+    [lo - half, hi + half]
+}
+
+fn grid(range: [f64; 2]) -> impl Iterator<Item = f64> {
+    (0..GRID).map(move |i| range[0] + (range[1] - range[0]) * i as f64 / (GRID - 1) as f64)
+}
+
+/// max |∂f/∂u| over the grid, and where; non-finite derivatives count as ∞.
+fn estimate(models: &[(FollowerId, Expr)], range: [f64; 2]) -> (f64, FollowerId, f64) {
+    let mut best = (0.0, models.first().map_or(0, |m| m.0), range[0]);
+    for (id, d) in models {
+        for y in grid(range) {
+            for u in grid(range).step_by(20) {
+                let v = d.eval(&[y, u, 0.0]).abs();
+                let v = if v.is_finite() { v } else { f64::INFINITY };
+                if v > best.0 {
+                    best = (v, *id, y);
+                }
+            }
+        }
+    }
+    best
+}
+
+fn direction_problems(
+    models: &[(FollowerId, Expr)],
+    kind: &str,
+    sign: f64,
+    range: [f64; 2],
+) -> Vec<DirectionProblem> {
+    let mut out = Vec::new();
+    for (id, d) in models {
+        let bad = grid(range)
+            .flat_map(|y| grid(range).step_by(20).map(move |u| (y, u)))
+            .find_map(|(y, u)| {
+                let v = d.eval(&[y, u, 0.0]);
+                (!(v * sign > 0.0)).then_some((y, v))
+            });
+        if let Some((y, derivative)) = bad {
+            out.push(DirectionProblem {
+                follower: *id,
+                model: kind.into(),
+                y,
+                derivative,
+            });
+        }
+    }
+    out
+}
+
+/// Evaluates the paper's conditions for `s`.
+pub fn check(s: &Scenario) -> CheckReport {
+    let range = s
+        .assumptions
+        .operating_range
+        .unwrap_or_else(|| default_operating_range(s));
+    let plants: Vec<(FollowerId, Expr)> = s
+        .followers
+        .iter()
+        .map(|f| (f.id, f.plant.derivative("u")))
+        .collect();
+    let twins: Vec<(FollowerId, Expr)> = s
+        .followers
+        .iter()
+        .filter_map(|f| f.twin.as_ref().map(|t| (f.id, t.derivative("u"))))
+        .collect();
+    let bound = |given: Option<f64>, models: &[(FollowerId, Expr)]| match given {
+        Some(value) => Bound::Given { value },
+        None => {
+            let (value, follower, y) = estimate(models, range);
+            Bound::Estimated { value, follower, y }
+        }
+    };
+    let b_c = bound(s.assumptions.b_c, &plants);
+    let b_t = s.twin_layer.then(|| bound(s.assumptions.b_t, &twins));
+    let mut direction = direction_problems(&plants, "plant", s.agent_gains.phi0.signum(), range);
+    direction.extend(direction_problems(
+        &twins,
+        "twin",
+        s.twin_gains.phi0.signum(),
+        range,
+    ));
+
+    let mut conditions = Vec::new();
+    let tg = s.twin_gains;
+    let ag = s.agent_gains;
+    let degree = s.topology.max_in_degree() as f64;
+    match &b_t {
+        Some(b) => {
+            let v = b.value() * tg.gamma * degree / (2.0 * tg.lambda.sqrt());
+            conditions.push(Condition {
+                source: "Theorem 1 (a)".into(),
+                condition: "b_t·γ_t·max_i(Σ_j a_ij + c_i) / (2√λ_t) < 1".into(),
+                value: v.is_finite().then_some(v),
+                holds: Some(v < 1.0),
+                note: format!("b_t = {:.4}, γ_t = {}, max in-degree = {degree}, λ_t = {}", b.value(), tg.gamma, tg.lambda),
+            });
+        }
+        None => conditions.push(Condition {
+            source: "Theorem 1".into(),
+            condition: "(twin layer)".into(),
+            value: None,
+            holds: None,
+            note: "the twin layer is off (single-layer ablation): Theorem 1 does not apply, and DoS hits the CPL directly".into(),
+        }),
+    }
+    conditions.push(dos_condition(s));
+    let v = ag.gamma * b_c.value() / (2.0 * ag.lambda.sqrt());
+    conditions.push(Condition {
+        source: "Theorem 2 (c)".into(),
+        condition: "0 < γ_c·b_c / (2√λ_c) < 1".into(),
+        value: v.is_finite().then_some(v),
+        holds: Some(v > 0.0 && v < 1.0),
+        note: format!(
+            "b_c = {:.4}, γ_c = {}, λ_c = {}",
+            b_c.value(),
+            ag.gamma,
+            ag.lambda
+        ),
+    });
+    conditions.push(Condition {
+        source: "Theorem 2, proof (R6)".into(),
+        condition: "0 < η_c < 1".into(),
+        value: Some(ag.eta),
+        holds: Some(ag.eta > 0.0 && ag.eta < 1.0),
+        note: "the paper's simulation uses η_c = 1, which its proof excludes".into(),
+    });
+    if let Some(c) = s.compensator {
+        conditions.push(Condition {
+            source: "eq. (control_compensattion_AAs)".into(),
+            condition: "0 < γ < γ_c".into(),
+            value: Some(c.gain),
+            holds: Some(c.gain > 0.0 && c.gain < ag.gamma),
+            note: format!("compensator gain γ = {}, γ_c = {}", c.gain, ag.gamma),
+        });
+    }
+    if s.twin_layer {
+        conditions.push(Condition {
+            source: "eq. (16), eq. (control_u1)".into(),
+            condition: "η_t ≤ 1 and γ_t < 1".into(),
+            value: None,
+            holds: Some(tg.eta <= 1.0 && tg.gamma < 1.0),
+            note: format!("η_t = {}, γ_t = {}", tg.eta, tg.gamma),
+        });
+    }
+
+    let mut notes = Vec::new();
+    notes.push(format!(
+        "Assumption 1 holds: every follower has a path from the leader ({} pinned of {}).",
+        s.topology.pinned_ids().len(),
+        s.len()
+    ));
+    notes.extend(attack_notes(s));
+    if matches!(s.leader, LeaderModel::Dynamics { .. }) {
+        notes
+            .push("The leader is given by dynamics; its range was found by iterating them.".into());
+    }
+    CheckReport {
+        operating_range: range,
+        b_t,
+        b_c,
+        conditions,
+        direction_problems: direction,
+        notes,
+    }
+}
+
+fn dos_condition(s: &Scenario) -> Condition {
+    let source = "Theorem 1 (b)".to_string();
+    let condition = "β < −ln α_1 / (ln α_2 − ln α_1) < 1".to_string();
+    let (Some(a1), Some(a2)) = (s.assumptions.alpha1, s.assumptions.alpha2) else {
+        return Condition {
+            source,
+            condition,
+            value: None,
+            holds: None,
+            note: "not evaluated: give assumptions.alpha1 and alpha2 (the paper reads them off its simulation)".into(),
+        };
+    };
+    let ratio = -a1.ln() / (a2.ln() - a1.ln());
+    match s.energy {
+        Some(e) => Condition {
+            source,
+            condition,
+            value: Some(ratio),
+            holds: Some(e.beta < ratio && ratio < 1.0),
+            note: format!("β = {}, α_1 = {a1}, α_2 = {a2}", e.beta),
+        },
+        None => Condition {
+            source,
+            condition,
+            value: Some(ratio),
+            holds: None,
+            note: "no energy bound given (attack.dos.energy), so β is unknown".into(),
+        },
+    }
+}
+
+fn attack_notes(s: &Scenario) -> Vec<String> {
+    let mut notes = Vec::new();
+    let dos = &s.attack.dos;
+    if !dos.intervals().is_empty() {
+        let share = dos.share(s.steps);
+        notes.push(format!(
+            "DoS: {} interval(s), {:.1}% of steps{}.",
+            dos.intervals().len(),
+            100.0 * share,
+            match s.energy {
+                Some(e) => format!(", within the energy bound M = {}, β = {}", e.m, e.beta),
+                None => String::new(),
+            }
+        ));
+    }
+    for (i, a) in s.attack.actuation.iter().enumerate() {
+        let Some(a) = a else { continue };
+        let id = s.attack.ids[i];
+        if a.chi(0) != 0.0 {
+            notes.push(format!(
+                "Assumption 6: χ_{id}(0) = {} ≠ 0 (attacks should grow from zero).",
+                a.chi(0)
+            ));
+        }
+        if let Some(c) = s.compensator {
+            let worst = (1..=s.steps)
+                .map(|k| ((a.chi(k) - a.chi(k - 1)).abs(), k))
+                .fold((0.0, 0), |b, x| if x.0 > b.0 { x } else { b });
+            if worst.0 >= c.d_bar {
+                notes.push(format!(
+                    "Assumption 6: |Δχ_{id}| = {:.4} at k = {} is not below d̄ = {}.",
+                    worst.0, worst.1, c.d_bar
+                ));
+            }
+        }
+    }
+    notes
+}

@@ -1,0 +1,1067 @@
+//! Model expressions: plants `f(y, u, k)`, twins, the leader and attack signals.
+//!
+//! An expression is parsed once into a tree, then compiled into a short postfix
+//! program that [`Expr::eval`] runs on a fixed-size stack without allocating.
+//!
+//! Why not an expression crate: the breakdown rule of DESIGN.md §5 needs every
+//! division to see its denominator (`|d| < 1e-9` stops the run with a report
+//! naming the model), the assumption monitor and `check` need ∂f/∂u
+//! ([`Expr::derivative`]), and results must be bit-identical in every process,
+//! so the exact floating-point operations are fixed here: `a^b` is always
+//! `f64::powf`, constants are folded with the very operations the evaluator
+//! would use, and nothing is reordered.
+//!
+//! Grammar (usual precedence; `^` binds tighter than unary minus and is
+//! right-associative, so `-y^2 = -(y^2)` and `2^3^2 = 2^9`):
+//!
+//! ```text
+//! expr    = term   (('+' | '-') term)*
+//! term    = unary  (('*' | '/') unary)*
+//! unary   = ('-' | '+') unary | power
+//! power   = primary ('^' unary)?
+//! primary = number | name | name '(' expr (',' expr)* ')' | '(' expr ')'
+//! ```
+//!
+//! Constants: `pi`, `e`. Functions: `abs sqrt exp ln log10 sin cos tan atan
+//! tanh sign` (one argument), `min max` (two), `step(x)` = 1 if x ≥ 0 else 0.
+
+use std::fmt;
+
+/// What went wrong while parsing an expression. Columns count characters from 1.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExprError {
+    /// A character that no token starts with.
+    #[error("unexpected character `{ch}` at column {col}")]
+    BadChar {
+        /// The character.
+        ch: char,
+        /// Where it is.
+        col: usize,
+    },
+    /// A number that does not parse as f64.
+    #[error("malformed number `{text}` at column {col}")]
+    BadNumber {
+        /// The text of the number.
+        text: String,
+        /// Where it starts.
+        col: usize,
+    },
+    /// The parser needed something else here.
+    #[error("expected {expected} at column {col}, found {found}")]
+    Unexpected {
+        /// What the grammar allows here.
+        expected: &'static str,
+        /// What is there instead.
+        found: String,
+        /// Where.
+        col: usize,
+    },
+    /// A name that is neither a variable of this expression nor a constant.
+    #[error("unknown variable `{name}` at column {col}; this expression may use {allowed}")]
+    UnknownVariable {
+        /// The name.
+        name: String,
+        /// Where.
+        col: usize,
+        /// The variables this kind of expression may use, for the message.
+        allowed: String,
+    },
+    /// A function name that is not known.
+    #[error(
+        "unknown function `{name}` at column {col}; known: abs sqrt exp ln log10 sin cos tan atan tanh sign step min max"
+    )]
+    UnknownFunction {
+        /// The name.
+        name: String,
+        /// Where.
+        col: usize,
+    },
+    /// A known function called with the wrong number of arguments.
+    #[error("function `{name}` takes {expected} argument(s), got {got} (column {col})")]
+    Arity {
+        /// The function.
+        name: String,
+        /// How many it takes.
+        expected: usize,
+        /// How many it got.
+        got: usize,
+        /// Where.
+        col: usize,
+    },
+    /// The expression needs a deeper evaluation stack than [`MAX_DEPTH`].
+    #[error("expression is nested too deeply (more than {MAX_DEPTH} levels)")]
+    TooDeep,
+    /// Nothing but white space.
+    #[error("empty expression")]
+    Empty,
+}
+
+/// A denominator too close to zero, found while evaluating an expression.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SmallDenominator {
+    /// The denominator's value.
+    pub value: f64,
+}
+
+/// Deepest evaluation stack an expression may need.
+pub const MAX_DEPTH: usize = 64;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Func1 {
+    Abs,
+    Sqrt,
+    Exp,
+    Ln,
+    Log10,
+    Sin,
+    Cos,
+    Tan,
+    Atan,
+    Tanh,
+    Sign,
+    Step,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Func2 {
+    Min,
+    Max,
+}
+
+impl Func1 {
+    fn by_name(name: &str) -> Option<Self> {
+        Some(match name {
+            "abs" => Self::Abs,
+            "sqrt" => Self::Sqrt,
+            "exp" => Self::Exp,
+            "ln" => Self::Ln,
+            "log10" => Self::Log10,
+            "sin" => Self::Sin,
+            "cos" => Self::Cos,
+            "tan" => Self::Tan,
+            "atan" => Self::Atan,
+            "tanh" => Self::Tanh,
+            "sign" => Self::Sign,
+            "step" => Self::Step,
+            _ => return None,
+        })
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::Abs => "abs",
+            Self::Sqrt => "sqrt",
+            Self::Exp => "exp",
+            Self::Ln => "ln",
+            Self::Log10 => "log10",
+            Self::Sin => "sin",
+            Self::Cos => "cos",
+            Self::Tan => "tan",
+            Self::Atan => "atan",
+            Self::Tanh => "tanh",
+            Self::Sign => "sign",
+            Self::Step => "step",
+        }
+    }
+
+    fn apply(self, x: f64) -> f64 {
+        match self {
+            Self::Abs => x.abs(),
+            Self::Sqrt => x.sqrt(),
+            Self::Exp => x.exp(),
+            Self::Ln => x.ln(),
+            Self::Log10 => x.log10(),
+            Self::Sin => x.sin(),
+            Self::Cos => x.cos(),
+            Self::Tan => x.tan(),
+            Self::Atan => x.atan(),
+            Self::Tanh => x.tanh(),
+            // sign(0) = 0, unlike f64::signum.
+            Self::Sign => {
+                if x > 0.0 {
+                    1.0
+                } else if x < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            }
+            Self::Step => {
+                if x >= 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+impl Func2 {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Min => "min",
+            Self::Max => "max",
+        }
+    }
+
+    fn apply(self, a: f64, b: f64) -> f64 {
+        match self {
+            Self::Min => a.min(b),
+            Self::Max => a.max(b),
+        }
+    }
+}
+
+/// The tree an expression parses into. Variables are indices into the
+/// variable list the expression was parsed with.
+#[derive(Debug, Clone, PartialEq)]
+enum Node {
+    Num(f64),
+    Var(usize),
+    Neg(Box<Node>),
+    Add(Box<Node>, Box<Node>),
+    Sub(Box<Node>, Box<Node>),
+    Mul(Box<Node>, Box<Node>),
+    Div(Box<Node>, Box<Node>),
+    Pow(Box<Node>, Box<Node>),
+    Call1(Func1, Box<Node>),
+    Call2(Func2, Box<Node>, Box<Node>),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Op {
+    Num(f64),
+    Var(usize),
+    Neg,
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Pow,
+    Call1(Func1),
+    Call2(Func2),
+}
+
+/// A parsed, compiled expression over a fixed list of variables.
+#[derive(Clone)]
+pub struct Expr {
+    source: String,
+    vars: Vec<&'static str>,
+    tree: Node,
+    program: Vec<Op>,
+}
+
+impl fmt::Debug for Expr {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Expr({:?} in {:?})", self.source, self.vars)
+    }
+}
+
+impl PartialEq for Expr {
+    fn eq(&self, other: &Self) -> bool {
+        self.tree == other.tree && self.vars == other.vars
+    }
+}
+
+impl Expr {
+    /// Parses `source`; `vars` are the variable names it may use, in the order
+    /// [`Expr::eval`] takes their values.
+    pub fn parse(source: &str, vars: &[&'static str]) -> Result<Self, ExprError> {
+        let tokens = lex(source)?;
+        let mut parser = Parser {
+            tokens: &tokens,
+            pos: 0,
+            vars,
+        };
+        let tree = parser.expr()?;
+        if let Some(tok) = parser.peek() {
+            return Err(ExprError::Unexpected {
+                expected: "an operator or the end",
+                found: tok.kind.describe(),
+                col: tok.col,
+            });
+        }
+        Self::from_tree(source.to_owned(), vars.to_vec(), fold(tree, false))
+    }
+
+    fn from_tree(source: String, vars: Vec<&'static str>, tree: Node) -> Result<Self, ExprError> {
+        let mut program = Vec::new();
+        compile(&tree, &mut program);
+        if stack_depth(&program) > MAX_DEPTH {
+            return Err(ExprError::TooDeep);
+        }
+        Ok(Self {
+            source,
+            vars,
+            tree,
+            program,
+        })
+    }
+
+    /// The text the expression was parsed from.
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+
+    /// Whether the expression reads variable `name`.
+    pub fn uses(&self, name: &str) -> bool {
+        let Some(index) = self.vars.iter().position(|v| *v == name) else {
+            return false;
+        };
+        self.program.iter().any(|op| *op == Op::Var(index))
+    }
+
+    /// Evaluates with `values[i]` for the i-th variable, failing when a
+    /// denominator's magnitude is below `min_denominator`.
+    ///
+    /// # Panics
+    /// If `values` is shorter than the variable list.
+    #[inline]
+    pub fn eval_checked(
+        &self,
+        values: &[f64],
+        min_denominator: f64,
+    ) -> Result<f64, SmallDenominator> {
+        self.run(values, Some(min_denominator))
+    }
+
+    /// Evaluates with no denominator check (IEEE semantics: x/0 = ±inf).
+    #[inline]
+    pub fn eval(&self, values: &[f64]) -> f64 {
+        match self.run(values, None) {
+            Ok(v) => v,
+            Err(_) => unreachable!("no denominator check requested"),
+        }
+    }
+
+    #[inline]
+    fn run(&self, values: &[f64], min_denominator: Option<f64>) -> Result<f64, SmallDenominator> {
+        assert!(
+            values.len() >= self.vars.len(),
+            "expression needs {} values",
+            self.vars.len()
+        );
+        let mut stack = [0.0f64; MAX_DEPTH];
+        let mut top = 0usize;
+        for op in &self.program {
+            match *op {
+                Op::Num(v) => {
+                    stack[top] = v;
+                    top += 1;
+                }
+                Op::Var(i) => {
+                    stack[top] = values[i];
+                    top += 1;
+                }
+                Op::Neg => stack[top - 1] = -stack[top - 1],
+                Op::Call1(f) => stack[top - 1] = f.apply(stack[top - 1]),
+                Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow | Op::Call2(_) => {
+                    top -= 1;
+                    let b = stack[top];
+                    let a = stack[top - 1];
+                    stack[top - 1] = match *op {
+                        Op::Add => a + b,
+                        Op::Sub => a - b,
+                        Op::Mul => a * b,
+                        Op::Div => {
+                            if let Some(min) = min_denominator
+                                && b.abs() < min
+                            {
+                                return Err(SmallDenominator { value: b });
+                            }
+                            a / b
+                        }
+                        Op::Pow => a.powf(b),
+                        Op::Call2(f) => f.apply(a, b),
+                        _ => unreachable!(),
+                    };
+                }
+            }
+        }
+        debug_assert_eq!(top, 1);
+        Ok(stack[0])
+    }
+
+    /// The symbolic partial derivative with respect to variable `name`, over
+    /// the same variables. `abs`, `sign`, `step`, `min`, `max` are
+    /// differentiated piecewise (derivative of `abs(x)` is `sign(x)·x'`).
+    ///
+    /// # Panics
+    /// If `name` is not one of the expression's variables.
+    pub fn derivative(&self, name: &str) -> Expr {
+        let var = self
+            .vars
+            .iter()
+            .position(|v| *v == name)
+            .unwrap_or_else(|| panic!("`{name}` is not a variable of {:?}", self.source));
+        let tree = fold(derive(&self.tree, var), true);
+        let source = format!("d/d{name}[{}]", self.source);
+        Self::from_tree(source, self.vars.clone(), tree)
+            .expect("a derivative is no deeper than the limit allows in practice")
+    }
+}
+
+// ---------------------------------------------------------------- lexer
+
+#[derive(Debug, Clone, PartialEq)]
+enum TokKind {
+    Num(f64),
+    Name(String),
+    Plus,
+    Minus,
+    Star,
+    Slash,
+    Caret,
+    LParen,
+    RParen,
+    Comma,
+}
+
+impl TokKind {
+    fn describe(&self) -> String {
+        match self {
+            Self::Num(v) => format!("number {v}"),
+            Self::Name(n) => format!("`{n}`"),
+            Self::Plus => "`+`".into(),
+            Self::Minus => "`-`".into(),
+            Self::Star => "`*`".into(),
+            Self::Slash => "`/`".into(),
+            Self::Caret => "`^`".into(),
+            Self::LParen => "`(`".into(),
+            Self::RParen => "`)`".into(),
+            Self::Comma => "`,`".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Token {
+    kind: TokKind,
+    col: usize,
+}
+
+fn lex(source: &str) -> Result<Vec<Token>, ExprError> {
+    let chars: Vec<char> = source.chars().collect();
+    let mut tokens = Vec::new();
+    let mut i = 0;
+    while i < chars.len() {
+        let c = chars[i];
+        let col = i + 1;
+        if c.is_whitespace() {
+            i += 1;
+            continue;
+        }
+        let single = match c {
+            '+' => Some(TokKind::Plus),
+            '-' => Some(TokKind::Minus),
+            '*' => Some(TokKind::Star),
+            '/' => Some(TokKind::Slash),
+            '^' => Some(TokKind::Caret),
+            '(' => Some(TokKind::LParen),
+            ')' => Some(TokKind::RParen),
+            ',' => Some(TokKind::Comma),
+            _ => None,
+        };
+        if let Some(kind) = single {
+            tokens.push(Token { kind, col });
+            i += 1;
+        } else if c.is_ascii_digit() || c == '.' {
+            let start = i;
+            while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
+                i += 1;
+            }
+            // Exponent: 1e-5, 2.5E3.
+            if i < chars.len() && (chars[i] == 'e' || chars[i] == 'E') {
+                let mut j = i + 1;
+                if j < chars.len() && (chars[j] == '+' || chars[j] == '-') {
+                    j += 1;
+                }
+                if j < chars.len() && chars[j].is_ascii_digit() {
+                    i = j;
+                    while i < chars.len() && chars[i].is_ascii_digit() {
+                        i += 1;
+                    }
+                }
+            }
+            let text: String = chars[start..i].iter().collect();
+            let value = text.parse::<f64>().map_err(|_| ExprError::BadNumber {
+                text: text.clone(),
+                col,
+            })?;
+            tokens.push(Token {
+                kind: TokKind::Num(value),
+                col,
+            });
+        } else if c.is_ascii_alphabetic() || c == '_' {
+            let start = i;
+            while i < chars.len() && (chars[i].is_ascii_alphanumeric() || chars[i] == '_') {
+                i += 1;
+            }
+            tokens.push(Token {
+                kind: TokKind::Name(chars[start..i].iter().collect()),
+                col,
+            });
+        } else {
+            return Err(ExprError::BadChar { ch: c, col });
+        }
+    }
+    if tokens.is_empty() {
+        return Err(ExprError::Empty);
+    }
+    Ok(tokens)
+}
+
+// ---------------------------------------------------------------- parser
+
+struct Parser<'a> {
+    tokens: &'a [Token],
+    pos: usize,
+    vars: &'a [&'static str],
+}
+
+impl Parser<'_> {
+    fn peek(&self) -> Option<&Token> {
+        self.tokens.get(self.pos)
+    }
+
+    fn end_col(&self) -> usize {
+        self.tokens.last().map_or(1, |t| t.col + 1)
+    }
+
+    fn eat(&mut self, kind: &TokKind) -> bool {
+        if self.peek().is_some_and(|t| t.kind == *kind) {
+            self.pos += 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    fn expect(&mut self, kind: TokKind, expected: &'static str) -> Result<(), ExprError> {
+        if self.eat(&kind) {
+            return Ok(());
+        }
+        Err(self.unexpected(expected))
+    }
+
+    fn unexpected(&self, expected: &'static str) -> ExprError {
+        match self.peek() {
+            Some(tok) => ExprError::Unexpected {
+                expected,
+                found: tok.kind.describe(),
+                col: tok.col,
+            },
+            None => ExprError::Unexpected {
+                expected,
+                found: "the end".into(),
+                col: self.end_col(),
+            },
+        }
+    }
+
+    fn expr(&mut self) -> Result<Node, ExprError> {
+        let mut left = self.term()?;
+        loop {
+            if self.eat(&TokKind::Plus) {
+                left = Node::Add(Box::new(left), Box::new(self.term()?));
+            } else if self.eat(&TokKind::Minus) {
+                left = Node::Sub(Box::new(left), Box::new(self.term()?));
+            } else {
+                return Ok(left);
+            }
+        }
+    }
+
+    fn term(&mut self) -> Result<Node, ExprError> {
+        let mut left = self.unary()?;
+        loop {
+            if self.eat(&TokKind::Star) {
+                left = Node::Mul(Box::new(left), Box::new(self.unary()?));
+            } else if self.eat(&TokKind::Slash) {
+                left = Node::Div(Box::new(left), Box::new(self.unary()?));
+            } else {
+                return Ok(left);
+            }
+        }
+    }
+
+    fn unary(&mut self) -> Result<Node, ExprError> {
+        if self.eat(&TokKind::Minus) {
+            return Ok(Node::Neg(Box::new(self.unary()?)));
+        }
+        if self.eat(&TokKind::Plus) {
+            return self.unary();
+        }
+        self.power()
+    }
+
+    fn power(&mut self) -> Result<Node, ExprError> {
+        let base = self.primary()?;
+        if self.eat(&TokKind::Caret) {
+            return Ok(Node::Pow(Box::new(base), Box::new(self.unary()?)));
+        }
+        Ok(base)
+    }
+
+    fn primary(&mut self) -> Result<Node, ExprError> {
+        let Some(tok) = self.peek().cloned() else {
+            return Err(self.unexpected("a number, a name or `(`"));
+        };
+        self.pos += 1;
+        match tok.kind {
+            TokKind::Num(v) => Ok(Node::Num(v)),
+            TokKind::LParen => {
+                let inner = self.expr()?;
+                self.expect(TokKind::RParen, "`)`")?;
+                Ok(inner)
+            }
+            TokKind::Name(name) if self.peek().is_some_and(|t| t.kind == TokKind::LParen) => {
+                self.pos += 1;
+                let mut args = vec![self.expr()?];
+                while self.eat(&TokKind::Comma) {
+                    args.push(self.expr()?);
+                }
+                self.expect(TokKind::RParen, "`,` or `)`")?;
+                call(&name, args, tok.col)
+            }
+            TokKind::Name(name) => {
+                if let Some(i) = self.vars.iter().position(|v| *v == name) {
+                    return Ok(Node::Var(i));
+                }
+                match name.as_str() {
+                    "pi" => Ok(Node::Num(std::f64::consts::PI)),
+                    "e" => Ok(Node::Num(std::f64::consts::E)),
+                    _ => Err(ExprError::UnknownVariable {
+                        name,
+                        col: tok.col,
+                        allowed: describe_vars(self.vars),
+                    }),
+                }
+            }
+            other => {
+                self.pos -= 1;
+                let _ = other;
+                Err(self.unexpected("a number, a name or `(`"))
+            }
+        }
+    }
+}
+
+fn describe_vars(vars: &[&str]) -> String {
+    match vars {
+        [] => "no variables".into(),
+        [one] => format!("only `{one}`"),
+        _ => {
+            let names: Vec<String> = vars.iter().map(|v| format!("`{v}`")).collect();
+            names.join(", ")
+        }
+    }
+}
+
+fn call(name: &str, mut args: Vec<Node>, col: usize) -> Result<Node, ExprError> {
+    let arity = |expected: usize, got: usize| ExprError::Arity {
+        name: name.to_owned(),
+        expected,
+        got,
+        col,
+    };
+    if let Some(f) = Func1::by_name(name) {
+        if args.len() != 1 {
+            return Err(arity(1, args.len()));
+        }
+        return Ok(Node::Call1(f, Box::new(args.remove(0))));
+    }
+    let f = match name {
+        "min" => Func2::Min,
+        "max" => Func2::Max,
+        _ => {
+            return Err(ExprError::UnknownFunction {
+                name: name.to_owned(),
+                col,
+            });
+        }
+    };
+    if args.len() != 2 {
+        return Err(arity(2, args.len()));
+    }
+    let b = args.pop().expect("two arguments");
+    let a = args.pop().expect("two arguments");
+    Ok(Node::Call2(f, Box::new(a), Box::new(b)))
+}
+
+// ---------------------------------------------------------------- folding, compiling
+
+/// Folds constant subtrees with the same operations the evaluator uses. With
+/// `identities`, also removes what a derivative produces (`x*0`, `x*1`, `x+0`,
+/// …): those rewrites can change a signed zero or `0*inf`, so they are applied
+/// to derivatives only, never to a model the user wrote.
+fn fold(node: Node, identities: bool) -> Node {
+    use Node::*;
+    let num = |n: &Node| if let Num(v) = n { Some(*v) } else { None };
+    match node {
+        Num(_) | Var(_) => node,
+        Neg(a) => match fold(*a, identities) {
+            Num(v) => Num(-v),
+            a => Neg(Box::new(a)),
+        },
+        Call1(f, a) => match fold(*a, identities) {
+            Num(v) => Num(f.apply(v)),
+            a => Call1(f, Box::new(a)),
+        },
+        Call2(f, a, b) => match (fold(*a, identities), fold(*b, identities)) {
+            (Num(x), Num(y)) => Num(f.apply(x, y)),
+            (a, b) => Call2(f, Box::new(a), Box::new(b)),
+        },
+        Add(a, b) => {
+            let (a, b) = (fold(*a, identities), fold(*b, identities));
+            match (num(&a), num(&b)) {
+                (Some(x), Some(y)) => Num(x + y),
+                (Some(x), None) if identities && x == 0.0 => b,
+                (None, Some(y)) if identities && y == 0.0 => a,
+                _ => Add(Box::new(a), Box::new(b)),
+            }
+        }
+        Sub(a, b) => {
+            let (a, b) = (fold(*a, identities), fold(*b, identities));
+            match (num(&a), num(&b)) {
+                (Some(x), Some(y)) => Num(x - y),
+                (Some(x), None) if identities && x == 0.0 => Neg(Box::new(b)),
+                (None, Some(y)) if identities && y == 0.0 => a,
+                _ => Sub(Box::new(a), Box::new(b)),
+            }
+        }
+        Mul(a, b) => {
+            let (a, b) = (fold(*a, identities), fold(*b, identities));
+            match (num(&a), num(&b)) {
+                (Some(x), Some(y)) => Num(x * y),
+                (Some(x), None) | (None, Some(x)) if identities && x == 0.0 => Num(0.0),
+                (Some(x), None) if identities && x == 1.0 => b,
+                (None, Some(y)) if identities && y == 1.0 => a,
+                _ => Mul(Box::new(a), Box::new(b)),
+            }
+        }
+        Div(a, b) => {
+            let (a, b) = (fold(*a, identities), fold(*b, identities));
+            match (num(&a), num(&b)) {
+                // A constant division by zero is left to the evaluator, so that
+                // the denominator check reports it.
+                (Some(x), Some(y)) if y != 0.0 => Num(x / y),
+                (Some(x), None) if identities && x == 0.0 => Num(0.0),
+                (None, Some(y)) if identities && y == 1.0 => a,
+                _ => Div(Box::new(a), Box::new(b)),
+            }
+        }
+        Pow(a, b) => {
+            let (a, b) = (fold(*a, identities), fold(*b, identities));
+            match (num(&a), num(&b)) {
+                (Some(x), Some(y)) => Num(x.powf(y)),
+                (None, Some(y)) if identities && y == 1.0 => a,
+                (None, Some(y)) if identities && y == 0.0 => Num(1.0),
+                _ => Pow(Box::new(a), Box::new(b)),
+            }
+        }
+    }
+}
+
+fn compile(node: &Node, out: &mut Vec<Op>) {
+    match node {
+        Node::Num(v) => out.push(Op::Num(*v)),
+        Node::Var(i) => out.push(Op::Var(*i)),
+        Node::Neg(a) => {
+            compile(a, out);
+            out.push(Op::Neg);
+        }
+        Node::Call1(f, a) => {
+            compile(a, out);
+            out.push(Op::Call1(*f));
+        }
+        Node::Add(a, b) | Node::Sub(a, b) | Node::Mul(a, b) | Node::Div(a, b) | Node::Pow(a, b) => {
+            compile(a, out);
+            compile(b, out);
+            out.push(match node {
+                Node::Add(..) => Op::Add,
+                Node::Sub(..) => Op::Sub,
+                Node::Mul(..) => Op::Mul,
+                Node::Div(..) => Op::Div,
+                _ => Op::Pow,
+            });
+        }
+        Node::Call2(f, a, b) => {
+            compile(a, out);
+            compile(b, out);
+            out.push(Op::Call2(*f));
+        }
+    }
+}
+
+fn stack_depth(program: &[Op]) -> usize {
+    let (mut depth, mut max) = (0usize, 0usize);
+    for op in program {
+        match op {
+            Op::Num(_) | Op::Var(_) => depth += 1,
+            Op::Neg | Op::Call1(_) => {}
+            _ => depth -= 1,
+        }
+        max = max.max(depth);
+    }
+    max
+}
+
+// ---------------------------------------------------------------- derivative
+
+fn derive(node: &Node, var: usize) -> Node {
+    use Node::*;
+    let b = |n: Node| Box::new(n);
+    match node {
+        Num(_) => Num(0.0),
+        Var(i) => Num(if *i == var { 1.0 } else { 0.0 }),
+        Neg(a) => Neg(b(derive(a, var))),
+        Add(x, y) => Add(b(derive(x, var)), b(derive(y, var))),
+        Sub(x, y) => Sub(b(derive(x, var)), b(derive(y, var))),
+        Mul(x, y) => Add(
+            b(Mul(b(derive(x, var)), y.clone())),
+            b(Mul(x.clone(), b(derive(y, var)))),
+        ),
+        Div(x, y) => Div(
+            b(Sub(
+                b(Mul(b(derive(x, var)), y.clone())),
+                b(Mul(x.clone(), b(derive(y, var)))),
+            )),
+            b(Mul(y.clone(), y.clone())),
+        ),
+        Pow(x, y) => {
+            let dy = fold(derive(y, var), true);
+            if dy == Num(0.0) {
+                // d(x^c) = c·x^(c-1)·x'
+                Mul(
+                    b(Mul(
+                        y.clone(),
+                        b(Pow(x.clone(), b(Sub(y.clone(), b(Num(1.0)))))),
+                    )),
+                    b(derive(x, var)),
+                )
+            } else {
+                // d(x^y) = x^y·(y'·ln x + y·x'/x)
+                Mul(
+                    b(node.clone()),
+                    b(Add(
+                        b(Mul(b(dy), b(Call1(Func1::Ln, x.clone())))),
+                        b(Div(b(Mul(y.clone(), b(derive(x, var)))), x.clone())),
+                    )),
+                )
+            }
+        }
+        Call1(f, x) => {
+            let dx = b(derive(x, var));
+            let outer = match f {
+                Func1::Abs => Call1(Func1::Sign, x.clone()),
+                Func1::Sqrt => Div(b(Num(0.5)), b(node.clone())),
+                Func1::Exp => node.clone(),
+                Func1::Ln => Div(b(Num(1.0)), x.clone()),
+                Func1::Log10 => Div(b(Num(std::f64::consts::LOG10_E)), x.clone()),
+                Func1::Sin => Call1(Func1::Cos, x.clone()),
+                Func1::Cos => Neg(b(Call1(Func1::Sin, x.clone()))),
+                Func1::Tan => Div(
+                    b(Num(1.0)),
+                    b(Mul(
+                        b(Call1(Func1::Cos, x.clone())),
+                        b(Call1(Func1::Cos, x.clone())),
+                    )),
+                ),
+                Func1::Atan => Div(
+                    b(Num(1.0)),
+                    b(Add(b(Num(1.0)), b(Mul(x.clone(), x.clone())))),
+                ),
+                Func1::Tanh => Sub(b(Num(1.0)), b(Mul(b(node.clone()), b(node.clone())))),
+                Func1::Sign | Func1::Step => Num(0.0),
+            };
+            Mul(b(outer), dx)
+        }
+        Call2(f, x, y) => {
+            // Piecewise: the derivative of the branch that is selected.
+            // min(x,y)' = step(y-x)·x' + (1-step(y-x))·y'  (ties pick x).
+            let sel = Call1(Func1::Step, b(Sub(y.clone(), x.clone())));
+            let sel = match f {
+                Func2::Min => sel,
+                Func2::Max => Sub(b(Num(1.0)), b(sel)),
+            };
+            Add(
+                b(Mul(b(sel.clone()), b(derive(x, var)))),
+                b(Mul(b(Sub(b(Num(1.0)), b(sel))), b(derive(y, var)))),
+            )
+        }
+    }
+}
+
+impl fmt::Display for Expr {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.source)
+    }
+}
+
+#[allow(dead_code)]
+fn unparse(node: &Node, vars: &[&str]) -> String {
+    match node {
+        Node::Num(v) => format!("{v}"),
+        Node::Var(i) => vars[*i].to_owned(),
+        Node::Neg(a) => format!("(-{})", unparse(a, vars)),
+        Node::Add(a, b) => format!("({} + {})", unparse(a, vars), unparse(b, vars)),
+        Node::Sub(a, b) => format!("({} - {})", unparse(a, vars), unparse(b, vars)),
+        Node::Mul(a, b) => format!("({} * {})", unparse(a, vars), unparse(b, vars)),
+        Node::Div(a, b) => format!("({} / {})", unparse(a, vars), unparse(b, vars)),
+        Node::Pow(a, b) => format!("({} ^ {})", unparse(a, vars), unparse(b, vars)),
+        Node::Call1(f, a) => format!("{}({})", f.name(), unparse(a, vars)),
+        Node::Call2(f, a, b) => format!("{}({}, {})", f.name(), unparse(a, vars), unparse(b, vars)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const YUK: &[&str] = &["y", "u", "k"];
+
+    fn ev(src: &str, y: f64, u: f64, k: f64) -> f64 {
+        Expr::parse(src, YUK).unwrap().eval(&[y, u, k])
+    }
+
+    /// Guards operator precedence and associativity as documented in the module.
+    #[test]
+    fn precedence_and_associativity() {
+        assert_eq!(ev("1 + 2 * 3", 0.0, 0.0, 0.0), 7.0);
+        assert_eq!(ev("-y^2", 3.0, 0.0, 0.0), -9.0);
+        assert_eq!(ev("2^3^2", 0.0, 0.0, 0.0), 512.0);
+        assert_eq!(ev("8 / 4 / 2", 0.0, 0.0, 0.0), 1.0);
+        assert_eq!(ev("1 - 2 - 3", 0.0, 0.0, 0.0), -4.0);
+        assert_eq!(ev("2^-1", 0.0, 0.0, 0.0), 0.5);
+        assert_eq!(ev("(1 + 2) * 3", 0.0, 0.0, 0.0), 9.0);
+        assert_eq!(ev("1e-2 * k", 0.0, 0.0, 5.0), 0.05);
+    }
+
+    /// Guards that the paper's plant evaluates exactly as the hand-written formula.
+    #[test]
+    fn paper_plant_matches_formula() {
+        let (y, u) = (0.7_f64, -1.3_f64);
+        let got = ev("abs(y)*u/(1+abs(y)^2) + 0.2*u", y, u, 0.0);
+        let want = y.abs() * u / (1.0 + y.abs().powf(2.0)) + 0.2 * u;
+        assert_eq!(got.to_bits(), want.to_bits());
+    }
+
+    /// Guards the functions and constants a user is promised.
+    #[test]
+    fn functions_and_constants() {
+        assert_eq!(
+            ev("sin(pi*k/100)", 0.0, 0.0, 50.0),
+            (std::f64::consts::PI * 50.0 / 100.0).sin()
+        );
+        assert_eq!(ev("sqrt(4) + abs(-2) + exp(0) + ln(e)", 0.0, 0.0, 0.0), 6.0);
+        assert_eq!(ev("min(y, u) + max(y, u)", 1.0, 5.0, 0.0), 6.0);
+        assert_eq!(ev("sign(y) + step(u)", -3.0, 0.0, 0.0), 0.0);
+        assert_eq!(ev("sign(0)", 0.0, 0.0, 0.0), 0.0);
+    }
+
+    /// Guards the error messages users see for malformed expressions.
+    #[test]
+    fn parse_errors_name_the_column() {
+        let err = Expr::parse("y + x", YUK).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "unknown variable `x` at column 5; this expression may use `y`, `u`, `k`"
+        );
+        let err = Expr::parse("k*y", &["k"]).unwrap_err();
+        assert!(err.to_string().contains("only `k`"), "{err}");
+        let err = Expr::parse("sin(y", YUK).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "expected `,` or `)` at column 6, found the end"
+        );
+        let err = Expr::parse("2 * * y", YUK).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "expected a number, a name or `(` at column 5, found `*`"
+        );
+        let err = Expr::parse("foo(y)", YUK).unwrap_err();
+        assert!(
+            matches!(err, ExprError::UnknownFunction { col: 1, .. }),
+            "{err}"
+        );
+        let err = Expr::parse("min(y)", YUK).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "function `min` takes 2 argument(s), got 1 (column 1)"
+        );
+        assert_eq!(Expr::parse("  ", YUK).unwrap_err(), ExprError::Empty);
+        assert!(matches!(
+            Expr::parse("y $ 2", YUK).unwrap_err(),
+            ExprError::BadChar { ch: '$', col: 3 }
+        ));
+        assert!(matches!(
+            Expr::parse("1..2", YUK).unwrap_err(),
+            ExprError::BadNumber { .. }
+        ));
+        assert!(matches!(
+            Expr::parse("y 2", YUK).unwrap_err(),
+            ExprError::Unexpected { col: 3, .. }
+        ));
+        let deep = format!("{}y{}", "(y+".repeat(80), ")".repeat(80));
+        assert_eq!(Expr::parse(&deep, YUK).unwrap_err(), ExprError::TooDeep);
+    }
+
+    /// Guards the denominator check that turns a vanishing model denominator into a breakdown.
+    #[test]
+    fn small_denominator_is_reported() {
+        let e = Expr::parse("u/(1+y^3)", YUK).unwrap();
+        let err = e.eval_checked(&[-1.0, 1.0, 0.0], 1e-9).unwrap_err();
+        assert_eq!(err.value, 0.0);
+        assert!(e.eval_checked(&[0.0, 1.0, 0.0], 1e-9).is_ok());
+        // A constant zero denominator is not folded away, so it is reported too.
+        let z = Expr::parse("1/0 + y", YUK).unwrap();
+        assert!(z.eval_checked(&[0.0, 0.0, 0.0], 1e-9).is_err());
+    }
+
+    /// Guards symbolic derivatives against central differences.
+    #[test]
+    fn derivative_matches_finite_difference() {
+        let sources = [
+            "abs(y)*u/(1+abs(y)^2) + 0.2*u",
+            "abs(y)*u/(2+y^3) + 0.5*u",
+            "sin(u)*exp(y) + sqrt(u^2+1) - tanh(u*y)",
+            "u^y + ln(u) + atan(u) + tan(u/3) + log10(u)",
+            "min(u, 2*u) + max(u^2, y)",
+            "-u/y + cos(u)",
+        ];
+        for src in sources {
+            let e = Expr::parse(src, YUK).unwrap();
+            let d = e.derivative("u");
+            for (y, u) in [(0.3, 1.1), (1.7, 0.4), (0.9, 2.5)] {
+                let h = 1e-6;
+                let fd = (e.eval(&[y, u + h, 0.0]) - e.eval(&[y, u - h, 0.0])) / (2.0 * h);
+                let got = d.eval(&[y, u, 0.0]);
+                assert!(
+                    (fd - got).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{src} at ({y},{u}): {got} vs {fd}"
+                );
+            }
+        }
+    }
+
+    /// Guards that derivatives of expressions affine in u simplify to u-free ones.
+    #[test]
+    fn derivative_simplifies() {
+        let e = Expr::parse("abs(y)*u/(1+abs(y)^2) + 0.2*u", YUK).unwrap();
+        let d = e.derivative("u");
+        assert!(!d.uses("u"), "{}", unparse(&d.tree, YUK));
+        assert!(d.uses("y"));
+        assert!(!Expr::parse("3*k", YUK).unwrap().derivative("u").uses("k"));
+    }
+
+    /// Guards `uses`, which validation relies on to know what an expression reads.
+    #[test]
+    fn uses_reports_variables_read() {
+        let e = Expr::parse("y + 0*u", YUK).unwrap();
+        assert!(e.uses("y"));
+        assert!(e.uses("u"), "a user's model is never simplified");
+        assert!(!e.uses("nope"));
+    }
+}

@@ -1,0 +1,42 @@
+//! The pure core of twinlayer: the double-layer DMFAC scheme of Gong et al.,
+//! "Data-Driven Leader-following Consensus for Nonlinear Multi-Agent Systems
+//! against Composite Attacks: A Twins Layer Approach", as DESIGN.md §1 reads it.
+//!
+//! Nothing here does IO, reads a clock or spawns anything: time (the step k)
+//! and data come in as arguments, so the in-process simulator and every role
+//! process compute the same bits from the same inputs.
+//!
+//! # Layout
+//!
+//! - [`expr`]: model expressions, compiled once, with ∂/∂u.
+//! - [`scenario`]: the TOML format, validation into [`scenario::Scenario`],
+//!   embedded scenarios.
+//! - [`topology`]: the graph Ḡ, generated families, Assumption 1.
+//! - [`mfac`]: the equations — PPD estimator with reset, law gain, local
+//!   error, attack-increment estimator.
+//! - [`leader`], [`twin`], [`agent`], [`attacker`]: one role each, a config,
+//!   a serialisable state, and a step function.
+//! - [`dos`], [`rng`]: DoS schedules, the energy bound, seeded generation.
+//! - [`breakdown`]: stopping with a report instead of computing NaN.
+//! - [`record`]: trajectory rows, the one float formatter, events.
+//! - [`monitor`]: warnings when the paper's assumptions stop holding.
+//! - [`metrics`]: tracking-error bounds per layer and follower.
+//! - [`check`]: the theorem conditions.
+//! - [`sim`]: the in-process simulator.
+
+pub mod agent;
+pub mod attacker;
+pub mod breakdown;
+pub mod check;
+pub mod dos;
+pub mod expr;
+pub mod leader;
+pub mod metrics;
+pub mod mfac;
+pub mod monitor;
+pub mod record;
+pub mod rng;
+pub mod scenario;
+pub mod sim;
+pub mod topology;
+pub mod twin;

@@ -1,0 +1,256 @@
+//! The record of a run: `trajectory.csv` rows and `events.jsonl` events
+//! (DESIGN.md §6). Rows are assembled from the roles' states — never
+//! re-derived — and formatted by the one formatter every writer uses.
+
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+
+use crate::agent::AgentState;
+use crate::attacker::AttackerState;
+use crate::breakdown::{Breakdown, Layer};
+use crate::leader::LeaderState;
+use crate::topology::FollowerId;
+use crate::twin::TwinState;
+
+/// Version of the `trajectory.csv` columns, recorded in `summary.json`.
+pub const CSV_SCHEMA_VERSION: u32 = 1;
+
+/// The header of `trajectory.csv`.
+pub const CSV_HEADER: &str = "k,id,y0,dos,yt,ut,Phit,y,u,ubar,phi,dchi_hat,chi,et,e";
+
+/// One row: follower `id` at step `k` — outputs at k and inputs computed at k.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// Step.
+    pub k: u64,
+    /// Follower id.
+    pub id: FollowerId,
+    /// y_0(k).
+    pub y0: f64,
+    /// Some link into twin i (agent i with the twin layer off) was cut at k.
+    pub dos: bool,
+    /// ỹ(k), ũ(k), Φ̂(k) — absent with the twin layer off.
+    pub twin: Option<TwinColumns>,
+    /// y(k).
+    pub y: f64,
+    /// u(k).
+    pub u: f64,
+    /// ū(k) = u(k) + χ(k).
+    pub ubar: f64,
+    /// φ̂(k).
+    pub phi: f64,
+    /// Δχ̂(k).
+    pub dchi_hat: f64,
+    /// χ(k).
+    pub chi: f64,
+}
+
+/// The twin layer's columns of a row.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TwinColumns {
+    /// ỹ(k).
+    pub yt: f64,
+    /// ũ(k).
+    pub ut: f64,
+    /// Φ̂(k).
+    pub phit: f64,
+}
+
+impl Row {
+    /// Assembles follower index `i`'s row for step k from the states after k.
+    pub fn assemble(
+        id: FollowerId,
+        i: usize,
+        leader: &LeaderState,
+        twin: Option<&TwinState>,
+        agent: &AgentState,
+        attacker: &AttackerState,
+    ) -> Self {
+        debug_assert!(
+            agent.k == leader.k && attacker.k == leader.k && twin.is_none_or(|t| t.k == leader.k)
+        );
+        Self {
+            k: leader.k,
+            id,
+            y0: leader.y0,
+            dos: twin.map_or(agent.dos, |t| t.dos),
+            twin: twin.map(|t| TwinColumns {
+                yt: t.y,
+                ut: t.u,
+                phit: t.phi_hat,
+            }),
+            y: agent.y,
+            u: agent.u,
+            ubar: agent.ubar,
+            phi: agent.phi_hat,
+            dchi_hat: agent.dchi_hat,
+            chi: attacker.chi[i],
+        }
+    }
+
+    /// ẽ(k) = y_0(k) − ỹ(k), the TL tracking error.
+    pub fn et(&self) -> Option<f64> {
+        self.twin.map(|t| self.y0 - t.yt)
+    }
+
+    /// e(k) = y_0(k) − y(k), the CPL tracking error.
+    pub fn e(&self) -> f64 {
+        self.y0 - self.y
+    }
+
+    /// Appends the row as one CSV line (with `\n`) in the column order of
+    /// [`CSV_HEADER`]. Absent twin values are empty fields.
+    pub fn write_csv(&self, out: &mut String) {
+        let opt = |out: &mut String, v: Option<f64>| {
+            if let Some(v) = v {
+                push_f64(out, v);
+            }
+            out.push(',');
+        };
+        let _ = write!(out, "{},{},", self.k, self.id);
+        push_f64(out, self.y0);
+        out.push_str(if self.dos { ",1," } else { ",0," });
+        opt(out, self.twin.map(|t| t.yt));
+        opt(out, self.twin.map(|t| t.ut));
+        opt(out, self.twin.map(|t| t.phit));
+        for v in [self.y, self.u, self.ubar, self.phi, self.dchi_hat, self.chi] {
+            push_f64(out, v);
+            out.push(',');
+        }
+        opt(out, self.et());
+        push_f64(out, self.e());
+        out.push('\n');
+    }
+}
+
+/// The one float formatter of every record: shortest round-trip digits
+/// (Rust's `{}` for f64), so a value read back is the same bits.
+pub fn push_f64(out: &mut String, v: f64) {
+    let _ = write!(out, "{v}");
+}
+
+/// `trajectory.csv` for `rows`, header included.
+pub fn csv(rows: &[Row]) -> String {
+    let mut out = String::with_capacity(64 + rows.len() * 160);
+    out.push_str(CSV_HEADER);
+    out.push('\n');
+    for r in rows {
+        r.write_csv(&mut out);
+    }
+    out
+}
+
+/// Something that happened during a run, for `events.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// The step it happened at (or took effect at).
+    pub step: u64,
+    /// What happened.
+    #[serde(flatten)]
+    pub kind: EventKind,
+}
+
+/// The kinds of event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "kebab-case")]
+pub enum EventKind {
+    /// DoS started cutting links.
+    DosStart,
+    /// DoS stopped.
+    DosStop,
+    /// An assumption of the paper stopped holding (a warning).
+    AssumptionViolated {
+        /// Its number in the paper (3, 4, 6, 7).
+        assumption: u8,
+        /// Which layer.
+        layer: Layer,
+        /// Which follower.
+        follower: FollowerId,
+        /// What was seen.
+        message: String,
+    },
+    /// An assumption holds again.
+    AssumptionRestored {
+        /// Its number.
+        assumption: u8,
+        /// Which layer.
+        layer: Layer,
+        /// Which follower.
+        follower: FollowerId,
+    },
+    /// The run stopped with a breakdown.
+    Breakdown(Breakdown),
+}
+
+impl Event {
+    /// One line of `events.jsonl` (without the newline).
+    pub fn to_json_line(&self) -> String {
+        serde_json::to_string(self).expect("events always serialise")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Guards the CSV column order and the float format (shortest round-trip, `-0`, no exponent).
+    #[test]
+    fn row_format() {
+        let row = Row {
+            k: 3,
+            id: 2,
+            y0: 0.5,
+            dos: true,
+            twin: Some(TwinColumns {
+                yt: 0.1,
+                ut: -0.0,
+                phit: 1.0,
+            }),
+            y: 1e-7,
+            u: 2.0,
+            ubar: 2.06,
+            phi: 0.3333333333333333,
+            dchi_hat: 0.0,
+            chi: 0.06,
+        };
+        let mut s = String::new();
+        row.write_csv(&mut s);
+        assert_eq!(
+            s,
+            "3,2,0.5,1,0.1,-0,1,0.0000001,2,2.06,0.3333333333333333,0,0.06,0.4,0.4999999\n"
+        );
+        assert_eq!(
+            CSV_HEADER.split(',').count(),
+            s.trim_end().split(',').count()
+        );
+        let no_twin = Row {
+            twin: None,
+            dos: false,
+            ..row
+        };
+        let mut s = String::new();
+        no_twin.write_csv(&mut s);
+        assert_eq!(
+            s,
+            "3,2,0.5,0,,,,0.0000001,2,2.06,0.3333333333333333,0,0.06,,0.4999999\n"
+        );
+    }
+
+    /// Guards that every value written reads back to the same bits.
+    #[test]
+    fn floats_round_trip() {
+        for v in [
+            0.1,
+            1.0 / 3.0,
+            -2.5e-300,
+            1.7976931348623157e308,
+            5e-324,
+            0.30000000000000004,
+        ] {
+            let mut s = String::new();
+            push_f64(&mut s, v);
+            assert_eq!(s.parse::<f64>().unwrap().to_bits(), v.to_bits(), "{s}");
+        }
+    }
+}

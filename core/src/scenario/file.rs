@@ -1,0 +1,321 @@
+//! The raw scenario file, exactly as serde reads it from TOML. Nothing here is
+//! checked beyond TOML types and unknown fields; [`super::validate`] turns it
+//! into a [`super::Scenario`].
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
+}
+
+/// A scenario file (see the README's scenario reference).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Short name; run folders and run ids start with it.
+    pub name: String,
+    /// One line for listings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// Steps k = 1..steps are computed; rows k = 0..steps are recorded.
+    pub steps: u64,
+    /// Seed of every random draw (random DoS).
+    #[serde(default)]
+    pub seed: u64,
+    /// Ablation: `false` runs single-layer DMFAC on the CPL (no twins).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub twin_layer: bool,
+    /// The leader's trajectory.
+    pub leader: LeaderFile,
+    /// Who hears whom.
+    pub topology: TopologyFile,
+    /// Twin-layer gains.
+    pub twin_control: ControlFile,
+    /// Cyber-physical-layer gains and the attack compensator.
+    pub agent_control: AgentControlFile,
+    /// Values for followers that do not give their own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub follower_defaults: Option<FollowerDefaultsFile>,
+    /// The followers.
+    #[serde(default, rename = "follower", skip_serializing_if = "Vec::is_empty")]
+    pub followers: Vec<FollowerFile>,
+    /// DoS and actuation attacks.
+    #[serde(default)]
+    pub attack: AttackFile,
+    /// Constants of the paper's assumptions, for `check` and the monitor.
+    #[serde(default, skip_serializing_if = "AssumptionsFile::is_empty")]
+    pub assumptions: AssumptionsFile,
+    /// How results are summarised.
+    #[serde(default)]
+    pub metrics: MetricsFile,
+    /// When a run counts as broken down.
+    #[serde(default)]
+    pub breakdown: BreakdownFile,
+}
+
+/// `[leader]`: exactly one of `output` or `next` (with `y0_init`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeaderFile {
+    /// y_0(k) as an expression in `k`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output: Option<String>,
+    /// y_0(k+1) as an expression in `y0`, `k`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next: Option<String>,
+    /// y_0(0), with `next`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y0_init: Option<f64>,
+}
+
+/// `[topology]`: explicit `hears` lists, or a generated `kind` with `n`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TopologyFile {
+    /// Follower id → ids it hears.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hears: Option<BTreeMap<String, Vec<i64>>>,
+    /// `ring`, `line`, `star` or `complete`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<String>,
+    /// Number of followers of a generated topology (ids 1..=n).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub n: Option<i64>,
+    /// Generated edges one way only (i hears i−1).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub directed: bool,
+    /// Followers that hear the leader (c_i = 1).
+    #[serde(default)]
+    pub pinned: Vec<i64>,
+}
+
+/// `[twin_control]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlFile {
+    /// η.
+    pub eta: f64,
+    /// μ.
+    pub mu: f64,
+    /// γ.
+    pub gamma: f64,
+    /// λ.
+    pub lambda: f64,
+    /// Φ̂(0) (default 1, R5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phi0: Option<f64>,
+    /// ε (default 1e-5, R5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub epsilon: Option<f64>,
+}
+
+/// `[agent_control]`: the CPL gains and the attack compensator.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentControlFile {
+    /// η_c.
+    pub eta: f64,
+    /// μ_c.
+    pub mu: f64,
+    /// γ_c.
+    pub gamma: f64,
+    /// λ_c.
+    pub lambda: f64,
+    /// φ̂(0) (default 1, R5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phi0: Option<f64>,
+    /// ε (default 1e-5, R5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub epsilon: Option<f64>,
+    /// Ablation: `false` switches the attack compensator off.
+    #[serde(default = "yes")]
+    pub compensator: bool,
+    /// γ of the compensator (default 0.4, R5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compensator_gain: Option<f64>,
+    /// d̄, the bound of |Δχ| (required with the compensator).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_bar: Option<f64>,
+}
+
+/// `[follower_defaults]`: like a follower without `id`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerDefaultsFile {
+    /// Plant f(y, u, k).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<String>,
+    /// Twin model f̃(y, u, k).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin: Option<String>,
+    /// y(0) (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y0: Option<f64>,
+    /// ỹ(0) (default: y0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin_y0: Option<f64>,
+    /// u(0) (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u0: Option<f64>,
+    /// ũ(0) (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin_u0: Option<f64>,
+}
+
+/// `[[follower]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerFile {
+    /// Follower id ≥ 1.
+    pub id: i64,
+    /// Plant f(y, u, k).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<String>,
+    /// Twin model f̃(y, u, k).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin: Option<String>,
+    /// y(0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y0: Option<f64>,
+    /// ỹ(0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin_y0: Option<f64>,
+    /// u(0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u0: Option<f64>,
+    /// ũ(0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin_u0: Option<f64>,
+}
+
+/// `[attack]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AttackFile {
+    /// DoS on the twin layer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dos: Option<DosFile>,
+    /// Actuation attacks.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub actuation: Vec<ActuationFile>,
+}
+
+/// `[attack.dos]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DosFile {
+    /// Explicit `[on, off)` intervals.
+    #[serde(default)]
+    pub intervals: Vec<[i64; 2]>,
+    /// Assumption 5's bound; checked for intervals, used to draw random DoS.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub energy: Option<EnergyFile>,
+    /// Draw intervals from the seed instead.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub random: Option<RandomDosFile>,
+    /// `hold` (default) or `use-received`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rule: Option<String>,
+}
+
+/// `energy = { M = .., beta = .. }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnergyFile {
+    /// M.
+    #[serde(rename = "M")]
+    pub m: f64,
+    /// β.
+    pub beta: f64,
+}
+
+/// `random = { p_start = .., length = [lo, hi], from = .., to = .. }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RandomDosFile {
+    /// Probability that an attack starts at a free step.
+    pub p_start: f64,
+    /// Shortest and longest attack (inclusive).
+    pub length: [i64; 2],
+    /// First step an attack may start (default 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+    /// No attack at or after this step (default: steps + 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<i64>,
+}
+
+/// `[[attack.actuation]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuationFile {
+    /// The attacked follower.
+    pub follower: i64,
+    /// χ(k), an expression in `k`.
+    pub signal: String,
+    /// First attacked step (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+    /// First step no longer attacked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<i64>,
+}
+
+/// `[assumptions]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AssumptionsFile {
+    /// b_t: |Φ| ≤ b_t on the TL (estimated from the twin models when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub b_t: Option<f64>,
+    /// b_c: |φ| ≤ b_c on the CPL (estimated from the plants when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub b_c: Option<f64>,
+    /// α_1 < 1: the TL error's contraction without DoS.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha1: Option<f64>,
+    /// α_2 > 1: its growth under DoS.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha2: Option<f64>,
+    /// The range of y over which b_t, b_c are estimated (default: the
+    /// leader's range widened by half its span on each side).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub operating_range: Option<[f64; 2]>,
+}
+
+impl AssumptionsFile {
+    fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// `[metrics]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricsFile {
+    /// First step counted as after the transient (default 200).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transient: Option<i64>,
+}
+
+/// `[breakdown]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BreakdownFile {
+    /// |value| above this stops the run (default 1e6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub divergence_bound: Option<f64>,
+    /// A model denominator below this stops the run (default 1e-9).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_denominator: Option<f64>,
+}

@@ -1,0 +1,101 @@
+//! Finding where a field stands in the scenario text, so that every message
+//! can say `file:line:col`.
+
+use serde::{Deserialize, Serialize};
+use toml::Spanned;
+use toml::de::{DeTable, DeValue};
+
+/// A line and column in the scenario text, both from 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Location {
+    /// Line.
+    pub line: usize,
+    /// Column (characters).
+    pub col: usize,
+}
+
+/// One step of a field path: a table key or an array index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Seg<'a> {
+    /// A key.
+    Key(&'a str),
+    /// An index.
+    Index(usize),
+}
+
+impl<'a> From<&'a str> for Seg<'a> {
+    fn from(k: &'a str) -> Self {
+        Seg::Key(k)
+    }
+}
+
+impl From<usize> for Seg<'_> {
+    fn from(i: usize) -> Self {
+        Seg::Index(i)
+    }
+}
+
+/// Renders a path as `a.b[2].c`.
+pub fn render(path: &[Seg<'_>]) -> String {
+    let mut out = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) => {
+                if !out.is_empty() {
+                    out.push('.');
+                }
+                out.push_str(k);
+            }
+            Seg::Index(i) => out.push_str(&format!("[{i}]")),
+        }
+    }
+    out
+}
+
+/// The text with its parsed, spanned tree.
+pub struct Spans<'t> {
+    text: &'t str,
+    root: Option<Spanned<DeValue<'t>>>,
+}
+
+impl<'t> Spans<'t> {
+    /// Parses `text` for spans; on a TOML syntax error there are none.
+    pub fn new(text: &'t str) -> Self {
+        let root = DeTable::parse(text).ok().map(|t| {
+            let span = t.span();
+            Spanned::new(span, DeValue::Table(t.into_inner()))
+        });
+        Self { text, root }
+    }
+
+    /// The location of `path`, or of its longest prefix that exists (a missing
+    /// field is reported where its table is).
+    pub fn locate(&self, path: &[Seg<'_>]) -> Option<Location> {
+        let mut node = self.root.as_ref()?;
+        let mut best = None;
+        for seg in path {
+            let next = match seg {
+                Seg::Key(k) => node.get_ref().get(*k),
+                Seg::Index(i) => node.get_ref().get(*i),
+            };
+            match next {
+                Some(n) => {
+                    node = n;
+                    best = Some(n.span().start);
+                }
+                None => break,
+            }
+        }
+        best.map(|offset| self.offset_to_location(offset))
+    }
+
+    /// Line and column of a byte offset.
+    pub fn offset_to_location(&self, offset: usize) -> Location {
+        let offset = offset.min(self.text.len());
+        let before = &self.text[..offset];
+        let line = before.matches('\n').count() + 1;
+        let line_start = before.rfind('\n').map_or(0, |p| p + 1);
+        let col = self.text[line_start..offset].chars().count() + 1;
+        Location { line, col }
+    }
+}

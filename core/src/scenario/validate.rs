@@ -1,0 +1,915 @@
+//! Raw file → [`Scenario`]: every check of DESIGN.md §5, all problems at once.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use super::file::*;
+use super::spans::{Seg, Spans, render};
+use super::{
+    Assumptions, Follower, Issue, LEADER_NEXT_VARS, LEADER_OUTPUT_VARS, MODEL_VARS, Overrides,
+    SIGNAL_VARS, Scenario, ScenarioError,
+};
+use crate::attacker::{Actuation, AttackModel, DosRule};
+use crate::breakdown::Limits;
+use crate::dos::{self, EnergyBound, Interval, RandomDos, Schedule, ScheduleError};
+use crate::expr::Expr;
+use crate::leader::LeaderModel;
+use crate::mfac::{Compensator, Gains};
+use crate::rng::{Rng, stream};
+use crate::topology::{Family, FollowerId, Topology};
+
+/// Largest number of steps accepted (beyond it, the record alone would not fit).
+const MAX_STEPS: u64 = 1_000_000_000;
+/// Largest number of followers accepted.
+const MAX_FOLLOWERS: i64 = 100_000;
+
+macro_rules! path {
+    ($($seg:expr),* $(,)?) => { &[$(Seg::from($seg)),*][..] };
+}
+
+struct Checker<'t> {
+    spans: Spans<'t>,
+    issues: Vec<Issue>,
+}
+
+impl Checker<'_> {
+    fn err(&mut self, path: &[Seg<'_>], message: impl Into<String>) {
+        self.issues.push(Issue {
+            field: if path.is_empty() {
+                None
+            } else {
+                Some(render(path))
+            },
+            location: self.spans.locate(path),
+            message: message.into(),
+        });
+    }
+
+    fn expr(&mut self, path: &[Seg<'_>], source: &str, vars: &[&'static str]) -> Option<Expr> {
+        match Expr::parse(source, vars) {
+            Ok(e) => Some(e),
+            Err(e) => {
+                self.err(path, format!("in `{source}`: {e}"));
+                None
+            }
+        }
+    }
+
+    fn finite(&mut self, path: &[Seg<'_>], value: f64) -> f64 {
+        if !value.is_finite() {
+            self.err(path, format!("must be a finite number, not {value}"));
+        }
+        value
+    }
+
+    fn positive(&mut self, path: &[Seg<'_>], value: f64) -> f64 {
+        if !(value.is_finite() && value > 0.0) {
+            self.err(path, format!("must be positive, not {value}"));
+        }
+        value
+    }
+
+    fn id(&mut self, path: &[Seg<'_>], value: i64) -> Option<FollowerId> {
+        match FollowerId::try_from(value) {
+            Ok(id) if id >= 1 => Some(id),
+            _ => {
+                self.err(
+                    path,
+                    format!(
+                        "follower ids are whole numbers from 1 on (0 is the leader), not {value}"
+                    ),
+                );
+                None
+            }
+        }
+    }
+
+    fn step(&mut self, path: &[Seg<'_>], value: i64) -> Option<u64> {
+        match u64::try_from(value) {
+            Ok(k) => Some(k),
+            Err(_) => {
+                self.err(
+                    path,
+                    format!("steps are whole numbers from 0 on, not {value}"),
+                );
+                None
+            }
+        }
+    }
+}
+
+pub(super) fn load(
+    source_name: &str,
+    text: &str,
+    overrides: &Overrides,
+) -> Result<Scenario, ScenarioError> {
+    let fail = |issues| ScenarioError {
+        source_name: source_name.to_owned(),
+        issues,
+    };
+    let spans = Spans::new(text);
+    let mut file = parse(text, &overrides.set, &spans).map_err(|issue| fail(vec![issue]))?;
+    if let Some(steps) = overrides.steps {
+        file.steps = steps;
+    }
+    if let Some(seed) = overrides.seed {
+        file.seed = seed;
+    }
+    let mut c = Checker {
+        spans,
+        issues: vec![],
+    };
+    let scenario = validate(&mut c, file);
+    match scenario {
+        Some(s) if c.issues.is_empty() => Ok(s),
+        _ => {
+            let mut issues = c.issues;
+            issues.sort_by_key(|i| i.location.map(|l| (l.line, l.col)));
+            Err(fail(issues))
+        }
+    }
+}
+
+/// TOML → [`ScenarioFile`], applying `--set` overrides to the tree first.
+fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<ScenarioFile, Issue> {
+    let located = |e: toml::de::Error, field: Option<String>| Issue {
+        field,
+        location: e.span().map(|s| spans.offset_to_location(s.start)),
+        message: e.message().trim_end().to_owned(),
+    };
+    if set.is_empty() {
+        return toml::from_str(text).map_err(|e| located(e, None));
+    }
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| located(e, None))?;
+    for (key, value) in set {
+        let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+            Ok(mut t) => t.remove("v").expect("just parsed"),
+            // A bare word is a string: `--set name=demo`.
+            Err(_) => toml::Value::String(value.clone()),
+        };
+        set_path(&mut table, key, parsed).map_err(|message| Issue {
+            field: Some(key.clone()),
+            location: None,
+            message,
+        })?;
+    }
+    table.try_into().map_err(|e: toml::de::Error| Issue {
+        field: None,
+        location: None,
+        message: format!("after --set: {}", e.message().trim_end()),
+    })
+}
+
+fn set_path(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts
+        .pop()
+        .filter(|p| !p.is_empty())
+        .ok_or("--set needs a key, as in `twin_layer=false`")?;
+    let mut node = table;
+    for part in parts {
+        node = node
+            .entry(part)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| format!("`{part}` is not a table, so `{key}` cannot be set"))?;
+    }
+    node.insert(last.to_owned(), value);
+    Ok(())
+}
+
+fn gains(
+    c: &mut Checker<'_>,
+    section: &'static str,
+    eta: f64,
+    mu: f64,
+    gamma: f64,
+    lambda: f64,
+    phi0: Option<f64>,
+    epsilon: Option<f64>,
+) -> Gains {
+    if !(eta.is_finite() && eta > 0.0 && eta < 2.0) {
+        c.err(
+            path![section, "eta"],
+            format!("the estimator step η must be in (0, 2), not {eta}"),
+        );
+    }
+    c.positive(path![section, "mu"], mu);
+    c.positive(path![section, "gamma"], gamma);
+    c.positive(path![section, "lambda"], lambda);
+    let epsilon = c.positive(path![section, "epsilon"], epsilon.unwrap_or(1e-5));
+    let phi0 = c.finite(path![section, "phi0"], phi0.unwrap_or(1.0));
+    if phi0.is_finite() && phi0.abs() < epsilon {
+        c.err(path![section, "phi0"], format!("|phi0| = {} must be at least epsilon = {epsilon}: the estimate would reset forever", phi0.abs()));
+    }
+    Gains {
+        eta,
+        mu,
+        gamma,
+        lambda,
+        phi0,
+        epsilon,
+    }
+}
+
+fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
+    let name_ok = !f.name.is_empty()
+        && f.name.len() <= 64
+        && f.name
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' || ch == '.');
+    if !name_ok {
+        c.err(path!["name"], format!("`{}` is not a usable name: use 1 to 64 letters, digits, `-`, `_` or `.` (it names run folders)", f.name));
+    }
+    if f.steps == 0 || f.steps > MAX_STEPS {
+        c.err(
+            path!["steps"],
+            format!("must be from 1 to {MAX_STEPS}, not {}", f.steps),
+        );
+    }
+
+    // ---- gains
+    let tc = f.twin_control;
+    let twin_gains = gains(
+        c,
+        "twin_control",
+        tc.eta,
+        tc.mu,
+        tc.gamma,
+        tc.lambda,
+        tc.phi0,
+        tc.epsilon,
+    );
+    let ac = f.agent_control;
+    let agent_gains = gains(
+        c,
+        "agent_control",
+        ac.eta,
+        ac.mu,
+        ac.gamma,
+        ac.lambda,
+        ac.phi0,
+        ac.epsilon,
+    );
+    let compensator = if ac.compensator {
+        let gain = c.positive(
+            path!["agent_control", "compensator_gain"],
+            ac.compensator_gain.unwrap_or(0.4),
+        );
+        let d_bar = match ac.d_bar {
+            Some(d) => c.positive(path!["agent_control", "d_bar"], d),
+            None => {
+                c.err(path!["agent_control"], "the compensator needs `d_bar`, the bound of |Δχ| (or set `compensator = false`)");
+                1.0
+            }
+        };
+        Some(Compensator { gain, d_bar })
+    } else {
+        None
+    };
+
+    // ---- followers and topology
+    let (ids, topology_hears) = followers_and_graph(c, &f);
+    let followers = build_followers(c, &f, &ids);
+    let pinned: Vec<FollowerId> = f
+        .topology
+        .pinned
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &p)| {
+            let id = c.id(path!["topology", "pinned", i], p)?;
+            if ids.binary_search(&id).is_err() {
+                c.err(
+                    path!["topology", "pinned", i],
+                    format!("follower {id} is not defined ({})", list_ids(&ids)),
+                );
+                return None;
+            }
+            Some(id)
+        })
+        .collect();
+    let topology = Topology::new(ids.clone(), &topology_hears, &pinned);
+    if !ids.is_empty() && c.issues.is_empty() {
+        let lost = topology.unreachable();
+        if !lost.is_empty() {
+            c.err(
+                path!["topology"],
+                format!(
+                    "follower{} {} ha{} no path from the leader (Assumption 1): pin one of them or let them hear a follower that has one",
+                    if lost.len() == 1 { "" } else { "s" },
+                    list(&lost),
+                    if lost.len() == 1 { "s" } else { "ve" }
+                ),
+            );
+        }
+    }
+
+    // ---- leader
+    let leader = leader(c, &f.leader);
+
+    // ---- attacks
+    let dos_file = f.attack.dos.clone().unwrap_or_default();
+    let rule = match dos_file.rule.as_deref() {
+        None | Some("hold") => DosRule::Hold,
+        Some("use-received") => DosRule::UseReceived,
+        Some(other) => {
+            c.err(
+                path!["attack", "dos", "rule"],
+                format!("`{other}` is not a rule: use `hold` (the paper's) or `use-received`"),
+            );
+            DosRule::Hold
+        }
+    };
+    let energy = dos_file.energy.map(|e| {
+        c.positive(path!["attack", "dos", "energy", "M"], e.m);
+        if !(e.beta > 0.0 && e.beta < 1.0) {
+            c.err(
+                path!["attack", "dos", "energy", "beta"],
+                format!("β must be in (0, 1), not {}", e.beta),
+            );
+        }
+        EnergyBound {
+            m: e.m,
+            beta: e.beta,
+        }
+    });
+    let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, f.steps, f.seed);
+    let actuation = actuation(c, &f.attack.actuation, &ids);
+
+    // ---- assumptions, metrics, limits
+    let a = f.assumptions;
+    if let Some(b) = a.b_t {
+        c.positive(path!["assumptions", "b_t"], b);
+    }
+    if let Some(b) = a.b_c {
+        c.positive(path!["assumptions", "b_c"], b);
+    }
+    if let Some(a1) = a.alpha1
+        && !(a1 > 0.0 && a1 < 1.0)
+    {
+        c.err(
+            path!["assumptions", "alpha1"],
+            format!("α_1 is a contraction rate in (0, 1), not {a1}"),
+        );
+    }
+    if let Some(a2) = a.alpha2
+        && !(a2.is_finite() && a2 > 1.0)
+    {
+        c.err(
+            path!["assumptions", "alpha2"],
+            format!("α_2 is a growth rate above 1, not {a2}"),
+        );
+    }
+    if let Some([lo, hi]) = a.operating_range
+        && !(lo.is_finite() && hi.is_finite() && lo < hi)
+    {
+        c.err(
+            path!["assumptions", "operating_range"],
+            format!("[{lo}, {hi}] is not a range: give [low, high] with low < high"),
+        );
+    }
+    let transient = match f.metrics.transient {
+        None => 200,
+        Some(t) => c.step(path!["metrics", "transient"], t).unwrap_or(200),
+    };
+    let limits = Limits {
+        divergence_bound: f.breakdown.divergence_bound.map_or(1e6, |b| {
+            c.positive(path!["breakdown", "divergence_bound"], b)
+        }),
+        min_denominator: f.breakdown.min_denominator.unwrap_or(1e-9),
+    };
+    if !(limits.min_denominator >= 0.0 && limits.min_denominator.is_finite()) {
+        c.err(
+            path!["breakdown", "min_denominator"],
+            format!("must be zero or positive, not {}", limits.min_denominator),
+        );
+    }
+
+    let leader = leader?;
+    if !c.issues.is_empty() {
+        return None;
+    }
+
+    let resolved = resolve(
+        &f,
+        &followers,
+        &topology,
+        &schedule,
+        twin_gains,
+        agent_gains,
+        compensator,
+        transient,
+        limits,
+    );
+    Some(Scenario {
+        name: f.name,
+        steps: f.steps,
+        seed: f.seed,
+        twin_layer: f.twin_layer,
+        leader,
+        followers,
+        topology,
+        twin_gains,
+        agent_gains,
+        compensator,
+        attack: AttackModel {
+            dos: schedule,
+            rule,
+            actuation,
+            ids,
+        },
+        energy,
+        random_dos,
+        assumptions: Assumptions {
+            b_t: a.b_t,
+            b_c: a.b_c,
+            alpha1: a.alpha1,
+            alpha2: a.alpha2,
+            operating_range: a.operating_range,
+        },
+        transient,
+        limits,
+        resolved,
+    })
+}
+
+fn list(ids: &[FollowerId]) -> String {
+    ids.iter()
+        .map(|i| i.to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn list_ids(ids: &[FollowerId]) -> String {
+    if ids.is_empty() {
+        "no followers are defined".into()
+    } else {
+        format!("followers: {}", list(ids))
+    }
+}
+
+/// The follower ids (sorted) and, per id, the ids it hears.
+fn followers_and_graph(
+    c: &mut Checker<'_>,
+    f: &ScenarioFile,
+) -> (Vec<FollowerId>, Vec<Vec<FollowerId>>) {
+    let t = &f.topology;
+    let mut declared = BTreeSet::new();
+    for (i, fl) in f.followers.iter().enumerate() {
+        if let Some(id) = c.id(path!["follower", i, "id"], fl.id)
+            && !declared.insert(id)
+        {
+            c.err(
+                path!["follower", i, "id"],
+                format!("follower {id} is defined twice"),
+            );
+        }
+    }
+    match (&t.hears, &t.kind) {
+        (Some(_), Some(_)) => {
+            c.err(
+                path!["topology", "kind"],
+                "give either `hears` lists or a generated `kind`, not both",
+            );
+            (declared.into_iter().collect(), vec![])
+        }
+        (None, None) => {
+            c.err(path!["topology"], "give `hears` lists (follower id → ids it hears) or a generated `kind` (ring, line, star, complete) with `n`");
+            (declared.into_iter().collect(), vec![])
+        }
+        (Some(hears), None) => {
+            if t.n.is_some() {
+                c.err(path!["topology", "n"], "`n` goes with a generated `kind`; with `hears` lists the followers are the [[follower]] entries");
+            }
+            let ids: Vec<FollowerId> = declared.into_iter().collect();
+            if ids.is_empty() {
+                c.err(path!["follower"], "no followers: add [[follower]] entries");
+            }
+            let mut lists: BTreeMap<FollowerId, Vec<FollowerId>> =
+                ids.iter().map(|&id| (id, vec![])).collect();
+            for (key, heard) in hears {
+                let Some(id) = key
+                    .parse::<i64>()
+                    .ok()
+                    .and_then(|v| c.id(path!["topology", "hears", key.as_str()], v))
+                else {
+                    c.err(
+                        path!["topology", "hears", key.as_str()],
+                        format!("`{key}` is not a follower id"),
+                    );
+                    continue;
+                };
+                if !lists.contains_key(&id) {
+                    c.err(
+                        path!["topology", "hears", key.as_str()],
+                        format!("follower {id} is not defined ({})", list_ids(&ids)),
+                    );
+                    continue;
+                }
+                for (j, &h) in heard.iter().enumerate() {
+                    let at = path!["topology", "hears", key.as_str(), j];
+                    let Some(h) = c.id(at, h) else { continue };
+                    if h == id {
+                        c.err(at, format!("follower {id} cannot hear itself"));
+                    } else if !lists.contains_key(&h) {
+                        c.err(
+                            at,
+                            format!("follower {h} is not defined ({})", list_ids(&ids)),
+                        );
+                    } else {
+                        lists.get_mut(&id).expect("checked").push(h);
+                    }
+                }
+            }
+            (ids, lists.into_values().collect())
+        }
+        (None, Some(kind)) => {
+            let Some(family) = Family::by_name(kind) else {
+                c.err(
+                    path!["topology", "kind"],
+                    format!("`{kind}` is not a topology kind: use ring, line, star or complete"),
+                );
+                return (declared.into_iter().collect(), vec![]);
+            };
+            let n = match t.n {
+                Some(n) if (1..=MAX_FOLLOWERS).contains(&n) => n as FollowerId,
+                Some(n) => {
+                    c.err(
+                        path!["topology", "n"],
+                        format!("must be from 1 to {MAX_FOLLOWERS}, not {n}"),
+                    );
+                    return (declared.into_iter().collect(), vec![]);
+                }
+                None => {
+                    c.err(
+                        path!["topology"],
+                        format!("a generated `{kind}` needs `n`, the number of followers"),
+                    );
+                    return (declared.into_iter().collect(), vec![]);
+                }
+            };
+            for (i, fl) in f.followers.iter().enumerate() {
+                if fl.id > i64::from(n) {
+                    c.err(
+                        path!["follower", i, "id"],
+                        format!(
+                            "follower {} is outside the generated {kind} of n = {n} (ids 1..={n})",
+                            fl.id
+                        ),
+                    );
+                }
+            }
+            let ids: Vec<FollowerId> = (1..=n).collect();
+            let lists = ids
+                .iter()
+                .map(|&id| family.hears(id, n, t.directed))
+                .collect();
+            (ids, lists)
+        }
+    }
+}
+
+fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) -> Vec<Follower> {
+    let defaults = f.follower_defaults.clone().unwrap_or_default();
+    if f.follower_defaults.is_some() {
+        for (field, src) in [("plant", &defaults.plant), ("twin", &defaults.twin)] {
+            if let Some(src) = src {
+                c.expr(path!["follower_defaults", field], src, MODEL_VARS);
+            }
+        }
+    }
+    let by_id: BTreeMap<i64, usize> = f
+        .followers
+        .iter()
+        .enumerate()
+        .map(|(i, fl)| (fl.id, i))
+        .collect();
+    let mut out = Vec::with_capacity(ids.len());
+    for &id in ids {
+        let entry = by_id.get(&i64::from(id)).map(|&i| (i, &f.followers[i]));
+        // Where a field of this follower comes from, for messages.
+        let pick = |own: Option<&String>,
+                    default: &Option<String>,
+                    field: &'static str|
+         -> Option<(String, Vec<Seg<'static>>)> {
+            match (own, entry) {
+                (Some(src), Some((i, _))) => Some((
+                    src.clone(),
+                    vec![Seg::Key("follower"), Seg::Index(i), Seg::Key(field)],
+                )),
+                _ => default
+                    .clone()
+                    .map(|src| (src, vec![Seg::Key("follower_defaults"), Seg::Key(field)])),
+            }
+        };
+        let own = entry.map(|(_, fl)| fl);
+        let here: Vec<Seg<'static>> = match entry {
+            Some((i, _)) => vec![Seg::Key("follower"), Seg::Index(i)],
+            None => vec![Seg::Key("topology")],
+        };
+        let plant = match pick(own.and_then(|o| o.plant.as_ref()), &defaults.plant, "plant") {
+            Some((src, at)) => c.expr(&at, &src, MODEL_VARS),
+            None => {
+                c.err(&here, format!("follower {id} has no plant: give `plant` in its [[follower]] entry or in [follower_defaults]"));
+                None
+            }
+        };
+        let twin = match pick(own.and_then(|o| o.twin.as_ref()), &defaults.twin, "twin") {
+            Some((src, at)) => c.expr(&at, &src, MODEL_VARS),
+            None if f.twin_layer => {
+                c.err(&here, format!("follower {id} has no twin model: give `twin` in its [[follower]] entry or in [follower_defaults] (or set `twin_layer = false`)"));
+                None
+            }
+            None => None,
+        };
+        let num = |own: Option<f64>, default: Option<f64>| own.or(default);
+        let y0 = num(own.and_then(|o| o.y0), defaults.y0).unwrap_or(0.0);
+        let fl = Follower {
+            id,
+            plant: plant.unwrap_or_else(|| Expr::parse("0", MODEL_VARS).expect("constant")),
+            twin: if f.twin_layer { twin } else { None },
+            y0,
+            twin_y0: num(own.and_then(|o| o.twin_y0), defaults.twin_y0).unwrap_or(y0),
+            u0: num(own.and_then(|o| o.u0), defaults.u0).unwrap_or(0.0),
+            twin_u0: num(own.and_then(|o| o.twin_u0), defaults.twin_u0).unwrap_or(0.0),
+        };
+        for (field, v) in [
+            ("y0", fl.y0),
+            ("twin_y0", fl.twin_y0),
+            ("u0", fl.u0),
+            ("twin_u0", fl.twin_u0),
+        ] {
+            let mut at = here.clone();
+            at.push(Seg::Key(field));
+            c.finite(&at, v);
+        }
+        out.push(fl);
+    }
+    out
+}
+
+fn leader(c: &mut Checker<'_>, l: &LeaderFile) -> Option<LeaderModel> {
+    match (&l.output, &l.next) {
+        (Some(out), None) => {
+            if l.y0_init.is_some() {
+                c.err(
+                    path!["leader", "y0_init"],
+                    "`y0_init` goes with `next`; an `output` gives y0(0) itself",
+                );
+            }
+            c.expr(path!["leader", "output"], out, LEADER_OUTPUT_VARS)
+                .map(LeaderModel::Output)
+        }
+        (None, Some(next)) => {
+            let Some(init) = l.y0_init else {
+                c.err(
+                    path!["leader"],
+                    "a leader given by `next` needs `y0_init`, its value at k = 0",
+                );
+                return None;
+            };
+            let init = c.finite(path!["leader", "y0_init"], init);
+            c.expr(path!["leader", "next"], next, LEADER_NEXT_VARS)
+                .map(|next| LeaderModel::Dynamics { next, init })
+        }
+        (Some(_), Some(_)) => {
+            c.err(path!["leader", "next"], "give either `output` (y0 as a function of k) or `next` (y0(k+1) from y0, k), not both");
+            None
+        }
+        (None, None) => {
+            c.err(path!["leader"], "give `output = \"<expression in k>\"` or `next = \"<expression in y0, k>\"` with `y0_init`");
+            None
+        }
+    }
+}
+
+fn dos_schedule(
+    c: &mut Checker<'_>,
+    d: &DosFile,
+    energy: Option<EnergyBound>,
+    steps: u64,
+    seed: u64,
+) -> (Schedule, Option<RandomDos>) {
+    if let Some(r) = d.random {
+        if !d.intervals.is_empty() {
+            c.err(
+                path!["attack", "dos", "random"],
+                "give either explicit `intervals` or `random`, not both",
+            );
+        }
+        let Some(bound) = energy else {
+            c.err(path!["attack", "dos"], "random DoS needs `energy = { M = .., beta = .. }`: Assumption 5 bounds what is drawn");
+            return (Schedule::none(), None);
+        };
+        if !(0.0..=1.0).contains(&r.p_start) {
+            c.err(
+                path!["attack", "dos", "random", "p_start"],
+                format!("a probability is in [0, 1], not {}", r.p_start),
+            );
+        }
+        let lo = c
+            .step(path!["attack", "dos", "random", "length"], r.length[0])
+            .unwrap_or(1);
+        let hi = c
+            .step(path!["attack", "dos", "random", "length"], r.length[1])
+            .unwrap_or(1);
+        if lo == 0 || hi < lo {
+            c.err(path!["attack", "dos", "random", "length"], format!("[{lo}, {hi}] is not a length range: give [shortest, longest] with 1 ≤ shortest ≤ longest"));
+        }
+        let from = r
+            .from
+            .map_or(Some(dos::FIRST_DOS_STEP), |v| {
+                c.step(path!["attack", "dos", "random", "from"], v)
+            })
+            .unwrap_or(2);
+        if from < dos::FIRST_DOS_STEP {
+            c.err(
+                path!["attack", "dos", "random", "from"],
+                format!(
+                    "DoS acts from k = {} on (ψ(1) = 1), not from {from}",
+                    dos::FIRST_DOS_STEP
+                ),
+            );
+        }
+        let to =
+            r.to.map_or(Some(steps + 1), |v| {
+                c.step(path!["attack", "dos", "random", "to"], v)
+            })
+            .unwrap_or(steps + 1);
+        if to <= from {
+            c.err(
+                path!["attack", "dos", "random", "to"],
+                format!("must be after `from` = {from}, not {to}"),
+            );
+        }
+        let spec = RandomDos {
+            p_start: r.p_start,
+            length: [lo, hi],
+            from,
+            to,
+        };
+        return (
+            dos::generate(&spec, &bound, &mut Rng::new(seed, stream::DOS)),
+            Some(spec),
+        );
+    }
+    let mut intervals = Vec::with_capacity(d.intervals.len());
+    for (i, [on, off]) in d.intervals.iter().enumerate() {
+        let (Some(on), Some(off)) = (
+            c.step(path!["attack", "dos", "intervals", i], *on),
+            c.step(path!["attack", "dos", "intervals", i], *off),
+        ) else {
+            continue;
+        };
+        intervals.push(Interval { on, off });
+    }
+    let schedule = match Schedule::new(intervals) {
+        Ok(s) => s,
+        Err(e) => {
+            let index = match e {
+                ScheduleError::Empty { index, .. }
+                | ScheduleError::TooEarly { index, .. }
+                | ScheduleError::Unordered { index, .. } => index,
+            };
+            c.err(path!["attack", "dos", "intervals", index], e.to_string());
+            return (Schedule::none(), None);
+        }
+    };
+    if let Some(bound) = energy
+        && let Some(v) = schedule.check_energy(&bound)
+    {
+        let index = schedule
+            .intervals()
+            .iter()
+            .position(|iv| iv.on <= v.step && v.step < iv.off)
+            .unwrap_or(0);
+        c.err(
+            path!["attack", "dos", "intervals", index],
+            format!(
+                "breaks the energy bound of Assumption 5: {} attacked steps in 0..={} but M + βk = {} + {}·{} = {}",
+                v.attacked, v.step, bound.m, bound.beta, v.step, v.budget
+            ),
+        );
+    }
+    (schedule, None)
+}
+
+fn actuation(
+    c: &mut Checker<'_>,
+    list: &[ActuationFile],
+    ids: &[FollowerId],
+) -> Vec<Option<Actuation>> {
+    let mut out: Vec<Option<Actuation>> = vec![None; ids.len()];
+    for (n, a) in list.iter().enumerate() {
+        let Some(id) = c.id(path!["attack", "actuation", n, "follower"], a.follower) else {
+            continue;
+        };
+        let Ok(i) = ids.binary_search(&id) else {
+            c.err(
+                path!["attack", "actuation", n, "follower"],
+                format!("follower {id} is not defined ({})", list_ids(ids)),
+            );
+            continue;
+        };
+        if out[i].is_some() {
+            c.err(path!["attack", "actuation", n, "follower"], format!("follower {id} already has an actuation attack; write one signal (sums are fine)"));
+            continue;
+        }
+        let from = a
+            .from
+            .map_or(Some(0), |v| {
+                c.step(path!["attack", "actuation", n, "from"], v)
+            })
+            .unwrap_or(0);
+        let until = a
+            .until
+            .and_then(|v| c.step(path!["attack", "actuation", n, "until"], v));
+        if let Some(u) = until
+            && u <= from
+        {
+            c.err(
+                path!["attack", "actuation", n, "until"],
+                format!("must be after `from` = {from}, not {u}"),
+            );
+        }
+        if let Some(signal) = c.expr(
+            path!["attack", "actuation", n, "signal"],
+            &a.signal,
+            SIGNAL_VARS,
+        ) {
+            out[i] = Some(Actuation {
+                signal,
+                from,
+                until,
+            });
+        }
+    }
+    out
+}
+
+/// The scenario with everything explicit.
+#[allow(clippy::too_many_arguments)]
+fn resolve(
+    f: &ScenarioFile,
+    followers: &[Follower],
+    topology: &Topology,
+    schedule: &Schedule,
+    twin: Gains,
+    agent: Gains,
+    compensator: Option<Compensator>,
+    transient: u64,
+    limits: Limits,
+) -> ScenarioFile {
+    let mut r = f.clone();
+    r.topology = TopologyFile {
+        hears: Some(
+            topology
+                .hears_by_id()
+                .into_iter()
+                .map(|(id, js)| (id.to_string(), js.into_iter().map(i64::from).collect()))
+                .collect(),
+        ),
+        kind: None,
+        n: None,
+        directed: false,
+        pinned: topology.pinned_ids().into_iter().map(i64::from).collect(),
+    };
+    r.follower_defaults = None;
+    r.followers = followers
+        .iter()
+        .map(|fl| FollowerFile {
+            id: i64::from(fl.id),
+            plant: Some(fl.plant.source().to_owned()),
+            twin: fl.twin.as_ref().map(|t| t.source().to_owned()),
+            y0: Some(fl.y0),
+            twin_y0: f.twin_layer.then_some(fl.twin_y0),
+            u0: Some(fl.u0),
+            twin_u0: f.twin_layer.then_some(fl.twin_u0),
+        })
+        .collect();
+    r.twin_control.phi0 = Some(twin.phi0);
+    r.twin_control.epsilon = Some(twin.epsilon);
+    r.agent_control.phi0 = Some(agent.phi0);
+    r.agent_control.epsilon = Some(agent.epsilon);
+    if let Some(c) = compensator {
+        r.agent_control.compensator_gain = Some(c.gain);
+        r.agent_control.d_bar = Some(c.d_bar);
+    }
+    let mut dos = f.attack.dos.clone().unwrap_or_default();
+    dos.random = None;
+    dos.intervals = schedule
+        .intervals()
+        .iter()
+        .map(|iv| [iv.on as i64, iv.off as i64])
+        .collect();
+    dos.rule = Some(match f.attack.dos.as_ref().and_then(|d| d.rule.clone()) {
+        Some(rule) => rule,
+        None => "hold".into(),
+    });
+    r.attack.dos = Some(dos);
+    r.metrics.transient = Some(transient as i64);
+    r.breakdown = BreakdownFile {
+        divergence_bound: Some(limits.divergence_bound),
+        min_denominator: Some(limits.min_denominator),
+    };
+    r
+}

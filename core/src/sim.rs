@@ -1,0 +1,243 @@
+//! The in-process simulator: every role's step in one loop, in the order of
+//! DESIGN.md §3 (R7: the TL step first, then the CPL). The multi-process
+//! runtime calls the same step functions, so both produce the same bits.
+
+use crate::agent::{AgentConfig, AgentState, Guidance};
+use crate::attacker::AttackerState;
+use crate::breakdown::Breakdown;
+use crate::leader::LeaderState;
+use crate::monitor::{Monitor, ViolationCounts};
+use crate::record::{Event, EventKind, Row};
+use crate::scenario::Scenario;
+use crate::twin::{Delivery, TwinConfig, TwinState};
+
+/// The whole system's state after some step k.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SystemState {
+    /// The leader.
+    pub leader: LeaderState,
+    /// Twins by follower index (empty with the twin layer off).
+    pub twins: Vec<TwinState>,
+    /// Agents by follower index.
+    pub agents: Vec<AgentState>,
+    /// The adversary.
+    pub attacker: AttackerState,
+}
+
+/// What a simulation produced.
+#[derive(Debug, Clone)]
+pub struct SimOutput {
+    /// Rows for k = 0..=last completed step, sorted by (k, id).
+    pub rows: Vec<Row>,
+    /// Attacks, assumption warnings, the breakdown if any, in step order.
+    pub events: Vec<Event>,
+    /// Why the run stopped early, if it did.
+    pub breakdown: Option<Breakdown>,
+    /// The last step completed and recorded.
+    pub last_step: u64,
+    /// Assumption-violation episodes.
+    pub violations: ViolationCounts,
+}
+
+/// A simulator stepping one scenario.
+pub struct Sim<'s> {
+    scenario: &'s Scenario,
+    twins: Vec<TwinConfig>,
+    agents: Vec<AgentConfig>,
+    state: SystemState,
+    monitor: Monitor,
+    rows: Vec<Row>,
+    events: Vec<Event>,
+    // Scratch for deliveries, reused every step.
+    heard: Vec<Option<f64>>,
+    next_twins: Vec<TwinState>,
+    y_now: Vec<f64>,
+}
+
+impl<'s> Sim<'s> {
+    /// Builds the initial state (k = 0) and records its rows.
+    pub fn new(scenario: &'s Scenario) -> Result<Self, Breakdown> {
+        let limits = &scenario.limits;
+        let n = scenario.len();
+        let twins: Vec<TwinConfig> = (0..n).filter_map(|i| scenario.twin_config(i)).collect();
+        let agents: Vec<AgentConfig> = (0..n).map(|i| scenario.agent_config(i)).collect();
+        let attacker = scenario.attack.at(0, limits)?;
+        let state = SystemState {
+            leader: scenario.leader.initial(limits)?,
+            twins: twins
+                .iter()
+                .zip(&scenario.followers)
+                .map(|(t, f)| t.initial(f.twin_y0, f.twin_u0))
+                .collect::<Result<_, _>>()?,
+            agents: agents
+                .iter()
+                .zip(&scenario.followers)
+                .enumerate()
+                .map(|(i, (a, f))| a.initial(f.y0, f.u0, attacker.chi[i]))
+                .collect::<Result<_, _>>()?,
+            attacker,
+        };
+        let mut sim = Self {
+            scenario,
+            twins,
+            agents,
+            state,
+            monitor: Monitor::new(scenario),
+            rows: Vec::with_capacity((scenario.steps as usize + 1).saturating_mul(n).min(1 << 24)),
+            events: Vec::new(),
+            heard: Vec::new(),
+            next_twins: Vec::with_capacity(n),
+            y_now: Vec::with_capacity(n),
+        };
+        sim.record();
+        Ok(sim)
+    }
+
+    /// The current state.
+    pub fn state(&self) -> &SystemState {
+        &self.state
+    }
+
+    /// Computes step k = last + 1 and records it.
+    pub fn step(&mut self) -> Result<(), Breakdown> {
+        let s = self.scenario;
+        let limits = &s.limits;
+        let topo = &s.topology;
+        let leader = s.leader.step(&self.state.leader, limits)?;
+        let k = leader.k;
+        let attacker = s.attack.at(k, limits)?;
+        let cut = attacker.dos;
+        if cut != self.state.attacker.dos {
+            self.events.push(Event {
+                step: k,
+                kind: if cut {
+                    EventKind::DosStart
+                } else {
+                    EventKind::DosStop
+                },
+            });
+        }
+        let heard_leader = |i: usize| (topo.pinned(i) && !cut).then_some(leader.y0);
+
+        // Twin layer: every twin from the values of step k, simultaneously.
+        if s.twin_layer {
+            self.next_twins.clear();
+            for (i, cfg) in self.twins.iter().enumerate() {
+                self.heard.clear();
+                self.heard.extend(
+                    topo.hears(i)
+                        .iter()
+                        .map(|&j| (!cut).then_some(self.state.twins[j].y_next)),
+                );
+                let delivery = Delivery {
+                    neighbours: &self.heard,
+                    leader: heard_leader(i),
+                };
+                self.next_twins
+                    .push(cfg.step(&self.state.twins[i], delivery)?);
+            }
+            std::mem::swap(&mut self.state.twins, &mut self.next_twins);
+        }
+
+        // Cyber-physical layer: controller, then the attacked actuator, then the plant.
+        // Single-layer mode reads every agent's y(k) before any of them steps.
+        if !s.twin_layer {
+            self.y_now.clear();
+            self.y_now
+                .extend(self.state.agents.iter().map(|a| a.y_next));
+        }
+        for i in 0..self.agents.len() {
+            let cfg = &self.agents[i];
+            let prev = &self.state.agents[i];
+            let command = if s.twin_layer {
+                let t = &self.state.twins[i];
+                cfg.control(
+                    prev,
+                    Guidance::Reference {
+                        yt_next: t.y_next,
+                        yt: t.y,
+                    },
+                )?
+            } else {
+                self.heard.clear();
+                self.heard.extend(
+                    topo.hears(i)
+                        .iter()
+                        .map(|&j| (!cut).then_some(self.y_now[j])),
+                );
+                let guidance = Guidance::Neighbours {
+                    neighbours: &self.heard,
+                    leader: heard_leader(i),
+                };
+                cfg.control(prev, guidance)?
+            };
+            let ubar = command.u + attacker.chi[i];
+            self.state.agents[i] = cfg.actuate(prev, &command, ubar)?;
+        }
+        self.state.leader = leader;
+        self.state.attacker = attacker;
+        self.record();
+        Ok(())
+    }
+
+    fn record(&mut self) {
+        let st = &self.state;
+        for (i, f) in self.scenario.followers.iter().enumerate() {
+            let row = Row::assemble(
+                f.id,
+                i,
+                &st.leader,
+                st.twins.get(i),
+                &st.agents[i],
+                &st.attacker,
+            );
+            self.monitor.observe(i, &row, &mut self.events);
+            self.rows.push(row);
+        }
+    }
+
+    /// Runs to the scenario's last step or to a breakdown.
+    pub fn run(mut self) -> SimOutput {
+        let mut breakdown = None;
+        while self.state.leader.k < self.scenario.steps {
+            if let Err(b) = self.step() {
+                breakdown = Some(b);
+                break;
+            }
+        }
+        self.finish(breakdown)
+    }
+
+    fn finish(mut self, breakdown: Option<Breakdown>) -> SimOutput {
+        if let Some(b) = &breakdown {
+            self.events.push(Event {
+                step: b.step,
+                kind: EventKind::Breakdown(b.clone()),
+            });
+        }
+        SimOutput {
+            rows: self.rows,
+            events: self.events,
+            breakdown,
+            last_step: self.state.leader.k,
+            violations: self.monitor.counts(),
+        }
+    }
+}
+
+/// Simulates `scenario` from k = 0 to its last step or to a breakdown.
+pub fn simulate(scenario: &Scenario) -> SimOutput {
+    match Sim::new(scenario) {
+        Ok(sim) => sim.run(),
+        Err(b) => SimOutput {
+            rows: Vec::new(),
+            events: vec![Event {
+                step: 0,
+                kind: EventKind::Breakdown(b.clone()),
+            }],
+            breakdown: Some(b),
+            last_step: 0,
+            violations: ViolationCounts::default(),
+        },
+    }
+}

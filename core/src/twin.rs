@@ -1,0 +1,121 @@
+//! A virtual follower on the twin layer: steps 1–4 of DESIGN.md §1
+//! (eq. control_DoS of the paper).
+
+use serde::{Deserialize, Serialize};
+
+use crate::attacker::DosRule;
+use crate::breakdown::{Breakdown, Layer, Limits, Site};
+use crate::expr::Expr;
+use crate::mfac::{self, Gains};
+use crate::topology::FollowerId;
+
+/// What twin i is made of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwinConfig {
+    /// Follower id i.
+    pub id: FollowerId,
+    /// The twin's designed model ỹ(k+1) = f̃(ỹ(k), ũ(k), k), over `y`, `u`, `k`.
+    pub model: Expr,
+    /// η_t, μ_t, γ_t, λ_t, Φ̂(0), ε.
+    pub gains: Gains,
+    /// Whether twin i hears the leader (c_i = 1).
+    pub pinned: bool,
+    /// Under partial delivery: hold ũ, or use what arrived.
+    pub rule: DosRule,
+    /// Breakdown limits.
+    pub limits: Limits,
+}
+
+/// Twin i after step k. Everything a respawned twin needs to redo step k+1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TwinState {
+    /// The last step computed.
+    pub k: u64,
+    /// ỹ(k).
+    pub y: f64,
+    /// ỹ(k+1) = f̃(ỹ(k), ũ(k)): the reference sent to agent i.
+    pub y_next: f64,
+    /// ũ(k).
+    pub u: f64,
+    /// Δũ(k) = ũ(k) − ũ(k−1).
+    pub du: f64,
+    /// Φ̂(k).
+    pub phi_hat: f64,
+    /// ξ̃(k), from what was delivered.
+    pub xi: f64,
+    /// Whether some expected value did not arrive at step k (1 − ψ(k) under `hold`).
+    pub dos: bool,
+}
+
+/// What reached twin i at step k: one entry per follower it hears (ascending
+/// id; `None` when the link was cut), and the leader's value if it is pinned.
+#[derive(Debug, Clone, Copy)]
+pub struct Delivery<'a> {
+    /// ỹ_j(k) of the followers twin i hears.
+    pub neighbours: &'a [Option<f64>],
+    /// y_0(k), when delivered (always `None` for an unpinned twin).
+    pub leader: Option<f64>,
+}
+
+impl TwinConfig {
+    fn site(&self, step: u64) -> Site {
+        Site {
+            step,
+            follower: Some(self.id),
+            layer: Layer::Tl,
+        }
+    }
+
+    /// The state at k = 0: ỹ(0), ũ(0), Φ̂(0), and ỹ(1) = f̃(ỹ(0), ũ(0)); Δũ(0) = 0.
+    pub fn initial(&self, y0: f64, u0: f64) -> Result<TwinState, Breakdown> {
+        let site = self.site(0);
+        let y = site.check("yt", y0, &self.limits)?;
+        let u = site.check("ut", u0, &self.limits)?;
+        let y_next = site.eval(&self.model, &[y, u, 0.0], "yt", &self.limits)?;
+        Ok(TwinState {
+            k: 0,
+            y,
+            y_next,
+            u,
+            du: 0.0,
+            phi_hat: self.gains.phi0,
+            xi: 0.0,
+            dos: false,
+        })
+    }
+
+    /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the
+    /// delivery, ũ(k) gated by ψ(k), then ỹ(k+1) from the twin model.
+    pub fn step(&self, state: &TwinState, delivery: Delivery<'_>) -> Result<TwinState, Breakdown> {
+        let k = state.k + 1;
+        let site = self.site(k);
+        let y = state.y_next;
+        let dy = y - state.y;
+        let phi_hat = site.check(
+            "Phit",
+            mfac::estimate_ppd(state.phi_hat, state.du, dy, &self.gains),
+            &self.limits,
+        )?;
+        let complete = delivery.neighbours.iter().all(Option::is_some)
+            && (!self.pinned || delivery.leader.is_some());
+        let xi = mfac::local_error(y, delivery.neighbours, delivery.leader);
+        let psi = complete || self.rule == DosRule::UseReceived;
+        let u = if psi {
+            state.u + mfac::law_gain(phi_hat, self.gains.gamma, self.gains.lambda) * xi
+        } else {
+            state.u
+        };
+        let u = site.check("ut", u, &self.limits)?;
+        let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
+        Ok(TwinState {
+            k,
+            y,
+            y_next,
+            u,
+            du: u - state.u,
+            phi_hat,
+            xi,
+            dos: !complete,
+        })
+    }
+}

@@ -1,0 +1,118 @@
+//! The command line. Doc comments are the help text.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+/// twinlayer — the double-layer DMFAC scheme (a digital twin layer above the
+/// cyber-physical layer) for leader-following consensus under DoS and
+/// actuation attacks, from a scenario file.
+///
+/// With no command, runs the paper's example (`twinlayer sim paper`).
+#[derive(Debug, Parser)]
+#[command(name = "twinlayer", version, propagate_version = true, after_help = EXAMPLES)]
+pub struct Cli {
+    /// More log output (-v, -vv). TWINLAYER_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Only errors on stderr; no summary table.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+const EXAMPLES: &str = "\
+Examples:
+  twinlayer                                  the paper's example, in process
+  twinlayer sim paper-as-printed             the example as printed (breaks Assumption 4)
+  twinlayer sim my.toml --out runs/mine      your scenario into runs/mine
+  twinlayer sim paper --set twin_layer=false the single-layer baseline
+  twinlayer check paper                      the theorem conditions
+  twinlayer scenarios show paper > my.toml   start your own from the paper's";
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Simulate a scenario in one process and write its run folder.
+    Sim(SimArgs),
+    /// Validate a scenario and evaluate the paper's theorem conditions.
+    Check(CheckArgs),
+    /// List the embedded scenarios, or print one.
+    Scenarios(ScenariosArgs),
+}
+
+/// Which scenario, and what to change in it.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ScenarioArgs {
+    /// A scenario file, or the name of an embedded one (`twinlayer scenarios`).
+    #[arg(default_value = "paper")]
+    pub scenario: String,
+    /// Replace the number of steps.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps: Option<u64>,
+    /// Replace the seed (random DoS).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Set a field, as `path=value` with a TOML value (repeatable), e.g.
+    /// `--set agent_control.compensator=false`.
+    #[arg(long = "set", value_name = "PATH=VALUE", value_parser = parse_set)]
+    pub set: Vec<(String, String)>,
+}
+
+fn parse_set(s: &str) -> Result<(String, String), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
+    let k = k.trim();
+    if k.is_empty() {
+        return Err(format!("`{s}` has no PATH before `=`"));
+    }
+    Ok((k.to_owned(), v.trim().to_owned()))
+}
+
+/// `twinlayer sim`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct SimArgs {
+    /// The scenario.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// The run folder (default: runs/<name>-<UTC time>-<4 random chars>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write into --out even if it is not empty.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// `twinlayer check`.
+#[derive(Debug, Clone, Args)]
+pub struct CheckArgs {
+    /// The scenario.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `twinlayer scenarios`.
+#[derive(Debug, Clone, Args)]
+pub struct ScenariosArgs {
+    /// List (the default) or show one.
+    #[command(subcommand)]
+    pub action: Option<ScenariosAction>,
+}
+
+/// What `twinlayer scenarios` does.
+#[derive(Debug, Clone, Subcommand)]
+pub enum ScenariosAction {
+    /// List the embedded scenarios with their descriptions.
+    List,
+    /// Print an embedded scenario's TOML, to start a file of your own from.
+    Show {
+        /// Its name.
+        name: String,
+    },
+}

@@ -1,0 +1,68 @@
+//! `twinlayer check`: validation and the paper's theorem conditions.
+
+use twinlayer_core::check::{self, Bound};
+
+use crate::Exit;
+use crate::cli::CheckArgs;
+use crate::source;
+
+/// Validates the scenario and prints its conditions. The conditions are
+/// sufficient, not necessary: one that fails is a warning, and the exit code
+/// is 0 for every valid scenario.
+pub fn run(args: &CheckArgs) -> anyhow::Result<Exit> {
+    let s = source::load(&args.scenario)?;
+    let report = check::check(&s);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(Exit::Ok);
+    }
+    println!(
+        "{}: valid — {} followers, {} steps, twin layer {}",
+        s.name,
+        s.len(),
+        s.steps,
+        if s.twin_layer { "on" } else { "off" }
+    );
+    let [lo, hi] = report.operating_range;
+    let describe = |b: &Bound| match b {
+        Bound::Given { value } => format!("{value} (given)"),
+        Bound::Estimated { value, follower, y } => {
+            format!(
+                "{value:.4} (estimated: max |∂f/∂u| for y, u in [{lo:.2}, {hi:.2}], follower {follower} at y = {y:.3})"
+            )
+        }
+    };
+    if let Some(b) = &report.b_t {
+        println!("  b_t = {}", describe(b));
+    }
+    println!("  b_c = {}", describe(&report.b_c));
+    println!();
+    println!("theorem conditions (sufficient, not necessary):");
+    for c in &report.conditions {
+        let mark = match c.holds {
+            Some(true) => "ok  ",
+            Some(false) => "WARN",
+            None => "n/a ",
+        };
+        let value = c.value.map_or(String::new(), |v| format!(" = {v:.4}"));
+        println!("  [{mark}] {}: {}{value}", c.source, c.condition);
+        println!("         {}", c.note);
+    }
+    if !report.direction_problems.is_empty() {
+        println!();
+        println!("control direction (Assumptions 4 and 7) in the operating range:");
+        for p in &report.direction_problems {
+            println!(
+                "  [WARN] follower {} {}: ∂f/∂u = {:.4} at y = {:.3} has the wrong sign",
+                p.follower, p.model, p.derivative, p.y
+            );
+        }
+    }
+    if !report.notes.is_empty() {
+        println!();
+        for n in &report.notes {
+            println!("  {n}");
+        }
+    }
+    Ok(Exit::Ok)
+}

@@ -1,0 +1,69 @@
+//! The `twinlayer` program: the command line, the run folder, reports.
+//!
+//! # Layout
+//!
+//! - [`cli`]: the command line (clap derive; doc comments are the help).
+//! - [`cmd`]: one module per subcommand.
+//! - [`source`]: finding a scenario by path or embedded name.
+//! - [`run_dir`]: the run folder and the files in it (DESIGN.md §6).
+//! - [`summary`]: `summary.json` and the table printed at the end.
+//! - [`logging`]: the one tracing subscriber and the level policy.
+
+pub mod cli;
+pub mod cmd;
+pub mod logging;
+pub mod run_dir;
+pub mod source;
+pub mod summary;
+
+use std::process::ExitCode;
+
+use cli::{Cli, Command};
+
+/// Exit codes (documented in the README).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Exit {
+    /// Success.
+    Ok = 0,
+    /// An error the user did not cause directly (IO, an internal failure).
+    Failure = 1,
+    /// Bad usage or an invalid scenario: nothing was run.
+    Invalid = 2,
+    /// The simulation broke down (non-finite or diverging values, a vanishing
+    /// denominator); the steps before it are written.
+    Breakdown = 3,
+}
+
+impl From<Exit> for ExitCode {
+    fn from(e: Exit) -> Self {
+        ExitCode::from(e as u8)
+    }
+}
+
+/// An error that says which exit code it deserves.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Invalid(pub String);
+
+/// The exit code for an error that ended a command.
+pub fn exit_code_of(err: &anyhow::Error) -> Exit {
+    if err
+        .chain()
+        .any(|e| e.is::<twinlayer_core::scenario::ScenarioError>() || e.is::<Invalid>())
+    {
+        Exit::Invalid
+    } else {
+        Exit::Failure
+    }
+}
+
+/// Runs the command `cli` names (the paper scenario in the simulator when none).
+pub fn run(cli: Cli) -> anyhow::Result<Exit> {
+    match cli.command {
+        None => cmd::sim::run(&cmd::sim::SimArgs::default()),
+        Some(Command::Sim(args)) => cmd::sim::run(&args),
+        Some(Command::Check(args)) => cmd::check::run(&args),
+        Some(Command::Scenarios(args)) => cmd::scenarios::run(&args),
+    }
+}

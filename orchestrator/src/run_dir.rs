@@ -1,0 +1,95 @@
+//! The run folder (DESIGN.md §6): created before a run, written after it.
+
+use std::fs;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use twinlayer_core::record::{self, Event, Row};
+
+use crate::Invalid;
+
+/// The files of a run folder.
+pub mod files {
+    /// The resolved scenario.
+    pub const SCENARIO: &str = "scenario.toml";
+    /// One row per step and follower.
+    pub const TRAJECTORY: &str = "trajectory.csv";
+    /// One JSON object per line.
+    pub const EVENTS: &str = "events.jsonl";
+    /// Metrics, theorem conditions, provenance.
+    pub const SUMMARY: &str = "summary.json";
+}
+
+/// A created run folder.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// Creates `out`, or `runs/<name>-<UTC time>-<4 random chars>` when `None`.
+    /// An existing non-empty `out` is an error unless `force`.
+    pub fn create(out: Option<&Path>, name: &str, force: bool) -> anyhow::Result<Self> {
+        let path = match out {
+            Some(p) => p.to_path_buf(),
+            None => default_path(name),
+        };
+        if path.is_file() {
+            return Err(
+                Invalid(format!("--out {} is a file, not a folder", path.display())).into(),
+            );
+        }
+        let non_empty = fs::read_dir(&path).is_ok_and(|mut d| d.next().is_some());
+        if non_empty && !force {
+            return Err(Invalid(format!(
+                "run folder {} exists and is not empty: choose another --out, or add --force to write into it",
+                path.display()
+            ))
+            .into());
+        }
+        fs::create_dir_all(&path)
+            .with_context(|| format!("cannot create run folder {}", path.display()))?;
+        Ok(Self { path })
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes `name` in the folder.
+    pub fn write(&self, name: &str, contents: &[u8]) -> anyhow::Result<()> {
+        let p = self.path.join(name);
+        let mut f =
+            fs::File::create(&p).with_context(|| format!("cannot create {}", p.display()))?;
+        f.write_all(contents)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+        Ok(())
+    }
+
+    /// Writes `trajectory.csv`.
+    pub fn write_trajectory(&self, rows: &[Row]) -> anyhow::Result<()> {
+        self.write(files::TRAJECTORY, record::csv(rows).as_bytes())
+    }
+
+    /// Writes `events.jsonl`.
+    pub fn write_events(&self, events: &[Event]) -> anyhow::Result<()> {
+        let mut out = String::new();
+        for e in events {
+            out.push_str(&e.to_json_line());
+            out.push('\n');
+        }
+        self.write(files::EVENTS, out.as_bytes())
+    }
+}
+
+fn default_path(name: &str) -> PathBuf {
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+        .to_string()
+        .replace(['-', ':'], "");
+    let tag: String = (0..4)
+        .map(|_| fastrand::alphanumeric().to_ascii_lowercase())
+        .collect();
+    PathBuf::from("runs").join(format!("{name}-{stamp}-{tag}"))
+}

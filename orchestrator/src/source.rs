@@ -1,0 +1,56 @@
+//! Finding a scenario: a path to a TOML file, or the name of an embedded one.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use twinlayer_core::scenario::{self, Overrides, Scenario};
+
+use crate::Invalid;
+use crate::cli::ScenarioArgs;
+
+/// A scenario's text and the name messages use for it.
+pub struct Source {
+    /// The path as given, or `<embedded NAME>`.
+    pub name: String,
+    /// The TOML text.
+    pub text: String,
+}
+
+/// Reads `spec`: an existing file, else an embedded scenario's name.
+pub fn read(spec: &str) -> anyhow::Result<Source> {
+    let path = Path::new(spec);
+    let looks_like_path = spec.contains('/') || spec.ends_with(".toml") || path.exists();
+    if looks_like_path {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read scenario file {spec}"))?;
+        return Ok(Source {
+            name: spec.to_owned(),
+            text,
+        });
+    }
+    match scenario::embedded(spec) {
+        Some(e) => Ok(Source {
+            name: format!("<embedded {}>", e.name),
+            text: e.text.to_owned(),
+        }),
+        None => {
+            let names: Vec<&str> = scenario::EMBEDDED.iter().map(|e| e.name).collect();
+            Err(Invalid(format!(
+                "no scenario `{spec}`: it is not a file, and the embedded scenarios are {}",
+                names.join(", ")
+            ))
+            .into())
+        }
+    }
+}
+
+/// Reads and validates the scenario `args` name, with their overrides.
+pub fn load(args: &ScenarioArgs) -> anyhow::Result<Scenario> {
+    let source = read(&args.scenario)?;
+    let overrides = Overrides {
+        steps: args.steps,
+        seed: args.seed,
+        set: args.set.clone(),
+    };
+    Ok(scenario::load(&source.name, &source.text, &overrides)?)
+}

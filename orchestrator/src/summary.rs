@@ -1,0 +1,177 @@
+//! `summary.json` and the table printed at the end of a run.
+
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+use twinlayer_core::breakdown::Breakdown;
+use twinlayer_core::check::CheckReport;
+use twinlayer_core::metrics::{LayerMetrics, Metrics};
+use twinlayer_core::monitor::ViolationCounts;
+use twinlayer_core::record::CSV_SCHEMA_VERSION;
+
+/// Where a result came from.
+#[derive(Debug, Clone, Serialize)]
+pub struct Provenance {
+    /// Always `twinlayer`.
+    pub program: &'static str,
+    /// The crate version.
+    pub version: &'static str,
+    /// The git revision built from (`-dirty` with uncommitted changes).
+    pub git_revision: &'static str,
+    /// SHA-256 of the resolved `scenario.toml`.
+    pub scenario_sha256: String,
+    /// Version of the `trajectory.csv` columns.
+    pub csv_schema_version: u32,
+}
+
+impl Provenance {
+    /// Provenance for a run of the resolved scenario text `scenario_toml`.
+    pub fn new(scenario_toml: &str) -> Self {
+        Self {
+            program: "twinlayer",
+            version: env!("CARGO_PKG_VERSION"),
+            git_revision: env!("TWINLAYER_GIT_REVISION"),
+            scenario_sha256: format!("{:x}", Sha256::digest(scenario_toml.as_bytes())),
+            csv_schema_version: CSV_SCHEMA_VERSION,
+        }
+    }
+}
+
+/// Throughput, measured on the wall clock (never part of the results).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Performance {
+    /// Steps computed per second of wall time.
+    pub steps_per_second: f64,
+    /// Wall time of the stepping loop.
+    pub wall_seconds: f64,
+}
+
+/// The contents of `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// The scenario's name.
+    pub scenario: String,
+    /// `sim` (in process).
+    pub engine: &'static str,
+    /// Whether every step was computed.
+    pub complete: bool,
+    /// Steps asked for.
+    pub steps: u64,
+    /// The last step recorded.
+    pub last_step: u64,
+    /// The seed.
+    pub seed: u64,
+    /// Number of followers.
+    pub followers: usize,
+    /// Whether the twin layer ran.
+    pub twin_layer: bool,
+    /// Why the run stopped early.
+    pub breakdown: Option<Breakdown>,
+    /// Tracking-error metrics.
+    pub metrics: Metrics,
+    /// Assumption-violation episodes seen by the monitor.
+    pub assumption_violations: ViolationCounts,
+    /// The theorem conditions.
+    pub theorem_conditions: CheckReport,
+    /// Throughput.
+    pub performance: Performance,
+    /// Where the result came from.
+    pub provenance: Provenance,
+}
+
+impl Summary {
+    /// Pretty JSON with a final newline.
+    pub fn to_json(&self) -> String {
+        let mut s = serde_json::to_string_pretty(self).expect("summaries always serialise");
+        s.push('\n');
+        s
+    }
+
+    /// The table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let m = &self.metrics;
+        let mut out = String::new();
+        let after = if m.reaches_transient {
+            format!("k ≥ {}", m.transient)
+        } else {
+            format!("k ≥ {} (not reached)", m.transient)
+        };
+        out.push_str(&format!(
+            "{:<5} {:>12} {:>14} {:>16} {:>12}\n",
+            "layer",
+            "max|e| all",
+            format!(
+                "max|e| {}",
+                if m.reaches_transient {
+                    after.as_str()
+                } else {
+                    "after"
+                }
+            ),
+            "worst (id @ k)",
+            "RMS"
+        ));
+        let line = |name: &str, l: &LayerMetrics| {
+            format!(
+                "{:<5} {:>12.4} {:>14} {:>16} {:>12.4}\n",
+                name,
+                l.max_abs,
+                l.max_abs_after.map_or("-".into(), |v| format!("{v:.4}")),
+                format!("{} @ {}", l.worst_follower, l.worst_step),
+                l.rms
+            )
+        };
+        if let Some(tl) = &m.tl {
+            out.push_str(&line("TL", tl));
+        }
+        out.push_str(&line("CPL", &m.cpl));
+        if !m.reaches_transient {
+            out.push_str(&format!(
+                "(the run ends at k = {} before the transient ends at {after})\n",
+                m.last_step
+            ));
+        }
+        out.push('\n');
+        out.push_str(&format!(
+            "{:<4} {:>12} {:>12} {:>10}\n",
+            "id", "TL max", "CPL max", "DoS share"
+        ));
+        for f in &m.followers {
+            let pick =
+                |s: &twinlayer_core::metrics::ErrorStats| s.max_abs_after.unwrap_or(s.max_abs);
+            out.push_str(&format!(
+                "{:<4} {:>12} {:>12.4} {:>9.1}%\n",
+                f.id,
+                f.tl.as_ref()
+                    .map_or("-".into(), |s| format!("{:.4}", pick(s))),
+                pick(&f.cpl),
+                100.0 * f.dos_share
+            ));
+        }
+        let v = &self.assumption_violations;
+        let total = v.control_direction
+            + v.twin_control_direction
+            + v.lipschitz
+            + v.twin_lipschitz
+            + v.attack_rate;
+        if total > 0 {
+            out.push_str(&format!(
+                "\nassumption violations (episodes): control direction CPL {} / TL {}, Lipschitz CPL {} / TL {}, |Δχ| ≥ d̄ {}\n",
+                v.control_direction, v.twin_control_direction, v.lipschitz, v.twin_lipschitz, v.attack_rate
+            ));
+        }
+        let failing: Vec<&str> = self
+            .theorem_conditions
+            .conditions
+            .iter()
+            .filter(|c| c.holds == Some(false))
+            .map(|c| c.source.as_str())
+            .collect();
+        if !failing.is_empty() {
+            out.push_str(&format!(
+                "theorem conditions not met: {} (see `twinlayer check`)\n",
+                failing.join(", ")
+            ));
+        }
+        out
+    }
+}
