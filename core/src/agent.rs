@@ -111,11 +111,7 @@ pub struct Command {
 
 impl AgentConfig {
     fn site(&self, step: u64) -> Site {
-        Site {
-            step,
-            follower: Some(self.id),
-            layer: Layer::Cpl,
-        }
+        Site { step, follower: Some(self.id), layer: Layer::Cpl }
     }
 
     /// The state at k = 0: y(0), u(0), and y(1) = f(y(0), ū(0)) with
@@ -126,26 +122,12 @@ impl AgentConfig {
         let u = site.check("u", u0, &self.limits)?;
         let ubar = site.check("ubar", u + chi0, &self.limits)?;
         let y_next = site.eval(&self.plant, &[y, ubar, 0.0], "y", &self.limits)?;
-        Ok(AgentState {
-            k: 0,
-            y,
-            y_next,
-            u,
-            du: 0.0,
-            ubar,
-            phi_hat: self.gains.phi0,
-            dchi_hat: 0.0,
-            dos: false,
-        })
+        Ok(AgentState { k: 0, y, y_next, u, du: 0.0, ubar, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false })
     }
 
     /// The controller at step k = `state.k + 1`: φ̂(k) on the compensated
     /// increment Δu(k−1) + Δχ̂(k−1) (R8), Δχ̂(k) (R7: before u), then u(k).
-    pub fn control(
-        &self,
-        state: &AgentState,
-        guidance: Guidance<'_>,
-    ) -> Result<Command, Breakdown> {
+    pub fn control(&self, state: &AgentState, guidance: Guidance<'_>) -> Result<Command, Breakdown> {
         let k = state.k + 1;
         let site = self.site(k);
         let g = &self.gains;
@@ -155,15 +137,9 @@ impl AgentConfig {
         let phi_hat = site.check("phi", phi_hat, &self.limits)?;
         let rho = mfac::law_gain(phi_hat, g.gamma, g.lambda);
         let (sigma, drive, dos) = match (guidance, self.mode) {
-            (Guidance::Reference { yt_next, yt }, AgentMode::TrackTwin) => {
-                (Some(yt - y), rho * (yt_next - y), false)
-            }
-            (
-                Guidance::Neighbours { neighbours, leader },
-                AgentMode::Consensus { pinned, rule },
-            ) => {
-                let complete =
-                    neighbours.iter().all(Option::is_some) && (!pinned || leader.is_some());
+            (Guidance::Reference { yt_next, yt }, AgentMode::TrackTwin) => (Some(yt - y), rho * (yt_next - y), false),
+            (Guidance::Neighbours { neighbours, leader }, AgentMode::Consensus { pinned, rule }) => {
+                let complete = neighbours.iter().all(Option::is_some) && (!pinned || leader.is_some());
                 let xi = mfac::local_error(y, neighbours, leader);
                 if complete || rule == DosRule::UseReceived {
                     (Some(xi), rho * xi, !complete)
@@ -175,38 +151,19 @@ impl AgentConfig {
         };
         let dchi_hat = match (self.compensator, sigma) {
             (None, _) => 0.0,
-            (Some(c), Some(sigma)) => {
-                mfac::estimate_attack_increment(state.dchi_hat, phi_hat, sigma, g.lambda, &c)
-            }
+            (Some(c), Some(sigma)) => mfac::estimate_attack_increment(state.dchi_hat, phi_hat, sigma, g.lambda, &c),
             (Some(_), None) => state.dchi_hat,
         };
         let u = site.check("u", state.u + drive - dchi_hat, &self.limits)?;
-        Ok(Command {
-            k,
-            y,
-            u,
-            phi_hat,
-            dchi_hat,
-            dos,
-        })
+        Ok(Command { k, y, u, phi_hat, dchi_hat, dos })
     }
 
     /// The plant at step k: y(k+1) = f(y(k), ū(k)), with ū(k) as delivered by
     /// the adversary.
-    pub fn actuate(
-        &self,
-        state: &AgentState,
-        command: &Command,
-        ubar: f64,
-    ) -> Result<AgentState, Breakdown> {
+    pub fn actuate(&self, state: &AgentState, command: &Command, ubar: f64) -> Result<AgentState, Breakdown> {
         let site = self.site(command.k);
         let ubar = site.check("ubar", ubar, &self.limits)?;
-        let y_next = site.eval(
-            &self.plant,
-            &[command.y, ubar, command.k as f64],
-            "y",
-            &self.limits,
-        )?;
+        let y_next = site.eval(&self.plant, &[command.y, ubar, command.k as f64], "y", &self.limits)?;
         Ok(AgentState {
             k: command.k,
             y: command.y,

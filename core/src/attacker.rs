@@ -74,23 +74,27 @@ impl AttackModel {
     /// The state at step `k` (the adversary's state is a function of k alone
     /// for scenario attacks; live attacks will add to it).
     pub fn at(&self, k: u64, limits: &Limits) -> Result<AttackerState, Breakdown> {
-        let mut chi = Vec::with_capacity(self.actuation.len());
+        let mut state = AttackerState { k, dos: false, chi: Vec::with_capacity(self.actuation.len()) };
+        self.advance(&mut state, k, limits)?;
+        Ok(state)
+    }
+
+    /// Overwrites `state` with the state at step `k`, reusing its buffer.
+    pub fn advance(&self, state: &mut AttackerState, k: u64, limits: &Limits) -> Result<(), Breakdown> {
+        state.chi.clear();
         for (i, a) in self.actuation.iter().enumerate() {
             let value = match a {
                 None => 0.0,
-                Some(a) => Site {
-                    step: k,
-                    follower: Some(self.ids[i]),
-                    layer: Layer::Attack,
-                }
-                .check("chi", a.chi(k), limits)?,
+                Some(a) => Site { step: k, follower: Some(self.ids[i]), layer: Layer::Attack }.check(
+                    "chi",
+                    a.chi(k),
+                    limits,
+                )?,
             };
-            chi.push(value);
+            state.chi.push(value);
         }
-        Ok(AttackerState {
-            k,
-            dos: self.dos_at(k),
-            chi,
-        })
+        state.k = k;
+        state.dos = self.dos_at(k);
+        Ok(())
     }
 }

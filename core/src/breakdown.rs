@@ -20,10 +20,7 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Self {
-            divergence_bound: 1e6,
-            min_denominator: 1e-9,
-        }
+        Self { divergence_bound: 1e6, min_denominator: 1e-9 }
     }
 }
 
@@ -103,21 +100,11 @@ impl fmt::Display for Breakdown {
         write!(f, ", {}: ", self.layer)?;
         match &self.cause {
             Cause::NonFinite { quantity } => write!(f, "{quantity} is not a finite number"),
-            Cause::Divergence {
-                quantity,
-                value,
-                bound,
-            } => {
-                write!(
-                    f,
-                    "|{quantity}| = {value:e} exceeds the divergence bound {bound:e}"
-                )
+            Cause::Divergence { quantity, value, bound } => {
+                write!(f, "|{quantity}| = {value:e} exceeds the divergence bound {bound:e}")
             }
             Cause::Denominator { model, value, min } => {
-                write!(
-                    f,
-                    "a denominator of `{model}` is {value:e}, below {min:e} in magnitude"
-                )
+                write!(f, "a denominator of `{model}` is {value:e}, below {min:e} in magnitude")
             }
         }
     }
@@ -133,21 +120,14 @@ pub(crate) struct Site {
 
 impl Site {
     pub fn fail(self, cause: Cause) -> Breakdown {
-        Breakdown {
-            step: self.step,
-            follower: self.follower,
-            layer: self.layer,
-            cause,
-        }
+        Breakdown { step: self.step, follower: self.follower, layer: self.layer, cause }
     }
 
     /// Fails unless `value` is finite and within the divergence bound.
     #[inline]
     pub fn check(self, quantity: &str, value: f64, limits: &Limits) -> Result<f64, Breakdown> {
         if !value.is_finite() {
-            return Err(self.fail(Cause::NonFinite {
-                quantity: quantity.to_owned(),
-            }));
+            return Err(self.fail(Cause::NonFinite { quantity: quantity.to_owned() }));
         }
         if value.abs() > limits.divergence_bound {
             return Err(self.fail(Cause::Divergence {
@@ -161,22 +141,14 @@ impl Site {
 
     /// Evaluates a model with the denominator check, then checks the result.
     #[inline]
-    pub fn eval(
-        self,
-        model: &Expr,
-        values: &[f64],
-        quantity: &str,
-        limits: &Limits,
-    ) -> Result<f64, Breakdown> {
-        let v = model
-            .eval_checked(values, limits.min_denominator)
-            .map_err(|d| {
-                self.fail(Cause::Denominator {
-                    model: model.source().to_owned(),
-                    value: d.value,
-                    min: limits.min_denominator,
-                })
-            })?;
+    pub fn eval(self, model: &Expr, values: &[f64], quantity: &str, limits: &Limits) -> Result<f64, Breakdown> {
+        let v = model.eval_checked(values, limits.min_denominator).map_err(|d| {
+            self.fail(Cause::Denominator {
+                model: model.source().to_owned(),
+                value: d.value,
+                min: limits.min_denominator,
+            })
+        })?;
         self.check(quantity, v, limits)
     }
 }

@@ -128,27 +128,15 @@ fn estimate(models: &[(FollowerId, Expr)], range: [f64; 2]) -> (f64, FollowerId,
     best
 }
 
-fn direction_problems(
-    models: &[(FollowerId, Expr)],
-    kind: &str,
-    sign: f64,
-    range: [f64; 2],
-) -> Vec<DirectionProblem> {
+fn direction_problems(models: &[(FollowerId, Expr)], kind: &str, sign: f64, range: [f64; 2]) -> Vec<DirectionProblem> {
     let mut out = Vec::new();
     for (id, d) in models {
-        let bad = grid(range)
-            .flat_map(|y| grid(range).step_by(20).map(move |u| (y, u)))
-            .find_map(|(y, u)| {
-                let v = d.eval(&[y, u, 0.0]);
-                (!(v * sign > 0.0)).then_some((y, v))
-            });
+        let bad = grid(range).flat_map(|y| grid(range).step_by(20).map(move |u| (y, u))).find_map(|(y, u)| {
+            let v = d.eval(&[y, u, 0.0]);
+            (!(v * sign > 0.0)).then_some((y, v))
+        });
         if let Some((y, derivative)) = bad {
-            out.push(DirectionProblem {
-                follower: *id,
-                model: kind.into(),
-                y,
-                derivative,
-            });
+            out.push(DirectionProblem { follower: *id, model: kind.into(), y, derivative });
         }
     }
     out
@@ -156,20 +144,10 @@ fn direction_problems(
 
 /// Evaluates the paper's conditions for `s`.
 pub fn check(s: &Scenario) -> CheckReport {
-    let range = s
-        .assumptions
-        .operating_range
-        .unwrap_or_else(|| default_operating_range(s));
-    let plants: Vec<(FollowerId, Expr)> = s
-        .followers
-        .iter()
-        .map(|f| (f.id, f.plant.derivative("u")))
-        .collect();
-    let twins: Vec<(FollowerId, Expr)> = s
-        .followers
-        .iter()
-        .filter_map(|f| f.twin.as_ref().map(|t| (f.id, t.derivative("u"))))
-        .collect();
+    let range = s.assumptions.operating_range.unwrap_or_else(|| default_operating_range(s));
+    let plants: Vec<(FollowerId, Expr)> = s.followers.iter().map(|f| (f.id, f.plant.derivative("u"))).collect();
+    let twins: Vec<(FollowerId, Expr)> =
+        s.followers.iter().filter_map(|f| f.twin.as_ref().map(|t| (f.id, t.derivative("u")))).collect();
     let bound = |given: Option<f64>, models: &[(FollowerId, Expr)]| match given {
         Some(value) => Bound::Given { value },
         None => {
@@ -180,12 +158,7 @@ pub fn check(s: &Scenario) -> CheckReport {
     let b_c = bound(s.assumptions.b_c, &plants);
     let b_t = s.twin_layer.then(|| bound(s.assumptions.b_t, &twins));
     let mut direction = direction_problems(&plants, "plant", s.agent_gains.phi0.signum(), range);
-    direction.extend(direction_problems(
-        &twins,
-        "twin",
-        s.twin_gains.phi0.signum(),
-        range,
-    ));
+    direction.extend(direction_problems(&twins, "twin", s.twin_gains.phi0.signum(), range));
 
     let mut conditions = Vec::new();
     let tg = s.twin_gains;
@@ -199,7 +172,12 @@ pub fn check(s: &Scenario) -> CheckReport {
                 condition: "b_t·γ_t·max_i(Σ_j a_ij + c_i) / (2√λ_t) < 1".into(),
                 value: v.is_finite().then_some(v),
                 holds: Some(v < 1.0),
-                note: format!("b_t = {:.4}, γ_t = {}, max in-degree = {degree}, λ_t = {}", b.value(), tg.gamma, tg.lambda),
+                note: format!(
+                    "b_t = {:.4}, γ_t = {}, max in-degree = {degree}, λ_t = {}",
+                    b.value(),
+                    tg.gamma,
+                    tg.lambda
+                ),
             });
         }
         None => conditions.push(Condition {
@@ -207,7 +185,9 @@ pub fn check(s: &Scenario) -> CheckReport {
             condition: "(twin layer)".into(),
             value: None,
             holds: None,
-            note: "the twin layer is off (single-layer ablation): Theorem 1 does not apply, and DoS hits the CPL directly".into(),
+            note:
+                "the twin layer is off (single-layer ablation): Theorem 1 does not apply, and DoS hits the CPL directly"
+                    .into(),
         }),
     }
     conditions.push(dos_condition(s));
@@ -217,12 +197,7 @@ pub fn check(s: &Scenario) -> CheckReport {
         condition: "0 < γ_c·b_c / (2√λ_c) < 1".into(),
         value: v.is_finite().then_some(v),
         holds: Some(v > 0.0 && v < 1.0),
-        note: format!(
-            "b_c = {:.4}, γ_c = {}, λ_c = {}",
-            b_c.value(),
-            ag.gamma,
-            ag.lambda
-        ),
+        note: format!("b_c = {:.4}, γ_c = {}, λ_c = {}", b_c.value(), ag.gamma, ag.lambda),
     });
     conditions.push(Condition {
         source: "Theorem 2, proof (R6)".into(),
@@ -258,17 +233,9 @@ pub fn check(s: &Scenario) -> CheckReport {
     ));
     notes.extend(attack_notes(s));
     if matches!(s.leader, LeaderModel::Dynamics { .. }) {
-        notes
-            .push("The leader is given by dynamics; its range was found by iterating them.".into());
+        notes.push("The leader is given by dynamics; its range was found by iterating them.".into());
     }
-    CheckReport {
-        operating_range: range,
-        b_t,
-        b_c,
-        conditions,
-        direction_problems: direction,
-        notes,
-    }
+    CheckReport { operating_range: range, b_t, b_c, conditions, direction_problems: direction, notes }
 }
 
 fn dos_condition(s: &Scenario) -> Condition {
@@ -321,10 +288,7 @@ fn attack_notes(s: &Scenario) -> Vec<String> {
         let Some(a) = a else { continue };
         let id = s.attack.ids[i];
         if a.chi(0) != 0.0 {
-            notes.push(format!(
-                "Assumption 6: χ_{id}(0) = {} ≠ 0 (attacks should grow from zero).",
-                a.chi(0)
-            ));
+            notes.push(format!("Assumption 6: χ_{id}(0) = {} ≠ 0 (attacks should grow from zero).", a.chi(0)));
         }
         if let Some(c) = s.compensator {
             let worst = (1..=s.steps)

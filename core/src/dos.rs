@@ -123,12 +123,7 @@ impl Schedule {
                 return Err(ScheduleError::TooEarly { index, on });
             }
             if index > 0 && on < prev_off {
-                return Err(ScheduleError::Unordered {
-                    index,
-                    on,
-                    off,
-                    prev_off,
-                });
+                return Err(ScheduleError::Unordered { index, on, off, prev_off });
             }
             prev_off = off;
         }
@@ -148,11 +143,7 @@ impl Schedule {
 
     /// Attacked steps in {0..=k}.
     pub fn attacked_up_to(&self, k: u64) -> u64 {
-        self.intervals
-            .iter()
-            .take_while(|iv| iv.on <= k)
-            .map(|iv| iv.off.min(k + 1) - iv.on)
-            .sum()
+        self.intervals.iter().take_while(|iv| iv.on <= k).map(|iv| iv.off.min(k + 1) - iv.on).sum()
     }
 
     /// Attacked steps in {1..=steps}, as a share of `steps`.
@@ -174,11 +165,7 @@ impl Schedule {
             for k in iv.on..iv.off {
                 let attacked = before + (k - iv.on + 1);
                 if attacked as f64 > bound.budget(k) {
-                    return Some(EnergyViolation {
-                        step: k,
-                        attacked,
-                        budget: bound.budget(k),
-                    });
+                    return Some(EnergyViolation { step: k, attacked, budget: bound.budget(k) });
                 }
             }
             before += iv.len();
@@ -274,22 +261,10 @@ mod tests {
     #[test]
     fn malformed_schedules_are_rejected() {
         let iv = |on, off| Interval { on, off };
-        assert!(matches!(
-            Schedule::new(vec![iv(5, 5)]),
-            Err(ScheduleError::Empty { index: 0, .. })
-        ));
-        assert!(matches!(
-            Schedule::new(vec![iv(1, 5)]),
-            Err(ScheduleError::TooEarly { on: 1, .. })
-        ));
-        assert!(matches!(
-            Schedule::new(vec![iv(10, 20), iv(15, 30)]),
-            Err(ScheduleError::Unordered { index: 1, .. })
-        ));
-        assert!(
-            Schedule::new(vec![iv(10, 20), iv(20, 30)]).is_ok(),
-            "adjacent intervals are fine"
-        );
+        assert!(matches!(Schedule::new(vec![iv(5, 5)]), Err(ScheduleError::Empty { index: 0, .. })));
+        assert!(matches!(Schedule::new(vec![iv(1, 5)]), Err(ScheduleError::TooEarly { on: 1, .. })));
+        assert!(matches!(Schedule::new(vec![iv(10, 20), iv(15, 30)]), Err(ScheduleError::Unordered { index: 1, .. })));
+        assert!(Schedule::new(vec![iv(10, 20), iv(20, 30)]).is_ok(), "adjacent intervals are fine");
     }
 
     proptest! {

@@ -105,6 +105,8 @@ pub struct SmallDenominator {
 
 /// Deepest evaluation stack an expression may need.
 pub const MAX_DEPTH: usize = 64;
+/// Stack size of the fast path.
+const SMALL_DEPTH: usize = 12;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Func1 {
@@ -234,13 +236,48 @@ enum Op {
     Num(f64),
     Var(usize),
     Neg,
+    Call1(Func1),
+    Call2(Func2),
+    /// Both operands on the stack.
+    Bin(Bin),
+    /// Left operand on the stack, right operand a variable.
+    BinVar(Bin, usize),
+    /// Left operand on the stack, right operand a constant.
+    BinNum(Bin, f64),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Bin {
     Add,
     Sub,
     Mul,
     Div,
     Pow,
-    Call1(Func1),
-    Call2(Func2),
+}
+
+impl Bin {
+    /// Whether `a op b` equals `b op a` bit for bit (IEEE `+` and `*` are commutative).
+    fn commutes(self) -> bool {
+        matches!(self, Self::Add | Self::Mul)
+    }
+
+    #[inline(always)]
+    fn apply(self, a: f64, b: f64, min_denominator: Option<f64>) -> Result<f64, SmallDenominator> {
+        Ok(match self {
+            Self::Add => a + b,
+            Self::Sub => a - b,
+            Self::Mul => a * b,
+            Self::Div => {
+                if let Some(min) = min_denominator
+                    && b.abs() < min
+                {
+                    return Err(SmallDenominator { value: b });
+                }
+                a / b
+            }
+            Self::Pow => a.powf(b),
+        })
+    }
 }
 
 /// A parsed, compiled expression over a fixed list of variables.
@@ -250,6 +287,7 @@ pub struct Expr {
     vars: Vec<&'static str>,
     tree: Node,
     program: Vec<Op>,
+    depth: usize,
 }
 
 impl fmt::Debug for Expr {
@@ -269,11 +307,7 @@ impl Expr {
     /// [`Expr::eval`] takes their values.
     pub fn parse(source: &str, vars: &[&'static str]) -> Result<Self, ExprError> {
         let tokens = lex(source)?;
-        let mut parser = Parser {
-            tokens: &tokens,
-            pos: 0,
-            vars,
-        };
+        let mut parser = Parser { tokens: &tokens, pos: 0, vars };
         let tree = parser.expr()?;
         if let Some(tok) = parser.peek() {
             return Err(ExprError::Unexpected {
@@ -288,15 +322,11 @@ impl Expr {
     fn from_tree(source: String, vars: Vec<&'static str>, tree: Node) -> Result<Self, ExprError> {
         let mut program = Vec::new();
         compile(&tree, &mut program);
-        if stack_depth(&program) > MAX_DEPTH {
+        let depth = stack_depth(&program);
+        if depth > MAX_DEPTH {
             return Err(ExprError::TooDeep);
         }
-        Ok(Self {
-            source,
-            vars,
-            tree,
-            program,
-        })
+        Ok(Self { source, vars, tree, program, depth })
     }
 
     /// The text the expression was parsed from.
@@ -309,7 +339,7 @@ impl Expr {
         let Some(index) = self.vars.iter().position(|v| *v == name) else {
             return false;
         };
-        self.program.iter().any(|op| *op == Op::Var(index))
+        self.program.iter().any(|op| matches!(*op, Op::Var(i) | Op::BinVar(_, i) if i == index))
     }
 
     /// Evaluates with `values[i]` for the i-th variable, failing when a
@@ -318,11 +348,7 @@ impl Expr {
     /// # Panics
     /// If `values` is shorter than the variable list.
     #[inline]
-    pub fn eval_checked(
-        &self,
-        values: &[f64],
-        min_denominator: f64,
-    ) -> Result<f64, SmallDenominator> {
+    pub fn eval_checked(&self, values: &[f64], min_denominator: f64) -> Result<f64, SmallDenominator> {
         self.run(values, Some(min_denominator))
     }
 
@@ -337,12 +363,17 @@ impl Expr {
 
     #[inline]
     fn run(&self, values: &[f64], min_denominator: Option<f64>) -> Result<f64, SmallDenominator> {
-        assert!(
-            values.len() >= self.vars.len(),
-            "expression needs {} values",
-            self.vars.len()
-        );
-        let mut stack = [0.0f64; MAX_DEPTH];
+        assert!(values.len() >= self.vars.len(), "expression needs {} values", self.vars.len());
+        // Models are shallow: a small stack is cheaper to set up than the largest.
+        if self.depth <= SMALL_DEPTH {
+            self.run_on(&mut [0.0f64; SMALL_DEPTH], values, min_denominator)
+        } else {
+            self.run_on(&mut [0.0f64; MAX_DEPTH], values, min_denominator)
+        }
+    }
+
+    #[inline(always)]
+    fn run_on(&self, stack: &mut [f64], values: &[f64], min_denominator: Option<f64>) -> Result<f64, SmallDenominator> {
         let mut top = 0usize;
         for op in &self.program {
             match *op {
@@ -356,26 +387,15 @@ impl Expr {
                 }
                 Op::Neg => stack[top - 1] = -stack[top - 1],
                 Op::Call1(f) => stack[top - 1] = f.apply(stack[top - 1]),
-                Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow | Op::Call2(_) => {
+                Op::BinVar(b, i) => stack[top - 1] = b.apply(stack[top - 1], values[i], min_denominator)?,
+                Op::BinNum(b, v) => stack[top - 1] = b.apply(stack[top - 1], v, min_denominator)?,
+                Op::Bin(b) => {
                     top -= 1;
-                    let b = stack[top];
-                    let a = stack[top - 1];
-                    stack[top - 1] = match *op {
-                        Op::Add => a + b,
-                        Op::Sub => a - b,
-                        Op::Mul => a * b,
-                        Op::Div => {
-                            if let Some(min) = min_denominator
-                                && b.abs() < min
-                            {
-                                return Err(SmallDenominator { value: b });
-                            }
-                            a / b
-                        }
-                        Op::Pow => a.powf(b),
-                        Op::Call2(f) => f.apply(a, b),
-                        _ => unreachable!(),
-                    };
+                    stack[top - 1] = b.apply(stack[top - 1], stack[top], min_denominator)?;
+                }
+                Op::Call2(f) => {
+                    top -= 1;
+                    stack[top - 1] = f.apply(stack[top - 1], stack[top]);
                 }
             }
         }
@@ -485,23 +505,14 @@ fn lex(source: &str) -> Result<Vec<Token>, ExprError> {
                 }
             }
             let text: String = chars[start..i].iter().collect();
-            let value = text.parse::<f64>().map_err(|_| ExprError::BadNumber {
-                text: text.clone(),
-                col,
-            })?;
-            tokens.push(Token {
-                kind: TokKind::Num(value),
-                col,
-            });
+            let value = text.parse::<f64>().map_err(|_| ExprError::BadNumber { text: text.clone(), col })?;
+            tokens.push(Token { kind: TokKind::Num(value), col });
         } else if c.is_ascii_alphabetic() || c == '_' {
             let start = i;
             while i < chars.len() && (chars[i].is_ascii_alphanumeric() || chars[i] == '_') {
                 i += 1;
             }
-            tokens.push(Token {
-                kind: TokKind::Name(chars[start..i].iter().collect()),
-                col,
-            });
+            tokens.push(Token { kind: TokKind::Name(chars[start..i].iter().collect()), col });
         } else {
             return Err(ExprError::BadChar { ch: c, col });
         }
@@ -547,16 +558,8 @@ impl Parser<'_> {
 
     fn unexpected(&self, expected: &'static str) -> ExprError {
         match self.peek() {
-            Some(tok) => ExprError::Unexpected {
-                expected,
-                found: tok.kind.describe(),
-                col: tok.col,
-            },
-            None => ExprError::Unexpected {
-                expected,
-                found: "the end".into(),
-                col: self.end_col(),
-            },
+            Some(tok) => ExprError::Unexpected { expected, found: tok.kind.describe(), col: tok.col },
+            None => ExprError::Unexpected { expected, found: "the end".into(), col: self.end_col() },
         }
     }
 
@@ -632,11 +635,7 @@ impl Parser<'_> {
                 match name.as_str() {
                     "pi" => Ok(Node::Num(std::f64::consts::PI)),
                     "e" => Ok(Node::Num(std::f64::consts::E)),
-                    _ => Err(ExprError::UnknownVariable {
-                        name,
-                        col: tok.col,
-                        allowed: describe_vars(self.vars),
-                    }),
+                    _ => Err(ExprError::UnknownVariable { name, col: tok.col, allowed: describe_vars(self.vars) }),
                 }
             }
             other => {
@@ -660,12 +659,7 @@ fn describe_vars(vars: &[&str]) -> String {
 }
 
 fn call(name: &str, mut args: Vec<Node>, col: usize) -> Result<Node, ExprError> {
-    let arity = |expected: usize, got: usize| ExprError::Arity {
-        name: name.to_owned(),
-        expected,
-        got,
-        col,
-    };
+    let arity = |expected: usize, got: usize| ExprError::Arity { name: name.to_owned(), expected, got, col };
     if let Some(f) = Func1::by_name(name) {
         if args.len() != 1 {
             return Err(arity(1, args.len()));
@@ -676,10 +670,7 @@ fn call(name: &str, mut args: Vec<Node>, col: usize) -> Result<Node, ExprError> 
         "min" => Func2::Min,
         "max" => Func2::Max,
         _ => {
-            return Err(ExprError::UnknownFunction {
-                name: name.to_owned(),
-                col,
-            });
+            return Err(ExprError::UnknownFunction { name: name.to_owned(), col });
         }
     };
     if args.len() != 2 {
@@ -764,7 +755,16 @@ fn fold(node: Node, identities: bool) -> Node {
     }
 }
 
+/// Postfix code for `node`. A binary operation whose right operand is a
+/// variable or a constant takes it as an immediate (`BinVar`, `BinNum`); for
+/// `+` and `*` a left immediate is swapped to the right, which IEEE
+/// commutativity makes exact. Fewer instructions, same bits.
 fn compile(node: &Node, out: &mut Vec<Op>) {
+    let immediate = |bin: Bin, n: &Node| match n {
+        Node::Var(i) => Some(Op::BinVar(bin, *i)),
+        Node::Num(v) => Some(Op::BinNum(bin, *v)),
+        _ => None,
+    };
     match node {
         Node::Num(v) => out.push(Op::Num(*v)),
         Node::Var(i) => out.push(Op::Var(*i)),
@@ -777,15 +777,24 @@ fn compile(node: &Node, out: &mut Vec<Op>) {
             out.push(Op::Call1(*f));
         }
         Node::Add(a, b) | Node::Sub(a, b) | Node::Mul(a, b) | Node::Div(a, b) | Node::Pow(a, b) => {
-            compile(a, out);
-            compile(b, out);
-            out.push(match node {
-                Node::Add(..) => Op::Add,
-                Node::Sub(..) => Op::Sub,
-                Node::Mul(..) => Op::Mul,
-                Node::Div(..) => Op::Div,
-                _ => Op::Pow,
-            });
+            let bin = match node {
+                Node::Add(..) => Bin::Add,
+                Node::Sub(..) => Bin::Sub,
+                Node::Mul(..) => Bin::Mul,
+                Node::Div(..) => Bin::Div,
+                _ => Bin::Pow,
+            };
+            if let Some(op) = immediate(bin, b) {
+                compile(a, out);
+                out.push(op);
+            } else if let Some(op) = immediate(bin, a).filter(|_| bin.commutes()) {
+                compile(b, out);
+                out.push(op);
+            } else {
+                compile(a, out);
+                compile(b, out);
+                out.push(Op::Bin(bin));
+            }
         }
         Node::Call2(f, a, b) => {
             compile(a, out);
@@ -800,8 +809,8 @@ fn stack_depth(program: &[Op]) -> usize {
     for op in program {
         match op {
             Op::Num(_) | Op::Var(_) => depth += 1,
-            Op::Neg | Op::Call1(_) => {}
-            _ => depth -= 1,
+            Op::Neg | Op::Call1(_) | Op::BinVar(..) | Op::BinNum(..) => {}
+            Op::Bin(_) | Op::Call2(_) => depth -= 1,
         }
         max = max.max(depth);
     }
@@ -819,28 +828,24 @@ fn derive(node: &Node, var: usize) -> Node {
         Neg(a) => Neg(b(derive(a, var))),
         Add(x, y) => Add(b(derive(x, var)), b(derive(y, var))),
         Sub(x, y) => Sub(b(derive(x, var)), b(derive(y, var))),
-        Mul(x, y) => Add(
-            b(Mul(b(derive(x, var)), y.clone())),
-            b(Mul(x.clone(), b(derive(y, var)))),
-        ),
-        Div(x, y) => Div(
-            b(Sub(
-                b(Mul(b(derive(x, var)), y.clone())),
-                b(Mul(x.clone(), b(derive(y, var)))),
-            )),
-            b(Mul(y.clone(), y.clone())),
-        ),
+        Mul(x, y) => Add(b(Mul(b(derive(x, var)), y.clone())), b(Mul(x.clone(), b(derive(y, var))))),
+        Div(x, y) => {
+            let dy = fold(derive(y, var), true);
+            if dy == Num(0.0) {
+                // A denominator free of the variable: (x/y)' = x'/y.
+                Div(b(derive(x, var)), y.clone())
+            } else {
+                Div(
+                    b(Sub(b(Mul(b(derive(x, var)), y.clone())), b(Mul(x.clone(), b(dy))))),
+                    b(Mul(y.clone(), y.clone())),
+                )
+            }
+        }
         Pow(x, y) => {
             let dy = fold(derive(y, var), true);
             if dy == Num(0.0) {
                 // d(x^c) = c·x^(c-1)·x'
-                Mul(
-                    b(Mul(
-                        y.clone(),
-                        b(Pow(x.clone(), b(Sub(y.clone(), b(Num(1.0)))))),
-                    )),
-                    b(derive(x, var)),
-                )
+                Mul(b(Mul(y.clone(), b(Pow(x.clone(), b(Sub(y.clone(), b(Num(1.0)))))))), b(derive(x, var)))
             } else {
                 // d(x^y) = x^y·(y'·ln x + y·x'/x)
                 Mul(
@@ -862,17 +867,10 @@ fn derive(node: &Node, var: usize) -> Node {
                 Func1::Log10 => Div(b(Num(std::f64::consts::LOG10_E)), x.clone()),
                 Func1::Sin => Call1(Func1::Cos, x.clone()),
                 Func1::Cos => Neg(b(Call1(Func1::Sin, x.clone()))),
-                Func1::Tan => Div(
-                    b(Num(1.0)),
-                    b(Mul(
-                        b(Call1(Func1::Cos, x.clone())),
-                        b(Call1(Func1::Cos, x.clone())),
-                    )),
-                ),
-                Func1::Atan => Div(
-                    b(Num(1.0)),
-                    b(Add(b(Num(1.0)), b(Mul(x.clone(), x.clone())))),
-                ),
+                Func1::Tan => {
+                    Div(b(Num(1.0)), b(Mul(b(Call1(Func1::Cos, x.clone())), b(Call1(Func1::Cos, x.clone())))))
+                }
+                Func1::Atan => Div(b(Num(1.0)), b(Add(b(Num(1.0)), b(Mul(x.clone(), x.clone()))))),
                 Func1::Tanh => Sub(b(Num(1.0)), b(Mul(b(node.clone()), b(node.clone())))),
                 Func1::Sign | Func1::Step => Num(0.0),
             };
@@ -886,10 +884,7 @@ fn derive(node: &Node, var: usize) -> Node {
                 Func2::Min => sel,
                 Func2::Max => Sub(b(Num(1.0)), b(sel)),
             };
-            Add(
-                b(Mul(b(sel.clone()), b(derive(x, var)))),
-                b(Mul(b(Sub(b(Num(1.0)), b(sel))), b(derive(y, var)))),
-            )
+            Add(b(Mul(b(sel.clone()), b(derive(x, var)))), b(Mul(b(Sub(b(Num(1.0)), b(sel))), b(derive(y, var)))))
         }
     }
 }
@@ -951,10 +946,7 @@ mod tests {
     /// Guards the functions and constants a user is promised.
     #[test]
     fn functions_and_constants() {
-        assert_eq!(
-            ev("sin(pi*k/100)", 0.0, 0.0, 50.0),
-            (std::f64::consts::PI * 50.0 / 100.0).sin()
-        );
+        assert_eq!(ev("sin(pi*k/100)", 0.0, 0.0, 50.0), (std::f64::consts::PI * 50.0 / 100.0).sin());
         assert_eq!(ev("sqrt(4) + abs(-2) + exp(0) + ln(e)", 0.0, 0.0, 0.0), 6.0);
         assert_eq!(ev("min(y, u) + max(y, u)", 1.0, 5.0, 0.0), 6.0);
         assert_eq!(ev("sign(y) + step(u)", -3.0, 0.0, 0.0), 0.0);
@@ -965,46 +957,22 @@ mod tests {
     #[test]
     fn parse_errors_name_the_column() {
         let err = Expr::parse("y + x", YUK).unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "unknown variable `x` at column 5; this expression may use `y`, `u`, `k`"
-        );
+        assert_eq!(err.to_string(), "unknown variable `x` at column 5; this expression may use `y`, `u`, `k`");
         let err = Expr::parse("k*y", &["k"]).unwrap_err();
         assert!(err.to_string().contains("only `k`"), "{err}");
         let err = Expr::parse("sin(y", YUK).unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "expected `,` or `)` at column 6, found the end"
-        );
+        assert_eq!(err.to_string(), "expected `,` or `)` at column 6, found the end");
         let err = Expr::parse("2 * * y", YUK).unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "expected a number, a name or `(` at column 5, found `*`"
-        );
+        assert_eq!(err.to_string(), "expected a number, a name or `(` at column 5, found `*`");
         let err = Expr::parse("foo(y)", YUK).unwrap_err();
-        assert!(
-            matches!(err, ExprError::UnknownFunction { col: 1, .. }),
-            "{err}"
-        );
+        assert!(matches!(err, ExprError::UnknownFunction { col: 1, .. }), "{err}");
         let err = Expr::parse("min(y)", YUK).unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "function `min` takes 2 argument(s), got 1 (column 1)"
-        );
+        assert_eq!(err.to_string(), "function `min` takes 2 argument(s), got 1 (column 1)");
         assert_eq!(Expr::parse("  ", YUK).unwrap_err(), ExprError::Empty);
-        assert!(matches!(
-            Expr::parse("y $ 2", YUK).unwrap_err(),
-            ExprError::BadChar { ch: '$', col: 3 }
-        ));
-        assert!(matches!(
-            Expr::parse("1..2", YUK).unwrap_err(),
-            ExprError::BadNumber { .. }
-        ));
-        assert!(matches!(
-            Expr::parse("y 2", YUK).unwrap_err(),
-            ExprError::Unexpected { col: 3, .. }
-        ));
-        let deep = format!("{}y{}", "(y+".repeat(80), ")".repeat(80));
+        assert!(matches!(Expr::parse("y $ 2", YUK).unwrap_err(), ExprError::BadChar { ch: '$', col: 3 }));
+        assert!(matches!(Expr::parse("1..2", YUK).unwrap_err(), ExprError::BadNumber { .. }));
+        assert!(matches!(Expr::parse("y 2", YUK).unwrap_err(), ExprError::Unexpected { col: 3, .. }));
+        let deep = format!("{}y{}", "(sin(y)+".repeat(80), ")".repeat(80));
         assert_eq!(Expr::parse(&deep, YUK).unwrap_err(), ExprError::TooDeep);
     }
 
@@ -1038,10 +1006,7 @@ mod tests {
                 let h = 1e-6;
                 let fd = (e.eval(&[y, u + h, 0.0]) - e.eval(&[y, u - h, 0.0])) / (2.0 * h);
                 let got = d.eval(&[y, u, 0.0]);
-                assert!(
-                    (fd - got).abs() < 1e-6 * (1.0 + fd.abs()),
-                    "{src} at ({y},{u}): {got} vs {fd}"
-                );
+                assert!((fd - got).abs() < 1e-6 * (1.0 + fd.abs()), "{src} at ({y},{u}): {got} vs {fd}");
             }
         }
     }

@@ -30,11 +30,7 @@ pub struct LeaderState {
 }
 
 fn site(step: u64) -> Site {
-    Site {
-        step,
-        follower: None,
-        layer: Layer::Leader,
-    }
+    Site { step, follower: None, layer: Layer::Leader }
 }
 
 impl LeaderModel {
@@ -52,9 +48,7 @@ impl LeaderModel {
         let k = state.k + 1;
         let y0 = match self {
             Self::Output(out) => site(k).eval(out, &[k as f64], "y0", limits)?,
-            Self::Dynamics { next, .. } => {
-                site(k).eval(next, &[state.y0, state.k as f64], "y0", limits)?
-            }
+            Self::Dynamics { next, .. } => site(k).eval(next, &[state.y0, state.k as f64], "y0", limits)?,
         };
         Ok(LeaderState { k, y0 })
     }
@@ -68,19 +62,14 @@ mod tests {
     #[test]
     fn output_and_dynamics() {
         let limits = Limits::default();
-        let out =
-            LeaderModel::Output(Expr::parse("sin(pi*k/100) + 0.5*cos(pi*k/40)", &["k"]).unwrap());
+        let out = LeaderModel::Output(Expr::parse("sin(pi*k/100) + 0.5*cos(pi*k/40)", &["k"]).unwrap());
         let s0 = out.initial(&limits).unwrap();
         assert_eq!(s0.y0, 0.5);
         let s1 = out.step(&s0, &limits).unwrap();
-        let want = (std::f64::consts::PI * 1.0 / 100.0).sin()
-            + 0.5 * (std::f64::consts::PI * 1.0 / 40.0).cos();
+        let want = (std::f64::consts::PI * 1.0 / 100.0).sin() + 0.5 * (std::f64::consts::PI * 1.0 / 40.0).cos();
         assert_eq!((s1.k, s1.y0), (1, want));
 
-        let dynamics = LeaderModel::Dynamics {
-            next: Expr::parse("0.5*y0 + k", &["y0", "k"]).unwrap(),
-            init: 2.0,
-        };
+        let dynamics = LeaderModel::Dynamics { next: Expr::parse("0.5*y0 + k", &["y0", "k"]).unwrap(), init: 2.0 };
         let s0 = dynamics.initial(&limits).unwrap();
         let s1 = dynamics.step(&s0, &limits).unwrap();
         let s2 = dynamics.step(&s1, &limits).unwrap();

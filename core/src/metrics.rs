@@ -35,14 +35,7 @@ struct Acc {
 
 impl Acc {
     fn new() -> Self {
-        Self {
-            max: (-1.0, 0),
-            max_after: None,
-            sq: 0.0,
-            n: 0,
-            sq_after: 0.0,
-            n_after: 0,
-        }
+        Self { max: (-1.0, 0), max_after: None, sq: 0.0, n: 0, sq_after: 0.0, n_after: 0 }
     }
 
     fn add(&mut self, k: u64, e: f64, transient: u64) {
@@ -123,10 +116,7 @@ pub struct Metrics {
 /// `n` followers per step.
 pub fn compute(rows: &[Row], n: usize, transient: u64) -> Metrics {
     assert!(n > 0 && rows.len() % n == 0, "rows must hold whole steps");
-    let mut tl: Vec<Option<Acc>> = rows[..n]
-        .iter()
-        .map(|r| r.twin.map(|_| Acc::new()))
-        .collect();
+    let mut tl: Vec<Option<Acc>> = rows[..n].iter().map(|r| r.twin.map(|_| Acc::new())).collect();
     let mut cpl = vec![Acc::new(); n];
     let mut dos = vec![0u64; n];
     let mut layer_sq = [(0.0f64, 0u64, 0.0f64, 0u64); 2];
@@ -149,58 +139,33 @@ pub fn compute(rows: &[Row], n: usize, transient: u64) -> Metrics {
             id: rows[i].id,
             tl: tl[i].map(Acc::finish),
             cpl: cpl[i].finish(),
-            dos_share: if last_step == 0 {
-                0.0
-            } else {
-                dos[i] as f64 / last_step as f64
-            },
+            dos_share: if last_step == 0 { 0.0 } else { dos[i] as f64 / last_step as f64 },
         })
         .collect();
     let layer = |stats: Vec<(FollowerId, ErrorStats)>, sq: (f64, u64, f64, u64)| -> LayerMetrics {
         let max_abs = stats.iter().map(|s| s.1.max_abs).fold(0.0, f64::max);
         let after = stats
             .iter()
-            .filter_map(|s| {
-                s.1.max_abs_after
-                    .map(|m| (m, s.0, s.1.max_abs_after_step.unwrap_or(0)))
-            })
+            .filter_map(|s| s.1.max_abs_after.map(|m| (m, s.0, s.1.max_abs_after_step.unwrap_or(0))))
             .fold(None, |best: Option<(f64, FollowerId, u64)>, x| match best {
                 Some(b) if b.0 >= x.0 => Some(b),
                 _ => Some(x),
             });
         let worst_all = stats.iter().fold((0.0, stats[0].0, 0), |b, s| {
-            if s.1.max_abs > b.0 {
-                (s.1.max_abs, s.0, s.1.max_abs_step)
-            } else {
-                b
-            }
+            if s.1.max_abs > b.0 { (s.1.max_abs, s.0, s.1.max_abs_step) } else { b }
         });
         let (_, worst_follower, worst_step) = after.unwrap_or(worst_all);
         let (sq_after, n_after, sq_all, n_all) = sq;
-        let rms = if n_after > 0 {
-            (sq_after / n_after as f64).sqrt()
-        } else {
-            (sq_all / n_all.max(1) as f64).sqrt()
-        };
-        LayerMetrics {
-            max_abs,
-            max_abs_after: after.map(|a| a.0),
-            worst_follower,
-            worst_step,
-            rms,
-        }
+        let rms = if n_after > 0 { (sq_after / n_after as f64).sqrt() } else { (sq_all / n_all.max(1) as f64).sqrt() };
+        LayerMetrics { max_abs, max_abs_after: after.map(|a| a.0), worst_follower, worst_step, rms }
     };
-    let tl_stats: Option<Vec<(FollowerId, ErrorStats)>> =
-        followers.iter().map(|f| f.tl.map(|s| (f.id, s))).collect();
+    let tl_stats: Option<Vec<(FollowerId, ErrorStats)>> = followers.iter().map(|f| f.tl.map(|s| (f.id, s))).collect();
     Metrics {
         transient,
         last_step,
         reaches_transient: last_step >= transient,
         tl: tl_stats.map(|s| layer(s, layer_sq[0])),
-        cpl: layer(
-            followers.iter().map(|f| (f.id, f.cpl)).collect(),
-            layer_sq[1],
-        ),
+        cpl: layer(followers.iter().map(|f| (f.id, f.cpl)).collect(), layer_sq[1]),
         followers,
     }
 }

@@ -76,13 +76,7 @@ pub fn local_error(own: f64, neighbours: &[Option<f64>], leader: Option<f64>) ->
 /// attack-increment estimate Δχ̂(k) from Δχ̂(k−1), φ̂(k) and σ(k) = ỹ(k) − y(k).
 /// Saturating: |Δχ̂| < d̄ always.
 #[inline]
-pub fn estimate_attack_increment(
-    dchi_prev: f64,
-    phi: f64,
-    sigma: f64,
-    lambda_c: f64,
-    c: &Compensator,
-) -> f64 {
+pub fn estimate_attack_increment(dchi_prev: f64, phi: f64, sigma: f64, lambda_c: f64, c: &Compensator) -> f64 {
     let x = dchi_prev - law_gain(phi, c.gain, lambda_c) * sigma;
     c.d_bar * x / (c.d_bar + x.abs())
 }
@@ -92,14 +86,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    const PAPER: Gains = Gains {
-        eta: 1.0,
-        mu: 1.0,
-        gamma: 0.6,
-        lambda: 1.0,
-        phi0: 1.0,
-        epsilon: 1e-5,
-    };
+    const PAPER: Gains = Gains { eta: 1.0, mu: 1.0, gamma: 0.6, lambda: 1.0, phi0: 1.0, epsilon: 1e-5 };
 
     /// Guards eq. (16) against a hand computation:
     /// φ̂ = 1 + 1·0.5/(1+0.25)·(0.3 − 1·0.5) = 1 − 0.08 = 0.92.
@@ -116,10 +103,7 @@ mod tests {
         assert_eq!(estimate_ppd(1.0, 1.0, -5.0, &PAPER), 1.0);
         // 1 + 0.5·(−1 − 1)... lands on exactly 0 → below ε → reset.
         assert_eq!(estimate_ppd(1.0, 1.0, -1.0, &PAPER), 1.0);
-        let negative = Gains {
-            phi0: -1.0,
-            ..PAPER
-        };
+        let negative = Gains { phi0: -1.0, ..PAPER };
         assert_eq!(estimate_ppd(-1.0, 1.0, 5.0, &negative), -1.0);
     }
 
@@ -144,10 +128,7 @@ mod tests {
     /// Δχ̂ = 0.03·(−0.1)/(0.03+0.1).
     #[test]
     fn compensator_by_hand() {
-        let c = Compensator {
-            gain: 0.4,
-            d_bar: 0.03,
-        };
+        let c = Compensator { gain: 0.4, d_bar: 0.03 };
         let d = estimate_attack_increment(0.0, 1.0, 0.5, 1.0, &c);
         assert!((d - 0.03 * -0.1 / 0.13).abs() < 1e-15, "{d}");
     }

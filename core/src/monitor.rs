@@ -25,12 +25,7 @@ struct Watch {
 
 impl Watch {
     fn new(assumption: u8, layer: Layer) -> Self {
-        Self {
-            assumption,
-            layer,
-            violated: false,
-            episodes: 0,
-        }
+        Self { assumption, layer, violated: false, episodes: 0 }
     }
 
     /// Records the condition's state at `step`, emitting an event on change.
@@ -47,11 +42,7 @@ impl Watch {
         }
         self.violated = !holds;
         let kind = if holds {
-            EventKind::AssumptionRestored {
-                assumption: self.assumption,
-                layer: self.layer,
-                follower,
-            }
+            EventKind::AssumptionRestored { assumption: self.assumption, layer: self.layer, follower }
         } else {
             self.episodes += 1;
             EventKind::AssumptionViolated {
@@ -140,21 +131,40 @@ impl Monitor {
 
     /// Observes follower index `i`'s row of step k; warnings go to `out`.
     pub fn observe(&mut self, i: usize, row: &Row, out: &mut Vec<Event>) {
-        let (sign, twin_sign, b_c, b_t, d_bar) =
-            (self.sign, self.twin_sign, self.b_c, self.b_t, self.d_bar);
+        let (sign, twin_sign, b_c, b_t, d_bar) = (self.sign, self.twin_sign, self.b_c, self.b_t, self.d_bar);
         let w = &mut self.followers[i];
         let (k, id) = (row.k, w.id);
         let kf = k as f64;
 
         let d = w.plant_du.eval(&[row.y, row.ubar, kf]);
-        w.direction.observe(k, id, d * sign > 0.0, || {
-            format!("the plant's control direction ∂f/∂u = {d:.4} at y = {:.4} is no longer {} (Assumption 4)", row.y, sign_name(sign))
-        }, out);
+        w.direction.observe(
+            k,
+            id,
+            d * sign > 0.0,
+            || {
+                format!(
+                    "the plant's control direction ∂f/∂u = {d:.4} at y = {:.4} is no longer {} (Assumption 4)",
+                    row.y,
+                    sign_name(sign)
+                )
+            },
+            out,
+        );
         if let (Some(t), Some(tw)) = (&w.twin_du, row.twin) {
             let d = t.eval(&[tw.yt, tw.ut, kf]);
-            w.twin_direction.observe(k, id, d * twin_sign > 0.0, || {
-                format!("the twin's control direction ∂f̃/∂ũ = {d:.4} at ỹ = {:.4} is no longer {} (Assumption 7)", tw.yt, sign_name(twin_sign))
-            }, out);
+            w.twin_direction.observe(
+                k,
+                id,
+                d * twin_sign > 0.0,
+                || {
+                    format!(
+                        "the twin's control direction ∂f̃/∂ũ = {d:.4} at ỹ = {:.4} is no longer {} (Assumption 7)",
+                        tw.yt,
+                        sign_name(twin_sign)
+                    )
+                },
+                out,
+            );
         }
         // Assumption 3 pairs Δy(k) = y(k) − y(k−1) with Δū(k−1) = ū(k−1) − ū(k−2).
         if let (Some(p1), Some(p2)) = (w.prev, w.prev2) {
@@ -165,13 +175,7 @@ impl Monitor {
                     k,
                     id,
                     holds,
-                    || {
-                        format!(
-                            "|Δy| = {:.4} exceeds b_c·|Δū| = {b}·{:.4} (Assumption 3)",
-                            dy.abs(),
-                            du.abs()
-                        )
-                    },
+                    || format!("|Δy| = {:.4} exceeds b_c·|Δū| = {b}·{:.4} (Assumption 3)", dy.abs(), du.abs()),
                     out,
                 );
             }
@@ -182,13 +186,7 @@ impl Monitor {
                     k,
                     id,
                     holds,
-                    || {
-                        format!(
-                            "|Δỹ| = {:.4} exceeds b_t·|Δũ| = {b}·{:.4} (Assumption 7)",
-                            dy.abs(),
-                            du.abs()
-                        )
-                    },
+                    || format!("|Δỹ| = {:.4} exceeds b_t·|Δũ| = {b}·{:.4} (Assumption 7)", dy.abs(), du.abs()),
                     out,
                 );
             }
@@ -197,20 +195,24 @@ impl Monitor {
             match w.prev {
                 Some(p1) => {
                     let dchi = row.chi - p1.chi;
-                    w.attack_rate.observe(k, id, dchi.abs() < d_bar, || {
-                        format!("the attack's increment |Δχ| = {:.4} is not below d̄ = {d_bar} (Assumption 6)", dchi.abs())
-                    }, out);
+                    w.attack_rate.observe(
+                        k,
+                        id,
+                        dchi.abs() < d_bar,
+                        || {
+                            format!(
+                                "the attack's increment |Δχ| = {:.4} is not below d̄ = {d_bar} (Assumption 6)",
+                                dchi.abs()
+                            )
+                        },
+                        out,
+                    );
                 }
                 None => w.attack_rate.observe(
                     k,
                     id,
                     row.chi == 0.0,
-                    || {
-                        format!(
-                            "χ({k}) = {} ≠ 0: Assumption 6 asks attacks to grow from zero",
-                            row.chi
-                        )
-                    },
+                    || format!("χ({k}) = {} ≠ 0: Assumption 6 asks attacks to grow from zero", row.chi),
                     out,
                 ),
             }

@@ -67,19 +67,13 @@ impl Row {
         agent: &AgentState,
         attacker: &AttackerState,
     ) -> Self {
-        debug_assert!(
-            agent.k == leader.k && attacker.k == leader.k && twin.is_none_or(|t| t.k == leader.k)
-        );
+        debug_assert!(agent.k == leader.k && attacker.k == leader.k && twin.is_none_or(|t| t.k == leader.k));
         Self {
             k: leader.k,
             id,
             y0: leader.y0,
             dos: twin.map_or(agent.dos, |t| t.dos),
-            twin: twin.map(|t| TwinColumns {
-                yt: t.y,
-                ut: t.u,
-                phit: t.phi_hat,
-            }),
+            twin: twin.map(|t| TwinColumns { yt: t.y, ut: t.u, phit: t.phi_hat }),
             y: agent.y,
             u: agent.u,
             ubar: agent.ubar,
@@ -202,11 +196,7 @@ mod tests {
             id: 2,
             y0: 0.5,
             dos: true,
-            twin: Some(TwinColumns {
-                yt: 0.1,
-                ut: -0.0,
-                phit: 1.0,
-            }),
+            twin: Some(TwinColumns { yt: 0.1, ut: -0.0, phit: 1.0 }),
             y: 1e-7,
             u: 2.0,
             ubar: 2.06,
@@ -216,38 +206,18 @@ mod tests {
         };
         let mut s = String::new();
         row.write_csv(&mut s);
-        assert_eq!(
-            s,
-            "3,2,0.5,1,0.1,-0,1,0.0000001,2,2.06,0.3333333333333333,0,0.06,0.4,0.4999999\n"
-        );
-        assert_eq!(
-            CSV_HEADER.split(',').count(),
-            s.trim_end().split(',').count()
-        );
-        let no_twin = Row {
-            twin: None,
-            dos: false,
-            ..row
-        };
+        assert_eq!(s, "3,2,0.5,1,0.1,-0,1,0.0000001,2,2.06,0.3333333333333333,0,0.06,0.4,0.4999999\n");
+        assert_eq!(CSV_HEADER.split(',').count(), s.trim_end().split(',').count());
+        let no_twin = Row { twin: None, dos: false, ..row };
         let mut s = String::new();
         no_twin.write_csv(&mut s);
-        assert_eq!(
-            s,
-            "3,2,0.5,0,,,,0.0000001,2,2.06,0.3333333333333333,0,0.06,,0.4999999\n"
-        );
+        assert_eq!(s, "3,2,0.5,0,,,,0.0000001,2,2.06,0.3333333333333333,0,0.06,,0.4999999\n");
     }
 
     /// Guards that every value written reads back to the same bits.
     #[test]
     fn floats_round_trip() {
-        for v in [
-            0.1,
-            1.0 / 3.0,
-            -2.5e-300,
-            1.7976931348623157e308,
-            5e-324,
-            0.30000000000000004,
-        ] {
+        for v in [0.1, 1.0 / 3.0, -2.5e-300, 1.7976931348623157e308, 5e-324, 0.30000000000000004] {
             let mut s = String::new();
             push_f64(&mut s, v);
             assert_eq!(s.parse::<f64>().unwrap().to_bits(), v.to_bits(), "{s}");

@@ -85,14 +85,7 @@ mod tests {
         });
         // The ChaCha20 keystream for key = 1u64 LE ‖ 0…, counter 0, stream 1,
         // as computed independently by Python's `cryptography` (nonce = 0u64 LE ‖ 1u64 LE).
-        assert_eq!(
-            first,
-            [
-                3648030940767199206,
-                15558939344987910539,
-                131691806920639693
-            ]
-        );
+        assert_eq!(first, [3648030940767199206, 15558939344987910539, 131691806920639693]);
     }
 
     /// Guards the ranges of the samplers.

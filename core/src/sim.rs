@@ -105,17 +105,12 @@ impl<'s> Sim<'s> {
         let topo = &s.topology;
         let leader = s.leader.step(&self.state.leader, limits)?;
         let k = leader.k;
-        let attacker = s.attack.at(k, limits)?;
+        let was_cut = self.state.attacker.dos;
+        s.attack.advance(&mut self.state.attacker, k, limits)?;
+        let attacker = &self.state.attacker;
         let cut = attacker.dos;
-        if cut != self.state.attacker.dos {
-            self.events.push(Event {
-                step: k,
-                kind: if cut {
-                    EventKind::DosStart
-                } else {
-                    EventKind::DosStop
-                },
-            });
+        if cut != was_cut {
+            self.events.push(Event { step: k, kind: if cut { EventKind::DosStart } else { EventKind::DosStop } });
         }
         let heard_leader = |i: usize| (topo.pinned(i) && !cut).then_some(leader.y0);
 
@@ -124,17 +119,9 @@ impl<'s> Sim<'s> {
             self.next_twins.clear();
             for (i, cfg) in self.twins.iter().enumerate() {
                 self.heard.clear();
-                self.heard.extend(
-                    topo.hears(i)
-                        .iter()
-                        .map(|&j| (!cut).then_some(self.state.twins[j].y_next)),
-                );
-                let delivery = Delivery {
-                    neighbours: &self.heard,
-                    leader: heard_leader(i),
-                };
-                self.next_twins
-                    .push(cfg.step(&self.state.twins[i], delivery)?);
+                self.heard.extend(topo.hears(i).iter().map(|&j| (!cut).then_some(self.state.twins[j].y_next)));
+                let delivery = Delivery { neighbours: &self.heard, leader: heard_leader(i) };
+                self.next_twins.push(cfg.step(&self.state.twins[i], delivery)?);
             }
             std::mem::swap(&mut self.state.twins, &mut self.next_twins);
         }
@@ -143,39 +130,24 @@ impl<'s> Sim<'s> {
         // Single-layer mode reads every agent's y(k) before any of them steps.
         if !s.twin_layer {
             self.y_now.clear();
-            self.y_now
-                .extend(self.state.agents.iter().map(|a| a.y_next));
+            self.y_now.extend(self.state.agents.iter().map(|a| a.y_next));
         }
         for i in 0..self.agents.len() {
             let cfg = &self.agents[i];
             let prev = &self.state.agents[i];
             let command = if s.twin_layer {
                 let t = &self.state.twins[i];
-                cfg.control(
-                    prev,
-                    Guidance::Reference {
-                        yt_next: t.y_next,
-                        yt: t.y,
-                    },
-                )?
+                cfg.control(prev, Guidance::Reference { yt_next: t.y_next, yt: t.y })?
             } else {
                 self.heard.clear();
-                self.heard.extend(
-                    topo.hears(i)
-                        .iter()
-                        .map(|&j| (!cut).then_some(self.y_now[j])),
-                );
-                let guidance = Guidance::Neighbours {
-                    neighbours: &self.heard,
-                    leader: heard_leader(i),
-                };
+                self.heard.extend(topo.hears(i).iter().map(|&j| (!cut).then_some(self.y_now[j])));
+                let guidance = Guidance::Neighbours { neighbours: &self.heard, leader: heard_leader(i) };
                 cfg.control(prev, guidance)?
             };
             let ubar = command.u + attacker.chi[i];
             self.state.agents[i] = cfg.actuate(prev, &command, ubar)?;
         }
         self.state.leader = leader;
-        self.state.attacker = attacker;
         self.record();
         Ok(())
     }
@@ -183,14 +155,7 @@ impl<'s> Sim<'s> {
     fn record(&mut self) {
         let st = &self.state;
         for (i, f) in self.scenario.followers.iter().enumerate() {
-            let row = Row::assemble(
-                f.id,
-                i,
-                &st.leader,
-                st.twins.get(i),
-                &st.agents[i],
-                &st.attacker,
-            );
+            let row = Row::assemble(f.id, i, &st.leader, st.twins.get(i), &st.agents[i], &st.attacker);
             self.monitor.observe(i, &row, &mut self.events);
             self.rows.push(row);
         }
@@ -210,10 +175,7 @@ impl<'s> Sim<'s> {
 
     fn finish(mut self, breakdown: Option<Breakdown>) -> SimOutput {
         if let Some(b) = &breakdown {
-            self.events.push(Event {
-                step: b.step,
-                kind: EventKind::Breakdown(b.clone()),
-            });
+            self.events.push(Event { step: b.step, kind: EventKind::Breakdown(b.clone()) });
         }
         SimOutput {
             rows: self.rows,
@@ -231,10 +193,7 @@ pub fn simulate(scenario: &Scenario) -> SimOutput {
         Ok(sim) => sim.run(),
         Err(b) => SimOutput {
             rows: Vec::new(),
-            events: vec![Event {
-                step: 0,
-                kind: EventKind::Breakdown(b.clone()),
-            }],
+            events: vec![Event { step: 0, kind: EventKind::Breakdown(b.clone()) }],
             breakdown: Some(b),
             last_step: 0,
             violations: ViolationCounts::default(),

@@ -85,10 +85,7 @@ impl Topology {
     pub fn new(ids: Vec<FollowerId>, hears: &[Vec<FollowerId>], pinned: &[FollowerId]) -> Self {
         debug_assert!(ids.windows(2).all(|w| w[0] < w[1]));
         let index = |id: FollowerId| ids.binary_search(&id).expect("validated id");
-        let mut h: Vec<Vec<usize>> = hears
-            .iter()
-            .map(|js| js.iter().map(|&j| index(j)).collect())
-            .collect();
+        let mut h: Vec<Vec<usize>> = hears.iter().map(|js| js.iter().map(|&j| index(j)).collect()).collect();
         for list in &mut h {
             list.sort_unstable();
             list.dedup();
@@ -97,11 +94,7 @@ impl Topology {
         for &id in pinned {
             p[index(id)] = true;
         }
-        Self {
-            ids,
-            hears: h,
-            pinned: p,
-        }
+        Self { ids, hears: h, pinned: p }
     }
 
     /// Number of followers N.
@@ -141,10 +134,7 @@ impl Topology {
 
     /// max_i (Σ_j a_ij + c_i), as in Theorem 1.
     pub fn max_in_degree(&self) -> usize {
-        (0..self.len())
-            .map(|i| self.in_degree(i))
-            .max()
-            .unwrap_or(0)
+        (0..self.len()).map(|i| self.in_degree(i)).max().unwrap_or(0)
     }
 
     /// Ids of followers that no path from the leader reaches (Assumption 1
@@ -162,30 +152,17 @@ impl Topology {
                 }
             }
         }
-        (0..n)
-            .filter(|&i| !reached[i])
-            .map(|i| self.ids[i])
-            .collect()
+        (0..n).filter(|&i| !reached[i]).map(|i| self.ids[i]).collect()
     }
 
     /// The explicit `hears` lists by id, for writing a resolved scenario.
     pub fn hears_by_id(&self) -> Vec<(FollowerId, Vec<FollowerId>)> {
-        (0..self.len())
-            .map(|i| {
-                (
-                    self.ids[i],
-                    self.hears[i].iter().map(|&j| self.ids[j]).collect(),
-                )
-            })
-            .collect()
+        (0..self.len()).map(|i| (self.ids[i], self.hears[i].iter().map(|&j| self.ids[j]).collect())).collect()
     }
 
     /// Ids of the pinned followers.
     pub fn pinned_ids(&self) -> Vec<FollowerId> {
-        (0..self.len())
-            .filter(|&i| self.pinned[i])
-            .map(|i| self.ids[i])
-            .collect()
+        (0..self.len()).filter(|&i| self.pinned[i]).map(|i| self.ids[i]).collect()
     }
 }
 
@@ -194,11 +171,7 @@ mod tests {
     use super::*;
 
     fn paper() -> Topology {
-        Topology::new(
-            vec![1, 2, 3, 4],
-            &[vec![4], vec![1, 3], vec![2], vec![1, 3]],
-            &[1, 3],
-        )
+        Topology::new(vec![1, 2, 3, 4], &[vec![4], vec![1, 3], vec![2], vec![1, 3]], &[1, 3])
     }
 
     /// Guards the paper's Laplacian: L = [[1,0,0,-1],[-1,2,-1,0],[0,-1,1,0],[-1,0,-1,2]], C = diag(1,0,1,0).
@@ -209,10 +182,7 @@ mod tests {
         assert_eq!(t.hears(1), &[0, 2]);
         assert_eq!(t.hears(2), &[1]);
         assert_eq!(t.hears(3), &[0, 2]);
-        assert_eq!(
-            (0..4).map(|i| t.pinned(i)).collect::<Vec<_>>(),
-            [true, false, true, false]
-        );
+        assert_eq!((0..4).map(|i| t.pinned(i)).collect::<Vec<_>>(), [true, false, true, false]);
         assert_eq!(t.max_in_degree(), 2);
         assert!(t.unreachable().is_empty());
     }
@@ -235,11 +205,7 @@ mod tests {
         assert_eq!(Family::Star.hears(1, 4, false), vec![2, 3, 4]);
         assert_eq!(Family::Star.hears(3, 4, false), vec![1]);
         assert_eq!(Family::Complete.hears(2, 3, false), vec![1, 3]);
-        assert_eq!(
-            Family::Ring.hears(1, 2, false),
-            vec![2],
-            "two-follower ring has one neighbour"
-        );
+        assert_eq!(Family::Ring.hears(1, 2, false), vec![2], "two-follower ring has one neighbour");
         assert_eq!(Family::Ring.hears(1, 1, false), Vec::<u32>::new());
     }
 }

@@ -59,11 +59,7 @@ pub struct Delivery<'a> {
 
 impl TwinConfig {
     fn site(&self, step: u64) -> Site {
-        Site {
-            step,
-            follower: Some(self.id),
-            layer: Layer::Tl,
-        }
+        Site { step, follower: Some(self.id), layer: Layer::Tl }
     }
 
     /// The state at k = 0: ỹ(0), ũ(0), Φ̂(0), and ỹ(1) = f̃(ỹ(0), ũ(0)); Δũ(0) = 0.
@@ -72,16 +68,7 @@ impl TwinConfig {
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
         let y_next = site.eval(&self.model, &[y, u, 0.0], "yt", &self.limits)?;
-        Ok(TwinState {
-            k: 0,
-            y,
-            y_next,
-            u,
-            du: 0.0,
-            phi_hat: self.gains.phi0,
-            xi: 0.0,
-            dos: false,
-        })
+        Ok(TwinState { k: 0, y, y_next, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false })
     }
 
     /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the
@@ -91,31 +78,13 @@ impl TwinConfig {
         let site = self.site(k);
         let y = state.y_next;
         let dy = y - state.y;
-        let phi_hat = site.check(
-            "Phit",
-            mfac::estimate_ppd(state.phi_hat, state.du, dy, &self.gains),
-            &self.limits,
-        )?;
-        let complete = delivery.neighbours.iter().all(Option::is_some)
-            && (!self.pinned || delivery.leader.is_some());
+        let phi_hat = site.check("Phit", mfac::estimate_ppd(state.phi_hat, state.du, dy, &self.gains), &self.limits)?;
+        let complete = delivery.neighbours.iter().all(Option::is_some) && (!self.pinned || delivery.leader.is_some());
         let xi = mfac::local_error(y, delivery.neighbours, delivery.leader);
         let psi = complete || self.rule == DosRule::UseReceived;
-        let u = if psi {
-            state.u + mfac::law_gain(phi_hat, self.gains.gamma, self.gains.lambda) * xi
-        } else {
-            state.u
-        };
+        let u = if psi { state.u + mfac::law_gain(phi_hat, self.gains.gamma, self.gains.lambda) * xi } else { state.u };
         let u = site.check("ut", u, &self.limits)?;
         let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
-        Ok(TwinState {
-            k,
-            y,
-            y_next,
-            u,
-            du: u - state.u,
-            phi_hat,
-            xi,
-            dos: !complete,
-        })
+        Ok(TwinState { k, y, y_next, u, du: u - state.u, phi_hat, xi, dos: !complete })
     }
 }

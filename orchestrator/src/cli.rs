@@ -62,9 +62,7 @@ pub struct ScenarioArgs {
 }
 
 fn parse_set(s: &str) -> Result<(String, String), String> {
-    let (k, v) = s
-        .split_once('=')
-        .ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
+    let (k, v) = s.split_once('=').ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
     let k = k.trim();
     if k.is_empty() {
         return Err(format!("`{s}` has no PATH before `=`"));

@@ -48,10 +48,7 @@ pub struct Invalid(pub String);
 
 /// The exit code for an error that ended a command.
 pub fn exit_code_of(err: &anyhow::Error) -> Exit {
-    if err
-        .chain()
-        .any(|e| e.is::<twinlayer_core::scenario::ScenarioError>() || e.is::<Invalid>())
-    {
+    if err.chain().any(|e| e.is::<twinlayer_core::scenario::ScenarioError>() || e.is::<Invalid>()) {
         Exit::Invalid
     } else {
         Exit::Failure

@@ -27,8 +27,7 @@ pub fn init(verbose: u8, quiet: bool) {
         (false, 1) => "info,twinlayer=debug",
         (false, _) => "debug,twinlayer=trace",
     };
-    let filter =
-        EnvFilter::try_from_env("TWINLAYER_LOG").unwrap_or_else(|_| EnvFilter::new(default));
+    let filter = EnvFilter::try_from_env("TWINLAYER_LOG").unwrap_or_else(|_| EnvFilter::new(default));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -36,9 +36,7 @@ impl RunDir {
             None => default_path(name),
         };
         if path.is_file() {
-            return Err(
-                Invalid(format!("--out {} is a file, not a folder", path.display())).into(),
-            );
+            return Err(Invalid(format!("--out {} is a file, not a folder", path.display())).into());
         }
         let non_empty = fs::read_dir(&path).is_ok_and(|mut d| d.next().is_some());
         if non_empty && !force {
@@ -48,8 +46,7 @@ impl RunDir {
             ))
             .into());
         }
-        fs::create_dir_all(&path)
-            .with_context(|| format!("cannot create run folder {}", path.display()))?;
+        fs::create_dir_all(&path).with_context(|| format!("cannot create run folder {}", path.display()))?;
         Ok(Self { path })
     }
 
@@ -61,10 +58,8 @@ impl RunDir {
     /// Writes `name` in the folder.
     pub fn write(&self, name: &str, contents: &[u8]) -> anyhow::Result<()> {
         let p = self.path.join(name);
-        let mut f =
-            fs::File::create(&p).with_context(|| format!("cannot create {}", p.display()))?;
-        f.write_all(contents)
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        let mut f = fs::File::create(&p).with_context(|| format!("cannot create {}", p.display()))?;
+        f.write_all(contents).with_context(|| format!("cannot write {}", p.display()))?;
         Ok(())
     }
 
@@ -85,11 +80,7 @@ impl RunDir {
 }
 
 fn default_path(name: &str) -> PathBuf {
-    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-        .to_string()
-        .replace(['-', ':'], "");
-    let tag: String = (0..4)
-        .map(|_| fastrand::alphanumeric().to_ascii_lowercase())
-        .collect();
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string().replace(['-', ':'], "");
+    let tag: String = (0..4).map(|_| fastrand::alphanumeric().to_ascii_lowercase()).collect();
     PathBuf::from("runs").join(format!("{name}-{stamp}-{tag}"))
 }

@@ -21,18 +21,11 @@ pub fn read(spec: &str) -> anyhow::Result<Source> {
     let path = Path::new(spec);
     let looks_like_path = spec.contains('/') || spec.ends_with(".toml") || path.exists();
     if looks_like_path {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read scenario file {spec}"))?;
-        return Ok(Source {
-            name: spec.to_owned(),
-            text,
-        });
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scenario file {spec}"))?;
+        return Ok(Source { name: spec.to_owned(), text });
     }
     match scenario::embedded(spec) {
-        Some(e) => Ok(Source {
-            name: format!("<embedded {}>", e.name),
-            text: e.text.to_owned(),
-        }),
+        Some(e) => Ok(Source { name: format!("<embedded {}>", e.name), text: e.text.to_owned() }),
         None => {
             let names: Vec<&str> = scenario::EMBEDDED.iter().map(|e| e.name).collect();
             Err(Invalid(format!(
@@ -47,10 +40,6 @@ pub fn read(spec: &str) -> anyhow::Result<Source> {
 /// Reads and validates the scenario `args` name, with their overrides.
 pub fn load(args: &ScenarioArgs) -> anyhow::Result<Scenario> {
     let source = read(&args.scenario)?;
-    let overrides = Overrides {
-        steps: args.steps,
-        seed: args.seed,
-        set: args.set.clone(),
-    };
+    let overrides = Overrides { steps: args.steps, seed: args.seed, set: args.set.clone() };
     Ok(scenario::load(&source.name, &source.text, &overrides)?)
 }

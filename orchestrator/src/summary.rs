@@ -99,14 +99,7 @@ impl Summary {
             "{:<5} {:>12} {:>14} {:>16} {:>12}\n",
             "layer",
             "max|e| all",
-            format!(
-                "max|e| {}",
-                if m.reaches_transient {
-                    after.as_str()
-                } else {
-                    "after"
-                }
-            ),
+            format!("max|e| {}", if m.reaches_transient { after.as_str() } else { "after" }),
             "worst (id @ k)",
             "RMS"
         ));
@@ -125,34 +118,22 @@ impl Summary {
         }
         out.push_str(&line("CPL", &m.cpl));
         if !m.reaches_transient {
-            out.push_str(&format!(
-                "(the run ends at k = {} before the transient ends at {after})\n",
-                m.last_step
-            ));
+            out.push_str(&format!("(the run ends at k = {} before the transient ends at {after})\n", m.last_step));
         }
         out.push('\n');
-        out.push_str(&format!(
-            "{:<4} {:>12} {:>12} {:>10}\n",
-            "id", "TL max", "CPL max", "DoS share"
-        ));
+        out.push_str(&format!("{:<4} {:>12} {:>12} {:>10}\n", "id", "TL max", "CPL max", "DoS share"));
         for f in &m.followers {
-            let pick =
-                |s: &twinlayer_core::metrics::ErrorStats| s.max_abs_after.unwrap_or(s.max_abs);
+            let pick = |s: &twinlayer_core::metrics::ErrorStats| s.max_abs_after.unwrap_or(s.max_abs);
             out.push_str(&format!(
                 "{:<4} {:>12} {:>12.4} {:>9.1}%\n",
                 f.id,
-                f.tl.as_ref()
-                    .map_or("-".into(), |s| format!("{:.4}", pick(s))),
+                f.tl.as_ref().map_or("-".into(), |s| format!("{:.4}", pick(s))),
                 pick(&f.cpl),
                 100.0 * f.dos_share
             ));
         }
         let v = &self.assumption_violations;
-        let total = v.control_direction
-            + v.twin_control_direction
-            + v.lipschitz
-            + v.twin_lipschitz
-            + v.attack_rate;
+        let total = v.control_direction + v.twin_control_direction + v.lipschitz + v.twin_lipschitz + v.attack_rate;
         if total > 0 {
             out.push_str(&format!(
                 "\nassumption violations (episodes): control direction CPL {} / TL {}, Lipschitz CPL {} / TL {}, |Δχ| ≥ d̄ {}\n",
@@ -167,10 +148,7 @@ impl Summary {
             .map(|c| c.source.as_str())
             .collect();
         if !failing.is_empty() {
-            out.push_str(&format!(
-                "theorem conditions not met: {} (see `twinlayer check`)\n",
-                failing.join(", ")
-            ));
+            out.push_str(&format!("theorem conditions not met: {} (see `twinlayer check`)\n", failing.join(", ")));
         }
         out
     }

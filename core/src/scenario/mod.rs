@@ -144,10 +144,7 @@ impl Scenario {
             mode: if self.twin_layer {
                 AgentMode::TrackTwin
             } else {
-                AgentMode::Consensus {
-                    pinned: self.topology.pinned(i),
-                    rule: self.attack.rule,
-                }
+                AgentMode::Consensus { pinned: self.topology.pinned(i), rule: self.attack.rule }
             },
             limits: self.limits,
         }
@@ -194,12 +191,7 @@ pub struct ScenarioError {
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let n = self.issues.len();
-        writeln!(
-            f,
-            "{} has {n} problem{}:",
-            self.source_name,
-            if n == 1 { "" } else { "s" }
-        )?;
+        writeln!(f, "{} has {n} problem{}:", self.source_name, if n == 1 { "" } else { "s" })?;
         for (i, issue) in self.issues.iter().enumerate() {
             write!(f, "  {}", self.source_name)?;
             if let Some(loc) = issue.location {
@@ -219,11 +211,7 @@ impl fmt::Display for ScenarioError {
 }
 
 /// Parses and validates a scenario. `source_name` names it in messages.
-pub fn load(
-    source_name: &str,
-    text: &str,
-    overrides: &Overrides,
-) -> Result<Scenario, ScenarioError> {
+pub fn load(source_name: &str, text: &str, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
     validate::load(source_name, text, overrides)
 }
 
@@ -238,22 +226,10 @@ pub struct Embedded {
 
 /// The scenarios shipped inside the binary; the first is the default.
 pub const EMBEDDED: &[Embedded] = &[
-    Embedded {
-        name: "paper",
-        text: include_str!("../../../scenarios/paper.toml"),
-    },
-    Embedded {
-        name: "paper-as-printed",
-        text: include_str!("../../../scenarios/paper-as-printed.toml"),
-    },
-    Embedded {
-        name: "paper-random-dos",
-        text: include_str!("../../../scenarios/paper-random-dos.toml"),
-    },
-    Embedded {
-        name: "ring64",
-        text: include_str!("../../../scenarios/ring64.toml"),
-    },
+    Embedded { name: "paper", text: include_str!("../../../scenarios/paper.toml") },
+    Embedded { name: "paper-as-printed", text: include_str!("../../../scenarios/paper-as-printed.toml") },
+    Embedded { name: "paper-random-dos", text: include_str!("../../../scenarios/paper-random-dos.toml") },
+    Embedded { name: "ring64", text: include_str!("../../../scenarios/ring64.toml") },
 ];
 
 /// The embedded scenario called `name`.

@@ -5,8 +5,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use super::file::*;
 use super::spans::{Seg, Spans, render};
 use super::{
-    Assumptions, Follower, Issue, LEADER_NEXT_VARS, LEADER_OUTPUT_VARS, MODEL_VARS, Overrides,
-    SIGNAL_VARS, Scenario, ScenarioError,
+    Assumptions, Follower, Issue, LEADER_NEXT_VARS, LEADER_OUTPUT_VARS, MODEL_VARS, Overrides, SIGNAL_VARS, Scenario,
+    ScenarioError,
 };
 use crate::attacker::{Actuation, AttackModel, DosRule};
 use crate::breakdown::Limits;
@@ -34,11 +34,7 @@ struct Checker<'t> {
 impl Checker<'_> {
     fn err(&mut self, path: &[Seg<'_>], message: impl Into<String>) {
         self.issues.push(Issue {
-            field: if path.is_empty() {
-                None
-            } else {
-                Some(render(path))
-            },
+            field: if path.is_empty() { None } else { Some(render(path)) },
             location: self.spans.locate(path),
             message: message.into(),
         });
@@ -72,12 +68,7 @@ impl Checker<'_> {
         match FollowerId::try_from(value) {
             Ok(id) if id >= 1 => Some(id),
             _ => {
-                self.err(
-                    path,
-                    format!(
-                        "follower ids are whole numbers from 1 on (0 is the leader), not {value}"
-                    ),
-                );
+                self.err(path, format!("follower ids are whole numbers from 1 on (0 is the leader), not {value}"));
                 None
             }
         }
@@ -87,25 +78,15 @@ impl Checker<'_> {
         match u64::try_from(value) {
             Ok(k) => Some(k),
             Err(_) => {
-                self.err(
-                    path,
-                    format!("steps are whole numbers from 0 on, not {value}"),
-                );
+                self.err(path, format!("steps are whole numbers from 0 on, not {value}"));
                 None
             }
         }
     }
 }
 
-pub(super) fn load(
-    source_name: &str,
-    text: &str,
-    overrides: &Overrides,
-) -> Result<Scenario, ScenarioError> {
-    let fail = |issues| ScenarioError {
-        source_name: source_name.to_owned(),
-        issues,
-    };
+pub(super) fn load(source_name: &str, text: &str, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
+    let fail = |issues| ScenarioError { source_name: source_name.to_owned(), issues };
     let spans = Spans::new(text);
     let mut file = parse(text, &overrides.set, &spans).map_err(|issue| fail(vec![issue]))?;
     if let Some(steps) = overrides.steps {
@@ -114,10 +95,7 @@ pub(super) fn load(
     if let Some(seed) = overrides.seed {
         file.seed = seed;
     }
-    let mut c = Checker {
-        spans,
-        issues: vec![],
-    };
+    let mut c = Checker { spans, issues: vec![] };
     let scenario = validate(&mut c, file);
     match scenario {
         Some(s) if c.issues.is_empty() => Ok(s),
@@ -161,10 +139,7 @@ fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<Scen
 
 fn set_path(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
     let mut parts: Vec<&str> = key.split('.').collect();
-    let last = parts
-        .pop()
-        .filter(|p| !p.is_empty())
-        .ok_or("--set needs a key, as in `twin_layer=false`")?;
+    let last = parts.pop().filter(|p| !p.is_empty()).ok_or("--set needs a key, as in `twin_layer=false`")?;
     let mut node = table;
     for part in parts {
         node = node
@@ -188,10 +163,7 @@ fn gains(
     epsilon: Option<f64>,
 ) -> Gains {
     if !(eta.is_finite() && eta > 0.0 && eta < 2.0) {
-        c.err(
-            path![section, "eta"],
-            format!("the estimator step η must be in (0, 2), not {eta}"),
-        );
+        c.err(path![section, "eta"], format!("the estimator step η must be in (0, 2), not {eta}"));
     }
     c.positive(path![section, "mu"], mu);
     c.positive(path![section, "gamma"], gamma);
@@ -199,66 +171,45 @@ fn gains(
     let epsilon = c.positive(path![section, "epsilon"], epsilon.unwrap_or(1e-5));
     let phi0 = c.finite(path![section, "phi0"], phi0.unwrap_or(1.0));
     if phi0.is_finite() && phi0.abs() < epsilon {
-        c.err(path![section, "phi0"], format!("|phi0| = {} must be at least epsilon = {epsilon}: the estimate would reset forever", phi0.abs()));
+        c.err(
+            path![section, "phi0"],
+            format!("|phi0| = {} must be at least epsilon = {epsilon}: the estimate would reset forever", phi0.abs()),
+        );
     }
-    Gains {
-        eta,
-        mu,
-        gamma,
-        lambda,
-        phi0,
-        epsilon,
-    }
+    Gains { eta, mu, gamma, lambda, phi0, epsilon }
 }
 
 fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     let name_ok = !f.name.is_empty()
         && f.name.len() <= 64
-        && f.name
-            .chars()
-            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' || ch == '.');
+        && f.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' || ch == '.');
     if !name_ok {
-        c.err(path!["name"], format!("`{}` is not a usable name: use 1 to 64 letters, digits, `-`, `_` or `.` (it names run folders)", f.name));
+        c.err(
+            path!["name"],
+            format!(
+                "`{}` is not a usable name: use 1 to 64 letters, digits, `-`, `_` or `.` (it names run folders)",
+                f.name
+            ),
+        );
     }
     if f.steps == 0 || f.steps > MAX_STEPS {
-        c.err(
-            path!["steps"],
-            format!("must be from 1 to {MAX_STEPS}, not {}", f.steps),
-        );
+        c.err(path!["steps"], format!("must be from 1 to {MAX_STEPS}, not {}", f.steps));
     }
 
     // ---- gains
     let tc = f.twin_control;
-    let twin_gains = gains(
-        c,
-        "twin_control",
-        tc.eta,
-        tc.mu,
-        tc.gamma,
-        tc.lambda,
-        tc.phi0,
-        tc.epsilon,
-    );
+    let twin_gains = gains(c, "twin_control", tc.eta, tc.mu, tc.gamma, tc.lambda, tc.phi0, tc.epsilon);
     let ac = f.agent_control;
-    let agent_gains = gains(
-        c,
-        "agent_control",
-        ac.eta,
-        ac.mu,
-        ac.gamma,
-        ac.lambda,
-        ac.phi0,
-        ac.epsilon,
-    );
+    let agent_gains = gains(c, "agent_control", ac.eta, ac.mu, ac.gamma, ac.lambda, ac.phi0, ac.epsilon);
     let compensator = if ac.compensator {
-        let gain = c.positive(
-            path!["agent_control", "compensator_gain"],
-            ac.compensator_gain.unwrap_or(0.4),
-        );
+        let gain = c.positive(path!["agent_control", "compensator_gain"], ac.compensator_gain.unwrap_or(0.4));
         let d_bar = match ac.d_bar {
             Some(d) => c.positive(path!["agent_control", "d_bar"], d),
             None => {
-                c.err(path!["agent_control"], "the compensator needs `d_bar`, the bound of |Δχ| (or set `compensator = false`)");
+                c.err(
+                    path!["agent_control"],
+                    "the compensator needs `d_bar`, the bound of |Δχ| (or set `compensator = false`)",
+                );
                 1.0
             }
         };
@@ -278,10 +229,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         .filter_map(|(i, &p)| {
             let id = c.id(path!["topology", "pinned", i], p)?;
             if ids.binary_search(&id).is_err() {
-                c.err(
-                    path!["topology", "pinned", i],
-                    format!("follower {id} is not defined ({})", list_ids(&ids)),
-                );
+                c.err(path!["topology", "pinned", i], format!("follower {id} is not defined ({})", list_ids(&ids)));
                 return None;
             }
             Some(id)
@@ -322,15 +270,9 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     let energy = dos_file.energy.map(|e| {
         c.positive(path!["attack", "dos", "energy", "M"], e.m);
         if !(e.beta > 0.0 && e.beta < 1.0) {
-            c.err(
-                path!["attack", "dos", "energy", "beta"],
-                format!("β must be in (0, 1), not {}", e.beta),
-            );
+            c.err(path!["attack", "dos", "energy", "beta"], format!("β must be in (0, 1), not {}", e.beta));
         }
-        EnergyBound {
-            m: e.m,
-            beta: e.beta,
-        }
+        EnergyBound { m: e.m, beta: e.beta }
     });
     let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, f.steps, f.seed);
     let actuation = actuation(c, &f.attack.actuation, &ids);
@@ -346,18 +288,12 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     if let Some(a1) = a.alpha1
         && !(a1 > 0.0 && a1 < 1.0)
     {
-        c.err(
-            path!["assumptions", "alpha1"],
-            format!("α_1 is a contraction rate in (0, 1), not {a1}"),
-        );
+        c.err(path!["assumptions", "alpha1"], format!("α_1 is a contraction rate in (0, 1), not {a1}"));
     }
     if let Some(a2) = a.alpha2
         && !(a2.is_finite() && a2 > 1.0)
     {
-        c.err(
-            path!["assumptions", "alpha2"],
-            format!("α_2 is a growth rate above 1, not {a2}"),
-        );
+        c.err(path!["assumptions", "alpha2"], format!("α_2 is a growth rate above 1, not {a2}"));
     }
     if let Some([lo, hi]) = a.operating_range
         && !(lo.is_finite() && hi.is_finite() && lo < hi)
@@ -372,9 +308,10 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         Some(t) => c.step(path!["metrics", "transient"], t).unwrap_or(200),
     };
     let limits = Limits {
-        divergence_bound: f.breakdown.divergence_bound.map_or(1e6, |b| {
-            c.positive(path!["breakdown", "divergence_bound"], b)
-        }),
+        divergence_bound: f
+            .breakdown
+            .divergence_bound
+            .map_or(1e6, |b| c.positive(path!["breakdown", "divergence_bound"], b)),
         min_denominator: f.breakdown.min_denominator.unwrap_or(1e-9),
     };
     if !(limits.min_denominator >= 0.0 && limits.min_denominator.is_finite()) {
@@ -389,17 +326,8 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         return None;
     }
 
-    let resolved = resolve(
-        &f,
-        &followers,
-        &topology,
-        &schedule,
-        twin_gains,
-        agent_gains,
-        compensator,
-        transient,
-        limits,
-    );
+    let resolved =
+        resolve(&f, &followers, &topology, &schedule, twin_gains, agent_gains, compensator, transient, limits);
     Some(Scenario {
         name: f.name,
         steps: f.steps,
@@ -411,12 +339,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         twin_gains,
         agent_gains,
         compensator,
-        attack: AttackModel {
-            dos: schedule,
-            rule,
-            actuation,
-            ids,
-        },
+        attack: AttackModel { dos: schedule, rule, actuation, ids },
         energy,
         random_dos,
         assumptions: Assumptions {
@@ -433,43 +356,27 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
 }
 
 fn list(ids: &[FollowerId]) -> String {
-    ids.iter()
-        .map(|i| i.to_string())
-        .collect::<Vec<_>>()
-        .join(", ")
+    ids.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
 }
 
 fn list_ids(ids: &[FollowerId]) -> String {
-    if ids.is_empty() {
-        "no followers are defined".into()
-    } else {
-        format!("followers: {}", list(ids))
-    }
+    if ids.is_empty() { "no followers are defined".into() } else { format!("followers: {}", list(ids)) }
 }
 
 /// The follower ids (sorted) and, per id, the ids it hears.
-fn followers_and_graph(
-    c: &mut Checker<'_>,
-    f: &ScenarioFile,
-) -> (Vec<FollowerId>, Vec<Vec<FollowerId>>) {
+fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId>, Vec<Vec<FollowerId>>) {
     let t = &f.topology;
     let mut declared = BTreeSet::new();
     for (i, fl) in f.followers.iter().enumerate() {
         if let Some(id) = c.id(path!["follower", i, "id"], fl.id)
             && !declared.insert(id)
         {
-            c.err(
-                path!["follower", i, "id"],
-                format!("follower {id} is defined twice"),
-            );
+            c.err(path!["follower", i, "id"], format!("follower {id} is defined twice"));
         }
     }
     match (&t.hears, &t.kind) {
         (Some(_), Some(_)) => {
-            c.err(
-                path!["topology", "kind"],
-                "give either `hears` lists or a generated `kind`, not both",
-            );
+            c.err(path!["topology", "kind"], "give either `hears` lists or a generated `kind`, not both");
             (declared.into_iter().collect(), vec![])
         }
         (None, None) => {
@@ -478,24 +385,20 @@ fn followers_and_graph(
         }
         (Some(hears), None) => {
             if t.n.is_some() {
-                c.err(path!["topology", "n"], "`n` goes with a generated `kind`; with `hears` lists the followers are the [[follower]] entries");
+                c.err(
+                    path!["topology", "n"],
+                    "`n` goes with a generated `kind`; with `hears` lists the followers are the [[follower]] entries",
+                );
             }
             let ids: Vec<FollowerId> = declared.into_iter().collect();
             if ids.is_empty() {
                 c.err(path!["follower"], "no followers: add [[follower]] entries");
             }
-            let mut lists: BTreeMap<FollowerId, Vec<FollowerId>> =
-                ids.iter().map(|&id| (id, vec![])).collect();
+            let mut lists: BTreeMap<FollowerId, Vec<FollowerId>> = ids.iter().map(|&id| (id, vec![])).collect();
             for (key, heard) in hears {
-                let Some(id) = key
-                    .parse::<i64>()
-                    .ok()
-                    .and_then(|v| c.id(path!["topology", "hears", key.as_str()], v))
+                let Some(id) = key.parse::<i64>().ok().and_then(|v| c.id(path!["topology", "hears", key.as_str()], v))
                 else {
-                    c.err(
-                        path!["topology", "hears", key.as_str()],
-                        format!("`{key}` is not a follower id"),
-                    );
+                    c.err(path!["topology", "hears", key.as_str()], format!("`{key}` is not a follower id"));
                     continue;
                 };
                 if !lists.contains_key(&id) {
@@ -511,10 +414,7 @@ fn followers_and_graph(
                     if h == id {
                         c.err(at, format!("follower {id} cannot hear itself"));
                     } else if !lists.contains_key(&h) {
-                        c.err(
-                            at,
-                            format!("follower {h} is not defined ({})", list_ids(&ids)),
-                        );
+                        c.err(at, format!("follower {h} is not defined ({})", list_ids(&ids)));
                     } else {
                         lists.get_mut(&id).expect("checked").push(h);
                     }
@@ -533,17 +433,11 @@ fn followers_and_graph(
             let n = match t.n {
                 Some(n) if (1..=MAX_FOLLOWERS).contains(&n) => n as FollowerId,
                 Some(n) => {
-                    c.err(
-                        path!["topology", "n"],
-                        format!("must be from 1 to {MAX_FOLLOWERS}, not {n}"),
-                    );
+                    c.err(path!["topology", "n"], format!("must be from 1 to {MAX_FOLLOWERS}, not {n}"));
                     return (declared.into_iter().collect(), vec![]);
                 }
                 None => {
-                    c.err(
-                        path!["topology"],
-                        format!("a generated `{kind}` needs `n`, the number of followers"),
-                    );
+                    c.err(path!["topology"], format!("a generated `{kind}` needs `n`, the number of followers"));
                     return (declared.into_iter().collect(), vec![]);
                 }
             };
@@ -551,18 +445,12 @@ fn followers_and_graph(
                 if fl.id > i64::from(n) {
                     c.err(
                         path!["follower", i, "id"],
-                        format!(
-                            "follower {} is outside the generated {kind} of n = {n} (ids 1..={n})",
-                            fl.id
-                        ),
+                        format!("follower {} is outside the generated {kind} of n = {n} (ids 1..={n})", fl.id),
                     );
                 }
             }
             let ids: Vec<FollowerId> = (1..=n).collect();
-            let lists = ids
-                .iter()
-                .map(|&id| family.hears(id, n, t.directed))
-                .collect();
+            let lists = ids.iter().map(|&id| family.hears(id, n, t.directed)).collect();
             (ids, lists)
         }
     }
@@ -577,12 +465,7 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
             }
         }
     }
-    let by_id: BTreeMap<i64, usize> = f
-        .followers
-        .iter()
-        .enumerate()
-        .map(|(i, fl)| (fl.id, i))
-        .collect();
+    let by_id: BTreeMap<i64, usize> = f.followers.iter().enumerate().map(|(i, fl)| (fl.id, i)).collect();
     let mut out = Vec::with_capacity(ids.len());
     for &id in ids {
         let entry = by_id.get(&i64::from(id)).map(|&i| (i, &f.followers[i]));
@@ -592,13 +475,10 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
                     field: &'static str|
          -> Option<(String, Vec<Seg<'static>>)> {
             match (own, entry) {
-                (Some(src), Some((i, _))) => Some((
-                    src.clone(),
-                    vec![Seg::Key("follower"), Seg::Index(i), Seg::Key(field)],
-                )),
-                _ => default
-                    .clone()
-                    .map(|src| (src, vec![Seg::Key("follower_defaults"), Seg::Key(field)])),
+                (Some(src), Some((i, _))) => {
+                    Some((src.clone(), vec![Seg::Key("follower"), Seg::Index(i), Seg::Key(field)]))
+                }
+                _ => default.clone().map(|src| (src, vec![Seg::Key("follower_defaults"), Seg::Key(field)])),
             }
         };
         let own = entry.map(|(_, fl)| fl);
@@ -609,7 +489,12 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
         let plant = match pick(own.and_then(|o| o.plant.as_ref()), &defaults.plant, "plant") {
             Some((src, at)) => c.expr(&at, &src, MODEL_VARS),
             None => {
-                c.err(&here, format!("follower {id} has no plant: give `plant` in its [[follower]] entry or in [follower_defaults]"));
+                c.err(
+                    &here,
+                    format!(
+                        "follower {id} has no plant: give `plant` in its [[follower]] entry or in [follower_defaults]"
+                    ),
+                );
                 None
             }
         };
@@ -632,12 +517,7 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
             u0: num(own.and_then(|o| o.u0), defaults.u0).unwrap_or(0.0),
             twin_u0: num(own.and_then(|o| o.twin_u0), defaults.twin_u0).unwrap_or(0.0),
         };
-        for (field, v) in [
-            ("y0", fl.y0),
-            ("twin_y0", fl.twin_y0),
-            ("u0", fl.u0),
-            ("twin_u0", fl.twin_u0),
-        ] {
+        for (field, v) in [("y0", fl.y0), ("twin_y0", fl.twin_y0), ("u0", fl.u0), ("twin_u0", fl.twin_u0)] {
             let mut at = here.clone();
             at.push(Seg::Key(field));
             c.finite(&at, v);
@@ -651,32 +531,30 @@ fn leader(c: &mut Checker<'_>, l: &LeaderFile) -> Option<LeaderModel> {
     match (&l.output, &l.next) {
         (Some(out), None) => {
             if l.y0_init.is_some() {
-                c.err(
-                    path!["leader", "y0_init"],
-                    "`y0_init` goes with `next`; an `output` gives y0(0) itself",
-                );
+                c.err(path!["leader", "y0_init"], "`y0_init` goes with `next`; an `output` gives y0(0) itself");
             }
-            c.expr(path!["leader", "output"], out, LEADER_OUTPUT_VARS)
-                .map(LeaderModel::Output)
+            c.expr(path!["leader", "output"], out, LEADER_OUTPUT_VARS).map(LeaderModel::Output)
         }
         (None, Some(next)) => {
             let Some(init) = l.y0_init else {
-                c.err(
-                    path!["leader"],
-                    "a leader given by `next` needs `y0_init`, its value at k = 0",
-                );
+                c.err(path!["leader"], "a leader given by `next` needs `y0_init`, its value at k = 0");
                 return None;
             };
             let init = c.finite(path!["leader", "y0_init"], init);
-            c.expr(path!["leader", "next"], next, LEADER_NEXT_VARS)
-                .map(|next| LeaderModel::Dynamics { next, init })
+            c.expr(path!["leader", "next"], next, LEADER_NEXT_VARS).map(|next| LeaderModel::Dynamics { next, init })
         }
         (Some(_), Some(_)) => {
-            c.err(path!["leader", "next"], "give either `output` (y0 as a function of k) or `next` (y0(k+1) from y0, k), not both");
+            c.err(
+                path!["leader", "next"],
+                "give either `output` (y0 as a function of k) or `next` (y0(k+1) from y0, k), not both",
+            );
             None
         }
         (None, None) => {
-            c.err(path!["leader"], "give `output = \"<expression in k>\"` or `next = \"<expression in y0, k>\"` with `y0_init`");
+            c.err(
+                path!["leader"],
+                "give `output = \"<expression in k>\"` or `next = \"<expression in y0, k>\"` with `y0_init`",
+            );
             None
         }
     }
@@ -691,13 +569,13 @@ fn dos_schedule(
 ) -> (Schedule, Option<RandomDos>) {
     if let Some(r) = d.random {
         if !d.intervals.is_empty() {
-            c.err(
-                path!["attack", "dos", "random"],
-                "give either explicit `intervals` or `random`, not both",
-            );
+            c.err(path!["attack", "dos", "random"], "give either explicit `intervals` or `random`, not both");
         }
         let Some(bound) = energy else {
-            c.err(path!["attack", "dos"], "random DoS needs `energy = { M = .., beta = .. }`: Assumption 5 bounds what is drawn");
+            c.err(
+                path!["attack", "dos"],
+                "random DoS needs `energy = { M = .., beta = .. }`: Assumption 5 bounds what is drawn",
+            );
             return (Schedule::none(), None);
         };
         if !(0.0..=1.0).contains(&r.p_start) {
@@ -706,58 +584,37 @@ fn dos_schedule(
                 format!("a probability is in [0, 1], not {}", r.p_start),
             );
         }
-        let lo = c
-            .step(path!["attack", "dos", "random", "length"], r.length[0])
-            .unwrap_or(1);
-        let hi = c
-            .step(path!["attack", "dos", "random", "length"], r.length[1])
-            .unwrap_or(1);
+        let lo = c.step(path!["attack", "dos", "random", "length"], r.length[0]).unwrap_or(1);
+        let hi = c.step(path!["attack", "dos", "random", "length"], r.length[1]).unwrap_or(1);
         if lo == 0 || hi < lo {
-            c.err(path!["attack", "dos", "random", "length"], format!("[{lo}, {hi}] is not a length range: give [shortest, longest] with 1 ≤ shortest ≤ longest"));
+            c.err(
+                path!["attack", "dos", "random", "length"],
+                format!("[{lo}, {hi}] is not a length range: give [shortest, longest] with 1 ≤ shortest ≤ longest"),
+            );
         }
         let from = r
             .from
-            .map_or(Some(dos::FIRST_DOS_STEP), |v| {
-                c.step(path!["attack", "dos", "random", "from"], v)
-            })
+            .map_or(Some(dos::FIRST_DOS_STEP), |v| c.step(path!["attack", "dos", "random", "from"], v))
             .unwrap_or(2);
         if from < dos::FIRST_DOS_STEP {
             c.err(
                 path!["attack", "dos", "random", "from"],
-                format!(
-                    "DoS acts from k = {} on (ψ(1) = 1), not from {from}",
-                    dos::FIRST_DOS_STEP
-                ),
+                format!("DoS acts from k = {} on (ψ(1) = 1), not from {from}", dos::FIRST_DOS_STEP),
             );
         }
         let to =
-            r.to.map_or(Some(steps + 1), |v| {
-                c.step(path!["attack", "dos", "random", "to"], v)
-            })
-            .unwrap_or(steps + 1);
+            r.to.map_or(Some(steps + 1), |v| c.step(path!["attack", "dos", "random", "to"], v)).unwrap_or(steps + 1);
         if to <= from {
-            c.err(
-                path!["attack", "dos", "random", "to"],
-                format!("must be after `from` = {from}, not {to}"),
-            );
+            c.err(path!["attack", "dos", "random", "to"], format!("must be after `from` = {from}, not {to}"));
         }
-        let spec = RandomDos {
-            p_start: r.p_start,
-            length: [lo, hi],
-            from,
-            to,
-        };
-        return (
-            dos::generate(&spec, &bound, &mut Rng::new(seed, stream::DOS)),
-            Some(spec),
-        );
+        let spec = RandomDos { p_start: r.p_start, length: [lo, hi], from, to };
+        return (dos::generate(&spec, &bound, &mut Rng::new(seed, stream::DOS)), Some(spec));
     }
     let mut intervals = Vec::with_capacity(d.intervals.len());
     for (i, [on, off]) in d.intervals.iter().enumerate() {
-        let (Some(on), Some(off)) = (
-            c.step(path!["attack", "dos", "intervals", i], *on),
-            c.step(path!["attack", "dos", "intervals", i], *off),
-        ) else {
+        let (Some(on), Some(off)) =
+            (c.step(path!["attack", "dos", "intervals", i], *on), c.step(path!["attack", "dos", "intervals", i], *off))
+        else {
             continue;
         };
         intervals.push(Interval { on, off });
@@ -777,11 +634,7 @@ fn dos_schedule(
     if let Some(bound) = energy
         && let Some(v) = schedule.check_energy(&bound)
     {
-        let index = schedule
-            .intervals()
-            .iter()
-            .position(|iv| iv.on <= v.step && v.step < iv.off)
-            .unwrap_or(0);
+        let index = schedule.intervals().iter().position(|iv| iv.on <= v.step && v.step < iv.off).unwrap_or(0);
         c.err(
             path!["attack", "dos", "intervals", index],
             format!(
@@ -793,11 +646,7 @@ fn dos_schedule(
     (schedule, None)
 }
 
-fn actuation(
-    c: &mut Checker<'_>,
-    list: &[ActuationFile],
-    ids: &[FollowerId],
-) -> Vec<Option<Actuation>> {
+fn actuation(c: &mut Checker<'_>, list: &[ActuationFile], ids: &[FollowerId]) -> Vec<Option<Actuation>> {
     let mut out: Vec<Option<Actuation>> = vec![None; ids.len()];
     for (n, a) in list.iter().enumerate() {
         let Some(id) = c.id(path!["attack", "actuation", n, "follower"], a.follower) else {
@@ -811,36 +660,21 @@ fn actuation(
             continue;
         };
         if out[i].is_some() {
-            c.err(path!["attack", "actuation", n, "follower"], format!("follower {id} already has an actuation attack; write one signal (sums are fine)"));
+            c.err(
+                path!["attack", "actuation", n, "follower"],
+                format!("follower {id} already has an actuation attack; write one signal (sums are fine)"),
+            );
             continue;
         }
-        let from = a
-            .from
-            .map_or(Some(0), |v| {
-                c.step(path!["attack", "actuation", n, "from"], v)
-            })
-            .unwrap_or(0);
-        let until = a
-            .until
-            .and_then(|v| c.step(path!["attack", "actuation", n, "until"], v));
+        let from = a.from.map_or(Some(0), |v| c.step(path!["attack", "actuation", n, "from"], v)).unwrap_or(0);
+        let until = a.until.and_then(|v| c.step(path!["attack", "actuation", n, "until"], v));
         if let Some(u) = until
             && u <= from
         {
-            c.err(
-                path!["attack", "actuation", n, "until"],
-                format!("must be after `from` = {from}, not {u}"),
-            );
+            c.err(path!["attack", "actuation", n, "until"], format!("must be after `from` = {from}, not {u}"));
         }
-        if let Some(signal) = c.expr(
-            path!["attack", "actuation", n, "signal"],
-            &a.signal,
-            SIGNAL_VARS,
-        ) {
-            out[i] = Some(Actuation {
-                signal,
-                from,
-                until,
-            });
+        if let Some(signal) = c.expr(path!["attack", "actuation", n, "signal"], &a.signal, SIGNAL_VARS) {
+            out[i] = Some(Actuation { signal, from, until });
         }
     }
     out
@@ -896,11 +730,7 @@ fn resolve(
     }
     let mut dos = f.attack.dos.clone().unwrap_or_default();
     dos.random = None;
-    dos.intervals = schedule
-        .intervals()
-        .iter()
-        .map(|iv| [iv.on as i64, iv.off as i64])
-        .collect();
+    dos.intervals = schedule.intervals().iter().map(|iv| [iv.on as i64, iv.off as i64]).collect();
     dos.rule = Some(match f.attack.dos.as_ref().and_then(|d| d.rule.clone()) {
         Some(rule) => rule,
         None => "hold".into(),

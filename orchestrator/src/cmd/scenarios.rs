@@ -18,11 +18,7 @@ pub fn run(args: &ScenariosArgs) -> anyhow::Result<Exit> {
             Some(e) => print!("{}", e.text),
             None => {
                 let names: Vec<&str> = EMBEDDED.iter().map(|e| e.name).collect();
-                return Err(Invalid(format!(
-                    "no embedded scenario `{name}`; there are {}",
-                    names.join(", ")
-                ))
-                .into());
+                return Err(Invalid(format!("no embedded scenario `{name}`; there are {}", names.join(", "))).into());
             }
         },
     }

@@ -31,13 +31,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
 
     let mut shown = 0;
     for e in &out.events {
-        if let EventKind::AssumptionViolated {
-            assumption,
-            layer,
-            follower,
-            message,
-        } = &e.kind
-        {
+        if let EventKind::AssumptionViolated { assumption, layer, follower, message } = &e.kind {
             shown += 1;
             if shown <= WARNINGS_SHOWN {
                 warn!(step = e.step, follower, %layer, assumption, "{message}");
@@ -45,11 +39,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
         }
     }
     if shown > WARNINGS_SHOWN {
-        warn!(
-            "{} more assumption warnings in {}",
-            shown - WARNINGS_SHOWN,
-            files::EVENTS
-        );
+        warn!("{} more assumption warnings in {}", shown - WARNINGS_SHOWN, files::EVENTS);
     }
 
     dir.write_trajectory(&out.rows)?;
@@ -67,10 +57,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
         metrics: metrics::compute(&out.rows, scenario.len(), scenario.transient),
         assumption_violations: out.violations,
         theorem_conditions: check::check(&scenario),
-        performance: Performance {
-            steps_per_second: out.last_step as f64 / wall.max(1e-9),
-            wall_seconds: wall,
-        },
+        performance: Performance { steps_per_second: out.last_step as f64 / wall.max(1e-9), wall_seconds: wall },
         provenance: Provenance::new(&resolved),
     };
     dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
@@ -92,11 +79,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
     match &out.breakdown {
         Some(b) => {
             eprintln!("error: {b}");
-            eprintln!(
-                "the {} steps before it are written to {}",
-                out.last_step,
-                dir.path().display()
-            );
+            eprintln!("the {} steps before it are written to {}", out.last_step, dir.path().display());
             Ok(Exit::Breakdown)
         }
         None => Ok(Exit::Ok),
