@@ -3,6 +3,8 @@
 //!
 //! `cargo bench -p twinlayer-core --bench step`
 
+#![allow(missing_docs)] // criterion's macros generate undocumented functions
+
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -133,7 +133,8 @@ fn direction_problems(models: &[(FollowerId, Expr)], kind: &str, sign: f64, rang
     for (id, d) in models {
         let bad = grid(range).flat_map(|y| grid(range).step_by(20).map(move |u| (y, u))).find_map(|(y, u)| {
             let v = d.eval(&[y, u, 0.0]);
-            (!(v * sign > 0.0)).then_some((y, v))
+            let right_sign = v * sign > 0.0;
+            (!right_sign).then_some((y, v))
         });
         if let Some((y, derivative)) = bad {
             out.push(DirectionProblem { follower: *id, model: kind.into(), y, derivative });

@@ -37,7 +37,7 @@ impl Watch {
         message: impl FnOnce() -> String,
         out: &mut Vec<Event>,
     ) {
-        if holds == !self.violated {
+        if holds != self.violated {
             return;
         }
         self.violated = !holds;

@@ -153,7 +153,14 @@ impl Scenario {
     /// The resolved scenario as TOML text, as written to `scenario.toml`.
     pub fn resolved_toml(&self) -> String {
         let body = toml::to_string(&self.resolved).expect("a scenario file always serialises");
-        format!("# Resolved scenario: defaults filled in, topology and DoS explicit.\n{body}")
+        let mut head = String::from("# Resolved scenario: defaults filled in, topology and DoS explicit.\n");
+        if let Some(r) = &self.random_dos {
+            head.push_str(&format!(
+                "# attack.dos.intervals were drawn from seed {} by: random = {{ p_start = {}, length = [{}, {}], from = {}, to = {} }}\n",
+                self.seed, r.p_start, r.length[0], r.length[1], r.from, r.to
+            ));
+        }
+        format!("{head}{body}")
     }
 }
 

@@ -152,16 +152,8 @@ fn set_path(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<()
     Ok(())
 }
 
-fn gains(
-    c: &mut Checker<'_>,
-    section: &'static str,
-    eta: f64,
-    mu: f64,
-    gamma: f64,
-    lambda: f64,
-    phi0: Option<f64>,
-    epsilon: Option<f64>,
-) -> Gains {
+fn gains(c: &mut Checker<'_>, section: &'static str, raw: ControlFile) -> Gains {
+    let ControlFile { eta, mu, gamma, lambda, phi0, epsilon } = raw;
     if !(eta.is_finite() && eta > 0.0 && eta < 2.0) {
         c.err(path![section, "eta"], format!("the estimator step η must be in (0, 2), not {eta}"));
     }
@@ -197,10 +189,13 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     }
 
     // ---- gains
-    let tc = f.twin_control;
-    let twin_gains = gains(c, "twin_control", tc.eta, tc.mu, tc.gamma, tc.lambda, tc.phi0, tc.epsilon);
+    let twin_gains = gains(c, "twin_control", f.twin_control);
     let ac = f.agent_control;
-    let agent_gains = gains(c, "agent_control", ac.eta, ac.mu, ac.gamma, ac.lambda, ac.phi0, ac.epsilon);
+    let agent_gains = gains(
+        c,
+        "agent_control",
+        ControlFile { eta: ac.eta, mu: ac.mu, gamma: ac.gamma, lambda: ac.lambda, phi0: ac.phi0, epsilon: ac.epsilon },
+    );
     let compensator = if ac.compensator {
         let gain = c.positive(path!["agent_control", "compensator_gain"], ac.compensator_gain.unwrap_or(0.4));
         let d_bar = match ac.d_bar {

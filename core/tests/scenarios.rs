@@ -1,0 +1,259 @@
+//! Scenario validation: every bad-input class of DESIGN.md §5 gets a message
+//! naming the file, line, field and what is wrong; valid files resolve into a
+//! form that reproduces them.
+
+use twinlayer_core::scenario::{self, Overrides, Scenario, ScenarioError};
+use twinlayer_core::sim;
+
+const BASE: &str = r#"name = "small"
+steps = 50
+seed = 3
+
+[leader]
+output = "sin(pi*k/100)"
+
+[topology]
+hears = { 1 = [2], 2 = [1] }
+pinned = [1]
+
+[twin_control]
+eta = 1.0
+mu = 1.0
+gamma = 0.5
+lambda = 1.0
+
+[agent_control]
+eta = 0.9
+mu = 1.0
+gamma = 0.8
+lambda = 1.0
+d_bar = 0.03
+
+[[follower]]
+id = 1
+plant = "abs(y)*u/(1+abs(y)^2) + 0.5*u"
+twin = "abs(y)*u/(1+abs(y)^2) + u"
+
+[[follower]]
+id = 2
+plant = "abs(y)*u/(1+abs(y)^2) + 0.5*u"
+twin = "abs(y)*u/(1+abs(y)^2) + u"
+
+[attack.dos]
+intervals = [[10, 15]]
+energy = { M = 10, beta = 0.2 }
+"#;
+
+fn load(text: &str) -> Result<Scenario, ScenarioError> {
+    scenario::load("small.toml", text, &Overrides::default())
+}
+
+/// The error message for `text`, which must be invalid.
+fn error(text: &str) -> String {
+    match load(text) {
+        Ok(_) => panic!("accepted:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn edit(from: &str, to: &str) -> String {
+    assert!(BASE.contains(from), "{from}");
+    BASE.replacen(from, to, 1)
+}
+
+fn assert_has(msg: &str, parts: &[&str]) {
+    for p in parts {
+        assert!(msg.contains(p), "message lacks {p:?}:\n{msg}");
+    }
+}
+
+/// Guards that the base file used below is valid, so each test's failure is its own edit's.
+#[test]
+fn base_is_valid() {
+    let s = load(BASE).unwrap();
+    assert_eq!(s.len(), 2);
+    assert_eq!(s.followers[0].twin_y0, 0.0, "twin_y0 defaults to y0");
+}
+
+/// Guards TOML syntax errors: file, line and column.
+#[test]
+fn syntax_error() {
+    let msg = error(&edit("steps = 50", "steps = = 50"));
+    assert_has(&msg, &["small.toml:2:"]);
+}
+
+/// Guards unknown fields, at the top and nested, with the known ones listed.
+#[test]
+fn unknown_fields() {
+    let msg = error(&edit("seed = 3", "seed = 3\nsteps_max = 9"));
+    assert_has(&msg, &["small.toml:4:1", "unknown field `steps_max`", "expected one of"]);
+    let msg = error(&edit("gamma = 0.5", "gamma = 0.5\ngama = 0.5"));
+    assert_has(&msg, &["small.toml:16:1", "unknown field `gama`"]);
+}
+
+/// Guards a missing required field.
+#[test]
+fn missing_field() {
+    let msg = error(&edit("steps = 50\n", ""));
+    assert_has(&msg, &["missing field `steps`"]);
+}
+
+/// Guards duplicate followers.
+#[test]
+fn duplicate_follower() {
+    let msg = error(&BASE.replace("id = 2", "id = 1"));
+    assert_has(&msg, &["follower[1].id", "follower 1 is defined twice", "small.toml:31:6"]);
+}
+
+/// Guards references to followers that are not defined, in each place ids appear.
+#[test]
+fn unknown_ids() {
+    let msg = error(&edit("2 = [1] }", "2 = [1, 7] }"));
+    assert_has(&msg, &["small.toml:9:", "topology.hears.2[1]", "follower 7 is not defined (followers: 1, 2)"]);
+    let msg = error(&edit("pinned = [1]", "pinned = [1, 5]"));
+    assert_has(&msg, &["topology.pinned[1]", "follower 5 is not defined"]);
+    let msg = error(&format!("{BASE}\n[[attack.actuation]]\nfollower = 9\nsignal = \"0.01*k\"\n"));
+    assert_has(&msg, &["attack.actuation[0].follower", "follower 9 is not defined"]);
+    let msg = error(&edit("pinned = [1]", "pinned = [0]"));
+    assert_has(&msg, &["from 1 on (0 is the leader)"]);
+    let msg = error(&edit("2 = [1] }", "2 = [2] }"));
+    assert_has(&msg, &["follower 2 cannot hear itself"]);
+}
+
+/// Guards a follower defined without a plant, and the hint about defaults.
+#[test]
+fn follower_without_model() {
+    let msg = error(&BASE.replacen("plant = \"abs(y)*u/(1+abs(y)^2) + 0.5*u\"\n", "", 1));
+    assert_has(&msg, &["follower 1 has no plant", "[follower_defaults]", "small.toml:25:1: follower[0]"]);
+}
+
+/// Guards Assumption 1: a follower that no path from the leader reaches.
+#[test]
+fn no_path_from_the_leader() {
+    let msg = error(&edit("hears = { 1 = [2], 2 = [1] }", "hears = { 1 = [], 2 = [] }"));
+    assert_has(&msg, &["follower 2 has no path from the leader (Assumption 1)", "small.toml:8:"]);
+}
+
+/// Guards expressions that do not parse or use unknown variables, with the column.
+#[test]
+fn bad_expressions() {
+    let msg = error(&edit("output = \"sin(pi*k/100)\"", "output = \"sin(pi*y/100)\""));
+    assert_has(&msg, &["leader.output", "unknown variable `y` at column 8", "may use only `k`", "small.toml:6:"]);
+    let msg = error(&BASE.replacen("+ 0.5*u\"", "+ 0.5*\"", 1));
+    assert_has(&msg, &["follower[0].plant", "expected a number, a name or `(`", "found the end"]);
+    let msg = error(&BASE.replacen("+ u\"", "+ cosh(u)\"", 1));
+    assert_has(&msg, &["follower[0].twin", "unknown function `cosh`"]);
+}
+
+/// Guards DoS intervals: the energy bound, the first step DoS can act, order.
+#[test]
+fn bad_dos() {
+    let msg = error(&edit("intervals = [[10, 15]]", "intervals = [[10, 30]]"));
+    assert_has(
+        &msg,
+        &[
+            "attack.dos.intervals[0]",
+            "breaks the energy bound of Assumption 5",
+            "15 attacked steps in 0..=24 but M + βk = 10 + 0.2·24 = 14.8",
+        ],
+    );
+    let msg = error(&edit("intervals = [[10, 15]]", "intervals = [[1, 5]]"));
+    assert_has(&msg, &["DoS acts from k = 2 on"]);
+    let msg = error(&edit("intervals = [[10, 15]]", "intervals = [[10, 15], [12, 14]]"));
+    assert_has(&msg, &["attack.dos.intervals[1]", "overlaps"]);
+    let msg = error(&edit("intervals = [[10, 15]]", "intervals = [[10, 10]]"));
+    assert_has(&msg, &["is empty"]);
+    let msg = error(&edit("energy = { M = 10, beta = 0.2 }", "energy = { M = 10, beta = 1.5 }"));
+    assert_has(&msg, &["attack.dos.energy.beta", "β must be in (0, 1)"]);
+    let msg = error(&edit("intervals = [[10, 15]]", "random = { p_start = 0.1, length = [3, 2] }"));
+    assert_has(&msg, &["attack.dos.random.length", "not a length range"]);
+}
+
+/// Guards non-positive penalties and out-of-range gains, all reported at once.
+#[test]
+fn bad_gains_all_at_once() {
+    let text = edit("mu = 1.0\ngamma = 0.5\nlambda = 1.0", "mu = 0.0\ngamma = -0.5\nlambda = -1.0").replacen(
+        "eta = 0.9",
+        "eta = 2.5",
+        1,
+    );
+    let msg = error(&text);
+    assert_has(
+        &msg,
+        &[
+            "has 4 problems",
+            "small.toml:14:6: twin_control.mu: must be positive, not 0",
+            "twin_control.gamma: must be positive, not -0.5",
+            "twin_control.lambda: must be positive, not -1",
+            "agent_control.eta: the estimator step η must be in (0, 2), not 2.5",
+        ],
+    );
+    let msg = error(&edit("d_bar = 0.03\n", ""));
+    assert_has(&msg, &["the compensator needs `d_bar`"]);
+}
+
+/// Guards the leader's and the topology's either-or fields.
+#[test]
+fn either_or_sections() {
+    let msg = error(&edit("output = \"sin(pi*k/100)\"", "output = \"k\"\nnext = \"y0\""));
+    assert_has(&msg, &["give either `output`", "not both"]);
+    let msg = error(&edit("output = \"sin(pi*k/100)\"", "next = \"0.9*y0\""));
+    assert_has(&msg, &["needs `y0_init`"]);
+    let msg = error(&edit("pinned = [1]", "pinned = [1]\nkind = \"ring\"\nn = 2"));
+    assert_has(&msg, &["either `hears` lists or a generated `kind`"]);
+    let msg = error(&edit("hears = { 1 = [2], 2 = [1] }", "kind = \"torus\"\nn = 2"));
+    assert_has(&msg, &["`torus` is not a topology kind"]);
+}
+
+/// Guards generated topologies with shared defaults and per-follower overrides.
+#[test]
+fn generated_topology_with_defaults() {
+    let e = scenario::embedded("ring64").unwrap();
+    let s = scenario::load(e.name, e.text, &Overrides::default()).unwrap();
+    assert_eq!(s.len(), 64);
+    assert_eq!(s.topology.hears(0), &[1, 63]);
+    assert_eq!(s.followers[19].plant.source(), "abs(y)*u/(1+abs(y)^3) + 0.9*u", "follower 20's own plant");
+    assert_eq!(s.followers[19].twin.as_ref().unwrap().source(), "abs(y)*u/(1+abs(y)^2) + u", "default twin");
+    assert_eq!(s.topology.max_in_degree(), 3);
+}
+
+/// Guards the resolved scenario: re-loading it gives the same trajectory bit for
+/// bit, for every embedded scenario (including a generated topology and random DoS).
+#[test]
+fn resolved_scenarios_reproduce() {
+    for e in scenario::EMBEDDED {
+        let s = scenario::load(e.name, e.text, &Overrides::default()).unwrap();
+        let again = scenario::load("resolved", &s.resolved_toml(), &Overrides::default()).unwrap();
+        assert_eq!(again.attack.dos, s.attack.dos, "{}", e.name);
+        let (a, b) = (sim::simulate(&s), sim::simulate(&again));
+        assert_eq!(twinlayer_core::record::csv(&a.rows), twinlayer_core::record::csv(&b.rows), "{}", e.name);
+    }
+}
+
+/// Guards random DoS: drawn from the seed, the same seed gives the same
+/// schedule, another seed another, and the resolved file holds the intervals.
+#[test]
+fn random_dos_follows_the_seed() {
+    let e = scenario::embedded("paper-random-dos").unwrap();
+    let with_seed =
+        |seed| scenario::load(e.name, e.text, &Overrides { seed: Some(seed), ..Overrides::default() }).unwrap();
+    let (a, b, c) = (with_seed(1), with_seed(1), with_seed(2));
+    assert_eq!(a.attack.dos, b.attack.dos);
+    assert_ne!(a.attack.dos, c.attack.dos);
+    assert!(!a.attack.dos.intervals().is_empty());
+    assert!(a.resolved_toml().contains("intervals = [["), "{}", a.resolved_toml());
+    assert!(!a.resolved_toml().contains("\nrandom ="), "the draw is written out, not redone");
+    assert!(a.resolved_toml().contains("# attack.dos.intervals were drawn from seed 1"));
+}
+
+/// Guards `--set`: a TOML value at a dotted path, and a clear error when the path is not a table.
+#[test]
+fn set_overrides() {
+    let set = |k: &str, v: &str| Overrides { set: vec![(k.into(), v.into())], ..Overrides::default() };
+    let s = scenario::load("small.toml", BASE, &set("twin_control.gamma", "0.3")).unwrap();
+    assert_eq!(s.twin_gains.gamma, 0.3);
+    let err = scenario::load("small.toml", BASE, &set("steps.x", "3")).unwrap_err().to_string();
+    assert!(err.contains("`steps` is not a table"), "{err}");
+    let err = scenario::load("small.toml", BASE, &set("twin_control.gamma", "\"fast\"")).unwrap_err().to_string();
+    assert!(err.contains("after --set"), "{err}");
+}
