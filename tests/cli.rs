@@ -1,1 +1,247 @@
+//! End-to-end tests of the `twinlayer` binary: the real executable, run in a
+//! fresh temporary folder per test, as a user would run it.
 
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use tempfile::TempDir;
+
+const BIN: &str = env!("CARGO_BIN_EXE_twinlayer");
+
+/// A temporary working folder for one test; removed when dropped.
+struct Work {
+    dir: TempDir,
+}
+
+impl Work {
+    fn new() -> Self {
+        Self { dir: tempfile::tempdir().expect("temp dir") }
+    }
+
+    fn path(&self, rel: &str) -> PathBuf {
+        self.dir.path().join(rel)
+    }
+
+    /// Runs `twinlayer ARGS` in the folder.
+    fn run(&self, args: &[&str]) -> Output {
+        Command::new(BIN)
+            .args(args)
+            .current_dir(self.dir.path())
+            .env_remove("TWINLAYER_LOG")
+            .output()
+            .expect("the binary runs")
+    }
+
+    fn write(&self, rel: &str, text: &str) -> PathBuf {
+        let p = self.path(rel);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&read(p)).unwrap()
+}
+
+/// Guards the main job: `twinlayer` with no arguments simulates the paper's
+/// example into `runs/paper-…` with all four files, prints the table, and
+/// gives the same trajectory as an explicit `sim paper`.
+#[test]
+fn default_run_is_the_paper_example() {
+    let w = Work::new();
+    let o = w.run(&[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("paper — 4 followers, 1000 of 1000 steps"), "{out}");
+    assert!(out.contains("TL ") && out.contains("CPL "), "{out}");
+    let runs: Vec<PathBuf> = std::fs::read_dir(w.path("runs")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(runs.len(), 1);
+    let name = runs[0].file_name().unwrap().to_string_lossy().into_owned();
+    assert!(name.starts_with("paper-") && name.len() == "paper-20261213T082023Z-abcd".len(), "{name}");
+    for f in ["scenario.toml", "trajectory.csv", "events.jsonl", "summary.json"] {
+        assert!(runs[0].join(f).is_file(), "{f}");
+    }
+    let csv = read(&runs[0].join("trajectory.csv"));
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("k,id,y0,dos,yt,ut,Phit,y,u,ubar,phi,dchi_hat,chi,et,e"));
+    assert_eq!(lines.count(), 1001 * 4);
+
+    let o = w.run(&["sim", "paper", "--out", "again"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(read(&w.path("again/trajectory.csv")), csv, "same scenario, same seed, same bytes");
+}
+
+/// Guards summary.json: metrics near DESIGN.md's, provenance, theorem conditions.
+#[test]
+fn summary_json_has_metrics_and_provenance() {
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "--out", "r"]).status.success());
+    let s = json(&w.path("r/summary.json"));
+    assert_eq!(s["complete"], true);
+    assert_eq!(s["last_step"], 1000);
+    let tl = s["metrics"]["tl"]["max_abs_after"].as_f64().unwrap();
+    let cpl = s["metrics"]["cpl"]["max_abs_after"].as_f64().unwrap();
+    assert!((tl - 0.49).abs() < 0.01 && (cpl - 0.59).abs() < 0.01, "{tl} {cpl}");
+    assert_eq!(s["provenance"]["csv_schema_version"], 1);
+    assert_eq!(s["provenance"]["scenario_sha256"].as_str().unwrap().len(), 64);
+    assert!(s["provenance"]["git_revision"].is_string());
+    assert!(s["theorem_conditions"]["conditions"].as_array().unwrap().len() >= 4);
+    assert_eq!(s["metrics"]["followers"].as_array().unwrap().len(), 4);
+}
+
+/// Guards the run folder rules: a non-empty --out is refused (exit 2) unless --force.
+#[test]
+fn out_folder_must_be_empty_unless_forced() {
+    let w = Work::new();
+    w.write("keep.txt", "mine");
+    let o = w.run(&["sim", "--out", "."]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("exists and is not empty"), "{}", stderr(&o));
+    assert!(!w.path("trajectory.csv").exists());
+    let o = w.run(&["-q", "sim", "--out", ".", "--force"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(w.path("trajectory.csv").exists() && w.path("keep.txt").exists());
+}
+
+/// Guards what a user sees for an invalid scenario file: exit 2, every problem
+/// with file:line:col and field, nothing written.
+#[test]
+fn invalid_scenario_is_reported_with_location() {
+    let w = Work::new();
+    let paper = stdout(&w.run(&["scenarios", "show", "paper"]));
+    let bad = paper.replace("gamma = 0.6", "gamma = 0.6\nstep = 2").replace("pinned = [1, 3]", "pinned = [1, 9]");
+    w.write("bad.toml", &bad);
+    let o = w.run(&["sim", "bad.toml", "--out", "r"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("bad.toml:"), "{err}");
+    assert!(err.contains("unknown field `step`"), "{err}");
+    assert!(!w.path("r").exists(), "nothing is created for an invalid scenario");
+    let fixed = bad.replace("step = 2\n", "");
+    w.write("bad.toml", &fixed);
+    let o = w.run(&["check", "bad.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("topology.pinned[1]: follower 9 is not defined (followers: 1, 2, 3, 4)"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+/// Guards unknown scenario names and unreadable files.
+#[test]
+fn unknown_scenario() {
+    let w = Work::new();
+    let o = w.run(&["sim", "nope"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o)
+            .contains("no scenario `nope`: it is not a file, and the embedded scenarios are paper, paper-as-printed")
+    );
+    let o = w.run(&["sim", "missing.toml"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("cannot read scenario file missing.toml"), "{}", stderr(&o));
+}
+
+/// Guards a breakdown end to end: exit 3, the report on stderr, the steps before
+/// it written, summary.json marked incomplete with the report.
+#[test]
+fn breakdown_exits_3_and_keeps_the_record() {
+    let w = Work::new();
+    let paper = stdout(&w.run(&["scenarios", "show", "paper"]));
+    let broken = paper.replace("plant = \"abs(y)*u/(1+abs(y)^2) + 0.2*u\"", "plant = \"3*y*y + u + 0.1\"");
+    w.write("broken.toml", &broken);
+    let o = w.run(&["sim", "broken.toml", "--out", "r"]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("breakdown at step") && err.contains("follower 1, CPL"), "{err}");
+    let s = json(&w.path("r/summary.json"));
+    assert_eq!(s["complete"], false);
+    let last = s["last_step"].as_u64().unwrap();
+    assert_eq!(s["breakdown"]["step"].as_u64().unwrap(), last + 1);
+    let csv = read(&w.path("r/trajectory.csv"));
+    assert_eq!(csv.lines().count() as u64, 1 + (last + 1) * 4);
+    assert!(!csv.contains("NaN") && !csv.contains("inf"));
+    assert!(read(&w.path("r/events.jsonl")).contains("\"event\":\"breakdown\""));
+}
+
+/// Guards that the literal reading of the paper is not silent: warnings name
+/// Assumption 4, go to events.jsonl, and the table counts them.
+#[test]
+fn paper_as_printed_warns() {
+    let w = Work::new();
+    let o = w.run(&["sim", "paper-as-printed", "--out", "r"]);
+    assert!(o.status.success());
+    assert!(stderr(&o).contains("(Assumption 4)"), "{}", stderr(&o));
+    assert!(stdout(&o).contains("assumption violations"), "{}", stdout(&o));
+    assert!(read(&w.path("r/events.jsonl")).contains("\"assumption\":4"));
+}
+
+/// Guards `check`: the conditions with their values, and valid JSON.
+#[test]
+fn check_prints_the_conditions() {
+    let w = Work::new();
+    let o = w.run(&["check", "paper"]);
+    assert!(o.status.success());
+    let out = stdout(&o);
+    assert!(out.contains("[ok  ] Theorem 1 (a)") && out.contains("= 0.9419"), "{out}");
+    assert!(out.contains("[WARN] Theorem 2, proof (R6): 0 < η_c < 1"), "{out}");
+    let o = w.run(&["check", "paper-as-printed", "--json"]);
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(!report["direction_problems"].as_array().unwrap().is_empty());
+}
+
+/// Guards `--steps`, `--seed` and `--set` on the command line.
+#[test]
+fn overrides() {
+    let w = Work::new();
+    let o = w.run(&[
+        "-q",
+        "sim",
+        "paper-random-dos",
+        "--steps",
+        "30",
+        "--seed",
+        "7",
+        "--set",
+        "twin_control.gamma=0.5",
+        "--out",
+        "r",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(read(&w.path("r/trajectory.csv")).lines().count(), 1 + 31 * 4);
+    let resolved = read(&w.path("r/scenario.toml"));
+    assert!(
+        resolved.contains("steps = 30") && resolved.contains("seed = 7") && resolved.contains("gamma = 0.5"),
+        "{resolved}"
+    );
+    let o = w.run(&["sim", "--steps", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = w.run(&["sim", "--set", "=3"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// Guards `scenarios`: the list and `show`, which prints the embedded file.
+#[test]
+fn scenarios_list_and_show() {
+    let w = Work::new();
+    let list = stdout(&w.run(&["scenarios"]));
+    for name in ["paper ", "paper-as-printed", "paper-random-dos", "ring64"] {
+        assert!(list.contains(name), "{list}");
+    }
+    let shown = stdout(&w.run(&["scenarios", "show", "paper"]));
+    assert_eq!(shown, read(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper.toml"))));
+    assert_eq!(w.run(&["scenarios", "show", "nope"]).status.code(), Some(2));
+}

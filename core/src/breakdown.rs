@@ -101,13 +101,18 @@ impl fmt::Display for Breakdown {
         match &self.cause {
             Cause::NonFinite { quantity } => write!(f, "{quantity} is not a finite number"),
             Cause::Divergence { quantity, value, bound } => {
-                write!(f, "|{quantity}| = {value:e} exceeds the divergence bound {bound:e}")
+                write!(f, "|{quantity}| = {} exceeds the divergence bound {}", num(*value), num(*bound))
             }
             Cause::Denominator { model, value, min } => {
-                write!(f, "a denominator of `{model}` is {value:e}, below {min:e} in magnitude")
+                write!(f, "a denominator of `{model}` is {}, below {} in magnitude", num(*value), num(*min))
             }
         }
     }
+}
+
+/// A number for a message: plain when moderate, scientific when tiny or huge.
+fn num(v: f64) -> String {
+    if v == 0.0 || (1e-4..1e6).contains(&v.abs()) { format!("{v}") } else { format!("{v:e}") }
 }
 
 /// Where a check happens: the step, follower and layer for the report.

@@ -43,11 +43,14 @@ pub enum Command {
     Scenarios(ScenariosArgs),
 }
 
+/// The scenario run when none is named.
+pub const DEFAULT_SCENARIO: &str = "paper";
+
 /// Which scenario, and what to change in it.
-#[derive(Debug, Clone, Default, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct ScenarioArgs {
     /// A scenario file, or the name of an embedded one (`twinlayer scenarios`).
-    #[arg(default_value = "paper")]
+    #[arg(default_value = DEFAULT_SCENARIO)]
     pub scenario: String,
     /// Replace the number of steps.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
@@ -59,6 +62,12 @@ pub struct ScenarioArgs {
     /// `--set agent_control.compensator=false`.
     #[arg(long = "set", value_name = "PATH=VALUE", value_parser = parse_set)]
     pub set: Vec<(String, String)>,
+}
+
+impl Default for ScenarioArgs {
+    fn default() -> Self {
+        Self { scenario: DEFAULT_SCENARIO.to_owned(), steps: None, seed: None, set: Vec::new() }
+    }
 }
 
 fn parse_set(s: &str) -> Result<(String, String), String> {
