@@ -101,7 +101,7 @@ impl fmt::Display for Breakdown {
         match &self.cause {
             Cause::NonFinite { quantity } => write!(f, "{quantity} is not a finite number"),
             Cause::Divergence { quantity, value, bound } => {
-                write!(f, "|{quantity}| = {} exceeds the divergence bound {}", num(*value), num(*bound))
+                write!(f, "|{quantity}| = {} exceeds the divergence bound {}", num(value.abs()), num(*bound))
             }
             Cause::Denominator { model, value, min } => {
                 write!(f, "a denominator of `{model}` is {}, below {} in magnitude", num(*value), num(*min))

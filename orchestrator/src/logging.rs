@@ -7,6 +7,7 @@
 //! `TWINLAYER_LOG` (an `EnvFilter` directive, e.g. `twinlayer=debug`)
 //! overrides `-v`/`-q`.
 
+use std::io::IsTerminal as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tracing_subscriber::EnvFilter;
@@ -31,6 +32,7 @@ pub fn init(verbose: u8, quiet: bool) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
         .without_time()
         .try_init();
