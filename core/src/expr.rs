@@ -305,6 +305,15 @@ impl PartialEq for Expr {
 impl Expr {
     /// Parses `source`; `vars` are the variable names it may use, in the order
     /// [`Expr::eval`] takes their values.
+    ///
+    /// ```
+    /// use twinlayer_core::expr::Expr;
+    ///
+    /// let f = Expr::parse("abs(y)*u/(1+abs(y)^2) + 0.2*u", &["y", "u", "k"]).unwrap();
+    /// assert_eq!(f.eval(&[1.0, 2.0, 0.0]), 1.0 * 2.0 / 2.0 + 0.2 * 2.0);
+    /// // ∂f/∂u at y = 1: 1/2 + 0.2.
+    /// assert_eq!(f.derivative("u").eval(&[1.0, 2.0, 0.0]), 0.7);
+    /// ```
     pub fn parse(source: &str, vars: &[&'static str]) -> Result<Self, ExprError> {
         let tokens = lex(source)?;
         let mut parser = Parser { tokens: &tokens, pos: 0, vars };

@@ -6,6 +6,20 @@
 //! and data come in as arguments, so the in-process simulator and every role
 //! process compute the same bits from the same inputs.
 //!
+//! # Example
+//!
+//! ```
+//! use twinlayer_core::{metrics, scenario, sim};
+//!
+//! let paper = scenario::embedded("paper").unwrap();
+//! let s = scenario::load(paper.name, paper.text, &scenario::Overrides::default()).unwrap();
+//! let out = sim::simulate(&s);
+//! assert!(out.breakdown.is_none());
+//! let m = metrics::compute(&out.rows, s.len(), s.transient);
+//! // The TL tracking-error bound after the transient (DESIGN.md §1: ≈ 0.49).
+//! assert!((m.tl.unwrap().max_abs_after.unwrap() - 0.49).abs() < 0.01);
+//! ```
+//!
 //! # Layout
 //!
 //! - [`expr`]: model expressions, compiled once, with ∂/∂u.

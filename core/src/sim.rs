@@ -11,8 +11,9 @@ use crate::record::{Event, EventKind, Row};
 use crate::scenario::Scenario;
 use crate::twin::{Delivery, TwinConfig, TwinState};
 
-/// The whole system's state after some step k.
-#[derive(Debug, Clone, PartialEq)]
+/// The whole system's state after some step k: every role's serialisable
+/// state. A system restored from it continues with the same bits.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SystemState {
     /// The leader.
     pub leader: LeaderState,
@@ -22,6 +23,23 @@ pub struct SystemState {
     pub agents: Vec<AgentState>,
     /// The adversary.
     pub attacker: AttackerState,
+}
+
+impl SystemState {
+    /// Every role's state at k = 0, from the scenario's initial values.
+    pub fn initial(scenario: &Scenario) -> Result<Self, Breakdown> {
+        let limits = &scenario.limits;
+        let attacker = scenario.attack.at(0, limits)?;
+        let mut twins = Vec::new();
+        let mut agents = Vec::with_capacity(scenario.len());
+        for (i, f) in scenario.followers.iter().enumerate() {
+            if let Some(t) = scenario.twin_config(i) {
+                twins.push(t.initial(f.twin_y0, f.twin_u0)?);
+            }
+            agents.push(scenario.agent_config(i).initial(f.y0, f.u0, attacker.chi[i])?);
+        }
+        Ok(Self { leader: scenario.leader.initial(limits)?, twins, agents, attacker })
+    }
 }
 
 /// What a simulation produced.
@@ -57,40 +75,28 @@ pub struct Sim<'s> {
 impl<'s> Sim<'s> {
     /// Builds the initial state (k = 0) and records its rows.
     pub fn new(scenario: &'s Scenario) -> Result<Self, Breakdown> {
-        let limits = &scenario.limits;
+        let mut sim = Self::from_state(scenario, SystemState::initial(scenario)?);
+        sim.record();
+        Ok(sim)
+    }
+
+    /// Continues from `state` (of this scenario, after some step k); the rows
+    /// of steps up to k are not recorded again.
+    pub fn from_state(scenario: &'s Scenario, state: SystemState) -> Self {
         let n = scenario.len();
-        let twins: Vec<TwinConfig> = (0..n).filter_map(|i| scenario.twin_config(i)).collect();
-        let agents: Vec<AgentConfig> = (0..n).map(|i| scenario.agent_config(i)).collect();
-        let attacker = scenario.attack.at(0, limits)?;
-        let state = SystemState {
-            leader: scenario.leader.initial(limits)?,
-            twins: twins
-                .iter()
-                .zip(&scenario.followers)
-                .map(|(t, f)| t.initial(f.twin_y0, f.twin_u0))
-                .collect::<Result<_, _>>()?,
-            agents: agents
-                .iter()
-                .zip(&scenario.followers)
-                .enumerate()
-                .map(|(i, (a, f))| a.initial(f.y0, f.u0, attacker.chi[i]))
-                .collect::<Result<_, _>>()?,
-            attacker,
-        };
-        let mut sim = Self {
+        let remaining = scenario.steps.saturating_sub(state.leader.k) as usize + 1;
+        Self {
             scenario,
-            twins,
-            agents,
+            twins: (0..n).filter_map(|i| scenario.twin_config(i)).collect(),
+            agents: (0..n).map(|i| scenario.agent_config(i)).collect(),
             state,
             monitor: Monitor::new(scenario),
-            rows: Vec::with_capacity((scenario.steps as usize + 1).saturating_mul(n).min(1 << 24)),
+            rows: Vec::with_capacity(remaining.saturating_mul(n).min(1 << 24)),
             events: Vec::new(),
             heard: Vec::new(),
             next_twins: Vec::with_capacity(n),
             y_now: Vec::with_capacity(n),
-        };
-        sim.record();
-        Ok(sim)
+        }
     }
 
     /// The current state.

@@ -184,3 +184,22 @@ fn ablations_change_the_result() {
     assert!(out.rows.iter().all(|r| r.twin.is_none()));
     assert!(out.rows.iter().filter(|r| r.k >= 2).any(|r| r.dos), "DoS cuts the CPL links");
 }
+
+/// Guards the respawn contract in process: the whole system's state after a
+/// step, serialised and read back, continues with exactly the same rows as an
+/// uninterrupted run (the multi-process runtime hands states back this way).
+#[test]
+fn serialised_state_continues_bit_for_bit() {
+    let s = load("paper-random-dos");
+    let full = sim::simulate(&s);
+    let mut first = sim::Sim::new(&s).unwrap();
+    for _ in 0..437 {
+        first.step().unwrap();
+    }
+    let json = serde_json::to_string(first.state()).unwrap();
+    let restored: sim::SystemState = serde_json::from_str(&json).unwrap();
+    assert_eq!(&restored, first.state());
+    let rest = sim::Sim::from_state(&s, restored).run();
+    assert_eq!(rest.rows[..], full.rows[438 * 4..], "rows after the restore");
+    assert_eq!(rest.last_step, 1000);
+}
