@@ -57,15 +57,83 @@ pub struct SimOutput {
     pub violations: ViolationCounts,
 }
 
+/// Turns the system's state after each step into rows and events, the same
+/// way for the in-process sim and the multi-process recorder.
+pub struct Recorder<'s> {
+    scenario: &'s Scenario,
+    monitor: Monitor,
+    rows: Vec<Row>,
+    events: Vec<Event>,
+    last: Option<(u64, bool)>,
+}
+
+impl<'s> Recorder<'s> {
+    /// A recorder expecting about `steps` more steps.
+    pub fn new(scenario: &'s Scenario, steps: usize) -> Self {
+        Self {
+            scenario,
+            monitor: Monitor::new(scenario),
+            rows: Vec::with_capacity(steps.saturating_mul(scenario.len()).min(1 << 24)),
+            events: Vec::new(),
+            last: None,
+        }
+    }
+
+    /// Records the state after step `state.leader.k`: one row per follower,
+    /// DoS changes and the monitor's warnings.
+    pub fn record(&mut self, state: &SystemState) {
+        let k = state.leader.k;
+        let cut = state.attacker.dos;
+        if let Some((_, was_cut)) = self.last
+            && was_cut != cut
+        {
+            self.events.push(Event { step: k, kind: if cut { EventKind::DosStart } else { EventKind::DosStop } });
+        }
+        self.last = Some((k, cut));
+        for (i, f) in self.scenario.followers.iter().enumerate() {
+            let row = Row::assemble(f.id, i, &state.leader, state.twins.get(i), &state.agents[i], &state.attacker);
+            self.monitor.observe(i, &row, &mut self.events);
+            self.rows.push(row);
+        }
+    }
+
+    /// Adds an event that the recorder does not derive itself (a fault, a command).
+    pub fn push_event(&mut self, event: Event) {
+        self.events.push(event);
+    }
+
+    /// The rows so far.
+    pub fn rows(&self) -> &[Row] {
+        &self.rows
+    }
+
+    /// The last step recorded.
+    pub fn last_step(&self) -> Option<u64> {
+        self.last.map(|l| l.0)
+    }
+
+    /// Closes the record, adding the breakdown if the run ended with one.
+    pub fn finish(mut self, breakdown: Option<Breakdown>) -> SimOutput {
+        if let Some(b) = &breakdown {
+            self.events.push(Event { step: b.step, kind: EventKind::Breakdown(b.clone()) });
+        }
+        SimOutput {
+            last_step: self.last.map_or(0, |l| l.0),
+            rows: self.rows,
+            events: self.events,
+            breakdown,
+            violations: self.monitor.counts(),
+        }
+    }
+}
+
 /// A simulator stepping one scenario.
 pub struct Sim<'s> {
     scenario: &'s Scenario,
     twins: Vec<TwinConfig>,
     agents: Vec<AgentConfig>,
     state: SystemState,
-    monitor: Monitor,
-    rows: Vec<Row>,
-    events: Vec<Event>,
+    recorder: Recorder<'s>,
     // Scratch for deliveries, reused every step.
     heard: Vec<Option<f64>>,
     next_twins: Vec<TwinState>,
@@ -90,9 +158,7 @@ impl<'s> Sim<'s> {
             twins: (0..n).filter_map(|i| scenario.twin_config(i)).collect(),
             agents: (0..n).map(|i| scenario.agent_config(i)).collect(),
             state,
-            monitor: Monitor::new(scenario),
-            rows: Vec::with_capacity(remaining.saturating_mul(n).min(1 << 24)),
-            events: Vec::new(),
+            recorder: Recorder::new(scenario, remaining),
             heard: Vec::new(),
             next_twins: Vec::with_capacity(n),
             y_now: Vec::with_capacity(n),
@@ -111,13 +177,9 @@ impl<'s> Sim<'s> {
         let topo = &s.topology;
         let leader = s.leader.step(&self.state.leader, limits)?;
         let k = leader.k;
-        let was_cut = self.state.attacker.dos;
         s.attack.advance(&mut self.state.attacker, k, limits)?;
         let attacker = &self.state.attacker;
         let cut = attacker.dos;
-        if cut != was_cut {
-            self.events.push(Event { step: k, kind: if cut { EventKind::DosStart } else { EventKind::DosStop } });
-        }
         let heard_leader = |i: usize| (topo.pinned(i) && !cut).then_some(leader.y0);
 
         // Twin layer: every twin from the values of step k, simultaneously.
@@ -159,12 +221,7 @@ impl<'s> Sim<'s> {
     }
 
     fn record(&mut self) {
-        let st = &self.state;
-        for (i, f) in self.scenario.followers.iter().enumerate() {
-            let row = Row::assemble(f.id, i, &st.leader, st.twins.get(i), &st.agents[i], &st.attacker);
-            self.monitor.observe(i, &row, &mut self.events);
-            self.rows.push(row);
-        }
+        self.recorder.record(&self.state);
     }
 
     /// Runs to the scenario's last step or to a breakdown.
@@ -179,17 +236,8 @@ impl<'s> Sim<'s> {
         self.finish(breakdown)
     }
 
-    fn finish(mut self, breakdown: Option<Breakdown>) -> SimOutput {
-        if let Some(b) = &breakdown {
-            self.events.push(Event { step: b.step, kind: EventKind::Breakdown(b.clone()) });
-        }
-        SimOutput {
-            rows: self.rows,
-            events: self.events,
-            breakdown,
-            last_step: self.state.leader.k,
-            violations: self.monitor.counts(),
-        }
+    fn finish(self, breakdown: Option<Breakdown>) -> SimOutput {
+        self.recorder.finish(breakdown)
     }
 }
 
