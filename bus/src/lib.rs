@@ -1,1 +1,27 @@
-//! bus
+//! The wire of twinlayer: who talks to whom, what they say, and how it
+//! travels (DESIGN.md §2–3, §7–8).
+//!
+//! Every process has one *inbox*: a publish-subscribe service of `[f64]`
+//! slices with a [`msg::Header`] (`#[repr(C)]`, zero-copy), and a *bell*: an
+//! event service that senders ring after publishing, so that a receiver
+//! blocks on exactly one listener. Values travel as f64 bit patterns, so what
+//! arrives is what was sent, to the last bit.
+//!
+//! # Layout
+//!
+//! - [`msg`]: members, message kinds, the header.
+//! - [`wire`]: role states ↔ f64 slices, exactly.
+//! - [`transport`]: the [`transport::Endpoint`] interface every role uses.
+//! - [`ipc`]: the iceoryx2 implementation, per-run isolation and clean-up.
+//! - [`mem`]: an in-memory implementation for tests.
+//! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
+
+pub mod ipc;
+pub mod mailbox;
+pub mod mem;
+pub mod msg;
+pub mod transport;
+pub mod wire;
+
+#[cfg(test)]
+mod conformance;

@@ -1,0 +1,161 @@
+//! One conformance suite for every transport (STYLE.md habit 4): the same
+//! checks run over memory and over iceoryx2.
+
+use std::time::Duration;
+
+use crate::ipc::{IpcEndpoint, Limits, RunBus, create_services};
+use crate::mailbox::{Mailbox, WaitError};
+use crate::mem::MemBus;
+use crate::msg::{Kind, Member};
+use crate::transport::{BusError, Endpoint};
+
+const SHORT: Duration = Duration::from_millis(50);
+
+/// A way to make a set of connected endpoints.
+trait Fabric {
+    type E: Endpoint;
+    fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E>;
+}
+
+struct Mem(MemBus);
+
+impl Fabric for Mem {
+    type E = crate::mem::MemEndpoint;
+    fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
+        members.iter().map(|&m| self.0.endpoint(m, 0)).collect()
+    }
+}
+
+/// An iceoryx2 run of its own per test; its files are removed on drop.
+struct Ipc {
+    bus: RunBus,
+    _services: Option<crate::ipc::Services>,
+    _creator: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
+}
+
+impl Ipc {
+    fn new(test: &str) -> Self {
+        let id = format!("conformance-{test}-{}", std::process::id());
+        Self { bus: RunBus::new(&id).unwrap(), _services: None, _creator: None }
+    }
+}
+
+impl Drop for Ipc {
+    fn drop(&mut self) {
+        self._services = None;
+        self._creator = None;
+        self.bus.remove_files();
+    }
+}
+
+impl Fabric for Ipc {
+    type E = IpcEndpoint;
+    fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
+        let creator = self.bus.node(Member::ORCHESTRATOR).unwrap();
+        let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+        self._services = Some(create_services(&creator, members, limits).unwrap());
+        self._creator = Some(creator);
+        members.iter().map(|&m| IpcEndpoint::open(self.bus.node(m).unwrap(), m, 0, 64).unwrap()).collect()
+    }
+}
+
+fn exact_delivery_and_order<F: Fabric>(f: &mut F) {
+    let [a, b] = [Member::twin(1), Member::ATTACKER];
+    let mut eps = f.endpoints(&[a, b]);
+    let (mut ea, mut eb) = (eps.remove(0), eps.remove(0));
+    let values = [0.1, -0.0, f64::MIN_POSITIVE / 4.0, 1e308, f64::NAN];
+    ea.send(b, Kind::TwinOutput, 7, &values).unwrap();
+    ea.send(b, Kind::Done, 8, &[]).unwrap();
+    let m = eb.recv(Duration::from_secs(2)).unwrap().expect("delivered");
+    assert_eq!((m.kind, m.from, m.k, m.incarnation), (Kind::TwinOutput, a, 7, 0));
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&m.payload), bits(&values), "payload bits, NaN and -0 included");
+    let m = eb.recv(Duration::from_secs(2)).unwrap().expect("second");
+    assert_eq!((m.kind, m.k, m.payload.len()), (Kind::Done, 8, 0), "in order from one sender");
+    assert!(eb.recv(SHORT).unwrap().is_none(), "nothing more: the wait times out");
+}
+
+fn many_senders_one_inbox<F: Fabric>(f: &mut F) {
+    let members: Vec<Member> = (1..=5).map(Member::agent).chain([Member::ATTACKER]).collect();
+    let mut eps = f.endpoints(&members);
+    let mut inbox = eps.pop().unwrap();
+    for (i, e) in eps.iter_mut().enumerate() {
+        e.send(Member::ATTACKER, Kind::Command, 1, &[i as f64]).unwrap();
+    }
+    let mut got: Vec<u32> = (0..5).map(|_| inbox.recv(Duration::from_secs(2)).unwrap().unwrap().from.id).collect();
+    got.sort_unstable();
+    assert_eq!(got, vec![1, 2, 3, 4, 5]);
+}
+
+fn unknown_member_is_an_error<F: Fabric>(f: &mut F) {
+    let mut eps = f.endpoints(&[Member::LEADER]);
+    let err = eps[0].send(Member::twin(9), Kind::Tick, 1, &[]).unwrap_err();
+    assert!(matches!(err, BusError::NoSuchMember(m) if m == Member::twin(9)), "{err}");
+}
+
+fn mailbox_keeps_early_drops_stale<F: Fabric>(f: &mut F) {
+    let [o, t] = [Member::ORCHESTRATOR, Member::twin(2)];
+    let mut eps = f.endpoints(&[o, t]);
+    let (mut eo, et) = (eps.remove(0), eps.remove(0));
+    let mut mb = Mailbox::new(et, SHORT);
+    eo.send(t, Kind::Tick, 3, &[]).unwrap(); // early
+    eo.send(t, Kind::Tick, 1, &[]).unwrap(); // stale by the time it is read
+    eo.send(t, Kind::Tick, 2, &[]).unwrap(); // wanted
+    eo.send(t, Kind::Tick, 3, &[]).unwrap(); // duplicate of the early one
+    let m = mb.wait(Kind::Tick, Some(o), 2, &mut || true).unwrap();
+    assert_eq!(m.k, 2);
+    let m = mb.wait(Kind::Tick, Some(o), 3, &mut || true).unwrap();
+    assert_eq!(m.k, 3, "kept from before");
+    assert!(mb.stale() >= 1, "the message for step 1 was dropped");
+    eo.send(t, Kind::Stop, 0, &[]).unwrap();
+    assert!(matches!(mb.wait(Kind::Tick, None, 4, &mut || true), Err(WaitError::Stopped)));
+    let mut polls = 0;
+    let r = mb.wait(Kind::Tick, None, 4, &mut || {
+        polls += 1;
+        polls < 3
+    });
+    assert!(matches!(r, Err(WaitError::Orphaned)), "a wait asks go_on() at every poll");
+}
+
+macro_rules! conformance {
+    ($name:ident, $check:ident) => {
+        mod $name {
+            use super::*;
+
+            /// Over memory.
+            #[test]
+            fn mem() {
+                $check(&mut Mem(MemBus::new()));
+            }
+
+            /// Over iceoryx2, with the run's files removed afterwards.
+            #[test]
+            fn ipc() {
+                let mut f = Ipc::new(stringify!($name));
+                $check(&mut f);
+                drop(f);
+            }
+        }
+    };
+}
+
+conformance!(exact_delivery, exact_delivery_and_order);
+conformance!(many_senders, many_senders_one_inbox);
+conformance!(unknown_member, unknown_member_is_an_error);
+conformance!(mailbox, mailbox_keeps_early_drops_stale);
+
+/// Guards shared-memory hygiene: once every port and node of a run is gone and
+/// its files are removed, nothing of it is left in /dev/shm or under its root.
+#[test]
+fn ipc_run_leaves_nothing_behind() {
+    let mut f = Ipc::new("hygiene");
+    let bus = f.bus.clone();
+    {
+        let mut eps = f.endpoints(&[Member::LEADER, Member::ATTACKER]);
+        eps[0].send(Member::ATTACKER, Kind::LeaderOutput, 1, &[0.5]).unwrap();
+        assert!(!bus.shm_files().is_empty(), "the run uses shared memory under its own prefix");
+    }
+    drop(f);
+    assert_eq!(bus.shm_files(), Vec::<std::path::PathBuf>::new());
+    assert!(!bus.root().exists());
+}

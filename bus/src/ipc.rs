@@ -1,0 +1,367 @@
+//! The iceoryx2 transport.
+//!
+//! Each run gets its own iceoryx2 file prefix and root folder, derived from
+//! the run id, so two runs (and parallel tests) never see each other and a
+//! run's shared memory can be found and removed as a whole. The orchestrator
+//! creates every service up front, sized for the run (DESIGN.md §8: the
+//! creator fixes the limits); members only open them.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use iceoryx2::node::{Node, NodeBuilder, NodeState};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{
+    CallbackProgression, Config, FileName, NodeName, Path, SemanticString, ServiceName, SignalHandlingMode, ipc,
+};
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::msg::{Header, Kind, Member, Message};
+use crate::transport::{BusError, Endpoint};
+
+/// The folder under which every run keeps its iceoryx2 non-shared-memory files.
+pub const ROOT: &str = "/tmp/twinlayer";
+/// Where shared memory files appear.
+pub const SHM: &str = "/dev/shm";
+
+type Inbox = publish_subscribe::PortFactory<ipc::Service, [f64], Header>;
+type Bell = event::PortFactory<ipc::Service>;
+
+/// One run's iceoryx2 namespace.
+#[derive(Debug, Clone)]
+pub struct RunBus {
+    run_id: String,
+    key: String,
+    config: Config,
+}
+
+/// 64-bit FNV-1a, for short, stable names derived from run ids.
+fn fnv1a(s: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in s.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+impl RunBus {
+    /// The namespace of run `run_id`.
+    pub fn new(run_id: &str) -> Result<Self, BusError> {
+        let key = format!("tl{:012x}", fnv1a(run_id) & 0xffff_ffff_ffff);
+        let mut config = Config::default();
+        let bad = |detail: String| BusError::Open { what: "configuration", member: Member::ORCHESTRATOR, detail };
+        config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
+        let root = format!("{ROOT}/{key}/");
+        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(format!("{e:?}")))?);
+        Ok(Self { run_id: run_id.to_owned(), key, config })
+    }
+
+    /// The run id.
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    /// The iceoryx2 configuration of the run.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The run's root folder for iceoryx2's own files.
+    pub fn root(&self) -> PathBuf {
+        PathBuf::from(ROOT).join(&self.key)
+    }
+
+    /// The shared-memory files of this run that exist now.
+    pub fn shm_files(&self) -> Vec<PathBuf> {
+        let prefix = format!("{}_", self.key);
+        std::fs::read_dir(SHM)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .map(|e| e.path())
+            .collect()
+    }
+
+    /// A node of this run for `member` (iceoryx2's signal handling off: the
+    /// roles handle signals themselves).
+    pub fn node(&self, member: Member) -> Result<Node<ipc::Service>, BusError> {
+        let name = NodeName::new(&member.to_string()).map_err(|e| BusError::Open {
+            what: "node",
+            member,
+            detail: format!("{e:?}"),
+        })?;
+        NodeBuilder::new()
+            .config(&self.config)
+            .name(&name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| BusError::Open { what: "node", member, detail: format!("{e:?}") })
+    }
+
+    /// Removes what dead processes of this run left behind; returns how many
+    /// dead nodes were cleaned.
+    pub fn clean_dead_nodes(&self) -> usize {
+        let mut dead = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Dead(d) = state {
+                dead.push(d);
+            }
+            CallbackProgression::Continue
+        });
+        let n = dead.len();
+        for d in dead {
+            let _ = d.try_remove_stale_resources();
+        }
+        n
+    }
+
+    /// Removes the run's files after every port and node of it is gone.
+    pub fn remove_files(&self) {
+        for f in self.shm_files() {
+            let _ = std::fs::remove_file(f);
+        }
+        let _ = std::fs::remove_dir_all(self.root());
+    }
+
+    /// Runs that left files under [`ROOT`] and whose every node is dead: a
+    /// killed orchestrator's leftovers. Removes them; returns their keys.
+    pub fn clean_stale_runs() -> Vec<String> {
+        let mut cleaned = Vec::new();
+        for entry in std::fs::read_dir(ROOT).into_iter().flatten().flatten() {
+            let key = entry.file_name().to_string_lossy().into_owned();
+            if !key.starts_with("tl") {
+                continue;
+            }
+            let bus = Self::from_key(&key);
+            let mut alive = false;
+            let _ = Node::<ipc::Service>::list(&bus.config, |state| {
+                if matches!(state, NodeState::Alive(_)) {
+                    alive = true;
+                }
+                CallbackProgression::Continue
+            });
+            if !alive {
+                bus.clean_dead_nodes();
+                bus.remove_files();
+                cleaned.push(key);
+            }
+        }
+        cleaned
+    }
+
+    fn from_key(key: &str) -> Self {
+        let mut config = Config::default();
+        if let Ok(prefix) = FileName::new(format!("{key}_").as_bytes()) {
+            config.global.prefix = prefix;
+        }
+        if let Ok(root) = Path::new(format!("{ROOT}/{key}/").as_bytes()) {
+            config.global.set_root_path(&root);
+        }
+        Self { run_id: String::new(), key: key.to_owned(), config }
+    }
+}
+
+/// How the orchestrator sizes the services of a run.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Senders an inbox accepts at once (publishers and notifiers).
+    pub senders: usize,
+    /// Nodes that may open a service at once.
+    pub nodes: usize,
+    /// Longest payload, in f64 values.
+    pub max_len: usize,
+    /// Messages buffered per sender and receiver.
+    pub buffer: usize,
+}
+
+fn inbox_name(m: Member) -> String {
+    format!("twinlayer/inbox/{m}")
+}
+
+fn bell_name(m: Member) -> String {
+    format!("twinlayer/bell/{m}")
+}
+
+fn service_name(member: Member, what: &'static str, name: &str) -> Result<ServiceName, BusError> {
+    ServiceName::new(name).map_err(|e| BusError::Open { what, member, detail: format!("{e:?}") })
+}
+
+/// The services of a run, held by the orchestrator for the run's lifetime.
+pub struct Services {
+    _inboxes: Vec<Inbox>,
+    _bells: Vec<Bell>,
+}
+
+/// Creates the inbox and bell of every member.
+pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Limits) -> Result<Services, BusError> {
+    let mut inboxes = Vec::with_capacity(members.len());
+    let mut bells = Vec::with_capacity(members.len());
+    for &m in members {
+        let err = |what, e: String| BusError::Open { what, member: m, detail: e };
+        inboxes.push(
+            node.service_builder(&service_name(m, "inbox", &inbox_name(m))?)
+                .publish_subscribe::<[f64]>()
+                .user_header::<Header>()
+                .max_publishers(limits.senders)
+                .max_subscribers(2)
+                .max_nodes(limits.nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(limits.buffer)
+                .enable_safe_overflow(true)
+                .create()
+                .map_err(|e| err("inbox", format!("{e:?}")))?,
+        );
+        bells.push(
+            node.service_builder(&service_name(m, "bell", &bell_name(m))?)
+                .event()
+                .max_notifiers(limits.senders)
+                .max_listeners(2)
+                .max_nodes(limits.nodes)
+                .create()
+                .map_err(|e| err("bell", format!("{e:?}")))?,
+        );
+    }
+    Ok(Services { _inboxes: inboxes, _bells: bells })
+}
+
+struct Peer {
+    publisher: Publisher<ipc::Service, [f64], Header>,
+    notifier: Notifier<ipc::Service>,
+    _services: (Inbox, Bell),
+}
+
+/// A member's endpoint over iceoryx2.
+pub struct IpcEndpoint {
+    me: Member,
+    incarnation: u32,
+    max_len: usize,
+    peers: HashMap<Member, Peer>,
+    subscriber: Subscriber<ipc::Service, [f64], Header>,
+    listener: Listener<ipc::Service>,
+    _own: (Inbox, Bell),
+    malformed: u64,
+    // Dropped last: the ports above belong to it.
+    node: Node<ipc::Service>,
+}
+
+fn open_services(node: &Node<ipc::Service>, m: Member) -> Result<(Inbox, Bell), BusError> {
+    let err = |what, e: String| BusError::Open { what, member: m, detail: e };
+    let inbox = node
+        .service_builder(&service_name(m, "inbox", &inbox_name(m))?)
+        .publish_subscribe::<[f64]>()
+        .user_header::<Header>()
+        .open()
+        .map_err(|e| match format!("{e:?}") {
+            d if d.contains("DoesNotExist") => BusError::NoSuchMember(m),
+            d => err("inbox", d),
+        })?;
+    let bell = node
+        .service_builder(&service_name(m, "bell", &bell_name(m))?)
+        .event()
+        .open()
+        .map_err(|e| err("bell", format!("{e:?}")))?;
+    Ok((inbox, bell))
+}
+
+impl IpcEndpoint {
+    /// Opens `me`'s inbox and bell (created by the orchestrator) on `node`.
+    /// `max_len` bounds the payloads this endpoint sends.
+    pub fn open(node: Node<ipc::Service>, me: Member, incarnation: u32, max_len: usize) -> Result<Self, BusError> {
+        let (inbox, bell) = open_services(&node, me)?;
+        let err = |what, e: String| BusError::Open { what, member: me, detail: e };
+        let subscriber = inbox.subscriber_builder().create().map_err(|e| err("subscriber", format!("{e:?}")))?;
+        let listener = bell.listener_builder().create().map_err(|e| err("listener", format!("{e:?}")))?;
+        Ok(Self {
+            me,
+            incarnation,
+            max_len,
+            peers: HashMap::new(),
+            subscriber,
+            listener,
+            _own: (inbox, bell),
+            malformed: 0,
+            node,
+        })
+    }
+
+    /// The node, for listing peers.
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// Opens the ports to `to` now rather than at the first send.
+    pub fn connect(&mut self, to: Member) -> Result<(), BusError> {
+        if self.peers.contains_key(&to) {
+            return Ok(());
+        }
+        let services = open_services(&self.node, to)?;
+        let err = |what, e: String| BusError::Open { what, member: to, detail: e };
+        let publisher = services
+            .0
+            .publisher_builder()
+            .initial_max_slice_len(self.max_len)
+            .create()
+            .map_err(|e| err("publisher", format!("{e:?}")))?;
+        let notifier = services.1.notifier_builder().create().map_err(|e| err("notifier", format!("{e:?}")))?;
+        self.peers.insert(to, Peer { publisher, notifier, _services: services });
+        Ok(())
+    }
+
+    fn take(&mut self) -> Result<Option<Message>, BusError> {
+        loop {
+            let Some(sample) = self.subscriber.receive().map_err(|e| BusError::Receive(format!("{e:?}")))? else {
+                return Ok(None);
+            };
+            match sample.user_header().message(sample.payload()) {
+                Ok(m) => return Ok(Some(m)),
+                Err(e) => {
+                    self.malformed += 1;
+                    tracing::warn!(member = %self.me, "skipped: {e}");
+                }
+            }
+        }
+    }
+}
+
+impl Endpoint for IpcEndpoint {
+    fn me(&self) -> Member {
+        self.me
+    }
+
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.connect(to)?;
+        let header = Header::new(kind, self.me, self.incarnation, k, 0);
+        let peer = self.peers.get(&to).expect("just connected");
+        let fail = |detail: String| BusError::Send { kind, to, detail };
+        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(format!("{e:?}")))?;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(payload);
+        sample.send().map_err(|e| fail(format!("{e:?}")))?;
+        peer.notifier.notify().map_err(|e| fail(format!("{e:?}")))?;
+        Ok(())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(m) = self.take()? {
+                return Ok(Some(m));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            self.listener.timed_wait(|_| {}, deadline - now).map_err(|e| BusError::Receive(format!("{e:?}")))?;
+        }
+    }
+
+    fn malformed(&self) -> u64 {
+        self.malformed
+    }
+}

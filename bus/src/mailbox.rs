@@ -1,0 +1,91 @@
+//! Step-aware receiving (DESIGN.md §3): a role waits for one message of a
+//! given kind, sender and step; messages for later steps are kept for later,
+//! messages for steps already done are dropped and counted, and `Stop` ends
+//! every wait.
+
+use std::time::Duration;
+
+use crate::msg::{Kind, Member, Message};
+use crate::transport::{BusError, Endpoint};
+
+/// Why a wait ended without its message.
+#[derive(Debug, thiserror::Error)]
+pub enum WaitError {
+    /// The orchestrator said stop.
+    #[error("stopped by the orchestrator")]
+    Stopped,
+    /// The process that runs this member should exit: its orchestrator is gone.
+    #[error("the orchestrator is gone")]
+    Orphaned,
+    /// The transport failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
+
+/// An endpoint with a buffer of early messages.
+pub struct Mailbox<E> {
+    ep: E,
+    pending: Vec<Message>,
+    stale: u64,
+    poll: Duration,
+}
+
+impl<E: Endpoint> Mailbox<E> {
+    /// Wraps `ep`; `poll` is how often a wait checks that it should go on.
+    pub fn new(ep: E, poll: Duration) -> Self {
+        Self { ep, pending: Vec::new(), stale: 0, poll }
+    }
+
+    /// The endpoint, for sending.
+    pub fn endpoint(&mut self) -> &mut E {
+        &mut self.ep
+    }
+
+    /// Messages dropped because their step was already done.
+    pub fn stale(&self) -> u64 {
+        self.stale
+    }
+
+    /// Sends through the endpoint.
+    pub fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.ep.send(to, kind, k, payload)
+    }
+
+    /// Waits for a `kind` message for step `k` from `from` (any sender when
+    /// `None`). Between polls, `go_on()` decides whether to keep waiting.
+    pub fn wait(
+        &mut self,
+        kind: Kind,
+        from: Option<Member>,
+        k: u64,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<Message, WaitError> {
+        let wanted = |m: &Message| m.kind == kind && m.k == k && from.is_none_or(|f| f == m.from);
+        if let Some(i) = self.pending.iter().position(wanted) {
+            return Ok(self.pending.swap_remove(i));
+        }
+        loop {
+            match self.ep.recv(self.poll)? {
+                Some(m) if m.kind == Kind::Stop => return Err(WaitError::Stopped),
+                Some(m) if wanted(&m) => return Ok(m),
+                Some(m) if m.k < k && m.kind != Kind::Restore => {
+                    self.stale += 1;
+                    tracing::debug!(member = %self.ep.me(), step = k, kind = ?m.kind, from = %m.from, late = m.k, "dropped a message for a finished step");
+                }
+                Some(m) => {
+                    let duplicate = self.pending.iter().any(|p| p.kind == m.kind && p.k == m.k && p.from == m.from);
+                    if duplicate {
+                        self.stale += 1;
+                    } else {
+                        self.pending.push(m);
+                    }
+                }
+                None => {
+                    if !go_on() {
+                        return Err(WaitError::Orphaned);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,53 @@
+//! The interface every role talks through, so the same role code runs over
+//! iceoryx2 between processes and over memory between threads in tests.
+
+use std::time::Duration;
+
+use crate::msg::{Kind, Member, Message};
+
+/// What can go wrong on the wire.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// A service of the run could not be created or opened.
+    #[error("cannot open {what} of {member}: {detail}")]
+    Open {
+        /// Which service.
+        what: &'static str,
+        /// Whose.
+        member: Member,
+        /// The transport's own error.
+        detail: String,
+    },
+    /// Sending failed.
+    #[error("cannot send {kind:?} to {to}: {detail}")]
+    Send {
+        /// What.
+        kind: Kind,
+        /// To whom.
+        to: Member,
+        /// The transport's own error.
+        detail: String,
+    },
+    /// Receiving or waiting failed.
+    #[error("cannot receive: {0}")]
+    Receive(String),
+    /// The peer is not part of this run (no such inbox).
+    #[error("{0} has no inbox in this run")]
+    NoSuchMember(Member),
+}
+
+/// One process's end of the run's bus.
+pub trait Endpoint {
+    /// Who this endpoint is.
+    fn me(&self) -> Member;
+
+    /// Sends a message of `kind` for step `k` to `to`'s inbox and rings its bell.
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError>;
+
+    /// The next message in the inbox, waiting up to `timeout` for one.
+    /// Malformed messages are logged, counted and skipped.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError>;
+
+    /// Messages skipped as malformed so far.
+    fn malformed(&self) -> u64;
+}
