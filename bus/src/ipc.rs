@@ -31,6 +31,19 @@ pub const SHM: &str = "/dev/shm";
 type Inbox = publish_subscribe::PortFactory<ipc::Service, [f64], Header>;
 type Bell = event::PortFactory<ipc::Service>;
 
+/// How much of iceoryx2's own log reaches tracing: errors only by default
+/// (its one routine warning, "No config file was loaded", is about running
+/// without a config file, which twinlayer does on purpose), warnings with
+/// `verbose = 1`, everything from 2.
+pub fn set_log_verbosity(verbose: u8) {
+    use iceoryx2::prelude::{LogLevel, set_log_level};
+    set_log_level(match verbose {
+        0 => LogLevel::Error,
+        1 => LogLevel::Warn,
+        _ => LogLevel::Debug,
+    });
+}
+
 /// One run's iceoryx2 namespace.
 #[derive(Debug, Clone)]
 pub struct RunBus {

@@ -15,11 +15,13 @@
 //! - [`ipc`]: the iceoryx2 implementation, per-run isolation and clean-up.
 //! - [`mem`]: an in-memory implementation for tests.
 //! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
+//! - [`role`]: what every role loop shares (hello/restore, done, failed).
 
 pub mod ipc;
 pub mod mailbox;
 pub mod mem;
 pub mod msg;
+pub mod role;
 pub mod transport;
 pub mod wire;
 

@@ -28,12 +28,28 @@ pub struct Mailbox<E> {
     pending: Vec<Message>,
     stale: u64,
     poll: Duration,
+    tick_hook: Option<Box<dyn FnMut(u64)>>,
 }
 
 impl<E: Endpoint> Mailbox<E> {
     /// Wraps `ep`; `poll` is how often a wait checks that it should go on.
     pub fn new(ep: E, poll: Duration) -> Self {
-        Self { ep, pending: Vec::new(), stale: 0, poll }
+        Self { ep, pending: Vec::new(), stale: 0, poll, tick_hook: None }
+    }
+
+    /// Calls `hook(k)` whenever a wait returns a `Tick` for step k. The
+    /// end-to-end tests use it to make a role hang or crash at a chosen step.
+    pub fn on_tick(&mut self, hook: Box<dyn FnMut(u64)>) {
+        self.tick_hook = Some(hook);
+    }
+
+    fn deliver(&mut self, m: Message) -> Message {
+        if m.kind == Kind::Tick
+            && let Some(hook) = self.tick_hook.as_mut()
+        {
+            hook(m.k);
+        }
+        m
     }
 
     /// The endpoint, for sending.
@@ -60,17 +76,49 @@ impl<E: Endpoint> Mailbox<E> {
         k: u64,
         go_on: &mut dyn FnMut() -> bool,
     ) -> Result<Message, WaitError> {
-        let wanted = |m: &Message| m.kind == kind && m.k == k && from.is_none_or(|f| f == m.from);
+        self.wait_for(kind, from, Some(k), go_on)
+    }
+
+    /// Like [`Mailbox::wait`], for a message of any step (`Restore`).
+    pub fn wait_any_step(
+        &mut self,
+        kind: Kind,
+        from: Option<Member>,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<Message, WaitError> {
+        self.wait_for(kind, from, None, go_on)
+    }
+
+    fn wait_for(
+        &mut self,
+        kind: Kind,
+        from: Option<Member>,
+        step: Option<u64>,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<Message, WaitError> {
+        let wanted = |m: &Message| m.kind == kind && step.is_none_or(|k| m.k == k) && from.is_none_or(|f| f == m.from);
+        self.wait_match(step, &wanted, go_on)
+    }
+
+    /// Waits for the first message `wanted` accepts. With `step`, messages
+    /// for earlier steps are dropped as stale; `Stop` always ends the wait.
+    pub fn wait_match(
+        &mut self,
+        step: Option<u64>,
+        wanted: &dyn Fn(&Message) -> bool,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<Message, WaitError> {
         if let Some(i) = self.pending.iter().position(wanted) {
-            return Ok(self.pending.swap_remove(i));
+            let m = self.pending.swap_remove(i);
+            return Ok(self.deliver(m));
         }
         loop {
             match self.ep.recv(self.poll)? {
+                Some(m) if wanted(&m) => return Ok(self.deliver(m)),
                 Some(m) if m.kind == Kind::Stop => return Err(WaitError::Stopped),
-                Some(m) if wanted(&m) => return Ok(m),
-                Some(m) if m.k < k && m.kind != Kind::Restore => {
+                Some(m) if step.is_some_and(|k| m.k < k) && m.kind != Kind::Restore => {
                     self.stale += 1;
-                    tracing::debug!(member = %self.ep.me(), step = k, kind = ?m.kind, from = %m.from, late = m.k, "dropped a message for a finished step");
+                    tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, late = m.k, "dropped a message for a finished step");
                 }
                 Some(m) => {
                     let duplicate = self.pending.iter().any(|p| p.kind == m.kind && p.k == m.k && p.from == m.from);

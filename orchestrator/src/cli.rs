@@ -8,7 +8,8 @@ use clap::{Args, Parser, Subcommand};
 /// cyber-physical layer) for leader-following consensus under DoS and
 /// actuation attacks, from a scenario file.
 ///
-/// With no command, runs the paper's example (`twinlayer sim paper`).
+/// With no command, runs the paper's example as separate processes
+/// (`twinlayer run paper`).
 #[derive(Debug, Parser)]
 #[command(name = "twinlayer", version, propagate_version = true, after_help = EXAMPLES)]
 pub struct Cli {
@@ -25,7 +26,9 @@ pub struct Cli {
 
 const EXAMPLES: &str = "\
 Examples:
-  twinlayer                                  the paper's example, in process
+  twinlayer                                  the paper's example, one process per role
+  twinlayer run paper --rate 50              the same, slowly enough to watch
+  twinlayer sim                              the paper's example, in one process
   twinlayer sim paper-as-printed             the example as printed (breaks Assumption 4)
   twinlayer sim my.toml --out runs/mine      your scenario into runs/mine
   twinlayer sim paper --set twin_layer=false the single-layer baseline
@@ -35,12 +38,68 @@ Examples:
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Run a scenario as separate processes (leader, twins, agents, attacker)
+    /// over iceoryx2 shared memory in lockstep, and write its run folder.
+    Run(RunArgs),
     /// Simulate a scenario in one process and write its run folder.
     Sim(SimArgs),
     /// Validate a scenario and evaluate the paper's theorem conditions.
     Check(CheckArgs),
     /// List the embedded scenarios, or print one.
     Scenarios(ScenariosArgs),
+    /// Advanced: run the leader role of a running system (the orchestrator starts it).
+    #[command(next_help_heading = "Advanced")]
+    Leader(RoleArgs),
+    /// Advanced: run twin i of a running system.
+    Twin(RoleArgs),
+    /// Advanced: run agent i (controller and plant) of a running system.
+    Agent(RoleArgs),
+    /// Advanced: run the attacker of a running system.
+    Attacker(RoleArgs),
+}
+
+/// `twinlayer run`.
+#[derive(Debug, Clone, Args)]
+pub struct RunArgs {
+    /// The scenario and the run folder, as for `sim`.
+    #[command(flatten)]
+    pub sim: SimArgs,
+    /// Steps per second of wall time, so a person can watch (default: as fast as possible).
+    #[arg(long, value_name = "HZ", value_parser = parse_rate)]
+    pub rate: Option<f64>,
+    /// Stop the run when a step takes longer than this (start-up excluded).
+    #[arg(long, value_name = "MS", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub step_deadline: u64,
+}
+
+impl Default for RunArgs {
+    fn default() -> Self {
+        Self { sim: SimArgs::default(), rate: None, step_deadline: 2000 }
+    }
+}
+
+fn parse_rate(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a positive number of steps per second")),
+    }
+}
+
+/// A role process (started by the orchestrator).
+#[derive(Debug, Clone, Args)]
+pub struct RoleArgs {
+    /// The run id (the orchestrator passes it).
+    #[arg(long)]
+    pub run: String,
+    /// The run's resolved scenario file.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// The follower id (twins and agents).
+    #[arg(long)]
+    pub id: Option<u32>,
+    /// This process's incarnation (bumped at each respawn).
+    #[arg(long, default_value_t = 0)]
+    pub incarnation: u32,
 }
 
 /// The scenario run when none is named.

@@ -7,18 +7,23 @@
 //! - [`source`]: finding a scenario by path or embedded name.
 //! - [`run_dir`]: the run folder and the files in it (DESIGN.md §6).
 //! - [`summary`]: `summary.json` and the table printed at the end.
+//! - [`runtime`]: the multi-process runtime: services, processes, the lockstep clock.
+//! - [`report`]: the end of every run: warnings, record, summary, table.
 //! - [`logging`]: the one tracing subscriber and the level policy.
 
 pub mod cli;
 pub mod cmd;
 pub mod logging;
+pub mod report;
 pub mod run_dir;
+pub mod runtime;
 pub mod source;
 pub mod summary;
 
 use std::process::ExitCode;
 
 use cli::{Cli, Command};
+use twinlayer_bus::msg::Role;
 
 /// Exit codes (documented in the README).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,6 +38,9 @@ pub enum Exit {
     /// The simulation broke down (non-finite or diverging values, a vanishing
     /// denominator); the steps before it are written.
     Breakdown = 3,
+    /// A multi-process run could not go on (a member died or missed its step
+    /// deadline, or the run was interrupted); the steps before it are written.
+    Fault = 4,
 }
 
 impl From<Exit> for ExitCode {
@@ -58,8 +66,13 @@ pub fn exit_code_of(err: &anyhow::Error) -> Exit {
 /// Runs the command `cli` names (the paper scenario in the simulator when none).
 pub fn run(cli: Cli) -> anyhow::Result<Exit> {
     match cli.command {
-        None => cmd::sim::run(&cmd::sim::SimArgs::default()),
+        None => cmd::run::run(&cli::RunArgs::default()),
+        Some(Command::Run(args)) => cmd::run::run(&args),
         Some(Command::Sim(args)) => cmd::sim::run(&args),
+        Some(Command::Leader(args)) => cmd::role::run(Role::Leader, &args),
+        Some(Command::Twin(args)) => cmd::role::run(Role::Twin, &args),
+        Some(Command::Agent(args)) => cmd::role::run(Role::Agent, &args),
+        Some(Command::Attacker(args)) => cmd::role::run(Role::Attacker, &args),
         Some(Command::Check(args)) => cmd::check::run(&args),
         Some(Command::Scenarios(args)) => cmd::scenarios::run(&args),
     }

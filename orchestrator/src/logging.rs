@@ -5,7 +5,8 @@
 //! breakdown, a handled fault); `info` — lifecycle (where the run folder is,
 //! what is starting); `debug` — per-step detail; `trace` — every message.
 //! `TWINLAYER_LOG` (an `EnvFilter` directive, e.g. `twinlayer=debug`)
-//! overrides `-v`/`-q`.
+//! overrides `-v`/`-q`. iceoryx2's own log is routed into the same
+//! subscriber: its errors always, its warnings from `-v` on.
 
 use std::io::IsTerminal as _;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -29,6 +30,7 @@ pub fn init(verbose: u8, quiet: bool) {
         (false, _) => "debug,twinlayer=trace",
     };
     let filter = EnvFilter::try_from_env("TWINLAYER_LOG").unwrap_or_else(|_| EnvFilter::new(default));
+    twinlayer_bus::ipc::set_log_verbosity(if quiet { 0 } else { verbose });
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

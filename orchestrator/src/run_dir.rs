@@ -50,6 +50,14 @@ impl RunDir {
         Ok(Self { path })
     }
 
+    /// The run id: the folder's name (what `ctl ls` will show), made unique
+    /// by the folder's absolute path so two folders of one name never share a bus.
+    pub fn run_id(&self) -> String {
+        let abs = self.path.canonicalize().unwrap_or_else(|_| self.path.clone());
+        let name = abs.file_name().map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
+        format!("{name}@{}", abs.display())
+    }
+
     /// The folder.
     pub fn path(&self) -> &Path {
         &self.path

@@ -50,10 +50,15 @@ pub struct Performance {
 pub struct Summary {
     /// The scenario's name.
     pub scenario: String,
-    /// `sim` (in process).
+    /// `sim` (in process) or `processes` (one OS process per role).
     pub engine: &'static str,
+    /// Processes that took part, the orchestrator included.
+    pub processes: usize,
     /// Whether every step was computed.
     pub complete: bool,
+    /// Why a multi-process run ended early (a member died or missed its
+    /// deadline, an interrupt), when it did.
+    pub stopped: Option<String>,
     /// Steps asked for.
     pub steps: u64,
     /// The last step recorded.

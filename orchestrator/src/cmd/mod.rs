@@ -1,5 +1,7 @@
 //! One module per subcommand.
 
 pub mod check;
+pub mod role;
+pub mod run;
 pub mod scenarios;
 pub mod sim;

@@ -1,0 +1,55 @@
+//! An agent process: follower i's controller and plant (DESIGN.md §1, steps
+//! 5–8). Its command goes through the adversary; only the plant sees ū.
+
+use twinlayer_bus::mailbox::Mailbox;
+use twinlayer_bus::msg::{Kind, Member};
+use twinlayer_bus::role::{self, RoleResult};
+use twinlayer_bus::transport::Endpoint;
+use twinlayer_bus::wire;
+use twinlayer_core::agent::{AgentMode, AgentState, Guidance};
+use twinlayer_core::scenario::Scenario;
+
+/// Runs agent `index` (follower index in the scenario) until stopped.
+pub fn run<E: Endpoint>(
+    scenario: &Scenario,
+    index: usize,
+    mb: &mut Mailbox<E>,
+    go_on: &mut dyn FnMut() -> bool,
+) -> RoleResult {
+    let cfg = scenario.agent_config(index);
+    let twin = Member::twin(cfg.id);
+    let neighbours = scenario.topology.hears(index).len();
+    let pinned = scenario.topology.pinned(index);
+    let links = neighbours + usize::from(pinned);
+    role::until_stopped(|| {
+        let mut state: AgentState = role::restore(mb, go_on)?;
+        let (mut heard, mut buf) = (Vec::with_capacity(links), Vec::new());
+        loop {
+            let k = state.k + 1;
+            mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
+            let command = match cfg.mode {
+                AgentMode::TrackTwin => {
+                    let r = mb.wait(Kind::Reference, Some(twin), k, go_on)?;
+                    let (yt_next, yt) = wire::two("reference", &r.payload)?;
+                    cfg.control(&state, Guidance::Reference { yt_next, yt })
+                }
+                AgentMode::Consensus { .. } => {
+                    mb.send(Member::ATTACKER, Kind::AgentOutput, k, &[state.y_next])?;
+                    let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
+                    wire::decode_delivery(&d.payload, links, &mut heard)?;
+                    let leader = if pinned { heard[neighbours] } else { None };
+                    cfg.control(&state, Guidance::Neighbours { neighbours: &heard[..neighbours], leader })
+                }
+            };
+            let Ok(command) = command else { return role::failed(mb, k, go_on) };
+            mb.send(Member::ATTACKER, Kind::Command, k, &[command.u])?;
+            let a = mb.wait(Kind::Actuation, Some(Member::ATTACKER), k, go_on)?;
+            let ubar = wire::one("actuation", &a.payload)?;
+            state = match cfg.actuate(&state, &command, ubar) {
+                Ok(s) => s,
+                Err(_) => return role::failed(mb, k, go_on),
+            };
+            role::done(mb, k, &state, &mut buf)?;
+        }
+    })
+}

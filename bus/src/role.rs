@@ -1,0 +1,62 @@
+//! What every role loop shares: announcing itself, receiving its state, and
+//! reporting a step done or broken down.
+
+use crate::mailbox::{Mailbox, WaitError};
+use crate::msg::{Kind, Member};
+use crate::transport::{BusError, Endpoint};
+use crate::wire::{Malformed, Wire};
+
+/// Why a role stopped other than by the orchestrator's `Stop`.
+#[derive(Debug, thiserror::Error)]
+pub enum RoleError {
+    /// Waiting failed (orphaned, or the transport broke).
+    #[error(transparent)]
+    Wait(WaitError),
+    /// A message did not decode.
+    #[error(transparent)]
+    Malformed(#[from] Malformed),
+    /// Sending failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
+
+impl From<WaitError> for RoleError {
+    fn from(e: WaitError) -> Self {
+        Self::Wait(e)
+    }
+}
+
+/// Outcome of a role's loop.
+pub type RoleResult = Result<(), RoleError>;
+
+/// Says hello to the orchestrator and waits for the state to continue from.
+pub fn restore<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, go_on: &mut dyn FnMut() -> bool) -> Result<S, RoleError> {
+    mb.send(Member::ORCHESTRATOR, Kind::Hello, 0, &[])?;
+    let m = mb.wait_any_step(Kind::Restore, Some(Member::ORCHESTRATOR), go_on)?;
+    Ok(S::decode(&m.payload)?)
+}
+
+/// Reports step `k` done with the state after it.
+pub fn done<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, k: u64, state: &S, buf: &mut Vec<f64>) -> Result<(), BusError> {
+    buf.clear();
+    state.encode(buf);
+    mb.send(Member::ORCHESTRATOR, Kind::Done, k, buf)
+}
+
+/// Reports that step `k` broke down, then waits for the orchestrator's stop.
+/// The orchestrator reproduces the breakdown's report from the recorded states.
+pub fn failed<E: Endpoint>(mb: &mut Mailbox<E>, k: u64, go_on: &mut dyn FnMut() -> bool) -> RoleResult {
+    mb.send(Member::ORCHESTRATOR, Kind::Failed, k, &[])?;
+    match mb.wait_any_step(Kind::Stop, None, go_on) {
+        Ok(_) | Err(WaitError::Stopped) => Ok(()),
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Runs a role's loop body, turning the orchestrator's `Stop` into success.
+pub fn until_stopped(body: impl FnOnce() -> RoleResult) -> RoleResult {
+    match body() {
+        Err(RoleError::Wait(WaitError::Stopped)) => Ok(()),
+        other => other,
+    }
+}

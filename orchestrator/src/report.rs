@@ -1,0 +1,110 @@
+//! The end of every run, in process or multi-process: warnings to the
+//! terminal, the record and summary to the run folder, the table to stdout.
+
+use tracing::warn;
+use twinlayer_core::check;
+use twinlayer_core::metrics;
+use twinlayer_core::record::EventKind;
+use twinlayer_core::scenario::Scenario;
+use twinlayer_core::sim::SimOutput;
+
+use crate::Exit;
+use crate::run_dir::{RunDir, files};
+use crate::summary::{Performance, Provenance, Summary};
+
+/// How many assumption warnings are printed before the rest go to the record only.
+const WARNINGS_SHOWN: usize = 12;
+
+/// Which engine produced the record.
+#[derive(Debug, Clone)]
+pub enum Engine {
+    /// `twinlayer sim`: every role in this process.
+    Sim,
+    /// `twinlayer run`: one OS process per role.
+    Processes {
+        /// How many processes took part (the orchestrator included).
+        processes: usize,
+        /// Why the run ended before its last step, when it did (not a breakdown).
+        stopped: Option<String>,
+    },
+}
+
+/// Writes the record and summary of `out`, prints the warnings and the table,
+/// and says how the command should exit.
+pub fn finish(
+    scenario: &Scenario,
+    dir: &RunDir,
+    resolved: &str,
+    out: &SimOutput,
+    engine: &Engine,
+    wall: f64,
+) -> anyhow::Result<Exit> {
+    let mut shown = 0;
+    for e in &out.events {
+        if let EventKind::AssumptionViolated { assumption, layer, follower, message } = &e.kind {
+            shown += 1;
+            if shown <= WARNINGS_SHOWN {
+                warn!(step = e.step, follower, %layer, assumption, "{message}");
+            }
+        }
+    }
+    if shown > WARNINGS_SHOWN {
+        warn!("{} more assumption warnings in {}", shown - WARNINGS_SHOWN, files::EVENTS);
+    }
+
+    dir.write_trajectory(&out.rows)?;
+    dir.write_events(&out.events)?;
+    let (engine_name, processes, stopped) = match engine {
+        Engine::Sim => ("sim", 1, None),
+        Engine::Processes { processes, stopped } => ("processes", *processes, stopped.clone()),
+    };
+    let summary = Summary {
+        scenario: scenario.name.clone(),
+        engine: engine_name,
+        processes,
+        complete: out.breakdown.is_none() && stopped.is_none() && out.last_step == scenario.steps,
+        stopped: stopped.clone(),
+        steps: scenario.steps,
+        last_step: out.last_step,
+        seed: scenario.seed,
+        followers: scenario.len(),
+        twin_layer: scenario.twin_layer,
+        breakdown: out.breakdown.clone(),
+        metrics: metrics::compute(&out.rows, scenario.len(), scenario.transient),
+        assumption_violations: out.violations,
+        theorem_conditions: check::check(scenario),
+        performance: Performance { steps_per_second: out.last_step as f64 / wall.max(1e-9), wall_seconds: wall },
+        provenance: Provenance::new(resolved),
+    };
+    dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
+
+    if !crate::logging::is_quiet() {
+        let how = match engine {
+            Engine::Sim => "in process".to_owned(),
+            Engine::Processes { processes, .. } => format!("{processes} processes"),
+        };
+        println!(
+            "{} — {} followers, {} of {} steps, seed {}, {how}: {:.2} ms ({:.0} steps/s)",
+            scenario.name,
+            scenario.len(),
+            out.last_step,
+            scenario.steps,
+            scenario.seed,
+            wall * 1e3,
+            summary.performance.steps_per_second
+        );
+        println!("run folder: {}\n", dir.path().display());
+        print!("{}", summary.table());
+    }
+    if let Some(b) = &out.breakdown {
+        eprintln!("error: {b}");
+        eprintln!("the {} steps before it are written to {}", out.last_step, dir.path().display());
+        return Ok(Exit::Breakdown);
+    }
+    if let Some(why) = stopped {
+        eprintln!("error: {why}");
+        eprintln!("the {} steps before it are written to {}", out.last_step, dir.path().display());
+        return Ok(Exit::Fault);
+    }
+    Ok(Exit::Ok)
+}

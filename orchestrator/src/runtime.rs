@@ -1,0 +1,410 @@
+//! The multi-process runtime (DESIGN.md §2–4): the orchestrator creates the
+//! run's services, spawns one OS process per role, runs the lockstep clock,
+//! and records the run from the members' done + state messages.
+//!
+//! The clock, per step k: `Tick{k}` to every member; every member answers
+//! `Done{k, state}`; the orchestrator assembles the system's state after k,
+//! records it with the same [`Recorder`] as the in-process sim, and ticks k+1.
+//! The data path between members never passes through here.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use tracing::{debug, info, warn};
+use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, create_services};
+use twinlayer_bus::mailbox::{Mailbox, WaitError};
+use twinlayer_bus::msg::{Kind, Member, Message, Role};
+use twinlayer_bus::wire::Wire;
+use twinlayer_core::scenario::Scenario;
+use twinlayer_core::sim::{Recorder, Sim, SimOutput, SystemState};
+
+/// Environment variable naming the executable to start roles with (tests set
+/// it to the built binary: in a test, the current executable is the harness).
+pub const ROLE_EXE_ENV: &str = "TWINLAYER_ROLE_EXE";
+
+/// How a run is driven.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Steps per second of wall time (`None`: as fast as possible).
+    pub rate: Option<f64>,
+    /// The longest a step may take before the run is stopped.
+    pub step_deadline: Duration,
+    /// The longest start-up (every member's hello) may take.
+    pub startup_timeout: Duration,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// What a multi-process run produced.
+pub struct Outcome {
+    /// The record, exactly as the sim would have made it.
+    pub out: SimOutput,
+    /// Processes that took part, the orchestrator included.
+    pub processes: usize,
+    /// Why the run stopped before its last step (not a breakdown), if it did.
+    pub stopped: Option<String>,
+}
+
+/// The executable that runs roles: `$TWINLAYER_ROLE_EXE`, else this one.
+pub fn role_exe() -> anyhow::Result<PathBuf> {
+    match std::env::var_os(ROLE_EXE_ENV) {
+        Some(p) => Ok(PathBuf::from(p)),
+        None => std::env::current_exe().context("cannot find the twinlayer executable to start roles with"),
+    }
+}
+
+/// Every member of a run of `s`, the orchestrator first.
+pub fn members(s: &Scenario) -> Vec<Member> {
+    let mut m = vec![Member::ORCHESTRATOR, Member::LEADER, Member::ATTACKER];
+    if s.twin_layer {
+        m.extend(s.topology.ids().iter().map(|&id| Member::twin(id)));
+    }
+    m.extend(s.topology.ids().iter().map(|&id| Member::agent(id)));
+    m
+}
+
+/// The longest payload any member of `s` sends, in f64 values.
+pub fn max_payload(s: &Scenario) -> usize {
+    // A delivery: a value and a flag per link; the attacker's state: k, dos, χ per follower.
+    let links = s.topology.max_in_degree();
+    (2 * links).max(2 + s.len()).max(16)
+}
+
+struct Proc {
+    member: Member,
+    child: Child,
+}
+
+/// Children of the orchestrator, killed if still running when dropped.
+struct Children {
+    procs: Vec<Proc>,
+}
+
+impl Children {
+    /// The first child that has exited, with its status.
+    fn exited(&mut self) -> Option<(Member, u32, ExitStatus)> {
+        self.procs.iter_mut().find_map(|p| match p.child.try_wait() {
+            Ok(Some(status)) => Some((p.member, p.child.id(), status)),
+            _ => None,
+        })
+    }
+
+    /// Waits up to `grace` for every child to exit, then kills the rest.
+    fn reap(&mut self, grace: Duration) {
+        let until = Instant::now() + grace;
+        loop {
+            let running = self.procs.iter_mut().filter_map(|p| p.child.try_wait().ok()).filter(Option::is_none).count();
+            if running == 0 || Instant::now() >= until {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for p in &mut self.procs {
+            if matches!(p.child.try_wait(), Ok(None)) {
+                warn!(member = %p.member, pid = p.child.id(), "did not exit after stop; killed");
+                let _ = p.child.kill();
+            }
+            let _ = p.child.wait();
+        }
+        self.procs.clear();
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.reap(Duration::from_millis(0));
+    }
+}
+
+fn spawn(exe: &Path, run_id: &str, scenario_path: &Path, member: Member) -> anyhow::Result<Child> {
+    use std::os::unix::process::CommandExt as _;
+    let mut cmd = Command::new(exe);
+    cmd.arg(member.role.name()).arg("--run").arg(run_id).arg("--scenario").arg(scenario_path);
+    if matches!(member.role, Role::Twin | Role::Agent) {
+        cmd.arg("--id").arg(member.id.to_string());
+    }
+    // A process group of its own: a terminal's Ctrl-C reaches the orchestrator
+    // only, which then stops everyone in order.
+    cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
+    cmd.spawn().with_context(|| format!("cannot start {member} with {}", exe.display()))
+}
+
+/// Why waiting for members stopped.
+enum Stop {
+    Fault(String),
+}
+
+/// Runs `scenario` (resolved and saved at `scenario_path`) as one process per
+/// role under run id `run_id`, until its last step, a breakdown, a fault or
+/// an interrupt.
+pub fn run(
+    scenario: &Scenario,
+    run_id: &str,
+    scenario_path: &Path,
+    opts: &RunOptions,
+    interrupted: &Arc<AtomicBool>,
+) -> anyhow::Result<Outcome> {
+    let cleaned = RunBus::clean_stale_runs();
+    if !cleaned.is_empty() {
+        info!(runs = cleaned.len(), "removed shared memory left by killed runs");
+    }
+    let members = members(scenario);
+    // About 5 descriptors per peer in the clock and in the attacker (DESIGN.md §8).
+    let want = (members.len() as u64) * 8 + 256;
+    if let Ok(got) = rlimit::increase_nofile_limit(want)
+        && got < want
+    {
+        warn!(limit = got, wanted = want, "the open-file limit is low for this many processes");
+    }
+    let bus = RunBus::new(run_id)?;
+    let result = run_on(scenario, &bus, &members, run_id, scenario_path, opts, interrupted);
+    bus.remove_files();
+    let leftover = bus.shm_files();
+    if !leftover.is_empty() {
+        warn!(files = leftover.len(), "shared memory of the run is still present after clean-up");
+    }
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_on(
+    scenario: &Scenario,
+    bus: &RunBus,
+    members: &[Member],
+    run_id: &str,
+    scenario_path: &Path,
+    opts: &RunOptions,
+    interrupted: &Arc<AtomicBool>,
+) -> anyhow::Result<Outcome> {
+    let node = bus.node(Member::ORCHESTRATOR)?;
+    let slack = 8; // room for respawned and joining processes
+    let limits = Limits {
+        senders: members.len() + slack,
+        nodes: members.len() + slack,
+        max_len: max_payload(scenario),
+        buffer: 8,
+    };
+    let _services = create_services(&node, members, limits)?;
+    let mut ep = IpcEndpoint::open(node, Member::ORCHESTRATOR, 0, limits.max_len)?;
+    let peers: Vec<Member> = members[1..].to_vec();
+    for &m in &peers {
+        ep.connect(m)?;
+    }
+    let mut mb = Mailbox::new(ep, Duration::from_millis(10));
+
+    let exe = role_exe()?;
+    let started = Instant::now();
+    let mut children = Children { procs: Vec::with_capacity(peers.len()) };
+    for &m in &peers {
+        children.procs.push(Proc { member: m, child: spawn(&exe, run_id, scenario_path, m)? });
+    }
+    let processes = peers.len() + 1;
+    info!(processes, "started");
+
+    let mut stop: Option<Stop> = None;
+    let mut recorder = Recorder::new(scenario, scenario.steps as usize + 1);
+    let mut breakdown = None;
+    let outcome_stop = |stop: &Option<Stop>| stop.as_ref().map(|Stop::Fault(s)| s.clone());
+
+    // Start-up: every member says hello; then each gets its state after step 0.
+    let mut state = match SystemState::initial(scenario) {
+        Ok(s) => s,
+        Err(b) => {
+            stop_all(&mut mb, &peers, &mut children);
+            return Ok(Outcome { out: recorder.finish(Some(b)), processes, stopped: None });
+        }
+    };
+    {
+        let deadline = started + opts.startup_timeout;
+        let mut waiting: Vec<Member> = peers.clone();
+        while !waiting.is_empty() {
+            let mut go_on = || {
+                watch(&mut children, interrupted, deadline, &mut stop, || {
+                    format!(
+                        "start-up took longer than {:?}: no hello from {}",
+                        opts.startup_timeout,
+                        waiting_list(&waiting)
+                    )
+                })
+            };
+            let got = mb.wait_match(None, &|m: &Message| m.kind == Kind::Hello, &mut go_on);
+            match got {
+                Ok(m) => waiting.retain(|&w| w != m.from),
+                Err(WaitError::Orphaned) => break,
+                Err(e) => return Err(e.into()),
+            }
+        }
+        if stop.is_some() {
+            stop_all(&mut mb, &peers, &mut children);
+            return Ok(Outcome { out: recorder.finish(None), processes, stopped: outcome_stop(&stop) });
+        }
+    }
+    info!(ms = started.elapsed().as_millis() as u64, "every member is up");
+    let mut buf = Vec::new();
+    for &m in &peers {
+        buf.clear();
+        encode_member_state(&state, scenario, m, &mut buf);
+        mb.send(m, Kind::Restore, 0, &buf)?;
+    }
+    recorder.record(&state);
+
+    let progress = opts.progress.then(|| {
+        let bar = indicatif::ProgressBar::new(scenario.steps);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  eta {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    });
+    let clock = Instant::now();
+    let index: HashMap<u32, usize> = scenario.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
+    for k in 1..=scenario.steps {
+        if let Some(rate) = opts.rate {
+            let due = clock + Duration::from_secs_f64((k - 1) as f64 / rate);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+        let tick_at = Instant::now();
+        for &m in &peers {
+            mb.send(m, Kind::Tick, k, &[])?;
+        }
+        let mut next = state.clone();
+        let mut waiting: Vec<Member> = peers.clone();
+        let mut failed = None;
+        while !waiting.is_empty() {
+            let deadline = tick_at + opts.step_deadline;
+            let mut go_on = || {
+                watch(&mut children, interrupted, deadline, &mut stop, || {
+                    format!(
+                        "step {k} missed its deadline of {:?}: no done from {}",
+                        opts.step_deadline,
+                        waiting_list(&waiting)
+                    )
+                })
+            };
+            let wanted = |m: &Message| m.k == k && matches!(m.kind, Kind::Done | Kind::Failed);
+            match mb.wait_match(Some(k), &wanted, &mut go_on) {
+                Ok(m) if m.kind == Kind::Failed => {
+                    failed = Some(m.from);
+                    break;
+                }
+                Ok(m) => {
+                    if waiting.contains(&m.from) {
+                        decode_member_state(&mut next, &index, &m)
+                            .with_context(|| format!("{} sent a malformed state for step {k}", m.from))?;
+                        waiting.retain(|&w| w != m.from);
+                    }
+                }
+                Err(WaitError::Orphaned) => break,
+                Err(e) => return Err(e.into()),
+            }
+        }
+        if let Some(who) = failed {
+            // The member's step broke down: reproduce the report from the
+            // states after k−1, with the very same step code.
+            let mut sim = Sim::from_state(scenario, state.clone());
+            breakdown = Some(sim.step().err().unwrap_or_else(|| {
+                panic!("{who} reported a breakdown at step {k} that the same step in process does not reproduce")
+            }));
+            break;
+        }
+        if stop.is_some() {
+            break;
+        }
+        state = next;
+        recorder.record(&state);
+        if let Some(bar) = &progress {
+            bar.set_position(k);
+        }
+        debug!(step = k, us = tick_at.elapsed().as_micros() as u64, "step done");
+    }
+    if let Some(bar) = progress {
+        bar.finish_and_clear();
+    }
+    stop_all(&mut mb, &peers, &mut children);
+    let stale = mb.stale();
+    if stale > 0 {
+        debug!(messages = stale, "late or duplicate messages dropped");
+    }
+    Ok(Outcome { out: recorder.finish(breakdown), processes, stopped: outcome_stop(&stop) })
+}
+
+fn waiting_list(w: &[Member]) -> String {
+    let names: Vec<String> = w.iter().take(8).map(|m| m.to_string()).collect();
+    if w.len() > 8 { format!("{} and {} more", names.join(", "), w.len() - 8) } else { names.join(", ") }
+}
+
+/// Between polls: stop on an interrupt, a member's exit or the deadline.
+fn watch(
+    children: &mut Children,
+    interrupted: &AtomicBool,
+    deadline: Instant,
+    stop: &mut Option<Stop>,
+    late: impl FnOnce() -> String,
+) -> bool {
+    if interrupted.load(Ordering::Relaxed) {
+        *stop = Some(Stop::Fault("interrupted".into()));
+        return false;
+    }
+    if let Some((m, pid, status)) = children.exited() {
+        *stop = Some(Stop::Fault(format!("{m} (pid {pid}) exited unexpectedly ({status})")));
+        return false;
+    }
+    if Instant::now() >= deadline {
+        *stop = Some(Stop::Fault(late()));
+        return false;
+    }
+    true
+}
+
+fn stop_all(mb: &mut Mailbox<IpcEndpoint>, peers: &[Member], children: &mut Children) {
+    for &m in peers {
+        let _ = mb.send(m, Kind::Stop, 0, &[]);
+    }
+    children.reap(Duration::from_secs(2));
+}
+
+fn encode_member_state(state: &SystemState, s: &Scenario, m: Member, out: &mut Vec<f64>) {
+    let i = || s.topology.index_of(m.id).expect("a member of the run");
+    match m.role {
+        Role::Leader => state.leader.encode(out),
+        Role::Attacker => state.attacker.encode(out),
+        Role::Twin => state.twins[i()].encode(out),
+        Role::Agent => state.agents[i()].encode(out),
+        Role::Orchestrator => {}
+    }
+}
+
+fn decode_member_state(next: &mut SystemState, index: &HashMap<u32, usize>, m: &Message) -> anyhow::Result<()> {
+    let i =
+        || index.get(&m.from.id).copied().ok_or_else(|| anyhow::anyhow!("{} is not a follower of this run", m.from));
+    let k = match m.from.role {
+        Role::Leader => {
+            next.leader = Wire::decode(&m.payload)?;
+            next.leader.k
+        }
+        Role::Attacker => {
+            next.attacker = Wire::decode(&m.payload)?;
+            next.attacker.k
+        }
+        Role::Twin => {
+            let i = i()?;
+            next.twins[i] = Wire::decode(&m.payload)?;
+            next.twins[i].k
+        }
+        Role::Agent => {
+            let i = i()?;
+            next.agents[i] = Wire::decode(&m.payload)?;
+            next.agents[i].k
+        }
+        Role::Orchestrator => anyhow::bail!("the orchestrator does not report to itself"),
+    };
+    anyhow::ensure!(k == m.k, "its state is after step {k}, not {}", m.k);
+    Ok(())
+}
