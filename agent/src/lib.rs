@@ -24,22 +24,23 @@ pub fn run<E: Endpoint>(
     role::until_stopped(|| {
         let mut state: AgentState = role::restore(mb, go_on)?;
         let (mut heard, mut buf) = (Vec::with_capacity(links), Vec::new());
+        let consensus = matches!(cfg.mode, AgentMode::Consensus { .. });
+        if consensus {
+            // Single-layer: y(k+1) goes to the adversary as soon as it is known.
+            mb.send(Member::ATTACKER, Kind::AgentOutput, state.k + 1, &[state.y_next])?;
+        }
         loop {
             let k = state.k + 1;
             mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
-            let command = match cfg.mode {
-                AgentMode::TrackTwin => {
-                    let r = mb.wait(Kind::Reference, Some(twin), k, go_on)?;
-                    let (yt_next, yt) = wire::two("reference", &r.payload)?;
-                    cfg.control(&state, Guidance::Reference { yt_next, yt })
-                }
-                AgentMode::Consensus { .. } => {
-                    mb.send(Member::ATTACKER, Kind::AgentOutput, k, &[state.y_next])?;
-                    let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
-                    wire::decode_delivery(&d.payload, links, &mut heard)?;
-                    let leader = if pinned { heard[neighbours] } else { None };
-                    cfg.control(&state, Guidance::Neighbours { neighbours: &heard[..neighbours], leader })
-                }
+            let command = if consensus {
+                let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
+                wire::decode_delivery(&d.payload, links, &mut heard)?;
+                let leader = if pinned { heard[neighbours] } else { None };
+                cfg.control(&state, Guidance::Neighbours { neighbours: &heard[..neighbours], leader })
+            } else {
+                let r = mb.wait(Kind::Reference, Some(twin), k, go_on)?;
+                let (yt_next, yt) = wire::two("reference", &r.payload)?;
+                cfg.control(&state, Guidance::Reference { yt_next, yt })
             };
             let Ok(command) = command else { return role::failed(mb, k, go_on) };
             mb.send(Member::ATTACKER, Kind::Command, k, &[command.u])?;
@@ -49,6 +50,10 @@ pub fn run<E: Endpoint>(
                 Ok(s) => s,
                 Err(_) => return role::failed(mb, k, go_on),
             };
+            if consensus {
+                mb.send_quiet(Member::ATTACKER, Kind::AgentOutput, k + 1, &[state.y_next])?;
+            }
+            // The agents' dones are the last of a step: they wake the orchestrator.
             role::done(mb, k, &state, &mut buf)?;
         }
     })

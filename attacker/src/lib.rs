@@ -30,6 +30,8 @@ pub fn run<E: Endpoint>(scenario: &Scenario, mb: &mut Mailbox<E>, go_on: &mut dy
                 return role::failed(mb, k, go_on);
             }
             let cut = state.dos;
+            // Done before the deliveries: the agents' dones are causally after it.
+            role::done_quiet(mb, k, &state, &mut buf)?;
             let y0 = wire::one("leader output", &mb.wait(Kind::LeaderOutput, Some(Member::LEADER), k, go_on)?.payload)?;
             got.fill(false);
             let mut missing = n;
@@ -65,7 +67,6 @@ pub fn run<E: Endpoint>(scenario: &Scenario, mb: &mut Mailbox<E>, go_on: &mut dy
                 got[i] = true;
                 missing -= 1;
             }
-            role::done(mb, k, &state, &mut buf)?;
         }
     })
 }

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -348,16 +348,11 @@ impl Endpoint for IpcEndpoint {
     }
 
     fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
-        self.connect(to)?;
-        let header = Header::new(kind, self.me, self.incarnation, k, 0);
-        let peer = self.peers.get(&to).expect("just connected");
-        let fail = |detail: String| BusError::Send { kind, to, detail };
-        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(format!("{e:?}")))?;
-        *sample.user_header_mut() = header;
-        let sample = sample.write_from_slice(payload);
-        sample.send().map_err(|e| fail(format!("{e:?}")))?;
-        peer.notifier.notify().map_err(|e| fail(format!("{e:?}")))?;
-        Ok(())
+        self.publish(to, kind, k, payload, true)
+    }
+
+    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.publish(to, kind, k, payload, false)
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError> {
@@ -370,11 +365,34 @@ impl Endpoint for IpcEndpoint {
             if now >= deadline {
                 return Ok(None);
             }
-            self.listener.timed_wait(|_| {}, deadline - now).map_err(|e| BusError::Receive(format!("{e:?}")))?;
+            match self.listener.timed_wait(|_| {}, deadline - now) {
+                Ok(_) => {}
+                // A signal interrupted the wait: hand control back, so the caller
+                // can look at why (its go_on check sees the signal's flag).
+                Err(ListenerWaitError::InterruptSignal) => return Ok(None),
+                Err(e) => return Err(BusError::Receive(format!("{e:?}"))),
+            }
         }
     }
 
     fn malformed(&self) -> u64 {
         self.malformed
+    }
+}
+
+impl IpcEndpoint {
+    fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: bool) -> Result<(), BusError> {
+        self.connect(to)?;
+        let header = Header::new(kind, self.me, self.incarnation, k, 0);
+        let peer = self.peers.get(&to).expect("just connected");
+        let fail = |detail: String| BusError::Send { kind, to, detail };
+        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(format!("{e:?}")))?;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(payload);
+        sample.send().map_err(|e| fail(format!("{e:?}")))?;
+        if ring {
+            peer.notifier.notify().map_err(|e| fail(format!("{e:?}")))?;
+        }
+        Ok(())
     }
 }

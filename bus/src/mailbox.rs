@@ -67,6 +67,11 @@ impl<E: Endpoint> Mailbox<E> {
         self.ep.send(to, kind, k, payload)
     }
 
+    /// Sends through the endpoint without ringing (see [`Endpoint::send_quiet`]).
+    pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.ep.send_quiet(to, kind, k, payload)
+    }
+
     /// Waits for a `kind` message for step `k` from `from` (any sender when
     /// `None`). Between polls, `go_on()` decides whether to keep waiting.
     pub fn wait(

@@ -43,6 +43,19 @@ pub fn done<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, k: u64, state: &S, buf: &
     mb.send(Member::ORCHESTRATOR, Kind::Done, k, buf)
 }
 
+/// Like [`done`], without ringing: for a member whose done is causally before
+/// a later member's done that rings (see [`Endpoint::send_quiet`]).
+pub fn done_quiet<S: Wire, E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    k: u64,
+    state: &S,
+    buf: &mut Vec<f64>,
+) -> Result<(), BusError> {
+    buf.clear();
+    state.encode(buf);
+    mb.send_quiet(Member::ORCHESTRATOR, Kind::Done, k, buf)
+}
+
 /// Reports that step `k` broke down, then waits for the orchestrator's stop.
 /// The orchestrator reproduces the breakdown's report from the recorded states.
 pub fn failed<E: Endpoint>(mb: &mut Mailbox<E>, k: u64, go_on: &mut dyn FnMut() -> bool) -> RoleResult {

@@ -44,6 +44,14 @@ pub trait Endpoint {
     /// Sends a message of `kind` for step `k` to `to`'s inbox and rings its bell.
     fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError>;
 
+    /// Sends without ringing: for a message that is causally before another
+    /// one that rings the same receiver (or whose receiver is woken by it), so
+    /// that the receiver finds it when it wakes for the other. Saves a
+    /// wake-up, the dominant cost of a step (DESIGN.md §8).
+    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.send(to, kind, k, payload)
+    }
+
     /// The next message in the inbox, waiting up to `timeout` for one.
     /// Malformed messages are logged, counted and skipped.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError>;

@@ -1,5 +1,9 @@
 //! The leader process: y_0(k) each step, to the adversary (who forwards it to
 //! the pinned twins) and to the orchestrator's record.
+//!
+//! y_0(k+1) depends on nothing but the leader's own state, so it is computed
+//! and published (quietly) at step k, before the done of step k: when the
+//! adversary is ticked for k+1 it is already there.
 
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
@@ -13,14 +17,20 @@ pub fn run<E: Endpoint>(scenario: &Scenario, mb: &mut Mailbox<E>, go_on: &mut dy
     role::until_stopped(|| {
         let mut state: LeaderState = role::restore(mb, go_on)?;
         let mut buf = Vec::new();
+        let mut next = scenario.leader.step(&state, &scenario.limits).ok();
+        // Rung, this once: nothing orders it before the adversary's first tick.
+        if let Some(n) = &next {
+            mb.send(Member::ATTACKER, Kind::LeaderOutput, n.k, &[n.y0])?;
+        }
         loop {
             let k = state.k + 1;
             mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
-            state = match scenario.leader.step(&state, &scenario.limits) {
-                Ok(s) => s,
-                Err(_) => return role::failed(mb, k, go_on),
-            };
-            mb.send(Member::ATTACKER, Kind::LeaderOutput, k, &[state.y0])?;
+            let Some(now) = next.take() else { return role::failed(mb, k, go_on) };
+            state = now;
+            next = scenario.leader.step(&state, &scenario.limits).ok();
+            if let Some(n) = &next {
+                mb.send_quiet(Member::ATTACKER, Kind::LeaderOutput, n.k, &[n.y0])?;
+            }
             role::done(mb, k, &state, &mut buf)?;
         }
     })

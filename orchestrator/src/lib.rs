@@ -11,6 +11,24 @@
 //! - [`report`]: the end of every run: warnings, record, summary, table.
 //! - [`logging`]: the one tracing subscriber and the level policy.
 
+/// `println!` that ignores a closed stdout (`twinlayer … | head` must not panic).
+#[macro_export]
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($t)*);
+    }};
+}
+
+/// `print!` that ignores a closed stdout.
+#[macro_export]
+macro_rules! say_raw {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout().lock(), $($t)*);
+    }};
+}
+
 pub mod cli;
 pub mod cmd;
 pub mod logging;

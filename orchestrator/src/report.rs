@@ -26,11 +26,13 @@ pub enum Engine {
         processes: usize,
         /// Why the run ended before its last step, when it did (not a breakdown).
         stopped: Option<String>,
+        /// Wall time of start-up (spawning until every member said hello).
+        startup_seconds: f64,
     },
 }
 
 /// Writes the record and summary of `out`, prints the warnings and the table,
-/// and says how the command should exit.
+/// and says how the command should exit. `wall` is the stepping time.
 pub fn finish(
     scenario: &Scenario,
     dir: &RunDir,
@@ -54,9 +56,11 @@ pub fn finish(
 
     dir.write_trajectory(&out.rows)?;
     dir.write_events(&out.events)?;
-    let (engine_name, processes, stopped) = match engine {
-        Engine::Sim => ("sim", 1, None),
-        Engine::Processes { processes, stopped } => ("processes", *processes, stopped.clone()),
+    let (engine_name, processes, stopped, startup) = match engine {
+        Engine::Sim => ("sim", 1, None, 0.0),
+        Engine::Processes { processes, stopped, startup_seconds } => {
+            ("processes", *processes, stopped.clone(), *startup_seconds)
+        }
     };
     let summary = Summary {
         scenario: scenario.name.clone(),
@@ -73,7 +77,11 @@ pub fn finish(
         metrics: metrics::compute(&out.rows, scenario.len(), scenario.transient),
         assumption_violations: out.violations,
         theorem_conditions: check::check(scenario),
-        performance: Performance { steps_per_second: out.last_step as f64 / wall.max(1e-9), wall_seconds: wall },
+        performance: Performance {
+            steps_per_second: out.last_step as f64 / wall.max(1e-9),
+            wall_seconds: wall,
+            startup_seconds: startup,
+        },
         provenance: Provenance::new(resolved),
     };
     dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
@@ -81,9 +89,11 @@ pub fn finish(
     if !crate::logging::is_quiet() {
         let how = match engine {
             Engine::Sim => "in process".to_owned(),
-            Engine::Processes { processes, .. } => format!("{processes} processes"),
+            Engine::Processes { processes, startup_seconds, .. } => {
+                format!("{processes} processes (up in {:.0} ms)", startup_seconds * 1e3)
+            }
         };
-        println!(
+        crate::say!(
             "{} — {} followers, {} of {} steps, seed {}, {how}: {:.2} ms ({:.0} steps/s)",
             scenario.name,
             scenario.len(),
@@ -93,8 +103,8 @@ pub fn finish(
             wall * 1e3,
             summary.performance.steps_per_second
         );
-        println!("run folder: {}\n", dir.path().display());
-        print!("{}", summary.table());
+        crate::say!("run folder: {}\n", dir.path().display());
+        crate::say_raw!("{}", summary.table());
     }
     if let Some(b) = &out.breakdown {
         eprintln!("error: {b}");

@@ -48,6 +48,10 @@ pub struct Outcome {
     pub processes: usize,
     /// Why the run stopped before its last step (not a breakdown), if it did.
     pub stopped: Option<String>,
+    /// Wall time from the first process spawned to every member's hello.
+    pub startup: Duration,
+    /// Wall time of the stepping loop alone (what steps/s is measured on).
+    pub stepping: Duration,
 }
 
 /// The executable that runs roles: `$TWINLAYER_ROLE_EXE`, else this one.
@@ -216,7 +220,13 @@ fn run_on(
         Ok(s) => s,
         Err(b) => {
             stop_all(&mut mb, &peers, &mut children);
-            return Ok(Outcome { out: recorder.finish(Some(b)), processes, stopped: None });
+            return Ok(Outcome {
+                out: recorder.finish(Some(b)),
+                processes,
+                stopped: None,
+                startup: started.elapsed(),
+                stepping: Duration::ZERO,
+            });
         }
     };
     {
@@ -241,10 +251,17 @@ fn run_on(
         }
         if stop.is_some() {
             stop_all(&mut mb, &peers, &mut children);
-            return Ok(Outcome { out: recorder.finish(None), processes, stopped: outcome_stop(&stop) });
+            return Ok(Outcome {
+                out: recorder.finish(None),
+                processes,
+                stopped: outcome_stop(&stop),
+                startup: started.elapsed(),
+                stepping: Duration::ZERO,
+            });
         }
     }
-    info!(ms = started.elapsed().as_millis() as u64, "every member is up");
+    let startup = started.elapsed();
+    info!(ms = startup.as_millis() as u64, "every member is up");
     let mut buf = Vec::new();
     for &m in &peers {
         buf.clear();
@@ -265,15 +282,30 @@ fn run_on(
     let index: HashMap<u32, usize> = scenario.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
     for k in 1..=scenario.steps {
         if let Some(rate) = opts.rate {
+            // Paced: sleep until the step is due, in slices that notice an interrupt.
             let due = clock + Duration::from_secs_f64((k - 1) as f64 / rate);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+            while let Some(wait) = due.checked_duration_since(Instant::now()) {
+                if interrupted.load(Ordering::Relaxed) {
+                    break;
+                }
+                std::thread::sleep(wait.min(Duration::from_millis(20)));
             }
         }
-        let tick_at = Instant::now();
-        for &m in &peers {
-            mb.send(m, Kind::Tick, k, &[])?;
+        // Checked every step: a busy run never waits long enough to poll.
+        if interrupted.load(Ordering::Relaxed) {
+            stop = Some(Stop::Fault("interrupted".into()));
+            break;
         }
+        let tick_at = Instant::now();
+        // Twins and agents are woken by their data, which is causally after
+        // their tick; the leader and the attacker, last, are woken by it.
+        for &m in &peers {
+            if matches!(m.role, Role::Twin | Role::Agent) {
+                mb.send_quiet(m, Kind::Tick, k, &[])?;
+            }
+        }
+        mb.send(Member::LEADER, Kind::Tick, k, &[])?;
+        mb.send(Member::ATTACKER, Kind::Tick, k, &[])?;
         let mut next = state.clone();
         let mut waiting: Vec<Member> = peers.clone();
         let mut failed = None;
@@ -324,6 +356,7 @@ fn run_on(
         }
         debug!(step = k, us = tick_at.elapsed().as_micros() as u64, "step done");
     }
+    let stepping = clock.elapsed();
     if let Some(bar) = progress {
         bar.finish_and_clear();
     }
@@ -332,7 +365,7 @@ fn run_on(
     if stale > 0 {
         debug!(messages = stale, "late or duplicate messages dropped");
     }
-    Ok(Outcome { out: recorder.finish(breakdown), processes, stopped: outcome_stop(&stop) })
+    Ok(Outcome { out: recorder.finish(breakdown), processes, stopped: outcome_stop(&stop), startup, stepping })
 }
 
 fn waiting_list(w: &[Member]) -> String {

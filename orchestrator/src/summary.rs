@@ -43,6 +43,8 @@ pub struct Performance {
     pub steps_per_second: f64,
     /// Wall time of the stepping loop.
     pub wall_seconds: f64,
+    /// Wall time of start-up (multi-process: spawning until every member is up).
+    pub startup_seconds: f64,
 }
 
 /// The contents of `summary.json`.

@@ -23,10 +23,13 @@ pub fn run<E: Endpoint>(
     role::until_stopped(|| {
         let mut state: TwinState = role::restore(mb, go_on)?;
         let (mut heard, mut buf) = (Vec::with_capacity(links), Vec::new());
+        // ỹ(k+1) is known at the end of step k: published then, quietly (the
+        // adversary reads it when ticked for k+1, which is causally later) —
+        // except after a restore, where nothing orders it before that tick.
+        mb.send(Member::ATTACKER, Kind::TwinOutput, state.k + 1, &[state.y_next])?;
         loop {
             let k = state.k + 1;
             mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
-            mb.send(Member::ATTACKER, Kind::TwinOutput, k, &[state.y_next])?;
             let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
             wire::decode_delivery(&d.payload, links, &mut heard)?;
             let delivery = Delivery {
@@ -37,8 +40,11 @@ pub fn run<E: Endpoint>(
                 Ok(s) => s,
                 Err(_) => return role::failed(mb, k, go_on),
             };
+            // Done and the next output before the reference: the agent's done,
+            // which wakes the orchestrator, is causally after both.
+            role::done_quiet(mb, k, &state, &mut buf)?;
+            mb.send_quiet(Member::ATTACKER, Kind::TwinOutput, k + 1, &[state.y_next])?;
             mb.send(Member::agent(id), Kind::Reference, k, &[state.y_next, state.y])?;
-            role::done(mb, k, &state, &mut buf)?;
         }
     })
 }

@@ -13,10 +13,10 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<Exit> {
     let s = source::load(&args.scenario)?;
     let report = check::check(&s);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::say!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(Exit::Ok);
     }
-    println!(
+    crate::say!(
         "{}: valid — {} followers, {} steps, twin layer {}",
         s.name,
         s.len(),
@@ -33,11 +33,11 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<Exit> {
         }
     };
     if let Some(b) = &report.b_t {
-        println!("  b_t = {}", describe(b));
+        crate::say!("  b_t = {}", describe(b));
     }
-    println!("  b_c = {}", describe(&report.b_c));
-    println!();
-    println!("theorem conditions (sufficient, not necessary):");
+    crate::say!("  b_c = {}", describe(&report.b_c));
+    crate::say!("");
+    crate::say!("theorem conditions (sufficient, not necessary):");
     for c in &report.conditions {
         let mark = match c.holds {
             Some(true) => "ok  ",
@@ -45,23 +45,26 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<Exit> {
             None => "n/a ",
         };
         let value = c.value.map_or(String::new(), |v| format!(" = {v:.4}"));
-        println!("  [{mark}] {}: {}{value}", c.source, c.condition);
-        println!("         {}", c.note);
+        crate::say!("  [{mark}] {}: {}{value}", c.source, c.condition);
+        crate::say!("         {}", c.note);
     }
     if !report.direction_problems.is_empty() {
-        println!();
-        println!("control direction (Assumptions 4 and 7) in the operating range:");
+        crate::say!("");
+        crate::say!("control direction (Assumptions 4 and 7) in the operating range:");
         for p in &report.direction_problems {
-            println!(
+            crate::say!(
                 "  [WARN] follower {} {}: ∂f/∂u = {:.4} at y = {:.3} has the wrong sign",
-                p.follower, p.model, p.derivative, p.y
+                p.follower,
+                p.model,
+                p.derivative,
+                p.y
             );
         }
     }
     if !report.notes.is_empty() {
-        println!();
+        crate::say!("");
         for n in &report.notes {
-            println!("  {n}");
+            crate::say!("  {n}");
         }
     }
     Ok(Exit::Ok)

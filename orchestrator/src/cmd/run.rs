@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context as _;
 use tracing::info;
@@ -34,9 +34,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         startup_timeout: Duration::from_secs(60),
         progress: !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
-    let started = Instant::now();
     let outcome = runtime::run(&scenario, &run_id, &scenario_path, &opts, &interrupted)?;
-    let wall = started.elapsed().as_secs_f64();
-    let engine = Engine::Processes { processes: outcome.processes, stopped: outcome.stopped };
-    report::finish(&scenario, &dir, &resolved, &outcome.out, &engine, wall)
+    let engine = Engine::Processes {
+        processes: outcome.processes,
+        stopped: outcome.stopped,
+        startup_seconds: outcome.startup.as_secs_f64(),
+    };
+    report::finish(&scenario, &dir, &resolved, &outcome.out, &engine, outcome.stepping.as_secs_f64())
 }

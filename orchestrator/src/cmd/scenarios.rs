@@ -11,11 +11,11 @@ pub fn run(args: &ScenariosArgs) -> anyhow::Result<Exit> {
         None | Some(ScenariosAction::List) => {
             for e in EMBEDDED {
                 let d = scenario::description_of(e.text).unwrap_or_default();
-                println!("{:<18} {d}", e.name);
+                crate::say!("{:<18} {d}", e.name);
             }
         }
         Some(ScenariosAction::Show { name }) => match scenario::embedded(name) {
-            Some(e) => print!("{}", e.text),
+            Some(e) => crate::say_raw!("{}", e.text),
             None => {
                 let names: Vec<&str> = EMBEDDED.iter().map(|e| e.name).collect();
                 return Err(Invalid(format!("no embedded scenario `{name}`; there are {}", names.join(", "))).into());

@@ -1,0 +1,311 @@
+//! End-to-end tests of `twinlayer run`: real processes over real iceoryx2.
+//!
+//! Each test runs in a temporary folder of its own, with its own run id (so
+//! its own iceoryx2 prefix), and they run one at a time (a lock) so that a
+//! busy 2-core machine does not trip step deadlines. Every test checks that
+//! no process and no shared memory of its run is left, even when it fails:
+//! [`Run`] kills its orchestrator on drop, and the orchestrator kills its
+//! children.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use tempfile::TempDir;
+use twinlayer_bus::ipc::RunBus;
+
+const BIN: &str = env!("CARGO_BIN_EXE_twinlayer");
+
+/// One heavy process test at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+struct Work {
+    dir: TempDir,
+}
+
+impl Work {
+    fn new() -> Self {
+        Self { dir: tempfile::tempdir().unwrap() }
+    }
+
+    fn path(&self, rel: &str) -> PathBuf {
+        self.dir.path().join(rel)
+    }
+
+    fn command(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(BIN);
+        c.args(args).current_dir(self.dir.path()).env("TWINLAYER_ROLE_EXE", BIN).env_remove("TWINLAYER_LOG");
+        c.env_remove("TWINLAYER_FAULT");
+        c
+    }
+
+    fn run(&self, args: &[&str]) -> Output {
+        self.command(args).output().unwrap()
+    }
+
+    /// Starts `twinlayer ARGS` in the background.
+    fn start(&self, args: &[&str], env: &[(&str, &str)]) -> Run {
+        let mut c = self.command(args);
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        let child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        Run { child: Some(child) }
+    }
+
+    /// The run id the orchestrator derives for run folder `rel`.
+    fn run_id(&self, rel: &str) -> String {
+        let abs = self.path(rel).canonicalize().unwrap();
+        format!("{}@{}", abs.file_name().unwrap().to_string_lossy(), abs.display())
+    }
+}
+
+/// An orchestrator running in the background, killed on drop.
+struct Run {
+    child: Option<Child>,
+}
+
+impl Run {
+    fn pid(&self) -> u32 {
+        self.child.as_ref().unwrap().id()
+    }
+
+    fn wait(mut self) -> Output {
+        self.child.take().unwrap().wait_with_output().unwrap()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&read(p)).unwrap()
+}
+
+/// Pids of live processes whose command line mentions `needle` (zombies excluded).
+fn processes_with(needle: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else { continue };
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        let zombie = stat.rsplit(')').next().is_some_and(|rest| rest.trim_start().starts_with('Z'));
+        if !zombie && String::from_utf8_lossy(&cmd).contains(needle) {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// Waits up to `limit` for `cond`.
+fn eventually(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    cond()
+}
+
+/// Asserts that nothing of run `id` is left: no process, no shared memory, no root folder.
+fn assert_clean(id: &str) {
+    assert!(
+        eventually(Duration::from_secs(3), || processes_with(id).is_empty()),
+        "processes left: {:?}",
+        processes_with(id)
+    );
+    let bus = RunBus::new(id).unwrap();
+    assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "shared memory left in /dev/shm");
+    assert!(!bus.root().exists(), "{} left", bus.root().display());
+}
+
+/// Waits until the run has recorded at least one step (its members are up).
+fn wait_until_stepping(w: &Work, run: &str) {
+    // The orchestrator writes scenario.toml before starting; members are up
+    // well within this, and a slow start fails the assertions below anyway.
+    assert!(eventually(Duration::from_secs(20), || w.path(&format!("{run}/scenario.toml")).exists()));
+    let id = w.run_id(run);
+    assert!(
+        eventually(Duration::from_secs(20), || processes_with(&id).len() >= 10),
+        "members did not start: {:?}",
+        processes_with(&id)
+    );
+    std::thread::sleep(Duration::from_millis(500));
+}
+
+/// Guards the core promise: for every shipped scenario (the 64-follower ring
+/// among them, as 131 processes) and the single-layer ablation, the
+/// multi-process run writes a trajectory.csv byte-identical to the sim's, and
+/// leaves nothing behind.
+#[test]
+fn run_equals_sim_for_every_shipped_scenario() {
+    let _g = serial();
+    let w = Work::new();
+    let cases: &[(&str, &[&str])] = &[
+        ("paper", &[]),
+        ("paper-as-printed", &[]),
+        ("paper-random-dos", &[]),
+        ("ring64", &[]),
+        ("paper", &["--set", "twin_layer=false"]),
+        ("paper", &["--set", "agent_control.compensator=false"]),
+    ];
+    for (i, (name, extra)) in cases.iter().enumerate() {
+        let (run, sim) = (format!("run{i}"), format!("sim{i}"));
+        let mut args = vec!["-q", "run", name, "--out", &run];
+        args.extend_from_slice(extra);
+        let o = w.run(&args);
+        assert!(o.status.success(), "{name} {extra:?}: {}", stderr(&o));
+        let mut args = vec!["-q", "sim", name, "--out", &sim];
+        args.extend_from_slice(extra);
+        assert!(w.run(&args).status.success());
+        let (a, b) = (read(&w.path(&format!("{run}/trajectory.csv"))), read(&w.path(&format!("{sim}/trajectory.csv"))));
+        assert!(a == b, "{name} {extra:?}: run and sim differ");
+        let s = json(&w.path(&format!("{run}/summary.json")));
+        assert_eq!(s["engine"], "processes");
+        assert_eq!(s["complete"], true);
+        let followers = s["followers"].as_u64().unwrap() as usize;
+        let twins = if extra.contains(&"twin_layer=false") { 0 } else { followers };
+        assert_eq!(s["processes"].as_u64().unwrap() as usize, 3 + twins + followers, "{name}");
+        assert_eq!(read(&w.path(&format!("{run}/events.jsonl"))), read(&w.path(&format!("{sim}/events.jsonl"))));
+        assert_clean(&w.run_id(&run));
+    }
+}
+
+/// Guards that `cargo run --release`'s default is the multi-process paper run.
+#[test]
+fn default_is_the_multi_process_paper_run() {
+    let _g = serial();
+    let w = Work::new();
+    let o = w.run(&[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("paper — 4 followers, 1000 of 1000 steps, seed 1, 11 processes"), "{out}");
+    let runs: Vec<PathBuf> = std::fs::read_dir(w.path("runs")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(json(&runs[0].join("summary.json"))["processes"], 11);
+}
+
+/// Guards SIGINT and SIGTERM: the orchestrator stops every child, frees the
+/// shared memory, flushes the partial record and marks it incomplete (exit 4).
+#[test]
+fn interrupt_stops_cleanly() {
+    let _g = serial();
+    for (sig, out) in [("-INT", "int"), ("-TERM", "term")] {
+        let w = Work::new();
+        let run = w.start(&["-q", "run", "paper", "--steps", "100000", "--rate", "500", "--out", out], &[]);
+        wait_until_stepping(&w, out);
+        let id = w.run_id(out);
+        assert!(Command::new("kill").arg(sig).arg(run.pid().to_string()).status().unwrap().success());
+        let o = run.wait();
+        assert_eq!(o.status.code(), Some(4), "{sig}: {}", stderr(&o));
+        assert!(stderr(&o).contains("error: interrupted"), "{}", stderr(&o));
+        let s = json(&w.path(&format!("{out}/summary.json")));
+        assert_eq!(s["complete"], false);
+        assert_eq!(s["stopped"], "interrupted");
+        let last = s["last_step"].as_u64().unwrap();
+        assert!(last > 0);
+        let csv = read(&w.path(&format!("{out}/trajectory.csv")));
+        assert_eq!(csv.lines().count() as u64, 1 + (last + 1) * 4, "every step recorded up to the last");
+        assert_clean(&id);
+    }
+}
+
+/// Guards the step deadline: a member that hangs is reported by name and
+/// step, the run ends with exit 4 instead of hanging, the steps before are
+/// kept, and the hung process is killed.
+#[test]
+fn a_hung_member_misses_the_deadline() {
+    let _g = serial();
+    let w = Work::new();
+    let run =
+        w.start(&["run", "paper", "--step-deadline", "300", "--out", "r"], &[("TWINLAYER_FAULT", "hang:agent-2:5")]);
+    let o = run.wait();
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(stderr(&o).contains("step 5 missed its deadline of 300ms: no done from agent-2"), "{}", stderr(&o));
+    let s = json(&w.path("r/summary.json"));
+    assert_eq!((s["complete"].as_bool(), s["last_step"].as_u64()), (Some(false), Some(4)));
+    assert_eq!(read(&w.path("r/trajectory.csv")).lines().count(), 1 + 5 * 4);
+    assert_clean(&w.run_id("r"));
+}
+
+/// Guards a member that dies mid-run: reported with its pid and status, exit 4.
+#[test]
+fn a_dead_member_is_reported() {
+    let _g = serial();
+    let w = Work::new();
+    let o = w.start(&["run", "paper", "--out", "r"], &[("TWINLAYER_FAULT", "crash:twin-3:7")]).wait();
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(stderr(&o).contains("twin-3 (pid") && stderr(&o).contains("exited unexpectedly"), "{}", stderr(&o));
+    assert_eq!(json(&w.path("r/summary.json"))["last_step"], 6);
+    assert_clean(&w.run_id("r"));
+}
+
+/// Guards isolation: two runs at once (different scenarios, one slowed down)
+/// never see each other's messages; both equal their sims.
+#[test]
+fn two_runs_at_once_never_see_each_other() {
+    let _g = serial();
+    let w = Work::new();
+    let a = w.start(&["-q", "run", "paper", "--out", "a", "--rate", "2000"], &[]);
+    let b = w.start(&["-q", "run", "paper-random-dos", "--out", "b"], &[]);
+    let (oa, ob) = (a.wait(), b.wait());
+    assert!(oa.status.success(), "{}", stderr(&oa));
+    assert!(ob.status.success(), "{}", stderr(&ob));
+    for (run, name) in [("a", "paper"), ("b", "paper-random-dos")] {
+        let sim = format!("sim-{run}");
+        assert!(w.run(&["-q", "sim", name, "--out", &sim]).status.success());
+        assert_eq!(
+            read(&w.path(&format!("{run}/trajectory.csv"))),
+            read(&w.path(&format!("{sim}/trajectory.csv"))),
+            "{run}"
+        );
+        assert_clean(&w.run_id(run));
+    }
+}
+
+/// Guards the killed orchestrator: after SIGKILL every child exits on its own
+/// within about a second, and the next start cleans the stale shared memory.
+#[test]
+fn a_killed_orchestrator_leaves_nothing_for_long() {
+    let _g = serial();
+    let w = Work::new();
+    let run = w.start(&["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"], &[]);
+    wait_until_stepping(&w, "killed");
+    let id = w.run_id("killed");
+    let bus = RunBus::new(&id).unwrap();
+    assert!(!bus.shm_files().is_empty());
+    assert!(Command::new("kill").arg("-KILL").arg(run.pid().to_string()).status().unwrap().success());
+    let killed_at = Instant::now();
+    drop(run.wait());
+    assert!(
+        eventually(Duration::from_secs(3), || processes_with(&id).is_empty()),
+        "children outlived the orchestrator"
+    );
+    let gone_after = killed_at.elapsed();
+    assert!(gone_after < Duration::from_secs(3));
+    let o = w.run(&["-q", "run", "paper", "--steps", "5", "--out", "next"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "the next start removed the killed run's shared memory");
+    assert!(!bus.root().exists());
+    assert_clean(&w.run_id("next"));
+}
