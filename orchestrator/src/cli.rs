@@ -47,6 +47,12 @@ pub enum Command {
     Check(CheckArgs),
     /// List the embedded scenarios, or print one.
     Scenarios(ScenariosArgs),
+    /// Measure whole-system steps/s (N = 4, 16, 64), in process and as
+    /// processes, beside the wake-up cost measured here and now.
+    Bench(BenchArgs),
+    /// The other end of `bench`'s wake-up ping-pong (started by `bench`).
+    #[command(hide = true)]
+    BenchPong(PongArgs),
     /// Advanced: run the leader role of a running system (the orchestrator starts it).
     #[command(next_help_heading = "Advanced")]
     Leader(RoleArgs),
@@ -83,6 +89,31 @@ fn parse_rate(s: &str) -> Result<f64, String> {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
         _ => Err(format!("`{s}` is not a positive number of steps per second")),
     }
+}
+
+/// `twinlayer bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Follower counts to measure.
+    #[arg(long, value_delimiter = ',', default_value = "4,16,64")]
+    pub sizes: Vec<u32>,
+    /// Steps per run (default: 2000 for N ≤ 8, 1000 up to 32, 500 above).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps: Option<u64>,
+    /// Round trips of the wake-up ping-pong.
+    #[arg(long, default_value_t = 2000)]
+    pub round_trips: u32,
+    /// Also print the numbers as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `twinlayer bench-pong`.
+#[derive(Debug, Clone, Args)]
+pub struct PongArgs {
+    /// The ping-pong's run id.
+    #[arg(long)]
+    pub run: String,
 }
 
 /// A role process (started by the orchestrator).

@@ -93,5 +93,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Some(Command::Attacker(args)) => cmd::role::run(Role::Attacker, &args),
         Some(Command::Check(args)) => cmd::check::run(&args),
         Some(Command::Scenarios(args)) => cmd::scenarios::run(&args),
+        Some(Command::Bench(args)) => cmd::bench::run(&args),
+        Some(Command::BenchPong(args)) => cmd::bench::pong(&args),
     }
 }

@@ -52,6 +52,9 @@ pub struct Outcome {
     pub startup: Duration,
     /// Wall time of the stepping loop alone (what steps/s is measured on).
     pub stepping: Duration,
+    /// Voluntary context switches (wake-ups after a blocking wait) of every
+    /// process, the orchestrator included, during the stepping loop.
+    pub wakeups: u64,
 }
 
 /// The executable that runs roles: `$TWINLAYER_ROLE_EXE`, else this one.
@@ -116,6 +119,30 @@ impl Children {
             let _ = p.child.wait();
         }
         self.procs.clear();
+    }
+}
+
+fn voluntary_switches_of(status: &str) -> u64 {
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+impl Children {
+    /// Voluntary context switches so far of the children and this process
+    /// (Linux `/proc`; 0 where unavailable).
+    fn voluntary_switches(&self) -> u64 {
+        let own = std::fs::read_to_string("/proc/self/status").map_or(0, |s| voluntary_switches_of(&s));
+        own + self
+            .procs
+            .iter()
+            .map(|p| {
+                std::fs::read_to_string(format!("/proc/{}/status", p.child.id()))
+                    .map_or(0, |s| voluntary_switches_of(&s))
+            })
+            .sum::<u64>()
     }
 }
 
@@ -226,6 +253,7 @@ fn run_on(
                 stopped: None,
                 startup: started.elapsed(),
                 stepping: Duration::ZERO,
+                wakeups: 0,
             });
         }
     };
@@ -257,6 +285,7 @@ fn run_on(
                 stopped: outcome_stop(&stop),
                 startup: started.elapsed(),
                 stepping: Duration::ZERO,
+                wakeups: 0,
             });
         }
     }
@@ -278,6 +307,7 @@ fn run_on(
         );
         bar
     });
+    let switches_before = children.voluntary_switches();
     let clock = Instant::now();
     let index: HashMap<u32, usize> = scenario.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
     for k in 1..=scenario.steps {
@@ -357,6 +387,7 @@ fn run_on(
         debug!(step = k, us = tick_at.elapsed().as_micros() as u64, "step done");
     }
     let stepping = clock.elapsed();
+    let wakeups = children.voluntary_switches().saturating_sub(switches_before);
     if let Some(bar) = progress {
         bar.finish_and_clear();
     }
@@ -365,7 +396,7 @@ fn run_on(
     if stale > 0 {
         debug!(messages = stale, "late or duplicate messages dropped");
     }
-    Ok(Outcome { out: recorder.finish(breakdown), processes, stopped: outcome_stop(&stop), startup, stepping })
+    Ok(Outcome { out: recorder.finish(breakdown), processes, stopped: outcome_stop(&stop), startup, stepping, wakeups })
 }
 
 fn waiting_list(w: &[Member]) -> String {

@@ -1,0 +1,253 @@
+//! `twinlayer bench`: whole-system steps/s, in process and as separate
+//! processes, beside the wake-up cost measured on the same machine in the
+//! same run, and the bounds that cost implies (DESIGN.md §8).
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use serde::Serialize;
+use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, create_services};
+use twinlayer_bus::mailbox::Mailbox;
+use twinlayer_bus::msg::{Kind, Member};
+use twinlayer_core::scenario::{self, Overrides, Scenario};
+use twinlayer_core::sim::Sim;
+
+use crate::Exit;
+use crate::cli::{BenchArgs, PongArgs};
+use crate::runtime::{self, RunOptions};
+
+/// Hops on a step's critical path in strict lockstep: tick → attacker →
+/// twin (delivery) → agent (reference) → attacker (command) → agent
+/// (actuation) → orchestrator (done). Every other message of the step is
+/// published before it is needed and wakes no one (see `Endpoint::send_quiet`).
+pub const CRITICAL_HOPS: u32 = 6;
+
+/// The scenario of size `n`: the paper's for 4, else a ring with every fourth
+/// follower pinned, paper-like models, the paper's DoS and three ramp attacks.
+pub fn scenario_text(n: u32) -> String {
+    if n == 4 {
+        return scenario::embedded("paper").expect("embedded").text.to_owned();
+    }
+    let pinned: Vec<String> = (1..=n).step_by(4).map(|i| i.to_string()).collect();
+    let attacked = [1, n / 2, n];
+    let mut text = format!(
+        r#"name = "bench-ring{n}"
+steps = 1000
+[leader]
+output = "sin(pi*k/400) + 0.5*cos(pi*k/160)"
+[topology]
+kind = "ring"
+n = {n}
+pinned = [{}]
+[twin_control]
+eta = 1.0
+mu = 1.0
+gamma = 0.4
+lambda = 1.0
+[agent_control]
+eta = 1.0
+mu = 1.0
+gamma = 0.8
+lambda = 1.0
+d_bar = 0.03
+[follower_defaults]
+plant = "abs(y)*u/(1+abs(y)^2) + 0.5*u"
+twin = "abs(y)*u/(1+abs(y)^2) + u"
+twin_y0 = 0.1
+[attack.dos]
+intervals = [[20, 28], [60, 66], [110, 118], [150, 155], [200, 208]]
+energy = {{ M = 10, beta = 0.2 }}
+"#,
+        pinned.join(", ")
+    );
+    for (i, f) in attacked.iter().enumerate() {
+        text.push_str(&format!(
+            "[[attack.actuation]]\nfollower = {f}\nsignal = \"{}0.0{}*k\"\n",
+            ["", "-", ""][i],
+            i + 1
+        ));
+    }
+    text
+}
+
+/// One size's measurements.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Followers.
+    pub n: u32,
+    /// Processes of the multi-process run.
+    pub processes: usize,
+    /// Steps per run.
+    pub steps: u64,
+    /// In-process steps/s (best of 3).
+    pub sim_steps_per_s: f64,
+    /// Multi-process steps/s, stepping loop only.
+    pub run_steps_per_s: f64,
+    /// Start-up of the multi-process run, seconds.
+    pub startup_s: f64,
+    /// Measured voluntary context switches per step, all processes.
+    pub wakeups_per_step: f64,
+    /// 1 / (critical hops × one wake-up): the latency bound.
+    pub latency_bound: f64,
+    /// cores / (wake-ups per step × one wake-up): the throughput bound.
+    pub cpu_bound: f64,
+}
+
+/// Runs the benchmark and prints the table (and JSON with `--json`).
+pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+    let rtt = ping_pong(args.round_trips)?;
+    let wake = rtt / 2.0;
+    crate::say!(
+        "wake-up cost (iceoryx2 event ping-pong between two processes, {} round trips): round trip {:.1} µs, one wake-up ≈ {:.1} µs",
+        args.round_trips,
+        rtt * 1e6,
+        wake * 1e6
+    );
+    crate::say!("critical path of a step in strict lockstep (W = 1): {CRITICAL_HOPS} wake-ups; {cores} cores\n");
+    let mut rows = Vec::new();
+    for &n in &args.sizes {
+        let text = scenario_text(n);
+        let steps = args.steps.unwrap_or(match n {
+            0..=8 => 2000,
+            9..=32 => 1000,
+            _ => 500,
+        });
+        let s =
+            scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?;
+        let sim = (0..3).map(|_| sim_rate(&s)).fold(0.0, f64::max);
+        let (run, startup, wakeups) = run_rate(&s)?;
+        let row = Row {
+            n,
+            processes: runtime::members(&s).len(),
+            steps,
+            sim_steps_per_s: sim,
+            run_steps_per_s: run,
+            startup_s: startup,
+            wakeups_per_step: wakeups,
+            latency_bound: 1.0 / (f64::from(CRITICAL_HOPS) * wake),
+            cpu_bound: cores / (wakeups * wake),
+        };
+        rows.push(row);
+    }
+    crate::say!(
+        "{:>4} {:>6} {:>12} {:>12} {:>9} {:>11} {:>11} {:>7} {:>11} {:>7}",
+        "N",
+        "procs",
+        "sim step/s",
+        "run step/s",
+        "startup",
+        "wakes/step",
+        "lat. bound",
+        "ratio",
+        "cpu bound",
+        "ratio"
+    );
+    for r in &rows {
+        crate::say!(
+            "{:>4} {:>6} {:>12.0} {:>12.0} {:>8.2}s {:>11.1} {:>11.0} {:>7.2} {:>11.0} {:>7.2}",
+            r.n,
+            r.processes,
+            r.sim_steps_per_s,
+            r.run_steps_per_s,
+            r.startup_s,
+            r.wakeups_per_step,
+            r.latency_bound,
+            r.run_steps_per_s / r.latency_bound,
+            r.cpu_bound,
+            r.run_steps_per_s / r.cpu_bound
+        );
+    }
+    crate::say!(
+        "\nlat. bound = 1/({CRITICAL_HOPS} hops × wake-up); cpu bound = cores/(wake-ups per step × wake-up), taking a wake-up's CPU cost as its latency."
+    );
+    if args.json {
+        crate::say!("{}", serde_json::to_string_pretty(&serde_json::json!({ "round_trip_s": rtt, "rows": rows }))?);
+    }
+    Ok(Exit::Ok)
+}
+
+fn sim_rate(s: &Scenario) -> f64 {
+    let started = Instant::now();
+    let mut sim = Sim::new(s).expect("bench scenarios do not break down");
+    for _ in 0..s.steps {
+        sim.step().expect("bench scenarios do not break down");
+    }
+    s.steps as f64 / started.elapsed().as_secs_f64()
+}
+
+fn run_rate(s: &Scenario) -> anyhow::Result<(f64, f64, f64)> {
+    let dir = std::env::temp_dir().join(format!("twinlayer-bench-{}-{}", std::process::id(), s.name));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, s.resolved_toml())?;
+    let opts = RunOptions {
+        rate: None,
+        step_deadline: Duration::from_secs(5),
+        startup_timeout: Duration::from_secs(120),
+        progress: false,
+    };
+    let id = format!("bench@{}", dir.display());
+    let outcome = runtime::run(s, &id, &path, &opts, &Arc::new(AtomicBool::new(false)));
+    let _ = std::fs::remove_dir_all(&dir);
+    let outcome = outcome?;
+    if let Some(why) = outcome.stopped {
+        anyhow::bail!("the {}-follower run stopped: {why}", s.len());
+    }
+    let steps = outcome.out.last_step as f64;
+    Ok((steps / outcome.stepping.as_secs_f64(), outcome.startup.as_secs_f64(), outcome.wakeups as f64 / steps))
+}
+
+/// Mean round trip of an event ping-pong with a child process, in seconds.
+fn ping_pong(round_trips: u32) -> anyhow::Result<f64> {
+    let id = format!("bench-pong-{}", std::process::id());
+    let bus = RunBus::new(&id)?;
+    let result = (|| -> anyhow::Result<f64> {
+        let node = bus.node(Member::ORCHESTRATOR)?;
+        let members = [Member::ORCHESTRATOR, Member::LEADER];
+        let _services = create_services(&node, &members, Limits { senders: 4, nodes: 4, max_len: 4, buffer: 4 })?;
+        let mut mb = Mailbox::new(IpcEndpoint::open(node, Member::ORCHESTRATOR, 0, 4)?, Duration::from_millis(100));
+        let mut child = std::process::Command::new(runtime::role_exe()?)
+            .args(["bench-pong", "--run", &id])
+            .stdin(std::process::Stdio::null())
+            .spawn()
+            .context("cannot start the pong process")?;
+        let mut alive = || matches!(child.try_wait(), Ok(None));
+        mb.wait_any_step(Kind::Hello, Some(Member::LEADER), &mut alive)?;
+        let warm = round_trips / 10;
+        let mut started = Instant::now();
+        for k in 0..u64::from(round_trips + warm) {
+            if k == u64::from(warm) {
+                started = Instant::now();
+            }
+            mb.send(Member::LEADER, Kind::Tick, k, &[])?;
+            mb.wait(Kind::Done, Some(Member::LEADER), k, &mut alive)?;
+        }
+        let rtt = started.elapsed().as_secs_f64() / f64::from(round_trips);
+        mb.send(Member::LEADER, Kind::Stop, 0, &[])?;
+        let _ = child.wait();
+        Ok(rtt)
+    })();
+    bus.remove_files();
+    result
+}
+
+/// The other end of the ping-pong: answers every tick with a done.
+pub fn pong(args: &PongArgs) -> anyhow::Result<Exit> {
+    let bus = RunBus::new(&args.run)?;
+    let me = Member::LEADER;
+    let mut mb = Mailbox::new(IpcEndpoint::open(bus.node(me)?, me, 0, 4)?, Duration::from_millis(100));
+    let parent = std::os::unix::process::parent_id();
+    let mut go_on = || std::os::unix::process::parent_id() == parent;
+    mb.send(Member::ORCHESTRATOR, Kind::Hello, 0, &[])?;
+    let mut k = 0;
+    loop {
+        match mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, &mut go_on) {
+            Ok(_) => mb.send(Member::ORCHESTRATOR, Kind::Done, k, &[])?,
+            Err(_) => return Ok(Exit::Ok),
+        }
+        k += 1;
+    }
+}
