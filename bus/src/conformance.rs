@@ -6,7 +6,7 @@ use std::time::Duration;
 use crate::ipc::{IpcEndpoint, Limits, RunBus, create_services};
 use crate::mailbox::{Mailbox, WaitError};
 use crate::mem::MemBus;
-use crate::msg::{Kind, Member};
+use crate::msg::{Header, Kind, Member};
 use crate::transport::{BusError, Endpoint};
 
 const SHORT: Duration = Duration::from_millis(50);
@@ -15,6 +15,8 @@ const SHORT: Duration = Duration::from_millis(50);
 trait Fabric {
     type E: Endpoint;
     fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E>;
+    /// Puts a raw, unchecked message from `from` into `to`'s inbox.
+    fn inject(&mut self, from: &mut Self::E, to: Member, header: Header, payload: &[f64]);
 }
 
 struct Mem(MemBus);
@@ -23,6 +25,10 @@ impl Fabric for Mem {
     type E = crate::mem::MemEndpoint;
     fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
         members.iter().map(|&m| self.0.endpoint(m, 0)).collect()
+    }
+
+    fn inject(&mut self, _from: &mut Self::E, to: Member, header: Header, payload: &[f64]) {
+        self.0.inject(to, header, payload.to_vec());
     }
 }
 
@@ -56,6 +62,10 @@ impl Fabric for Ipc {
         self._services = Some(create_services(&creator, members, limits).unwrap());
         self._creator = Some(creator);
         members.iter().map(|&m| IpcEndpoint::open(self.bus.node(m).unwrap(), m, 0, 64).unwrap()).collect()
+    }
+
+    fn inject(&mut self, from: &mut Self::E, to: Member, header: Header, payload: &[f64]) {
+        from.send_raw(to, header, payload).unwrap();
     }
 }
 
@@ -117,6 +127,19 @@ fn mailbox_keeps_early_drops_stale<F: Fabric>(f: &mut F) {
     assert!(matches!(r, Err(WaitError::Orphaned)), "a wait asks go_on() at every poll");
 }
 
+fn malformed_messages_are_skipped<F: Fabric>(f: &mut F) {
+    let [a, b] = [Member::LEADER, Member::ATTACKER];
+    let mut eps = f.endpoints(&[a, b]);
+    let (mut ea, mut eb) = (eps.remove(0), eps.remove(0));
+    let good = Header::new(Kind::LeaderOutput, a, 0, 1, 0);
+    f.inject(&mut ea, b, Header { kind: 999, ..good }, &[1.0]);
+    f.inject(&mut ea, b, Header { role: 42, ..good }, &[1.0]);
+    ea.send(b, Kind::LeaderOutput, 1, &[0.5]).unwrap();
+    let m = eb.recv(Duration::from_secs(2)).unwrap().expect("the good message after the bad ones");
+    assert_eq!((m.kind, m.payload.as_slice()), (Kind::LeaderOutput, &[0.5][..]));
+    assert_eq!(eb.malformed(), 2, "both malformed messages were counted, none was delivered");
+}
+
 macro_rules! conformance {
     ($name:ident, $check:ident) => {
         mod $name {
@@ -143,6 +166,7 @@ conformance!(exact_delivery, exact_delivery_and_order);
 conformance!(many_senders, many_senders_one_inbox);
 conformance!(unknown_member, unknown_member_is_an_error);
 conformance!(mailbox, mailbox_keeps_early_drops_stale);
+conformance!(malformed, malformed_messages_are_skipped);
 
 /// Guards shared-memory hygiene: once every port and node of a run is gone and
 /// its files are removed, nothing of it is left in /dev/shm or under its root.

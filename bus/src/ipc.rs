@@ -381,6 +381,20 @@ impl Endpoint for IpcEndpoint {
 }
 
 impl IpcEndpoint {
+    /// Publishes `header` and `payload` as they are, unchecked: what a broken
+    /// or hostile sender could put into an inbox (the conformance tests).
+    #[cfg(test)]
+    pub(crate) fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), BusError> {
+        self.connect(to)?;
+        let peer = self.peers.get(&to).expect("just connected");
+        let mut sample =
+            peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| BusError::Receive(format!("{e:?}")))?;
+        *sample.user_header_mut() = header;
+        sample.write_from_slice(payload).send().map_err(|e| BusError::Receive(format!("{e:?}")))?;
+        peer.notifier.notify().map_err(|e| BusError::Receive(format!("{e:?}")))?;
+        Ok(())
+    }
+
     fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: bool) -> Result<(), BusError> {
         self.connect(to)?;
         let header = Header::new(kind, self.me, self.incarnation, k, 0);
