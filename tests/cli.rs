@@ -1,59 +1,11 @@
 //! End-to-end tests of the `twinlayer` binary: the real executable, run in a
 //! fresh temporary folder per test, as a user would run it.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-use tempfile::TempDir;
-
-const BIN: &str = env!("CARGO_BIN_EXE_twinlayer");
-
-/// A temporary working folder for one test; removed when dropped.
-struct Work {
-    dir: TempDir,
-}
-
-impl Work {
-    fn new() -> Self {
-        Self { dir: tempfile::tempdir().expect("temp dir") }
-    }
-
-    fn path(&self, rel: &str) -> PathBuf {
-        self.dir.path().join(rel)
-    }
-
-    /// Runs `twinlayer ARGS` in the folder.
-    fn run(&self, args: &[&str]) -> Output {
-        Command::new(BIN)
-            .args(args)
-            .current_dir(self.dir.path())
-            .env_remove("TWINLAYER_LOG")
-            .output()
-            .expect("the binary runs")
-    }
-
-    fn write(&self, rel: &str, text: &str) -> PathBuf {
-        let p = self.path(rel);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&read(p)).unwrap()
-}
+use common::{Work, json, read, stderr, stdout};
 
 /// Guards the main job: `twinlayer` with no arguments simulates the paper's
 /// example into `runs/paper-…` with all four files, prints the table, and

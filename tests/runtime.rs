@@ -7,15 +7,15 @@
 //! [`Run`] kills its orchestrator on drop, and the orchestrator kills its
 //! children.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use tempfile::TempDir;
+use common::{Work, json, read, stderr};
 use twinlayer_bus::ipc::RunBus;
-
-const BIN: &str = env!("CARGO_BIN_EXE_twinlayer");
 
 /// One heavy process test at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -24,45 +24,20 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-struct Work {
-    dir: TempDir,
+/// Starts `twinlayer ARGS` in the background, with extra environment.
+fn start(w: &Work, args: &[&str], env: &[(&str, &str)]) -> Run {
+    let mut c = w.command(args);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    Run { child: Some(child) }
 }
 
-impl Work {
-    fn new() -> Self {
-        Self { dir: tempfile::tempdir().unwrap() }
-    }
-
-    fn path(&self, rel: &str) -> PathBuf {
-        self.dir.path().join(rel)
-    }
-
-    fn command(&self, args: &[&str]) -> Command {
-        let mut c = Command::new(BIN);
-        c.args(args).current_dir(self.dir.path()).env("TWINLAYER_ROLE_EXE", BIN).env_remove("TWINLAYER_LOG");
-        c.env_remove("TWINLAYER_FAULT");
-        c
-    }
-
-    fn run(&self, args: &[&str]) -> Output {
-        self.command(args).output().unwrap()
-    }
-
-    /// Starts `twinlayer ARGS` in the background.
-    fn start(&self, args: &[&str], env: &[(&str, &str)]) -> Run {
-        let mut c = self.command(args);
-        for (k, v) in env {
-            c.env(k, v);
-        }
-        let child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-        Run { child: Some(child) }
-    }
-
-    /// The run id the orchestrator derives for run folder `rel`.
-    fn run_id(&self, rel: &str) -> String {
-        let abs = self.path(rel).canonicalize().unwrap();
-        format!("{}@{}", abs.file_name().unwrap().to_string_lossy(), abs.display())
-    }
+/// The run id the orchestrator derives for run folder `rel`.
+fn run_id(w: &Work, rel: &str) -> String {
+    let abs = w.path(rel).canonicalize().unwrap();
+    format!("{}@{}", abs.file_name().unwrap().to_string_lossy(), abs.display())
 }
 
 /// An orchestrator running in the background, killed on drop.
@@ -87,18 +62,6 @@ impl Drop for Run {
             let _ = c.wait();
         }
     }
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&read(p)).unwrap()
 }
 
 /// Pids of live processes whose command line mentions `needle` (zombies excluded).
@@ -145,7 +108,7 @@ fn wait_until_stepping(w: &Work, run: &str) {
     // The orchestrator writes scenario.toml before starting; members are up
     // well within this, and a slow start fails the assertions below anyway.
     assert!(eventually(Duration::from_secs(20), || w.path(&format!("{run}/scenario.toml")).exists()));
-    let id = w.run_id(run);
+    let id = run_id(w, run);
     assert!(
         eventually(Duration::from_secs(20), || processes_with(&id).len() >= 10),
         "members did not start: {:?}",
@@ -188,7 +151,7 @@ fn run_equals_sim_for_every_shipped_scenario() {
         let twins = if extra.contains(&"twin_layer=false") { 0 } else { followers };
         assert_eq!(s["processes"].as_u64().unwrap() as usize, 3 + twins + followers, "{name}");
         assert_eq!(read(&w.path(&format!("{run}/events.jsonl"))), read(&w.path(&format!("{sim}/events.jsonl"))));
-        assert_clean(&w.run_id(&run));
+        assert_clean(&run_id(&w, &run));
     }
 }
 
@@ -212,9 +175,9 @@ fn interrupt_stops_cleanly() {
     let _g = serial();
     for (sig, out) in [("-INT", "int"), ("-TERM", "term")] {
         let w = Work::new();
-        let run = w.start(&["-q", "run", "paper", "--steps", "100000", "--rate", "500", "--out", out], &[]);
+        let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "500", "--out", out], &[]);
         wait_until_stepping(&w, out);
-        let id = w.run_id(out);
+        let id = run_id(&w, out);
         assert!(Command::new("kill").arg(sig).arg(run.pid().to_string()).status().unwrap().success());
         let o = run.wait();
         assert_eq!(o.status.code(), Some(4), "{sig}: {}", stderr(&o));
@@ -238,14 +201,14 @@ fn a_hung_member_misses_the_deadline() {
     let _g = serial();
     let w = Work::new();
     let run =
-        w.start(&["run", "paper", "--step-deadline", "300", "--out", "r"], &[("TWINLAYER_FAULT", "hang:agent-2:5")]);
+        start(&w, &["run", "paper", "--step-deadline", "300", "--out", "r"], &[("TWINLAYER_FAULT", "hang:agent-2:5")]);
     let o = run.wait();
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
     assert!(stderr(&o).contains("step 5 missed its deadline of 300ms: no done from agent-2"), "{}", stderr(&o));
     let s = json(&w.path("r/summary.json"));
     assert_eq!((s["complete"].as_bool(), s["last_step"].as_u64()), (Some(false), Some(4)));
     assert_eq!(read(&w.path("r/trajectory.csv")).lines().count(), 1 + 5 * 4);
-    assert_clean(&w.run_id("r"));
+    assert_clean(&run_id(&w, "r"));
 }
 
 /// Guards a member that dies mid-run: reported with its pid and status, exit 4.
@@ -253,11 +216,11 @@ fn a_hung_member_misses_the_deadline() {
 fn a_dead_member_is_reported() {
     let _g = serial();
     let w = Work::new();
-    let o = w.start(&["run", "paper", "--out", "r"], &[("TWINLAYER_FAULT", "crash:twin-3:7")]).wait();
+    let o = start(&w, &["run", "paper", "--out", "r"], &[("TWINLAYER_FAULT", "crash:twin-3:7")]).wait();
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
     assert!(stderr(&o).contains("twin-3 (pid") && stderr(&o).contains("exited unexpectedly"), "{}", stderr(&o));
     assert_eq!(json(&w.path("r/summary.json"))["last_step"], 6);
-    assert_clean(&w.run_id("r"));
+    assert_clean(&run_id(&w, "r"));
 }
 
 /// Guards isolation: two runs at once (different scenarios, one slowed down)
@@ -266,8 +229,8 @@ fn a_dead_member_is_reported() {
 fn two_runs_at_once_never_see_each_other() {
     let _g = serial();
     let w = Work::new();
-    let a = w.start(&["-q", "run", "paper", "--out", "a", "--rate", "2000"], &[]);
-    let b = w.start(&["-q", "run", "paper-random-dos", "--out", "b"], &[]);
+    let a = start(&w, &["-q", "run", "paper", "--out", "a", "--rate", "2000"], &[]);
+    let b = start(&w, &["-q", "run", "paper-random-dos", "--out", "b"], &[]);
     let (oa, ob) = (a.wait(), b.wait());
     assert!(oa.status.success(), "{}", stderr(&oa));
     assert!(ob.status.success(), "{}", stderr(&ob));
@@ -279,7 +242,7 @@ fn two_runs_at_once_never_see_each_other() {
             read(&w.path(&format!("{sim}/trajectory.csv"))),
             "{run}"
         );
-        assert_clean(&w.run_id(run));
+        assert_clean(&run_id(&w, run));
     }
 }
 
@@ -289,9 +252,9 @@ fn two_runs_at_once_never_see_each_other() {
 fn a_killed_orchestrator_leaves_nothing_for_long() {
     let _g = serial();
     let w = Work::new();
-    let run = w.start(&["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"], &[]);
+    let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"], &[]);
     wait_until_stepping(&w, "killed");
-    let id = w.run_id("killed");
+    let id = run_id(&w, "killed");
     let bus = RunBus::new(&id).unwrap();
     assert!(!bus.shm_files().is_empty());
     assert!(Command::new("kill").arg("-KILL").arg(run.pid().to_string()).status().unwrap().success());
@@ -307,5 +270,5 @@ fn a_killed_orchestrator_leaves_nothing_for_long() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "the next start removed the killed run's shared memory");
     assert!(!bus.root().exists());
-    assert_clean(&w.run_id("next"));
+    assert_clean(&run_id(&w, "next"));
 }
