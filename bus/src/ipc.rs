@@ -142,8 +142,22 @@ impl RunBus {
         let _ = std::fs::remove_dir_all(self.root());
     }
 
-    /// Runs that left files under [`ROOT`] and whose every node is dead: a
-    /// killed orchestrator's leftovers. Removes them; returns their keys.
+    /// Whether any node of this run is alive (or starting, or not ours to see).
+    pub fn in_use(&self) -> bool {
+        let mut busy = false;
+        let listed = Node::<ipc::Service>::list(&self.config, |state| {
+            if !matches!(state, NodeState::Dead(_)) {
+                busy = true;
+            }
+            CallbackProgression::Continue
+        });
+        busy || listed.is_err()
+    }
+
+    /// Runs that left files under [`ROOT`] and whose nodes are all dead: a
+    /// killed orchestrator's leftovers. A run folder with no node at all is
+    /// removed only once its oldest file is 250 ms old (a run that is creating its first node has only files a few ms old). Removes
+    /// them; returns their keys.
     pub fn clean_stale_runs() -> Vec<String> {
         let mut cleaned = Vec::new();
         for entry in std::fs::read_dir(ROOT).into_iter().flatten().flatten() {
@@ -152,14 +166,22 @@ impl RunBus {
                 continue;
             }
             let bus = Self::from_key(&key);
-            let mut alive = false;
-            let _ = Node::<ipc::Service>::list(&bus.config, |state| {
-                if matches!(state, NodeState::Alive(_)) {
-                    alive = true;
+            let (mut dead, mut other) = (0, 0);
+            let listed = Node::<ipc::Service>::list(&bus.config, |state| {
+                match state {
+                    NodeState::Dead(_) => dead += 1,
+                    _ => other += 1,
                 }
                 CallbackProgression::Continue
             });
-            if !alive {
+            // The age of the run's oldest file: a run that is just creating its
+            // first node has only young files.
+            let age = |p: &std::path::Path| {
+                std::fs::metadata(p).and_then(|m| m.modified()).ok().and_then(|t| t.elapsed().ok())
+            };
+            let oldest = bus.shm_files().iter().chain([entry.path()].iter()).filter_map(|p| age(p)).max();
+            let old = oldest.is_some_and(|a| a > Duration::from_millis(250));
+            if listed.is_ok() && other == 0 && (dead > 0 || old) {
                 bus.clean_dead_nodes();
                 bus.remove_files();
                 cleaned.push(key);

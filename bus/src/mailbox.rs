@@ -3,7 +3,7 @@
 //! messages for steps already done are dropped and counted, and `Stop` ends
 //! every wait.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::msg::{Kind, Member, Message};
 use crate::transport::{BusError, Endpoint};
@@ -14,8 +14,9 @@ pub enum WaitError {
     /// The orchestrator said stop.
     #[error("stopped by the orchestrator")]
     Stopped,
-    /// The process that runs this member should exit: its orchestrator is gone.
-    #[error("the orchestrator is gone")]
+    /// The caller's `go_on()` said stop waiting (its orchestrator is gone, a
+    /// deadline passed, a signal came: the caller knows which).
+    #[error("the wait was abandoned: the orchestrator is gone or the process was told to stop")]
     Orphaned,
     /// The transport failed.
     #[error(transparent)]
@@ -113,14 +114,29 @@ impl<E: Endpoint> Mailbox<E> {
         wanted: &dyn Fn(&Message) -> bool,
         go_on: &mut dyn FnMut() -> bool,
     ) -> Result<Message, WaitError> {
+        if let Some(k) = step {
+            // Whatever is kept for finished steps can no longer be wanted.
+            let before = self.pending.len();
+            self.pending.retain(|m| m.k >= k || m.kind == Kind::Restore);
+            self.stale += (before - self.pending.len()) as u64;
+        }
         if let Some(i) = self.pending.iter().position(wanted) {
             let m = self.pending.swap_remove(i);
             return Ok(self.deliver(m));
         }
+        // go_on() is asked at every quiet poll, and at least once a poll
+        // period even while unwanted messages keep arriving.
+        let mut asked = Instant::now();
         loop {
+            if asked.elapsed() >= self.poll {
+                if !go_on() {
+                    return Err(WaitError::Orphaned);
+                }
+                asked = Instant::now();
+            }
             match self.ep.recv(self.poll)? {
                 Some(m) if wanted(&m) => return Ok(self.deliver(m)),
-                Some(m) if m.kind == Kind::Stop => return Err(WaitError::Stopped),
+                Some(m) if m.kind == Kind::Stop && m.from == Member::ORCHESTRATOR => return Err(WaitError::Stopped),
                 Some(m) if step.is_some_and(|k| m.k < k) && m.kind != Kind::Restore => {
                     self.stale += 1;
                     tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, late = m.k, "dropped a message for a finished step");
@@ -137,6 +153,7 @@ impl<E: Endpoint> Mailbox<E> {
                     if !go_on() {
                         return Err(WaitError::Orphaned);
                     }
+                    asked = Instant::now();
                 }
             }
         }

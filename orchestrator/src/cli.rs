@@ -74,7 +74,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "HZ", value_parser = parse_rate)]
     pub rate: Option<f64>,
     /// Stop the run when a step takes longer than this (start-up excluded).
-    #[arg(long, value_name = "MS", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_name = "MS", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=86_400_000))]
     pub step_deadline: u64,
 }
 
@@ -86,8 +86,8 @@ impl Default for RunArgs {
 
 fn parse_rate(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{s}` is not a positive number of steps per second")),
+        Ok(v) if (0.001..=1e9).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}` is not a number of steps per second from 0.001 to 1e9")),
     }
 }
 

@@ -193,6 +193,9 @@ pub fn run(
         warn!(limit = got, wanted = want, "the open-file limit is low for this many processes");
     }
     let bus = RunBus::new(run_id)?;
+    if bus.in_use() {
+        anyhow::bail!("run {run_id} is in use by live processes: choose another --out");
+    }
     let result = run_on(scenario, &bus, &members, run_id, scenario_path, opts, interrupted);
     bus.remove_files();
     let leftover = bus.shm_files();
@@ -228,41 +231,93 @@ fn run_on(
     }
     let mut mb = Mailbox::new(ep, Duration::from_millis(10));
 
-    let exe = role_exe()?;
-    let started = Instant::now();
-    let mut children = Children { procs: Vec::with_capacity(peers.len()) };
-    for &m in &peers {
-        children.procs.push(Proc { member: m, child: spawn(&exe, run_id, scenario_path, m)? });
-    }
-    let processes = peers.len() + 1;
-    info!(processes, "started");
-
-    let mut stop: Option<Stop> = None;
+    // The initial state first: a scenario that breaks down at k = 0 starts no process.
     let mut recorder = Recorder::new(scenario, scenario.steps as usize + 1);
-    let mut breakdown = None;
-    let outcome_stop = |stop: &Option<Stop>| stop.as_ref().map(|Stop::Fault(s)| s.clone());
-
-    // Start-up: every member says hello; then each gets its state after step 0.
-    let mut state = match SystemState::initial(scenario) {
+    let state = match SystemState::initial(scenario) {
         Ok(s) => s,
         Err(b) => {
-            stop_all(&mut mb, &peers, &mut children);
+            let out = recorder.finish(Some(b));
             return Ok(Outcome {
-                out: recorder.finish(Some(b)),
-                processes,
+                out,
+                processes: 1,
                 stopped: None,
-                startup: started.elapsed(),
+                startup: Duration::ZERO,
                 stepping: Duration::ZERO,
                 wakeups: 0,
             });
         }
     };
-    {
+
+    let exe = role_exe()?;
+    let started = Instant::now();
+    let mut children = Children { procs: Vec::with_capacity(peers.len()) };
+    for &m in &peers {
+        match spawn(&exe, run_id, scenario_path, m) {
+            Ok(child) => children.procs.push(Proc { member: m, child }),
+            Err(e) => {
+                children.reap(Duration::ZERO);
+                return Err(e);
+            }
+        }
+    }
+    let processes = peers.len() + 1;
+    info!(processes, "started");
+
+    let mut drive =
+        Drive { scenario, opts, interrupted, peers: &peers, children: &mut children, mb: &mut mb, stop: None };
+    let result = drive.run(state, &mut recorder, started);
+    let stop = drive.stop.take();
+    // Every way out, error or not, stops the members in order.
+    let up = matches!(&result, Ok(r) if r.up);
+    stop_all(&mut mb, &peers, &mut children, if up { Duration::from_secs(2) } else { Duration::from_millis(300) });
+    let r = result?;
+    let stale = mb.stale();
+    if stale > 0 {
+        debug!(messages = stale, "late or duplicate messages dropped");
+    }
+    Ok(Outcome {
+        out: recorder.finish(r.breakdown),
+        processes,
+        stopped: stop.map(|Stop::Fault(s)| s),
+        startup: r.startup,
+        stepping: r.stepping,
+        wakeups: r.wakeups,
+    })
+}
+
+/// The clock's state while a run goes on.
+struct Drive<'a> {
+    scenario: &'a Scenario,
+    opts: &'a RunOptions,
+    interrupted: &'a AtomicBool,
+    peers: &'a [Member],
+    children: &'a mut Children,
+    mb: &'a mut Mailbox<IpcEndpoint>,
+    stop: Option<Stop>,
+}
+
+/// What driving a run measured.
+struct Driven {
+    up: bool,
+    breakdown: Option<twinlayer_core::breakdown::Breakdown>,
+    startup: Duration,
+    stepping: Duration,
+    wakeups: u64,
+}
+
+impl Drive<'_> {
+    fn run(&mut self, mut state: SystemState, recorder: &mut Recorder<'_>, started: Instant) -> anyhow::Result<Driven> {
+        let (scenario, opts) = (self.scenario, self.opts);
+        let mut driven =
+            Driven { up: false, breakdown: None, startup: Duration::ZERO, stepping: Duration::ZERO, wakeups: 0 };
+
+        // Start-up: every member says hello; then each gets its state after step 0.
         let deadline = started + opts.startup_timeout;
-        let mut waiting: Vec<Member> = peers.clone();
+        let mut waiting: Vec<Member> = self.peers.to_vec();
         while !waiting.is_empty() {
+            let (children, interrupted, stop) = (&mut *self.children, self.interrupted, &mut self.stop);
             let mut go_on = || {
-                watch(&mut children, interrupted, deadline, &mut stop, || {
+                watch(children, interrupted, deadline, stop, || {
                     format!(
                         "start-up took longer than {:?}: no hello from {}",
                         opts.startup_timeout,
@@ -270,133 +325,122 @@ fn run_on(
                     )
                 })
             };
-            let got = mb.wait_match(None, &|m: &Message| m.kind == Kind::Hello, &mut go_on);
-            match got {
+            match self.mb.wait_match(None, &|m: &Message| m.kind == Kind::Hello, &mut go_on) {
                 Ok(m) => waiting.retain(|&w| w != m.from),
-                Err(WaitError::Orphaned) => break,
+                Err(WaitError::Orphaned) => return Ok(driven),
                 Err(e) => return Err(e.into()),
             }
         }
-        if stop.is_some() {
-            stop_all(&mut mb, &peers, &mut children);
-            return Ok(Outcome {
-                out: recorder.finish(None),
-                processes,
-                stopped: outcome_stop(&stop),
-                startup: started.elapsed(),
-                stepping: Duration::ZERO,
-                wakeups: 0,
-            });
+        driven.up = true;
+        driven.startup = started.elapsed();
+        info!(ms = driven.startup.as_millis() as u64, "every member is up");
+        let mut buf = Vec::new();
+        for &m in self.peers {
+            buf.clear();
+            encode_member_state(&state, scenario, m, &mut buf);
+            self.mb.send(m, Kind::Restore, 0, &buf)?;
         }
-    }
-    let startup = started.elapsed();
-    info!(ms = startup.as_millis() as u64, "every member is up");
-    let mut buf = Vec::new();
-    for &m in &peers {
-        buf.clear();
-        encode_member_state(&state, scenario, m, &mut buf);
-        mb.send(m, Kind::Restore, 0, &buf)?;
-    }
-    recorder.record(&state);
+        recorder.record(&state);
 
-    let progress = opts.progress.then(|| {
-        let bar = indicatif::ProgressBar::new(scenario.steps);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  eta {eta}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        bar
-    });
-    let switches_before = children.voluntary_switches();
-    let clock = Instant::now();
-    let index: HashMap<u32, usize> = scenario.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
-    for k in 1..=scenario.steps {
-        if let Some(rate) = opts.rate {
-            // Paced: sleep until the step is due, in slices that notice an interrupt.
-            let due = clock + Duration::from_secs_f64((k - 1) as f64 / rate);
-            while let Some(wait) = due.checked_duration_since(Instant::now()) {
-                if interrupted.load(Ordering::Relaxed) {
-                    break;
+        let progress = opts.progress.then(|| {
+            let bar = indicatif::ProgressBar::new(scenario.steps);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  eta {eta}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            bar
+        });
+        let switches_before = self.children.voluntary_switches();
+        let clock = Instant::now();
+        let index: HashMap<u32, usize> = scenario.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
+        for k in 1..=scenario.steps {
+            if let Some(rate) = opts.rate {
+                // Paced: sleep until the step is due, in slices that notice an interrupt.
+                let due = clock + Duration::from_secs_f64((k - 1) as f64 / rate);
+                while let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    if self.interrupted.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    std::thread::sleep(wait.min(Duration::from_millis(20)));
                 }
-                std::thread::sleep(wait.min(Duration::from_millis(20)));
             }
-        }
-        // Checked every step: a busy run never waits long enough to poll.
-        if interrupted.load(Ordering::Relaxed) {
-            stop = Some(Stop::Fault("interrupted".into()));
-            break;
-        }
-        let tick_at = Instant::now();
-        // Twins and agents are woken by their data, which is causally after
-        // their tick; the leader and the attacker, last, are woken by it.
-        for &m in &peers {
-            if matches!(m.role, Role::Twin | Role::Agent) {
-                mb.send_quiet(m, Kind::Tick, k, &[])?;
+            // Checked every step: a busy run never waits long enough to poll.
+            if self.interrupted.load(Ordering::Relaxed) {
+                self.stop = Some(Stop::Fault("interrupted".into()));
+                break;
             }
-        }
-        mb.send(Member::LEADER, Kind::Tick, k, &[])?;
-        mb.send(Member::ATTACKER, Kind::Tick, k, &[])?;
-        let mut next = state.clone();
-        let mut waiting: Vec<Member> = peers.clone();
-        let mut failed = None;
-        while !waiting.is_empty() {
+            let tick_at = Instant::now();
+            // Twins and agents are woken by their data, which is causally after
+            // their tick; the leader and the attacker, last, are woken by it.
+            for &m in self.peers {
+                if matches!(m.role, Role::Twin | Role::Agent) {
+                    self.mb.send_quiet(m, Kind::Tick, k, &[])?;
+                }
+            }
+            self.mb.send(Member::LEADER, Kind::Tick, k, &[])?;
+            self.mb.send(Member::ATTACKER, Kind::Tick, k, &[])?;
+            let mut next = state.clone();
+            let mut waiting: Vec<Member> = self.peers.to_vec();
+            let mut failed = None;
             let deadline = tick_at + opts.step_deadline;
-            let mut go_on = || {
-                watch(&mut children, interrupted, deadline, &mut stop, || {
-                    format!(
-                        "step {k} missed its deadline of {:?}: no done from {}",
-                        opts.step_deadline,
-                        waiting_list(&waiting)
-                    )
-                })
-            };
-            let wanted = |m: &Message| m.k == k && matches!(m.kind, Kind::Done | Kind::Failed);
-            match mb.wait_match(Some(k), &wanted, &mut go_on) {
-                Ok(m) if m.kind == Kind::Failed => {
-                    failed = Some(m.from);
-                    break;
-                }
-                Ok(m) => {
-                    if waiting.contains(&m.from) {
+            while !waiting.is_empty() {
+                let (children, interrupted, stop) = (&mut *self.children, self.interrupted, &mut self.stop);
+                let mut go_on = || {
+                    watch(children, interrupted, deadline, stop, || {
+                        format!(
+                            "step {k} missed its deadline of {:?}: no done from {}",
+                            opts.step_deadline,
+                            waiting_list(&waiting)
+                        )
+                    })
+                };
+                // Only the members of this run that still owe step k count.
+                let wanted =
+                    |m: &Message| m.k == k && matches!(m.kind, Kind::Done | Kind::Failed) && waiting.contains(&m.from);
+                match self.mb.wait_match(Some(k), &wanted, &mut go_on) {
+                    Ok(m) if m.kind == Kind::Failed => {
+                        failed = Some(m.from);
+                        break;
+                    }
+                    Ok(m) => {
                         decode_member_state(&mut next, &index, &m)
                             .with_context(|| format!("{} sent a malformed state for step {k}", m.from))?;
                         waiting.retain(|&w| w != m.from);
                     }
+                    Err(WaitError::Orphaned) => break,
+                    Err(e) => return Err(e.into()),
                 }
-                Err(WaitError::Orphaned) => break,
-                Err(e) => return Err(e.into()),
             }
+            if let Some(who) = failed {
+                // The member's step broke down: reproduce the report from the
+                // states after k−1, with the very same step code.
+                match Sim::from_state(scenario, state.clone()).step() {
+                    Err(b) => driven.breakdown = Some(b),
+                    Ok(()) => {
+                        self.stop = Some(Stop::Fault(format!(
+                            "{who} reported a breakdown at step {k} that the same step in process does not reproduce"
+                        )))
+                    }
+                }
+                break;
+            }
+            if self.stop.is_some() {
+                break;
+            }
+            state = next;
+            recorder.record(&state);
+            if let Some(bar) = &progress {
+                bar.set_position(k);
+            }
+            debug!(step = k, us = tick_at.elapsed().as_micros() as u64, "step done");
         }
-        if let Some(who) = failed {
-            // The member's step broke down: reproduce the report from the
-            // states after k−1, with the very same step code.
-            let mut sim = Sim::from_state(scenario, state.clone());
-            breakdown = Some(sim.step().err().unwrap_or_else(|| {
-                panic!("{who} reported a breakdown at step {k} that the same step in process does not reproduce")
-            }));
-            break;
+        driven.stepping = clock.elapsed();
+        driven.wakeups = self.children.voluntary_switches().saturating_sub(switches_before);
+        if let Some(bar) = progress {
+            bar.finish_and_clear();
         }
-        if stop.is_some() {
-            break;
-        }
-        state = next;
-        recorder.record(&state);
-        if let Some(bar) = &progress {
-            bar.set_position(k);
-        }
-        debug!(step = k, us = tick_at.elapsed().as_micros() as u64, "step done");
+        Ok(driven)
     }
-    let stepping = clock.elapsed();
-    let wakeups = children.voluntary_switches().saturating_sub(switches_before);
-    if let Some(bar) = progress {
-        bar.finish_and_clear();
-    }
-    stop_all(&mut mb, &peers, &mut children);
-    let stale = mb.stale();
-    if stale > 0 {
-        debug!(messages = stale, "late or duplicate messages dropped");
-    }
-    Ok(Outcome { out: recorder.finish(breakdown), processes, stopped: outcome_stop(&stop), startup, stepping, wakeups })
 }
 
 fn waiting_list(w: &[Member]) -> String {
@@ -427,11 +471,11 @@ fn watch(
     true
 }
 
-fn stop_all(mb: &mut Mailbox<IpcEndpoint>, peers: &[Member], children: &mut Children) {
+fn stop_all(mb: &mut Mailbox<IpcEndpoint>, peers: &[Member], children: &mut Children, grace: Duration) {
     for &m in peers {
         let _ = mb.send(m, Kind::Stop, 0, &[]);
     }
-    children.reap(Duration::from_secs(2));
+    children.reap(grace);
 }
 
 fn encode_member_state(state: &SystemState, s: &Scenario, m: Member, out: &mut Vec<f64>) {

@@ -81,8 +81,14 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         (Role::Agent, Some(i)) => twinlayer_agent::run(&s, i, faulty.get(), &mut go_on),
         _ => unreachable!("checked above"),
     };
-    result.with_context(|| format!("{me} stopped"))?;
-    Ok(Exit::Ok)
+    match result {
+        // SIGTERM: stopped as asked.
+        Err(_) if terminate.load(Ordering::Relaxed) => Ok(Exit::Ok),
+        r => {
+            r.with_context(|| format!("{me} stopped"))?;
+            Ok(Exit::Ok)
+        }
+    }
 }
 
 /// Arms the test fault on the tick of its step.
