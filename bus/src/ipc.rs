@@ -23,8 +23,14 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 use crate::msg::{Header, Kind, Member, Message};
 use crate::transport::{BusError, Endpoint};
 
-/// The folder under which every run keeps its iceoryx2 non-shared-memory files.
-pub const ROOT: &str = "/tmp/twinlayer";
+/// The folder under which every run of this user keeps its iceoryx2 files
+/// other than shared memory: `/tmp/twinlayer-<uid>`, so that users never
+/// share (or block) one another's folder.
+pub fn root_base() -> PathBuf {
+    use std::os::unix::fs::MetadataExt as _;
+    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    PathBuf::from(format!("/tmp/twinlayer-{uid}"))
+}
 /// Where shared memory files appear.
 pub const SHM: &str = "/dev/shm";
 
@@ -69,7 +75,7 @@ impl RunBus {
         let mut config = Config::default();
         let bad = |detail: String| BusError::Open { what: "configuration", member: Member::ORCHESTRATOR, detail };
         config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
-        let root = format!("{ROOT}/{key}/");
+        let root = format!("{}/{key}/", root_base().display());
         config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(format!("{e:?}")))?);
         Ok(Self { run_id: run_id.to_owned(), key, config })
     }
@@ -86,7 +92,7 @@ impl RunBus {
 
     /// The run's root folder for iceoryx2's own files.
     pub fn root(&self) -> PathBuf {
-        PathBuf::from(ROOT).join(&self.key)
+        root_base().join(&self.key)
     }
 
     /// The shared-memory files of this run that exist now.
@@ -154,13 +160,13 @@ impl RunBus {
         busy || listed.is_err()
     }
 
-    /// Runs that left files under [`ROOT`] and whose nodes are all dead: a
+    /// Runs that left files under [`root_base`] and whose nodes are all dead: a
     /// killed orchestrator's leftovers. A run folder with no node at all is
     /// removed only once its oldest file is 250 ms old (a run that is creating its first node has only files a few ms old). Removes
     /// them; returns their keys.
     pub fn clean_stale_runs() -> Vec<String> {
         let mut cleaned = Vec::new();
-        for entry in std::fs::read_dir(ROOT).into_iter().flatten().flatten() {
+        for entry in std::fs::read_dir(root_base()).into_iter().flatten().flatten() {
             let key = entry.file_name().to_string_lossy().into_owned();
             if !key.starts_with("tl") {
                 continue;
@@ -195,7 +201,7 @@ impl RunBus {
         if let Ok(prefix) = FileName::new(format!("{key}_").as_bytes()) {
             config.global.prefix = prefix;
         }
-        if let Ok(root) = Path::new(format!("{ROOT}/{key}/").as_bytes()) {
+        if let Ok(root) = Path::new(format!("{}/{key}/", root_base().display()).as_bytes()) {
             config.global.set_root_path(&root);
         }
         Self { run_id: String::new(), key: key.to_owned(), config }
