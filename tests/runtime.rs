@@ -132,6 +132,10 @@ fn run_equals_sim_for_every_shipped_scenario() {
         ("ring64", &[]),
         ("paper", &["--set", "twin_layer=false"]),
         ("paper", &["--set", "agent_control.compensator=false"]),
+        // Windowed grants: the same bits for every W (DESIGN.md §3).
+        ("paper-random-dos", &["--window", "8"]),
+        ("paper-as-printed", &["--window", "64"]),
+        ("paper", &["--set", "twin_layer=false", "--window", "4"]),
     ];
     for (i, (name, extra)) in cases.iter().enumerate() {
         let (run, sim) = (format!("run{i}"), format!("sim{i}"));
@@ -140,7 +144,15 @@ fn run_equals_sim_for_every_shipped_scenario() {
         let o = w.run(&args);
         assert!(o.status.success(), "{name} {extra:?}: {}", stderr(&o));
         let mut args = vec!["-q", "sim", name, "--out", &sim];
-        args.extend_from_slice(extra);
+        // `sim` has no window: the same scenario overrides only.
+        let mut rest = extra.iter();
+        while let Some(&a) = rest.next() {
+            if a == "--window" {
+                rest.next();
+            } else {
+                args.push(a);
+            }
+        }
         assert!(w.run(&args).status.success());
         let (a, b) = (read(&w.path(&format!("{run}/trajectory.csv"))), read(&w.path(&format!("{sim}/trajectory.csv"))));
         assert!(a == b, "{name} {extra:?}: run and sim differ");

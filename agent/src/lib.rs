@@ -3,7 +3,7 @@
 
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::role::{self, RoleResult};
+use twinlayer_bus::role::{self, Grants, RoleResult};
 use twinlayer_bus::transport::Endpoint;
 use twinlayer_bus::wire;
 use twinlayer_core::agent::{AgentMode, AgentState, Guidance};
@@ -13,6 +13,7 @@ use twinlayer_core::scenario::Scenario;
 pub fn run<E: Endpoint>(
     scenario: &Scenario,
     index: usize,
+    mut grants: Grants,
     mb: &mut Mailbox<E>,
     go_on: &mut dyn FnMut() -> bool,
 ) -> RoleResult {
@@ -31,7 +32,7 @@ pub fn run<E: Endpoint>(
         }
         loop {
             let k = state.k + 1;
-            mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
+            grants.wait(mb, k, go_on)?;
             let command = if consensus {
                 let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
                 wire::decode_delivery(&d.payload, links, &mut heard)?;
@@ -51,7 +52,7 @@ pub fn run<E: Endpoint>(
                 Err(_) => return role::failed(mb, k, go_on),
             };
             if consensus {
-                mb.send_quiet(Member::ATTACKER, Kind::AgentOutput, k + 1, &[state.y_next])?;
+                mb.send_ringing(grants.ring_data(), Member::ATTACKER, Kind::AgentOutput, k + 1, &[state.y_next])?;
             }
             // The agents' dones are the last of a step: they wake the orchestrator.
             role::done(mb, k, &state, &mut buf)?;

@@ -5,14 +5,19 @@
 
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::role::{self, RoleResult};
+use twinlayer_bus::role::{self, Grants, RoleResult};
 use twinlayer_bus::transport::Endpoint;
 use twinlayer_bus::wire;
 use twinlayer_core::attacker::AttackerState;
 use twinlayer_core::scenario::Scenario;
 
 /// Runs the adversary until stopped.
-pub fn run<E: Endpoint>(scenario: &Scenario, mb: &mut Mailbox<E>, go_on: &mut dyn FnMut() -> bool) -> RoleResult {
+pub fn run<E: Endpoint>(
+    scenario: &Scenario,
+    mut grants: Grants,
+    mb: &mut Mailbox<E>,
+    go_on: &mut dyn FnMut() -> bool,
+) -> RoleResult {
     let topo = &scenario.topology;
     let n = topo.len();
     // With the twin layer, the TL links run twin → twin; without it, the
@@ -25,7 +30,7 @@ pub fn run<E: Endpoint>(scenario: &Scenario, mb: &mut Mailbox<E>, go_on: &mut dy
         let mut got = vec![false; n];
         loop {
             let k = state.k + 1;
-            mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
+            grants.wait(mb, k, go_on)?;
             if scenario.attack.advance(&mut state, k, &scenario.limits).is_err() {
                 return role::failed(mb, k, go_on);
             }

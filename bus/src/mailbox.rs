@@ -68,6 +68,18 @@ impl<E: Endpoint> Mailbox<E> {
         self.ep.send(to, kind, k, payload)
     }
 
+    /// Sends, ringing the receiver's bell or not.
+    pub fn send_ringing(
+        &mut self,
+        ring: bool,
+        to: Member,
+        kind: Kind,
+        k: u64,
+        payload: &[f64],
+    ) -> Result<(), BusError> {
+        if ring { self.ep.send(to, kind, k, payload) } else { self.ep.send_quiet(to, kind, k, payload) }
+    }
+
     /// Sends through the endpoint without ringing (see [`Endpoint::send_quiet`]).
     pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
         self.ep.send_quiet(to, kind, k, payload)

@@ -29,6 +29,42 @@ impl From<WaitError> for RoleError {
 /// Outcome of a role's loop.
 pub type RoleResult = Result<(), RoleError>;
 
+/// The clock's grants as a member sees them (DESIGN.md §3). A `Tick{k}` grants
+/// every step up to k: in strict lockstep one step at a time; with windowed
+/// grants (W > 1) up to W steps ahead, members then driven by their data.
+pub struct Grants {
+    granted: u64,
+    windowed: bool,
+}
+
+impl Grants {
+    /// Grants for a run in strict lockstep (`windowed = false`) or with a window.
+    pub fn new(windowed: bool) -> Self {
+        Self { granted: 0, windowed }
+    }
+
+    /// Whether data that strict lockstep publishes quietly must ring: with a
+    /// window nothing ticks the receiver per step, so no tick orders it.
+    pub fn ring_data(&self) -> bool {
+        self.windowed
+    }
+
+    /// Waits until step `k` is granted.
+    pub fn wait<E: Endpoint>(
+        &mut self,
+        mb: &mut Mailbox<E>,
+        k: u64,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<(), WaitError> {
+        while self.granted < k {
+            let tick = |m: &crate::msg::Message| m.kind == Kind::Tick && m.from == Member::ORCHESTRATOR;
+            let m = mb.wait_match(None, &tick, go_on)?;
+            self.granted = self.granted.max(m.k);
+        }
+        Ok(())
+    }
+}
+
 /// Says hello to the orchestrator and waits for the state to continue from.
 pub fn restore<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, go_on: &mut dyn FnMut() -> bool) -> Result<S, RoleError> {
     mb.send(Member::ORCHESTRATOR, Kind::Hello, 0, &[])?;

@@ -7,13 +7,18 @@
 
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::role::{self, RoleResult};
+use twinlayer_bus::role::{self, Grants, RoleResult};
 use twinlayer_bus::transport::Endpoint;
 use twinlayer_core::leader::LeaderState;
 use twinlayer_core::scenario::Scenario;
 
 /// Runs the leader until the orchestrator stops it.
-pub fn run<E: Endpoint>(scenario: &Scenario, mb: &mut Mailbox<E>, go_on: &mut dyn FnMut() -> bool) -> RoleResult {
+pub fn run<E: Endpoint>(
+    scenario: &Scenario,
+    mut grants: Grants,
+    mb: &mut Mailbox<E>,
+    go_on: &mut dyn FnMut() -> bool,
+) -> RoleResult {
     role::until_stopped(|| {
         let mut state: LeaderState = role::restore(mb, go_on)?;
         let mut buf = Vec::new();
@@ -24,12 +29,12 @@ pub fn run<E: Endpoint>(scenario: &Scenario, mb: &mut Mailbox<E>, go_on: &mut dy
         }
         loop {
             let k = state.k + 1;
-            mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
+            grants.wait(mb, k, go_on)?;
             let Some(now) = next.take() else { return role::failed(mb, k, go_on) };
             state = now;
             next = scenario.leader.step(&state, &scenario.limits).ok();
             if let Some(n) = &next {
-                mb.send_quiet(Member::ATTACKER, Kind::LeaderOutput, n.k, &[n.y0])?;
+                mb.send_ringing(grants.ring_data(), Member::ATTACKER, Kind::LeaderOutput, n.k, &[n.y0])?;
             }
             role::done(mb, k, &state, &mut buf)?;
         }

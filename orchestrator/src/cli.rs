@@ -71,8 +71,13 @@ pub struct RunArgs {
     #[command(flatten)]
     pub sim: SimArgs,
     /// Steps per second of wall time, so a person can watch (default: as fast as possible).
-    #[arg(long, value_name = "HZ", value_parser = parse_rate)]
+    #[arg(long, value_name = "HZ", value_parser = parse_rate, conflicts_with = "window")]
     pub rate: Option<f64>,
+    /// Windowed grants: the clock lets members run up to W steps ahead of the
+    /// record, driven by their data (1: strict lockstep). Results are the same
+    /// for every W.
+    #[arg(long, value_name = "W", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub window: u64,
     /// Stop the run when a step takes longer than this (start-up excluded).
     #[arg(long, value_name = "MS", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=86_400_000))]
     pub step_deadline: u64,
@@ -80,7 +85,7 @@ pub struct RunArgs {
 
 impl Default for RunArgs {
     fn default() -> Self {
-        Self { sim: SimArgs::default(), rate: None, step_deadline: 2000 }
+        Self { sim: SimArgs::default(), rate: None, step_deadline: 2000, window: 1 }
     }
 }
 
@@ -103,6 +108,9 @@ pub struct BenchArgs {
     /// Round trips of the wake-up ping-pong.
     #[arg(long, default_value_t = 2000)]
     pub round_trips: u32,
+    /// The grant window of the windowed runs measured beside strict lockstep.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(2..=64))]
+    pub window: u64,
     /// Also print the numbers as JSON.
     #[arg(long)]
     pub json: bool,
@@ -131,6 +139,9 @@ pub struct RoleArgs {
     /// This process's incarnation (bumped at each respawn).
     #[arg(long, default_value_t = 0)]
     pub incarnation: u32,
+    /// The run's grant window W (1: strict lockstep).
+    #[arg(long, default_value_t = 1)]
+    pub window: u64,
 }
 
 /// The scenario run when none is named.

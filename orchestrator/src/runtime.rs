@@ -38,6 +38,8 @@ pub struct RunOptions {
     pub startup_timeout: Duration,
     /// Show a progress bar.
     pub progress: bool,
+    /// Grant window W: members may run up to W steps ahead of the record (1: strict lockstep).
+    pub window: u64,
 }
 
 /// What a multi-process run produced.
@@ -152,10 +154,11 @@ impl Drop for Children {
     }
 }
 
-fn spawn(exe: &Path, run_id: &str, scenario_path: &Path, member: Member) -> anyhow::Result<Child> {
+fn spawn(exe: &Path, run_id: &str, scenario_path: &Path, member: Member, window: u64) -> anyhow::Result<Child> {
     use std::os::unix::process::CommandExt as _;
     let mut cmd = Command::new(exe);
     cmd.arg(member.role.name()).arg("--run").arg(run_id).arg("--scenario").arg(scenario_path);
+    cmd.arg("--window").arg(window.to_string());
     if matches!(member.role, Role::Twin | Role::Agent) {
         cmd.arg("--id").arg(member.id.to_string());
     }
@@ -221,7 +224,9 @@ fn run_on(
         senders: members.len() + slack,
         nodes: members.len() + slack,
         max_len: max_payload(scenario),
-        buffer: 8,
+        // A sender is at most W steps ahead of its receiver, with a message or
+        // two per step: the buffer holds that, so safe overflow never drops one.
+        buffer: 2 * opts.window as usize + 8,
     };
     let _services = create_services(&node, members, limits)?;
     let mut ep = IpcEndpoint::open(node, Member::ORCHESTRATOR, 0, limits.max_len)?;
@@ -252,7 +257,7 @@ fn run_on(
     let started = Instant::now();
     let mut children = Children { procs: Vec::with_capacity(peers.len()) };
     for &m in &peers {
-        match spawn(&exe, run_id, scenario_path, m) {
+        match spawn(&exe, run_id, scenario_path, m, opts.window) {
             Ok(child) => children.procs.push(Proc { member: m, child }),
             Err(e) => {
                 children.reap(Duration::ZERO);
@@ -306,6 +311,26 @@ struct Driven {
 }
 
 impl Drive<'_> {
+    /// Grants every step up to `upto`.
+    fn grant(&mut self, upto: u64) -> anyhow::Result<()> {
+        if self.opts.window == 1 {
+            // Twins and agents are woken by their data, which is causally after
+            // their tick; the leader and the attacker, last, are woken by it.
+            for &m in self.peers {
+                if matches!(m.role, Role::Twin | Role::Agent) {
+                    self.mb.send_quiet(m, Kind::Tick, upto, &[])?;
+                }
+            }
+            self.mb.send(Member::LEADER, Kind::Tick, upto, &[])?;
+            self.mb.send(Member::ATTACKER, Kind::Tick, upto, &[])?;
+        } else {
+            for &m in self.peers {
+                self.mb.send(m, Kind::Tick, upto, &[])?;
+            }
+        }
+        Ok(())
+    }
+
     fn run(&mut self, mut state: SystemState, recorder: &mut Recorder<'_>, started: Instant) -> anyhow::Result<Driven> {
         let (scenario, opts) = (self.scenario, self.opts);
         let mut driven =
@@ -351,6 +376,7 @@ impl Drive<'_> {
             bar
         });
         let switches_before = self.children.voluntary_switches();
+        let mut granted = 0;
         let clock = Instant::now();
         let index: HashMap<u32, usize> = scenario.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
         for k in 1..=scenario.steps {
@@ -369,16 +395,14 @@ impl Drive<'_> {
                 self.stop = Some(Stop::Fault("interrupted".into()));
                 break;
             }
-            let tick_at = Instant::now();
-            // Twins and agents are woken by their data, which is causally after
-            // their tick; the leader and the attacker, last, are woken by it.
-            for &m in self.peers {
-                if matches!(m.role, Role::Twin | Role::Agent) {
-                    self.mb.send_quiet(m, Kind::Tick, k, &[])?;
-                }
+            // Keep the grant W steps ahead (in chunks of W/2 when W > 1; every
+            // step in strict lockstep).
+            if granted < k + opts.window / 2 {
+                let upto = (k + opts.window - 1).min(scenario.steps);
+                self.grant(upto)?;
+                granted = upto;
             }
-            self.mb.send(Member::LEADER, Kind::Tick, k, &[])?;
-            self.mb.send(Member::ATTACKER, Kind::Tick, k, &[])?;
+            let tick_at = Instant::now();
             let mut next = state.clone();
             let mut waiting: Vec<Member> = self.peers.to_vec();
             let mut failed = None;

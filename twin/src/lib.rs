@@ -3,7 +3,7 @@
 
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::role::{self, RoleResult};
+use twinlayer_bus::role::{self, Grants, RoleResult};
 use twinlayer_bus::transport::Endpoint;
 use twinlayer_bus::wire;
 use twinlayer_core::scenario::Scenario;
@@ -13,6 +13,7 @@ use twinlayer_core::twin::{Delivery, TwinState};
 pub fn run<E: Endpoint>(
     scenario: &Scenario,
     index: usize,
+    mut grants: Grants,
     mb: &mut Mailbox<E>,
     go_on: &mut dyn FnMut() -> bool,
 ) -> RoleResult {
@@ -29,7 +30,7 @@ pub fn run<E: Endpoint>(
         mb.send(Member::ATTACKER, Kind::TwinOutput, state.k + 1, &[state.y_next])?;
         loop {
             let k = state.k + 1;
-            mb.wait(Kind::Tick, Some(Member::ORCHESTRATOR), k, go_on)?;
+            grants.wait(mb, k, go_on)?;
             let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
             wire::decode_delivery(&d.payload, links, &mut heard)?;
             let delivery = Delivery {
@@ -43,7 +44,7 @@ pub fn run<E: Endpoint>(
             // Done and the next output before the reference: the agent's done,
             // which wakes the orchestrator, is causally after both.
             role::done_quiet(mb, k, &state, &mut buf)?;
-            mb.send_quiet(Member::ATTACKER, Kind::TwinOutput, k + 1, &[state.y_next])?;
+            mb.send_ringing(grants.ring_data(), Member::ATTACKER, Kind::TwinOutput, k + 1, &[state.y_next])?;
             mb.send(Member::agent(id), Kind::Reference, k, &[state.y_next, state.y])?;
         }
     })

@@ -83,8 +83,14 @@ pub struct Row {
     pub steps: u64,
     /// In-process steps/s (best of 3).
     pub sim_steps_per_s: f64,
-    /// Multi-process steps/s, stepping loop only.
+    /// Multi-process steps/s in strict lockstep (W = 1), stepping loop only.
     pub run_steps_per_s: f64,
+    /// The grant window of the windowed run.
+    pub window: u64,
+    /// Multi-process steps/s with windowed grants.
+    pub windowed_steps_per_s: f64,
+    /// Measured wake-ups per step with windowed grants.
+    pub windowed_wakeups_per_step: f64,
     /// Start-up of the multi-process run, seconds.
     pub startup_s: f64,
     /// Measured voluntary context switches per step, all processes.
@@ -118,13 +124,17 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
         let s =
             scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?;
         let sim = (0..3).map(|_| sim_rate(&s)).fold(0.0, f64::max);
-        let (run, startup, wakeups) = run_rate(&s)?;
+        let (run, startup, wakeups) = run_rate(&s, 1)?;
+        let (windowed, _, windowed_wakeups) = run_rate(&s, args.window)?;
         let row = Row {
             n,
             processes: runtime::members(&s).len(),
             steps,
             sim_steps_per_s: sim,
             run_steps_per_s: run,
+            window: args.window,
+            windowed_steps_per_s: windowed,
+            windowed_wakeups_per_step: windowed_wakeups,
             startup_s: startup,
             wakeups_per_step: wakeups,
             latency_bound: 1.0 / (f64::from(CRITICAL_HOPS) * wake),
@@ -133,11 +143,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
         rows.push(row);
     }
     crate::say!(
-        "{:>4} {:>6} {:>12} {:>12} {:>9} {:>11} {:>11} {:>7} {:>11} {:>7}",
+        "{:>4} {:>6} {:>12} {:>12} {:>12} {:>9} {:>11} {:>11} {:>7} {:>11} {:>7}",
         "N",
         "procs",
         "sim step/s",
-        "run step/s",
+        "run W=1",
+        format!("run W={}", args.window),
         "startup",
         "wakes/step",
         "lat. bound",
@@ -147,11 +158,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
     );
     for r in &rows {
         crate::say!(
-            "{:>4} {:>6} {:>12.0} {:>12.0} {:>8.2}s {:>11.1} {:>11.0} {:>7.2} {:>11.0} {:>7.2}",
+            "{:>4} {:>6} {:>12.0} {:>12.0} {:>12.0} {:>8.2}s {:>11.1} {:>11.0} {:>7.2} {:>11.0} {:>7.2}",
             r.n,
             r.processes,
             r.sim_steps_per_s,
             r.run_steps_per_s,
+            r.windowed_steps_per_s,
             r.startup_s,
             r.wakeups_per_step,
             r.latency_bound,
@@ -161,8 +173,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
         );
     }
     crate::say!(
-        "\nlat. bound = 1/({CRITICAL_HOPS} hops × wake-up); cpu bound = cores/(wake-ups per step × wake-up), taking a wake-up's CPU cost as its latency."
+        "\nwakes/step and the bounds are for W = 1: lat. bound = 1/({CRITICAL_HOPS} hops × wake-up); cpu bound = cores/(wake-ups per step × wake-up), taking a wake-up's CPU cost as its latency."
     );
+    for r in &rows {
+        crate::say!("N = {}: W = {} takes {:.1} wake-ups per step", r.n, r.window, r.windowed_wakeups_per_step);
+    }
     if args.json {
         crate::say!("{}", serde_json::to_string_pretty(&serde_json::json!({ "round_trip_s": rtt, "rows": rows }))?);
     }
@@ -178,7 +193,7 @@ fn sim_rate(s: &Scenario) -> f64 {
     s.steps as f64 / started.elapsed().as_secs_f64()
 }
 
-fn run_rate(s: &Scenario) -> anyhow::Result<(f64, f64, f64)> {
+fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
     let dir = std::env::temp_dir().join(format!("twinlayer-bench-{}-{}", std::process::id(), s.name));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("scenario.toml");
@@ -188,8 +203,9 @@ fn run_rate(s: &Scenario) -> anyhow::Result<(f64, f64, f64)> {
         step_deadline: Duration::from_secs(5),
         startup_timeout: Duration::from_secs(120),
         progress: false,
+        window,
     };
-    let id = format!("bench@{}", dir.display());
+    let id = format!("bench-w{window}@{}", dir.display());
     let outcome = runtime::run(s, &id, &path, &opts, &Arc::new(AtomicBool::new(false)));
     let _ = std::fs::remove_dir_all(&dir);
     let outcome = outcome?;

@@ -10,6 +10,7 @@ use anyhow::Context as _;
 use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Member, Role};
+use twinlayer_bus::role::Grants;
 use twinlayer_core::scenario::{self, Overrides};
 
 use crate::Exit;
@@ -74,11 +75,12 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         tracing::warn!(member = %f.member, step = f.step, hang = f.hang, "test fault armed");
     }
     let mut faulty = FaultyMailbox { mb: &mut mb, fault };
+    let grants = Grants::new(args.window > 1);
     let result = match (role, index) {
-        (Role::Leader, _) => twinlayer_leader::run(&s, faulty.get(), &mut go_on),
-        (Role::Attacker, _) => twinlayer_attacker::run(&s, faulty.get(), &mut go_on),
-        (Role::Twin, Some(i)) => twinlayer_twin::run(&s, i, faulty.get(), &mut go_on),
-        (Role::Agent, Some(i)) => twinlayer_agent::run(&s, i, faulty.get(), &mut go_on),
+        (Role::Leader, _) => twinlayer_leader::run(&s, grants, faulty.get(), &mut go_on),
+        (Role::Attacker, _) => twinlayer_attacker::run(&s, grants, faulty.get(), &mut go_on),
+        (Role::Twin, Some(i)) => twinlayer_twin::run(&s, i, grants, faulty.get(), &mut go_on),
+        (Role::Agent, Some(i)) => twinlayer_agent::run(&s, i, grants, faulty.get(), &mut go_on),
         _ => unreachable!("checked above"),
     };
     match result {

@@ -33,6 +33,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         step_deadline: Duration::from_millis(args.step_deadline),
         startup_timeout: Duration::from_secs(60),
         progress: !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        window: args.window,
     };
     let outcome = runtime::run(&scenario, &run_id, &scenario_path, &opts, &interrupted)?;
     let engine = Engine::Processes {
