@@ -205,15 +205,18 @@ fn interrupt_stops_cleanly() {
     }
 }
 
-/// Guards the step deadline: a member that hangs is reported by name and
-/// step, the run ends with exit 4 instead of hanging, the steps before are
-/// kept, and the hung process is killed.
+/// Guards the step deadline under `--on-fault stop`: a member that hangs is
+/// reported by name and step, the run ends with exit 4 instead of hanging,
+/// the steps before are kept, and the hung process is killed.
 #[test]
 fn a_hung_member_misses_the_deadline() {
     let _g = serial();
     let w = Work::new();
-    let run =
-        start(&w, &["run", "paper", "--step-deadline", "300", "--out", "r"], &[("TWINLAYER_FAULT", "hang:agent-2:5")]);
+    let run = start(
+        &w,
+        &["run", "paper", "--step-deadline", "300", "--on-fault", "stop", "--out", "r"],
+        &[("TWINLAYER_FAULT", "hang:agent-2:5")],
+    );
     let o = run.wait();
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
     assert!(stderr(&o).contains("step 5 missed its deadline of 300ms: no done from agent-2"), "{}", stderr(&o));
@@ -223,12 +226,14 @@ fn a_hung_member_misses_the_deadline() {
     assert_clean(&run_id(&w, "r"));
 }
 
-/// Guards a member that dies mid-run: reported with its pid and status, exit 4.
+/// Guards a member that dies mid-run under `--on-fault stop`: reported with
+/// its pid and status, exit 4.
 #[test]
 fn a_dead_member_is_reported() {
     let _g = serial();
     let w = Work::new();
-    let o = start(&w, &["run", "paper", "--out", "r"], &[("TWINLAYER_FAULT", "crash:twin-3:7")]).wait();
+    let o = start(&w, &["run", "paper", "--on-fault", "stop", "--out", "r"], &[("TWINLAYER_FAULT", "crash:twin-3:7")])
+        .wait();
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
     assert!(stderr(&o).contains("twin-3 (pid") && stderr(&o).contains("exited unexpectedly"), "{}", stderr(&o));
     assert_eq!(json(&w.path("r/summary.json"))["last_step"], 6);
@@ -283,4 +288,78 @@ fn a_killed_orchestrator_leaves_nothing_for_long() {
     assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "the next start removed the killed run's shared memory");
     assert!(!bus.root().exists());
     assert_clean(&run_id(&w, "next"));
+}
+
+/// Guards respawn (the default policy): a member of each role that dies at a
+/// chosen step (the first step, an early one, a late one; in strict lockstep
+/// and with a window), or hangs past the deadline, is started again from its
+/// state after the last recorded step, redoes the step, and the trajectory is
+/// byte-identical to the undisturbed run.
+#[test]
+fn respawn_keeps_the_trajectory() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    let want = read(&w.path("sim/trajectory.csv"));
+    let faults: &[(&str, &[&str])] = &[
+        ("crash:leader:1", &[]),
+        ("crash:twin-2:5", &[]),
+        ("crash:agent-3:333", &[]),
+        ("crash:attacker:999", &[]),
+        ("crash:attacker:1", &["--window", "8"]),
+        ("crash:twin-4:50", &["--window", "8"]),
+        ("crash:agent-1:1000", &["--window", "8"]),
+        ("hang:agent-2:20", &["--step-deadline", "300"]),
+    ];
+    for (i, (fault, extra)) in faults.iter().enumerate() {
+        let out = format!("r{i}");
+        let mut args = vec!["-q", "run", "paper", "--out", &out];
+        args.extend_from_slice(extra);
+        let o = start(&w, &args, &[("TWINLAYER_FAULT", fault)]).wait();
+        assert!(o.status.success(), "{fault} {extra:?}: {}", stderr(&o));
+        assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{fault} {extra:?}: the trajectory changed");
+        let events = read(&w.path(&format!("{out}/events.jsonl")));
+        let member = fault.split(':').nth(1).unwrap();
+        assert!(
+            events.contains(&format!("\"event\":\"respawned\",\"member\":\"{member}\",\"incarnation\":1")),
+            "{events}"
+        );
+        assert_clean(&run_id(&w, &out));
+    }
+}
+
+/// Guards the chaos case: `kill -9` of random members while the run goes on
+/// (ten kills, any role, at any point of a step) leaves the trajectory
+/// byte-identical to the undisturbed run, with every kill recorded.
+#[test]
+fn random_kill_9_keeps_the_trajectory() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--steps", "2000", "--out", "sim"]).status.success());
+    let run = start(&w, &["-q", "run", "paper", "--steps", "2000", "--rate", "1000", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let id = run_id(&w, "r");
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    let mut kills = 0;
+    for _ in 0..10 {
+        let members: Vec<u32> = processes_with(&id).into_iter().filter(|&p| p != run.pid()).collect();
+        if members.is_empty() {
+            break;
+        }
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        let victim = members[(rng % members.len() as u64) as usize];
+        if Command::new("kill").arg("-KILL").arg(victim.to_string()).status().unwrap().success() {
+            kills += 1;
+        }
+        std::thread::sleep(Duration::from_millis(80));
+    }
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(kills >= 5, "only {kills} kills landed");
+    assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")), "the trajectory changed");
+    let respawns = read(&w.path("r/events.jsonl")).matches("\"event\":\"respawned\"").count();
+    assert!(respawns >= kills, "{respawns} respawns recorded for {kills} kills");
+    assert_clean(&id);
 }

@@ -140,6 +140,25 @@ fn malformed_messages_are_skipped<F: Fabric>(f: &mut F) {
     assert_eq!(eb.malformed(), 2, "both malformed messages were counted, none was delivered");
 }
 
+fn resend_replays_the_history<F: Fabric>(f: &mut F) {
+    let [o, a, b] = [Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(1)];
+    let mut eps = f.endpoints(&[o, a, b]);
+    let (mut eo, ea, mut eb) = (eps.remove(0), eps.remove(0), eps.remove(0));
+    let mut ma = Mailbox::new(ea, SHORT);
+    ma.send(b, Kind::Delivery, 1, &[1.0]).unwrap();
+    ma.send_quiet(b, Kind::Delivery, 2, &[2.0]).unwrap();
+    for _ in 0..2 {
+        eb.recv(Duration::from_secs(2)).unwrap().expect("original");
+    }
+    // twin-1 was respawned for step 2: the attacker resends what it sent for k ≥ 2.
+    eo.send(a, Kind::Resend, 2, &crate::wire::encode_member(b)).unwrap();
+    eo.send(a, Kind::Tick, 3, &[]).unwrap();
+    ma.wait(Kind::Tick, Some(o), 3, &mut || true).unwrap();
+    let m = eb.recv(Duration::from_secs(2)).unwrap().expect("resent");
+    assert_eq!((m.kind, m.k, m.payload.as_slice()), (Kind::Delivery, 2, &[2.0][..]));
+    assert!(eb.recv(SHORT).unwrap().is_none(), "only steps ≥ 2 are resent");
+}
+
 macro_rules! conformance {
     ($name:ident, $check:ident) => {
         mod $name {
@@ -167,6 +186,7 @@ conformance!(many_senders, many_senders_one_inbox);
 conformance!(unknown_member, unknown_member_is_an_error);
 conformance!(mailbox, mailbox_keeps_early_drops_stale);
 conformance!(malformed, malformed_messages_are_skipped);
+conformance!(resend, resend_replays_the_history);
 
 /// Guards shared-memory hygiene: once every port and node of a run is gone and
 /// its files are removed, nothing of it is left in /dev/shm or under its root.

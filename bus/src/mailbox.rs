@@ -3,6 +3,7 @@
 //! messages for steps already done are dropped and counted, and `Stop` ends
 //! every wait.
 
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use crate::msg::{Kind, Member, Message};
@@ -30,26 +31,75 @@ pub struct Mailbox<E> {
     stale: u64,
     poll: Duration,
     tick_hook: Option<Box<dyn FnMut(u64)>>,
+    /// What was sent in the last `depth` steps, per message, for resending to
+    /// a respawned peer.
+    history: VecDeque<Sent>,
+    depth: u64,
+    newest: u64,
+}
+
+/// A message as sent, kept for a respawned receiver.
+struct Sent {
+    to: Member,
+    kind: Kind,
+    k: u64,
+    payload: Vec<f64>,
 }
 
 impl<E: Endpoint> Mailbox<E> {
     /// Wraps `ep`; `poll` is how often a wait checks that it should go on.
     pub fn new(ep: E, poll: Duration) -> Self {
-        Self { ep, pending: Vec::new(), stale: 0, poll, tick_hook: None }
+        Self { ep, pending: Vec::new(), stale: 0, poll, tick_hook: None, history: VecDeque::new(), depth: 3, newest: 0 }
     }
 
-    /// Calls `hook(k)` whenever a wait returns a `Tick` for step k. The
-    /// end-to-end tests use it to make a role hang or crash at a chosen step.
-    pub fn on_tick(&mut self, hook: Box<dyn FnMut(u64)>) {
+    /// Keeps what was sent for `steps` steps back (default 3): a respawned
+    /// peer redoes the step after the last one recorded, and with windowed
+    /// grants its peers may be up to W steps past it.
+    pub fn keep_history(&mut self, steps: u64) {
+        self.depth = steps.max(2);
+    }
+
+    fn remember(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) {
+        if matches!(kind, Kind::Hello | Kind::Stop | Kind::Resend) {
+            return;
+        }
+        self.newest = self.newest.max(k);
+        let oldest = self.newest.saturating_sub(self.depth);
+        while self.history.front().is_some_and(|s| s.k < oldest) {
+            self.history.pop_front();
+        }
+        self.history.push_back(Sent { to, kind, k, payload: payload.to_vec() });
+    }
+
+    /// Resends to `to` everything kept for steps ≥ `from_k` (ringing).
+    fn resend(&mut self, to: Member, from_k: u64) -> Result<(), BusError> {
+        let again: Vec<(Kind, u64, Vec<f64>)> = self
+            .history
+            .iter()
+            .filter(|s| s.to == to && s.k >= from_k)
+            .map(|s| (s.kind, s.k, s.payload.clone()))
+            .collect();
+        tracing::debug!(member = %self.ep.me(), peer = %to, from = from_k, messages = again.len(), "resending to a respawned peer");
+        for (kind, k, payload) in again {
+            self.ep.send(to, kind, k, &payload)?;
+        }
+        Ok(())
+    }
+
+    /// Calls `hook(k)` when the role starts step k (see [`Mailbox::starting`]).
+    /// The end-to-end tests use it to make a role hang or crash at a chosen step.
+    pub fn on_step(&mut self, hook: Box<dyn FnMut(u64)>) {
         self.tick_hook = Some(hook);
     }
 
-    fn deliver(&mut self, m: Message) -> Message {
-        if m.kind == Kind::Tick
-            && let Some(hook) = self.tick_hook.as_mut()
-        {
-            hook(m.k);
+    /// The role is about to wait for the grant of step k.
+    pub fn starting(&mut self, k: u64) {
+        if let Some(hook) = self.tick_hook.as_mut() {
+            hook(k);
         }
+    }
+
+    fn deliver(&mut self, m: Message) -> Message {
         m
     }
 
@@ -65,6 +115,7 @@ impl<E: Endpoint> Mailbox<E> {
 
     /// Sends through the endpoint.
     pub fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.remember(to, kind, k, payload);
         self.ep.send(to, kind, k, payload)
     }
 
@@ -77,11 +128,13 @@ impl<E: Endpoint> Mailbox<E> {
         k: u64,
         payload: &[f64],
     ) -> Result<(), BusError> {
+        self.remember(to, kind, k, payload);
         if ring { self.ep.send(to, kind, k, payload) } else { self.ep.send_quiet(to, kind, k, payload) }
     }
 
     /// Sends through the endpoint without ringing (see [`Endpoint::send_quiet`]).
     pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.remember(to, kind, k, payload);
         self.ep.send_quiet(to, kind, k, payload)
     }
 
@@ -149,6 +202,14 @@ impl<E: Endpoint> Mailbox<E> {
             match self.ep.recv(self.poll)? {
                 Some(m) if wanted(&m) => return Ok(self.deliver(m)),
                 Some(m) if m.kind == Kind::Stop && m.from == Member::ORCHESTRATOR => return Err(WaitError::Stopped),
+                Some(m) if m.kind == Kind::Resend && m.from == Member::ORCHESTRATOR => {
+                    // A peer was respawned: it redoes step m.k and needs again
+                    // what it was sent for that step and later.
+                    match crate::wire::member(&m.payload) {
+                        Ok(peer) => self.resend(peer, m.k)?,
+                        Err(e) => tracing::warn!(member = %self.ep.me(), "ignored a resend request: {e}"),
+                    }
+                }
                 Some(m) if step.is_some_and(|k| m.k < k) && m.kind != Kind::Restore => {
                     self.stale += 1;
                     tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, late = m.k, "dropped a message for a finished step");

@@ -139,6 +139,9 @@ pub enum Kind {
     Failed = 12,
     /// agent i → attacker, single-layer mode: y_i(k).
     AgentOutput = 13,
+    /// orchestrator → member: the member in the payload was respawned and
+    /// redoes step `k`; resend it what was sent it for step `k` and later.
+    Resend = 14,
 }
 
 impl Kind {
@@ -157,6 +160,7 @@ impl Kind {
             11 => Self::Done,
             12 => Self::Failed,
             13 => Self::AgentOutput,
+            14 => Self::Resend,
             _ => return None,
         })
     }

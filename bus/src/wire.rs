@@ -7,6 +7,8 @@ use twinlayer_core::attacker::AttackerState;
 use twinlayer_core::leader::LeaderState;
 use twinlayer_core::twin::TwinState;
 
+use crate::msg::{Member, Role};
+
 /// A payload that does not decode.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("malformed {what} payload: {why}")]
@@ -144,6 +146,28 @@ pub fn decode_delivery(p: &[f64], n: usize, out: &mut Vec<Option<f64>>) -> Resul
         out.push(flag(WHAT, p[n + i])?.then_some(p[i]));
     }
     Ok(())
+}
+
+/// A member as a payload (`Resend`): its role and id.
+pub fn encode_member(m: Member) -> [f64; 2] {
+    [f64::from(m.role as u32), f64::from(m.id)]
+}
+
+/// Decodes a member payload.
+pub fn member(p: &[f64]) -> Result<Member, Malformed> {
+    const WHAT: &str = "member";
+    let [role, id] = exact(WHAT, p)?;
+    let role = match role {
+        1.0 => Role::Leader,
+        2.0 => Role::Twin,
+        3.0 => Role::Agent,
+        4.0 => Role::Attacker,
+        0.0 => Role::Orchestrator,
+        _ => return Err(malformed(WHAT, format!("{role} is not a role"))),
+    };
+    let id = step(WHAT, id)?;
+    let id = u32::try_from(id).map_err(|_| malformed(WHAT, format!("{id} is not a follower id")))?;
+    Ok(Member { role, id })
 }
 
 /// The single value of a payload (`LeaderOutput`, `TwinOutput`, `Command`, …).

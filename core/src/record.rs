@@ -175,6 +175,15 @@ pub enum EventKind {
     },
     /// The run stopped with a breakdown.
     Breakdown(Breakdown),
+    /// A member's process died or hung and was started again; it redid the step.
+    Respawned {
+        /// Which member (`twin-3`, `attacker`, …).
+        member: String,
+        /// Its new incarnation.
+        incarnation: u32,
+        /// What happened to the old one.
+        cause: String,
+    },
 }
 
 impl Event {

@@ -4,6 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::runtime::FaultPolicy;
+
 /// twinlayer — the double-layer DMFAC scheme (a digital twin layer above the
 /// cyber-physical layer) for leader-following consensus under DoS and
 /// actuation attacks, from a scenario file.
@@ -78,14 +80,20 @@ pub struct RunArgs {
     /// for every W.
     #[arg(long, value_name = "W", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub window: u64,
-    /// Stop the run when a step takes longer than this (start-up excluded).
+    /// A step that takes longer than this (start-up excluded) is a fault of
+    /// the members that still owe it.
     #[arg(long, value_name = "MS", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=86_400_000))]
     pub step_deadline: u64,
+    /// When a member dies or misses the step deadline: `respawn` it from its
+    /// state after the last recorded step (the trajectory is unchanged), or
+    /// `stop` the run (exit 4).
+    #[arg(long, value_enum, default_value_t = FaultPolicy::Respawn)]
+    pub on_fault: FaultPolicy,
 }
 
 impl Default for RunArgs {
     fn default() -> Self {
-        Self { sim: SimArgs::default(), rate: None, step_deadline: 2000, window: 1 }
+        Self { sim: SimArgs::default(), rate: None, step_deadline: 2000, window: 1, on_fault: FaultPolicy::Respawn }
     }
 }
 

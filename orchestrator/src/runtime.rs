@@ -40,7 +40,22 @@ pub struct RunOptions {
     pub progress: bool,
     /// Grant window W: members may run up to W steps ahead of the record (1: strict lockstep).
     pub window: u64,
+    /// What to do when a member dies or misses the step deadline.
+    pub on_fault: FaultPolicy,
 }
+
+/// What the orchestrator does when a member dies or misses a deadline (DESIGN.md §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FaultPolicy {
+    /// Start it again with a new incarnation from its state after the last
+    /// recorded step; it redoes the step, and the trajectory is unchanged.
+    Respawn,
+    /// End the run with an error (exit 4), keeping the steps before.
+    Stop,
+}
+
+/// How often one step may respawn members before the run gives up.
+const RESPAWNS_PER_STEP: u32 = 3;
 
 /// What a multi-process run produced.
 pub struct Outcome {
@@ -86,6 +101,7 @@ pub fn max_payload(s: &Scenario) -> usize {
 
 struct Proc {
     member: Member,
+    incarnation: u32,
     child: Child,
 }
 
@@ -154,11 +170,18 @@ impl Drop for Children {
     }
 }
 
-fn spawn(exe: &Path, run_id: &str, scenario_path: &Path, member: Member, window: u64) -> anyhow::Result<Child> {
+fn spawn(
+    exe: &Path,
+    run_id: &str,
+    scenario_path: &Path,
+    member: Member,
+    window: u64,
+    incarnation: u32,
+) -> anyhow::Result<Child> {
     use std::os::unix::process::CommandExt as _;
     let mut cmd = Command::new(exe);
     cmd.arg(member.role.name()).arg("--run").arg(run_id).arg("--scenario").arg(scenario_path);
-    cmd.arg("--window").arg(window.to_string());
+    cmd.arg("--window").arg(window.to_string()).arg("--incarnation").arg(incarnation.to_string());
     if matches!(member.role, Role::Twin | Role::Agent) {
         cmd.arg("--id").arg(member.id.to_string());
     }
@@ -257,8 +280,8 @@ fn run_on(
     let started = Instant::now();
     let mut children = Children { procs: Vec::with_capacity(peers.len()) };
     for &m in &peers {
-        match spawn(&exe, run_id, scenario_path, m, opts.window) {
-            Ok(child) => children.procs.push(Proc { member: m, child }),
+        match spawn(&exe, run_id, scenario_path, m, opts.window, 0) {
+            Ok(child) => children.procs.push(Proc { member: m, incarnation: 0, child }),
             Err(e) => {
                 children.reap(Duration::ZERO);
                 return Err(e);
@@ -268,8 +291,17 @@ fn run_on(
     let processes = peers.len() + 1;
     info!(processes, "started");
 
-    let mut drive =
-        Drive { scenario, opts, interrupted, peers: &peers, children: &mut children, mb: &mut mb, stop: None };
+    let mut drive = Drive {
+        scenario,
+        opts,
+        interrupted,
+        peers: &peers,
+        children: &mut children,
+        mb: &mut mb,
+        stop: None,
+        fault: None,
+        spawn: Spawner { exe: &exe, run_id, scenario_path },
+    };
     let result = drive.run(state, &mut recorder, started);
     let stop = drive.stop.take();
     // Every way out, error or not, stops the members in order.
@@ -299,6 +331,32 @@ struct Drive<'a> {
     children: &'a mut Children,
     mb: &'a mut Mailbox<IpcEndpoint>,
     stop: Option<Stop>,
+    fault: Option<Fault>,
+    spawn: Spawner<'a>,
+}
+
+/// What starting a member again needs.
+struct Spawner<'a> {
+    exe: &'a Path,
+    run_id: &'a str,
+    scenario_path: &'a Path,
+}
+
+/// A member's failure, for the fault policy to handle.
+enum Fault {
+    /// A member's process exited.
+    Died { member: Member, pid: u32, status: ExitStatus },
+    /// The step deadline passed with these members still owing their done.
+    Late { members: Vec<Member>, message: String },
+}
+
+impl Fault {
+    fn message(&self) -> String {
+        match self {
+            Self::Died { member, pid, status } => format!("{member} (pid {pid}) exited unexpectedly ({status})"),
+            Self::Late { message, .. } => message.clone(),
+        }
+    }
 }
 
 /// What driving a run measured.
@@ -331,6 +389,82 @@ impl Drive<'_> {
         Ok(())
     }
 
+    /// Starts the members of `fault` again from their states after step k−1
+    /// (`state`), lets them redo step k, and has every other member resend
+    /// them what it sent for step k and later.
+    fn respawn(
+        &mut self,
+        fault: &Fault,
+        k: u64,
+        state: &SystemState,
+        granted: u64,
+        recorder: &mut Recorder<'_>,
+    ) -> anyhow::Result<()> {
+        let (members, cause) = match fault {
+            Fault::Died { member, status, .. } => (vec![*member], format!("exited ({status})")),
+            Fault::Late { members, .. } => {
+                (members.clone(), format!("missed the deadline of {:?}", self.opts.step_deadline))
+            }
+        };
+        let started = Instant::now();
+        for &m in &members {
+            let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else { continue };
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+            p.incarnation += 1;
+            p.child =
+                spawn(self.spawn.exe, self.spawn.run_id, self.spawn.scenario_path, m, self.opts.window, p.incarnation)?;
+            warn!(step = k, member = %m, incarnation = p.incarnation, "{cause}: respawned");
+            recorder.push_event(twinlayer_core::record::Event {
+                step: k,
+                kind: twinlayer_core::record::EventKind::Respawned {
+                    member: m.to_string(),
+                    incarnation: p.incarnation,
+                    cause: cause.clone(),
+                },
+            });
+        }
+        // Each says hello; then its state, its grant, and the resends.
+        let deadline = started + self.opts.startup_timeout;
+        let mut waiting = members.clone();
+        while !waiting.is_empty() {
+            let (children, interrupted, stop, fault) =
+                (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
+            let mut go_on = || {
+                watch(children, interrupted, deadline, stop, fault, || {
+                    (waiting.clone(), "a respawned member did not start".into())
+                })
+            };
+            match self.mb.wait_match(
+                None,
+                &|m: &Message| m.kind == Kind::Hello && waiting.contains(&m.from),
+                &mut go_on,
+            ) {
+                Ok(m) => waiting.retain(|&w| w != m.from),
+                Err(WaitError::Orphaned) => {
+                    let why = self.fault.take().map_or_else(|| "interrupted".to_owned(), |f| f.message());
+                    self.stop = Some(Stop::Fault(format!("respawning {}: {why}", waiting_list(&members))));
+                    return Ok(());
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+        let mut buf = Vec::new();
+        for &m in &members {
+            buf.clear();
+            encode_member_state(state, self.scenario, m, &mut buf);
+            self.mb.send(m, Kind::Restore, k - 1, &buf)?;
+            self.mb.send(m, Kind::Tick, granted, &[])?;
+            for &peer in self.peers {
+                if peer != m {
+                    self.mb.send(peer, Kind::Resend, k, &twinlayer_bus::wire::encode_member(m))?;
+                }
+            }
+        }
+        info!(step = k, members = members.len(), ms = started.elapsed().as_millis() as u64, "respawned and restored");
+        Ok(())
+    }
+
     fn run(&mut self, mut state: SystemState, recorder: &mut Recorder<'_>, started: Instant) -> anyhow::Result<Driven> {
         let (scenario, opts) = (self.scenario, self.opts);
         let mut driven =
@@ -340,19 +474,27 @@ impl Drive<'_> {
         let deadline = started + opts.startup_timeout;
         let mut waiting: Vec<Member> = self.peers.to_vec();
         while !waiting.is_empty() {
-            let (children, interrupted, stop) = (&mut *self.children, self.interrupted, &mut self.stop);
+            let (children, interrupted, stop, fault) =
+                (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
             let mut go_on = || {
-                watch(children, interrupted, deadline, stop, || {
-                    format!(
+                watch(children, interrupted, deadline, stop, fault, || {
+                    let message = format!(
                         "start-up took longer than {:?}: no hello from {}",
                         opts.startup_timeout,
                         waiting_list(&waiting)
-                    )
+                    );
+                    (waiting.clone(), message)
                 })
             };
             match self.mb.wait_match(None, &|m: &Message| m.kind == Kind::Hello, &mut go_on) {
                 Ok(m) => waiting.retain(|&w| w != m.from),
-                Err(WaitError::Orphaned) => return Ok(driven),
+                Err(WaitError::Orphaned) => {
+                    // No respawn during start-up: a member that cannot start will not start again.
+                    if let Some(f) = self.fault.take() {
+                        self.stop = Some(Stop::Fault(f.message()));
+                    }
+                    return Ok(driven);
+                }
                 Err(e) => return Err(e.into()),
             }
         }
@@ -406,16 +548,19 @@ impl Drive<'_> {
             let mut next = state.clone();
             let mut waiting: Vec<Member> = self.peers.to_vec();
             let mut failed = None;
-            let deadline = tick_at + opts.step_deadline;
+            let mut deadline = tick_at + opts.step_deadline;
+            let mut respawns = 0;
             while !waiting.is_empty() {
-                let (children, interrupted, stop) = (&mut *self.children, self.interrupted, &mut self.stop);
+                let (children, interrupted, stop, fault) =
+                    (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
                 let mut go_on = || {
-                    watch(children, interrupted, deadline, stop, || {
-                        format!(
+                    watch(children, interrupted, deadline, stop, fault, || {
+                        let message = format!(
                             "step {k} missed its deadline of {:?}: no done from {}",
                             opts.step_deadline,
                             waiting_list(&waiting)
-                        )
+                        );
+                        (waiting.clone(), message)
                     })
                 };
                 // Only the members of this run that still owe step k count.
@@ -431,7 +576,25 @@ impl Drive<'_> {
                             .with_context(|| format!("{} sent a malformed state for step {k}", m.from))?;
                         waiting.retain(|&w| w != m.from);
                     }
-                    Err(WaitError::Orphaned) => break,
+                    Err(WaitError::Orphaned) => {
+                        let Some(fault) = self.fault.take() else { break };
+                        if opts.on_fault == FaultPolicy::Stop || respawns >= RESPAWNS_PER_STEP {
+                            let also = if respawns > 0 {
+                                format!(" (after {respawns} respawns at this step)")
+                            } else {
+                                String::new()
+                            };
+                            self.stop = Some(Stop::Fault(format!("{}{also}", fault.message())));
+                            break;
+                        }
+                        respawns += 1;
+                        self.respawn(&fault, k, &state, granted, recorder)?;
+                        if self.stop.is_some() {
+                            break;
+                        }
+                        // Start-up is not the step's: its deadline starts again.
+                        deadline = Instant::now() + opts.step_deadline;
+                    }
                     Err(e) => return Err(e.into()),
                 }
             }
@@ -472,24 +635,26 @@ fn waiting_list(w: &[Member]) -> String {
     if w.len() > 8 { format!("{} and {} more", names.join(", "), w.len() - 8) } else { names.join(", ") }
 }
 
-/// Between polls: stop on an interrupt, a member's exit or the deadline.
+/// Between polls: stop waiting on an interrupt, a member's exit or the deadline.
 fn watch(
     children: &mut Children,
     interrupted: &AtomicBool,
     deadline: Instant,
     stop: &mut Option<Stop>,
-    late: impl FnOnce() -> String,
+    fault: &mut Option<Fault>,
+    late: impl FnOnce() -> (Vec<Member>, String),
 ) -> bool {
     if interrupted.load(Ordering::Relaxed) {
         *stop = Some(Stop::Fault("interrupted".into()));
         return false;
     }
-    if let Some((m, pid, status)) = children.exited() {
-        *stop = Some(Stop::Fault(format!("{m} (pid {pid}) exited unexpectedly ({status})")));
+    if let Some((member, pid, status)) = children.exited() {
+        *fault = Some(Fault::Died { member, pid, status });
         return false;
     }
     if Instant::now() >= deadline {
-        *stop = Some(Stop::Fault(late()));
+        let (members, message) = late();
+        *fault = Some(Fault::Late { members, message });
         return false;
     }
     true

@@ -204,6 +204,7 @@ fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
         startup_timeout: Duration::from_secs(120),
         progress: false,
         window,
+        on_fault: runtime::FaultPolicy::Stop,
     };
     let id = format!("bench-w{window}@{}", dir.display());
     let outcome = runtime::run(s, &id, &path, &opts, &Arc::new(AtomicBool::new(false)));

@@ -65,11 +65,13 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
     let bus = RunBus::new(&args.run)?;
     let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, runtime::max_payload(&s))?;
     let mut mb = Mailbox::new(ep, Duration::from_millis(100));
+    mb.keep_history(args.window + 3);
 
     let terminate = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&terminate))?;
     let parent = std::os::unix::process::parent_id();
-    let fault = fault_for(me);
+    // Only the first incarnation misbehaves: a respawned member runs normally.
+    let fault = if args.incarnation == 0 { fault_for(me) } else { None };
     let mut go_on = || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent;
     if let Some(f) = &fault {
         tracing::warn!(member = %f.member, step = f.step, hang = f.hang, "test fault armed");
@@ -93,7 +95,7 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
     }
 }
 
-/// Arms the test fault on the tick of its step.
+/// Arms the test fault at the start of its step.
 struct FaultyMailbox<'a> {
     mb: &'a mut Mailbox<IpcEndpoint>,
     fault: Option<Fault>,
@@ -103,7 +105,7 @@ impl FaultyMailbox<'_> {
     fn get(&mut self) -> &mut Mailbox<IpcEndpoint> {
         if let Some(f) = self.fault.take() {
             let (hang, step) = (f.hang, f.step);
-            self.mb.on_tick(Box::new(move |k| {
+            self.mb.on_step(Box::new(move |k| {
                 if k == step {
                     if hang {
                         loop {

@@ -34,6 +34,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         startup_timeout: Duration::from_secs(60),
         progress: !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         window: args.window,
+        on_fault: args.on_fault,
     };
     let outcome = runtime::run(&scenario, &run_id, &scenario_path, &opts, &interrupted)?;
     let engine = Engine::Processes {
