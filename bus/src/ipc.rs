@@ -50,6 +50,18 @@ pub fn set_log_verbosity(verbose: u8) {
     });
 }
 
+/// iceoryx2 cleans the resources of dead nodes whenever a node is created or
+/// dropped and a service opened. That cleanup blocks forever on a shared
+/// memory segment of size 0 (a process killed between creating and sizing it:
+/// `posix_shared_memory` retries `MappingSizeIsZero` without a timeout), and
+/// random `kill -9`s create exactly those. So it is off; the orchestrator
+/// cleans instead ([`RunBus::clean_dead_nodes`]), removing such segments first.
+fn no_automatic_cleanup(config: &mut Config) {
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
+    config.global.service.cleanup_dead_nodes_on_open = false;
+}
+
 /// One run's iceoryx2 namespace.
 #[derive(Debug, Clone)]
 pub struct RunBus {
@@ -77,6 +89,7 @@ impl RunBus {
         config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
         let root = format!("{}/{key}/", root_base().display());
         config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(format!("{e:?}")))?);
+        no_automatic_cleanup(&mut config);
         Ok(Self { run_id: run_id.to_owned(), key, config })
     }
 
@@ -126,6 +139,17 @@ impl RunBus {
     /// Removes what dead processes of this run left behind; returns how many
     /// dead nodes were cleaned.
     pub fn clean_dead_nodes(&self) -> usize {
+        // Segments of size 0 that are not brand new were left half-created by a
+        // killed process; iceoryx2 would wait for them forever.
+        for f in self.shm_files() {
+            let stale = std::fs::metadata(&f).is_ok_and(|m| {
+                m.len() == 0
+                    && m.modified().ok().and_then(|t| t.elapsed().ok()).is_some_and(|a| a > Duration::from_millis(500))
+            });
+            if stale {
+                let _ = std::fs::remove_file(f);
+            }
+        }
         let mut dead = Vec::new();
         let _ = Node::<ipc::Service>::list(&self.config, |state| {
             if let NodeState::Dead(d) = state {
@@ -148,16 +172,18 @@ impl RunBus {
         let _ = std::fs::remove_dir_all(self.root());
     }
 
-    /// Whether any node of this run is alive (or starting, or not ours to see).
+    /// Whether a process of this run is alive. Nodes that are dead, or whose
+    /// details cannot be read (a process killed while creating its node) do
+    /// not count.
     pub fn in_use(&self) -> bool {
-        let mut busy = false;
-        let listed = Node::<ipc::Service>::list(&self.config, |state| {
-            if !matches!(state, NodeState::Dead(_)) {
-                busy = true;
+        let mut alive = false;
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if matches!(state, NodeState::Alive(_)) {
+                alive = true;
             }
             CallbackProgression::Continue
         });
-        busy || listed.is_err()
+        alive
     }
 
     /// Runs that left files under [`root_base`] and whose nodes are all dead: a
@@ -172,11 +198,13 @@ impl RunBus {
                 continue;
             }
             let bus = Self::from_key(&key);
+            // Dead nodes, and nodes whose details cannot be read (a process
+            // killed while creating its node), are leftovers; an alive one is not.
             let (mut dead, mut other) = (0, 0);
             let listed = Node::<ipc::Service>::list(&bus.config, |state| {
                 match state {
-                    NodeState::Dead(_) => dead += 1,
-                    _ => other += 1,
+                    NodeState::Alive(_) => other += 1,
+                    _ => dead += 1,
                 }
                 CallbackProgression::Continue
             });
@@ -204,6 +232,7 @@ impl RunBus {
         if let Ok(root) = Path::new(format!("{}/{key}/", root_base().display()).as_bytes()) {
             config.global.set_root_path(&root);
         }
+        no_automatic_cleanup(&mut config);
         Self { run_id: String::new(), key: key.to_owned(), config }
     }
 }

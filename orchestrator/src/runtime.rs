@@ -54,7 +54,8 @@ pub enum FaultPolicy {
     Stop,
 }
 
-/// How often one step may respawn members before the run gives up.
+/// How often one member may be respawned at one step before the run gives up
+/// (a member that dies at the same step every time will not stop dying).
 const RESPAWNS_PER_STEP: u32 = 3;
 
 /// What a multi-process run produced.
@@ -222,6 +223,9 @@ pub fn run(
     if bus.in_use() {
         anyhow::bail!("run {run_id} is in use by live processes: choose another --out");
     }
+    // Whatever an earlier run of this id left (no process of it is alive).
+    bus.clean_dead_nodes();
+    bus.remove_files();
     let result = run_on(scenario, &bus, &members, run_id, scenario_path, opts, interrupted);
     bus.remove_files();
     let leftover = bus.shm_files();
@@ -242,10 +246,11 @@ fn run_on(
     interrupted: &Arc<AtomicBool>,
 ) -> anyhow::Result<Outcome> {
     let node = bus.node(Member::ORCHESTRATOR)?;
-    let slack = 8; // room for respawned and joining processes
+    // Room for respawned and joining processes: a dead incarnation holds its
+    // slots until the orchestrator cleans it up.
     let limits = Limits {
-        senders: members.len() + slack,
-        nodes: members.len() + slack,
+        senders: members.len() + 32,
+        nodes: members.len() + 64,
         max_len: max_payload(scenario),
         // A sender is at most W steps ahead of its receiver, with a message or
         // two per step: the buffer holds that, so safe overflow never drops one.
@@ -300,7 +305,7 @@ fn run_on(
         mb: &mut mb,
         stop: None,
         fault: None,
-        spawn: Spawner { exe: &exe, run_id, scenario_path },
+        spawn: Spawner { bus, exe: &exe, run_id, scenario_path },
     };
     let result = drive.run(state, &mut recorder, started);
     let stop = drive.stop.take();
@@ -337,6 +342,7 @@ struct Drive<'a> {
 
 /// What starting a member again needs.
 struct Spawner<'a> {
+    bus: &'a RunBus,
     exe: &'a Path,
     run_id: &'a str,
     scenario_path: &'a Path,
@@ -407,24 +413,14 @@ impl Drive<'_> {
             }
         };
         let started = Instant::now();
+        let mut members = members;
         for &m in &members {
-            let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else { continue };
-            let _ = p.child.kill();
-            let _ = p.child.wait();
-            p.incarnation += 1;
-            p.child =
-                spawn(self.spawn.exe, self.spawn.run_id, self.spawn.scenario_path, m, self.opts.window, p.incarnation)?;
-            warn!(step = k, member = %m, incarnation = p.incarnation, "{cause}: respawned");
-            recorder.push_event(twinlayer_core::record::Event {
-                step: k,
-                kind: twinlayer_core::record::EventKind::Respawned {
-                    member: m.to_string(),
-                    incarnation: p.incarnation,
-                    cause: cause.clone(),
-                },
-            });
+            self.restart(m, k, &cause, recorder)?;
         }
-        // Each says hello; then its state, its grant, and the resends.
+        // Free the dead incarnations' ports, so that services never run out of slots.
+        self.spawn.bus.clean_dead_nodes();
+        // Each says hello; then its state, its grant, and the resends. A member
+        // that dies meanwhile joins this respawn (up to once per member).
         let deadline = started + self.opts.startup_timeout;
         let mut waiting = members.clone();
         while !waiting.is_empty() {
@@ -441,11 +437,22 @@ impl Drive<'_> {
                 &mut go_on,
             ) {
                 Ok(m) => waiting.retain(|&w| w != m.from),
-                Err(WaitError::Orphaned) => {
-                    let why = self.fault.take().map_or_else(|| "interrupted".to_owned(), |f| f.message());
-                    self.stop = Some(Stop::Fault(format!("respawning {}: {why}", waiting_list(&members))));
-                    return Ok(());
-                }
+                Err(WaitError::Orphaned) => match self.fault.take() {
+                    Some(Fault::Died { member, status, .. }) if members.len() < 2 * self.peers.len() => {
+                        self.restart(member, k, &format!("exited ({status})"), recorder)?;
+                        if !waiting.contains(&member) {
+                            waiting.push(member);
+                        }
+                        if !members.contains(&member) {
+                            members.push(member);
+                        }
+                    }
+                    other => {
+                        let why = other.map_or_else(|| "interrupted".to_owned(), |f| f.message());
+                        self.stop = Some(Stop::Fault(format!("respawning {}: {why}", waiting_list(&members))));
+                        return Ok(());
+                    }
+                },
                 Err(e) => return Err(e.into()),
             }
         }
@@ -462,6 +469,26 @@ impl Drive<'_> {
             }
         }
         info!(step = k, members = members.len(), ms = started.elapsed().as_millis() as u64, "respawned and restored");
+        Ok(())
+    }
+
+    /// Kills `m`'s process if it still runs and starts its next incarnation.
+    fn restart(&mut self, m: Member, k: u64, cause: &str, recorder: &mut Recorder<'_>) -> anyhow::Result<()> {
+        let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else { return Ok(()) };
+        let _ = p.child.kill();
+        let _ = p.child.wait();
+        p.incarnation += 1;
+        p.child =
+            spawn(self.spawn.exe, self.spawn.run_id, self.spawn.scenario_path, m, self.opts.window, p.incarnation)?;
+        warn!(step = k, member = %m, incarnation = p.incarnation, "{cause}: respawned");
+        recorder.push_event(twinlayer_core::record::Event {
+            step: k,
+            kind: twinlayer_core::record::EventKind::Respawned {
+                member: m.to_string(),
+                incarnation: p.incarnation,
+                cause: cause.to_owned(),
+            },
+        });
         Ok(())
     }
 
@@ -549,7 +576,7 @@ impl Drive<'_> {
             let mut waiting: Vec<Member> = self.peers.to_vec();
             let mut failed = None;
             let mut deadline = tick_at + opts.step_deadline;
-            let mut respawns = 0;
+            let mut respawns: HashMap<Member, u32> = HashMap::new();
             while !waiting.is_empty() {
                 let (children, interrupted, stop, fault) =
                     (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
@@ -578,16 +605,20 @@ impl Drive<'_> {
                     }
                     Err(WaitError::Orphaned) => {
                         let Some(fault) = self.fault.take() else { break };
-                        if opts.on_fault == FaultPolicy::Stop || respawns >= RESPAWNS_PER_STEP {
-                            let also = if respawns > 0 {
-                                format!(" (after {respawns} respawns at this step)")
-                            } else {
-                                String::new()
-                            };
+                        let members = match &fault {
+                            Fault::Died { member, .. } => vec![*member],
+                            Fault::Late { members, .. } => members.clone(),
+                        };
+                        let most = members.iter().map(|m| *respawns.get(m).unwrap_or(&0)).max().unwrap_or(0);
+                        if opts.on_fault == FaultPolicy::Stop || most >= RESPAWNS_PER_STEP {
+                            let also =
+                                if most > 0 { format!(" (after {most} respawns at this step)") } else { String::new() };
                             self.stop = Some(Stop::Fault(format!("{}{also}", fault.message())));
                             break;
                         }
-                        respawns += 1;
+                        for m in members {
+                            *respawns.entry(m).or_insert(0) += 1;
+                        }
                         self.respawn(&fault, k, &state, granted, recorder)?;
                         if self.stop.is_some() {
                             break;
