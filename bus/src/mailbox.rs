@@ -99,10 +99,6 @@ impl<E: Endpoint> Mailbox<E> {
         }
     }
 
-    fn deliver(&mut self, m: Message) -> Message {
-        m
-    }
-
     /// The endpoint, for sending.
     pub fn endpoint(&mut self) -> &mut E {
         &mut self.ep
@@ -187,7 +183,7 @@ impl<E: Endpoint> Mailbox<E> {
         }
         if let Some(i) = self.pending.iter().position(wanted) {
             let m = self.pending.swap_remove(i);
-            return Ok(self.deliver(m));
+            return Ok(m);
         }
         // go_on() is asked at every quiet poll, and at least once a poll
         // period even while unwanted messages keep arriving.
@@ -200,7 +196,7 @@ impl<E: Endpoint> Mailbox<E> {
                 asked = Instant::now();
             }
             match self.ep.recv(self.poll)? {
-                Some(m) if wanted(&m) => return Ok(self.deliver(m)),
+                Some(m) if wanted(&m) => return Ok(m),
                 Some(m) if m.kind == Kind::Stop && m.from == Member::ORCHESTRATOR => return Err(WaitError::Stopped),
                 Some(m) if m.kind == Kind::Resend && m.from == Member::ORCHESTRATOR => {
                     // A peer was respawned: it redoes step m.k and needs again

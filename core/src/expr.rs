@@ -149,6 +149,7 @@ impl Func1 {
         })
     }
 
+    #[cfg(test)]
     fn name(self) -> &'static str {
         match self {
             Self::Abs => "abs",
@@ -200,6 +201,7 @@ impl Func1 {
 }
 
 impl Func2 {
+    #[cfg(test)]
     fn name(self) -> &'static str {
         match self {
             Self::Min => "min",
@@ -904,7 +906,8 @@ impl fmt::Display for Expr {
     }
 }
 
-#[allow(dead_code)]
+/// The tree as text, for test messages.
+#[cfg(test)]
 fn unparse(node: &Node, vars: &[&str]) -> String {
     match node {
         Node::Num(v) => format!("{v}"),
