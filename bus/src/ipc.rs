@@ -84,13 +84,9 @@ impl RunBus {
     /// The namespace of run `run_id`.
     pub fn new(run_id: &str) -> Result<Self, BusError> {
         let key = format!("tl{:012x}", fnv1a(run_id) & 0xffff_ffff_ffff);
-        let mut config = Config::default();
-        let bad = |detail: String| BusError::Open { what: "configuration", member: Member::ORCHESTRATOR, detail };
-        config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
-        let root = format!("{}/{key}/", root_base().display());
-        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(format!("{e:?}")))?);
-        no_automatic_cleanup(&mut config);
-        Ok(Self { run_id: run_id.to_owned(), key, config })
+        let mut bus = Self::from_key(&key)?;
+        bus.run_id = run_id.to_owned();
+        Ok(bus)
     }
 
     /// The run id.
@@ -197,7 +193,7 @@ impl RunBus {
             if !key.starts_with("tl") {
                 continue;
             }
-            let bus = Self::from_key(&key);
+            let Ok(bus) = Self::from_key(&key) else { continue };
             // Dead nodes, and nodes whose details cannot be read (a process
             // killed while creating its node), are leftovers; an alive one is not.
             let (mut dead, mut other) = (0, 0);
@@ -224,16 +220,15 @@ impl RunBus {
         cleaned
     }
 
-    fn from_key(key: &str) -> Self {
+    /// The namespace whose files carry `key`: prefix `<key>_`, root `<root_base>/<key>/`.
+    fn from_key(key: &str) -> Result<Self, BusError> {
+        let bad = |detail: String| BusError::Open { what: "configuration", member: Member::ORCHESTRATOR, detail };
         let mut config = Config::default();
-        if let Ok(prefix) = FileName::new(format!("{key}_").as_bytes()) {
-            config.global.prefix = prefix;
-        }
-        if let Ok(root) = Path::new(format!("{}/{key}/", root_base().display()).as_bytes()) {
-            config.global.set_root_path(&root);
-        }
+        config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
+        let root = format!("{}/{key}/", root_base().display());
+        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(format!("{e:?}")))?);
         no_automatic_cleanup(&mut config);
-        Self { run_id: String::new(), key: key.to_owned(), config }
+        Ok(Self { run_id: String::new(), key: key.to_owned(), config })
     }
 }
 

@@ -54,13 +54,14 @@ impl<E: Endpoint> Mailbox<E> {
 
     /// Keeps what was sent for `steps` steps back (default 3): a respawned
     /// peer redoes the step after the last one recorded, and with windowed
-    /// grants its peers may be up to W steps past it.
+    /// grants its peers may be up to W steps past it. 0 keeps nothing (the
+    /// orchestrator, which is never asked to resend).
     pub fn keep_history(&mut self, steps: u64) {
-        self.depth = steps.max(2);
+        self.depth = if steps == 0 { 0 } else { steps.max(2) };
     }
 
     fn remember(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) {
-        if matches!(kind, Kind::Hello | Kind::Stop | Kind::Resend) {
+        if self.depth == 0 || matches!(kind, Kind::Hello | Kind::Stop | Kind::Resend) {
             return;
         }
         self.newest = self.newest.max(k);

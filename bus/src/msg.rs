@@ -22,7 +22,8 @@ pub enum Role {
 }
 
 impl Role {
-    fn from_u32(v: u32) -> Option<Self> {
+    /// The role with this wire number.
+    pub fn from_u32(v: u32) -> Option<Self> {
         Some(match v {
             0 => Self::Orchestrator,
             1 => Self::Leader,

@@ -157,14 +157,10 @@ pub fn encode_member(m: Member) -> [f64; 2] {
 pub fn member(p: &[f64]) -> Result<Member, Malformed> {
     const WHAT: &str = "member";
     let [role, id] = exact(WHAT, p)?;
-    let role = match role {
-        1.0 => Role::Leader,
-        2.0 => Role::Twin,
-        3.0 => Role::Agent,
-        4.0 => Role::Attacker,
-        0.0 => Role::Orchestrator,
-        _ => return Err(malformed(WHAT, format!("{role} is not a role"))),
-    };
+    let role = u32::try_from(step(WHAT, role)?)
+        .ok()
+        .and_then(Role::from_u32)
+        .ok_or_else(|| malformed(WHAT, format!("{role} is not a role")))?;
     let id = step(WHAT, id)?;
     let id = u32::try_from(id).map_err(|_| malformed(WHAT, format!("{id} is not a follower id")))?;
     Ok(Member { role, id })

@@ -263,6 +263,8 @@ fn run_on(
         ep.connect(m)?;
     }
     let mut mb = Mailbox::new(ep, Duration::from_millis(10));
+    // It sends a tick to every member every step and is never asked to resend.
+    mb.keep_history(0);
 
     // The initial state first: a scenario that breaks down at k = 0 starts no process.
     let mut recorder = Recorder::new(scenario, scenario.steps as usize + 1);
@@ -424,20 +426,9 @@ impl Drive<'_> {
         let deadline = started + self.opts.startup_timeout;
         let mut waiting = members.clone();
         while !waiting.is_empty() {
-            let (children, interrupted, stop, fault) =
-                (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
-            let mut go_on = || {
-                watch(children, interrupted, deadline, stop, fault, || {
-                    (waiting.clone(), "a respawned member did not start".into())
-                })
-            };
-            match self.mb.wait_match(
-                None,
-                &|m: &Message| m.kind == Kind::Hello && waiting.contains(&m.from),
-                &mut go_on,
-            ) {
-                Ok(m) => waiting.retain(|&w| w != m.from),
-                Err(WaitError::Orphaned) => match self.fault.take() {
+            match self.hello(&waiting, deadline, "a respawned member did not start")? {
+                Some(m) => waiting.retain(|&w| w != m),
+                None => match self.fault.take() {
                     Some(Fault::Died { member, status, .. }) if members.len() < 2 * self.peers.len() => {
                         self.restart(member, k, &format!("exited ({status})"), recorder)?;
                         if !waiting.contains(&member) {
@@ -453,7 +444,6 @@ impl Drive<'_> {
                         return Ok(());
                     }
                 },
-                Err(e) => return Err(e.into()),
             }
         }
         let mut buf = Vec::new();
@@ -470,6 +460,23 @@ impl Drive<'_> {
         }
         info!(step = k, members = members.len(), ms = started.elapsed().as_millis() as u64, "respawned and restored");
         Ok(())
+    }
+
+    /// The next hello from one of `waiting`; `None` when waiting was abandoned
+    /// (an interrupt, a member's exit, or `deadline` — then `late` says so).
+    fn hello(&mut self, waiting: &[Member], deadline: Instant, late: &str) -> anyhow::Result<Option<Member>> {
+        let (children, interrupted, stop, fault) =
+            (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
+        let mut go_on = || {
+            watch(children, interrupted, deadline, stop, fault, || {
+                (waiting.to_vec(), format!("{late}: no hello from {}", waiting_list(waiting)))
+            })
+        };
+        match self.mb.wait_match(None, &|m: &Message| m.kind == Kind::Hello && waiting.contains(&m.from), &mut go_on) {
+            Ok(m) => Ok(Some(m.from)),
+            Err(WaitError::Orphaned) => Ok(None),
+            Err(e) => Err(e.into()),
+        }
     }
 
     /// Kills `m`'s process if it still runs and starts its next incarnation.
@@ -500,29 +507,17 @@ impl Drive<'_> {
         // Start-up: every member says hello; then each gets its state after step 0.
         let deadline = started + opts.startup_timeout;
         let mut waiting: Vec<Member> = self.peers.to_vec();
+        let late = format!("start-up took longer than {:?}", opts.startup_timeout);
         while !waiting.is_empty() {
-            let (children, interrupted, stop, fault) =
-                (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
-            let mut go_on = || {
-                watch(children, interrupted, deadline, stop, fault, || {
-                    let message = format!(
-                        "start-up took longer than {:?}: no hello from {}",
-                        opts.startup_timeout,
-                        waiting_list(&waiting)
-                    );
-                    (waiting.clone(), message)
-                })
-            };
-            match self.mb.wait_match(None, &|m: &Message| m.kind == Kind::Hello, &mut go_on) {
-                Ok(m) => waiting.retain(|&w| w != m.from),
-                Err(WaitError::Orphaned) => {
+            match self.hello(&waiting, deadline, &late)? {
+                Some(m) => waiting.retain(|&w| w != m),
+                None => {
                     // No respawn during start-up: a member that cannot start will not start again.
                     if let Some(f) = self.fault.take() {
                         self.stop = Some(Stop::Fault(f.message()));
                     }
                     return Ok(driven);
                 }
-                Err(e) => return Err(e.into()),
             }
         }
         driven.up = true;
