@@ -34,7 +34,6 @@ pub fn run<E: Endpoint>(
             if scenario.attack.advance(&mut state, k, &scenario.limits).is_err() {
                 return role::failed(mb, k, go_on);
             }
-            let cut = state.dos;
             // Done before the deliveries: the agents' dones are causally after it.
             role::done_quiet(mb, k, &state, &mut buf)?;
             let y0 = wire::one("leader output", &mb.wait(Kind::LeaderOutput, Some(Member::LEADER), k, go_on)?.payload)?;
@@ -49,12 +48,9 @@ pub fn run<E: Endpoint>(
                 got[i] = true;
                 missing -= 1;
             }
+            let cuts = scenario.attack.cuts(k);
             for i in 0..n {
-                links.clear();
-                links.extend(topo.hears(i).iter().map(|&j| (!cut).then_some(outputs[j])));
-                if topo.pinned(i) {
-                    links.push((!cut).then_some(y0));
-                }
+                scenario.attack.deliver(&cuts, topo, i, |j| outputs[j], y0, &mut links);
                 buf.clear();
                 wire::encode_delivery(&links, &mut buf);
                 mb.send(receiver(topo.ids()[i]), Kind::Delivery, k, &buf)?;

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
 use crate::dos::{FIRST_DOS_STEP, Schedule};
 use crate::expr::Expr;
-use crate::topology::FollowerId;
+use crate::topology::{FollowerId, Topology};
 
 /// What a twin does with a partial delivery under per-link DoS (DESIGN.md §1).
 /// Under the paper's global DoS nothing is delivered and both rules hold ũ.
@@ -20,36 +20,97 @@ pub enum DosRule {
     UseReceived,
 }
 
-/// An actuation attack on one follower: χ(k) = signal(k) for `from ≤ k < until`, else 0.
+/// The id of the leader where a link's sender is named (`0->1`).
+pub const LEADER_ID: u32 = 0;
+
+/// A twin-layer link `j->i`: follower i hears j (j = 0 is the leader).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct Link {
+    /// The sender j (0: the leader).
+    pub from: u32,
+    /// The receiver i.
+    pub to: FollowerId,
+}
+
+impl std::fmt::Display for Link {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}->{}", self.from, self.to)
+    }
+}
+
+impl std::str::FromStr for Link {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("`{s}` is not a link: write J->I, follower I hearing J (0 is the leader)");
+        let (j, i) = s.split_once("->").ok_or_else(bad)?;
+        let from = j.trim().parse().map_err(|_| bad())?;
+        let to = i.trim().parse().map_err(|_| bad())?;
+        if to == LEADER_ID {
+            return Err(format!("`{s}`: the leader hears no one, so no link runs into 0"));
+        }
+        Ok(Self { from, to })
+    }
+}
+
+impl Link {
+    /// Whether the link exists in `topo`: i hears j, or j is the leader and i is pinned.
+    pub fn exists_in(&self, topo: &Topology) -> bool {
+        let Some(i) = topo.index_of(self.to) else { return false };
+        if self.from == LEADER_ID {
+            return topo.pinned(i);
+        }
+        topo.hears(i).iter().any(|&j| topo.ids()[j] == self.from)
+    }
+}
+
+/// DoS on chosen links only (beyond the paper, DESIGN.md §1).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TargetedDos {
+    /// The links it cuts, sorted.
+    pub links: Vec<Link>,
+    /// When.
+    pub schedule: Schedule,
+}
+
+/// One segment of an actuation attack on one follower: χ(k) = signal(k, t)
+/// for `from ≤ k < until`, t = k − from the steps since it began.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Actuation {
-    /// χ over `k`.
+    /// χ over `k` and `t`.
     pub signal: Expr,
-    /// First step attacked.
+    /// First attacked step.
     pub from: u64,
     /// First step no longer attacked (`None`: never ends).
     pub until: Option<u64>,
 }
 
 impl Actuation {
-    /// χ(k), unchecked.
+    /// Whether the segment covers step k.
+    pub fn covers(&self, k: u64) -> bool {
+        k >= self.from && self.until.is_none_or(|u| k < u)
+    }
+
+    /// χ(k), unchecked (0 outside the segment).
     pub fn chi(&self, k: u64) -> f64 {
-        if k < self.from || self.until.is_some_and(|u| k >= u) {
+        if !self.covers(k) {
             return 0.0;
         }
-        self.signal.eval(&[k as f64])
+        self.signal.eval(&[k as f64, (k - self.from) as f64])
     }
 }
 
 /// The adversary's configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AttackModel {
-    /// When DoS cuts every twin-layer link.
+    /// When DoS cuts every twin-layer link (the paper's DoS).
     pub dos: Schedule,
+    /// DoS on chosen links.
+    pub targeted: Vec<TargetedDos>,
     /// What twins do under partial delivery.
     pub rule: DosRule,
-    /// Per follower index, its actuation attack if any.
-    pub actuation: Vec<Option<Actuation>>,
+    /// Per follower index, its actuation attack's segments, in order and disjoint.
+    pub actuation: Vec<Vec<Actuation>>,
     /// Follower ids by index, for reports.
     pub ids: Vec<FollowerId>,
 }
@@ -59,20 +120,68 @@ pub struct AttackModel {
 pub struct AttackerState {
     /// The last step computed.
     pub k: u64,
-    /// Whether DoS cuts the links at step k.
+    /// Whether DoS cuts some link at step k.
     pub dos: bool,
     /// χ_i(k) per follower index.
     pub chi: Vec<f64>,
 }
 
+/// Which links DoS cuts at one step.
+#[derive(Debug, Clone, Copy)]
+pub struct Cuts<'a> {
+    model: &'a AttackModel,
+    k: u64,
+    all: bool,
+    some: bool,
+}
+
+impl Cuts<'_> {
+    /// Whether the link from `from` (0: the leader) to follower `to` is cut.
+    pub fn cut(&self, from: u32, to: FollowerId) -> bool {
+        self.all
+            || (self.some
+                && self
+                    .model
+                    .targeted
+                    .iter()
+                    .any(|t| t.schedule.is_attacked(self.k) && t.links.binary_search(&Link { from, to }).is_ok()))
+    }
+
+    /// Whether some link is cut.
+    pub fn any(&self) -> bool {
+        self.all || self.some
+    }
+}
+
 impl AttackModel {
-    /// Whether DoS is on at step k (never before k = 2: ψ(1) = 1).
+    /// Whether DoS cuts every link at step k (never before k = 2: ψ(1) = 1).
     pub fn dos_at(&self, k: u64) -> bool {
         k >= FIRST_DOS_STEP && self.dos.is_attacked(k)
     }
 
-    /// The state at step `k` (the adversary's state is a function of k alone
-    /// for scenario attacks; live attacks will add to it).
+    /// The links cut at step k.
+    pub fn cuts(&self, k: u64) -> Cuts<'_> {
+        let all = self.dos_at(k);
+        let some = !all && k >= FIRST_DOS_STEP && self.targeted.iter().any(|t| t.schedule.is_attacked(k));
+        Cuts { model: self, k, all, some }
+    }
+
+    /// Every step attacked on some link, as one schedule (Assumption 5 is
+    /// checked on it: a conservative reading for per-link DoS).
+    pub fn union(&self) -> Schedule {
+        let mut all: Vec<crate::dos::Interval> = self.dos.intervals().to_vec();
+        for t in &self.targeted {
+            all.extend_from_slice(t.schedule.intervals());
+        }
+        Schedule::merged(all)
+    }
+
+    /// χ_i(k) for follower index i, unchecked.
+    pub fn chi(&self, i: usize, k: u64) -> f64 {
+        self.actuation[i].iter().find(|a| a.covers(k)).map_or(0.0, |a| a.chi(k))
+    }
+
+    /// The state at step `k` (a function of k alone).
     pub fn at(&self, k: u64, limits: &Limits) -> Result<AttackerState, Breakdown> {
         let mut state = AttackerState { k, dos: false, chi: Vec::with_capacity(self.actuation.len()) };
         self.advance(&mut state, k, limits)?;
@@ -82,19 +191,41 @@ impl AttackModel {
     /// Overwrites `state` with the state at step `k`, reusing its buffer.
     pub fn advance(&self, state: &mut AttackerState, k: u64, limits: &Limits) -> Result<(), Breakdown> {
         state.chi.clear();
-        for (i, a) in self.actuation.iter().enumerate() {
-            let value = match a {
-                None => 0.0,
-                Some(a) => Site { step: k, follower: Some(self.ids[i]), layer: Layer::Attack }.check(
+        for (i, segments) in self.actuation.iter().enumerate() {
+            let value = if segments.is_empty() {
+                0.0
+            } else {
+                Site { step: k, follower: Some(self.ids[i]), layer: Layer::Attack }.check(
                     "chi",
-                    a.chi(k),
+                    self.chi(i, k),
                     limits,
-                )?,
+                )?
             };
             state.chi.push(value);
         }
         state.k = k;
-        state.dos = self.dos_at(k);
+        state.dos = self.cuts(k).any();
         Ok(())
+    }
+
+    /// The values that reach follower index `i` at step k, in its delivery's
+    /// order (the followers it hears by ascending id, then the leader if it is
+    /// pinned), `None` where DoS cut the link.
+    pub fn deliver(
+        &self,
+        cuts: &Cuts<'_>,
+        topo: &Topology,
+        i: usize,
+        output: impl Fn(usize) -> f64,
+        y0: f64,
+        out: &mut Vec<Option<f64>>,
+    ) {
+        let ids = topo.ids();
+        let to = ids[i];
+        out.clear();
+        out.extend(topo.hears(i).iter().map(|&j| (!cuts.cut(ids[j], to)).then(|| output(j))));
+        if topo.pinned(i) {
+            out.push((!cuts.cut(LEADER_ID, to)).then_some(y0));
+        }
     }
 }

@@ -285,15 +285,38 @@ fn attack_notes(s: &Scenario) -> Vec<String> {
             }
         ));
     }
-    for (i, a) in s.attack.actuation.iter().enumerate() {
-        let Some(a) = a else { continue };
+    if !s.attack.targeted.is_empty() {
+        let links: Vec<String> = s
+            .attack
+            .targeted
+            .iter()
+            .flat_map(|t| t.links.iter().map(|l| l.to_string()))
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        let share = s.attack.union().share(s.steps);
+        notes.push(format!(
+            "Per-link DoS on {} (beyond the paper): with every link's attacks, {:.1}% of steps are attacked somewhere.",
+            links.join(", "),
+            100.0 * share
+        ));
+        notes.push(match s.attack.rule {
+            crate::attacker::DosRule::Hold => "Rule `hold`: a twin holds ũ while any of its links is cut, so each twin has its own ψ_i. Theorem 1 is proved for the paper's common DoS; Assumption 5 (and so condition 1(b)) is checked on the union of attacked steps, a conservative reading the proof does not cover. Theorem 2 does not depend on DoS.".to_owned(),
+            crate::attacker::DosRule::UseReceived => "Rule `use-received`: ξ̃ comes from the links that delivered, a time-varying graph outside Theorem 1, whose conditions above then do not apply to the twin layer. Theorem 2 does not depend on DoS.".to_owned(),
+        });
+    }
+    for (i, segments) in s.attack.actuation.iter().enumerate() {
+        if segments.is_empty() {
+            continue;
+        }
         let id = s.attack.ids[i];
-        if a.chi(0) != 0.0 {
-            notes.push(format!("Assumption 6: χ_{id}(0) = {} ≠ 0 (attacks should grow from zero).", a.chi(0)));
+        let chi = |k| s.attack.chi(i, k);
+        if chi(0) != 0.0 {
+            notes.push(format!("Assumption 6: χ_{id}(0) = {} ≠ 0 (attacks should grow from zero).", chi(0)));
         }
         if let Some(c) = s.compensator {
             let worst = (1..=s.steps)
-                .map(|k| ((a.chi(k) - a.chi(k - 1)).abs(), k))
+                .map(|k| ((chi(k) - chi(k - 1)).abs(), k))
                 .fold((0.0, 0), |b, x| if x.0 > b.0 { x } else { b });
             if worst.0 >= c.d_bar {
                 notes.push(format!(

@@ -130,6 +130,21 @@ impl Schedule {
         Ok(Self { intervals })
     }
 
+    /// The union of possibly overlapping, unordered intervals (each must
+    /// start at [`FIRST_DOS_STEP`] or later; empty ones are skipped).
+    pub fn merged(mut intervals: Vec<Interval>) -> Self {
+        intervals.retain(|iv| !iv.is_empty());
+        intervals.sort_by_key(|iv| iv.on);
+        let mut out: Vec<Interval> = Vec::with_capacity(intervals.len());
+        for iv in intervals {
+            match out.last_mut() {
+                Some(last) if iv.on <= last.off => last.off = last.off.max(iv.off),
+                _ => out.push(iv),
+            }
+        }
+        Self { intervals: out }
+    }
+
     /// The intervals, in order.
     pub fn intervals(&self) -> &[Interval] {
         &self.intervals

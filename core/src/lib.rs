@@ -36,6 +36,7 @@
 //! - [`monitor`]: warnings when the paper's assumptions stop holding.
 //! - [`metrics`]: tracking-error bounds per layer and follower.
 //! - [`check`]: the theorem conditions.
+//! - [`live`]: changes to a running scenario (DoS, actuation attacks).
 //! - [`sim`]: the in-process simulator.
 
 pub mod agent;
@@ -45,6 +46,7 @@ pub mod check;
 pub mod dos;
 pub mod expr;
 pub mod leader;
+pub mod live;
 pub mod metrics;
 pub mod mfac;
 pub mod monitor;

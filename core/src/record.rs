@@ -175,6 +175,29 @@ pub enum EventKind {
     },
     /// The run stopped with a breakdown.
     Breakdown(Breakdown),
+    /// A live change to the model took effect (a `ctl` command); `replay`
+    /// applies it again at the same step.
+    Changed {
+        /// The change.
+        change: crate::live::Change,
+        /// What took effect, in words.
+        effect: String,
+        /// What it breaks of the paper's assumptions.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        warnings: Vec<String>,
+    },
+    /// A control command that does not change the model (pause, rate, kill, …).
+    Command {
+        /// The command as the user would type it.
+        command: String,
+    },
+    /// A member's process was killed on purpose (`ctl kill`, chaos mode).
+    Killed {
+        /// Which member.
+        member: String,
+        /// Who killed it: `ctl` or `chaos`.
+        by: String,
+    },
     /// A member's process died or hung and was started again; it redid the step.
     Respawned {
         /// Which member (`twin-3`, `attacker`, …).

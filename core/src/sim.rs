@@ -2,10 +2,13 @@
 //! DESIGN.md §3 (R7: the TL step first, then the CPL). The multi-process
 //! runtime calls the same step functions, so both produce the same bits.
 
+use std::borrow::Cow;
+
 use crate::agent::{AgentConfig, AgentState, Guidance};
 use crate::attacker::AttackerState;
 use crate::breakdown::Breakdown;
 use crate::leader::LeaderState;
+use crate::live::{Change, Plan, Refused};
 use crate::monitor::{Monitor, ViolationCounts};
 use crate::record::{Event, EventKind, Row};
 use crate::scenario::Scenario;
@@ -129,7 +132,7 @@ impl<'s> Recorder<'s> {
 
 /// A simulator stepping one scenario.
 pub struct Sim<'s> {
-    scenario: &'s Scenario,
+    scenario: Cow<'s, Scenario>,
     twins: Vec<TwinConfig>,
     agents: Vec<AgentConfig>,
     state: SystemState,
@@ -154,7 +157,7 @@ impl<'s> Sim<'s> {
         let n = scenario.len();
         let remaining = scenario.steps.saturating_sub(state.leader.k) as usize + 1;
         Self {
-            scenario,
+            scenario: Cow::Borrowed(scenario),
             twins: (0..n).filter_map(|i| scenario.twin_config(i)).collect(),
             agents: (0..n).map(|i| scenario.agent_config(i)).collect(),
             state,
@@ -172,23 +175,27 @@ impl<'s> Sim<'s> {
 
     /// Computes step k = last + 1 and records it.
     pub fn step(&mut self) -> Result<(), Breakdown> {
-        let s = self.scenario;
+        let s = &*self.scenario;
         let limits = &s.limits;
         let topo = &s.topology;
         let leader = s.leader.step(&self.state.leader, limits)?;
         let k = leader.k;
         s.attack.advance(&mut self.state.attacker, k, limits)?;
         let attacker = &self.state.attacker;
-        let cut = attacker.dos;
-        let heard_leader = |i: usize| (topo.pinned(i) && !cut).then_some(leader.y0);
+        let cuts = s.attack.cuts(k);
+        let split = |heard: &[Option<f64>], i: usize| {
+            let n = topo.hears(i).len();
+            (n, if topo.pinned(i) { heard[n] } else { None })
+        };
 
         // Twin layer: every twin from the values of step k, simultaneously.
         if s.twin_layer {
             self.next_twins.clear();
             for (i, cfg) in self.twins.iter().enumerate() {
-                self.heard.clear();
-                self.heard.extend(topo.hears(i).iter().map(|&j| (!cut).then_some(self.state.twins[j].y_next)));
-                let delivery = Delivery { neighbours: &self.heard, leader: heard_leader(i) };
+                let twins = &self.state.twins;
+                s.attack.deliver(&cuts, topo, i, |j| twins[j].y_next, leader.y0, &mut self.heard);
+                let (n, heard_leader) = split(&self.heard, i);
+                let delivery = Delivery { neighbours: &self.heard[..n], leader: heard_leader };
                 self.next_twins.push(cfg.step(&self.state.twins[i], delivery)?);
             }
             std::mem::swap(&mut self.state.twins, &mut self.next_twins);
@@ -207,9 +214,10 @@ impl<'s> Sim<'s> {
                 let t = &self.state.twins[i];
                 cfg.control(prev, Guidance::Reference { yt_next: t.y_next, yt: t.y })?
             } else {
-                self.heard.clear();
-                self.heard.extend(topo.hears(i).iter().map(|&j| (!cut).then_some(self.y_now[j])));
-                let guidance = Guidance::Neighbours { neighbours: &self.heard, leader: heard_leader(i) };
+                let y_now = &self.y_now;
+                s.attack.deliver(&cuts, topo, i, |j| y_now[j], leader.y0, &mut self.heard);
+                let (n, heard_leader) = split(&self.heard, i);
+                let guidance = Guidance::Neighbours { neighbours: &self.heard[..n], leader: heard_leader };
                 cfg.control(prev, guidance)?
             };
             let ubar = command.u + attacker.chi[i];
@@ -236,9 +244,56 @@ impl<'s> Sim<'s> {
         self.finish(breakdown)
     }
 
+    /// The scenario in force now.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// Applies `change` from the next step on and records it.
+    pub fn change(&mut self, change: &Change) -> Result<(), Refused> {
+        let k = self.state.leader.k + 1;
+        let applied = change.apply(&self.scenario, k)?;
+        let s = applied.scenario;
+        let n = s.len();
+        self.twins = (0..n).filter_map(|i| s.twin_config(i)).collect();
+        self.agents = (0..n).map(|i| s.agent_config(i)).collect();
+        self.scenario = Cow::Owned(s);
+        self.recorder.push_event(Event {
+            step: k,
+            kind: EventKind::Changed { change: change.clone(), effect: applied.effect, warnings: applied.warnings },
+        });
+        Ok(())
+    }
+
     fn finish(self, breakdown: Option<Breakdown>) -> SimOutput {
         self.recorder.finish(breakdown)
     }
+}
+
+/// Simulates `scenario` with the changes of `plan` applied at their steps
+/// (what `replay` does with a run's recorded changes). A change that is
+/// refused is an error: the plan does not fit the scenario.
+pub fn simulate_with(scenario: &Scenario, plan: &Plan) -> Result<SimOutput, (u64, Refused)> {
+    let mut sim = match Sim::new(scenario) {
+        Ok(sim) => sim,
+        Err(_) => return Ok(simulate(scenario)),
+    };
+    let mut plan = plan.iter().peekable();
+    let mut breakdown = None;
+    while sim.state.leader.k < scenario.steps {
+        let k = sim.state.leader.k + 1;
+        while let Some((_, change)) = plan.next_if(|(at, _)| *at <= k) {
+            sim.change(change).map_err(|e| (k, e))?;
+        }
+        if let Err(b) = sim.step() {
+            breakdown = Some(b);
+            break;
+        }
+    }
+    if let Some((at, _)) = plan.next() {
+        return Err((*at, Refused(format!("the run ended at step {} before this change's step", sim.state.leader.k))));
+    }
+    Ok(sim.finish(breakdown))
 }
 
 /// Simulates `scenario` from k = 0 to its last step or to a breakdown.

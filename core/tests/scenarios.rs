@@ -257,3 +257,31 @@ fn set_overrides() {
     let err = scenario::load("small.toml", BASE, &set("twin_control.gamma", "\"fast\"")).unwrap_err().to_string();
     assert!(err.contains("after --set"), "{err}");
 }
+
+/// Guards per-link DoS and segmented actuation attacks in files: links that
+/// are not in the topology, malformed links, overlapping segments and a
+/// union of attacks that breaks the energy bound are each named.
+#[test]
+fn bad_targeted_dos_and_segments() {
+    let targeted = |links: &str, intervals: &str| {
+        format!("{BASE}\n[[attack.dos.targeted]]\nlinks = {links}\nintervals = {intervals}\n")
+    };
+    assert!(load(&targeted(r#"["0->1", "2->1"]"#, "[[20, 24]]")).is_ok());
+    let msg = error(&targeted(r#"["0->2", "1-2"]"#, "[[20, 24]]"));
+    assert_has(
+        &msg,
+        &[
+            "attack.dos.targeted[0].links[0]: link 0->2 is not in the topology: follower 2 does not hear the leader",
+            "attack.dos.targeted[0].links[1]: `1-2` is not a link",
+        ],
+    );
+    let msg = error(&targeted(r#"["1->2"]"#, "[[16, 30]]"));
+    assert_has(&msg, &["attack.dos:", "together breaks the energy bound of Assumption 5"]);
+    let attack =
+        |segments: &str| format!("{BASE}\n[[attack.actuation]]\nfollower = 1\nsignal = \"0.01*k\"\n{segments}");
+    let msg = error(&attack("\n[[attack.actuation]]\nfollower = 1\nsignal = \"t\"\nfrom = 20\n"));
+    assert_has(&msg, &["attack.actuation[1].from", "overlaps its attack from k = 0"]);
+    let ok = attack("until = 20\n\n[[attack.actuation]]\nfollower = 1\nsignal = \"0.2 - 0.01*t\"\nfrom = 20\n");
+    let s = load(&ok).unwrap();
+    assert_eq!((s.attack.chi(0, 19), s.attack.chi(0, 20), s.attack.chi(0, 25)), (0.01 * 19.0, 0.2, 0.2 - 0.05));
+}

@@ -226,6 +226,19 @@ pub struct DosFile {
     /// `hold` (default) or `use-received`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rule: Option<String>,
+    /// DoS on chosen links only.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub targeted: Vec<TargetedDosFile>,
+}
+
+/// `[[attack.dos.targeted]]`: DoS on chosen twin-layer links.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetedDosFile {
+    /// Links `"J->I"` (follower I hears J; 0 is the leader).
+    pub links: Vec<String>,
+    /// `[on, off)` intervals.
+    pub intervals: Vec<[i64; 2]>,
 }
 
 /// `energy = { M = .., beta = .. }`.
@@ -261,7 +274,7 @@ pub struct RandomDosFile {
 pub struct ActuationFile {
     /// The attacked follower.
     pub follower: i64,
-    /// χ(k), an expression in `k`.
+    /// χ, an expression in `k` and `t` = k − from.
     pub signal: String,
     /// First attacked step (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]

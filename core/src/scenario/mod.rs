@@ -32,7 +32,7 @@ pub const LEADER_OUTPUT_VARS: &[&str] = &["k"];
 /// Variables of a leader given as dynamics.
 pub const LEADER_NEXT_VARS: &[&str] = &["y0", "k"];
 /// Variables of an actuation attack signal.
-pub const SIGNAL_VARS: &[&str] = &["k"];
+pub const SIGNAL_VARS: &[&str] = &["k", "t"];
 
 /// One follower as validated: both models compiled, initial values filled in.
 #[derive(Debug, Clone, PartialEq)]
@@ -236,6 +236,7 @@ pub const EMBEDDED: &[Embedded] = &[
     Embedded { name: "paper", text: include_str!("../../../scenarios/paper.toml") },
     Embedded { name: "paper-as-printed", text: include_str!("../../../scenarios/paper-as-printed.toml") },
     Embedded { name: "paper-random-dos", text: include_str!("../../../scenarios/paper-random-dos.toml") },
+    Embedded { name: "paper-link-dos", text: include_str!("../../../scenarios/paper-link-dos.toml") },
     Embedded { name: "ring64", text: include_str!("../../../scenarios/ring64.toml") },
 ];
 

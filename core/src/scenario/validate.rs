@@ -8,7 +8,7 @@ use super::{
     Assumptions, Follower, Issue, LEADER_NEXT_VARS, LEADER_OUTPUT_VARS, MODEL_VARS, Overrides, SIGNAL_VARS, Scenario,
     ScenarioError,
 };
-use crate::attacker::{Actuation, AttackModel, DosRule};
+use crate::attacker::{Actuation, AttackModel, DosRule, LEADER_ID, Link, TargetedDos};
 use crate::breakdown::Limits;
 use crate::dos::{self, EnergyBound, Interval, RandomDos, Schedule, ScheduleError};
 use crate::expr::Expr;
@@ -271,6 +271,11 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     });
     let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, f.steps, f.seed);
     let actuation = actuation(c, &f.attack.actuation, &ids);
+    let targeted = targeted_dos(c, &dos_file, &topology);
+    let attack = AttackModel { dos: schedule, targeted, rule, actuation, ids };
+    if let Some(bound) = &energy {
+        check_energy(c, &attack, bound);
+    }
 
     // ---- assumptions, metrics, limits
     let a = f.assumptions;
@@ -322,7 +327,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     }
 
     let resolved =
-        resolve(&f, &followers, &topology, &schedule, twin_gains, agent_gains, compensator, transient, limits);
+        resolve(&f, &followers, &topology, &attack.dos, twin_gains, agent_gains, compensator, transient, limits);
     Some(Scenario {
         name: f.name,
         steps: f.steps,
@@ -334,7 +339,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         twin_gains,
         agent_gains,
         compensator,
-        attack: AttackModel { dos: schedule, rule, actuation, ids },
+        attack,
         energy,
         random_dos,
         assumptions: Assumptions {
@@ -617,32 +622,15 @@ fn dos_schedule(
     let schedule = match Schedule::new(intervals) {
         Ok(s) => s,
         Err(e) => {
-            let index = match e {
-                ScheduleError::Empty { index, .. }
-                | ScheduleError::TooEarly { index, .. }
-                | ScheduleError::Unordered { index, .. } => index,
-            };
-            c.err(path!["attack", "dos", "intervals", index], e.to_string());
+            c.err(path!["attack", "dos", "intervals", schedule_error_index(&e)], e.to_string());
             return (Schedule::none(), None);
         }
     };
-    if let Some(bound) = energy
-        && let Some(v) = schedule.check_energy(&bound)
-    {
-        let index = schedule.intervals().iter().position(|iv| iv.on <= v.step && v.step < iv.off).unwrap_or(0);
-        c.err(
-            path!["attack", "dos", "intervals", index],
-            format!(
-                "breaks the energy bound of Assumption 5: {} attacked steps in 0..={} but M + βk = {} + {}·{} = {}",
-                v.attacked, v.step, bound.m, bound.beta, v.step, v.budget
-            ),
-        );
-    }
     (schedule, None)
 }
 
-fn actuation(c: &mut Checker<'_>, list: &[ActuationFile], ids: &[FollowerId]) -> Vec<Option<Actuation>> {
-    let mut out: Vec<Option<Actuation>> = vec![None; ids.len()];
+fn actuation(c: &mut Checker<'_>, list: &[ActuationFile], ids: &[FollowerId]) -> Vec<Vec<Actuation>> {
+    let mut out: Vec<Vec<(usize, Actuation)>> = vec![Vec::new(); ids.len()];
     for (n, a) in list.iter().enumerate() {
         let Some(id) = c.id(path!["attack", "actuation", n, "follower"], a.follower) else {
             continue;
@@ -654,13 +642,6 @@ fn actuation(c: &mut Checker<'_>, list: &[ActuationFile], ids: &[FollowerId]) ->
             );
             continue;
         };
-        if out[i].is_some() {
-            c.err(
-                path!["attack", "actuation", n, "follower"],
-                format!("follower {id} already has an actuation attack; write one signal (sums are fine)"),
-            );
-            continue;
-        }
         let from = a.from.map_or(Some(0), |v| c.step(path!["attack", "actuation", n, "from"], v)).unwrap_or(0);
         let until = a.until.and_then(|v| c.step(path!["attack", "actuation", n, "until"], v));
         if let Some(u) = until
@@ -669,10 +650,98 @@ fn actuation(c: &mut Checker<'_>, list: &[ActuationFile], ids: &[FollowerId]) ->
             c.err(path!["attack", "actuation", n, "until"], format!("must be after `from` = {from}, not {u}"));
         }
         if let Some(signal) = c.expr(path!["attack", "actuation", n, "signal"], &a.signal, SIGNAL_VARS) {
-            out[i] = Some(Actuation { signal, from, until });
+            out[i].push((n, Actuation { signal, from, until }));
+        }
+    }
+    // A follower may be attacked in several segments (live `aa set` makes
+    // them), one at a time.
+    out.into_iter()
+        .enumerate()
+        .map(|(i, mut segs)| {
+            segs.sort_by_key(|(_, a)| a.from);
+            for w in segs.windows(2) {
+                let ((_, a), (n, b)) = (&w[0], &w[1]);
+                if a.until.is_none_or(|u| u > b.from) {
+                    c.err(
+                        path!["attack", "actuation", *n, "from"],
+                        format!(
+                            "follower {}'s attack from k = {} overlaps its attack from k = {}: give the earlier one an `until` ≤ {} (sums are fine in one signal)",
+                            ids[i], b.from, a.from, b.from
+                        ),
+                    );
+                }
+            }
+            segs.into_iter().map(|(_, a)| a).collect()
+        })
+        .collect()
+}
+
+fn targeted_dos(c: &mut Checker<'_>, d: &DosFile, topology: &Topology) -> Vec<TargetedDos> {
+    let mut out = Vec::with_capacity(d.targeted.len());
+    for (n, t) in d.targeted.iter().enumerate() {
+        let mut links = Vec::with_capacity(t.links.len());
+        for (l, text) in t.links.iter().enumerate() {
+            match text.parse::<Link>() {
+                Ok(link) if link.exists_in(topology) => links.push(link),
+                Ok(link) => c.err(
+                    path!["attack", "dos", "targeted", n, "links", l],
+                    format!(
+                        "link {link} is not in the topology: follower {} does not hear {}",
+                        link.to,
+                        if link.from == LEADER_ID {
+                            "the leader".to_owned()
+                        } else {
+                            format!("follower {}", link.from)
+                        }
+                    ),
+                ),
+                Err(e) => c.err(path!["attack", "dos", "targeted", n, "links", l], e),
+            }
+        }
+        links.sort();
+        links.dedup();
+        if t.links.is_empty() {
+            c.err(path!["attack", "dos", "targeted", n, "links"], "name at least one link J->I");
+        }
+        let intervals = t
+            .intervals
+            .iter()
+            .enumerate()
+            .filter_map(|(i, [on, off])| {
+                let at = path!["attack", "dos", "targeted", n, "intervals", i];
+                Some(Interval { on: c.step(at, *on)?, off: c.step(at, *off)? })
+            })
+            .collect();
+        match Schedule::new(intervals) {
+            Ok(schedule) => out.push(TargetedDos { links, schedule }),
+            Err(e) => {
+                c.err(path!["attack", "dos", "targeted", n, "intervals", schedule_error_index(&e)], e.to_string())
+            }
         }
     }
     out
+}
+
+fn schedule_error_index(e: &ScheduleError) -> usize {
+    match *e {
+        ScheduleError::Empty { index, .. }
+        | ScheduleError::TooEarly { index, .. }
+        | ScheduleError::Unordered { index, .. } => index,
+    }
+}
+
+/// Assumption 5 on every attacked step, whatever the link.
+fn check_energy(c: &mut Checker<'_>, model: &AttackModel, bound: &EnergyBound) {
+    let Some(v) = model.union().check_energy(bound) else { return };
+    let message = format!(
+        "breaks the energy bound of Assumption 5: {} attacked steps in 0..={} but M + βk = {} + {}·{} = {}",
+        v.attacked, v.step, bound.m, bound.beta, v.step, v.budget
+    );
+    match model.dos.intervals().iter().position(|iv| iv.on <= v.step && v.step < iv.off) {
+        Some(index) if model.targeted.is_empty() => c.err(path!["attack", "dos", "intervals", index], message),
+        _ if model.targeted.is_empty() => c.err(path!["attack", "dos", "intervals"], message),
+        _ => c.err(path!["attack", "dos"], format!("its intervals and the targeted ones together {message}")),
+    }
 }
 
 /// The scenario with everything explicit.

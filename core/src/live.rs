@@ -1,0 +1,398 @@
+//! Live changes to a running scenario (DESIGN.md §4): DoS started or stopped,
+//! actuation attacks set or cleared, each from a step k₀ on.
+//!
+//! A change is an edit of the resolved scenario that leaves every step before
+//! k₀ as it was: DoS becomes an interval from k₀, an actuation attack a
+//! segment from k₀ (`t` counts the steps since). The edited scenario is
+//! validated again like a file, so a running system, the in-process sim and
+//! `replay` all see one and the same model; the run's `events.jsonl` holds
+//! the changes with their steps, which is all a replay needs.
+
+use serde::{Deserialize, Serialize};
+
+use crate::attacker::Link;
+use crate::dos::{FIRST_DOS_STEP, Interval, Schedule};
+use crate::expr::Expr;
+use crate::scenario::file::{ActuationFile, DosFile, ScenarioFile, TargetedDosFile};
+use crate::scenario::{Overrides, SIGNAL_VARS, Scenario, load};
+use crate::topology::FollowerId;
+
+/// A change to the model, taking effect at a step boundary.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Change {
+    /// DoS from the step on: on every link (`links` absent, the paper's DoS)
+    /// or on the links named, for `steps` steps or to the end.
+    DosStart {
+        /// The links cut; `None`: every link.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        links: Option<Vec<Link>>,
+        /// How long; `None`: to the end of the run.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        steps: Option<u64>,
+    },
+    /// Every DoS on at the step ends there (scheduled later ones stay).
+    DosStop,
+    /// From the step on, χ of `follower` is `signal` (in `k` and `t`, the
+    /// steps since the change).
+    AaSet {
+        /// The attacked follower.
+        follower: FollowerId,
+        /// χ(k, t).
+        signal: String,
+    },
+    /// From the step on, no actuation attack on `follower`.
+    AaClear {
+        /// The follower.
+        follower: FollowerId,
+    },
+}
+
+impl std::fmt::Display for Change {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::DosStart { links, steps } => {
+                write!(f, "dos start")?;
+                if let Some(links) = links {
+                    let names: Vec<String> = links.iter().map(Link::to_string).collect();
+                    write!(f, " --links {}", names.join(","))?;
+                }
+                if let Some(n) = steps {
+                    write!(f, " --for {n}")?;
+                }
+                Ok(())
+            }
+            Self::DosStop => write!(f, "dos stop"),
+            Self::AaSet { follower, signal } => write!(f, "aa set {follower} '{signal}'"),
+            Self::AaClear { follower } => write!(f, "aa clear {follower}"),
+        }
+    }
+}
+
+/// A change applied: the scenario from its step on, and what it did.
+#[derive(Debug, Clone)]
+pub struct Applied {
+    /// The scenario in force from the change's step on.
+    pub scenario: Scenario,
+    /// What took effect, in words (e.g. "DoS on every link for k in [300, 340)").
+    pub effect: String,
+    /// What the change breaks of the paper's assumptions, in words.
+    pub warnings: Vec<String>,
+}
+
+/// Why a change was refused; the scenario is unchanged.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Refused(pub String);
+
+fn refuse<T>(message: impl Into<String>) -> Result<T, Refused> {
+    Err(Refused(message.into()))
+}
+
+impl Change {
+    /// Applies the change to `s` from step `k0` on. Steps before `k0` are
+    /// unaffected, so a run that reached k₀ − 1 continues under the result.
+    pub fn apply(&self, s: &Scenario, k0: u64) -> Result<Applied, Refused> {
+        if k0 == 0 || k0 > s.steps {
+            return refuse(format!("step {k0} is outside the run's steps 1..={}", s.steps));
+        }
+        let mut file = s.resolved.clone();
+        let mut warnings = Vec::new();
+        let effect = match self {
+            Self::DosStart { links, steps } => dos_start(s, &mut file, k0, links.as_deref(), *steps, &mut warnings)?,
+            Self::DosStop => dos_stop(&mut file, k0)?,
+            Self::AaSet { follower, signal } => aa_set(s, &mut file, k0, *follower, signal, &mut warnings)?,
+            Self::AaClear { follower } => aa_clear(s, &mut file, k0, *follower)?,
+        };
+        let scenario = reload(s, &file)?;
+        Ok(Applied { scenario, effect, warnings })
+    }
+}
+
+/// Validates an edited scenario file as `load` validates a file.
+fn reload(s: &Scenario, file: &ScenarioFile) -> Result<Scenario, Refused> {
+    let text = toml::to_string(file).map_err(|e| Refused(format!("the changed scenario does not serialise: {e}")))?;
+    load(&s.name, &text, &Overrides::default()).map_err(|e| Refused(format!("the changed scenario is invalid: {e}")))
+}
+
+fn dos_file(file: &mut ScenarioFile) -> &mut DosFile {
+    file.attack.dos.get_or_insert_with(DosFile::default)
+}
+
+fn dos_start(
+    s: &Scenario,
+    file: &mut ScenarioFile,
+    k0: u64,
+    links: Option<&[Link]>,
+    steps: Option<u64>,
+    warnings: &mut Vec<String>,
+) -> Result<String, Refused> {
+    if steps == Some(0) {
+        return refuse("a DoS of 0 steps does nothing: give --for N with N ≥ 1");
+    }
+    let on = k0.max(FIRST_DOS_STEP);
+    let end = s.steps + 1;
+    let mut off = steps.map_or(end, |n| on.saturating_add(n).min(end));
+    if on >= end {
+        return refuse(format!("DoS acts from k = {FIRST_DOS_STEP} on, and the run ends at {}", s.steps));
+    }
+    if let Some(links) = links {
+        if links.is_empty() {
+            return refuse("name at least one link J->I");
+        }
+        let missing: Vec<String> = links.iter().filter(|l| !l.exists_in(&s.topology)).map(Link::to_string).collect();
+        if !missing.is_empty() {
+            return refuse(format!(
+                "not a link of the topology: {} (J->I means follower I hears J; 0 is the leader)",
+                missing.join(", ")
+            ));
+        }
+    }
+    if s.attack.dos_at(on) {
+        let until = s.attack.dos.intervals().iter().find(|iv| iv.on <= on && on < iv.off).map_or(end, |iv| iv.off);
+        return refuse(format!("DoS already cuts every link at step {on} (until {until}): stop it first"));
+    }
+    // Assumption 5, when the scenario bounds DoS: the attack lasts as long as
+    // the bound allows, like a drawn one.
+    if let Some(bound) = &s.energy {
+        let fits = |off: u64| {
+            let mut all = s.attack.union().intervals().to_vec();
+            all.push(Interval { on, off });
+            Schedule::merged(all).check_energy(bound).is_none()
+        };
+        if !fits(on + 1) {
+            return refuse(format!(
+                "the energy bound of Assumption 5 (M = {}, β = {}) leaves no DoS at step {on}: {} steps are attacked by then",
+                bound.m,
+                bound.beta,
+                s.attack.union().attacked_up_to(on)
+            ));
+        }
+        if !fits(off) {
+            // The longest attack that fits: fits() is monotone in off.
+            let (mut lo, mut hi) = (on + 1, off);
+            while hi - lo > 1 {
+                let mid = lo + (hi - lo) / 2;
+                if fits(mid) { lo = mid } else { hi = mid }
+            }
+            warnings.push(format!(
+                "cut short at k = {lo} by the energy bound of Assumption 5 (M = {}, β = {}); asked until {off}",
+                bound.m, bound.beta
+            ));
+            off = lo;
+        }
+    }
+    let interval = [on as i64, off as i64];
+    let dos = dos_file(file);
+    let what = match links {
+        None => {
+            let mut all: Vec<Interval> = s.attack.dos.intervals().to_vec();
+            all.push(Interval { on, off });
+            dos.intervals = Schedule::merged(all).intervals().iter().map(|iv| [iv.on as i64, iv.off as i64]).collect();
+            "every link".to_owned()
+        }
+        Some(links) => {
+            let mut links = links.to_vec();
+            links.sort();
+            links.dedup();
+            let names: Vec<String> = links.iter().map(Link::to_string).collect();
+            dos.targeted.push(TargetedDosFile { links: names.clone(), intervals: vec![interval] });
+            if s.attack.rule == crate::attacker::DosRule::UseReceived {
+                warnings.push("per-link DoS under `use-received`: a time-varying graph, outside Theorem 1".into());
+            }
+            format!("link{} {}", if names.len() == 1 { "" } else { "s" }, names.join(", "))
+        }
+    };
+    Ok(format!("DoS on {what} for k in [{on}, {off})"))
+}
+
+fn dos_stop(file: &mut ScenarioFile, k0: u64) -> Result<String, Refused> {
+    let dos = dos_file(file);
+    let mut stopped = 0;
+    let mut cut = |intervals: &mut Vec<[i64; 2]>| {
+        let k = k0 as i64;
+        for iv in intervals.iter_mut() {
+            if iv[0] < k && k < iv[1] {
+                iv[1] = k;
+                stopped += 1;
+            } else if iv[0] == k {
+                iv[1] = k; // starts now: removed below
+                stopped += 1;
+            }
+        }
+        intervals.retain(|iv| iv[0] < iv[1]);
+    };
+    cut(&mut dos.intervals);
+    for t in &mut dos.targeted {
+        cut(&mut t.intervals);
+    }
+    dos.targeted.retain(|t| !t.intervals.is_empty());
+    if stopped == 0 {
+        return refuse(format!("no DoS is on at step {k0}"));
+    }
+    Ok(format!("DoS stopped at k = {k0} ({stopped} attack{})", if stopped == 1 { "" } else { "s" }))
+}
+
+/// Ends follower `id`'s actuation segments at `k0`, dropping later ones;
+/// returns whether any was on or scheduled.
+fn end_segments(file: &mut ScenarioFile, id: FollowerId, k0: u64) -> bool {
+    let k = k0 as i64;
+    let before = file.attack.actuation.len();
+    let mut changed = false;
+    file.attack.actuation.retain(|a| !(a.follower == i64::from(id) && a.from.unwrap_or(0) >= k));
+    changed |= file.attack.actuation.len() != before;
+    for a in &mut file.attack.actuation {
+        if a.follower == i64::from(id) && a.until.is_none_or(|u| u > k) {
+            a.until = Some(k);
+            changed = true;
+        }
+    }
+    changed
+}
+
+fn follower_index(s: &Scenario, id: FollowerId) -> Result<usize, Refused> {
+    s.topology.index_of(id).ok_or_else(|| {
+        let ids: Vec<String> = s.topology.ids().iter().map(|i| i.to_string()).collect();
+        Refused(format!("follower {id} is not in the run (followers: {})", ids.join(", ")))
+    })
+}
+
+fn aa_set(
+    s: &Scenario,
+    file: &mut ScenarioFile,
+    k0: u64,
+    id: FollowerId,
+    signal: &str,
+    warnings: &mut Vec<String>,
+) -> Result<String, Refused> {
+    let i = follower_index(s, id)?;
+    let expr = Expr::parse(signal, SIGNAL_VARS).map_err(|e| Refused(format!("in `{signal}`: {e}")))?;
+    end_segments(file, id, k0);
+    file.attack.actuation.push(ActuationFile {
+        follower: i64::from(id),
+        signal: signal.to_owned(),
+        from: Some(k0 as i64),
+        until: None,
+    });
+    if let Some(c) = s.compensator {
+        // Assumption 6 asks |Δχ| < d̄: the jump at k₀, then the new signal's own increments.
+        let before = s.attack.chi(i, k0 - 1);
+        let at = |k: u64| expr.eval(&[k as f64, (k - k0) as f64]);
+        // NaN counts as too big.
+        let too_big = |d: f64| d.is_nan() || d >= c.d_bar;
+        let jump = (at(k0) - before).abs();
+        if too_big(jump) {
+            warnings.push(format!(
+                "χ_{id} jumps by {jump} at k = {k0} (from {before} to {}): Assumption 6 asks |Δχ| < d̄ = {}",
+                at(k0),
+                c.d_bar
+            ));
+        }
+        if let Some((worst, k)) = (k0 + 1..=s.steps).map(|k| ((at(k) - at(k - 1)).abs(), k)).find(|(d, _)| too_big(*d))
+        {
+            warnings.push(format!("|Δχ_{id}| = {worst} at k = {k} is not below d̄ = {} (Assumption 6)", c.d_bar));
+        }
+    }
+    Ok(format!("χ_{id} = {signal} from k = {k0} (t = k − {k0})"))
+}
+
+fn aa_clear(s: &Scenario, file: &mut ScenarioFile, k0: u64, id: FollowerId) -> Result<String, Refused> {
+    follower_index(s, id)?;
+    if !end_segments(file, id, k0) {
+        return refuse(format!("follower {id} has no actuation attack at or after step {k0}"));
+    }
+    Ok(format!("no actuation attack on follower {id} from k = {k0}"))
+}
+
+/// Changes with the steps they take effect at, in order.
+pub type Plan = Vec<(u64, Change)>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::embedded;
+    use crate::sim::{simulate, simulate_with};
+
+    fn paper() -> Scenario {
+        let e = embedded("paper").unwrap();
+        load(e.name, e.text, &Overrides::default()).unwrap()
+    }
+
+    fn rows_before(out: &crate::sim::SimOutput, k: u64) -> Vec<crate::record::Row> {
+        out.rows.iter().filter(|r| r.k < k).cloned().collect()
+    }
+
+    /// Guards the contract of a change: nothing before its step moves, and
+    /// something after it does (a change that did nothing would pass the first half).
+    #[test]
+    fn a_change_leaves_the_past_alone_and_changes_the_future() {
+        let s = paper();
+        let base = simulate(&s);
+        for change in [
+            Change::DosStart { links: None, steps: Some(15) },
+            Change::DosStart { links: Some(vec!["0->1".parse().unwrap(), "3->2".parse().unwrap()]), steps: None },
+            Change::AaSet { follower: 2, signal: "0.02*t".into() },
+            Change::AaClear { follower: 1 },
+        ] {
+            let out = simulate_with(&s, &vec![(300, change.clone())]).unwrap();
+            assert_eq!(rows_before(&out, 300), rows_before(&base, 300), "{change}");
+            assert_ne!(out.rows, base.rows, "{change} changed nothing");
+            assert!(out.breakdown.is_none(), "{change}");
+        }
+    }
+
+    /// Guards the energy bound: a live DoS without an end lasts only as long as
+    /// Assumption 5 allows, and the resulting scenario validates.
+    #[test]
+    fn open_dos_is_cut_by_the_energy_bound() {
+        let s = paper();
+        let a = Change::DosStart { links: None, steps: None }.apply(&s, 300).unwrap();
+        assert!(a.warnings.iter().any(|w| w.contains("energy bound")), "{:?}", a.warnings);
+        let e = s.energy.unwrap();
+        assert!(a.scenario.attack.union().check_energy(&e).is_none());
+        assert!(a.scenario.attack.dos_at(300) && a.scenario.attack.dos_at(301));
+        assert!(!a.scenario.attack.dos_at(s.steps));
+    }
+
+    /// Guards refusals: each bad change says why and names the offending part.
+    #[test]
+    fn bad_changes_are_refused() {
+        let s = paper();
+        let refused = |c: Change, k: u64| c.apply(&s, k).unwrap_err().0;
+        assert!(refused(Change::DosStop, 300).contains("no DoS is on"));
+        assert!(refused(Change::DosStart { links: None, steps: Some(3) }, 22).contains("already cuts"));
+        assert!(
+            refused(Change::DosStart { links: Some(vec!["2->1".parse().unwrap()]), steps: None }, 300).contains("2->1")
+        );
+        assert!(refused(Change::AaSet { follower: 9, signal: "k".into() }, 300).contains("follower 9"));
+        assert!(refused(Change::AaSet { follower: 1, signal: "k*z".into() }, 300).contains("k*z"));
+        let cleared = Change::AaClear { follower: 2 }.apply(&s, 300).unwrap().scenario;
+        assert!(Change::AaClear { follower: 2 }.apply(&cleared, 301).unwrap_err().0.contains("no actuation attack"));
+        assert!(refused(Change::DosStop, 5000).contains("outside"));
+        assert!("1-2".parse::<Link>().is_err() && "2->0".parse::<Link>().is_err());
+    }
+
+    /// Guards the segment semantics: after `aa set` at k₀, χ = signal(k, k − k₀);
+    /// after `aa clear`, 0; the jump warning fires for a step change.
+    #[test]
+    fn actuation_segments() {
+        let s = paper();
+        let a = Change::AaSet { follower: 1, signal: "0.5 + 0.001*t".into() }.apply(&s, 400).unwrap();
+        assert_eq!(a.scenario.attack.chi(0, 399), s.attack.chi(0, 399));
+        assert_eq!(a.scenario.attack.chi(0, 400), 0.5);
+        assert_eq!(a.scenario.attack.chi(0, 410), 0.5 + 0.001 * 10.0);
+        assert!(a.warnings.iter().any(|w| w.contains("jumps")), "{:?}", a.warnings);
+        let c = Change::AaClear { follower: 1 }.apply(&a.scenario, 500).unwrap();
+        assert_eq!(c.scenario.attack.chi(0, 499), a.scenario.attack.chi(0, 499));
+        assert_eq!(c.scenario.attack.chi(0, 500), 0.0);
+    }
+
+    /// Guards the stop semantics: `dos stop` inside a scheduled interval ends
+    /// it there; the later scheduled intervals stay.
+    #[test]
+    fn dos_stop_ends_the_current_interval_only() {
+        let s = paper();
+        let a = Change::DosStop.apply(&s, 22).unwrap();
+        assert!(a.scenario.attack.dos_at(21) && !a.scenario.attack.dos_at(22) && a.scenario.attack.dos_at(60));
+    }
+}
