@@ -136,6 +136,10 @@ fn run_equals_sim_for_every_shipped_scenario() {
         ("paper-random-dos", &["--window", "8"]),
         ("paper-as-printed", &["--window", "64"]),
         ("paper", &["--set", "twin_layer=false", "--window", "4"]),
+        // Per-link DoS and segmented actuation attacks, under both rules and layers.
+        ("paper-link-dos", &[]),
+        ("paper-link-dos", &["--set", "attack.dos.rule=use-received", "--window", "8"]),
+        ("paper-link-dos", &["--set", "twin_layer=false"]),
     ];
     for (i, (name, extra)) in cases.iter().enumerate() {
         let (run, sim) = (format!("run{i}"), format!("sim{i}"));
