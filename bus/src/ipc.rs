@@ -119,17 +119,23 @@ impl RunBus {
     /// A node of this run for `member` (iceoryx2's signal handling off: the
     /// roles handle signals themselves).
     pub fn node(&self, member: Member) -> Result<Node<ipc::Service>, BusError> {
-        let name = NodeName::new(&member.to_string()).map_err(|e| BusError::Open {
-            what: "node",
-            member,
-            detail: format!("{e:?}"),
-        })?;
+        self.named_node(&member.to_string()).map_err(|e| match e {
+            BusError::Node { detail, .. } => BusError::Open { what: "node", member, detail },
+            e => e,
+        })
+    }
+
+    /// A node of this run named `name`, for a process that is not a member
+    /// (such as `twinlayer ctl`); signal handling off, as for [`RunBus::node`].
+    pub fn named_node(&self, name: &str) -> Result<Node<ipc::Service>, BusError> {
+        let fail = |detail: String| BusError::Node { name: name.to_owned(), detail };
+        let node_name = NodeName::new(name).map_err(|e| fail(format!("{e:?}")))?;
         NodeBuilder::new()
             .config(&self.config)
-            .name(&name)
+            .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| BusError::Open { what: "node", member, detail: format!("{e:?}") })
+            .map_err(|e| fail(format!("{e:?}")))
     }
 
     /// Removes what dead processes of this run left behind; returns how many

@@ -17,6 +17,7 @@
 //! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
 //! - [`role`]: what every role loop shares (hello/restore, done, failed).
 
+pub mod control;
 pub mod ipc;
 pub mod mailbox;
 pub mod mem;

@@ -143,6 +143,10 @@ pub enum Kind {
     /// orchestrator → member: the member in the payload was respawned and
     /// redoes step `k`; resend it what was sent it for step `k` and later.
     Resend = 14,
+    /// orchestrator → member: the model changed from step `k` on (a live
+    /// command); load the scenario of the epoch in the payload, say hello
+    /// again and take the state handed back.
+    Reload = 15,
 }
 
 impl Kind {
@@ -162,6 +166,7 @@ impl Kind {
             12 => Self::Failed,
             13 => Self::AgentOutput,
             14 => Self::Resend,
+            15 => Self::Reload,
             _ => return None,
         })
     }

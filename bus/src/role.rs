@@ -18,6 +18,15 @@ pub enum RoleError {
     /// Sending failed.
     #[error(transparent)]
     Bus(#[from] BusError),
+    /// The orchestrator changed the model from step `from` on: the role is to
+    /// load the scenario of `epoch` and run again from its handed-back state.
+    #[error("the scenario changed (epoch {epoch}, from step {from})")]
+    Reload {
+        /// The new epoch.
+        epoch: u64,
+        /// The first step under it.
+        from: u64,
+    },
 }
 
 impl From<WaitError> for RoleError {
@@ -55,11 +64,16 @@ impl Grants {
         mb: &mut Mailbox<E>,
         k: u64,
         go_on: &mut dyn FnMut() -> bool,
-    ) -> Result<(), WaitError> {
+    ) -> Result<(), RoleError> {
         mb.starting(k);
         while self.granted < k {
-            let tick = |m: &crate::msg::Message| m.kind == Kind::Tick && m.from == Member::ORCHESTRATOR;
+            let tick =
+                |m: &crate::msg::Message| matches!(m.kind, Kind::Tick | Kind::Reload) && m.from == Member::ORCHESTRATOR;
             let m = mb.wait_match(None, &tick, go_on)?;
+            if m.kind == Kind::Reload {
+                let epoch = crate::wire::one("epoch", &m.payload)?;
+                return Err(RoleError::Reload { epoch: epoch as u64, from: m.k });
+            }
             self.granted = self.granted.max(m.k);
         }
         Ok(())

@@ -34,6 +34,38 @@ pub enum BusError {
     /// The peer is not part of this run (no such inbox).
     #[error("{0} has no inbox in this run")]
     NoSuchMember(Member),
+    /// A node that is not a member's could not be created.
+    #[error("cannot create node {name}: {detail}")]
+    Node {
+        /// The node's name.
+        name: String,
+        /// The transport's own error.
+        detail: String,
+    },
+    /// The control service, or a port of it, could not be created, opened
+    /// or used.
+    #[error("control {what}: {detail}")]
+    Control {
+        /// What failed.
+        what: &'static str,
+        /// The transport's own error.
+        detail: String,
+    },
+    /// Nobody serves the run's control service: the run is not running (or
+    /// its orchestrator has gone).
+    #[error("the run is not running (no control server)")]
+    NotRunning,
+    /// The control server did not reply in time.
+    #[error("no reply from the control server within {0:?}")]
+    Timeout(Duration),
+    /// A control request is longer than the transport carries.
+    #[error("control request of {len} bytes exceeds the maximum of {max}")]
+    TooLarge {
+        /// The request's length, in bytes.
+        len: usize,
+        /// The longest request, in bytes.
+        max: usize,
+    },
 }
 
 /// One process's end of the run's bus.
