@@ -24,7 +24,9 @@ pub enum DosRule {
 pub const LEADER_ID: u32 = 0;
 
 /// A twin-layer link `j->i`: follower i hears j (j = 0 is the leader).
+/// Serialised as that text.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub struct Link {
     /// The sender j (0: the leader).
     pub from: u32,
@@ -42,7 +44,10 @@ impl std::str::FromStr for Link {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("`{s}` is not a link: write J->I, follower I hearing J (0 is the leader)");
+        let bad = || {
+            let hint = if s.ends_with('-') { " (in a shell, quote it: '2->1'; a bare > redirects)" } else { "" };
+            format!("`{s}` is not a link: write J->I, follower I hearing J (0 is the leader){hint}")
+        };
         let (j, i) = s.split_once("->").ok_or_else(bad)?;
         let from = j.trim().parse().map_err(|_| bad())?;
         let to = i.trim().parse().map_err(|_| bad())?;
@@ -50,6 +55,20 @@ impl std::str::FromStr for Link {
             return Err(format!("`{s}`: the leader hears no one, so no link runs into 0"));
         }
         Ok(Self { from, to })
+    }
+}
+
+impl TryFrom<String> for Link {
+    type Error = String;
+
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<Link> for String {
+    fn from(l: Link) -> Self {
+        l.to_string()
     }
 }
 

@@ -18,17 +18,18 @@ use crate::scenario::{Overrides, SIGNAL_VARS, Scenario, load};
 use crate::topology::FollowerId;
 
 /// A change to the model, taking effect at a step boundary.
+///
+/// Serialised externally tagged and with every field present, so that
+/// non-self-describing codecs (the control plane's postcard) read it too.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case")]
+#[serde(rename_all = "kebab-case")]
 pub enum Change {
     /// DoS from the step on: on every link (`links` absent, the paper's DoS)
     /// or on the links named, for `steps` steps or to the end.
     DosStart {
         /// The links cut; `None`: every link.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
         links: Option<Vec<Link>>,
         /// How long; `None`: to the end of the run.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
         steps: Option<u64>,
     },
     /// Every DoS on at the step ends there (scheduled later ones stay).
@@ -306,6 +307,40 @@ fn aa_clear(s: &Scenario, file: &mut ScenarioFile, k0: u64, id: FollowerId) -> R
 
 /// Changes with the steps they take effect at, in order.
 pub type Plan = Vec<(u64, Change)>;
+
+/// The attacks of `s` in force at step `k`, and the next DoS after it, in words
+/// (for `ctl status` and the monitor).
+pub fn attacks_at(s: &Scenario, k: u64) -> Vec<String> {
+    let mut out = Vec::new();
+    let covering = |sch: &Schedule| sch.intervals().iter().find(|iv| iv.on <= k && k < iv.off).copied();
+    if let Some(iv) = covering(&s.attack.dos).filter(|_| k >= FIRST_DOS_STEP) {
+        out.push(format!("DoS on every link until k = {}", iv.off));
+    }
+    for t in &s.attack.targeted {
+        if let Some(iv) = covering(&t.schedule).filter(|_| k >= FIRST_DOS_STEP) {
+            let names: Vec<String> = t.links.iter().map(Link::to_string).collect();
+            out.push(format!("DoS on {} until k = {}", names.join(", "), iv.off));
+        }
+    }
+    let next = s
+        .attack
+        .dos
+        .intervals()
+        .iter()
+        .chain(s.attack.targeted.iter().flat_map(|t| t.schedule.intervals()))
+        .filter(|iv| iv.on > k)
+        .min_by_key(|iv| iv.on);
+    if let Some(iv) = next {
+        out.push(format!("next DoS at k = {} (to {})", iv.on, iv.off));
+    }
+    for (i, segments) in s.attack.actuation.iter().enumerate() {
+        if let Some(a) = segments.iter().find(|a| a.covers(k)) {
+            let until = a.until.map_or(String::new(), |u| format!(" until k = {u}"));
+            out.push(format!("χ_{} = {} from k = {}{until}", s.attack.ids[i], a.signal.source(), a.from));
+        }
+    }
+    out
+}
 
 #[cfg(test)]
 mod tests {

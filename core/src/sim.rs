@@ -105,6 +105,11 @@ impl<'s> Recorder<'s> {
         self.events.push(event);
     }
 
+    /// The events so far.
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
     /// The rows so far.
     pub fn rows(&self) -> &[Row] {
         &self.rows

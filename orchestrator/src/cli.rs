@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::runtime::FaultPolicy;
+use crate::runtime::{ChaosSpec, FaultPolicy};
 
 /// twinlayer — the double-layer DMFAC scheme (a digital twin layer above the
 /// cyber-physical layer) for leader-following consensus under DoS and
@@ -35,6 +35,9 @@ Examples:
   twinlayer sim my.toml --out runs/mine      your scenario into runs/mine
   twinlayer sim paper --set twin_layer=false the single-layer baseline
   twinlayer check paper                      the theorem conditions
+  twinlayer ctl status                       the running system (from another terminal)
+  twinlayer ctl dos start --for 40           DoS on every twin-layer link for 40 steps
+  twinlayer ctl kill agent 2                 kill a process and watch it come back
   twinlayer scenarios show paper > my.toml   start your own from the paper's";
 
 /// The subcommands.
@@ -49,6 +52,13 @@ pub enum Command {
     Check(CheckArgs),
     /// List the embedded scenarios, or print one.
     Scenarios(ScenariosArgs),
+    /// Control a running system: status, pause, step, rate, kill a member,
+    /// start or stop attacks. Each command takes effect at a step boundary
+    /// and goes into the run's events.jsonl.
+    Ctl(CtlArgs),
+    /// Re-run a run folder's scenario in process with its recorded live
+    /// changes applied at the same steps, into a new folder.
+    Replay(ReplayArgs),
     /// Measure whole-system steps/s (N = 4, 16, 64), in process and as
     /// processes, beside the wake-up cost measured here and now.
     Bench(BenchArgs),
@@ -89,11 +99,36 @@ pub struct RunArgs {
     /// `stop` the run (exit 4).
     #[arg(long, value_enum, default_value_t = FaultPolicy::Respawn)]
     pub on_fault: FaultPolicy,
+    /// Chaos mode: kill (SIGKILL) a member drawn at random every EVERY steps,
+    /// mid-step; SEED picks the victims (default: the scenario's seed). With
+    /// `--on-fault respawn` the trajectory is the same as without.
+    #[arg(long, value_name = "EVERY[:SEED]", value_parser = parse_chaos)]
+    pub chaos: Option<ChaosSpec>,
 }
 
 impl Default for RunArgs {
     fn default() -> Self {
-        Self { sim: SimArgs::default(), rate: None, step_deadline: 2000, window: 1, on_fault: FaultPolicy::Respawn }
+        Self {
+            sim: SimArgs::default(),
+            rate: None,
+            step_deadline: 2000,
+            window: 1,
+            on_fault: FaultPolicy::Respawn,
+            chaos: None,
+        }
+    }
+}
+
+fn parse_chaos(s: &str) -> Result<ChaosSpec, String> {
+    let (every, seed) = match s.split_once(':') {
+        Some((e, seed)) => {
+            (e, Some(seed.parse::<u64>().map_err(|_| format!("`{seed}` is not a seed (a whole number)"))?))
+        }
+        None => (s, None),
+    };
+    match every.parse::<u64>() {
+        Ok(every) if every >= 1 => Ok(ChaosSpec { every, seed }),
+        _ => Err(format!("`{every}` is not a number of steps ≥ 1 (write EVERY or EVERY:SEED)")),
     }
 }
 
@@ -102,6 +137,144 @@ fn parse_rate(s: &str) -> Result<f64, String> {
         Ok(v) if (0.001..=1e9).contains(&v) => Ok(v),
         _ => Err(format!("`{s}` is not a number of steps per second from 0.001 to 1e9")),
     }
+}
+
+/// `twinlayer ctl`.
+#[derive(Debug, Clone, Args)]
+pub struct CtlArgs {
+    /// The run: its id, its folder's name or its folder's path (default: the
+    /// only one running; `ctl ls` lists them).
+    #[arg(long, global = true)]
+    pub run: Option<String>,
+    /// Seconds to wait for the orchestrator's reply.
+    #[arg(long, global = true, default_value_t = 5.0, value_parser = parse_timeout)]
+    pub timeout: f64,
+    /// The command.
+    #[command(subcommand)]
+    pub action: CtlAction,
+}
+
+fn parse_timeout(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 3600.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a number of seconds in (0, 3600]")),
+    }
+}
+
+/// What `twinlayer ctl` asks.
+#[derive(Debug, Clone, Subcommand)]
+pub enum CtlAction {
+    /// List this user's running systems.
+    Ls,
+    /// The members (role, id, pid, incarnation, last step), step, rate,
+    /// attacks in force and the last events.
+    Status {
+        /// Print it as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stop granting steps at the next boundary.
+    Pause,
+    /// Go on after `pause`.
+    Resume,
+    /// Compute N steps, then pause.
+    Step {
+        /// How many steps.
+        #[arg(value_parser = clap::value_parser!(u64).range(1..))]
+        n: u64,
+    },
+    /// Pace the run: HZ steps per second, or `max` for as fast as it goes.
+    Rate {
+        /// Steps per second, or `max`.
+        #[arg(value_parser = parse_live_rate)]
+        hz: LiveRate,
+    },
+    /// End the run at the next boundary; the record so far is written (exit 0).
+    Stop,
+    /// Kill a member's process with SIGKILL; the fault policy (`--on-fault`)
+    /// then respawns it, or ends the run.
+    Kill {
+        /// leader, attacker, twin or agent.
+        #[arg(value_parser = ["leader", "attacker", "twin", "agent"])]
+        role: String,
+        /// The follower id (twin and agent).
+        id: Option<u32>,
+    },
+    /// DoS on the twin layer's links, from the next step not yet granted.
+    Dos {
+        /// Start or stop.
+        #[command(subcommand)]
+        action: DosAction,
+    },
+    /// Actuation attacks χ_i, from the next step not yet granted.
+    Aa {
+        /// Set or clear.
+        #[command(subcommand)]
+        action: AaAction,
+    },
+}
+
+/// A pace: so many steps per second, or as fast as the system goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveRate(pub Option<f64>);
+
+fn parse_live_rate(s: &str) -> Result<LiveRate, String> {
+    if s == "max" {
+        return Ok(LiveRate(None));
+    }
+    parse_rate(s).map(|hz| LiveRate(Some(hz)))
+}
+
+/// `ctl dos`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum DosAction {
+    /// Start DoS: on every link (the paper's), or on the links given. With an
+    /// energy bound in the scenario it lasts at most what Assumption 5 allows.
+    Start {
+        /// Only these links, as J->I (follower I hears J; 0 is the leader), comma-separated.
+        #[arg(long, value_delimiter = ',', value_parser = parse_link)]
+        links: Vec<twinlayer_core::attacker::Link>,
+        /// For N steps (default: to the end of the run).
+        #[arg(long = "for", value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+    },
+    /// Stop every DoS on at the next step (scheduled ones later stay).
+    Stop,
+}
+
+fn parse_link(s: &str) -> Result<twinlayer_core::attacker::Link, String> {
+    s.parse()
+}
+
+/// `ctl aa`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum AaAction {
+    /// From the next step on, χ_ID = EXPR, in `k` (the step) and `t` (steps
+    /// since this command took effect), e.g. '0.05*t' or '0.2*sin(t/10)'.
+    Set {
+        /// The follower.
+        id: u32,
+        /// The signal.
+        expr: String,
+    },
+    /// From the next step on, no actuation attack on follower ID.
+    Clear {
+        /// The follower.
+        id: u32,
+    },
+}
+
+/// `twinlayer replay`.
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// The run folder to replay (its scenario.toml and events.jsonl).
+    pub run_dir: PathBuf,
+    /// The new run folder (default: `<run_dir>-replay`, or with a number when taken).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write into --out even if it is not empty.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `twinlayer bench`.

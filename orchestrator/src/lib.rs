@@ -7,7 +7,9 @@
 //! - [`source`]: finding a scenario by path or embedded name.
 //! - [`run_dir`]: the run folder and the files in it (DESIGN.md §6).
 //! - [`summary`]: `summary.json` and the table printed at the end.
-//! - [`runtime`]: the multi-process runtime: services, processes, the lockstep clock.
+//! - [`runtime`]: the multi-process runtime: services, processes, the lockstep
+//!   clock, live control.
+//! - [`control`]: the control plane's commands and replies, and their codec.
 //! - [`report`]: the end of every run: warnings, record, summary, table.
 //! - [`logging`]: the one tracing subscriber and the level policy.
 
@@ -31,6 +33,7 @@ macro_rules! say_raw {
 
 pub mod cli;
 pub mod cmd;
+pub mod control;
 pub mod logging;
 pub mod report;
 pub mod run_dir;
@@ -93,6 +96,8 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Some(Command::Attacker(args)) => cmd::role::run(Role::Attacker, &args),
         Some(Command::Check(args)) => cmd::check::run(&args),
         Some(Command::Scenarios(args)) => cmd::scenarios::run(&args),
+        Some(Command::Ctl(args)) => cmd::ctl::run(&args),
+        Some(Command::Replay(args)) => cmd::replay::run(&args),
         Some(Command::Bench(args)) => cmd::bench::run(&args),
         Some(Command::BenchPong(args)) => cmd::bench::pong(&args),
     }

@@ -28,6 +28,10 @@ pub enum Engine {
         stopped: Option<String>,
         /// Wall time of start-up (spawning until every member said hello).
         startup_seconds: f64,
+        /// Why the run ended early at a user's request (`ctl stop`), if it did.
+        stopped_by_user: Option<String>,
+        /// Latencies of the faults the orchestrator caused (kills).
+        faults: Option<crate::summary::FaultLatencies>,
     },
 }
 
@@ -56,10 +60,10 @@ pub fn finish(
 
     dir.write_trajectory(&out.rows)?;
     dir.write_events(&out.events)?;
-    let (engine_name, processes, stopped, startup) = match engine {
-        Engine::Sim => ("sim", 1, None, 0.0),
-        Engine::Processes { processes, stopped, startup_seconds } => {
-            ("processes", *processes, stopped.clone(), *startup_seconds)
+    let (engine_name, processes, stopped, startup, by_user, faults) = match engine {
+        Engine::Sim => ("sim", 1, None, 0.0, None, None),
+        Engine::Processes { processes, stopped, startup_seconds, stopped_by_user, faults } => {
+            ("processes", *processes, stopped.clone(), *startup_seconds, stopped_by_user.clone(), *faults)
         }
     };
     let summary = Summary {
@@ -67,7 +71,7 @@ pub fn finish(
         engine: engine_name,
         processes,
         complete: out.breakdown.is_none() && stopped.is_none() && out.last_step == scenario.steps,
-        stopped: stopped.clone(),
+        stopped: stopped.clone().or_else(|| by_user.clone()),
         steps: scenario.steps,
         last_step: out.last_step,
         seed: scenario.seed,
@@ -81,6 +85,7 @@ pub fn finish(
             steps_per_second: out.last_step as f64 / wall.max(1e-9),
             wall_seconds: wall,
             startup_seconds: startup,
+            faults,
         },
         provenance: Provenance::new(resolved),
     };
@@ -103,6 +108,16 @@ pub fn finish(
             wall * 1e3,
             summary.performance.steps_per_second
         );
+        if let Some(f) = &faults {
+            crate::say!(
+                "{} kills: detected in {:.1} ms (median; max {:.1}), back in {:.1} ms (median; max {:.1})",
+                f.count,
+                f.detection_ms[0],
+                f.detection_ms[1],
+                f.respawn_ms[0],
+                f.respawn_ms[1]
+            );
+        }
         crate::say!("run folder: {}\n", dir.path().display());
         crate::say_raw!("{}", summary.table());
     }
@@ -110,6 +125,9 @@ pub fn finish(
         eprintln!("error: {b}");
         eprintln!("the {} steps before it are written to {}", out.last_step, dir.path().display());
         return Ok(Exit::Breakdown);
+    }
+    if let Some(why) = &by_user {
+        crate::say!("{why}: the {} steps before it are written to {}", out.last_step, dir.path().display());
     }
     if let Some(why) = stopped {
         eprintln!("error: {why}");

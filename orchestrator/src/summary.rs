@@ -45,6 +45,37 @@ pub struct Performance {
     pub wall_seconds: f64,
     /// Wall time of start-up (multi-process: spawning until every member is up).
     pub startup_seconds: f64,
+    /// Faults the orchestrator caused itself (`ctl kill`, chaos mode): how
+    /// fast each was detected and the member back, in milliseconds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub faults: Option<FaultLatencies>,
+}
+
+/// Latencies of caused faults, in milliseconds.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FaultLatencies {
+    /// How many.
+    pub count: usize,
+    /// Kill to detection: median and maximum.
+    pub detection_ms: [f64; 2],
+    /// Detection to the member restored and granted again: median and maximum.
+    pub respawn_ms: [f64; 2],
+}
+
+impl FaultLatencies {
+    /// The latencies of `t`, if it has any.
+    pub fn of(t: &crate::runtime::FaultTimes) -> Option<Self> {
+        let stats = |v: &[std::time::Duration]| {
+            let mut ms: Vec<f64> = v.iter().map(|d| d.as_secs_f64() * 1e3).collect();
+            ms.sort_by(f64::total_cmp);
+            [ms.get(ms.len() / 2).copied().unwrap_or(0.0), ms.last().copied().unwrap_or(0.0)]
+        };
+        (!t.detection.is_empty()).then(|| Self {
+            count: t.detection.len(),
+            detection_ms: stats(&t.detection),
+            respawn_ms: stats(&t.respawn),
+        })
+    }
 }
 
 /// The contents of `summary.json`.

@@ -205,6 +205,8 @@ fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
         progress: false,
         window,
         on_fault: runtime::FaultPolicy::Stop,
+        chaos: None,
+        control: false,
     };
     let id = format!("bench-w{window}@{}", dir.display());
     let outcome = runtime::run(s, &id, &path, &opts, &Arc::new(AtomicBool::new(false)));

@@ -2,6 +2,8 @@
 
 pub mod bench;
 pub mod check;
+pub mod ctl;
+pub mod replay;
 pub mod role;
 pub mod run;
 pub mod scenarios;

@@ -10,7 +10,7 @@ use anyhow::Context as _;
 use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Member, Role};
-use twinlayer_bus::role::Grants;
+use twinlayer_bus::role::{Grants, RoleError};
 use twinlayer_core::scenario::{self, Overrides};
 
 use crate::Exit;
@@ -51,17 +51,20 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         }
         _ => Member { role, id: 0 },
     };
-    let text = std::fs::read_to_string(&args.scenario)
-        .with_context(|| format!("cannot read scenario {}", args.scenario.display()))?;
-    let s = scenario::load(&args.scenario.display().to_string(), &text, &Overrides::default())?;
-    let index = match role {
-        Role::Twin | Role::Agent => Some(
-            s.topology
-                .index_of(me.id)
-                .ok_or_else(|| crate::Invalid(format!("follower {} is not in the scenario", me.id)))?,
-        ),
-        _ => None,
+    let load = |path: &std::path::Path| -> anyhow::Result<(scenario::Scenario, Option<usize>)> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scenario {}", path.display()))?;
+        let s = scenario::load(&path.display().to_string(), &text, &Overrides::default())?;
+        let index = match role {
+            Role::Twin | Role::Agent => Some(
+                s.topology
+                    .index_of(me.id)
+                    .ok_or_else(|| crate::Invalid(format!("follower {} is not in the scenario", me.id)))?,
+            ),
+            _ => None,
+        };
+        Ok((s, index))
     };
+    let (mut s, mut index) = load(&args.scenario)?;
     let bus = RunBus::new(&args.run)?;
     let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, runtime::max_payload(&s))?;
     let mut mb = Mailbox::new(ep, Duration::from_millis(100));
@@ -77,20 +80,28 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         tracing::warn!(member = %f.member, step = f.step, hang = f.hang, "test fault armed");
     }
     let mut faulty = FaultyMailbox { mb: &mut mb, fault };
-    let grants = Grants::new(args.window > 1);
-    let result = match (role, index) {
-        (Role::Leader, _) => twinlayer_leader::run(&s, grants, faulty.get(), &mut go_on),
-        (Role::Attacker, _) => twinlayer_attacker::run(&s, grants, faulty.get(), &mut go_on),
-        (Role::Twin, Some(i)) => twinlayer_twin::run(&s, i, grants, faulty.get(), &mut go_on),
-        (Role::Agent, Some(i)) => twinlayer_agent::run(&s, i, grants, faulty.get(), &mut go_on),
-        _ => unreachable!("checked above"),
-    };
-    match result {
-        // SIGTERM: stopped as asked.
-        Err(_) if terminate.load(Ordering::Relaxed) => Ok(Exit::Ok),
-        r => {
-            r.with_context(|| format!("{me} stopped"))?;
-            Ok(Exit::Ok)
+    loop {
+        let grants = Grants::new(args.window > 1);
+        let result = match (role, index) {
+            (Role::Leader, _) => twinlayer_leader::run(&s, grants, faulty.get(), &mut go_on),
+            (Role::Attacker, _) => twinlayer_attacker::run(&s, grants, faulty.get(), &mut go_on),
+            (Role::Twin, Some(i)) => twinlayer_twin::run(&s, i, grants, faulty.get(), &mut go_on),
+            (Role::Agent, Some(i)) => twinlayer_agent::run(&s, i, grants, faulty.get(), &mut go_on),
+            _ => unreachable!("checked above"),
+        };
+        match result {
+            // The model changed: the same process, mailbox and all, goes on
+            // under the new epoch's scenario from the state handed back.
+            Err(RoleError::Reload { epoch, from }) => {
+                tracing::debug!(member = %me, epoch, from, "loading the changed scenario");
+                (s, index) = load(&runtime::epoch_scenario_path(&bus, epoch))?;
+            }
+            // SIGTERM: stopped as asked.
+            Err(_) if terminate.load(Ordering::Relaxed) => return Ok(Exit::Ok),
+            r => {
+                r.with_context(|| format!("{me} stopped"))?;
+                return Ok(Exit::Ok);
+            }
         }
     }
 }

@@ -35,12 +35,16 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         progress: !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         window: args.window,
         on_fault: args.on_fault,
+        chaos: args.chaos,
+        control: true,
     };
     let outcome = runtime::run(&scenario, &run_id, &scenario_path, &opts, &interrupted)?;
     let engine = Engine::Processes {
         processes: outcome.processes,
         stopped: outcome.stopped,
         startup_seconds: outcome.startup.as_secs_f64(),
+        stopped_by_user: outcome.stopped_by_user,
+        faults: crate::summary::FaultLatencies::of(&outcome.fault_times),
     };
     report::finish(&scenario, &dir, &resolved, &outcome.out, &engine, outcome.stepping.as_secs_f64())
 }

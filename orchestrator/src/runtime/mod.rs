@@ -23,6 +23,9 @@ use twinlayer_bus::wire::Wire;
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, Sim, SimOutput, SystemState};
 
+mod live;
+pub use live::{ChaosSpec, FaultTimes, RUN_INFO, RunInfo, epoch_scenario_path};
+
 /// Environment variable naming the executable to start roles with (tests set
 /// it to the built binary: in a test, the current executable is the harness).
 pub const ROLE_EXE_ENV: &str = "TWINLAYER_ROLE_EXE";
@@ -42,6 +45,10 @@ pub struct RunOptions {
     pub window: u64,
     /// What to do when a member dies or misses the step deadline.
     pub on_fault: FaultPolicy,
+    /// Kill a random member every so many steps.
+    pub chaos: Option<ChaosSpec>,
+    /// Serve `twinlayer ctl` (off for benchmarks).
+    pub control: bool,
 }
 
 /// What the orchestrator does when a member dies or misses a deadline (DESIGN.md §4).
@@ -73,6 +80,12 @@ pub struct Outcome {
     /// Voluntary context switches (wake-ups after a blocking wait) of every
     /// process, the orchestrator included, during the stepping loop.
     pub wakeups: u64,
+    /// Why the run ended early at a user's request (`ctl stop`), if it did.
+    pub stopped_by_user: Option<String>,
+    /// Latencies of the faults the orchestrator caused (`ctl kill`, chaos).
+    pub fault_times: FaultTimes,
+    /// How many times the model changed (live commands).
+    pub epochs: u64,
 }
 
 /// The executable that runs roles: `$TWINLAYER_ROLE_EXE`, else this one.
@@ -118,6 +131,11 @@ impl Children {
             Ok(Some(status)) => Some((p.member, p.child.id(), status)),
             _ => None,
         })
+    }
+
+    /// Whether some child has exited.
+    fn any_exited(&mut self) -> bool {
+        self.procs.iter_mut().any(|p| matches!(p.child.try_wait(), Ok(Some(_))))
     }
 
     /// Waits up to `grace` for every child to exit, then kills the rest.
@@ -207,6 +225,7 @@ pub fn run(
     opts: &RunOptions,
     interrupted: &Arc<AtomicBool>,
 ) -> anyhow::Result<Outcome> {
+    let folder = scenario_path.parent().unwrap_or(scenario_path).display().to_string();
     let cleaned = RunBus::clean_stale_runs();
     if !cleaned.is_empty() {
         info!(runs = cleaned.len(), "removed shared memory left by killed runs");
@@ -226,7 +245,8 @@ pub fn run(
     // Whatever an earlier run of this id left (no process of it is alive).
     bus.clean_dead_nodes();
     bus.remove_files();
-    let result = run_on(scenario, &bus, &members, run_id, scenario_path, opts, interrupted);
+    let info = RunInfo { run: run_id.to_owned(), folder, scenario: scenario.name.clone(), pid: std::process::id() };
+    let result = run_on(scenario, &bus, &members, info, scenario_path, opts, interrupted);
     bus.remove_files();
     let leftover = bus.shm_files();
     if !leftover.is_empty() {
@@ -240,11 +260,12 @@ fn run_on(
     scenario: &Scenario,
     bus: &RunBus,
     members: &[Member],
-    run_id: &str,
+    info: RunInfo,
     scenario_path: &Path,
     opts: &RunOptions,
     interrupted: &Arc<AtomicBool>,
 ) -> anyhow::Result<Outcome> {
+    let run_id = info.run.as_str();
     let node = bus.node(Member::ORCHESTRATOR)?;
     // Room for respawned and joining processes: a dead incarnation holds its
     // slots until the orchestrator cleans it up.
@@ -257,12 +278,21 @@ fn run_on(
         buffer: 2 * opts.window as usize + 8,
     };
     let _services = create_services(&node, members, limits)?;
+    let server = if opts.control {
+        let server = twinlayer_bus::control::ControlServer::create(&node)?;
+        let json = serde_json::to_string(&info).expect("run info serialises");
+        std::fs::write(bus.root().join(RUN_INFO), json).context("cannot register the run for `twinlayer ctl`")?;
+        Some(server)
+    } else {
+        None
+    };
     let mut ep = IpcEndpoint::open(node, Member::ORCHESTRATOR, 0, limits.max_len)?;
     let peers: Vec<Member> = members[1..].to_vec();
     for &m in &peers {
         ep.connect(m)?;
     }
-    let mut mb = Mailbox::new(ep, Duration::from_millis(10));
+    // A short poll: a member's exit is noticed within it (DESIGN.md §4).
+    let mut mb = Mailbox::new(ep, DETECTION_POLL);
     // It sends a tick to every member every step and is never asked to resend.
     mb.keep_history(0);
 
@@ -279,6 +309,9 @@ fn run_on(
                 startup: Duration::ZERO,
                 stepping: Duration::ZERO,
                 wakeups: 0,
+                stopped_by_user: None,
+                fault_times: FaultTimes::default(),
+                epochs: 0,
             });
         }
     };
@@ -299,7 +332,7 @@ fn run_on(
     info!(processes, "started");
 
     let mut drive = Drive {
-        scenario,
+        current: scenario.clone(),
         opts,
         interrupted,
         peers: &peers,
@@ -307,10 +340,14 @@ fn run_on(
         mb: &mut mb,
         stop: None,
         fault: None,
-        spawn: Spawner { bus, exe: &exe, run_id, scenario_path },
+        spawn: Spawner { bus, exe: &exe, run_id, scenario_path: scenario_path.to_path_buf() },
+        live: live::Live::new(server, info.clone(), opts.rate, opts.chaos, scenario.seed),
     };
     let result = drive.run(state, &mut recorder, started);
     let stop = drive.stop.take();
+    let stopped_by_user = drive.live.stop.take();
+    let fault_times = std::mem::take(&mut drive.live.times);
+    let epochs = drive.live.epoch;
     // Every way out, error or not, stops the members in order.
     let up = matches!(&result, Ok(r) if r.up);
     stop_all(&mut mb, &peers, &mut children, if up { Duration::from_secs(2) } else { Duration::from_millis(300) });
@@ -326,12 +363,19 @@ fn run_on(
         startup: r.startup,
         stepping: r.stepping,
         wakeups: r.wakeups,
+        stopped_by_user,
+        fault_times,
+        epochs,
     })
 }
 
+/// How often a waiting orchestrator looks for dead members.
+const DETECTION_POLL: Duration = Duration::from_millis(2);
+
 /// The clock's state while a run goes on.
 struct Drive<'a> {
-    scenario: &'a Scenario,
+    /// The scenario in force (changed by live commands).
+    current: Scenario,
     opts: &'a RunOptions,
     interrupted: &'a AtomicBool,
     peers: &'a [Member],
@@ -340,6 +384,7 @@ struct Drive<'a> {
     stop: Option<Stop>,
     fault: Option<Fault>,
     spawn: Spawner<'a>,
+    live: live::Live,
 }
 
 /// What starting a member again needs.
@@ -347,13 +392,14 @@ struct Spawner<'a> {
     bus: &'a RunBus,
     exe: &'a Path,
     run_id: &'a str,
-    scenario_path: &'a Path,
+    /// The scenario of the current epoch.
+    scenario_path: PathBuf,
 }
 
 /// A member's failure, for the fault policy to handle.
 enum Fault {
     /// A member's process exited.
-    Died { member: Member, pid: u32, status: ExitStatus },
+    Died { member: Member, pid: u32, status: ExitStatus, at: Instant },
     /// The step deadline passed with these members still owing their done.
     Late { members: Vec<Member>, message: String },
 }
@@ -361,7 +407,7 @@ enum Fault {
 impl Fault {
     fn message(&self) -> String {
         match self {
-            Self::Died { member, pid, status } => format!("{member} (pid {pid}) exited unexpectedly ({status})"),
+            Self::Died { member, pid, status, .. } => format!("{member} (pid {pid}) exited unexpectedly ({status})"),
             Self::Late { message, .. } => message.clone(),
         }
     }
@@ -408,6 +454,10 @@ impl Drive<'_> {
         granted: u64,
         recorder: &mut Recorder<'_>,
     ) -> anyhow::Result<()> {
+        let detected = match fault {
+            Fault::Died { at, .. } => *at,
+            Fault::Late { .. } => Instant::now(),
+        };
         let (members, cause) = match fault {
             Fault::Died { member, status, .. } => (vec![*member], format!("exited ({status})")),
             Fault::Late { members, .. } => {
@@ -449,7 +499,7 @@ impl Drive<'_> {
         let mut buf = Vec::new();
         for &m in &members {
             buf.clear();
-            encode_member_state(state, self.scenario, m, &mut buf);
+            encode_member_state(state, &self.current, m, &mut buf);
             self.mb.send(m, Kind::Restore, k - 1, &buf)?;
             self.mb.send(m, Kind::Tick, granted, &[])?;
             for &peer in self.peers {
@@ -459,6 +509,12 @@ impl Drive<'_> {
             }
         }
         info!(step = k, members = members.len(), ms = started.elapsed().as_millis() as u64, "respawned and restored");
+        for m in &members {
+            if let Some(killed) = self.live.killed_at.remove(m) {
+                self.live.times.detection.push(detected.saturating_duration_since(killed));
+                self.live.times.respawn.push(detected.elapsed());
+            }
+        }
         Ok(())
     }
 
@@ -486,7 +542,7 @@ impl Drive<'_> {
         let _ = p.child.wait();
         p.incarnation += 1;
         p.child =
-            spawn(self.spawn.exe, self.spawn.run_id, self.spawn.scenario_path, m, self.opts.window, p.incarnation)?;
+            spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, self.opts.window, p.incarnation)?;
         warn!(step = k, member = %m, incarnation = p.incarnation, "{cause}: respawned");
         recorder.push_event(twinlayer_core::record::Event {
             step: k,
@@ -500,7 +556,8 @@ impl Drive<'_> {
     }
 
     fn run(&mut self, mut state: SystemState, recorder: &mut Recorder<'_>, started: Instant) -> anyhow::Result<Driven> {
-        let (scenario, opts) = (self.scenario, self.opts);
+        let opts = self.opts;
+        let steps = self.current.steps;
         let mut driven =
             Driven { up: false, breakdown: None, startup: Duration::ZERO, stepping: Duration::ZERO, wakeups: 0 };
 
@@ -526,13 +583,13 @@ impl Drive<'_> {
         let mut buf = Vec::new();
         for &m in self.peers {
             buf.clear();
-            encode_member_state(&state, scenario, m, &mut buf);
+            encode_member_state(&state, &self.current, m, &mut buf);
             self.mb.send(m, Kind::Restore, 0, &buf)?;
         }
         recorder.record(&state);
 
         let progress = opts.progress.then(|| {
-            let bar = indicatif::ProgressBar::new(scenario.steps);
+            let bar = indicatif::ProgressBar::new(steps);
             bar.set_style(
                 indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  eta {eta}")
                     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -542,30 +599,29 @@ impl Drive<'_> {
         let switches_before = self.children.voluntary_switches();
         let mut granted = 0;
         let clock = Instant::now();
-        let index: HashMap<u32, usize> = scenario.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
-        for k in 1..=scenario.steps {
-            if let Some(rate) = opts.rate {
-                // Paced: sleep until the step is due, in slices that notice an interrupt.
-                let due = clock + Duration::from_secs_f64((k - 1) as f64 / rate);
-                while let Some(wait) = due.checked_duration_since(Instant::now()) {
-                    if self.interrupted.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    std::thread::sleep(wait.min(Duration::from_millis(20)));
-                }
-            }
+        let index: HashMap<u32, usize> =
+            self.current.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
+        self.live.pace = (clock, 1);
+        for k in 1..=steps {
+            // The boundary before step k: control requests, changes due, pause, pace.
+            let go_on = self.boundary(k, granted, &state, recorder)?;
             // Checked every step: a busy run never waits long enough to poll.
             if self.interrupted.load(Ordering::Relaxed) {
                 self.stop = Some(Stop::Fault("interrupted".into()));
                 break;
             }
+            if !go_on || self.stop.is_some() {
+                break;
+            }
             // Keep the grant W steps ahead (in chunks of W/2 when W > 1; every
-            // step in strict lockstep).
-            if granted < k + opts.window / 2 {
-                let upto = (k + opts.window - 1).min(scenario.steps);
+            // step in strict lockstep), never past a change still to come.
+            let cap = self.live.grant_cap().unwrap_or(steps).min(steps);
+            if granted < k + opts.window / 2 && granted < cap {
+                let upto = (k + opts.window - 1).min(cap);
                 self.grant(upto)?;
                 granted = upto;
             }
+            self.chaos(k, recorder);
             let tick_at = Instant::now();
             let mut next = state.clone();
             let mut waiting: Vec<Member> = self.peers.to_vec();
@@ -597,6 +653,7 @@ impl Drive<'_> {
                         decode_member_state(&mut next, &index, &m)
                             .with_context(|| format!("{} sent a malformed state for step {k}", m.from))?;
                         waiting.retain(|&w| w != m.from);
+                        self.live.last_done.insert(m.from, k);
                     }
                     Err(WaitError::Orphaned) => {
                         let Some(fault) = self.fault.take() else { break };
@@ -627,7 +684,7 @@ impl Drive<'_> {
             if let Some(who) = failed {
                 // The member's step broke down: reproduce the report from the
                 // states after k−1, with the very same step code.
-                match Sim::from_state(scenario, state.clone()).step() {
+                match Sim::from_state(&self.current, state.clone()).step() {
                     Err(b) => driven.breakdown = Some(b),
                     Ok(()) => {
                         self.stop = Some(Stop::Fault(format!(
@@ -642,6 +699,7 @@ impl Drive<'_> {
             }
             state = next;
             recorder.record(&state);
+            self.live.recorded(k);
             if let Some(bar) = &progress {
                 bar.set_position(k);
             }
@@ -675,7 +733,7 @@ fn watch(
         return false;
     }
     if let Some((member, pid, status)) = children.exited() {
-        *fault = Some(Fault::Died { member, pid, status });
+        *fault = Some(Fault::Died { member, pid, status, at: Instant::now() });
         return false;
     }
     if Instant::now() >= deadline {

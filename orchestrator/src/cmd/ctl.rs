@@ -1,0 +1,189 @@
+//! `twinlayer ctl`: talks to a running orchestrator over its control service.
+//!
+//! Runs are found through the `run.json` each orchestrator writes into its
+//! run's private folder under `/tmp/twinlayer-<uid>/` — owner-only, like the
+//! run's shared memory, so only the user who started a run can reach it.
+
+use std::path::Path;
+use std::time::Duration;
+
+use twinlayer_bus::control::ControlClient;
+use twinlayer_bus::ipc::{RunBus, root_base};
+use twinlayer_bus::transport::BusError;
+use twinlayer_core::live::Change;
+
+use crate::cli::{AaAction, CtlAction, CtlArgs, DosAction};
+use crate::control::codec::{decode_reply, encode_command};
+use crate::control::{Answer, Command, Status};
+use crate::runtime::{RUN_INFO, RunInfo};
+use crate::{Exit, Invalid};
+
+/// The running systems of this user: those whose orchestrator is alive.
+pub fn running() -> Vec<RunInfo> {
+    let mut runs: Vec<RunInfo> = std::fs::read_dir(root_base())
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| std::fs::read_to_string(e.path().join(RUN_INFO)).ok())
+        .filter_map(|text| serde_json::from_str::<RunInfo>(&text).ok())
+        .filter(|r| Path::new(&format!("/proc/{}", r.pid)).exists())
+        .collect();
+    runs.sort_by(|a, b| a.run.cmp(&b.run));
+    runs
+}
+
+/// The run `wanted` names (its id, its folder's name or path), or the only one.
+fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
+    let runs = running();
+    let list = |runs: &[RunInfo]| runs.iter().map(|r| format!("  {}", r.folder)).collect::<Vec<_>>().join("\n");
+    let Some(w) = wanted else {
+        return match runs.len() {
+            0 => Err(anyhow::anyhow!("no twinlayer run is running (start one with `twinlayer run`)")),
+            1 => Ok(runs.into_iter().next().expect("one run")),
+            _ => {
+                Err(Invalid(format!("{} runs are running; choose one with --run:\n{}", runs.len(), list(&runs))).into())
+            }
+        };
+    };
+    let canonical = std::fs::canonicalize(w).ok().map(|p| p.display().to_string());
+    let matches: Vec<RunInfo> = runs
+        .iter()
+        .filter(|r| {
+            r.run == w
+                || Path::new(&r.folder).file_name().is_some_and(|n| n == w)
+                || canonical.as_deref() == Some(r.folder.as_str())
+        })
+        .cloned()
+        .collect();
+    match matches.len() {
+        1 => Ok(matches.into_iter().next().expect("one run")),
+        0 if runs.is_empty() => Err(anyhow::anyhow!("no twinlayer run is running, so none is `{w}`")),
+        0 => Err(Invalid(format!("no running run is `{w}`; running:\n{}", list(&runs))).into()),
+        _ => Err(Invalid(format!("`{w}` names several runs; give the folder's path:\n{}", list(&matches))).into()),
+    }
+}
+
+/// Sends `command` to the run and returns its reply.
+fn call(run: &RunInfo, command: &Command, timeout: Duration) -> anyhow::Result<Result<Answer, String>> {
+    let bus = RunBus::new(&run.run)?;
+    let node = bus.named_node(&format!("ctl-{}", std::process::id()))?;
+    let client = ControlClient::open(&node).map_err(|e| match e {
+        BusError::NotRunning => anyhow::anyhow!("run {} is not serving control requests (is it ending?)", run.folder),
+        e => e.into(),
+    })?;
+    let bytes = client.call(&encode_command(command), timeout).map_err(|e| match e {
+        BusError::Timeout(t) if !Path::new(&format!("/proc/{}", run.pid)).exists() => {
+            anyhow::anyhow!("no reply within {t:?}: the run's orchestrator (pid {}) is gone", run.pid)
+        }
+        BusError::Timeout(t) => anyhow::anyhow!(
+            "no reply within {t:?}: the orchestrator (pid {}) answers at step boundaries; is a step hanging?",
+            run.pid
+        ),
+        BusError::NotRunning => anyhow::anyhow!("run {} ended before it replied", run.folder),
+        e => e.into(),
+    })?;
+    Ok(decode_reply(&bytes)?)
+}
+
+/// Runs `twinlayer ctl`.
+pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
+    if matches!(args.action, CtlAction::Ls) {
+        let runs = running();
+        if runs.is_empty() {
+            crate::say!("no twinlayer run is running");
+        }
+        for r in runs {
+            crate::say!(
+                "{}  {}  pid {}  {}",
+                Path::new(&r.folder).file_name().map_or(r.folder.clone(), |n| n.to_string_lossy().into_owned()),
+                r.scenario,
+                r.pid,
+                r.folder
+            );
+        }
+        return Ok(Exit::Ok);
+    }
+    let command = match &args.action {
+        CtlAction::Ls => unreachable!("answered above"),
+        CtlAction::Status { .. } => Command::Status,
+        CtlAction::Pause => Command::Pause,
+        CtlAction::Resume => Command::Resume,
+        CtlAction::Step { n } => Command::Step { steps: *n },
+        CtlAction::Rate { hz } => Command::Rate { hz: hz.0 },
+        CtlAction::Stop => Command::Stop,
+        CtlAction::Kill { role, id } => Command::Kill {
+            member: match (role.as_str(), id) {
+                ("leader" | "attacker", None) => role.clone(),
+                ("leader" | "attacker", Some(_)) => return Err(Invalid(format!("the {role} has no id")).into()),
+                (_, Some(id)) => format!("{role}-{id}"),
+                (_, None) => {
+                    return Err(Invalid(format!("which {role}? give its follower id: `ctl kill {role} ID`")).into());
+                }
+            },
+        },
+        CtlAction::Dos { action: DosAction::Start { links, steps } } => {
+            Command::Change(Change::DosStart { links: (!links.is_empty()).then(|| links.clone()), steps: *steps })
+        }
+        CtlAction::Dos { action: DosAction::Stop } => Command::Change(Change::DosStop),
+        CtlAction::Aa { action: AaAction::Set { id, expr } } => {
+            Command::Change(Change::AaSet { follower: *id, signal: expr.clone() })
+        }
+        CtlAction::Aa { action: AaAction::Clear { id } } => Command::Change(Change::AaClear { follower: *id }),
+    };
+    let run = find(args.run.as_deref())?;
+    match call(&run, &command, Duration::from_secs_f64(args.timeout))? {
+        Ok(Answer::Status(status)) => {
+            if matches!(args.action, CtlAction::Status { json: true }) {
+                crate::say!("{}", serde_json::to_string_pretty(&status)?);
+            } else {
+                crate::say_raw!("{}", render_status(&status));
+            }
+            Ok(Exit::Ok)
+        }
+        Ok(Answer::Accepted { step, effect, warnings }) => {
+            crate::say!("k = {step}: {effect}");
+            for w in warnings {
+                eprintln!("warning: {w}");
+            }
+            Ok(Exit::Ok)
+        }
+        Err(why) => Err(Invalid(format!("refused `{command}`: {why}")).into()),
+    }
+}
+
+/// `ctl status` for a person.
+pub fn render_status(s: &Status) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let pace = match s.rate {
+        Some(hz) => format!("paced at {hz} steps/s"),
+        None => "as fast as it goes".to_owned(),
+    };
+    let _ = writeln!(out, "run      {} ({} scenario, orchestrator pid {})", s.folder, s.scenario, s.pid);
+    let _ = writeln!(
+        out,
+        "step     {} of {}, {}, {pace} (measured {:.1} steps/s), window {}, epoch {}",
+        s.step,
+        s.steps,
+        if s.paused { "PAUSED" } else { "running" },
+        s.measured_rate,
+        s.window,
+        s.epoch
+    );
+    let _ = writeln!(
+        out,
+        "attacks  {}",
+        if s.attacks.is_empty() { "none".to_owned() } else { s.attacks.join("\n         ") }
+    );
+    if !s.pending.is_empty() {
+        let _ = writeln!(out, "pending  {}", s.pending.join("\n         "));
+    }
+    let _ = writeln!(out, "\n{:<12} {:>8} {:>12} {:>10}", "member", "pid", "incarnation", "last step");
+    for m in &s.members {
+        let _ = writeln!(out, "{:<12} {:>8} {:>12} {:>10}", m.member, m.pid, m.incarnation, m.last_step);
+    }
+    if !s.events.is_empty() {
+        let _ = writeln!(out, "\nlast events\n  {}", s.events.join("\n  "));
+    }
+    out
+}

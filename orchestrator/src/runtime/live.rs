@@ -1,0 +1,411 @@
+//! Live control of a running system (DESIGN.md §4): the control server's
+//! commands, changes of the model at step boundaries, and chaos mode.
+//!
+//! Everything here happens at a step boundary k — every step before k is
+//! recorded and none from k on is granted — so a command's effect has a step,
+//! and the run's record says which. Changes to the model are applied the way
+//! [`twinlayer_core::sim::simulate_with`] applies them, which is what makes a
+//! run with live commands replay exactly.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use tracing::{info, warn};
+use twinlayer_bus::control::ControlServer;
+use twinlayer_bus::ipc::RunBus;
+use twinlayer_bus::msg::{Kind, Member};
+use twinlayer_core::live::{self, Applied, Change};
+use twinlayer_core::record::{Event, EventKind};
+use twinlayer_core::rng::{Rng, stream};
+use twinlayer_core::sim::{Recorder, SystemState};
+
+use super::{Drive, Fault, encode_member_state};
+use crate::control::codec::{decode_command, encode_reply};
+use crate::control::{Answer, Command, MemberStatus, Reply, Status};
+
+/// What `ctl ls` finds of a run: written to the run's private folder.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RunInfo {
+    /// The run id.
+    pub run: String,
+    /// The run folder.
+    pub folder: String,
+    /// The scenario's name.
+    pub scenario: String,
+    /// The orchestrator's process id.
+    pub pid: u32,
+}
+
+/// The file holding a run's [`RunInfo`].
+pub const RUN_INFO: &str = "run.json";
+
+/// The scenario in force from epoch `epoch` on, in the run's private folder
+/// (epoch 0 is the run folder's `scenario.toml`).
+pub fn epoch_scenario_path(bus: &RunBus, epoch: u64) -> PathBuf {
+    bus.root().join(format!("scenario-{epoch}.toml"))
+}
+
+/// `--chaos EVERY[:SEED]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChaosSpec {
+    /// Kill a member every this many steps.
+    pub every: u64,
+    /// Which member is drawn from this seed (default: the scenario's).
+    pub seed: Option<u64>,
+}
+
+/// A change accepted, waiting for its step.
+struct Pending {
+    at: u64,
+    change: Change,
+    applied: Applied,
+}
+
+/// Wall-clock latencies of faults the orchestrator caused itself (`ctl kill`,
+/// chaos), where the moment of death is known.
+#[derive(Debug, Clone, Default)]
+pub struct FaultTimes {
+    /// From the kill to its detection.
+    pub detection: Vec<Duration>,
+    /// From the detection to the member restored and granted again.
+    pub respawn: Vec<Duration>,
+}
+
+/// The live state of a run between steps.
+pub(super) struct Live {
+    server: Option<ControlServer>,
+    pub(super) info: RunInfo,
+    paused: bool,
+    pause_at: Option<u64>,
+    pub(super) rate: Option<f64>,
+    /// Pacing: step `pace.1` was due at `pace.0`.
+    pub(super) pace: (Instant, u64),
+    /// Set by `ctl stop`.
+    pub(super) stop: Option<String>,
+    pending: Vec<Pending>,
+    pub(super) epoch: u64,
+    /// The last step each member reported done.
+    pub(super) last_done: HashMap<Member, u64>,
+    meter: (Instant, u64, f64),
+    chaos: Option<(u64, Rng)>,
+    pub(super) killed_at: HashMap<Member, Instant>,
+    pub(super) times: FaultTimes,
+}
+
+impl Live {
+    pub(super) fn new(
+        server: Option<ControlServer>,
+        info: RunInfo,
+        rate: Option<f64>,
+        chaos: Option<ChaosSpec>,
+        seed: u64,
+    ) -> Self {
+        Self {
+            server,
+            info,
+            paused: false,
+            pause_at: None,
+            rate,
+            pace: (Instant::now(), 1),
+            stop: None,
+            pending: Vec::new(),
+            epoch: 0,
+            last_done: HashMap::new(),
+            meter: (Instant::now(), 0, 0.0),
+            chaos: chaos.map(|c| (c.every, Rng::new(c.seed.unwrap_or(seed), stream::CHAOS))),
+            killed_at: HashMap::new(),
+            times: FaultTimes::default(),
+        }
+    }
+
+    /// The last step that may be granted before a pending change takes effect.
+    pub(super) fn grant_cap(&self) -> Option<u64> {
+        self.pending.first().map(|p| p.at - 1)
+    }
+
+    /// Updates the measured rate with step `k` recorded.
+    pub(super) fn recorded(&mut self, k: u64) {
+        let elapsed = self.meter.0.elapsed();
+        if elapsed >= Duration::from_secs(1) {
+            self.meter = (Instant::now(), k, (k - self.meter.1) as f64 / elapsed.as_secs_f64());
+        }
+    }
+}
+
+/// How long to sleep between looks while paused.
+const PAUSED_POLL: Duration = Duration::from_millis(5);
+
+impl Drive<'_> {
+    /// Everything that happens at boundary k before step k is granted:
+    /// control requests, changes due at k, pause and pacing. Returns `false`
+    /// when the run is to end here (`ctl stop` or an interrupt).
+    pub(super) fn boundary(
+        &mut self,
+        k: u64,
+        granted: u64,
+        state: &SystemState,
+        recorder: &mut Recorder<'_>,
+    ) -> anyhow::Result<bool> {
+        loop {
+            self.serve(k, granted, recorder);
+            if self.live.pending.first().is_some_and(|p| p.at <= k) {
+                self.apply_changes(k, state, granted, recorder)?;
+                if self.stop.is_some() {
+                    return Ok(false);
+                }
+            }
+            if self.live.stop.is_some() || self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+                return Ok(false);
+            }
+            if self.live.pause_at == Some(k) {
+                self.live.pause_at = None;
+                self.live.paused = true;
+                info!(step = k, "paused after `step`");
+            }
+            if !self.live.paused {
+                break;
+            }
+            std::thread::sleep(PAUSED_POLL);
+            self.live.pace = (Instant::now(), k);
+        }
+        // Paced: sleep until the step is due, answering requests meanwhile.
+        if let Some(rate) = self.live.rate {
+            let due = self.live.pace.0 + Duration::from_secs_f64(k.saturating_sub(self.live.pace.1) as f64 / rate);
+            while let Some(wait) = due.checked_duration_since(Instant::now()) {
+                if self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+                    break;
+                }
+                std::thread::sleep(wait.min(super::DETECTION_POLL));
+                self.serve(k, granted, recorder);
+                if self.children.any_exited() {
+                    break; // a member died: the step's wait handles it now, not when due
+                }
+                if self.live.paused || self.live.rate != Some(rate) || !self.live.pending.is_empty() {
+                    // Paused, re-paced or changed meanwhile: look again from the top.
+                    return self.boundary(k, granted, state, recorder);
+                }
+                if self.live.stop.is_some() {
+                    return Ok(false);
+                }
+            }
+        }
+        Ok(true)
+    }
+
+    /// Answers every control request waiting.
+    fn serve(&mut self, k: u64, granted: u64, recorder: &mut Recorder<'_>) {
+        let Some(server) = self.live.server.take() else { return };
+        let mut handle = |bytes: &[u8]| {
+            let reply = match decode_command(bytes) {
+                Ok(c) => self.execute(c, k, granted, recorder),
+                Err(e) => {
+                    warn!(step = k, "refused a control message: {e}");
+                    Err(e.to_string())
+                }
+            };
+            encode_reply(&reply)
+        };
+        if let Err(e) = server.poll(&mut handle) {
+            warn!("control requests could not be read: {e}");
+        }
+        self.live.server = Some(server);
+    }
+
+    fn execute(&mut self, command: Command, k: u64, granted: u64, recorder: &mut Recorder<'_>) -> Reply {
+        let accepted = |step: u64, effect: String| Ok(Answer::Accepted { step, effect, warnings: Vec::new() });
+        let note = |recorder: &mut Recorder<'_>, c: &Command| {
+            recorder.push_event(Event { step: k, kind: EventKind::Command { command: c.to_string() } });
+        };
+        let reply = match &command {
+            Command::Status => return Ok(Answer::Status(self.status(k, recorder))),
+            Command::Pause => {
+                self.live.paused = true;
+                note(recorder, &command);
+                accepted(k, format!("paused before step {k}"))
+            }
+            Command::Resume => {
+                self.live.paused = false;
+                self.live.pause_at = None;
+                note(recorder, &command);
+                accepted(k, format!("resumed at step {k}"))
+            }
+            Command::Step { steps } => {
+                if *steps == 0 {
+                    return Err("`step 0` does nothing: give a number of steps ≥ 1".into());
+                }
+                let until = (k + steps).min(self.current.steps + 1);
+                self.live.paused = false;
+                self.live.pause_at = Some(until);
+                note(recorder, &command);
+                accepted(k, format!("steps {k}..{} then pause", until - 1))
+            }
+            Command::Rate { hz } => {
+                if let Some(hz) = hz
+                    && !(hz.is_finite() && *hz >= 0.001 && *hz <= 1e9)
+                {
+                    return Err(format!("`{hz}` is not a rate: give steps per second from 0.001 to 1e9, or `max`"));
+                }
+                self.live.rate = *hz;
+                self.live.pace = (Instant::now(), k);
+                note(recorder, &command);
+                accepted(k, hz.map_or("as fast as it goes".to_owned(), |hz| format!("{hz} steps/s")))
+            }
+            Command::Stop => {
+                self.live.stop = Some(format!("stopped by `ctl stop` before step {k}"));
+                note(recorder, &command);
+                accepted(k, "the run ends here; the record so far is written".to_owned())
+            }
+            Command::Kill { member } => {
+                let m: Member = member.parse().map_err(|e: <Member as std::str::FromStr>::Err| e.to_string())?;
+                self.kill(m, "ctl", k, recorder)?;
+                accepted(k, format!("{m} killed (SIGKILL); the fault policy handles it"))
+            }
+            Command::Change(change) => {
+                // The first step not granted yet; with W = 1 that is k itself.
+                let at = k.max(granted + 1);
+                let base = self.live.pending.last().map_or(&self.current, |p| &p.applied.scenario);
+                let applied = change.apply(base, at).map_err(|e| e.0)?;
+                let reply =
+                    Answer::Accepted { step: at, effect: applied.effect.clone(), warnings: applied.warnings.clone() };
+                info!(step = at, "accepted `{change}`: {}", applied.effect);
+                self.live.pending.push(Pending { at, change: change.clone(), applied });
+                return Ok(reply);
+            }
+        };
+        if reply.is_ok() {
+            info!(step = k, "ctl {command}");
+        }
+        reply
+    }
+
+    /// Kills `m`'s process; its death is then found and handled like any other.
+    pub(super) fn kill(&mut self, m: Member, by: &str, k: u64, recorder: &mut Recorder<'_>) -> Result<(), String> {
+        let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else {
+            let names: Vec<String> = self.peers.iter().map(|m| m.to_string()).collect();
+            return Err(format!("no member {m} in this run (members: {})", names.join(", ")));
+        };
+        p.child.kill().map_err(|e| format!("cannot kill {m} (pid {}): {e}", p.child.id()))?;
+        self.live.killed_at.insert(m, Instant::now());
+        warn!(step = k, member = %m, pid = p.child.id(), by, "killed");
+        recorder.push_event(Event { step: k, kind: EventKind::Killed { member: m.to_string(), by: by.to_owned() } });
+        Ok(())
+    }
+
+    /// Chaos mode: every EVERY steps, a member drawn from the seed is killed
+    /// right after its step is granted, so it dies mid-step.
+    pub(super) fn chaos(&mut self, k: u64, recorder: &mut Recorder<'_>) {
+        let Some((every, rng)) = &mut self.live.chaos else { return };
+        if k % *every != 0 {
+            return;
+        }
+        let m = self.peers[rng.uniform_int(0, self.peers.len() as u64 - 1) as usize];
+        if let Err(e) = self.kill(m, "chaos", k, recorder) {
+            warn!(step = k, "chaos: {e}");
+        }
+    }
+
+    /// Applies the changes due at k: the new scenario becomes the run's (a new
+    /// epoch, saved for members started from now on), and the members whose
+    /// model changed load it and are restored to their state after k − 1.
+    fn apply_changes(
+        &mut self,
+        k: u64,
+        state: &SystemState,
+        granted: u64,
+        recorder: &mut Recorder<'_>,
+    ) -> anyhow::Result<()> {
+        while self.live.pending.first().is_some_and(|p| p.at <= k) {
+            let p = self.live.pending.remove(0);
+            debug_assert_eq!(p.at, k, "changes take effect at the first step not granted");
+            self.current = p.applied.scenario;
+            self.live.epoch += 1;
+            recorder.push_event(Event {
+                step: k,
+                kind: EventKind::Changed { change: p.change, effect: p.applied.effect, warnings: p.applied.warnings },
+            });
+        }
+        let path = epoch_scenario_path(self.spawn.bus, self.live.epoch);
+        std::fs::write(&path, self.current.resolved_toml())
+            .map_err(|e| anyhow::anyhow!("cannot write the changed scenario to {}: {e}", path.display()))?;
+        self.spawn.scenario_path = path;
+        // Only the adversary's model changes: DoS and actuation attacks are its.
+        let started = Instant::now();
+        let m = Member::ATTACKER;
+        self.mb.send(m, Kind::Reload, k, &[self.live.epoch as f64])?;
+        match self.hello(&[m], started + self.opts.startup_timeout, "the attacker did not take the changed scenario")? {
+            Some(_) => {
+                let mut buf = Vec::new();
+                encode_member_state(state, &self.current, m, &mut buf);
+                self.mb.send(m, Kind::Restore, k - 1, &buf)?;
+                self.mb.send(m, Kind::Tick, granted, &[])?;
+            }
+            None => match self.fault.take() {
+                // It died (or hung) while reloading: started again, it reads the new scenario.
+                Some(fault) if self.opts.on_fault == super::FaultPolicy::Respawn => {
+                    self.respawn(&fault, k, state, granted, recorder)?
+                }
+                other => {
+                    let why = other.map_or_else(|| "interrupted".to_owned(), |f: Fault| f.message());
+                    self.stop = Some(super::Stop::Fault(format!("changing the scenario at step {k}: {why}")));
+                }
+            },
+        }
+        info!(step = k, epoch = self.live.epoch, ms = started.elapsed().as_secs_f64() * 1e3, "scenario changed");
+        Ok(())
+    }
+
+    fn status(&self, k: u64, recorder: &Recorder<'_>) -> Status {
+        let members = self
+            .children
+            .procs
+            .iter()
+            .map(|p| MemberStatus {
+                member: p.member.to_string(),
+                pid: p.child.id(),
+                incarnation: p.incarnation,
+                last_step: self.live.last_done.get(&p.member).copied().unwrap_or(0),
+            })
+            .collect();
+        let events = recorder.events();
+        Status {
+            run: self.live.info.run.clone(),
+            folder: self.live.info.folder.clone(),
+            scenario: self.live.info.scenario.clone(),
+            pid: std::process::id(),
+            step: k - 1,
+            steps: self.current.steps,
+            paused: self.live.paused,
+            rate: self.live.rate,
+            measured_rate: self.live.meter.2,
+            window: self.opts.window,
+            epoch: self.live.epoch,
+            members,
+            attacks: live::attacks_at(&self.current, k),
+            pending: self.live.pending.iter().map(|p| format!("k = {}: {}", p.at, p.change)).collect(),
+            events: events[events.len().saturating_sub(8)..].iter().map(describe_event).collect(),
+        }
+    }
+}
+
+/// One event in a line, for `status`.
+fn describe_event(e: &Event) -> String {
+    let what = match &e.kind {
+        EventKind::DosStart => "DoS started".to_owned(),
+        EventKind::DosStop => "DoS stopped".to_owned(),
+        EventKind::AssumptionViolated { assumption, follower, message, .. } => {
+            format!("Assumption {assumption}, follower {follower}: {message}")
+        }
+        EventKind::AssumptionRestored { assumption, follower, .. } => {
+            format!("Assumption {assumption} holds again for follower {follower}")
+        }
+        EventKind::Breakdown(b) => format!("breakdown: {b}"),
+        EventKind::Changed { effect, .. } => effect.clone(),
+        EventKind::Command { command } => format!("ctl {command}"),
+        EventKind::Killed { member, by } => format!("{member} killed by {by}"),
+        EventKind::Respawned { member, incarnation, cause } => {
+            format!("{member} respawned (incarnation {incarnation}): {cause}")
+        }
+    };
+    format!("{}: {what}", e.step)
+}
