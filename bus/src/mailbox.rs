@@ -4,6 +4,8 @@
 //! every wait.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::msg::{Kind, Member, Message};
@@ -36,6 +38,7 @@ pub struct Mailbox<E> {
     history: VecDeque<Sent>,
     depth: u64,
     newest: u64,
+    alarm: Option<Arc<AtomicBool>>,
 }
 
 /// A message as sent, kept for a respawned receiver.
@@ -49,7 +52,23 @@ struct Sent {
 impl<E: Endpoint> Mailbox<E> {
     /// Wraps `ep`; `poll` is how often a wait checks that it should go on.
     pub fn new(ep: E, poll: Duration) -> Self {
-        Self { ep, pending: Vec::new(), stale: 0, poll, tick_hook: None, history: VecDeque::new(), depth: 3, newest: 0 }
+        Self {
+            ep,
+            pending: Vec::new(),
+            stale: 0,
+            poll,
+            tick_hook: None,
+            history: VecDeque::new(),
+            depth: 3,
+            newest: 0,
+            alarm: None,
+        }
+    }
+
+    /// A flag that, once raised (by a signal handler, say), makes the next
+    /// wait ask `go_on` before it blocks again, and lowers it.
+    pub fn set_alarm(&mut self, alarm: Arc<AtomicBool>) {
+        self.alarm = Some(alarm);
     }
 
     /// Keeps what was sent for `steps` steps back (default 3): a respawned
@@ -191,6 +210,12 @@ impl<E: Endpoint> Mailbox<E> {
         let mut asked = Instant::now();
         loop {
             if asked.elapsed() >= self.poll {
+                if !go_on() {
+                    return Err(WaitError::Orphaned);
+                }
+                asked = Instant::now();
+            }
+            if self.alarm.as_ref().is_some_and(|a| a.swap(false, Ordering::Relaxed)) {
                 if !go_on() {
                     return Err(WaitError::Orphaned);
                 }

@@ -238,6 +238,14 @@ pub fn run(
     {
         warn!(limit = got, wanted = want, "the open-file limit is low for this many processes");
     }
+    // A child's exit interrupts the orchestrator's blocking waits (a socket
+    // receive with a timeout returns EINTR on any handled signal, SA_RESTART or
+    // not), so a dead member is noticed at once rather than at the next poll,
+    // whose timeout the kernel rounds up to its tick (4–8 ms measured here).
+    // The flag closes the race of an exit just before a wait blocks.
+    let child_exited = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(&child_exited))
+        .context("cannot install the SIGCHLD handler")?;
     let bus = RunBus::new(run_id)?;
     if bus.in_use() {
         anyhow::bail!("run {run_id} is in use by live processes: choose another --out");
@@ -246,7 +254,7 @@ pub fn run(
     bus.clean_dead_nodes();
     bus.remove_files();
     let info = RunInfo { run: run_id.to_owned(), folder, scenario: scenario.name.clone(), pid: std::process::id() };
-    let result = run_on(scenario, &bus, &members, info, scenario_path, opts, interrupted);
+    let result = run_on(scenario, &bus, &members, info, scenario_path, opts, interrupted, child_exited);
     bus.remove_files();
     let leftover = bus.shm_files();
     if !leftover.is_empty() {
@@ -264,6 +272,7 @@ fn run_on(
     scenario_path: &Path,
     opts: &RunOptions,
     interrupted: &Arc<AtomicBool>,
+    child_exited: Arc<AtomicBool>,
 ) -> anyhow::Result<Outcome> {
     let run_id = info.run.as_str();
     let node = bus.node(Member::ORCHESTRATOR)?;
@@ -293,6 +302,7 @@ fn run_on(
     }
     // A short poll: a member's exit is noticed within it (DESIGN.md §4).
     let mut mb = Mailbox::new(ep, DETECTION_POLL);
+    mb.set_alarm(child_exited);
     // It sends a tick to every member every step and is never asked to resend.
     mb.keep_history(0);
 
