@@ -10,112 +10,14 @@
 mod common;
 
 use std::path::PathBuf;
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::Mutex;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{Work, json, read, stderr};
 use twinlayer_bus::ipc::RunBus;
 
-/// One heavy process test at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// Starts `twinlayer ARGS` in the background, with extra environment.
-fn start(w: &Work, args: &[&str], env: &[(&str, &str)]) -> Run {
-    let mut c = w.command(args);
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    let child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-    Run { child: Some(child) }
-}
-
-/// The run id the orchestrator derives for run folder `rel`.
-fn run_id(w: &Work, rel: &str) -> String {
-    let abs = w.path(rel).canonicalize().unwrap();
-    format!("{}@{}", abs.file_name().unwrap().to_string_lossy(), abs.display())
-}
-
-/// An orchestrator running in the background, killed on drop.
-struct Run {
-    child: Option<Child>,
-}
-
-impl Run {
-    fn pid(&self) -> u32 {
-        self.child.as_ref().unwrap().id()
-    }
-
-    fn wait(mut self) -> Output {
-        self.child.take().unwrap().wait_with_output().unwrap()
-    }
-}
-
-impl Drop for Run {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-/// Pids of live processes whose command line mentions `needle` (zombies excluded).
-fn processes_with(needle: &str) -> Vec<u32> {
-    let mut pids = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else { continue };
-        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
-        let zombie = stat.rsplit(')').next().is_some_and(|rest| rest.trim_start().starts_with('Z'));
-        if !zombie && String::from_utf8_lossy(&cmd).contains(needle) {
-            pids.push(pid);
-        }
-    }
-    pids
-}
-
-/// Waits up to `limit` for `cond`.
-fn eventually(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
-    let until = Instant::now() + limit;
-    while Instant::now() < until {
-        if cond() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    cond()
-}
-
-/// Asserts that nothing of run `id` is left: no process, no shared memory, no root folder.
-fn assert_clean(id: &str) {
-    assert!(
-        eventually(Duration::from_secs(3), || processes_with(id).is_empty()),
-        "processes left: {:?}",
-        processes_with(id)
-    );
-    let bus = RunBus::new(id).unwrap();
-    assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "shared memory left in /dev/shm");
-    assert!(!bus.root().exists(), "{} left", bus.root().display());
-}
-
-/// Waits until the run has recorded at least one step (its members are up).
-fn wait_until_stepping(w: &Work, run: &str) {
-    // The orchestrator writes scenario.toml before starting; members are up
-    // well within this, and a slow start fails the assertions below anyway.
-    assert!(eventually(Duration::from_secs(20), || w.path(&format!("{run}/scenario.toml")).exists()));
-    let id = run_id(w, run);
-    assert!(
-        eventually(Duration::from_secs(20), || processes_with(&id).len() >= 10),
-        "members did not start: {:?}",
-        processes_with(&id)
-    );
-    std::thread::sleep(Duration::from_millis(500));
-}
+use common::{
+    Work, assert_clean, eventually, json, processes_with, read, run_id, serial, start, stderr, wait_until_stepping,
+};
 
 /// Guards the core promise: for every shipped scenario (the 64-follower ring
 /// among them, as 131 processes) and the single-layer ablation, the

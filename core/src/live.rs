@@ -149,7 +149,7 @@ fn dos_start(
             ));
         }
     }
-    if s.attack.dos_at(on) {
+    if links.is_none() && s.attack.dos_at(on) {
         let until = s.attack.dos.intervals().iter().find(|iv| iv.on <= on && on < iv.off).map_or(end, |iv| iv.off);
         return refuse(format!("DoS already cuts every link at step {on} (until {until}): stop it first"));
     }

@@ -83,7 +83,7 @@ pub struct RunArgs {
     #[command(flatten)]
     pub sim: SimArgs,
     /// Steps per second of wall time, so a person can watch (default: as fast as possible).
-    #[arg(long, value_name = "HZ", value_parser = parse_rate, conflicts_with = "window")]
+    #[arg(long, value_name = "HZ", value_parser = parse_rate)]
     pub rate: Option<f64>,
     /// Windowed grants: the clock lets members run up to W steps ahead of the
     /// record, driven by their data (1: strict lockstep). Results are the same

@@ -1,0 +1,204 @@
+//! End-to-end tests of live operation: `twinlayer ctl` against a real running
+//! system (real processes over real iceoryx2), chaos mode, and `replay`.
+//!
+//! Where a command lands depends on wall time, so these tests never assert
+//! the step a command took effect at; they assert what must hold whatever it
+//! is: the command is recorded with its step, it changed the trajectory, and
+//! the replay of the record reproduces the trajectory bit for bit.
+
+mod common;
+
+use std::time::Duration;
+
+use common::{Work, assert_clean, eventually, json, read, run_id, serial, start, stderr, stdout, wait_until_stepping};
+use twinlayer::control::codec::{decode_reply, encode_command};
+use twinlayer::control::{Command, VERSION};
+use twinlayer_bus::control::ControlClient;
+use twinlayer_bus::ipc::RunBus;
+
+/// `twinlayer ctl --run RUN ARGS`, checked to succeed; its stdout.
+fn ctl(w: &Work, run: &str, args: &[&str]) -> String {
+    let mut all = vec!["ctl", "--run", run];
+    all.extend_from_slice(args);
+    let o = w.run(&all);
+    assert!(o.status.success(), "ctl {args:?} failed: {}", stderr(&o));
+    stdout(&o)
+}
+
+/// `twinlayer ctl --run RUN ARGS`, checked to fail with exit `code`; its stderr.
+fn ctl_fails(w: &Work, run: &str, args: &[&str], code: i32) -> String {
+    let mut all = vec!["ctl", "--run", run];
+    all.extend_from_slice(args);
+    let o = w.run(&all);
+    assert_eq!(o.status.code(), Some(code), "ctl {args:?}: {}{}", stdout(&o), stderr(&o));
+    stderr(&o)
+}
+
+fn events(w: &Work, run: &str) -> Vec<serde_json::Value> {
+    read(&w.path(&format!("{run}/events.jsonl"))).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+fn count(events: &[serde_json::Value], kind: &str) -> usize {
+    events.iter().filter(|e| e["event"] == kind).count()
+}
+
+/// Runs one live session against `run paper --rate 250` with `extra`
+/// arguments: DoS, an actuation attack, a kill, pause/step/resume and a rate
+/// change; then checks the record and that `replay` reproduces it exactly.
+fn live_session(extra: &[&str]) {
+    let w = Work::new();
+    let mut args = vec!["run", "paper", "--rate", "250", "--out", "r"];
+    args.extend_from_slice(extra);
+    let run = start(&w, &args, &[]);
+    wait_until_stepping(&w, "r");
+
+    let status = ctl(&w, "r", &["status"]);
+    assert!(status.contains("running") && status.contains("agent-4") && status.contains("χ_1 = 0.01*k"), "{status}");
+    let json_status: serde_json::Value = serde_json::from_str(&ctl(&w, "r", &["status", "--json"])).unwrap();
+    assert_eq!(json_status["members"].as_array().unwrap().len(), 10, "{json_status}");
+    assert!(ctl(&w, "r", &["dos", "start", "--for", "12"]).contains("DoS on every link for k in"));
+    assert!(ctl(&w, "r", &["aa", "set", "2", "0.002*t"]).contains("χ_2 = 0.002*t from k ="));
+    assert!(ctl(&w, "r", &["dos", "start", "--links", "0->1,3->2", "--for", "10"]).contains("links 0->1, 3->2"));
+    assert!(ctl(&w, "r", &["kill", "agent", "2"]).contains("agent-2 killed"));
+    ctl(&w, "r", &["pause"]);
+    assert!(eventually(Duration::from_secs(5), || ctl(&w, "r", &["status"]).contains("PAUSED")));
+    assert!(ctl(&w, "r", &["step", "3"]).contains("then pause"));
+    assert!(ctl(&w, "r", &["aa", "clear", "3"]).contains("no actuation attack on follower 3"));
+    ctl(&w, "r", &["resume"]);
+    ctl(&w, "r", &["rate", "max"]);
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let ev = events(&w, "r");
+    assert_eq!(count(&ev, "changed"), 4, "{ev:?}");
+    assert_eq!(count(&ev, "killed"), 1);
+    assert_eq!(count(&ev, "respawned"), 1);
+    for c in ["pause", "step 3", "resume", "rate max"] {
+        assert!(ev.iter().any(|e| e["event"] == "command" && e["command"] == c), "{c} not recorded");
+    }
+    let summary = json(&w.path("r/summary.json"));
+    assert_eq!(summary["complete"], true);
+
+    // The changes changed the trajectory; the replay reproduces it exactly.
+    assert!(w.run(&["sim", "paper", "--out", "plain", "-q"]).status.success());
+    let traj = read(&w.path("r/trajectory.csv"));
+    assert_ne!(traj, read(&w.path("plain/trajectory.csv")), "the live changes had no effect");
+    let o = w.run(&["replay", "r", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs from the run");
+    assert_eq!(count(&events(&w, "r-replay"), "changed"), 4);
+    assert_clean(&run_id(&w, "r"));
+}
+
+/// Guards live control in strict lockstep: each command is answered with its
+/// step, recorded, and changes the run as the replay of its record does.
+#[test]
+fn live_commands_replay_exactly() {
+    let _g = serial();
+    live_session(&[]);
+}
+
+/// Guards live changes under windowed grants, where a change takes effect
+/// beyond the granted window: the replay still reproduces the run exactly.
+#[test]
+fn live_commands_replay_exactly_with_a_window() {
+    let _g = serial();
+    live_session(&["--window", "8"]);
+}
+
+/// Guards the control plane against bad input while a run goes on: malformed
+/// bytes and a foreign protocol version get error replies, refused commands
+/// exit 2 with the reason, and none of it changes the run, which then stops
+/// on `ctl stop` with the steps so far written and equal to the sim's.
+#[test]
+fn bad_commands_are_refused_and_change_nothing() {
+    let _g = serial();
+    let w = Work::new();
+    let o = w.run(&["ctl", "status"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no twinlayer run is running"), "{}", stderr(&o));
+
+    let run = start(&w, &["run", "paper", "--rate", "200", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let id = run_id(&w, "r");
+    {
+        let bus = RunBus::new(&id).unwrap();
+        let node = bus.named_node("test-client").unwrap();
+        let client = ControlClient::open(&node).unwrap();
+        let reply = |bytes: &[u8]| decode_reply(&client.call(bytes, Duration::from_secs(5)).unwrap()).unwrap();
+        let e = reply(&[0xff, 0xff, 0xff]).unwrap_err();
+        assert!(e.contains("malformed control message"), "{e}");
+        let mut other = encode_command(&Command::Pause);
+        other[0] = (VERSION + 1) as u8;
+        let e = reply(&other).unwrap_err();
+        assert!(e.contains("protocol version 2"), "{e}");
+    }
+    assert!(ctl_fails(&w, "r", &["kill", "twin", "9"], 2).contains("no member twin-9"));
+    assert!(ctl_fails(&w, "r", &["aa", "set", "1", "k*z"], 2).contains("k*z"));
+    assert!(ctl_fails(&w, "r", &["dos", "start", "--links", "2->1"], 2).contains("not a link of the topology: 2->1"));
+    assert!(ctl_fails(&w, "r", &["dos", "start", "--links", "2-"], 2).contains("quote it"));
+    assert!(ctl_fails(&w, "r", &["kill", "leader", "3"], 2).contains("the leader has no id"));
+    assert!(ctl_fails(&w, "nope", &["status"], 2).contains("no running run is `nope`"));
+    assert!(ctl(&w, "r", &["stop"]).contains("the run ends here"));
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("stopped by `ctl stop`"), "{}", stdout(&o));
+    let summary = json(&w.path("r/summary.json"));
+    assert_eq!(summary["complete"], false);
+    let last = summary["last_step"].as_u64().unwrap();
+    assert!(last > 0 && last < 1000, "{last}");
+    let ev = events(&w, "r");
+    assert_eq!(count(&ev, "changed"), 0, "a refused command changed the model: {ev:?}");
+    // The steps run are the sim's, row for row.
+    assert!(w.run(&["sim", "paper", "--out", "plain", "-q"]).status.success());
+    let rows = read(&w.path("r/trajectory.csv"));
+    assert!(read(&w.path("plain/trajectory.csv")).starts_with(&rows));
+    assert_eq!(rows.lines().count() as u64, 1 + 4 * (last + 1));
+    assert_clean(&id);
+}
+
+/// Guards the soak of the issue: a kill -9 every 100 steps over 5 000 steps
+/// (50 kills of random members) loses no step and changes no bit; and chaos
+/// with a window and another seed likewise.
+#[test]
+fn chaos_keeps_every_step_and_every_bit() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["sim", "paper", "--steps", "5000", "--out", "plain", "-q"]).status.success());
+    for (out, extra) in [("c100", &["--chaos", "100"][..]), ("c37", &["--chaos", "37:5", "--window", "8"][..])] {
+        let mut args = vec!["run", "paper", "--steps", "5000", "--out", out];
+        args.extend_from_slice(extra);
+        let o = w.run(&args);
+        assert!(o.status.success(), "{out}: {}", stderr(&o));
+        assert_eq!(
+            read(&w.path(&format!("{out}/trajectory.csv"))),
+            read(&w.path("plain/trajectory.csv")),
+            "{out}: chaos changed the trajectory"
+        );
+        let ev = events(&w, out);
+        let kills = 5000 / if out == "c100" { 100 } else { 37 };
+        assert_eq!(count(&ev, "killed"), kills, "{out}");
+        assert_eq!(count(&ev, "respawned"), kills, "{out}");
+        let faults = &json(&w.path(&format!("{out}/summary.json")))["performance"]["faults"];
+        assert_eq!(faults["count"], kills as u64, "{out}: {faults}");
+        assert_clean(&run_id(&w, out));
+    }
+}
+
+/// Guards `replay`'s refusals: a folder that is not a run, and writing over the original.
+#[test]
+fn replay_refuses_what_is_not_a_run() {
+    let w = Work::new();
+    std::fs::create_dir(w.path("empty")).unwrap();
+    let o = w.run(&["replay", "empty"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("is not a run folder"), "{}", stderr(&o));
+    assert!(w.run(&["sim", "paper", "--steps", "20", "--out", "s", "-q"]).status.success());
+    let o = w.run(&["replay", "s", "--out", "s", "--force"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("never over the original"), "{}", stderr(&o));
+    std::fs::write(w.path("s/events.jsonl"), "{\"step\":3,\"event\":\"what\"}\n").unwrap();
+    let o = w.run(&["replay", "s"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("events.jsonl:1: not an event"), "{}", stderr(&o));
+}
