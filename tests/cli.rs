@@ -107,6 +107,24 @@ fn unknown_scenario() {
     assert!(stderr(&o).contains("cannot read scenario file missing.toml"), "{}", stderr(&o));
 }
 
+/// Guards a breakdown before the first step (a diverging initial value): exit
+/// 3 with the report, for sim and run alike, and no panic on an empty record.
+#[test]
+fn breakdown_at_k0_exits_3() {
+    let w = Work::new();
+    let paper = stdout(&w.run(&["scenarios", "show", "paper"]));
+    w.write("b0.toml", &paper.replacen("twin_y0 = 0.1", "twin_y0 = 1e9", 1));
+    for cmd in ["sim", "run"] {
+        let out = format!("r-{cmd}");
+        let o = w.run(&[cmd, "b0.toml", "--out", &out]);
+        assert_eq!(o.status.code(), Some(3), "{cmd}: {}", stderr(&o));
+        assert!(stderr(&o).contains("breakdown at step 0, follower 1, TL"), "{cmd}: {}", stderr(&o));
+        assert!(stdout(&o).contains("no step was recorded"), "{cmd}: {}", stdout(&o));
+        assert_eq!(json(&w.path(&format!("{out}/summary.json")))["complete"], false);
+        assert_eq!(read(&w.path(&format!("{out}/trajectory.csv"))).lines().count(), 1);
+    }
+}
+
 /// Guards a breakdown end to end: exit 3, the report on stderr, the steps before
 /// it written, summary.json marked incomplete with the report.
 #[test]

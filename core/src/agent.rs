@@ -117,12 +117,17 @@ impl AgentConfig {
     /// The state at k = 0: y(0), u(0), and y(1) = f(y(0), ū(0)) with
     /// ū(0) = u(0) + χ(0); Δu(0) = Δχ̂(0) = 0.
     pub fn initial(&self, y0: f64, u0: f64, chi0: f64) -> Result<AgentState, Breakdown> {
-        let site = self.site(0);
+        self.initial_at(0, y0, u0, chi0)
+    }
+
+    /// The same initial state placed at step `k` (for a follower joining at k + 1).
+    pub fn initial_at(&self, k: u64, y0: f64, u0: f64, chi0: f64) -> Result<AgentState, Breakdown> {
+        let site = self.site(k);
         let y = site.check("y", y0, &self.limits)?;
         let u = site.check("u", u0, &self.limits)?;
         let ubar = site.check("ubar", u + chi0, &self.limits)?;
-        let y_next = site.eval(&self.plant, &[y, ubar, 0.0], "y", &self.limits)?;
-        Ok(AgentState { k: 0, y, y_next, u, du: 0.0, ubar, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false })
+        let y_next = site.eval(&self.plant, &[y, ubar, k as f64], "y", &self.limits)?;
+        Ok(AgentState { k, y, y_next, u, du: 0.0, ubar, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false })
     }
 
     /// The controller at step k = `state.k + 1`: φ̂(k) on the compensated

@@ -227,11 +227,20 @@ pub fn check(s: &Scenario) -> CheckReport {
     }
 
     let mut notes = Vec::new();
-    notes.push(format!(
-        "Assumption 1 holds: every follower has a path from the leader ({} pinned of {}).",
-        s.topology.pinned_ids().len(),
-        s.len()
-    ));
+    let lost = s.topology.unreachable();
+    notes.push(if lost.is_empty() {
+        format!(
+            "Assumption 1 holds: every follower has a path from the leader ({} pinned of {}).",
+            s.topology.pinned_ids().len(),
+            s.len()
+        )
+    } else {
+        let ids: Vec<String> = lost.iter().map(|i| i.to_string()).collect();
+        format!(
+            "Assumption 1 fails (allowed by topology.allow_unreachable): follower(s) {} have no path from the leader, so neither theorem covers them.",
+            ids.join(", ")
+        )
+    });
     notes.extend(attack_notes(s));
     if matches!(s.leader, LeaderModel::Dynamics { .. }) {
         notes.push("The leader is given by dynamics; its range was found by iterating them.".into());

@@ -15,7 +15,7 @@
 //! let s = scenario::load(paper.name, paper.text, &scenario::Overrides::default()).unwrap();
 //! let out = sim::simulate(&s);
 //! assert!(out.breakdown.is_none());
-//! let m = metrics::compute(&out.rows, s.len(), s.transient);
+//! let m = metrics::compute(&out.rows, s.transient);
 //! // The TL tracking-error bound after the transient (DESIGN.md §1: ≈ 0.49).
 //! assert!((m.tl.unwrap().max_abs_after.unwrap() - 0.49).abs() < 0.01);
 //! ```

@@ -112,34 +112,56 @@ pub struct Metrics {
     pub followers: Vec<FollowerMetrics>,
 }
 
-/// Computes the metrics of `rows` (sorted by k, then id, as recorded), with
-/// `n` followers per step.
-pub fn compute(rows: &[Row], n: usize, transient: u64) -> Metrics {
-    assert!(n > 0 && rows.len() % n == 0, "rows must hold whole steps");
-    let mut tl: Vec<Option<Acc>> = rows[..n].iter().map(|r| r.twin.map(|_| Acc::new())).collect();
-    let mut cpl = vec![Acc::new(); n];
-    let mut dos = vec![0u64; n];
+/// Computes the metrics of `rows` (sorted by k, then id, as recorded). The
+/// followers may change during the run (live joins and drops): each is
+/// measured over the steps it has rows for.
+pub fn compute(rows: &[Row], transient: u64) -> Metrics {
+    if rows.is_empty() {
+        // A run that broke down at k = 0 recorded nothing.
+        let none = LayerMetrics { max_abs: 0.0, max_abs_after: None, worst_follower: 0, worst_step: 0, rms: 0.0 };
+        return Metrics {
+            transient,
+            last_step: 0,
+            reaches_transient: false,
+            tl: None,
+            cpl: none,
+            followers: Vec::new(),
+        };
+    }
+    struct Per {
+        tl: Option<Acc>,
+        cpl: Acc,
+        dos: u64,
+        steps: u64,
+    }
+    let mut per: std::collections::BTreeMap<FollowerId, Per> = std::collections::BTreeMap::new();
     let mut layer_sq = [(0.0f64, 0u64, 0.0f64, 0u64); 2];
-    for chunk in rows.chunks_exact(n) {
-        for (i, r) in chunk.iter().enumerate() {
-            if let (Some(acc), Some(et)) = (tl[i].as_mut(), r.et()) {
-                acc.add(r.k, et, transient);
-                add_sq(&mut layer_sq[0], r.k, et, transient);
-            }
-            cpl[i].add(r.k, r.e(), transient);
-            add_sq(&mut layer_sq[1], r.k, r.e(), transient);
-            if r.k >= 1 && r.dos {
-                dos[i] += 1;
-            }
+    for r in rows {
+        let p = per.entry(r.id).or_insert_with(|| Per {
+            tl: r.twin.map(|_| Acc::new()),
+            cpl: Acc::new(),
+            dos: 0,
+            steps: 0,
+        });
+        if let (Some(acc), Some(et)) = (p.tl.as_mut(), r.et()) {
+            acc.add(r.k, et, transient);
+            add_sq(&mut layer_sq[0], r.k, et, transient);
+        }
+        p.cpl.add(r.k, r.e(), transient);
+        add_sq(&mut layer_sq[1], r.k, r.e(), transient);
+        if r.k >= 1 {
+            p.steps += 1;
+            p.dos += u64::from(r.dos);
         }
     }
     let last_step = rows.last().map_or(0, |r| r.k);
-    let followers: Vec<FollowerMetrics> = (0..n)
-        .map(|i| FollowerMetrics {
-            id: rows[i].id,
-            tl: tl[i].map(Acc::finish),
-            cpl: cpl[i].finish(),
-            dos_share: if last_step == 0 { 0.0 } else { dos[i] as f64 / last_step as f64 },
+    let followers: Vec<FollowerMetrics> = per
+        .into_iter()
+        .map(|(id, p)| FollowerMetrics {
+            id,
+            tl: p.tl.map(Acc::finish),
+            cpl: p.cpl.finish(),
+            dos_share: if p.steps == 0 { 0.0 } else { p.dos as f64 / p.steps as f64 },
         })
         .collect();
     let layer = |stats: Vec<(FollowerId, ErrorStats)>, sq: (f64, u64, f64, u64)| -> LayerMetrics {

@@ -70,6 +70,23 @@ struct FollowerWatch {
     prev2: Option<Row>,
 }
 
+impl FollowerWatch {
+    fn new(f: &crate::scenario::Follower) -> Self {
+        Self {
+            id: f.id,
+            plant_du: f.plant.derivative("u"),
+            twin_du: f.twin.as_ref().map(|t| t.derivative("u")),
+            direction: Watch::new(4, Layer::Cpl),
+            twin_direction: Watch::new(7, Layer::Tl),
+            lipschitz: Watch::new(3, Layer::Cpl),
+            twin_lipschitz: Watch::new(7, Layer::Tl),
+            attack_rate: Watch::new(6, Layer::Attack),
+            prev: None,
+            prev2: None,
+        }
+    }
+}
+
 /// Counts of violation episodes, for the summary.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ViolationCounts {
@@ -103,22 +120,7 @@ impl Monitor {
     /// A monitor for `scenario`: the expected control directions are the signs
     /// of φ̂(0) and Φ̂(0), the controllers' assumption.
     pub fn new(scenario: &Scenario) -> Self {
-        let followers = scenario
-            .followers
-            .iter()
-            .map(|f| FollowerWatch {
-                id: f.id,
-                plant_du: f.plant.derivative("u"),
-                twin_du: f.twin.as_ref().map(|t| t.derivative("u")),
-                direction: Watch::new(4, Layer::Cpl),
-                twin_direction: Watch::new(7, Layer::Tl),
-                lipschitz: Watch::new(3, Layer::Cpl),
-                twin_lipschitz: Watch::new(7, Layer::Tl),
-                attack_rate: Watch::new(6, Layer::Attack),
-                prev: None,
-                prev2: None,
-            })
-            .collect();
+        let followers = scenario.followers.iter().map(FollowerWatch::new).collect();
         Self {
             followers,
             sign: scenario.agent_gains.phi0.signum(),
@@ -127,6 +129,20 @@ impl Monitor {
             b_t: scenario.assumptions.b_t,
             d_bar: scenario.compensator.map(|c| c.d_bar),
         }
+    }
+
+    /// Watches `scenario`'s followers from now on: those that stay keep their
+    /// history (and open episodes), new ones start afresh.
+    pub fn rebase(&mut self, scenario: &Scenario) {
+        let mut old: Vec<FollowerWatch> = std::mem::take(&mut self.followers);
+        self.followers = scenario
+            .followers
+            .iter()
+            .map(|f| match old.iter().position(|w| w.id == f.id) {
+                Some(i) => old.swap_remove(i),
+                None => FollowerWatch::new(f),
+            })
+            .collect();
     }
 
     /// Observes follower index `i`'s row of step k; warnings go to `out`.

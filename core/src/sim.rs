@@ -43,6 +43,38 @@ impl SystemState {
         }
         Ok(Self { leader: scenario.leader.initial(limits)?, twins, agents, attacker })
     }
+
+    /// The state after step k of a system whose follower set changes from
+    /// `old`'s to `new`'s at k + 1: members that stay keep their state, one
+    /// that joins starts from its initial values placed at k, one that leaves
+    /// is gone. The adversary's χ is recomputed at k + 1 anyway; its values
+    /// after k follow their followers.
+    pub fn rebase(&self, old: &Scenario, new: &Scenario) -> Result<Self, Breakdown> {
+        let k = self.leader.k;
+        let mut twins = Vec::with_capacity(new.len());
+        let mut agents = Vec::with_capacity(new.len());
+        let mut chi = Vec::with_capacity(new.len());
+        for (i, f) in new.followers.iter().enumerate() {
+            match old.topology.index_of(f.id) {
+                Some(j) => {
+                    if new.twin_layer {
+                        twins.push(self.twins[j]);
+                    }
+                    agents.push(self.agents[j]);
+                    chi.push(self.attacker.chi[j]);
+                }
+                None => {
+                    if let Some(t) = new.twin_config(i) {
+                        twins.push(t.initial_at(k, f.twin_y0, f.twin_u0)?);
+                    }
+                    agents.push(new.agent_config(i).initial_at(k, f.y0, f.u0, 0.0)?);
+                    chi.push(0.0);
+                }
+            }
+        }
+        let attacker = AttackerState { k, dos: self.attacker.dos, chi };
+        Ok(Self { leader: self.leader, twins, agents, attacker })
+    }
 }
 
 /// What a simulation produced.
@@ -62,19 +94,19 @@ pub struct SimOutput {
 
 /// Turns the system's state after each step into rows and events, the same
 /// way for the in-process sim and the multi-process recorder.
-pub struct Recorder<'s> {
-    scenario: &'s Scenario,
+pub struct Recorder {
+    ids: Vec<crate::topology::FollowerId>,
     monitor: Monitor,
     rows: Vec<Row>,
     events: Vec<Event>,
     last: Option<(u64, bool)>,
 }
 
-impl<'s> Recorder<'s> {
+impl Recorder {
     /// A recorder expecting about `steps` more steps.
-    pub fn new(scenario: &'s Scenario, steps: usize) -> Self {
+    pub fn new(scenario: &Scenario, steps: usize) -> Self {
         Self {
-            scenario,
+            ids: scenario.topology.ids().to_vec(),
             monitor: Monitor::new(scenario),
             rows: Vec::with_capacity(steps.saturating_mul(scenario.len()).min(1 << 24)),
             events: Vec::new(),
@@ -93,11 +125,18 @@ impl<'s> Recorder<'s> {
             self.events.push(Event { step: k, kind: if cut { EventKind::DosStart } else { EventKind::DosStop } });
         }
         self.last = Some((k, cut));
-        for (i, f) in self.scenario.followers.iter().enumerate() {
-            let row = Row::assemble(f.id, i, &state.leader, state.twins.get(i), &state.agents[i], &state.attacker);
+        for (i, &id) in self.ids.iter().enumerate() {
+            let row = Row::assemble(id, i, &state.leader, state.twins.get(i), &state.agents[i], &state.attacker);
             self.monitor.observe(i, &row, &mut self.events);
             self.rows.push(row);
         }
+    }
+
+    /// Follows a change of the follower set: rows from now on are `scenario`'s
+    /// followers', and the monitor keeps watching those that stay.
+    pub fn rebase(&mut self, scenario: &Scenario) {
+        self.ids = scenario.topology.ids().to_vec();
+        self.monitor.rebase(scenario);
     }
 
     /// Adds an event that the recorder does not derive itself (a fault, a command).
@@ -141,7 +180,7 @@ pub struct Sim<'s> {
     twins: Vec<TwinConfig>,
     agents: Vec<AgentConfig>,
     state: SystemState,
-    recorder: Recorder<'s>,
+    recorder: Recorder,
     // Scratch for deliveries, reused every step.
     heard: Vec<Option<f64>>,
     next_twins: Vec<TwinState>,
@@ -259,6 +298,10 @@ impl<'s> Sim<'s> {
         let k = self.state.leader.k + 1;
         let applied = change.apply(&self.scenario, k)?;
         let s = applied.scenario;
+        if s.topology.ids() != self.scenario.topology.ids() {
+            self.state = self.state.rebase(&self.scenario, &s).map_err(|b| Refused(b.to_string()))?;
+            self.recorder.rebase(&s);
+        }
         let n = s.len();
         self.twins = (0..n).filter_map(|i| s.twin_config(i)).collect();
         self.agents = (0..n).map(|i| s.agent_config(i)).collect();

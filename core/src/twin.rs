@@ -64,11 +64,17 @@ impl TwinConfig {
 
     /// The state at k = 0: ỹ(0), ũ(0), Φ̂(0), and ỹ(1) = f̃(ỹ(0), ũ(0)); Δũ(0) = 0.
     pub fn initial(&self, y0: f64, u0: f64) -> Result<TwinState, Breakdown> {
-        let site = self.site(0);
+        self.initial_at(0, y0, u0)
+    }
+
+    /// The same initial state placed at step `k` (a follower that joins a
+    /// running system at k + 1 starts from it as others started from k = 0).
+    pub fn initial_at(&self, k: u64, y0: f64, u0: f64) -> Result<TwinState, Breakdown> {
+        let site = self.site(k);
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
-        let y_next = site.eval(&self.model, &[y, u, 0.0], "yt", &self.limits)?;
-        Ok(TwinState { k: 0, y, y_next, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false })
+        let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
+        Ok(TwinState { k, y, y_next, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false })
     }
 
     /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the

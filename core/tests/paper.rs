@@ -132,7 +132,7 @@ fn paper_bounds_are_those_of_the_independent_implementation() {
     assert!(out.breakdown.is_none());
     assert_eq!(out.last_step, 1000);
     assert_eq!(out.rows.len(), 1001 * 4);
-    let m = twinlayer_core::metrics::compute(&out.rows, 4, 200);
+    let m = twinlayer_core::metrics::compute(&out.rows, 200);
     let tl = m.tl.unwrap();
     assert!((tl.max_abs_after.unwrap() - 0.49).abs() < 0.01, "{tl:?}");
     assert!((m.cpl.max_abs_after.unwrap() - 0.59).abs() < 0.01, "{:?}", m.cpl);
@@ -168,11 +168,11 @@ fn paper_as_printed_reports_the_sign_change() {
 #[test]
 fn ablations_change_the_result() {
     let base = load("paper");
-    let with = twinlayer_core::metrics::compute(&sim::simulate(&base).rows, 4, 200);
+    let with = twinlayer_core::metrics::compute(&sim::simulate(&base).rows, 200);
     let e = scenario::embedded("paper").unwrap();
     let set = |k: &str, v: &str| Overrides { set: vec![(k.into(), v.into())], ..Overrides::default() };
     let off = scenario::load(e.name, e.text, &set("agent_control.compensator", "false")).unwrap();
-    let without = twinlayer_core::metrics::compute(&sim::simulate(&off).rows, 4, 200);
+    let without = twinlayer_core::metrics::compute(&sim::simulate(&off).rows, 200);
     assert!(without.cpl.max_abs_after.unwrap() > with.cpl.max_abs_after.unwrap(), "{without:?}");
     assert!(without.cpl.rms > with.cpl.rms, "{without:?}");
     assert_eq!(without.tl, with.tl, "the compensator is on the CPL only");

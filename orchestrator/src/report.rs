@@ -78,7 +78,7 @@ pub fn finish(
         followers: scenario.len(),
         twin_layer: scenario.twin_layer,
         breakdown: out.breakdown.clone(),
-        metrics: metrics::compute(&out.rows, scenario.len(), scenario.transient),
+        metrics: metrics::compute(&out.rows, scenario.transient),
         assumption_violations: out.violations,
         theorem_conditions: check::check(scenario),
         performance: Performance {

@@ -128,6 +128,9 @@ impl Summary {
     pub fn table(&self) -> String {
         let m = &self.metrics;
         let mut out = String::new();
+        if m.followers.is_empty() {
+            return "no step was recorded\n".to_owned();
+        }
         let after = if m.reaches_transient {
             format!("k ≥ {}", m.transient)
         } else {

@@ -97,6 +97,10 @@ pub struct TopologyFile {
     /// Followers that hear the leader (c_i = 1).
     #[serde(default)]
     pub pinned: Vec<i64>,
+    /// Let followers have no path from the leader (Assumption 1 broken: a
+    /// dropped member's neighbours may lose theirs). Checked otherwise.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub allow_unreachable: bool,
 }
 
 /// `[twin_control]`.

@@ -231,7 +231,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         })
         .collect();
     let topology = Topology::new(ids.clone(), &topology_hears, &pinned);
-    if !ids.is_empty() && c.issues.is_empty() {
+    if !ids.is_empty() && c.issues.is_empty() && !f.topology.allow_unreachable {
         let lost = topology.unreachable();
         if !lost.is_empty() {
             c.err(
@@ -770,6 +770,7 @@ fn resolve(
         n: None,
         directed: false,
         pinned: topology.pinned_ids().into_iter().map(i64::from).collect(),
+        allow_unreachable: f.topology.allow_unreachable,
     };
     r.follower_defaults = None;
     r.followers = followers

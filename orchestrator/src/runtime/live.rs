@@ -145,7 +145,7 @@ impl Drive<'_> {
         k: u64,
         granted: u64,
         state: &SystemState,
-        recorder: &mut Recorder<'_>,
+        recorder: &mut Recorder,
     ) -> anyhow::Result<bool> {
         loop {
             self.serve(k, granted, recorder);
@@ -194,7 +194,7 @@ impl Drive<'_> {
     }
 
     /// Answers every control request waiting.
-    fn serve(&mut self, k: u64, granted: u64, recorder: &mut Recorder<'_>) {
+    fn serve(&mut self, k: u64, granted: u64, recorder: &mut Recorder) {
         let Some(server) = self.live.server.take() else { return };
         let mut handle = |bytes: &[u8]| {
             let reply = match decode_command(bytes) {
@@ -212,9 +212,9 @@ impl Drive<'_> {
         self.live.server = Some(server);
     }
 
-    fn execute(&mut self, command: Command, k: u64, granted: u64, recorder: &mut Recorder<'_>) -> Reply {
+    fn execute(&mut self, command: Command, k: u64, granted: u64, recorder: &mut Recorder) -> Reply {
         let accepted = |step: u64, effect: String| Ok(Answer::Accepted { step, effect, warnings: Vec::new() });
-        let note = |recorder: &mut Recorder<'_>, c: &Command| {
+        let note = |recorder: &mut Recorder, c: &Command| {
             recorder.push_event(Event { step: k, kind: EventKind::Command { command: c.to_string() } });
         };
         let reply = match &command {
@@ -280,7 +280,7 @@ impl Drive<'_> {
     }
 
     /// Kills `m`'s process; its death is then found and handled like any other.
-    pub(super) fn kill(&mut self, m: Member, by: &str, k: u64, recorder: &mut Recorder<'_>) -> Result<(), String> {
+    pub(super) fn kill(&mut self, m: Member, by: &str, k: u64, recorder: &mut Recorder) -> Result<(), String> {
         let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else {
             let names: Vec<String> = self.peers.iter().map(|m| m.to_string()).collect();
             return Err(format!("no member {m} in this run (members: {})", names.join(", ")));
@@ -294,7 +294,7 @@ impl Drive<'_> {
 
     /// Chaos mode: every EVERY steps, a member drawn from the seed is killed
     /// right after its step is granted, so it dies mid-step.
-    pub(super) fn chaos(&mut self, k: u64, recorder: &mut Recorder<'_>) {
+    pub(super) fn chaos(&mut self, k: u64, recorder: &mut Recorder) {
         let Some((every, rng)) = &mut self.live.chaos else { return };
         if k % *every != 0 {
             return;
@@ -313,7 +313,7 @@ impl Drive<'_> {
         k: u64,
         state: &SystemState,
         granted: u64,
-        recorder: &mut Recorder<'_>,
+        recorder: &mut Recorder,
     ) -> anyhow::Result<()> {
         while self.live.pending.first().is_some_and(|p| p.at <= k) {
             let p = self.live.pending.remove(0);
@@ -355,7 +355,7 @@ impl Drive<'_> {
         Ok(())
     }
 
-    fn status(&self, k: u64, recorder: &Recorder<'_>) -> Status {
+    fn status(&self, k: u64, recorder: &Recorder) -> Status {
         let members = self
             .children
             .procs

@@ -462,7 +462,7 @@ impl Drive<'_> {
         k: u64,
         state: &SystemState,
         granted: u64,
-        recorder: &mut Recorder<'_>,
+        recorder: &mut Recorder,
     ) -> anyhow::Result<()> {
         let detected = match fault {
             Fault::Died { at, .. } => *at,
@@ -546,7 +546,7 @@ impl Drive<'_> {
     }
 
     /// Kills `m`'s process if it still runs and starts its next incarnation.
-    fn restart(&mut self, m: Member, k: u64, cause: &str, recorder: &mut Recorder<'_>) -> anyhow::Result<()> {
+    fn restart(&mut self, m: Member, k: u64, cause: &str, recorder: &mut Recorder) -> anyhow::Result<()> {
         let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else { return Ok(()) };
         let _ = p.child.kill();
         let _ = p.child.wait();
@@ -565,7 +565,7 @@ impl Drive<'_> {
         Ok(())
     }
 
-    fn run(&mut self, mut state: SystemState, recorder: &mut Recorder<'_>, started: Instant) -> anyhow::Result<Driven> {
+    fn run(&mut self, mut state: SystemState, recorder: &mut Recorder, started: Instant) -> anyhow::Result<Driven> {
         let opts = self.opts;
         let steps = self.current.steps;
         let mut driven =
