@@ -21,7 +21,7 @@ use crate::topology::FollowerId;
 ///
 /// Serialised externally tagged and with every field present, so that
 /// non-self-describing codecs (the control plane's postcard) read it too.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Change {
     /// DoS from the step on: on every link (`links` absent, the paper's DoS)
@@ -47,6 +47,33 @@ pub enum Change {
         /// The follower.
         follower: FollowerId,
     },
+    /// A new follower (twin and agent) takes part from the step on.
+    AddFollower(NewFollower),
+    /// A follower leaves at the step (the `drop` fault policy); the followers
+    /// that heard it no longer do.
+    DropFollower {
+        /// The follower.
+        follower: FollowerId,
+    },
+}
+
+/// A follower joining a running system.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NewFollower {
+    /// Its id (not in the run).
+    pub id: FollowerId,
+    /// Its plant f(y, u, k).
+    pub plant: String,
+    /// Its twin's model f̃(y, u, k) (with the twin layer).
+    pub twin: Option<String>,
+    /// The followers it hears.
+    pub hears: Vec<FollowerId>,
+    /// Whether it hears the leader.
+    pub pinned: bool,
+    /// Its y when it joins.
+    pub y0: f64,
+    /// Its twin's ỹ when it joins.
+    pub twin_y0: f64,
 }
 
 impl std::fmt::Display for Change {
@@ -66,6 +93,19 @@ impl std::fmt::Display for Change {
             Self::DosStop => write!(f, "dos stop"),
             Self::AaSet { follower, signal } => write!(f, "aa set {follower} '{signal}'"),
             Self::AaClear { follower } => write!(f, "aa clear {follower}"),
+            Self::AddFollower(n) => {
+                let hears: Vec<String> = n.hears.iter().map(|h| h.to_string()).collect();
+                write!(f, "add follower --id {} --plant '{}'", n.id, n.plant)?;
+                if let Some(t) = &n.twin {
+                    write!(f, " --twin '{t}'")?;
+                }
+                write!(f, " --hears {}", if hears.is_empty() { "''".to_owned() } else { hears.join(",") })?;
+                if n.pinned {
+                    write!(f, " --pinned")?;
+                }
+                write!(f, " --y0 {} --twin-y0 {}", n.y0, n.twin_y0)
+            }
+            Self::DropFollower { follower } => write!(f, "drop follower {follower}"),
         }
     }
 }
@@ -104,6 +144,8 @@ impl Change {
             Self::DosStop => dos_stop(&mut file, k0)?,
             Self::AaSet { follower, signal } => aa_set(s, &mut file, k0, *follower, signal, &mut warnings)?,
             Self::AaClear { follower } => aa_clear(s, &mut file, k0, *follower)?,
+            Self::AddFollower(n) => add_follower(s, &mut file, n)?,
+            Self::DropFollower { follower } => drop_follower(s, &mut file, *follower, &mut warnings)?,
         };
         let scenario = reload(s, &file)?;
         Ok(Applied { scenario, effect, warnings })
@@ -305,6 +347,118 @@ fn aa_clear(s: &Scenario, file: &mut ScenarioFile, k0: u64, id: FollowerId) -> R
     Ok(format!("no actuation attack on follower {id} from k = {k0}"))
 }
 
+fn hears_map(file: &mut ScenarioFile) -> &mut std::collections::BTreeMap<String, Vec<i64>> {
+    // The resolved file always lists `hears` explicitly.
+    file.topology.hears.get_or_insert_with(Default::default)
+}
+
+fn add_follower(s: &Scenario, file: &mut ScenarioFile, n: &NewFollower) -> Result<String, Refused> {
+    if n.id == 0 {
+        return refuse("follower ids start at 1 (0 is the leader)");
+    }
+    if s.topology.index_of(n.id).is_some() {
+        return refuse(format!("follower {} is in the run already", n.id));
+    }
+    for h in &n.hears {
+        follower_index(s, *h)?;
+    }
+    match (&n.twin, s.twin_layer) {
+        (None, true) => return refuse("the run has a twin layer: give the twin's model too (--twin)"),
+        (Some(_), false) => return refuse("the run has no twin layer (twin_layer = false): give no --twin"),
+        _ => {}
+    }
+    for (what, src) in [("plant", Some(&n.plant)), ("twin", n.twin.as_ref())] {
+        if let Some(src) = src {
+            Expr::parse(src, crate::scenario::MODEL_VARS).map_err(|e| Refused(format!("{what} `{src}`: {e}")))?;
+        }
+    }
+    if !n.pinned && n.hears.iter().all(|h| s.topology.unreachable().contains(h)) {
+        return refuse(format!(
+            "follower {} would have no path from the leader (Assumption 1): pin it (--pinned) or let it hear a follower that has one",
+            n.id
+        ));
+    }
+    let mut hears: Vec<i64> = n.hears.iter().map(|&h| i64::from(h)).collect();
+    hears.sort_unstable();
+    hears.dedup();
+    hears_map(file).insert(n.id.to_string(), hears);
+    if n.pinned {
+        file.topology.pinned.push(i64::from(n.id));
+        file.topology.pinned.sort_unstable();
+    }
+    let id = i64::from(n.id);
+    let at = file.followers.partition_point(|f| f.id < id);
+    file.followers.insert(
+        at,
+        crate::scenario::file::FollowerFile {
+            id,
+            plant: Some(n.plant.clone()),
+            twin: n.twin.clone(),
+            y0: Some(n.y0),
+            twin_y0: s.twin_layer.then_some(n.twin_y0),
+            u0: Some(0.0),
+            twin_u0: s.twin_layer.then_some(0.0),
+        },
+    );
+    let heard = if n.hears.is_empty() {
+        "no follower".to_owned()
+    } else {
+        n.hears.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(", ")
+    };
+    Ok(format!("follower {} joins, hearing {heard}{}", n.id, if n.pinned { " and the leader" } else { "" }))
+}
+
+fn drop_follower(
+    s: &Scenario,
+    file: &mut ScenarioFile,
+    id: FollowerId,
+    warnings: &mut Vec<String>,
+) -> Result<String, Refused> {
+    follower_index(s, id)?;
+    if s.len() == 1 {
+        return refuse(format!("follower {id} is the last one: a run needs at least one follower"));
+    }
+    let gone = i64::from(id);
+    file.followers.retain(|f| f.id != gone);
+    let hears = hears_map(file);
+    hears.remove(&id.to_string());
+    let mut deaf = Vec::new();
+    for (i, js) in hears.iter_mut() {
+        if js.contains(&gone) {
+            js.retain(|&j| j != gone);
+            deaf.push(i.clone());
+        }
+    }
+    file.topology.pinned.retain(|&p| p != gone);
+    file.attack.actuation.retain(|a| a.follower != gone);
+    if let Some(dos) = &mut file.attack.dos {
+        for t in &mut dos.targeted {
+            t.links.retain(|l| l.parse::<Link>().is_ok_and(|l| l.from != id && l.to != id));
+        }
+        dos.targeted.retain(|t| !t.links.is_empty());
+    }
+    // Who is left without a path from the leader: warned, and allowed.
+    let mut probe = file.clone();
+    probe.topology.allow_unreachable = true;
+    let after = reload(s, &probe)?;
+    let lost = after.topology.unreachable();
+    if !lost.is_empty() {
+        let ids: Vec<String> = lost.iter().map(|i| i.to_string()).collect();
+        warnings.push(format!(
+            "follower{} {} lost every path to the leader (Assumption 1): {} on without it",
+            if lost.len() == 1 { "" } else { "s" },
+            ids.join(", "),
+            if lost.len() == 1 { "it goes" } else { "they go" }
+        ));
+        file.topology.allow_unreachable = true;
+    }
+    Ok(if deaf.is_empty() {
+        format!("follower {id} leaves")
+    } else {
+        format!("follower {id} leaves; follower(s) {} no longer hear it", deaf.join(", "))
+    })
+}
+
 /// Changes with the steps they take effect at, in order.
 pub type Plan = Vec<(u64, Change)>;
 
@@ -420,6 +574,72 @@ mod tests {
         let c = Change::AaClear { follower: 1 }.apply(&a.scenario, 500).unwrap();
         assert_eq!(c.scenario.attack.chi(0, 499), a.scenario.attack.chi(0, 499));
         assert_eq!(c.scenario.attack.chi(0, 500), 0.0);
+    }
+
+    fn joiner(id: FollowerId, hears: Vec<FollowerId>, pinned: bool) -> NewFollower {
+        NewFollower {
+            id,
+            plant: "abs(y)*u/(1+abs(y)^2) + 0.6*u".into(),
+            twin: Some("abs(y)*u/(1+abs(y)^2) + u".into()),
+            hears,
+            pinned,
+            y0: 0.0,
+            twin_y0: 0.1,
+        }
+    }
+
+    /// Guards membership changes in the model: a joiner's rows start at its
+    /// step, a dropped follower's end before it, everyone else's rows before
+    /// the change are untouched, and the run completes without a breakdown.
+    #[test]
+    fn followers_join_and_leave() {
+        let s = paper();
+        let base = simulate(&s);
+        let plan =
+            vec![(300, Change::AddFollower(joiner(5, vec![2, 4], false))), (500, Change::DropFollower { follower: 4 })];
+        let out = simulate_with(&s, &plan).unwrap();
+        assert!(out.breakdown.is_none());
+        assert_eq!(rows_before(&out, 300), rows_before(&base, 300));
+        let ks = |id: FollowerId| -> Vec<u64> { out.rows.iter().filter(|r| r.id == id).map(|r| r.k).collect() };
+        assert_eq!(ks(5), (300..=1000).collect::<Vec<_>>());
+        assert_eq!(ks(4), (0..500).collect::<Vec<_>>());
+        assert_eq!(ks(1).len(), 1001);
+        // Sorted by (k, id), as the CSV promises.
+        assert!(out.rows.windows(2).all(|w| (w[0].k, w[0].id) < (w[1].k, w[1].id)));
+        // The joiner tracks the leader after its own transient.
+        let m = crate::metrics::compute(&out.rows, 200);
+        let five = m.followers.iter().find(|f| f.id == 5).unwrap();
+        assert!(five.cpl.max_abs_after.unwrap() < 1.0, "{five:?}");
+        assert_eq!(m.followers.len(), 5);
+    }
+
+    /// Guards the refusals of membership changes and the warning when a drop
+    /// leaves followers without a path from the leader.
+    #[test]
+    fn membership_refusals_and_lost_paths() {
+        let s = paper();
+        let refused = |c: Change| c.apply(&s, 300).unwrap_err().0;
+        assert!(refused(Change::AddFollower(joiner(3, vec![1], false))).contains("in the run already"));
+        assert!(refused(Change::AddFollower(joiner(6, vec![9], false))).contains("follower 9 is not in the run"));
+        assert!(refused(Change::AddFollower(joiner(6, vec![], false))).contains("no path from the leader"));
+        let mut no_twin = joiner(6, vec![1], false);
+        no_twin.twin = None;
+        assert!(refused(Change::AddFollower(no_twin)).contains("--twin"));
+        let mut bad = joiner(6, vec![1], false);
+        bad.plant = "u*q".into();
+        assert!(refused(Change::AddFollower(bad)).contains("u*q"));
+        assert!(refused(Change::DropFollower { follower: 8 }).contains("follower 8 is not in the run"));
+        let a = Change::DropFollower { follower: 1 }.apply(&s, 300).unwrap();
+        assert!(a.warnings.is_empty(), "{:?}", a.warnings);
+        let b = Change::DropFollower { follower: 3 }.apply(&a.scenario, 301).unwrap();
+        assert!(b.warnings.iter().any(|w| w.contains("2, 4 lost every path")), "{:?}", b.warnings);
+        assert_eq!(b.scenario.topology.ids(), &[2, 4]);
+        let out = simulate_with(
+            &s,
+            &vec![(300, Change::DropFollower { follower: 1 }), (301, Change::DropFollower { follower: 3 })],
+        )
+        .unwrap();
+        assert!(out.breakdown.is_none() && out.last_step == 1000);
     }
 
     /// Guards the stop semantics: `dos stop` inside a scheduled interval ends
