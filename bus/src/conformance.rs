@@ -159,6 +159,48 @@ fn resend_replays_the_history<F: Fabric>(f: &mut F) {
     assert!(eb.recv(SHORT).unwrap().is_none(), "only steps ≥ 2 are resent");
 }
 
+fn epochs_separate_models<F: Fabric>(f: &mut F) {
+    let [o, a, b] = [Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(1)];
+    let mut eps = f.endpoints(&[o, a, b]);
+    let (mut eo, mut ea, eb) = (eps.remove(0), eps.remove(0), eps.remove(0));
+    let mut mb = Mailbox::new(eb, SHORT);
+    // A delivery of the next epoch arrives before the member got there: kept, not used.
+    ea.set_epoch(1);
+    ea.send(b, Kind::Delivery, 5, &[1.5]).unwrap();
+    ea.set_epoch(0);
+    ea.send(b, Kind::Delivery, 5, &[0.5]).unwrap();
+    let m = mb.wait(Kind::Delivery, Some(a), 5, &mut || true).unwrap();
+    assert_eq!((m.epoch, m.payload.as_slice()), (0, &[0.5][..]), "epoch 0 counts in epoch 0");
+    // The orchestrator's Reload ends any wait and moves the member on.
+    eo.set_epoch(1);
+    eo.send(b, Kind::Reload, 5, &[1.0]).unwrap();
+    match mb.wait(Kind::Actuation, Some(a), 5, &mut || true) {
+        Err(WaitError::Reload { epoch: 1, from: 5 }) => {}
+        other => panic!("expected a reload, got {other:?}"),
+    }
+    assert_eq!(mb.epoch(), 1);
+    // In epoch 1: the kept epoch-1 delivery counts; a late epoch-0 one is stale.
+    ea.send(b, Kind::Delivery, 6, &[0.6]).unwrap();
+    let stale = mb.stale();
+    let m = mb.wait(Kind::Delivery, Some(a), 5, &mut || true).unwrap();
+    assert_eq!((m.epoch, m.payload.as_slice()), (1, &[1.5][..]));
+    assert!(
+        mb.wait(Kind::Delivery, Some(a), 6, &mut {
+            let mut n = 0;
+            move || {
+                n += 1;
+                n < 3
+            }
+        })
+        .is_err()
+    );
+    assert_eq!(mb.stale(), stale + 1, "the epoch-0 message was dropped as stale");
+    // Messages sent now carry epoch 1.
+    mb.send(a, Kind::Reference, 6, &[2.0]).unwrap();
+    let m = ea.recv(Duration::from_secs(2)).unwrap().expect("sent");
+    assert_eq!(m.epoch, 1);
+}
+
 macro_rules! conformance {
     ($name:ident, $check:ident) => {
         mod $name {
@@ -187,6 +229,7 @@ conformance!(unknown_member, unknown_member_is_an_error);
 conformance!(mailbox, mailbox_keeps_early_drops_stale);
 conformance!(malformed, malformed_messages_are_skipped);
 conformance!(resend, resend_replays_the_history);
+conformance!(epochs, epochs_separate_models);
 
 /// Guards shared-memory hygiene: once every port and node of a run is gone and
 /// its files are removed, nothing of it is left in /dev/shm or under its root.

@@ -317,6 +317,7 @@ pub struct IpcEndpoint {
     listener: Listener<ipc::Service>,
     _own: (Inbox, Bell),
     malformed: u64,
+    epoch: u64,
     // Dropped last: the ports above belong to it.
     node: Node<ipc::Service>,
 }
@@ -357,6 +358,7 @@ impl IpcEndpoint {
             listener,
             _own: (inbox, bell),
             malformed: 0,
+            epoch: 0,
             node,
         })
     }
@@ -436,6 +438,10 @@ impl Endpoint for IpcEndpoint {
     fn malformed(&self) -> u64 {
         self.malformed
     }
+
+    fn set_epoch(&mut self, epoch: u64) {
+        self.epoch = epoch;
+    }
 }
 
 impl IpcEndpoint {
@@ -455,7 +461,7 @@ impl IpcEndpoint {
 
     fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: bool) -> Result<(), BusError> {
         self.connect(to)?;
-        let header = Header::new(kind, self.me, self.incarnation, k, 0);
+        let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
         let peer = self.peers.get(&to).expect("just connected");
         let fail = |detail: String| BusError::Send { kind, to, detail };
         let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(format!("{e:?}")))?;

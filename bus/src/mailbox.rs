@@ -2,6 +2,13 @@
 //! given kind, sender and step; messages for later steps are kept for later,
 //! messages for steps already done are dropped and counted, and `Stop` ends
 //! every wait.
+//!
+//! Epochs (DESIGN.md §3–4): every message carries the sender's epoch, the
+//! version of the model it computed under. A member counts only messages of
+//! its own epoch (the orchestrator's are always authoritative): one of an
+//! earlier epoch is stale and dropped, one of a later epoch waits until the
+//! member gets there. The orchestrator's `Reload` ends every wait and moves
+//! the member to the new epoch.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -21,6 +28,15 @@ pub enum WaitError {
     /// deadline passed, a signal came: the caller knows which).
     #[error("the wait was abandoned: the orchestrator is gone or the process was told to stop")]
     Orphaned,
+    /// The orchestrator changed the model from step `from` on: the member is
+    /// now in `epoch`, and is to load its scenario and say hello again.
+    #[error("the model changed (epoch {epoch}, from step {from})")]
+    Reload {
+        /// The new epoch.
+        epoch: u64,
+        /// The first step under it.
+        from: u64,
+    },
     /// The transport failed.
     #[error(transparent)]
     Bus(#[from] BusError),
@@ -39,6 +55,7 @@ pub struct Mailbox<E> {
     depth: u64,
     newest: u64,
     alarm: Option<Arc<AtomicBool>>,
+    epoch: u64,
 }
 
 /// A message as sent, kept for a respawned receiver.
@@ -62,7 +79,29 @@ impl<E: Endpoint> Mailbox<E> {
             depth: 3,
             newest: 0,
             alarm: None,
+            epoch: 0,
         }
+    }
+
+    /// The epoch this member computes under.
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
+    /// Moves to `epoch`: messages from now on carry it, kept messages of
+    /// earlier epochs are dropped, and nothing sent before is resent.
+    pub fn set_epoch(&mut self, epoch: u64) {
+        self.epoch = epoch;
+        self.ep.set_epoch(epoch);
+        let before = self.pending.len();
+        self.pending.retain(|m| m.epoch >= epoch || m.from == Member::ORCHESTRATOR);
+        self.stale += (before - self.pending.len()) as u64;
+        self.history.clear();
+    }
+
+    /// Whether `m` counts in this member's epoch now.
+    fn current(&self, m: &Message) -> bool {
+        m.epoch == self.epoch || m.from == Member::ORCHESTRATOR
     }
 
     /// A flag that, once raised (by a signal handler, say), makes the next
@@ -201,7 +240,7 @@ impl<E: Endpoint> Mailbox<E> {
             self.pending.retain(|m| m.k >= k || m.kind == Kind::Restore);
             self.stale += (before - self.pending.len()) as u64;
         }
-        if let Some(i) = self.pending.iter().position(wanted) {
+        if let Some(i) = self.pending.iter().position(|m| wanted(m) && self.current(m)) {
             let m = self.pending.swap_remove(i);
             return Ok(m);
         }
@@ -222,8 +261,17 @@ impl<E: Endpoint> Mailbox<E> {
                 asked = Instant::now();
             }
             match self.ep.recv(self.poll)? {
-                Some(m) if wanted(&m) => return Ok(m),
+                Some(m) if m.epoch < self.epoch && m.from != Member::ORCHESTRATOR => {
+                    self.stale += 1;
+                    tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, epoch = m.epoch, "dropped a message of an earlier epoch");
+                }
+                Some(m) if wanted(&m) && self.current(&m) => return Ok(m),
                 Some(m) if m.kind == Kind::Stop && m.from == Member::ORCHESTRATOR => return Err(WaitError::Stopped),
+                Some(m) if m.kind == Kind::Reload && m.from == Member::ORCHESTRATOR => {
+                    let epoch = crate::wire::one("epoch", &m.payload).map_err(|e| BusError::Receive(e.to_string()))?;
+                    self.set_epoch(epoch as u64);
+                    return Err(WaitError::Reload { epoch: epoch as u64, from: m.k });
+                }
                 Some(m) if m.kind == Kind::Resend && m.from == Member::ORCHESTRATOR => {
                     // A peer was respawned: it redoes step m.k and needs again
                     // what it was sent for that step and later.

@@ -24,6 +24,7 @@ pub struct MemEndpoint {
     inboxes: Inboxes,
     inbox: Receiver<(Header, Vec<f64>)>,
     malformed: u64,
+    epoch: u64,
 }
 
 impl MemBus {
@@ -36,7 +37,7 @@ impl MemBus {
     pub fn endpoint(&self, me: Member, incarnation: u32) -> MemEndpoint {
         let (tx, rx) = mpsc::channel();
         self.inboxes.lock().expect("bus lock").insert(me, tx);
-        MemEndpoint { me, incarnation, inboxes: self.inboxes.clone(), inbox: rx, malformed: 0 }
+        MemEndpoint { me, incarnation, inboxes: self.inboxes.clone(), inbox: rx, malformed: 0, epoch: 0 }
     }
 
     /// Puts a raw header and payload into `to`'s inbox, as a misbehaving
@@ -55,7 +56,7 @@ impl Endpoint for MemEndpoint {
 
     fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
         let tx = self.inboxes.lock().expect("bus lock").get(&to).cloned().ok_or(BusError::NoSuchMember(to))?;
-        let header = Header::new(kind, self.me, self.incarnation, k, 0);
+        let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
         tx.send((header, payload.to_vec())).map_err(|_| BusError::Send { kind, to, detail: "inbox closed".into() })
     }
 
@@ -77,5 +78,9 @@ impl Endpoint for MemEndpoint {
 
     fn malformed(&self) -> u64 {
         self.malformed
+    }
+
+    fn set_epoch(&mut self, epoch: u64) {
+        self.epoch = epoch;
     }
 }

@@ -31,7 +31,10 @@ pub enum RoleError {
 
 impl From<WaitError> for RoleError {
     fn from(e: WaitError) -> Self {
-        Self::Wait(e)
+        match e {
+            WaitError::Reload { epoch, from } => Self::Reload { epoch, from },
+            e => Self::Wait(e),
+        }
     }
 }
 
@@ -67,13 +70,8 @@ impl Grants {
     ) -> Result<(), RoleError> {
         mb.starting(k);
         while self.granted < k {
-            let tick =
-                |m: &crate::msg::Message| matches!(m.kind, Kind::Tick | Kind::Reload) && m.from == Member::ORCHESTRATOR;
+            let tick = |m: &crate::msg::Message| m.kind == Kind::Tick && m.from == Member::ORCHESTRATOR;
             let m = mb.wait_match(None, &tick, go_on)?;
-            if m.kind == Kind::Reload {
-                let epoch = crate::wire::one("epoch", &m.payload)?;
-                return Err(RoleError::Reload { epoch: epoch as u64, from: m.k });
-            }
             self.granted = self.granted.max(m.k);
         }
         Ok(())

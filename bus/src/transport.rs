@@ -90,4 +90,7 @@ pub trait Endpoint {
 
     /// Messages skipped as malformed so far.
     fn malformed(&self) -> u64;
+
+    /// Stamps messages sent from now on with `epoch`.
+    fn set_epoch(&mut self, epoch: u64);
 }

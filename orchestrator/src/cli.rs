@@ -323,6 +323,9 @@ pub struct RoleArgs {
     /// The run's grant window W (1: strict lockstep).
     #[arg(long, default_value_t = 1)]
     pub window: u64,
+    /// The model's epoch the scenario file is of (0: the run's start).
+    #[arg(long, default_value_t = 0)]
+    pub epoch: u64,
 }
 
 /// The scenario run when none is named.

@@ -69,6 +69,7 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
     let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, runtime::max_payload(&s))?;
     let mut mb = Mailbox::new(ep, Duration::from_millis(100));
     mb.keep_history(args.window + 3);
+    mb.set_epoch(args.epoch);
 
     let terminate = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&terminate))?;

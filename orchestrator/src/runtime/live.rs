@@ -18,9 +18,10 @@ use twinlayer_bus::msg::{Kind, Member};
 use twinlayer_core::live::{self, Applied, Change};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::rng::{Rng, stream};
+use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, SystemState};
 
-use super::{Drive, Fault, encode_member_state};
+use super::{Drive, encode_member_state};
 use crate::control::codec::{decode_command, encode_reply};
 use crate::control::{Answer, Command, MemberStatus, Reply, Status};
 
@@ -91,6 +92,8 @@ pub(super) struct Live {
     chaos: Option<(u64, Rng)>,
     pub(super) killed_at: HashMap<Member, Instant>,
     pub(super) times: FaultTimes,
+    /// Processes started for joining followers.
+    pub(super) joined: usize,
 }
 
 impl Live {
@@ -116,6 +119,7 @@ impl Live {
             chaos: chaos.map(|c| (c.every, Rng::new(c.seed.unwrap_or(seed), stream::CHAOS))),
             killed_at: HashMap::new(),
             times: FaultTimes::default(),
+            joined: 0,
         }
     }
 
@@ -144,7 +148,7 @@ impl Drive<'_> {
         &mut self,
         k: u64,
         granted: u64,
-        state: &SystemState,
+        state: &mut SystemState,
         recorder: &mut Recorder,
     ) -> anyhow::Result<bool> {
         loop {
@@ -306,52 +310,112 @@ impl Drive<'_> {
     }
 
     /// Applies the changes due at k: the new scenario becomes the run's (a new
-    /// epoch, saved for members started from now on), and the members whose
-    /// model changed load it and are restored to their state after k − 1.
+    /// epoch, saved for members started from now on) and every member moves
+    /// to it at k.
     fn apply_changes(
         &mut self,
         k: u64,
-        state: &SystemState,
+        state: &mut SystemState,
         granted: u64,
         recorder: &mut Recorder,
     ) -> anyhow::Result<()> {
+        let old = self.current.clone();
         while self.live.pending.first().is_some_and(|p| p.at <= k) {
             let p = self.live.pending.remove(0);
             debug_assert_eq!(p.at, k, "changes take effect at the first step not granted");
+            for w in &p.applied.warnings {
+                warn!(step = k, "{}: {w}", p.change);
+            }
             self.current = p.applied.scenario;
-            self.live.epoch += 1;
             recorder.push_event(Event {
                 step: k,
                 kind: EventKind::Changed { change: p.change, effect: p.applied.effect, warnings: p.applied.warnings },
             });
         }
-        let path = epoch_scenario_path(self.spawn.bus, self.live.epoch);
+        self.reconfigure(&old, k, state, granted, recorder)
+    }
+
+    /// Moves the running system from `old` to the scenario now current, at
+    /// boundary k (`state` is after k − 1): a new epoch; members that leave
+    /// are stopped, members that join are started, and every member that
+    /// stays loads the new scenario; then each is handed its state after
+    /// k − 1 and granted again. Messages of the old epoch are dropped by
+    /// everyone, so a step begun under it (a fault mid-step) is simply redone.
+    pub(super) fn reconfigure(
+        &mut self,
+        old: &Scenario,
+        k: u64,
+        state: &mut SystemState,
+        granted: u64,
+        recorder: &mut Recorder,
+    ) -> anyhow::Result<()> {
+        let started = Instant::now();
+        self.live.epoch += 1;
+        let epoch = self.live.epoch;
+        let path = epoch_scenario_path(self.spawn.bus, epoch);
         std::fs::write(&path, self.current.resolved_toml())
             .map_err(|e| anyhow::anyhow!("cannot write the changed scenario to {}: {e}", path.display()))?;
         self.spawn.scenario_path = path;
-        // Only the adversary's model changes: DoS and actuation attacks are its.
-        let started = Instant::now();
-        let m = Member::ATTACKER;
-        self.mb.send(m, Kind::Reload, k, &[self.live.epoch as f64])?;
-        match self.hello(&[m], started + self.opts.startup_timeout, "the attacker did not take the changed scenario")? {
-            Some(_) => {
-                let mut buf = Vec::new();
-                encode_member_state(state, &self.current, m, &mut buf);
-                self.mb.send(m, Kind::Restore, k - 1, &buf)?;
+        self.mb.set_epoch(epoch);
+
+        let now: Vec<Member> = super::members(&self.current)[1..].to_vec();
+        let (joining, leaving): (Vec<Member>, Vec<Member>) = (
+            now.iter().copied().filter(|m| !self.peers.contains(m)).collect(),
+            self.peers.iter().copied().filter(|m| !now.contains(m)).collect(),
+        );
+        if self.current.topology.ids() != old.topology.ids() {
+            *state = state.rebase(old, &self.current).map_err(|b| anyhow::anyhow!("{b}"))?;
+            recorder.rebase(&self.current);
+        }
+        // Those that leave: stopped and forgotten, so their exit is no fault.
+        for &m in &leaving {
+            let _ = self.mb.send(m, Kind::Stop, k, &[]);
+        }
+        let (gone, kept): (Vec<super::Proc>, Vec<super::Proc>) =
+            std::mem::take(&mut self.children.procs).into_iter().partition(|p| leaving.contains(&p.member));
+        self.children.procs = kept;
+        super::Children { procs: gone }.reap(Duration::from_millis(500));
+        for m in &leaving {
+            self.live.last_done.remove(m);
+        }
+        // Those that stay load the new scenario; those that join start.
+        for &m in &self.peers {
+            if !leaving.contains(&m) {
+                self.mb.send(m, Kind::Reload, k, &[epoch as f64])?;
+            }
+        }
+        if !joining.is_empty() {
+            let node = self.mb.endpoint().node();
+            self.services.push(twinlayer_bus::ipc::create_services(node, &joining, self.limits)?);
+            for &m in &joining {
+                let how = super::Spawn { window: self.opts.window, incarnation: 0, epoch };
+                let child = super::spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, how)?;
+                self.children.procs.push(super::Proc { member: m, incarnation: 0, child });
+                self.live.joined += 1;
+            }
+        }
+        self.peers = now;
+        let mut restarted = Vec::new();
+        if !self.await_hellos(self.peers.clone(), &mut restarted, k, recorder, "changing the scenario")? {
+            return Ok(());
+        }
+        let mut buf = Vec::new();
+        for &m in &self.peers {
+            buf.clear();
+            encode_member_state(state, &self.current, m, &mut buf);
+            self.mb.send(m, Kind::Restore, k - 1, &buf)?;
+            if granted >= k {
                 self.mb.send(m, Kind::Tick, granted, &[])?;
             }
-            None => match self.fault.take() {
-                // It died (or hung) while reloading: started again, it reads the new scenario.
-                Some(fault) if self.opts.on_fault == super::FaultPolicy::Respawn => {
-                    self.respawn(&fault, k, state, granted, recorder)?
-                }
-                other => {
-                    let why = other.map_or_else(|| "interrupted".to_owned(), |f: Fault| f.message());
-                    self.stop = Some(super::Stop::Fault(format!("changing the scenario at step {k}: {why}")));
-                }
-            },
         }
-        info!(step = k, epoch = self.live.epoch, ms = started.elapsed().as_secs_f64() * 1e3, "scenario changed");
+        info!(
+            step = k,
+            epoch,
+            joined = joining.len(),
+            left = leaving.len(),
+            ms = started.elapsed().as_secs_f64() * 1e3,
+            "scenario changed"
+        );
         Ok(())
     }
 

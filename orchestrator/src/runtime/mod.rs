@@ -108,10 +108,14 @@ pub fn members(s: &Scenario) -> Vec<Member> {
 
 /// The longest payload any member of `s` sends, in f64 values.
 pub fn max_payload(s: &Scenario) -> usize {
-    // A delivery: a value and a flag per link; the attacker's state: k, dos, χ per follower.
-    let links = s.topology.max_in_degree();
-    (2 * links).max(2 + s.len()).max(16)
+    // A delivery: a value and a flag per link; the attacker's state: k, dos, χ
+    // per follower; with room for followers that join.
+    let links = s.topology.max_in_degree() + usize::from(!s.topology.pinned_ids().is_empty());
+    (2 * (links + JOIN_ROOM)).max(2 + s.len() + JOIN_ROOM).max(16)
 }
+
+/// How many followers may join a running system beyond its scenario's.
+pub const JOIN_ROOM: usize = 8;
 
 struct Proc {
     member: Member,
@@ -189,18 +193,22 @@ impl Drop for Children {
     }
 }
 
-fn spawn(
-    exe: &Path,
-    run_id: &str,
-    scenario_path: &Path,
-    member: Member,
+/// How a member process is started.
+#[derive(Debug, Clone, Copy)]
+struct Spawn {
     window: u64,
     incarnation: u32,
-) -> anyhow::Result<Child> {
+    epoch: u64,
+}
+
+fn spawn(exe: &Path, run_id: &str, scenario_path: &Path, member: Member, how: Spawn) -> anyhow::Result<Child> {
     use std::os::unix::process::CommandExt as _;
     let mut cmd = Command::new(exe);
     cmd.arg(member.role.name()).arg("--run").arg(run_id).arg("--scenario").arg(scenario_path);
-    cmd.arg("--window").arg(window.to_string()).arg("--incarnation").arg(incarnation.to_string());
+    cmd.arg("--window").arg(how.window.to_string()).arg("--incarnation").arg(how.incarnation.to_string());
+    if how.epoch > 0 {
+        cmd.arg("--epoch").arg(how.epoch.to_string());
+    }
     if matches!(member.role, Role::Twin | Role::Agent) {
         cmd.arg("--id").arg(member.id.to_string());
     }
@@ -330,7 +338,7 @@ fn run_on(
     let started = Instant::now();
     let mut children = Children { procs: Vec::with_capacity(peers.len()) };
     for &m in &peers {
-        match spawn(&exe, run_id, scenario_path, m, opts.window, 0) {
+        match spawn(&exe, run_id, scenario_path, m, Spawn { window: opts.window, incarnation: 0, epoch: 0 }) {
             Ok(child) => children.procs.push(Proc { member: m, incarnation: 0, child }),
             Err(e) => {
                 children.reap(Duration::ZERO);
@@ -345,15 +353,19 @@ fn run_on(
         current: scenario.clone(),
         opts,
         interrupted,
-        peers: &peers,
+        peers: peers.clone(),
         children: &mut children,
         mb: &mut mb,
         stop: None,
         fault: None,
         spawn: Spawner { bus, exe: &exe, run_id, scenario_path: scenario_path.to_path_buf() },
         live: live::Live::new(server, info.clone(), opts.rate, opts.chaos, scenario.seed),
+        limits,
+        services: Vec::new(),
     };
     let result = drive.run(state, &mut recorder, started);
+    let peers = drive.peers.clone();
+    let processes = processes + drive.live.joined;
     let stop = drive.stop.take();
     let stopped_by_user = drive.live.stop.take();
     let fault_times = std::mem::take(&mut drive.live.times);
@@ -388,13 +400,17 @@ struct Drive<'a> {
     current: Scenario,
     opts: &'a RunOptions,
     interrupted: &'a AtomicBool,
-    peers: &'a [Member],
+    peers: Vec<Member>,
     children: &'a mut Children,
     mb: &'a mut Mailbox<IpcEndpoint>,
     stop: Option<Stop>,
     fault: Option<Fault>,
     spawn: Spawner<'a>,
     live: live::Live,
+    /// How the run's services are sized (joiners' services too).
+    limits: Limits,
+    /// Services created for joining members.
+    services: Vec<twinlayer_bus::ipc::Services>,
 }
 
 /// What starting a member again needs.
@@ -438,7 +454,7 @@ impl Drive<'_> {
         if self.opts.window == 1 {
             // Twins and agents are woken by their data, which is causally after
             // their tick; the leader and the attacker, last, are woken by it.
-            for &m in self.peers {
+            for &m in &self.peers {
                 if matches!(m.role, Role::Twin | Role::Agent) {
                     self.mb.send_quiet(m, Kind::Tick, upto, &[])?;
                 }
@@ -446,7 +462,7 @@ impl Drive<'_> {
             self.mb.send(Member::LEADER, Kind::Tick, upto, &[])?;
             self.mb.send(Member::ATTACKER, Kind::Tick, upto, &[])?;
         } else {
-            for &m in self.peers {
+            for &m in &self.peers {
                 self.mb.send(m, Kind::Tick, upto, &[])?;
             }
         }
@@ -481,30 +497,9 @@ impl Drive<'_> {
         }
         // Free the dead incarnations' ports, so that services never run out of slots.
         self.spawn.bus.clean_dead_nodes();
-        // Each says hello; then its state, its grant, and the resends. A member
-        // that dies meanwhile joins this respawn (up to once per member).
-        let deadline = started + self.opts.startup_timeout;
-        let mut waiting = members.clone();
-        while !waiting.is_empty() {
-            match self.hello(&waiting, deadline, "a respawned member did not start")? {
-                Some(m) => waiting.retain(|&w| w != m),
-                None => match self.fault.take() {
-                    Some(Fault::Died { member, status, .. }) if members.len() < 2 * self.peers.len() => {
-                        self.restart(member, k, &format!("exited ({status})"), recorder)?;
-                        if !waiting.contains(&member) {
-                            waiting.push(member);
-                        }
-                        if !members.contains(&member) {
-                            members.push(member);
-                        }
-                    }
-                    other => {
-                        let why = other.map_or_else(|| "interrupted".to_owned(), |f| f.message());
-                        self.stop = Some(Stop::Fault(format!("respawning {}: {why}", waiting_list(&members))));
-                        return Ok(());
-                    }
-                },
-            }
+        // Each says hello; then its state, its grant, and the resends.
+        if !self.await_hellos(members.clone(), &mut members, k, recorder, "respawning")? {
+            return Ok(());
         }
         let mut buf = Vec::new();
         for &m in &members {
@@ -512,7 +507,7 @@ impl Drive<'_> {
             encode_member_state(state, &self.current, m, &mut buf);
             self.mb.send(m, Kind::Restore, k - 1, &buf)?;
             self.mb.send(m, Kind::Tick, granted, &[])?;
-            for &peer in self.peers {
+            for &peer in &self.peers {
                 if peer != m {
                     self.mb.send(peer, Kind::Resend, k, &twinlayer_bus::wire::encode_member(m))?;
                 }
@@ -526,6 +521,46 @@ impl Drive<'_> {
             }
         }
         Ok(())
+    }
+
+    /// Waits for a hello from each of `waiting`. A member that dies meanwhile
+    /// is started again (each at most twice, and it joins `restarted`);
+    /// anything else ends the run (`false`), `what` saying what was going on.
+    fn await_hellos(
+        &mut self,
+        mut waiting: Vec<Member>,
+        restarted: &mut Vec<Member>,
+        k: u64,
+        recorder: &mut Recorder,
+        what: &str,
+    ) -> anyhow::Result<bool> {
+        let deadline = Instant::now() + self.opts.startup_timeout;
+        let mut restarts: HashMap<Member, u32> = HashMap::new();
+        while !waiting.is_empty() {
+            match self.hello(&waiting, deadline, &format!("{what}: a member did not start"))? {
+                Some(m) => waiting.retain(|&w| w != m),
+                None => match self.fault.take() {
+                    Some(Fault::Died { member, status, .. })
+                        if self.opts.on_fault != FaultPolicy::Stop && restarts.get(&member).is_none_or(|&n| n < 2) =>
+                    {
+                        *restarts.entry(member).or_insert(0) += 1;
+                        self.restart(member, k, &format!("exited ({status})"), recorder)?;
+                        if !waiting.contains(&member) {
+                            waiting.push(member);
+                        }
+                        if !restarted.contains(&member) {
+                            restarted.push(member);
+                        }
+                    }
+                    other => {
+                        let why = other.map_or_else(|| "interrupted".to_owned(), |f| f.message());
+                        self.stop = Some(Stop::Fault(format!("{what} {}: {why}", waiting_list(&waiting))));
+                        return Ok(false);
+                    }
+                },
+            }
+        }
+        Ok(true)
     }
 
     /// The next hello from one of `waiting`; `None` when waiting was abandoned
@@ -551,8 +586,8 @@ impl Drive<'_> {
         let _ = p.child.kill();
         let _ = p.child.wait();
         p.incarnation += 1;
-        p.child =
-            spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, self.opts.window, p.incarnation)?;
+        let how = Spawn { window: self.opts.window, incarnation: p.incarnation, epoch: self.live.epoch };
+        p.child = spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, how)?;
         warn!(step = k, member = %m, incarnation = p.incarnation, "{cause}: respawned");
         recorder.push_event(twinlayer_core::record::Event {
             step: k,
@@ -591,7 +626,7 @@ impl Drive<'_> {
         driven.startup = started.elapsed();
         info!(ms = driven.startup.as_millis() as u64, "every member is up");
         let mut buf = Vec::new();
-        for &m in self.peers {
+        for &m in &self.peers {
             buf.clear();
             encode_member_state(&state, &self.current, m, &mut buf);
             self.mb.send(m, Kind::Restore, 0, &buf)?;
@@ -609,12 +644,19 @@ impl Drive<'_> {
         let switches_before = self.children.voluntary_switches();
         let mut granted = 0;
         let clock = Instant::now();
-        let index: HashMap<u32, usize> =
-            self.current.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect();
+        let index_of = |s: &Scenario| -> HashMap<u32, usize> {
+            s.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect()
+        };
+        let mut index = index_of(&self.current);
+        let mut index_epoch = self.live.epoch;
         self.live.pace = (clock, 1);
         for k in 1..=steps {
             // The boundary before step k: control requests, changes due, pause, pace.
-            let go_on = self.boundary(k, granted, &state, recorder)?;
+            let go_on = self.boundary(k, granted, &mut state, recorder)?;
+            if index_epoch != self.live.epoch {
+                index = index_of(&self.current);
+                index_epoch = self.live.epoch;
+            }
             // Checked every step: a busy run never waits long enough to poll.
             if self.interrupted.load(Ordering::Relaxed) {
                 self.stop = Some(Stop::Fault("interrupted".into()));
