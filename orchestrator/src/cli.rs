@@ -38,6 +38,9 @@ Examples:
   twinlayer ctl status                       the running system (from another terminal)
   twinlayer ctl dos start --for 40           DoS on every twin-layer link for 40 steps
   twinlayer ctl kill agent 2                 kill a process and watch it come back
+  twinlayer ctl add follower --id 5 --plant 'abs(y)*u/(1+abs(y)^2) + 0.6*u' \
+      --twin 'abs(y)*u/(1+abs(y)^2) + u' --hears 2,4
+                                             a fifth follower joins the running system
   twinlayer scenarios show paper > my.toml   start your own from the paper's";
 
 /// The subcommands.
@@ -95,7 +98,9 @@ pub struct RunArgs {
     #[arg(long, value_name = "MS", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=86_400_000))]
     pub step_deadline: u64,
     /// When a member dies or misses the step deadline: `respawn` it from its
-    /// state after the last recorded step (the trajectory is unchanged), or
+    /// state after the last recorded step (the trajectory is unchanged),
+    /// `drop` its follower (twin and agent) from that step on (the run goes on
+    /// with one follower fewer; the leader and adversary are respawned), or
     /// `stop` the run (exit 4).
     #[arg(long, value_enum, default_value_t = FaultPolicy::Respawn)]
     pub on_fault: FaultPolicy,
@@ -212,6 +217,47 @@ pub enum CtlAction {
         #[command(subcommand)]
         action: AaAction,
     },
+    /// Add a member to the running system, from the next step not yet granted.
+    Add {
+        /// What to add.
+        #[command(subcommand)]
+        what: AddWhat,
+    },
+}
+
+/// `ctl add`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum AddWhat {
+    /// A follower: its twin and agent processes are started, it hears the
+    /// followers given (and the leader with --pinned), and its rows appear in
+    /// trajectory.csv from its first step.
+    Follower(AddFollowerArgs),
+}
+
+/// `ctl add follower`.
+#[derive(Debug, Clone, Args)]
+pub struct AddFollowerArgs {
+    /// Its id (not in the run).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub id: u32,
+    /// Its plant y(k+1) = f(y, u, k).
+    #[arg(long)]
+    pub plant: String,
+    /// Its twin's model ỹ(k+1) = f̃(y, u, k) (needed with the twin layer).
+    #[arg(long)]
+    pub twin: Option<String>,
+    /// The followers it hears, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub hears: Vec<u32>,
+    /// It hears the leader.
+    #[arg(long)]
+    pub pinned: bool,
+    /// y when it joins.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub y0: f64,
+    /// ỹ when it joins.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub twin_y0: f64,
 }
 
 /// A pace: so many steps per second, or as fast as the system goes.

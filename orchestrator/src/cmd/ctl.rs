@@ -10,9 +10,9 @@ use std::time::Duration;
 use twinlayer_bus::control::ControlClient;
 use twinlayer_bus::ipc::{RunBus, root_base};
 use twinlayer_bus::transport::BusError;
-use twinlayer_core::live::Change;
+use twinlayer_core::live::{Change, NewFollower};
 
-use crate::cli::{AaAction, CtlAction, CtlArgs, DosAction};
+use crate::cli::{AaAction, AddWhat, CtlAction, CtlArgs, DosAction};
 use crate::control::codec::{decode_reply, encode_command};
 use crate::control::{Answer, Command, Status};
 use crate::runtime::{RUN_INFO, RunInfo};
@@ -129,6 +129,15 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
             Command::Change(Change::AaSet { follower: *id, signal: expr.clone() })
         }
         CtlAction::Aa { action: AaAction::Clear { id } } => Command::Change(Change::AaClear { follower: *id }),
+        CtlAction::Add { what: AddWhat::Follower(a) } => Command::Change(Change::AddFollower(NewFollower {
+            id: a.id,
+            plant: a.plant.clone(),
+            twin: a.twin.clone(),
+            hears: a.hears.clone(),
+            pinned: a.pinned,
+            y0: a.y0,
+            twin_y0: a.twin_y0,
+        })),
     };
     let run = find(args.run.as_deref())?;
     match call(&run, &command, Duration::from_secs_f64(args.timeout))? {

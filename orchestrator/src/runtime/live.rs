@@ -270,6 +270,22 @@ impl Drive<'_> {
                 let at = k.max(granted + 1);
                 let base = self.live.pending.last().map_or(&self.current, |p| &p.applied.scenario);
                 let applied = change.apply(base, at).map_err(|e| e.0)?;
+                if let Change::AddFollower(n) = change {
+                    let room = self.initial_followers + super::JOIN_ROOM;
+                    if applied.scenario.len() > room {
+                        return Err(format!(
+                            "this run was sized for up to {room} followers ({} + {} joiners)",
+                            self.initial_followers,
+                            super::JOIN_ROOM
+                        ));
+                    }
+                    if super::payload_needed(&applied.scenario) > self.limits.max_len {
+                        return Err(format!(
+                            "follower {} hears more followers than this run's messages were sized for",
+                            n.id
+                        ));
+                    }
+                }
                 let reply =
                     Answer::Accepted { step: at, effect: applied.effect.clone(), warnings: applied.warnings.clone() };
                 info!(step = at, "accepted `{change}`: {}", applied.effect);
@@ -331,6 +347,44 @@ impl Drive<'_> {
                 step: k,
                 kind: EventKind::Changed { change: p.change, effect: p.applied.effect, warnings: p.applied.warnings },
             });
+        }
+        self.reconfigure(&old, k, state, granted, recorder)
+    }
+
+    /// The `drop` fault policy: followers `ids` leave at k, where step k was
+    /// begun and is now redone without them.
+    pub(super) fn drop_followers(
+        &mut self,
+        ids: &[u32],
+        cause: &str,
+        k: u64,
+        state: &mut SystemState,
+        granted: u64,
+        recorder: &mut Recorder,
+    ) -> anyhow::Result<()> {
+        let old = self.current.clone();
+        let mut ids = ids.to_vec();
+        ids.sort_unstable();
+        ids.dedup();
+        for id in ids {
+            let change = Change::DropFollower { follower: id };
+            match change.apply(&self.current, k) {
+                Ok(applied) => {
+                    warn!(step = k, follower = id, "{cause}: dropped ({})", applied.effect);
+                    for w in &applied.warnings {
+                        warn!(step = k, "{w}");
+                    }
+                    self.current = applied.scenario;
+                    recorder.push_event(Event {
+                        step: k,
+                        kind: EventKind::Changed { change, effect: applied.effect, warnings: applied.warnings },
+                    });
+                }
+                Err(why) => {
+                    self.stop = Some(super::Stop::Fault(format!("{cause}; it cannot be dropped: {why}")));
+                    return Ok(());
+                }
+            }
         }
         self.reconfigure(&old, k, state, granted, recorder)
     }

@@ -59,6 +59,10 @@ pub enum FaultPolicy {
     Respawn,
     /// End the run with an error (exit 4), keeping the steps before.
     Stop,
+    /// Drop the follower (its twin and agent) at the step: the topology
+    /// shrinks (a new epoch, recorded, so `replay` drops it too) and the run
+    /// goes on; the leader and the adversary are respawned instead.
+    Drop,
 }
 
 /// How often one member may be respawned at one step before the run gives up
@@ -108,10 +112,16 @@ pub fn members(s: &Scenario) -> Vec<Member> {
 
 /// The longest payload any member of `s` sends, in f64 values.
 pub fn max_payload(s: &Scenario) -> usize {
-    // A delivery: a value and a flag per link; the attacker's state: k, dos, χ
-    // per follower; with room for followers that join.
-    let links = s.topology.max_in_degree() + usize::from(!s.topology.pinned_ids().is_empty());
+    // With room for followers that join.
+    let links = s.topology.max_in_degree() + 1;
     (2 * (links + JOIN_ROOM)).max(2 + s.len() + JOIN_ROOM).max(16)
+}
+
+/// The longest payload `s` needs as it is: a delivery holds a value and a
+/// flag per link (the leader's included); the attacker's state k, dos and χ
+/// per follower.
+pub fn payload_needed(s: &Scenario) -> usize {
+    (2 * (s.topology.max_in_degree() + 1)).max(2 + s.len())
 }
 
 /// How many followers may join a running system beyond its scenario's.
@@ -362,6 +372,7 @@ fn run_on(
         live: live::Live::new(server, info.clone(), opts.rate, opts.chaos, scenario.seed),
         limits,
         services: Vec::new(),
+        initial_followers: scenario.len(),
     };
     let result = drive.run(state, &mut recorder, started);
     let peers = drive.peers.clone();
@@ -411,6 +422,8 @@ struct Drive<'a> {
     limits: Limits,
     /// Services created for joining members.
     services: Vec<twinlayer_bus::ipc::Services>,
+    /// The scenario's followers at the start.
+    initial_followers: usize,
 }
 
 /// What starting a member again needs.
@@ -719,6 +732,32 @@ impl Drive<'_> {
                                 if most > 0 { format!(" (after {most} respawns at this step)") } else { String::new() };
                             self.stop = Some(Stop::Fault(format!("{}{also}", fault.message())));
                             break;
+                        }
+                        let followers: Vec<u32> = members
+                            .iter()
+                            .filter(|m| matches!(m.role, Role::Twin | Role::Agent))
+                            .map(|m| m.id)
+                            .collect();
+                        if opts.on_fault == FaultPolicy::Drop && followers.len() == members.len() {
+                            // The step begun under the old membership is dropped
+                            // with it, and done again without the follower.
+                            self.drop_followers(&followers, &fault.message(), k, &mut state, granted, recorder)?;
+                            if self.stop.is_some() {
+                                break;
+                            }
+                            next = state.clone();
+                            waiting = self.peers.clone();
+                            index = index_of(&self.current);
+                            index_epoch = self.live.epoch;
+                            deadline = Instant::now() + opts.step_deadline;
+                            continue;
+                        }
+                        if opts.on_fault == FaultPolicy::Drop {
+                            warn!(
+                                step = k,
+                                "{}: the leader and the adversary cannot be dropped; respawned",
+                                fault.message()
+                            );
                         }
                         for m in members {
                             *respawns.entry(m).or_insert(0) += 1;
