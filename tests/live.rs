@@ -202,3 +202,100 @@ fn replay_refuses_what_is_not_a_run() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("events.jsonl:1: not an event"), "{}", stderr(&o));
 }
+
+/// The step a recorded change of `kind` took effect at.
+fn change_step(events: &[serde_json::Value], kind: &str) -> u64 {
+    events
+        .iter()
+        .find(|e| e["event"] == "changed" && e["change"].get(kind).is_some())
+        .unwrap_or_else(|| panic!("no {kind} recorded: {events:?}"))["step"]
+        .as_u64()
+        .unwrap()
+}
+
+fn rows_of(traj: &str, id: u32) -> Vec<u64> {
+    traj.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let mut f = l.split(',');
+            let k: u64 = f.next()?.parse().ok()?;
+            (f.next()? == id.to_string()).then_some(k)
+        })
+        .collect()
+}
+
+/// Guards joining, in lockstep and windowed: `ctl add follower` starts its
+/// twin and agent, which are admitted at a boundary; its rows run from that
+/// step to the end; killing the joiner respawns it; the replay reproduces
+/// the whole trajectory; a duplicate id is refused.
+#[test]
+fn a_follower_joins_a_running_system() {
+    let _g = serial();
+    for extra in [&[][..], &["--window", "8"][..]] {
+        let w = Work::new();
+        let mut args = vec!["run", "paper", "--rate", "300", "--out", "r"];
+        args.extend_from_slice(extra);
+        let run = start(&w, &args, &[]);
+        wait_until_stepping(&w, "r");
+        let add = |id: &'static str| {
+            let mut a = vec!["add", "follower", "--id", id, "--plant", "abs(y)*u/(1+abs(y)^2) + 0.6*u"];
+            a.extend_from_slice(&["--twin", "abs(y)*u/(1+abs(y)^2) + u", "--hears", "2,4", "--twin-y0", "0.1"]);
+            a
+        };
+        assert!(ctl(&w, "r", &add("5")).contains("follower 5 joins, hearing 2, 4"));
+        assert!(ctl_fails(&w, "r", &add("3"), 2).contains("follower 3 is in the run already"));
+        assert!(eventually(Duration::from_secs(5), || ctl(&w, "r", &["status"]).contains("agent-5")));
+        assert!(ctl(&w, "r", &["kill", "agent", "5"]).contains("agent-5 killed"));
+        ctl(&w, "r", &["rate", "max"]);
+        let o = run.wait();
+        assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+        let ev = events(&w, "r");
+        let k0 = change_step(&ev, "add-follower");
+        assert_eq!(count(&ev, "respawned"), 1, "{extra:?}");
+        let traj = read(&w.path("r/trajectory.csv"));
+        assert_eq!(rows_of(&traj, 5), (k0..=1000).collect::<Vec<_>>(), "{extra:?}");
+        assert_eq!(rows_of(&traj, 1).len(), 1001);
+        let o = w.run(&["replay", "r", "-q"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "{extra:?}: the replay differs");
+        assert_clean(&run_id(&w, "r"));
+    }
+}
+
+/// Guards the `drop` fault policy: a killed agent and a killed twin take
+/// their followers out at the step (redone without them), the followers left
+/// without a path from the leader are warned about, a killed leader is
+/// respawned instead, the run completes, and the replay reproduces it.
+#[test]
+fn drop_policy_shrinks_the_topology() {
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["run", "paper", "--rate", "300", "--on-fault", "drop", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    ctl(&w, "r", &["kill", "agent", "1"]);
+    assert!(eventually(Duration::from_secs(5), || !ctl(&w, "r", &["status"]).contains("twin-1 ")));
+    ctl(&w, "r", &["kill", "twin", "3"]);
+    assert!(eventually(Duration::from_secs(5), || !ctl(&w, "r", &["status"]).contains("agent-3 ")));
+    ctl(&w, "r", &["kill", "leader"]);
+    ctl(&w, "r", &["rate", "max"]);
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("followers 2, 4 lost every path to the leader"), "{}", stderr(&o));
+    let ev = events(&w, "r");
+    let drops: Vec<u64> = ev
+        .iter()
+        .filter(|e| e["event"] == "changed" && e["change"].get("drop-follower").is_some())
+        .map(|e| e["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(drops.len(), 2, "{ev:?}");
+    assert_eq!(count(&ev, "respawned"), 1, "the leader is respawned, not dropped");
+    let traj = read(&w.path("r/trajectory.csv"));
+    assert_eq!(rows_of(&traj, 1), (0..drops[0]).collect::<Vec<_>>());
+    assert_eq!(rows_of(&traj, 3), (0..drops[1]).collect::<Vec<_>>());
+    assert_eq!(rows_of(&traj, 2).len(), 1001);
+    assert_eq!(json(&w.path("r/summary.json"))["complete"], true);
+    let o = w.run(&["replay", "r", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
+    assert_clean(&run_id(&w, "r"));
+}
