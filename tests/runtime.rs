@@ -142,7 +142,11 @@ fn a_dead_member_is_reported() {
         .wait();
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
     assert!(stderr(&o).contains("twin-3 (pid") && stderr(&o).contains("exited unexpectedly"), "{}", stderr(&o));
-    assert_eq!(json(&w.path("r/summary.json"))["last_step"], 6);
+    // It dies as it starts step 7, after its part of step 6; its death is
+    // seen at once, possibly before its peers' dones of step 6 are in.
+    let last = json(&w.path("r/summary.json"))["last_step"].as_u64().unwrap();
+    assert!(last == 5 || last == 6, "last step {last}");
+    assert_eq!(read(&w.path("r/trajectory.csv")).lines().count() as u64, 1 + 4 * (last + 1));
     assert_clean(&run_id(&w, "r"));
 }
 

@@ -339,16 +339,21 @@ impl Drive<'_> {
         while self.live.pending.first().is_some_and(|p| p.at <= k) {
             let p = self.live.pending.remove(0);
             debug_assert_eq!(p.at, k, "changes take effect at the first step not granted");
-            for w in &p.applied.warnings {
-                warn!(step = k, "{}: {w}", p.change);
-            }
-            self.current = p.applied.scenario;
-            recorder.push_event(Event {
-                step: k,
-                kind: EventKind::Changed { change: p.change, effect: p.applied.effect, warnings: p.applied.warnings },
-            });
+            self.adopt(k, p.change, p.applied, recorder);
         }
         self.reconfigure(&old, k, state, granted, recorder)
+    }
+
+    /// Makes an applied change the run's scenario, and records it at k.
+    fn adopt(&mut self, k: u64, change: Change, applied: Applied, recorder: &mut Recorder) {
+        for w in &applied.warnings {
+            warn!(step = k, "{change}: {w}");
+        }
+        self.current = applied.scenario;
+        recorder.push_event(Event {
+            step: k,
+            kind: EventKind::Changed { change, effect: applied.effect, warnings: applied.warnings },
+        });
     }
 
     /// The `drop` fault policy: followers `ids` leave at k, where step k was
@@ -371,14 +376,7 @@ impl Drive<'_> {
             match change.apply(&self.current, k) {
                 Ok(applied) => {
                     warn!(step = k, follower = id, "{cause}: dropped ({})", applied.effect);
-                    for w in &applied.warnings {
-                        warn!(step = k, "{w}");
-                    }
-                    self.current = applied.scenario;
-                    recorder.push_event(Event {
-                        step: k,
-                        kind: EventKind::Changed { change, effect: applied.effect, warnings: applied.warnings },
-                    });
+                    self.adopt(k, change, applied, recorder);
                 }
                 Err(why) => {
                     self.stop = Some(super::Stop::Fault(format!("{cause}; it cannot be dropped: {why}")));
