@@ -299,3 +299,50 @@ fn drop_policy_shrinks_the_topology() {
     assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
     assert_clean(&run_id(&w, "r"));
 }
+
+/// Guards joining by hand: a twin and an agent a person starts with `--join`
+/// announce themselves, are admitted together at a boundary, and are
+/// recorded and replayed like any joiner; the hand-started agent, killed,
+/// comes back as the orchestrator's own child; a follower that cannot join
+/// is refused with the reason.
+#[test]
+fn processes_started_by_hand_join() {
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["run", "paper", "--rate", "300", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let o = w.run(&["twin", "--run", "r", "--join", "--id", "2", "--model", "u", "--hears", "1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("follower 2 is in the run already"), "{}", stderr(&o));
+    let by_hand = |role: &str, args: &[&str]| {
+        let mut all = vec![role, "--run", "r", "--join", "--id", "5"];
+        all.extend_from_slice(args);
+        w.command(&all).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap()
+    };
+    let twin = by_hand("twin", &["--model", "abs(y)*u/(1+abs(y)^2) + u", "--hears", "2,4", "--y0", "0.1"]);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(!ctl(&w, "r", &["status"]).contains("twin-5"), "admitted before its agent came");
+    let mut agent = by_hand("agent", &["--plant", "abs(y)*u/(1+abs(y)^2) + 0.6*u"]);
+    let incarnation = |w: &Work| -> Option<u64> {
+        let s: serde_json::Value = serde_json::from_str(&ctl(w, "r", &["status", "--json"])).ok()?;
+        s["members"].as_array()?.iter().find(|m| m["member"] == "agent-5")?["incarnation"].as_u64()
+    };
+    assert!(eventually(Duration::from_secs(5), || incarnation(&w) == Some(0)), "agent-5 was not admitted");
+    agent.kill().unwrap();
+    agent.wait().unwrap();
+    assert!(eventually(Duration::from_secs(5), || incarnation(&w) == Some(1)), "agent-5 did not come back");
+    ctl(&w, "r", &["rate", "max"]);
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t = twin.wait_with_output().unwrap();
+    assert!(t.status.success(), "the hand-started twin: {}", String::from_utf8_lossy(&t.stderr));
+    let ev = events(&w, "r");
+    let k0 = change_step(&ev, "add-follower");
+    assert_eq!(count(&ev, "respawned"), 1);
+    let traj = read(&w.path("r/trajectory.csv"));
+    assert_eq!(rows_of(&traj, 5), (k0..=1000).collect::<Vec<_>>());
+    let o = w.run(&["replay", "r", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
+    assert_clean(&run_id(&w, "r"));
+}

@@ -34,6 +34,9 @@ pub fn root_base() -> PathBuf {
 /// Where shared memory files appear.
 pub const SHM: &str = "/dev/shm";
 
+/// A process's node in a run (its iceoryx2 handle).
+pub type RunNode = Node<ipc::Service>;
+
 type Inbox = publish_subscribe::PortFactory<ipc::Service, [f64], Header>;
 type Bell = event::PortFactory<ipc::Service>;
 

@@ -33,7 +33,7 @@ pub fn running() -> Vec<RunInfo> {
 }
 
 /// The run `wanted` names (its id, its folder's name or path), or the only one.
-fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
+pub fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
     let runs = running();
     let list = |runs: &[RunInfo]| runs.iter().map(|r| format!("  {}", r.folder)).collect::<Vec<_>>().join("\n");
     let Some(w) = wanted else {

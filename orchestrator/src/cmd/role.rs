@@ -7,14 +7,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context as _;
-use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
+use twinlayer_bus::control::ControlClient;
+use twinlayer_bus::ipc::{IpcEndpoint, RunBus, RunNode};
 use twinlayer_bus::mailbox::Mailbox;
+use twinlayer_bus::mailbox::WaitError;
 use twinlayer_bus::msg::{Member, Role};
 use twinlayer_bus::role::{Grants, RoleError};
 use twinlayer_core::scenario::{self, Overrides};
 
 use crate::Exit;
 use crate::cli::RoleArgs;
+use crate::control::codec::{decode_reply, encode_command};
+use crate::control::{Answer, Command, Join, JoinPart};
 use crate::runtime;
 
 /// Test hook: `TWINLAYER_FAULT=hang:agent-2:5` makes that member hang before
@@ -64,25 +68,57 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         };
         Ok((s, index))
     };
-    let (mut s, mut index) = load(&args.scenario)?;
-    let bus = RunBus::new(&args.run)?;
-    let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, runtime::max_payload(&s))?;
-    let mut mb = Mailbox::new(ep, Duration::from_millis(100));
-    mb.keep_history(args.window + 3);
-    mb.set_epoch(args.epoch);
-
     let terminate = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&terminate))?;
-    let parent = std::os::unix::process::parent_id();
     // Only the first incarnation misbehaves: a respawned member runs normally.
     let fault = if args.incarnation == 0 { fault_for(me) } else { None };
-    let mut go_on = || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent;
     if let Some(f) = &fault {
         tracing::warn!(member = %f.member, step = f.step, hang = f.hang, "test fault armed");
     }
+    let (bus, mut mb, window, mut go_on): (RunBus, Mailbox<IpcEndpoint>, u64, Box<dyn FnMut() -> bool>);
+    let (mut s, mut index);
+    if args.join {
+        // Started by hand: announce, then wait to be admitted. The
+        // orchestrator is not our parent, so we watch its pid.
+        let run = crate::cmd::ctl::find(Some(&args.run))?;
+        bus = RunBus::new(&run.run)?;
+        let node = bus.node(me)?;
+        announce(&node, me, args)?;
+        let ep = IpcEndpoint::open(node, me, 0, JOINER_MAX_PAYLOAD)?;
+        mb = Mailbox::new(ep, Duration::from_millis(100));
+        window = run.window;
+        let (terminate, pid) = (Arc::clone(&terminate), run.pid);
+        go_on = Box::new(move || !terminate.load(Ordering::Relaxed) && crate::runtime::alive(pid));
+        eprintln!("{me}: announced to run {}; waiting to be admitted at a step boundary", run.folder);
+        let epoch = match mb.wait_match(None, &|_| false, &mut *go_on) {
+            Err(WaitError::Reload { epoch, .. }) => epoch,
+            Err(WaitError::Stopped) => {
+                return Err(
+                    crate::Invalid(format!("{me} was not admitted (the orchestrator refused its follower)")).into()
+                );
+            }
+            Err(WaitError::Orphaned) => anyhow::bail!("{me}: the run ended before admitting it"),
+            Err(e) => return Err(e.into()),
+            Ok(_) => unreachable!("nothing is wanted"),
+        };
+        (s, index) = load(&runtime::epoch_scenario_path(&bus, epoch))?;
+        eprintln!("{me}: admitted (epoch {epoch})");
+    } else {
+        let path = args.scenario.as_deref().expect("clap requires --scenario without --join");
+        (s, index) = load(path)?;
+        bus = RunBus::new(&args.run)?;
+        let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, runtime::max_payload(&s))?;
+        mb = Mailbox::new(ep, Duration::from_millis(100));
+        mb.set_epoch(args.epoch);
+        window = args.window;
+        let parent = std::os::unix::process::parent_id();
+        let terminate = Arc::clone(&terminate);
+        go_on = Box::new(move || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent);
+    }
+    mb.keep_history(window + 3);
     let mut faulty = FaultyMailbox { mb: &mut mb, fault };
     loop {
-        let grants = Grants::new(args.window > 1);
+        let grants = Grants::new(window > 1);
         let result = match (role, index) {
             (Role::Leader, _) => twinlayer_leader::run(&s, grants, faulty.get(), &mut go_on),
             (Role::Attacker, _) => twinlayer_attacker::run(&s, grants, faulty.get(), &mut go_on),
@@ -104,6 +140,48 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
                 return Ok(Exit::Ok);
             }
         }
+    }
+}
+
+/// The longest payload a joiner sends (its state, one output): small, fixed.
+const JOINER_MAX_PAYLOAD: usize = 64;
+
+/// Tells the run's orchestrator that `me` was started by hand to join it.
+fn announce(node: &RunNode, me: Member, args: &RoleArgs) -> anyhow::Result<()> {
+    let need = |what: &str, v: &Option<String>| {
+        v.clone().ok_or_else(|| crate::Invalid(format!("`twinlayer {} --join` needs --{what}", me.role.name())))
+    };
+    let part = match me.role {
+        Role::Twin => JoinPart::Twin {
+            model: need("model", &args.model)?,
+            hears: args.hears.clone(),
+            pinned: args.pinned,
+            y0: args.y0,
+        },
+        Role::Agent => JoinPart::Agent {
+            plant: need("plant", &args.plant)?,
+            y0: args.y0,
+            hears: args.hears.clone(),
+            pinned: args.pinned,
+        },
+        _ => {
+            return Err(crate::Invalid(format!(
+                "only twins and agents join a running system, not the {}",
+                me.role.name()
+            ))
+            .into());
+        }
+    };
+    let client = ControlClient::open(node).map_err(|e| anyhow::anyhow!("the run does not take requests: {e}"))?;
+    let join = Command::Join(Join { member: me.to_string(), pid: std::process::id(), part });
+    let reply = decode_reply(&client.call(&encode_command(&join), Duration::from_secs(10))?)?;
+    match reply {
+        Ok(Answer::Accepted { effect, .. }) => {
+            eprintln!("{me}: {effect}");
+            Ok(())
+        }
+        Ok(other) => anyhow::bail!("unexpected reply to a join: {other:?}"),
+        Err(why) => Err(crate::Invalid(format!("{me} cannot join: {why}")).into()),
     }
 }
 

@@ -43,6 +43,49 @@ pub enum Command {
     },
     /// Change the model from the next step not yet granted on.
     Change(Change),
+    /// A process started by hand asks to join (`twinlayer twin|agent --join`).
+    Join(Join),
+}
+
+/// A hand-started twin or agent announcing itself. A follower is admitted,
+/// at the next boundary, once its twin and its agent have both announced
+/// themselves (its agent alone without the twin layer).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Join {
+    /// `twin-5` or `agent-5`.
+    pub member: String,
+    /// Its process id, by which the orchestrator watches it.
+    pub pid: u32,
+    /// What it brings.
+    pub part: JoinPart,
+}
+
+/// What a joining process knows of its follower.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum JoinPart {
+    /// The twin: its model, whom it hears, its ỹ when it joins.
+    Twin {
+        /// f̃(y, u, k).
+        model: String,
+        /// The followers it hears.
+        hears: Vec<u32>,
+        /// Whether it hears the leader.
+        pinned: bool,
+        /// ỹ when it joins.
+        y0: f64,
+    },
+    /// The agent: its plant and its y when it joins (and, without the twin
+    /// layer, whom it hears).
+    Agent {
+        /// f(y, u, k).
+        plant: String,
+        /// y when it joins.
+        y0: f64,
+        /// The followers it hears (single-layer runs).
+        hears: Vec<u32>,
+        /// Whether it hears the leader (single-layer runs).
+        pinned: bool,
+    },
 }
 
 impl std::fmt::Display for Command {
@@ -57,6 +100,7 @@ impl std::fmt::Display for Command {
             Self::Stop => write!(f, "stop"),
             Self::Kill { member } => write!(f, "kill {member}"),
             Self::Change(c) => write!(f, "{c}"),
+            Self::Join(j) => write!(f, "join {} (pid {})", j.member, j.pid),
         }
     }
 }

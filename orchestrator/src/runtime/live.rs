@@ -14,8 +14,9 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use twinlayer_bus::control::ControlServer;
 use twinlayer_bus::ipc::RunBus;
+use twinlayer_bus::msg::Role;
 use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_core::live::{self, Applied, Change};
+use twinlayer_core::live::{self, Applied, Change, NewFollower};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::rng::{Rng, stream};
 use twinlayer_core::scenario::Scenario;
@@ -23,9 +24,10 @@ use twinlayer_core::sim::{Recorder, SystemState};
 
 use super::{Drive, encode_member_state};
 use crate::control::codec::{decode_command, encode_reply};
-use crate::control::{Answer, Command, MemberStatus, Reply, Status};
+use crate::control::{Answer, Command, Join, JoinPart, MemberStatus, Reply, Status};
 
-/// What `ctl ls` finds of a run: written to the run's private folder.
+/// What `ctl ls` (and a joining process) finds of a run: written to the
+/// run's private folder.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct RunInfo {
     /// The run id.
@@ -36,6 +38,8 @@ pub struct RunInfo {
     pub scenario: String,
     /// The orchestrator's process id.
     pub pid: u32,
+    /// The grant window W.
+    pub window: u64,
 }
 
 /// The file holding a run's [`RunInfo`].
@@ -61,6 +65,14 @@ struct Pending {
     at: u64,
     change: Change,
     applied: Applied,
+}
+
+/// A follower whose hand-started processes have announced themselves, not
+/// yet all of them.
+#[derive(Default)]
+struct PartialJoin {
+    twin: Option<(u32, JoinPart)>,
+    agent: Option<(u32, JoinPart)>,
 }
 
 /// Wall-clock latencies of faults the orchestrator caused itself (`ctl kill`,
@@ -94,6 +106,12 @@ pub(super) struct Live {
     pub(super) times: FaultTimes,
     /// Processes started for joining followers.
     pub(super) joined: usize,
+    /// Followers part of whose processes announced themselves.
+    partial: HashMap<u32, PartialJoin>,
+    /// Members whose services exist already (hand-started joiners).
+    prepared: Vec<Member>,
+    /// Hand-started members admitted with the next change, by pid.
+    external: HashMap<Member, u32>,
 }
 
 impl Live {
@@ -120,6 +138,9 @@ impl Live {
             killed_at: HashMap::new(),
             times: FaultTimes::default(),
             joined: 0,
+            partial: HashMap::new(),
+            prepared: Vec::new(),
+            external: HashMap::new(),
         }
     }
 
@@ -153,6 +174,9 @@ impl Drive<'_> {
     ) -> anyhow::Result<bool> {
         loop {
             self.serve(k, granted, recorder);
+            if !self.live.partial.is_empty() {
+                self.prune_joiners();
+            }
             if self.live.pending.first().is_some_and(|p| p.at <= k) {
                 self.apply_changes(k, state, granted, recorder)?;
                 if self.stop.is_some() {
@@ -265,38 +289,124 @@ impl Drive<'_> {
                 self.kill(m, "ctl", k, recorder)?;
                 accepted(k, format!("{m} killed (SIGKILL); the fault policy handles it"))
             }
-            Command::Change(change) => {
-                // The first step not granted yet; with W = 1 that is k itself.
-                let at = k.max(granted + 1);
-                let base = self.live.pending.last().map_or(&self.current, |p| &p.applied.scenario);
-                let applied = change.apply(base, at).map_err(|e| e.0)?;
-                if let Change::AddFollower(n) = change {
-                    let room = self.initial_followers + super::JOIN_ROOM;
-                    if applied.scenario.len() > room {
-                        return Err(format!(
-                            "this run was sized for up to {room} followers ({} + {} joiners)",
-                            self.initial_followers,
-                            super::JOIN_ROOM
-                        ));
-                    }
-                    if super::payload_needed(&applied.scenario) > self.limits.max_len {
-                        return Err(format!(
-                            "follower {} hears more followers than this run's messages were sized for",
-                            n.id
-                        ));
-                    }
-                }
-                let reply =
-                    Answer::Accepted { step: at, effect: applied.effect.clone(), warnings: applied.warnings.clone() };
-                info!(step = at, "accepted `{change}`: {}", applied.effect);
-                self.live.pending.push(Pending { at, change: change.clone(), applied });
-                return Ok(reply);
-            }
+            Command::Change(change) => return self.accept(change.clone(), k, granted),
+            Command::Join(join) => return self.join(join, k, granted),
         };
         if reply.is_ok() {
             info!(step = k, "ctl {command}");
         }
         reply
+    }
+
+    /// Accepts `change` for the first step not granted yet (with W = 1, k
+    /// itself), if it applies there.
+    fn accept(&mut self, change: Change, k: u64, granted: u64) -> Reply {
+        let at = k.max(granted + 1);
+        let base = self.live.pending.last().map_or(&self.current, |p| &p.applied.scenario);
+        let applied = change.apply(base, at).map_err(|e| e.0)?;
+        if let Change::AddFollower(n) = &change {
+            let room = self.initial_followers + super::JOIN_ROOM;
+            if applied.scenario.len() > room {
+                return Err(format!(
+                    "this run was sized for up to {room} followers ({} + {} joiners)",
+                    self.initial_followers,
+                    super::JOIN_ROOM
+                ));
+            }
+            if super::payload_needed(&applied.scenario) > self.limits.max_len {
+                return Err(format!("follower {} hears more followers than this run's messages were sized for", n.id));
+            }
+        }
+        let reply = Answer::Accepted { step: at, effect: applied.effect.clone(), warnings: applied.warnings.clone() };
+        info!(step = at, "accepted `{change}`: {}", applied.effect);
+        self.live.pending.push(Pending { at, change, applied });
+        Ok(reply)
+    }
+
+    /// A hand-started process announces itself: its services are made ready,
+    /// and once its follower's processes are all there the follower is
+    /// accepted as a change, to be admitted at the next boundary.
+    fn join(&mut self, join: &Join, k: u64, granted: u64) -> Reply {
+        let m: Member = join.member.parse().map_err(|e: <Member as std::str::FromStr>::Err| e.to_string())?;
+        let id = m.id;
+        let base = self.live.pending.last().map_or(&self.current, |p| &p.applied.scenario);
+        if base.topology.index_of(id).is_some() {
+            return Err(format!("follower {id} is in the run already"));
+        }
+        let slot = match (&join.part, m.role) {
+            (JoinPart::Twin { .. }, Role::Twin) if self.current.twin_layer => Role::Twin,
+            (JoinPart::Twin { .. }, Role::Twin) => return Err("this run has no twin layer: only an agent joins".into()),
+            (JoinPart::Agent { .. }, Role::Agent) => Role::Agent,
+            _ => return Err(format!("{m} cannot join as it announced itself")),
+        };
+        let partial = self.live.partial.entry(id).or_default();
+        let place = if slot == Role::Twin { &mut partial.twin } else { &mut partial.agent };
+        if let Some((pid, _)) = place
+            && super::process::alive(*pid)
+        {
+            return Err(format!("{m} has announced itself already (pid {pid})"));
+        }
+        *place = Some((join.pid, join.part.clone()));
+        if !self.live.prepared.contains(&m) {
+            let node = self.mb.endpoint().node();
+            self.services
+                .push(twinlayer_bus::ipc::create_services(node, &[m], self.limits).map_err(|e| e.to_string())?);
+            self.live.prepared.push(m);
+        }
+        info!(step = k, member = %m, pid = join.pid, "a hand-started process announced itself");
+        let partial = &self.live.partial[&id];
+        let (twin, agent) = (partial.twin.clone(), partial.agent.clone());
+        let Some((agent_pid, JoinPart::Agent { plant, y0, hears, pinned })) = agent else {
+            return Ok(Answer::Accepted {
+                step: k,
+                effect: format!(
+                    "waiting for agent-{id}: start it with `twinlayer agent --run … --join --id {id} --plant …`"
+                ),
+                warnings: Vec::new(),
+            });
+        };
+        let (twin, twin_y0, hears, pinned, twin_pid) = match twin {
+            Some((pid, JoinPart::Twin { model, hears, pinned, y0 })) => (Some(model), y0, hears, pinned, Some(pid)),
+            _ if self.current.twin_layer => {
+                return Ok(Answer::Accepted {
+                    step: k,
+                    effect: format!(
+                        "waiting for twin-{id}: start it with `twinlayer twin --run … --join --id {id} --model …`"
+                    ),
+                    warnings: Vec::new(),
+                });
+            }
+            _ => (None, 0.0, hears, pinned, None),
+        };
+        self.live.partial.remove(&id);
+        let change = Change::AddFollower(NewFollower { id, plant, twin, hears, pinned, y0, twin_y0 });
+        match self.accept(change, k, granted) {
+            Ok(reply) => {
+                self.live.external.insert(Member::agent(id), agent_pid);
+                if let Some(pid) = twin_pid {
+                    self.live.external.insert(Member::twin(id), pid);
+                }
+                Ok(reply)
+            }
+            Err(why) => {
+                // The waiting partner learns of it too: it is told to stop.
+                for member in [Member::twin(id), Member::agent(id)] {
+                    let _ = self.mb.send(member, Kind::Stop, k, &[]);
+                }
+                Err(why)
+            }
+        }
+    }
+
+    /// Forgets announced joiners whose processes died before admission.
+    fn prune_joiners(&mut self) {
+        self.live.partial.retain(|id, p| {
+            let dead = [&p.twin, &p.agent].into_iter().flatten().any(|(pid, _)| !super::process::alive(*pid));
+            if dead {
+                warn!(follower = id, "a hand-started process of this follower exited before it was admitted");
+            }
+            !dead
+        });
     }
 
     /// Kills `m`'s process; its death is then found and handled like any other.
@@ -436,15 +546,31 @@ impl Drive<'_> {
                 self.mb.send(m, Kind::Reload, k, &[epoch as f64])?;
             }
         }
-        if !joining.is_empty() {
+        let unprepared: Vec<Member> = joining.iter().copied().filter(|m| !self.live.prepared.contains(m)).collect();
+        if !unprepared.is_empty() {
             let node = self.mb.endpoint().node();
-            self.services.push(twinlayer_bus::ipc::create_services(node, &joining, self.limits)?);
-            for &m in &joining {
-                let how = super::Spawn { window: self.opts.window, incarnation: 0, epoch };
-                let child = super::spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, how)?;
-                self.children.procs.push(super::Proc { member: m, incarnation: 0, child });
-                self.live.joined += 1;
-            }
+            self.services.push(twinlayer_bus::ipc::create_services(node, &unprepared, self.limits)?);
+        }
+        for &m in &joining {
+            let child = match self.live.external.remove(&m) {
+                // Started by hand and waiting: admitted like the others reload.
+                Some(pid) => {
+                    self.mb.send(m, Kind::Reload, k, &[epoch as f64])?;
+                    super::Process::External { pid }
+                }
+                None => {
+                    let how = super::Spawn { window: self.opts.window, incarnation: 0, epoch };
+                    super::Process::Child(super::spawn(
+                        self.spawn.exe,
+                        self.spawn.run_id,
+                        &self.spawn.scenario_path,
+                        m,
+                        how,
+                    )?)
+                }
+            };
+            self.children.procs.push(super::Proc { member: m, incarnation: 0, child });
+            self.live.joined += 1;
         }
         self.peers = now;
         let mut restarted = Vec::new();

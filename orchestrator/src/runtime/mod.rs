@@ -9,7 +9,7 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -24,7 +24,10 @@ use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, Sim, SimOutput, SystemState};
 
 mod live;
+mod process;
 pub use live::{ChaosSpec, FaultTimes, RUN_INFO, RunInfo, epoch_scenario_path};
+use process::Process;
+pub use process::alive;
 
 /// Environment variable naming the executable to start roles with (tests set
 /// it to the built binary: in a test, the current executable is the harness).
@@ -130,7 +133,7 @@ pub const JOIN_ROOM: usize = 8;
 struct Proc {
     member: Member,
     incarnation: u32,
-    child: Child,
+    child: Process,
 }
 
 /// Children of the orchestrator, killed if still running when dropped.
@@ -140,34 +143,31 @@ struct Children {
 
 impl Children {
     /// The first child that has exited, with its status.
-    fn exited(&mut self) -> Option<(Member, u32, ExitStatus)> {
-        self.procs.iter_mut().find_map(|p| match p.child.try_wait() {
-            Ok(Some(status)) => Some((p.member, p.child.id(), status)),
-            _ => None,
-        })
+    fn exited(&mut self) -> Option<(Member, u32, String)> {
+        self.procs.iter_mut().find_map(|p| p.child.exited().map(|status| (p.member, p.child.id(), status)))
     }
 
     /// Whether some child has exited.
     fn any_exited(&mut self) -> bool {
-        self.procs.iter_mut().any(|p| matches!(p.child.try_wait(), Ok(Some(_))))
+        self.procs.iter_mut().any(|p| p.child.exited().is_some())
     }
 
     /// Waits up to `grace` for every child to exit, then kills the rest.
     fn reap(&mut self, grace: Duration) {
         let until = Instant::now() + grace;
         loop {
-            let running = self.procs.iter_mut().filter_map(|p| p.child.try_wait().ok()).filter(Option::is_none).count();
+            let running = self.procs.iter_mut().map(|p| p.child.exited()).filter(Option::is_none).count();
             if running == 0 || Instant::now() >= until {
                 break;
             }
             std::thread::sleep(Duration::from_millis(5));
         }
         for p in &mut self.procs {
-            if matches!(p.child.try_wait(), Ok(None)) {
+            if p.child.exited().is_none() {
                 warn!(member = %p.member, pid = p.child.id(), "did not exit after stop; killed");
                 let _ = p.child.kill();
             }
-            let _ = p.child.wait();
+            p.child.wait();
         }
         self.procs.clear();
     }
@@ -271,7 +271,13 @@ pub fn run(
     // Whatever an earlier run of this id left (no process of it is alive).
     bus.clean_dead_nodes();
     bus.remove_files();
-    let info = RunInfo { run: run_id.to_owned(), folder, scenario: scenario.name.clone(), pid: std::process::id() };
+    let info = RunInfo {
+        run: run_id.to_owned(),
+        folder,
+        scenario: scenario.name.clone(),
+        pid: std::process::id(),
+        window: opts.window,
+    };
     let result = run_on(scenario, &bus, &members, info, scenario_path, opts, interrupted, child_exited);
     bus.remove_files();
     let leftover = bus.shm_files();
@@ -349,7 +355,7 @@ fn run_on(
     let mut children = Children { procs: Vec::with_capacity(peers.len()) };
     for &m in &peers {
         match spawn(&exe, run_id, scenario_path, m, Spawn { window: opts.window, incarnation: 0, epoch: 0 }) {
-            Ok(child) => children.procs.push(Proc { member: m, incarnation: 0, child }),
+            Ok(child) => children.procs.push(Proc { member: m, incarnation: 0, child: Process::Child(child) }),
             Err(e) => {
                 children.reap(Duration::ZERO);
                 return Err(e);
@@ -438,7 +444,7 @@ struct Spawner<'a> {
 /// A member's failure, for the fault policy to handle.
 enum Fault {
     /// A member's process exited.
-    Died { member: Member, pid: u32, status: ExitStatus, at: Instant },
+    Died { member: Member, pid: u32, status: String, at: Instant },
     /// The step deadline passed with these members still owing their done.
     Late { members: Vec<Member>, message: String },
 }
@@ -597,10 +603,11 @@ impl Drive<'_> {
     fn restart(&mut self, m: Member, k: u64, cause: &str, recorder: &mut Recorder) -> anyhow::Result<()> {
         let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else { return Ok(()) };
         let _ = p.child.kill();
-        let _ = p.child.wait();
+        p.child.wait();
         p.incarnation += 1;
+        // A member started by hand comes back as the orchestrator's child.
         let how = Spawn { window: self.opts.window, incarnation: p.incarnation, epoch: self.live.epoch };
-        p.child = spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, how)?;
+        p.child = Process::Child(spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, how)?);
         warn!(step = k, member = %m, incarnation = p.incarnation, "{cause}: respawned");
         recorder.push_event(twinlayer_core::record::Event {
             step: k,
