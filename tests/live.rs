@@ -346,3 +346,36 @@ fn processes_started_by_hand_join() {
     assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
     assert_clean(&run_id(&w, "r"));
 }
+
+/// Guards changes that wait while the membership changes under them: with a
+/// wide window a DoS change waits beyond the granted steps while follower 3
+/// is dropped; the change then applies to the shrunk scenario (follower 3
+/// stays gone), and follower 3 added back later reuses its id. The replay
+/// reproduces every row.
+#[test]
+fn a_change_waiting_while_a_follower_is_dropped() {
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["run", "paper", "--rate", "100", "--window", "16", "--on-fault", "drop", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    ctl(&w, "r", &["dos", "start", "--links", "0->1", "--for", "5"]);
+    ctl(&w, "r", &["kill", "agent", "3"]);
+    assert!(eventually(Duration::from_secs(5), || !ctl(&w, "r", &["status"]).contains("agent-3 ")));
+    let add = ["add", "follower", "--id", "3", "--plant", "abs(y)*u/(1+abs(y)^2) + 0.5*u"];
+    let mut args = add.to_vec();
+    args.extend_from_slice(&["--twin", "abs(y)*u/(1+abs(y)^3) + 0.8*u", "--hears", "2", "--pinned"]);
+    assert!(ctl(&w, "r", &args).contains("follower 3 joins"));
+    ctl(&w, "r", &["rate", "max"]);
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ev = events(&w, "r");
+    let (dropped, added) = (change_step(&ev, "drop-follower"), change_step(&ev, "add-follower"));
+    assert!(dropped < added, "{ev:?}");
+    let traj = read(&w.path("r/trajectory.csv"));
+    let three = rows_of(&traj, 3);
+    assert_eq!(three, (0..dropped).chain(added..=1000).collect::<Vec<_>>());
+    let o = w.run(&["replay", "r", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
+    assert_clean(&run_id(&w, "r"));
+}

@@ -269,8 +269,13 @@ impl<E: Endpoint> Mailbox<E> {
                 Some(m) if m.kind == Kind::Stop && m.from == Member::ORCHESTRATOR => return Err(WaitError::Stopped),
                 Some(m) if m.kind == Kind::Reload && m.from == Member::ORCHESTRATOR => {
                     let epoch = crate::wire::one("epoch", &m.payload).map_err(|e| BusError::Receive(e.to_string()))?;
-                    self.set_epoch(epoch as u64);
-                    return Err(WaitError::Reload { epoch: epoch as u64, from: m.k });
+                    let epoch = epoch as u64;
+                    // A repeat of the reload already done (it is sent again to
+                    // a joiner until it answers) is nothing new.
+                    if epoch > self.epoch {
+                        self.set_epoch(epoch);
+                        return Err(WaitError::Reload { epoch, from: m.k });
+                    }
                 }
                 Some(m) if m.kind == Kind::Resend && m.from == Member::ORCHESTRATOR => {
                     // A peer was respawned: it redoes step m.k and needs again

@@ -60,11 +60,12 @@ pub struct ChaosSpec {
     pub seed: Option<u64>,
 }
 
-/// A change accepted, waiting for its step.
+/// A change accepted, waiting for its step. It is applied again when its
+/// step comes, to the scenario then in force (a follower may have been
+/// dropped meanwhile), as `replay` applies it.
 struct Pending {
     at: u64,
     change: Change,
-    applied: Applied,
 }
 
 /// A follower whose hand-started processes have announced themselves, not
@@ -108,7 +109,8 @@ pub(super) struct Live {
     pub(super) joined: usize,
     /// Followers part of whose processes announced themselves.
     partial: HashMap<u32, PartialJoin>,
-    /// Members whose services exist already (hand-started joiners).
+    /// Members whose services exist (they outlive a member that leaves, so
+    /// an id that comes back reuses them).
     prepared: Vec<Member>,
     /// Hand-started members admitted with the next change, by pid.
     external: HashMap<Member, u32>,
@@ -121,6 +123,7 @@ impl Live {
         rate: Option<f64>,
         chaos: Option<ChaosSpec>,
         seed: u64,
+        members: &[Member],
     ) -> Self {
         Self {
             server,
@@ -139,7 +142,7 @@ impl Live {
             times: FaultTimes::default(),
             joined: 0,
             partial: HashMap::new(),
-            prepared: Vec::new(),
+            prepared: members.to_vec(),
             external: HashMap::new(),
         }
     }
@@ -172,53 +175,55 @@ impl Drive<'_> {
         state: &mut SystemState,
         recorder: &mut Recorder,
     ) -> anyhow::Result<bool> {
-        loop {
-            self.serve(k, granted, recorder);
-            if !self.live.partial.is_empty() {
-                self.prune_joiners();
-            }
-            if self.live.pending.first().is_some_and(|p| p.at <= k) {
-                self.apply_changes(k, state, granted, recorder)?;
-                if self.stop.is_some() {
+        let due_now = |live: &Live| live.pending.first().is_some_and(|p| p.at <= k);
+        'top: loop {
+            loop {
+                self.serve(k, granted, recorder);
+                if !self.live.partial.is_empty() {
+                    self.prune_joiners();
+                }
+                if due_now(&self.live) {
+                    self.apply_changes(k, state, granted, recorder)?;
+                    if self.stop.is_some() {
+                        return Ok(false);
+                    }
+                }
+                if self.live.stop.is_some() || self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
                     return Ok(false);
                 }
+                if self.live.pause_at == Some(k) {
+                    self.live.pause_at = None;
+                    self.live.paused = true;
+                    info!(step = k, "paused after `step`");
+                }
+                if !self.live.paused {
+                    break;
+                }
+                std::thread::sleep(PAUSED_POLL);
+                self.live.pace = (Instant::now(), k);
             }
-            if self.live.stop.is_some() || self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
-                return Ok(false);
-            }
-            if self.live.pause_at == Some(k) {
-                self.live.pause_at = None;
-                self.live.paused = true;
-                info!(step = k, "paused after `step`");
-            }
-            if !self.live.paused {
-                break;
-            }
-            std::thread::sleep(PAUSED_POLL);
-            self.live.pace = (Instant::now(), k);
-        }
-        // Paced: sleep until the step is due, answering requests meanwhile.
-        if let Some(rate) = self.live.rate {
+            // Paced: sleep until the step is due, answering requests meanwhile.
+            let Some(rate) = self.live.rate else { return Ok(true) };
             let due = self.live.pace.0 + Duration::from_secs_f64(k.saturating_sub(self.live.pace.1) as f64 / rate);
             while let Some(wait) = due.checked_duration_since(Instant::now()) {
                 if self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
-                    break;
+                    return Ok(true); // the step loop stops on it
                 }
                 std::thread::sleep(wait.min(super::DETECTION_POLL));
                 self.serve(k, granted, recorder);
-                if self.children.any_exited() {
-                    break; // a member died: the step's wait handles it now, not when due
-                }
-                if self.live.paused || self.live.rate != Some(rate) || !self.live.pending.is_empty() {
-                    // Paused, re-paced or changed meanwhile: look again from the top.
-                    return self.boundary(k, granted, state, recorder);
-                }
                 if self.live.stop.is_some() {
                     return Ok(false);
                 }
+                if self.live.paused || self.live.rate != Some(rate) || due_now(&self.live) {
+                    // Paused, re-paced, or a change due at k: from the top.
+                    continue 'top;
+                }
+                if self.children.any_exited() {
+                    break; // a member died: the step's wait handles it now, not when due
+                }
             }
+            return Ok(true);
         }
-        Ok(true)
     }
 
     /// Answers every control request waiting.
@@ -298,13 +303,10 @@ impl Drive<'_> {
         reply
     }
 
-    /// Accepts `change` for the first step not granted yet (with W = 1, k
-    /// itself), if it applies there.
-    fn accept(&mut self, change: Change, k: u64, granted: u64) -> Reply {
-        let at = k.max(granted + 1);
-        let base = self.live.pending.last().map_or(&self.current, |p| &p.applied.scenario);
+    /// `change` applied to `base` at `at`, within the room this run was sized for.
+    fn validate(&self, change: &Change, base: &Scenario, at: u64) -> Result<Applied, String> {
         let applied = change.apply(base, at).map_err(|e| e.0)?;
-        if let Change::AddFollower(n) = &change {
+        if let Change::AddFollower(n) = change {
             let room = self.initial_followers + super::JOIN_ROOM;
             if applied.scenario.len() > room {
                 return Err(format!(
@@ -317,10 +319,28 @@ impl Drive<'_> {
                 return Err(format!("follower {} hears more followers than this run's messages were sized for", n.id));
             }
         }
-        let reply = Answer::Accepted { step: at, effect: applied.effect.clone(), warnings: applied.warnings.clone() };
+        Ok(applied)
+    }
+
+    /// The scenario as it will be once the changes accepted so far are in.
+    fn planned(&self) -> Scenario {
+        let mut s = self.current.clone();
+        for p in &self.live.pending {
+            if let Ok(a) = self.validate(&p.change, &s, p.at) {
+                s = a.scenario;
+            }
+        }
+        s
+    }
+
+    /// Accepts `change` for the first step not granted yet (with W = 1, k
+    /// itself), if it applies there after the changes accepted before it.
+    fn accept(&mut self, change: Change, k: u64, granted: u64) -> Reply {
+        let at = k.max(granted + 1);
+        let applied = self.validate(&change, &self.planned(), at)?;
         info!(step = at, "accepted `{change}`: {}", applied.effect);
-        self.live.pending.push(Pending { at, change, applied });
-        Ok(reply)
+        self.live.pending.push(Pending { at, change });
+        Ok(Answer::Accepted { step: at, effect: applied.effect, warnings: applied.warnings })
     }
 
     /// A hand-started process announces itself: its services are made ready,
@@ -329,8 +349,13 @@ impl Drive<'_> {
     fn join(&mut self, join: &Join, k: u64, granted: u64) -> Reply {
         let m: Member = join.member.parse().map_err(|e: <Member as std::str::FromStr>::Err| e.to_string())?;
         let id = m.id;
-        let base = self.live.pending.last().map_or(&self.current, |p| &p.applied.scenario);
-        if base.topology.index_of(id).is_some() {
+        // The pid will be watched and may be killed: it must be the joiner's.
+        let cmdline = std::fs::read(format!("/proc/{}/cmdline", join.pid)).unwrap_or_default();
+        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+        if !args.contains(&&b"--join"[..]) || !args.contains(&m.role.name().as_bytes()) {
+            return Err(format!("pid {} is not a `twinlayer {} --join` process", join.pid, m.role.name()));
+        }
+        if self.planned().topology.index_of(id).is_some() {
             return Err(format!("follower {id} is in the run already"));
         }
         let slot = match (&join.part, m.role) {
@@ -446,10 +471,32 @@ impl Drive<'_> {
         recorder: &mut Recorder,
     ) -> anyhow::Result<()> {
         let old = self.current.clone();
+        let mut adopted = false;
         while self.live.pending.first().is_some_and(|p| p.at <= k) {
             let p = self.live.pending.remove(0);
             debug_assert_eq!(p.at, k, "changes take effect at the first step not granted");
-            self.adopt(k, p.change, p.applied, recorder);
+            match self.validate(&p.change, &self.current, k) {
+                Ok(applied) => {
+                    self.adopt(k, p.change, applied, recorder);
+                    adopted = true;
+                }
+                // Something since its acceptance (a drop) made it impossible.
+                Err(why) => {
+                    warn!(step = k, "`{}` no longer applies: {why}", p.change);
+                    let command = format!("{} (accepted, then refused at k = {k}: {why})", p.change);
+                    recorder.push_event(Event { step: k, kind: EventKind::Command { command } });
+                    if let Change::AddFollower(n) = &p.change {
+                        for m in [Member::twin(n.id), Member::agent(n.id)] {
+                            if self.live.external.remove(&m).is_some() {
+                                let _ = self.mb.send(m, Kind::Stop, k, &[]);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if !adopted {
+            return Ok(());
         }
         self.reconfigure(&old, k, state, granted, recorder)
     }
@@ -481,18 +528,25 @@ impl Drive<'_> {
         let mut ids = ids.to_vec();
         ids.sort_unstable();
         ids.dedup();
+        // Every drop checked before any is adopted: all of them, or none.
+        let mut scratch = self.current.clone();
+        let mut drops = Vec::with_capacity(ids.len());
         for id in ids {
             let change = Change::DropFollower { follower: id };
-            match change.apply(&self.current, k) {
+            match change.apply(&scratch, k) {
                 Ok(applied) => {
-                    warn!(step = k, follower = id, "{cause}: dropped ({})", applied.effect);
-                    self.adopt(k, change, applied, recorder);
+                    scratch = applied.scenario.clone();
+                    drops.push((id, change, applied));
                 }
                 Err(why) => {
                     self.stop = Some(super::Stop::Fault(format!("{cause}; it cannot be dropped: {why}")));
                     return Ok(());
                 }
             }
+        }
+        for (id, change, applied) in drops {
+            warn!(step = k, follower = id, "{cause}: dropped ({})", applied.effect);
+            self.adopt(k, change, applied, recorder);
         }
         self.reconfigure(&old, k, state, granted, recorder)
     }
@@ -550,6 +604,7 @@ impl Drive<'_> {
         if !unprepared.is_empty() {
             let node = self.mb.endpoint().node();
             self.services.push(twinlayer_bus::ipc::create_services(node, &unprepared, self.limits)?);
+            self.live.prepared.extend(unprepared);
         }
         for &m in &joining {
             let child = match self.live.external.remove(&m) {

@@ -147,6 +147,11 @@ impl Children {
         self.procs.iter_mut().find_map(|p| p.child.exited().map(|status| (p.member, p.child.id(), status)))
     }
 
+    /// Whether `m` runs in a process started by hand.
+    fn is_external(&self, m: Member) -> bool {
+        self.procs.iter().any(|p| p.member == m && matches!(p.child, Process::External { .. }))
+    }
+
     /// Whether some child has exited.
     fn any_exited(&mut self) -> bool {
         self.procs.iter_mut().any(|p| p.child.exited().is_some())
@@ -375,7 +380,7 @@ fn run_on(
         stop: None,
         fault: None,
         spawn: Spawner { bus, exe: &exe, run_id, scenario_path: scenario_path.to_path_buf() },
-        live: live::Live::new(server, info.clone(), opts.rate, opts.chaos, scenario.seed),
+        live: live::Live::new(server, info.clone(), opts.rate, opts.chaos, scenario.seed, &peers),
         limits,
         services: Vec::new(),
         initial_followers: scenario.len(),
@@ -407,6 +412,10 @@ fn run_on(
         epochs,
     })
 }
+
+/// How often the Reload admitting a hand-started process is sent again
+/// until it says hello.
+const JOINER_NUDGE: Duration = Duration::from_millis(20);
 
 /// How often a waiting orchestrator looks for dead members.
 const DETECTION_POLL: Duration = Duration::from_millis(2);
@@ -555,12 +564,22 @@ impl Drive<'_> {
     ) -> anyhow::Result<bool> {
         let deadline = Instant::now() + self.opts.startup_timeout;
         let mut restarts: HashMap<Member, u32> = HashMap::new();
+        let respawn = self.opts.on_fault != FaultPolicy::Stop;
         while !waiting.is_empty() {
-            match self.hello(&waiting, deadline, &format!("{what}: a member did not start"))? {
+            // A process started by hand may open its inbox only after the
+            // Reload that admits it was sent: it is sent again until it answers.
+            let external: Vec<Member> = waiting.iter().copied().filter(|m| self.children.is_external(*m)).collect();
+            let until = if external.is_empty() { deadline } else { deadline.min(Instant::now() + JOINER_NUDGE) };
+            match self.hello(&waiting, until, &format!("{what}: a member did not start"))? {
                 Some(m) => waiting.retain(|&w| w != m),
                 None => match self.fault.take() {
+                    Some(Fault::Late { .. }) if Instant::now() < deadline => {
+                        for &m in &external {
+                            self.mb.send(m, Kind::Reload, k, &[self.live.epoch as f64])?;
+                        }
+                    }
                     Some(Fault::Died { member, status, .. })
-                        if self.opts.on_fault != FaultPolicy::Stop && restarts.get(&member).is_none_or(|&n| n < 2) =>
+                        if respawn && restarts.get(&member).is_none_or(|&n| n < 2) =>
                     {
                         *restarts.entry(member).or_insert(0) += 1;
                         self.restart(member, k, &format!("exited ({status})"), recorder)?;
@@ -569,6 +588,18 @@ impl Drive<'_> {
                         }
                         if !restarted.contains(&member) {
                             restarted.push(member);
+                        }
+                    }
+                    // Hung while starting or reloading: killed and started again.
+                    Some(Fault::Late { members, .. })
+                        if respawn && members.iter().all(|m| restarts.get(m).is_none_or(|&n| n < 2)) =>
+                    {
+                        for member in members {
+                            *restarts.entry(member).or_insert(0) += 1;
+                            self.restart(member, k, "did not say hello in time", recorder)?;
+                            if !restarted.contains(&member) {
+                                restarted.push(member);
+                            }
                         }
                     }
                     other => {
@@ -585,6 +616,14 @@ impl Drive<'_> {
     /// The next hello from one of `waiting`; `None` when waiting was abandoned
     /// (an interrupt, a member's exit, or `deadline` — then `late` says so).
     fn hello(&mut self, waiting: &[Member], deadline: Instant, late: &str) -> anyhow::Result<Option<Member>> {
+        // Only the incarnation running now: a hello of one that died since counts for nothing.
+        let expected: Vec<(Member, u32)> = self
+            .children
+            .procs
+            .iter()
+            .filter(|p| waiting.contains(&p.member))
+            .map(|p| (p.member, p.incarnation))
+            .collect();
         let (children, interrupted, stop, fault) =
             (&mut *self.children, self.interrupted, &mut self.stop, &mut self.fault);
         let mut go_on = || {
@@ -592,7 +631,8 @@ impl Drive<'_> {
                 (waiting.to_vec(), format!("{late}: no hello from {}", waiting_list(waiting)))
             })
         };
-        match self.mb.wait_match(None, &|m: &Message| m.kind == Kind::Hello && waiting.contains(&m.from), &mut go_on) {
+        let wanted = |m: &Message| m.kind == Kind::Hello && expected.contains(&(m.from, m.incarnation));
+        match self.mb.wait_match(None, &wanted, &mut go_on) {
             Ok(m) => Ok(Some(m.from)),
             Err(WaitError::Orphaned) => Ok(None),
             Err(e) => Err(e.into()),
