@@ -215,3 +215,38 @@ fn scenarios_list_and_show() {
     assert_eq!(shown, read(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper.toml"))));
     assert_eq!(w.run(&["scenarios", "show", "nope"]).status.code(), Some(2));
 }
+
+/// Guards the figures of a run folder: `sim` writes every figure (SVG and
+/// PNG, not empty), `plot` draws the same SVGs again from the saved record
+/// alone, draws a window of steps and followers, and refuses bad requests.
+#[test]
+fn figures_and_plot_round_trip() {
+    let w = Work::new();
+    assert!(w.run(&["sim", "paper", "--out", "s", "-q"]).status.success());
+    let stems = ["fig-tl", "fig-tl-error", "fig-cpl", "fig-cpl-error", "fig-estimates"];
+    for stem in stems {
+        for ext in ["svg", "png"] {
+            let p = w.path(&format!("s/{stem}.{ext}"));
+            assert!(std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0) > 2000, "{} missing or empty", p.display());
+        }
+    }
+    let o = w.run(&["plot", "s", "--out", "again"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for stem in stems {
+        assert_eq!(read(&w.path(&format!("again/{stem}.svg"))), read(&w.path(&format!("s/{stem}.svg"))), "{stem}");
+    }
+    let o = w.run(&["plot", "s", "--from", "150", "--to", "260", "--followers", "2,4", "--out", "window"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let svg = read(&w.path("window/fig-cpl.svg"));
+    assert!(svg.contains("follower 2") && !svg.contains("follower 1"), "only the followers asked for");
+    for (args, says) in [
+        (&["plot", "s", "--from", "300", "--to", "200"][..], "--from 300 is after --to 200"),
+        (&["plot", "s", "--followers", "9"][..], "follower 9 has no rows"),
+        (&["plot", "nowhere"][..], "is not a run folder"),
+        (&["plot", "s", "--from", "5000"][..], "no step of the run is in the window"),
+    ] {
+        let o = w.run(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+    }
+}

@@ -124,6 +124,58 @@ pub fn push_f64(out: &mut String, v: f64) {
     let _ = write!(out, "{v}");
 }
 
+/// Rows from `trajectory.csv` text (what [`csv`] wrote): the same values, bit
+/// for bit. An error names the line and what is wrong with it.
+pub fn parse_csv(text: &str) -> Result<Vec<Row>, String> {
+    let mut lines = text.lines();
+    match lines.next() {
+        Some(h) if h == CSV_HEADER => {}
+        Some(h) => {
+            return Err(format!("line 1: the header is `{h}`, not `{CSV_HEADER}` (schema {CSV_SCHEMA_VERSION})"));
+        }
+        None => return Err("empty file: no header".into()),
+    }
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.is_empty())
+        .map(|(n, l)| Row::parse_csv(l).map_err(|e| format!("line {}: {e}", n + 2)))
+        .collect()
+}
+
+impl Row {
+    /// One line of `trajectory.csv`, without its newline.
+    pub fn parse_csv(line: &str) -> Result<Self, String> {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 15 {
+            return Err(format!("{} fields, not 15", f.len()));
+        }
+        let num = |i: usize| f[i].parse::<f64>().map_err(|_| format!("field {} `{}` is not a number", i + 1, f[i]));
+        let opt = |i: usize| if f[i].is_empty() { Ok(None) } else { num(i).map(Some) };
+        let twin = match (opt(4)?, opt(5)?, opt(6)?) {
+            (Some(yt), Some(ut), Some(phit)) => Some(TwinColumns { yt, ut, phit }),
+            (None, None, None) => None,
+            _ => return Err("the twin columns are partly empty".into()),
+        };
+        Ok(Self {
+            k: f[0].parse().map_err(|_| format!("step `{}` is not a whole number", f[0]))?,
+            id: f[1].parse().map_err(|_| format!("id `{}` is not a whole number", f[1]))?,
+            y0: num(2)?,
+            dos: match f[3] {
+                "0" => false,
+                "1" => true,
+                d => return Err(format!("dos `{d}` is not 0 or 1")),
+            },
+            twin,
+            y: num(7)?,
+            u: num(8)?,
+            ubar: num(9)?,
+            phi: num(10)?,
+            dchi_hat: num(11)?,
+            chi: num(12)?,
+        })
+    }
+}
+
 /// `trajectory.csv` for `rows`, header included.
 pub fn csv(rows: &[Row]) -> String {
     let mut out = String::with_capacity(64 + rows.len() * 160);
@@ -219,6 +271,27 @@ impl Event {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Guards reading the record back: every row of the paper's run parses
+    /// to the same bits, with and without the twin layer; bad lines are named.
+    #[test]
+    fn csv_round_trip() {
+        let e = crate::scenario::embedded("paper").unwrap();
+        for set in [vec![], vec![("twin_layer".to_owned(), "false".to_owned())]] {
+            let overrides = crate::scenario::Overrides { set, ..Default::default() };
+            let s = crate::scenario::load(e.name, e.text, &overrides).unwrap();
+            let rows = crate::sim::simulate(&s).rows;
+            let back = parse_csv(&csv(&rows)).unwrap();
+            assert_eq!(back.len(), rows.len());
+            for (a, b) in back.iter().zip(&rows) {
+                assert_eq!(format!("{a:?}"), format!("{b:?}"));
+                assert_eq!(a.y.to_bits(), b.y.to_bits());
+            }
+        }
+        assert!(parse_csv("k,id\n").unwrap_err().contains("line 1"));
+        let bad = format!("{CSV_HEADER}\n1,2,x,0,,,,1,1,1,1,0,0,,0\n");
+        assert!(parse_csv(&bad).unwrap_err().contains("line 2: field 3 `x`"));
+    }
 
     /// Guards the CSV column order and the float format (shortest round-trip, `-0`, no exponent).
     #[test]

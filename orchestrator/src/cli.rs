@@ -62,6 +62,9 @@ pub enum Command {
     /// Re-run a run folder's scenario in process with its recorded live
     /// changes applied at the same steps, into a new folder.
     Replay(ReplayArgs),
+    /// Draw a run folder's figures again from its trajectory.csv and
+    /// events.jsonl, for a window of steps or some followers.
+    Plot(PlotArgs),
     /// Measure whole-system steps/s (N = 4, 16, 64), in process and as
     /// processes, beside the wake-up cost measured here and now.
     Bench(BenchArgs),
@@ -308,6 +311,25 @@ pub enum AaAction {
         /// The follower.
         id: u32,
     },
+}
+
+/// `twinlayer plot`.
+#[derive(Debug, Clone, Args)]
+pub struct PlotArgs {
+    /// The run folder.
+    pub run_dir: PathBuf,
+    /// First step shown.
+    #[arg(long)]
+    pub from: Option<u64>,
+    /// Last step shown.
+    #[arg(long)]
+    pub to: Option<u64>,
+    /// Only these followers, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub followers: Vec<u32>,
+    /// Where the figures go (default: the run folder itself).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// `twinlayer replay`.

@@ -10,6 +10,7 @@
 //! - [`runtime`]: the multi-process runtime: services, processes, the lockstep
 //!   clock, live control.
 //! - [`control`]: the control plane's commands and replies, and their codec.
+//! - [`figures`]: the paper's figures for every run, SVG and PNG.
 //! - [`report`]: the end of every run: warnings, record, summary, table.
 //! - [`logging`]: the one tracing subscriber and the level policy.
 
@@ -34,6 +35,7 @@ macro_rules! say_raw {
 pub mod cli;
 pub mod cmd;
 pub mod control;
+pub mod figures;
 pub mod logging;
 pub mod report;
 pub mod run_dir;
@@ -98,6 +100,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Some(Command::Scenarios(args)) => cmd::scenarios::run(&args),
         Some(Command::Ctl(args)) => cmd::ctl::run(&args),
         Some(Command::Replay(args)) => cmd::replay::run(&args),
+        Some(Command::Plot(args)) => cmd::plot::run(&args),
         Some(Command::Bench(args)) => cmd::bench::run(&args),
         Some(Command::BenchPong(args)) => cmd::bench::pong(&args),
     }

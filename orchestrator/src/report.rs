@@ -60,6 +60,8 @@ pub fn finish(
 
     dir.write_trajectory(&out.rows)?;
     dir.write_events(&out.events)?;
+    let figures = crate::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default())?;
+    tracing::debug!(files = figures.len(), "figures drawn");
     let (engine_name, processes, stopped, startup, by_user, faults) = match engine {
         Engine::Sim => ("sim", 1, None, 0.0, None, None),
         Engine::Processes { processes, stopped, startup_seconds, stopped_by_user, faults } => {

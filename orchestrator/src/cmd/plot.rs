@@ -1,0 +1,60 @@
+//! `twinlayer plot RUN_DIR`: a run folder's figures drawn again from its
+//! record alone — `trajectory.csv`, `events.jsonl`, and the transient from
+//! its `scenario.toml` — for a window of steps or some followers.
+
+use anyhow::Context as _;
+use twinlayer_core::record::{self, Event};
+use twinlayer_core::scenario::{self, Overrides};
+
+use crate::cli::PlotArgs;
+use crate::figures::{self, Options};
+use crate::run_dir::files;
+use crate::{Exit, Invalid};
+
+/// Draws the figures.
+pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
+    let dir = &args.run_dir;
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name))
+            .map_err(|e| Invalid(format!("{} is not a run folder: cannot read its {name}: {e}", dir.display())))
+    };
+    let scenario_text = read(files::SCENARIO)?;
+    let s = scenario::load(&dir.join(files::SCENARIO).display().to_string(), &scenario_text, &Overrides::default())?;
+    let rows = record::parse_csv(&read(files::TRAJECTORY)?)
+        .map_err(|e| Invalid(format!("{}: {e}", dir.join(files::TRAJECTORY).display())))?;
+    let mut events = Vec::new();
+    for (n, line) in read(files::EVENTS)?.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let e: Event = serde_json::from_str(line)
+            .map_err(|e| Invalid(format!("{}:{}: not an event: {e}", dir.join(files::EVENTS).display(), n + 1)))?;
+        events.push(e);
+    }
+    if let (Some(from), Some(to)) = (args.from, args.to)
+        && from > to
+    {
+        return Err(Invalid(format!("--from {from} is after --to {to}")).into());
+    }
+    let known: Vec<u32> = {
+        let mut ids: Vec<u32> = rows.iter().map(|r| r.id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    };
+    if let Some(bad) = args.followers.iter().find(|f| !known.contains(f)) {
+        return Err(Invalid(format!("follower {bad} has no rows in this run (followers: {known:?})")).into());
+    }
+    let out = args.out.clone().unwrap_or_else(|| dir.clone());
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let opts = Options {
+        from: args.from,
+        to: args.to,
+        followers: (!args.followers.is_empty()).then(|| args.followers.clone()),
+    };
+    let written = figures::draw(&out, &rows, &events, s.transient, &opts)?;
+    if written.is_empty() {
+        return Err(Invalid("no step of the run is in the window asked for".into()).into());
+    }
+    for f in &written {
+        crate::say!("{}", f.display());
+    }
+    Ok(Exit::Ok)
+}

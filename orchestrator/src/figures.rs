@@ -1,0 +1,517 @@
+//! Figures like the paper's for every run (DESIGN.md §6), drawn from the
+//! record alone (`trajectory.csv` rows and `events.jsonl` events), as SVG and
+//! PNG: the twin layer's trajectories with DoS shaded (the paper's Fig. 3)
+//! and its tracking errors with the measured bound as a band (Fig. 4), the
+//! same for the cyber-physical layer (Figs. 5, 6), and the estimates — Φ̂,
+//! φ̂, and Δχ̂ against the true Δχ. Kills, respawns, joins and attack
+//! changes are labelled vertical markers.
+//!
+//! Text is drawn with a font embedded in the binary (DejaVu Sans, see
+//! `assets/DejaVuSans-LICENSE`), so a fresh machine needs no system fonts.
+//! With more than [`ALL_UP_TO`] followers a figure shows their envelope and a
+//! few of them highlighted (the worst, and the lowest ids).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use twinlayer_core::metrics;
+use twinlayer_core::record::{Event, EventKind, Row};
+use twinlayer_core::topology::FollowerId;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// The followers drawn one by one; with more, the envelope and a few.
+pub const ALL_UP_TO: usize = 8;
+const HIGHLIGHTED: usize = 4;
+const SIZE: (u32, u32) = (1100, 600);
+const ESTIMATES_SIZE: (u32, u32) = (1100, 900);
+
+/// What to draw.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// First step shown.
+    pub from: Option<u64>,
+    /// Last step shown.
+    pub to: Option<u64>,
+    /// Only these followers (default: all, or the envelope and a few).
+    pub followers: Option<Vec<FollowerId>>,
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+            .unwrap_or_else(|_| panic!("the embedded font is a valid TrueType font"));
+    });
+}
+
+const COLORS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+struct Line {
+    label: String,
+    color: RGBColor,
+    width: u32,
+    dashed: bool,
+    points: Vec<(f64, f64)>,
+}
+
+/// A label and, per step k, the least and the greatest value: (k, min, max).
+type Envelope = (String, Vec<(f64, f64, f64)>);
+
+struct Panel {
+    title: String,
+    y_label: String,
+    lines: Vec<Line>,
+    /// min and max over every follower at each step, with its label.
+    envelope: Option<Envelope>,
+    /// ± this bound, with its label.
+    band: Option<(f64, String)>,
+}
+
+/// The record, arranged for drawing.
+struct Record<'a> {
+    ks: Vec<u64>,
+    y0: Vec<(f64, f64)>,
+    by_id: BTreeMap<FollowerId, Vec<&'a Row>>,
+    dos: Vec<(u64, u64)>,
+    marks: Vec<(u64, String)>,
+    twin_layer: bool,
+}
+
+fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> {
+    let from = opts.from.unwrap_or(0);
+    let to = opts.to.unwrap_or(u64::MAX);
+    let shown: Vec<&Row> = rows.iter().filter(|r| r.k >= from && r.k <= to).collect();
+    let mut ks: Vec<u64> = Vec::new();
+    let mut y0 = Vec::new();
+    let mut cut: BTreeMap<u64, bool> = BTreeMap::new();
+    let mut by_id: BTreeMap<FollowerId, Vec<&Row>> = BTreeMap::new();
+    for r in &shown {
+        if ks.last() != Some(&r.k) {
+            ks.push(r.k);
+            y0.push((r.k as f64, r.y0));
+        }
+        *cut.entry(r.k).or_insert(false) |= r.dos;
+        if opts.followers.as_ref().is_none_or(|f| f.contains(&r.id)) {
+            by_id.entry(r.id).or_default().push(r);
+        }
+    }
+    // DoS as [on, off) runs of steps where some link was cut.
+    let mut dos = Vec::new();
+    let mut on = None;
+    for (&k, &c) in &cut {
+        match (c, on) {
+            (true, None) => on = Some(k),
+            (false, Some(s)) => {
+                dos.push((s, k));
+                on = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(s), Some(&last)) = (on, ks.last()) {
+        dos.push((s, last + 1));
+    }
+    let marks = events
+        .iter()
+        .filter(|e| e.step >= from && e.step <= to)
+        .filter_map(|e| {
+            let what = match &e.kind {
+                EventKind::Killed { member, .. } => format!("kill {member}"),
+                EventKind::Respawned { member, .. } => format!("respawn {member}"),
+                EventKind::Changed { change, .. } => short_change(change),
+                _ => return None,
+            };
+            Some((e.step, what))
+        })
+        .collect();
+    let twin_layer = shown.first().is_some_and(|r| r.twin.is_some());
+    Record { ks, y0, by_id, dos, marks, twin_layer }
+}
+
+fn short_change(c: &twinlayer_core::live::Change) -> String {
+    use twinlayer_core::live::Change;
+    match c {
+        Change::DosStart { links: None, .. } => "DoS start".into(),
+        Change::DosStart { links: Some(_), .. } => "link DoS start".into(),
+        Change::DosStop => "DoS stop".into(),
+        Change::AaSet { follower, .. } => format!("χ{follower} set"),
+        Change::AaClear { follower } => format!("χ{follower} cleared"),
+        Change::AddFollower(n) => format!("{} joins", n.id),
+        Change::DropFollower { follower } => format!("{follower} leaves"),
+    }
+}
+
+/// Which followers get a line of their own: all up to [`ALL_UP_TO`], else
+/// the worst by `score` and the lowest ids.
+fn highlighted(rec: &Record<'_>, score: impl Fn(&Row) -> f64) -> Vec<FollowerId> {
+    let ids: Vec<FollowerId> = rec.by_id.keys().copied().collect();
+    if ids.len() <= ALL_UP_TO {
+        return ids;
+    }
+    let worst = rec
+        .by_id
+        .iter()
+        .map(|(id, rows)| (*id, rows.iter().map(|r| score(r).abs()).fold(0.0, f64::max)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|w| w.0);
+    let mut out: Vec<FollowerId> = worst.into_iter().collect();
+    for id in ids {
+        if out.len() >= HIGHLIGHTED {
+            break;
+        }
+        if !out.contains(&id) {
+            out.push(id);
+        }
+    }
+    out.sort_unstable();
+    out
+}
+
+/// One panel of `value` per follower.
+fn panel(
+    rec: &Record<'_>,
+    title: &str,
+    y_label: &str,
+    value: &dyn Fn(&Row) -> Option<f64>,
+    with_leader: bool,
+    band: Option<(f64, String)>,
+) -> Panel {
+    let score = |r: &Row| value(r).unwrap_or(0.0);
+    let shown = highlighted(rec, score);
+    let mut lines = Vec::new();
+    if with_leader {
+        lines.push(Line { label: "leader y₀".into(), color: BLACK, width: 3, dashed: false, points: rec.y0.clone() });
+    }
+    for (n, id) in shown.iter().enumerate() {
+        let points = rec.by_id[id].iter().filter_map(|r| value(r).map(|v| (r.k as f64, v))).collect();
+        lines.push(Line {
+            label: format!("follower {id}"),
+            color: COLORS[n % COLORS.len()],
+            width: 2,
+            dashed: false,
+            points,
+        });
+    }
+    let envelope = (rec.by_id.len() > shown.len()).then(|| {
+        let mut per_k: BTreeMap<u64, (f64, f64)> = BTreeMap::new();
+        for rows in rec.by_id.values() {
+            for r in rows {
+                if let Some(v) = value(r) {
+                    let e = per_k.entry(r.k).or_insert((v, v));
+                    e.0 = e.0.min(v);
+                    e.1 = e.1.max(v);
+                }
+            }
+        }
+        let ids: Vec<&FollowerId> = rec.by_id.keys().collect();
+        let label = format!("followers {}–{} (envelope)", ids[0], ids[ids.len() - 1]);
+        (label, per_k.into_iter().map(|(k, (lo, hi))| (k as f64, lo, hi)).collect())
+    });
+    Panel { title: title.into(), y_label: y_label.into(), lines, envelope, band }
+}
+
+fn y_range(p: &Panel) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    let mut take = |v: f64| {
+        if v.is_finite() {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    };
+    for l in &p.lines {
+        l.points.iter().for_each(|&(_, y)| take(y));
+    }
+    if let Some((_, env)) = &p.envelope {
+        env.iter().for_each(|&(_, a, b)| {
+            take(a);
+            take(b);
+        });
+    }
+    if let Some((b, _)) = &p.band {
+        take(*b);
+        take(-*b);
+    }
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.06).max(1e-6);
+    (lo - pad, hi + pad)
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    rec: &Record<'_>,
+    p: &Panel,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (x0, x1) = match (rec.ks.first(), rec.ks.last()) {
+        (Some(&a), Some(&b)) if b > a => (a as f64, b as f64),
+        (Some(&a), _) => (a as f64, a as f64 + 1.0),
+        _ => (0.0, 1.0),
+    };
+    let (y0, y1) = y_range(p);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc("step k")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_desc(p.y_label.as_str())
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    let shade = RGBColor(200, 200, 200).mix(0.45);
+    for &(on, off) in &rec.dos {
+        let r = Rectangle::new([(on as f64, y0), ((off as f64).min(x1), y1)], shade.filled());
+        chart.draw_series(std::iter::once(r))?;
+    }
+    if !rec.dos.is_empty() {
+        // A legend entry for the shading.
+        chart
+            .draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0, y0)], shade.filled())))?
+            .label("DoS (some link cut)")
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], shade.filled()));
+    }
+    if let Some((label, env)) = &p.envelope {
+        let mut outline: Vec<(f64, f64)> = env.iter().map(|&(k, lo, _)| (k, lo)).collect();
+        outline.extend(env.iter().rev().map(|&(k, _, hi)| (k, hi)));
+        let fill = RGBColor(70, 130, 180).mix(0.25);
+        chart
+            .draw_series(std::iter::once(Polygon::new(outline, fill.filled())))?
+            .label(label.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill.filled()));
+    }
+    if let Some((b, label)) = &p.band {
+        let red = RGBColor(200, 0, 0);
+        for y in [*b, -*b] {
+            let line = DashedLineSeries::new(vec![(x0, y), (x1, y)], 8, 5, red.stroke_width(2));
+            let s = chart.draw_series(line)?;
+            if y > 0.0 {
+                s.label(label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2)));
+            }
+        }
+    }
+    for l in &p.lines {
+        let style = l.color.stroke_width(l.width);
+        let color = l.color;
+        let width = l.width;
+        let s = if l.dashed {
+            chart.draw_series(DashedLineSeries::new(l.points.clone(), 6, 4, style))?
+        } else {
+            chart.draw_series(LineSeries::new(l.points.clone(), style))?
+        };
+        s.label(l.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width)));
+    }
+    let labelled = rec.marks.len() <= 12;
+    for (k, what) in &rec.marks {
+        let x = *k as f64;
+        let purple = RGBColor(120, 0, 160);
+        chart.draw_series(DashedLineSeries::new(vec![(x, y0), (x, y1)], 4, 4, purple.stroke_width(1)))?;
+        if labelled {
+            let text =
+                Text::new(what.clone(), (x, y1 - (y1 - y0) * 0.02), ("sans-serif", 14).into_font().color(&purple));
+            chart.draw_series(std::iter::once(text))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .label_font(("sans-serif", 15))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    Ok(())
+}
+
+fn draw_file(path: &Path, size: (u32, u32), rec: &Record<'_>, panels: &[Panel]) -> anyhow::Result<()> {
+    fn on<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, rec: &Record<'_>, panels: &[Panel]) -> anyhow::Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let areas = root.split_evenly((panels.len(), 1));
+        for (area, p) in areas.iter().zip(panels) {
+            draw_panel(area, rec, p).map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(())
+    }
+    let result = if path.extension().is_some_and(|e| e == "svg") {
+        on(SVGBackend::new(path, size).into_drawing_area(), rec, panels)
+    } else {
+        on(BitMapBackend::new(path, size).into_drawing_area(), rec, panels)
+    };
+    result.map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", path.display()))
+}
+
+/// The figure files of a run folder, by stem.
+pub const FIGURES: [&str; 5] = ["fig-tl", "fig-tl-error", "fig-cpl", "fig-cpl-error", "fig-estimates"];
+
+/// Draws every figure of the record into `dir` (SVG and PNG each); returns the files written.
+pub fn draw(
+    dir: &Path,
+    rows: &[Row],
+    events: &[Event],
+    transient: u64,
+    opts: &Options,
+) -> anyhow::Result<Vec<PathBuf>> {
+    register_font();
+    let rec = arrange(rows, events, opts);
+    if rec.ks.is_empty() {
+        return Ok(Vec::new());
+    }
+    // The band: the bound measured after the transient, over the whole record.
+    let m = metrics::compute(rows, transient);
+    let band = |b: Option<f64>| b.map(|b| (b, format!("measured bound ±{b:.3} (k ≥ {transient})")));
+    let tl_band = band(m.tl.as_ref().and_then(|l| l.max_abs_after));
+    let cpl_band = band(m.cpl.max_abs_after);
+    let mut figures: Vec<(&str, (u32, u32), Vec<Panel>)> = Vec::new();
+    if rec.twin_layer {
+        let yt: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.yt);
+        let et: &dyn Fn(&Row) -> Option<f64> = &|r| r.et();
+        figures.push(("fig-tl", SIZE, vec![panel(&rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None)]));
+        figures.push((
+            "fig-tl-error",
+            SIZE,
+            vec![panel(&rec, "Twin layer: tracking errors ẽᵢ = y₀ − ỹᵢ", "error", et, false, tl_band)],
+        ));
+    }
+    let y: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.y);
+    let e: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.e());
+    figures.push((
+        "fig-cpl",
+        SIZE,
+        vec![panel(&rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None)],
+    ));
+    figures.push((
+        "fig-cpl-error",
+        SIZE,
+        vec![panel(&rec, "Cyber-physical layer: tracking errors eᵢ = y₀ − yᵢ", "error", e, false, cpl_band)],
+    ));
+    let mut est = Vec::new();
+    if rec.twin_layer {
+        let phit: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.phit);
+        est.push(panel(&rec, "PPD estimates of the twins, Φᵢ (estimated)", "Φ estimate", phit, false, None));
+    }
+    let phi: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.phi);
+    est.push(panel(&rec, "PPD estimates of the plants, φᵢ (estimated)", "φ estimate", phi, false, None));
+    est.push(attack_panel(&rec, rows));
+    figures.push(("fig-estimates", ESTIMATES_SIZE, est));
+
+    let mut written = Vec::new();
+    for (stem, size, panels) in &figures {
+        for ext in ["svg", "png"] {
+            let path = dir.join(format!("{stem}.{ext}"));
+            draw_file(&path, *size, &rec, panels)?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
+
+/// Δχ̂ᵢ (solid) against the true Δχᵢ(k) = χᵢ(k) − χᵢ(k−1) (dashed, same colour).
+fn attack_panel(rec: &Record<'_>, all: &[Row]) -> Panel {
+    let dchi = |r: &Row| Some(r.dchi_hat);
+    let mut p = panel(rec, "Attack increments: estimated Δχᵢ (solid) and true Δχᵢ (dashed)", "Δχ", &dchi, false, None);
+    // The true increment needs the row of k − 1, even before the window shown.
+    let mut prev: BTreeMap<(FollowerId, u64), f64> = BTreeMap::new();
+    for r in all {
+        prev.insert((r.id, r.k), r.chi);
+    }
+    let mut truth = Vec::new();
+    for line in &p.lines {
+        let Some(id) = line.label.strip_prefix("follower ").and_then(|s| s.parse::<FollowerId>().ok()) else {
+            continue;
+        };
+        let points = rec.by_id[&id]
+            .iter()
+            .filter_map(|r| Some((r.k as f64, r.chi - *prev.get(&(id, r.k.checked_sub(1)?))?)))
+            .collect();
+        truth.push(Line { label: format!("true Δχ{id}"), color: line.color, width: 1, dashed: true, points });
+    }
+    p.lines.extend(truth);
+    p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper_record() -> (Vec<Row>, Vec<Event>) {
+        let e = twinlayer_core::scenario::embedded("paper").unwrap();
+        let s = twinlayer_core::scenario::load(e.name, e.text, &Default::default()).unwrap();
+        let out = twinlayer_core::sim::simulate(&s);
+        (out.rows, out.events)
+    }
+
+    /// Guards the figures of the paper's run: every file is written and not
+    /// empty, and each SVG carries its title, axis labels and series labels.
+    #[test]
+    fn every_figure_with_its_labels() {
+        let (rows, mut events) = paper_record();
+        events.push(Event { step: 500, kind: EventKind::Killed { member: "agent-2".into(), by: "ctl".into() } });
+        let dir = tempfile::tempdir().unwrap();
+        let files = draw(dir.path(), &rows, &events, 200, &Options::default()).unwrap();
+        assert_eq!(files.len(), 10);
+        for f in &files {
+            assert!(std::fs::metadata(f).unwrap().len() > 2000, "{} is nearly empty", f.display());
+        }
+        let svg = |stem: &str| std::fs::read_to_string(dir.path().join(format!("{stem}.svg"))).unwrap();
+        let tl = svg("fig-tl");
+        for text in [
+            "Twin layer: leader and twins",
+            "leader y₀",
+            "follower 1",
+            "follower 4",
+            "DoS (some link cut)",
+            "step k",
+            "kill agent-2",
+        ] {
+            assert!(tl.contains(text), "fig-tl.svg lacks {text:?}");
+        }
+        assert!(svg("fig-tl-error").contains("measured bound ±0.493 (k ≥ 200)"));
+        assert!(svg("fig-cpl-error").contains("measured bound ±0.586 (k ≥ 200)"));
+        let est = svg("fig-estimates");
+        for text in ["Φ estimate", "φ estimate", "true Δχ2"] {
+            assert!(est.contains(text), "fig-estimates.svg lacks {text:?}");
+        }
+        let png = std::fs::read(dir.path().join("fig-cpl.png")).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+    }
+
+    /// Guards legibility with many followers: 64 followers are drawn as an
+    /// envelope with a few highlighted, not 64 legend entries.
+    #[test]
+    fn many_followers_become_an_envelope() {
+        let e = twinlayer_core::scenario::embedded("ring64").unwrap();
+        let o = twinlayer_core::scenario::Overrides { steps: Some(120), ..Default::default() };
+        let s = twinlayer_core::scenario::load(e.name, e.text, &o).unwrap();
+        let out = twinlayer_core::sim::simulate(&s);
+        let dir = tempfile::tempdir().unwrap();
+        draw(dir.path(), &out.rows, &out.events, 200, &Options::default()).unwrap();
+        let svg = std::fs::read_to_string(dir.path().join("fig-cpl.svg")).unwrap();
+        assert!(svg.contains("followers 1–64 (envelope)"), "no envelope");
+        assert_eq!(svg.matches("\nfollower ").count(), HIGHLIGHTED, "highlighted followers");
+    }
+}
