@@ -230,6 +230,15 @@ fn figures_and_plot_round_trip() {
             assert!(std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0) > 2000, "{} missing or empty", p.display());
         }
     }
+    let md = read(&w.path("s/summary.md"));
+    for text in
+        ["## Tracking-error bounds", "| TL | 0.8296 | 0.4925 | 2 @ 909 |", "![", "fig-cpl-error.png", "Theorem 1 (a)"]
+    {
+        assert!(md.contains(text), "summary.md lacks {text:?}");
+    }
+    let detail = &json(&w.path("s/summary.json"))["followers_detail"][1];
+    assert_eq!(detail["id"], 2);
+    assert!(detail["attack_estimation_rms"].as_f64().is_some_and(|v| v > 0.0 && v < 0.05), "{detail}");
     let o = w.run(&["plot", "s", "--out", "again"]);
     assert!(o.status.success(), "{}", stderr(&o));
     for stem in stems {

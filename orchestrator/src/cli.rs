@@ -330,6 +330,9 @@ pub struct PlotArgs {
     /// Where the figures go (default: the run folder itself).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Which files: `svg`, `png` or `both`.
+    #[arg(long, default_value = "both", value_parser = ["svg", "png", "both"])]
+    pub format: String,
 }
 
 /// `twinlayer replay`.

@@ -37,7 +37,12 @@ pub struct Options {
     pub to: Option<u64>,
     /// Only these followers (default: all, or the envelope and a few).
     pub followers: Option<Vec<FollowerId>>,
+    /// Which files: `svg`, `png` (default: both).
+    pub formats: Vec<&'static str>,
 }
+
+/// Both formats.
+pub const FORMATS: [&str; 2] = ["svg", "png"];
 
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -421,7 +426,8 @@ pub fn draw(
 
     let mut written = Vec::new();
     for (stem, size, panels) in &figures {
-        for ext in ["svg", "png"] {
+        let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
+        for ext in formats {
             let path = dir.join(format!("{stem}.{ext}"));
             draw_file(&path, *size, &rec, panels)?;
             written.push(path);

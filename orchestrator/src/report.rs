@@ -68,6 +68,7 @@ pub fn finish(
             ("processes", *processes, stopped.clone(), *startup_seconds, stopped_by_user.clone(), *faults)
         }
     };
+    let metrics = metrics::compute(&out.rows, scenario.transient);
     let summary = Summary {
         scenario: scenario.name.clone(),
         engine: engine_name,
@@ -80,7 +81,9 @@ pub fn finish(
         followers: scenario.len(),
         twin_layer: scenario.twin_layer,
         breakdown: out.breakdown.clone(),
-        metrics: metrics::compute(&out.rows, scenario.transient),
+        followers_detail: crate::summary::follower_details(&out.rows, &metrics),
+        faults_and_changes: crate::summary::Happenings::of(&out.events),
+        metrics,
         assumption_violations: out.violations,
         theorem_conditions: check::check(scenario),
         performance: Performance {
@@ -92,6 +95,7 @@ pub fn finish(
         provenance: Provenance::new(resolved),
     };
     dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
+    dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
 
     if !crate::logging::is_quiet() {
         let how = match engine {

@@ -19,6 +19,8 @@ pub mod files {
     pub const EVENTS: &str = "events.jsonl";
     /// Metrics, theorem conditions, provenance.
     pub const SUMMARY: &str = "summary.json";
+    /// The summary for a person, with the figures.
+    pub const SUMMARY_MD: &str = "summary.md";
 }
 
 /// A created run folder.

@@ -110,10 +110,105 @@ pub struct Summary {
     pub assumption_violations: ViolationCounts,
     /// The theorem conditions.
     pub theorem_conditions: CheckReport,
+    /// Per follower: when it entered the band, how well it estimated the attack.
+    pub followers_detail: Vec<FollowerDetail>,
+    /// What happened to the processes and the model while the run went on.
+    pub faults_and_changes: Happenings,
     /// Throughput.
     pub performance: Performance,
     /// Where the result came from.
     pub provenance: Provenance,
+}
+
+/// What the summary adds per follower to the metrics.
+#[derive(Debug, Clone, Serialize)]
+pub struct FollowerDetail {
+    /// The follower.
+    pub id: u32,
+    /// The first step from which its TL error stays within the layer's
+    /// measured bound (after the transient) to the end.
+    pub tl_in_band_from: Option<u64>,
+    /// The same for the CPL error.
+    pub cpl_in_band_from: Option<u64>,
+    /// max |Δχ̂ − Δχ| for k ≥ transient (Δχ(k) = χ(k) − χ(k−1)).
+    pub attack_estimation_max: Option<f64>,
+    /// √mean (Δχ̂ − Δχ)² for k ≥ transient.
+    pub attack_estimation_rms: Option<f64>,
+}
+
+/// Counts of the run's events that are not the model's own.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Happenings {
+    /// Members killed on purpose (`ctl kill`, chaos).
+    pub kills: usize,
+    /// Members started again.
+    pub respawns: usize,
+    /// Live changes of the model (attacks, joins, drops).
+    pub changes: usize,
+    /// Followers that joined.
+    pub joins: usize,
+    /// Followers that left.
+    pub drops: usize,
+}
+
+impl Happenings {
+    /// Counted from the run's events.
+    pub fn of(events: &[twinlayer_core::record::Event]) -> Self {
+        use twinlayer_core::live::Change;
+        use twinlayer_core::record::EventKind;
+        let mut h = Self::default();
+        for e in events {
+            match &e.kind {
+                EventKind::Killed { .. } => h.kills += 1,
+                EventKind::Respawned { .. } => h.respawns += 1,
+                EventKind::Changed { change, .. } => {
+                    h.changes += 1;
+                    match change {
+                        Change::AddFollower(_) => h.joins += 1,
+                        Change::DropFollower { .. } => h.drops += 1,
+                        _ => {}
+                    }
+                }
+                _ => {}
+            }
+        }
+        h
+    }
+}
+
+/// The per-follower details of `rows`, given the layers' bounds after the transient.
+pub fn follower_details(rows: &[twinlayer_core::record::Row], m: &Metrics) -> Vec<FollowerDetail> {
+    use std::collections::BTreeMap;
+    let tl_bound = m.tl.as_ref().and_then(|l| l.max_abs_after);
+    let cpl_bound = m.cpl.max_abs_after;
+    let mut by_id: BTreeMap<u32, Vec<&twinlayer_core::record::Row>> = BTreeMap::new();
+    for r in rows {
+        by_id.entry(r.id).or_default().push(r);
+    }
+    by_id
+        .into_iter()
+        .map(|(id, rs)| {
+            // The step after the last one outside the band (or the first row).
+            let entry = |bound: Option<f64>, e: &dyn Fn(&twinlayer_core::record::Row) -> Option<f64>| {
+                let bound = bound?;
+                let last_out = rs.iter().rev().find(|r| e(r).is_some_and(|v| v.abs() > bound));
+                Some(last_out.map_or(rs[0].k, |r| r.k + 1))
+            };
+            let errs: Vec<f64> = rs
+                .windows(2)
+                .filter(|w| w[1].k == w[0].k + 1 && w[1].k >= m.transient)
+                .map(|w| w[1].dchi_hat - (w[1].chi - w[0].chi))
+                .collect();
+            FollowerDetail {
+                id,
+                tl_in_band_from: entry(tl_bound, &|r| r.et()),
+                cpl_in_band_from: entry(cpl_bound, &|r| Some(r.e())),
+                attack_estimation_max: (!errs.is_empty()).then(|| errs.iter().map(|e| e.abs()).fold(0.0, f64::max)),
+                attack_estimation_rms: (!errs.is_empty())
+                    .then(|| (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt()),
+            }
+        })
+        .collect()
 }
 
 impl Summary {
@@ -122,6 +217,189 @@ impl Summary {
         let mut s = serde_json::to_string_pretty(self).expect("summaries always serialise");
         s.push('\n');
         s
+    }
+
+    /// `summary.md`: the summary for a person, with the figures.
+    pub fn markdown(&self) -> String {
+        use std::fmt::Write as _;
+        let mut o = String::new();
+        let m = &self.metrics;
+        let _ = writeln!(
+            o,
+            "# {} — run summary
+",
+            self.scenario
+        );
+        let how = if self.engine == "sim" {
+            "in one process (`twinlayer sim`)".to_owned()
+        } else {
+            format!("as {} processes (`twinlayer run`)", self.processes)
+        };
+        let _ = writeln!(
+            o,
+            "{} followers{}, seed {}, {how}: {} of {} steps{}.
+",
+            self.followers,
+            if self.twin_layer { " with their twins" } else { " (single layer, no twins)" },
+            self.seed,
+            self.last_step,
+            self.steps,
+            if self.complete { "" } else { " — **incomplete**" }
+        );
+        if let Some(b) = &self.breakdown {
+            let _ = writeln!(
+                o,
+                "**Breakdown:** {b}
+"
+            );
+        }
+        if let Some(why) = &self.stopped {
+            let _ = writeln!(
+                o,
+                "**Stopped:** {why}
+"
+            );
+        }
+        let _ = writeln!(
+            o,
+            "## Tracking-error bounds
+"
+        );
+        if m.followers.is_empty() {
+            let _ = writeln!(
+                o,
+                "No step was recorded.
+"
+            );
+        } else {
+            let after = format!("k ≥ {}", m.transient);
+            let _ = writeln!(o, "| layer | max \\|e\\| (all k) | max \\|e\\| ({after}) | worst (follower @ k) | RMS |");
+            let _ = writeln!(o, "|---|---|---|---|---|");
+            let mut layer = |name: &str, l: &LayerMetrics| {
+                let _ = writeln!(
+                    o,
+                    "| {name} | {:.4} | {} | {} @ {} | {:.4} |",
+                    l.max_abs,
+                    l.max_abs_after.map_or("not reached".into(), |v| format!("{v:.4}")),
+                    l.worst_follower,
+                    l.worst_step,
+                    l.rms
+                );
+            };
+            if let Some(tl) = &m.tl {
+                layer("TL", tl);
+            }
+            layer("CPL", &m.cpl);
+            let _ = writeln!(
+                o,
+                "
+| follower | TL max ({after}) | TL in band from k | CPL max ({after}) | CPL in band from k | max \\|Δχ̂ − Δχ\\| | RMS Δχ̂ − Δχ | DoS share |"
+            );
+            let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
+            let num = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{v:.4}"));
+            let step = |v: Option<u64>| v.map_or("–".to_owned(), |v| v.to_string());
+            for (f, d) in m.followers.iter().zip(&self.followers_detail) {
+                let _ = writeln!(
+                    o,
+                    "| {} | {} | {} | {} | {} | {} | {} | {:.1}% |",
+                    f.id,
+                    num(f.tl.as_ref().and_then(|s| s.max_abs_after)),
+                    step(d.tl_in_band_from),
+                    num(f.cpl.max_abs_after),
+                    step(d.cpl_in_band_from),
+                    num(d.attack_estimation_max),
+                    num(d.attack_estimation_rms),
+                    100.0 * f.dos_share
+                );
+            }
+            let _ = writeln!(
+                o,
+                "\n*In band from k*: the first step from which the follower's error stays within its layer's bound above, to the end.\n"
+            );
+        }
+        let _ = writeln!(
+            o,
+            "## Theorem conditions (sufficient, not necessary)
+"
+        );
+        for c in &self.theorem_conditions.conditions {
+            let mark = match c.holds {
+                Some(true) => "holds",
+                Some(false) => "**does not hold**",
+                None => "not evaluated",
+            };
+            let value = c.value.map_or(String::new(), |v| format!(" = {v:.4}"));
+            let _ = writeln!(o, "- {}: `{}`{value} — {mark} ({})", c.source, c.condition, c.note);
+        }
+        for n in &self.theorem_conditions.notes {
+            let _ = writeln!(o, "- {n}");
+        }
+        let v = &self.assumption_violations;
+        let _ = writeln!(
+            o,
+            "
+Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {} / TL {}, |Δχ| ≥ d̄ {}.
+",
+            v.control_direction, v.twin_control_direction, v.lipschitz, v.twin_lipschitz, v.attack_rate
+        );
+        let h = &self.faults_and_changes;
+        let _ = writeln!(
+            o,
+            "## Faults and live changes
+"
+        );
+        let _ = writeln!(
+            o,
+            "{} kills, {} respawns, {} live changes ({} joins, {} drops); every one is in `events.jsonl` with its step.",
+            h.kills, h.respawns, h.changes, h.joins, h.drops
+        );
+        if let Some(f) = &self.performance.faults {
+            let _ = writeln!(
+                o,
+                "Kills detected in {:.1} ms (median; max {:.1}); members back in {:.1} ms (median; max {:.1}).",
+                f.detection_ms[0], f.detection_ms[1], f.respawn_ms[0], f.respawn_ms[1]
+            );
+        }
+        let p = &self.performance;
+        let _ = writeln!(o, "\n## Speed\n");
+        let _ = writeln!(
+            o,
+            "{:.0} steps/s ({:.3} s of stepping{}).
+",
+            p.steps_per_second,
+            p.wall_seconds,
+            if self.engine == "sim" { String::new() } else { format!(", start-up {:.3} s", p.startup_seconds) }
+        );
+        let _ = writeln!(
+            o,
+            "## Figures
+"
+        );
+        let figs: &[(&str, &str)] = &[
+            ("fig-tl", "Twin layer: leader and twins, DoS shaded (the paper's Fig. 3)"),
+            ("fig-tl-error", "Twin-layer tracking errors with the measured bound (Fig. 4)"),
+            ("fig-cpl", "Cyber-physical layer: leader and followers (Fig. 5)"),
+            ("fig-cpl-error", "CPL tracking errors with the measured bound (Fig. 6)"),
+            ("fig-estimates", "PPD estimates, and the attack increment estimated against the true one"),
+        ];
+        for (stem, caption) in figs {
+            if *stem != "fig-tl" && *stem != "fig-tl-error" || self.twin_layer {
+                let _ = writeln!(
+                    o,
+                    "**{caption}**
+
+![{caption}]({stem}.png)
+"
+                );
+            }
+        }
+        let _ = writeln!(
+            o,
+            "---
+twinlayer {} ({}), scenario hash `{}`.",
+            self.provenance.version, self.provenance.git_revision, self.provenance.scenario_sha256
+        );
+        o
     }
 
     /// The table printed at the end of a run.

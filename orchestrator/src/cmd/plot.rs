@@ -48,6 +48,11 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
         from: args.from,
         to: args.to,
         followers: (!args.followers.is_empty()).then(|| args.followers.clone()),
+        formats: match args.format.as_str() {
+            "svg" => vec!["svg"],
+            "png" => vec!["png"],
+            _ => Vec::new(),
+        },
     };
     let written = figures::draw(&out, &rows, &events, s.transient, &opts)?;
     if written.is_empty() {
