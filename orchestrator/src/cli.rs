@@ -65,6 +65,10 @@ pub enum Command {
     /// Draw a run folder's figures again from its trajectory.csv and
     /// events.jsonl, for a window of steps or some followers.
     Plot(PlotArgs),
+    /// Watch a running system in the terminal: members, step, attacks, both
+    /// layers' tracking errors live, the last events; keys pause, resume and
+    /// start or stop a DoS.
+    Monitor(MonitorArgs),
     /// Measure whole-system steps/s (N = 4, 16, 64), in process and as
     /// processes, beside the wake-up cost measured here and now.
     Bench(BenchArgs),
@@ -311,6 +315,17 @@ pub enum AaAction {
         /// The follower.
         id: u32,
     },
+}
+
+/// `twinlayer monitor`.
+#[derive(Debug, Clone, Args)]
+pub struct MonitorArgs {
+    /// The run, as for `ctl --run` (default: the only one running).
+    #[arg(long)]
+    pub run: Option<String>,
+    /// Milliseconds between looks at the run.
+    #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(20..=10_000))]
+    pub interval: u64,
 }
 
 /// `twinlayer plot`.

@@ -101,6 +101,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Some(Command::Ctl(args)) => cmd::ctl::run(&args),
         Some(Command::Replay(args)) => cmd::replay::run(&args),
         Some(Command::Plot(args)) => cmd::plot::run(&args),
+        Some(Command::Monitor(args)) => cmd::monitor::run(&args),
         Some(Command::Bench(args)) => cmd::bench::run(&args),
         Some(Command::BenchPong(args)) => cmd::bench::pong(&args),
     }

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod check;
 pub mod ctl;
+pub mod monitor;
 pub mod plot;
 pub mod replay;
 pub mod role;

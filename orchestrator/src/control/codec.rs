@@ -118,6 +118,7 @@ mod tests {
             attacks: vec!["DoS on every link".into()],
             pending: vec![],
             events: vec!["40: respawned".into()],
+            errors: vec![(39, 0.1, 0.2), (40, 0.15, -0.0)],
         };
         for r in [
             Ok(Answer::Status(status)),

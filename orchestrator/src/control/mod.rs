@@ -157,6 +157,8 @@ pub struct Status {
     pub pending: Vec<String>,
     /// The last events, as `step: text`.
     pub events: Vec<String>,
+    /// The last steps' tracking errors: (k, max over followers of |ẽ|, of |e|).
+    pub errors: Vec<(u64, f64, f64)>,
 }
 
 /// One member of a running system.

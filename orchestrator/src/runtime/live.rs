@@ -681,8 +681,30 @@ impl Drive<'_> {
             attacks: live::attacks_at(&self.current, k),
             pending: self.live.pending.iter().map(|p| format!("k = {}: {}", p.at, p.change)).collect(),
             events: events[events.len().saturating_sub(8)..].iter().map(describe_event).collect(),
+            errors: recent_errors(recorder.rows(), STATUS_ERRORS),
         }
     }
+}
+
+/// How many steps of errors `status` carries.
+const STATUS_ERRORS: usize = 300;
+
+/// Per step of the last `steps`: the largest |ẽ| and |e| over the followers.
+fn recent_errors(rows: &[twinlayer_core::record::Row], steps: usize) -> Vec<(u64, f64, f64)> {
+    let mut out: Vec<(u64, f64, f64)> = Vec::with_capacity(steps);
+    for r in rows.iter().rev() {
+        let (et, e) = (r.et().map_or(0.0, f64::abs), r.e().abs());
+        if let Some(last) = out.last_mut().filter(|l| l.0 == r.k) {
+            last.1 = last.1.max(et);
+            last.2 = last.2.max(e);
+        } else if out.len() == steps {
+            break;
+        } else {
+            out.push((r.k, et, e));
+        }
+    }
+    out.reverse();
+    out
 }
 
 /// One event in a line, for `status`.
