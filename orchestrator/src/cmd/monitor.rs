@@ -169,10 +169,17 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
         if let Err(e) = terminal.draw(|f| render(f, status.as_ref(), &view)) {
             break Err(anyhow::anyhow!("cannot draw: {e}"));
         }
-        if event::poll(next.saturating_duration_since(Instant::now()))?
-            && let Event::Key(k) = event::read()?
-            && k.kind == KeyEventKind::Press
-        {
+        // Errors end the loop, not the function: the terminal is restored below.
+        let key = match event::poll(next.saturating_duration_since(Instant::now())) {
+            Ok(true) => match event::read() {
+                Ok(Event::Key(k)) if k.kind == KeyEventKind::Press => Some(k),
+                Ok(_) => None,
+                Err(e) => break Err(e.into()),
+            },
+            Ok(false) => None,
+            Err(e) => break Err(e.into()),
+        };
+        if let Some(k) = key {
             let command = match k.code {
                 KeyCode::Char('q') | KeyCode::Esc => break Ok(String::new()),
                 KeyCode::Char('p') => Command::Pause,
