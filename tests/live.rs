@@ -34,6 +34,13 @@ fn ctl_fails(w: &Work, run: &str, args: &[&str], code: i32) -> String {
     stderr(&o)
 }
 
+/// `twinlayer replay RUN` succeeds and writes `traj`, the original's trajectory, exactly.
+fn assert_replays(w: &Work, run: &str, traj: &str) {
+    let o = w.run(&["replay", run, "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path(&format!("{run}-replay/trajectory.csv"))) == traj, "the replay of {run} differs from it");
+}
+
 fn events(w: &Work, run: &str) -> Vec<serde_json::Value> {
     read(&w.path(&format!("{run}/events.jsonl"))).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
@@ -83,9 +90,7 @@ fn live_session(extra: &[&str]) {
     assert!(w.run(&["sim", "paper", "--out", "plain", "-q"]).status.success());
     let traj = read(&w.path("r/trajectory.csv"));
     assert_ne!(traj, read(&w.path("plain/trajectory.csv")), "the live changes had no effect");
-    let o = w.run(&["replay", "r", "-q"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs from the run");
+    assert_replays(&w, "r", &traj);
     assert_eq!(count(&events(&w, "r-replay"), "changed"), 4);
     assert_clean(&run_id(&w, "r"));
 }
@@ -255,9 +260,7 @@ fn a_follower_joins_a_running_system() {
         let traj = read(&w.path("r/trajectory.csv"));
         assert_eq!(rows_of(&traj, 5), (k0..=1000).collect::<Vec<_>>(), "{extra:?}");
         assert_eq!(rows_of(&traj, 1).len(), 1001);
-        let o = w.run(&["replay", "r", "-q"]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "{extra:?}: the replay differs");
+        assert_replays(&w, "r", &traj);
         assert_clean(&run_id(&w, "r"));
     }
 }
@@ -294,9 +297,7 @@ fn drop_policy_shrinks_the_topology() {
     assert_eq!(rows_of(&traj, 3), (0..drops[1]).collect::<Vec<_>>());
     assert_eq!(rows_of(&traj, 2).len(), 1001);
     assert_eq!(json(&w.path("r/summary.json"))["complete"], true);
-    let o = w.run(&["replay", "r", "-q"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
+    assert_replays(&w, "r", &traj);
     assert_clean(&run_id(&w, "r"));
 }
 
@@ -341,9 +342,7 @@ fn processes_started_by_hand_join() {
     assert_eq!(count(&ev, "respawned"), 1);
     let traj = read(&w.path("r/trajectory.csv"));
     assert_eq!(rows_of(&traj, 5), (k0..=1000).collect::<Vec<_>>());
-    let o = w.run(&["replay", "r", "-q"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
+    assert_replays(&w, "r", &traj);
     assert_clean(&run_id(&w, "r"));
 }
 
@@ -374,8 +373,6 @@ fn a_change_waiting_while_a_follower_is_dropped() {
     let traj = read(&w.path("r/trajectory.csv"));
     let three = rows_of(&traj, 3);
     assert_eq!(three, (0..dropped).chain(added..=1000).collect::<Vec<_>>());
-    let o = w.run(&["replay", "r", "-q"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(traj, read(&w.path("r-replay/trajectory.csv")), "the replay differs");
+    assert_replays(&w, "r", &traj);
     assert_clean(&run_id(&w, "r"));
 }
