@@ -259,3 +259,22 @@ fn figures_and_plot_round_trip() {
         assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
     }
 }
+
+/// Guards drawing at the edges: values near f64::MAX (below a raised
+/// divergence bound) once made the axis range infinite and the drawing spin
+/// forever; a one-step window draws points. Both finish with their files.
+#[test]
+fn figures_at_the_edges() {
+    let w = Work::new();
+    let paper = stdout(&w.run(&["scenarios", "show", "paper"]));
+    let huge =
+        paper.replacen("plant = \"abs(y)*u/(1+abs(y)^2) + 0.2*u\"", "plant = \"1.5e308*sin(pi*k/2) + 0*u + 0*y\"", 1);
+    w.write("huge.toml", &huge);
+    let o = w.run(&["sim", "huge.toml", "--set", "breakdown.divergence_bound=1.7e308", "--out", "h", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(w.path("h/fig-cpl.svg").exists() && w.path("h/summary.md").exists());
+    assert!(w.run(&["sim", "paper", "--steps", "30", "--out", "s", "-q"]).status.success());
+    let o = w.run(&["plot", "s", "--from", "12", "--to", "12", "--out", "one"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("one/fig-cpl.svg")).contains("<circle"), "a one-step window draws its points");
+}

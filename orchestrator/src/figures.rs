@@ -109,8 +109,9 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
             ks.push(r.k);
             y0.push((r.k as f64, r.y0));
         }
-        *cut.entry(r.k).or_insert(false) |= r.dos;
+        // Shaded where a link into a follower shown was cut.
         if opts.followers.as_ref().is_none_or(|f| f.contains(&r.id)) {
+            *cut.entry(r.k).or_insert(false) |= r.dos;
             by_id.entry(r.id).or_default().push(r);
         }
     }
@@ -201,7 +202,9 @@ fn panel(
     if with_leader {
         lines.push(Line { label: "leader y₀".into(), color: BLACK, width: 3, dashed: false, points: rec.y0.clone() });
     }
-    for (n, id) in shown.iter().enumerate() {
+    for id in &shown {
+        // A follower's colour follows its id, so it is the same in every panel.
+        let n = (*id as usize).saturating_sub(1);
         let points = rec.by_id[id].iter().filter_map(|r| value(r).map(|v| (r.k as f64, v))).collect();
         lines.push(Line {
             label: format!("follower {id}"),
@@ -223,7 +226,12 @@ fn panel(
             }
         }
         let ids: Vec<&FollowerId> = rec.by_id.keys().collect();
-        let label = format!("followers {}–{} (envelope)", ids[0], ids[ids.len() - 1]);
+        let contiguous = (*ids[ids.len() - 1] - *ids[0]) as usize + 1 == ids.len();
+        let label = if contiguous {
+            format!("followers {}–{} (envelope)", ids[0], ids[ids.len() - 1])
+        } else {
+            format!("{} followers (envelope)", ids.len())
+        };
         (label, per_k.into_iter().map(|(k, (lo, hi))| (k as f64, lo, hi)).collect())
     });
     Panel { title: title.into(), y_label: y_label.into(), lines, envelope, band }
@@ -254,8 +262,21 @@ fn y_range(p: &Panel) -> (f64, f64) {
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.06).max(1e-6);
+    // Scaled before subtracting: hi − lo overflows for values near f64::MAX.
+    let (lo, hi) = (lo.max(-1e300), hi.min(1e300));
+    let pad = (0.06 * hi - 0.06 * lo).max(1e-6);
     (lo - pad, hi + pad)
+}
+
+/// A y tick label with as many decimals as the axis' span needs, and no "-0".
+fn tick(y: f64, span: f64) -> String {
+    let digits = ((-span.max(1e-12).log10()).ceil() as i32 + 2).clamp(0, 8) as usize;
+    let text = format!("{y:.digits$}");
+    if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
+        text.trim_start_matches('-').to_owned()
+    } else {
+        text
+    }
 }
 
 fn draw_panel<DB: DrawingBackend>(
@@ -269,6 +290,8 @@ fn draw_panel<DB: DrawingBackend>(
         _ => (0.0, 1.0),
     };
     let (y0, y1) = y_range(p);
+    // Whole steps: at most one tick per step on a short window.
+    let x_ticks = ((x1 - x0) as usize + 1).min(10);
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, ("sans-serif", 24))
         .margin(12)
@@ -277,8 +300,10 @@ fn draw_panel<DB: DrawingBackend>(
         .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
+        .x_labels(x_ticks)
         .x_desc("step k")
         .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| tick(*y, y1 - y0))
         .y_desc(p.y_label.as_str())
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
@@ -320,7 +345,10 @@ fn draw_panel<DB: DrawingBackend>(
         let style = l.color.stroke_width(l.width);
         let color = l.color;
         let width = l.width;
-        let s = if l.dashed {
+        let s = if l.points.len() == 1 {
+            // One step: a line of one point draws nothing.
+            chart.draw_series(l.points.iter().map(|&p| Circle::new(p, 3, style.filled())))?
+        } else if l.dashed {
             chart.draw_series(DashedLineSeries::new(l.points.clone(), 6, 4, style))?
         } else {
             chart.draw_series(LineSeries::new(l.points.clone(), style))?

@@ -60,8 +60,6 @@ pub fn finish(
 
     dir.write_trajectory(&out.rows)?;
     dir.write_events(&out.events)?;
-    let figures = crate::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default())?;
-    tracing::debug!(files = figures.len(), "figures drawn");
     let (engine_name, processes, stopped, startup, by_user, faults) = match engine {
         Engine::Sim => ("sim", 1, None, 0.0, None, None),
         Engine::Processes { processes, stopped, startup_seconds, stopped_by_user, faults } => {
@@ -79,6 +77,7 @@ pub fn finish(
         last_step: out.last_step,
         seed: scenario.seed,
         followers: scenario.len(),
+        followers_recorded: metrics.followers.len(),
         twin_layer: scenario.twin_layer,
         breakdown: out.breakdown.clone(),
         followers_detail: crate::summary::follower_details(&out.rows, &metrics),
@@ -96,6 +95,11 @@ pub fn finish(
     };
     dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
     dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
+    // After the record and the summary: a figure that cannot be drawn loses nothing else.
+    match crate::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default()) {
+        Ok(figures) => tracing::debug!(files = figures.len(), "figures drawn"),
+        Err(e) => warn!("the figures were not drawn: {e:#}"),
+    }
 
     if !crate::logging::is_quiet() {
         let how = match engine {

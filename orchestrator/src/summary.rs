@@ -98,8 +98,10 @@ pub struct Summary {
     pub last_step: u64,
     /// The seed.
     pub seed: u64,
-    /// Number of followers.
+    /// Number of followers at the start.
     pub followers: usize,
+    /// Followers with rows in the record (more after joins).
+    pub followers_recorded: usize,
     /// Whether the twin layer ran.
     pub twin_layer: bool,
     /// Why the run stopped early.
@@ -237,9 +239,13 @@ impl Summary {
         };
         let _ = writeln!(
             o,
-            "{} followers{}, seed {}, {how}: {} of {} steps{}.
-",
+            "{} followers{}{}, seed {}, {how}: {} of {} steps{}.\n",
             self.followers,
+            if self.followers_recorded != self.followers {
+                format!(" at the start, {} in the record (joins and drops)", self.followers_recorded)
+            } else {
+                String::new()
+            },
             if self.twin_layer { " with their twins" } else { " (single layer, no twins)" },
             self.seed,
             self.last_step,
@@ -314,7 +320,7 @@ impl Summary {
             }
             let _ = writeln!(
                 o,
-                "\n*In band from k*: the first step from which the follower's error stays within its layer's bound above, to the end.\n"
+                "\n*In band from k*: the first step from which the follower's error stays within its layer's bound above (the largest error of any follower after the transient), to the end — so at most the transient: it says how early each follower was already within the final bound.\n"
             );
         }
         let _ = writeln!(

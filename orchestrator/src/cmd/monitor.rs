@@ -7,7 +7,7 @@
 use std::time::{Duration, Instant};
 
 use ratatui::Frame;
-use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind};
+use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use ratatui::layout::{Constraint, Layout};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
@@ -83,11 +83,11 @@ pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
     render_errors(frame, s, middle[1]);
 
     let bottom = Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).split(rows[2]);
-    let attacks: Vec<ListItem> = if s.attacks.is_empty() {
-        vec![ListItem::new("none")]
-    } else {
-        s.attacks.iter().chain(&s.pending).map(|a| ListItem::new(a.as_str())).collect()
-    };
+    let mut attacks: Vec<ListItem> = s.attacks.iter().map(|a| ListItem::new(a.as_str())).collect();
+    attacks.extend(s.pending.iter().map(|p| ListItem::new(format!("pending: {p}"))));
+    if attacks.is_empty() {
+        attacks.push(ListItem::new("none"));
+    }
     frame.render_widget(List::new(attacks).block(Block::default().borders(Borders::ALL).title(" attacks ")), bottom[0]);
     let events: Vec<ListItem> = s.events.iter().map(|e| ListItem::new(e.as_str())).collect();
     frame.render_widget(
@@ -104,28 +104,34 @@ fn folder_name(folder: &str) -> &str {
 }
 
 fn render_errors(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect) {
-    let tl: Vec<(f64, f64)> = s.errors.iter().map(|&(k, et, _)| (k as f64, et)).collect();
+    let tl: Vec<(f64, f64)> = s.errors.iter().filter(|e| !e.1.is_nan()).map(|&(k, et, _)| (k as f64, et)).collect();
     let cpl: Vec<(f64, f64)> = s.errors.iter().map(|&(k, _, e)| (k as f64, e)).collect();
     let (x0, x1) = match (s.errors.first(), s.errors.last()) {
         (Some(a), Some(b)) if b.0 > a.0 => (a.0 as f64, b.0 as f64),
         (Some(a), _) => (a.0 as f64, a.0 as f64 + 1.0),
         _ => (0.0, 1.0),
     };
-    let top = s.errors.iter().map(|&(_, a, b)| a.max(b)).fold(0.0, f64::max).max(1e-3) * 1.1;
-    let datasets = vec![
-        Dataset::default()
-            .name("TL max |ẽ|")
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::default().fg(Color::Cyan))
-            .data(&tl),
+    let top =
+        s.errors.iter().map(|&(_, a, b)| if a.is_nan() { b } else { a.max(b) }).fold(0.0, f64::max).max(1e-3) * 1.1;
+    let mut datasets = Vec::new();
+    if !tl.is_empty() {
+        datasets.push(
+            Dataset::default()
+                .name("TL max |ẽ|")
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::default().fg(Color::Cyan))
+                .data(&tl),
+        );
+    }
+    datasets.push(
         Dataset::default()
             .name("CPL max |e|")
             .marker(Marker::Braille)
             .graph_type(GraphType::Line)
             .style(Style::default().fg(Color::Yellow))
             .data(&cpl),
-    ];
+    );
     let chart = Chart::new(datasets)
         .hidden_legend_constraints((Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)))
         .block(Block::default().borders(Borders::ALL).title(" tracking errors, max over followers "))
@@ -144,12 +150,20 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
         let bytes = client.call(&encode_command(c), Duration::from_secs(2)).map_err(|e| e.to_string())?;
         decode_reply(&bytes).map_err(|e| e.to_string())?
     };
+    // SIGTERM and SIGHUP end the loop like `q`, so the terminal is restored.
+    let ended = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP] {
+        signal_hook::flag::register(sig, std::sync::Arc::clone(&ended))?;
+    }
     let mut terminal = ratatui::init();
     let mut status: Option<Status> = None;
     let mut view = View::default();
     let every = Duration::from_millis(args.interval);
     let mut next = Instant::now();
     let outcome = loop {
+        if ended.load(std::sync::atomic::Ordering::Relaxed) {
+            break Ok(String::new());
+        }
         if Instant::now() >= next {
             next = Instant::now() + every;
             match call(&Command::Status) {
@@ -170,7 +184,8 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
             break Err(anyhow::anyhow!("cannot draw: {e}"));
         }
         // Errors end the loop, not the function: the terminal is restored below.
-        let key = match event::poll(next.saturating_duration_since(Instant::now())) {
+        // At most 100 ms, so a signal is noticed soon.
+        let key = match event::poll(next.saturating_duration_since(Instant::now()).min(Duration::from_millis(100))) {
             Ok(true) => match event::read() {
                 Ok(Event::Key(k)) if k.kind == KeyEventKind::Press => Some(k),
                 Ok(_) => None,
@@ -182,6 +197,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
         if let Some(k) = key {
             let command = match k.code {
                 KeyCode::Char('q') | KeyCode::Esc => break Ok(String::new()),
+                KeyCode::Char('c') if k.modifiers.contains(KeyModifiers::CONTROL) => break Ok(String::new()),
                 KeyCode::Char('p') => Command::Pause,
                 KeyCode::Char('r') => Command::Resume,
                 KeyCode::Char('d') => Command::Change(Change::DosStart { links: None, steps: Some(20) }),

@@ -42,6 +42,10 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
     if let Some(bad) = args.followers.iter().find(|f| !known.contains(f)) {
         return Err(Invalid(format!("follower {bad} has no rows in this run (followers: {known:?})")).into());
     }
+    let (from, to) = (args.from.unwrap_or(0), args.to.unwrap_or(u64::MAX));
+    if !rows.iter().any(|r| r.k >= from && r.k <= to) {
+        return Err(Invalid("no step of the run is in the window asked for".into()).into());
+    }
     let out = args.out.clone().unwrap_or_else(|| dir.clone());
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let opts = Options {

@@ -114,6 +114,8 @@ pub(super) struct Live {
     prepared: Vec<Member>,
     /// Hand-started members admitted with the next change, by pid.
     external: HashMap<Member, u32>,
+    /// When dead nodes were last cleaned.
+    cleaned: Instant,
 }
 
 impl Live {
@@ -144,6 +146,7 @@ impl Live {
             partial: HashMap::new(),
             prepared: members.to_vec(),
             external: HashMap::new(),
+            cleaned: Instant::now(),
         }
     }
 
@@ -161,6 +164,10 @@ impl Live {
     }
 }
 
+/// How often the orchestrator removes what dead nodes (killed `ctl` or
+/// monitor processes, say) left in the run's services.
+const CLEAN_EVERY: Duration = Duration::from_secs(2);
+
 /// How long to sleep between looks while paused.
 const PAUSED_POLL: Duration = Duration::from_millis(5);
 
@@ -176,6 +183,11 @@ impl Drive<'_> {
         recorder: &mut Recorder,
     ) -> anyhow::Result<bool> {
         let due_now = |live: &Live| live.pending.first().is_some_and(|p| p.at <= k);
+        // Control clients (ctl, monitors) that were killed hold slots until cleaned.
+        if self.live.cleaned.elapsed() >= CLEAN_EVERY {
+            self.spawn.bus.clean_dead_nodes();
+            self.live.cleaned = Instant::now();
+        }
         'top: loop {
             loop {
                 self.serve(k, granted, recorder);
@@ -674,7 +686,7 @@ impl Drive<'_> {
             steps: self.current.steps,
             paused: self.live.paused,
             rate: self.live.rate,
-            measured_rate: self.live.meter.2,
+            measured_rate: if self.live.paused { 0.0 } else { self.live.meter.2 },
             window: self.opts.window,
             epoch: self.live.epoch,
             members,
@@ -693,9 +705,10 @@ const STATUS_ERRORS: usize = 300;
 fn recent_errors(rows: &[twinlayer_core::record::Row], steps: usize) -> Vec<(u64, f64, f64)> {
     let mut out: Vec<(u64, f64, f64)> = Vec::with_capacity(steps);
     for r in rows.iter().rev() {
-        let (et, e) = (r.et().map_or(0.0, f64::abs), r.e().abs());
+        // NaN where there is no twin layer: nothing to draw.
+        let (et, e) = (r.et().map_or(f64::NAN, f64::abs), r.e().abs());
         if let Some(last) = out.last_mut().filter(|l| l.0 == r.k) {
-            last.1 = last.1.max(et);
+            last.1 = if et.is_nan() { last.1 } else { last.1.max(et) };
             last.2 = last.2.max(e);
         } else if out.len() == steps {
             break;
