@@ -305,6 +305,15 @@ fn run_on(
 ) -> anyhow::Result<Outcome> {
     let run_id = info.run.as_str();
     let node = bus.node(Member::ORCHESTRATOR)?;
+    // iceoryx2 makes the folders group-readable; this user's alone is the
+    // intent (its shared memory and sockets are owner-only already).
+    {
+        use std::os::unix::fs::PermissionsExt as _;
+        let base = twinlayer_bus::ipc::root_base();
+        if let Err(e) = std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o700)) {
+            warn!(folder = %base.display(), "cannot make the runs' folder owner-only: {e}");
+        }
+    }
     // Room for respawned and joining processes: a dead incarnation holds its
     // slots until the orchestrator cleans it up.
     let limits = Limits {
@@ -319,7 +328,11 @@ fn run_on(
     let server = if opts.control {
         let server = twinlayer_bus::control::ControlServer::create(&node)?;
         let json = serde_json::to_string(&info).expect("run info serialises");
-        std::fs::write(bus.root().join(RUN_INFO), json).context("cannot register the run for `twinlayer ctl`")?;
+        let path = bus.root().join(RUN_INFO);
+        std::fs::write(&path, json).context("cannot register the run for `twinlayer ctl`")?;
+        use std::os::unix::fs::PermissionsExt as _;
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+            .context("cannot make the run's registration owner-only")?;
         Some(server)
     } else {
         None
