@@ -98,9 +98,6 @@ pub(super) struct Live {
     /// Set by `ctl stop`.
     pub(super) stop: Option<String>,
     pending: Vec<Pending>,
-    pub(super) epoch: u64,
-    /// The last step each member reported done.
-    pub(super) last_done: HashMap<Member, u64>,
     meter: (Instant, u64, f64),
     chaos: Option<(u64, Rng)>,
     pub(super) killed_at: HashMap<Member, Instant>,
@@ -136,8 +133,6 @@ impl Live {
             pace: (Instant::now(), 1),
             stop: None,
             pending: Vec::new(),
-            epoch: 0,
-            last_done: HashMap::new(),
             meter: (Instant::now(), 0, 0.0),
             chaos: chaos.map(|c| (c.every, Rng::new(c.seed.unwrap_or(seed), stream::CHAOS))),
             killed_at: HashMap::new(),
@@ -578,8 +573,8 @@ impl Drive<'_> {
         recorder: &mut Recorder,
     ) -> anyhow::Result<()> {
         let started = Instant::now();
-        self.live.epoch += 1;
-        let epoch = self.live.epoch;
+        // The mailbox holds the epoch: everything the orchestrator sends from here carries it.
+        let epoch = self.mb.epoch() + 1;
         let path = epoch_scenario_path(self.spawn.bus, epoch);
         std::fs::write(&path, self.current.resolved_toml())
             .map_err(|e| anyhow::anyhow!("cannot write the changed scenario to {}: {e}", path.display()))?;
@@ -603,9 +598,6 @@ impl Drive<'_> {
             std::mem::take(&mut self.children.procs).into_iter().partition(|p| leaving.contains(&p.member));
         self.children.procs = kept;
         super::Children { procs: gone }.reap(Duration::from_millis(500));
-        for m in &leaving {
-            self.live.last_done.remove(m);
-        }
         // Those that stay load the new scenario; those that join start.
         for &m in &self.peers {
             if !leaving.contains(&m) {
@@ -673,7 +665,8 @@ impl Drive<'_> {
                 member: p.member.to_string(),
                 pid: p.child.id(),
                 incarnation: p.incarnation,
-                last_step: self.live.last_done.get(&p.member).copied().unwrap_or(0),
+                // Status is served at boundary k: every member has reported k − 1.
+                last_step: k - 1,
             })
             .collect();
         let events = recorder.events();
@@ -688,7 +681,7 @@ impl Drive<'_> {
             rate: self.live.rate,
             measured_rate: if self.live.paused { 0.0 } else { self.live.meter.2 },
             window: self.opts.window,
-            epoch: self.live.epoch,
+            epoch: self.mb.epoch(),
             members,
             attacks: live::attacks_at(&self.current, k),
             pending: self.live.pending.iter().map(|p| format!("k = {}: {}", p.at, p.change)).collect(),

@@ -91,8 +91,6 @@ pub struct Outcome {
     pub stopped_by_user: Option<String>,
     /// Latencies of the faults the orchestrator caused (`ctl kill`, chaos).
     pub fault_times: FaultTimes,
-    /// How many times the model changed (live commands).
-    pub epochs: u64,
 }
 
 /// The executable that runs roles: `$TWINLAYER_ROLE_EXE`, else this one.
@@ -363,7 +361,6 @@ fn run_on(
                 wakeups: 0,
                 stopped_by_user: None,
                 fault_times: FaultTimes::default(),
-                epochs: 0,
             });
         }
     };
@@ -404,7 +401,6 @@ fn run_on(
     let stop = drive.stop.take();
     let stopped_by_user = drive.live.stop.take();
     let fault_times = std::mem::take(&mut drive.live.times);
-    let epochs = drive.live.epoch;
     // Every way out, error or not, stops the members in order.
     let up = matches!(&result, Ok(r) if r.up);
     stop_all(&mut mb, &peers, &mut children, if up { Duration::from_secs(2) } else { Duration::from_millis(300) });
@@ -422,7 +418,6 @@ fn run_on(
         wakeups: r.wakeups,
         stopped_by_user,
         fault_times,
-        epochs,
     })
 }
 
@@ -588,7 +583,7 @@ impl Drive<'_> {
                 None => match self.fault.take() {
                     Some(Fault::Late { .. }) if Instant::now() < deadline => {
                         for &m in &external {
-                            self.mb.send(m, Kind::Reload, k, &[self.live.epoch as f64])?;
+                            self.mb.send(m, Kind::Reload, k, &[self.mb.epoch() as f64])?;
                         }
                     }
                     Some(Fault::Died { member, status, .. })
@@ -659,7 +654,7 @@ impl Drive<'_> {
         p.child.wait();
         p.incarnation += 1;
         // A member started by hand comes back as the orchestrator's child.
-        let how = Spawn { window: self.opts.window, incarnation: p.incarnation, epoch: self.live.epoch };
+        let how = Spawn { window: self.opts.window, incarnation: p.incarnation, epoch: self.mb.epoch() };
         p.child = Process::Child(spawn(self.spawn.exe, self.spawn.run_id, &self.spawn.scenario_path, m, how)?);
         warn!(step = k, member = %m, incarnation = p.incarnation, "{cause}: respawned");
         recorder.push_event(twinlayer_core::record::Event {
@@ -721,14 +716,14 @@ impl Drive<'_> {
             s.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect()
         };
         let mut index = index_of(&self.current);
-        let mut index_epoch = self.live.epoch;
+        let mut index_epoch = self.mb.epoch();
         self.live.pace = (clock, 1);
         for k in 1..=steps {
             // The boundary before step k: control requests, changes due, pause, pace.
             let go_on = self.boundary(k, granted, &mut state, recorder)?;
-            if index_epoch != self.live.epoch {
+            if index_epoch != self.mb.epoch() {
                 index = index_of(&self.current);
-                index_epoch = self.live.epoch;
+                index_epoch = self.mb.epoch();
             }
             // Checked every step: a busy run never waits long enough to poll.
             if self.interrupted.load(Ordering::Relaxed) {
@@ -778,7 +773,6 @@ impl Drive<'_> {
                         decode_member_state(&mut next, &index, &m)
                             .with_context(|| format!("{} sent a malformed state for step {k}", m.from))?;
                         waiting.retain(|&w| w != m.from);
-                        self.live.last_done.insert(m.from, k);
                     }
                     Err(WaitError::Orphaned) => {
                         let Some(fault) = self.fault.take() else { break };
@@ -808,7 +802,7 @@ impl Drive<'_> {
                             next = state.clone();
                             waiting = self.peers.clone();
                             index = index_of(&self.current);
-                            index_epoch = self.live.epoch;
+                            index_epoch = self.mb.epoch();
                             deadline = Instant::now() + opts.step_deadline;
                             continue;
                         }
