@@ -218,15 +218,10 @@ fn change_step(events: &[serde_json::Value], kind: &str) -> u64 {
         .unwrap()
 }
 
+/// The steps follower `id` has rows for in `traj` (a trajectory.csv), read with the project's reader.
 fn rows_of(traj: &str, id: u32) -> Vec<u64> {
-    traj.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let mut f = l.split(',');
-            let k: u64 = f.next()?.parse().ok()?;
-            (f.next()? == id.to_string()).then_some(k)
-        })
-        .collect()
+    let rows = twinlayer_core::record::parse_csv(traj).expect("a trajectory.csv");
+    rows.iter().filter(|r| r.id == id).map(|r| r.k).collect()
 }
 
 /// Guards joining, in lockstep and windowed: `ctl add follower` starts its

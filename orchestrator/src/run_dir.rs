@@ -94,3 +94,50 @@ fn default_path(name: &str) -> PathBuf {
     let tag: String = (0..4).map(|_| fastrand::alphanumeric().to_ascii_lowercase()).collect();
     PathBuf::from("runs").join(format!("{name}-{stamp}-{tag}"))
 }
+
+/// A finished run folder read back (`replay`, `plot`): its resolved scenario,
+/// as text and loaded, and its events.
+pub struct Saved {
+    /// `scenario.toml` as written.
+    pub scenario_text: String,
+    /// The scenario it holds.
+    pub scenario: twinlayer_core::scenario::Scenario,
+    /// `events.jsonl`.
+    pub events: Vec<Event>,
+}
+
+/// `name` in run folder `dir`; a missing file means `dir` is not a run folder.
+pub fn read_saved_file(dir: &Path, name: &str) -> Result<String, Invalid> {
+    fs::read_to_string(dir.join(name))
+        .map_err(|e| Invalid(format!("{} is not a run folder: cannot read its {name}: {e}", dir.display())))
+}
+
+impl Saved {
+    /// Reads `dir`'s scenario and events; every problem names the file (and line).
+    pub fn read(dir: &Path) -> anyhow::Result<Self> {
+        let scenario_text = read_saved_file(dir, files::SCENARIO)?;
+        let path = dir.join(files::SCENARIO);
+        let scenario = twinlayer_core::scenario::load(
+            &path.display().to_string(),
+            &scenario_text,
+            &twinlayer_core::scenario::Overrides::default(),
+        )?;
+        let events_path = dir.join(files::EVENTS);
+        let mut events = Vec::new();
+        for (n, line) in read_saved_file(dir, files::EVENTS)?.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let event: Event = serde_json::from_str(line)
+                .map_err(|e| Invalid(format!("{}:{}: not an event of twinlayer: {e}", events_path.display(), n + 1)))?;
+            events.push(event);
+        }
+        Ok(Self { scenario_text, scenario, events })
+    }
+
+    /// `trajectory.csv` of `dir`, read back bit for bit.
+    pub fn rows(dir: &Path) -> anyhow::Result<Vec<Row>> {
+        record::parse_csv(&read_saved_file(dir, files::TRAJECTORY)?)
+            .map_err(|e| Invalid(format!("{}: {e}", dir.join(files::TRAJECTORY).display())).into())
+    }
+}

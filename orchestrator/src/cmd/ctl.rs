@@ -8,14 +8,14 @@ use std::path::Path;
 use std::time::Duration;
 
 use twinlayer_bus::control::ControlClient;
-use twinlayer_bus::ipc::{RunBus, root_base};
+use twinlayer_bus::ipc::{RunBus, RunNode, root_base};
 use twinlayer_bus::transport::BusError;
 use twinlayer_core::live::{Change, NewFollower};
 
 use crate::cli::{AaAction, AddWhat, CtlAction, CtlArgs, DosAction};
 use crate::control::codec::{decode_reply, encode_command};
-use crate::control::{Answer, Command, Status};
-use crate::runtime::{RUN_INFO, RunInfo};
+use crate::control::{Answer, Command, Reply, Status};
+use crate::runtime::{RUN_INFO, RunInfo, alive};
 use crate::{Exit, Invalid};
 
 /// The running systems of this user: those whose orchestrator is alive.
@@ -26,7 +26,7 @@ pub fn running() -> Vec<RunInfo> {
         .flatten()
         .filter_map(|e| std::fs::read_to_string(e.path().join(RUN_INFO)).ok())
         .filter_map(|text| serde_json::from_str::<RunInfo>(&text).ok())
-        .filter(|r| Path::new(&format!("/proc/{}", r.pid)).exists())
+        .filter(|r| alive(r.pid))
         .collect();
     runs.sort_by(|a, b| a.run.cmp(&b.run));
     runs
@@ -63,26 +63,44 @@ pub fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
     }
 }
 
-/// Sends `command` to the run and returns its reply.
-fn call(run: &RunInfo, command: &Command, timeout: Duration) -> anyhow::Result<Result<Answer, String>> {
-    let bus = RunBus::new(&run.run)?;
-    let node = bus.named_node(&format!("ctl-{}", std::process::id()))?;
-    let client = ControlClient::open(&node).map_err(|e| match e {
-        BusError::NotRunning => anyhow::anyhow!("run {} is not serving control requests (is it ending?)", run.folder),
-        e => e.into(),
-    })?;
-    let bytes = client.call(&encode_command(command), timeout).map_err(|e| match e {
-        BusError::Timeout(t) if !Path::new(&format!("/proc/{}", run.pid)).exists() => {
-            anyhow::anyhow!("no reply within {t:?}: the run's orchestrator (pid {}) is gone", run.pid)
-        }
-        BusError::Timeout(t) => anyhow::anyhow!(
-            "no reply within {t:?}: the orchestrator (pid {}) answers at step boundaries; is a step hanging?",
-            run.pid
-        ),
-        BusError::NotRunning => anyhow::anyhow!("run {} ended before it replied", run.folder),
-        e => e.into(),
-    })?;
-    Ok(decode_reply(&bytes)?)
+/// A connection to a running orchestrator's control service, for as many
+/// requests as its user makes (`ctl`, `monitor`, a joining role).
+pub struct Session {
+    run: RunInfo,
+    // Dropped before the node it was opened on.
+    client: ControlClient,
+    _node: RunNode,
+}
+
+impl Session {
+    /// Connects to `run` with a node named `name`.
+    pub fn open(run: RunInfo, name: &str) -> anyhow::Result<Self> {
+        let bus = RunBus::new(&run.run)?;
+        let node = bus.named_node(name)?;
+        let client = ControlClient::open(&node).map_err(|e| match e {
+            BusError::NotRunning => {
+                anyhow::anyhow!("run {} is not serving control requests (is it ending?)", run.folder)
+            }
+            e => e.into(),
+        })?;
+        Ok(Self { run, client, _node: node })
+    }
+
+    /// Sends `command` and returns its reply.
+    pub fn request(&self, command: &Command, timeout: Duration) -> anyhow::Result<Reply> {
+        let (folder, pid) = (&self.run.folder, self.run.pid);
+        let bytes = self.client.call(&encode_command(command), timeout).map_err(|e| match e {
+            BusError::Timeout(t) if !alive(pid) => {
+                anyhow::anyhow!("no reply within {t:?}: the run's orchestrator (pid {pid}) is gone")
+            }
+            BusError::Timeout(t) => anyhow::anyhow!(
+                "no reply within {t:?}: the orchestrator (pid {pid}) answers at step boundaries; is a step hanging?"
+            ),
+            BusError::NotRunning => anyhow::anyhow!("run {folder} ended before it replied"),
+            e => e.into(),
+        })?;
+        Ok(decode_reply(&bytes)?)
+    }
 }
 
 /// Runs `twinlayer ctl`.
@@ -140,7 +158,8 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
         })),
     };
     let run = find(args.run.as_deref())?;
-    match call(&run, &command, Duration::from_secs_f64(args.timeout))? {
+    let session = Session::open(run, &format!("ctl-{}", std::process::id()))?;
+    match session.request(&command, Duration::from_secs_f64(args.timeout))? {
         Ok(Answer::Status(status)) => {
             if matches!(args.action, CtlAction::Status { json: true }) {
                 crate::say!("{}", serde_json::to_string_pretty(&status)?);

@@ -13,13 +13,10 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, List, ListItem, Paragraph, Row, Table};
-use twinlayer_bus::control::ControlClient;
-use twinlayer_bus::ipc::RunBus;
 use twinlayer_core::live::Change;
 
 use crate::Exit;
 use crate::cli::MonitorArgs;
-use crate::control::codec::{decode_reply, encode_command};
 use crate::control::{Answer, Command, Status};
 
 /// What the monitor shows besides the status: the last key's outcome.
@@ -143,12 +140,10 @@ fn render_errors(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect)
 /// Runs the monitor until `q` (or Esc), or until the run ends.
 pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
     let run = crate::cmd::ctl::find(args.run.as_deref())?;
-    let bus = RunBus::new(&run.run)?;
-    let node = bus.named_node(&format!("monitor-{}", std::process::id()))?;
-    let client = ControlClient::open(&node).map_err(|e| anyhow::anyhow!("cannot reach run {}: {e}", run.folder))?;
+    let pid = run.pid;
+    let session = crate::cmd::ctl::Session::open(run, &format!("monitor-{}", std::process::id()))?;
     let call = |c: &Command| -> Result<Answer, String> {
-        let bytes = client.call(&encode_command(c), Duration::from_secs(2)).map_err(|e| e.to_string())?;
-        decode_reply(&bytes).map_err(|e| e.to_string())?
+        session.request(c, Duration::from_secs(2)).map_err(|e| format!("{e:#}"))?
     };
     // SIGTERM and SIGHUP end the loop like `q`, so the terminal is restored.
     let ended = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -170,7 +165,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
                 Ok(Answer::Status(s)) => status = Some(s),
                 Ok(_) => {}
                 Err(e) => {
-                    if !crate::runtime::alive(run.pid) {
+                    if !crate::runtime::alive(pid) {
                         break Ok(format!(
                             "the run ended (last seen at step {})",
                             status.as_ref().map_or(0, |s| s.step)

@@ -3,31 +3,17 @@
 //! its `scenario.toml` — for a window of steps or some followers.
 
 use anyhow::Context as _;
-use twinlayer_core::record::{self, Event};
-use twinlayer_core::scenario::{self, Overrides};
 
 use crate::cli::PlotArgs;
 use crate::figures::{self, Options};
-use crate::run_dir::files;
+use crate::run_dir::Saved;
 use crate::{Exit, Invalid};
 
 /// Draws the figures.
 pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
     let dir = &args.run_dir;
-    let read = |name: &str| {
-        std::fs::read_to_string(dir.join(name))
-            .map_err(|e| Invalid(format!("{} is not a run folder: cannot read its {name}: {e}", dir.display())))
-    };
-    let scenario_text = read(files::SCENARIO)?;
-    let s = scenario::load(&dir.join(files::SCENARIO).display().to_string(), &scenario_text, &Overrides::default())?;
-    let rows = record::parse_csv(&read(files::TRAJECTORY)?)
-        .map_err(|e| Invalid(format!("{}: {e}", dir.join(files::TRAJECTORY).display())))?;
-    let mut events = Vec::new();
-    for (n, line) in read(files::EVENTS)?.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let e: Event = serde_json::from_str(line)
-            .map_err(|e| Invalid(format!("{}:{}: not an event: {e}", dir.join(files::EVENTS).display(), n + 1)))?;
-        events.push(e);
-    }
+    let Saved { scenario: s, events, .. } = Saved::read(dir)?;
+    let rows = Saved::rows(dir)?;
     if let (Some(from), Some(to)) = (args.from, args.to)
         && from > to
     {

@@ -7,8 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context as _;
-use twinlayer_bus::control::ControlClient;
-use twinlayer_bus::ipc::{IpcEndpoint, RunBus, RunNode};
+use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::mailbox::WaitError;
 use twinlayer_bus::msg::{Member, Role};
@@ -17,7 +16,6 @@ use twinlayer_core::scenario::{self, Overrides};
 
 use crate::Exit;
 use crate::cli::RoleArgs;
-use crate::control::codec::{decode_reply, encode_command};
 use crate::control::{Answer, Command, Join, JoinPart};
 use crate::runtime;
 
@@ -82,9 +80,8 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         // orchestrator is not our parent, so we watch its pid.
         let run = crate::cmd::ctl::find(Some(&args.run))?;
         bus = RunBus::new(&run.run)?;
-        let node = bus.node(me)?;
-        announce(&node, me, args)?;
-        let ep = IpcEndpoint::open(node, me, 0, JOINER_MAX_PAYLOAD)?;
+        announce(&run, me, args)?;
+        let ep = IpcEndpoint::open(bus.node(me)?, me, 0, JOINER_MAX_PAYLOAD)?;
         mb = Mailbox::new(ep, Duration::from_millis(100));
         window = run.window;
         let (terminate, pid) = (Arc::clone(&terminate), run.pid);
@@ -147,7 +144,7 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
 const JOINER_MAX_PAYLOAD: usize = 64;
 
 /// Tells the run's orchestrator that `me` was started by hand to join it.
-fn announce(node: &RunNode, me: Member, args: &RoleArgs) -> anyhow::Result<()> {
+fn announce(run: &crate::runtime::RunInfo, me: Member, args: &RoleArgs) -> anyhow::Result<()> {
     let need = |what: &str, v: &Option<String>| {
         v.clone().ok_or_else(|| crate::Invalid(format!("`twinlayer {} --join` needs --{what}", me.role.name())))
     };
@@ -172,10 +169,9 @@ fn announce(node: &RunNode, me: Member, args: &RoleArgs) -> anyhow::Result<()> {
             .into());
         }
     };
-    let client = ControlClient::open(node).map_err(|e| anyhow::anyhow!("the run does not take requests: {e}"))?;
+    let session = crate::cmd::ctl::Session::open(run.clone(), &format!("join-{me}"))?;
     let join = Command::Join(Join { member: me.to_string(), pid: std::process::id(), part });
-    let reply = decode_reply(&client.call(&encode_command(&join), Duration::from_secs(10))?)?;
-    match reply {
+    match session.request(&join, Duration::from_secs(10))? {
         Ok(Answer::Accepted { effect, .. }) => {
             eprintln!("{me}: {effect}");
             Ok(())
