@@ -110,25 +110,15 @@ fn render_errors(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect)
     };
     let top =
         s.errors.iter().map(|&(_, a, b)| if a.is_nan() { b } else { a.max(b) }).fold(0.0, f64::max).max(1e-3) * 1.1;
+    fn line<'a>(name: &'static str, color: Color, data: &'a [(f64, f64)]) -> Dataset<'a> {
+        let style = Style::default().fg(color);
+        Dataset::default().name(name).marker(Marker::Braille).graph_type(GraphType::Line).style(style).data(data)
+    }
     let mut datasets = Vec::new();
     if !tl.is_empty() {
-        datasets.push(
-            Dataset::default()
-                .name("TL max |ẽ|")
-                .marker(Marker::Braille)
-                .graph_type(GraphType::Line)
-                .style(Style::default().fg(Color::Cyan))
-                .data(&tl),
-        );
+        datasets.push(line("TL max |ẽ|", Color::Cyan, &tl));
     }
-    datasets.push(
-        Dataset::default()
-            .name("CPL max |e|")
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::default().fg(Color::Yellow))
-            .data(&cpl),
-    );
+    datasets.push(line("CPL max |e|", Color::Yellow, &cpl));
     let chart = Chart::new(datasets)
         .hidden_legend_constraints((Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)))
         .block(Block::default().borders(Borders::ALL).title(" tracking errors, max over followers "))

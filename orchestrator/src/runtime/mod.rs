@@ -114,15 +114,18 @@ pub fn members(s: &Scenario) -> Vec<Member> {
 /// The longest payload any member of `s` sends, in f64 values.
 pub fn max_payload(s: &Scenario) -> usize {
     // With room for followers that join.
-    let links = s.topology.max_in_degree() + 1;
-    (2 * (links + JOIN_ROOM)).max(2 + s.len() + JOIN_ROOM).max(16)
+    payload(s.topology.max_in_degree() + 1 + JOIN_ROOM, s.len() + JOIN_ROOM).max(16)
 }
 
-/// The longest payload `s` needs as it is: a delivery holds a value and a
-/// flag per link (the leader's included); the attacker's state k, dos and χ
-/// per follower.
+/// The longest payload `s` needs as it is.
 pub fn payload_needed(s: &Scenario) -> usize {
-    (2 * (s.topology.max_in_degree() + 1)).max(2 + s.len())
+    payload(s.topology.max_in_degree() + 1, s.len())
+}
+
+/// A delivery holds a value and a flag per link (the leader's included); the
+/// attacker's state k, dos and χ per follower.
+fn payload(links: usize, followers: usize) -> usize {
+    (2 * links).max(2 + followers)
 }
 
 /// How many followers may join a running system beyond its scenario's.
@@ -152,7 +155,7 @@ impl Children {
 
     /// Whether some child has exited.
     fn any_exited(&mut self) -> bool {
-        self.procs.iter_mut().any(|p| p.child.exited().is_some())
+        self.exited().is_some()
     }
 
     /// Waits up to `grace` for every child to exit, then kills the rest.
