@@ -371,3 +371,37 @@ fn a_change_waiting_while_a_follower_is_dropped() {
     assert_replays(&w, "r", &traj);
     assert_clean(&run_id(&w, "r"));
 }
+
+/// Guards orphans of a killed orchestrator among hand-started members: their
+/// parent is not the orchestrator, so they watch its pid; after a kill -9 of
+/// the orchestrator an admitted twin and agent started by hand exit by
+/// themselves, and the next start removes the run's shared memory.
+#[test]
+fn hand_started_members_outlive_no_killed_orchestrator() {
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let by_hand = |role: &str, args: &[&str]| {
+        let mut all = vec![role, "--run", "r", "--join", "--id", "5"];
+        all.extend_from_slice(args);
+        w.command(&all).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap()
+    };
+    let mut twin = by_hand("twin", &["--model", "abs(y)*u/(1+abs(y)^2) + u", "--hears", "2,4"]);
+    let mut agent = by_hand("agent", &["--plant", "abs(y)*u/(1+abs(y)^2) + 0.6*u"]);
+    assert!(eventually(Duration::from_secs(5), || ctl(&w, "r", &["status"]).contains("agent-5")), "not admitted");
+    assert!(std::process::Command::new("kill").arg("-KILL").arg(run.pid().to_string()).status().unwrap().success());
+    drop(run.wait());
+    assert!(
+        eventually(Duration::from_secs(5), || {
+            twin.try_wait().unwrap().is_some() && agent.try_wait().unwrap().is_some()
+        }),
+        "a hand-started member outlived the orchestrator"
+    );
+    let o = w.run(&["-q", "run", "paper", "--steps", "5", "--out", "next"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bus = RunBus::new(&run_id(&w, "r")).unwrap();
+    assert!(bus.shm_files().is_empty(), "the next start removed the killed run's shared memory");
+    assert_clean(&run_id(&w, "r"));
+    assert_clean(&run_id(&w, "next"));
+}
