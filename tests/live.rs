@@ -10,11 +10,12 @@ mod common;
 
 use std::time::Duration;
 
-use common::{Work, assert_clean, eventually, json, read, run_id, serial, start, stderr, stdout, wait_until_stepping};
-use twinlayer::control::codec::{decode_reply, encode_command};
-use twinlayer::control::{Command, VERSION};
-use twinlayer_bus::control::ControlClient;
-use twinlayer_bus::ipc::RunBus;
+use common::{
+    Work, assert_clean, bus, eventually, json, read, run_id, serial, start, stderr, stdout, wait_for_step,
+    wait_until_stepping,
+};
+use twinlayer_bus::control::codec::{decode_reply, encode_command};
+use twinlayer_bus::control::{Command, ControlClient, Refusal, VERSION};
 
 /// `twinlayer ctl --run RUN ARGS`, checked to succeed; its stdout.
 fn ctl(w: &Work, run: &str, args: &[&str]) -> String {
@@ -57,14 +58,21 @@ fn live_session(extra: &[&str]) {
     let mut args = vec!["run", "paper", "--rate", "250", "--out", "r"];
     args.extend_from_slice(extra);
     let run = start(&w, &args, &[]);
-    wait_until_stepping(&w, "r");
+    // Past the scenario's own DoS (the last ends at k = 208), so that the
+    // session's DoS never meets one, whatever the machine's speed.
+    wait_for_step(&w, "r", 210);
 
     let status = ctl(&w, "r", &["status"]);
     assert!(status.contains("running") && status.contains("agent-4") && status.contains("χ_1 = 0.01*k"), "{status}");
     let json_status: serde_json::Value = serde_json::from_str(&ctl(&w, "r", &["status", "--json"])).unwrap();
     assert_eq!(json_status["members"].as_array().unwrap().len(), 10, "{json_status}");
-    assert!(ctl(&w, "r", &["dos", "start", "--for", "12"]).contains("DoS on every link for k in"));
+    let dos = ctl(&w, "r", &["dos", "start", "--for", "12"]);
+    assert!(dos.contains("DoS on every link for k in"), "{dos}");
     assert!(ctl(&w, "r", &["aa", "set", "2", "0.002*t"]).contains("χ_2 = 0.002*t from k ="));
+    // The next DoS once this one is over: "for k in [a, b)".
+    let interval = &dos[dos.find("for k in [").unwrap() + 10..];
+    let end: u64 = interval[interval.find(", ").unwrap() + 2..interval.find(')').unwrap()].parse().unwrap();
+    wait_for_step(&w, "r", end);
     assert!(ctl(&w, "r", &["dos", "start", "--links", "0->1,3->2", "--for", "10"]).contains("links 0->1, 3->2"));
     assert!(ctl(&w, "r", &["kill", "agent", "2"]).contains("agent-2 killed"));
     ctl(&w, "r", &["pause"]);
@@ -92,7 +100,7 @@ fn live_session(extra: &[&str]) {
     assert_ne!(traj, read(&w.path("plain/trajectory.csv")), "the live changes had no effect");
     assert_replays(&w, "r", &traj);
     assert_eq!(count(&events(&w, "r-replay"), "changed"), 4);
-    assert_clean(&run_id(&w, "r"));
+    assert_clean(&w, &run_id(&w, "r"));
 }
 
 /// Guards live control in strict lockstep: each command is answered with its
@@ -127,16 +135,16 @@ fn bad_commands_are_refused_and_change_nothing() {
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     {
-        let bus = RunBus::new(&id).unwrap();
+        let bus = bus(&w, &id);
         let node = bus.named_node("test-client").unwrap();
         let client = ControlClient::open(&node).unwrap();
         let reply = |bytes: &[u8]| decode_reply(&client.call(bytes, Duration::from_secs(5)).unwrap()).unwrap();
         let e = reply(&[0xff, 0xff, 0xff]).unwrap_err();
-        assert!(e.contains("malformed control message"), "{e}");
+        assert!(matches!(&e, Refusal::Malformed(m) if m.contains("malformed control message")), "{e}");
         let mut other = encode_command(&Command::Pause);
         other[0] = (VERSION + 1) as u8;
         let e = reply(&other).unwrap_err();
-        assert!(e.contains("protocol version 2"), "{e}");
+        assert!(matches!(&e, Refusal::Malformed(m) if m.contains("protocol version 2")), "{e}");
     }
     assert!(ctl_fails(&w, "r", &["kill", "twin", "9"], 2).contains("no member twin-9"));
     assert!(ctl_fails(&w, "r", &["aa", "set", "1", "k*z"], 2).contains("k*z"));
@@ -159,7 +167,7 @@ fn bad_commands_are_refused_and_change_nothing() {
     let rows = read(&w.path("r/trajectory.csv"));
     assert!(read(&w.path("plain/trajectory.csv")).starts_with(&rows));
     assert_eq!(rows.lines().count() as u64, 1 + 4 * (last + 1));
-    assert_clean(&id);
+    assert_clean(&w, &id);
 }
 
 /// Guards the soak of the issue: a kill -9 every 100 steps over 5 000 steps
@@ -186,7 +194,7 @@ fn chaos_keeps_every_step_and_every_bit() {
         assert_eq!(count(&ev, "respawned"), kills, "{out}");
         let faults = &json(&w.path(&format!("{out}/summary.json")))["performance"]["faults"];
         assert_eq!(faults["count"], kills as u64, "{out}: {faults}");
-        assert_clean(&run_id(&w, out));
+        assert_clean(&w, &run_id(&w, out));
     }
 }
 
@@ -256,7 +264,7 @@ fn a_follower_joins_a_running_system() {
         assert_eq!(rows_of(&traj, 5), (k0..=1000).collect::<Vec<_>>(), "{extra:?}");
         assert_eq!(rows_of(&traj, 1).len(), 1001);
         assert_replays(&w, "r", &traj);
-        assert_clean(&run_id(&w, "r"));
+        assert_clean(&w, &run_id(&w, "r"));
     }
 }
 
@@ -293,7 +301,7 @@ fn drop_policy_shrinks_the_topology() {
     assert_eq!(rows_of(&traj, 2).len(), 1001);
     assert_eq!(json(&w.path("r/summary.json"))["complete"], true);
     assert_replays(&w, "r", &traj);
-    assert_clean(&run_id(&w, "r"));
+    assert_clean(&w, &run_id(&w, "r"));
 }
 
 /// Guards joining by hand: a twin and an agent a person starts with `--join`
@@ -315,8 +323,13 @@ fn processes_started_by_hand_join() {
         all.extend_from_slice(args);
         w.command(&all).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap()
     };
-    let twin = by_hand("twin", &["--model", "abs(y)*u/(1+abs(y)^2) + u", "--hears", "2,4", "--y0", "0.1"]);
-    std::thread::sleep(Duration::from_millis(300));
+    let mut twin = by_hand("twin", &["--model", "abs(y)*u/(1+abs(y)^2) + u", "--hears", "2,4", "--y0", "0.1"]);
+    // Its announcement answered (it says so before it waits): the
+    // orchestrator knows of it, and must not admit it without its agent.
+    let mut said = std::io::BufReader::new(twin.stderr.take().unwrap());
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut said, &mut line).unwrap();
+    assert!(line.contains("waiting for agent-5"), "{line}");
     assert!(!ctl(&w, "r", &["status"]).contains("twin-5"), "admitted before its agent came");
     let mut agent = by_hand("agent", &["--plant", "abs(y)*u/(1+abs(y)^2) + 0.6*u"]);
     let incarnation = |w: &Work| -> Option<u64> {
@@ -331,14 +344,16 @@ fn processes_started_by_hand_join() {
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
     let t = twin.wait_with_output().unwrap();
-    assert!(t.status.success(), "the hand-started twin: {}", String::from_utf8_lossy(&t.stderr));
+    let mut rest = String::new();
+    let _ = std::io::Read::read_to_string(&mut said, &mut rest);
+    assert!(t.status.success(), "the hand-started twin: {rest}");
     let ev = events(&w, "r");
     let k0 = change_step(&ev, "add-follower");
     assert_eq!(count(&ev, "respawned"), 1);
     let traj = read(&w.path("r/trajectory.csv"));
     assert_eq!(rows_of(&traj, 5), (k0..=1000).collect::<Vec<_>>());
     assert_replays(&w, "r", &traj);
-    assert_clean(&run_id(&w, "r"));
+    assert_clean(&w, &run_id(&w, "r"));
 }
 
 /// Guards changes that wait while the membership changes under them: with a
@@ -369,7 +384,7 @@ fn a_change_waiting_while_a_follower_is_dropped() {
     let three = rows_of(&traj, 3);
     assert_eq!(three, (0..dropped).chain(added..=1000).collect::<Vec<_>>());
     assert_replays(&w, "r", &traj);
-    assert_clean(&run_id(&w, "r"));
+    assert_clean(&w, &run_id(&w, "r"));
 }
 
 /// Guards orphans of a killed orchestrator among hand-started members: their
@@ -382,6 +397,7 @@ fn hand_started_members_outlive_no_killed_orchestrator() {
     let w = Work::new();
     let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
+    let id = run_id(&w, "r");
     let by_hand = |role: &str, args: &[&str]| {
         let mut all = vec![role, "--run", "r", "--join", "--id", "5"];
         all.extend_from_slice(args);
@@ -400,8 +416,40 @@ fn hand_started_members_outlive_no_killed_orchestrator() {
     );
     let o = w.run(&["-q", "run", "paper", "--steps", "5", "--out", "next"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let bus = RunBus::new(&run_id(&w, "r")).unwrap();
-    assert!(bus.shm_files().is_empty(), "the next start removed the killed run's shared memory");
-    assert_clean(&run_id(&w, "r"));
-    assert_clean(&run_id(&w, "next"));
+    assert!(bus(&w, &id).shm_files().is_empty(), "the next start removed the killed run's shared memory");
+    assert_clean(&w, &id);
+    assert_clean(&w, &run_id(&w, "next"));
+}
+
+/// Guards the suite's isolation from the user's own runs: a `twinlayer run`
+/// under the user's default runs' root (as one started in a terminal beside
+/// `cargo test`) is not seen by this test's `ctl` (none is running here),
+/// and this test's run is not seen by a `ctl` under the default root.
+#[test]
+fn a_run_of_the_user_beside_the_suite_is_not_seen() {
+    let _g = serial();
+    let (user, w) = (Work::new(), Work::new());
+    let mut theirs = user.command(&["-q", "run", "paper", "--rate", "20", "--steps", "100000", "--out", "theirs"]);
+    theirs.env_remove(twinlayer_bus::registry::ROOT_ENV);
+    let mut theirs = theirs.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let as_user = |args: &[&str]| {
+        let mut c = user.command(args);
+        c.env_remove(twinlayer_bus::registry::ROOT_ENV);
+        c.output().unwrap()
+    };
+    assert!(
+        eventually(Duration::from_secs(30), || as_user(&["ctl", "--run", "theirs", "status"]).status.success()),
+        "the user's run did not start"
+    );
+    let o = w.run(&["ctl", "status"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no twinlayer run is running"), "{}", stderr(&o));
+    let run = start(&w, &["run", "paper", "--rate", "2000", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    assert!(!stdout(&as_user(&["ctl", "ls"])).contains(&w.path("r").display().to_string()));
+    assert!(ctl(&w, "r", &["stop"]).contains("the run ends here"));
+    assert!(run.wait().status.success());
+    assert!(as_user(&["ctl", "--run", "theirs", "stop"]).status.success());
+    assert!(theirs.wait().unwrap().success());
+    assert_clean(&w, &run_id(&w, "r"));
 }

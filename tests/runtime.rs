@@ -11,12 +11,11 @@ mod common;
 
 use std::path::PathBuf;
 use std::process::Command;
-use std::time::{Duration, Instant};
-
-use twinlayer_bus::ipc::RunBus;
+use std::time::Duration;
 
 use common::{
-    Work, assert_clean, eventually, json, processes_with, read, run_id, serial, start, stderr, wait_until_stepping,
+    Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, stderr,
+    wait_until_stepping,
 };
 
 /// Guards the core promise: for every shipped scenario (the 64-follower ring
@@ -69,7 +68,7 @@ fn run_equals_sim_for_every_shipped_scenario() {
         let twins = if extra.contains(&"twin_layer=false") { 0 } else { followers };
         assert_eq!(s["processes"].as_u64().unwrap() as usize, 3 + twins + followers, "{name}");
         assert_eq!(read(&w.path(&format!("{run}/events.jsonl"))), read(&w.path(&format!("{sim}/events.jsonl"))));
-        assert_clean(&run_id(&w, &run));
+        assert_clean(&w, &run_id(&w, &run));
     }
 }
 
@@ -107,47 +106,59 @@ fn interrupt_stops_cleanly() {
         assert!(last > 0);
         let csv = read(&w.path(&format!("{out}/trajectory.csv")));
         assert_eq!(csv.lines().count() as u64, 1 + (last + 1) * 4, "every step recorded up to the last");
-        assert_clean(&id);
+        assert_clean(&w, &id);
     }
 }
 
-/// Guards the step deadline under `--on-fault stop`: a member that hangs is
-/// reported by name and step, the run ends with exit 4 instead of hanging,
-/// the steps before are kept, and the hung process is killed.
+/// Sends `signal` (`STOP`, `KILL`, …) to process `pid`.
+fn signal(signal: &str, pid: u32) -> bool {
+    Command::new("kill").arg(format!("-{signal}")).arg(pid.to_string()).status().unwrap().success()
+}
+
+/// Guards the step deadline under `--on-fault stop`: a member whose process
+/// hangs (stopped with SIGSTOP: a real hung process, no switch in the
+/// binary) is reported by name and step, the run ends with exit 4 instead of
+/// hanging, the steps before are kept, and the hung process is killed.
 #[test]
 fn a_hung_member_misses_the_deadline() {
     let _g = serial();
     let w = Work::new();
-    let run = start(
-        &w,
-        &["run", "paper", "--step-deadline", "300", "--on-fault", "stop", "--out", "r"],
-        &[("TWINLAYER_FAULT", "hang:agent-2:5")],
-    );
+    let args = ["run", "paper", "--rate", "100", "--step-deadline", "300", "--on-fault", "stop", "--out", "r"];
+    let run = start(&w, &args, &[]);
+    wait_until_stepping(&w, "r");
+    let id = run_id(&w, "r");
+    let (pid, _) = member_of(&w, "r", "agent-2").expect("agent-2 runs");
+    assert!(signal("STOP", pid));
     let o = run.wait();
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
-    assert!(stderr(&o).contains("step 5 missed its deadline of 300ms: no done from agent-2"), "{}", stderr(&o));
+    let err = stderr(&o);
+    let at = err.find("missed its deadline of 300ms: no done from agent-2").unwrap_or_else(|| panic!("{err}"));
+    let step: u64 = err[..at].rsplit("step ").next().unwrap().trim().parse().unwrap();
     let s = json(&w.path("r/summary.json"));
-    assert_eq!((s["complete"].as_bool(), s["last_step"].as_u64()), (Some(false), Some(4)));
-    assert_eq!(read(&w.path("r/trajectory.csv")).lines().count(), 1 + 5 * 4);
-    assert_clean(&run_id(&w, "r"));
+    assert_eq!((s["complete"].as_bool(), s["last_step"].as_u64()), (Some(false), Some(step - 1)));
+    assert_eq!(read(&w.path("r/trajectory.csv")).lines().count() as u64, 1 + 4 * step);
+    assert_clean(&w, &id);
 }
 
-/// Guards a member that dies mid-run under `--on-fault stop`: reported with
-/// its pid and status, exit 4.
+/// Guards a member that dies mid-run (kill -9 of its process) under
+/// `--on-fault stop`: reported with its pid and status, exit 4, every step
+/// recorded before it kept.
 #[test]
 fn a_dead_member_is_reported() {
     let _g = serial();
     let w = Work::new();
-    let o = start(&w, &["run", "paper", "--on-fault", "stop", "--out", "r"], &[("TWINLAYER_FAULT", "crash:twin-3:7")])
-        .wait();
+    let run = start(&w, &["run", "paper", "--rate", "200", "--on-fault", "stop", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let id = run_id(&w, "r");
+    let (pid, _) = member_of(&w, "r", "twin-3").expect("twin-3 runs");
+    assert!(signal("KILL", pid));
+    let o = run.wait();
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
-    assert!(stderr(&o).contains("twin-3 (pid") && stderr(&o).contains("exited unexpectedly"), "{}", stderr(&o));
-    // It dies as it starts step 7, after its part of step 6; its death is
-    // seen at once, possibly before its peers' dones of step 6 are in.
+    assert!(stderr(&o).contains(&format!("twin-3 (pid {pid}) exited unexpectedly")), "{}", stderr(&o));
     let last = json(&w.path("r/summary.json"))["last_step"].as_u64().unwrap();
-    assert!(last == 5 || last == 6, "last step {last}");
+    assert!((1..1000).contains(&last), "last step {last}");
     assert_eq!(read(&w.path("r/trajectory.csv")).lines().count() as u64, 1 + 4 * (last + 1));
-    assert_clean(&run_id(&w, "r"));
+    assert_clean(&w, &id);
 }
 
 /// Guards isolation: two runs at once (different scenarios, one slowed down)
@@ -169,7 +180,7 @@ fn two_runs_at_once_never_see_each_other() {
             read(&w.path(&format!("{sim}/trajectory.csv"))),
             "{run}"
         );
-        assert_clean(&run_id(&w, run));
+        assert_clean(&w, &run_id(&w, run));
     }
 }
 
@@ -182,60 +193,71 @@ fn a_killed_orchestrator_leaves_nothing_for_long() {
     let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"], &[]);
     wait_until_stepping(&w, "killed");
     let id = run_id(&w, "killed");
-    let bus = RunBus::new(&id).unwrap();
+    let bus = bus(&w, &id);
     assert!(!bus.shm_files().is_empty());
     assert!(Command::new("kill").arg("-KILL").arg(run.pid().to_string()).status().unwrap().success());
-    let killed_at = Instant::now();
     drop(run.wait());
     assert!(
         eventually(Duration::from_secs(3), || processes_with(&id).is_empty()),
         "children outlived the orchestrator"
     );
-    let gone_after = killed_at.elapsed();
-    assert!(gone_after < Duration::from_secs(3));
     let o = w.run(&["-q", "run", "paper", "--steps", "5", "--out", "next"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "the next start removed the killed run's shared memory");
     assert!(!bus.root().exists());
-    assert_clean(&run_id(&w, "next"));
+    assert_clean(&w, &run_id(&w, "next"));
 }
 
-/// Guards respawn (the default policy): a member of each role that dies at a
-/// chosen step (the first step, an early one, a late one; in strict lockstep
-/// and with a window), or hangs past the deadline, is started again from its
-/// state after the last recorded step, redoes the step, and the trajectory is
-/// byte-identical to the undisturbed run.
+/// Guards respawn of real processes (the default policy): a member of each
+/// role killed with SIGKILL, or hung with SIGSTOP past the deadline, in
+/// strict lockstep and with a window, is started again as a new process from
+/// its state after the last recorded step, and the trajectory is
+/// byte-identical to the sim's. (The chosen steps 1, 5, 333, 999, 1000 are
+/// covered in threads, `tests/engine.rs`; here the process is what matters.)
 #[test]
 fn respawn_keeps_the_trajectory() {
     let _g = serial();
     let w = Work::new();
     assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
     let want = read(&w.path("sim/trajectory.csv"));
-    let faults: &[(&str, &[&str])] = &[
-        ("crash:leader:1", &[]),
-        ("crash:twin-2:5", &[]),
-        ("crash:agent-3:333", &[]),
-        ("crash:attacker:999", &[]),
-        ("crash:attacker:1", &["--window", "8"]),
-        ("crash:twin-4:50", &["--window", "8"]),
-        ("crash:agent-1:1000", &["--window", "8"]),
-        ("hang:agent-2:20", &["--step-deadline", "300"]),
+    let faults: &[(&str, &str, &[&str])] = &[
+        ("KILL", "leader", &[]),
+        ("KILL", "twin-2", &[]),
+        ("KILL", "agent-3", &["--window", "8"]),
+        ("KILL", "attacker", &["--window", "8"]),
+        ("STOP", "agent-2", &["--step-deadline", "300"]),
     ];
-    for (i, (fault, extra)) in faults.iter().enumerate() {
+    for (i, (sig, member, extra)) in faults.iter().enumerate() {
         let out = format!("r{i}");
-        let mut args = vec!["-q", "run", "paper", "--out", &out];
+        let mut args = vec!["-q", "run", "paper", "--rate", "500", "--out", &out];
         args.extend_from_slice(extra);
-        let o = start(&w, &args, &[("TWINLAYER_FAULT", fault)]).wait();
-        assert!(o.status.success(), "{fault} {extra:?}: {}", stderr(&o));
-        assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{fault} {extra:?}: the trajectory changed");
+        let run = start(&w, &args, &[]);
+        wait_until_stepping(&w, &out);
+        let (pid, _) = member_of(&w, &out, member).expect("the member runs");
+        assert!(signal(sig, pid));
+        // Back as a new process: the fact the run's status shows.
+        assert!(
+            eventually(Duration::from_secs(10), || member_of(&w, &out, member).is_some_and(|(_, inc)| inc == 1)),
+            "{member} did not come back"
+        );
+        assert!(ctl_ok(&w, &out, &["rate", "max"]));
+        let o = run.wait();
+        assert!(o.status.success(), "{sig} {member} {extra:?}: {}", stderr(&o));
+        assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{sig} {member}: the trajectory changed");
         let events = read(&w.path(&format!("{out}/events.jsonl")));
-        let member = fault.split(':').nth(1).unwrap();
         assert!(
             events.contains(&format!("\"event\":\"respawned\",\"member\":\"{member}\",\"incarnation\":1")),
             "{events}"
         );
-        assert_clean(&run_id(&w, &out));
+        assert_clean(&w, &run_id(&w, &out));
     }
+}
+
+/// `twinlayer ctl --run RUN ARGS` succeeded.
+fn ctl_ok(w: &Work, run: &str, args: &[&str]) -> bool {
+    let mut all = vec!["ctl", "--run", run];
+    all.extend_from_slice(args);
+    w.run(&all).status.success()
 }
 
 /// Guards the chaos case: `kill -9` of random members while the run goes on
@@ -260,10 +282,14 @@ fn random_kill_9_keeps_the_trajectory() {
         rng ^= rng >> 7;
         rng ^= rng << 17;
         let victim = members[(rng % members.len() as u64) as usize];
-        if Command::new("kill").arg("-KILL").arg(victim.to_string()).status().unwrap().success() {
+        if signal("KILL", victim) {
             kills += 1;
         }
-        std::thread::sleep(Duration::from_millis(80));
+        // The next kill once the victim is replaced (or the run is over).
+        eventually(Duration::from_secs(5), || {
+            let now = processes_with(&id);
+            now.is_empty() || (!now.contains(&victim) && now.len() == members.len())
+        });
     }
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -271,5 +297,5 @@ fn random_kill_9_keeps_the_trajectory() {
     assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")), "the trajectory changed");
     let respawns = read(&w.path("r/events.jsonl")).matches("\"event\":\"respawned\"").count();
     assert!(respawns >= kills, "{respawns} respawns recorded for {kills} kills");
-    assert_clean(&id);
+    assert_clean(&w, &id);
 }

@@ -25,9 +25,13 @@ use crate::transport::{BusError, Endpoint};
 
 /// The folder under which every run of this user keeps its iceoryx2 files
 /// other than shared memory: `/tmp/twinlayer-<uid>`, so that users never
-/// share (or block) one another's folder.
+/// share (or block) one another's folder — or the folder named by
+/// [`crate::registry::ROOT_ENV`], which the tests use to see only their own runs.
 pub fn root_base() -> PathBuf {
     use std::os::unix::fs::MetadataExt as _;
+    if let Some(dir) = std::env::var_os(crate::registry::ROOT_ENV).filter(|d| !d.is_empty()) {
+        return PathBuf::from(dir);
+    }
     let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
     PathBuf::from(format!("/tmp/twinlayer-{uid}"))
 }
@@ -70,6 +74,7 @@ fn no_automatic_cleanup(config: &mut Config) {
 pub struct RunBus {
     run_id: String,
     key: String,
+    base: PathBuf,
     config: Config,
 }
 
@@ -86,8 +91,14 @@ fn fnv1a(s: &str) -> u64 {
 impl RunBus {
     /// The namespace of run `run_id`.
     pub fn new(run_id: &str) -> Result<Self, BusError> {
+        Self::in_root(run_id, &root_base())
+    }
+
+    /// The namespace of run `run_id` under the runs' root `base` (a test
+    /// that gave its runs a root of their own looks at them with this).
+    pub fn in_root(run_id: &str, base: &std::path::Path) -> Result<Self, BusError> {
         let key = format!("tl{:012x}", fnv1a(run_id) & 0xffff_ffff_ffff);
-        let mut bus = Self::from_key(&key)?;
+        let mut bus = Self::from_key(&key, base)?;
         bus.run_id = run_id.to_owned();
         Ok(bus)
     }
@@ -104,7 +115,7 @@ impl RunBus {
 
     /// The run's root folder for iceoryx2's own files.
     pub fn root(&self) -> PathBuf {
-        root_base().join(&self.key)
+        self.base.join(&self.key)
     }
 
     /// The shared-memory files of this run that exist now.
@@ -197,12 +208,13 @@ impl RunBus {
     /// them; returns their keys.
     pub fn clean_stale_runs() -> Vec<String> {
         let mut cleaned = Vec::new();
-        for entry in std::fs::read_dir(root_base()).into_iter().flatten().flatten() {
+        let base = root_base();
+        for entry in std::fs::read_dir(&base).into_iter().flatten().flatten() {
             let key = entry.file_name().to_string_lossy().into_owned();
             if !key.starts_with("tl") {
                 continue;
             }
-            let Ok(bus) = Self::from_key(&key) else { continue };
+            let Ok(bus) = Self::from_key(&key, &base) else { continue };
             // Dead nodes, and nodes whose details cannot be read (a process
             // killed while creating its node), are leftovers; an alive one is not.
             let (mut dead, mut other) = (0, 0);
@@ -230,14 +242,14 @@ impl RunBus {
     }
 
     /// The namespace whose files carry `key`: prefix `<key>_`, root `<root_base>/<key>/`.
-    fn from_key(key: &str) -> Result<Self, BusError> {
+    fn from_key(key: &str, base: &std::path::Path) -> Result<Self, BusError> {
         let bad = |detail: String| BusError::Open { what: "configuration", member: Member::ORCHESTRATOR, detail };
         let mut config = Config::default();
         config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
-        let root = format!("{}/{key}/", root_base().display());
+        let root = format!("{}/{key}/", base.display());
         config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(format!("{e:?}")))?);
         no_automatic_cleanup(&mut config);
-        Ok(Self { run_id: String::new(), key: key.to_owned(), config })
+        Ok(Self { run_id: String::new(), key: key.to_owned(), base: base.to_path_buf(), config })
     }
 }
 

@@ -16,12 +16,16 @@
 //! - [`mem`]: an in-memory implementation for tests.
 //! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
 //! - [`role`]: what every role loop shares (hello/restore, done, failed).
+//! - [`control`]: the control plane: its commands and replies, their codec
+//!   (postcard) and their iceoryx2 request-response transport.
+//! - [`registry`]: the running systems of this user, found by run id or folder.
 
 pub mod control;
 pub mod ipc;
 pub mod mailbox;
 pub mod mem;
 pub mod msg;
+pub mod registry;
 pub mod role;
 pub mod transport;
 pub mod wire;

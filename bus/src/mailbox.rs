@@ -48,7 +48,6 @@ pub struct Mailbox<E> {
     pending: Vec<Message>,
     stale: u64,
     poll: Duration,
-    tick_hook: Option<Box<dyn FnMut(u64)>>,
     /// What was sent in the last `depth` steps, per message, for resending to
     /// a respawned peer.
     history: VecDeque<Sent>,
@@ -74,7 +73,6 @@ impl<E: Endpoint> Mailbox<E> {
             pending: Vec::new(),
             stale: 0,
             poll,
-            tick_hook: None,
             history: VecDeque::new(),
             depth: 3,
             newest: 0,
@@ -143,19 +141,6 @@ impl<E: Endpoint> Mailbox<E> {
             self.ep.send(to, kind, k, &payload)?;
         }
         Ok(())
-    }
-
-    /// Calls `hook(k)` when the role starts step k (see [`Mailbox::starting`]).
-    /// The end-to-end tests use it to make a role hang or crash at a chosen step.
-    pub fn on_step(&mut self, hook: Box<dyn FnMut(u64)>) {
-        self.tick_hook = Some(hook);
-    }
-
-    /// The role is about to wait for the grant of step k.
-    pub fn starting(&mut self, k: u64) {
-        if let Some(hook) = self.tick_hook.as_mut() {
-            hook(k);
-        }
     }
 
     /// The endpoint, for sending.

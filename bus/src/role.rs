@@ -68,7 +68,6 @@ impl Grants {
         k: u64,
         go_on: &mut dyn FnMut() -> bool,
     ) -> Result<(), RoleError> {
-        mb.starting(k);
         while self.granted < k {
             let tick = |m: &crate::msg::Message| m.kind == Kind::Tick && m.from == Member::ORCHESTRATOR;
             let m = mb.wait_match(None, &tick, go_on)?;

@@ -1,108 +1,250 @@
-//! The `twinlayer` program: the command line, the run folder, reports.
+//! The engine of twinlayer (DESIGN.md §2–4): the lockstep clock and
+//! windowed grants, supervision of the members, membership and live changes,
+//! and the control server — generic over the transport the members talk over
+//! and the [`Supervisor`] that runs them.
+//!
+//! The clock, per step k: it grants k to every member; every member answers
+//! `Done{k, state}`; the clock assembles the system's state after k, records
+//! it with the same [`Recorder`](twinlayer_core::sim::Recorder) as the
+//! in-process sim, and grants k+1. The data path between members never
+//! passes through here. A run's ending is a value, [`Ending`].
 //!
 //! # Layout
 //!
-//! - [`cli`]: the command line (clap derive; doc comments are the help).
-//! - [`cmd`]: one module per subcommand.
-//! - [`source`]: finding a scenario by path or embedded name.
-//! - [`run_dir`]: the run folder and the files in it (DESIGN.md §6).
-//! - [`summary`]: `summary.json` and the table printed at the end.
-//! - [`runtime`]: the multi-process runtime: services, processes, the lockstep
-//!   clock, live control.
-//! - [`control`]: the control plane's commands and replies, and their codec.
-//! - [`figures`]: the paper's figures for every run, SVG and PNG.
-//! - [`report`]: the end of every run: warnings, record, summary, table.
-//! - [`logging`]: the one tracing subscriber and the level policy.
+//! - [`run`]: one run, from start-up to the members stopped.
+//! - [`supervisor`]: what the clock needs of whatever runs the members.
+//! - [`process`]: members as OS processes over iceoryx2 (`twinlayer run`).
+//! - [`threads`]: members as threads over the in-memory bus (tests, and
+//!   anyone who wants a whole system in one process).
+//! - [`member`]: one member's life: its role's loop, reloads at new epochs.
+//! - [`control`]: where control requests come from (iceoryx2 or a channel).
+//! - `clock` and `live` (private): the stepping loop, faults and respawns;
+//!   step boundaries, control commands and changes of the model.
+//!
+//! Nothing here parses a command line, draws or prints: the `twinlayer`
+//! binary does that around [`run`].
 
-/// `println!` that ignores a closed stdout (`twinlayer … | head` must not panic).
-#[macro_export]
-macro_rules! say {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout().lock(), $($t)*);
-    }};
-}
-
-/// `print!` that ignores a closed stdout.
-#[macro_export]
-macro_rules! say_raw {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let _ = write!(std::io::stdout().lock(), $($t)*);
-    }};
-}
-
-pub mod cli;
-pub mod cmd;
+mod clock;
 pub mod control;
-pub mod figures;
-pub mod logging;
-pub mod report;
-pub mod run_dir;
-pub mod runtime;
-pub mod source;
-pub mod summary;
+mod live;
+pub mod member;
+pub mod process;
+pub mod supervisor;
+pub mod threads;
 
-use std::process::ExitCode;
+use std::time::Duration;
 
-use cli::{Cli, Command};
-use twinlayer_bus::msg::Role;
+use twinlayer_bus::msg::Member;
+use twinlayer_bus::transport::BusError;
+use twinlayer_core::breakdown::Breakdown;
+use twinlayer_core::scenario::Scenario;
+use twinlayer_core::sim::SimOutput;
 
-/// Exit codes (documented in the README).
+pub use clock::run;
+pub use control::ControlPort;
+pub use supervisor::{Exited, Sizing, Start, Supervisor};
+
+/// How a run is driven.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Steps per second of wall time (`None`: as fast as possible).
+    pub rate: Option<f64>,
+    /// The longest a step may take before its late members are handled.
+    pub step_deadline: Duration,
+    /// The longest start-up (every member's hello) may take.
+    pub startup_timeout: Duration,
+    /// Grant window W: members may run up to W steps ahead of the record (1: strict lockstep).
+    pub window: u64,
+    /// What to do when a member dies or misses the step deadline.
+    pub on_fault: FaultPolicy,
+    /// Kill a member drawn from a seed every so many steps.
+    pub chaos: Option<ChaosSpec>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            rate: None,
+            step_deadline: Duration::from_millis(2000),
+            startup_timeout: Duration::from_secs(60),
+            window: 1,
+            on_fault: FaultPolicy::Respawn,
+            chaos: None,
+        }
+    }
+}
+
+/// What the orchestrator does when a member dies or misses a deadline (DESIGN.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum Exit {
-    /// Success.
-    Ok = 0,
-    /// An error the user did not cause directly (IO, an internal failure).
-    Failure = 1,
-    /// Bad usage or an invalid scenario: nothing was run.
-    Invalid = 2,
-    /// The simulation broke down (non-finite or diverging values, a vanishing
-    /// denominator); the steps before it are written.
-    Breakdown = 3,
-    /// A multi-process run could not go on (a member died or missed its step
-    /// deadline, or the run was interrupted); the steps before it are written.
-    Fault = 4,
+pub enum FaultPolicy {
+    /// Start it again with a new incarnation from its state after the last
+    /// recorded step; it redoes the step, and the trajectory is unchanged.
+    Respawn,
+    /// End the run ([`Ending::Fault`]), keeping the steps before.
+    Stop,
+    /// Drop the follower (its twin and agent) at the step: the topology
+    /// shrinks (a new epoch, recorded, so `replay` drops it too) and the run
+    /// goes on; the leader and the adversary are respawned instead.
+    Drop,
 }
 
-impl From<Exit> for ExitCode {
-    fn from(e: Exit) -> Self {
-        ExitCode::from(e as u8)
+/// `--chaos EVERY[:SEED]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChaosSpec {
+    /// Kill a member every this many steps.
+    pub every: u64,
+    /// Which member is drawn from this seed (default: the scenario's).
+    pub seed: Option<u64>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Ending {
+    /// Every step was computed.
+    Completed,
+    /// A step broke down (the report is also in the record).
+    Breakdown(Breakdown),
+    /// A member could not be kept (`--on-fault stop`, a member that keeps
+    /// dying at one step, a start-up that failed): why, in words.
+    Fault(String),
+    /// The process was told to stop (SIGINT, SIGTERM, or the caller's flag).
+    Interrupted,
+    /// `ctl stop`: why, in words.
+    StoppedByCtl(String),
+}
+
+impl Ending {
+    /// Why the run stopped before its last step, for people, when it did.
+    pub fn reason(&self) -> Option<String> {
+        match self {
+            Self::Completed => None,
+            Self::Breakdown(b) => Some(b.to_string()),
+            Self::Fault(why) | Self::StoppedByCtl(why) => Some(why.clone()),
+            Self::Interrupted => Some("interrupted".into()),
+        }
     }
 }
 
-/// An error that says which exit code it deserves.
+/// Wall-clock latencies of faults the orchestrator caused itself (`ctl kill`,
+/// chaos), where the moment of death is known.
+#[derive(Debug, Clone, Default)]
+pub struct FaultTimes {
+    /// From the kill to its detection.
+    pub detection: Vec<Duration>,
+    /// From the detection to the member restored and granted again.
+    pub respawn: Vec<Duration>,
+}
+
+/// What a run produced.
+pub struct Outcome {
+    /// The record, exactly as the sim would have made it.
+    pub out: SimOutput,
+    /// How it ended.
+    pub ending: Ending,
+    /// Members that took part, the orchestrator and joiners included.
+    pub members: usize,
+    /// Wall time from the first member started to every member's hello.
+    pub startup: Duration,
+    /// Wall time of the stepping loop alone (what steps/s is measured on).
+    pub stepping: Duration,
+    /// Voluntary context switches (wake-ups after a blocking wait) of every
+    /// member and the orchestrator during the stepping loop, where counted.
+    pub wakeups: u64,
+    /// Latencies of the faults the orchestrator caused (`ctl kill`, chaos).
+    pub fault_times: FaultTimes,
+}
+
+/// What can stop the engine itself (as opposed to a run's [`Ending`]).
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct Invalid(pub String);
-
-/// The exit code for an error that ended a command.
-pub fn exit_code_of(err: &anyhow::Error) -> Exit {
-    if err.chain().any(|e| e.is::<twinlayer_core::scenario::ScenarioError>() || e.is::<Invalid>()) {
-        Exit::Invalid
-    } else {
-        Exit::Failure
-    }
+pub enum EngineError {
+    /// The transport failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// A member could not be started.
+    #[error("cannot start {member}")]
+    Start {
+        /// Whom.
+        member: Member,
+        /// What the system said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file of the run could not be written.
+    #[error("cannot write {what} to {}", path.display())]
+    Write {
+        /// What.
+        what: &'static str,
+        /// Where.
+        path: std::path::PathBuf,
+        /// What the system said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Another live run uses this run id.
+    #[error("run {0} is in use by live processes: choose another --out")]
+    InUse(String),
+    /// A member reported a state that is not one.
+    #[error("{member} sent a malformed state for step {k}: {why}")]
+    MalformedState {
+        /// Who.
+        member: Member,
+        /// For which step.
+        k: u64,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// A signal handler could not be installed.
+    #[error("cannot install the {0} handler")]
+    Signal(&'static str, #[source] std::io::Error),
+    /// The executable to start members with cannot be found.
+    #[error("cannot find the twinlayer executable to start members with")]
+    Executable(#[source] std::io::Error),
+    /// A change of membership made the state impossible (should not happen: changes are validated).
+    #[error("the state cannot follow the change of followers: {0}")]
+    Rebase(Breakdown),
 }
 
-/// Runs the command `cli` names (the paper scenario in the simulator when none).
-pub fn run(cli: Cli) -> anyhow::Result<Exit> {
-    match cli.command {
-        None => cmd::run::run(&cli::RunArgs::default()),
-        Some(Command::Run(args)) => cmd::run::run(&args),
-        Some(Command::Sim(args)) => cmd::sim::run(&args),
-        Some(Command::Leader(args)) => cmd::role::run(Role::Leader, &args),
-        Some(Command::Twin(args)) => cmd::role::run(Role::Twin, &args),
-        Some(Command::Agent(args)) => cmd::role::run(Role::Agent, &args),
-        Some(Command::Attacker(args)) => cmd::role::run(Role::Attacker, &args),
-        Some(Command::Check(args)) => cmd::check::run(&args),
-        Some(Command::Scenarios(args)) => cmd::scenarios::run(&args),
-        Some(Command::Ctl(args)) => cmd::ctl::run(&args),
-        Some(Command::Replay(args)) => cmd::replay::run(&args),
-        Some(Command::Plot(args)) => cmd::plot::run(&args),
-        Some(Command::Monitor(args)) => cmd::monitor::run(&args),
-        Some(Command::Bench(args)) => cmd::bench::run(&args),
-        Some(Command::BenchPong(args)) => cmd::bench::pong(&args),
+/// Every member of a run of `s`, the orchestrator first.
+pub fn members(s: &Scenario) -> Vec<Member> {
+    let mut m = vec![Member::ORCHESTRATOR, Member::LEADER, Member::ATTACKER];
+    if s.twin_layer {
+        m.extend(s.topology.ids().iter().map(|&id| Member::twin(id)));
+    }
+    m.extend(s.topology.ids().iter().map(|&id| Member::agent(id)));
+    m
+}
+
+/// How many followers may join a running system beyond its scenario's.
+pub const JOIN_ROOM: usize = 8;
+
+/// The longest payload any member of `s` sends, in f64 values, with room
+/// for followers that join.
+pub fn max_payload(s: &Scenario) -> usize {
+    payload(s.topology.max_in_degree() + 1 + JOIN_ROOM, s.len() + JOIN_ROOM).max(16)
+}
+
+/// The longest payload `s` needs as it is.
+pub fn payload_needed(s: &Scenario) -> usize {
+    payload(s.topology.max_in_degree() + 1, s.len())
+}
+
+/// A delivery holds a value and a flag per link (the leader's included); the
+/// attacker's state k, dos and χ per follower.
+fn payload(links: usize, followers: usize) -> usize {
+    (2 * links).max(2 + followers)
+}
+
+/// How the transport of a run of `s` with window `window` is sized.
+pub fn sizing(s: &Scenario, window: u64) -> Sizing {
+    let members = members(s).len();
+    Sizing {
+        // Room for respawned and joining members: a dead incarnation holds
+        // its slots until it is cleaned up.
+        senders: members + 32,
+        nodes: members + 64,
+        max_len: max_payload(s),
+        // A sender is at most W steps ahead of its receiver, with a message or
+        // two per step: the buffer holds that, so safe overflow never drops one.
+        buffer: 2 * window as usize + 8,
     }
 }

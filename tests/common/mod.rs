@@ -1,5 +1,10 @@
 //! What the end-to-end test binaries share: a temporary working folder per
 //! test in which the real `twinlayer` executable runs, and output helpers.
+//!
+//! Every test's runs live under a runs' root of their own (the folder's
+//! `rt/`, by `TWINLAYER_RUNTIME_DIR`): `ctl` in a test finds only that test's
+//! runs, and a `twinlayer run` of the user's (or another copy of the suite)
+//! beside the suite is never seen by it.
 
 #![allow(dead_code)] // each test binary uses its own part of this
 
@@ -28,15 +33,20 @@ impl Work {
         self.dir.path().join(rel)
     }
 
+    /// The runs' root of this test's runs.
+    pub fn runtime_dir(&self) -> PathBuf {
+        self.path("rt")
+    }
+
     /// `twinlayer ARGS` in the folder, with roles started from the binary
-    /// under test and no inherited log or fault settings.
+    /// under test, the test's own runs' root, and no inherited log settings.
     pub fn command(&self, args: &[&str]) -> Command {
         let mut c = Command::new(BIN);
         c.args(args)
             .current_dir(self.dir.path())
             .env("TWINLAYER_ROLE_EXE", BIN)
-            .env_remove("TWINLAYER_LOG")
-            .env_remove("TWINLAYER_FAULT");
+            .env(twinlayer_bus::registry::ROOT_ENV, self.runtime_dir())
+            .env_remove("TWINLAYER_LOG");
         c
     }
 
@@ -86,10 +96,24 @@ pub fn start(w: &Work, args: &[&str], env: &[(&str, &str)]) -> Run {
     Run { child: Some(child) }
 }
 
-/// The run id the orchestrator derives for run folder `rel`.
+/// `ctl --run RUN status --json` of the test's run `rel`, while it answers.
+pub fn status(w: &Work, rel: &str) -> Option<serde_json::Value> {
+    let o = w.run(&["ctl", "--run", rel, "status", "--json"]);
+    if !o.status.success() {
+        return None;
+    }
+    serde_json::from_slice(&o.stdout).ok()
+}
+
+/// The run id of run folder `rel`, from where the orchestrator wrote it:
+/// `summary.json` once the run has ended, else the live run's status.
 pub fn run_id(w: &Work, rel: &str) -> String {
-    let abs = w.path(rel).canonicalize().unwrap();
-    format!("{}@{}", abs.file_name().unwrap().to_string_lossy(), abs.display())
+    let summary = w.path(rel).join("summary.json");
+    if summary.exists() {
+        return json(&summary)["run_id"].as_str().expect("a multi-process run's summary has its run id").to_owned();
+    }
+    let s = status(w, rel).unwrap_or_else(|| panic!("run {rel} has no summary and does not answer ctl"));
+    s["run"].as_str().unwrap().to_owned()
 }
 
 /// An orchestrator running in the background, killed on drop.
@@ -143,28 +167,47 @@ pub fn eventually(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
     cond()
 }
 
-/// Asserts that nothing of run `id` is left: no process, no shared memory, no root folder.
-pub fn assert_clean(id: &str) {
+/// Asserts that nothing of the test's run `id` is left: no process, no
+/// shared memory, no root folder.
+pub fn assert_clean(w: &Work, id: &str) {
     assert!(
         eventually(Duration::from_secs(3), || processes_with(id).is_empty()),
         "processes left: {:?}",
         processes_with(id)
     );
-    let bus = RunBus::new(id).unwrap();
+    let bus = RunBus::in_root(id, &w.runtime_dir()).unwrap();
     assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "shared memory left in /dev/shm");
     assert!(!bus.root().exists(), "{} left", bus.root().display());
 }
 
-/// Waits until the run has recorded at least one step (its members are up).
-pub fn wait_until_stepping(w: &Work, run: &str) {
-    // The orchestrator writes scenario.toml before starting; members are up
-    // well within this, and a slow start fails the assertions below anyway.
-    assert!(eventually(Duration::from_secs(20), || w.path(&format!("{run}/scenario.toml")).exists()));
-    let id = run_id(w, run);
+/// The run's namespace as the test's runs see it.
+pub fn bus(w: &Work, id: &str) -> RunBus {
+    RunBus::in_root(id, &w.runtime_dir()).unwrap()
+}
+
+/// Waits until the run in `rel` has recorded a step (every member is up and
+/// the clock answers `ctl`).
+pub fn wait_until_stepping(w: &Work, rel: &str) {
     assert!(
-        eventually(Duration::from_secs(20), || processes_with(&id).len() >= 10),
-        "members did not start: {:?}",
-        processes_with(&id)
+        eventually(Duration::from_secs(30), || status(w, rel).is_some_and(|s| s["step"].as_u64() >= Some(1))),
+        "run {rel} did not start stepping"
     );
-    std::thread::sleep(Duration::from_millis(500));
+}
+
+/// Waits until the run in `rel` has recorded step `k`.
+pub fn wait_for_step(w: &Work, rel: &str, k: u64) {
+    assert!(
+        eventually(Duration::from_secs(60), || status(w, rel).is_some_and(|s| s["step"].as_u64() >= Some(k))),
+        "run {rel} did not reach step {k}"
+    );
+}
+
+/// The pid and incarnation of `member` in the live run `rel`.
+pub fn member_of(w: &Work, rel: &str, member: &str) -> Option<(u32, u32)> {
+    let s = status(w, rel)?;
+    s["members"]
+        .as_array()?
+        .iter()
+        .find(|m| m["member"] == member)
+        .map(|m| (m["pid"].as_u64().unwrap() as u32, m["incarnation"].as_u64().unwrap() as u32))
 }

@@ -17,7 +17,7 @@ use twinlayer_core::live::Change;
 
 use crate::Exit;
 use crate::cli::MonitorArgs;
-use crate::control::{Answer, Command, Status};
+use twinlayer_bus::control::{Answer, Command, Status};
 
 /// What the monitor shows besides the status: the last key's outcome.
 #[derive(Debug, Clone, Default)]
@@ -133,7 +133,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
     let pid = run.pid;
     let session = crate::cmd::ctl::Session::open(run, &format!("monitor-{}", std::process::id()))?;
     let call = |c: &Command| -> Result<Answer, String> {
-        session.request(c, Duration::from_secs(2)).map_err(|e| format!("{e:#}"))?
+        session.request(c, Duration::from_secs(2)).map_err(|e| format!("{e:#}"))?.map_err(|r| r.to_string())
     };
     // SIGTERM and SIGHUP end the loop like `q`, so the terminal is restored.
     let ended = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -155,7 +155,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
                 Ok(Answer::Status(s)) => status = Some(s),
                 Ok(_) => {}
                 Err(e) => {
-                    if !crate::runtime::alive(pid) {
+                    if !twinlayer_bus::registry::alive(pid) {
                         break Ok(format!(
                             "the run ended (last seen at step {})",
                             status.as_ref().map_or(0, |s| s.step)
@@ -211,7 +211,7 @@ mod tests {
     use ratatui::backend::TestBackend;
 
     use super::*;
-    use crate::control::MemberStatus;
+    use twinlayer_bus::control::MemberStatus;
 
     fn status() -> Status {
         Status {

@@ -9,8 +9,8 @@ use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::SimOutput;
 
 use crate::Exit;
-use crate::run_dir::{RunDir, files};
-use crate::summary::{Performance, Provenance, Summary};
+use twinlayer_report::run_dir::{RunDir, files};
+use twinlayer_report::summary::{FaultLatencies, Performance, Provenance, Summary};
 
 /// How many assumption warnings are printed before the rest go to the record only.
 const WARNINGS_SHOWN: usize = 12;
@@ -22,6 +22,8 @@ pub enum Engine {
     Sim,
     /// `twinlayer run`: one OS process per role.
     Processes {
+        /// The run id.
+        run_id: String,
         /// How many processes took part (the orchestrator included).
         processes: usize,
         /// Why the run ended before its last step, when it did (not a breakdown).
@@ -31,7 +33,7 @@ pub enum Engine {
         /// Why the run ended early at a user's request (`ctl stop`), if it did.
         stopped_by_user: Option<String>,
         /// Latencies of the faults the orchestrator caused (kills).
-        faults: Option<crate::summary::FaultLatencies>,
+        faults: Option<FaultLatencies>,
     },
 }
 
@@ -60,17 +62,24 @@ pub fn finish(
 
     dir.write_trajectory(&out.rows)?;
     dir.write_events(&out.events)?;
-    let (engine_name, processes, stopped, startup, by_user, faults) = match engine {
-        Engine::Sim => ("sim", 1, None, 0.0, None, None),
-        Engine::Processes { processes, stopped, startup_seconds, stopped_by_user, faults } => {
-            ("processes", *processes, stopped.clone(), *startup_seconds, stopped_by_user.clone(), *faults)
-        }
+    let (engine_name, run_id, processes, stopped, startup, by_user, faults) = match engine {
+        Engine::Sim => ("sim", None, 1, None, 0.0, None, None),
+        Engine::Processes { run_id, processes, stopped, startup_seconds, stopped_by_user, faults } => (
+            "processes",
+            Some(run_id.clone()),
+            *processes,
+            stopped.clone(),
+            *startup_seconds,
+            stopped_by_user.clone(),
+            *faults,
+        ),
     };
     let metrics = metrics::compute(&out.rows, scenario.transient);
     let summary = Summary {
         scenario: scenario.name.clone(),
         engine: engine_name,
         processes,
+        run_id,
         complete: out.breakdown.is_none() && stopped.is_none() && out.last_step == scenario.steps,
         stopped: stopped.clone().or_else(|| by_user.clone()),
         steps: scenario.steps,
@@ -80,8 +89,8 @@ pub fn finish(
         followers_recorded: metrics.followers.len(),
         twin_layer: scenario.twin_layer,
         breakdown: out.breakdown.clone(),
-        followers_detail: crate::summary::follower_details(&out.rows, &metrics),
-        faults_and_changes: crate::summary::Happenings::of(&out.events),
+        followers_detail: twinlayer_report::summary::follower_details(&out.rows, &metrics),
+        faults_and_changes: twinlayer_report::summary::Happenings::of(&out.events),
         metrics,
         assumption_violations: out.violations,
         theorem_conditions: check::check(scenario),
@@ -96,7 +105,7 @@ pub fn finish(
     dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
     dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
     // After the record and the summary: a figure that cannot be drawn loses nothing else.
-    match crate::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default()) {
+    match twinlayer_report::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default()) {
         Ok(figures) => tracing::debug!(files = figures.len(), "figures drawn"),
         Err(e) => warn!("the figures were not drawn: {e:#}"),
     }

@@ -8,57 +8,21 @@
 //! run with live commands replay exactly.
 
 use std::collections::HashMap;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use tracing::{info, warn};
-use twinlayer_bus::control::ControlServer;
-use twinlayer_bus::ipc::RunBus;
-use twinlayer_bus::msg::Role;
-use twinlayer_bus::msg::{Kind, Member};
+use twinlayer_bus::control::{Answer, Command, Join, JoinPart, MemberStatus, Refusal, Reply, Status};
+use twinlayer_bus::msg::{Kind, Member, Role};
+use twinlayer_bus::registry::RunInfo;
 use twinlayer_core::live::{self, Applied, Change, NewFollower};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::rng::{Rng, stream};
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, SystemState};
 
-use super::{Drive, encode_member_state};
-use crate::control::codec::{decode_command, encode_reply};
-use crate::control::{Answer, Command, Join, JoinPart, MemberStatus, Reply, Status};
-
-/// What `ctl ls` (and a joining process) finds of a run: written to the
-/// run's private folder.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct RunInfo {
-    /// The run id.
-    pub run: String,
-    /// The run folder.
-    pub folder: String,
-    /// The scenario's name.
-    pub scenario: String,
-    /// The orchestrator's process id.
-    pub pid: u32,
-    /// The grant window W.
-    pub window: u64,
-}
-
-/// The file holding a run's [`RunInfo`].
-pub const RUN_INFO: &str = "run.json";
-
-/// The scenario in force from epoch `epoch` on, in the run's private folder
-/// (epoch 0 is the run folder's `scenario.toml`).
-pub fn epoch_scenario_path(bus: &RunBus, epoch: u64) -> PathBuf {
-    bus.root().join(format!("scenario-{epoch}.toml"))
-}
-
-/// `--chaos EVERY[:SEED]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ChaosSpec {
-    /// Kill a member every this many steps.
-    pub every: u64,
-    /// Which member is drawn from this seed (default: the scenario's).
-    pub seed: Option<u64>,
-}
+use crate::clock::{DETECTION_POLL, Drive, Flow, encode_member_state};
+use crate::supervisor::{Start, Supervisor};
+use crate::{ChaosSpec, ControlPort, Ending, EngineError, FaultTimes};
 
 /// A change accepted, waiting for its step. It is applied again when its
 /// step comes, to the scenario then in force (a follower may have been
@@ -76,39 +40,22 @@ struct PartialJoin {
     agent: Option<(u32, JoinPart)>,
 }
 
-/// Wall-clock latencies of faults the orchestrator caused itself (`ctl kill`,
-/// chaos), where the moment of death is known.
-#[derive(Debug, Clone, Default)]
-pub struct FaultTimes {
-    /// From the kill to its detection.
-    pub detection: Vec<Duration>,
-    /// From the detection to the member restored and granted again.
-    pub respawn: Vec<Duration>,
-}
-
 /// The live state of a run between steps.
-pub(super) struct Live {
-    server: Option<ControlServer>,
-    pub(super) info: RunInfo,
+pub(crate) struct Live {
+    control: Option<Box<dyn ControlPort>>,
+    info: RunInfo,
     paused: bool,
     pause_at: Option<u64>,
-    pub(super) rate: Option<f64>,
+    rate: Option<f64>,
     /// Pacing: step `pace.1` was due at `pace.0`.
-    pub(super) pace: (Instant, u64),
-    /// Set by `ctl stop`.
-    pub(super) stop: Option<String>,
+    pub(crate) pace: (Instant, u64),
     pending: Vec<Pending>,
     meter: (Instant, u64, f64),
     chaos: Option<(u64, Rng)>,
-    pub(super) killed_at: HashMap<Member, Instant>,
-    pub(super) times: FaultTimes,
-    /// Processes started for joining followers.
-    pub(super) joined: usize,
+    pub(crate) killed_at: HashMap<Member, Instant>,
+    pub(crate) times: FaultTimes,
     /// Followers part of whose processes announced themselves.
     partial: HashMap<u32, PartialJoin>,
-    /// Members whose services exist (they outlive a member that leaves, so
-    /// an id that comes back reuses them).
-    prepared: Vec<Member>,
     /// Hand-started members admitted with the next change, by pid.
     external: HashMap<Member, u32>,
     /// When dead nodes were last cleaned.
@@ -116,46 +63,46 @@ pub(super) struct Live {
 }
 
 impl Live {
-    pub(super) fn new(
-        server: Option<ControlServer>,
+    pub(crate) fn new(
+        control: Option<Box<dyn ControlPort>>,
         info: RunInfo,
         rate: Option<f64>,
         chaos: Option<ChaosSpec>,
         seed: u64,
-        members: &[Member],
     ) -> Self {
         Self {
-            server,
+            control,
             info,
             paused: false,
             pause_at: None,
             rate,
             pace: (Instant::now(), 1),
-            stop: None,
             pending: Vec::new(),
             meter: (Instant::now(), 0, 0.0),
             chaos: chaos.map(|c| (c.every, Rng::new(c.seed.unwrap_or(seed), stream::CHAOS))),
             killed_at: HashMap::new(),
             times: FaultTimes::default(),
-            joined: 0,
             partial: HashMap::new(),
-            prepared: members.to_vec(),
             external: HashMap::new(),
             cleaned: Instant::now(),
         }
     }
 
     /// The last step that may be granted before a pending change takes effect.
-    pub(super) fn grant_cap(&self) -> Option<u64> {
+    pub(crate) fn grant_cap(&self) -> Option<u64> {
         self.pending.first().map(|p| p.at - 1)
     }
 
     /// Updates the measured rate with step `k` recorded.
-    pub(super) fn recorded(&mut self, k: u64) {
+    pub(crate) fn recorded(&mut self, k: u64) {
         let elapsed = self.meter.0.elapsed();
         if elapsed >= Duration::from_secs(1) {
             self.meter = (Instant::now(), k, (k - self.meter.1) as f64 / elapsed.as_secs_f64());
         }
+    }
+
+    fn due(&self, k: u64) -> bool {
+        self.pending.first().is_some_and(|p| p.at <= k)
     }
 }
 
@@ -166,90 +113,117 @@ const CLEAN_EVERY: Duration = Duration::from_secs(2);
 /// How long to sleep between looks while paused.
 const PAUSED_POLL: Duration = Duration::from_millis(5);
 
-impl Drive<'_> {
+/// What a step boundary decided.
+pub(crate) enum Boundary {
+    /// Grant step k.
+    Go,
+    /// End the run here.
+    End(Ending),
+}
+
+impl<S: Supervisor> Drive<'_, S> {
     /// Everything that happens at boundary k before step k is granted:
-    /// control requests, changes due at k, pause and pacing. Returns `false`
-    /// when the run is to end here (`ctl stop` or an interrupt).
-    pub(super) fn boundary(
+    /// control requests, changes due at k, pause and pacing.
+    pub(crate) fn boundary(
         &mut self,
         k: u64,
         granted: u64,
         state: &mut SystemState,
         recorder: &mut Recorder,
-    ) -> anyhow::Result<bool> {
-        let due_now = |live: &Live| live.pending.first().is_some_and(|p| p.at <= k);
+    ) -> Result<Boundary, EngineError> {
         // Control clients (ctl, monitors) that were killed hold slots until cleaned.
         if self.live.cleaned.elapsed() >= CLEAN_EVERY {
-            self.spawn.bus.clean_dead_nodes();
+            self.sup.clean();
             self.live.cleaned = Instant::now();
         }
-        'top: loop {
-            loop {
-                self.serve(k, granted, recorder);
-                if !self.live.partial.is_empty() {
-                    self.prune_joiners();
-                }
-                if due_now(&self.live) {
-                    self.apply_changes(k, state, granted, recorder)?;
-                    if self.stop.is_some() {
-                        return Ok(false);
-                    }
-                }
-                if self.live.stop.is_some() || self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
-                    return Ok(false);
-                }
-                if self.live.pause_at == Some(k) {
-                    self.live.pause_at = None;
-                    self.live.paused = true;
-                    info!(step = k, "paused after `step`");
-                }
-                if !self.live.paused {
-                    break;
-                }
-                std::thread::sleep(PAUSED_POLL);
-                self.live.pace = (Instant::now(), k);
+        loop {
+            if let Some(end) = self.settle(k, granted, state, recorder)? {
+                return Ok(Boundary::End(end));
             }
             // Paced: sleep until the step is due, answering requests meanwhile.
-            let Some(rate) = self.live.rate else { return Ok(true) };
-            let due = self.live.pace.0 + Duration::from_secs_f64(k.saturating_sub(self.live.pace.1) as f64 / rate);
-            while let Some(wait) = due.checked_duration_since(Instant::now()) {
-                if self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
-                    return Ok(true); // the step loop stops on it
-                }
-                std::thread::sleep(wait.min(super::DETECTION_POLL));
-                self.serve(k, granted, recorder);
-                if self.live.stop.is_some() {
-                    return Ok(false);
-                }
-                if self.live.paused || self.live.rate != Some(rate) || due_now(&self.live) {
-                    // Paused, re-paced, or a change due at k: from the top.
-                    continue 'top;
-                }
-                if self.children.any_exited() {
-                    break; // a member died: the step's wait handles it now, not when due
-                }
+            match self.pace(k, granted, recorder) {
+                Paced::Due => return Ok(Boundary::Go),
+                Paced::Again => continue,
+                Paced::End(e) => return Ok(Boundary::End(e)),
             }
-            return Ok(true);
         }
     }
 
-    /// Answers every control request waiting.
-    fn serve(&mut self, k: u64, granted: u64, recorder: &mut Recorder) {
-        let Some(server) = self.live.server.take() else { return };
-        let mut handle = |bytes: &[u8]| {
-            let reply = match decode_command(bytes) {
-                Ok(c) => self.execute(c, k, granted, recorder),
-                Err(e) => {
-                    warn!(step = k, "refused a control message: {e}");
-                    Err(e.to_string())
-                }
-            };
-            encode_reply(&reply)
+    /// Serves requests and applies the changes due at k until the clock is
+    /// not paused; the run's ending, if it is to end here.
+    fn settle(
+        &mut self,
+        k: u64,
+        granted: u64,
+        state: &mut SystemState,
+        recorder: &mut Recorder,
+    ) -> Result<Option<Ending>, EngineError> {
+        loop {
+            if let Some(why) = self.serve(k, granted, recorder) {
+                return Ok(Some(Ending::StoppedByCtl(why)));
+            }
+            if !self.live.partial.is_empty() {
+                self.prune_joiners();
+            }
+            if self.live.due(k)
+                && let Flow::End(e) = self.apply_changes(k, state, granted, recorder)?
+            {
+                return Ok(Some(e));
+            }
+            if self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+                return Ok(Some(Ending::Interrupted));
+            }
+            if self.live.pause_at == Some(k) {
+                self.live.pause_at = None;
+                self.live.paused = true;
+                info!(step = k, "paused after `step`");
+            }
+            if !self.live.paused {
+                return Ok(None);
+            }
+            std::thread::sleep(PAUSED_POLL);
+            self.live.pace = (Instant::now(), k);
+        }
+    }
+
+    /// Waits, answering requests, until step k is due at the rate set.
+    fn pace(&mut self, k: u64, granted: u64, recorder: &mut Recorder) -> Paced {
+        let Some(rate) = self.live.rate else { return Paced::Due };
+        let due = self.live.pace.0 + Duration::from_secs_f64(k.saturating_sub(self.live.pace.1) as f64 / rate);
+        while let Some(wait) = due.checked_duration_since(Instant::now()) {
+            if self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+                return Paced::End(Ending::Interrupted);
+            }
+            std::thread::sleep(wait.min(DETECTION_POLL));
+            if let Some(why) = self.serve(k, granted, recorder) {
+                return Paced::End(Ending::StoppedByCtl(why));
+            }
+            if self.live.paused || self.live.rate != Some(rate) || self.live.due(k) {
+                // Paused, re-paced, or a change due at k: from the top.
+                return Paced::Again;
+            }
+            if self.sup.alarm().is_some_and(|a| a.load(std::sync::atomic::Ordering::Relaxed)) {
+                break; // a member died: the step's wait handles it now, not when due
+            }
+        }
+        Paced::Due
+    }
+
+    /// Answers every control request waiting; the reason, if one was `ctl stop`.
+    fn serve(&mut self, k: u64, granted: u64, recorder: &mut Recorder) -> Option<String> {
+        let mut control = self.live.control.take()?;
+        let mut stop = None;
+        let mut handle = |c: Command| {
+            if c == Command::Stop {
+                stop = Some(format!("stopped by `ctl stop` before step {k}"));
+            }
+            self.execute(c, k, granted, recorder)
         };
-        if let Err(e) = server.poll(&mut handle) {
+        if let Err(e) = control.serve(&mut handle) {
             warn!("control requests could not be read: {e}");
         }
-        self.live.server = Some(server);
+        self.live.control = Some(control);
+        stop
     }
 
     fn execute(&mut self, command: Command, k: u64, granted: u64, recorder: &mut Recorder) -> Reply {
@@ -272,9 +246,9 @@ impl Drive<'_> {
             }
             Command::Step { steps } => {
                 if *steps == 0 {
-                    return Err("`step 0` does nothing: give a number of steps ≥ 1".into());
+                    return Err(Refusal::OutOfRange("`step 0` does nothing: give a number of steps ≥ 1".into()));
                 }
-                let until = (k + steps).min(self.current.steps + 1);
+                let until = k.saturating_add(*steps).min(self.current.steps + 1);
                 self.live.paused = false;
                 self.live.pause_at = Some(until);
                 note(recorder, &command);
@@ -284,7 +258,9 @@ impl Drive<'_> {
                 if let Some(hz) = hz
                     && !(hz.is_finite() && *hz >= 0.001 && *hz <= 1e9)
                 {
-                    return Err(format!("`{hz}` is not a rate: give steps per second from 0.001 to 1e9, or `max`"));
+                    return Err(Refusal::OutOfRange(format!(
+                        "`{hz}` is not a rate: give steps per second from 0.001 to 1e9, or `max`"
+                    )));
                 }
                 self.live.rate = *hz;
                 self.live.pace = (Instant::now(), k);
@@ -292,12 +268,11 @@ impl Drive<'_> {
                 accepted(k, hz.map_or("as fast as it goes".to_owned(), |hz| format!("{hz} steps/s")))
             }
             Command::Stop => {
-                self.live.stop = Some(format!("stopped by `ctl stop` before step {k}"));
                 note(recorder, &command);
                 accepted(k, "the run ends here; the record so far is written".to_owned())
             }
             Command::Kill { member } => {
-                let m: Member = member.parse().map_err(|e: <Member as std::str::FromStr>::Err| e.to_string())?;
+                let m: Member = member.parse().map_err(Refusal::BadMember)?;
                 self.kill(m, "ctl", k, recorder)?;
                 accepted(k, format!("{m} killed (SIGKILL); the fault policy handles it"))
             }
@@ -311,19 +286,22 @@ impl Drive<'_> {
     }
 
     /// `change` applied to `base` at `at`, within the room this run was sized for.
-    fn validate(&self, change: &Change, base: &Scenario, at: u64) -> Result<Applied, String> {
-        let applied = change.apply(base, at).map_err(|e| e.0)?;
+    fn validate(&self, change: &Change, base: &Scenario, at: u64) -> Result<Applied, Refusal> {
+        let applied = change.apply(base, at).map_err(|e| Refusal::Change(e.0))?;
         if let Change::AddFollower(n) = change {
-            let room = self.initial_followers + super::JOIN_ROOM;
+            let room = self.initial_followers + crate::JOIN_ROOM;
             if applied.scenario.len() > room {
-                return Err(format!(
+                return Err(Refusal::NoRoom(format!(
                     "this run was sized for up to {room} followers ({} + {} joiners)",
                     self.initial_followers,
-                    super::JOIN_ROOM
-                ));
+                    crate::JOIN_ROOM
+                )));
             }
-            if super::payload_needed(&applied.scenario) > self.limits.max_len {
-                return Err(format!("follower {} hears more followers than this run's messages were sized for", n.id));
+            if crate::payload_needed(&applied.scenario) > self.sizing.max_len {
+                return Err(Refusal::NoRoom(format!(
+                    "follower {} hears more followers than this run's messages were sized for",
+                    n.id
+                )));
             }
         }
         Ok(applied)
@@ -350,64 +328,51 @@ impl Drive<'_> {
         Ok(Answer::Accepted { step: at, effect: applied.effect, warnings: applied.warnings })
     }
 
-    /// A hand-started process announces itself: its services are made ready,
+    /// A hand-started process announces itself: its transport is made ready,
     /// and once its follower's processes are all there the follower is
     /// accepted as a change, to be admitted at the next boundary.
     fn join(&mut self, join: &Join, k: u64, granted: u64) -> Reply {
-        let m: Member = join.member.parse().map_err(|e: <Member as std::str::FromStr>::Err| e.to_string())?;
+        let m: Member = join.member.parse().map_err(Refusal::BadMember)?;
         let id = m.id;
-        // The pid will be watched and may be killed: it must be the joiner's.
-        let cmdline = std::fs::read(format!("/proc/{}/cmdline", join.pid)).unwrap_or_default();
-        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
-        if !args.contains(&&b"--join"[..]) || !args.contains(&m.role.name().as_bytes()) {
-            return Err(format!("pid {} is not a `twinlayer {} --join` process", join.pid, m.role.name()));
-        }
+        self.sup.joiner_alive(m, join.pid).map_err(Refusal::Join)?;
         if self.planned().topology.index_of(id).is_some() {
-            return Err(format!("follower {id} is in the run already"));
+            return Err(Refusal::Join(format!("follower {id} is in the run already")));
         }
         let slot = match (&join.part, m.role) {
             (JoinPart::Twin { .. }, Role::Twin) if self.current.twin_layer => Role::Twin,
-            (JoinPart::Twin { .. }, Role::Twin) => return Err("this run has no twin layer: only an agent joins".into()),
+            (JoinPart::Twin { .. }, Role::Twin) => {
+                return Err(Refusal::Join("this run has no twin layer: only an agent joins".into()));
+            }
             (JoinPart::Agent { .. }, Role::Agent) => Role::Agent,
-            _ => return Err(format!("{m} cannot join as it announced itself")),
+            _ => return Err(Refusal::Join(format!("{m} cannot join as it announced itself"))),
         };
         let partial = self.live.partial.entry(id).or_default();
         let place = if slot == Role::Twin { &mut partial.twin } else { &mut partial.agent };
         if let Some((pid, _)) = place
-            && super::process::alive(*pid)
+            && self.sup.joiner_alive(m, *pid).is_ok()
         {
-            return Err(format!("{m} has announced itself already (pid {pid})"));
+            return Err(Refusal::Join(format!("{m} has announced itself already (pid {pid})")));
         }
         *place = Some((join.pid, join.part.clone()));
-        if !self.live.prepared.contains(&m) {
-            let node = self.mb.endpoint().node();
-            self.services
-                .push(twinlayer_bus::ipc::create_services(node, &[m], self.limits).map_err(|e| e.to_string())?);
-            self.live.prepared.push(m);
-        }
+        self.sup.prepare(&[m]).map_err(|e| Refusal::NoRoom(e.to_string()))?;
         info!(step = k, member = %m, pid = join.pid, "a hand-started process announced itself");
         let partial = &self.live.partial[&id];
         let (twin, agent) = (partial.twin.clone(), partial.agent.clone());
-        let Some((agent_pid, JoinPart::Agent { plant, y0, hears, pinned })) = agent else {
-            return Ok(Answer::Accepted {
+        let waiting = |what: &str, how: &str| {
+            Ok(Answer::Accepted {
                 step: k,
                 effect: format!(
-                    "waiting for agent-{id}: start it with `twinlayer agent --run … --join --id {id} --plant …`"
+                    "waiting for {what}-{id}: start it with `twinlayer {what} --run … --join --id {id} {how} …`"
                 ),
                 warnings: Vec::new(),
-            });
+            })
+        };
+        let Some((agent_pid, JoinPart::Agent { plant, y0, hears, pinned })) = agent else {
+            return waiting("agent", "--plant");
         };
         let (twin, twin_y0, hears, pinned, twin_pid) = match twin {
             Some((pid, JoinPart::Twin { model, hears, pinned, y0 })) => (Some(model), y0, hears, pinned, Some(pid)),
-            _ if self.current.twin_layer => {
-                return Ok(Answer::Accepted {
-                    step: k,
-                    effect: format!(
-                        "waiting for twin-{id}: start it with `twinlayer twin --run … --join --id {id} --model …`"
-                    ),
-                    warnings: Vec::new(),
-                });
-            }
+            _ if self.current.twin_layer => return waiting("twin", "--model"),
             _ => (None, 0.0, hears, pinned, None),
         };
         self.live.partial.remove(&id);
@@ -432,8 +397,11 @@ impl Drive<'_> {
 
     /// Forgets announced joiners whose processes died before admission.
     fn prune_joiners(&mut self) {
+        let sup = &*self.sup;
         self.live.partial.retain(|id, p| {
-            let dead = [&p.twin, &p.agent].into_iter().flatten().any(|(pid, _)| !super::process::alive(*pid));
+            let dead = [(&p.twin, Member::twin(*id)), (&p.agent, Member::agent(*id))]
+                .into_iter()
+                .any(|(part, m)| part.as_ref().is_some_and(|(pid, _)| sup.joiner_alive(m, *pid).is_err()));
             if dead {
                 warn!(follower = id, "a hand-started process of this follower exited before it was admitted");
             }
@@ -441,22 +409,23 @@ impl Drive<'_> {
         });
     }
 
-    /// Kills `m`'s process; its death is then found and handled like any other.
-    pub(super) fn kill(&mut self, m: Member, by: &str, k: u64, recorder: &mut Recorder) -> Result<(), String> {
-        let Some(p) = self.children.procs.iter_mut().find(|p| p.member == m) else {
+    /// Kills `m`; its death is then found and handled like any other.
+    pub(crate) fn kill(&mut self, m: Member, by: &str, k: u64, recorder: &mut Recorder) -> Result<(), Refusal> {
+        if !self.peers.contains(&m) {
             let names: Vec<String> = self.peers.iter().map(|m| m.to_string()).collect();
-            return Err(format!("no member {m} in this run (members: {})", names.join(", ")));
-        };
-        p.child.kill().map_err(|e| format!("cannot kill {m} (pid {}): {e}", p.child.id()))?;
+            return Err(Refusal::NoSuchMember { member: m.to_string(), members: names.join(", ") });
+        }
+        let pid = self.sup.pid(m).unwrap_or(0);
+        self.sup.kill(m).map_err(|why| Refusal::CannotKill { member: m.to_string(), pid, why })?;
         self.live.killed_at.insert(m, Instant::now());
-        warn!(step = k, member = %m, pid = p.child.id(), by, "killed");
+        warn!(step = k, member = %m, pid, by, "killed");
         recorder.push_event(Event { step: k, kind: EventKind::Killed { member: m.to_string(), by: by.to_owned() } });
         Ok(())
     }
 
     /// Chaos mode: every EVERY steps, a member drawn from the seed is killed
     /// right after its step is granted, so it dies mid-step.
-    pub(super) fn chaos(&mut self, k: u64, recorder: &mut Recorder) {
+    pub(crate) fn chaos(&mut self, k: u64, recorder: &mut Recorder) {
         let Some((every, rng)) = &mut self.live.chaos else { return };
         if k % *every != 0 {
             return;
@@ -468,18 +437,17 @@ impl Drive<'_> {
     }
 
     /// Applies the changes due at k: the new scenario becomes the run's (a new
-    /// epoch, saved for members started from now on) and every member moves
-    /// to it at k.
+    /// epoch) and every member moves to it at k.
     fn apply_changes(
         &mut self,
         k: u64,
         state: &mut SystemState,
         granted: u64,
         recorder: &mut Recorder,
-    ) -> anyhow::Result<()> {
+    ) -> Result<Flow, EngineError> {
         let old = self.current.clone();
         let mut adopted = false;
-        while self.live.pending.first().is_some_and(|p| p.at <= k) {
+        while self.live.due(k) {
             let p = self.live.pending.remove(0);
             debug_assert_eq!(p.at, k, "changes take effect at the first step not granted");
             match self.validate(&p.change, &self.current, k) {
@@ -503,7 +471,7 @@ impl Drive<'_> {
             }
         }
         if !adopted {
-            return Ok(());
+            return Ok(Flow::Go);
         }
         self.reconfigure(&old, k, state, granted, recorder)
     }
@@ -522,7 +490,7 @@ impl Drive<'_> {
 
     /// The `drop` fault policy: followers `ids` leave at k, where step k was
     /// begun and is now redone without them.
-    pub(super) fn drop_followers(
+    pub(crate) fn drop_followers(
         &mut self,
         ids: &[u32],
         cause: &str,
@@ -530,7 +498,7 @@ impl Drive<'_> {
         state: &mut SystemState,
         granted: u64,
         recorder: &mut Recorder,
-    ) -> anyhow::Result<()> {
+    ) -> Result<Flow, EngineError> {
         let old = self.current.clone();
         let mut ids = ids.to_vec();
         ids.sort_unstable();
@@ -545,10 +513,7 @@ impl Drive<'_> {
                     scratch = applied.scenario.clone();
                     drops.push((id, change, applied));
                 }
-                Err(why) => {
-                    self.stop = Some(super::Stop::Fault(format!("{cause}; it cannot be dropped: {why}")));
-                    return Ok(());
-                }
+                Err(why) => return Ok(Flow::End(Ending::Fault(format!("{cause}; it cannot be dropped: {}", why.0)))),
             }
         }
         for (id, change, applied) in drops {
@@ -564,77 +529,57 @@ impl Drive<'_> {
     /// stays loads the new scenario; then each is handed its state after
     /// k − 1 and granted again. Messages of the old epoch are dropped by
     /// everyone, so a step begun under it (a fault mid-step) is simply redone.
-    pub(super) fn reconfigure(
+    pub(crate) fn reconfigure(
         &mut self,
         old: &Scenario,
         k: u64,
         state: &mut SystemState,
         granted: u64,
         recorder: &mut Recorder,
-    ) -> anyhow::Result<()> {
+    ) -> Result<Flow, EngineError> {
         let started = Instant::now();
         // The mailbox holds the epoch: everything the orchestrator sends from here carries it.
         let epoch = self.mb.epoch() + 1;
-        let path = epoch_scenario_path(self.spawn.bus, epoch);
-        std::fs::write(&path, self.current.resolved_toml())
-            .map_err(|e| anyhow::anyhow!("cannot write the changed scenario to {}: {e}", path.display()))?;
-        self.spawn.scenario_path = path;
+        self.sup.publish(epoch, &self.current)?;
         self.mb.set_epoch(epoch);
 
-        let now: Vec<Member> = super::members(&self.current)[1..].to_vec();
-        let (joining, leaving): (Vec<Member>, Vec<Member>) = (
-            now.iter().copied().filter(|m| !self.peers.contains(m)).collect(),
-            self.peers.iter().copied().filter(|m| !now.contains(m)).collect(),
-        );
+        let now: Vec<Member> = crate::members(&self.current)[1..].to_vec();
+        let joining: Vec<Member> = now.iter().copied().filter(|m| !self.peers.contains(m)).collect();
+        let leaving: Vec<Member> = self.peers.iter().copied().filter(|m| !now.contains(m)).collect();
         if self.current.topology.ids() != old.topology.ids() {
-            *state = state.rebase(old, &self.current).map_err(|b| anyhow::anyhow!("{b}"))?;
+            *state = state.rebase(old, &self.current).map_err(EngineError::Rebase)?;
             recorder.rebase(&self.current);
         }
         // Those that leave: stopped and forgotten, so their exit is no fault.
         for &m in &leaving {
             let _ = self.mb.send(m, Kind::Stop, k, &[]);
+            self.incarnations.remove(&m);
         }
-        let (gone, kept): (Vec<super::Proc>, Vec<super::Proc>) =
-            std::mem::take(&mut self.children.procs).into_iter().partition(|p| leaving.contains(&p.member));
-        self.children.procs = kept;
-        super::Children { procs: gone }.reap(Duration::from_millis(500));
+        self.sup.reap(&leaving, Duration::from_millis(500));
         // Those that stay load the new scenario; those that join start.
         for &m in &self.peers {
             if !leaving.contains(&m) {
                 self.mb.send(m, Kind::Reload, k, &[epoch as f64])?;
             }
         }
-        let unprepared: Vec<Member> = joining.iter().copied().filter(|m| !self.live.prepared.contains(m)).collect();
-        if !unprepared.is_empty() {
-            let node = self.mb.endpoint().node();
-            self.services.push(twinlayer_bus::ipc::create_services(node, &unprepared, self.limits)?);
-            self.live.prepared.extend(unprepared);
-        }
+        self.sup.prepare(&joining)?;
         for &m in &joining {
-            let child = match self.live.external.remove(&m) {
+            match self.live.external.remove(&m) {
                 // Started by hand and waiting: admitted like the others reload.
-                Some(pid) => {
+                Some(pid) if self.sup.adopt(m, pid).is_ok() => {
                     self.mb.send(m, Kind::Reload, k, &[epoch as f64])?;
-                    super::Process::External { pid }
                 }
-                None => {
-                    let how = super::Spawn { window: self.opts.window, incarnation: 0, epoch };
-                    super::Process::Child(super::spawn(
-                        self.spawn.exe,
-                        self.spawn.run_id,
-                        &self.spawn.scenario_path,
-                        m,
-                        how,
-                    )?)
-                }
-            };
-            self.children.procs.push(super::Proc { member: m, incarnation: 0, child });
-            self.live.joined += 1;
+                _ => self.sup.start(m, Start { incarnation: 0, epoch, window: self.opts.window })?,
+            }
+            self.incarnations.insert(m, 0);
+            self.joined += 1;
         }
         self.peers = now;
         let mut restarted = Vec::new();
-        if !self.await_hellos(self.peers.clone(), &mut restarted, k, recorder, "changing the scenario")? {
-            return Ok(());
+        if let Flow::End(e) =
+            self.await_hellos(self.peers.clone(), &mut restarted, k, recorder, "changing the scenario")?
+        {
+            return Ok(Flow::End(e));
         }
         let mut buf = Vec::new();
         for &m in &self.peers {
@@ -653,18 +598,17 @@ impl Drive<'_> {
             ms = started.elapsed().as_secs_f64() * 1e3,
             "scenario changed"
         );
-        Ok(())
+        Ok(Flow::Go)
     }
 
     fn status(&self, k: u64, recorder: &Recorder) -> Status {
         let members = self
-            .children
-            .procs
+            .peers
             .iter()
-            .map(|p| MemberStatus {
-                member: p.member.to_string(),
-                pid: p.child.id(),
-                incarnation: p.incarnation,
+            .map(|&m| MemberStatus {
+                member: m.to_string(),
+                pid: self.sup.pid(m).unwrap_or(0),
+                incarnation: self.incarnations.get(&m).copied().unwrap_or(0),
                 // Status is served at boundary k: every member has reported k − 1.
                 last_step: k - 1,
             })
@@ -674,7 +618,7 @@ impl Drive<'_> {
             run: self.live.info.run.clone(),
             folder: self.live.info.folder.clone(),
             scenario: self.live.info.scenario.clone(),
-            pid: std::process::id(),
+            pid: self.live.info.pid,
             step: k - 1,
             steps: self.current.steps,
             paused: self.live.paused,
@@ -733,4 +677,14 @@ fn describe_event(e: &Event) -> String {
         }
     };
     format!("{}: {what}", e.step)
+}
+
+/// What pacing decided.
+enum Paced {
+    /// The step is due.
+    Due,
+    /// Something changed while waiting: the boundary starts over.
+    Again,
+    /// The run ends.
+    End(Ending),
 }

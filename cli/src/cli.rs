@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::runtime::{ChaosSpec, FaultPolicy};
+use twinlayer_orchestrator::{ChaosSpec, FaultPolicy};
 
 /// twinlayer — the double-layer DMFAC scheme (a digital twin layer above the
 /// cyber-physical layer) for leader-following consensus under DoS and
@@ -109,8 +109,8 @@ pub struct RunArgs {
     /// `drop` its follower (twin and agent) from that step on (the run goes on
     /// with one follower fewer; the leader and adversary are respawned), or
     /// `stop` the run (exit 4).
-    #[arg(long, value_enum, default_value_t = FaultPolicy::Respawn)]
-    pub on_fault: FaultPolicy,
+    #[arg(long, value_enum, default_value_t = OnFault::Respawn)]
+    pub on_fault: OnFault,
     /// Chaos mode: kill (SIGKILL) a member drawn at random every EVERY steps,
     /// mid-step; SEED picks the victims (default: the scenario's seed). With
     /// `--on-fault respawn` the trajectory is the same as without.
@@ -125,8 +125,29 @@ impl Default for RunArgs {
             rate: None,
             step_deadline: 2000,
             window: 1,
-            on_fault: FaultPolicy::Respawn,
+            on_fault: OnFault::Respawn,
             chaos: None,
+        }
+    }
+}
+
+/// `--on-fault`: the engine's [`FaultPolicy`] as the command line names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnFault {
+    /// Start the member again from its state after the last recorded step.
+    Respawn,
+    /// End the run (exit 4), keeping the steps before.
+    Stop,
+    /// Drop the follower (its twin and agent) from that step on.
+    Drop,
+}
+
+impl From<OnFault> for FaultPolicy {
+    fn from(o: OnFault) -> Self {
+        match o {
+            OnFault::Respawn => Self::Respawn,
+            OnFault::Stop => Self::Stop,
+            OnFault::Drop => Self::Drop,
         }
     }
 }

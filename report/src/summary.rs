@@ -63,17 +63,18 @@ pub struct FaultLatencies {
 }
 
 impl FaultLatencies {
-    /// The latencies of `t`, if it has any.
-    pub fn of(t: &crate::runtime::FaultTimes) -> Option<Self> {
+    /// The latencies of kills (`detection[i]`: kill to detection,
+    /// `respawn[i]`: detection to restored), if there were any.
+    pub fn of(detection: &[std::time::Duration], respawn: &[std::time::Duration]) -> Option<Self> {
         let stats = |v: &[std::time::Duration]| {
             let mut ms: Vec<f64> = v.iter().map(|d| d.as_secs_f64() * 1e3).collect();
             ms.sort_by(f64::total_cmp);
             [ms.get(ms.len() / 2).copied().unwrap_or(0.0), ms.last().copied().unwrap_or(0.0)]
         };
-        (!t.detection.is_empty()).then(|| Self {
-            count: t.detection.len(),
-            detection_ms: stats(&t.detection),
-            respawn_ms: stats(&t.respawn),
+        (!detection.is_empty()).then(|| Self {
+            count: detection.len(),
+            detection_ms: stats(detection),
+            respawn_ms: stats(respawn),
         })
     }
 }
@@ -87,6 +88,10 @@ pub struct Summary {
     pub engine: &'static str,
     /// Processes that took part, the orchestrator included.
     pub processes: usize,
+    /// The run id of a multi-process run (its iceoryx2 namespace and the
+    /// name `ctl` finds it by).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub run_id: Option<String>,
     /// Whether every step was computed.
     pub complete: bool,
     /// Why a multi-process run ended early (a member died or missed its

@@ -75,7 +75,7 @@ mod tests {
     use twinlayer_core::live::Change;
 
     use super::*;
-    use crate::control::{Answer, MemberStatus, Status};
+    use crate::control::{Answer, MemberStatus, Refusal, Status};
 
     /// Guards that every command and reply survives the wire exactly,
     /// including the live changes with their optional fields.
@@ -123,7 +123,7 @@ mod tests {
         for r in [
             Ok(Answer::Status(status)),
             Ok(Answer::Accepted { step: 41, effect: "paused".into(), warnings: vec!["w".into()] }),
-            Err("no DoS is on at step 41".to_owned()),
+            Err(Refusal::Change("no DoS is on at step 41".to_owned())),
         ] {
             assert_eq!(decode_reply(&encode_reply(&r)).unwrap(), r);
         }

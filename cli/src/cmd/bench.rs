@@ -2,7 +2,6 @@
 //! processes, beside the wake-up cost measured on the same machine in the
 //! same run, and the bounds that cost implies (DESIGN.md §8).
 
-use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
@@ -16,7 +15,8 @@ use twinlayer_core::sim::Sim;
 
 use crate::Exit;
 use crate::cli::{BenchArgs, PongArgs};
-use crate::runtime::{self, RunOptions};
+use twinlayer_orchestrator::process::role_exe;
+use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
 
 /// Hops on a step's critical path in strict lockstep: tick → attacker →
 /// twin (delivery) → agent (reference) → attacker (command) → agent
@@ -128,7 +128,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
         let (windowed, _, windowed_wakeups) = run_rate(&s, args.window)?;
         let row = Row {
             n,
-            processes: runtime::members(&s).len(),
+            processes: twinlayer_orchestrator::members(&s).len(),
             steps,
             sim_steps_per_s: sim,
             run_steps_per_s: run,
@@ -202,17 +202,15 @@ fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
         rate: None,
         step_deadline: Duration::from_secs(5),
         startup_timeout: Duration::from_secs(120),
-        progress: false,
         window,
-        on_fault: runtime::FaultPolicy::Stop,
+        on_fault: FaultPolicy::Stop,
         chaos: None,
-        control: false,
     };
     let id = format!("bench-w{window}@{}", dir.display());
-    let outcome = runtime::run(s, &id, &path, &opts, &Arc::new(AtomicBool::new(false)));
+    let outcome = super::run::as_processes(s, &id, &path, &opts, false, false, &AtomicBool::new(false));
     let _ = std::fs::remove_dir_all(&dir);
     let outcome = outcome?;
-    if let Some(why) = outcome.stopped {
+    if let Some(why) = outcome.ending.reason().filter(|_| outcome.ending != Ending::Completed) {
         anyhow::bail!("the {}-follower run stopped: {why}", s.len());
     }
     let steps = outcome.out.last_step as f64;
@@ -228,7 +226,7 @@ fn ping_pong(round_trips: u32) -> anyhow::Result<f64> {
         let members = [Member::ORCHESTRATOR, Member::LEADER];
         let _services = create_services(&node, &members, Limits { senders: 4, nodes: 4, max_len: 4, buffer: 4 })?;
         let mut mb = Mailbox::new(IpcEndpoint::open(node, Member::ORCHESTRATOR, 0, 4)?, Duration::from_millis(100));
-        let mut child = std::process::Command::new(runtime::role_exe()?)
+        let mut child = std::process::Command::new(role_exe()?)
             .args(["bench-pong", "--run", &id])
             .stdin(std::process::Stdio::null())
             .spawn()

@@ -13,8 +13,8 @@ use twinlayer_core::sim;
 
 use crate::cli::ReplayArgs;
 use crate::report::Engine;
-use crate::run_dir::{RunDir, Saved, files};
 use crate::{Exit, Invalid};
+use twinlayer_report::run_dir::{RunDir, Saved, files};
 
 /// The live changes among a run's events, with their steps.
 pub fn recorded_changes(events: &[Event]) -> Plan {

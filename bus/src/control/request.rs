@@ -1,19 +1,7 @@
-//! The control plane (DESIGN.md §4): the commands `twinlayer ctl` sends a
-//! running orchestrator and the replies it gets, over iceoryx2
-//! request-response ([`twinlayer_bus::control`]). Every command takes effect
-//! at a step boundary and its reply names that step.
-//!
-//! The messages are versioned: a request or reply starts with the protocol
-//! version, and either end refuses one it does not speak, with both versions
-//! in the message. [`codec`] is the only module that knows the encoding.
-
-pub mod codec;
+//! Client → orchestrator: what `twinlayer ctl` (or a joining process) asks.
 
 use serde::{Deserialize, Serialize};
 use twinlayer_core::live::Change;
-
-/// The protocol version this build speaks.
-pub const VERSION: u16 = 1;
 
 /// What `ctl` asks of a running orchestrator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -103,73 +91,4 @@ impl std::fmt::Display for Command {
             Self::Join(j) => write!(f, "join {} (pid {})", j.member, j.pid),
         }
     }
-}
-
-/// A command's result.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum Answer {
-    /// For [`Command::Status`].
-    Status(Status),
-    /// Any other command: accepted, and takes effect at `step`.
-    Accepted {
-        /// The step boundary it takes (or took) effect at: before step `step` is computed.
-        step: u64,
-        /// What it does, in words.
-        effect: String,
-        /// What it breaks of the paper's assumptions.
-        warnings: Vec<String>,
-    },
-}
-
-/// A reply: the answer, or why the command was refused (nothing changed).
-pub type Reply = Result<Answer, String>;
-
-/// A running system as `ctl status` shows it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Status {
-    /// The run id.
-    pub run: String,
-    /// The run folder.
-    pub folder: String,
-    /// The scenario's name.
-    pub scenario: String,
-    /// The orchestrator's process id.
-    pub pid: u32,
-    /// The last step recorded.
-    pub step: u64,
-    /// The scenario's last step.
-    pub steps: u64,
-    /// Whether the clock is paused.
-    pub paused: bool,
-    /// The pace in steps per second (`None`: as fast as it goes).
-    pub rate: Option<f64>,
-    /// Steps per second over the last second of wall time.
-    pub measured_rate: f64,
-    /// The grant window W.
-    pub window: u64,
-    /// The model's version: 0 at start, one more per change.
-    pub epoch: u64,
-    /// Every member.
-    pub members: Vec<MemberStatus>,
-    /// The attacks in force at the next step, in words.
-    pub attacks: Vec<String>,
-    /// Changes accepted that take effect later, in words with their step.
-    pub pending: Vec<String>,
-    /// The last events, as `step: text`.
-    pub events: Vec<String>,
-    /// The last steps' tracking errors: (k, max over followers of |ẽ|, of |e|).
-    pub errors: Vec<(u64, f64, f64)>,
-}
-
-/// One member of a running system.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MemberStatus {
-    /// `leader`, `twin-3`, ….
-    pub member: String,
-    /// Its process id.
-    pub pid: u32,
-    /// Its incarnation (respawns so far).
-    pub incarnation: u32,
-    /// The last step it reported done.
-    pub last_step: u64,
 }

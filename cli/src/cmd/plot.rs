@@ -5,9 +5,9 @@
 use anyhow::Context as _;
 
 use crate::cli::PlotArgs;
-use crate::figures::{self, Options};
-use crate::run_dir::Saved;
 use crate::{Exit, Invalid};
+use twinlayer_report::figures::{self, Options};
+use twinlayer_report::run_dir::Saved;
 
 /// Draws the figures.
 pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {

@@ -20,6 +20,8 @@ use twinlayer_core::metrics;
 use twinlayer_core::record::{Event, EventKind, Row};
 use twinlayer_core::topology::FollowerId;
 
+use crate::ReportError;
+
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// The followers drawn one by one; with more, the envelope and a few.
@@ -377,17 +379,17 @@ fn draw_panel<DB: DrawingBackend>(
     Ok(())
 }
 
-fn draw_file(path: &Path, size: (u32, u32), rec: &Record<'_>, panels: &[Panel]) -> anyhow::Result<()> {
-    fn on<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, rec: &Record<'_>, panels: &[Panel]) -> anyhow::Result<()>
+fn draw_file(path: &Path, size: (u32, u32), rec: &Record<'_>, panels: &[Panel]) -> Result<(), ReportError> {
+    fn on<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, rec: &Record<'_>, panels: &[Panel]) -> Result<(), String>
     where
         DB::ErrorType: 'static,
     {
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
         let areas = root.split_evenly((panels.len(), 1));
         for (area, p) in areas.iter().zip(panels) {
-            draw_panel(area, rec, p).map_err(|e| anyhow::anyhow!("{e}"))?;
+            draw_panel(area, rec, p).map_err(|e| e.to_string())?;
         }
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.present().map_err(|e| e.to_string())?;
         Ok(())
     }
     let result = if path.extension().is_some_and(|e| e == "svg") {
@@ -395,7 +397,7 @@ fn draw_file(path: &Path, size: (u32, u32), rec: &Record<'_>, panels: &[Panel]) 
     } else {
         on(BitMapBackend::new(path, size).into_drawing_area(), rec, panels)
     };
-    result.map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", path.display()))
+    result.map_err(|detail| ReportError::Figure { path: path.to_path_buf(), detail })
 }
 
 /// The figure files of a run folder, by stem.
@@ -408,7 +410,7 @@ pub fn draw(
     events: &[Event],
     transient: u64,
     opts: &Options,
-) -> anyhow::Result<Vec<PathBuf>> {
+) -> Result<Vec<PathBuf>, ReportError> {
     register_font();
     let rec = arrange(rows, events, opts);
     if rec.ks.is_empty() {

@@ -7,60 +7,19 @@
 use std::path::Path;
 use std::time::Duration;
 
-use twinlayer_bus::control::ControlClient;
-use twinlayer_bus::ipc::{RunBus, RunNode, root_base};
+use twinlayer_bus::control::codec::{decode_reply, encode_command};
+use twinlayer_bus::control::{Answer, Command, ControlClient, Reply, Status};
+use twinlayer_bus::ipc::{RunBus, RunNode};
+use twinlayer_bus::registry::{RunInfo, alive, running};
 use twinlayer_bus::transport::BusError;
 use twinlayer_core::live::{Change, NewFollower};
 
 use crate::cli::{AaAction, AddWhat, CtlAction, CtlArgs, DosAction};
-use crate::control::codec::{decode_reply, encode_command};
-use crate::control::{Answer, Command, Reply, Status};
-use crate::runtime::{RUN_INFO, RunInfo, alive};
 use crate::{Exit, Invalid};
-
-/// The running systems of this user: those whose orchestrator is alive.
-pub fn running() -> Vec<RunInfo> {
-    let mut runs: Vec<RunInfo> = std::fs::read_dir(root_base())
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| std::fs::read_to_string(e.path().join(RUN_INFO)).ok())
-        .filter_map(|text| serde_json::from_str::<RunInfo>(&text).ok())
-        .filter(|r| alive(r.pid))
-        .collect();
-    runs.sort_by(|a, b| a.run.cmp(&b.run));
-    runs
-}
 
 /// The run `wanted` names (its id, its folder's name or path), or the only one.
 pub fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
-    let runs = running();
-    let list = |runs: &[RunInfo]| runs.iter().map(|r| format!("  {}", r.folder)).collect::<Vec<_>>().join("\n");
-    let Some(w) = wanted else {
-        return match runs.len() {
-            0 => Err(anyhow::anyhow!("no twinlayer run is running (start one with `twinlayer run`)")),
-            1 => Ok(runs.into_iter().next().expect("one run")),
-            _ => {
-                Err(Invalid(format!("{} runs are running; choose one with --run:\n{}", runs.len(), list(&runs))).into())
-            }
-        };
-    };
-    let canonical = std::fs::canonicalize(w).ok().map(|p| p.display().to_string());
-    let matches: Vec<RunInfo> = runs
-        .iter()
-        .filter(|r| {
-            r.run == w
-                || Path::new(&r.folder).file_name().is_some_and(|n| n == w)
-                || canonical.as_deref() == Some(r.folder.as_str())
-        })
-        .cloned()
-        .collect();
-    match matches.len() {
-        1 => Ok(matches.into_iter().next().expect("one run")),
-        0 if runs.is_empty() => Err(anyhow::anyhow!("no twinlayer run is running, so none is `{w}`")),
-        0 => Err(Invalid(format!("no running run is `{w}`; running:\n{}", list(&runs))).into()),
-        _ => Err(Invalid(format!("`{w}` names several runs; give the folder's path:\n{}", list(&matches))).into()),
-    }
+    Ok(twinlayer_bus::registry::find(wanted)?)
 }
 
 /// A connection to a running orchestrator's control service, for as many

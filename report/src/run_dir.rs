@@ -4,10 +4,9 @@ use std::fs;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
 use twinlayer_core::record::{self, Event, Row};
 
-use crate::Invalid;
+use crate::ReportError;
 
 /// The files of a run folder.
 pub mod files {
@@ -32,23 +31,26 @@ pub struct RunDir {
 impl RunDir {
     /// Creates `out`, or `runs/<name>-<UTC time>-<4 random chars>` when `None`.
     /// An existing non-empty `out` is an error unless `force`.
-    pub fn create(out: Option<&Path>, name: &str, force: bool) -> anyhow::Result<Self> {
+    pub fn create(out: Option<&Path>, name: &str, force: bool) -> Result<Self, ReportError> {
         let path = match out {
             Some(p) => p.to_path_buf(),
             None => default_path(name),
         };
         if path.is_file() {
-            return Err(Invalid(format!("--out {} is a file, not a folder", path.display())).into());
+            return Err(ReportError::Refused(format!("--out {} is a file, not a folder", path.display())));
         }
         let non_empty = fs::read_dir(&path).is_ok_and(|mut d| d.next().is_some());
         if non_empty && !force {
-            return Err(Invalid(format!(
+            return Err(ReportError::Refused(format!(
                 "run folder {} exists and is not empty: choose another --out, or add --force to write into it",
                 path.display()
-            ))
-            .into());
+            )));
         }
-        fs::create_dir_all(&path).with_context(|| format!("cannot create run folder {}", path.display()))?;
+        fs::create_dir_all(&path).map_err(|source| ReportError::Io {
+            what: "create run folder",
+            path: path.clone(),
+            source,
+        })?;
         Ok(Self { path })
     }
 
@@ -66,20 +68,20 @@ impl RunDir {
     }
 
     /// Writes `name` in the folder.
-    pub fn write(&self, name: &str, contents: &[u8]) -> anyhow::Result<()> {
+    pub fn write(&self, name: &str, contents: &[u8]) -> Result<(), ReportError> {
         let p = self.path.join(name);
-        let mut f = fs::File::create(&p).with_context(|| format!("cannot create {}", p.display()))?;
-        f.write_all(contents).with_context(|| format!("cannot write {}", p.display()))?;
-        Ok(())
+        let mut f =
+            fs::File::create(&p).map_err(|source| ReportError::Io { what: "create", path: p.clone(), source })?;
+        f.write_all(contents).map_err(|source| ReportError::Io { what: "write", path: p, source })
     }
 
     /// Writes `trajectory.csv`.
-    pub fn write_trajectory(&self, rows: &[Row]) -> anyhow::Result<()> {
+    pub fn write_trajectory(&self, rows: &[Row]) -> Result<(), ReportError> {
         self.write(files::TRAJECTORY, record::csv(rows).as_bytes())
     }
 
     /// Writes `events.jsonl`.
-    pub fn write_events(&self, events: &[Event]) -> anyhow::Result<()> {
+    pub fn write_events(&self, events: &[Event]) -> Result<(), ReportError> {
         let mut out = String::new();
         for e in events {
             out.push_str(&e.to_json_line());
@@ -107,14 +109,15 @@ pub struct Saved {
 }
 
 /// `name` in run folder `dir`; a missing file means `dir` is not a run folder.
-pub fn read_saved_file(dir: &Path, name: &str) -> Result<String, Invalid> {
-    fs::read_to_string(dir.join(name))
-        .map_err(|e| Invalid(format!("{} is not a run folder: cannot read its {name}: {e}", dir.display())))
+pub fn read_saved_file(dir: &Path, name: &str) -> Result<String, ReportError> {
+    fs::read_to_string(dir.join(name)).map_err(|e| {
+        ReportError::NotARun(format!("{} is not a run folder: cannot read its {name}: {e}", dir.display()))
+    })
 }
 
 impl Saved {
     /// Reads `dir`'s scenario and events; every problem names the file (and line).
-    pub fn read(dir: &Path) -> anyhow::Result<Self> {
+    pub fn read(dir: &Path) -> Result<Self, ReportError> {
         let scenario_text = read_saved_file(dir, files::SCENARIO)?;
         let path = dir.join(files::SCENARIO);
         let scenario = twinlayer_core::scenario::load(
@@ -128,16 +131,17 @@ impl Saved {
             if line.trim().is_empty() {
                 continue;
             }
-            let event: Event = serde_json::from_str(line)
-                .map_err(|e| Invalid(format!("{}:{}: not an event of twinlayer: {e}", events_path.display(), n + 1)))?;
+            let event: Event = serde_json::from_str(line).map_err(|e| {
+                ReportError::NotARun(format!("{}:{}: not an event of twinlayer: {e}", events_path.display(), n + 1))
+            })?;
             events.push(event);
         }
         Ok(Self { scenario_text, scenario, events })
     }
 
     /// `trajectory.csv` of `dir`, read back bit for bit.
-    pub fn rows(dir: &Path) -> anyhow::Result<Vec<Row>> {
+    pub fn rows(dir: &Path) -> Result<Vec<Row>, ReportError> {
         record::parse_csv(&read_saved_file(dir, files::TRAJECTORY)?)
-            .map_err(|e| Invalid(format!("{}: {e}", dir.join(files::TRAJECTORY).display())).into())
+            .map_err(|e| ReportError::NotARun(format!("{}: {e}", dir.join(files::TRAJECTORY).display())))
     }
 }

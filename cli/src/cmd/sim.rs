@@ -8,8 +8,8 @@ use twinlayer_core::sim;
 use crate::Exit;
 pub use crate::cli::SimArgs;
 use crate::report::Engine;
-use crate::run_dir::{RunDir, files};
 use crate::source;
+use twinlayer_report::run_dir::{RunDir, files};
 
 /// Simulates the scenario and writes the run folder.
 pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {

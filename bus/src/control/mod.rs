@@ -1,0 +1,26 @@
+//! The control plane (DESIGN.md §4): the commands `twinlayer ctl` sends a
+//! running orchestrator and the replies it gets, and how they travel. Every
+//! command takes effect at a step boundary and its reply names that step.
+//!
+//! The messages are versioned: a request or reply starts with the protocol
+//! version, and either end refuses one it does not speak, with both versions
+//! in the message.
+//!
+//! # Layout
+//!
+//! - [`request`]: client → orchestrator ([`Command`]).
+//! - [`reply`]: orchestrator → client ([`Reply`]: an [`Answer`] or a [`Refusal`]).
+//! - [`codec`]: the encoding (postcard), and the only module that names it.
+//! - [`ipc`]: the iceoryx2 request-response transport of the bytes.
+
+pub mod codec;
+pub mod ipc;
+pub mod reply;
+pub mod request;
+
+pub use ipc::{ControlClient, ControlServer};
+pub use reply::{Answer, MemberStatus, Refusal, Reply, Status};
+pub use request::{Command, Join, JoinPart};
+
+/// The protocol version this build speaks.
+pub const VERSION: u16 = 1;

@@ -1,0 +1,145 @@
+//! `twinlayer leader|twin|agent|attacker`: one role of a running system, as
+//! the orchestrator starts it (advanced usage: a person can start one by hand
+//! the same way, with `--join`).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::Context as _;
+use twinlayer_bus::control::{Answer, Command, Join, JoinPart};
+use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
+use twinlayer_bus::mailbox::{Mailbox, WaitError};
+use twinlayer_bus::msg::{Member, Role};
+use twinlayer_bus::registry::{self, RunInfo};
+use twinlayer_core::scenario::{self, Overrides, Scenario};
+use twinlayer_orchestrator::member::{self, MemberError};
+
+use crate::Exit;
+use crate::cli::RoleArgs;
+
+/// How often a member's wait asks whether its orchestrator is still there.
+const POLL: Duration = Duration::from_millis(100);
+
+fn load(path: &std::path::Path) -> Result<Scenario, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read scenario {}: {e}", path.display()))?;
+    scenario::load(&path.display().to_string(), &text, &Overrides::default()).map_err(|e| e.to_string())
+}
+
+/// Runs one role until the orchestrator stops it, or exits when the
+/// orchestrator is gone (its parent changed) or on SIGTERM.
+pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
+    let me = match role {
+        Role::Twin | Role::Agent => {
+            let id = args.id.ok_or_else(|| crate::Invalid(format!("`twinlayer {}` needs --id", role.name())))?;
+            Member { role, id }
+        }
+        _ => Member { role, id: 0 },
+    };
+    let terminate = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&terminate))?;
+    let Attached { bus, mut mb, scenario: s, window, mut go_on } =
+        if args.join { join(me, args, &terminate)? } else { attach(me, args, &terminate)? };
+    let mut load_epoch = |epoch| load(&registry::epoch_scenario_path(&bus, epoch));
+    match member::serve(me, s, window, &mut mb, &mut load_epoch, &mut go_on) {
+        // SIGTERM: stopped as asked.
+        Err(_) if terminate.load(Ordering::Relaxed) => Ok(Exit::Ok),
+        Err(MemberError::NotInScenario(id)) => {
+            Err(crate::Invalid(format!("follower {id} is not in the scenario")).into())
+        }
+        r => {
+            r.with_context(|| format!("{me} stopped"))?;
+            Ok(Exit::Ok)
+        }
+    }
+}
+
+/// A member on its run's bus, ready to serve.
+struct Attached {
+    bus: RunBus,
+    mb: Mailbox<IpcEndpoint>,
+    scenario: Scenario,
+    window: u64,
+    go_on: Box<dyn FnMut() -> bool>,
+}
+
+/// Started by the orchestrator: its child, on the run's bus.
+fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Result<Attached> {
+    let path = args.scenario.as_deref().context("`--scenario` is required without `--join`")?;
+    let scenario = load(path).map_err(crate::Invalid)?;
+    let bus = RunBus::new(&args.run)?;
+    let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
+    let mut mb = Mailbox::new(ep, POLL);
+    mb.set_epoch(args.epoch);
+    let parent = std::os::unix::process::parent_id();
+    let terminate = Arc::clone(terminate);
+    let go_on = Box::new(move || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent);
+    Ok(Attached { bus, mb, scenario, window: args.window, go_on })
+}
+
+/// Started by hand: announces itself, then waits to be admitted. The
+/// orchestrator is not its parent, so it watches the orchestrator's pid.
+fn join(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Result<Attached> {
+    let run = crate::cmd::ctl::find(Some(&args.run))?;
+    let bus = RunBus::new(&run.run)?;
+    announce(&run, me, args)?;
+    let ep = IpcEndpoint::open(bus.node(me)?, me, 0, JOINER_MAX_PAYLOAD)?;
+    let mut mb = Mailbox::new(ep, POLL);
+    let (terminate, pid) = (Arc::clone(terminate), run.pid);
+    let mut go_on: Box<dyn FnMut() -> bool> =
+        Box::new(move || !terminate.load(Ordering::Relaxed) && registry::alive(pid));
+    eprintln!("{me}: announced to run {}; waiting to be admitted at a step boundary", run.folder);
+    let epoch = match mb.wait_match(None, &|_| false, &mut *go_on) {
+        Err(WaitError::Reload { epoch, .. }) => epoch,
+        Err(WaitError::Stopped) => {
+            return Err(crate::Invalid(format!("{me} was not admitted (the orchestrator refused its follower)")).into());
+        }
+        Err(WaitError::Orphaned) => anyhow::bail!("{me}: the run ended before admitting it"),
+        Err(e) => return Err(e.into()),
+        Ok(_) => unreachable!("nothing is wanted"),
+    };
+    let scenario = load(&registry::epoch_scenario_path(&bus, epoch)).map_err(anyhow::Error::msg)?;
+    eprintln!("{me}: admitted (epoch {epoch})");
+    Ok(Attached { bus, mb, scenario, window: run.window, go_on })
+}
+
+/// The longest payload a joiner sends (its state, one output): small, fixed.
+const JOINER_MAX_PAYLOAD: usize = 64;
+
+/// Tells the run's orchestrator that `me` was started by hand to join it.
+fn announce(run: &RunInfo, me: Member, args: &RoleArgs) -> anyhow::Result<()> {
+    let need = |what: &str, v: &Option<String>| {
+        v.clone().ok_or_else(|| crate::Invalid(format!("`twinlayer {} --join` needs --{what}", me.role.name())))
+    };
+    let part = match me.role {
+        Role::Twin => JoinPart::Twin {
+            model: need("model", &args.model)?,
+            hears: args.hears.clone(),
+            pinned: args.pinned,
+            y0: args.y0,
+        },
+        Role::Agent => JoinPart::Agent {
+            plant: need("plant", &args.plant)?,
+            y0: args.y0,
+            hears: args.hears.clone(),
+            pinned: args.pinned,
+        },
+        _ => {
+            return Err(crate::Invalid(format!(
+                "only twins and agents join a running system, not the {}",
+                me.role.name()
+            ))
+            .into());
+        }
+    };
+    let session = crate::cmd::ctl::Session::open(run.clone(), &format!("join-{me}"))?;
+    let join = Command::Join(Join { member: me.to_string(), pid: std::process::id(), part });
+    match session.request(&join, Duration::from_secs(10))? {
+        Ok(Answer::Accepted { effect, .. }) => {
+            eprintln!("{me}: {effect}");
+            Ok(())
+        }
+        Ok(other) => anyhow::bail!("unexpected reply to a join: {other:?}"),
+        Err(why) => Err(crate::Invalid(format!("{me} cannot join: {why}")).into()),
+    }
+}

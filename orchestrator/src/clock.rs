@@ -1,0 +1,645 @@
+//! The lockstep clock (DESIGN.md §3–4): start-up, the stepping loop with
+//! windowed grants, and faults — a member that dies or misses its deadline
+//! is respawned from its state after the last recorded step (or its
+//! follower dropped, or the run ended, by policy).
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use tracing::{debug, info, warn};
+use twinlayer_bus::mailbox::{Mailbox, WaitError};
+use twinlayer_bus::msg::{Kind, Member, Message, Role};
+use twinlayer_bus::registry::RunInfo;
+use twinlayer_bus::wire::{self, Wire};
+use twinlayer_core::record::{Event, EventKind};
+use twinlayer_core::scenario::Scenario;
+use twinlayer_core::sim::{Recorder, Sim, SystemState};
+
+use crate::live::{Boundary, Live};
+use crate::supervisor::{Exited, Sizing, Start, Supervisor};
+use crate::{ControlPort, Ending, EngineError, FaultPolicy, FaultTimes, Outcome, RunOptions};
+
+/// How often one member may be respawned at one step before the run gives up
+/// (a member that dies at the same step every time will not stop dying).
+const RESPAWNS_PER_STEP: u32 = 3;
+
+/// How often the Reload admitting a hand-started process is sent again
+/// until it says hello.
+const JOINER_NUDGE: Duration = Duration::from_millis(20);
+
+/// How often a waiting orchestrator looks for dead members.
+pub(crate) const DETECTION_POLL: Duration = Duration::from_millis(2);
+
+/// Runs `scenario` with its members under `sup` until its last step, a
+/// breakdown, a fault, `ctl stop` or `interrupted`; `control` serves
+/// `twinlayer ctl` between steps, `progress` hears of every recorded step.
+/// However it ends, every member is stopped before this returns.
+pub fn run<S: Supervisor>(
+    scenario: &Scenario,
+    sup: &mut S,
+    control: Option<Box<dyn ControlPort>>,
+    info: RunInfo,
+    opts: &RunOptions,
+    interrupted: &AtomicBool,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Outcome, EngineError> {
+    let members = crate::members(scenario);
+    let sizing = crate::sizing(scenario, opts.window);
+    let mut mb = Mailbox::new(sup.open(&members, sizing)?, DETECTION_POLL);
+    if let Some(alarm) = sup.alarm() {
+        mb.set_alarm(alarm);
+    }
+    // It sends a tick to every member every step and is never asked to resend.
+    mb.keep_history(0);
+
+    // The initial state first: a scenario that breaks down at k = 0 starts no member.
+    let mut recorder = Recorder::new(scenario, scenario.steps as usize + 1);
+    let state = match SystemState::initial(scenario) {
+        Ok(s) => s,
+        Err(b) => {
+            return Ok(Outcome {
+                out: recorder.finish(Some(b.clone())),
+                ending: Ending::Breakdown(b),
+                members: 1,
+                startup: Duration::ZERO,
+                stepping: Duration::ZERO,
+                wakeups: 0,
+                fault_times: FaultTimes::default(),
+            });
+        }
+    };
+    sup.publish(0, scenario)?;
+    let peers: Vec<Member> = members[1..].to_vec();
+    let started = Instant::now();
+    for &m in &peers {
+        if let Err(e) = sup.start(m, Start { incarnation: 0, epoch: 0, window: opts.window }) {
+            sup.reap(&peers, Duration::ZERO);
+            return Err(e);
+        }
+    }
+    info!(processes = peers.len() + 1, "started");
+    let mut drive = Drive {
+        current: scenario.clone(),
+        opts,
+        interrupted,
+        incarnations: peers.iter().map(|&m| (m, 0)).collect(),
+        peers,
+        sup,
+        mb: &mut mb,
+        live: Live::new(control, info, opts.rate, opts.chaos, scenario.seed),
+        sizing,
+        initial_followers: scenario.len(),
+        joined: 0,
+        progress,
+    };
+    let result = drive.drive(state, &mut recorder, started);
+    // Every way out, error or not, stops the members in order.
+    let up = matches!(&result, Ok(r) if r.up);
+    drive.stop_all(if up { Duration::from_secs(2) } else { Duration::from_millis(300) });
+    let members = drive.peers.len() + 1 + drive.joined;
+    let fault_times = std::mem::take(&mut drive.live.times);
+    let r = result?;
+    let stale = mb.stale();
+    if stale > 0 {
+        debug!(messages = stale, "late or duplicate messages dropped");
+    }
+    let breakdown = match &r.ending {
+        Ending::Breakdown(b) => Some(b.clone()),
+        _ => None,
+    };
+    Ok(Outcome {
+        out: recorder.finish(breakdown),
+        ending: r.ending,
+        members,
+        startup: r.startup,
+        stepping: r.stepping,
+        wakeups: r.wakeups,
+        fault_times,
+    })
+}
+
+/// The clock's state while a run goes on.
+pub(crate) struct Drive<'a, S: Supervisor> {
+    /// The scenario in force (changed by live commands).
+    pub(crate) current: Scenario,
+    pub(crate) opts: &'a RunOptions,
+    pub(crate) interrupted: &'a AtomicBool,
+    /// Every member but the orchestrator.
+    pub(crate) peers: Vec<Member>,
+    /// The incarnation of every member running now.
+    pub(crate) incarnations: HashMap<Member, u32>,
+    pub(crate) sup: &'a mut S,
+    pub(crate) mb: &'a mut Mailbox<S::Endpoint>,
+    pub(crate) live: Live,
+    /// How the run's transport is sized (joiners' too).
+    pub(crate) sizing: Sizing,
+    /// The scenario's followers at the start.
+    pub(crate) initial_followers: usize,
+    /// Members started for joining followers.
+    pub(crate) joined: usize,
+    progress: &'a mut dyn FnMut(u64),
+}
+
+/// Why a wait for members was abandoned.
+pub(crate) enum Why {
+    /// The caller's flag (a signal).
+    Interrupted,
+    /// A member ended.
+    Died(Exited, Instant),
+    /// The deadline passed with these members still owing their message.
+    Late(Vec<Member>, String),
+}
+
+impl Why {
+    fn message(&self) -> String {
+        match self {
+            Self::Interrupted => "interrupted".into(),
+            Self::Died(e, _) => format!("{} (pid {}) exited unexpectedly ({})", e.member, e.pid, e.status),
+            Self::Late(_, message) => message.clone(),
+        }
+    }
+}
+
+/// What driving a run measured, and how it ended.
+struct Driven {
+    up: bool,
+    ending: Ending,
+    startup: Duration,
+    stepping: Duration,
+    wakeups: u64,
+}
+
+/// How one step went.
+enum Stepped {
+    /// Every member reported it: the state after it.
+    Done(SystemState),
+    /// The run ends here.
+    End(Ending),
+}
+
+/// Whether to go on after handling something, or end the run.
+pub(crate) enum Flow {
+    /// Go on.
+    Go,
+    /// End the run, so.
+    End(Ending),
+}
+
+fn waiting_list(w: &[Member]) -> String {
+    let names: Vec<String> = w.iter().take(8).map(|m| m.to_string()).collect();
+    if w.len() > 8 { format!("{} and {} more", names.join(", "), w.len() - 8) } else { names.join(", ") }
+}
+
+/// The part of a system state that is `m`'s, as it travels in `Restore`.
+pub(crate) fn encode_member_state(state: &SystemState, s: &Scenario, m: Member, out: &mut Vec<f64>) {
+    let i = || s.topology.index_of(m.id).expect("a member of the run");
+    match m.role {
+        Role::Leader => state.leader.encode(out),
+        Role::Attacker => state.attacker.encode(out),
+        Role::Twin => state.twins[i()].encode(out),
+        Role::Agent => state.agents[i()].encode(out),
+        Role::Orchestrator => {}
+    }
+}
+
+fn decode_member_state(next: &mut SystemState, index: &HashMap<u32, usize>, m: &Message) -> Result<(), EngineError> {
+    let bad = |why: String| EngineError::MalformedState { member: m.from, k: m.k, why };
+    let i = || index.get(&m.from.id).copied().ok_or_else(|| bad("not a follower of this run".into()));
+    let malformed = |e: wire::Malformed| bad(e.to_string());
+    let k = match m.from.role {
+        Role::Leader => {
+            next.leader = Wire::decode(&m.payload).map_err(malformed)?;
+            next.leader.k
+        }
+        Role::Attacker => {
+            next.attacker = Wire::decode(&m.payload).map_err(malformed)?;
+            next.attacker.k
+        }
+        Role::Twin => {
+            let i = i()?;
+            next.twins[i] = Wire::decode(&m.payload).map_err(malformed)?;
+            next.twins[i].k
+        }
+        Role::Agent => {
+            let i = i()?;
+            next.agents[i] = Wire::decode(&m.payload).map_err(malformed)?;
+            next.agents[i].k
+        }
+        Role::Orchestrator => return Err(bad("the orchestrator does not report to itself".into())),
+    };
+    if k != m.k {
+        return Err(bad(format!("its state is after step {k}, not {}", m.k)));
+    }
+    Ok(())
+}
+
+fn index_of(s: &Scenario) -> HashMap<u32, usize> {
+    s.topology.ids().iter().enumerate().map(|(i, &id)| (id, i)).collect()
+}
+
+impl<S: Supervisor> Drive<'_, S> {
+    /// Waits for the first message `wanted` accepts (for step `step`, when
+    /// given), giving up on an interrupt, a member's end, or `deadline` —
+    /// then `late()` says who is late and how.
+    pub(crate) fn wait_for(
+        &mut self,
+        step: Option<u64>,
+        wanted: &dyn Fn(&Message) -> bool,
+        deadline: Instant,
+        late: &dyn Fn() -> (Vec<Member>, String),
+    ) -> Result<Result<Message, Why>, EngineError> {
+        let (sup, interrupted) = (&mut *self.sup, self.interrupted);
+        let mut why = None;
+        let mut go_on = || {
+            why = if interrupted.load(Ordering::Relaxed) {
+                Some(Why::Interrupted)
+            } else if let Some(e) = sup.exited() {
+                Some(Why::Died(e, Instant::now()))
+            } else if Instant::now() >= deadline {
+                let (members, message) = late();
+                Some(Why::Late(members, message))
+            } else {
+                None
+            };
+            why.is_none()
+        };
+        match self.mb.wait_match(step, wanted, &mut go_on) {
+            Ok(m) => Ok(Ok(m)),
+            Err(WaitError::Orphaned) => Ok(Err(why.unwrap_or(Why::Interrupted))),
+            Err(e) => Err(twinlayer_bus::transport::BusError::Receive(e.to_string()).into()),
+        }
+    }
+
+    /// Grants every step up to `upto`.
+    fn grant(&mut self, upto: u64) -> Result<(), EngineError> {
+        if self.opts.window == 1 {
+            // Twins and agents are woken by their data, which is causally after
+            // their tick; the leader and the attacker, last, are woken by it.
+            for &m in &self.peers {
+                if matches!(m.role, Role::Twin | Role::Agent) {
+                    self.mb.send_quiet(m, Kind::Tick, upto, &[])?;
+                }
+            }
+            self.mb.send(Member::LEADER, Kind::Tick, upto, &[])?;
+            self.mb.send(Member::ATTACKER, Kind::Tick, upto, &[])?;
+        } else {
+            for &m in &self.peers {
+                self.mb.send(m, Kind::Tick, upto, &[])?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Tells every member to stop and waits up to `grace` for them.
+    fn stop_all(&mut self, grace: Duration) {
+        for &m in &self.peers {
+            let _ = self.mb.send(m, Kind::Stop, 0, &[]);
+        }
+        let peers = self.peers.clone();
+        self.sup.reap(&peers, grace);
+    }
+
+    /// Starts `m`'s next incarnation (killing what is left of the current one).
+    pub(crate) fn restart(
+        &mut self,
+        m: Member,
+        k: u64,
+        cause: &str,
+        recorder: &mut Recorder,
+    ) -> Result<(), EngineError> {
+        let incarnation = self.incarnations.get(&m).map_or(0, |i| i + 1);
+        // A member started by hand comes back as the orchestrator's own.
+        let how = Start { incarnation, epoch: self.mb.epoch(), window: self.opts.window };
+        self.sup.start(m, how)?;
+        self.incarnations.insert(m, incarnation);
+        warn!(step = k, member = %m, incarnation, "{cause}: respawned");
+        recorder.push_event(Event {
+            step: k,
+            kind: EventKind::Respawned { member: m.to_string(), incarnation, cause: cause.to_owned() },
+        });
+        Ok(())
+    }
+
+    /// The next hello from one of `waiting` (of its incarnation running now:
+    /// a hello of one that died since counts for nothing).
+    fn hello(&mut self, waiting: &[Member], deadline: Instant, late: &str) -> Result<Result<Member, Why>, EngineError> {
+        let expected: Vec<(Member, u32)> =
+            waiting.iter().filter_map(|m| self.incarnations.get(m).map(|&i| (*m, i))).collect();
+        let wanted = |m: &Message| m.kind == Kind::Hello && expected.contains(&(m.from, m.incarnation));
+        let late = || (waiting.to_vec(), format!("{late}: no hello from {}", waiting_list(waiting)));
+        Ok(self.wait_for(None, &wanted, deadline, &late)?.map(|m| m.from))
+    }
+
+    /// Waits for a hello from each of `waiting`. A member that dies meanwhile
+    /// is started again (each at most twice, and it joins `restarted`);
+    /// anything else ends the run, `what` saying what was going on.
+    pub(crate) fn await_hellos(
+        &mut self,
+        mut waiting: Vec<Member>,
+        restarted: &mut Vec<Member>,
+        k: u64,
+        recorder: &mut Recorder,
+        what: &str,
+    ) -> Result<Flow, EngineError> {
+        let deadline = Instant::now() + self.opts.startup_timeout;
+        let mut restarts: HashMap<Member, u32> = HashMap::new();
+        let respawn = self.opts.on_fault != FaultPolicy::Stop;
+        let again = |restarts: &HashMap<Member, u32>, m: &Member| restarts.get(m).is_none_or(|&n| n < 2);
+        while !waiting.is_empty() {
+            // A process started by hand may open its inbox only after the
+            // Reload that admits it was sent: it is sent again until it answers.
+            let external: Vec<Member> = waiting.iter().copied().filter(|m| self.sup.is_external(*m)).collect();
+            let until = if external.is_empty() { deadline } else { deadline.min(Instant::now() + JOINER_NUDGE) };
+            let why = match self.hello(&waiting, until, &format!("{what}: a member did not start"))? {
+                Ok(m) => {
+                    waiting.retain(|&w| w != m);
+                    continue;
+                }
+                Err(why) => why,
+            };
+            let again_now: Vec<Member> = match why {
+                Why::Late(..) if Instant::now() < deadline => {
+                    for &m in &external {
+                        self.mb.send(m, Kind::Reload, k, &[self.mb.epoch() as f64])?;
+                    }
+                    continue;
+                }
+                Why::Died(e, _) if respawn && again(&restarts, &e.member) => {
+                    let cause = format!("exited ({})", e.status);
+                    self.restart(e.member, k, &cause, recorder)?;
+                    vec![e.member]
+                }
+                // Hung while starting or reloading: killed and started again.
+                Why::Late(members, _) if respawn && members.iter().all(|m| again(&restarts, m)) => {
+                    for &m in &members {
+                        self.restart(m, k, "did not say hello in time", recorder)?;
+                    }
+                    members
+                }
+                Why::Interrupted => return Ok(Flow::End(Ending::Interrupted)),
+                other => {
+                    return Ok(Flow::End(Ending::Fault(format!(
+                        "{what} {}: {}",
+                        waiting_list(&waiting),
+                        other.message()
+                    ))));
+                }
+            };
+            for m in again_now {
+                *restarts.entry(m).or_insert(0) += 1;
+                if !waiting.contains(&m) {
+                    waiting.push(m);
+                }
+                if !restarted.contains(&m) {
+                    restarted.push(m);
+                }
+            }
+        }
+        Ok(Flow::Go)
+    }
+
+    /// Starts the members `why` names again from their states after step
+    /// k−1 (`state`), lets them redo step k, and has every other member
+    /// resend them what it sent for step k and later.
+    fn respawn(
+        &mut self,
+        why: &Why,
+        k: u64,
+        state: &SystemState,
+        granted: u64,
+        recorder: &mut Recorder,
+    ) -> Result<Flow, EngineError> {
+        let (mut members, cause, detected) = match why {
+            Why::Died(e, at) => (vec![e.member], format!("exited ({})", e.status), *at),
+            Why::Late(members, _) => {
+                (members.clone(), format!("missed the deadline of {:?}", self.opts.step_deadline), Instant::now())
+            }
+            Why::Interrupted => return Ok(Flow::End(Ending::Interrupted)),
+        };
+        let started = Instant::now();
+        for &m in &members {
+            self.restart(m, k, &cause, recorder)?;
+        }
+        // Free the dead incarnations' ports, so that services never run out of slots.
+        self.sup.clean();
+        // Each says hello; then its state, its grant, and the resends.
+        if let Flow::End(e) = self.await_hellos(members.clone(), &mut members, k, recorder, "respawning")? {
+            return Ok(Flow::End(e));
+        }
+        let mut buf = Vec::new();
+        for &m in &members {
+            buf.clear();
+            encode_member_state(state, &self.current, m, &mut buf);
+            self.mb.send(m, Kind::Restore, k - 1, &buf)?;
+            self.mb.send(m, Kind::Tick, granted, &[])?;
+            for &peer in &self.peers {
+                if peer != m {
+                    self.mb.send(peer, Kind::Resend, k, &wire::encode_member(m))?;
+                }
+            }
+        }
+        info!(step = k, members = members.len(), ms = started.elapsed().as_millis() as u64, "respawned and restored");
+        for m in &members {
+            if let Some(killed) = self.live.killed_at.remove(m) {
+                self.live.times.detection.push(detected.saturating_duration_since(killed));
+                self.live.times.respawn.push(detected.elapsed());
+            }
+        }
+        Ok(Flow::Go)
+    }
+
+    /// Start-up: every member says hello; then each gets its state after step 0.
+    fn start_up(&mut self, state: &SystemState, started: Instant) -> Result<Flow, EngineError> {
+        let deadline = started + self.opts.startup_timeout;
+        let mut waiting: Vec<Member> = self.peers.clone();
+        let late = format!("start-up took longer than {:?}", self.opts.startup_timeout);
+        while !waiting.is_empty() {
+            match self.hello(&waiting, deadline, &late)? {
+                Ok(m) => waiting.retain(|&w| w != m),
+                // No respawn during start-up: a member that cannot start will not start again.
+                Err(Why::Interrupted) => return Ok(Flow::End(Ending::Interrupted)),
+                Err(why) => return Ok(Flow::End(Ending::Fault(why.message()))),
+            }
+        }
+        let mut buf = Vec::new();
+        for &m in &self.peers {
+            buf.clear();
+            encode_member_state(state, &self.current, m, &mut buf);
+            self.mb.send(m, Kind::Restore, 0, &buf)?;
+        }
+        Ok(Flow::Go)
+    }
+
+    fn drive(&mut self, state: SystemState, recorder: &mut Recorder, started: Instant) -> Result<Driven, EngineError> {
+        let mut driven = Driven {
+            up: false,
+            ending: Ending::Completed,
+            startup: Duration::ZERO,
+            stepping: Duration::ZERO,
+            wakeups: 0,
+        };
+        if let Flow::End(e) = self.start_up(&state, started)? {
+            driven.ending = e;
+            return Ok(driven);
+        }
+        driven.up = true;
+        driven.startup = started.elapsed();
+        info!(ms = driven.startup.as_millis() as u64, "every member is up");
+        recorder.record(&state);
+        let switches_before = self.sup.wakeups();
+        let clock = Instant::now();
+        driven.ending = self.steps(state, recorder)?;
+        driven.stepping = clock.elapsed();
+        driven.wakeups = self.sup.wakeups().saturating_sub(switches_before);
+        Ok(driven)
+    }
+
+    /// Steps 1 … steps, each after its boundary; how the run ended.
+    fn steps(&mut self, mut state: SystemState, recorder: &mut Recorder) -> Result<Ending, EngineError> {
+        let steps = self.current.steps;
+        let mut granted = 0;
+        self.live.pace = (Instant::now(), 1);
+        for k in 1..=steps {
+            // The boundary before step k: control requests, changes due, pause, pace.
+            if let Boundary::End(e) = self.boundary(k, granted, &mut state, recorder)? {
+                return Ok(e);
+            }
+            // Checked every step: a busy run never waits long enough to poll.
+            if self.interrupted.load(Ordering::Relaxed) {
+                return Ok(Ending::Interrupted);
+            }
+            // Keep the grant W steps ahead (in chunks of W/2 when W > 1; every
+            // step in strict lockstep), never past a change still to come.
+            let cap = self.live.grant_cap().unwrap_or(steps).min(steps);
+            if granted < k + self.opts.window / 2 && granted < cap {
+                let upto = (k + self.opts.window - 1).min(cap);
+                self.grant(upto)?;
+                granted = upto;
+            }
+            self.chaos(k, recorder);
+            let tick_at = Instant::now();
+            match self.step(k, &mut state, granted, recorder)? {
+                Stepped::Done(next) => state = next,
+                Stepped::End(e) => return Ok(e),
+            }
+            recorder.record(&state);
+            self.live.recorded(k);
+            (self.progress)(k);
+            debug!(step = k, us = tick_at.elapsed().as_micros() as u64, "step done");
+        }
+        Ok(Ending::Completed)
+    }
+
+    /// Collects every member's done for step k (`state` is after k − 1),
+    /// handling the members that die or are late meanwhile.
+    fn step(
+        &mut self,
+        k: u64,
+        state: &mut SystemState,
+        granted: u64,
+        recorder: &mut Recorder,
+    ) -> Result<Stepped, EngineError> {
+        let mut index = index_of(&self.current);
+        let mut next = state.clone();
+        let mut waiting: Vec<Member> = self.peers.clone();
+        let mut deadline = Instant::now() + self.opts.step_deadline;
+        let mut respawns: HashMap<Member, u32> = HashMap::new();
+        while !waiting.is_empty() {
+            // Only the members of this run that still owe step k count.
+            let wanted =
+                |m: &Message| m.k == k && matches!(m.kind, Kind::Done | Kind::Failed) && waiting.contains(&m.from);
+            let late = || {
+                let message = format!(
+                    "step {k} missed its deadline of {:?}: no done from {}",
+                    self.opts.step_deadline,
+                    waiting_list(&waiting)
+                );
+                (waiting.clone(), message)
+            };
+            let why = match self.wait_for(Some(k), &wanted, deadline, &late)? {
+                Ok(m) if m.kind == Kind::Failed => return self.failed(m.from, k, state),
+                Ok(m) => {
+                    decode_member_state(&mut next, &index, &m)?;
+                    waiting.retain(|&w| w != m.from);
+                    continue;
+                }
+                Err(why) => why,
+            };
+            match self.handle_fault(why, k, state, granted, &mut respawns, recorder)? {
+                Handled::Respawned => {}
+                Handled::Dropped => {
+                    // The step begun under the old membership is done again without the follower.
+                    next = state.clone();
+                    waiting = self.peers.clone();
+                    index = index_of(&self.current);
+                }
+                Handled::End(e) => return Ok(Stepped::End(e)),
+            }
+            // Start-up is not the step's: its deadline starts again.
+            deadline = Instant::now() + self.opts.step_deadline;
+        }
+        Ok(Stepped::Done(next))
+    }
+
+    /// A member's step broke down: the report is reproduced from the states
+    /// after k−1 with the very same step code.
+    fn failed(&self, who: Member, k: u64, state: &SystemState) -> Result<Stepped, EngineError> {
+        Ok(Stepped::End(match Sim::from_state(&self.current, state.clone()).step() {
+            Err(b) => Ending::Breakdown(b),
+            Ok(()) => Ending::Fault(format!(
+                "{who} reported a breakdown at step {k} that the same step in process does not reproduce"
+            )),
+        }))
+    }
+
+    /// The fault policy, for a member that died or members that are late at step k.
+    fn handle_fault(
+        &mut self,
+        why: Why,
+        k: u64,
+        state: &mut SystemState,
+        granted: u64,
+        respawns: &mut HashMap<Member, u32>,
+        recorder: &mut Recorder,
+    ) -> Result<Handled, EngineError> {
+        let members = match &why {
+            Why::Interrupted => return Ok(Handled::End(Ending::Interrupted)),
+            Why::Died(e, _) => vec![e.member],
+            Why::Late(members, _) => members.clone(),
+        };
+        let most = members.iter().map(|m| *respawns.get(m).unwrap_or(&0)).max().unwrap_or(0);
+        if self.opts.on_fault == FaultPolicy::Stop || most >= RESPAWNS_PER_STEP {
+            let also = if most > 0 { format!(" (after {most} respawns at this step)") } else { String::new() };
+            return Ok(Handled::End(Ending::Fault(format!("{}{also}", why.message()))));
+        }
+        let followers: Vec<u32> =
+            members.iter().filter(|m| matches!(m.role, Role::Twin | Role::Agent)).map(|m| m.id).collect();
+        if self.opts.on_fault == FaultPolicy::Drop && followers.len() == members.len() {
+            return Ok(match self.drop_followers(&followers, &why.message(), k, state, granted, recorder)? {
+                Flow::Go => Handled::Dropped,
+                Flow::End(e) => Handled::End(e),
+            });
+        }
+        if self.opts.on_fault == FaultPolicy::Drop {
+            warn!(step = k, "{}: the leader and the adversary cannot be dropped; respawned", why.message());
+        }
+        for m in members {
+            *respawns.entry(m).or_insert(0) += 1;
+        }
+        Ok(match self.respawn(&why, k, state, granted, recorder)? {
+            Flow::Go => Handled::Respawned,
+            Flow::End(e) => Handled::End(e),
+        })
+    }
+}
+
+/// What the fault policy did.
+enum Handled {
+    /// The members were started again and redo the step.
+    Respawned,
+    /// Their followers left; the step is done again without them.
+    Dropped,
+    /// The run ends.
+    End(Ending),
+}

@@ -1,0 +1,105 @@
+//! Where control requests come from (DESIGN.md §4): the run's iceoryx2
+//! request-response service, for `twinlayer ctl` in other processes, or a
+//! channel, for a caller in the same process (tests of live operation). The
+//! clock serves either between steps and never knows which.
+
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
+use std::time::Duration;
+
+use twinlayer_bus::control::codec::{decode_command, encode_reply};
+use twinlayer_bus::control::{Command, ControlServer, Refusal, Reply};
+use twinlayer_bus::transport::BusError;
+
+/// A source of control requests.
+pub trait ControlPort {
+    /// Answers every request waiting, each with `handle`; returns how many.
+    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, BusError>;
+}
+
+/// The run's control service over iceoryx2: requests decoded, replies
+/// encoded (the codec is [`twinlayer_bus::control::codec`]'s). A message that
+/// does not decode gets a [`Refusal::Malformed`] reply and changes nothing.
+pub struct IpcControl {
+    server: ControlServer,
+}
+
+impl IpcControl {
+    /// Serves `server`.
+    pub fn new(server: ControlServer) -> Self {
+        Self { server }
+    }
+}
+
+impl ControlPort for IpcControl {
+    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, BusError> {
+        self.server.poll(&mut |bytes: &[u8]| {
+            let reply = match decode_command(bytes) {
+                Ok(c) => handle(c),
+                Err(e) => {
+                    tracing::warn!("refused a control message: {e}");
+                    Err(Refusal::Malformed(e.to_string()))
+                }
+            };
+            encode_reply(&reply)
+        })
+    }
+}
+
+type Request = (Command, Sender<Reply>);
+
+/// Control requests over a channel, from a [`ControlHandle`] in this process.
+pub struct ChannelControl {
+    requests: Receiver<Request>,
+}
+
+/// The caller's end of a [`ChannelControl`]; clone it for several callers.
+#[derive(Clone)]
+pub struct ControlHandle {
+    requests: Sender<Request>,
+}
+
+/// A control channel: the clock's end and the caller's.
+pub fn channel() -> (ChannelControl, ControlHandle) {
+    let (tx, rx) = mpsc::channel();
+    (ChannelControl { requests: rx }, ControlHandle { requests: tx })
+}
+
+impl ControlPort for ChannelControl {
+    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, BusError> {
+        let mut served = 0;
+        loop {
+            match self.requests.try_recv() {
+                Ok((command, reply)) => {
+                    // A caller that gave up is no reason to stop serving.
+                    let _ = reply.send(handle(command));
+                    served += 1;
+                }
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return Ok(served),
+            }
+        }
+    }
+}
+
+/// Why a call over a [`ControlHandle`] got no reply.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CallError {
+    /// The run has ended (its clock dropped the channel).
+    #[error("the run is not running")]
+    NotRunning,
+    /// No reply in time: the clock answers at step boundaries.
+    #[error("no reply within {0:?}")]
+    Timeout(Duration),
+}
+
+impl ControlHandle {
+    /// Sends `command` and waits up to `timeout` for its reply.
+    pub fn call(&self, command: Command, timeout: Duration) -> Result<Reply, CallError> {
+        let (tx, rx) = mpsc::channel();
+        self.requests.send((command, tx)).map_err(|_| CallError::NotRunning)?;
+        match rx.recv_timeout(timeout) {
+            Ok(reply) => Ok(reply),
+            Err(RecvTimeoutError::Timeout) => Err(CallError::Timeout(timeout)),
+            Err(RecvTimeoutError::Disconnected) => Err(CallError::NotRunning),
+        }
+    }
+}

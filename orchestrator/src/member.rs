@@ -1,0 +1,78 @@
+//! One member's life, whatever runs it (a process, a thread): its role's
+//! loop over the mailbox it is given, and a reload into the new epoch's
+//! scenario whenever the model changes (DESIGN.md §4), until the
+//! orchestrator says stop.
+
+use twinlayer_bus::mailbox::Mailbox;
+use twinlayer_bus::msg::{Member, Role};
+use twinlayer_bus::role::{Grants, RoleError};
+use twinlayer_bus::transport::Endpoint;
+use twinlayer_core::scenario::Scenario;
+
+/// Why a member stopped other than by the orchestrator's `Stop`.
+#[derive(Debug, thiserror::Error)]
+pub enum MemberError {
+    /// Its role's loop failed (the orchestrator is gone, the transport broke,
+    /// a message did not decode).
+    #[error(transparent)]
+    Role(#[from] RoleError),
+    /// Its follower is not in the scenario it was given.
+    #[error("follower {0} is not in the scenario")]
+    NotInScenario(u32),
+    /// The orchestrator cannot be one.
+    #[error("the orchestrator is not a member role")]
+    NotARole,
+    /// The scenario of a new epoch could not be had.
+    #[error("cannot load the scenario of epoch {epoch}: {why}")]
+    Load {
+        /// The epoch.
+        epoch: u64,
+        /// Why.
+        why: String,
+    },
+}
+
+/// The follower index of `me` in `s` (none for the leader and the attacker).
+pub fn index_in(me: Member, s: &Scenario) -> Result<Option<usize>, MemberError> {
+    match me.role {
+        Role::Twin | Role::Agent => s.topology.index_of(me.id).map(Some).ok_or(MemberError::NotInScenario(me.id)),
+        Role::Leader | Role::Attacker => Ok(None),
+        Role::Orchestrator => Err(MemberError::NotARole),
+    }
+}
+
+/// Runs `me` from `scenario` until the orchestrator stops it: one role loop
+/// per epoch, the same mailbox throughout. `load(epoch)` gives the scenario
+/// of a later epoch; `go_on()` says whether to keep waiting (the
+/// orchestrator alive, no signal to stop).
+pub fn serve<E: Endpoint>(
+    me: Member,
+    mut scenario: Scenario,
+    window: u64,
+    mb: &mut Mailbox<E>,
+    load: &mut dyn FnMut(u64) -> Result<Scenario, String>,
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<(), MemberError> {
+    let mut index = index_in(me, &scenario)?;
+    mb.keep_history(window + 3);
+    loop {
+        let grants = Grants::new(window > 1);
+        let result = match (me.role, index) {
+            (Role::Leader, _) => twinlayer_leader::run(&scenario, grants, mb, go_on),
+            (Role::Attacker, _) => twinlayer_attacker::run(&scenario, grants, mb, go_on),
+            (Role::Twin, Some(i)) => twinlayer_twin::run(&scenario, i, grants, mb, go_on),
+            (Role::Agent, Some(i)) => twinlayer_agent::run(&scenario, i, grants, mb, go_on),
+            _ => return Err(MemberError::NotARole),
+        };
+        match result {
+            // The model changed: the same mailbox goes on under the new
+            // epoch's scenario, from the state the orchestrator hands back.
+            Err(RoleError::Reload { epoch, from }) => {
+                tracing::debug!(member = %me, epoch, from, "loading the changed scenario");
+                scenario = load(epoch).map_err(|why| MemberError::Load { epoch, why })?;
+                index = index_in(me, &scenario)?;
+            }
+            other => return Ok(other?),
+        }
+    }
+}

@@ -1,0 +1,356 @@
+//! Members as OS processes over iceoryx2 (DESIGN.md §2, §4, §8): the
+//! supervisor of `twinlayer run`. It creates the run's services up front,
+//! starts every member as a child process of the twinlayer executable
+//! (`twinlayer ROLE --run ID --scenario FILE …`), notices a child's exit at
+//! once (SIGCHLD interrupts the clock's wait), watches processes started by
+//! hand by their pid, and removes the run's shared memory at the end.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use tracing::{info, warn};
+use twinlayer_bus::control::ControlServer;
+use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, RunNode, Services, create_services};
+use twinlayer_bus::msg::{Member, Role};
+use twinlayer_bus::registry::{self, RunInfo, alive};
+use twinlayer_core::scenario::Scenario;
+
+use crate::EngineError;
+use crate::control::IpcControl;
+use crate::supervisor::{Exited, Sizing, Start, Supervisor};
+
+/// Environment variable naming the executable to start roles with (tests set
+/// it to the built binary: in a test, the current executable is the harness).
+pub const ROLE_EXE_ENV: &str = "TWINLAYER_ROLE_EXE";
+
+/// The executable that runs roles: `$TWINLAYER_ROLE_EXE`, else this one.
+pub fn role_exe() -> Result<PathBuf, EngineError> {
+    match std::env::var_os(ROLE_EXE_ENV) {
+        Some(p) => Ok(PathBuf::from(p)),
+        None => std::env::current_exe().map_err(EngineError::Executable),
+    }
+}
+
+/// A member's OS process: a child, or a process a person started by hand
+/// that joined the run. Only children can be waited for; a hand-started
+/// process is watched by its pid (a zombie or a missing `/proc/<pid>` is an exit).
+enum Process {
+    /// Started by the orchestrator.
+    Child(Child),
+    /// Started by hand, admitted by pid.
+    External(u32),
+}
+
+impl Process {
+    fn id(&self) -> u32 {
+        match self {
+            Self::Child(c) => c.id(),
+            Self::External(pid) => *pid,
+        }
+    }
+
+    /// How it ended, if it has.
+    fn exited(&mut self) -> Option<String> {
+        match self {
+            Self::Child(c) => match c.try_wait() {
+                Ok(Some(status)) => Some(status.to_string()),
+                _ => None,
+            },
+            Self::External(pid) => (!alive(*pid)).then(|| "status unknown: it was started by hand".into()),
+        }
+    }
+
+    fn kill(&mut self) -> std::io::Result<()> {
+        match self {
+            Self::Child(c) => c.kill(),
+            Self::External(pid) => {
+                let pid = rustix::process::Pid::from_raw(*pid as i32).ok_or(std::io::ErrorKind::InvalidInput)?;
+                rustix::process::kill_process(pid, rustix::process::Signal::KILL).map_err(std::io::Error::from)
+            }
+        }
+    }
+
+    /// Waits until it has exited (a hand-started one for at most a second).
+    fn wait(&mut self) {
+        match self {
+            Self::Child(c) => {
+                let _ = c.wait();
+            }
+            Self::External(pid) => {
+                let until = Instant::now() + Duration::from_secs(1);
+                while alive(*pid) && Instant::now() < until {
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            }
+        }
+    }
+}
+
+/// The members of one run as OS processes.
+pub struct ProcessSupervisor {
+    bus: RunBus,
+    exe: PathBuf,
+    /// Where each epoch's scenario is, for members started or reloading.
+    scenarios: HashMap<u64, PathBuf>,
+    procs: Vec<(Member, Process)>,
+    child_exited: Arc<AtomicBool>,
+    limits: Option<Limits>,
+    /// Members whose services exist (they outlive a member that leaves, so
+    /// an id that comes back reuses them).
+    prepared: Vec<Member>,
+    /// Holds the services (created on it) for the run's lifetime; dropped
+    /// after them.
+    services: Vec<Services>,
+    node: Option<RunNode>,
+}
+
+fn voluntary_switches_of(status: &str) -> u64 {
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+impl ProcessSupervisor {
+    /// Makes run `run_id` ready: removes what killed runs left, refuses a run
+    /// id in use, raises the open-file limit for `members` processes, and
+    /// creates the orchestrator's node. `scenario_path` is the run's own
+    /// scenario (epoch 0) as members load it.
+    pub fn new(run_id: &str, scenario_path: &Path, members: usize) -> Result<Self, EngineError> {
+        let cleaned = RunBus::clean_stale_runs();
+        if !cleaned.is_empty() {
+            info!(runs = cleaned.len(), "removed shared memory left by killed runs");
+        }
+        // About 5 descriptors per peer in the clock and in the attacker (DESIGN.md §8).
+        let want = (members as u64) * 8 + 256;
+        if let Ok(got) = rlimit::increase_nofile_limit(want)
+            && got < want
+        {
+            warn!(limit = got, wanted = want, "the open-file limit is low for this many processes");
+        }
+        // A child's exit interrupts the orchestrator's blocking waits (a socket
+        // receive with a timeout returns EINTR on any handled signal), so a
+        // dead member is noticed at once rather than at the next poll, whose
+        // timeout the kernel rounds up to its tick (4–8 ms measured here). The
+        // flag closes the race of an exit just before a wait blocks.
+        let child_exited = Arc::new(AtomicBool::new(false));
+        signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(&child_exited))
+            .map_err(|e| EngineError::Signal("SIGCHLD", e))?;
+        let bus = RunBus::new(run_id)?;
+        if bus.in_use() {
+            return Err(EngineError::InUse(run_id.to_owned()));
+        }
+        // Whatever an earlier run of this id left (no process of it is alive).
+        bus.clean_dead_nodes();
+        bus.remove_files();
+        let node = bus.node(Member::ORCHESTRATOR)?;
+        // iceoryx2 makes the folders group-readable; this user's alone is the
+        // intent (its shared memory and sockets are owner-only already).
+        {
+            use std::os::unix::fs::PermissionsExt as _;
+            let base = twinlayer_bus::ipc::root_base();
+            if let Err(e) = std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o700)) {
+                warn!(folder = %base.display(), "cannot make the runs' folder owner-only: {e}");
+            }
+        }
+        Ok(Self {
+            bus,
+            exe: role_exe()?,
+            scenarios: HashMap::from([(0, scenario_path.to_path_buf())]),
+            procs: Vec::new(),
+            child_exited,
+            limits: None,
+            prepared: Vec::new(),
+            services: Vec::new(),
+            node: Some(node),
+        })
+    }
+
+    /// The run's iceoryx2 namespace.
+    pub fn bus(&self) -> &RunBus {
+        &self.bus
+    }
+
+    /// Creates the run's control service and registers the run for `ctl`.
+    pub fn control(&self, info: &RunInfo) -> Result<IpcControl, EngineError> {
+        let server = ControlServer::create(self.node())?;
+        registry::register(&self.bus, info).map_err(|source| EngineError::Write {
+            what: "the run's registration",
+            path: self.bus.root().join(registry::RUN_INFO),
+            source,
+        })?;
+        Ok(IpcControl::new(server))
+    }
+
+    fn node(&self) -> &RunNode {
+        self.node.as_ref().expect("the node lives as long as the supervisor")
+    }
+
+    fn spawn(&self, member: Member, how: Start) -> Result<Child, EngineError> {
+        use std::os::unix::process::CommandExt as _;
+        let scenario = &self.scenarios[&how.epoch];
+        let mut cmd = Command::new(&self.exe);
+        cmd.arg(member.role.name()).arg("--run").arg(self.bus.run_id()).arg("--scenario").arg(scenario);
+        cmd.arg("--window").arg(how.window.to_string()).arg("--incarnation").arg(how.incarnation.to_string());
+        if how.epoch > 0 {
+            cmd.arg("--epoch").arg(how.epoch.to_string());
+        }
+        if matches!(member.role, Role::Twin | Role::Agent) {
+            cmd.arg("--id").arg(member.id.to_string());
+        }
+        // A process group of its own: a terminal's Ctrl-C reaches the
+        // orchestrator only, which then stops everyone in order.
+        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
+        cmd.spawn().map_err(|source| EngineError::Start { member, source })
+    }
+
+    fn reap_procs(procs: &mut Vec<(Member, Process)>, grace: Duration) {
+        let until = Instant::now() + grace;
+        loop {
+            let running = procs.iter_mut().map(|(_, p)| p.exited()).filter(Option::is_none).count();
+            if running == 0 || Instant::now() >= until {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for (m, p) in procs.iter_mut() {
+            if p.exited().is_none() {
+                warn!(member = %m, pid = p.id(), "did not exit after stop; killed");
+                let _ = p.kill();
+            }
+            p.wait();
+        }
+        procs.clear();
+    }
+}
+
+impl Supervisor for ProcessSupervisor {
+    type Endpoint = IpcEndpoint;
+
+    fn open(&mut self, members: &[Member], sizing: Sizing) -> Result<IpcEndpoint, EngineError> {
+        let limits =
+            Limits { senders: sizing.senders, nodes: sizing.nodes, max_len: sizing.max_len, buffer: sizing.buffer };
+        self.limits = Some(limits);
+        self.services.push(create_services(self.node(), members, limits)?);
+        self.prepared = members.to_vec();
+        let mut ep = IpcEndpoint::open(self.bus.node(Member::ORCHESTRATOR)?, Member::ORCHESTRATOR, 0, limits.max_len)?;
+        for &m in members.iter().filter(|&&m| m != Member::ORCHESTRATOR) {
+            ep.connect(m)?;
+        }
+        Ok(ep)
+    }
+
+    fn prepare(&mut self, members: &[Member]) -> Result<(), EngineError> {
+        let new: Vec<Member> = members.iter().copied().filter(|m| !self.prepared.contains(m)).collect();
+        if new.is_empty() {
+            return Ok(());
+        }
+        let limits = self.limits.expect("the run's services are open before members join");
+        self.services.push(create_services(self.node(), &new, limits)?);
+        self.prepared.extend(new);
+        Ok(())
+    }
+
+    fn publish(&mut self, epoch: u64, scenario: &Scenario) -> Result<(), EngineError> {
+        if epoch == 0 {
+            return Ok(()); // the run folder's scenario.toml
+        }
+        let path = registry::epoch_scenario_path(&self.bus, epoch);
+        std::fs::write(&path, scenario.resolved_toml()).map_err(|source| EngineError::Write {
+            what: "the changed scenario",
+            path: path.clone(),
+            source,
+        })?;
+        self.scenarios.insert(epoch, path);
+        Ok(())
+    }
+
+    fn start(&mut self, member: Member, how: Start) -> Result<(), EngineError> {
+        if let Some(i) = self.procs.iter().position(|(m, _)| *m == member) {
+            let (_, mut old) = self.procs.remove(i);
+            let _ = old.kill();
+            old.wait();
+        }
+        let child = self.spawn(member, how)?;
+        self.procs.push((member, Process::Child(child)));
+        Ok(())
+    }
+
+    fn kill(&mut self, member: Member) -> Result<(), String> {
+        let (_, p) =
+            self.procs.iter_mut().find(|(m, _)| *m == member).ok_or_else(|| format!("{member} has no process"))?;
+        p.kill().map_err(|e| format!("cannot kill {member} (pid {}): {e}", p.id()))
+    }
+
+    fn exited(&mut self) -> Option<Exited> {
+        self.procs.iter_mut().find_map(|(m, p)| p.exited().map(|status| Exited { member: *m, pid: p.id(), status }))
+    }
+
+    fn reap(&mut self, members: &[Member], grace: Duration) {
+        let (mut gone, kept): (Vec<_>, Vec<_>) =
+            std::mem::take(&mut self.procs).into_iter().partition(|(m, _)| members.contains(m));
+        self.procs = kept;
+        Self::reap_procs(&mut gone, grace);
+    }
+
+    fn pid(&self, member: Member) -> Option<u32> {
+        self.procs.iter().find(|(m, _)| *m == member).map(|(_, p)| p.id())
+    }
+
+    fn alarm(&self) -> Option<Arc<AtomicBool>> {
+        Some(Arc::clone(&self.child_exited))
+    }
+
+    fn clean(&mut self) {
+        self.bus.clean_dead_nodes();
+    }
+
+    fn wakeups(&self) -> u64 {
+        let own = std::fs::read_to_string("/proc/self/status").map_or(0, |s| voluntary_switches_of(&s));
+        own + self
+            .procs
+            .iter()
+            .map(|(_, p)| {
+                std::fs::read_to_string(format!("/proc/{}/status", p.id())).map_or(0, |s| voluntary_switches_of(&s))
+            })
+            .sum::<u64>()
+    }
+
+    fn adopt(&mut self, member: Member, pid: u32) -> Result<(), String> {
+        self.joiner_alive(member, pid)?;
+        self.procs.push((member, Process::External(pid)));
+        Ok(())
+    }
+
+    fn is_external(&self, member: Member) -> bool {
+        self.procs.iter().any(|(m, p)| *m == member && matches!(p, Process::External(_)))
+    }
+
+    fn joiner_alive(&self, member: Member, pid: u32) -> Result<(), String> {
+        // The pid will be watched and may be killed: it must be the joiner's.
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+        if !alive(pid) || !args.contains(&&b"--join"[..]) || !args.contains(&member.role.name().as_bytes()) {
+            return Err(format!("pid {pid} is not a `twinlayer {} --join` process", member.role.name()));
+        }
+        Ok(())
+    }
+}
+
+impl Drop for ProcessSupervisor {
+    fn drop(&mut self) {
+        Self::reap_procs(&mut self.procs, Duration::ZERO);
+        self.services.clear();
+        self.node = None;
+        self.bus.remove_files();
+        let leftover = self.bus.shm_files();
+        if !leftover.is_empty() {
+            warn!(files = leftover.len(), "shared memory of the run is still present after clean-up");
+        }
+    }
+}

@@ -1,0 +1,234 @@
+//! Members as threads over the in-memory bus: the whole system in one
+//! process, running the same role crates and the same clock as `twinlayer
+//! run`, so the protocol (lockstep, windows, respawn, drop, joins, live
+//! changes) is tested in seconds and without shared memory.
+//!
+//! A thread cannot be killed from outside; a member is "killed" by making
+//! its endpoint dead ([`MemEndpoint::killed_by`]): from that moment it sends
+//! and receives nothing, which is all a peer can see of a SIGKILL. Its thread
+//! then ends at its next send or wait, and the member is reported exited.
+//!
+//! [`ThreadSupervisor::with_roles`] puts a caller's code between a member and
+//! its endpoint: the tests use it for members that crash, hang or lie.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use twinlayer_bus::mailbox::Mailbox;
+use twinlayer_bus::mem::{MemBus, MemEndpoint};
+use twinlayer_bus::msg::Member;
+use twinlayer_bus::transport::Endpoint;
+use twinlayer_core::scenario::Scenario;
+
+use crate::supervisor::{Exited, Sizing, Start, Supervisor};
+use crate::{EngineError, member};
+
+/// The scenarios of a run by epoch, shared with its member threads.
+#[derive(Clone, Default)]
+pub struct Scenarios {
+    by_epoch: Arc<Mutex<HashMap<u64, Scenario>>>,
+}
+
+impl Scenarios {
+    /// The scenario of `epoch`.
+    pub fn load(&self, epoch: u64) -> Result<Scenario, String> {
+        let map = self.by_epoch.lock().map_err(|_| "the scenarios' lock is poisoned".to_owned())?;
+        map.get(&epoch).cloned().ok_or_else(|| format!("no scenario was published for epoch {epoch}"))
+    }
+
+    fn insert(&self, epoch: u64, s: &Scenario) {
+        if let Ok(mut map) = self.by_epoch.lock() {
+            map.insert(epoch, s.clone());
+        }
+    }
+}
+
+/// Everything a member thread is started with.
+pub struct Launch {
+    /// Who it is.
+    pub member: Member,
+    /// Its incarnation, epoch and the run's window.
+    pub start: Start,
+    /// Its end of the bus (dead once the member is killed).
+    pub endpoint: MemEndpoint,
+    /// The run's scenarios.
+    pub scenarios: Scenarios,
+    /// Raised when the member is killed or the run ends.
+    pub killed: Arc<AtomicBool>,
+}
+
+/// How long a member's wait blocks before it asks whether to go on.
+const POLL: Duration = Duration::from_millis(20);
+
+impl Launch {
+    /// Runs the member's real role until it is stopped or killed.
+    pub fn run(self) -> Result<(), String> {
+        self.run_over(|ep| ep)
+    }
+
+    /// Runs the real role over the endpoint `wrap` makes of the member's
+    /// own (a test's misbehaving endpoint, say).
+    pub fn run_over<E: Endpoint>(self, wrap: impl FnOnce(MemEndpoint) -> E) -> Result<(), String> {
+        let Launch { member, start, endpoint, scenarios, killed } = self;
+        let scenario = scenarios.load(start.epoch)?;
+        let mut mb = Mailbox::new(wrap(endpoint), POLL);
+        mb.set_epoch(start.epoch);
+        let mut go_on = || !killed.load(Ordering::Acquire);
+        let mut load = |epoch| scenarios.load(epoch);
+        member::serve(member, scenario, start.window, &mut mb, &mut load, &mut go_on).map_err(|e| e.to_string())
+    }
+}
+
+type Roles = Arc<dyn Fn(Launch) -> Result<(), String> + Send + Sync>;
+
+struct Running {
+    handle: Option<JoinHandle<Result<(), String>>>,
+    killed: Arc<AtomicBool>,
+    tid: u32,
+    reported: bool,
+}
+
+/// The members of one run as threads of this process.
+pub struct ThreadSupervisor {
+    bus: MemBus,
+    scenarios: Scenarios,
+    roles: Roles,
+    threads: HashMap<Member, Running>,
+    alarm: Arc<AtomicBool>,
+    next_tid: u32,
+}
+
+impl Default for ThreadSupervisor {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ThreadSupervisor {
+    /// Members running their real roles.
+    pub fn new() -> Self {
+        Self::with_roles(Launch::run)
+    }
+
+    /// Members running what `roles` makes of their launch (usually
+    /// [`Launch::run`], for some a misbehaving variant).
+    pub fn with_roles(roles: impl Fn(Launch) -> Result<(), String> + Send + Sync + 'static) -> Self {
+        Self {
+            bus: MemBus::new(),
+            scenarios: Scenarios::default(),
+            roles: Arc::new(roles),
+            threads: HashMap::new(),
+            alarm: Arc::new(AtomicBool::new(false)),
+            next_tid: 1,
+        }
+    }
+
+    /// The bus, for a test that puts messages on it as a hostile sender would.
+    pub fn bus(&self) -> &MemBus {
+        &self.bus
+    }
+}
+
+impl Supervisor for ThreadSupervisor {
+    type Endpoint = MemEndpoint;
+
+    fn open(&mut self, members: &[Member], _sizing: Sizing) -> Result<MemEndpoint, EngineError> {
+        self.bus.register(members);
+        Ok(self.bus.endpoint(Member::ORCHESTRATOR, 0))
+    }
+
+    fn prepare(&mut self, members: &[Member]) -> Result<(), EngineError> {
+        self.bus.register(members);
+        Ok(())
+    }
+
+    fn publish(&mut self, epoch: u64, scenario: &Scenario) -> Result<(), EngineError> {
+        self.scenarios.insert(epoch, scenario);
+        Ok(())
+    }
+
+    fn start(&mut self, member: Member, how: Start) -> Result<(), EngineError> {
+        if let Some(old) = self.threads.get(&member) {
+            old.killed.store(true, Ordering::Release);
+        }
+        let killed = Arc::new(AtomicBool::new(false));
+        let launch = Launch {
+            member,
+            start: how,
+            endpoint: self.bus.endpoint(member, how.incarnation).killed_by(Arc::clone(&killed)),
+            scenarios: self.scenarios.clone(),
+            killed: Arc::clone(&killed),
+        };
+        let (roles, alarm) = (Arc::clone(&self.roles), Arc::clone(&self.alarm));
+        let handle = std::thread::Builder::new()
+            .name(format!("{member}#{}", how.incarnation))
+            .spawn(move || {
+                let result = roles(launch);
+                alarm.store(true, Ordering::Release);
+                result
+            })
+            .map_err(|source| EngineError::Start { member, source })?;
+        let tid = self.next_tid;
+        self.next_tid += 1;
+        // An old incarnation's thread ends by itself (its endpoint is dead).
+        self.threads.insert(member, Running { handle: Some(handle), killed, tid, reported: false });
+        Ok(())
+    }
+
+    fn kill(&mut self, member: Member) -> Result<(), String> {
+        let t = self.threads.get(&member).ok_or_else(|| format!("{member} has no thread"))?;
+        t.killed.store(true, Ordering::Release);
+        Ok(())
+    }
+
+    fn exited(&mut self) -> Option<Exited> {
+        for (&member, t) in &mut self.threads {
+            let done = t.handle.as_ref().is_some_and(JoinHandle::is_finished);
+            if t.reported || !done {
+                continue;
+            }
+            t.reported = true;
+            let status = match t.handle.take().map(JoinHandle::join) {
+                Some(Ok(Ok(()))) => "returned".to_owned(),
+                Some(Ok(Err(e))) if t.killed.load(Ordering::Acquire) => format!("killed ({e})"),
+                Some(Ok(Err(e))) => format!("failed: {e}"),
+                Some(Err(_)) => "panicked".to_owned(),
+                None => "gone".to_owned(),
+            };
+            return Some(Exited { member, pid: t.tid, status });
+        }
+        None
+    }
+
+    fn reap(&mut self, members: &[Member], grace: Duration) {
+        let until = Instant::now() + grace;
+        for m in members {
+            let Some(mut t) = self.threads.remove(m) else { continue };
+            let Some(handle) = t.handle.take() else { continue };
+            while !handle.is_finished() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            // Past the grace: dead, and it ends at its next send or wait.
+            t.killed.store(true, Ordering::Release);
+            let _ = handle.join();
+        }
+    }
+
+    fn pid(&self, member: Member) -> Option<u32> {
+        self.threads.get(&member).map(|t| t.tid)
+    }
+
+    fn alarm(&self) -> Option<Arc<AtomicBool>> {
+        Some(Arc::clone(&self.alarm))
+    }
+}
+
+impl Drop for ThreadSupervisor {
+    fn drop(&mut self) {
+        let all: Vec<Member> = self.threads.keys().copied().collect();
+        self.reap(&all, Duration::ZERO);
+    }
+}

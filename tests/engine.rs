@@ -1,0 +1,441 @@
+//! The protocol, in threads: whole systems run by the real clock
+//! ([`twinlayer_orchestrator::run`]) with the real role crates as threads
+//! over the in-memory bus ([`ThreadSupervisor`]), checked byte for byte
+//! against the in-process sim. No processes, no shared memory, no sleeps:
+//! what these tests cover (lockstep, windows, respawn of every role at chosen
+//! steps, hung and lying members, the drop policy, joins and every live
+//! change with its replay) runs in seconds. What needs real processes
+//! (iceoryx2, kill -9, signals, /dev/shm, hand-started joiners) is in
+//! `runtime.rs` and `live.rs`.
+//!
+//! The misbehaving members are here, in test code: each is an endpoint
+//! wrapped around a member's own, with a line saying which test uses it.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use twinlayer_bus::control::{Answer, Command, Refusal, Reply};
+use twinlayer_bus::mem::MemEndpoint;
+use twinlayer_bus::msg::{Kind, Member, Message};
+use twinlayer_bus::registry::RunInfo;
+use twinlayer_bus::transport::{BusError, Endpoint};
+use twinlayer_core::live::{Change, NewFollower};
+use twinlayer_core::record::{self, EventKind};
+use twinlayer_core::scenario::{self, Overrides, Scenario};
+use twinlayer_core::sim::{self, SimOutput};
+use twinlayer_orchestrator::control::{self, ControlHandle};
+use twinlayer_orchestrator::threads::{Launch, ThreadSupervisor};
+use twinlayer_orchestrator::{ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
+
+/// An embedded scenario with `--set` overrides.
+fn scenario(name: &str, set: &[(&str, &str)]) -> Scenario {
+    let e = scenario::embedded(name).unwrap_or_else(|| panic!("no embedded scenario {name}"));
+    let set = set.iter().map(|(p, v)| ((*p).to_owned(), (*v).to_owned())).collect();
+    scenario::load(name, e.text, &Overrides { set, ..Overrides::default() }).unwrap()
+}
+
+fn opts(window: u64, on_fault: FaultPolicy) -> RunOptions {
+    // Generous deadlines: a busy machine must not turn into a fault; the
+    // hang test sets its own.
+    RunOptions { window, on_fault, step_deadline: Duration::from_secs(10), ..RunOptions::default() }
+}
+
+fn info(s: &Scenario, window: u64) -> RunInfo {
+    RunInfo { run: format!("threads-{}", s.name), folder: String::new(), scenario: s.name.clone(), pid: 0, window }
+}
+
+/// Runs `s` in threads under `sup`.
+fn run_with(
+    s: &Scenario,
+    sup: &mut ThreadSupervisor,
+    o: &RunOptions,
+    control: Option<Box<dyn ControlPort>>,
+) -> Outcome {
+    let never = AtomicBool::new(false);
+    twinlayer_orchestrator::run(s, sup, control, info(s, o.window), o, &never, &mut |_| {}).expect("the engine runs")
+}
+
+fn csv(out: &SimOutput) -> String {
+    record::csv(&out.rows)
+}
+
+fn respawned(out: &SimOutput) -> Vec<(u64, String, u32)> {
+    out.events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::Respawned { member, incarnation, .. } => Some((e.step, member.clone(), *incarnation)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The recorded live changes, as `replay` reads them.
+fn plan(out: &SimOutput) -> Vec<(u64, Change)> {
+    out.events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::Changed { change, .. } => Some((e.step, change.clone())),
+            _ => None,
+        })
+        .collect()
+}
+
+/// What misbehaves, and how.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Fault {
+    /// Dies as it would report step k done (its process gone mid-step).
+    /// Used by `respawn_of_every_role_at_chosen_steps`, `stop_policy_ends_the_run`, `drop_policy_*`.
+    Crash(u64),
+    /// Hangs as it would report step k done, until it is killed.
+    /// Used by `a_hung_member_is_killed_and_respawned_after_its_deadline`.
+    Hang(u64),
+    /// Reports step k done with a state that is not one.
+    /// Used by `a_lying_member_is_an_error_not_a_panic`.
+    Lie(u64),
+}
+
+/// A member's endpoint with a [`Fault`] at one step.
+struct Faulty {
+    ep: MemEndpoint,
+    fault: Fault,
+    killed: Arc<AtomicBool>,
+}
+
+impl Faulty {
+    /// What to do instead of sending `kind` for step `k`, if anything.
+    fn intercept(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Option<Result<(), BusError>> {
+        if kind != Kind::Done {
+            return None;
+        }
+        let crashed = || Err(BusError::Send { kind, to, detail: "crashed on purpose (test)".into() });
+        match self.fault {
+            Fault::Crash(at) if at == k => Some(crashed()),
+            Fault::Hang(at) if at == k => {
+                // As a hung process: nothing more from it until it is killed.
+                while !self.killed.load(Ordering::Acquire) {
+                    std::thread::park_timeout(Duration::from_millis(1));
+                }
+                Some(crashed())
+            }
+            Fault::Lie(at) if at == k => Some(self.ep.send(to, kind, k, &payload[..payload.len() - 1])),
+            _ => None,
+        }
+    }
+}
+
+impl Endpoint for Faulty {
+    fn me(&self) -> Member {
+        self.ep.me()
+    }
+
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send(to, kind, k, payload))
+    }
+
+    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+        self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send_quiet(to, kind, k, payload))
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError> {
+        self.ep.recv(timeout)
+    }
+
+    fn malformed(&self) -> u64 {
+        self.ep.malformed()
+    }
+
+    fn set_epoch(&mut self, epoch: u64) {
+        self.ep.set_epoch(epoch);
+    }
+}
+
+/// Threads whose `member` misbehaves with `fault` in its first incarnation;
+/// every other member, and every later incarnation, runs normally.
+fn faulty(member: Member, fault: Fault) -> ThreadSupervisor {
+    ThreadSupervisor::with_roles(move |launch: Launch| {
+        if launch.member == member && launch.start.incarnation == 0 {
+            let killed = Arc::clone(&launch.killed);
+            launch.run_over(move |ep| Faulty { ep, fault, killed })
+        } else {
+            launch.run()
+        }
+    })
+}
+
+/// Guards the core promise in threads: for every shipped scenario (the
+/// 64-follower ring among them) and the ablations, strict lockstep and
+/// windows, the record of the real clock and roles is byte-identical to the
+/// sim's, events included.
+#[test]
+fn threads_equal_sim_for_every_shipped_scenario_and_window() {
+    type Case = (&'static str, &'static [(&'static str, &'static str)], &'static [u64]);
+    let cases: &[Case] = &[
+        ("paper", &[], &[1, 2, 8]),
+        ("paper-as-printed", &[], &[1, 64]),
+        ("paper-random-dos", &[], &[1, 8]),
+        ("paper-link-dos", &[], &[1, 8]),
+        ("paper-link-dos", &[("attack.dos.rule", "\"use-received\"")], &[1, 8]),
+        ("paper-link-dos", &[("twin_layer", "false")], &[1, 4]),
+        ("paper", &[("twin_layer", "false")], &[1, 4]),
+        ("paper", &[("agent_control.compensator", "false")], &[1]),
+        ("ring64", &[], &[1, 8]),
+    ];
+    for (name, set, windows) in cases {
+        let s = scenario(name, set);
+        let want = sim::simulate(&s);
+        for &w in *windows {
+            let got = run_with(&s, &mut ThreadSupervisor::new(), &opts(w, FaultPolicy::Stop), None);
+            assert_eq!(got.ending, Ending::Completed, "{name} {set:?} W={w}");
+            assert!(csv(&got.out) == csv(&want), "{name} {set:?} W={w}: threads and sim differ");
+            assert_eq!(got.out.events, want.events, "{name} {set:?} W={w}");
+            assert_eq!(got.members, twinlayer_orchestrator::members(&s).len());
+        }
+    }
+}
+
+/// Guards respawn (DESIGN.md §4) for every role at the first step, early,
+/// in the middle, at the last two steps, in strict lockstep and with a
+/// window: the member dies mid-step, is started again from its state after
+/// the last recorded step, redoes the steps since, and the record is the sim's.
+#[test]
+fn respawn_of_every_role_at_chosen_steps() {
+    let s = scenario("paper", &[]);
+    let want = csv(&sim::simulate(&s));
+    let members = [Member::LEADER, Member::ATTACKER, Member::twin(2), Member::agent(3)];
+    for window in [1, 8] {
+        for m in members {
+            for k in [1, 5, 333, 999, 1000] {
+                let got = run_with(&s, &mut faulty(m, Fault::Crash(k)), &opts(window, FaultPolicy::Respawn), None);
+                assert_eq!(got.ending, Ending::Completed, "{m} at {k}, W={window}");
+                assert!(csv(&got.out) == want, "{m} at {k}, W={window}: the trajectory changed");
+                // Noticed at the clock's step: step k in strict lockstep; with a
+                // window the member may have run ahead of the record.
+                let r = respawned(&got.out);
+                assert_eq!(r.len(), 1, "{m} at {k}, W={window}: {r:?}");
+                assert_eq!((r[0].1.as_str(), r[0].2), (m.to_string().as_str(), 1), "{m} at {k}, W={window}");
+                assert!(if window == 1 { r[0].0 == k } else { r[0].0 <= k }, "{m} at {k}, W={window}: {r:?}");
+            }
+        }
+    }
+}
+
+/// Guards ring64 (129 member threads) with a respawn in the middle of a
+/// windowed run: still the sim's record.
+#[test]
+fn ring64_with_a_respawn_equals_sim() {
+    let s = scenario("ring64", &[]);
+    let got = run_with(&s, &mut faulty(Member::twin(33), Fault::Crash(200)), &opts(8, FaultPolicy::Respawn), None);
+    assert_eq!(got.ending, Ending::Completed);
+    assert!(csv(&got.out) == csv(&sim::simulate(&s)), "the trajectory changed");
+    let r = respawned(&got.out);
+    assert_eq!(r.len(), 1, "{r:?}");
+    assert!(r[0].0 <= 200 && r[0].1 == "twin-33" && r[0].2 == 1, "{r:?}");
+}
+
+/// Guards the step deadline: a member that hangs mid-step is noticed when
+/// the deadline passes, killed and started again; the record is the sim's.
+#[test]
+fn a_hung_member_is_killed_and_respawned_after_its_deadline() {
+    let s = scenario("paper", &[]);
+    let o = RunOptions { step_deadline: Duration::from_millis(200), ..opts(1, FaultPolicy::Respawn) };
+    let got = run_with(&s, &mut faulty(Member::agent(2), Fault::Hang(20)), &o, None);
+    assert_eq!(got.ending, Ending::Completed);
+    assert!(csv(&got.out) == csv(&sim::simulate(&s)));
+    let r = respawned(&got.out);
+    assert_eq!(r.len(), 1);
+    assert_eq!((r[0].0, r[0].1.as_str()), (20, "agent-2"));
+    let cause = got.out.events.iter().find_map(|e| match &e.kind {
+        EventKind::Respawned { cause, .. } => Some(cause.clone()),
+        _ => None,
+    });
+    assert!(cause.unwrap().contains("missed the deadline of 200ms"));
+}
+
+/// Guards `--on-fault stop`: a member that dies ends the run with a fault
+/// naming it; the steps before are the sim's.
+#[test]
+fn stop_policy_ends_the_run() {
+    let s = scenario("paper", &[]);
+    let got = run_with(&s, &mut faulty(Member::twin(3), Fault::Crash(7)), &opts(1, FaultPolicy::Stop), None);
+    match &got.ending {
+        Ending::Fault(why) => assert!(why.contains("twin-3") && why.contains("exited unexpectedly"), "{why}"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(got.out.last_step, 6);
+    assert!(csv(&sim::simulate(&s)).starts_with(&csv(&got.out)));
+}
+
+/// Guards a member that reports a state that is not one: the engine says
+/// which member and step, as an error, and stops every member (no panic, no hang).
+#[test]
+fn a_lying_member_is_an_error_not_a_panic() {
+    let s = scenario("paper", &[]);
+    let mut sup = faulty(Member::agent(1), Fault::Lie(12));
+    let never = AtomicBool::new(false);
+    let o = opts(1, FaultPolicy::Respawn);
+    let err = match twinlayer_orchestrator::run(&s, &mut sup, None, info(&s, 1), &o, &never, &mut |_| {}) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a malformed state was accepted"),
+    };
+    assert!(err.contains("agent-1 sent a malformed state for step 12"), "{err}");
+}
+
+/// Guards the drop policy: a twin that dies at step 300 takes its follower
+/// out from that step (a new epoch, recorded as a change); the rest goes on,
+/// and the record is exactly what `replay` computes from the recorded change.
+#[test]
+fn drop_policy_removes_the_follower_and_replays() {
+    for (name, window) in [("paper", 1), ("paper", 8), ("ring64", 4)] {
+        let s = scenario(name, &[]);
+        let victim = if name == "paper" { Member::twin(2) } else { Member::agent(10) };
+        let got = run_with(&s, &mut faulty(victim, Fault::Crash(300)), &opts(window, FaultPolicy::Drop), None);
+        assert_eq!(got.ending, Ending::Completed, "{name} W={window}");
+        let plan = plan(&got.out);
+        assert_eq!(plan.len(), 1, "{name} W={window}: {plan:?}");
+        // Dropped at the clock's step: 300 in strict lockstep; with a window
+        // the member may have run ahead of the record.
+        let at = plan[0].0;
+        assert!(if window == 1 { at == 300 } else { at <= 300 }, "{name} W={window}: {plan:?}");
+        assert_eq!(plan[0].1, Change::DropFollower { follower: victim.id }, "{name} W={window}");
+        let replay = sim::simulate_with(&s, &plan).unwrap();
+        assert!(csv(&got.out) == csv(&replay), "{name} W={window}: the run and its replay differ");
+        assert!(!got.out.rows.iter().any(|r| r.k >= at && r.id == victim.id));
+    }
+}
+
+fn accepted(r: Reply) -> u64 {
+    match r {
+        Ok(Answer::Accepted { step, .. }) => step,
+        other => panic!("{other:?}"),
+    }
+}
+
+/// Ends the run if the session driving it fails, so that a failed
+/// assertion fails the test instead of leaving the run paused forever.
+struct StopOnPanic<'a>(&'a ControlHandle);
+
+impl Drop for StopOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            let _ = self.0.call(Command::Stop, Duration::from_secs(30));
+        }
+    }
+}
+
+/// Drives a live session over the control channel of a run in threads:
+/// pause, then every kind of change and a kill, then resume.
+fn session(ctl: &ControlHandle, kill: Member) -> Vec<u64> {
+    let _guard = StopOnPanic(ctl);
+    let call = |c: Command| ctl.call(c, Duration::from_secs(30)).expect("the clock answers");
+    let mut steps = vec![accepted(call(Command::Pause))];
+    // Refused commands change nothing and say why.
+    assert!(matches!(call(Command::Step { steps: 0 }), Err(Refusal::OutOfRange(_))));
+    assert!(matches!(call(Command::Kill { member: "twin-9".into() }), Err(Refusal::NoSuchMember { .. })));
+    assert!(matches!(
+        call(Command::Change(Change::AaSet { follower: 1, signal: "k*z".into() })),
+        Err(Refusal::Change(_))
+    ));
+    for c in [
+        Command::Change(Change::DosStart { links: None, steps: Some(60) }),
+        Command::Change(Change::AaSet { follower: 2, signal: "0.02*k + 0.2*sin(t/50)".into() }),
+        Command::Change(Change::AddFollower(NewFollower {
+            id: 5,
+            plant: "abs(y)*u/(1+abs(y)^2) + 0.6*u".into(),
+            twin: Some("abs(y)*u/(1+abs(y)^2) + u".into()),
+            hears: vec![2, 4],
+            pinned: false,
+            y0: 0.0,
+            twin_y0: 0.1,
+        })),
+        Command::Kill { member: kill.to_string() },
+        Command::Step { steps: 40 },
+    ] {
+        steps.push(accepted(call(c)));
+    }
+    // `step 40` paused it again 40 steps on: more changes there, then go.
+    loop {
+        match call(Command::Status) {
+            Ok(Answer::Status(s)) if s.paused => break,
+            Ok(Answer::Status(_)) => std::thread::yield_now(),
+            other => panic!("{other:?}"),
+        }
+    }
+    steps.push(accepted(call(Command::Change(Change::AaClear { follower: 2 }))));
+    steps.push(accepted(call(Command::Change(Change::AaSet { follower: 3, signal: "-0.01*k".into() }))));
+    steps.push(accepted(call(Command::Resume)));
+    steps
+}
+
+/// Guards live operation end to end in threads: a session of every live
+/// change (DoS, actuation attacks, a joining follower), a kill and
+/// pause/step/resume, with strict lockstep and a window; the record keeps
+/// every command with its step, the joiner's rows start where it joined, and
+/// `replay`'s computation of the recorded changes gives the same bits.
+#[test]
+fn a_live_session_replays_exactly() {
+    for (window, kill) in [(1, Member::agent(2)), (8, Member::ATTACKER)] {
+        let s = scenario("paper", &[("steps", "3000")]);
+        let (port, handle) = control::channel();
+        let o = RunOptions { rate: Some(20_000.0), ..opts(window, FaultPolicy::Respawn) };
+        let driver = std::thread::spawn(move || session(&handle, kill));
+        let got = run_with(&s, &mut ThreadSupervisor::new(), &o, Some(Box::new(port)));
+        let steps = driver.join().expect("the session ran");
+        assert_eq!(got.ending, Ending::Completed, "W={window}");
+        let plan = plan(&got.out);
+        assert_eq!(plan.len(), 5, "W={window}: {plan:?}");
+        let joined = plan.iter().find(|(_, c)| matches!(c, Change::AddFollower(_))).unwrap().0;
+        let rows_of_5: Vec<u64> = got.out.rows.iter().filter(|r| r.id == 5).map(|r| r.k).collect();
+        assert_eq!(rows_of_5, (joined..=3000).collect::<Vec<_>>(), "W={window}");
+        assert_eq!(respawned(&got.out).len(), 1, "W={window}");
+        // A change takes effect beyond the granted window; every one is recorded at its step.
+        for (at, _) in &plan {
+            assert!(steps.contains(at), "W={window}: a change at {at}, replies {steps:?}");
+        }
+        let replay = sim::simulate_with(&s, &plan).unwrap();
+        assert!(csv(&got.out) == csv(&replay), "W={window}: the run and its replay differ");
+        assert!(csv(&got.out) != csv(&sim::simulate(&s)), "W={window}: the changes changed nothing");
+    }
+}
+
+/// Guards `ctl stop`: it ends the run at a boundary as its own [`Ending`],
+/// with the steps so far exactly the sim's.
+#[test]
+fn ctl_stop_ends_at_a_boundary() {
+    let s = scenario("paper", &[("steps", "100000")]);
+    let (port, handle) = control::channel();
+    let driver = std::thread::spawn(move || {
+        let _guard = StopOnPanic(&handle);
+        let call = |c| handle.call(c, Duration::from_secs(30)).expect("the clock answers");
+        let from = accepted(call(Command::Step { steps: 500 }));
+        while !matches!(call(Command::Status), Ok(Answer::Status(s)) if s.paused) {
+            std::thread::yield_now();
+        }
+        accepted(call(Command::Stop));
+        from
+    });
+    let got = run_with(&s, &mut ThreadSupervisor::new(), &opts(1, FaultPolicy::Respawn), Some(Box::new(port)));
+    let from = driver.join().unwrap();
+    assert!(matches!(&got.ending, Ending::StoppedByCtl(why) if why.contains("ctl stop")), "{:?}", got.ending);
+    assert_eq!(got.out.last_step, from + 499);
+    assert!(csv(&sim::simulate(&s)).starts_with(&csv(&got.out)));
+}
+
+/// Guards an interrupt (the caller's flag, as SIGINT sets it): the run ends
+/// at the next boundary as [`Ending::Interrupted`], every step before it recorded.
+#[test]
+fn an_interrupt_ends_at_the_next_boundary() {
+    let s = scenario("paper", &[]);
+    let interrupted = AtomicBool::new(false);
+    let o = opts(1, FaultPolicy::Respawn);
+    let mut sup = ThreadSupervisor::new();
+    let mut on_step = |k: u64| {
+        if k == 300 {
+            interrupted.store(true, Ordering::Relaxed);
+        }
+    };
+    let got = twinlayer_orchestrator::run(&s, &mut sup, None, info(&s, 1), &o, &interrupted, &mut on_step).unwrap();
+    assert_eq!(got.ending, Ending::Interrupted);
+    assert_eq!(got.out.last_step, 300);
+    assert!(csv(&sim::simulate(&s)).starts_with(&csv(&got.out)));
+}
