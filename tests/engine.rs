@@ -19,7 +19,7 @@ use twinlayer_bus::control::{Answer, Command, Refusal, Reply};
 use twinlayer_bus::mem::MemEndpoint;
 use twinlayer_bus::msg::{Kind, Member, Message};
 use twinlayer_bus::registry::RunInfo;
-use twinlayer_bus::transport::{BusError, Endpoint};
+use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
 use twinlayer_core::live::{Change, NewFollower};
 use twinlayer_core::record::{self, EventKind};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
@@ -104,11 +104,12 @@ struct Faulty {
 
 impl Faulty {
     /// What to do instead of sending `kind` for step `k`, if anything.
-    fn intercept(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Option<Result<(), BusError>> {
+    fn intercept(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Option<Result<(), SendError>> {
         if kind != Kind::Done {
             return None;
         }
-        let crashed = || Err(BusError::Send { kind, to, detail: "crashed on purpose (test)".into() });
+        // As a process that is gone: nothing it sends arrives.
+        let crashed = || Err(SendError::Killed { kind, to });
         match self.fault {
             Fault::Crash(at) if at == k => Some(crashed()),
             Fault::Hang(at) if at == k => {
@@ -129,15 +130,15 @@ impl Endpoint for Faulty {
         self.ep.me()
     }
 
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send(to, kind, k, payload))
     }
 
-    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send_quiet(to, kind, k, payload))
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         self.ep.recv(timeout)
     }
 

@@ -2,10 +2,10 @@
 //! 5–8). Its command goes through the adversary; only the plant sees ū.
 
 use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::msg::{Kind, Member};
+use twinlayer_bus::msg::Member;
 use twinlayer_bus::role::{self, Grants, RoleResult};
 use twinlayer_bus::transport::Endpoint;
-use twinlayer_bus::wire;
+use twinlayer_bus::wire::{Actuation, AgentOutput, Command, Delivery, Reference};
 use twinlayer_core::agent::{AgentMode, AgentState, Guidance};
 use twinlayer_core::scenario::Scenario;
 
@@ -19,40 +19,34 @@ pub fn run<E: Endpoint>(
 ) -> RoleResult {
     let cfg = scenario.agent_config(index);
     let twin = Member::twin(cfg.id);
-    let neighbours = scenario.topology.hears(index).len();
-    let pinned = scenario.topology.pinned(index);
-    let links = neighbours + usize::from(pinned);
+    let topo = &scenario.topology;
+    let consensus = matches!(cfg.mode, AgentMode::Consensus { .. });
     role::until_stopped(|| {
         let mut state: AgentState = role::restore(mb, go_on)?;
-        let (mut heard, mut buf) = (Vec::with_capacity(links), Vec::new());
-        let consensus = matches!(cfg.mode, AgentMode::Consensus { .. });
+        let (mut heard, mut buf) = (Delivery::default(), Vec::new());
         if consensus {
             // Single-layer: y(k+1) goes to the adversary as soon as it is known.
-            mb.send(Member::ATTACKER, Kind::AgentOutput, state.k + 1, &[state.y_next])?;
+            mb.post(true, Member::ATTACKER, state.k + 1, &AgentOutput { y: state.y_next })?;
         }
         loop {
             let k = state.k + 1;
             grants.wait(mb, k, go_on)?;
             let command = if consensus {
-                let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
-                wire::decode_delivery(&d.payload, links, &mut heard)?;
-                let leader = if pinned { heard[neighbours] } else { None };
-                cfg.control(&state, Guidance::Neighbours { neighbours: &heard[..neighbours], leader })
+                let delivery = role::delivery(mb, topo, index, k, &mut heard, go_on)?;
+                cfg.control(&state, Guidance::Neighbours(delivery))
             } else {
-                let r = mb.wait(Kind::Reference, Some(twin), k, go_on)?;
-                let (yt_next, yt) = wire::two("reference", &r.payload)?;
-                cfg.control(&state, Guidance::Reference { yt_next, yt })
+                let (_, r): (_, Reference) = role::receive(mb, Some(twin), k, go_on)?;
+                cfg.control(&state, Guidance::Reference { yt_next: r.yt_next, yt: r.yt })
             };
             let Ok(command) = command else { return role::failed(mb, k, go_on) };
-            mb.send(Member::ATTACKER, Kind::Command, k, &[command.u])?;
-            let a = mb.wait(Kind::Actuation, Some(Member::ATTACKER), k, go_on)?;
-            let ubar = wire::one("actuation", &a.payload)?;
-            state = match cfg.actuate(&state, &command, ubar) {
+            mb.post(true, Member::ATTACKER, k, &Command { u: command.u })?;
+            let (_, a): (_, Actuation) = role::receive(mb, Some(Member::ATTACKER), k, go_on)?;
+            state = match cfg.actuate(&state, &command, a.ubar) {
                 Ok(s) => s,
                 Err(_) => return role::failed(mb, k, go_on),
             };
             if consensus {
-                mb.send_ringing(grants.ring_data(), Member::ATTACKER, Kind::AgentOutput, k + 1, &[state.y_next])?;
+                mb.post(grants.ring_data(), Member::ATTACKER, k + 1, &AgentOutput { y: state.y_next })?;
             }
             // The agents' dones are the last of a step: they wake the orchestrator.
             role::done(mb, k, &state, &mut buf)?;

@@ -4,12 +4,13 @@
 //! delivery's mask; it adds χ_i(k) to agent i's command.
 
 use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::role::{self, Grants, RoleResult};
-use twinlayer_bus::transport::Endpoint;
-use twinlayer_bus::wire;
+use twinlayer_bus::msg::Member;
+use twinlayer_bus::role::{self, Grants, RoleError, RoleResult};
+use twinlayer_bus::transport::{Endpoint, SendError};
+use twinlayer_bus::wire::{Actuation, AgentOutput, Command, Delivery, LeaderOutput, Payload, TwinOutput};
 use twinlayer_core::attacker::AttackerState;
 use twinlayer_core::scenario::Scenario;
+use twinlayer_core::topology::Topology;
 
 /// Runs the adversary until stopped.
 pub fn run<E: Endpoint>(
@@ -20,13 +21,9 @@ pub fn run<E: Endpoint>(
 ) -> RoleResult {
     let topo = &scenario.topology;
     let n = topo.len();
-    // With the twin layer, the TL links run twin → twin; without it, the
-    // single-layer baseline's links run agent → agent.
-    let (output, receiver): (Kind, fn(u32) -> Member) =
-        if scenario.twin_layer { (Kind::TwinOutput, Member::twin) } else { (Kind::AgentOutput, Member::agent) };
     role::until_stopped(|| {
         let mut state: AttackerState = role::restore(mb, go_on)?;
-        let (mut outputs, mut links, mut buf) = (vec![0.0; n], Vec::new(), Vec::new());
+        let (mut outputs, mut delivery, mut buf) = (vec![0.0; n], Delivery::default(), Vec::new());
         let mut got = vec![false; n];
         loop {
             let k = state.k + 1;
@@ -36,38 +33,56 @@ pub fn run<E: Endpoint>(
             }
             // Done before the deliveries: the agents' dones are causally after it.
             role::done_quiet(mb, k, &state, &mut buf)?;
-            let y0 = wire::one("leader output", &mb.wait(Kind::LeaderOutput, Some(Member::LEADER), k, go_on)?.payload)?;
-            got.fill(false);
-            let mut missing = n;
-            while missing > 0 {
-                let m = mb.wait(output, None, k, go_on)?;
-                let Some(i) = topo.index_of(m.from.id).filter(|&i| m.from == receiver(topo.ids()[i]) && !got[i]) else {
-                    continue; // a duplicate, or not a follower of this run
-                };
-                outputs[i] = wire::one("follower output", &m.payload)?;
-                got[i] = true;
-                missing -= 1;
+            let (_, LeaderOutput { y0 }) = role::receive(mb, Some(Member::LEADER), k, go_on)?;
+            // With the twin layer, the TL links run twin → twin; without it,
+            // the single-layer baseline's links run agent → agent.
+            if scenario.twin_layer {
+                from_each(mb, topo, Member::twin, k, &mut got, go_on, |_, i, o: TwinOutput| {
+                    outputs[i] = o.yt;
+                    Ok(())
+                })?;
+            } else {
+                from_each(mb, topo, Member::agent, k, &mut got, go_on, |_, i, o: AgentOutput| {
+                    outputs[i] = o.y;
+                    Ok(())
+                })?;
             }
             let cuts = scenario.attack.cuts(k);
-            for i in 0..n {
-                scenario.attack.deliver(&cuts, topo, i, |j| outputs[j], y0, &mut links);
-                buf.clear();
-                wire::encode_delivery(&links, &mut buf);
-                mb.send(receiver(topo.ids()[i]), Kind::Delivery, k, &buf)?;
+            let receiver = if scenario.twin_layer { Member::twin } else { Member::agent };
+            for (i, &id) in topo.ids().iter().enumerate() {
+                scenario.attack.deliver(&cuts, topo, i, |j| outputs[j], y0, &mut delivery.links);
+                mb.post(true, receiver(id), k, &delivery)?;
             }
-            got.fill(false);
-            let mut missing = n;
-            while missing > 0 {
-                let m = mb.wait(Kind::Command, None, k, go_on)?;
-                let Some(i) = topo.index_of(m.from.id).filter(|&i| m.from == Member::agent(topo.ids()[i]) && !got[i])
-                else {
-                    continue;
-                };
-                let u = wire::one("command", &m.payload)?;
-                mb.send(m.from, Kind::Actuation, k, &[u + state.chi[i]])?;
-                got[i] = true;
-                missing -= 1;
-            }
+            // Each command comes back as its actuation, χ added, at once.
+            from_each(mb, topo, Member::agent, k, &mut got, go_on, |mb, i, c: Command| {
+                mb.post(true, Member::agent(topo.ids()[i]), k, &Actuation { ubar: c.u + state.chi[i] })
+            })?;
         }
     })
+}
+
+/// Receives the `P` of step `k` from every follower's `member(id)` once, in
+/// whatever order they come, and hands each to `take` with its index.
+/// Duplicates, and senders that are not followers of this run, are skipped.
+fn from_each<P: Payload, E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    topo: &Topology,
+    member: fn(u32) -> Member,
+    k: u64,
+    got: &mut [bool],
+    go_on: &mut dyn FnMut() -> bool,
+    mut take: impl FnMut(&mut Mailbox<E>, usize, P) -> Result<(), SendError>,
+) -> Result<(), RoleError> {
+    got.fill(false);
+    let mut missing = got.len();
+    while missing > 0 {
+        let (from, value) = role::receive::<P, E>(mb, None, k, go_on)?;
+        let Some(i) = topo.index_of(from.id).filter(|&i| from == member(topo.ids()[i]) && !got[i]) else {
+            continue;
+        };
+        take(mb, i, value)?;
+        got[i] = true;
+        missing -= 1;
+    }
+    Ok(())
 }

@@ -7,7 +7,7 @@ use crate::ipc::{IpcEndpoint, Limits, RunBus, create_services};
 use crate::mailbox::{Mailbox, WaitError};
 use crate::mem::MemBus;
 use crate::msg::{Header, Kind, Member};
-use crate::transport::{BusError, Endpoint};
+use crate::transport::{Endpoint, OpenError, SendError};
 
 const SHORT: Duration = Duration::from_millis(50);
 
@@ -100,7 +100,7 @@ fn many_senders_one_inbox<F: Fabric>(f: &mut F) {
 fn unknown_member_is_an_error<F: Fabric>(f: &mut F) {
     let mut eps = f.endpoints(&[Member::LEADER]);
     let err = eps[0].send(Member::twin(9), Kind::Tick, 1, &[]).unwrap_err();
-    assert!(matches!(err, BusError::NoSuchMember(m) if m == Member::twin(9)), "{err}");
+    assert!(matches!(err, SendError::Connect(OpenError::NoSuchMember(m)) if m == Member::twin(9)), "{err}");
 }
 
 fn mailbox_keeps_early_drops_stale<F: Fabric>(f: &mut F) {
@@ -151,7 +151,9 @@ fn resend_replays_the_history<F: Fabric>(f: &mut F) {
         eb.recv(Duration::from_secs(2)).unwrap().expect("original");
     }
     // twin-1 was respawned for step 2: the attacker resends what it sent for k ≥ 2.
-    eo.send(a, Kind::Resend, 2, &crate::wire::encode_member(b)).unwrap();
+    let mut resend = Vec::new();
+    crate::wire::Payload::encode(&crate::wire::Resend { member: b }, &mut resend);
+    eo.send(a, Kind::Resend, 2, &resend).unwrap();
     eo.send(a, Kind::Tick, 3, &[]).unwrap();
     ma.wait(Kind::Tick, Some(o), 3, &mut || true).unwrap();
     let m = eb.recv(Duration::from_secs(2)).unwrap().expect("resent");

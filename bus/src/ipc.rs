@@ -18,10 +18,11 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{
     CallbackProgression, Config, FileName, NodeName, Path, SemanticString, ServiceName, SignalHandlingMode, ipc,
 };
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::msg::{Header, Kind, Member, Message};
-use crate::transport::{BusError, Endpoint};
+use crate::transport::{Endpoint, OpenError, RecvError, SendError, cause};
 
 /// The folder under which every run of this user keeps its iceoryx2 files
 /// other than shared memory: `/tmp/twinlayer-<uid>`, so that users never
@@ -90,13 +91,13 @@ fn fnv1a(s: &str) -> u64 {
 
 impl RunBus {
     /// The namespace of run `run_id`.
-    pub fn new(run_id: &str) -> Result<Self, BusError> {
+    pub fn new(run_id: &str) -> Result<Self, OpenError> {
         Self::in_root(run_id, &root_base())
     }
 
     /// The namespace of run `run_id` under the runs' root `base` (a test
     /// that gave its runs a root of their own looks at them with this).
-    pub fn in_root(run_id: &str, base: &std::path::Path) -> Result<Self, BusError> {
+    pub fn in_root(run_id: &str, base: &std::path::Path) -> Result<Self, OpenError> {
         let key = format!("tl{:012x}", fnv1a(run_id) & 0xffff_ffff_ffff);
         let mut bus = Self::from_key(&key, base)?;
         bus.run_id = run_id.to_owned();
@@ -132,24 +133,21 @@ impl RunBus {
 
     /// A node of this run for `member` (iceoryx2's signal handling off: the
     /// roles handle signals themselves).
-    pub fn node(&self, member: Member) -> Result<Node<ipc::Service>, BusError> {
-        self.named_node(&member.to_string()).map_err(|e| match e {
-            BusError::Node { detail, .. } => BusError::Open { what: "node", member, detail },
-            e => e,
-        })
+    pub fn node(&self, member: Member) -> Result<Node<ipc::Service>, OpenError> {
+        self.named_node(&member.to_string())
     }
 
     /// A node of this run named `name`, for a process that is not a member
     /// (such as `twinlayer ctl`); signal handling off, as for [`RunBus::node`].
-    pub fn named_node(&self, name: &str) -> Result<Node<ipc::Service>, BusError> {
-        let fail = |detail: String| BusError::Node { name: name.to_owned(), detail };
-        let node_name = NodeName::new(name).map_err(|e| fail(format!("{e:?}")))?;
+    pub fn named_node(&self, name: &str) -> Result<Node<ipc::Service>, OpenError> {
+        let fail = |source| OpenError::Node { name: name.to_owned(), source };
+        let node_name = NodeName::new(name).map_err(|e| fail(cause(e)))?;
         NodeBuilder::new()
             .config(&self.config)
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| fail(format!("{e:?}")))
+            .map_err(|e| fail(cause(e)))
     }
 
     /// Removes what dead processes of this run left behind; returns how many
@@ -242,12 +240,12 @@ impl RunBus {
     }
 
     /// The namespace whose files carry `key`: prefix `<key>_`, root `<root_base>/<key>/`.
-    fn from_key(key: &str, base: &std::path::Path) -> Result<Self, BusError> {
-        let bad = |detail: String| BusError::Open { what: "configuration", member: Member::ORCHESTRATOR, detail };
+    fn from_key(key: &str, base: &std::path::Path) -> Result<Self, OpenError> {
+        let bad = |source| OpenError::Namespace { key: key.to_owned(), source };
         let mut config = Config::default();
-        config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
+        config.global.prefix = FileName::new(format!("{key}_").as_bytes()).map_err(|e| bad(cause(e)))?;
         let root = format!("{}/{key}/", base.display());
-        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(format!("{e:?}")))?);
+        config.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| bad(cause(e)))?);
         no_automatic_cleanup(&mut config);
         Ok(Self { run_id: String::new(), key: key.to_owned(), base: base.to_path_buf(), config })
     }
@@ -274,9 +272,13 @@ fn bell_name(m: Member) -> String {
     format!("twinlayer/bell/{m}")
 }
 
-fn service_name(member: Member, what: &'static str, name: &str) -> Result<ServiceName, BusError> {
-    ServiceName::new(name).map_err(|e| BusError::Open { what, member, detail: format!("{e:?}") })
+fn service_name(member: Member, what: &'static str, name: &str) -> Result<ServiceName, OpenError> {
+    ServiceName::new(name).map_err(|e| OpenError::Service { what, member, source: cause(e) })
 }
+
+/// Receivers an inbox (and bell) takes: its member's, and room for dead
+/// incarnations whose ports are not cleaned yet while a new one opens.
+const SUBSCRIBERS: usize = 4;
 
 /// The services of a run, held by the orchestrator for the run's lifetime.
 pub struct Services {
@@ -285,32 +287,32 @@ pub struct Services {
 }
 
 /// Creates the inbox and bell of every member.
-pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Limits) -> Result<Services, BusError> {
+pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Limits) -> Result<Services, OpenError> {
     let mut inboxes = Vec::with_capacity(members.len());
     let mut bells = Vec::with_capacity(members.len());
     for &m in members {
-        let err = |what, e: String| BusError::Open { what, member: m, detail: e };
+        let err = |what, source| OpenError::Service { what, member: m, source };
         inboxes.push(
             node.service_builder(&service_name(m, "inbox", &inbox_name(m))?)
                 .publish_subscribe::<[f64]>()
                 .user_header::<Header>()
                 .max_publishers(limits.senders)
-                .max_subscribers(2)
+                .max_subscribers(SUBSCRIBERS)
                 .max_nodes(limits.nodes)
                 .history_size(0)
                 .subscriber_max_buffer_size(limits.buffer)
                 .enable_safe_overflow(true)
                 .create()
-                .map_err(|e| err("inbox", format!("{e:?}")))?,
+                .map_err(|e| err("inbox", cause(e)))?,
         );
         bells.push(
             node.service_builder(&service_name(m, "bell", &bell_name(m))?)
                 .event()
                 .max_notifiers(limits.senders)
-                .max_listeners(2)
+                .max_listeners(SUBSCRIBERS)
                 .max_nodes(limits.nodes)
                 .create()
-                .map_err(|e| err("bell", format!("{e:?}")))?,
+                .map_err(|e| err("bell", cause(e)))?,
         );
     }
     Ok(Services { _inboxes: inboxes, _bells: bells })
@@ -337,33 +339,33 @@ pub struct IpcEndpoint {
     node: Node<ipc::Service>,
 }
 
-fn open_services(node: &Node<ipc::Service>, m: Member) -> Result<(Inbox, Bell), BusError> {
-    let err = |what, e: String| BusError::Open { what, member: m, detail: e };
+fn open_services(node: &Node<ipc::Service>, m: Member) -> Result<(Inbox, Bell), OpenError> {
+    let err = |what, source| OpenError::Service { what, member: m, source };
     let inbox = node
         .service_builder(&service_name(m, "inbox", &inbox_name(m))?)
         .publish_subscribe::<[f64]>()
         .user_header::<Header>()
         .open()
-        .map_err(|e| match format!("{e:?}") {
-            d if d.contains("DoesNotExist") => BusError::NoSuchMember(m),
-            d => err("inbox", d),
+        .map_err(|e| match e {
+            PublishSubscribeOpenError::DoesNotExist => OpenError::NoSuchMember(m),
+            e => err("inbox", cause(e)),
         })?;
     let bell = node
         .service_builder(&service_name(m, "bell", &bell_name(m))?)
         .event()
         .open()
-        .map_err(|e| err("bell", format!("{e:?}")))?;
+        .map_err(|e| err("bell", cause(e)))?;
     Ok((inbox, bell))
 }
 
 impl IpcEndpoint {
     /// Opens `me`'s inbox and bell (created by the orchestrator) on `node`.
     /// `max_len` bounds the payloads this endpoint sends.
-    pub fn open(node: Node<ipc::Service>, me: Member, incarnation: u32, max_len: usize) -> Result<Self, BusError> {
+    pub fn open(node: Node<ipc::Service>, me: Member, incarnation: u32, max_len: usize) -> Result<Self, OpenError> {
         let (inbox, bell) = open_services(&node, me)?;
-        let err = |what, e: String| BusError::Open { what, member: me, detail: e };
-        let subscriber = inbox.subscriber_builder().create().map_err(|e| err("subscriber", format!("{e:?}")))?;
-        let listener = bell.listener_builder().create().map_err(|e| err("listener", format!("{e:?}")))?;
+        let err = |what, source| OpenError::Service { what, member: me, source };
+        let subscriber = inbox.subscriber_builder().create().map_err(|e| err("subscriber", cause(e)))?;
+        let listener = bell.listener_builder().create().map_err(|e| err("listener", cause(e)))?;
         Ok(Self {
             me,
             incarnation,
@@ -384,26 +386,26 @@ impl IpcEndpoint {
     }
 
     /// Opens the ports to `to` now rather than at the first send.
-    pub fn connect(&mut self, to: Member) -> Result<(), BusError> {
+    pub fn connect(&mut self, to: Member) -> Result<(), OpenError> {
         if self.peers.contains_key(&to) {
             return Ok(());
         }
         let services = open_services(&self.node, to)?;
-        let err = |what, e: String| BusError::Open { what, member: to, detail: e };
+        let err = |what, source| OpenError::Service { what, member: to, source };
         let publisher = services
             .0
             .publisher_builder()
             .initial_max_slice_len(self.max_len)
             .create()
-            .map_err(|e| err("publisher", format!("{e:?}")))?;
-        let notifier = services.1.notifier_builder().create().map_err(|e| err("notifier", format!("{e:?}")))?;
+            .map_err(|e| err("publisher", cause(e)))?;
+        let notifier = services.1.notifier_builder().create().map_err(|e| err("notifier", cause(e)))?;
         self.peers.insert(to, Peer { publisher, notifier, _services: services });
         Ok(())
     }
 
-    fn take(&mut self) -> Result<Option<Message>, BusError> {
+    fn take(&mut self) -> Result<Option<Message>, RecvError> {
         loop {
-            let Some(sample) = self.subscriber.receive().map_err(|e| BusError::Receive(format!("{e:?}")))? else {
+            let Some(sample) = self.subscriber.receive().map_err(|e| RecvError::Failed(cause(e)))? else {
                 return Ok(None);
             };
             match sample.user_header().message(sample.payload()) {
@@ -422,15 +424,15 @@ impl Endpoint for IpcEndpoint {
         self.me
     }
 
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.publish(to, kind, k, payload, true)
     }
 
-    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.publish(to, kind, k, payload, false)
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(m) = self.take()? {
@@ -445,7 +447,7 @@ impl Endpoint for IpcEndpoint {
                 // A signal interrupted the wait: hand control back, so the caller
                 // can look at why (its go_on check sees the signal's flag).
                 Err(ListenerWaitError::InterruptSignal) => return Ok(None),
-                Err(e) => return Err(BusError::Receive(format!("{e:?}"))),
+                Err(e) => return Err(RecvError::Failed(cause(e))),
             }
         }
     }
@@ -463,28 +465,28 @@ impl IpcEndpoint {
     /// Publishes `header` and `payload` as they are, unchecked: what a broken
     /// or hostile sender could put into an inbox (the conformance tests).
     #[cfg(test)]
-    pub(crate) fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), BusError> {
+    pub(crate) fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), SendError> {
         self.connect(to)?;
         let peer = self.peers.get(&to).expect("just connected");
-        let mut sample =
-            peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| BusError::Receive(format!("{e:?}")))?;
+        let fail = |source| SendError::Failed { kind: Kind::Tick, to, source };
+        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(cause(e)))?;
         *sample.user_header_mut() = header;
-        sample.write_from_slice(payload).send().map_err(|e| BusError::Receive(format!("{e:?}")))?;
-        peer.notifier.notify().map_err(|e| BusError::Receive(format!("{e:?}")))?;
+        sample.write_from_slice(payload).send().map_err(|e| fail(cause(e)))?;
+        peer.notifier.notify().map_err(|e| fail(cause(e)))?;
         Ok(())
     }
 
-    fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: bool) -> Result<(), BusError> {
+    fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: bool) -> Result<(), SendError> {
         self.connect(to)?;
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
         let peer = self.peers.get(&to).expect("just connected");
-        let fail = |detail: String| BusError::Send { kind, to, detail };
-        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(format!("{e:?}")))?;
+        let fail = |source| SendError::Failed { kind, to, source };
+        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(cause(e)))?;
         *sample.user_header_mut() = header;
         let sample = sample.write_from_slice(payload);
-        sample.send().map_err(|e| fail(format!("{e:?}")))?;
+        sample.send().map_err(|e| fail(cause(e)))?;
         if ring {
-            peer.notifier.notify().map_err(|e| fail(format!("{e:?}")))?;
+            peer.notifier.notify().map_err(|e| fail(cause(e)))?;
         }
         Ok(())
     }

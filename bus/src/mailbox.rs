@@ -16,7 +16,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::msg::{Kind, Member, Message};
-use crate::transport::{BusError, Endpoint};
+use crate::transport::{BusError, Endpoint, RecvError, SendError};
+use crate::wire::{Payload, Reload, Resend};
 
 /// Why a wait ended without its message.
 #[derive(Debug, thiserror::Error)]
@@ -42,6 +43,18 @@ pub enum WaitError {
     Bus(#[from] BusError),
 }
 
+impl From<RecvError> for WaitError {
+    fn from(e: RecvError) -> Self {
+        Self::Bus(e.into())
+    }
+}
+
+impl From<SendError> for WaitError {
+    fn from(e: SendError) -> Self {
+        Self::Bus(e.into())
+    }
+}
+
 /// An endpoint with a buffer of early messages.
 pub struct Mailbox<E> {
     ep: E,
@@ -55,6 +68,8 @@ pub struct Mailbox<E> {
     newest: u64,
     alarm: Option<Arc<AtomicBool>>,
     epoch: u64,
+    /// Where typed payloads are encoded before they are sent.
+    scratch: Vec<f64>,
 }
 
 /// A message as sent, kept for a respawned receiver.
@@ -78,6 +93,7 @@ impl<E: Endpoint> Mailbox<E> {
             newest: 0,
             alarm: None,
             epoch: 0,
+            scratch: Vec::new(),
         }
     }
 
@@ -129,7 +145,7 @@ impl<E: Endpoint> Mailbox<E> {
     }
 
     /// Resends to `to` everything kept for steps ≥ `from_k` (ringing).
-    fn resend(&mut self, to: Member, from_k: u64) -> Result<(), BusError> {
+    fn resend(&mut self, to: Member, from_k: u64) -> Result<(), SendError> {
         let again: Vec<(Kind, u64, Vec<f64>)> = self
             .history
             .iter()
@@ -154,7 +170,7 @@ impl<E: Endpoint> Mailbox<E> {
     }
 
     /// Sends through the endpoint.
-    pub fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    pub fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.remember(to, kind, k, payload);
         self.ep.send(to, kind, k, payload)
     }
@@ -167,13 +183,23 @@ impl<E: Endpoint> Mailbox<E> {
         kind: Kind,
         k: u64,
         payload: &[f64],
-    ) -> Result<(), BusError> {
+    ) -> Result<(), SendError> {
         self.remember(to, kind, k, payload);
         if ring { self.ep.send(to, kind, k, payload) } else { self.ep.send_quiet(to, kind, k, payload) }
     }
 
+    /// Sends `payload` for step `k` to `to`, ringing its bell or not.
+    pub fn post<P: Payload>(&mut self, ring: bool, to: Member, k: u64, payload: &P) -> Result<(), SendError> {
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        payload.encode(&mut buf);
+        let sent = self.send_ringing(ring, to, P::KIND, k, &buf);
+        self.scratch = buf;
+        sent
+    }
+
     /// Sends through the endpoint without ringing (see [`Endpoint::send_quiet`]).
-    pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.remember(to, kind, k, payload);
         self.ep.send_quiet(to, kind, k, payload)
     }
@@ -253,8 +279,13 @@ impl<E: Endpoint> Mailbox<E> {
                 Some(m) if wanted(&m) && self.current(&m) => return Ok(m),
                 Some(m) if m.kind == Kind::Stop && m.from == Member::ORCHESTRATOR => return Err(WaitError::Stopped),
                 Some(m) if m.kind == Kind::Reload && m.from == Member::ORCHESTRATOR => {
-                    let epoch = crate::wire::one("epoch", &m.payload).map_err(|e| BusError::Receive(e.to_string()))?;
-                    let epoch = epoch as u64;
+                    let Reload { epoch } = match Reload::decode(&m.payload) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            tracing::warn!(member = %self.ep.me(), "ignored a reload: {e}");
+                            continue;
+                        }
+                    };
                     // A repeat of the reload already done (it is sent again to
                     // a joiner until it answers) is nothing new.
                     if epoch > self.epoch {
@@ -265,8 +296,8 @@ impl<E: Endpoint> Mailbox<E> {
                 Some(m) if m.kind == Kind::Resend && m.from == Member::ORCHESTRATOR => {
                     // A peer was respawned: it redoes step m.k and needs again
                     // what it was sent for that step and later.
-                    match crate::wire::member(&m.payload) {
-                        Ok(peer) => self.resend(peer, m.k)?,
+                    match Resend::decode(&m.payload) {
+                        Ok(Resend { member }) => self.resend(member, m.k)?,
                         Err(e) => tracing::warn!(member = %self.ep.me(), "ignored a resend request: {e}"),
                     }
                 }

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::msg::{Header, Kind, Member, Message};
-use crate::transport::{BusError, Endpoint};
+use crate::transport::{Endpoint, OpenError, RecvError, SendError};
 
 /// Every member's inbox: `None` while no endpoint receives it (not started
 /// yet, or its thread gone) — what is sent then is lost, as a message to a
@@ -82,11 +82,11 @@ impl Endpoint for MemEndpoint {
         self.me
     }
 
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         if self.is_killed() {
-            return Err(BusError::Send { kind, to, detail: "the sender was killed".into() });
+            return Err(SendError::Killed { kind, to });
         }
-        let tx = self.inboxes.lock().expect("bus lock").get(&to).cloned().ok_or(BusError::NoSuchMember(to))?;
+        let tx = self.inboxes.lock().expect("bus lock").get(&to).cloned().ok_or(OpenError::NoSuchMember(to))?;
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
         // Nobody receiving (not started, or gone): lost, as over iceoryx2.
         if let Some(tx) = tx {
@@ -95,10 +95,10 @@ impl Endpoint for MemEndpoint {
         Ok(())
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         loop {
             if self.is_killed() {
-                return Err(BusError::Receive("the receiver was killed".into()));
+                return Err(RecvError::Killed);
             }
             match self.inbox.recv_timeout(timeout) {
                 Ok((h, p)) => match h.message(&p) {
@@ -109,7 +109,7 @@ impl Endpoint for MemEndpoint {
                     }
                 },
                 Err(RecvTimeoutError::Timeout) => return Ok(None),
-                Err(RecvTimeoutError::Disconnected) => return Err(BusError::Receive("bus dropped".into())),
+                Err(RecvTimeoutError::Disconnected) => return Err(RecvError::Closed),
             }
         }
     }

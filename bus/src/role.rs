@@ -3,8 +3,8 @@
 
 use crate::mailbox::{Mailbox, WaitError};
 use crate::msg::{Kind, Member};
-use crate::transport::{BusError, Endpoint};
-use crate::wire::{Malformed, Wire};
+use crate::transport::{BusError, Endpoint, SendError};
+use crate::wire::{Malformed, Payload, Wire};
 
 /// Why a role stopped other than by the orchestrator's `Stop`.
 #[derive(Debug, thiserror::Error)]
@@ -18,6 +18,9 @@ pub enum RoleError {
     /// Sending failed.
     #[error(transparent)]
     Bus(#[from] BusError),
+    /// A twin was started for a scenario without the twin layer.
+    #[error("a twin runs only with the twin layer on")]
+    NoTwinLayer,
     /// The orchestrator changed the model from step `from` on: the role is to
     /// load the scenario of `epoch` and run again from its handed-back state.
     #[error("the scenario changed (epoch {epoch}, from step {from})")]
@@ -27,6 +30,12 @@ pub enum RoleError {
         /// The first step under it.
         from: u64,
     },
+}
+
+impl From<SendError> for RoleError {
+    fn from(e: SendError) -> Self {
+        Self::Bus(e.into())
+    }
 }
 
 impl From<WaitError> for RoleError {
@@ -77,6 +86,36 @@ impl Grants {
     }
 }
 
+/// Waits for the `P` of step `k` from `from` (from anyone when `None`):
+/// its sender and its value.
+pub fn receive<P: Payload, E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    from: Option<Member>,
+    k: u64,
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<(Member, P), RoleError> {
+    let m = mb.wait(P::KIND, from, k, go_on)?;
+    Ok((m.from, P::decode(&m.payload)?))
+}
+
+/// The delivery of step `k` to follower index `i` (twin, or single-layer
+/// agent), split as the topology lays it out.
+pub fn delivery<'a, E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    topo: &twinlayer_core::topology::Topology,
+    i: usize,
+    k: u64,
+    heard: &'a mut crate::wire::Delivery,
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<twinlayer_core::topology::Delivery<'a>, RoleError> {
+    let (_, d) = receive::<crate::wire::Delivery, E>(mb, Some(Member::ATTACKER), k, go_on)?;
+    *heard = d;
+    let (got, want) = (heard.links.len(), topo.in_degree(i));
+    topo.delivery(i, &heard.links).ok_or_else(|| {
+        RoleError::Malformed(Malformed { what: "delivery", why: format!("{got} links, expected {want}") })
+    })
+}
+
 /// Says hello to the orchestrator and waits for the state to continue from.
 pub fn restore<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, go_on: &mut dyn FnMut() -> bool) -> Result<S, RoleError> {
     mb.send(Member::ORCHESTRATOR, Kind::Hello, 0, &[])?;
@@ -85,7 +124,7 @@ pub fn restore<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, go_on: &mut dyn FnMut(
 }
 
 /// Reports step `k` done with the state after it.
-pub fn done<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, k: u64, state: &S, buf: &mut Vec<f64>) -> Result<(), BusError> {
+pub fn done<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, k: u64, state: &S, buf: &mut Vec<f64>) -> Result<(), SendError> {
     buf.clear();
     state.encode(buf);
     mb.send(Member::ORCHESTRATOR, Kind::Done, k, buf)
@@ -98,7 +137,7 @@ pub fn done_quiet<S: Wire, E: Endpoint>(
     k: u64,
     state: &S,
     buf: &mut Vec<f64>,
-) -> Result<(), BusError> {
+) -> Result<(), SendError> {
     buf.clear();
     state.encode(buf);
     mb.send_quiet(Member::ORCHESTRATOR, Kind::Done, k, buf)

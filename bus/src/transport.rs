@@ -5,52 +5,95 @@ use std::time::Duration;
 
 use crate::msg::{Kind, Member, Message};
 
-/// What can go wrong on the wire.
+/// The transport's own error, kept as the source of ours.
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Boxes a transport's error as a [`Cause`].
+pub fn cause(e: impl std::error::Error + Send + Sync + 'static) -> Cause {
+    Box::new(e)
+}
+
+/// Opening a run's namespace, a node, or a member's services failed.
 #[derive(Debug, thiserror::Error)]
-pub enum BusError {
-    /// A service of the run could not be created or opened.
-    #[error("cannot open {what} of {member}: {detail}")]
-    Open {
-        /// Which service.
+pub enum OpenError {
+    /// The peer is not part of this run (no such inbox).
+    #[error("{0} has no inbox in this run")]
+    NoSuchMember(Member),
+    /// A service or port of a member could not be created or opened.
+    #[error("cannot open the {what} of {member}")]
+    Service {
+        /// Which service or port (`inbox`, `bell`, `subscriber`, …).
         what: &'static str,
         /// Whose.
         member: Member,
-        /// The transport's own error.
-        detail: String,
+        /// The transport's error.
+        #[source]
+        source: Cause,
     },
-    /// Sending failed.
-    #[error("cannot send {kind:?} to {to}: {detail}")]
-    Send {
+    /// A node could not be created.
+    #[error("cannot create node {name}")]
+    Node {
+        /// The node's name.
+        name: String,
+        /// The transport's error.
+        #[source]
+        source: Cause,
+    },
+    /// The run's namespace (prefix, root folder) could not be set up.
+    #[error("cannot set up the namespace {key}")]
+    Namespace {
+        /// The namespace's key.
+        key: String,
+        /// The transport's error.
+        #[source]
+        source: Cause,
+    },
+}
+
+/// Sending a message failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SendError {
+    /// The ports to the receiver could not be opened.
+    #[error(transparent)]
+    Connect(#[from] OpenError),
+    /// The transport refused the message.
+    #[error("cannot send {kind:?} to {to}")]
+    Failed {
         /// What.
         kind: Kind,
         /// To whom.
         to: Member,
-        /// The transport's own error.
-        detail: String,
+        /// The transport's error.
+        #[source]
+        source: Cause,
     },
-    /// Receiving or waiting failed.
-    #[error("cannot receive: {0}")]
-    Receive(String),
-    /// The peer is not part of this run (no such inbox).
-    #[error("{0} has no inbox in this run")]
-    NoSuchMember(Member),
-    /// A node that is not a member's could not be created.
-    #[error("cannot create node {name}: {detail}")]
-    Node {
-        /// The node's name.
-        name: String,
-        /// The transport's own error.
-        detail: String,
+    /// The sender was killed (threads: its endpoint is dead).
+    #[error("cannot send {kind:?} to {to}: the sender was killed")]
+    Killed {
+        /// What.
+        kind: Kind,
+        /// To whom.
+        to: Member,
     },
-    /// The control service, or a port of it, could not be created, opened
-    /// or used.
-    #[error("control {what}: {detail}")]
-    Control {
-        /// What failed.
-        what: &'static str,
-        /// The transport's own error.
-        detail: String,
-    },
+}
+
+/// Receiving or waiting failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecvError {
+    /// The transport failed.
+    #[error("cannot receive")]
+    Failed(#[source] Cause),
+    /// The bus is gone (the in-memory bus was dropped).
+    #[error("cannot receive: the bus is gone")]
+    Closed,
+    /// The receiver was killed (threads: its endpoint is dead).
+    #[error("cannot receive: the receiver was killed")]
+    Killed,
+}
+
+/// A control call (or serving one) failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CallError {
     /// Nobody serves the run's control service: the run is not running (or
     /// its orchestrator has gone).
     #[error("the run is not running (no control server)")]
@@ -66,6 +109,41 @@ pub enum BusError {
         /// The longest request, in bytes.
         max: usize,
     },
+    /// The control service has as many clients as it takes.
+    #[error("{0} clients are attached already (killed ones count until the orchestrator cleans dead nodes)")]
+    TooManyClients(usize),
+    /// The run's control service is served already.
+    #[error(
+        "the control service exists already: another orchestrator serves this run, or a ctl process still holds \
+         the service of an earlier one"
+    )]
+    AlreadyServed,
+    /// The control service, or a port of it, could not be created, opened or used.
+    #[error("control {what} failed")]
+    Service {
+        /// What failed.
+        what: &'static str,
+        /// The transport's error.
+        #[source]
+        source: Cause,
+    },
+}
+
+/// What can go wrong on the wire: one of the operations' errors.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// Opening failed.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// Sending failed.
+    #[error(transparent)]
+    Send(#[from] SendError),
+    /// Receiving failed.
+    #[error(transparent)]
+    Receive(#[from] RecvError),
+    /// A control call failed.
+    #[error(transparent)]
+    Control(#[from] CallError),
 }
 
 /// One process's end of the run's bus.
@@ -74,19 +152,19 @@ pub trait Endpoint {
     fn me(&self) -> Member;
 
     /// Sends a message of `kind` for step `k` to `to`'s inbox and rings its bell.
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError>;
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError>;
 
     /// Sends without ringing: for a message that is causally before another
     /// one that rings the same receiver (or whose receiver is woken by it), so
     /// that the receiver finds it when it wakes for the other. Saves a
     /// wake-up, the dominant cost of a step (DESIGN.md §8).
-    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), BusError> {
+    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.send(to, kind, k, payload)
     }
 
     /// The next message in the inbox, waiting up to `timeout` for one.
     /// Malformed messages are logged, counted and skipped.
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, BusError>;
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError>;
 
     /// Messages skipped as malformed so far.
     fn malformed(&self) -> u64;

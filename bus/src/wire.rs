@@ -1,13 +1,15 @@
-//! Payloads: role states and step values as f64 slices. f64 values travel as
-//! their bits; steps (< 2^53) and flags are exact in f64 too, so decoding
-//! returns exactly what was encoded.
+//! What messages carry, typed: one struct per message kind ([`Payload`]) and
+//! the role states that travel in `Restore` and `Done` ([`Wire`]), each
+//! with its encoding as f64 values. f64 values travel as their bits; steps
+//! (< 2^53) and flags are exact in f64 too, so decoding returns exactly what
+//! was encoded. Each state's field order is written once, in [`wire_state!`].
 
 use twinlayer_core::agent::AgentState;
 use twinlayer_core::attacker::AttackerState;
 use twinlayer_core::leader::LeaderState;
 use twinlayer_core::twin::TwinState;
 
-use crate::msg::{Member, Role};
+use crate::msg::{Kind, Member, Role};
 
 /// A payload that does not decode.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -23,19 +25,49 @@ fn malformed(what: &'static str, why: impl Into<String>) -> Malformed {
     Malformed { what, why: why.into() }
 }
 
-fn step(what: &'static str, v: f64) -> Result<u64, Malformed> {
-    if v >= 0.0 && v.fract() == 0.0 && v < 9_007_199_254_740_992.0 {
-        Ok(v as u64)
-    } else {
-        Err(malformed(what, format!("{v} is not a step")))
+/// How one field of a payload travels as an f64.
+trait Field: Sized {
+    fn put(&self) -> f64;
+    fn get(what: &'static str, v: f64) -> Result<Self, Malformed>;
+}
+
+impl Field for f64 {
+    fn put(&self) -> f64 {
+        *self
+    }
+
+    fn get(_: &'static str, v: f64) -> Result<Self, Malformed> {
+        Ok(v)
     }
 }
 
-fn flag(what: &'static str, v: f64) -> Result<bool, Malformed> {
-    match v {
-        0.0 => Ok(false),
-        1.0 => Ok(true),
-        _ => Err(malformed(what, format!("{v} is not a flag"))),
+/// A step: a whole number below 2^53.
+impl Field for u64 {
+    fn put(&self) -> f64 {
+        *self as f64
+    }
+
+    fn get(what: &'static str, v: f64) -> Result<Self, Malformed> {
+        if v >= 0.0 && v.fract() == 0.0 && v < 9_007_199_254_740_992.0 {
+            Ok(v as u64)
+        } else {
+            Err(malformed(what, format!("{v} is not a step")))
+        }
+    }
+}
+
+/// A flag: exactly 0 or 1.
+impl Field for bool {
+    fn put(&self) -> f64 {
+        f64::from(u8::from(*self))
+    }
+
+    fn get(what: &'static str, v: f64) -> Result<Self, Malformed> {
+        match v {
+            0.0 => Ok(false),
+            1.0 => Ok(true),
+            _ => Err(malformed(what, format!("{v} is not a flag"))),
+        }
     }
 }
 
@@ -53,129 +85,186 @@ pub trait Wire: Sized {
     fn decode(p: &[f64]) -> Result<Self, Malformed>;
 }
 
-impl Wire for LeaderState {
-    const NAME: &'static str = "leader state";
+/// A fixed-size struct as its fields in the order listed, written once for
+/// encoding and decoding alike.
+macro_rules! fixed {
+    ($trait:ident, $ty:ty, $name:literal, $($kind:ident =>)? [$($field:ident),+ $(,)?]) => {
+        impl $trait for $ty {
+            const NAME: &'static str = $name;
+            $(const KIND: Kind = Kind::$kind;)?
 
-    fn encode(&self, out: &mut Vec<f64>) {
-        out.extend([self.k as f64, self.y0]);
-    }
+            fn encode(&self, out: &mut Vec<f64>) {
+                out.extend([$(Field::put(&self.$field)),+]);
+            }
 
-    fn decode(p: &[f64]) -> Result<Self, Malformed> {
-        let [k, y0] = exact(Self::NAME, p)?;
-        Ok(Self { k: step(Self::NAME, k)?, y0 })
-    }
+            fn decode(p: &[f64]) -> Result<Self, Malformed> {
+                const N: usize = [$(stringify!($field)),+].len();
+                let values: [f64; N] = exact(Self::NAME, p)?;
+                let mut values = values.into_iter();
+                Ok(Self { $($field: Field::get(Self::NAME, values.next().expect("N values"))?),+ })
+            }
+        }
+    };
 }
 
-impl Wire for TwinState {
-    const NAME: &'static str = "twin state";
-
-    fn encode(&self, out: &mut Vec<f64>) {
-        out.extend([
-            self.k as f64,
-            self.y,
-            self.y_next,
-            self.u,
-            self.du,
-            self.phi_hat,
-            self.xi,
-            f64::from(u8::from(self.dos)),
-        ]);
-    }
-
-    fn decode(p: &[f64]) -> Result<Self, Malformed> {
-        let [k, y, y_next, u, du, phi_hat, xi, dos] = exact(Self::NAME, p)?;
-        Ok(Self { k: step(Self::NAME, k)?, y, y_next, u, du, phi_hat, xi, dos: flag(Self::NAME, dos)? })
-    }
+/// The field order of each state, once.
+macro_rules! wire_state {
+    ($ty:ty, $name:literal, [$($field:ident),+ $(,)?]) => {
+        fixed!(Wire, $ty, $name, [$($field),+]);
+    };
 }
 
-impl Wire for AgentState {
-    const NAME: &'static str = "agent state";
+wire_state!(LeaderState, "leader state", [k, y0]);
+wire_state!(TwinState, "twin state", [k, y, y_next, u, du, phi_hat, xi, dos]);
+wire_state!(AgentState, "agent state", [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos]);
 
-    fn encode(&self, out: &mut Vec<f64>) {
-        out.extend([
-            self.k as f64,
-            self.y,
-            self.y_next,
-            self.u,
-            self.du,
-            self.ubar,
-            self.phi_hat,
-            self.dchi_hat,
-            f64::from(u8::from(self.dos)),
-        ]);
-    }
-
-    fn decode(p: &[f64]) -> Result<Self, Malformed> {
-        let [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos] = exact(Self::NAME, p)?;
-        Ok(Self { k: step(Self::NAME, k)?, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos: flag(Self::NAME, dos)? })
-    }
-}
-
+/// k, the DoS flag, then χ of every follower.
 impl Wire for AttackerState {
     const NAME: &'static str = "attacker state";
 
     fn encode(&self, out: &mut Vec<f64>) {
-        out.extend([self.k as f64, f64::from(u8::from(self.dos))]);
+        out.extend([self.k.put(), self.dos.put()]);
         out.extend_from_slice(&self.chi);
     }
 
     fn decode(p: &[f64]) -> Result<Self, Malformed> {
-        if p.len() < 2 {
+        let [k, dos, chi @ ..] = p else {
             return Err(malformed(Self::NAME, format!("{} values, expected at least 2", p.len())));
+        };
+        Ok(Self { k: u64::get(Self::NAME, *k)?, dos: bool::get(Self::NAME, *dos)?, chi: chi.to_vec() })
+    }
+}
+
+/// A message's values: what a message of kind [`Payload::KIND`] carries.
+pub trait Payload: Sized {
+    /// The kind of message that carries it.
+    const KIND: Kind;
+    /// What it is, for messages.
+    const NAME: &'static str;
+    /// Appends the encoding to `out`.
+    fn encode(&self, out: &mut Vec<f64>);
+    /// Decodes a whole payload.
+    fn decode(p: &[f64]) -> Result<Self, Malformed>;
+}
+
+/// leader → attacker: y_0(k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderOutput {
+    /// y_0(k).
+    pub y0: f64,
+}
+fixed!(Payload, LeaderOutput, "leader output", LeaderOutput => [y0]);
+
+/// twin i → attacker: ỹ_i(k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TwinOutput {
+    /// ỹ_i(k).
+    pub yt: f64,
+}
+fixed!(Payload, TwinOutput, "twin output", TwinOutput => [yt]);
+
+/// agent i → attacker, single-layer mode: y_i(k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentOutput {
+    /// y_i(k).
+    pub y: f64,
+}
+fixed!(Payload, AgentOutput, "agent output", AgentOutput => [y]);
+
+/// twin i → agent i: ỹ_i(k+1), ỹ_i(k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reference {
+    /// ỹ_i(k+1).
+    pub yt_next: f64,
+    /// ỹ_i(k).
+    pub yt: f64,
+}
+fixed!(Payload, Reference, "reference", Reference => [yt_next, yt]);
+
+/// agent i → attacker: u_i(k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// u_i(k).
+    pub u: f64,
+}
+fixed!(Payload, Command, "command", Command => [u]);
+
+/// attacker → agent i: ū_i(k) = u_i(k) + χ_i(k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actuation {
+    /// ū_i(k).
+    pub ubar: f64,
+}
+fixed!(Payload, Actuation, "actuation", Actuation => [ubar]);
+
+/// orchestrator → member: the model changed; load the scenario of `epoch`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Reload {
+    /// The new epoch.
+    pub epoch: u64,
+}
+fixed!(Payload, Reload, "reload", Reload => [epoch]);
+
+/// attacker → twin i (or, single-layer, agent i): per expected link, in the
+/// delivery's order ([`twinlayer_core::topology::Topology::links_into`]),
+/// the value, or `None` when cut. Encoded as the values (0 where cut)
+/// followed by one 0/1 flag per link: the mask is the end-of-delivery
+/// marker of a synchronous network.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Delivery {
+    /// What got through, per link.
+    pub links: Vec<Option<f64>>,
+}
+
+impl Payload for Delivery {
+    const KIND: Kind = Kind::Delivery;
+    const NAME: &'static str = "delivery";
+
+    fn encode(&self, out: &mut Vec<f64>) {
+        out.extend(self.links.iter().map(|v| v.unwrap_or(0.0)));
+        out.extend(self.links.iter().map(|v| v.is_some().put()));
+    }
+
+    fn decode(p: &[f64]) -> Result<Self, Malformed> {
+        if p.len() % 2 != 0 {
+            return Err(malformed(Self::NAME, format!("{} values: not values and a mask of one length", p.len())));
         }
-        Ok(Self { k: step(Self::NAME, p[0])?, dos: flag(Self::NAME, p[1])?, chi: p[2..].to_vec() })
+        let (values, mask) = p.split_at(p.len() / 2);
+        let links = values
+            .iter()
+            .zip(mask)
+            .map(|(&v, &m)| Ok(bool::get(Self::NAME, m)?.then_some(v)))
+            .collect::<Result<_, Malformed>>()?;
+        Ok(Self { links })
     }
 }
 
-/// What reached a twin (or, single-layer, an agent): per expected link, the
-/// value or `None` when cut. Encoded as the values (0 where cut) followed by
-/// one 0/1 flag per link.
-pub fn encode_delivery(links: &[Option<f64>], out: &mut Vec<f64>) {
-    out.extend(links.iter().map(|v| v.unwrap_or(0.0)));
-    out.extend(links.iter().map(|v| f64::from(u8::from(v.is_some()))));
+/// orchestrator → member: `member` was respawned and redoes step k; resend
+/// it what was sent it for step k and later.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Resend {
+    /// The respawned member.
+    pub member: Member,
 }
 
-/// Decodes a delivery of `n` links into `out`.
-pub fn decode_delivery(p: &[f64], n: usize, out: &mut Vec<Option<f64>>) -> Result<(), Malformed> {
-    const WHAT: &str = "delivery";
-    if p.len() != 2 * n {
-        return Err(malformed(WHAT, format!("{} values for {n} links, expected {}", p.len(), 2 * n)));
+impl Payload for Resend {
+    const KIND: Kind = Kind::Resend;
+    const NAME: &'static str = "resend";
+
+    fn encode(&self, out: &mut Vec<f64>) {
+        out.extend([f64::from(self.member.role as u32), f64::from(self.member.id)]);
     }
-    out.clear();
-    for i in 0..n {
-        out.push(flag(WHAT, p[n + i])?.then_some(p[i]));
+
+    fn decode(p: &[f64]) -> Result<Self, Malformed> {
+        let [role, id] = exact(Self::NAME, p)?;
+        let role = u32::try_from(u64::get(Self::NAME, role)?)
+            .ok()
+            .and_then(Role::from_u32)
+            .ok_or_else(|| malformed(Self::NAME, format!("{role} is not a role")))?;
+        let id = u64::get(Self::NAME, id)?;
+        let id = u32::try_from(id).map_err(|_| malformed(Self::NAME, format!("{id} is not a follower id")))?;
+        Ok(Self { member: Member { role, id } })
     }
-    Ok(())
-}
-
-/// A member as a payload (`Resend`): its role and id.
-pub fn encode_member(m: Member) -> [f64; 2] {
-    [f64::from(m.role as u32), f64::from(m.id)]
-}
-
-/// Decodes a member payload.
-pub fn member(p: &[f64]) -> Result<Member, Malformed> {
-    const WHAT: &str = "member";
-    let [role, id] = exact(WHAT, p)?;
-    let role = u32::try_from(step(WHAT, role)?)
-        .ok()
-        .and_then(Role::from_u32)
-        .ok_or_else(|| malformed(WHAT, format!("{role} is not a role")))?;
-    let id = step(WHAT, id)?;
-    let id = u32::try_from(id).map_err(|_| malformed(WHAT, format!("{id} is not a follower id")))?;
-    Ok(Member { role, id })
-}
-
-/// The single value of a payload (`LeaderOutput`, `TwinOutput`, `Command`, …).
-pub fn one(what: &'static str, p: &[f64]) -> Result<f64, Malformed> {
-    let [v] = exact(what, p)?;
-    Ok(v)
-}
-
-/// The two values of a `Reference`: ỹ(k+1), ỹ(k).
-pub fn two(what: &'static str, p: &[f64]) -> Result<(f64, f64), Malformed> {
-    let [a, b] = exact(what, p)?;
-    Ok((a, b))
 }
 
 #[cfg(test)]
@@ -183,6 +272,12 @@ mod tests {
     use super::*;
 
     fn round_trip<T: Wire + PartialEq + std::fmt::Debug>(v: T) {
+        let mut p = Vec::new();
+        v.encode(&mut p);
+        assert_eq!(T::decode(&p).unwrap(), v);
+    }
+
+    fn round_trip_payload<T: Payload + PartialEq + std::fmt::Debug>(v: T) {
         let mut p = Vec::new();
         v.encode(&mut p);
         assert_eq!(T::decode(&p).unwrap(), v);
@@ -216,6 +311,23 @@ mod tests {
         round_trip(AttackerState { k: 9, dos: true, chi: vec![0.09, -0.18, 0.0] });
     }
 
+    /// Guards every message payload: each decodes to what was encoded, to the bit.
+    #[test]
+    fn payloads_round_trip_exactly() {
+        round_trip_payload(LeaderOutput { y0: -0.0 });
+        round_trip_payload(TwinOutput { yt: 5e-324 });
+        round_trip_payload(AgentOutput { y: 1e300 });
+        round_trip_payload(Reference { yt_next: 0.1, yt: -0.2 });
+        round_trip_payload(Command { u: 2.5 });
+        round_trip_payload(Actuation { ubar: -1.0 });
+        round_trip_payload(Reload { epoch: 12 });
+        round_trip_payload(Resend { member: Member::agent(7) });
+        round_trip_payload(Delivery { links: vec![Some(0.25), None, Some(-0.0)] });
+        let mut p = Vec::new();
+        Delivery { links: vec![Some(-0.0)] }.encode(&mut p);
+        assert!(Delivery::decode(&p).unwrap().links[0].unwrap().is_sign_negative());
+    }
+
     /// Guards that malformed payloads are errors with a reason, never misread.
     #[test]
     fn malformed_payloads_are_rejected() {
@@ -223,22 +335,10 @@ mod tests {
         assert!(LeaderState::decode(&[1.5, 0.0]).unwrap_err().why.contains("not a step"));
         assert!(TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]).unwrap_err().why.contains("not a flag"));
         assert!(AttackerState::decode(&[]).is_err());
-        let mut out = Vec::new();
-        assert!(decode_delivery(&[1.0, 2.0, 1.0], 2, &mut out).is_err());
-        assert!(decode_delivery(&[1.0, 2.0], 1, &mut out).is_err());
-    }
-
-    /// Guards the delivery mask: cut links come back as None, delivered values exactly.
-    #[test]
-    fn deliveries_round_trip() {
-        let links = [Some(0.25), None, Some(-0.0)];
-        let mut p = Vec::new();
-        encode_delivery(&links, &mut p);
-        let mut out = Vec::new();
-        decode_delivery(&p, 3, &mut out).unwrap();
-        assert_eq!(out.len(), 3);
-        assert_eq!(out[0], Some(0.25));
-        assert_eq!(out[1], None);
-        assert!(out[2].unwrap().is_sign_negative());
+        assert!(Delivery::decode(&[1.0, 2.0, 1.0]).is_err());
+        assert!(Delivery::decode(&[1.0, 2.0]).unwrap_err().why.contains("not a flag"));
+        assert!(Reference::decode(&[1.0]).is_err());
+        assert!(Resend::decode(&[9.0, 1.0]).unwrap_err().why.contains("not a role"));
+        assert!(Reload::decode(&[-1.0]).unwrap_err().why.contains("not a step"));
     }
 }

@@ -11,7 +11,7 @@ use crate::attacker::DosRule;
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
 use crate::expr::Expr;
 use crate::mfac::{self, Compensator, Gains};
-use crate::topology::FollowerId;
+use crate::topology::{Delivery, FollowerId};
 
 /// How agent i is guided.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -83,12 +83,7 @@ pub enum Guidance<'a> {
     },
     /// Single-layer mode: y_j(k) of the agents heard (ascending id, `None`
     /// when cut) and y_0(k) when pinned and delivered.
-    Neighbours {
-        /// y_j(k).
-        neighbours: &'a [Option<f64>],
-        /// y_0(k).
-        leader: Option<f64>,
-    },
+    Neighbours(Delivery<'a>),
 }
 
 /// The controller's output at step k, before the actuator: u(k) and the
@@ -143,7 +138,7 @@ impl AgentConfig {
         let rho = mfac::law_gain(phi_hat, g.gamma, g.lambda);
         let (sigma, drive, dos) = match (guidance, self.mode) {
             (Guidance::Reference { yt_next, yt }, AgentMode::TrackTwin) => (Some(yt - y), rho * (yt_next - y), false),
-            (Guidance::Neighbours { neighbours, leader }, AgentMode::Consensus { pinned, rule }) => {
+            (Guidance::Neighbours(Delivery { neighbours, leader }), AgentMode::Consensus { pinned, rule }) => {
                 let complete = neighbours.iter().all(Option::is_some) && (!pinned || leader.is_some());
                 let xi = mfac::local_error(y, neighbours, leader);
                 if complete || rule == DosRule::UseReceived {

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
 use crate::dos::{FIRST_DOS_STEP, Schedule};
 use crate::expr::Expr;
-use crate::topology::{FollowerId, Topology};
+use crate::topology::{FollowerId, Source, Topology};
 
 /// What a twin does with a partial delivery under per-link DoS (DESIGN.md §1).
 /// Under the paper's global DoS nothing is delivered and both rules hold ũ.
@@ -242,9 +242,9 @@ impl AttackModel {
         let ids = topo.ids();
         let to = ids[i];
         out.clear();
-        out.extend(topo.hears(i).iter().map(|&j| (!cuts.cut(ids[j], to)).then(|| output(j))));
-        if topo.pinned(i) {
-            out.push((!cuts.cut(LEADER_ID, to)).then_some(y0));
-        }
+        out.extend(topo.links_into(i).map(|source| match source {
+            Source::Follower(j) => (!cuts.cut(ids[j], to)).then(|| output(j)),
+            Source::Leader => (!cuts.cut(LEADER_ID, to)).then_some(y0),
+        }));
     }
 }

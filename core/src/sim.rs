@@ -12,7 +12,7 @@ use crate::live::{Change, Plan, Refused};
 use crate::monitor::{Monitor, ViolationCounts};
 use crate::record::{Event, EventKind, Row};
 use crate::scenario::Scenario;
-use crate::twin::{Delivery, TwinConfig, TwinState};
+use crate::twin::{TwinConfig, TwinState};
 
 /// The whole system's state after some step k: every role's serialisable
 /// state. A system restored from it continues with the same bits.
@@ -227,10 +227,6 @@ impl<'s> Sim<'s> {
         s.attack.advance(&mut self.state.attacker, k, limits)?;
         let attacker = &self.state.attacker;
         let cuts = s.attack.cuts(k);
-        let split = |heard: &[Option<f64>], i: usize| {
-            let n = topo.hears(i).len();
-            (n, if topo.pinned(i) { heard[n] } else { None })
-        };
 
         // Twin layer: every twin from the values of step k, simultaneously.
         if s.twin_layer {
@@ -238,8 +234,7 @@ impl<'s> Sim<'s> {
             for (i, cfg) in self.twins.iter().enumerate() {
                 let twins = &self.state.twins;
                 s.attack.deliver(&cuts, topo, i, |j| twins[j].y_next, leader.y0, &mut self.heard);
-                let (n, heard_leader) = split(&self.heard, i);
-                let delivery = Delivery { neighbours: &self.heard[..n], leader: heard_leader };
+                let delivery = topo.delivery(i, &self.heard).expect("the adversary delivers one value per link");
                 self.next_twins.push(cfg.step(&self.state.twins[i], delivery)?);
             }
             std::mem::swap(&mut self.state.twins, &mut self.next_twins);
@@ -260,9 +255,8 @@ impl<'s> Sim<'s> {
             } else {
                 let y_now = &self.y_now;
                 s.attack.deliver(&cuts, topo, i, |j| y_now[j], leader.y0, &mut self.heard);
-                let (n, heard_leader) = split(&self.heard, i);
-                let guidance = Guidance::Neighbours { neighbours: &self.heard[..n], leader: heard_leader };
-                cfg.control(prev, guidance)?
+                let delivery = topo.delivery(i, &self.heard).expect("the adversary delivers one value per link");
+                cfg.control(prev, Guidance::Neighbours(delivery))?
             };
             let ubar = command.u + attacker.chi[i];
             self.state.agents[i] = cfg.actuate(prev, &command, ubar)?;

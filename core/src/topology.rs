@@ -79,6 +79,26 @@ impl Family {
     }
 }
 
+/// Where one value of a delivery comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// The follower of this index.
+    Follower(usize),
+    /// The leader.
+    Leader,
+}
+
+/// What reached follower i at step k: one entry per follower it hears
+/// (ascending id; `None` when the link was cut), and the leader's value if it
+/// is pinned.
+#[derive(Debug, Clone, Copy)]
+pub struct Delivery<'a> {
+    /// ỹ_j(k) (or y_j(k), single-layer) of the followers i hears.
+    pub neighbours: &'a [Option<f64>],
+    /// y_0(k), when delivered (always `None` for an unpinned follower).
+    pub leader: Option<f64>,
+}
+
 impl Topology {
     /// Builds the graph. `ids` must be sorted and unique and every id in
     /// `hears` must be one of them (scenario validation ensures both).
@@ -125,6 +145,26 @@ impl Topology {
     /// c_i: whether follower `i` hears the leader.
     pub fn pinned(&self, i: usize) -> bool {
         self.pinned[i]
+    }
+
+    /// Where the values of follower `i`'s delivery come from, in the
+    /// delivery's order: the followers it hears by ascending id, then the
+    /// leader if it is pinned. This is the one place the layout is written;
+    /// the adversary builds deliveries by it and [`Topology::delivery`]
+    /// splits them.
+    pub fn links_into(&self, i: usize) -> impl Iterator<Item = Source> + '_ {
+        self.hears[i].iter().map(|&j| Source::Follower(j)).chain(self.pinned[i].then_some(Source::Leader))
+    }
+
+    /// Follower `i`'s delivery `heard`, laid out as [`Topology::links_into`],
+    /// as the values of its neighbours and the leader's. `None` when `heard`
+    /// does not have one entry per link.
+    pub fn delivery<'a>(&self, i: usize, heard: &'a [Option<f64>]) -> Option<Delivery<'a>> {
+        let n = self.hears[i].len();
+        if heard.len() != self.in_degree(i) {
+            return None;
+        }
+        Some(Delivery { neighbours: &heard[..n], leader: if self.pinned[i] { heard[n] } else { None } })
     }
 
     /// Σ_j a_ij + c_i, the in-degree of follower `i` in Ḡ.

@@ -47,15 +47,7 @@ pub struct TwinState {
     pub dos: bool,
 }
 
-/// What reached twin i at step k: one entry per follower it hears (ascending
-/// id; `None` when the link was cut), and the leader's value if it is pinned.
-#[derive(Debug, Clone, Copy)]
-pub struct Delivery<'a> {
-    /// ỹ_j(k) of the followers twin i hears.
-    pub neighbours: &'a [Option<f64>],
-    /// y_0(k), when delivered (always `None` for an unpinned twin).
-    pub leader: Option<f64>,
-}
+pub use crate::topology::Delivery;
 
 impl TwinConfig {
     fn site(&self, step: u64) -> Site {

@@ -6,9 +6,10 @@
 //! adversary is ticked for k+1 it is already there.
 
 use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::msg::{Kind, Member};
+use twinlayer_bus::msg::Member;
 use twinlayer_bus::role::{self, Grants, RoleResult};
 use twinlayer_bus::transport::Endpoint;
+use twinlayer_bus::wire::LeaderOutput;
 use twinlayer_core::leader::LeaderState;
 use twinlayer_core::scenario::Scenario;
 
@@ -25,7 +26,7 @@ pub fn run<E: Endpoint>(
         let mut next = scenario.leader.step(&state, &scenario.limits).ok();
         // Rung, this once: nothing orders it before the adversary's first tick.
         if let Some(n) = &next {
-            mb.send(Member::ATTACKER, Kind::LeaderOutput, n.k, &[n.y0])?;
+            mb.post(true, Member::ATTACKER, n.k, &LeaderOutput { y0: n.y0 })?;
         }
         loop {
             let k = state.k + 1;
@@ -34,7 +35,7 @@ pub fn run<E: Endpoint>(
             state = now;
             next = scenario.leader.step(&state, &scenario.limits).ok();
             if let Some(n) = &next {
-                mb.send_ringing(grants.ring_data(), Member::ATTACKER, Kind::LeaderOutput, n.k, &[n.y0])?;
+                mb.post(grants.ring_data(), Member::ATTACKER, n.k, &LeaderOutput { y0: n.y0 })?;
             }
             role::done(mb, k, &state, &mut buf)?;
         }

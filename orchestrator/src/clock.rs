@@ -11,7 +11,7 @@ use tracing::{debug, info, warn};
 use twinlayer_bus::mailbox::{Mailbox, WaitError};
 use twinlayer_bus::msg::{Kind, Member, Message, Role};
 use twinlayer_bus::registry::RunInfo;
-use twinlayer_bus::wire::{self, Wire};
+use twinlayer_bus::wire::{self, Reload, Resend, Wire};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, Sim, SystemState};
@@ -267,7 +267,8 @@ impl<S: Supervisor> Drive<'_, S> {
         match self.mb.wait_match(step, wanted, &mut go_on) {
             Ok(m) => Ok(Ok(m)),
             Err(WaitError::Orphaned) => Ok(Err(why.unwrap_or(Why::Interrupted))),
-            Err(e) => Err(twinlayer_bus::transport::BusError::Receive(e.to_string()).into()),
+            Err(WaitError::Bus(e)) => Err(e.into()),
+            Err(e) => Err(EngineError::Wait(e)),
         }
     }
 
@@ -361,7 +362,8 @@ impl<S: Supervisor> Drive<'_, S> {
             let again_now: Vec<Member> = match why {
                 Why::Late(..) if Instant::now() < deadline => {
                     for &m in &external {
-                        self.mb.send(m, Kind::Reload, k, &[self.mb.epoch() as f64])?;
+                        let epoch = self.mb.epoch();
+                        self.mb.post(true, m, k, &Reload { epoch })?;
                     }
                     continue;
                 }
@@ -435,7 +437,7 @@ impl<S: Supervisor> Drive<'_, S> {
             self.mb.send(m, Kind::Tick, granted, &[])?;
             for &peer in &self.peers {
                 if peer != m {
-                    self.mb.send(peer, Kind::Resend, k, &wire::encode_member(m))?;
+                    self.mb.post(true, peer, k, &Resend { member: m })?;
                 }
             }
         }

@@ -8,12 +8,12 @@ use std::time::Duration;
 
 use twinlayer_bus::control::codec::{decode_command, encode_reply};
 use twinlayer_bus::control::{Command, ControlServer, Refusal, Reply};
-use twinlayer_bus::transport::BusError;
+use twinlayer_bus::transport::CallError;
 
 /// A source of control requests.
 pub trait ControlPort {
     /// Answers every request waiting, each with `handle`; returns how many.
-    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, BusError>;
+    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, CallError>;
 }
 
 /// The run's control service over iceoryx2: requests decoded, replies
@@ -31,7 +31,7 @@ impl IpcControl {
 }
 
 impl ControlPort for IpcControl {
-    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, BusError> {
+    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, CallError> {
         self.server.poll(&mut |bytes: &[u8]| {
             let reply = match decode_command(bytes) {
                 Ok(c) => handle(c),
@@ -65,7 +65,7 @@ pub fn channel() -> (ChannelControl, ControlHandle) {
 }
 
 impl ControlPort for ChannelControl {
-    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, BusError> {
+    fn serve(&mut self, handle: &mut dyn FnMut(Command) -> Reply) -> Result<usize, CallError> {
         let mut served = 0;
         loop {
             match self.requests.try_recv() {
@@ -80,19 +80,10 @@ impl ControlPort for ChannelControl {
     }
 }
 
-/// Why a call over a [`ControlHandle`] got no reply.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum CallError {
-    /// The run has ended (its clock dropped the channel).
-    #[error("the run is not running")]
-    NotRunning,
-    /// No reply in time: the clock answers at step boundaries.
-    #[error("no reply within {0:?}")]
-    Timeout(Duration),
-}
-
 impl ControlHandle {
-    /// Sends `command` and waits up to `timeout` for its reply.
+    /// Sends `command` and waits up to `timeout` for its reply:
+    /// [`CallError::NotRunning`] when the run has ended,
+    /// [`CallError::Timeout`] when no boundary came in time.
     pub fn call(&self, command: Command, timeout: Duration) -> Result<Reply, CallError> {
         let (tx, rx) = mpsc::channel();
         self.requests.send((command, tx)).map_err(|_| CallError::NotRunning)?;

@@ -202,7 +202,22 @@ pub enum EngineError {
     /// A change of membership made the state impossible (should not happen: changes are validated).
     #[error("the state cannot follow the change of followers: {0}")]
     Rebase(Breakdown),
+    /// A wait of the orchestrator's ended in a way only members' waits do.
+    #[error(transparent)]
+    Wait(twinlayer_bus::mailbox::WaitError),
 }
+
+/// The bus's operation errors, each as [`EngineError::Bus`].
+macro_rules! from_bus {
+    ($($e:ident),+) => {$(
+        impl From<twinlayer_bus::transport::$e> for EngineError {
+            fn from(e: twinlayer_bus::transport::$e) -> Self {
+                Self::Bus(e.into())
+            }
+        }
+    )+};
+}
+from_bus!(OpenError, SendError, RecvError, CallError);
 
 /// Every member of a run of `s`, the orchestrator first.
 pub fn members(s: &Scenario) -> Vec<Member> {

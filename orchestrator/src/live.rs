@@ -14,6 +14,7 @@ use tracing::{info, warn};
 use twinlayer_bus::control::{Answer, Command, Join, JoinPart, MemberStatus, Refusal, Reply, Status};
 use twinlayer_bus::msg::{Kind, Member, Role};
 use twinlayer_bus::registry::RunInfo;
+use twinlayer_bus::wire::Reload;
 use twinlayer_core::live::{self, Applied, Change, NewFollower};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::rng::{Rng, stream};
@@ -559,7 +560,7 @@ impl<S: Supervisor> Drive<'_, S> {
         // Those that stay load the new scenario; those that join start.
         for &m in &self.peers {
             if !leaving.contains(&m) {
-                self.mb.send(m, Kind::Reload, k, &[epoch as f64])?;
+                self.mb.post(true, m, k, &Reload { epoch })?;
             }
         }
         self.sup.prepare(&joining)?;
@@ -567,7 +568,7 @@ impl<S: Supervisor> Drive<'_, S> {
             match self.live.external.remove(&m) {
                 // Started by hand and waiting: admitted like the others reload.
                 Some(pid) if self.sup.adopt(m, pid).is_ok() => {
-                    self.mb.send(m, Kind::Reload, k, &[epoch as f64])?;
+                    self.mb.post(true, m, k, &Reload { epoch })?;
                 }
                 _ => self.sup.start(m, Start { incarnation: 0, epoch, window: self.opts.window })?,
             }

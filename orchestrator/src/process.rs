@@ -275,6 +275,9 @@ impl Supervisor for ProcessSupervisor {
             let (_, mut old) = self.procs.remove(i);
             let _ = old.kill();
             old.wait();
+            // The dead incarnation's ports hold slots of its services until
+            // cleaned: free them before the next one opens its own.
+            self.bus.clean_dead_nodes();
         }
         let child = self.spawn(member, how)?;
         self.procs.push((member, Process::Child(child)));

@@ -2,12 +2,12 @@
 //! 1–4). It learns of DoS only from the adversary's delivery mask.
 
 use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::role::{self, Grants, RoleResult};
+use twinlayer_bus::msg::Member;
+use twinlayer_bus::role::{self, Grants, RoleError, RoleResult};
 use twinlayer_bus::transport::Endpoint;
-use twinlayer_bus::wire;
+use twinlayer_bus::wire::{Delivery, Reference, TwinOutput};
 use twinlayer_core::scenario::Scenario;
-use twinlayer_core::twin::{Delivery, TwinState};
+use twinlayer_core::twin::TwinState;
 
 /// Runs twin `index` (follower index in the scenario) until stopped.
 pub fn run<E: Endpoint>(
@@ -17,26 +17,21 @@ pub fn run<E: Endpoint>(
     mb: &mut Mailbox<E>,
     go_on: &mut dyn FnMut() -> bool,
 ) -> RoleResult {
-    let cfg = scenario.twin_config(index).expect("a twin process runs only with the twin layer on");
-    let id = cfg.id;
-    let neighbours = scenario.topology.hears(index).len();
-    let links = neighbours + usize::from(cfg.pinned);
+    let Some(cfg) = scenario.twin_config(index) else {
+        return Err(RoleError::NoTwinLayer);
+    };
+    let topo = &scenario.topology;
     role::until_stopped(|| {
         let mut state: TwinState = role::restore(mb, go_on)?;
-        let (mut heard, mut buf) = (Vec::with_capacity(links), Vec::new());
+        let (mut heard, mut buf) = (Delivery::default(), Vec::new());
         // ỹ(k+1) is known at the end of step k: published then, quietly (the
         // adversary reads it when ticked for k+1, which is causally later) —
         // except after a restore, where nothing orders it before that tick.
-        mb.send(Member::ATTACKER, Kind::TwinOutput, state.k + 1, &[state.y_next])?;
+        mb.post(true, Member::ATTACKER, state.k + 1, &TwinOutput { yt: state.y_next })?;
         loop {
             let k = state.k + 1;
             grants.wait(mb, k, go_on)?;
-            let d = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
-            wire::decode_delivery(&d.payload, links, &mut heard)?;
-            let delivery = Delivery {
-                neighbours: &heard[..neighbours],
-                leader: if cfg.pinned { heard[neighbours] } else { None },
-            };
+            let delivery = role::delivery(mb, topo, index, k, &mut heard, go_on)?;
             state = match cfg.step(&state, delivery) {
                 Ok(s) => s,
                 Err(_) => return role::failed(mb, k, go_on),
@@ -44,8 +39,8 @@ pub fn run<E: Endpoint>(
             // Done and the next output before the reference: the agent's done,
             // which wakes the orchestrator, is causally after both.
             role::done_quiet(mb, k, &state, &mut buf)?;
-            mb.send_ringing(grants.ring_data(), Member::ATTACKER, Kind::TwinOutput, k + 1, &[state.y_next])?;
-            mb.send(Member::agent(id), Kind::Reference, k, &[state.y_next, state.y])?;
+            mb.post(grants.ring_data(), Member::ATTACKER, k + 1, &TwinOutput { yt: state.y_next })?;
+            mb.post(true, Member::agent(cfg.id), k, &Reference { yt_next: state.y_next, yt: state.y })?;
         }
     })
 }

@@ -22,7 +22,7 @@
 //!   256 KiB limit).
 //! - A killed server (`kill -9` of the orchestrator) still looks connected
 //!   until its dead node is cleaned ([`crate::ipc::RunBus::clean_dead_nodes`]):
-//!   calls time out until then and give [`BusError::NotRunning`] after. A
+//!   calls time out until then and give [`CallError::NotRunning`] after. A
 //!   killed client keeps one of the [`MAX_CLIENTS`] slots until the same
 //!   clean-up.
 //! - While any client holds the service, it outlives its server: a new
@@ -39,7 +39,7 @@ use iceoryx2::service::builder::request_response::{RequestResponseCreateError, R
 use iceoryx2::service::port_factory::client::ClientCreateError;
 use iceoryx2::service::port_factory::request_response;
 
-use crate::transport::BusError;
+use crate::transport::{CallError, cause};
 
 /// The control service's name, under the run's prefix.
 pub const SERVICE: &str = "twinlayer/control";
@@ -63,8 +63,8 @@ const ACTIVE_REQUESTS: usize = 1;
 
 type ControlService = request_response::PortFactory<ipc::Service, [u8], (), [u8], ()>;
 
-fn service_name() -> Result<ServiceName, BusError> {
-    ServiceName::new(SERVICE).map_err(|e| BusError::Control { what: "service name", detail: format!("{e:?}") })
+fn service_name() -> Result<ServiceName, CallError> {
+    ServiceName::new(SERVICE).map_err(|e| CallError::Service { what: "service name", source: cause(e) })
 }
 
 /// The orchestrator's end: creates the run's control service and answers
@@ -76,7 +76,7 @@ pub struct ControlServer {
 
 impl ControlServer {
     /// Creates the control service of `node`'s run and its one server.
-    pub fn create(node: &Node<ipc::Service>) -> Result<Self, BusError> {
+    pub fn create(node: &Node<ipc::Service>) -> Result<Self, CallError> {
         let service = node
             .service_builder(&service_name()?)
             .request_response::<[u8], [u8]>()
@@ -93,16 +93,9 @@ impl ControlServer {
             // executed behind its back.
             .enable_fire_and_forget_requests(false)
             .create()
-            .map_err(|e| BusError::Control {
-                what: "service",
-                detail: match e {
-                    RequestResponseCreateError::AlreadyExists => {
-                        "already exists: another orchestrator serves this run, or a ctl process still holds the \
-                         service of an earlier one"
-                            .to_owned()
-                    }
-                    e => format!("{e:?}"),
-                },
+            .map_err(|e| match e {
+                RequestResponseCreateError::AlreadyExists => CallError::AlreadyServed,
+                e => CallError::Service { what: "service", source: cause(e) },
             })?;
         let server = service
             .server_builder()
@@ -111,7 +104,7 @@ impl ControlServer {
             .max_loaned_responses_per_request(1)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
-            .map_err(|e| BusError::Control { what: "server", detail: format!("{e:?}") })?;
+            .map_err(|e| CallError::Service { what: "server", source: cause(e) })?;
         Ok(Self { server, _service: service })
     }
 
@@ -122,10 +115,10 @@ impl ControlServer {
     /// logged and replaced by an empty reply; one that cannot be delivered
     /// (its client left) is logged and dropped. Only failing to receive is an
     /// error.
-    pub fn poll(&self, handle: &mut dyn FnMut(&[u8]) -> Vec<u8>) -> Result<usize, BusError> {
+    pub fn poll(&self, handle: &mut dyn FnMut(&[u8]) -> Vec<u8>) -> Result<usize, CallError> {
         let mut handled = 0;
         while let Some(request) =
-            self.server.receive().map_err(|e| BusError::Control { what: "receive", detail: format!("{e:?}") })?
+            self.server.receive().map_err(|e| CallError::Service { what: "receive", source: cause(e) })?
         {
             let reply = handle(request.payload());
             handled += 1;
@@ -139,20 +132,21 @@ impl ControlServer {
 
 /// Sends `reply` to `request`'s client, or an empty reply when `reply` is
 /// too long or its memory cannot be had.
-fn answer(request: &ActiveRequest<ipc::Service, [u8], (), [u8], ()>, reply: &[u8]) -> Result<(), String> {
+fn answer(request: &ActiveRequest<ipc::Service, [u8], (), [u8], ()>, reply: &[u8]) -> Result<(), CallError> {
+    let fail = |source| CallError::Service { what: "reply", source };
     let loaned = if reply.len() > MAX_LEN {
-        Err(format!("longer than the maximum of {MAX_LEN} bytes"))
+        Err(CallError::TooLarge { len: reply.len(), max: MAX_LEN })
     } else {
-        request.loan_slice_uninit(reply.len()).map_err(|e| format!("{e:?}"))
+        request.loan_slice_uninit(reply.len()).map_err(|e| fail(cause(e)))
     };
     let response = match loaned {
         Ok(response) => response.write_from_slice(reply),
         Err(why) => {
             tracing::warn!(len = reply.len(), "control reply not sent ({why}): sending an empty reply");
-            request.loan_slice_uninit(0).map_err(|e| format!("{e:?}"))?.write_from_slice(&[])
+            request.loan_slice_uninit(0).map_err(|e| fail(cause(e)))?.write_from_slice(&[])
         }
     };
-    response.send().map_err(|e| format!("{e:?}"))
+    response.send().map_err(|e| fail(cause(e)))
 }
 
 /// A process's end for talking to a running run's orchestrator.
@@ -162,15 +156,15 @@ pub struct ControlClient {
 }
 
 impl ControlClient {
-    /// Opens the control service of `node`'s run; [`BusError::NotRunning`]
+    /// Opens the control service of `node`'s run; [`CallError::NotRunning`]
     /// when the run has none.
-    pub fn open(node: &Node<ipc::Service>) -> Result<Self, BusError> {
+    pub fn open(node: &Node<ipc::Service>) -> Result<Self, CallError> {
         let service =
             node.service_builder(&service_name()?).request_response::<[u8], [u8]>().open().map_err(|e| match e {
                 RequestResponseOpenError::DoesNotExist | RequestResponseOpenError::IsMarkedForDestruction => {
-                    BusError::NotRunning
+                    CallError::NotRunning
                 }
-                e => BusError::Control { what: "service", detail: format!("{e:?}") },
+                e => CallError::Service { what: "service", source: cause(e) },
             })?;
         let client = service
             .client_builder()
@@ -179,55 +173,49 @@ impl ControlClient {
             .max_active_requests(ACTIVE_REQUESTS)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
-            .map_err(|e| BusError::Control {
-                what: "client",
-                detail: match e {
-                    ClientCreateError::ExceedsMaxSupportedClients => format!(
-                        "{MAX_CLIENTS} clients are attached already (killed ones count until the orchestrator \
-                         cleans dead nodes)"
-                    ),
-                    e => format!("{e:?}"),
-                },
+            .map_err(|e| match e {
+                ClientCreateError::ExceedsMaxSupportedClients => CallError::TooManyClients(MAX_CLIENTS),
+                e => CallError::Service { what: "client", source: cause(e) },
             })?;
         Ok(Self { client, _service: service })
     }
 
     /// Sends `request` and waits up to `timeout` for its reply.
     ///
-    /// [`BusError::Timeout`] when no reply came in time (the server is busy,
-    /// hangs, or its process was killed), [`BusError::NotRunning`] when no
+    /// [`CallError::Timeout`] when no reply came in time (the server is busy,
+    /// hangs, or its process was killed), [`CallError::NotRunning`] when no
     /// server took the request or the server went away without replying.
-    pub fn call(&self, request: &[u8], timeout: Duration) -> Result<Vec<u8>, BusError> {
+    pub fn call(&self, request: &[u8], timeout: Duration) -> Result<Vec<u8>, CallError> {
         if request.len() > MAX_LEN {
-            return Err(BusError::TooLarge { len: request.len(), max: MAX_LEN });
+            return Err(CallError::TooLarge { len: request.len(), max: MAX_LEN });
         }
-        let fail = |what, e: String| BusError::Control { what, detail: e };
+        let fail = |what, source| CallError::Service { what, source };
         let pending = self
             .client
             .loan_slice_uninit(request.len())
-            .map_err(|e| fail("request", format!("{e:?}")))?
+            .map_err(|e| fail("request", cause(e)))?
             .write_from_slice(request)
             .send()
-            .map_err(|e| fail("request", format!("{e:?}")))?;
+            .map_err(|e| fail("request", cause(e)))?;
         if pending.number_of_server_connections() == 0 {
-            return Err(BusError::NotRunning);
+            return Err(CallError::NotRunning);
         }
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(reply) = pending.receive().map_err(|e| fail("reply", format!("{e:?}")))? {
+            if let Some(reply) = pending.receive().map_err(|e| fail("reply", cause(e)))? {
                 return Ok(reply.payload().to_vec());
             }
             // The server dropped the request or went away; a reply sent just
             // before that is in the buffer already.
             if !pending.is_connected() {
-                return match pending.receive().map_err(|e| fail("reply", format!("{e:?}")))? {
+                return match pending.receive().map_err(|e| fail("reply", cause(e)))? {
                     Some(reply) => Ok(reply.payload().to_vec()),
-                    None => Err(BusError::NotRunning),
+                    None => Err(CallError::NotRunning),
                 };
             }
             let now = Instant::now();
             if now >= deadline {
-                return Err(BusError::Timeout(timeout));
+                return Err(CallError::Timeout(timeout));
             }
             std::thread::sleep(POLL_INTERVAL.min(deadline - now));
         }
@@ -390,7 +378,7 @@ mod tests {
             let client = ControlClient::open(&node).unwrap();
             let timeout = Duration::from_millis(50);
             let start = Instant::now();
-            assert!(matches!(client.call(b"ping", timeout), Err(BusError::Timeout(t)) if t == timeout));
+            assert!(matches!(client.call(b"ping", timeout), Err(CallError::Timeout(t)) if t == timeout));
             assert!(start.elapsed() >= timeout);
             poll_tx.send(()).unwrap();
             assert_eq!(first.recv().unwrap(), 0, "the abandoned request was handled");
@@ -408,7 +396,7 @@ mod tests {
         let run = Run::new("absent");
         {
             let node = run.client_node();
-            assert!(matches!(ControlClient::open(&node), Err(BusError::NotRunning)));
+            assert!(matches!(ControlClient::open(&node), Err(CallError::NotRunning)));
         }
         run.assert_clean();
     }
@@ -426,7 +414,7 @@ mod tests {
                 let _server = ControlServer::create(&server_node).unwrap();
                 ControlClient::open(&node).unwrap()
             };
-            assert!(matches!(client.call(b"ping", LONG), Err(BusError::NotRunning)));
+            assert!(matches!(client.call(b"ping", LONG), Err(CallError::NotRunning)));
         }
         {
             let bus = run.bus.clone();
@@ -444,7 +432,7 @@ mod tests {
             ready.recv().unwrap();
             let node = run.client_node();
             let client = ControlClient::open(&node).unwrap();
-            assert!(matches!(client.call(b"ping", LONG), Err(BusError::NotRunning)));
+            assert!(matches!(client.call(b"ping", LONG), Err(CallError::NotRunning)));
             server.join().unwrap();
         }
         run.assert_clean();
@@ -489,7 +477,7 @@ mod tests {
             let huge = vec![0; MAX_LEN + 1];
             assert!(matches!(
                 client.call(&huge, LONG),
-                Err(BusError::TooLarge { len, max }) if len == MAX_LEN + 1 && max == MAX_LEN
+                Err(CallError::TooLarge { len, max }) if len == MAX_LEN + 1 && max == MAX_LEN
             ));
             assert_eq!(client.call(b"huge", LONG).unwrap(), b"");
             assert_eq!(client.call(b"small", LONG).unwrap(), b"small");
@@ -540,7 +528,7 @@ mod tests {
         let run = Run::new("killed");
         let child = Child(
             std::process::Command::new(std::env::current_exe().unwrap())
-                .args(["--exact", "control::tests::a_killed_server_times_out", "--nocapture"])
+                .args(["--exact", "control::ipc::tests::a_killed_server_times_out", "--nocapture"])
                 .env(CHILD_SERVER, run.bus.run_id())
                 .stdout(std::process::Stdio::null())
                 .spawn()
@@ -551,7 +539,7 @@ mod tests {
             let started = Instant::now();
             let client = loop {
                 match ControlClient::open(&node) {
-                    Err(BusError::NotRunning) if started.elapsed() < LONG => {
+                    Err(CallError::NotRunning) if started.elapsed() < LONG => {
                         std::thread::sleep(Duration::from_millis(5))
                     }
                     client => break client.unwrap(),
@@ -564,12 +552,12 @@ mod tests {
                 assert!(std::process::Command::new("kill").arg("-KILL").arg(pid).status().unwrap().success());
             });
             let short = Duration::from_millis(300);
-            assert!(matches!(client.call(b"hang", short), Err(BusError::Timeout(_))));
+            assert!(matches!(client.call(b"hang", short), Err(CallError::Timeout(_))));
             killer.join().unwrap();
             drop(child);
-            assert!(matches!(client.call(b"hi", short), Err(BusError::Timeout(_))));
+            assert!(matches!(client.call(b"hi", short), Err(CallError::Timeout(_))));
             assert!(run.bus.clean_dead_nodes() >= 1);
-            assert!(matches!(client.call(b"hi", LONG), Err(BusError::NotRunning)));
+            assert!(matches!(client.call(b"hi", LONG), Err(CallError::NotRunning)));
         }
         run.assert_clean();
     }

@@ -11,7 +11,7 @@ use twinlayer_bus::control::codec::{decode_reply, encode_command};
 use twinlayer_bus::control::{Answer, Command, ControlClient, Reply, Status};
 use twinlayer_bus::ipc::{RunBus, RunNode};
 use twinlayer_bus::registry::{RunInfo, alive, running};
-use twinlayer_bus::transport::BusError;
+use twinlayer_bus::transport::CallError;
 use twinlayer_core::live::{Change, NewFollower};
 
 use crate::cli::{AaAction, AddWhat, CtlAction, CtlArgs, DosAction};
@@ -37,7 +37,7 @@ impl Session {
         let bus = RunBus::new(&run.run)?;
         let node = bus.named_node(name)?;
         let client = ControlClient::open(&node).map_err(|e| match e {
-            BusError::NotRunning => {
+            CallError::NotRunning => {
                 anyhow::anyhow!("run {} is not serving control requests (is it ending?)", run.folder)
             }
             e => e.into(),
@@ -49,13 +49,13 @@ impl Session {
     pub fn request(&self, command: &Command, timeout: Duration) -> anyhow::Result<Reply> {
         let (folder, pid) = (&self.run.folder, self.run.pid);
         let bytes = self.client.call(&encode_command(command), timeout).map_err(|e| match e {
-            BusError::Timeout(t) if !alive(pid) => {
+            CallError::Timeout(t) if !alive(pid) => {
                 anyhow::anyhow!("no reply within {t:?}: the run's orchestrator (pid {pid}) is gone")
             }
-            BusError::Timeout(t) => anyhow::anyhow!(
+            CallError::Timeout(t) => anyhow::anyhow!(
                 "no reply within {t:?}: the orchestrator (pid {pid}) answers at step boundaries; is a step hanging?"
             ),
-            BusError::NotRunning => anyhow::anyhow!("run {folder} ended before it replied"),
+            CallError::NotRunning => anyhow::anyhow!("run {folder} ended before it replied"),
             e => e.into(),
         })?;
         Ok(decode_reply(&bytes)?)
