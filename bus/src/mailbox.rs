@@ -237,6 +237,33 @@ impl<E: Endpoint> Mailbox<E> {
         self.wait_match(step, &wanted, go_on)
     }
 
+    /// Handles the orchestrator's `Reload` and `Resend`, which come to any
+    /// wait: a reload to a newer epoch ends it (the error to return).
+    fn control(&mut self, m: &Message) -> Result<Option<WaitError>, SendError> {
+        if m.kind == Kind::Resend {
+            // A peer was respawned: it redoes step m.k and needs again what it
+            // was sent for that step and later.
+            match Resend::decode(&m.payload) {
+                Ok(Resend { member }) => self.resend(member, m.k)?,
+                Err(e) => tracing::warn!(member = %self.ep.me(), "ignored a resend request: {e}"),
+            }
+            return Ok(None);
+        }
+        match Reload::decode(&m.payload) {
+            // A repeat of the reload already done (it is sent again to a
+            // joiner until it answers) is nothing new.
+            Ok(Reload { epoch }) if epoch > self.epoch => {
+                self.set_epoch(epoch);
+                Ok(Some(WaitError::Reload { epoch, from: m.k }))
+            }
+            Ok(_) => Ok(None),
+            Err(e) => {
+                tracing::warn!(member = %self.ep.me(), "ignored a reload: {e}");
+                Ok(None)
+            }
+        }
+    }
+
     /// Waits for the first message `wanted` accepts. With `step`, messages
     /// for earlier steps are dropped as stale; `Stop` always ends the wait.
     pub fn wait_match(
@@ -278,27 +305,9 @@ impl<E: Endpoint> Mailbox<E> {
                 }
                 Some(m) if wanted(&m) && self.current(&m) => return Ok(m),
                 Some(m) if m.kind == Kind::Stop && m.from == Member::ORCHESTRATOR => return Err(WaitError::Stopped),
-                Some(m) if m.kind == Kind::Reload && m.from == Member::ORCHESTRATOR => {
-                    let Reload { epoch } = match Reload::decode(&m.payload) {
-                        Ok(r) => r,
-                        Err(e) => {
-                            tracing::warn!(member = %self.ep.me(), "ignored a reload: {e}");
-                            continue;
-                        }
-                    };
-                    // A repeat of the reload already done (it is sent again to
-                    // a joiner until it answers) is nothing new.
-                    if epoch > self.epoch {
-                        self.set_epoch(epoch);
-                        return Err(WaitError::Reload { epoch, from: m.k });
-                    }
-                }
-                Some(m) if m.kind == Kind::Resend && m.from == Member::ORCHESTRATOR => {
-                    // A peer was respawned: it redoes step m.k and needs again
-                    // what it was sent for that step and later.
-                    match Resend::decode(&m.payload) {
-                        Ok(Resend { member }) => self.resend(member, m.k)?,
-                        Err(e) => tracing::warn!(member = %self.ep.me(), "ignored a resend request: {e}"),
+                Some(m) if m.from == Member::ORCHESTRATOR && matches!(m.kind, Kind::Reload | Kind::Resend) => {
+                    if let Some(reload) = self.control(&m)? {
+                        return Err(reload);
                     }
                 }
                 Some(m) if step.is_some_and(|k| m.k < k) && m.kind != Kind::Restore => {

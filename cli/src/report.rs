@@ -47,6 +47,41 @@ pub fn finish(
     engine: &Engine,
     wall: f64,
 ) -> anyhow::Result<Exit> {
+    warn_assumptions(out);
+    dir.write_trajectory(&out.rows)?;
+    dir.write_events(&out.events)?;
+    let summary = summarise(scenario, resolved, out, engine, wall);
+    dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
+    dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
+    // After the record and the summary: a figure that cannot be drawn loses nothing else.
+    match twinlayer_report::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default()) {
+        Ok(figures) => tracing::debug!(files = figures.len(), "figures drawn"),
+        Err(e) => warn!("the figures were not drawn: {e:#}"),
+    }
+    if !crate::logging::is_quiet() {
+        print_table(scenario, dir, out, engine, wall, &summary);
+    }
+    let (stopped, by_user) = match engine {
+        Engine::Sim => (None, None),
+        Engine::Processes { stopped, stopped_by_user, .. } => (stopped.as_ref(), stopped_by_user.as_ref()),
+    };
+    let written = format!("the {} steps before it are written to {}", out.last_step, dir.path().display());
+    if let Some(b) = &out.breakdown {
+        eprintln!("error: {b}\n{written}");
+        return Ok(Exit::Breakdown);
+    }
+    if let Some(why) = by_user {
+        crate::say!("{why}: {written}");
+    }
+    if let Some(why) = stopped {
+        eprintln!("error: {why}\n{written}");
+        return Ok(Exit::Fault);
+    }
+    Ok(Exit::Ok)
+}
+
+/// The first assumption warnings to the terminal; the rest are in the record.
+fn warn_assumptions(out: &SimOutput) {
     let mut shown = 0;
     for e in &out.events {
         if let EventKind::AssumptionViolated { assumption, layer, follower, message } = &e.kind {
@@ -59,29 +94,30 @@ pub fn finish(
     if shown > WARNINGS_SHOWN {
         warn!("{} more assumption warnings in {}", shown - WARNINGS_SHOWN, files::EVENTS);
     }
+}
 
-    dir.write_trajectory(&out.rows)?;
-    dir.write_events(&out.events)?;
-    let (engine_name, run_id, processes, stopped, startup, by_user, faults) = match engine {
-        Engine::Sim => ("sim", None, 1, None, 0.0, None, None),
+/// The summary of a run's record.
+fn summarise(scenario: &Scenario, resolved: &str, out: &SimOutput, engine: &Engine, wall: f64) -> Summary {
+    let (engine_name, run_id, processes, stopped, startup, faults) = match engine {
+        Engine::Sim => ("sim", None, 1, None, 0.0, None),
         Engine::Processes { run_id, processes, stopped, startup_seconds, stopped_by_user, faults } => (
             "processes",
             Some(run_id.clone()),
             *processes,
-            stopped.clone(),
+            stopped.clone().or_else(|| stopped_by_user.clone()),
             *startup_seconds,
-            stopped_by_user.clone(),
             *faults,
         ),
     };
     let metrics = metrics::compute(&out.rows, scenario.transient);
-    let summary = Summary {
+    let killed = matches!(engine, Engine::Processes { stopped: Some(_), .. });
+    Summary {
         scenario: scenario.name.clone(),
         engine: engine_name,
         processes,
         run_id,
-        complete: out.breakdown.is_none() && stopped.is_none() && out.last_step == scenario.steps,
-        stopped: stopped.clone().or_else(|| by_user.clone()),
+        complete: out.breakdown.is_none() && !killed && out.last_step == scenario.steps,
+        stopped,
         steps: scenario.steps,
         last_step: out.last_step,
         seed: scenario.seed,
@@ -101,57 +137,37 @@ pub fn finish(
             faults,
         },
         provenance: Provenance::new(resolved),
-    };
-    dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
-    dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
-    // After the record and the summary: a figure that cannot be drawn loses nothing else.
-    match twinlayer_report::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default()) {
-        Ok(figures) => tracing::debug!(files = figures.len(), "figures drawn"),
-        Err(e) => warn!("the figures were not drawn: {e:#}"),
     }
+}
 
-    if !crate::logging::is_quiet() {
-        let how = match engine {
-            Engine::Sim => "in process".to_owned(),
-            Engine::Processes { processes, startup_seconds, .. } => {
-                format!("{processes} processes (up in {:.0} ms)", startup_seconds * 1e3)
-            }
-        };
-        crate::say!(
-            "{} — {} followers, {} of {} steps, seed {}, {how}: {:.2} ms ({:.0} steps/s)",
-            scenario.name,
-            scenario.len(),
-            out.last_step,
-            scenario.steps,
-            scenario.seed,
-            wall * 1e3,
-            summary.performance.steps_per_second
-        );
-        if let Some(f) = &faults {
-            crate::say!(
-                "{} kills: detected in {:.1} ms (median; max {:.1}), back in {:.1} ms (median; max {:.1})",
-                f.count,
-                f.detection_ms[0],
-                f.detection_ms[1],
-                f.respawn_ms[0],
-                f.respawn_ms[1]
-            );
+/// What ran and how fast, the kills' latencies, and the summary table.
+fn print_table(scenario: &Scenario, dir: &RunDir, out: &SimOutput, engine: &Engine, wall: f64, summary: &Summary) {
+    let how = match engine {
+        Engine::Sim => "in process".to_owned(),
+        Engine::Processes { processes, startup_seconds, .. } => {
+            format!("{processes} processes (up in {:.0} ms)", startup_seconds * 1e3)
         }
-        crate::say!("run folder: {}\n", dir.path().display());
-        crate::say_raw!("{}", summary.table());
+    };
+    crate::say!(
+        "{} — {} followers, {} of {} steps, seed {}, {how}: {:.2} ms ({:.0} steps/s)",
+        scenario.name,
+        scenario.len(),
+        out.last_step,
+        scenario.steps,
+        scenario.seed,
+        wall * 1e3,
+        summary.performance.steps_per_second
+    );
+    if let Some(f) = &summary.performance.faults {
+        crate::say!(
+            "{} kills: detected in {:.1} ms (median; max {:.1}), back in {:.1} ms (median; max {:.1})",
+            f.count,
+            f.detection_ms[0],
+            f.detection_ms[1],
+            f.respawn_ms[0],
+            f.respawn_ms[1]
+        );
     }
-    if let Some(b) = &out.breakdown {
-        eprintln!("error: {b}");
-        eprintln!("the {} steps before it are written to {}", out.last_step, dir.path().display());
-        return Ok(Exit::Breakdown);
-    }
-    if let Some(why) = &by_user {
-        crate::say!("{why}: the {} steps before it are written to {}", out.last_step, dir.path().display());
-    }
-    if let Some(why) = stopped {
-        eprintln!("error: {why}");
-        eprintln!("the {} steps before it are written to {}", out.last_step, dir.path().display());
-        return Ok(Exit::Fault);
-    }
-    Ok(Exit::Ok)
+    crate::say!("run folder: {}\n", dir.path().display());
+    crate::say_raw!("{}", summary.table());
 }

@@ -161,11 +161,18 @@ pub fn check(s: &Scenario) -> CheckReport {
     let mut direction = direction_problems(&plants, "plant", s.agent_gains.phi0.signum(), range);
     direction.extend(direction_problems(&twins, "twin", s.twin_gains.phi0.signum(), range));
 
+    let conditions = conditions(s, b_t.as_ref(), &b_c);
+    let notes = notes(s);
+    CheckReport { operating_range: range, b_t, b_c, conditions, direction_problems: direction, notes }
+}
+
+/// Every theorem condition of `s`, with its value, given the PPD bounds.
+fn conditions(s: &Scenario, b_t: Option<&Bound>, b_c: &Bound) -> Vec<Condition> {
     let mut conditions = Vec::new();
     let tg = s.twin_gains;
     let ag = s.agent_gains;
     let degree = s.topology.max_in_degree() as f64;
-    match &b_t {
+    match b_t {
         Some(b) => {
             let v = b.value() * tg.gamma * degree / (2.0 * tg.lambda.sqrt());
             conditions.push(Condition {
@@ -225,7 +232,11 @@ pub fn check(s: &Scenario) -> CheckReport {
             note: format!("η_t = {}, γ_t = {}", tg.eta, tg.gamma),
         });
     }
+    conditions
+}
 
+/// What `check` says beside the conditions: Assumption 1, the attacks, the leader.
+fn notes(s: &Scenario) -> Vec<String> {
     let mut notes = Vec::new();
     let lost = s.topology.unreachable();
     notes.push(if lost.is_empty() {
@@ -245,7 +256,7 @@ pub fn check(s: &Scenario) -> CheckReport {
     if matches!(s.leader, LeaderModel::Dynamics { .. }) {
         notes.push("The leader is given by dynamics; its range was found by iterating them.".into());
     }
-    CheckReport { operating_range: range, b_t, b_c, conditions, direction_problems: direction, notes }
+    notes
 }
 
 fn dos_condition(s: &Scenario) -> Condition {

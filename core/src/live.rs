@@ -162,6 +162,8 @@ fn dos_file(file: &mut ScenarioFile) -> &mut DosFile {
     file.attack.dos.get_or_insert_with(DosFile::default)
 }
 
+// Long on purpose: the interval, its links, the energy bound's cut and the
+// words of its effect are one decision, made in this order.
 fn dos_start(
     s: &Scenario,
     file: &mut ScenarioFile,

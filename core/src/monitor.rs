@@ -146,6 +146,8 @@ impl Monitor {
     }
 
     /// Observes follower index `i`'s row of step k; warnings go to `out`.
+    // Long on purpose: the episodes of Assumptions 3, 4, 6 and 7 share the
+    // follower's watch state and are tracked side by side.
     pub fn observe(&mut self, i: usize, row: &Row, out: &mut Vec<Event>) {
         let (sign, twin_sign, b_c, b_t, d_bar) = (self.sign, self.twin_sign, self.b_c, self.b_t, self.d_bar);
         let w = &mut self.followers[i];

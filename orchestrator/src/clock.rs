@@ -57,17 +57,7 @@ pub fn run<S: Supervisor>(
     let mut recorder = Recorder::new(scenario, scenario.steps as usize + 1);
     let state = match SystemState::initial(scenario) {
         Ok(s) => s,
-        Err(b) => {
-            return Ok(Outcome {
-                out: recorder.finish(Some(b.clone())),
-                ending: Ending::Breakdown(b),
-                members: 1,
-                startup: Duration::ZERO,
-                stepping: Duration::ZERO,
-                wakeups: 0,
-                fault_times: FaultTimes::default(),
-            });
-        }
+        Err(b) => return Ok(broken_at_start(recorder, b)),
     };
     sup.publish(0, scenario)?;
     let peers: Vec<Member> = members[1..].to_vec();
@@ -117,6 +107,19 @@ pub fn run<S: Supervisor>(
         wakeups: r.wakeups,
         fault_times,
     })
+}
+
+/// The outcome of a run whose initial state breaks down: nothing was started.
+fn broken_at_start(recorder: Recorder, b: twinlayer_core::breakdown::Breakdown) -> Outcome {
+    Outcome {
+        out: recorder.finish(Some(b.clone())),
+        ending: Ending::Breakdown(b),
+        members: 1,
+        startup: Duration::ZERO,
+        stepping: Duration::ZERO,
+        wakeups: 0,
+        fault_times: FaultTimes::default(),
+    }
 }
 
 /// The clock's state while a run goes on.

@@ -281,6 +281,9 @@ fn tick(y: f64, span: f64) -> String {
     }
 }
 
+// Long on purpose: one panel's chart, axes, shading, series, band, markers
+// and legend, in the order plotters draws them; split, the pieces would only
+// pass the same chart builder along.
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     rec: &Record<'_>,

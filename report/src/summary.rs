@@ -228,9 +228,18 @@ impl Summary {
 
     /// `summary.md`: the summary for a person, with the figures.
     pub fn markdown(&self) -> String {
-        use std::fmt::Write as _;
         let mut o = String::new();
-        let m = &self.metrics;
+        self.md_head(&mut o);
+        self.md_bounds(&mut o);
+        self.md_theorems(&mut o);
+        self.md_faults_and_speed(&mut o);
+        self.md_figures(&mut o);
+        o
+    }
+
+    /// The title, what ran, and why it stopped early if it did.
+    fn md_head(&self, o: &mut String) {
+        use std::fmt::Write as _;
         let _ = writeln!(
             o,
             "# {} — run summary
@@ -271,6 +280,12 @@ impl Summary {
 "
             );
         }
+    }
+
+    /// The tracking-error bounds per layer and per follower.
+    fn md_bounds(&self, o: &mut String) {
+        use std::fmt::Write as _;
+        let m = &self.metrics;
         let _ = writeln!(
             o,
             "## Tracking-error bounds
@@ -328,6 +343,11 @@ impl Summary {
                 "\n*In band from k*: the first step from which the follower's error stays within its layer's bound above (the largest error of any follower after the transient), to the end — so at most the transient: it says how early each follower was already within the final bound.\n"
             );
         }
+    }
+
+    /// The theorem conditions and the assumption monitor's counts.
+    fn md_theorems(&self, o: &mut String) {
+        use std::fmt::Write as _;
         let _ = writeln!(
             o,
             "## Theorem conditions (sufficient, not necessary)
@@ -353,6 +373,11 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
 ",
             v.control_direction, v.twin_control_direction, v.lipschitz, v.twin_lipschitz, v.attack_rate
         );
+    }
+
+    /// Faults, live changes and speed.
+    fn md_faults_and_speed(&self, o: &mut String) {
+        use std::fmt::Write as _;
         let h = &self.faults_and_changes;
         let _ = writeln!(
             o,
@@ -381,6 +406,11 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
             p.wall_seconds,
             if self.engine == "sim" { String::new() } else { format!(", start-up {:.3} s", p.startup_seconds) }
         );
+    }
+
+    /// The figures and the provenance line.
+    fn md_figures(&self, o: &mut String) {
+        use std::fmt::Write as _;
         let _ = writeln!(
             o,
             "## Figures
@@ -410,7 +440,6 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
 twinlayer {} ({}), scenario hash `{}`.",
             self.provenance.version, self.provenance.git_revision, self.provenance.scenario_sha256
         );
-        o
     }
 
     /// The table printed at the end of a run.

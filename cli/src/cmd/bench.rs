@@ -115,40 +115,53 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
     crate::say!("critical path of a step in strict lockstep (W = 1): {CRITICAL_HOPS} wake-ups; {cores} cores\n");
     let mut rows = Vec::new();
     for &n in &args.sizes {
-        let text = scenario_text(n);
-        let steps = args.steps.unwrap_or(match n {
-            0..=8 => 2000,
-            9..=32 => 1000,
-            _ => 500,
-        });
-        let s =
-            scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?;
-        let sim = (0..3).map(|_| sim_rate(&s)).fold(0.0, f64::max);
-        let (run, startup, wakeups) = run_rate(&s, 1)?;
-        let (windowed, _, windowed_wakeups) = run_rate(&s, args.window)?;
-        let row = Row {
-            n,
-            processes: twinlayer_orchestrator::members(&s).len(),
-            steps,
-            sim_steps_per_s: sim,
-            run_steps_per_s: run,
-            window: args.window,
-            windowed_steps_per_s: windowed,
-            windowed_wakeups_per_step: windowed_wakeups,
-            startup_s: startup,
-            wakeups_per_step: wakeups,
-            latency_bound: 1.0 / (f64::from(CRITICAL_HOPS) * wake),
-            cpu_bound: cores / (wakeups * wake),
-        };
-        rows.push(row);
+        rows.push(measure(n, args, wake, cores)?);
     }
+    print_rows(&rows, args.window);
+    if args.json {
+        crate::say!("{}", serde_json::to_string_pretty(&serde_json::json!({ "round_trip_s": rtt, "rows": rows }))?);
+    }
+    Ok(Exit::Ok)
+}
+
+/// One row of the table: the system of `n` followers in process and as processes.
+fn measure(n: u32, args: &BenchArgs, wake: f64, cores: f64) -> anyhow::Result<Row> {
+    let text = scenario_text(n);
+    let steps = args.steps.unwrap_or(match n {
+        0..=8 => 2000,
+        9..=32 => 1000,
+        _ => 500,
+    });
+    let s = scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?;
+    let sim = (0..3).map(|_| sim_rate(&s)).fold(0.0, f64::max);
+    let (run, startup, wakeups) = run_rate(&s, 1)?;
+    let (windowed, _, windowed_wakeups) = run_rate(&s, args.window)?;
+    let row = Row {
+        n,
+        processes: twinlayer_orchestrator::members(&s).len(),
+        steps,
+        sim_steps_per_s: sim,
+        run_steps_per_s: run,
+        window: args.window,
+        windowed_steps_per_s: windowed,
+        windowed_wakeups_per_step: windowed_wakeups,
+        startup_s: startup,
+        wakeups_per_step: wakeups,
+        latency_bound: 1.0 / (f64::from(CRITICAL_HOPS) * wake),
+        cpu_bound: cores / (wakeups * wake),
+    };
+    Ok(row)
+}
+
+/// The table, and what its bounds mean.
+fn print_rows(rows: &[Row], window: u64) {
     crate::say!(
         "{:>4} {:>6} {:>12} {:>12} {:>12} {:>9} {:>11} {:>11} {:>7} {:>11} {:>7}",
         "N",
         "procs",
         "sim step/s",
         "run W=1",
-        format!("run W={}", args.window),
+        format!("run W={}", window),
         "startup",
         "wakes/step",
         "lat. bound",
@@ -156,7 +169,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
         "cpu bound",
         "ratio"
     );
-    for r in &rows {
+    for r in rows {
         crate::say!(
             "{:>4} {:>6} {:>12.0} {:>12.0} {:>12.0} {:>8.2}s {:>11.1} {:>11.0} {:>7.2} {:>11.0} {:>7.2}",
             r.n,
@@ -175,13 +188,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
     crate::say!(
         "\nwakes/step and the bounds are for W = 1: lat. bound = 1/({CRITICAL_HOPS} hops × wake-up); cpu bound = cores/(wake-ups per step × wake-up), taking a wake-up's CPU cost as its latency."
     );
-    for r in &rows {
+    for r in rows {
         crate::say!("N = {}: W = {} takes {:.1} wake-ups per step", r.n, r.window, r.windowed_wakeups_per_step);
     }
-    if args.json {
-        crate::say!("{}", serde_json::to_string_pretty(&serde_json::json!({ "round_trip_s": rtt, "rows": rows }))?);
-    }
-    Ok(Exit::Ok)
 }
 
 fn sim_rate(s: &Scenario) -> f64 {

@@ -172,21 +172,7 @@ fn gains(c: &mut Checker<'_>, section: &'static str, raw: ControlFile) -> Gains 
 }
 
 fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
-    let name_ok = !f.name.is_empty()
-        && f.name.len() <= 64
-        && f.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' || ch == '.');
-    if !name_ok {
-        c.err(
-            path!["name"],
-            format!(
-                "`{}` is not a usable name: use 1 to 64 letters, digits, `-`, `_` or `.` (it names run folders)",
-                f.name
-            ),
-        );
-    }
-    if f.steps == 0 || f.steps > MAX_STEPS {
-        c.err(path!["steps"], format!("must be from 1 to {MAX_STEPS}, not {}", f.steps));
-    }
+    check_name_and_steps(c, &f);
 
     // ---- gains
     let twin_gains = gains(c, "twin_control", f.twin_control);
@@ -196,79 +182,19 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         "agent_control",
         ControlFile { eta: ac.eta, mu: ac.mu, gamma: ac.gamma, lambda: ac.lambda, phi0: ac.phi0, epsilon: ac.epsilon },
     );
-    let compensator = if ac.compensator {
-        let gain = c.positive(path!["agent_control", "compensator_gain"], ac.compensator_gain.unwrap_or(0.4));
-        let d_bar = match ac.d_bar {
-            Some(d) => c.positive(path!["agent_control", "d_bar"], d),
-            None => {
-                c.err(
-                    path!["agent_control"],
-                    "the compensator needs `d_bar`, the bound of |Δχ| (or set `compensator = false`)",
-                );
-                1.0
-            }
-        };
-        Some(Compensator { gain, d_bar })
-    } else {
-        None
-    };
+    let compensator = compensator(c, &ac);
 
     // ---- followers and topology
     let (ids, topology_hears) = followers_and_graph(c, &f);
     let followers = build_followers(c, &f, &ids);
-    let pinned: Vec<FollowerId> = f
-        .topology
-        .pinned
-        .iter()
-        .enumerate()
-        .filter_map(|(i, &p)| {
-            let id = c.id(path!["topology", "pinned", i], p)?;
-            if ids.binary_search(&id).is_err() {
-                c.err(path!["topology", "pinned", i], format!("follower {id} is not defined ({})", list_ids(&ids)));
-                return None;
-            }
-            Some(id)
-        })
-        .collect();
-    let topology = Topology::new(ids.clone(), &topology_hears, &pinned);
-    if !ids.is_empty() && c.issues.is_empty() && !f.topology.allow_unreachable {
-        let lost = topology.unreachable();
-        if !lost.is_empty() {
-            c.err(
-                path!["topology"],
-                format!(
-                    "follower{} {} ha{} no path from the leader (Assumption 1): pin one of them or let them hear a follower that has one",
-                    if lost.len() == 1 { "" } else { "s" },
-                    list(&lost),
-                    if lost.len() == 1 { "s" } else { "ve" }
-                ),
-            );
-        }
-    }
+    let topology = topology(c, &f, &ids, &topology_hears);
 
     // ---- leader
     let leader = leader(c, &f.leader);
 
     // ---- attacks
     let dos_file = f.attack.dos.clone().unwrap_or_default();
-    let rule = match dos_file.rule.as_deref() {
-        None | Some("hold") => DosRule::Hold,
-        Some("use-received") => DosRule::UseReceived,
-        Some(other) => {
-            c.err(
-                path!["attack", "dos", "rule"],
-                format!("`{other}` is not a rule: use `hold` (the paper's) or `use-received`"),
-            );
-            DosRule::Hold
-        }
-    };
-    let energy = dos_file.energy.map(|e| {
-        c.positive(path!["attack", "dos", "energy", "M"], e.m);
-        if !(e.beta > 0.0 && e.beta < 1.0) {
-            c.err(path!["attack", "dos", "energy", "beta"], format!("β must be in (0, 1), not {}", e.beta));
-        }
-        EnergyBound { m: e.m, beta: e.beta }
-    });
+    let (rule, energy) = rule_and_energy(c, &dos_file);
     let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, f.steps, f.seed);
     let actuation = actuation(c, &f.attack.actuation, &ids);
     let targeted = targeted_dos(c, &dos_file, &topology);
@@ -279,47 +205,8 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
 
     // ---- assumptions, metrics, limits
     let a = f.assumptions;
-    if let Some(b) = a.b_t {
-        c.positive(path!["assumptions", "b_t"], b);
-    }
-    if let Some(b) = a.b_c {
-        c.positive(path!["assumptions", "b_c"], b);
-    }
-    if let Some(a1) = a.alpha1
-        && !(a1 > 0.0 && a1 < 1.0)
-    {
-        c.err(path!["assumptions", "alpha1"], format!("α_1 is a contraction rate in (0, 1), not {a1}"));
-    }
-    if let Some(a2) = a.alpha2
-        && !(a2.is_finite() && a2 > 1.0)
-    {
-        c.err(path!["assumptions", "alpha2"], format!("α_2 is a growth rate above 1, not {a2}"));
-    }
-    if let Some([lo, hi]) = a.operating_range
-        && !(lo.is_finite() && hi.is_finite() && lo < hi)
-    {
-        c.err(
-            path!["assumptions", "operating_range"],
-            format!("[{lo}, {hi}] is not a range: give [low, high] with low < high"),
-        );
-    }
-    let transient = match f.metrics.transient {
-        None => 200,
-        Some(t) => c.step(path!["metrics", "transient"], t).unwrap_or(200),
-    };
-    let limits = Limits {
-        divergence_bound: f
-            .breakdown
-            .divergence_bound
-            .map_or(1e6, |b| c.positive(path!["breakdown", "divergence_bound"], b)),
-        min_denominator: f.breakdown.min_denominator.unwrap_or(1e-9),
-    };
-    if !(limits.min_denominator >= 0.0 && limits.min_denominator.is_finite()) {
-        c.err(
-            path!["breakdown", "min_denominator"],
-            format!("must be zero or positive, not {}", limits.min_denominator),
-        );
-    }
+    check_assumptions(c, &a);
+    let (transient, limits) = transient_and_limits(c, &f);
 
     let leader = leader?;
     if !c.issues.is_empty() {
@@ -355,6 +242,153 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     })
 }
 
+/// The scenario's name (it names run folders) and its number of steps.
+fn check_name_and_steps(c: &mut Checker<'_>, f: &ScenarioFile) {
+    let name_ok = !f.name.is_empty()
+        && f.name.len() <= 64
+        && f.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' || ch == '.');
+    if !name_ok {
+        c.err(
+            path!["name"],
+            format!(
+                "`{}` is not a usable name: use 1 to 64 letters, digits, `-`, `_` or `.` (it names run folders)",
+                f.name
+            ),
+        );
+    }
+    if f.steps == 0 || f.steps > MAX_STEPS {
+        c.err(path!["steps"], format!("must be from 1 to {MAX_STEPS}, not {}", f.steps));
+    }
+}
+
+/// The attack compensator of `[agent_control]`, when on.
+fn compensator(c: &mut Checker<'_>, ac: &AgentControlFile) -> Option<Compensator> {
+    if ac.compensator {
+        let gain = c.positive(path!["agent_control", "compensator_gain"], ac.compensator_gain.unwrap_or(0.4));
+        let d_bar = match ac.d_bar {
+            Some(d) => c.positive(path!["agent_control", "d_bar"], d),
+            None => {
+                c.err(
+                    path!["agent_control"],
+                    "the compensator needs `d_bar`, the bound of |Δχ| (or set `compensator = false`)",
+                );
+                1.0
+            }
+        };
+        Some(Compensator { gain, d_bar })
+    } else {
+        None
+    }
+}
+
+/// The graph Ḡ: whom each follower hears and who hears the leader, every
+/// follower reachable from the leader (Assumption 1) unless allowed otherwise.
+fn topology(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId], topology_hears: &[Vec<FollowerId>]) -> Topology {
+    let pinned: Vec<FollowerId> = f
+        .topology
+        .pinned
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &p)| {
+            let id = c.id(path!["topology", "pinned", i], p)?;
+            if ids.binary_search(&id).is_err() {
+                c.err(path!["topology", "pinned", i], format!("follower {id} is not defined ({})", list_ids(ids)));
+                return None;
+            }
+            Some(id)
+        })
+        .collect();
+    let topology = Topology::new(ids.to_vec(), topology_hears, &pinned);
+    if !ids.is_empty() && c.issues.is_empty() && !f.topology.allow_unreachable {
+        let lost = topology.unreachable();
+        if !lost.is_empty() {
+            c.err(
+                path!["topology"],
+                format!(
+                    "follower{} {} ha{} no path from the leader (Assumption 1): pin one of them or let them hear a follower that has one",
+                    if lost.len() == 1 { "" } else { "s" },
+                    list(&lost),
+                    if lost.len() == 1 { "s" } else { "ve" }
+                ),
+            );
+        }
+    }
+    topology
+}
+
+/// The DoS rule of `[attack.dos]` and its energy bound (Assumption 5), if given.
+fn rule_and_energy(c: &mut Checker<'_>, dos_file: &DosFile) -> (DosRule, Option<EnergyBound>) {
+    let rule = match dos_file.rule.as_deref() {
+        None | Some("hold") => DosRule::Hold,
+        Some("use-received") => DosRule::UseReceived,
+        Some(other) => {
+            c.err(
+                path!["attack", "dos", "rule"],
+                format!("`{other}` is not a rule: use `hold` (the paper's) or `use-received`"),
+            );
+            DosRule::Hold
+        }
+    };
+    let energy = dos_file.energy.as_ref().map(|e| {
+        c.positive(path!["attack", "dos", "energy", "M"], e.m);
+        if !(e.beta > 0.0 && e.beta < 1.0) {
+            c.err(path!["attack", "dos", "energy", "beta"], format!("β must be in (0, 1), not {}", e.beta));
+        }
+        EnergyBound { m: e.m, beta: e.beta }
+    });
+    (rule, energy)
+}
+
+/// The bounds and rates of `[assumptions]`.
+fn check_assumptions(c: &mut Checker<'_>, a: &AssumptionsFile) {
+    if let Some(b) = a.b_t {
+        c.positive(path!["assumptions", "b_t"], b);
+    }
+    if let Some(b) = a.b_c {
+        c.positive(path!["assumptions", "b_c"], b);
+    }
+    if let Some(a1) = a.alpha1
+        && !(a1 > 0.0 && a1 < 1.0)
+    {
+        c.err(path!["assumptions", "alpha1"], format!("α_1 is a contraction rate in (0, 1), not {a1}"));
+    }
+    if let Some(a2) = a.alpha2
+        && !(a2.is_finite() && a2 > 1.0)
+    {
+        c.err(path!["assumptions", "alpha2"], format!("α_2 is a growth rate above 1, not {a2}"));
+    }
+    if let Some([lo, hi]) = a.operating_range
+        && !(lo.is_finite() && hi.is_finite() && lo < hi)
+    {
+        c.err(
+            path!["assumptions", "operating_range"],
+            format!("[{lo}, {hi}] is not a range: give [low, high] with low < high"),
+        );
+    }
+}
+
+/// The first step after the transient, and the breakdown limits.
+fn transient_and_limits(c: &mut Checker<'_>, f: &ScenarioFile) -> (u64, Limits) {
+    let transient = match f.metrics.transient {
+        None => 200,
+        Some(t) => c.step(path!["metrics", "transient"], t).unwrap_or(200),
+    };
+    let limits = Limits {
+        divergence_bound: f
+            .breakdown
+            .divergence_bound
+            .map_or(1e6, |b| c.positive(path!["breakdown", "divergence_bound"], b)),
+        min_denominator: f.breakdown.min_denominator.unwrap_or(1e-9),
+    };
+    if !(limits.min_denominator >= 0.0 && limits.min_denominator.is_finite()) {
+        c.err(
+            path!["breakdown", "min_denominator"],
+            format!("must be zero or positive, not {}", limits.min_denominator),
+        );
+    }
+    (transient, limits)
+}
+
 fn list(ids: &[FollowerId]) -> String {
     ids.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
 }
@@ -364,6 +398,8 @@ fn list_ids(ids: &[FollowerId]) -> String {
 }
 
 /// The follower ids (sorted) and, per id, the ids it hears.
+// Long on purpose: both ways of giving the graph (`hears` lists, a generated
+// `kind`) are checked in one pass, each problem with its own path.
 fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId>, Vec<Vec<FollowerId>>) {
     let t = &f.topology;
     let mut declared = BTreeSet::new();

@@ -7,13 +7,11 @@
 //! [`Run`] kills its orchestrator on drop, and the orchestrator kills its
 //! children.
 
-mod common;
-
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
-use common::{
+use crate::common::{
     Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, stderr,
     wait_until_stepping,
 };

@@ -6,8 +6,6 @@
 //! runs, and a `twinlayer run` of the user's (or another copy of the suite)
 //! beside the suite is never seen by it.
 
-#![allow(dead_code)] // each test binary uses its own part of this
-
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::Mutex;

@@ -1,17 +1,16 @@
 //! End-to-end tests of the `twinlayer` binary: the real executable, run in a
 //! fresh temporary folder per test, as a user would run it.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 
-use common::{Work, json, read, stderr, stdout};
+use crate::common::{Work, json, read, serial, stderr, stdout};
 
 /// Guards the main job: `twinlayer` with no arguments simulates the paper's
 /// example into `runs/paper-…` with all four files, prints the table, and
 /// gives the same trajectory as an explicit `sim paper`.
 #[test]
 fn default_run_is_the_paper_example() {
+    let _g = serial();
     let w = Work::new();
     let o = w.run(&[]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -6,11 +6,9 @@
 //! is: the command is recorded with its step, it changed the trajectory, and
 //! the replay of the record reproduces the trajectory bit for bit.
 
-mod common;
-
 use std::time::Duration;
 
-use common::{
+use crate::common::{
     Work, assert_clean, bus, eventually, json, read, run_id, serial, start, stderr, stdout, wait_for_step,
     wait_until_stepping,
 };

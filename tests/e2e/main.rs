@@ -1,0 +1,18 @@
+//! The end-to-end tests of the `twinlayer` binary, in one test binary
+//! (one link, one lock for the heavy process tests): the real executable,
+//! real processes over real iceoryx2, each test in a temporary folder and a
+//! runs' root of its own.
+//!
+//! - [`cli`]: the commands a user types, their files, figures and errors.
+//! - [`runtime`]: `twinlayer run`: run == sim, signals, kill -9 and SIGSTOP
+//!   of members, two runs at once, a killed orchestrator.
+//! - [`live`]: `twinlayer ctl` against running systems, chaos, replay, joins
+//!   by ctl and by hand, the drop policy, isolation from the user's runs.
+//!
+//! The protocol itself is tested in threads, without processes, in
+//! `tests/engine.rs`.
+
+mod cli;
+mod common;
+mod live;
+mod runtime;
