@@ -6,17 +6,45 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use clap::Args;
 use serde::Serialize;
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, create_services};
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sim::Sim;
-
-use crate::Exit;
-use crate::cli::{BenchArgs, PongArgs};
 use twinlayer_orchestrator::process::role_exe;
 use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
+
+use crate::Exit;
+
+/// `twinlayer bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Follower counts to measure.
+    #[arg(long, value_delimiter = ',', default_value = "4,16,64")]
+    pub sizes: Vec<u32>,
+    /// Steps per run (default: 2000 for N ≤ 8, 1000 up to 32, 500 above).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps: Option<u64>,
+    /// Round trips of the wake-up ping-pong.
+    #[arg(long, default_value_t = 2000)]
+    pub round_trips: u32,
+    /// The grant window of the windowed runs measured beside strict lockstep.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(2..=64))]
+    pub window: u64,
+    /// Also print the numbers as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `twinlayer bench-pong`.
+#[derive(Debug, Clone, Args)]
+pub struct PongArgs {
+    /// The ping-pong's run id.
+    #[arg(long)]
+    pub run: String,
+}
 
 /// Hops on a step's critical path in strict lockstep: tick → attacker →
 /// twin (delivery) → agent (reference) → attacker (command) → agent

@@ -1,10 +1,22 @@
 //! `twinlayer check`: validation and the paper's theorem conditions.
 
+use clap::Args;
 use twinlayer_core::check::{self, Bound};
 
 use crate::Exit;
-use crate::cli::CheckArgs;
+use crate::cli::ScenarioArgs;
 use crate::source;
+
+/// `twinlayer check`.
+#[derive(Debug, Clone, Args)]
+pub struct CheckArgs {
+    /// The scenario.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
 
 /// Validates the scenario and prints its conditions. The conditions are
 /// sufficient, not necessary: one that fails is a warning, and the exit code

@@ -7,6 +7,7 @@
 use std::path::Path;
 use std::time::Duration;
 
+use clap::{Args, Subcommand};
 use twinlayer_bus::control::codec::{decode_reply, encode_command};
 use twinlayer_bus::control::{Answer, Command, ControlClient, Reply, Status};
 use twinlayer_bus::ipc::{RunBus, RunNode};
@@ -14,8 +15,174 @@ use twinlayer_bus::registry::{RunInfo, alive, running};
 use twinlayer_bus::transport::CallError;
 use twinlayer_core::live::{Change, NewFollower};
 
-use crate::cli::{AaAction, AddWhat, CtlAction, CtlArgs, DosAction};
+use crate::cmd::run::parse_rate;
 use crate::{Exit, Invalid};
+
+/// `twinlayer ctl`.
+#[derive(Debug, Clone, Args)]
+pub struct CtlArgs {
+    /// The run: its id, its folder's name or its folder's path (default: the
+    /// only one running; `ctl ls` lists them).
+    #[arg(long, global = true)]
+    pub run: Option<String>,
+    /// Seconds to wait for the orchestrator's reply.
+    #[arg(long, global = true, default_value_t = 5.0, value_parser = parse_timeout)]
+    pub timeout: f64,
+    /// The command.
+    #[command(subcommand)]
+    pub action: CtlAction,
+}
+
+fn parse_timeout(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 3600.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a number of seconds in (0, 3600]")),
+    }
+}
+
+/// What `twinlayer ctl` asks.
+#[derive(Debug, Clone, Subcommand)]
+pub enum CtlAction {
+    /// List this user's running systems.
+    Ls,
+    /// The members (role, id, pid, incarnation, last step), step, rate,
+    /// attacks in force and the last events.
+    Status {
+        /// Print it as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stop granting steps at the next boundary.
+    Pause,
+    /// Go on after `pause`.
+    Resume,
+    /// Compute N steps, then pause.
+    Step {
+        /// How many steps.
+        #[arg(value_parser = clap::value_parser!(u64).range(1..))]
+        n: u64,
+    },
+    /// Pace the run: HZ steps per second, or `max` for as fast as it goes.
+    Rate {
+        /// Steps per second, or `max`.
+        #[arg(value_parser = parse_live_rate)]
+        hz: LiveRate,
+    },
+    /// End the run at the next boundary; the record so far is written (exit 0).
+    Stop,
+    /// Kill a member's process with SIGKILL; the fault policy (`--on-fault`)
+    /// then respawns it, or ends the run.
+    Kill {
+        /// leader, attacker, twin or agent.
+        #[arg(value_parser = ["leader", "attacker", "twin", "agent"])]
+        role: String,
+        /// The follower id (twin and agent).
+        id: Option<u32>,
+    },
+    /// DoS on the twin layer's links, from the next step not yet granted.
+    Dos {
+        /// Start or stop.
+        #[command(subcommand)]
+        action: DosAction,
+    },
+    /// Actuation attacks χ_i, from the next step not yet granted.
+    Aa {
+        /// Set or clear.
+        #[command(subcommand)]
+        action: AaAction,
+    },
+    /// Add a member to the running system, from the next step not yet granted.
+    Add {
+        /// What to add.
+        #[command(subcommand)]
+        what: AddWhat,
+    },
+}
+
+/// `ctl add`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum AddWhat {
+    /// A follower: its twin and agent processes are started, it hears the
+    /// followers given (and the leader with --pinned), and its rows appear in
+    /// trajectory.csv from its first step.
+    Follower(AddFollowerArgs),
+}
+
+/// `ctl add follower`.
+#[derive(Debug, Clone, Args)]
+pub struct AddFollowerArgs {
+    /// Its id (not in the run).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub id: u32,
+    /// Its plant y(k+1) = f(y, u, k).
+    #[arg(long)]
+    pub plant: String,
+    /// Its twin's model ỹ(k+1) = f̃(y, u, k) (needed with the twin layer).
+    #[arg(long)]
+    pub twin: Option<String>,
+    /// The followers it hears, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub hears: Vec<u32>,
+    /// It hears the leader.
+    #[arg(long)]
+    pub pinned: bool,
+    /// y when it joins.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub y0: f64,
+    /// ỹ when it joins.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub twin_y0: f64,
+}
+
+/// A pace: so many steps per second, or as fast as the system goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveRate(pub Option<f64>);
+
+fn parse_live_rate(s: &str) -> Result<LiveRate, String> {
+    if s == "max" {
+        return Ok(LiveRate(None));
+    }
+    parse_rate(s).map(|hz| LiveRate(Some(hz)))
+}
+
+/// `ctl dos`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum DosAction {
+    /// Start DoS: on every link (the paper's), or on the links given. With an
+    /// energy bound in the scenario it lasts at most what Assumption 5 allows.
+    Start {
+        /// Only these links, as J->I (follower I hears J; 0 is the leader), comma-separated.
+        #[arg(long, value_delimiter = ',', value_parser = parse_link)]
+        links: Vec<twinlayer_core::attacker::Link>,
+        /// For N steps (default: to the end of the run).
+        #[arg(long = "for", value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
+    },
+    /// Stop every DoS on at the next step (scheduled ones later stay).
+    Stop,
+}
+
+fn parse_link(s: &str) -> Result<twinlayer_core::attacker::Link, String> {
+    s.parse()
+}
+
+/// `ctl aa`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum AaAction {
+    /// From the next step on, χ_ID = EXPR, in `k` (the step) and `t` (steps
+    /// since this command took effect), e.g. '0.05*t' or '0.2*sin(t/10)'.
+    Set {
+        /// The follower.
+        id: u32,
+        /// The signal.
+        expr: String,
+    },
+    /// From the next step on, no actuation attack on follower ID.
+    Clear {
+        /// The follower.
+        id: u32,
+    },
+}
 
 /// The run `wanted` names (its id, its folder's name or path), or the only one.
 pub fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {

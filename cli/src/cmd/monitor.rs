@@ -6,6 +6,7 @@
 
 use std::time::{Duration, Instant};
 
+use clap::Args;
 use ratatui::Frame;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use ratatui::layout::{Constraint, Layout};
@@ -13,11 +14,21 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, List, ListItem, Paragraph, Row, Table};
+use twinlayer_bus::control::{Answer, Command, Status};
 use twinlayer_core::live::Change;
 
 use crate::Exit;
-use crate::cli::MonitorArgs;
-use twinlayer_bus::control::{Answer, Command, Status};
+
+/// `twinlayer monitor`.
+#[derive(Debug, Clone, Args)]
+pub struct MonitorArgs {
+    /// The run, as for `ctl --run` (default: the only one running).
+    #[arg(long)]
+    pub run: Option<String>,
+    /// Milliseconds between looks at the run.
+    #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(20..=10_000))]
+    pub interval: u64,
+}
 
 /// What the monitor shows besides the status: the last key's outcome.
 #[derive(Debug, Clone, Default)]

@@ -2,12 +2,36 @@
 //! record alone — `trajectory.csv`, `events.jsonl`, and the transient from
 //! its `scenario.toml` — for a window of steps or some followers.
 
-use anyhow::Context as _;
+use std::path::PathBuf;
 
-use crate::cli::PlotArgs;
-use crate::{Exit, Invalid};
+use anyhow::Context as _;
+use clap::Args;
 use twinlayer_report::figures::{self, Options};
 use twinlayer_report::run_dir::Saved;
+
+use crate::{Exit, Invalid};
+
+/// `twinlayer plot`.
+#[derive(Debug, Clone, Args)]
+pub struct PlotArgs {
+    /// The run folder.
+    pub run_dir: PathBuf,
+    /// First step shown.
+    #[arg(long)]
+    pub from: Option<u64>,
+    /// Last step shown.
+    #[arg(long)]
+    pub to: Option<u64>,
+    /// Only these followers, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub followers: Vec<u32>,
+    /// Where the figures go (default: the run folder itself).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Which files: `svg`, `png` or `both`.
+    #[arg(long, default_value = "both", value_parser = ["svg", "png", "both"])]
+    pub format: String,
+}
 
 /// Draws the figures.
 pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {

@@ -6,15 +6,28 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use clap::Args;
 use tracing::info;
 use twinlayer_core::live::Plan;
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::sim;
+use twinlayer_report::run_dir::{RunDir, Saved, files};
 
-use crate::cli::ReplayArgs;
 use crate::report::Engine;
 use crate::{Exit, Invalid};
-use twinlayer_report::run_dir::{RunDir, Saved, files};
+
+/// `twinlayer replay`.
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// The run folder to replay (its scenario.toml and events.jsonl).
+    pub run_dir: PathBuf,
+    /// The new run folder (default: `<run_dir>-replay`, or with a number when taken).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write into --out even if it is not empty.
+    #[arg(long)]
+    pub force: bool,
+}
 
 /// The live changes among a run's events, with their steps.
 pub fn recorded_changes(events: &[Event]) -> Plan {

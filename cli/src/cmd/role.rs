@@ -2,11 +2,13 @@
 //! the orchestrator starts it (advanced usage: a person can start one by hand
 //! the same way, with `--join`).
 
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context as _;
+use clap::Args;
 use twinlayer_bus::control::{Answer, Command, Join, JoinPart};
 use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
 use twinlayer_bus::mailbox::{Mailbox, WaitError};
@@ -16,7 +18,51 @@ use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_orchestrator::member::{self, MemberError};
 
 use crate::Exit;
-use crate::cli::RoleArgs;
+
+/// A role process (started by the orchestrator, or by hand with --join).
+#[derive(Debug, Clone, Args)]
+pub struct RoleArgs {
+    /// The run id (the orchestrator passes it); with --join, also the run
+    /// folder's name or path, as for `ctl --run`.
+    #[arg(long)]
+    pub run: String,
+    /// The run's resolved scenario file (not with --join: the run gives it).
+    #[arg(long, required_unless_present = "join")]
+    pub scenario: Option<PathBuf>,
+    /// Join a running system as a new follower's twin or agent: admitted at
+    /// the next step boundary once both are there (the agent alone without
+    /// the twin layer).
+    #[arg(long, conflicts_with = "scenario")]
+    pub join: bool,
+    /// With --join, a twin's model f̃(y, u, k).
+    #[arg(long, requires = "join")]
+    pub model: Option<String>,
+    /// With --join, an agent's plant f(y, u, k).
+    #[arg(long, requires = "join")]
+    pub plant: Option<String>,
+    /// With --join, the followers the new follower hears (its twin says so;
+    /// its agent without the twin layer), comma-separated.
+    #[arg(long, value_delimiter = ',', requires = "join")]
+    pub hears: Vec<u32>,
+    /// With --join, the new follower hears the leader.
+    #[arg(long, requires = "join")]
+    pub pinned: bool,
+    /// With --join, the twin's ỹ or the agent's y when it joins.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, requires = "join")]
+    pub y0: f64,
+    /// The follower id (twins and agents).
+    #[arg(long)]
+    pub id: Option<u32>,
+    /// This process's incarnation (bumped at each respawn).
+    #[arg(long, default_value_t = 0)]
+    pub incarnation: u32,
+    /// The run's grant window W (1: strict lockstep).
+    #[arg(long, default_value_t = 1)]
+    pub window: u64,
+    /// The model's epoch the scenario file is of (0: the run's start).
+    #[arg(long, default_value_t = 0)]
+    pub epoch: u64,
+}
 
 /// How often a member's wait asks whether its orchestrator is still there.
 const POLL: Duration = Duration::from_millis(100);

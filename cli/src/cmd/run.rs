@@ -6,18 +6,105 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::Context as _;
+use clap::Args;
 use tracing::info;
 use twinlayer_bus::registry::RunInfo;
 use twinlayer_core::scenario::Scenario;
 use twinlayer_orchestrator::process::ProcessSupervisor;
-use twinlayer_orchestrator::{ControlPort, Ending, Outcome, RunOptions};
+use twinlayer_orchestrator::{ChaosSpec, ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
 use twinlayer_report::run_dir::{RunDir, files};
 use twinlayer_report::summary::FaultLatencies;
 
 use crate::Exit;
-use crate::cli::RunArgs;
+use crate::cli::SimArgs;
 use crate::report::{self, Engine};
 use crate::source;
+
+/// `twinlayer run`.
+#[derive(Debug, Clone, Args)]
+pub struct RunArgs {
+    /// The scenario and the run folder, as for `sim`.
+    #[command(flatten)]
+    pub sim: SimArgs,
+    /// Steps per second of wall time, so a person can watch (default: as fast as possible).
+    #[arg(long, value_name = "HZ", value_parser = parse_rate)]
+    pub rate: Option<f64>,
+    /// Windowed grants: the clock lets members run up to W steps ahead of the
+    /// record, driven by their data (1: strict lockstep). Results are the same
+    /// for every W.
+    #[arg(long, value_name = "W", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub window: u64,
+    /// A step that takes longer than this (start-up excluded) is a fault of
+    /// the members that still owe it.
+    #[arg(long, value_name = "MS", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=86_400_000))]
+    pub step_deadline: u64,
+    /// When a member dies or misses the step deadline: `respawn` it from its
+    /// state after the last recorded step (the trajectory is unchanged),
+    /// `drop` its follower (twin and agent) from that step on (the run goes on
+    /// with one follower fewer; the leader and adversary are respawned), or
+    /// `stop` the run (exit 4).
+    #[arg(long, value_enum, default_value_t = OnFault::Respawn)]
+    pub on_fault: OnFault,
+    /// Chaos mode: kill (SIGKILL) a member drawn at random every EVERY steps,
+    /// mid-step; SEED picks the victims (default: the scenario's seed). With
+    /// `--on-fault respawn` the trajectory is the same as without.
+    #[arg(long, value_name = "EVERY[:SEED]", value_parser = parse_chaos)]
+    pub chaos: Option<ChaosSpec>,
+}
+
+impl Default for RunArgs {
+    fn default() -> Self {
+        Self {
+            sim: SimArgs::default(),
+            rate: None,
+            step_deadline: 2000,
+            window: 1,
+            on_fault: OnFault::Respawn,
+            chaos: None,
+        }
+    }
+}
+
+/// `--on-fault`: the engine's [`FaultPolicy`] as the command line names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnFault {
+    /// Start the member again from its state after the last recorded step.
+    Respawn,
+    /// End the run (exit 4), keeping the steps before.
+    Stop,
+    /// Drop the follower (its twin and agent) from that step on.
+    Drop,
+}
+
+impl From<OnFault> for FaultPolicy {
+    fn from(o: OnFault) -> Self {
+        match o {
+            OnFault::Respawn => Self::Respawn,
+            OnFault::Stop => Self::Stop,
+            OnFault::Drop => Self::Drop,
+        }
+    }
+}
+
+fn parse_chaos(s: &str) -> Result<ChaosSpec, String> {
+    let (every, seed) = match s.split_once(':') {
+        Some((e, seed)) => {
+            (e, Some(seed.parse::<u64>().map_err(|_| format!("`{seed}` is not a seed (a whole number)"))?))
+        }
+        None => (s, None),
+    };
+    match every.parse::<u64>() {
+        Ok(every) if every >= 1 => Ok(ChaosSpec { every, seed }),
+        _ => Err(format!("`{every}` is not a number of steps ≥ 1 (write EVERY or EVERY:SEED)")),
+    }
+}
+
+pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.001..=1e9).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}` is not a number of steps per second from 0.001 to 1e9")),
+    }
+}
 
 /// Runs the scenario as separate processes and writes the run folder.
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {

@@ -1,9 +1,29 @@
 //! `twinlayer scenarios`: the embedded scenarios.
 
+use clap::{Args, Subcommand};
 use twinlayer_core::scenario::{self, EMBEDDED};
 
-use crate::cli::{ScenariosAction, ScenariosArgs};
 use crate::{Exit, Invalid};
+
+/// `twinlayer scenarios`.
+#[derive(Debug, Clone, Args)]
+pub struct ScenariosArgs {
+    /// List (the default) or show one.
+    #[command(subcommand)]
+    pub action: Option<ScenariosAction>,
+}
+
+/// What `twinlayer scenarios` does.
+#[derive(Debug, Clone, Subcommand)]
+pub enum ScenariosAction {
+    /// List the embedded scenarios with their descriptions.
+    List,
+    /// Print an embedded scenario's TOML, to start a file of your own from.
+    Show {
+        /// Its name.
+        name: String,
+    },
+}
 
 /// Lists the embedded scenarios or prints one.
 pub fn run(args: &ScenariosArgs) -> anyhow::Result<Exit> {

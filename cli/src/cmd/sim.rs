@@ -6,6 +6,7 @@ use tracing::info;
 use twinlayer_core::sim;
 
 use crate::Exit;
+
 pub use crate::cli::SimArgs;
 use crate::report::Engine;
 use crate::source;
