@@ -23,6 +23,29 @@
 //!
 //! Nothing here parses a command line, draws or prints: the `twinlayer`
 //! binary does that around [`run`].
+//!
+//! # Example
+//!
+//! The paper's example as a whole system in threads — the real clock and
+//! the real role crates over the in-memory bus — gives the in-process sim's
+//! record to the bit:
+//!
+//! ```
+//! use std::sync::atomic::AtomicBool;
+//! use twinlayer_bus::registry::RunInfo;
+//! use twinlayer_core::{record, scenario, sim};
+//! use twinlayer_orchestrator::{Ending, RunOptions, threads::ThreadSupervisor};
+//!
+//! let paper = scenario::embedded("paper").unwrap();
+//! let s = scenario::load("paper", paper.text, &Default::default()).unwrap();
+//! let info = RunInfo { run: "doc".into(), folder: String::new(), scenario: s.name.clone(), pid: 0, window: 1 };
+//! let never = AtomicBool::new(false);
+//! let mut members = ThreadSupervisor::new();
+//! let got = twinlayer_orchestrator::run(&s, &mut members, None, info, &RunOptions::default(), &never, &mut |_| {})
+//!     .unwrap();
+//! assert_eq!(got.ending, Ending::Completed);
+//! assert_eq!(record::csv(&got.out.rows), record::csv(&sim::simulate(&s).rows));
+//! ```
 
 mod clock;
 pub mod control;
