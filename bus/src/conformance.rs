@@ -1,5 +1,5 @@
 //! One conformance suite for every transport (STYLE.md habit 4): the same
-//! checks run over memory and over iceoryx2.
+//! checks run over memory, over iceoryx2 and over Zenoh.
 
 use std::time::Duration;
 
@@ -8,6 +8,7 @@ use crate::mailbox::{Mailbox, WaitError};
 use crate::mem::MemBus;
 use crate::msg::{Header, Kind, Member};
 use crate::transport::{Endpoint, OpenError, SendError};
+use crate::zenoh::{Mode, ZenohBus, ZenohConfig};
 
 const SHORT: Duration = Duration::from_millis(50);
 
@@ -66,6 +67,53 @@ impl Fabric for Ipc {
 
     fn inject(&mut self, from: &mut Self::E, to: Member, header: Header, payload: &[f64]) {
         from.send_raw(to, header, payload).unwrap();
+    }
+}
+
+/// A Zenoh network of its own per test, on loopback only: a router on a
+/// free port of 127.0.0.1 and one client session per endpoint, so every
+/// message crosses a real TCP connection and the router.
+struct Zenoh {
+    router: Option<crate::zenoh::ZenohBus>,
+    endpoint: String,
+}
+
+impl Zenoh {
+    fn new() -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![] };
+        Self { router: Some(ZenohBus::open("conformance", &[], &config).unwrap()), endpoint }
+    }
+}
+
+impl Fabric for Zenoh {
+    type E = crate::zenoh::ZenohEndpoint;
+    fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
+        let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()] };
+        let mut eps: Vec<Self::E> = members
+            .iter()
+            .map(|&m| ZenohBus::open("conformance", members, &config).unwrap().endpoint(m, 0).unwrap())
+            .collect();
+        // Every inbox known to every sender before anything is sent.
+        for ep in &mut eps {
+            for &to in members {
+                assert!(ep.connect(to, Duration::from_secs(10)).unwrap(), "{to}'s inbox is not known");
+            }
+        }
+        eps
+    }
+
+    fn inject(&mut self, from: &mut Self::E, to: Member, header: Header, payload: &[f64]) {
+        let mut bytes = Vec::new();
+        crate::zenoh::encode(&header, payload, &mut bytes);
+        from.send_bytes(to, &bytes).unwrap();
+    }
+}
+
+impl Drop for Zenoh {
+    fn drop(&mut self) {
+        self.router = None;
     }
 }
 
@@ -221,6 +269,12 @@ macro_rules! conformance {
                 $check(&mut f);
                 drop(f);
             }
+
+            /// Over Zenoh, through a router on loopback.
+            #[test]
+            fn zenoh() {
+                $check(&mut Zenoh::new());
+            }
         }
     };
 }
@@ -247,4 +301,24 @@ fn ipc_run_leaves_nothing_behind() {
     drop(f);
     assert_eq!(bus.shm_files(), Vec::<std::path::PathBuf>::new());
     assert!(!bus.root().exists());
+}
+
+/// Guards the Zenoh wire format: bytes that are not a header and whole f64
+/// values (too short, a ragged length) are counted and skipped, and the next
+/// good message still arrives.
+#[test]
+fn zenoh_skips_bytes_that_are_no_message() {
+    let mut f = Zenoh::new();
+    let [a, b] = [Member::LEADER, Member::ATTACKER];
+    let mut eps = f.endpoints(&[a, b]);
+    let (mut ea, mut eb) = (eps.remove(0), eps.remove(0));
+    ea.send_bytes(b, &[1, 2, 3]).unwrap();
+    let mut ragged = Vec::new();
+    crate::zenoh::encode(&Header::new(Kind::Tick, a, 0, 1, 0), &[1.0], &mut ragged);
+    ragged.push(0);
+    ea.send_bytes(b, &ragged).unwrap();
+    ea.send(b, Kind::LeaderOutput, 2, &[0.25]).unwrap();
+    let m = eb.recv(Duration::from_secs(5)).unwrap().expect("the good message");
+    assert_eq!((m.kind, m.k, m.payload.as_slice()), (Kind::LeaderOutput, 2, &[0.25][..]));
+    assert_eq!(eb.malformed(), 2);
 }

@@ -14,6 +14,7 @@
 //! - [`transport`]: the [`transport::Endpoint`] interface every role uses.
 //! - [`ipc`]: the iceoryx2 implementation, per-run isolation and clean-up.
 //! - [`mem`]: an in-memory implementation for tests.
+//! - [`zenoh`]: the Zenoh implementation, between hosts.
 //! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
 //! - [`role`]: what every role loop shares (hello/restore, done, failed).
 //! - [`control`]: the control plane: its commands and replies, their codec
@@ -29,6 +30,7 @@ pub mod registry;
 pub mod role;
 pub mod transport;
 pub mod wire;
+pub mod zenoh;
 
 #[cfg(test)]
 mod conformance;

@@ -1,0 +1,263 @@
+//! The Zenoh transport, for messages between hosts (DESIGN.md §9).
+//!
+//! A process opens one Zenoh session ([`ZenohBus`]) and an endpoint per
+//! member on it ([`ZenohEndpoint`]). Every member's inbox is the key
+//! `twinlayer/<run>/inbox/<member>`; a message is its [`Header`] and its f64
+//! values in little-endian bytes, sent reliably and in order per sender
+//! (TCP, congestion control *block*: nothing is dropped), unbatched
+//! ("express": latency over throughput).
+//!
+//! Sessions connect only to the endpoints they are given: multicast and
+//! gossip scouting are off, so a session never learns (or connects to) an
+//! address nobody named.
+
+use std::collections::{BTreeSet, HashMap};
+use std::sync::Arc;
+use std::time::Duration;
+
+use zenoh::Wait as _;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::Sample;
+
+use crate::msg::{Header, Kind, Member, Message};
+use crate::transport::{Cause, Endpoint, OpenError, RecvError, SendError};
+
+/// Bytes of a header on the wire: kind, role, id, incarnation (u32 each),
+/// step and epoch (u64 each), little-endian.
+const HEADER_BYTES: usize = 32;
+
+/// Where a session listens and whom it connects to, in Zenoh's endpoint
+/// syntax (`tcp/127.0.0.1:7447`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ZenohConfig {
+    /// `router` (routes for the clients connected to it) or `client` (all
+    /// its traffic through the router it connects to); `peer` otherwise.
+    pub mode: Mode,
+    /// Endpoints to listen on (none: listen nowhere).
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+}
+
+/// A Zenoh session's role in the network.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Mode {
+    /// Routes between the sessions connected to it.
+    Router,
+    /// Talks to the sessions it connects to, and those that connect to it.
+    #[default]
+    Peer,
+    /// All its traffic goes through the router it connects to.
+    Client,
+}
+
+impl Mode {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Router => "router",
+            Self::Peer => "peer",
+            Self::Client => "client",
+        }
+    }
+}
+
+fn zenoh_config(c: &ZenohConfig) -> Result<zenoh::Config, Cause> {
+    let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", &format!("\"{}\"", c.mode.name()))?;
+    config.insert_json5("scouting/multicast/enabled", "false")?;
+    config.insert_json5("scouting/gossip/enabled", "false")?;
+    config.insert_json5("listen/endpoints", &list(&c.listen))?;
+    config.insert_json5("connect/endpoints", &list(&c.connect))?;
+    // Fail at once when a named endpoint cannot be reached, rather than retry forever.
+    config.insert_json5("connect/timeout_ms", "5000")?;
+    config.insert_json5("connect/exit_on_failure", "true")?;
+    Ok(config)
+}
+
+/// One process's Zenoh session for a run.
+#[derive(Clone)]
+pub struct ZenohBus {
+    session: zenoh::Session,
+    run: Arc<str>,
+    members: Arc<BTreeSet<Member>>,
+}
+
+impl ZenohBus {
+    /// Opens a session for run `run` (a key: letters, digits, `-`, `_`)
+    /// whose members are `members`.
+    pub fn open(run: &str, members: &[Member], config: &ZenohConfig) -> Result<Self, OpenError> {
+        let fail = |source| OpenError::Namespace { key: run.to_owned(), source };
+        let config = zenoh_config(config).map_err(fail)?;
+        let session = zenoh::open(config).wait().map_err(fail)?;
+        Ok(Self { session, run: run.into(), members: Arc::new(members.iter().copied().collect()) })
+    }
+
+    fn inbox(&self, m: Member) -> String {
+        format!("twinlayer/{}/inbox/{m}", self.run)
+    }
+
+    /// `me`'s endpoint, its inbox subscribed.
+    pub fn endpoint(&self, me: Member, incarnation: u32) -> Result<ZenohEndpoint, OpenError> {
+        let fail = |source| OpenError::Service { what: "zenoh inbox", member: me, source };
+        let inbox = self.session.declare_subscriber(self.inbox(me)).wait().map_err(fail)?;
+        Ok(ZenohEndpoint {
+            bus: self.clone(),
+            me,
+            incarnation,
+            epoch: 0,
+            inbox,
+            peers: HashMap::new(),
+            malformed: 0,
+            buf: Vec::new(),
+        })
+    }
+
+    /// The session's Zenoh id, for logs.
+    pub fn id(&self) -> String {
+        self.session.zid().to_string()
+    }
+}
+
+/// A member's endpoint over Zenoh.
+pub struct ZenohEndpoint {
+    bus: ZenohBus,
+    me: Member,
+    incarnation: u32,
+    epoch: u64,
+    inbox: Subscriber<FifoChannelHandler<Sample>>,
+    peers: HashMap<Member, Publisher<'static>>,
+    malformed: u64,
+    buf: Vec<u8>,
+}
+
+/// `header` and `payload` as the bytes of a message.
+pub fn encode(header: &Header, payload: &[f64], out: &mut Vec<u8>) {
+    out.clear();
+    for v in [header.kind, header.role, header.id, header.incarnation] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    for v in [header.k, header.epoch] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    for v in payload {
+        out.extend_from_slice(&v.to_bits().to_le_bytes());
+    }
+}
+
+/// Why bytes are not a message.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WireError {
+    /// Shorter than a header, or not a header and whole f64 values.
+    #[error("{0} bytes are not a header and whole f64 values")]
+    Length(usize),
+    /// The header names no known kind or sender.
+    #[error(transparent)]
+    Header(#[from] crate::msg::MalformedHeader),
+}
+
+/// The message in `bytes`, checked.
+pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
+    if bytes.len() < HEADER_BYTES || (bytes.len() - HEADER_BYTES) % 8 != 0 {
+        return Err(WireError::Length(bytes.len()));
+    }
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
+    let u64_at = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
+    let header = Header {
+        kind: u32_at(0),
+        role: u32_at(4),
+        id: u32_at(8),
+        incarnation: u32_at(12),
+        k: u64_at(16),
+        epoch: u64_at(24),
+    };
+    let payload: Vec<f64> = bytes[HEADER_BYTES..].chunks_exact(8).map(|c| f64::from_bits(u64_at_slice(c))).collect();
+    Ok(header.message(&payload)?)
+}
+
+fn u64_at_slice(c: &[u8]) -> u64 {
+    u64::from_le_bytes(c.try_into().expect("8 bytes"))
+}
+
+impl ZenohEndpoint {
+    fn publisher(&mut self, to: Member) -> Result<&Publisher<'static>, SendError> {
+        if !self.peers.contains_key(&to) {
+            if !self.bus.members.contains(&to) {
+                return Err(OpenError::NoSuchMember(to).into());
+            }
+            let publisher = self
+                .bus
+                .session
+                .declare_publisher(self.bus.inbox(to))
+                .congestion_control(CongestionControl::Block)
+                .express(true)
+                .wait()
+                .map_err(|source| OpenError::Service { what: "zenoh publisher", member: to, source })?;
+            self.peers.insert(to, publisher);
+        }
+        Ok(&self.peers[&to])
+    }
+
+    /// Opens the way to `to` now rather than at the first send, and waits up
+    /// to `timeout` until `to`'s inbox is known to the network (its
+    /// subscription reached the session): until then a message to it would
+    /// go nowhere. Whether it is known.
+    pub fn connect(&mut self, to: Member, timeout: Duration) -> Result<bool, SendError> {
+        let publisher = self.publisher(to)?;
+        let until = std::time::Instant::now() + timeout;
+        loop {
+            let matched = publisher.matching_status().wait().map(|s| s.matching()).unwrap_or(false);
+            if matched || std::time::Instant::now() >= until {
+                return Ok(matched);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Puts `bytes` into `to`'s inbox as they are, unchecked: what a broken
+    /// or hostile sender could send (the conformance tests).
+    pub fn send_bytes(&mut self, to: Member, bytes: &[u8]) -> Result<(), SendError> {
+        let publisher = self.publisher(to)?;
+        publisher.put(bytes.to_vec()).wait().map_err(|source| SendError::Failed { kind: Kind::Tick, to, source })
+    }
+}
+
+impl Endpoint for ZenohEndpoint {
+    fn me(&self) -> Member {
+        self.me
+    }
+
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
+        let mut buf = std::mem::take(&mut self.buf);
+        encode(&header, payload, &mut buf);
+        let sent = self.publisher(to)?.put(buf.clone()).wait().map_err(|source| SendError::Failed { kind, to, source });
+        self.buf = buf;
+        sent
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
+        loop {
+            let Some(sample) = self.inbox.recv_timeout(timeout).map_err(RecvError::Failed)? else {
+                return Ok(None);
+            };
+            match decode(&sample.payload().to_bytes()) {
+                Ok(m) => return Ok(Some(m)),
+                Err(e) => {
+                    self.malformed += 1;
+                    tracing::warn!(member = %self.me, "skipped: {e}");
+                }
+            }
+        }
+    }
+
+    fn malformed(&self) -> u64 {
+        self.malformed
+    }
+
+    fn set_epoch(&mut self, epoch: u64) {
+        self.epoch = epoch;
+    }
+}
