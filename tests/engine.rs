@@ -20,12 +20,13 @@ use twinlayer_bus::mem::MemEndpoint;
 use twinlayer_bus::msg::{Kind, Member, Message};
 use twinlayer_bus::registry::RunInfo;
 use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
+use twinlayer_bus::zenoh::ZenohEndpoint;
 use twinlayer_core::live::{Change, NewFollower};
 use twinlayer_core::record::{self, EventKind};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sim::{self, SimOutput};
 use twinlayer_orchestrator::control::{self, ControlHandle};
-use twinlayer_orchestrator::threads::{Launch, ThreadSupervisor};
+use twinlayer_orchestrator::threads::{Launch, ThreadSupervisor, ThreadTransport, ZenohThreads};
 use twinlayer_orchestrator::{ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
 
 /// An embedded scenario with `--set` overrides.
@@ -46,9 +47,9 @@ fn info(s: &Scenario, window: u64) -> RunInfo {
 }
 
 /// Runs `s` in threads under `sup`.
-fn run_with(
+fn run_with<T: ThreadTransport>(
     s: &Scenario,
-    sup: &mut ThreadSupervisor,
+    sup: &mut ThreadSupervisor<T>,
     o: &RunOptions,
     control: Option<Box<dyn ControlPort>>,
 ) -> Outcome {
@@ -96,13 +97,13 @@ enum Fault {
 }
 
 /// A member's endpoint with a [`Fault`] at one step.
-struct Faulty {
-    ep: MemEndpoint,
+struct Faulty<E = MemEndpoint> {
+    ep: E,
     fault: Fault,
     killed: Arc<AtomicBool>,
 }
 
-impl Faulty {
+impl<E: Endpoint> Faulty<E> {
     /// What to do instead of sending `kind` for step `k`, if anything.
     fn intercept(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Option<Result<(), SendError>> {
         if kind != Kind::Done {
@@ -125,7 +126,7 @@ impl Faulty {
     }
 }
 
-impl Endpoint for Faulty {
+impl<E: Endpoint> Endpoint for Faulty<E> {
     fn me(&self) -> Member {
         self.ep.me()
     }
@@ -439,4 +440,31 @@ fn an_interrupt_ends_at_the_next_boundary() {
     assert_eq!(got.ending, Ending::Interrupted);
     assert_eq!(got.out.last_step, 300);
     assert!(csv(&sim::simulate(&s)).starts_with(&csv(&got.out)));
+}
+
+/// Guards the protocol over the transport between hosts: the paper's system
+/// with every member a Zenoh session of its own, every message over TCP
+/// through a router on loopback, in strict lockstep and with a window, and a
+/// twin that dies mid-run and is respawned — the record is the sim's.
+#[test]
+fn the_protocol_over_zenoh_equals_sim() {
+    let s = scenario("paper", &[]);
+    let want = csv(&sim::simulate(&s));
+    for window in [1, 8] {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let net = ZenohThreads::new(&format!("engine-zenoh-{window}"), port).unwrap();
+        let (victim, fault) = (Member::twin(2), Fault::Crash(300));
+        let mut sup = ThreadSupervisor::over(net, move |launch: Launch<ZenohEndpoint>| {
+            if launch.member == victim && launch.start.incarnation == 0 {
+                let killed = Arc::clone(&launch.killed);
+                launch.run_over(move |ep| Faulty { ep, fault, killed })
+            } else {
+                launch.run()
+            }
+        });
+        let got = run_with(&s, &mut sup, &opts(window, FaultPolicy::Respawn), None);
+        assert_eq!(got.ending, Ending::Completed, "W={window}");
+        assert!(csv(&got.out) == want, "W={window}: over Zenoh the record differs from the sim's");
+        assert_eq!(respawned(&got.out).len(), 1, "W={window}");
+    }
 }

@@ -12,7 +12,8 @@
 //! address nobody named.
 
 use std::collections::{BTreeSet, HashMap};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
 use zenoh::Wait as _;
@@ -77,22 +78,38 @@ fn zenoh_config(c: &ZenohConfig) -> Result<zenoh::Config, Cause> {
     Ok(config)
 }
 
+/// The members of a run, shared by the sessions that send to them (a
+/// member that joins is added once for all).
+pub type Members = Arc<RwLock<BTreeSet<Member>>>;
+
 /// One process's Zenoh session for a run.
 #[derive(Clone)]
 pub struct ZenohBus {
     session: zenoh::Session,
     run: Arc<str>,
-    members: Arc<BTreeSet<Member>>,
+    members: Members,
 }
 
 impl ZenohBus {
     /// Opens a session for run `run` (a key: letters, digits, `-`, `_`)
     /// whose members are `members`.
     pub fn open(run: &str, members: &[Member], config: &ZenohConfig) -> Result<Self, OpenError> {
+        Self::open_shared(run, Arc::new(RwLock::new(members.iter().copied().collect())), config)
+    }
+
+    /// Like [`ZenohBus::open`], with a member list shared with other sessions.
+    pub fn open_shared(run: &str, members: Members, config: &ZenohConfig) -> Result<Self, OpenError> {
         let fail = |source| OpenError::Namespace { key: run.to_owned(), source };
         let config = zenoh_config(config).map_err(fail)?;
         let session = zenoh::open(config).wait().map_err(fail)?;
-        Ok(Self { session, run: run.into(), members: Arc::new(members.iter().copied().collect()) })
+        Ok(Self { session, run: run.into(), members })
+    }
+
+    /// Adds `members` to the run's (they join).
+    pub fn register(&self, members: &[Member]) {
+        if let Ok(mut m) = self.members.write() {
+            m.extend(members.iter().copied());
+        }
     }
 
     fn inbox(&self, m: Member) -> String {
@@ -112,6 +129,7 @@ impl ZenohBus {
             peers: HashMap::new(),
             malformed: 0,
             buf: Vec::new(),
+            killed: None,
         })
     }
 
@@ -131,6 +149,7 @@ pub struct ZenohEndpoint {
     peers: HashMap<Member, Publisher<'static>>,
     malformed: u64,
     buf: Vec<u8>,
+    killed: Option<Arc<AtomicBool>>,
 }
 
 /// `header` and `payload` as the bytes of a message.
@@ -182,9 +201,20 @@ fn u64_at_slice(c: &[u8]) -> u64 {
 }
 
 impl ZenohEndpoint {
+    /// Makes the endpoint dead once `killed` is raised, as a process is after
+    /// SIGKILL: from then on it sends and receives nothing.
+    pub fn killed_by(mut self, killed: Arc<AtomicBool>) -> Self {
+        self.killed = Some(killed);
+        self
+    }
+
+    fn is_killed(&self) -> bool {
+        self.killed.as_ref().is_some_and(|k| k.load(Ordering::Acquire))
+    }
+
     fn publisher(&mut self, to: Member) -> Result<&Publisher<'static>, SendError> {
         if !self.peers.contains_key(&to) {
-            if !self.bus.members.contains(&to) {
+            if !self.bus.members.read().is_ok_and(|m| m.contains(&to)) {
                 return Err(OpenError::NoSuchMember(to).into());
             }
             let publisher = self
@@ -230,6 +260,9 @@ impl Endpoint for ZenohEndpoint {
     }
 
     fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        if self.is_killed() {
+            return Err(SendError::Killed { kind, to });
+        }
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
         let mut buf = std::mem::take(&mut self.buf);
         encode(&header, payload, &mut buf);
@@ -240,6 +273,9 @@ impl Endpoint for ZenohEndpoint {
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         loop {
+            if self.is_killed() {
+                return Err(RecvError::Killed);
+            }
             let Some(sample) = self.inbox.recv_timeout(timeout).map_err(RecvError::Failed)? else {
                 return Ok(None);
             };

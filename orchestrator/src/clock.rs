@@ -68,7 +68,7 @@ pub fn run<S: Supervisor>(
             return Err(e);
         }
     }
-    info!(processes = peers.len() + 1, "started");
+    info!(members = peers.len() + 1, "started");
     let mut drive = Drive {
         current: scenario.clone(),
         opts,

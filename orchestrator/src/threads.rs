@@ -10,6 +10,11 @@
 //!
 //! [`ThreadSupervisor::with_roles`] puts a caller's code between a member and
 //! its endpoint: the tests use it for members that crash, hang or lie.
+//!
+//! The threads talk over a [`ThreadTransport`]: the in-memory bus (the
+//! default), or Zenoh ([`ZenohThreads`]: every member a session of its own,
+//! every message over TCP through a router on loopback), which runs the whole
+//! protocol over the transport between hosts.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,6 +26,7 @@ use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::mem::{MemBus, MemEndpoint};
 use twinlayer_bus::msg::Member;
 use twinlayer_bus::transport::Endpoint;
+use twinlayer_bus::zenoh::{Members, Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
 use twinlayer_core::scenario::Scenario;
 
 use crate::supervisor::{Exited, Sizing, Start, Supervisor};
@@ -46,14 +52,88 @@ impl Scenarios {
     }
 }
 
+/// What member threads talk over: it makes each member's endpoint, dead
+/// once the member's `killed` flag is raised.
+pub trait ThreadTransport: Send + Sync + 'static {
+    /// A member's endpoint.
+    type Endpoint: Endpoint + Send + 'static;
+    /// Makes the transport ready for `members` (a member may send to them
+    /// before they start).
+    fn register(&self, members: &[Member]);
+    /// `member`'s endpoint for its incarnation `incarnation`.
+    fn endpoint(
+        &self,
+        member: Member,
+        incarnation: u32,
+        killed: Arc<AtomicBool>,
+    ) -> Result<Self::Endpoint, EngineError>;
+}
+
+impl ThreadTransport for MemBus {
+    type Endpoint = MemEndpoint;
+
+    fn register(&self, members: &[Member]) {
+        MemBus::register(self, members);
+    }
+
+    fn endpoint(&self, member: Member, incarnation: u32, killed: Arc<AtomicBool>) -> Result<MemEndpoint, EngineError> {
+        Ok(MemBus::endpoint(self, member, incarnation).killed_by(killed))
+    }
+}
+
+/// Member threads over Zenoh on loopback: a router on a port of 127.0.0.1,
+/// and every member (the orchestrator too) a client session of its own, so
+/// that every message crosses TCP and the router.
+pub struct ZenohThreads {
+    router: ZenohBus,
+    endpoint: String,
+    run: String,
+    members: Members,
+}
+
+impl ZenohThreads {
+    /// A router listening on `tcp/127.0.0.1:PORT` for run key `run`.
+    pub fn new(run: &str, port: u16) -> Result<Self, EngineError> {
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let members = Members::default();
+        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![] };
+        let router = ZenohBus::open_shared(run, Arc::clone(&members), &config)?;
+        Ok(Self { router, endpoint, run: run.to_owned(), members })
+    }
+
+    /// The router's Zenoh id.
+    pub fn router_id(&self) -> String {
+        self.router.id()
+    }
+}
+
+impl ThreadTransport for ZenohThreads {
+    type Endpoint = ZenohEndpoint;
+
+    fn register(&self, members: &[Member]) {
+        self.router.register(members);
+    }
+
+    fn endpoint(
+        &self,
+        member: Member,
+        incarnation: u32,
+        killed: Arc<AtomicBool>,
+    ) -> Result<ZenohEndpoint, EngineError> {
+        let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()] };
+        let bus = ZenohBus::open_shared(&self.run, Arc::clone(&self.members), &config)?;
+        Ok(bus.endpoint(member, incarnation)?.killed_by(killed))
+    }
+}
+
 /// Everything a member thread is started with.
-pub struct Launch {
+pub struct Launch<E = MemEndpoint> {
     /// Who it is.
     pub member: Member,
     /// Its incarnation, epoch and the run's window.
     pub start: Start,
     /// Its end of the bus (dead once the member is killed).
-    pub endpoint: MemEndpoint,
+    pub endpoint: E,
     /// The run's scenarios.
     pub scenarios: Scenarios,
     /// Raised when the member is killed or the run ends.
@@ -63,7 +143,7 @@ pub struct Launch {
 /// How long a member's wait blocks before it asks whether to go on.
 const POLL: Duration = Duration::from_millis(20);
 
-impl Launch {
+impl<E: Endpoint> Launch<E> {
     /// Runs the member's real role until it is stopped or killed.
     pub fn run(self) -> Result<(), String> {
         self.run_over(|ep| ep)
@@ -71,7 +151,7 @@ impl Launch {
 
     /// Runs the real role over the endpoint `wrap` makes of the member's
     /// own (a test's misbehaving endpoint, say).
-    pub fn run_over<E: Endpoint>(self, wrap: impl FnOnce(MemEndpoint) -> E) -> Result<(), String> {
+    pub fn run_over<W: Endpoint>(self, wrap: impl FnOnce(E) -> W) -> Result<(), String> {
         let Launch { member, start, endpoint, scenarios, killed } = self;
         let scenario = scenarios.load(start.epoch)?;
         let mut mb = Mailbox::new(wrap(endpoint), POLL);
@@ -82,7 +162,7 @@ impl Launch {
     }
 }
 
-type Roles = Arc<dyn Fn(Launch) -> Result<(), String> + Send + Sync>;
+type Roles<E> = Arc<dyn Fn(Launch<E>) -> Result<(), String> + Send + Sync>;
 
 struct Running {
     handle: Option<JoinHandle<Result<(), String>>>,
@@ -92,10 +172,10 @@ struct Running {
 }
 
 /// The members of one run as threads of this process.
-pub struct ThreadSupervisor {
-    bus: MemBus,
+pub struct ThreadSupervisor<T: ThreadTransport = MemBus> {
+    bus: T,
     scenarios: Scenarios,
-    roles: Roles,
+    roles: Roles<T::Endpoint>,
     threads: HashMap<Member, Running>,
     alarm: Arc<AtomicBool>,
     next_tid: u32,
@@ -108,16 +188,23 @@ impl Default for ThreadSupervisor {
 }
 
 impl ThreadSupervisor {
-    /// Members running their real roles.
+    /// Members running their real roles over the in-memory bus.
     pub fn new() -> Self {
         Self::with_roles(Launch::run)
     }
 
-    /// Members running what `roles` makes of their launch (usually
-    /// [`Launch::run`], for some a misbehaving variant).
+    /// Members over the in-memory bus running what `roles` makes of their
+    /// launch (usually [`Launch::run`], for some a misbehaving variant).
     pub fn with_roles(roles: impl Fn(Launch) -> Result<(), String> + Send + Sync + 'static) -> Self {
+        Self::over(MemBus::new(), roles)
+    }
+}
+
+impl<T: ThreadTransport> ThreadSupervisor<T> {
+    /// Members over `bus`, running what `roles` makes of their launch.
+    pub fn over(bus: T, roles: impl Fn(Launch<T::Endpoint>) -> Result<(), String> + Send + Sync + 'static) -> Self {
         Self {
-            bus: MemBus::new(),
+            bus,
             scenarios: Scenarios::default(),
             roles: Arc::new(roles),
             threads: HashMap::new(),
@@ -127,17 +214,17 @@ impl ThreadSupervisor {
     }
 
     /// The bus, for a test that puts messages on it as a hostile sender would.
-    pub fn bus(&self) -> &MemBus {
+    pub fn bus(&self) -> &T {
         &self.bus
     }
 }
 
-impl Supervisor for ThreadSupervisor {
-    type Endpoint = MemEndpoint;
+impl<T: ThreadTransport> Supervisor for ThreadSupervisor<T> {
+    type Endpoint = T::Endpoint;
 
-    fn open(&mut self, members: &[Member], _sizing: Sizing) -> Result<MemEndpoint, EngineError> {
+    fn open(&mut self, members: &[Member], _sizing: Sizing) -> Result<T::Endpoint, EngineError> {
         self.bus.register(members);
-        Ok(self.bus.endpoint(Member::ORCHESTRATOR, 0))
+        self.bus.endpoint(Member::ORCHESTRATOR, 0, Arc::new(AtomicBool::new(false)))
     }
 
     fn prepare(&mut self, members: &[Member]) -> Result<(), EngineError> {
@@ -158,7 +245,7 @@ impl Supervisor for ThreadSupervisor {
         let launch = Launch {
             member,
             start: how,
-            endpoint: self.bus.endpoint(member, how.incarnation).killed_by(Arc::clone(&killed)),
+            endpoint: self.bus.endpoint(member, how.incarnation, Arc::clone(&killed))?,
             scenarios: self.scenarios.clone(),
             killed: Arc::clone(&killed),
         };
@@ -226,7 +313,7 @@ impl Supervisor for ThreadSupervisor {
     }
 }
 
-impl Drop for ThreadSupervisor {
+impl<T: ThreadTransport> Drop for ThreadSupervisor<T> {
     fn drop(&mut self) {
         let all: Vec<Member> = self.threads.keys().copied().collect();
         self.reap(&all, Duration::ZERO);

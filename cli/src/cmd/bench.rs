@@ -11,9 +11,11 @@ use serde::Serialize;
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, create_services};
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
+use twinlayer_bus::registry::RunInfo;
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sim::Sim;
 use twinlayer_orchestrator::process::role_exe;
+use twinlayer_orchestrator::threads::{Launch, ThreadSupervisor, ZenohThreads};
 use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
 
 use crate::Exit;
@@ -36,6 +38,11 @@ pub struct BenchArgs {
     /// Also print the numbers as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also run each system (up to 16 followers) as threads over Zenoh: every
+    /// member a session of its own, every message over TCP through a router
+    /// on loopback — what the protocol costs on the transport between hosts.
+    #[arg(long)]
+    pub zenoh: bool,
 }
 
 /// `twinlayer bench-pong`.
@@ -146,6 +153,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
         rows.push(measure(n, args, wake, cores)?);
     }
     print_rows(&rows, args.window);
+    if args.zenoh {
+        crate::say!("\nover Zenoh (threads, every message through a router on tcp/127.0.0.1):");
+        for &n in args.sizes.iter().filter(|&&n| n <= 16) {
+            let s = bench_scenario(n, args)?;
+            let (strict, windowed) = (zenoh_rate(&s, 1)?, zenoh_rate(&s, args.window)?);
+            crate::say!("N = {n}: {strict:.0} steps/s in strict lockstep, {windowed:.0} with W = {}", args.window);
+        }
+    }
     if args.json {
         crate::say!("{}", serde_json::to_string_pretty(&serde_json::json!({ "round_trip_s": rtt, "rows": rows }))?);
     }
@@ -154,13 +169,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
 
 /// One row of the table: the system of `n` followers in process and as processes.
 fn measure(n: u32, args: &BenchArgs, wake: f64, cores: f64) -> anyhow::Result<Row> {
-    let text = scenario_text(n);
-    let steps = args.steps.unwrap_or(match n {
-        0..=8 => 2000,
-        9..=32 => 1000,
-        _ => 500,
-    });
-    let s = scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?;
+    let s = bench_scenario(n, args)?;
+    let steps = s.steps;
     let sim = (0..3).map(|_| sim_rate(&s)).fold(0.0, f64::max);
     let (run, startup, wakeups) = run_rate(&s, 1)?;
     let (windowed, _, windowed_wakeups) = run_rate(&s, args.window)?;
@@ -219,6 +229,32 @@ fn print_rows(rows: &[Row], window: u64) {
     for r in rows {
         crate::say!("N = {}: W = {} takes {:.1} wake-ups per step", r.n, r.window, r.windowed_wakeups_per_step);
     }
+}
+
+/// The system of `n` followers, for as many steps as `args` asks (by default
+/// fewer for larger systems).
+fn bench_scenario(n: u32, args: &BenchArgs) -> anyhow::Result<Scenario> {
+    let steps = args.steps.unwrap_or(match n {
+        0..=8 => 2000,
+        9..=32 => 1000,
+        _ => 500,
+    });
+    let text = scenario_text(n);
+    Ok(scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?)
+}
+
+/// Steps/s of `s` as threads over Zenoh through a router on loopback.
+fn zenoh_rate(s: &Scenario, window: u64) -> anyhow::Result<f64> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let net = ZenohThreads::new(&format!("bench-{}", std::process::id()), port)?;
+    let mut sup = ThreadSupervisor::over(net, Launch::run);
+    let info = RunInfo { run: "bench-zenoh".into(), folder: String::new(), scenario: s.name.clone(), pid: 0, window };
+    let opts = RunOptions { window, on_fault: FaultPolicy::Stop, ..RunOptions::default() };
+    let outcome = twinlayer_orchestrator::run(s, &mut sup, None, info, &opts, &AtomicBool::new(false), &mut |_| {})?;
+    if outcome.ending != Ending::Completed {
+        anyhow::bail!("the {}-follower run over Zenoh stopped: {:?}", s.len(), outcome.ending);
+    }
+    Ok(outcome.out.last_step as f64 / outcome.stepping.as_secs_f64())
 }
 
 fn sim_rate(s: &Scenario) -> f64 {
