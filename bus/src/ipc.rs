@@ -104,6 +104,12 @@ impl RunBus {
         Ok(bus)
     }
 
+    /// The run's key (`tl` and 12 hex digits): its iceoryx2 prefix, and a
+    /// name safe anywhere (Zenoh key expressions, file names).
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+
     /// The run id.
     pub fn run_id(&self) -> &str {
         &self.run_id

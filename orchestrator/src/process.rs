@@ -15,8 +15,10 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use twinlayer_bus::control::ControlServer;
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, RunNode, Services, create_services};
-use twinlayer_bus::msg::{Member, Role};
+use twinlayer_bus::msg::{Kind, Member, Message, Role};
 use twinlayer_bus::registry::{self, RunInfo, alive};
+use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
+use twinlayer_bus::zenoh::{Members, Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
 use twinlayer_core::scenario::Scenario;
 
 use crate::EngineError;
@@ -90,8 +92,70 @@ impl Process {
     }
 }
 
+/// The clock's endpoint among member processes: over iceoryx2 (one host),
+/// or over Zenoh (every message over TCP, as between hosts).
+pub enum ProcessEndpoint {
+    /// iceoryx2 shared memory (boxed: its ports are large).
+    Ipc(Box<IpcEndpoint>),
+    /// Zenoh.
+    Zenoh(ZenohEndpoint),
+}
+
+impl Endpoint for ProcessEndpoint {
+    fn me(&self) -> Member {
+        match self {
+            Self::Ipc(e) => e.me(),
+            Self::Zenoh(e) => e.me(),
+        }
+    }
+
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        match self {
+            Self::Ipc(e) => e.send(to, kind, k, payload),
+            Self::Zenoh(e) => e.send(to, kind, k, payload),
+        }
+    }
+
+    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        match self {
+            Self::Ipc(e) => e.send_quiet(to, kind, k, payload),
+            Self::Zenoh(e) => e.send_quiet(to, kind, k, payload),
+        }
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
+        match self {
+            Self::Ipc(e) => e.recv(timeout),
+            Self::Zenoh(e) => e.recv(timeout),
+        }
+    }
+
+    fn malformed(&self) -> u64 {
+        match self {
+            Self::Ipc(e) => e.malformed(),
+            Self::Zenoh(e) => e.malformed(),
+        }
+    }
+
+    fn set_epoch(&mut self, epoch: u64) {
+        match self {
+            Self::Ipc(e) => e.set_epoch(epoch),
+            Self::Zenoh(e) => e.set_epoch(epoch),
+        }
+    }
+}
+
+/// Members over Zenoh: the router the orchestrator runs, and where it listens.
+struct ZenohNet {
+    router: ZenohBus,
+    endpoint: String,
+    members: Members,
+}
+
 /// The members of one run as OS processes.
 pub struct ProcessSupervisor {
+    /// Members talk over Zenoh rather than iceoryx2 when set.
+    zenoh: Option<ZenohNet>,
     bus: RunBus,
     exe: PathBuf,
     /// Where each epoch's scenario is, for members started or reloading.
@@ -159,6 +223,7 @@ impl ProcessSupervisor {
             }
         }
         Ok(Self {
+            zenoh: None,
             bus,
             exe: role_exe()?,
             scenarios: HashMap::from([(0, scenario_path.to_path_buf())]),
@@ -169,6 +234,19 @@ impl ProcessSupervisor {
             services: Vec::new(),
             node: Some(node),
         })
+    }
+
+    /// Members talk over Zenoh, through a router this process runs on
+    /// `tcp/127.0.0.1:PORT`, instead of iceoryx2 (the transport between
+    /// hosts, on one host). `ctl` still reaches the run over iceoryx2.
+    pub fn over_zenoh(mut self, port: u16) -> Result<Self, EngineError> {
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let members = Members::default();
+        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![] };
+        let key = self.bus.key().to_owned();
+        let router = ZenohBus::open_shared(&key, std::sync::Arc::clone(&members), &config)?;
+        self.zenoh = Some(ZenohNet { router, endpoint, members });
+        Ok(self)
     }
 
     /// The run's iceoryx2 namespace.
@@ -203,6 +281,9 @@ impl ProcessSupervisor {
         if matches!(member.role, Role::Twin | Role::Agent) {
             cmd.arg("--id").arg(member.id.to_string());
         }
+        if let Some(z) = &self.zenoh {
+            cmd.arg("--zenoh").arg(&z.endpoint);
+        }
         // A process group of its own: a terminal's Ctrl-C reaches the
         // orchestrator only, which then stops everyone in order.
         cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
@@ -230,9 +311,15 @@ impl ProcessSupervisor {
 }
 
 impl Supervisor for ProcessSupervisor {
-    type Endpoint = IpcEndpoint;
+    type Endpoint = ProcessEndpoint;
 
-    fn open(&mut self, members: &[Member], sizing: Sizing) -> Result<IpcEndpoint, EngineError> {
+    fn open(&mut self, members: &[Member], sizing: Sizing) -> Result<ProcessEndpoint, EngineError> {
+        if let Some(z) = &self.zenoh {
+            z.router.register(members);
+            let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![z.endpoint.clone()] };
+            let bus = ZenohBus::open_shared(self.bus.key(), std::sync::Arc::clone(&z.members), &config)?;
+            return Ok(ProcessEndpoint::Zenoh(bus.endpoint(Member::ORCHESTRATOR, 0)?));
+        }
         let limits =
             Limits { senders: sizing.senders, nodes: sizing.nodes, max_len: sizing.max_len, buffer: sizing.buffer };
         self.limits = Some(limits);
@@ -242,10 +329,14 @@ impl Supervisor for ProcessSupervisor {
         for &m in members.iter().filter(|&&m| m != Member::ORCHESTRATOR) {
             ep.connect(m)?;
         }
-        Ok(ep)
+        Ok(ProcessEndpoint::Ipc(Box::new(ep)))
     }
 
     fn prepare(&mut self, members: &[Member]) -> Result<(), EngineError> {
+        if let Some(z) = &self.zenoh {
+            z.router.register(members);
+            return Ok(());
+        }
         let new: Vec<Member> = members.iter().copied().filter(|m| !self.prepared.contains(m)).collect();
         if new.is_empty() {
             return Ok(());

@@ -297,3 +297,26 @@ fn random_kill_9_keeps_the_trajectory() {
     assert!(respawns >= kills, "{respawns} respawns recorded for {kills} kills");
     assert_clean(&w, &id);
 }
+
+/// Guards the protocol between processes over Zenoh (the transport between
+/// hosts, here on loopback): `run --transport zenoh` writes the sim's
+/// trajectory byte for byte, in strict lockstep and with a window under
+/// chaos (a member killed with SIGKILL every 77 steps and respawned, its
+/// inbox a new Zenoh subscription each time), and leaves nothing behind.
+#[test]
+fn processes_over_zenoh_equal_sim_under_chaos() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    let want = read(&w.path("sim/trajectory.csv"));
+    for (out, extra) in [("z1", &[][..]), ("z8", &["--window", "8", "--chaos", "77"][..])] {
+        let mut args = vec!["-q", "run", "paper", "--transport", "zenoh", "--out", out];
+        args.extend_from_slice(extra);
+        let o = w.run(&args);
+        assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+        assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{extra:?}: the trajectory changed");
+        let respawns = read(&w.path(&format!("{out}/events.jsonl"))).matches("\"event\":\"respawned\"").count();
+        assert_eq!(respawns, if extra.is_empty() { 0 } else { 12 }, "{extra:?}");
+        assert_clean(&w, &run_id(&w, out));
+    }
+}

@@ -280,7 +280,16 @@ fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
         chaos: None,
     };
     let id = format!("bench-w{window}@{}", dir.display());
-    let outcome = super::run::as_processes(s, &id, &path, &opts, false, false, &AtomicBool::new(false));
+    let outcome = super::run::as_processes(
+        s,
+        &id,
+        &path,
+        &opts,
+        super::run::Transport::Ipc,
+        false,
+        false,
+        &AtomicBool::new(false),
+    );
     let _ = std::fs::remove_dir_all(&dir);
     let outcome = outcome?;
     if let Some(why) = outcome.ending.reason().filter(|_| outcome.ending != Ending::Completed) {

@@ -14,6 +14,7 @@ use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
 use twinlayer_bus::mailbox::{Mailbox, WaitError};
 use twinlayer_bus::msg::{Member, Role};
 use twinlayer_bus::registry::{self, RunInfo};
+use twinlayer_bus::zenoh::{Mode, ZenohBus, ZenohConfig};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_orchestrator::member::{self, MemberError};
 
@@ -59,6 +60,10 @@ pub struct RoleArgs {
     /// The run's grant window W (1: strict lockstep).
     #[arg(long, default_value_t = 1)]
     pub window: u64,
+    /// Talk over Zenoh through the router at this endpoint (the
+    /// orchestrator's, `tcp/127.0.0.1:PORT`) instead of iceoryx2.
+    #[arg(long, value_name = "ENDPOINT", conflicts_with = "join")]
+    pub zenoh: Option<String>,
     /// The model's epoch the scenario file is of (0: the run's start).
     #[arg(long, default_value_t = 0)]
     pub epoch: u64,
@@ -84,20 +89,47 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
     };
     let terminate = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&terminate))?;
-    let Attached { bus, mut mb, scenario: s, window, mut go_on } =
-        if args.join { join(me, args, &terminate)? } else { attach(me, args, &terminate)? };
-    let mut load_epoch = |epoch| load(&registry::epoch_scenario_path(&bus, epoch));
-    match member::serve(me, s, window, &mut mb, &mut load_epoch, &mut go_on) {
+    let served = match &args.zenoh {
+        Some(router) if !args.join => serve_over_zenoh(me, args, router, &terminate),
+        _ => {
+            let Attached { bus, mut mb, scenario: s, window, mut go_on } =
+                if args.join { join(me, args, &terminate)? } else { attach(me, args, &terminate)? };
+            let mut load_epoch = |epoch| load(&registry::epoch_scenario_path(&bus, epoch));
+            member::serve(me, s, window, &mut mb, &mut load_epoch, &mut go_on).map_err(anyhow::Error::from)
+        }
+    };
+    match served.map_err(|e| e.downcast::<MemberError>()) {
         // SIGTERM: stopped as asked.
         Err(_) if terminate.load(Ordering::Relaxed) => Ok(Exit::Ok),
-        Err(MemberError::NotInScenario(id)) => {
+        Err(Ok(MemberError::NotInScenario(id))) => {
             Err(crate::Invalid(format!("follower {id} is not in the scenario")).into())
         }
-        r => {
-            r.with_context(|| format!("{me} stopped"))?;
-            Ok(Exit::Ok)
-        }
+        Err(Ok(e)) => Err(anyhow::Error::from(e).context(format!("{me} stopped"))),
+        Err(Err(e)) => Err(e.context(format!("{me} stopped"))),
+        Ok(()) => Ok(Exit::Ok),
     }
+}
+
+/// Started by the orchestrator to talk over Zenoh, through the router at
+/// `router`: every message over TCP, as between hosts.
+fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<AtomicBool>) -> anyhow::Result<()> {
+    let path = args.scenario.as_deref().context("`--scenario` is required without `--join`")?;
+    let scenario = load(path).map_err(crate::Invalid)?;
+    let bus = RunBus::new(&args.run)?;
+    let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![router.to_owned()] };
+    let net = ZenohBus::open(bus.key(), &twinlayer_orchestrator::members(&scenario), &config)?;
+    let mut mb = Mailbox::new(net.endpoint(me, args.incarnation)?, POLL);
+    mb.set_epoch(args.epoch);
+    let parent = std::os::unix::process::parent_id();
+    let terminate = Arc::clone(terminate);
+    let mut go_on = move || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent;
+    // A changed scenario may name members that joined: they can be sent to from then on.
+    let mut load_epoch = |epoch| {
+        let s = load(&registry::epoch_scenario_path(&bus, epoch))?;
+        net.register(&twinlayer_orchestrator::members(&s));
+        Ok(s)
+    };
+    Ok(member::serve(me, scenario, args.window, &mut mb, &mut load_epoch, &mut go_on)?)
 }
 
 /// A member on its run's bus, ready to serve.

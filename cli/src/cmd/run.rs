@@ -50,6 +50,20 @@ pub struct RunArgs {
     /// `--on-fault respawn` the trajectory is the same as without.
     #[arg(long, value_name = "EVERY[:SEED]", value_parser = parse_chaos)]
     pub chaos: Option<ChaosSpec>,
+    /// What the members talk over: `ipc` (iceoryx2 shared memory, the
+    /// default) or `zenoh` (every message over TCP through a router on
+    /// 127.0.0.1, as between hosts; the same results, slower).
+    #[arg(long, value_enum, default_value_t = Transport::Ipc)]
+    pub transport: Transport,
+}
+
+/// `--transport`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// iceoryx2 shared memory.
+    Ipc,
+    /// Zenoh over TCP on loopback.
+    Zenoh,
 }
 
 impl Default for RunArgs {
@@ -61,6 +75,7 @@ impl Default for RunArgs {
             window: 1,
             on_fault: OnFault::Respawn,
             chaos: None,
+            transport: Transport::Ipc,
         }
     }
 }
@@ -129,7 +144,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let run_id = dir.run_id();
-    let outcome = as_processes(&scenario, &run_id, &scenario_path, &opts, true, progress, &interrupted)?;
+    let outcome =
+        as_processes(&scenario, &run_id, &scenario_path, &opts, args.transport, true, progress, &interrupted)?;
     let engine = Engine::Processes {
         run_id,
         processes: outcome.members,
@@ -149,19 +165,25 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
 }
 
 /// Runs `scenario` (saved at `scenario_path`) as one OS process per member
-/// under run id `run_id`; with `control`, `twinlayer ctl` reaches it; with
-/// `progress`, a progress bar on stderr.
+/// under run id `run_id`, talking over `transport`; with `control`,
+/// `twinlayer ctl` reaches it; with `progress`, a progress bar on stderr.
+#[allow(clippy::too_many_arguments)] // each is a separate choice of the caller's
 pub fn as_processes(
     scenario: &Scenario,
     run_id: &str,
     scenario_path: &Path,
     opts: &RunOptions,
+    transport: Transport,
     control: bool,
     progress: bool,
     interrupted: &AtomicBool,
 ) -> anyhow::Result<Outcome> {
     let members = twinlayer_orchestrator::members(scenario).len();
     let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?;
+    if transport == Transport::Zenoh {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        sup = sup.over_zenoh(port)?;
+    }
     let info = RunInfo {
         run: run_id.to_owned(),
         folder: scenario_path.parent().unwrap_or(scenario_path).display().to_string(),
