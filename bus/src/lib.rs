@@ -15,6 +15,7 @@
 //! - [`ipc`]: the iceoryx2 implementation, per-run isolation and clean-up.
 //! - [`mem`]: an in-memory implementation for tests.
 //! - [`zenoh`]: the Zenoh implementation, between hosts.
+//! - [`host`]: what an orchestrator asks of a host daemon, and what it reports.
 //! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
 //! - [`role`]: what every role loop shares (hello/restore, done, failed).
 //! - [`control`]: the control plane: its commands and replies, their codec
@@ -22,6 +23,7 @@
 //! - [`registry`]: the running systems of this user, found by run id or folder.
 
 pub mod control;
+pub mod host;
 pub mod ipc;
 pub mod mailbox;
 pub mod mem;

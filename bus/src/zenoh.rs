@@ -133,6 +133,12 @@ impl ZenohBus {
         })
     }
 
+    /// The Zenoh session, for what the endpoints do not do (queries,
+    /// liveliness, the host daemon's requests).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
     /// The session's Zenoh id, for logs.
     pub fn id(&self) -> String {
         self.session.zid().to_string()

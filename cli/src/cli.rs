@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 pub use crate::cmd::bench::{BenchArgs, PongArgs};
 pub use crate::cmd::check::CheckArgs;
 pub use crate::cmd::ctl::{AaAction, AddFollowerArgs, AddWhat, CtlAction, CtlArgs, DosAction, LiveRate};
+pub use crate::cmd::host::HostArgs;
 pub use crate::cmd::monitor::MonitorArgs;
 pub use crate::cmd::plot::PlotArgs;
 pub use crate::cmd::replay::ReplayArgs;
@@ -83,6 +84,10 @@ pub enum Command {
     /// The other end of `bench`'s wake-up ping-pong (started by `bench`).
     #[command(hide = true)]
     BenchPong(PongArgs),
+    /// Run a host daemon: it starts members of runs placed on this host by
+    /// `twinlayer run --hosts FILE`, and stops them when their run ends or on
+    /// Ctrl-C. Example: `twinlayer host --listen tcp/127.0.0.1:7448 --name edge`.
+    Host(HostArgs),
     /// Advanced: run the leader role of a running system (the orchestrator starts it).
     #[command(next_help_heading = "Advanced")]
     Leader(RoleArgs),

@@ -96,5 +96,6 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Some(Command::Monitor(args)) => cmd::monitor::run(&args),
         Some(Command::Bench(args)) => cmd::bench::run(&args),
         Some(Command::BenchPong(args)) => cmd::bench::pong(&args),
+        Some(Command::Host(args)) => cmd::host::run(&args),
     }
 }

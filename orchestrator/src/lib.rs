@@ -18,6 +18,7 @@
 //!   anyone who wants a whole system in one process).
 //! - [`member`]: one member's life: its role's loop, reloads at new epochs.
 //! - [`control`]: where control requests come from (iceoryx2 or a channel).
+//! - [`host`]: the host daemon, and placing members on hosts.
 //! - `clock` and `live` (private): the stepping loop, faults and respawns;
 //!   step boundaries, control commands and changes of the model.
 //!
@@ -49,6 +50,7 @@
 
 mod clock;
 pub mod control;
+pub mod host;
 mod live;
 pub mod member;
 pub mod process;
@@ -225,6 +227,26 @@ pub enum EngineError {
     /// A change of membership made the state impossible (should not happen: changes are validated).
     #[error("the state cannot follow the change of followers: {0}")]
     Rebase(Breakdown),
+    /// A host named in the placement does not answer.
+    #[error("host {host} ({endpoint}) cannot be reached: {why}")]
+    HostUnreachable {
+        /// Its name.
+        host: String,
+        /// Where it was looked for.
+        endpoint: String,
+        /// What happened.
+        why: String,
+    },
+    /// A host daemon refused a request.
+    #[error("host {host} refused to {what}: {why}")]
+    HostRefused {
+        /// Its name.
+        host: String,
+        /// What was asked.
+        what: String,
+        /// Why.
+        why: String,
+    },
     /// A wait of the orchestrator's ended in a way only members' waits do.
     #[error(transparent)]
     Wait(twinlayer_bus::mailbox::WaitError),

@@ -14,15 +14,20 @@ use std::time::{Duration, Instant};
 
 use tracing::{info, warn};
 use twinlayer_bus::control::ControlServer;
+use twinlayer_bus::control::codec::decode;
+use twinlayer_bus::host::{HostAnswer, HostExit, HostRequest, alive_key, exits_key};
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, RunNode, Services, create_services};
 use twinlayer_bus::msg::{Kind, Member, Message, Role};
 use twinlayer_bus::registry::{self, RunInfo, alive};
+use twinlayer_bus::transport::OpenError;
 use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
 use twinlayer_bus::zenoh::{Members, Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
 use twinlayer_core::scenario::Scenario;
+use zenoh::Wait as _;
 
 use crate::EngineError;
 use crate::control::IpcControl;
+use crate::host::{self, HostSpec};
 use crate::supervisor::{Exited, Sizing, Start, Supervisor};
 
 /// Environment variable naming the executable to start roles with (tests set
@@ -150,7 +155,30 @@ struct ZenohNet {
     router: ZenohBus,
     endpoint: String,
     members: Members,
+    /// Members on other hosts, and what is known of them.
+    remote: Remote,
 }
+
+/// Members placed on other hosts (their daemons start them).
+#[derive(Default)]
+struct Remote {
+    hosts: Vec<HostSpec>,
+    /// Each placed member's host.
+    placement: HashMap<Member, String>,
+    /// Each remote member running now: its host's name, incarnation and pid.
+    running: HashMap<Member, (String, u32, u32)>,
+    /// The hosts' reports of members that ended.
+    exits: Option<Reports>,
+    /// The hosts' liveliness: a token that goes is a host lost.
+    alive: Option<Reports>,
+    /// Members of lost hosts not yet reported ended.
+    orphans: Vec<Exited>,
+}
+
+type Reports = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
+/// How long a host daemon has to answer a request.
+const HOST_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// The members of one run as OS processes.
 pub struct ProcessSupervisor {
@@ -239,14 +267,117 @@ impl ProcessSupervisor {
     /// Members talk over Zenoh, through a router this process runs on
     /// `tcp/127.0.0.1:PORT`, instead of iceoryx2 (the transport between
     /// hosts, on one host). `ctl` still reaches the run over iceoryx2.
-    pub fn over_zenoh(mut self, port: u16) -> Result<Self, EngineError> {
+    pub fn over_zenoh(self, port: u16) -> Result<Self, EngineError> {
+        self.on_hosts(port, Vec::new(), Vec::new())
+    }
+
+    /// Over Zenoh, with the members of `placement` started on other hosts
+    /// by their daemons (`twinlayer host`), whose endpoints `hosts` gives:
+    /// the orchestrator's router connects to each, and each must answer
+    /// before anything runs.
+    pub fn on_hosts(
+        mut self,
+        port: u16,
+        hosts: Vec<HostSpec>,
+        placement: Vec<(Member, String)>,
+    ) -> Result<Self, EngineError> {
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let members = Members::default();
-        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![] };
+        let connect = hosts.iter().map(|h| h.endpoint.clone()).collect();
+        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect };
         let key = self.bus.key().to_owned();
-        let router = ZenohBus::open_shared(&key, std::sync::Arc::clone(&members), &config)?;
-        self.zenoh = Some(ZenohNet { router, endpoint, members });
+        let router = ZenohBus::open_shared(&key, std::sync::Arc::clone(&members), &config).map_err(|e| {
+            let names: Vec<String> = hosts.iter().map(|h| format!("{} ({})", h.name, h.endpoint)).collect();
+            EngineError::HostUnreachable { host: names.join(", "), endpoint: String::new(), why: e.to_string() }
+        })?;
+        for h in &hosts {
+            host::ask(&router, &h.name, &HostRequest::Ping, HOST_TIMEOUT).map_err(|why| {
+                EngineError::HostUnreachable { host: h.name.clone(), endpoint: h.endpoint.clone(), why }
+            })?;
+            info!(host = %h.name, endpoint = %h.endpoint, "host daemon answers");
+        }
+        let fail = |what| {
+            move |source| EngineError::Bus(OpenError::Service { what, member: Member::ORCHESTRATOR, source }.into())
+        };
+        let (exits, alive) = if hosts.is_empty() {
+            (None, None)
+        } else {
+            let session = router.session();
+            let exits = session.declare_subscriber(exits_key("*")).wait().map_err(fail("host exits"))?;
+            let alive = session.liveliness().declare_subscriber(alive_key("*")).wait().map_err(fail("liveliness"))?;
+            (Some(exits), Some(alive))
+        };
+        let placement = placement.into_iter().collect();
+        let remote = Remote { hosts, placement, running: HashMap::new(), exits, alive, orphans: Vec::new() };
+        self.zenoh = Some(ZenohNet { router, endpoint, members, remote });
         Ok(self)
+    }
+
+    /// The host `m` runs on, when it is not this one.
+    fn host_of(&self, m: Member) -> Option<&str> {
+        self.zenoh.as_ref()?.remote.placement.get(&m).map(String::as_str)
+    }
+
+    /// Asks host `host` to do `request`.
+    fn ask(&self, host: &str, what: &str, request: &HostRequest) -> Result<HostAnswer, EngineError> {
+        let z = self.zenoh.as_ref().expect("hosts are reached over Zenoh");
+        host::ask(&z.router, host, request, HOST_TIMEOUT).map_err(|why| EngineError::HostRefused {
+            host: host.to_owned(),
+            what: what.to_owned(),
+            why,
+        })
+    }
+
+    /// Host `host` is gone: its members are ended (reported one by one), and
+    /// members placed on it start on this host from now on.
+    fn lose_host(&mut self, host: &str) {
+        let Some(z) = self.zenoh.as_mut() else { return };
+        warn!(host, "host lost: its members start on this host from now on");
+        z.remote.placement.retain(|_, h| h != host);
+        let gone: Vec<Member> = z.remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
+        for m in gone {
+            let (_, _, pid) = z.remote.running.remove(&m).expect("listed");
+            z.remote.orphans.push(Exited { member: m, pid, status: format!("host {host} lost") });
+        }
+    }
+
+    /// A report of a remote member's end, for its incarnation running now.
+    fn remote_exit(&mut self) -> Option<Exited> {
+        let lost: Vec<String> = self
+            .zenoh
+            .as_ref()
+            .and_then(|z| z.remote.alive.as_ref())
+            .map(|alive| {
+                let mut lost = Vec::new();
+                while let Ok(Some(s)) = alive.try_recv() {
+                    if s.kind() == zenoh::sample::SampleKind::Delete
+                        && let Some(host) = s.key_expr().as_str().split('/').nth(2)
+                    {
+                        lost.push(host.to_owned());
+                    }
+                }
+                lost
+            })
+            .unwrap_or_default();
+        for host in lost {
+            self.lose_host(&host);
+        }
+        let z = self.zenoh.as_mut()?;
+        if let Some(orphan) = z.remote.orphans.pop() {
+            return Some(orphan);
+        }
+        let exits = z.remote.exits.as_ref()?;
+        while let Ok(Some(sample)) = exits.try_recv() {
+            let Ok(exit) = decode::<HostExit>(&sample.payload().to_bytes()) else { continue };
+            tracing::debug!(run = %exit.run, member = %exit.member, incarnation = exit.incarnation, "a host reports an exit");
+            let Ok(member) = exit.member.parse::<Member>() else { continue };
+            let current = z.remote.running.get(&member).is_some_and(|(_, inc, _)| *inc == exit.incarnation);
+            if exit.run == self.bus.run_id() && current {
+                let (host, _, pid) = z.remote.running.remove(&member).expect("just found");
+                return Some(Exited { member, pid, status: format!("{} on host {host}", exit.status) });
+            }
+        }
+        None
     }
 
     /// The run's iceoryx2 namespace.
@@ -348,6 +479,13 @@ impl Supervisor for ProcessSupervisor {
     }
 
     fn publish(&mut self, epoch: u64, scenario: &Scenario) -> Result<(), EngineError> {
+        let hosts: Vec<String> =
+            self.zenoh.as_ref().map(|z| z.remote.hosts.iter().map(|h| h.name.clone()).collect()).unwrap_or_default();
+        for host in hosts {
+            let request =
+                HostRequest::Publish { run: self.bus.run_id().to_owned(), epoch, scenario: scenario.resolved_toml() };
+            self.ask(&host, "keep the scenario", &request)?;
+        }
         if epoch == 0 {
             return Ok(()); // the run folder's scenario.toml
         }
@@ -362,6 +500,29 @@ impl Supervisor for ProcessSupervisor {
     }
 
     fn start(&mut self, member: Member, how: Start) -> Result<(), EngineError> {
+        if let Some(host) = self.host_of(member).map(str::to_owned) {
+            let run = self.bus.run_id().to_owned();
+            let request = HostRequest::Start {
+                run,
+                member: member.to_string(),
+                incarnation: how.incarnation,
+                epoch: how.epoch,
+                window: how.window,
+            };
+            match self.ask(&host, &format!("start {member}"), &request) {
+                Ok(answer) => {
+                    let pid = if let HostAnswer::Pid(pid) = answer { pid } else { 0 };
+                    let z = self.zenoh.as_mut().expect("placed members run over Zenoh");
+                    z.remote.running.insert(member, (host, how.incarnation, pid));
+                    return Ok(());
+                }
+                // Its host is gone (or refuses): it starts here instead.
+                Err(e) => {
+                    warn!(member = %member, "{e}");
+                    self.lose_host(&host);
+                }
+            }
+        }
         if let Some(i) = self.procs.iter().position(|(m, _)| *m == member) {
             let (_, mut old) = self.procs.remove(i);
             let _ = old.kill();
@@ -376,16 +537,39 @@ impl Supervisor for ProcessSupervisor {
     }
 
     fn kill(&mut self, member: Member) -> Result<(), String> {
+        if let Some(host) = self.host_of(member).map(str::to_owned) {
+            let request = HostRequest::Kill { run: self.bus.run_id().to_owned(), member: member.to_string() };
+            return self.ask(&host, &format!("kill {member}"), &request).map(|_| ()).map_err(|e| e.to_string());
+        }
         let (_, p) =
             self.procs.iter_mut().find(|(m, _)| *m == member).ok_or_else(|| format!("{member} has no process"))?;
         p.kill().map_err(|e| format!("cannot kill {member} (pid {}): {e}", p.id()))
     }
 
     fn exited(&mut self) -> Option<Exited> {
-        self.procs.iter_mut().find_map(|(m, p)| p.exited().map(|status| Exited { member: *m, pid: p.id(), status }))
+        let local = self
+            .procs
+            .iter_mut()
+            .find_map(|(m, p)| p.exited().map(|status| Exited { member: *m, pid: p.id(), status }));
+        local.or_else(|| self.remote_exit())
     }
 
     fn reap(&mut self, members: &[Member], grace: Duration) {
+        // Remote members were told to stop over the bus: waited for, then killed.
+        let until = Instant::now() + grace;
+        while members.iter().any(|m| self.zenoh.as_ref().is_some_and(|z| z.remote.running.contains_key(m)))
+            && Instant::now() < until
+        {
+            if self.remote_exit().is_none() {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        for &m in members {
+            if let Some((host, _, _)) = self.zenoh.as_mut().and_then(|z| z.remote.running.remove(&m)) {
+                let request = HostRequest::Kill { run: self.bus.run_id().to_owned(), member: m.to_string() };
+                let _ = self.ask(&host, &format!("kill {m}"), &request);
+            }
+        }
         let (mut gone, kept): (Vec<_>, Vec<_>) =
             std::mem::take(&mut self.procs).into_iter().partition(|(m, _)| members.contains(m));
         self.procs = kept;
@@ -393,6 +577,9 @@ impl Supervisor for ProcessSupervisor {
     }
 
     fn pid(&self, member: Member) -> Option<u32> {
+        if let Some((_, _, pid)) = self.zenoh.as_ref().and_then(|z| z.remote.running.get(&member)) {
+            return Some(*pid);
+        }
         self.procs.iter().find(|(m, _)| *m == member).map(|(_, p)| p.id())
     }
 
@@ -438,6 +625,11 @@ impl Supervisor for ProcessSupervisor {
 
 impl Drop for ProcessSupervisor {
     fn drop(&mut self) {
+        let hosts: Vec<String> =
+            self.zenoh.as_ref().map(|z| z.remote.hosts.iter().map(|h| h.name.clone()).collect()).unwrap_or_default();
+        for host in hosts {
+            let _ = self.ask(&host, "stop the run", &HostRequest::StopRun { run: self.bus.run_id().to_owned() });
+        }
         Self::reap_procs(&mut self.procs, Duration::ZERO);
         self.services.clear();
         self.node = None;

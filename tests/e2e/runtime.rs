@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use crate::common::{
     Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, stderr,
-    wait_until_stepping,
+    wait_for_step, wait_until_stepping,
 };
 
 /// Guards the core promise: for every shipped scenario (the 64-follower ring
@@ -319,4 +319,83 @@ fn processes_over_zenoh_equal_sim_under_chaos() {
         assert_eq!(respawns, if extra.is_empty() { 0 } else { 12 }, "{extra:?}");
         assert_clean(&w, &run_id(&w, out));
     }
+}
+
+/// A `twinlayer host` daemon of the test's, on a free port of 127.0.0.1,
+/// killed on drop; returned once it says it is up.
+struct Daemon {
+    child: std::process::Child,
+    endpoint: String,
+}
+
+impl Daemon {
+    fn start(w: &Work, name: &str) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut child = w
+            .command(&["host", "--listen", &endpoint, "--name", name])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut said = std::io::BufReader::new(child.stderr.take().unwrap());
+        let mut line = String::new();
+        while !line.contains("host daemon up") {
+            line.clear();
+            assert!(std::io::BufRead::read_line(&mut said, &mut line).unwrap() > 0, "the daemon ended");
+        }
+        // Keep reading its log, so that it never blocks on a full pipe.
+        std::thread::spawn(move || std::io::copy(&mut said, &mut std::io::sink()));
+        Self { child, endpoint }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Guards placement on other hosts (here a daemon on loopback): with the
+/// agents on host `edge`, started by its daemon, the run writes the sim's
+/// trajectory; under chaos the remote agents killed are respawned there
+/// (their ends reported by the daemon); and when the daemon itself is killed
+/// with SIGKILL mid-run, its members start again on the orchestrator's host
+/// ("host edge lost" in the record) and the trajectory still does not change
+/// by a bit. A host that does not answer is an error naming it, before
+/// anything runs.
+#[test]
+fn members_on_another_host_keep_the_trajectory() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    let want = read(&w.path("sim/trajectory.csv"));
+    let mut edge = Daemon::start(&w, "edge");
+    let hosts =
+        |endpoint: &str| format!("[[host]]\nname = \"edge\"\nendpoint = \"{endpoint}\"\nmembers = [\"agent-*\"]\n");
+    w.write("hosts.toml", &hosts(&edge.endpoint));
+    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--window", "4", "--chaos", "50", "--out", "h"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("h/trajectory.csv")) == want, "with agents on another host the trajectory changed");
+    let events = read(&w.path("h/events.jsonl"));
+    assert!(events.contains("on host edge"), "no remote member was killed and respawned: {events}");
+    assert!(read(&w.path("h/placement.toml")).contains("\"agent-1\" = \"edge\""));
+    assert_clean(&w, &run_id(&w, "h"));
+
+    let run = start(&w, &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "300", "--out", "lost"], &[]);
+    wait_for_step(&w, "lost", 20);
+    assert!(signal("KILL", edge.child.id()));
+    let _ = edge.child.wait();
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("lost/trajectory.csv")) == want, "losing a host changed the trajectory");
+    assert!(read(&w.path("lost/events.jsonl")).contains("host edge lost"));
+    // No member of the run is left, on either host (the lost host's exit by themselves).
+    assert_clean(&w, &run_id(&w, "lost"));
+
+    // Nobody listens there any more.
+    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "nohost"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
 }

@@ -28,13 +28,16 @@ pub enum DecodeError {
     },
 }
 
-fn encode<T: Serialize>(value: &T) -> Vec<u8> {
+/// `value` as the bytes of a message of this protocol (the host daemon's
+/// messages use it too).
+pub fn encode<T: Serialize>(value: &T) -> Vec<u8> {
     let mut out = postcard::to_stdvec(&VERSION).expect("a u16 always encodes");
     out.extend(postcard::to_stdvec(value).expect("control messages always encode"));
     out
 }
 
-fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
+/// A message of this protocol from its bytes.
+pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
     let malformed = |e: postcard::Error| DecodeError::Malformed { len: bytes.len(), detail: e.to_string() };
     let (got, rest) = postcard::take_from_bytes::<u16>(bytes).map_err(malformed)?;
     if got != VERSION {

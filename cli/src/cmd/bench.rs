@@ -286,6 +286,7 @@ fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
         &path,
         &opts,
         super::run::Transport::Ipc,
+        &Default::default(),
         false,
         false,
         &AtomicBool::new(false),

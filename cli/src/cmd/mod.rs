@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod check;
 pub mod ctl;
+pub mod host;
 pub mod monitor;
 pub mod plot;
 pub mod replay;

@@ -8,8 +8,10 @@ use std::time::Duration;
 use anyhow::Context as _;
 use clap::Args;
 use tracing::info;
+use twinlayer_bus::msg::Member;
 use twinlayer_bus::registry::RunInfo;
 use twinlayer_core::scenario::Scenario;
+use twinlayer_orchestrator::host::HostSpec;
 use twinlayer_orchestrator::process::ProcessSupervisor;
 use twinlayer_orchestrator::{ChaosSpec, ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
 use twinlayer_report::run_dir::{RunDir, files};
@@ -55,6 +57,45 @@ pub struct RunArgs {
     /// 127.0.0.1, as between hosts; the same results, slower).
     #[arg(long, value_enum, default_value_t = Transport::Ipc)]
     pub transport: Transport,
+    /// Place members on other hosts: a TOML file of `[[host]]` tables with
+    /// `name`, `endpoint` (a `twinlayer host` daemon's) and `members` (globs
+    /// over `leader`, `attacker`, `twin-I`, `agent-I`). Members no host
+    /// claims run here. Implies `--transport zenoh`.
+    #[arg(long, value_name = "FILE")]
+    pub hosts: Option<std::path::PathBuf>,
+}
+
+/// A hosts file.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HostsFile {
+    host: Vec<HostEntry>,
+}
+
+/// One `[[host]]` of a hosts file.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HostEntry {
+    name: String,
+    endpoint: String,
+    #[serde(default)]
+    members: Vec<String>,
+}
+
+/// The hosts of `path`.
+fn read_hosts(path: &Path) -> anyhow::Result<Vec<HostSpec>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read hosts file {}", path.display()))?;
+    let file: HostsFile = toml::from_str(&text).map_err(|e| crate::Invalid(format!("{}: {e}", path.display())))?;
+    Ok(file.host.into_iter().map(|h| HostSpec { name: h.name, endpoint: h.endpoint, members: h.members }).collect())
+}
+
+/// Which members run on which other hosts.
+#[derive(Debug, Clone, Default)]
+pub struct Placement {
+    /// The hosts.
+    pub hosts: Vec<HostSpec>,
+    /// Each placed member's host.
+    pub placed: Vec<(Member, String)>,
 }
 
 /// `--transport`.
@@ -76,6 +117,7 @@ impl Default for RunArgs {
             on_fault: OnFault::Respawn,
             chaos: None,
             transport: Transport::Ipc,
+            hosts: None,
         }
     }
 }
@@ -144,8 +186,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let run_id = dir.run_id();
+    let hosts = args.hosts.as_deref().map(read_hosts).transpose()?.unwrap_or_default();
+    let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(&scenario))
+        .map_err(crate::Invalid)?;
+    if !hosts.is_empty() {
+        let lines: Vec<String> = placed.iter().map(|(m, h)| format!("\"{m}\" = \"{h}\"")).collect();
+        dir.write(
+            "placement.toml",
+            format!("# member = host; the rest ran on the orchestrator's host\n{}\n", lines.join("\n")).as_bytes(),
+        )?;
+    }
+    let transport = if hosts.is_empty() { args.transport } else { Transport::Zenoh };
+    let placement = Placement { hosts, placed };
     let outcome =
-        as_processes(&scenario, &run_id, &scenario_path, &opts, args.transport, true, progress, &interrupted)?;
+        as_processes(&scenario, &run_id, &scenario_path, &opts, transport, &placement, true, progress, &interrupted)?;
     let engine = Engine::Processes {
         run_id,
         processes: outcome.members,
@@ -174,6 +228,7 @@ pub fn as_processes(
     scenario_path: &Path,
     opts: &RunOptions,
     transport: Transport,
+    placement: &Placement,
     control: bool,
     progress: bool,
     interrupted: &AtomicBool,
@@ -182,7 +237,7 @@ pub fn as_processes(
     let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?;
     if transport == Transport::Zenoh {
         let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-        sup = sup.over_zenoh(port)?;
+        sup = sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone())?;
     }
     let info = RunInfo {
         run: run_id.to_owned(),

@@ -1,0 +1,93 @@
+//! The host daemon's protocol (DESIGN.md §9): what an orchestrator asks of
+//! `twinlayer host` over Zenoh, and what the daemon tells it. Requests are
+//! Zenoh queries on [`request_key`]; a member's end is published on
+//! [`exits_key`]; the daemon holds a liveliness token on [`alive_key`] while
+//! it runs. Encoded by [`crate::control::codec`], versioned like `ctl`'s.
+
+use serde::{Deserialize, Serialize};
+
+/// The key the daemon of host `host` answers requests on.
+pub fn request_key(host: &str) -> String {
+    format!("twinlayer/host/{host}/request")
+}
+
+/// The key the daemon of host `host` publishes its members' ends on.
+pub fn exits_key(host: &str) -> String {
+    format!("twinlayer/host/{host}/exited")
+}
+
+/// The liveliness token of the daemon of host `host`.
+pub fn alive_key(host: &str) -> String {
+    format!("twinlayer/host/{host}/alive")
+}
+
+/// What an orchestrator asks of a host daemon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum HostRequest {
+    /// Are you there? (Answered with the daemon's name.)
+    Ping,
+    /// Keep the scenario of `epoch` where members of `run` load it.
+    Publish {
+        /// The run id.
+        run: String,
+        /// The epoch.
+        epoch: u64,
+        /// The resolved scenario.
+        scenario: String,
+    },
+    /// Start a member (its scenario published before).
+    Start {
+        /// The run id.
+        run: String,
+        /// `twin-3`, `leader`, ….
+        member: String,
+        /// Its incarnation.
+        incarnation: u32,
+        /// The epoch it starts in.
+        epoch: u64,
+        /// The run's grant window.
+        window: u64,
+    },
+    /// Kill a member (SIGKILL).
+    Kill {
+        /// The run id.
+        run: String,
+        /// Whom.
+        member: String,
+    },
+    /// Stop every member of `run` and free what they left.
+    StopRun {
+        /// The run id.
+        run: String,
+    },
+}
+
+/// The daemon's answer: a value (a pid for `Start`, the daemon's name for
+/// `Ping`), or why it could not.
+pub type HostReply = Result<HostAnswer, String>;
+
+/// What a request got.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum HostAnswer {
+    /// Done.
+    Done,
+    /// The daemon's name (`Ping`).
+    Name(String),
+    /// The started member's pid (`Start`).
+    Pid(u32),
+}
+
+/// A member of a run that ended on the daemon's host.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HostExit {
+    /// The run id.
+    pub run: String,
+    /// Who.
+    pub member: String,
+    /// Its incarnation.
+    pub incarnation: u32,
+    /// Its pid.
+    pub pid: u32,
+    /// How it ended.
+    pub status: String,
+}

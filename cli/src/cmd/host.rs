@@ -1,0 +1,34 @@
+//! `twinlayer host`: a host daemon that starts members of runs on an
+//! orchestrator's request (`twinlayer run --hosts FILE`).
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context as _;
+use clap::Args;
+use twinlayer_orchestrator::host::{self, HostOptions};
+use twinlayer_orchestrator::process::role_exe;
+
+use crate::Exit;
+
+/// `twinlayer host`.
+#[derive(Debug, Clone, Args)]
+pub struct HostArgs {
+    /// The Zenoh endpoint to listen on; orchestrators connect to it.
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
+    pub listen: String,
+    /// This host's name, as the orchestrator's hosts file calls it.
+    #[arg(long, default_value = "host")]
+    pub name: String,
+}
+
+/// Runs the daemon until SIGINT or SIGTERM.
+pub fn run(args: &HostArgs) -> anyhow::Result<Exit> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot install the signal handlers")?;
+    }
+    let opts = HostOptions { name: args.name.clone(), listen: args.listen.clone(), exe: role_exe()? };
+    host::serve(&opts, &stop).with_context(|| format!("host daemon {}", args.name))?;
+    Ok(Exit::Ok)
+}
