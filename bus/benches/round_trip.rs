@@ -52,14 +52,14 @@ fn zenoh_pair(router: bool) -> (ZenohEndpoint, ZenohEndpoint, Option<ZenohBus>) 
         let hub = ZenohBus::open(
             "bench",
             &[],
-            &ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![] },
+            &ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None },
         )
         .unwrap();
-        let client = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![endpoint] };
+        let client = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![endpoint], auth: None };
         (client.clone(), client, Some(hub))
     } else {
-        let listen = ZenohConfig { mode: Mode::Peer, listen: vec![endpoint.clone()], connect: vec![] };
-        let connect = ZenohConfig { mode: Mode::Peer, listen: vec![], connect: vec![endpoint] };
+        let listen = ZenohConfig { mode: Mode::Peer, listen: vec![endpoint.clone()], connect: vec![], auth: None };
+        let connect = ZenohConfig { mode: Mode::Peer, listen: vec![], connect: vec![endpoint], auth: None };
         (listen, connect, None)
     };
     let mut ea = ZenohBus::open("bench", &[a, b], &first).unwrap().endpoint(a, 0).unwrap();

@@ -82,7 +82,7 @@ impl Zenoh {
     fn new() -> Self {
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![] };
+        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None };
         Self { router: Some(ZenohBus::open("conformance", &[], &config).unwrap()), endpoint }
     }
 }
@@ -90,7 +90,8 @@ impl Zenoh {
 impl Fabric for Zenoh {
     type E = crate::zenoh::ZenohEndpoint;
     fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
-        let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()] };
+        let config =
+            ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()], auth: None };
         let mut eps: Vec<Self::E> = members
             .iter()
             .map(|&m| ZenohBus::open("conformance", members, &config).unwrap().endpoint(m, 0).unwrap())

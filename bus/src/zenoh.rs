@@ -40,6 +40,33 @@ pub struct ZenohConfig {
     pub listen: Vec<String>,
     /// Endpoints to connect to.
     pub connect: Vec<String>,
+    /// Zenoh's user/password authentication: the session presents the
+    /// secret where it connects and requires it of whoever connects to it.
+    pub auth: Option<Auth>,
+}
+
+/// A shared secret: a file whose first line is `user:password`. Every
+/// session of a run that uses one presents it and requires it (Zenoh refuses
+/// a session with credentials that meets one without).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Auth {
+    /// The file.
+    pub file: std::path::PathBuf,
+}
+
+impl Auth {
+    /// The user and password of the file.
+    pub fn credentials(&self) -> Result<(String, String), String> {
+        let text = std::fs::read_to_string(&self.file)
+            .map_err(|e| format!("cannot read the secret file {}: {e}", self.file.display()))?;
+        let line = text.lines().next().unwrap_or_default().trim();
+        match line.split_once(':') {
+            Some((user, password)) if !user.is_empty() && !password.is_empty() => {
+                Ok((user.to_owned(), password.to_owned()))
+            }
+            _ => Err(format!("the secret file {} does not begin with a line `user:password`", self.file.display())),
+        }
+    }
 }
 
 /// A Zenoh session's role in the network.
@@ -75,6 +102,13 @@ fn zenoh_config(c: &ZenohConfig) -> Result<zenoh::Config, Cause> {
     // Fail at once when a named endpoint cannot be reached, rather than retry forever.
     config.insert_json5("connect/timeout_ms", "5000")?;
     config.insert_json5("connect/exit_on_failure", "true")?;
+    if let Some(auth) = &c.auth {
+        let (user, password) = auth.credentials()?;
+        let quoted = |v: &str| serde_json::to_string(v).expect("strings serialise");
+        config.insert_json5("transport/auth/usrpwd/user", &quoted(&user))?;
+        config.insert_json5("transport/auth/usrpwd/password", &quoted(&password))?;
+        config.insert_json5("transport/auth/usrpwd/dictionary_file", &quoted(&auth.file.display().to_string()))?;
+    }
     Ok(config)
 }
 

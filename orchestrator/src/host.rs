@@ -24,7 +24,7 @@ use twinlayer_bus::ipc::RunBus;
 use twinlayer_bus::msg::{Member, Role};
 use twinlayer_bus::registry;
 use twinlayer_bus::transport::OpenError;
-use twinlayer_bus::zenoh::{Mode, ZenohBus, ZenohConfig};
+use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
 use zenoh::Wait as _;
 
 use crate::EngineError;
@@ -69,6 +69,9 @@ pub struct HostOptions {
     pub listen: String,
     /// The executable its members run.
     pub exe: PathBuf,
+    /// A file whose first line is `user:password`: when given, only a
+    /// session presenting it may connect (orchestrators, its own members).
+    pub secret: Option<PathBuf>,
 }
 
 /// A member the daemon started.
@@ -87,7 +90,8 @@ fn local_endpoint(listen: &str) -> String {
 
 /// Runs the daemon until `stop` is raised.
 pub fn serve(opts: &HostOptions, stop: &AtomicBool) -> Result<(), EngineError> {
-    let config = ZenohConfig { mode: Mode::Router, listen: vec![opts.listen.clone()], connect: vec![] };
+    let auth = opts.secret.clone().map(|file| Auth { file });
+    let config = ZenohConfig { mode: Mode::Router, listen: vec![opts.listen.clone()], connect: vec![], auth };
     let net = ZenohBus::open("host", &[], &config)?;
     let session = net.session();
     let zfail = |what: &'static str| {
@@ -102,7 +106,10 @@ pub fn serve(opts: &HostOptions, stop: &AtomicBool) -> Result<(), EngineError> {
         .wait()
         .map_err(zfail("host exits"))?;
     let _alive = session.liveliness().declare_token(alive_key(&opts.name)).wait().map_err(zfail("liveliness"))?;
-    info!(host = %opts.name, listen = %opts.listen, "host daemon up");
+    info!(host = %opts.name, listen = %opts.listen, authenticated = opts.secret.is_some(), "host daemon up");
+    if opts.secret.is_none() {
+        warn!(host = %opts.name, "no --secret: anyone who reaches {} can start members here", opts.listen);
+    }
     let mut running: Vec<Running> = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         if let Ok(Some(query)) = requests.recv_timeout(Duration::from_millis(5)) {
@@ -200,6 +207,9 @@ fn spawn(opts: &HostOptions, run: &str, m: Member, incarnation: u32, epoch: u64,
     cmd.arg("--epoch").arg(epoch.to_string()).arg("--zenoh").arg(local_endpoint(&opts.listen));
     if matches!(m.role, Role::Twin | Role::Agent) {
         cmd.arg("--id").arg(m.id.to_string());
+    }
+    if let Some(secret) = &opts.secret {
+        cmd.arg("--zenoh-secret").arg(secret);
     }
     cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
     cmd.spawn().map_err(|e| format!("cannot start {m} with {}: {e}", opts.exe.display()))

@@ -21,7 +21,7 @@ use twinlayer_bus::msg::{Kind, Member, Message, Role};
 use twinlayer_bus::registry::{self, RunInfo, alive};
 use twinlayer_bus::transport::OpenError;
 use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
-use twinlayer_bus::zenoh::{Members, Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
+use twinlayer_bus::zenoh::{Auth, Members, Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
 use twinlayer_core::scenario::Scenario;
 use zenoh::Wait as _;
 
@@ -155,6 +155,9 @@ struct ZenohNet {
     router: ZenohBus,
     endpoint: String,
     members: Members,
+    /// The `user:password` file the router presents, which its own members
+    /// present to it as well (a router with credentials expects them).
+    secret: Option<PathBuf>,
     /// Members on other hosts, and what is known of them.
     remote: Remote,
 }
@@ -268,23 +271,26 @@ impl ProcessSupervisor {
     /// `tcp/127.0.0.1:PORT`, instead of iceoryx2 (the transport between
     /// hosts, on one host). `ctl` still reaches the run over iceoryx2.
     pub fn over_zenoh(self, port: u16) -> Result<Self, EngineError> {
-        self.on_hosts(port, Vec::new(), Vec::new())
+        self.on_hosts(port, Vec::new(), Vec::new(), None)
     }
 
     /// Over Zenoh, with the members of `placement` started on other hosts
     /// by their daemons (`twinlayer host`), whose endpoints `hosts` gives:
-    /// the orchestrator's router connects to each, and each must answer
-    /// before anything runs.
+    /// the orchestrator's router connects to each (presenting the
+    /// `user:password` of `secret`, which daemons started with one require),
+    /// and each must answer before anything runs.
     pub fn on_hosts(
         mut self,
         port: u16,
         hosts: Vec<HostSpec>,
         placement: Vec<(Member, String)>,
+        secret: Option<PathBuf>,
     ) -> Result<Self, EngineError> {
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let members = Members::default();
         let connect = hosts.iter().map(|h| h.endpoint.clone()).collect();
-        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect };
+        let auth = secret.clone().map(|file| Auth { file });
+        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect, auth };
         let key = self.bus.key().to_owned();
         let router = ZenohBus::open_shared(&key, std::sync::Arc::clone(&members), &config).map_err(|e| {
             let names: Vec<String> = hosts.iter().map(|h| format!("{} ({})", h.name, h.endpoint)).collect();
@@ -309,7 +315,7 @@ impl ProcessSupervisor {
         };
         let placement = placement.into_iter().collect();
         let remote = Remote { hosts, placement, running: HashMap::new(), exits, alive, orphans: Vec::new() };
-        self.zenoh = Some(ZenohNet { router, endpoint, members, remote });
+        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote });
         Ok(self)
     }
 
@@ -414,6 +420,9 @@ impl ProcessSupervisor {
         }
         if let Some(z) = &self.zenoh {
             cmd.arg("--zenoh").arg(&z.endpoint);
+            if let Some(secret) = &z.secret {
+                cmd.arg("--zenoh-secret").arg(secret);
+            }
         }
         // A process group of its own: a terminal's Ctrl-C reaches the
         // orchestrator only, which then stops everyone in order.
@@ -447,7 +456,8 @@ impl Supervisor for ProcessSupervisor {
     fn open(&mut self, members: &[Member], sizing: Sizing) -> Result<ProcessEndpoint, EngineError> {
         if let Some(z) = &self.zenoh {
             z.router.register(members);
-            let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![z.endpoint.clone()] };
+            let auth = z.secret.clone().map(|file| Auth { file });
+            let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![z.endpoint.clone()], auth };
             let bus = ZenohBus::open_shared(self.bus.key(), std::sync::Arc::clone(&z.members), &config)?;
             return Ok(ProcessEndpoint::Zenoh(bus.endpoint(Member::ORCHESTRATOR, 0)?));
         }

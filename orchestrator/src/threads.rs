@@ -96,7 +96,7 @@ impl ZenohThreads {
     pub fn new(run: &str, port: u16) -> Result<Self, EngineError> {
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let members = Members::default();
-        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![] };
+        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None };
         let router = ZenohBus::open_shared(run, Arc::clone(&members), &config)?;
         Ok(Self { router, endpoint, run: run.to_owned(), members })
     }
@@ -120,7 +120,8 @@ impl ThreadTransport for ZenohThreads {
         incarnation: u32,
         killed: Arc<AtomicBool>,
     ) -> Result<ZenohEndpoint, EngineError> {
-        let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()] };
+        let config =
+            ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()], auth: None };
         let bus = ZenohBus::open_shared(&self.run, Arc::clone(&self.members), &config)?;
         Ok(bus.endpoint(member, incarnation)?.killed_by(killed))
     }

@@ -330,14 +330,16 @@ struct Daemon {
 
 impl Daemon {
     fn start(w: &Work, name: &str) -> Self {
+        Self::start_with(w, name, &[])
+    }
+
+    fn start_with(w: &Work, name: &str, extra: &[&str]) -> Self {
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut child = w
-            .command(&["host", "--listen", &endpoint, "--name", name])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
+        let mut args = vec!["host", "--listen", &endpoint, "--name", name];
+        args.extend_from_slice(extra);
+        let mut child =
+            w.command(&args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
         let mut said = std::io::BufReader::new(child.stderr.take().unwrap());
         let mut line = String::new();
         while !line.contains("host daemon up") {
@@ -398,4 +400,34 @@ fn members_on_another_host_keep_the_trajectory() {
     let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "nohost"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
+}
+
+/// Guards the host daemon's authentication: a daemon started with
+/// `--secret FILE` (a `user:password` line) refuses an orchestrator that does
+/// not present it — an error naming the host, nothing run — and serves one
+/// that does (`run --secret FILE`), its own members presenting it too.
+#[test]
+fn a_host_with_a_secret_refuses_others() {
+    let _g = serial();
+    let w = Work::new();
+    let secret = w.write("secret", "twinlayer:s3cr3t-for-this-test\n");
+    w.write("wrong", "twinlayer:not-it\n");
+    let mut edge = Daemon::start_with(&w, "edge", &["--secret", secret.to_str().unwrap()]);
+    w.write(
+        "hosts.toml",
+        &format!("[[host]]\nname = \"edge\"\nendpoint = \"{}\"\nmembers = [\"twin-*\"]\n", edge.endpoint),
+    );
+    for args in [&["--hosts", "hosts.toml"][..], &["--hosts", "hosts.toml", "--secret", "wrong"][..]] {
+        let mut all = vec!["-q", "run", "paper", "--steps", "50", "--out", "refused", "--force"];
+        all.extend_from_slice(args);
+        let o = w.run(&all);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
+    }
+    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", "secret", "--out", "ok"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    assert!(read(&w.path("ok/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
+    assert_clean(&w, &run_id(&w, "ok"));
+    let _ = edge.child.kill();
 }

@@ -20,6 +20,11 @@ pub struct HostArgs {
     /// This host's name, as the orchestrator's hosts file calls it.
     #[arg(long, default_value = "host")]
     pub name: String,
+    /// A file whose first line is `user:password`: only an orchestrator that
+    /// presents the same (`run --secret FILE`) may connect. Without it anyone
+    /// who reaches the port can start members here.
+    #[arg(long, value_name = "FILE")]
+    pub secret: Option<std::path::PathBuf>,
 }
 
 /// Runs the daemon until SIGINT or SIGTERM.
@@ -28,7 +33,12 @@ pub fn run(args: &HostArgs) -> anyhow::Result<Exit> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot install the signal handlers")?;
     }
-    let opts = HostOptions { name: args.name.clone(), listen: args.listen.clone(), exe: role_exe()? };
+    let opts = HostOptions {
+        name: args.name.clone(),
+        listen: args.listen.clone(),
+        exe: role_exe()?,
+        secret: args.secret.clone(),
+    };
     host::serve(&opts, &stop).with_context(|| format!("host daemon {}", args.name))?;
     Ok(Exit::Ok)
 }

@@ -14,7 +14,7 @@ use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
 use twinlayer_bus::mailbox::{Mailbox, WaitError};
 use twinlayer_bus::msg::{Member, Role};
 use twinlayer_bus::registry::{self, RunInfo};
-use twinlayer_bus::zenoh::{Mode, ZenohBus, ZenohConfig};
+use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_orchestrator::member::{self, MemberError};
 
@@ -64,6 +64,9 @@ pub struct RoleArgs {
     /// orchestrator's, `tcp/127.0.0.1:PORT`) instead of iceoryx2.
     #[arg(long, value_name = "ENDPOINT", conflicts_with = "join")]
     pub zenoh: Option<String>,
+    /// With --zenoh, the file of `user:password` to present to the router.
+    #[arg(long, value_name = "FILE", requires = "zenoh")]
+    pub zenoh_secret: Option<PathBuf>,
     /// The model's epoch the scenario file is of (0: the run's start).
     #[arg(long, default_value_t = 0)]
     pub epoch: u64,
@@ -116,7 +119,8 @@ fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<A
     let path = args.scenario.as_deref().context("`--scenario` is required without `--join`")?;
     let scenario = load(path).map_err(crate::Invalid)?;
     let bus = RunBus::new(&args.run)?;
-    let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![router.to_owned()] };
+    let auth = args.zenoh_secret.clone().map(|file| Auth { file });
+    let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![router.to_owned()], auth };
     let net = ZenohBus::open(bus.key(), &twinlayer_orchestrator::members(&scenario), &config)?;
     let mut mb = Mailbox::new(net.endpoint(me, args.incarnation)?, POLL);
     mb.set_epoch(args.epoch);

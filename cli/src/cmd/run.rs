@@ -63,6 +63,10 @@ pub struct RunArgs {
     /// claims run here. Implies `--transport zenoh`.
     #[arg(long, value_name = "FILE")]
     pub hosts: Option<std::path::PathBuf>,
+    /// With --hosts, a file whose first line is `user:password`, presented
+    /// to host daemons started with `--secret`.
+    #[arg(long, value_name = "FILE", requires = "hosts")]
+    pub secret: Option<std::path::PathBuf>,
 }
 
 /// A hosts file.
@@ -96,6 +100,8 @@ pub struct Placement {
     pub hosts: Vec<HostSpec>,
     /// Each placed member's host.
     pub placed: Vec<(Member, String)>,
+    /// The `user:password` file presented to the hosts.
+    pub secret: Option<std::path::PathBuf>,
 }
 
 /// `--transport`.
@@ -118,6 +124,7 @@ impl Default for RunArgs {
             chaos: None,
             transport: Transport::Ipc,
             hosts: None,
+            secret: None,
         }
     }
 }
@@ -197,7 +204,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         )?;
     }
     let transport = if hosts.is_empty() { args.transport } else { Transport::Zenoh };
-    let placement = Placement { hosts, placed };
+    let placement = Placement { hosts, placed, secret: args.secret.clone() };
     let outcome =
         as_processes(&scenario, &run_id, &scenario_path, &opts, transport, &placement, true, progress, &interrupted)?;
     let engine = Engine::Processes {
@@ -237,7 +244,7 @@ pub fn as_processes(
     let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?;
     if transport == Transport::Zenoh {
         let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-        sup = sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone())?;
+        sup = sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone(), placement.secret.clone())?;
     }
     let info = RunInfo {
         run: run_id.to_owned(),
