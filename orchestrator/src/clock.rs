@@ -81,6 +81,7 @@ pub fn run<S: Supervisor>(
         sizing,
         initial_followers: scenario.len(),
         joined: 0,
+        index: (0, index_of(scenario)),
         progress,
     };
     let result = drive.drive(state, &mut recorder, started);
@@ -141,6 +142,8 @@ pub(crate) struct Drive<'a, S: Supervisor> {
     pub(crate) initial_followers: usize,
     /// Members started for joining followers.
     pub(crate) joined: usize,
+    /// Follower index by id, of the epoch it was made for (not rebuilt every step).
+    index: (u64, HashMap<u32, usize>),
     progress: &'a mut dyn FnMut(u64),
 }
 
@@ -242,6 +245,14 @@ fn index_of(s: &Scenario) -> HashMap<u32, usize> {
 }
 
 impl<S: Supervisor> Drive<'_, S> {
+    /// Makes the follower index the current epoch's, if it is not.
+    fn refresh_index(&mut self) {
+        let epoch = self.mb.epoch();
+        if self.index.0 != epoch {
+            self.index = (epoch, index_of(&self.current));
+        }
+    }
+
     /// Waits for the first message `wanted` accepts (for step `step`, when
     /// given), giving up on an interrupt, a member's end, or `deadline` —
     /// then `late()` says who is late and how.
@@ -545,7 +556,7 @@ impl<S: Supervisor> Drive<'_, S> {
         granted: u64,
         recorder: &mut Recorder,
     ) -> Result<Stepped, EngineError> {
-        let mut index = index_of(&self.current);
+        self.refresh_index();
         let mut next = state.clone();
         let mut waiting: Vec<Member> = self.peers.clone();
         let mut deadline = Instant::now() + self.opts.step_deadline;
@@ -565,7 +576,7 @@ impl<S: Supervisor> Drive<'_, S> {
             let why = match self.wait_for(Some(k), &wanted, deadline, &late)? {
                 Ok(m) if m.kind == Kind::Failed => return self.failed(m.from, k, state),
                 Ok(m) => {
-                    decode_member_state(&mut next, &index, &m)?;
+                    decode_member_state(&mut next, &self.index.1, &m)?;
                     waiting.retain(|&w| w != m.from);
                     continue;
                 }
@@ -577,7 +588,7 @@ impl<S: Supervisor> Drive<'_, S> {
                     // The step begun under the old membership is done again without the follower.
                     next = state.clone();
                     waiting = self.peers.clone();
-                    index = index_of(&self.current);
+                    self.refresh_index();
                 }
                 Handled::End(e) => return Ok(Stepped::End(e)),
             }
