@@ -162,7 +162,6 @@ impl ZenohBus {
             inbox,
             peers: HashMap::new(),
             malformed: 0,
-            buf: Vec::new(),
             killed: None,
         })
     }
@@ -171,11 +170,6 @@ impl ZenohBus {
     /// liveliness, the host daemon's requests).
     pub fn session(&self) -> &zenoh::Session {
         &self.session
-    }
-
-    /// The session's Zenoh id, for logs.
-    pub fn id(&self) -> String {
-        self.session.zid().to_string()
     }
 }
 
@@ -188,7 +182,6 @@ pub struct ZenohEndpoint {
     inbox: Subscriber<FifoChannelHandler<Sample>>,
     peers: HashMap<Member, Publisher<'static>>,
     malformed: u64,
-    buf: Vec<u8>,
     killed: Option<Arc<AtomicBool>>,
 }
 
@@ -304,11 +297,10 @@ impl Endpoint for ZenohEndpoint {
             return Err(SendError::Killed { kind, to });
         }
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
-        let mut buf = std::mem::take(&mut self.buf);
-        encode(&header, payload, &mut buf);
-        let sent = self.publisher(to)?.put(buf.clone()).wait().map_err(|source| SendError::Failed { kind, to, source });
-        self.buf = buf;
-        sent
+        // Zenoh takes the bytes: encoded straight into the vector it keeps.
+        let mut bytes = Vec::with_capacity(HEADER_BYTES + 8 * payload.len());
+        encode(&header, payload, &mut bytes);
+        self.publisher(to)?.put(bytes).wait().map_err(|source| SendError::Failed { kind, to, source })
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {

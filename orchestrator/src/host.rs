@@ -13,7 +13,7 @@
 //! parent changed).
 
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -21,13 +21,15 @@ use tracing::{info, warn};
 use twinlayer_bus::control::codec::{decode, encode};
 use twinlayer_bus::host::{HostAnswer, HostExit, HostReply, HostRequest, alive_key, exits_key, request_key};
 use twinlayer_bus::ipc::RunBus;
-use twinlayer_bus::msg::{Member, Role};
+use twinlayer_bus::msg::Member;
 use twinlayer_bus::registry;
 use twinlayer_bus::transport::OpenError;
 use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
 use zenoh::Wait as _;
 
 use crate::EngineError;
+use crate::process::member_command;
+use crate::supervisor::Start;
 
 /// Where a host is and which members it takes.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -198,20 +200,11 @@ fn handle(opts: &HostOptions, request: HostRequest, running: &mut Vec<Running>) 
 }
 
 fn spawn(opts: &HostOptions, run: &str, m: Member, incarnation: u32, epoch: u64, window: u64) -> Result<Child, String> {
-    use std::os::unix::process::CommandExt as _;
     let bus = RunBus::new(run).map_err(|e| e.to_string())?;
     let scenario = registry::epoch_scenario_path(&bus, epoch);
-    let mut cmd = Command::new(&opts.exe);
-    cmd.arg(m.role.name()).arg("--run").arg(run).arg("--scenario").arg(&scenario);
-    cmd.arg("--window").arg(window.to_string()).arg("--incarnation").arg(incarnation.to_string());
-    cmd.arg("--epoch").arg(epoch.to_string()).arg("--zenoh").arg(local_endpoint(&opts.listen));
-    if matches!(m.role, Role::Twin | Role::Agent) {
-        cmd.arg("--id").arg(m.id.to_string());
-    }
-    if let Some(secret) = &opts.secret {
-        cmd.arg("--zenoh-secret").arg(secret);
-    }
-    cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
+    let router = local_endpoint(&opts.listen);
+    let how = Start { incarnation, epoch, window };
+    let mut cmd = member_command(&opts.exe, run, &scenario, m, how, Some((&router, opts.secret.as_deref())));
     cmd.spawn().map_err(|e| format!("cannot start {m} with {}: {e}", opts.exe.display()))
 }
 

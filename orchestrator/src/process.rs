@@ -42,6 +42,39 @@ pub fn role_exe() -> Result<PathBuf, EngineError> {
     }
 }
 
+/// The command line that starts `member` of run `run` from `scenario` (how
+/// the orchestrator and host daemons start members alike): `twinlayer ROLE
+/// --run RUN --scenario FILE …`, over Zenoh through `zenoh` = (router,
+/// secret) when given. Its own process group: a terminal's Ctrl-C reaches the
+/// orchestrator only, which then stops everyone in order.
+pub(crate) fn member_command(
+    exe: &Path,
+    run: &str,
+    scenario: &Path,
+    member: Member,
+    how: Start,
+    zenoh: Option<(&str, Option<&Path>)>,
+) -> Command {
+    use std::os::unix::process::CommandExt as _;
+    let mut cmd = Command::new(exe);
+    cmd.arg(member.role.name()).arg("--run").arg(run).arg("--scenario").arg(scenario);
+    cmd.arg("--window").arg(how.window.to_string()).arg("--incarnation").arg(how.incarnation.to_string());
+    if how.epoch > 0 {
+        cmd.arg("--epoch").arg(how.epoch.to_string());
+    }
+    if matches!(member.role, Role::Twin | Role::Agent) {
+        cmd.arg("--id").arg(member.id.to_string());
+    }
+    if let Some((router, secret)) = zenoh {
+        cmd.arg("--zenoh").arg(router);
+        if let Some(secret) = secret {
+            cmd.arg("--zenoh-secret").arg(secret);
+        }
+    }
+    cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
+    cmd
+}
+
 /// A member's OS process: a child, or a process a person started by hand
 /// that joined the run. Only children can be waited for; a hand-started
 /// process is watched by its pid (a zombie or a missing `/proc/<pid>` is an exit).
@@ -339,6 +372,8 @@ impl ProcessSupervisor {
     fn lose_host(&mut self, host: &str) {
         let Some(z) = self.zenoh.as_mut() else { return };
         warn!(host, "host lost: its members start on this host from now on");
+        // Nothing is asked of it any more (a scenario to keep, the run's stop).
+        z.remote.hosts.retain(|h| h.name != host);
         z.remote.placement.retain(|_, h| h != host);
         let gone: Vec<Member> = z.remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
         for m in gone {
@@ -407,26 +442,8 @@ impl ProcessSupervisor {
     }
 
     fn spawn(&self, member: Member, how: Start) -> Result<Child, EngineError> {
-        use std::os::unix::process::CommandExt as _;
-        let scenario = &self.scenarios[&how.epoch];
-        let mut cmd = Command::new(&self.exe);
-        cmd.arg(member.role.name()).arg("--run").arg(self.bus.run_id()).arg("--scenario").arg(scenario);
-        cmd.arg("--window").arg(how.window.to_string()).arg("--incarnation").arg(how.incarnation.to_string());
-        if how.epoch > 0 {
-            cmd.arg("--epoch").arg(how.epoch.to_string());
-        }
-        if matches!(member.role, Role::Twin | Role::Agent) {
-            cmd.arg("--id").arg(member.id.to_string());
-        }
-        if let Some(z) = &self.zenoh {
-            cmd.arg("--zenoh").arg(&z.endpoint);
-            if let Some(secret) = &z.secret {
-                cmd.arg("--zenoh-secret").arg(secret);
-            }
-        }
-        // A process group of its own: a terminal's Ctrl-C reaches the
-        // orchestrator only, which then stops everyone in order.
-        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
+        let zenoh = self.zenoh.as_ref().map(|z| (z.endpoint.as_str(), z.secret.as_deref()));
+        let mut cmd = member_command(&self.exe, self.bus.run_id(), &self.scenarios[&how.epoch], member, how, zenoh);
         cmd.spawn().map_err(|source| EngineError::Start { member, source })
     }
 

@@ -100,11 +100,6 @@ impl ZenohThreads {
         let router = ZenohBus::open_shared(run, Arc::clone(&members), &config)?;
         Ok(Self { router, endpoint, run: run.to_owned(), members })
     }
-
-    /// The router's Zenoh id.
-    pub fn router_id(&self) -> String {
-        self.router.id()
-    }
 }
 
 impl ThreadTransport for ZenohThreads {
