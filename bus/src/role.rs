@@ -108,8 +108,8 @@ pub fn delivery<'a, E: Endpoint>(
     heard: &'a mut crate::wire::Delivery,
     go_on: &mut dyn FnMut() -> bool,
 ) -> Result<twinlayer_core::topology::Delivery<'a>, RoleError> {
-    let (_, d) = receive::<crate::wire::Delivery, E>(mb, Some(Member::ATTACKER), k, go_on)?;
-    *heard = d;
+    let m = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
+    heard.decode_into(&m.payload)?;
     let (got, want) = (heard.links.len(), topo.in_degree(i));
     topo.delivery(i, &heard.links).ok_or_else(|| {
         RoleError::Malformed(Malformed { what: "delivery", why: format!("{got} links, expected {want}") })

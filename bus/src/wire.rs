@@ -145,6 +145,13 @@ pub trait Payload: Sized {
     fn encode(&self, out: &mut Vec<f64>);
     /// Decodes a whole payload.
     fn decode(p: &[f64]) -> Result<Self, Malformed>;
+
+    /// Decodes a whole payload into `self`, reusing what it holds (a
+    /// delivery's vector, every step).
+    fn decode_into(&mut self, p: &[f64]) -> Result<(), Malformed> {
+        *self = Self::decode(p)?;
+        Ok(())
+    }
 }
 
 /// leader → attacker: y_0(k).
@@ -226,16 +233,21 @@ impl Payload for Delivery {
     }
 
     fn decode(p: &[f64]) -> Result<Self, Malformed> {
+        let mut d = Self::default();
+        d.decode_into(p)?;
+        Ok(d)
+    }
+
+    fn decode_into(&mut self, p: &[f64]) -> Result<(), Malformed> {
         if p.len() % 2 != 0 {
             return Err(malformed(Self::NAME, format!("{} values: not values and a mask of one length", p.len())));
         }
         let (values, mask) = p.split_at(p.len() / 2);
-        let links = values
-            .iter()
-            .zip(mask)
-            .map(|(&v, &m)| Ok(bool::get(Self::NAME, m)?.then_some(v)))
-            .collect::<Result<_, Malformed>>()?;
-        Ok(Self { links })
+        self.links.clear();
+        for (&v, &m) in values.iter().zip(mask) {
+            self.links.push(bool::get(Self::NAME, m)?.then_some(v));
+        }
+        Ok(())
     }
 }
 
