@@ -201,7 +201,7 @@ fn resend_replays_the_history<F: Fabric>(f: &mut F) {
     }
     // twin-1 was respawned for step 2: the attacker resends what it sent for k ≥ 2.
     let mut resend = Vec::new();
-    crate::wire::Payload::encode(&crate::wire::Resend { member: b }, &mut resend);
+    crate::wire::Payload::encode(&crate::wire::Resend { member: b, incarnation: 1 }, &mut resend);
     eo.send(a, Kind::Resend, 2, &resend).unwrap();
     eo.send(a, Kind::Tick, 3, &[]).unwrap();
     ma.wait(Kind::Tick, Some(o), 3, &mut || true).unwrap();
@@ -252,6 +252,31 @@ fn epochs_separate_models<F: Fabric>(f: &mut F) {
     assert_eq!(m.epoch, 1);
 }
 
+fn earlier_incarnations_are_fenced<F: Fabric>(f: &mut F) {
+    let [o, a, b] = [Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(1)];
+    let mut eps = f.endpoints(&[o, a, b]);
+    let (mut eo, mut ea, eb) = (eps.remove(0), eps.remove(0), eps.remove(0));
+    let mut mb = Mailbox::new(eb, SHORT);
+    // The attacker's incarnation 0 sent for step 7 before it was replaced: kept early.
+    f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 7, 0), &[0.7]);
+    f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 5, 0), &[0.5]);
+    assert_eq!(mb.wait(Kind::Delivery, Some(a), 5, &mut || true).unwrap().payload, [0.5]);
+    // The orchestrator says the attacker is now its incarnation 1, from step 6.
+    let stale = mb.stale();
+    let mut resend = Vec::new();
+    crate::wire::Payload::encode(&crate::wire::Resend { member: a, incarnation: 1 }, &mut resend);
+    eo.send(b, Kind::Resend, 6, &resend).unwrap();
+    eo.send(b, Kind::Tick, 6, &[]).unwrap();
+    mb.wait(Kind::Tick, Some(o), 6, &mut || true).unwrap();
+    // The old process goes on sending (cut off, then back): nothing of it counts.
+    f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 6, 0), &[0.6]);
+    f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 1, 6, 0), &[1.6]);
+    f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 1, 7, 0), &[1.7]);
+    assert_eq!(mb.wait(Kind::Delivery, Some(a), 6, &mut || true).unwrap().payload, [1.6]);
+    assert_eq!(mb.wait(Kind::Delivery, Some(a), 7, &mut || true).unwrap().payload, [1.7], "the kept 0.7 was fenced");
+    assert_eq!(mb.stale(), stale + 2, "the old incarnation's kept and late messages were counted as dropped");
+}
+
 macro_rules! conformance {
     ($name:ident, $check:ident) => {
         mod $name {
@@ -287,6 +312,7 @@ conformance!(mailbox, mailbox_keeps_early_drops_stale);
 conformance!(malformed, malformed_messages_are_skipped);
 conformance!(resend, resend_replays_the_history);
 conformance!(epochs, epochs_separate_models);
+conformance!(fencing, earlier_incarnations_are_fenced);
 
 /// Guards shared-memory hygiene: once every port and node of a run is gone and
 /// its files are removed, nothing of it is left in /dev/shm or under its root.

@@ -70,6 +70,9 @@ pub struct Mailbox<E> {
     epoch: u64,
     /// Where typed payloads are encoded before they are sent.
     scratch: Vec<f64>,
+    /// Per sender, the oldest incarnation still counted (messages of
+    /// earlier ones are fenced off).
+    fences: Vec<(Member, u32)>,
 }
 
 /// A message as sent, kept for a respawned receiver.
@@ -94,7 +97,27 @@ impl<E: Endpoint> Mailbox<E> {
             alarm: None,
             epoch: 0,
             scratch: Vec::new(),
+            fences: Vec::new(),
         }
+    }
+
+    /// Counts nothing more from `member`'s incarnations before
+    /// `incarnation`: it was started again, and its earlier process may
+    /// still be alive (hung, or on a host cut off from the run) and send.
+    /// What is kept of them is dropped.
+    pub fn fence(&mut self, member: Member, incarnation: u32) {
+        match self.fences.iter_mut().find(|(m, _)| *m == member) {
+            Some((_, f)) => *f = (*f).max(incarnation),
+            None => self.fences.push((member, incarnation)),
+        }
+        let before = self.pending.len();
+        self.pending.retain(|m| !(m.from == member && m.incarnation < incarnation));
+        self.stale += (before - self.pending.len()) as u64;
+    }
+
+    /// Whether `m` comes from an incarnation fenced off.
+    fn fenced(&self, m: &Message) -> bool {
+        self.fences.iter().any(|&(member, oldest)| m.from == member && m.incarnation < oldest)
     }
 
     /// The epoch this member computes under.
@@ -244,7 +267,10 @@ impl<E: Endpoint> Mailbox<E> {
             // A peer was respawned: it redoes step m.k and needs again what it
             // was sent for that step and later.
             match Resend::decode(&m.payload) {
-                Ok(Resend { member }) => self.resend(member, m.k)?,
+                Ok(Resend { member, incarnation }) => {
+                    self.fence(member, incarnation);
+                    self.resend(member, m.k)?;
+                }
                 Err(e) => tracing::warn!(member = %self.ep.me(), "ignored a resend request: {e}"),
             }
             return Ok(None);
@@ -299,6 +325,10 @@ impl<E: Endpoint> Mailbox<E> {
                 asked = Instant::now();
             }
             match self.ep.recv(self.poll)? {
+                Some(m) if self.fenced(&m) => {
+                    self.stale += 1;
+                    tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, incarnation = m.incarnation, "fenced off a message of an earlier incarnation");
+                }
                 Some(m) if m.epoch < self.epoch && m.from != Member::ORCHESTRATOR => {
                     self.stale += 1;
                     tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, epoch = m.epoch, "dropped a message of an earlier epoch");

@@ -251,12 +251,16 @@ impl Payload for Delivery {
     }
 }
 
-/// orchestrator → member: `member` was respawned and redoes step k; resend
-/// it what was sent it for step k and later.
+/// orchestrator → member: `member` is now its incarnation `incarnation`
+/// and redoes step k: resend it what was sent it for step k and later, and
+/// count nothing more from its earlier incarnations (a respawned member's old
+/// process may still be alive, on a host cut off from the run).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Resend {
     /// The respawned member.
     pub member: Member,
+    /// Its incarnation now.
+    pub incarnation: u32,
 }
 
 impl Payload for Resend {
@@ -264,18 +268,21 @@ impl Payload for Resend {
     const NAME: &'static str = "resend";
 
     fn encode(&self, out: &mut Vec<f64>) {
-        out.extend([f64::from(self.member.role as u32), f64::from(self.member.id)]);
+        out.extend([f64::from(self.member.role as u32), f64::from(self.member.id), f64::from(self.incarnation)]);
     }
 
     fn decode(p: &[f64]) -> Result<Self, Malformed> {
-        let [role, id] = exact(Self::NAME, p)?;
+        let [role, id, incarnation] = exact(Self::NAME, p)?;
         let role = u32::try_from(u64::get(Self::NAME, role)?)
             .ok()
             .and_then(Role::from_u32)
             .ok_or_else(|| malformed(Self::NAME, format!("{role} is not a role")))?;
         let id = u64::get(Self::NAME, id)?;
         let id = u32::try_from(id).map_err(|_| malformed(Self::NAME, format!("{id} is not a follower id")))?;
-        Ok(Self { member: Member { role, id } })
+        let incarnation = u64::get(Self::NAME, incarnation)?;
+        let incarnation = u32::try_from(incarnation)
+            .map_err(|_| malformed(Self::NAME, format!("{incarnation} is not an incarnation")))?;
+        Ok(Self { member: Member { role, id }, incarnation })
     }
 }
 
@@ -333,7 +340,7 @@ mod tests {
         round_trip_payload(Command { u: 2.5 });
         round_trip_payload(Actuation { ubar: -1.0 });
         round_trip_payload(Reload { epoch: 12 });
-        round_trip_payload(Resend { member: Member::agent(7) });
+        round_trip_payload(Resend { member: Member::agent(7), incarnation: 3 });
         round_trip_payload(Delivery { links: vec![Some(0.25), None, Some(-0.0)] });
         let mut p = Vec::new();
         Delivery { links: vec![Some(-0.0)] }.encode(&mut p);
@@ -350,7 +357,7 @@ mod tests {
         assert!(Delivery::decode(&[1.0, 2.0, 1.0]).is_err());
         assert!(Delivery::decode(&[1.0, 2.0]).unwrap_err().why.contains("not a flag"));
         assert!(Reference::decode(&[1.0]).is_err());
-        assert!(Resend::decode(&[9.0, 1.0]).unwrap_err().why.contains("not a role"));
+        assert!(Resend::decode(&[9.0, 1.0, 0.0]).unwrap_err().why.contains("not a role"));
         assert!(Reload::decode(&[-1.0]).unwrap_err().why.contains("not a step"));
     }
 }

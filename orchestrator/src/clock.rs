@@ -326,6 +326,8 @@ impl<S: Supervisor> Drive<'_, S> {
         let incarnation = self.incarnations.get(&m).map_or(0, |i| i + 1);
         // A member started by hand comes back as the orchestrator's own.
         let how = Start { incarnation, epoch: self.mb.epoch(), window: self.opts.window };
+        // Whatever its earlier incarnations still send counts for nothing.
+        self.mb.fence(m, incarnation);
         self.sup.start(m, how)?;
         self.incarnations.insert(m, incarnation);
         warn!(step = k, member = %m, incarnation, "{cause}: respawned");
@@ -445,13 +447,23 @@ impl<S: Supervisor> Drive<'_, S> {
         }
         let mut buf = Vec::new();
         for &m in &members {
+            // A new process knows no incarnation but the first: it is told
+            // which of its peers were started again, so that it counts
+            // nothing from their earlier processes (it has sent nothing, so
+            // it resends nothing).
+            for (&peer, &incarnation) in &self.incarnations {
+                if peer != m && incarnation > 0 {
+                    self.mb.post(true, m, k, &Resend { member: peer, incarnation })?;
+                }
+            }
             buf.clear();
             encode_member_state(state, &self.current, m, &mut buf);
             self.mb.send(m, Kind::Restore, k - 1, &buf)?;
             self.mb.send(m, Kind::Tick, granted, &[])?;
             for &peer in &self.peers {
                 if peer != m {
-                    self.mb.post(true, peer, k, &Resend { member: m })?;
+                    let incarnation = self.incarnations[&m];
+                    self.mb.post(true, peer, k, &Resend { member: m, incarnation })?;
                 }
             }
         }
