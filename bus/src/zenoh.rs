@@ -29,6 +29,11 @@ use crate::transport::{Cause, Endpoint, OpenError, RecvError, SendError};
 /// step and epoch (u64 each), little-endian.
 const HEADER_BYTES: usize = 32;
 
+/// How long a silent link lives, in milliseconds (keep-alives go every
+/// quarter of it): the time to notice a host cut off, against false alarms
+/// on a machine too loaded to send a keep-alive in time.
+pub const LEASE_MS: u64 = 3000;
+
 /// Where a session listens and whom it connects to, in Zenoh's endpoint
 /// syntax (`tcp/127.0.0.1:7447`).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -99,6 +104,9 @@ fn zenoh_config(c: &ZenohConfig) -> Result<zenoh::Config, Cause> {
     config.insert_json5("scouting/gossip/enabled", "false")?;
     config.insert_json5("listen/endpoints", &list(&c.listen))?;
     config.insert_json5("connect/endpoints", &list(&c.connect))?;
+    // A link silent for LEASE_MS is declared dead: a host cut off is noticed
+    // (and its liveliness tokens withdrawn) in about that time, not Zenoh's 10 s.
+    config.insert_json5("transport/link/tx/lease", &LEASE_MS.to_string())?;
     // Fail at once when a named endpoint cannot be reached, rather than retry forever.
     config.insert_json5("connect/timeout_ms", "5000")?;
     config.insert_json5("connect/exit_on_failure", "true")?;

@@ -7,19 +7,23 @@
 //! that router; the orchestrator's own router connects to it, so messages
 //! between hosts travel router to router. The daemon answers requests
 //! ([`twinlayer_bus::host::HostRequest`]) as Zenoh queries, publishes every
-//! member's end, and holds a liveliness token while it runs. When it stops
-//! (SIGTERM, SIGINT, or its caller's flag) its members are killed and their
-//! files removed; its members exit by themselves when it is gone (their
-//! parent changed).
+//! member's end, and holds a liveliness token while it runs. When a run's
+//! orchestrator goes (its liveliness token withdrawn: it ended, died, or was
+//! cut off) the run's members here are killed and its files removed; so are
+//! all when the daemon stops (SIGTERM, SIGINT). Its members exit by
+//! themselves when it is gone (their parent changed).
 
 use std::path::PathBuf;
-use std::process::Child;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
+
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::{mpsc, oneshot};
 
 use tracing::{info, warn};
 use twinlayer_bus::control::codec::{decode, encode};
-use twinlayer_bus::host::{HostAnswer, HostExit, HostReply, HostRequest, alive_key, exits_key, request_key};
+use twinlayer_bus::host::{
+    HostAnswer, HostExit, HostReply, HostRequest, alive_key, exits_key, orchestrator_key, request_key,
+};
 use twinlayer_bus::ipc::RunBus;
 use twinlayer_bus::msg::Member;
 use twinlayer_bus::registry;
@@ -76,12 +80,24 @@ pub struct HostOptions {
     pub secret: Option<PathBuf>,
 }
 
-/// A member the daemon started.
+/// A member the daemon started, while it runs.
 struct Running {
+    run: String,
+    /// The run's namespace key (its orchestrator's liveliness names it).
+    key: String,
+    member: Member,
+    incarnation: u32,
+    /// Tells the task that waits for the process to kill it.
+    kill: Option<oneshot::Sender<()>>,
+}
+
+/// A member's process ended (sent by the task that waited for it).
+struct Ended {
     run: String,
     member: Member,
     incarnation: u32,
-    child: Child,
+    pid: u32,
+    status: String,
 }
 
 /// The endpoint this host's members connect to: the daemon's own, with an
@@ -90,123 +106,198 @@ fn local_endpoint(listen: &str) -> String {
     listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
 }
 
-/// Runs the daemon until `stop` is raised.
-pub fn serve(opts: &HostOptions, stop: &AtomicBool) -> Result<(), EngineError> {
+/// Runs the daemon until SIGINT or SIGTERM. Its supervision is one tokio
+/// task on one thread: the requests, the members' ends (a task waits for
+/// each child), the orchestrators' liveliness and the signals are events,
+/// with no polling.
+pub fn serve(opts: &HostOptions) -> Result<(), EngineError> {
     let auth = opts.secret.clone().map(|file| Auth { file });
     let config = ZenohConfig { mode: Mode::Router, listen: vec![opts.listen.clone()], connect: vec![], auth };
+    // Opened before the runtime: Zenoh's blocking calls must not run inside it.
     let net = ZenohBus::open("host", &[], &config)?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(EngineError::Runtime)?;
+    rt.block_on(daemon(opts, &net))
+}
+
+async fn daemon(opts: &HostOptions, net: &ZenohBus) -> Result<(), EngineError> {
     let session = net.session();
     let zfail = |what: &'static str| {
         move |source| EngineError::Bus(OpenError::Service { what, member: Member::ORCHESTRATOR, source }.into())
     };
-    let requests = session.declare_queryable(request_key(&opts.name)).wait().map_err(zfail("host requests"))?;
+    let requests = session.declare_queryable(request_key(&opts.name)).await.map_err(zfail("host requests"))?;
     // Unbatched and never dropped: a member's end is news the clock waits for.
     let exits = session
         .declare_publisher(exits_key(&opts.name))
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .express(true)
-        .wait()
+        .await
         .map_err(zfail("host exits"))?;
-    let _alive = session.liveliness().declare_token(alive_key(&opts.name)).wait().map_err(zfail("liveliness"))?;
+    let _alive = session.liveliness().declare_token(alive_key(&opts.name)).await.map_err(zfail("liveliness"))?;
+    let orchestrators =
+        session.liveliness().declare_subscriber(orchestrator_key("*")).await.map_err(zfail("liveliness"))?;
+    let signal = |kind, name| signal(kind).map_err(|e| EngineError::Signal(name, e));
+    let mut sigint = signal(SignalKind::interrupt(), "SIGINT")?;
+    let mut sigterm = signal(SignalKind::terminate(), "SIGTERM")?;
     info!(host = %opts.name, listen = %opts.listen, authenticated = opts.secret.is_some(), "host daemon up");
     if opts.secret.is_none() {
         warn!(host = %opts.name, "no --secret: anyone who reaches {} can start members here", opts.listen);
     }
-    let mut running: Vec<Running> = Vec::new();
-    while !stop.load(Ordering::Relaxed) {
-        if let Ok(Some(query)) = requests.recv_timeout(Duration::from_millis(5)) {
-            let reply = match query.payload().map(|p| decode::<HostRequest>(&p.to_bytes())) {
-                Some(Ok(request)) => handle(opts, request, &mut running),
-                Some(Err(e)) => Err(format!("not a request: {e}")),
-                None => Err("an empty request".to_owned()),
-            };
-            if let Err(e) = query.reply(query.key_expr().clone(), encode(&reply)).wait() {
-                warn!("a reply was not sent: {e}");
-            }
-        }
-        running.retain_mut(|r| match r.child.try_wait() {
-            Ok(Some(status)) => {
-                let exit = HostExit {
-                    run: r.run.clone(),
-                    member: r.member.to_string(),
-                    incarnation: r.incarnation,
-                    pid: r.child.id(),
-                    status: status.to_string(),
+    let (ended_tx, mut ended) = mpsc::unbounded_channel();
+    let mut host = Host { opts, running: Vec::new(), ended_tx };
+    loop {
+        tokio::select! {
+            _ = sigint.recv() => break,
+            _ = sigterm.recv() => break,
+            query = requests.recv_async() => {
+                let Ok(query) = query else { break };
+                let reply = match query.payload().map(|p| decode::<HostRequest>(&p.to_bytes())) {
+                    Some(Ok(request)) => host.handle(request, &mut ended, &exits).await,
+                    Some(Err(e)) => Err(format!("not a request: {e}")),
+                    None => Err("an empty request".to_owned()),
                 };
-                tracing::debug!(run = %exit.run, member = %exit.member, status = %exit.status, "exited");
-                if let Err(e) = exits.put(encode(&exit)).wait() {
-                    warn!("an exit was not reported: {e}");
+                if let Err(e) = query.reply(query.key_expr().clone(), encode(&reply)).await {
+                    warn!("a reply was not sent: {e}");
                 }
-                false
             }
-            _ => true,
-        });
-    }
-    info!(host = %opts.name, members = running.len(), "host daemon stopping");
-    let runs: Vec<String> = running.iter().map(|r| r.run.clone()).collect();
-    for r in &mut running {
-        let _ = r.child.kill();
-        let _ = r.child.wait();
-    }
-    for run in runs {
-        if let Ok(bus) = RunBus::new(&run) {
-            bus.remove_files();
+            Some(end) = ended.recv() => host.report(end, &exits).await,
+            token = orchestrators.recv_async() => {
+                let Ok(token) = token else { break };
+                if token.kind() == zenoh::sample::SampleKind::Delete
+                    && let Some(key) = token.key_expr().as_str().split('/').nth(2)
+                {
+                    let runs: Vec<String> =
+                        host.running.iter().filter(|r| r.key == key).map(|r| r.run.clone()).collect();
+                    if let Some(run) = runs.first() {
+                        warn!(%run, members = runs.len(), "the run's orchestrator is gone: its members are stopped");
+                        host.stop_run(run, &mut ended, &exits).await;
+                    }
+                }
+            }
         }
+    }
+    info!(host = %opts.name, members = host.running.len(), "host daemon stopping");
+    let runs: Vec<String> = host.running.iter().map(|r| r.run.clone()).collect();
+    for run in runs {
+        host.stop_run(&run, &mut ended, &exits).await;
     }
     Ok(())
 }
 
-fn handle(opts: &HostOptions, request: HostRequest, running: &mut Vec<Running>) -> HostReply {
-    match request {
-        HostRequest::Ping => Ok(HostAnswer::Name(opts.name.clone())),
-        HostRequest::Publish { run, epoch, scenario } => {
-            let bus = RunBus::new(&run).map_err(|e| e.to_string())?;
-            let path = registry::epoch_scenario_path(&bus, epoch);
-            std::fs::create_dir_all(bus.root()).map_err(|e| format!("cannot create {}: {e}", bus.root().display()))?;
-            std::fs::write(&path, scenario).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-            Ok(HostAnswer::Done)
-        }
-        HostRequest::Start { run, member, incarnation, epoch, window } => {
-            let m: Member = member.parse()?;
-            if let Some(i) = running.iter().position(|r| r.run == run && r.member == m) {
-                let mut old = running.remove(i);
-                let _ = old.child.kill();
-                let _ = old.child.wait();
+type Exits<'a> = zenoh::pubsub::Publisher<'a>;
+
+/// What the daemon keeps.
+struct Host<'a> {
+    opts: &'a HostOptions,
+    running: Vec<Running>,
+    ended_tx: mpsc::UnboundedSender<Ended>,
+}
+
+impl Host<'_> {
+    async fn handle(&mut self, request: HostRequest, ended: &mut Receiver, exits: &Exits<'_>) -> HostReply {
+        match request {
+            HostRequest::Ping => Ok(HostAnswer::Name(self.opts.name.clone())),
+            HostRequest::Publish { run, epoch, scenario } => {
+                let bus = RunBus::new(&run).map_err(|e| e.to_string())?;
+                let path = registry::epoch_scenario_path(&bus, epoch);
+                std::fs::create_dir_all(bus.root())
+                    .map_err(|e| format!("cannot create {}: {e}", bus.root().display()))?;
+                std::fs::write(&path, scenario).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+                Ok(HostAnswer::Done)
             }
-            let child = spawn(opts, &run, m, incarnation, epoch, window)?;
-            let pid = child.id();
-            info!(%run, member = %m, incarnation, pid, "started");
-            running.push(Running { run, member: m, incarnation, child });
-            Ok(HostAnswer::Pid(pid))
-        }
-        HostRequest::Kill { run, member } => {
-            let m: Member = member.parse()?;
-            let r = running.iter_mut().find(|r| r.run == run && r.member == m).ok_or(format!("no {m} here"))?;
-            r.child.kill().map_err(|e| format!("cannot kill {m}: {e}"))?;
-            Ok(HostAnswer::Done)
-        }
-        HostRequest::StopRun { run } => {
-            for r in running.iter_mut().filter(|r| r.run == run) {
-                let _ = r.child.kill();
-                let _ = r.child.wait();
+            HostRequest::Start { run, member, incarnation, epoch, window } => {
+                let m: Member = member.parse()?;
+                // What is left of its earlier incarnation is killed; its end is
+                // reported as that incarnation's.
+                if let Some(i) = self.running.iter().position(|r| r.run == run && r.member == m) {
+                    let mut old = self.running.remove(i);
+                    if let Some(kill) = old.kill.take() {
+                        let _ = kill.send(());
+                    }
+                }
+                let pid = self.spawn(&run, m, Start { incarnation, epoch, window })?;
+                info!(%run, member = %m, incarnation, pid, "started");
+                Ok(HostAnswer::Pid(pid))
             }
-            running.retain(|r| r.run != run);
-            if let Ok(bus) = RunBus::new(&run) {
-                bus.remove_files();
+            HostRequest::Kill { run, member } => {
+                let m: Member = member.parse()?;
+                let r = self.running.iter_mut().find(|r| r.run == run && r.member == m).ok_or(format!("no {m} here"))?;
+                if let Some(kill) = r.kill.take() {
+                    let _ = kill.send(());
+                }
+                Ok(HostAnswer::Done)
             }
-            Ok(HostAnswer::Done)
+            HostRequest::StopRun { run } => {
+                self.stop_run(&run, ended, exits).await;
+                Ok(HostAnswer::Done)
+            }
+        }
+    }
+
+    /// Starts member `m` of `run`; a task waits for its end.
+    fn spawn(&mut self, run: &str, m: Member, how: Start) -> Result<u32, String> {
+        let bus = RunBus::new(run).map_err(|e| e.to_string())?;
+        let scenario = registry::epoch_scenario_path(&bus, how.epoch);
+        let router = local_endpoint(&self.opts.listen);
+        let exe = &self.opts.exe;
+        let cmd = member_command(exe, run, &scenario, m, how, Some((&router, self.opts.secret.as_deref())));
+        let mut child = tokio::process::Command::from(cmd)
+            .spawn()
+            .map_err(|e| format!("cannot start {m} with {}: {e}", exe.display()))?;
+        let pid = child.id().unwrap_or(0);
+        let (kill, killed) = oneshot::channel::<()>();
+        let ended = self.ended_tx.clone();
+        let (run, incarnation) = (run.to_owned(), how.incarnation);
+        self.running.push(Running { run: run.clone(), key: bus.key().to_owned(), member: m, incarnation, kill: Some(kill) });
+        tokio::spawn(async move {
+            let status = tokio::select! {
+                status = child.wait() => status,
+                _ = killed => {
+                    let _ = child.start_kill();
+                    child.wait().await
+                }
+            };
+            let status = status.map_or_else(|e| format!("not known: {e}"), |s| s.to_string());
+            let _ = ended.send(Ended { run, member: m, incarnation, pid, status });
+        });
+        Ok(pid)
+    }
+
+    /// Publishes a member's end (the orchestrator counts it only for the
+    /// incarnation running now).
+    async fn report(&mut self, end: Ended, exits: &Exits<'_>) {
+        self.running.retain(|r| !(r.run == end.run && r.member == end.member && r.incarnation == end.incarnation));
+        let exit = HostExit {
+            run: end.run,
+            member: end.member.to_string(),
+            incarnation: end.incarnation,
+            pid: end.pid,
+            status: end.status,
+        };
+        tracing::debug!(run = %exit.run, member = %exit.member, status = %exit.status, "exited");
+        if let Err(e) = exits.put(encode(&exit)).await {
+            warn!("an exit was not reported: {e}");
+        }
+    }
+
+    /// Kills every member of `run`, waits for their ends (reporting them),
+    /// and removes the run's files.
+    async fn stop_run(&mut self, run: &str, ended: &mut Receiver, exits: &Exits<'_>) {
+        for r in self.running.iter_mut().filter(|r| r.run == run) {
+            if let Some(kill) = r.kill.take() {
+                let _ = kill.send(());
+            }
+        }
+        while self.running.iter().any(|r| r.run == run) {
+            let Some(end) = ended.recv().await else { break };
+            self.report(end, exits).await;
+        }
+        if let Ok(bus) = RunBus::new(run) {
+            bus.remove_files();
         }
     }
 }
 
-fn spawn(opts: &HostOptions, run: &str, m: Member, incarnation: u32, epoch: u64, window: u64) -> Result<Child, String> {
-    let bus = RunBus::new(run).map_err(|e| e.to_string())?;
-    let scenario = registry::epoch_scenario_path(&bus, epoch);
-    let router = local_endpoint(&opts.listen);
-    let how = Start { incarnation, epoch, window };
-    let mut cmd = member_command(&opts.exe, run, &scenario, m, how, Some((&router, opts.secret.as_deref())));
-    cmd.spawn().map_err(|e| format!("cannot start {m} with {}: {e}", opts.exe.display()))
-}
+type Receiver = mpsc::UnboundedReceiver<Ended>;
 
 /// Asks the daemon of `host` over `net`, waiting up to `timeout` for its reply.
 pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration) -> Result<HostAnswer, String> {

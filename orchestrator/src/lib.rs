@@ -221,6 +221,9 @@ pub enum EngineError {
     /// A signal handler could not be installed.
     #[error("cannot install the {0} handler")]
     Signal(&'static str, #[source] std::io::Error),
+    /// The host daemon's event loop could not be made.
+    #[error("cannot start the host daemon's event loop")]
+    Runtime(#[source] std::io::Error),
     /// The executable to start members with cannot be found.
     #[error("cannot find the twinlayer executable to start members with")]
     Executable(#[source] std::io::Error),

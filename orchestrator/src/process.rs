@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use twinlayer_bus::control::ControlServer;
 use twinlayer_bus::control::codec::decode;
-use twinlayer_bus::host::{HostAnswer, HostExit, HostRequest, alive_key, exits_key};
+use twinlayer_bus::host::{HostAnswer, HostExit, HostRequest, alive_key, exits_key, orchestrator_key};
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, RunNode, Services, create_services};
 use twinlayer_bus::msg::{Kind, Member, Message, Role};
 use twinlayer_bus::registry::{self, RunInfo, alive};
@@ -193,6 +193,9 @@ struct ZenohNet {
     secret: Option<PathBuf>,
     /// Members on other hosts, and what is known of them.
     remote: Remote,
+    /// Held while the run lives, when members run on other hosts: their
+    /// daemons stop them when it goes.
+    _token: Option<zenoh::liveliness::LivelinessToken>,
 }
 
 /// Members placed on other hosts (their daemons start them).
@@ -338,17 +341,19 @@ impl ProcessSupervisor {
         let fail = |what| {
             move |source| EngineError::Bus(OpenError::Service { what, member: Member::ORCHESTRATOR, source }.into())
         };
-        let (exits, alive) = if hosts.is_empty() {
-            (None, None)
+        let (exits, alive, token) = if hosts.is_empty() {
+            (None, None, None)
         } else {
             let session = router.session();
             let exits = session.declare_subscriber(exits_key("*")).wait().map_err(fail("host exits"))?;
             let alive = session.liveliness().declare_subscriber(alive_key("*")).wait().map_err(fail("liveliness"))?;
-            (Some(exits), Some(alive))
+            let token =
+                session.liveliness().declare_token(orchestrator_key(&key)).wait().map_err(fail("liveliness"))?;
+            (Some(exits), Some(alive), Some(token))
         };
         let placement = placement.into_iter().collect();
         let remote = Remote { hosts, placement, running: HashMap::new(), exits, alive, orphans: Vec::new() };
-        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote });
+        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote, _token: token });
         Ok(self)
     }
 

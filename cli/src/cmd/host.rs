@@ -1,9 +1,6 @@
 //! `twinlayer host`: a host daemon that starts members of runs on an
 //! orchestrator's request (`twinlayer run --hosts FILE`).
 
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-
 use anyhow::Context as _;
 use clap::Args;
 use twinlayer_orchestrator::host::{self, HostOptions};
@@ -29,16 +26,12 @@ pub struct HostArgs {
 
 /// Runs the daemon until SIGINT or SIGTERM.
 pub fn run(args: &HostArgs) -> anyhow::Result<Exit> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot install the signal handlers")?;
-    }
     let opts = HostOptions {
         name: args.name.clone(),
         listen: args.listen.clone(),
         exe: role_exe()?,
         secret: args.secret.clone(),
     };
-    host::serve(&opts, &stop).with_context(|| format!("host daemon {}", args.name))?;
+    host::serve(&opts).with_context(|| format!("host daemon {}", args.name))?;
     Ok(Exit::Ok)
 }
