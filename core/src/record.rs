@@ -250,6 +250,16 @@ pub enum EventKind {
         /// Who killed it: `ctl` or `chaos`.
         by: String,
     },
+    /// A host that ran members was lost (its daemon gone, or cut off); its
+    /// members start on the orchestrator's host from now on.
+    HostLost {
+        /// Its name in the hosts file.
+        host: String,
+        /// How it was noticed.
+        why: String,
+        /// Its members running when it was lost (started again elsewhere).
+        members: Vec<String>,
+    },
     /// A member's process died or hung and was started again; it redid the step.
     Respawned {
         /// Which member (`twin-3`, `attacker`, …).

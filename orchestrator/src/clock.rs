@@ -328,7 +328,9 @@ impl<S: Supervisor> Drive<'_, S> {
         let how = Start { incarnation, epoch: self.mb.epoch(), window: self.opts.window };
         // Whatever its earlier incarnations still send counts for nothing.
         self.mb.fence(m, incarnation);
-        self.sup.start(m, how)?;
+        let started = self.sup.start(m, how);
+        self.note_lost_hosts(k, recorder);
+        started?;
         self.incarnations.insert(m, incarnation);
         warn!(step = k, member = %m, incarnation, "{cause}: respawned");
         recorder.push_event(Event {
@@ -621,6 +623,15 @@ impl<S: Supervisor> Drive<'_, S> {
         }))
     }
 
+    /// Records the hosts the supervisor gave up on.
+    fn note_lost_hosts(&mut self, k: u64, recorder: &mut Recorder) {
+        for loss in self.sup.lost_hosts() {
+            let members = loss.members.iter().map(Member::to_string).collect();
+            recorder
+                .push_event(Event { step: k, kind: EventKind::HostLost { host: loss.host, why: loss.why, members } });
+        }
+    }
+
     /// The fault policy, for a member that died or members that are late at step k.
     fn handle_fault(
         &mut self,
@@ -631,6 +642,7 @@ impl<S: Supervisor> Drive<'_, S> {
         respawns: &mut HashMap<Member, u32>,
         recorder: &mut Recorder,
     ) -> Result<Handled, EngineError> {
+        self.note_lost_hosts(k, recorder);
         let members = match &why {
             Why::Interrupted => return Ok(Handled::End(Ending::Interrupted)),
             Why::Died(e, _) => vec![e.member],

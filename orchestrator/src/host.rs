@@ -220,7 +220,8 @@ impl Host<'_> {
             }
             HostRequest::Kill { run, member } => {
                 let m: Member = member.parse()?;
-                let r = self.running.iter_mut().find(|r| r.run == run && r.member == m).ok_or(format!("no {m} here"))?;
+                let r =
+                    self.running.iter_mut().find(|r| r.run == run && r.member == m).ok_or(format!("no {m} here"))?;
                 if let Some(kill) = r.kill.take() {
                     let _ = kill.send(());
                 }
@@ -247,7 +248,13 @@ impl Host<'_> {
         let (kill, killed) = oneshot::channel::<()>();
         let ended = self.ended_tx.clone();
         let (run, incarnation) = (run.to_owned(), how.incarnation);
-        self.running.push(Running { run: run.clone(), key: bus.key().to_owned(), member: m, incarnation, kill: Some(kill) });
+        self.running.push(Running {
+            run: run.clone(),
+            key: bus.key().to_owned(),
+            member: m,
+            incarnation,
+            kill: Some(kill),
+        });
         tokio::spawn(async move {
             let status = tokio::select! {
                 status = child.wait() => status,

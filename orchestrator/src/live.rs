@@ -676,6 +676,9 @@ fn describe_event(e: &Event) -> String {
         EventKind::Respawned { member, incarnation, cause } => {
             format!("{member} respawned (incarnation {incarnation}): {cause}")
         }
+        EventKind::HostLost { host, why, members } => {
+            format!("host {host} lost ({why}): {} start on the orchestrator's host", members.join(", "))
+        }
     };
     format!("{}: {what}", e.step)
 }

@@ -28,7 +28,7 @@ use zenoh::Wait as _;
 use crate::EngineError;
 use crate::control::IpcControl;
 use crate::host::{self, HostSpec};
-use crate::supervisor::{Exited, Sizing, Start, Supervisor};
+use crate::supervisor::{Exited, HostLoss, Sizing, Start, Supervisor};
 
 /// Environment variable naming the executable to start roles with (tests set
 /// it to the built binary: in a test, the current executable is the harness).
@@ -212,6 +212,8 @@ struct Remote {
     alive: Option<Reports>,
     /// Members of lost hosts not yet reported ended.
     orphans: Vec<Exited>,
+    /// Hosts lost, not yet reported.
+    lost: Vec<HostLoss>,
 }
 
 type Reports = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
@@ -352,7 +354,8 @@ impl ProcessSupervisor {
             (Some(exits), Some(alive), Some(token))
         };
         let placement = placement.into_iter().collect();
-        let remote = Remote { hosts, placement, running: HashMap::new(), exits, alive, orphans: Vec::new() };
+        let remote =
+            Remote { hosts, placement, running: HashMap::new(), exits, alive, orphans: Vec::new(), lost: Vec::new() };
         self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote, _token: token });
         Ok(self)
     }
@@ -372,19 +375,23 @@ impl ProcessSupervisor {
         })
     }
 
-    /// Host `host` is gone: its members are ended (reported one by one), and
-    /// members placed on it start on this host from now on.
-    fn lose_host(&mut self, host: &str) {
+    /// Host `host` is gone (`why`): its members are ended (reported one by
+    /// one), and members placed on it start on this host from now on.
+    fn lose_host(&mut self, host: &str, why: &str) {
         let Some(z) = self.zenoh.as_mut() else { return };
-        warn!(host, "host lost: its members start on this host from now on");
+        if !z.remote.hosts.iter().any(|h| h.name == host) {
+            return;
+        }
+        warn!(host, "host lost ({why}): its members start on this host from now on");
         // Nothing is asked of it any more (a scenario to keep, the run's stop).
         z.remote.hosts.retain(|h| h.name != host);
         z.remote.placement.retain(|_, h| h != host);
         let gone: Vec<Member> = z.remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
-        for m in gone {
+        for &m in &gone {
             let (_, _, pid) = z.remote.running.remove(&m).expect("listed");
             z.remote.orphans.push(Exited { member: m, pid, status: format!("host {host} lost") });
         }
+        z.remote.lost.push(HostLoss { host: host.to_owned(), why: why.to_owned(), members: gone });
     }
 
     /// A report of a remote member's end, for its incarnation running now.
@@ -406,7 +413,7 @@ impl ProcessSupervisor {
             })
             .unwrap_or_default();
         for host in lost {
-            self.lose_host(&host);
+            self.lose_host(&host, "its daemon's liveliness ended");
         }
         let z = self.zenoh.as_mut()?;
         if let Some(orphan) = z.remote.orphans.pop() {
@@ -532,6 +539,10 @@ impl Supervisor for ProcessSupervisor {
     }
 
     fn start(&mut self, member: Member, how: Start) -> Result<(), EngineError> {
+        // Starting it answers for an end of its that a lost host left unreported.
+        if let Some(z) = self.zenoh.as_mut() {
+            z.remote.orphans.retain(|o| o.member != member);
+        }
         if let Some(host) = self.host_of(member).map(str::to_owned) {
             let run = self.bus.run_id().to_owned();
             let request = HostRequest::Start {
@@ -551,7 +562,9 @@ impl Supervisor for ProcessSupervisor {
                 // Its host is gone (or refuses): it starts here instead.
                 Err(e) => {
                     warn!(member = %member, "{e}");
-                    self.lose_host(&host);
+                    self.lose_host(&host, &e.to_string());
+                    let z = self.zenoh.as_mut().expect("placed members run over Zenoh");
+                    z.remote.orphans.retain(|o| o.member != member);
                 }
             }
         }
@@ -566,6 +579,10 @@ impl Supervisor for ProcessSupervisor {
         let child = self.spawn(member, how)?;
         self.procs.push((member, Process::Child(child)));
         Ok(())
+    }
+
+    fn lost_hosts(&mut self) -> Vec<HostLoss> {
+        self.zenoh.as_mut().map(|z| std::mem::take(&mut z.remote.lost)).unwrap_or_default()
     }
 
     fn kill(&mut self, member: Member) -> Result<(), String> {

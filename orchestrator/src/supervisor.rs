@@ -50,6 +50,17 @@ pub struct Exited {
     pub status: String,
 }
 
+/// A host given up on: its members run elsewhere from now on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HostLoss {
+    /// The host.
+    pub host: String,
+    /// How it was noticed.
+    pub why: String,
+    /// Its members that were running on it.
+    pub members: Vec<Member>,
+}
+
 /// Runs the members of one system.
 pub trait Supervisor {
     /// The transport the members and the clock talk over.
@@ -68,6 +79,12 @@ pub trait Supervisor {
 
     /// Starts `member` (its incarnation `how.incarnation`).
     fn start(&mut self, member: Member, how: Start) -> Result<(), EngineError>;
+
+    /// The hosts lost since last asked (each reported once); a supervisor
+    /// of one host loses none.
+    fn lost_hosts(&mut self) -> Vec<HostLoss> {
+        Vec::new()
+    }
 
     /// Kills `member` at once, as SIGKILL does: it computes and sends nothing more.
     fn kill(&mut self, member: Member) -> Result<(), String>;

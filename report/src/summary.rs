@@ -156,6 +156,8 @@ pub struct Happenings {
     pub joins: usize,
     /// Followers that left.
     pub drops: usize,
+    /// Hosts lost (their members moved to the orchestrator's host).
+    pub hosts_lost: usize,
 }
 
 impl Happenings {
@@ -168,6 +170,7 @@ impl Happenings {
             match &e.kind {
                 EventKind::Killed { .. } => h.kills += 1,
                 EventKind::Respawned { .. } => h.respawns += 1,
+                EventKind::HostLost { .. } => h.hosts_lost += 1,
                 EventKind::Changed { change, .. } => {
                     h.changes += 1;
                     match change {
@@ -386,8 +389,17 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
         );
         let _ = writeln!(
             o,
-            "{} kills, {} respawns, {} live changes ({} joins, {} drops); every one is in `events.jsonl` with its step.",
-            h.kills, h.respawns, h.changes, h.joins, h.drops
+            "{} kills, {} respawns, {} live changes ({} joins, {} drops){}; every one is in `events.jsonl` with its step.",
+            h.kills,
+            h.respawns,
+            h.changes,
+            h.joins,
+            h.drops,
+            match h.hosts_lost {
+                0 => String::new(),
+                1 => ", 1 host lost".to_owned(),
+                n => format!(", {n} hosts lost"),
+            }
         );
         if let Some(f) = &self.performance.faults {
             let _ = writeln!(

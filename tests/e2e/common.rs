@@ -209,3 +209,37 @@ pub fn member_of(w: &Work, rel: &str, member: &str) -> Option<(u32, u32)> {
         .find(|m| m["member"] == member)
         .map(|m| (m["pid"].as_u64().unwrap() as u32, m["incarnation"].as_u64().unwrap() as u32))
 }
+
+/// A `twinlayer host` daemon of the test's, killed on drop.
+pub struct Daemon {
+    pub child: Child,
+    /// Where it listens.
+    pub endpoint: String,
+}
+
+impl Daemon {
+    /// Starts `cmd` (a `twinlayer host --listen ENDPOINT …` command) and
+    /// returns once the daemon says it is up.
+    pub fn spawn(mut cmd: Command, endpoint: String) -> Self {
+        let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+        let mut said = std::io::BufReader::new(child.stderr.take().unwrap());
+        let mut line = String::new();
+        let mut log = String::new();
+        while !line.contains("host daemon up") {
+            line.clear();
+            let n = std::io::BufRead::read_line(&mut said, &mut line).unwrap();
+            log.push_str(&line);
+            assert!(n > 0, "the daemon ended: {log}");
+        }
+        // Keep reading its log, so that it never blocks on a full pipe.
+        std::thread::spawn(move || std::io::copy(&mut said, &mut std::io::sink()));
+        Self { child, endpoint }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

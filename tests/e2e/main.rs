@@ -6,6 +6,8 @@
 //! - [`cli`]: the commands a user types, their files, figures and errors.
 //! - [`runtime`]: `twinlayer run`: run == sim, signals, kill -9 and SIGSTOP
 //!   of members, two runs at once, a killed orchestrator.
+//! - [`hosts`]: several hosts on separate network and mount namespaces
+//!   (root): the paper's architecture, a host lost or cut off, a slow link.
 //! - [`live`]: `twinlayer ctl` against running systems, chaos, replay, joins
 //!   by ctl and by hand, the drop policy, isolation from the user's runs.
 //!
@@ -14,5 +16,6 @@
 
 mod cli;
 mod common;
+mod hosts;
 mod live;
 mod runtime;

@@ -12,7 +12,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use crate::common::{
-    Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, stderr,
+    Daemon, Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, stderr,
     wait_for_step, wait_until_stepping,
 };
 
@@ -321,42 +321,13 @@ fn processes_over_zenoh_equal_sim_under_chaos() {
     }
 }
 
-/// A `twinlayer host` daemon of the test's, on a free port of 127.0.0.1,
-/// killed on drop; returned once it says it is up.
-struct Daemon {
-    child: std::process::Child,
-    endpoint: String,
-}
-
-impl Daemon {
-    fn start(w: &Work, name: &str) -> Self {
-        Self::start_with(w, name, &[])
-    }
-
-    fn start_with(w: &Work, name: &str, extra: &[&str]) -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut args = vec!["host", "--listen", &endpoint, "--name", name];
-        args.extend_from_slice(extra);
-        let mut child =
-            w.command(&args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-        let mut said = std::io::BufReader::new(child.stderr.take().unwrap());
-        let mut line = String::new();
-        while !line.contains("host daemon up") {
-            line.clear();
-            assert!(std::io::BufRead::read_line(&mut said, &mut line).unwrap() > 0, "the daemon ended");
-        }
-        // Keep reading its log, so that it never blocks on a full pipe.
-        std::thread::spawn(move || std::io::copy(&mut said, &mut std::io::sink()));
-        Self { child, endpoint }
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// A `twinlayer host` daemon of the test's on a free port of 127.0.0.1.
+fn daemon(w: &Work, name: &str, extra: &[&str]) -> Daemon {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut args = vec!["host", "--listen", &endpoint, "--name", name];
+    args.extend_from_slice(extra);
+    Daemon::spawn(w.command(&args), endpoint)
 }
 
 /// Guards placement on other hosts (here a daemon on loopback): with the
@@ -373,7 +344,7 @@ fn members_on_another_host_keep_the_trajectory() {
     let w = Work::new();
     assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
     let want = read(&w.path("sim/trajectory.csv"));
-    let mut edge = Daemon::start(&w, "edge");
+    let mut edge = daemon(&w, "edge", &[]);
     let hosts =
         |endpoint: &str| format!("[[host]]\nname = \"edge\"\nendpoint = \"{endpoint}\"\nmembers = [\"agent-*\"]\n");
     w.write("hosts.toml", &hosts(&edge.endpoint));
@@ -412,7 +383,7 @@ fn a_host_with_a_secret_refuses_others() {
     let w = Work::new();
     let secret = w.write("secret", "twinlayer:s3cr3t-for-this-test\n");
     w.write("wrong", "twinlayer:not-it\n");
-    let mut edge = Daemon::start_with(&w, "edge", &["--secret", secret.to_str().unwrap()]);
+    let mut edge = daemon(&w, "edge", &["--secret", secret.to_str().unwrap()]);
     w.write(
         "hosts.toml",
         &format!("[[host]]\nname = \"edge\"\nendpoint = \"{}\"\nmembers = [\"twin-*\"]\n", edge.endpoint),

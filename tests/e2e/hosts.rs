@@ -1,0 +1,357 @@
+//! Several hosts on separate network stacks: each "host" is a network
+//! namespace of its own and a mount namespace with a private `/dev/shm` and
+//! `/tmp` (made by `scripts/hosts.sh`, the tutorial's script), joined by veth
+//! pairs to a bridge in a switch namespace. Nothing passes between hosts but
+//! what crosses the network: no shared memory, no run files, so a run whose
+//! members talked any other way than Zenoh over TCP could not pass.
+//!
+//! Hosts: `main` (10.77.0.1: the orchestrator, the leader and the attacker),
+//! `edge` (10.77.0.2: the agents) and `cloud` (10.77.0.3: the twins). Each
+//! test makes its own set (a prefix of its own: another copy of the suite
+//! beside it makes another), sends traffic only inside it, and removes it.
+//! Without root or `ip` the tests say why and skip.
+
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::os::fd::AsFd as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::common::{BIN, Daemon, Work, eventually, read, serial, stderr, stdout};
+
+/// The tutorial's script.
+fn script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/hosts.sh")
+}
+
+/// One set of hosts, removed (with everything running on them) on drop.
+struct Hosts {
+    prefix: String,
+    names: Vec<&'static str>,
+}
+
+impl Hosts {
+    /// Makes hosts `names` (the i-th is 10.77.0.i), or says why it cannot.
+    fn up(w: &Work, names: &[&'static str]) -> Option<Self> {
+        if !rustix::process::geteuid().is_root() {
+            eprintln!("skipped: network namespaces need root (run the suite as root to test several hosts)");
+            return None;
+        }
+        if Command::new("ip").arg("-V").output().is_err() {
+            eprintln!("skipped: iproute2 (`ip`) is not installed");
+            return None;
+        }
+        static SETS: AtomicU32 = AtomicU32::new(0);
+        let prefix = format!("t{}x{}", std::process::id(), SETS.fetch_add(1, Ordering::Relaxed));
+        let hosts = Self { prefix, names: names.to_vec() };
+        // A set of this name is one a killed earlier suite (same pid) left.
+        let _ = hosts.script().arg("down").status();
+        let bin_dir = Path::new(BIN).parent().unwrap();
+        let keep = [w.path("").display().to_string(), bin_dir.display().to_string()];
+        let o = hosts.script().args(["--keep", &keep[0], "--keep", &keep[1], "up"]).args(names).output().unwrap();
+        assert!(o.status.success(), "scripts/hosts.sh up: {}", stderr(&o));
+        Some(hosts)
+    }
+
+    fn script(&self) -> Command {
+        let mut c = Command::new("bash");
+        c.arg(script()).arg("--prefix").arg(&self.prefix);
+        c
+    }
+
+    fn addr(&self, host: &str) -> String {
+        let i = self.names.iter().position(|&n| n == host).expect("a host of the set");
+        format!("10.77.0.{}", i + 1)
+    }
+
+    /// `twinlayer ARGS` on `host`, in the test's folder, with the host's own
+    /// runs' root (its private /tmp) and no inherited log settings.
+    fn on(&self, w: &Work, host: &str, args: &[&str]) -> Command {
+        let mut c = self.script();
+        c.args(["on", host, BIN])
+            .args(args)
+            .current_dir(w.path(""))
+            .env("TWINLAYER_ROLE_EXE", BIN)
+            .env_remove(twinlayer_bus::registry::ROOT_ENV)
+            .env_remove("TWINLAYER_LOG");
+        c
+    }
+
+    fn run(&self, w: &Work, host: &str, args: &[&str]) -> Output {
+        self.on(w, host, args).output().unwrap()
+    }
+
+    /// A host daemon on `host`, listening on `listen` (its address, if None).
+    fn daemon(&self, w: &Work, host: &str, listen: Option<&str>, extra: &[&str]) -> Daemon {
+        let endpoint = listen.map_or_else(|| format!("tcp/{}:7447", self.addr(host)), str::to_owned);
+        let mut args = vec!["host", "--listen", &endpoint, "--name", host];
+        args.extend_from_slice(extra);
+        Daemon::spawn(self.on(w, host, &args), endpoint)
+    }
+
+    /// The processes running on `host`.
+    fn pids(&self, host: &str) -> Vec<u32> {
+        let o = Command::new("ip").args(["netns", "pids", &format!("{}-{host}", self.prefix)]).output().unwrap();
+        stdout(&o).split_whitespace().filter_map(|p| p.parse().ok()).collect()
+    }
+
+    /// What is in `host`'s /dev/shm.
+    fn shm(&self, host: &str) -> String {
+        stdout(&self.script().args(["on", host, "ls", "-A", "/dev/shm"]).output().unwrap())
+    }
+
+    /// Unplugs (or plugs back) `host`'s cable.
+    fn cable(&self, host: &str, plugged: bool) {
+        let o = self.script().args([if plugged { "heal" } else { "cut" }, host]).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+
+    /// The step the run in `rel` on `main` has recorded, while it answers.
+    fn step(&self, w: &Work, rel: &str) -> Option<(u64, serde_json::Value)> {
+        let o = self.run(w, "main", &["ctl", "--run", rel, "status", "--json"]);
+        let s: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+        Some((s["step"].as_u64()?, s))
+    }
+
+    fn wait_for_step(&self, w: &Work, rel: &str, k: u64) {
+        let reached = eventually(Duration::from_secs(60), || self.step(w, rel).is_some_and(|(s, _)| s >= k));
+        assert!(reached, "run {rel} did not reach step {k}");
+    }
+
+    /// Asserts that nothing of a run is left on any host: no shared memory,
+    /// and no process but the daemons `kept`.
+    fn assert_clean(&self, kept: &[&Daemon]) {
+        let kept: Vec<u32> = kept.iter().map(|d| d.child.id()).collect();
+        for &host in &self.names {
+            assert_eq!(self.shm(host), "", "shared memory left in {host}'s /dev/shm");
+            let left = || self.pids(host).into_iter().filter(|p| !kept.contains(p)).collect::<Vec<_>>();
+            assert!(eventually(Duration::from_secs(5), || left().is_empty()), "processes left on {host}: {:?}", left());
+        }
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        let _ = self.script().arg("down").status();
+    }
+}
+
+/// The placement of the tests: agents on edge, twins on cloud.
+fn hosts_file(w: &Work, hosts: &Hosts) {
+    let host = |name: &str, members: &str| {
+        format!(
+            "[[host]]\nname = \"{name}\"\nendpoint = \"tcp/{}:7447\"\nmembers = [\"{members}\"]\n",
+            hosts.addr(name)
+        )
+    };
+    w.write("hosts.toml", &(host("edge", "agent-*") + &host("cloud", "twin-*")));
+}
+
+/// The sim's trajectory of the paper scenario.
+fn sim(w: &Work) -> String {
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    read(&w.path("sim/trajectory.csv"))
+}
+
+/// Guards the paper's architecture on separate network stacks: twins on one
+/// host, agents on another, the leader and the attacker on the
+/// orchestrator's, each with its own /dev/shm and /tmp. An orchestrator
+/// without the daemons' secret is refused (naming the host) before anything
+/// runs; with it, `run --hosts` writes the sim's trajectory byte for byte in
+/// strict lockstep, and with a window of 8 under chaos (members on the remote
+/// hosts killed and respawned there); afterwards no shared memory is left on
+/// any host and no process but the daemons.
+#[test]
+fn hosts_on_separate_network_stacks_equal_sim() {
+    let _g = serial();
+    let w = Work::new();
+    let Some(hosts) = Hosts::up(&w, &["main", "edge", "cloud"]) else { return };
+    let want = sim(&w);
+    let secret = w.write("secret", "twinlayer:a-secret-of-this-test\n");
+    let secret = secret.to_str().unwrap();
+    let edge = hosts.daemon(&w, "edge", None, &["--secret", secret]);
+    let cloud = hosts.daemon(&w, "cloud", None, &["--secret", secret]);
+    hosts_file(&w, &hosts);
+
+    let o = hosts.run(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "refused"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
+    assert!(!w.path("refused/trajectory.csv").exists(), "a refused run ran");
+
+    for (out, extra) in [("strict", &[][..]), ("w8", &["--window", "8", "--chaos", "60"][..])] {
+        let mut args = vec!["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", secret, "--out", out];
+        args.extend_from_slice(extra);
+        let o = hosts.run(&w, "main", &args);
+        assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+        assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{extra:?}: the trajectory changed");
+        let placement = read(&w.path(&format!("{out}/placement.toml")));
+        assert!(placement.contains("\"agent-1\" = \"edge\"") && placement.contains("\"twin-4\" = \"cloud\""));
+        hosts.assert_clean(&[&edge, &cloud]);
+    }
+    let events = read(&w.path("w8/events.jsonl"));
+    assert!(events.contains("on host edge") || events.contains("on host cloud"), "no remote respawn: {events}");
+}
+
+/// Guards a host lost, both ways it happens on a network. (1) Its daemon
+/// and its members are killed with SIGKILL mid-run: the orchestrator notices
+/// (the daemon's liveliness), starts the members again on its own host from
+/// its state, records the move, and the trajectory does not change by a bit.
+/// (2) Its cable is unplugged mid-run: nothing is closed, only silence; the
+/// host is declared lost, its members move, and when the cable is plugged
+/// back in the old members — still running, cut off — are fenced off (their
+/// daemon stops them, the orchestrator having gone silent for them; and
+/// nothing they send is counted): again the sim's trajectory.
+#[test]
+fn a_host_lost_on_the_network_is_replaced() {
+    let _g = serial();
+    let w = Work::new();
+    let Some(hosts) = Hosts::up(&w, &["main", "edge", "cloud"]) else { return };
+    let want = sim(&w);
+    let cloud = hosts.daemon(&w, "cloud", None, &[]);
+    hosts_file(&w, &hosts);
+
+    let edge = hosts.daemon(&w, "edge", None, &[]);
+    let mut run =
+        hosts.on(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "killed"]);
+    let run = run.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    hosts.wait_for_step(&w, "killed", 20);
+    for pid in hosts.pids("edge") {
+        let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
+    }
+    drop(edge);
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("killed/trajectory.csv")) == want, "a host killed changed the trajectory");
+    let events = read(&w.path("killed/events.jsonl"));
+    assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
+
+    let edge = hosts.daemon(&w, "edge", None, &[]);
+    let mut run =
+        hosts.on(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "cut"]);
+    let run = run.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    hosts.wait_for_step(&w, "cut", 20);
+    let before = hosts.pids("edge").len();
+    assert!(before >= 5, "the daemon and its 4 agents run on edge: {:?}", hosts.pids("edge"));
+    hosts.cable("edge", false);
+    let moved = |s: &serde_json::Value| {
+        s["members"].as_array().is_some_and(|ms| {
+            ms.iter()
+                .filter(|m| m["member"].as_str().is_some_and(|n| n.starts_with("agent-")))
+                .all(|m| m["incarnation"] != 0)
+        })
+    };
+    assert!(
+        eventually(Duration::from_secs(30), || hosts.step(&w, "cut").is_some_and(|(_, s)| moved(&s))),
+        "the agents of the cut-off host were not started again"
+    );
+    hosts.cable("edge", true);
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("cut/trajectory.csv")) == want, "a host cut off changed the trajectory");
+    let events = read(&w.path("cut/events.jsonl"));
+    assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
+    hosts.assert_clean(&[&edge, &cloud]);
+}
+
+/// A link that delays every byte by `delay` each way: it listens on
+/// `listen` inside the network namespace `netns` and forwards each
+/// connection to `to` there. (This kernel has no `netem` qdisc; the relay
+/// delays exactly the traffic that crosses the host's link.)
+struct SlowLink {
+    stop: Arc<AtomicBool>,
+}
+
+impl SlowLink {
+    fn new(netns: &str, listen: SocketAddr, to: SocketAddr, delay: Duration) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (ready, is_ready) = std::sync::mpsc::channel();
+        let netns = format!("/run/netns/{netns}");
+        let stopped = Arc::clone(&stop);
+        std::thread::spawn(move || {
+            let ns = std::fs::File::open(&netns).unwrap();
+            rustix::thread::move_into_link_name_space(ns.as_fd(), Some(rustix::thread::LinkNameSpaceType::Network))
+                .unwrap();
+            let listener = TcpListener::bind(listen).unwrap();
+            listener.set_nonblocking(true).unwrap();
+            ready.send(()).unwrap();
+            while !stopped.load(Ordering::Relaxed) {
+                match listener.accept() {
+                    Ok((near, _)) => {
+                        near.set_nonblocking(false).unwrap();
+                        let Ok(far) = TcpStream::connect(to) else { continue };
+                        for s in [&near, &far] {
+                            s.set_nodelay(true).unwrap();
+                        }
+                        Self::pipe(near.try_clone().unwrap(), far.try_clone().unwrap(), delay);
+                        Self::pipe(far, near, delay);
+                    }
+                    Err(_) => std::thread::sleep(Duration::from_millis(5)),
+                }
+            }
+        });
+        is_ready.recv().unwrap();
+        Self { stop }
+    }
+
+    fn pipe(mut from: TcpStream, mut to: TcpStream, delay: Duration) {
+        use std::io::{Read as _, Write as _};
+        let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>)>();
+        std::thread::spawn(move || {
+            let mut buf = vec![0; 1 << 16];
+            while let Ok(n @ 1..) = from.read(&mut buf) {
+                if tx.send((Instant::now() + delay, buf[..n].to_vec())).is_err() {
+                    break;
+                }
+            }
+        });
+        std::thread::spawn(move || {
+            for (due, bytes) in rx {
+                std::thread::sleep(due.saturating_duration_since(Instant::now()));
+                if to.write_all(&bytes).is_err() {
+                    break;
+                }
+            }
+            let _ = to.shutdown(std::net::Shutdown::Both);
+        });
+    }
+}
+
+impl Drop for SlowLink {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Guards a slow network: with every byte to and from the agents' host
+/// delayed by 1 ms each way, the run completes and is the sim's, byte for
+/// byte (the clock's deadlines are about liveness, not speed). It prints
+/// the steps/s it got; nothing asserts on time.
+#[test]
+fn a_slow_link_keeps_the_trajectory() {
+    let _g = serial();
+    let w = Work::new();
+    let Some(hosts) = Hosts::up(&w, &["main", "edge"]) else { return };
+    let want = sim(&w);
+    let edge = hosts.daemon(&w, "edge", Some("tcp/127.0.0.1:7447"), &[]);
+    let outside: SocketAddr = format!("{}:7447", hosts.addr("edge")).parse().unwrap();
+    let link = SlowLink::new(
+        &format!("{}-edge", hosts.prefix),
+        outside,
+        "127.0.0.1:7447".parse().unwrap(),
+        Duration::from_millis(1),
+    );
+    w.write(
+        "hosts.toml",
+        &format!("[[host]]\nname = \"edge\"\nendpoint = \"tcp/{outside}\"\nmembers = [\"agent-*\"]\n"),
+    );
+    let started = Instant::now();
+    let o = hosts.run(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "slow"]);
+    let took = started.elapsed();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("slow/trajectory.csv")) == want, "a slow link changed the trajectory");
+    eprintln!("1000 steps with 1 ms each way to the agents' host: {took:.1?} in all, start and end included");
+    drop(link);
+    hosts.assert_clean(&[&edge]);
+}
