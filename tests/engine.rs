@@ -43,7 +43,14 @@ fn opts(window: u64, on_fault: FaultPolicy) -> RunOptions {
 }
 
 fn info(s: &Scenario, window: u64) -> RunInfo {
-    RunInfo { run: format!("threads-{}", s.name), folder: String::new(), scenario: s.name.clone(), pid: 0, window }
+    RunInfo {
+        run: format!("threads-{}", s.name),
+        folder: String::new(),
+        scenario: s.name.clone(),
+        pid: 0,
+        window,
+        hosts: vec![],
+    }
 }
 
 /// Runs `s` in threads under `sup`.

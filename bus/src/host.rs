@@ -47,6 +47,9 @@ pub enum HostRequest {
     Start {
         /// The run id.
         run: String,
+        /// The Zenoh endpoint it connects to: the orchestrator's router, as
+        /// the daemon's host reaches it.
+        router: String,
         /// `twin-3`, `leader`, ….
         member: String,
         /// Its incarnation.

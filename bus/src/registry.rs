@@ -31,6 +31,9 @@ pub struct RunInfo {
     pub pid: u32,
     /// The grant window W.
     pub window: u64,
+    /// The other hosts its members were placed on at start (`run --hosts`).
+    #[serde(default)]
+    pub hosts: Vec<String>,
 }
 
 /// The file in a run's private folder that holds its [`RunInfo`].

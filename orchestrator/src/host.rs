@@ -100,12 +100,6 @@ struct Ended {
     status: String,
 }
 
-/// The endpoint this host's members connect to: the daemon's own, with an
-/// unspecified address made loopback.
-fn local_endpoint(listen: &str) -> String {
-    listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
-}
-
 /// Runs the daemon until SIGINT or SIGTERM. Its supervision is one tokio
 /// task on one thread: the requests, the members' ends (a task waits for
 /// each child), the orchestrators' liveliness and the signals are events,
@@ -204,7 +198,7 @@ impl Host<'_> {
                 std::fs::write(&path, scenario).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
                 Ok(HostAnswer::Done)
             }
-            HostRequest::Start { run, member, incarnation, epoch, window } => {
+            HostRequest::Start { run, router, member, incarnation, epoch, window } => {
                 let m: Member = member.parse()?;
                 // What is left of its earlier incarnation is killed; its end is
                 // reported as that incarnation's.
@@ -214,7 +208,7 @@ impl Host<'_> {
                         let _ = kill.send(());
                     }
                 }
-                let pid = self.spawn(&run, m, Start { incarnation, epoch, window })?;
+                let pid = self.spawn(&run, &router, m, Start { incarnation, epoch, window })?;
                 info!(%run, member = %m, incarnation, pid, "started");
                 Ok(HostAnswer::Pid(pid))
             }
@@ -235,12 +229,11 @@ impl Host<'_> {
     }
 
     /// Starts member `m` of `run`; a task waits for its end.
-    fn spawn(&mut self, run: &str, m: Member, how: Start) -> Result<u32, String> {
+    fn spawn(&mut self, run: &str, router: &str, m: Member, how: Start) -> Result<u32, String> {
         let bus = RunBus::new(run).map_err(|e| e.to_string())?;
         let scenario = registry::epoch_scenario_path(&bus, how.epoch);
-        let router = local_endpoint(&self.opts.listen);
         let exe = &self.opts.exe;
-        let cmd = member_command(exe, run, &scenario, m, how, Some((&router, self.opts.secret.as_deref())));
+        let cmd = member_command(exe, run, &scenario, m, how, Some((router, self.opts.secret.as_deref())));
         let mut child = tokio::process::Command::from(cmd)
             .spawn()
             .map_err(|e| format!("cannot start {m} with {}: {e}", exe.display()))?;
@@ -306,8 +299,28 @@ impl Host<'_> {
 
 type Receiver = mpsc::UnboundedReceiver<Ended>;
 
+/// Waits up to `timeout` until the daemon of `host` answers a ping over
+/// `net`. A session just connected learns the daemon's declarations a moment
+/// after its link is up, and a query sent before that reaches no one and
+/// ends at once: it is sent again.
+pub fn await_host(net: &ZenohBus, host: &str, timeout: Duration) -> Result<(), String> {
+    let until = std::time::Instant::now() + timeout;
+    loop {
+        let left = until.saturating_duration_since(std::time::Instant::now());
+        match ask(net, host, &HostRequest::Ping, left) {
+            Ok(_) => return Ok(()),
+            Err(why) if std::time::Instant::now() >= until => return Err(why),
+            Err(why) => {
+                tracing::debug!(host, "not yet: {why}");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+}
+
 /// Asks the daemon of `host` over `net`, waiting up to `timeout` for its reply.
 pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration) -> Result<HostAnswer, String> {
+    let started = std::time::Instant::now();
     let replies = net
         .session()
         .get(request_key(host))
@@ -320,6 +333,7 @@ pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration)
             Ok(sample) => decode::<HostReply>(&sample.payload().to_bytes()).map_err(|e| e.to_string())?,
             Err(e) => Err(format!("error reply: {:?}", e.payload().to_bytes())),
         },
+        Err(_) if started.elapsed() < timeout => Err(format!("no daemon named {host} answers (not connected)")),
         Err(_) => Err(format!("no answer within {timeout:?}")),
     }
 }

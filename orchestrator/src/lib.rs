@@ -39,7 +39,7 @@
 //!
 //! let paper = scenario::embedded("paper").unwrap();
 //! let s = scenario::load("paper", paper.text, &Default::default()).unwrap();
-//! let info = RunInfo { run: "doc".into(), folder: String::new(), scenario: s.name.clone(), pid: 0, window: 1 };
+//! let info = RunInfo { run: "doc".into(), folder: String::new(), scenario: s.name.clone(), pid: 0, window: 1, hosts: vec![] };
 //! let never = AtomicBool::new(false);
 //! let mut members = ThreadSupervisor::new();
 //! let got = twinlayer_orchestrator::run(&s, &mut members, None, info, &RunOptions::default(), &never, &mut |_| {})
@@ -230,6 +230,16 @@ pub enum EngineError {
     /// A change of membership made the state impossible (should not happen: changes are validated).
     #[error("the state cannot follow the change of followers: {0}")]
     Rebase(Breakdown),
+    /// The orchestrator could not connect to the hosts of the placement.
+    #[error(
+        "cannot connect to the hosts {hosts}: {why} (is each daemon running, reachable, and started with the same --secret?)"
+    )]
+    HostsUnreachable {
+        /// The hosts and their endpoints.
+        hosts: String,
+        /// What Zenoh said.
+        why: String,
+    },
     /// A host named in the placement does not answer.
     #[error("host {host} ({endpoint}) cannot be reached: {why}")]
     HostUnreachable {

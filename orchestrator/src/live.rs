@@ -279,6 +279,16 @@ impl<S: Supervisor> Drive<'_, S> {
             }
             Command::Change(change) => return self.accept(change.clone(), k, granted),
             Command::Join(join) => return self.join(join, k, granted),
+            Command::Place { follower, host } => {
+                if self.current.topology.ids().contains(follower) {
+                    return Err(Refusal::NoHost(format!("follower {follower} runs already: place it before it joins")));
+                }
+                for m in [Member::twin(*follower), Member::agent(*follower)] {
+                    self.sup.place(m, host).map_err(Refusal::NoHost)?;
+                }
+                note(recorder, &command);
+                accepted(k, format!("follower {follower} will run on host {host}"))
+            }
         };
         if reply.is_ok() {
             info!(step = k, "ctl {command}");
@@ -612,6 +622,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 incarnation: self.incarnations.get(&m).copied().unwrap_or(0),
                 // Status is served at boundary k: every member has reported k − 1.
                 last_step: k - 1,
+                host: self.sup.host(m),
             })
             .collect();
         let events = recorder.events();

@@ -193,27 +193,81 @@ struct ZenohNet {
     secret: Option<PathBuf>,
     /// Members on other hosts, and what is known of them.
     remote: Remote,
-    /// Held while the run lives, when members run on other hosts: their
-    /// daemons stop them when it goes.
-    _token: Option<zenoh::liveliness::LivelinessToken>,
 }
 
 /// Members placed on other hosts (their daemons start them).
 #[derive(Default)]
 struct Remote {
     hosts: Vec<HostSpec>,
+    /// The link to each host's daemon.
+    links: HashMap<String, HostLink>,
     /// Each placed member's host.
     placement: HashMap<Member, String>,
     /// Each remote member running now: its host's name, incarnation and pid.
     running: HashMap<Member, (String, u32, u32)>,
-    /// The hosts' reports of members that ended.
-    exits: Option<Reports>,
-    /// The hosts' liveliness: a token that goes is a host lost.
-    alive: Option<Reports>,
     /// Members of lost hosts not yet reported ended.
     orphans: Vec<Exited>,
     /// Hosts lost, not yet reported.
     lost: Vec<HostLoss>,
+}
+
+/// The orchestrator's link to one host's daemon: a client session of the
+/// daemon's router, for requests, the reports of ends and liveliness. The
+/// members it starts connect straight to the orchestrator's router, so no
+/// two routers ever connect: Zenoh 1.10's routers, linked through a third
+/// that then leaves, were seen to lose each other's declarations for
+/// minutes (a second run found its second host unreachable).
+struct HostLink {
+    net: ZenohBus,
+    /// The daemon's reports of members that ended.
+    exits: Reports,
+    /// The daemon's liveliness: its token going is the host lost.
+    alive: Reports,
+    /// Held while the run lives: the daemon stops the run's members when it goes.
+    _token: zenoh::liveliness::LivelinessToken,
+    /// The orchestrator's router as that host reaches it.
+    router: String,
+}
+
+impl HostLink {
+    fn open(h: &HostSpec, run_key: &str, auth: Option<Auth>, router: String) -> Result<Self, EngineError> {
+        let unreachable = |why: String| EngineError::HostUnreachable {
+            host: h.name.clone(),
+            endpoint: h.endpoint.clone(),
+            why: format!("{why} (is its daemon running, reachable, and started with the same --secret?)"),
+        };
+        let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![h.endpoint.clone()], auth };
+        let net = ZenohBus::open("host", &[], &config).map_err(|e| {
+            // Zenoh says what failed in the error's source.
+            unreachable(std::error::Error::source(&e).map_or_else(|| e.to_string(), ToString::to_string))
+        })?;
+        host::await_host(&net, &h.name, HOST_TIMEOUT).map_err(unreachable)?;
+        let fail = |what| {
+            move |source| EngineError::Bus(OpenError::Service { what, member: Member::ORCHESTRATOR, source }.into())
+        };
+        let session = net.session();
+        let exits = session.declare_subscriber(exits_key(&h.name)).wait().map_err(fail("host exits"))?;
+        let alive = session.liveliness().declare_subscriber(alive_key(&h.name)).wait().map_err(fail("liveliness"))?;
+        let token = session.liveliness().declare_token(orchestrator_key(run_key)).wait().map_err(fail("liveliness"))?;
+        Ok(Self { net, exits, alive, _token: token, router })
+    }
+}
+
+/// The address this machine sends from to reach `endpoint` (`tcp/ADDR:PORT`):
+/// where that host reaches this one. (A UDP socket's connect sends nothing.)
+fn source_ip(endpoint: &str) -> Result<std::net::IpAddr, String> {
+    use std::net::ToSocketAddrs as _;
+    let addr = endpoint.strip_prefix("tcp/").ok_or_else(|| format!("`{endpoint}` is not a tcp/ADDR:PORT endpoint"))?;
+    let addr = addr.split(['#', '?']).next().unwrap_or(addr);
+    let to = addr
+        .to_socket_addrs()
+        .map_err(|e| format!("`{addr}`: {e}"))?
+        .next()
+        .ok_or_else(|| format!("`{addr}` names no address"))?;
+    let any: std::net::SocketAddr = if to.is_ipv4() { ([0, 0, 0, 0], 0).into() } else { ([0u16; 8], 0).into() };
+    let socket = std::net::UdpSocket::bind(any).map_err(|e| e.to_string())?;
+    socket.connect(to).map_err(|e| format!("no route to {to}: {e}"))?;
+    Ok(socket.local_addr().map_err(|e| e.to_string())?.ip())
 }
 
 type Reports = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
@@ -314,9 +368,10 @@ impl ProcessSupervisor {
 
     /// Over Zenoh, with the members of `placement` started on other hosts
     /// by their daemons (`twinlayer host`), whose endpoints `hosts` gives:
-    /// the orchestrator's router connects to each (presenting the
-    /// `user:password` of `secret`, which daemons started with one require),
-    /// and each must answer before anything runs.
+    /// the orchestrator connects to each (presenting the `user:password` of
+    /// `secret`, which daemons started with one require), each must answer
+    /// before anything runs, and the members they start connect to this
+    /// orchestrator's router, on the address by which this host reaches theirs.
     pub fn on_hosts(
         mut self,
         port: u16,
@@ -325,54 +380,60 @@ impl ProcessSupervisor {
         secret: Option<PathBuf>,
     ) -> Result<Self, EngineError> {
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let members = Members::default();
-        let connect = hosts.iter().map(|h| h.endpoint.clone()).collect();
-        let auth = secret.clone().map(|file| Auth { file });
-        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect, auth };
-        let key = self.bus.key().to_owned();
-        let router = ZenohBus::open_shared(&key, std::sync::Arc::clone(&members), &config).map_err(|e| {
-            let names: Vec<String> = hosts.iter().map(|h| format!("{} ({})", h.name, h.endpoint)).collect();
-            EngineError::HostUnreachable { host: names.join(", "), endpoint: String::new(), why: e.to_string() }
-        })?;
+        // The router listens on loopback for this host's members, and on
+        // the address each other host is reached by, for theirs.
+        let mut listen = vec![endpoint.clone()];
+        let mut reach = HashMap::new();
         for h in &hosts {
-            host::ask(&router, &h.name, &HostRequest::Ping, HOST_TIMEOUT).map_err(|why| {
-                EngineError::HostUnreachable { host: h.name.clone(), endpoint: h.endpoint.clone(), why }
+            let ip = source_ip(&h.endpoint).map_err(|why| EngineError::HostUnreachable {
+                host: h.name.clone(),
+                endpoint: h.endpoint.clone(),
+                why,
             })?;
-            info!(host = %h.name, endpoint = %h.endpoint, "host daemon answers");
+            let at = if ip.is_loopback() {
+                endpoint.clone()
+            } else {
+                format!("tcp/{}", std::net::SocketAddr::new(ip, port))
+            };
+            if !listen.contains(&at) {
+                listen.push(at.clone());
+            }
+            reach.insert(h.name.clone(), at);
         }
-        let fail = |what| {
-            move |source| EngineError::Bus(OpenError::Service { what, member: Member::ORCHESTRATOR, source }.into())
-        };
-        let (exits, alive, token) = if hosts.is_empty() {
-            (None, None, None)
-        } else {
-            let session = router.session();
-            let exits = session.declare_subscriber(exits_key("*")).wait().map_err(fail("host exits"))?;
-            let alive = session.liveliness().declare_subscriber(alive_key("*")).wait().map_err(fail("liveliness"))?;
-            let token =
-                session.liveliness().declare_token(orchestrator_key(&key)).wait().map_err(fail("liveliness"))?;
-            (Some(exits), Some(alive), Some(token))
-        };
+        let members = Members::default();
+        let auth = secret.clone().map(|file| Auth { file });
+        let config = ZenohConfig { mode: Mode::Router, listen, connect: vec![], auth: auth.clone() };
+        let key = self.bus.key().to_owned();
+        let router = ZenohBus::open_shared(&key, std::sync::Arc::clone(&members), &config)?;
+        let mut links = HashMap::new();
+        for h in &hosts {
+            let link = HostLink::open(h, &key, auth.clone(), reach[&h.name].clone())?;
+            info!(host = %h.name, endpoint = %h.endpoint, members_connect_to = %link.router, "host daemon answers");
+            links.insert(h.name.clone(), link);
+        }
         let placement = placement.into_iter().collect();
-        let remote =
-            Remote { hosts, placement, running: HashMap::new(), exits, alive, orphans: Vec::new(), lost: Vec::new() };
-        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote, _token: token });
+        let remote = Remote { hosts, links, placement, ..Remote::default() };
+        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote });
         Ok(self)
     }
 
-    /// The host `m` runs on, when it is not this one.
-    fn host_of(&self, m: Member) -> Option<&str> {
-        self.zenoh.as_ref()?.remote.placement.get(&m).map(String::as_str)
+    /// The host `m` is to run on, when it is not this one: where it was
+    /// placed, else the first host whose globs claim it (a follower that
+    /// joins goes where the hosts file puts its name).
+    fn host_of(&self, m: Member) -> Option<String> {
+        let remote = &self.zenoh.as_ref()?.remote;
+        if let Some(h) = remote.placement.get(&m) {
+            return Some(h.clone());
+        }
+        host::placement(&remote.hosts, &[m]).ok()?.pop().map(|(_, h)| h)
     }
 
     /// Asks host `host` to do `request`.
     fn ask(&self, host: &str, what: &str, request: &HostRequest) -> Result<HostAnswer, EngineError> {
-        let z = self.zenoh.as_ref().expect("hosts are reached over Zenoh");
-        host::ask(&z.router, host, request, HOST_TIMEOUT).map_err(|why| EngineError::HostRefused {
-            host: host.to_owned(),
-            what: what.to_owned(),
-            why,
-        })
+        let refused = |why| EngineError::HostRefused { host: host.to_owned(), what: what.to_owned(), why };
+        let link = self.zenoh.as_ref().and_then(|z| z.remote.links.get(host));
+        let link = link.ok_or_else(|| refused("not a host of this run (or lost)".to_owned()))?;
+        host::ask(&link.net, host, request, HOST_TIMEOUT).map_err(refused)
     }
 
     /// Host `host` is gone (`why`): its members are ended (reported one by
@@ -385,6 +446,7 @@ impl ProcessSupervisor {
         warn!(host, "host lost ({why}): its members start on this host from now on");
         // Nothing is asked of it any more (a scenario to keep, the run's stop).
         z.remote.hosts.retain(|h| h.name != host);
+        z.remote.links.remove(host);
         z.remote.placement.retain(|_, h| h != host);
         let gone: Vec<Member> = z.remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
         for &m in &gone {
@@ -396,38 +458,38 @@ impl ProcessSupervisor {
 
     /// A report of a remote member's end, for its incarnation running now.
     fn remote_exit(&mut self) -> Option<Exited> {
-        let lost: Vec<String> = self
-            .zenoh
-            .as_ref()
-            .and_then(|z| z.remote.alive.as_ref())
-            .map(|alive| {
-                let mut lost = Vec::new();
-                while let Ok(Some(s)) = alive.try_recv() {
-                    if s.kind() == zenoh::sample::SampleKind::Delete
-                        && let Some(host) = s.key_expr().as_str().split('/').nth(2)
-                    {
-                        lost.push(host.to_owned());
-                    }
+        let mut lost = Vec::new();
+        for (name, link) in self.zenoh.as_ref().map(|z| &z.remote.links).into_iter().flatten() {
+            // A client whose router (the daemon's) is gone is told at once
+            // when the connection closes, after the lease when it falls silent.
+            if link.net.session().info().routers_zid().wait().next().is_none() {
+                lost.push((name.clone(), "the connection to its daemon ended"));
+                continue;
+            }
+            while let Ok(Some(s)) = link.alive.try_recv() {
+                if s.kind() == zenoh::sample::SampleKind::Delete {
+                    lost.push((name.clone(), "its daemon's liveliness ended"));
                 }
-                lost
-            })
-            .unwrap_or_default();
-        for host in lost {
-            self.lose_host(&host, "its daemon's liveliness ended");
+            }
+        }
+        for (host, why) in lost {
+            self.lose_host(&host, why);
         }
         let z = self.zenoh.as_mut()?;
         if let Some(orphan) = z.remote.orphans.pop() {
             return Some(orphan);
         }
-        let exits = z.remote.exits.as_ref()?;
-        while let Ok(Some(sample)) = exits.try_recv() {
-            let Ok(exit) = decode::<HostExit>(&sample.payload().to_bytes()) else { continue };
-            tracing::debug!(run = %exit.run, member = %exit.member, incarnation = exit.incarnation, "a host reports an exit");
-            let Ok(member) = exit.member.parse::<Member>() else { continue };
-            let current = z.remote.running.get(&member).is_some_and(|(_, inc, _)| *inc == exit.incarnation);
-            if exit.run == self.bus.run_id() && current {
-                let (host, _, pid) = z.remote.running.remove(&member).expect("just found");
-                return Some(Exited { member, pid, status: format!("{} on host {host}", exit.status) });
+        let run = self.bus.run_id();
+        for link in z.remote.links.values() {
+            while let Ok(Some(sample)) = link.exits.try_recv() {
+                let Ok(exit) = decode::<HostExit>(&sample.payload().to_bytes()) else { continue };
+                tracing::debug!(run = %exit.run, member = %exit.member, incarnation = exit.incarnation, "a host reports an exit");
+                let Ok(member) = exit.member.parse::<Member>() else { continue };
+                let current = z.remote.running.get(&member).is_some_and(|(_, inc, _)| *inc == exit.incarnation);
+                if exit.run == run && current {
+                    let (host, _, pid) = z.remote.running.remove(&member).expect("just found");
+                    return Some(Exited { member, pid, status: format!("{} on host {host}", exit.status) });
+                }
             }
         }
         None
@@ -543,10 +605,12 @@ impl Supervisor for ProcessSupervisor {
         if let Some(z) = self.zenoh.as_mut() {
             z.remote.orphans.retain(|o| o.member != member);
         }
-        if let Some(host) = self.host_of(member).map(str::to_owned) {
+        if let Some(host) = self.host_of(member) {
             let run = self.bus.run_id().to_owned();
+            let router = self.zenoh.as_ref().and_then(|z| z.remote.links.get(&host)).map(|l| l.router.clone());
             let request = HostRequest::Start {
                 run,
+                router: router.unwrap_or_default(),
                 member: member.to_string(),
                 incarnation: how.incarnation,
                 epoch: how.epoch,
@@ -581,12 +645,28 @@ impl Supervisor for ProcessSupervisor {
         Ok(())
     }
 
+    fn host(&self, member: Member) -> Option<String> {
+        self.zenoh.as_ref()?.remote.running.get(&member).map(|(h, _, _)| h.clone())
+    }
+
+    fn place(&mut self, member: Member, host: &str) -> Result<(), String> {
+        let Some(z) = self.zenoh.as_mut() else {
+            return Err(format!("no host {host}: this run has no other hosts (run --hosts)"));
+        };
+        if !z.remote.hosts.iter().any(|h| h.name == host) {
+            let names: Vec<&str> = z.remote.hosts.iter().map(|h| h.name.as_str()).collect();
+            return Err(format!("no host {host} among this run's: {}", names.join(", ")));
+        }
+        z.remote.placement.insert(member, host.to_owned());
+        Ok(())
+    }
+
     fn lost_hosts(&mut self) -> Vec<HostLoss> {
         self.zenoh.as_mut().map(|z| std::mem::take(&mut z.remote.lost)).unwrap_or_default()
     }
 
     fn kill(&mut self, member: Member) -> Result<(), String> {
-        if let Some(host) = self.host_of(member).map(str::to_owned) {
+        if let Some(host) = self.host_of(member) {
             let request = HostRequest::Kill { run: self.bus.run_id().to_owned(), member: member.to_string() };
             return self.ask(&host, &format!("kill {member}"), &request).map(|_| ()).map_err(|e| e.to_string());
         }

@@ -80,6 +80,16 @@ pub trait Supervisor {
     /// Starts `member` (its incarnation `how.incarnation`).
     fn start(&mut self, member: Member, how: Start) -> Result<(), EngineError>;
 
+    /// The other host `member` runs on (`None`: this one).
+    fn host(&self, _member: Member) -> Option<String> {
+        None
+    }
+
+    /// Runs `member` on host `host` when it starts; an unknown host is refused.
+    fn place(&mut self, _member: Member, host: &str) -> Result<(), String> {
+        Err(format!("no host {host}: this run has no other hosts (run --hosts)"))
+    }
+
     /// The hosts lost since last asked (each reported once); a supervisor
     /// of one host loses none.
     fn lost_hosts(&mut self) -> Vec<HostLoss> {

@@ -162,7 +162,9 @@ fn sim(w: &Work) -> String {
 /// runs; with it, `run --hosts` writes the sim's trajectory byte for byte in
 /// strict lockstep, and with a window of 8 under chaos (members on the remote
 /// hosts killed and respawned there); afterwards no shared memory is left on
-/// any host and no process but the daemons.
+/// any host and no process but the daemons. Live, `ctl ls` and `ctl status`
+/// name the hosts, a follower added with `--host edge` runs there, an
+/// unknown host is refused, and the record with the join replays exactly.
 #[test]
 fn hosts_on_separate_network_stacks_equal_sim() {
     let _g = serial();
@@ -192,6 +194,42 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     }
     let events = read(&w.path("w8/events.jsonl"));
     assert!(events.contains("on host edge") || events.contains("on host cloud"), "no remote respawn: {events}");
+
+    // Live: `ctl ls` and `ctl status` say where members run; a follower that
+    // joins goes where `--host` says (or the globs), and the record replays.
+    let args = ["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", secret, "--rate", "200", "--steps", "600"];
+    let mut run = hosts.on(&w, "main", &[&args[..], &["--out", "live"]].concat());
+    let run = run.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    hosts.wait_for_step(&w, "live", 5);
+    let ls = stdout(&hosts.run(&w, "main", &["ctl", "ls"]));
+    assert!(ls.contains("hosts edge,cloud"), "{ls}");
+    let add = |id: &str, host: &str| {
+        let plant = ["--plant", "0.5*u + 0.1*sin(y)", "--twin", "0.5*u", "--hears", "4", "--host", host];
+        hosts.run(&w, "main", &[&["ctl", "add", "follower", "--id", id][..], &plant].concat())
+    };
+    let o = add("9", "nowhere");
+    assert!(
+        !o.status.success() && stderr(&o).contains("no host nowhere among this run's: edge, cloud"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(add("5", "edge").status.success());
+    let host_of = |s: &serde_json::Value, m: &str| {
+        s["members"].as_array().unwrap().iter().find(|x| x["member"] == m).map(|x| x["host"].clone())
+    };
+    let placed = eventually(Duration::from_secs(30), || {
+        hosts.step(&w, "live").is_some_and(|(_, s)| host_of(&s, "twin-5") == Some(serde_json::json!("edge")))
+    });
+    assert!(placed, "twin-5 did not start on edge");
+    let (_, s) = hosts.step(&w, "live").unwrap();
+    assert_eq!(host_of(&s, "agent-5"), Some(serde_json::json!("edge")));
+    assert_eq!(host_of(&s, "twin-1"), Some(serde_json::json!("cloud")));
+    assert_eq!(host_of(&s, "leader"), Some(serde_json::Value::Null), "the leader runs on the orchestrator's host");
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(w.run(&["-q", "replay", "live", "--out", "replayed"]).status.success());
+    assert!(read(&w.path("live/trajectory.csv")) == read(&w.path("replayed/trajectory.csv")), "the replay differs");
+    hosts.assert_clean(&[&edge, &cloud]);
 }
 
 /// Guards a host lost, both ways it happens on a network. (1) Its daemon

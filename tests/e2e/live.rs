@@ -142,13 +142,16 @@ fn bad_commands_are_refused_and_change_nothing() {
         let mut other = encode_command(&Command::Pause);
         other[0] = (VERSION + 1) as u8;
         let e = reply(&other).unwrap_err();
-        assert!(matches!(&e, Refusal::Malformed(m) if m.contains("protocol version 2")), "{e}");
+        let foreign = format!("protocol version {}", VERSION + 1);
+        assert!(matches!(&e, Refusal::Malformed(m) if m.contains(&foreign)), "{e}");
     }
     assert!(ctl_fails(&w, "r", &["kill", "twin", "9"], 2).contains("no member twin-9"));
     assert!(ctl_fails(&w, "r", &["aa", "set", "1", "k*z"], 2).contains("k*z"));
     assert!(ctl_fails(&w, "r", &["dos", "start", "--links", "2->1"], 2).contains("not a link of the topology: 2->1"));
     assert!(ctl_fails(&w, "r", &["dos", "start", "--links", "2-"], 2).contains("quote it"));
     assert!(ctl_fails(&w, "r", &["kill", "leader", "3"], 2).contains("the leader has no id"));
+    let add = ["add", "follower", "--id", "5", "--plant", "0.5*u", "--twin", "0.5*u", "--hears", "4", "--host", "edge"];
+    assert!(ctl_fails(&w, "r", &add, 2).contains("this run has no other hosts"));
     assert!(ctl_fails(&w, "nope", &["status"], 2).contains("no running run is `nope`"));
     assert!(ctl(&w, "r", &["stop"]).contains("the run ends here"));
     let o = run.wait();

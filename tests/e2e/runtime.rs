@@ -335,7 +335,7 @@ fn daemon(w: &Work, name: &str, extra: &[&str]) -> Daemon {
 /// trajectory; under chaos the remote agents killed are respawned there
 /// (their ends reported by the daemon); and when the daemon itself is killed
 /// with SIGKILL mid-run, its members start again on the orchestrator's host
-/// ("host edge lost" in the record) and the trajectory still does not change
+/// (a `host-lost` event in the record) and the trajectory still does not change
 /// by a bit. A host that does not answer is an error naming it, before
 /// anything runs.
 #[test]
@@ -363,7 +363,8 @@ fn members_on_another_host_keep_the_trajectory() {
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("lost/trajectory.csv")) == want, "losing a host changed the trajectory");
-    assert!(read(&w.path("lost/events.jsonl")).contains("host edge lost"));
+    let events = read(&w.path("lost/events.jsonl"));
+    assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
     // No member of the run is left, on either host (the lost host's exit by themselves).
     assert_clean(&w, &run_id(&w, "lost"));
 

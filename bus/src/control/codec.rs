@@ -117,7 +117,13 @@ mod tests {
             measured_rate: 49.5,
             window: 1,
             epoch: 2,
-            members: vec![MemberStatus { member: "leader".into(), pid: 13, incarnation: 1, last_step: 40 }],
+            members: vec![MemberStatus {
+                member: "leader".into(),
+                pid: 13,
+                incarnation: 1,
+                last_step: 40,
+                host: Some("edge".into()),
+            }],
             attacks: vec!["DoS on every link".into()],
             pending: vec![],
             events: vec!["40: respawned".into()],
@@ -150,6 +156,6 @@ mod tests {
         other.extend_from_slice(&good[1..]);
         let e = decode_command(&other).unwrap_err();
         assert_eq!(e, DecodeError::Version { got: VERSION + 1 });
-        assert!(e.to_string().contains("speaks version 1"));
+        assert!(e.to_string().contains(&format!("speaks version {VERSION}")), "{e}");
     }
 }

@@ -60,6 +60,9 @@ pub enum Refusal {
     /// A hand-started process that cannot join.
     #[error("{0}")]
     Join(String),
+    /// No such host among the run's.
+    #[error("{0}")]
+    NoHost(String),
     /// This engine cannot do it (a member it did not start, say).
     #[error("{0}")]
     Unsupported(String),
@@ -113,4 +116,6 @@ pub struct MemberStatus {
     pub incarnation: u32,
     /// The last step it reported done.
     pub last_step: u64,
+    /// The other host it runs on (`None`: the orchestrator's).
+    pub host: Option<String>,
 }

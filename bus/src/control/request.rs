@@ -33,6 +33,14 @@ pub enum Command {
     Change(Change),
     /// A process started by hand asks to join (`twinlayer twin|agent --join`).
     Join(Join),
+    /// Run follower `follower`'s twin and agent on host `host` when they
+    /// start (`ctl add follower --host`, sent before the change).
+    Place {
+        /// The follower id.
+        follower: u32,
+        /// A host of the run's hosts file.
+        host: String,
+    },
 }
 
 /// A hand-started twin or agent announcing itself. A follower is admitted,
@@ -89,6 +97,7 @@ impl std::fmt::Display for Command {
             Self::Kill { member } => write!(f, "kill {member}"),
             Self::Change(c) => write!(f, "{c}"),
             Self::Join(j) => write!(f, "join {} (pid {})", j.member, j.pid),
+            Self::Place { follower, host } => write!(f, "place follower {follower} on host {host}"),
         }
     }
 }

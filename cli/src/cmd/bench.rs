@@ -2,22 +2,29 @@
 //! processes, beside the wake-up cost measured on the same machine in the
 //! same run, and the bounds that cost implies (DESIGN.md §8).
 
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use clap::Args;
 use serde::Serialize;
+use twinlayer_bus::host::HostRequest;
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, create_services};
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
 use twinlayer_bus::registry::RunInfo;
+use twinlayer_bus::transport::Endpoint as _;
+use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sim::Sim;
+use twinlayer_orchestrator::host::{self, HostSpec};
 use twinlayer_orchestrator::process::role_exe;
 use twinlayer_orchestrator::threads::{Launch, ThreadSupervisor, ZenohThreads};
 use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
 
+use super::run::{Placement, Transport};
 use crate::Exit;
 
 /// `twinlayer bench`.
@@ -43,6 +50,16 @@ pub struct BenchArgs {
     /// on loopback — what the protocol costs on the transport between hosts.
     #[arg(long)]
     pub zenoh: bool,
+    /// Instead of the table: the paper's system with members on other hosts,
+    /// placed by a hosts file as for `run --hosts` (say, the agents on a
+    /// second host whose daemon runs `twinlayer host`). Prints the Zenoh round
+    /// trips on this host and to each host, the hops of a step's critical path
+    /// that cross hosts, the bound they imply, and the steps/s measured.
+    #[arg(long, value_name = "FILE")]
+    pub hosts: Option<PathBuf>,
+    /// With --hosts, the `user:password` file the daemons were started with.
+    #[arg(long, value_name = "FILE", requires = "hosts")]
+    pub secret: Option<PathBuf>,
 }
 
 /// `twinlayer bench-pong`.
@@ -138,6 +155,9 @@ pub struct Row {
 
 /// Runs the benchmark and prints the table (and JSON with `--json`).
 pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
+    if let Some(file) = &args.hosts {
+        return over_hosts(args, file);
+    }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
     let rtt = ping_pong(args.round_trips)?;
     let wake = rtt / 2.0;
@@ -172,8 +192,9 @@ fn measure(n: u32, args: &BenchArgs, wake: f64, cores: f64) -> anyhow::Result<Ro
     let s = bench_scenario(n, args)?;
     let steps = s.steps;
     let sim = (0..3).map(|_| sim_rate(&s)).fold(0.0, f64::max);
-    let (run, startup, wakeups) = run_rate(&s, 1)?;
-    let (windowed, _, windowed_wakeups) = run_rate(&s, args.window)?;
+    let here = Placement::default();
+    let (run, startup, wakeups) = run_rate(&s, 1, Transport::Ipc, &here)?;
+    let (windowed, _, windowed_wakeups) = run_rate(&s, args.window, Transport::Ipc, &here)?;
     let row = Row {
         n,
         processes: twinlayer_orchestrator::members(&s).len(),
@@ -248,7 +269,14 @@ fn zenoh_rate(s: &Scenario, window: u64) -> anyhow::Result<f64> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
     let net = ZenohThreads::new(&format!("bench-{}", std::process::id()), port)?;
     let mut sup = ThreadSupervisor::over(net, Launch::run);
-    let info = RunInfo { run: "bench-zenoh".into(), folder: String::new(), scenario: s.name.clone(), pid: 0, window };
+    let info = RunInfo {
+        run: "bench-zenoh".into(),
+        folder: String::new(),
+        scenario: s.name.clone(),
+        pid: 0,
+        window,
+        hosts: vec![],
+    };
     let opts = RunOptions { window, on_fault: FaultPolicy::Stop, ..RunOptions::default() };
     let outcome = twinlayer_orchestrator::run(s, &mut sup, None, info, &opts, &AtomicBool::new(false), &mut |_| {})?;
     if outcome.ending != Ending::Completed {
@@ -266,7 +294,8 @@ fn sim_rate(s: &Scenario) -> f64 {
     s.steps as f64 / started.elapsed().as_secs_f64()
 }
 
-fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
+/// Steps/s, start-up (s) and wake-ups per step of `s` as processes.
+fn run_rate(s: &Scenario, window: u64, transport: Transport, placement: &Placement) -> anyhow::Result<(f64, f64, f64)> {
     let dir = std::env::temp_dir().join(format!("twinlayer-bench-{}-{}", std::process::id(), s.name));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("scenario.toml");
@@ -280,17 +309,8 @@ fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
         chaos: None,
     };
     let id = format!("bench-w{window}@{}", dir.display());
-    let outcome = super::run::as_processes(
-        s,
-        &id,
-        &path,
-        &opts,
-        super::run::Transport::Ipc,
-        &Default::default(),
-        false,
-        false,
-        &AtomicBool::new(false),
-    );
+    let outcome =
+        super::run::as_processes(s, &id, &path, &opts, transport, placement, false, false, &AtomicBool::new(false));
     let _ = std::fs::remove_dir_all(&dir);
     let outcome = outcome?;
     if let Some(why) = outcome.ending.reason().filter(|_| outcome.ending != Ending::Completed) {
@@ -298,6 +318,116 @@ fn run_rate(s: &Scenario, window: u64) -> anyhow::Result<(f64, f64, f64)> {
     }
     let steps = outcome.out.last_step as f64;
     Ok((steps / outcome.stepping.as_secs_f64(), outcome.startup.as_secs_f64(), outcome.wakeups as f64 / steps))
+}
+
+/// `bench --hosts`: the paper's system placed on hosts, against the bound
+/// of its critical path's hops.
+fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
+    let s = bench_scenario(4, args)?;
+    let placement = Placement::read(Some(file), args.secret.clone(), &s)?;
+    let local = zenoh_round_trip(args.round_trips)?;
+    crate::say!(
+        "Zenoh round trip on this host (member → router → member and back, {} round trips): {:.0} µs",
+        args.round_trips,
+        local * 1e6
+    );
+    let mut net = HashMap::new();
+    for h in &placement.hosts {
+        let rtt = host_round_trip(h, args.secret.as_deref(), (args.round_trips / 4).max(1))?;
+        crate::say!("round trip to host {} ({}, to its daemon and back): {:.0} µs", h.name, h.endpoint, rtt * 1e6);
+        net.insert(h.name.clone(), rtt);
+    }
+    // A hop costs a member → router → member hop on one host; one that
+    // crosses hosts adds a network leg per remote host it touches (members
+    // on other hosts are clients of the orchestrator's router).
+    let (o, a, t, g) = (Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(1), Member::agent(1));
+    let path = [(o, a), (a, t), (t, g), (g, a), (a, g), (g, o)];
+    let (mut per_step, mut legs) = (0.0, 0);
+    for (from, to) in path {
+        per_step += local / 2.0;
+        let (hf, ht) = (placement.host_of(from), placement.host_of(to));
+        if hf != ht {
+            for h in [hf, ht].into_iter().flatten() {
+                per_step += net[h] / 2.0;
+                legs += 1;
+            }
+        }
+    }
+    let bound = 1.0 / per_step;
+    crate::say!("critical path of a step (W = 1): {CRITICAL_HOPS} hops, {legs} network legs: bound {bound:.0} steps/s");
+    let (strict, startup, _) = run_rate(&s, 1, Transport::Zenoh, &placement)?;
+    let (windowed, _, _) = run_rate(&s, args.window, Transport::Zenoh, &placement)?;
+    crate::say!(
+        "measured ({} steps, start-up {startup:.2} s): {strict:.0} steps/s in strict lockstep ({:.2} of the bound), {windowed:.0} with W = {}",
+        s.steps,
+        strict / bound,
+        args.window
+    );
+    if args.json {
+        let j = serde_json::json!({
+            "local_round_trip_s": local, "host_round_trip_s": net, "legs_between_hosts": legs,
+            "bound_steps_per_s": bound, "strict_steps_per_s": strict, "windowed_steps_per_s": windowed,
+            "window": args.window, "startup_s": startup,
+        });
+        crate::say!("{}", serde_json::to_string_pretty(&j)?);
+    }
+    Ok(Exit::Ok)
+}
+
+/// Mean round trip between two member sessions through a Zenoh router on
+/// loopback, in seconds.
+fn zenoh_round_trip(round_trips: u32) -> anyhow::Result<f64> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let key = format!("bench-rtt-{}", std::process::id());
+    let members = [Member::ORCHESTRATOR, Member::LEADER];
+    let router = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None };
+    let _router = ZenohBus::open(&key, &members, &router)?;
+    let client = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![endpoint], auth: None };
+    let mut ping = ZenohBus::open(&key, &members, &client)?.endpoint(Member::ORCHESTRATOR, 0)?;
+    let mut pong = ZenohBus::open(&key, &members, &client)?.endpoint(Member::LEADER, 0)?;
+    for (ep, to) in [(&mut ping, Member::LEADER), (&mut pong, Member::ORCHESTRATOR)] {
+        anyhow::ensure!(ep.connect(to, Duration::from_secs(5))?, "the Zenoh sessions on loopback did not meet");
+    }
+    let echo = std::thread::spawn(move || -> anyhow::Result<()> {
+        while let Some(m) = pong.recv(Duration::from_secs(5))? {
+            if m.kind == Kind::Stop {
+                return Ok(());
+            }
+            pong.send(Member::ORCHESTRATOR, Kind::Done, m.k, &[])?;
+        }
+        anyhow::bail!("the ping-pong over Zenoh stalled")
+    });
+    let warm = round_trips / 10;
+    let mut started = Instant::now();
+    for k in 0..u64::from(round_trips + warm) {
+        if k == u64::from(warm) {
+            started = Instant::now();
+        }
+        ping.send(Member::LEADER, Kind::Tick, k, &[])?;
+        anyhow::ensure!(ping.recv(Duration::from_secs(5))?.is_some(), "the ping-pong over Zenoh stalled");
+    }
+    let rtt = started.elapsed().as_secs_f64() / f64::from(round_trips);
+    ping.send(Member::LEADER, Kind::Stop, 0, &[])?;
+    echo.join().map_err(|_| anyhow::anyhow!("the pong thread panicked"))??;
+    Ok(rtt)
+}
+
+/// Mean round trip of a ping to host `h`'s daemon, router to router, in seconds.
+fn host_round_trip(h: &HostSpec, secret: Option<&Path>, round_trips: u32) -> anyhow::Result<f64> {
+    let auth = secret.map(|file| Auth { file: file.to_path_buf() });
+    // A client of the daemon's router, as the orchestrator's link to it is.
+    let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![h.endpoint.clone()], auth };
+    let net = ZenohBus::open("bench-hosts", &[], &config)
+        .with_context(|| format!("host {} ({}) cannot be reached", h.name, h.endpoint))?;
+    host::await_host(&net, &h.name, Duration::from_secs(5))
+        .map_err(|why| anyhow::anyhow!("host {} does not answer: {why}", h.name))?;
+    let ping = || host::ask(&net, &h.name, &HostRequest::Ping, Duration::from_secs(5));
+    let started = Instant::now();
+    for _ in 0..round_trips {
+        ping().map_err(|why| anyhow::anyhow!("host {} does not answer: {why}", h.name))?;
+    }
+    Ok(started.elapsed().as_secs_f64() / f64::from(round_trips))
 }
 
 /// Mean round trip of an event ping-pong with a child process, in seconds.

@@ -132,6 +132,11 @@ pub struct AddFollowerArgs {
     /// ỹ when it joins.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub twin_y0: f64,
+    /// Run its twin and agent on this host of the run's hosts file (by
+    /// default: where the file's globs put `twin-ID` and `agent-ID`, else
+    /// the orchestrator's host).
+    #[arg(long, value_name = "NAME")]
+    pub host: Option<String>,
 }
 
 /// A pace: so many steps per second, or as fast as the system goes.
@@ -237,8 +242,9 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
             crate::say!("no twinlayer run is running");
         }
         for r in runs {
+            let hosts = if r.hosts.is_empty() { String::new() } else { format!("  hosts {}", r.hosts.join(",")) };
             crate::say!(
-                "{}  {}  pid {}  {}",
+                "{}  {}  pid {}  {}{hosts}",
                 Path::new(&r.folder).file_name().map_or(r.folder.clone(), |n| n.to_string_lossy().into_owned()),
                 r.scenario,
                 r.pid,
@@ -285,6 +291,12 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
     };
     let run = find(args.run.as_deref())?;
     let session = Session::open(run, &format!("ctl-{}", std::process::id()))?;
+    if let CtlAction::Add { what: AddWhat::Follower(AddFollowerArgs { id, host: Some(host), .. }) } = &args.action {
+        let place = Command::Place { follower: *id, host: host.clone() };
+        if let Err(why) = session.request(&place, Duration::from_secs_f64(args.timeout))? {
+            return Err(Invalid(format!("refused `{place}`: {why}")).into());
+        }
+    }
     match session.request(&command, Duration::from_secs_f64(args.timeout))? {
         Ok(Answer::Status(status)) => {
             if matches!(args.action, CtlAction::Status { json: true }) {
@@ -332,9 +344,22 @@ pub fn render_status(s: &Status) -> String {
     if !s.pending.is_empty() {
         let _ = writeln!(out, "pending  {}", s.pending.join("\n         "));
     }
-    let _ = writeln!(out, "\n{:<12} {:>8} {:>12} {:>10}", "member", "pid", "incarnation", "last step");
+    // The host column only for a run placed on several hosts.
+    let hosts = s.members.iter().any(|m| m.host.is_some());
+    let host =
+        |h: &Option<String>| if hosts { format!("  {}", h.as_deref().unwrap_or("(here)")) } else { String::new() };
+    let _ = writeln!(
+        out,
+        "\n{:<12} {:>8} {:>12} {:>10}{}",
+        "member",
+        "pid",
+        "incarnation",
+        "last step",
+        if hosts { "  host" } else { "" }
+    );
     for m in &s.members {
-        let _ = writeln!(out, "{:<12} {:>8} {:>12} {:>10}", m.member, m.pid, m.incarnation, m.last_step);
+        let _ =
+            writeln!(out, "{:<12} {:>8} {:>12} {:>10}{}", m.member, m.pid, m.incarnation, m.last_step, host(&m.host));
     }
     if !s.events.is_empty() {
         let _ = writeln!(out, "\nlast events\n  {}", s.events.join("\n  "));

@@ -238,8 +238,8 @@ mod tests {
             window: 1,
             epoch: 2,
             members: vec![
-                MemberStatus { member: "leader".into(), pid: 101, incarnation: 0, last_step: 412 },
-                MemberStatus { member: "agent-2".into(), pid: 140, incarnation: 1, last_step: 412 },
+                MemberStatus { member: "leader".into(), pid: 101, incarnation: 0, last_step: 412, host: None },
+                MemberStatus { member: "agent-2".into(), pid: 140, incarnation: 1, last_step: 412, host: None },
             ],
             attacks: vec!["DoS on every link until k = 430".into()],
             pending: vec![],

@@ -1,6 +1,6 @@
 //! `twinlayer run`: the multi-process system, one OS process per role.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -104,6 +104,22 @@ pub struct Placement {
     pub secret: Option<std::path::PathBuf>,
 }
 
+impl Placement {
+    /// The placement of `scenario`'s members by the hosts file `hosts` (none:
+    /// every member here), with `secret` to present to the daemons.
+    pub fn read(hosts: Option<&Path>, secret: Option<PathBuf>, scenario: &Scenario) -> anyhow::Result<Self> {
+        let hosts = hosts.map(read_hosts).transpose()?.unwrap_or_default();
+        let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))
+            .map_err(crate::Invalid)?;
+        Ok(Self { hosts, placed, secret })
+    }
+
+    /// The host `m` runs on, when it is not the orchestrator's.
+    pub fn host_of(&self, m: Member) -> Option<&str> {
+        self.placed.iter().find(|(p, _)| *p == m).map(|(_, h)| h.as_str())
+    }
+}
+
 /// `--transport`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Transport {
@@ -193,18 +209,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let run_id = dir.run_id();
-    let hosts = args.hosts.as_deref().map(read_hosts).transpose()?.unwrap_or_default();
-    let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(&scenario))
-        .map_err(crate::Invalid)?;
-    if !hosts.is_empty() {
-        let lines: Vec<String> = placed.iter().map(|(m, h)| format!("\"{m}\" = \"{h}\"")).collect();
+    let placement = Placement::read(args.hosts.as_deref(), args.secret.clone(), &scenario)?;
+    if !placement.hosts.is_empty() {
+        let lines: Vec<String> = placement.placed.iter().map(|(m, h)| format!("\"{m}\" = \"{h}\"")).collect();
         dir.write(
             "placement.toml",
             format!("# member = host; the rest ran on the orchestrator's host\n{}\n", lines.join("\n")).as_bytes(),
         )?;
     }
-    let transport = if hosts.is_empty() { args.transport } else { Transport::Zenoh };
-    let placement = Placement { hosts, placed, secret: args.secret.clone() };
+    let transport = if placement.hosts.is_empty() { args.transport } else { Transport::Zenoh };
     let outcome =
         as_processes(&scenario, &run_id, &scenario_path, &opts, transport, &placement, true, progress, &interrupted)?;
     let engine = Engine::Processes {
@@ -252,6 +265,7 @@ pub fn as_processes(
         scenario: scenario.name.clone(),
         pid: std::process::id(),
         window: opts.window,
+        hosts: placement.hosts.iter().map(|h| h.name.clone()).collect(),
     };
     let port: Option<Box<dyn ControlPort>> = if control { Some(Box::new(sup.control(&info)?)) } else { None };
     let bar = progress.then(|| {
