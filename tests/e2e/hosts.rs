@@ -160,7 +160,8 @@ fn sim(w: &Work) -> String {
 /// orchestrator's, each with its own /dev/shm and /tmp. An orchestrator
 /// without the daemons' secret is refused (naming the host) before anything
 /// runs; with it, `run --hosts` writes the sim's trajectory byte for byte in
-/// strict lockstep, and with a window of 8 under chaos (members on the remote
+/// strict lockstep (the orchestrator's router on a port given), and with a
+/// window of 8 under chaos (members on the remote
 /// hosts killed and respawned there); afterwards no shared memory is left on
 /// any host and no process but the daemons. Live, `ctl ls` and `ctl status`
 /// name the hosts, a follower added with `--host edge` runs there, an
@@ -182,7 +183,7 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     assert!(stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
     assert!(!w.path("refused/trajectory.csv").exists(), "a refused run ran");
 
-    for (out, extra) in [("strict", &[][..]), ("w8", &["--window", "8", "--chaos", "60"][..])] {
+    for (out, extra) in [("strict", &["--router-port", "7500"][..]), ("w8", &["--window", "8", "--chaos", "60"][..])] {
         let mut args = vec!["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", secret, "--out", out];
         args.extend_from_slice(extra);
         let o = hosts.run(&w, "main", &args);

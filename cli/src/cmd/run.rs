@@ -67,6 +67,11 @@ pub struct RunArgs {
     /// to host daemons started with `--secret`.
     #[arg(long, value_name = "FILE", requires = "hosts")]
     pub secret: Option<std::path::PathBuf>,
+    /// With --hosts, the TCP port of the orchestrator's Zenoh router, which
+    /// members on the other hosts connect to (open it in their firewalls);
+    /// default: any free port.
+    #[arg(long, value_name = "PORT", requires = "hosts", value_parser = clap::value_parser!(u16).range(1..))]
+    pub router_port: Option<u16>,
 }
 
 /// A hosts file.
@@ -102,6 +107,8 @@ pub struct Placement {
     pub placed: Vec<(Member, String)>,
     /// The `user:password` file presented to the hosts.
     pub secret: Option<std::path::PathBuf>,
+    /// The port of the orchestrator's router (None: any free one).
+    pub port: Option<u16>,
 }
 
 impl Placement {
@@ -111,7 +118,7 @@ impl Placement {
         let hosts = hosts.map(read_hosts).transpose()?.unwrap_or_default();
         let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))
             .map_err(crate::Invalid)?;
-        Ok(Self { hosts, placed, secret })
+        Ok(Self { hosts, placed, secret, port: None })
     }
 
     /// The host `m` runs on, when it is not the orchestrator's.
@@ -141,6 +148,7 @@ impl Default for RunArgs {
             transport: Transport::Ipc,
             hosts: None,
             secret: None,
+            router_port: None,
         }
     }
 }
@@ -209,7 +217,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let run_id = dir.run_id();
-    let placement = Placement::read(args.hosts.as_deref(), args.secret.clone(), &scenario)?;
+    let mut placement = Placement::read(args.hosts.as_deref(), args.secret.clone(), &scenario)?;
+    placement.port = args.router_port;
     if !placement.hosts.is_empty() {
         let lines: Vec<String> = placement.placed.iter().map(|(m, h)| format!("\"{m}\" = \"{h}\"")).collect();
         dir.write(
@@ -256,7 +265,10 @@ pub fn as_processes(
     let members = twinlayer_orchestrator::members(scenario).len();
     let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?;
     if transport == Transport::Zenoh {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        let port = match placement.port {
+            Some(port) => port,
+            None => std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port(),
+        };
         sup = sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone(), placement.secret.clone())?;
     }
     let info = RunInfo {
