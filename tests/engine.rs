@@ -157,6 +157,10 @@ impl<E: Endpoint> Endpoint for Faulty<E> {
     fn set_epoch(&mut self, epoch: u64) {
         self.ep.set_epoch(epoch);
     }
+
+    fn fence(&mut self, member: Member, incarnation: u32) {
+        self.ep.fence(member, incarnation);
+    }
 }
 
 /// Threads whose `member` misbehaves with `fault` in its first incarnation;

@@ -201,7 +201,8 @@ fn resend_replays_the_history<F: Fabric>(f: &mut F) {
     }
     // twin-1 was respawned for step 2: the attacker resends what it sent for k ≥ 2.
     let mut resend = Vec::new();
-    crate::wire::Payload::encode(&crate::wire::Resend { member: b, incarnation: 1 }, &mut resend);
+    // (Its incarnation stays 0 here: the endpoints are all incarnation 0's.)
+    crate::wire::Payload::encode(&crate::wire::Resend { member: b, incarnation: 0 }, &mut resend);
     eo.send(a, Kind::Resend, 2, &resend).unwrap();
     eo.send(a, Kind::Tick, 3, &[]).unwrap();
     ma.wait(Kind::Tick, Some(o), 3, &mut || true).unwrap();

@@ -106,6 +106,7 @@ impl<E: Endpoint> Mailbox<E> {
     /// still be alive (hung, or on a host cut off from the run) and send.
     /// What is kept of them is dropped.
     pub fn fence(&mut self, member: Member, incarnation: u32) {
+        self.ep.fence(member, incarnation);
         match self.fences.iter_mut().find(|(m, _)| *m == member) {
             Some((_, f)) => *f = (*f).max(incarnation),
             None => self.fences.push((member, incarnation)),

@@ -171,4 +171,11 @@ pub trait Endpoint {
 
     /// Stamps messages sent from now on with `epoch`.
     fn set_epoch(&mut self, epoch: u64);
+
+    /// `member` is now its incarnation `incarnation`: messages to it go to
+    /// that incarnation from now on. (A transport whose inbox is per member,
+    /// not per incarnation, does nothing: the receiver fences.)
+    fn fence(&mut self, member: Member, incarnation: u32) {
+        let _ = (member, incarnation);
+    }
 }

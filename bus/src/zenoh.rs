@@ -34,6 +34,10 @@ const HEADER_BYTES: usize = 32;
 /// on a machine too loaded to send a keep-alive in time.
 pub const LEASE_MS: u64 = 3000;
 
+/// How long a send may wait on a full link queue before the link is closed,
+/// in milliseconds (the clock's default step deadline is 2 s).
+pub const BLOCK_BEFORE_CLOSE_MS: u64 = 100;
+
 /// Where a session listens and whom it connects to, in Zenoh's endpoint
 /// syntax (`tcp/127.0.0.1:7447`).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -107,6 +111,14 @@ fn zenoh_config(c: &ZenohConfig) -> Result<zenoh::Config, Cause> {
     // A link silent for LEASE_MS is declared dead: a host cut off is noticed
     // (and its liveliness tokens withdrawn) in about that time, not Zenoh's 10 s.
     config.insert_json5("transport/link/tx/lease", &LEASE_MS.to_string())?;
+    // Messages are never dropped (congestion control *block*); a link whose
+    // queue stays full that long — a session cut off, its buffers full — is
+    // closed, rather than holding up every message through this session (a
+    // router forwards for all) for Zenoh's default 5 s, past the clock's deadline.
+    config.insert_json5(
+        "transport/link/tx/queue/congestion_control/block/wait_before_close",
+        &(BLOCK_BEFORE_CLOSE_MS * 1000).to_string(),
+    )?;
     // Fail at once when a named endpoint cannot be reached, rather than retry forever.
     config.insert_json5("connect/timeout_ms", "5000")?;
     config.insert_json5("connect/exit_on_failure", "true")?;
@@ -160,14 +172,17 @@ impl ZenohBus {
         }
     }
 
-    fn inbox(&self, m: Member) -> String {
-        format!("twinlayer/{}/inbox/{m}", self.run)
+    /// The inbox of incarnation `incarnation` of `m`: an incarnation's own,
+    /// so that nothing sent to a member started again reaches (or waits on)
+    /// an earlier process of it that is still alive somewhere.
+    fn inbox(&self, m: Member, incarnation: u32) -> String {
+        format!("twinlayer/{}/inbox/{m}/{incarnation}", self.run)
     }
 
     /// `me`'s endpoint, its inbox subscribed.
     pub fn endpoint(&self, me: Member, incarnation: u32) -> Result<ZenohEndpoint, OpenError> {
         let fail = |source| OpenError::Service { what: "zenoh inbox", member: me, source };
-        let inbox = self.session.declare_subscriber(self.inbox(me)).wait().map_err(fail)?;
+        let inbox = self.session.declare_subscriber(self.inbox(me, incarnation)).wait().map_err(fail)?;
         Ok(ZenohEndpoint {
             bus: self.clone(),
             me,
@@ -175,6 +190,7 @@ impl ZenohBus {
             epoch: 0,
             inbox,
             peers: HashMap::new(),
+            incarnations: HashMap::new(),
             malformed: 0,
             killed: None,
         })
@@ -195,6 +211,8 @@ pub struct ZenohEndpoint {
     epoch: u64,
     inbox: Subscriber<FifoChannelHandler<Sample>>,
     peers: HashMap<Member, Publisher<'static>>,
+    /// The incarnation of each peer started again (the others: 0).
+    incarnations: HashMap<Member, u32>,
     malformed: u64,
     killed: Option<Arc<AtomicBool>>,
 }
@@ -264,10 +282,11 @@ impl ZenohEndpoint {
             if !self.bus.members.read().is_ok_and(|m| m.contains(&to)) {
                 return Err(OpenError::NoSuchMember(to).into());
             }
+            let incarnation = self.incarnations.get(&to).copied().unwrap_or(0);
             let publisher = self
                 .bus
                 .session
-                .declare_publisher(self.bus.inbox(to))
+                .declare_publisher(self.bus.inbox(to, incarnation))
                 .congestion_control(CongestionControl::Block)
                 .express(true)
                 .wait()
@@ -337,6 +356,15 @@ impl Endpoint for ZenohEndpoint {
 
     fn malformed(&self) -> u64 {
         self.malformed
+    }
+
+    fn fence(&mut self, member: Member, incarnation: u32) {
+        let known = self.incarnations.entry(member).or_insert(0);
+        if incarnation > *known {
+            *known = incarnation;
+            // The next send declares a publisher on the new incarnation's inbox.
+            self.peers.remove(&member);
+        }
     }
 
     fn set_epoch(&mut self, epoch: u64) {

@@ -135,8 +135,8 @@ impl Process {
 pub enum ProcessEndpoint {
     /// iceoryx2 shared memory (boxed: its ports are large).
     Ipc(Box<IpcEndpoint>),
-    /// Zenoh.
-    Zenoh(ZenohEndpoint),
+    /// Zenoh (boxed likewise).
+    Zenoh(Box<ZenohEndpoint>),
 }
 
 impl Endpoint for ProcessEndpoint {
@@ -172,6 +172,13 @@ impl Endpoint for ProcessEndpoint {
         match self {
             Self::Ipc(e) => e.malformed(),
             Self::Zenoh(e) => e.malformed(),
+        }
+    }
+
+    fn fence(&mut self, member: Member, incarnation: u32) {
+        match self {
+            Self::Ipc(e) => e.fence(member, incarnation),
+            Self::Zenoh(e) => e.fence(member, incarnation),
         }
     }
 
@@ -446,7 +453,11 @@ impl ProcessSupervisor {
         warn!(host, "host lost ({why}): its members start on this host from now on");
         // Nothing is asked of it any more (a scenario to keep, the run's stop).
         z.remote.hosts.retain(|h| h.name != host);
-        z.remote.links.remove(host);
+        // Closing a session whose peer fell silent waits on its link (seconds,
+        // seen here): it closes beside the run, not in the clock's way.
+        if let Some(link) = z.remote.links.remove(host) {
+            std::thread::spawn(move || drop(link));
+        }
         z.remote.placement.retain(|_, h| h != host);
         let gone: Vec<Member> = z.remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
         for &m in &gone {
@@ -550,7 +561,7 @@ impl Supervisor for ProcessSupervisor {
             let auth = z.secret.clone().map(|file| Auth { file });
             let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![z.endpoint.clone()], auth };
             let bus = ZenohBus::open_shared(self.bus.key(), std::sync::Arc::clone(&z.members), &config)?;
-            return Ok(ProcessEndpoint::Zenoh(bus.endpoint(Member::ORCHESTRATOR, 0)?));
+            return Ok(ProcessEndpoint::Zenoh(Box::new(bus.endpoint(Member::ORCHESTRATOR, 0)?)));
         }
         let limits =
             Limits { senders: sizing.senders, nodes: sizing.nodes, max_len: sizing.max_len, buffer: sizing.buffer };
