@@ -405,7 +405,7 @@ impl ProcessSupervisor {
             if !listen.contains(&at) {
                 listen.push(at.clone());
             }
-            reach.insert(h.name.clone(), at);
+            reach.insert(h.name.clone(), h.orchestrator.clone().unwrap_or(at));
         }
         let members = Members::default();
         let auth = secret.clone().map(|file| Auth { file });

@@ -363,9 +363,11 @@ impl Drop for SlowLink {
     }
 }
 
-/// Guards a slow network: with every byte to and from the agents' host
-/// delayed by 1 ms each way, the run completes and is the sim's, byte for
-/// byte (the clock's deadlines are about liveness, not speed). It prints
+/// Guards a slow network: with every byte between the agents' host and the
+/// orchestrator's delayed by 1 ms each way — the daemon's link and the
+/// members' (each through a relay on edge: the hosts file's `orchestrator`
+/// sends edge's members to it) — the run completes and is the sim's, byte
+/// for byte (the clock's deadlines are about liveness, not speed). It prints
 /// the steps/s it got; nothing asserts on time.
 #[test]
 fn a_slow_link_keeps_the_trajectory() {
@@ -374,23 +376,29 @@ fn a_slow_link_keeps_the_trajectory() {
     let Some(hosts) = Hosts::up(&w, &["main", "edge"]) else { return };
     let want = sim(&w);
     let edge = hosts.daemon(&w, "edge", Some("tcp/127.0.0.1:7447"), &[]);
-    let outside: SocketAddr = format!("{}:7447", hosts.addr("edge")).parse().unwrap();
-    let link = SlowLink::new(
-        &format!("{}-edge", hosts.prefix),
-        outside,
-        "127.0.0.1:7447".parse().unwrap(),
-        Duration::from_millis(1),
-    );
+    let netns = format!("{}-edge", hosts.prefix);
+    let at = |host: &str, port: u16| -> SocketAddr { format!("{}:{port}", hosts.addr(host)).parse().unwrap() };
+    let delay = Duration::from_millis(1);
+    let _daemon_link = SlowLink::new(&netns, at("edge", 7447), "127.0.0.1:7447".parse().unwrap(), delay);
+    let _members_link = SlowLink::new(&netns, at("edge", 7501), at("main", 7500), delay);
     w.write(
         "hosts.toml",
-        &format!("[[host]]\nname = \"edge\"\nendpoint = \"tcp/{outside}\"\nmembers = [\"agent-*\"]\n"),
+        &format!(
+            "[[host]]\nname = \"edge\"\nendpoint = \"tcp/{}\"\norchestrator = \"tcp/{}\"\nmembers = [\"agent-*\"]\n",
+            at("edge", 7447),
+            at("edge", 7501)
+        ),
     );
     let started = Instant::now();
-    let o = hosts.run(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "slow"]);
+    let o = hosts.run(
+        &w,
+        "main",
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--router-port", "7500", "--out", "slow"],
+    );
     let took = started.elapsed();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("slow/trajectory.csv")) == want, "a slow link changed the trajectory");
-    eprintln!("1000 steps with 1 ms each way to the agents' host: {took:.1?} in all, start and end included");
-    drop(link);
+    let rate = crate::common::json(&w.path("slow/summary.json"))["performance"]["steps_per_second"].as_f64();
+    eprintln!("1 ms each way to the agents' host: {rate:.0?} steps/s stepping, {took:.1?} in all with start and end");
     hosts.assert_clean(&[&edge]);
 }

@@ -89,13 +89,17 @@ struct HostEntry {
     endpoint: String,
     #[serde(default)]
     members: Vec<String>,
+    orchestrator: Option<String>,
 }
 
 /// The hosts of `path`.
 fn read_hosts(path: &Path) -> anyhow::Result<Vec<HostSpec>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read hosts file {}", path.display()))?;
     let file: HostsFile = toml::from_str(&text).map_err(|e| crate::Invalid(format!("{}: {e}", path.display())))?;
-    Ok(file.host.into_iter().map(|h| HostSpec { name: h.name, endpoint: h.endpoint, members: h.members }).collect())
+    let hosts = file.host.into_iter();
+    Ok(hosts
+        .map(|h| HostSpec { name: h.name, endpoint: h.endpoint, members: h.members, orchestrator: h.orchestrator })
+        .collect())
 }
 
 /// Which members run on which other hosts.
