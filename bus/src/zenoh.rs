@@ -151,12 +151,6 @@ impl ZenohBus {
         Self::open_shared(run, Arc::new(RwLock::new(members.iter().copied().collect())), config)
     }
 
-    /// Closes the session now (its listeners and links), rather than when
-    /// the last handle goes.
-    pub fn close(&self) -> Result<(), OpenError> {
-        self.session.close().wait().map_err(|source| OpenError::Namespace { key: self.run.to_string(), source })
-    }
-
     /// Like [`ZenohBus::open`], with a member list shared with other sessions.
     pub fn open_shared(run: &str, members: Members, config: &ZenohConfig) -> Result<Self, OpenError> {
         let fail = |source| OpenError::Namespace { key: run.to_owned(), source };

@@ -230,16 +230,6 @@ pub enum EngineError {
     /// A change of membership made the state impossible (should not happen: changes are validated).
     #[error("the state cannot follow the change of followers: {0}")]
     Rebase(Breakdown),
-    /// The orchestrator could not connect to the hosts of the placement.
-    #[error(
-        "cannot connect to the hosts {hosts}: {why} (is each daemon running, reachable, and started with the same --secret?)"
-    )]
-    HostsUnreachable {
-        /// The hosts and their endpoints.
-        hosts: String,
-        /// What Zenoh said.
-        why: String,
-    },
     /// A host named in the placement does not answer.
     #[error("host {host} ({endpoint}) cannot be reached: {why}")]
     HostUnreachable {
