@@ -262,8 +262,12 @@ fn earlier_incarnations_are_fenced<F: Fabric>(f: &mut F) {
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 7, 0), &[0.7]);
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 5, 0), &[0.5]);
     assert_eq!(mb.wait(Kind::Delivery, Some(a), 5, &mut || true).unwrap().payload, [0.5]);
-    // The orchestrator says the attacker is now its incarnation 1, from step 6.
+    // The orchestrator says the attacker is now its incarnation 1, from step 6;
+    // its new process's step-8 message came before the word (and after the
+    // old one's, kept): the new one stays, the fence takes the old.
     let stale = mb.stale();
+    f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 8, 0), &[0.8]);
+    f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 1, 8, 0), &[1.8]);
     let mut resend = Vec::new();
     crate::wire::Payload::encode(&crate::wire::Resend { member: a, incarnation: 1 }, &mut resend);
     eo.send(b, Kind::Resend, 6, &resend).unwrap();
@@ -275,7 +279,14 @@ fn earlier_incarnations_are_fenced<F: Fabric>(f: &mut F) {
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 1, 7, 0), &[1.7]);
     assert_eq!(mb.wait(Kind::Delivery, Some(a), 6, &mut || true).unwrap().payload, [1.6]);
     assert_eq!(mb.wait(Kind::Delivery, Some(a), 7, &mut || true).unwrap().payload, [1.7], "the kept 0.7 was fenced");
-    assert_eq!(mb.stale(), stale + 2, "the old incarnation's kept and late messages were counted as dropped");
+    let mut polls = 0;
+    let mut patience = move || {
+        polls += 1;
+        polls < 40
+    };
+    let kept = mb.wait(Kind::Delivery, Some(a), 8, &mut patience).expect("the new process's step-8 message was kept");
+    assert_eq!(kept.payload, [1.8]);
+    assert_eq!(mb.stale(), stale + 3, "the old incarnation's kept and late messages were counted as dropped");
 }
 
 macro_rules! conformance {

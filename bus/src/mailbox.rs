@@ -346,11 +346,16 @@ impl<E: Endpoint> Mailbox<E> {
                     tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, late = m.k, "dropped a message for a finished step");
                 }
                 Some(m) => {
-                    let duplicate = self.pending.iter().any(|p| p.kind == m.kind && p.k == m.k && p.from == m.from);
-                    if duplicate {
-                        self.stale += 1;
-                    } else {
-                        self.pending.push(m);
+                    // One message per kind, step and sender: a later
+                    // incarnation's replaces an earlier one's (which a fence
+                    // is about to drop), anything else is a repeat.
+                    match self.pending.iter().position(|p| p.kind == m.kind && p.k == m.k && p.from == m.from) {
+                        Some(i) if self.pending[i].incarnation < m.incarnation => {
+                            self.pending[i] = m;
+                            self.stale += 1;
+                        }
+                        Some(_) => self.stale += 1,
+                        None => self.pending.push(m),
                     }
                 }
                 None => {
