@@ -209,7 +209,8 @@ struct Remote {
     /// The link to each host's daemon.
     links: HashMap<String, HostLink>,
     /// Each placed member's host.
-    placement: HashMap<Member, String>,
+    /// (`None`: this host, for good: its host was lost.)
+    placement: HashMap<Member, Option<String>>,
     /// Each remote member running now: its host's name, incarnation and pid.
     running: HashMap<Member, (String, u32, u32)>,
     /// Members of lost hosts not yet reported ended.
@@ -418,7 +419,7 @@ impl ProcessSupervisor {
             info!(host = %h.name, endpoint = %h.endpoint, members_connect_to = %link.router, "host daemon answers");
             links.insert(h.name.clone(), link);
         }
-        let placement = placement.into_iter().collect();
+        let placement = placement.into_iter().map(|(m, h)| (m, Some(h))).collect();
         let remote = Remote { hosts, links, placement, ..Remote::default() };
         self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote });
         Ok(self)
@@ -430,7 +431,7 @@ impl ProcessSupervisor {
     fn host_of(&self, m: Member) -> Option<String> {
         let remote = &self.zenoh.as_ref()?.remote;
         if let Some(h) = remote.placement.get(&m) {
-            return Some(h.clone());
+            return h.clone();
         }
         host::placement(&remote.hosts, &[m]).ok()?.pop().map(|(_, h)| h)
     }
@@ -458,7 +459,10 @@ impl ProcessSupervisor {
         if let Some(link) = z.remote.links.remove(host) {
             std::thread::spawn(move || drop(link));
         }
-        z.remote.placement.retain(|_, h| h != host);
+        // Its members stay here, even where another host's globs claim them.
+        for h in z.remote.placement.values_mut().filter(|h| h.as_deref() == Some(host)) {
+            *h = None;
+        }
         let gone: Vec<Member> = z.remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
         for &m in &gone {
             let (_, _, pid) = z.remote.running.remove(&m).expect("listed");
@@ -668,7 +672,7 @@ impl Supervisor for ProcessSupervisor {
             let names: Vec<&str> = z.remote.hosts.iter().map(|h| h.name.as_str()).collect();
             return Err(format!("no host {host} among this run's: {}", names.join(", ")));
         }
-        z.remote.placement.insert(member, host.to_owned());
+        z.remote.placement.insert(member, Some(host.to_owned()));
         Ok(())
     }
 
