@@ -79,6 +79,12 @@ impl Hosts {
         c
     }
 
+    /// `twinlayer ARGS` on `host`, in the background (its log kept for `wait_with_output`).
+    fn start(&self, w: &Work, host: &str, args: &[&str]) -> std::process::Child {
+        let mut c = self.on(w, host, args);
+        c.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap()
+    }
+
     fn run(&self, w: &Work, host: &str, args: &[&str]) -> Output {
         self.on(w, host, args).output().unwrap()
     }
@@ -199,8 +205,7 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     // Live: `ctl ls` and `ctl status` say where members run; a follower that
     // joins goes where `--host` says (or the globs), and the record replays.
     let args = ["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", secret, "--rate", "200", "--steps", "600"];
-    let mut run = hosts.on(&w, "main", &[&args[..], &["--out", "live"]].concat());
-    let run = run.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let run = hosts.start(&w, "main", &[&args[..], &["--out", "live"]].concat());
     hosts.wait_for_step(&w, "live", 5);
     let ls = stdout(&hosts.run(&w, "main", &["ctl", "ls"]));
     assert!(ls.contains("hosts edge,cloud"), "{ls}");
@@ -252,9 +257,8 @@ fn a_host_lost_on_the_network_is_replaced() {
     hosts_file(&w, &hosts);
 
     let edge = hosts.daemon(&w, "edge", None, &[]);
-    let mut run =
-        hosts.on(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "killed"]);
-    let run = run.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let run =
+        hosts.start(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "killed"]);
     hosts.wait_for_step(&w, "killed", 20);
     for pid in hosts.pids("edge") {
         let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
@@ -267,9 +271,8 @@ fn a_host_lost_on_the_network_is_replaced() {
     assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
 
     let edge = hosts.daemon(&w, "edge", None, &[]);
-    let mut run =
-        hosts.on(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "cut"]);
-    let run = run.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let run =
+        hosts.start(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "cut"]);
     hosts.wait_for_step(&w, "cut", 20);
     let before = hosts.pids("edge").len();
     assert!(before >= 5, "the daemon and its 4 agents run on edge: {:?}", hosts.pids("edge"));
