@@ -118,6 +118,104 @@ impl Drop for Zenoh {
     }
 }
 
+/// Two hosts, each an iceoryx2 namespace of its own with its gateway, joined
+/// by Zenoh through a router on loopback (in the first host's gateway, as
+/// the orchestrator's): members alternate between the hosts, so most
+/// messages go member → iceoryx2 → gateway → Zenoh → gateway → iceoryx2 →
+/// member, and some stay on one host. Every send rings, as for members
+/// beside a gateway.
+struct Gateways {
+    hosts: Vec<(RunBus, Option<crate::ipc::Services>, Option<crate::gateway::Gateway>)>,
+    endpoint: String,
+    key: String,
+    creators: Vec<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
+}
+
+impl Gateways {
+    fn new(test: &str) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let hosts = ["a", "b"]
+            .iter()
+            .map(|h| (RunBus::new(&format!("gateways-{test}-{}-{h}", std::process::id())).unwrap(), None, None))
+            .collect();
+        Self {
+            hosts,
+            endpoint: format!("tcp/127.0.0.1:{port}"),
+            key: format!("gw{}", std::process::id()),
+            creators: vec![],
+        }
+    }
+}
+
+impl Drop for Gateways {
+    fn drop(&mut self) {
+        for (bus, services, gateway) in &mut self.hosts {
+            *gateway = None;
+            *services = None;
+            let _ = bus;
+        }
+        self.creators.clear();
+        for (bus, _, _) in &self.hosts {
+            bus.remove_files();
+        }
+    }
+}
+
+impl Fabric for Gateways {
+    type E = IpcEndpoint;
+    fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
+        use crate::gateway::{Gateway, Session};
+        let host_of = |i: usize| i % 2;
+        let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+        for (h, (bus, services, gateway)) in self.hosts.iter_mut().enumerate() {
+            let creator = bus.node(Member::ORCHESTRATOR).unwrap();
+            *services = Some(create_services(&creator, members, limits).unwrap());
+            self.creators.push(creator);
+            let session = if h == 0 {
+                let config = ZenohConfig {
+                    mode: Mode::Router,
+                    listen: vec![self.endpoint.clone()],
+                    connect: vec![],
+                    auth: None,
+                };
+                Session::Use(ZenohBus::open(&self.key, &[], &config).unwrap())
+            } else {
+                let config = ZenohConfig {
+                    mode: Mode::Client,
+                    listen: vec![],
+                    connect: vec![self.endpoint.clone()],
+                    auth: None,
+                };
+                Session::Open { key: self.key.clone(), config }
+            };
+            let g = Gateway::start(bus, session, members, 64).unwrap();
+            for (i, &m) in members.iter().enumerate() {
+                if host_of(i) == h {
+                    g.here(m, 0).unwrap();
+                }
+            }
+            *gateway = Some(g);
+        }
+        // Every inbox known on the other host before anything is sent.
+        for (i, &m) in members.iter().enumerate() {
+            let other = self.hosts[1 - host_of(i)].2.as_ref().unwrap();
+            assert!(other.reaches(m, 0, Duration::from_secs(10)), "{m}'s inbox is not known on the other host");
+        }
+        members
+            .iter()
+            .enumerate()
+            .map(|(i, &m)| {
+                let bus = &self.hosts[host_of(i)].0;
+                IpcEndpoint::open(bus.node(m).unwrap(), m, 0, 64).unwrap().ringing(crate::ipc::Ringing::Always)
+            })
+            .collect()
+    }
+
+    fn inject(&mut self, from: &mut Self::E, to: Member, header: Header, payload: &[f64]) {
+        from.send_raw(to, header, payload).unwrap();
+    }
+}
+
 fn exact_delivery_and_order<F: Fabric>(f: &mut F) {
     let [a, b] = [Member::twin(1), Member::ATTACKER];
     let mut eps = f.endpoints(&[a, b]);
@@ -313,6 +411,12 @@ macro_rules! conformance {
             fn zenoh() {
                 $check(&mut Zenoh::new());
             }
+
+            /// Over iceoryx2 on two hosts joined by their gateways.
+            #[test]
+            fn gateways() {
+                $check(&mut Gateways::new(stringify!($name)));
+            }
         }
     };
 }
@@ -360,4 +464,61 @@ fn zenoh_skips_bytes_that_are_no_message() {
     let m = eb.recv(Duration::from_secs(5)).unwrap().expect("the good message");
     assert_eq!((m.kind, m.k, m.payload.as_slice()), (Kind::LeaderOutput, 2, &[0.25][..]));
     assert_eq!(eb.malformed(), 2);
+}
+
+/// Guards the gateways' routes: a member started again on the other host
+/// (its host lost) is reached there at its new incarnation, from both hosts,
+/// at once; its old process, still alive on the first host, gets nothing
+/// more from the other; a joiner whose services do not exist yet is refused with the
+/// reason, and is reached once they do; and once the gateways and ports are gone nothing is left in
+/// /dev/shm.
+#[test]
+fn gateways_follow_a_member_to_another_host() {
+    let mut f = Gateways::new("moved");
+    let [o, x, y] = [Member::ORCHESTRATOR, Member::agent(1), Member::twin(1)];
+    // o and y on host a, x on host b.
+    let mut eps = f.endpoints(&[o, x, y]);
+    let (mut eo, mut old_x, mut ey) = (eps.remove(0), eps.remove(0), eps.remove(0));
+    eo.send(x, Kind::Tick, 1, &[]).unwrap();
+    assert_eq!(old_x.recv(Duration::from_secs(5)).unwrap().expect("across").k, 1);
+    // x is now incarnation 1, on host a.
+    f.hosts[0].2.as_ref().unwrap().here(x, 1).unwrap();
+    f.hosts[1].2.as_ref().unwrap().elsewhere(x, 1).unwrap();
+    let bus_a = f.hosts[0].0.clone();
+    let mut new_x = IpcEndpoint::open(bus_a.node(x).unwrap(), x, 1, 64).unwrap();
+    eo.send(x, Kind::Tick, 2, &[]).unwrap();
+    ey.send(x, Kind::Reference, 2, &[0.5]).unwrap();
+    let mut got: Vec<(Kind, u64)> =
+        (0..2).map(|_| new_x.recv(Duration::from_secs(5)).unwrap().map(|m| (m.kind, m.k)).expect("here")).collect();
+    got.sort_by_key(|(kind, _)| *kind as u32);
+    assert_eq!(got, [(Kind::Tick, 2), (Kind::Reference, 2)]);
+    // From host b, to x's new incarnation on host a.
+    let bus_b = f.hosts[1].0.clone();
+    let z = Member::agent(2);
+    // A member that joins: its services first, on every host, then the routes.
+    let err = f.hosts[0].2.as_ref().unwrap().add(&[z]).unwrap_err();
+    assert!(err.contains("agent-2 has no inbox"), "{err}");
+    let creator = bus_b.node(Member::ORCHESTRATOR).unwrap();
+    let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+    let services = create_services(&creator, &[z], limits).unwrap();
+    let creator_a = bus_a.node(Member::ORCHESTRATOR).unwrap();
+    let services_a = create_services(&creator_a, &[z], limits).unwrap();
+    f.hosts[0].2.as_ref().unwrap().add(&[z]).unwrap();
+    f.hosts[1].2.as_ref().unwrap().add(&[z]).unwrap();
+    f.hosts[1].2.as_ref().unwrap().here(z, 0).unwrap();
+    let mut ez = IpcEndpoint::open(bus_b.node(z).unwrap(), z, 0, 64).unwrap().ringing(crate::ipc::Ringing::Always);
+    assert!(f.hosts[1].2.as_ref().unwrap().reaches(x, 1, Duration::from_secs(10)));
+    ez.send(x, Kind::Command, 3, &[3.0]).unwrap();
+    let m = new_x.recv(Duration::from_secs(5)).unwrap().expect("from host b");
+    assert_eq!((m.kind, m.from, m.payload.as_slice()), (Kind::Command, z, &[3.0][..]));
+    // The old process hears its own host's members (z beside it), nothing of host a's.
+    while let Some(m) = old_x.recv(SHORT).unwrap() {
+        assert_eq!(m.from, z, "the old process got {:?} from {} after the move", m.kind, m.from);
+    }
+    drop((eo, old_x, ey, new_x, ez, services, services_a, creator, creator_a));
+    let buses = [bus_a, bus_b];
+    drop(f);
+    for bus in buses {
+        assert_eq!(bus.shm_files(), Vec::<std::path::PathBuf>::new(), "{} left shared memory", bus.key());
+    }
 }

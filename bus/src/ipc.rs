@@ -324,10 +324,77 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
     Ok(Services { _inboxes: inboxes, _bells: bells })
 }
 
-struct Peer {
+/// The ports to one member's inbox and bell.
+pub(crate) struct Peer {
     publisher: Publisher<ipc::Service, [f64], Header>,
     notifier: Notifier<ipc::Service>,
     _services: (Inbox, Bell),
+}
+
+impl Peer {
+    /// Opens a publisher (for payloads of up to `max_len` values) and a
+    /// notifier to `to` on `node`.
+    pub(crate) fn open(node: &Node<ipc::Service>, to: Member, max_len: usize) -> Result<Self, OpenError> {
+        let services = open_services(node, to)?;
+        let err = |what, source| OpenError::Service { what, member: to, source };
+        let publisher = services
+            .0
+            .publisher_builder()
+            .initial_max_slice_len(max_len)
+            .create()
+            .map_err(|e| err("publisher", cause(e)))?;
+        let notifier = services.1.notifier_builder().create().map_err(|e| err("notifier", cause(e)))?;
+        Ok(Self { publisher, notifier, _services: services })
+    }
+
+    /// Publishes `header` and `payload` as they are, then rings if `ring`.
+    pub(crate) fn publish(&self, header: Header, payload: &[f64], ring: bool) -> Result<(), crate::transport::Cause> {
+        let mut sample = self.publisher.loan_slice_uninit(payload.len()).map_err(cause)?;
+        *sample.user_header_mut() = header;
+        sample.write_from_slice(payload).send().map_err(cause)?;
+        if ring {
+            self.notifier.notify().map_err(cause)?;
+        }
+        Ok(())
+    }
+}
+
+/// The receiving ports of one member's inbox and bell.
+pub(crate) struct Own {
+    pub(crate) subscriber: Subscriber<ipc::Service, [f64], Header>,
+    pub(crate) listener: Listener<ipc::Service>,
+    _services: (Inbox, Bell),
+}
+
+impl Own {
+    /// Opens a subscriber to `m`'s inbox and a listener to its bell on `node`.
+    pub(crate) fn open(node: &Node<ipc::Service>, m: Member) -> Result<Self, OpenError> {
+        let services = open_services(node, m)?;
+        let err = |what, source| OpenError::Service { what, member: m, source };
+        let subscriber = services.0.subscriber_builder().create().map_err(|e| err("subscriber", cause(e)))?;
+        let listener = services.1.listener_builder().create().map_err(|e| err("listener", cause(e)))?;
+        Ok(Self { subscriber, listener, _services: services })
+    }
+}
+
+/// When a send rings its receiver's bell although the sender asked for a
+/// quiet one ([`Endpoint::send_quiet`]). A quiet message relies on a later
+/// one to the same receiver, or to whoever wakes it; a host's gateway
+/// (`crate::gateway`) forwards only what a ring woke it for, and the later
+/// message may cross on another host's. So a member beside a gateway on a
+/// host of its own rings every send; the clock rings what goes to members
+/// on other hosts; the members on the orchestrator's host stay quiet, since
+/// the clock's ringing tick to the same receiver follows each of their
+/// quiet messages to another host.
+#[derive(Debug, Clone, Default)]
+pub enum Ringing {
+    /// Quiet where asked (one host).
+    #[default]
+    AsAsked,
+    /// Every send rings.
+    Always,
+    /// Sends to these members ring (they are on other hosts).
+    To(std::sync::Arc<std::sync::RwLock<std::collections::BTreeSet<Member>>>),
 }
 
 /// A member's endpoint over iceoryx2.
@@ -336,16 +403,15 @@ pub struct IpcEndpoint {
     incarnation: u32,
     max_len: usize,
     peers: HashMap<Member, Peer>,
-    subscriber: Subscriber<ipc::Service, [f64], Header>,
-    listener: Listener<ipc::Service>,
-    _own: (Inbox, Bell),
+    own: Own,
+    ringing: Ringing,
     malformed: u64,
     epoch: u64,
     // Dropped last: the ports above belong to it.
     node: Node<ipc::Service>,
 }
 
-fn open_services(node: &Node<ipc::Service>, m: Member) -> Result<(Inbox, Bell), OpenError> {
+pub(crate) fn open_services(node: &Node<ipc::Service>, m: Member) -> Result<(Inbox, Bell), OpenError> {
     let err = |what, source| OpenError::Service { what, member: m, source };
     let inbox = node
         .service_builder(&service_name(m, "inbox", &inbox_name(m))?)
@@ -368,22 +434,24 @@ impl IpcEndpoint {
     /// Opens `me`'s inbox and bell (created by the orchestrator) on `node`.
     /// `max_len` bounds the payloads this endpoint sends.
     pub fn open(node: Node<ipc::Service>, me: Member, incarnation: u32, max_len: usize) -> Result<Self, OpenError> {
-        let (inbox, bell) = open_services(&node, me)?;
-        let err = |what, source| OpenError::Service { what, member: me, source };
-        let subscriber = inbox.subscriber_builder().create().map_err(|e| err("subscriber", cause(e)))?;
-        let listener = bell.listener_builder().create().map_err(|e| err("listener", cause(e)))?;
+        let own = Own::open(&node, me)?;
         Ok(Self {
             me,
             incarnation,
             max_len,
             peers: HashMap::new(),
-            subscriber,
-            listener,
-            _own: (inbox, bell),
+            own,
+            ringing: Ringing::AsAsked,
             malformed: 0,
             epoch: 0,
             node,
         })
+    }
+
+    /// Sets when a quiet send rings nonetheless (see [`Ringing`]).
+    pub fn ringing(mut self, ringing: Ringing) -> Self {
+        self.ringing = ringing;
+        self
     }
 
     /// The node, for listing peers.
@@ -396,22 +464,14 @@ impl IpcEndpoint {
         if self.peers.contains_key(&to) {
             return Ok(());
         }
-        let services = open_services(&self.node, to)?;
-        let err = |what, source| OpenError::Service { what, member: to, source };
-        let publisher = services
-            .0
-            .publisher_builder()
-            .initial_max_slice_len(self.max_len)
-            .create()
-            .map_err(|e| err("publisher", cause(e)))?;
-        let notifier = services.1.notifier_builder().create().map_err(|e| err("notifier", cause(e)))?;
-        self.peers.insert(to, Peer { publisher, notifier, _services: services });
+        let peer = Peer::open(&self.node, to, self.max_len)?;
+        self.peers.insert(to, peer);
         Ok(())
     }
 
     fn take(&mut self) -> Result<Option<Message>, RecvError> {
         loop {
-            let Some(sample) = self.subscriber.receive().map_err(|e| RecvError::Failed(cause(e)))? else {
+            let Some(sample) = self.own.subscriber.receive().map_err(|e| RecvError::Failed(cause(e)))? else {
                 return Ok(None);
             };
             match sample.user_header().message(sample.payload()) {
@@ -448,7 +508,7 @@ impl Endpoint for IpcEndpoint {
             if now >= deadline {
                 return Ok(None);
             }
-            match self.listener.timed_wait(|_| {}, deadline - now) {
+            match self.own.listener.timed_wait(|_| {}, deadline - now) {
                 Ok(_) => {}
                 // A signal interrupted the wait: hand control back, so the caller
                 // can look at why (its go_on check sees the signal's flag).
@@ -474,26 +534,19 @@ impl IpcEndpoint {
     pub(crate) fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), SendError> {
         self.connect(to)?;
         let peer = self.peers.get(&to).expect("just connected");
-        let fail = |source| SendError::Failed { kind: Kind::Tick, to, source };
-        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(cause(e)))?;
-        *sample.user_header_mut() = header;
-        sample.write_from_slice(payload).send().map_err(|e| fail(cause(e)))?;
-        peer.notifier.notify().map_err(|e| fail(cause(e)))?;
-        Ok(())
+        peer.publish(header, payload, true).map_err(|source| SendError::Failed { kind: Kind::Tick, to, source })
     }
 
     fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: bool) -> Result<(), SendError> {
         self.connect(to)?;
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
+        let ring = ring
+            || match &self.ringing {
+                Ringing::AsAsked => false,
+                Ringing::Always => true,
+                Ringing::To(remote) => remote.read().is_ok_and(|r| r.contains(&to)),
+            };
         let peer = self.peers.get(&to).expect("just connected");
-        let fail = |source| SendError::Failed { kind, to, source };
-        let mut sample = peer.publisher.loan_slice_uninit(payload.len()).map_err(|e| fail(cause(e)))?;
-        *sample.user_header_mut() = header;
-        let sample = sample.write_from_slice(payload);
-        sample.send().map_err(|e| fail(cause(e)))?;
-        if ring {
-            peer.notifier.notify().map_err(|e| fail(cause(e)))?;
-        }
-        Ok(())
+        peer.publish(header, payload, ring).map_err(|source| SendError::Failed { kind, to, source })
     }
 }

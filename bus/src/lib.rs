@@ -15,6 +15,7 @@
 //! - [`ipc`]: the iceoryx2 implementation, per-run isolation and clean-up.
 //! - [`mem`]: an in-memory implementation for tests.
 //! - [`zenoh`]: the Zenoh implementation, between hosts.
+//! - [`gateway`]: a host's gateway between its iceoryx2 and Zenoh.
 //! - [`host`]: what an orchestrator asks of a host daemon, and what it reports.
 //! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
 //! - [`role`]: what every role loop shares (hello/restore, done, failed).
@@ -23,6 +24,7 @@
 //! - [`registry`]: the running systems of this user, found by run id or folder.
 
 pub mod control;
+pub mod gateway;
 pub mod host;
 pub mod ipc;
 pub mod mailbox;

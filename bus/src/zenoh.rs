@@ -169,7 +169,7 @@ impl ZenohBus {
     /// The inbox of incarnation `incarnation` of `m`: an incarnation's own,
     /// so that nothing sent to a member started again reaches (or waits on)
     /// an earlier process of it that is still alive somewhere.
-    fn inbox(&self, m: Member, incarnation: u32) -> String {
+    pub(crate) fn inbox(&self, m: Member, incarnation: u32) -> String {
         format!("twinlayer/{}/inbox/{m}/{incarnation}", self.run)
     }
 
@@ -238,6 +238,13 @@ pub enum WireError {
 
 /// The message in `bytes`, checked.
 pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
+    let (header, payload) = decode_raw(bytes)?;
+    Ok(header.message(&payload)?)
+}
+
+/// The header and values in `bytes`, their lengths checked, nothing else:
+/// what a gateway forwards for its receiver to check.
+pub fn decode_raw(bytes: &[u8]) -> Result<(Header, Vec<f64>), WireError> {
     if bytes.len() < HEADER_BYTES || (bytes.len() - HEADER_BYTES) % 8 != 0 {
         return Err(WireError::Length(bytes.len()));
     }
@@ -252,7 +259,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
         epoch: u64_at(24),
     };
     let payload: Vec<f64> = bytes[HEADER_BYTES..].chunks_exact(8).map(|c| f64::from_bits(u64_at_slice(c))).collect();
-    Ok(header.message(&payload)?)
+    Ok((header, payload))
 }
 
 fn u64_at_slice(c: &[u8]) -> u64 {

@@ -1,0 +1,466 @@
+//! A host's gateway between its iceoryx2 shared memory and Zenoh (DESIGN.md
+//! §9): the members of a host talk over iceoryx2 only, to each other and to
+//! every other member; the gateway carries what is for members on other hosts.
+//!
+//! On its host the gateway stands in for every member that runs elsewhere: it
+//! subscribes to that member's inbox and listens on its bell (a *proxy*), and
+//! forwards what it gets, header and values as they are, to the member's Zenoh
+//! inbox `twinlayer/<run>/inbox/<member>/<incarnation>`. For each member of its
+//! own host it subscribes to that key and publishes what arrives into the
+//! member's inbox, ringing its bell, through a publisher per original sender,
+//! so that each sender's messages keep their order and their own buffer.
+//!
+//! Two threads, each owning its iceoryx2 ports: *out* waits on the proxies'
+//! bells (an iceoryx2 WaitSet) and forwards; *in* takes what the Zenoh
+//! subscriptions hand it, and the handle's changes of the routes. A change
+//! returns once both threads apply it, so a member started after it is
+//! reached at once. The transport is the same iceoryx2 every member uses on
+//! one host: a run's members do not know on which host their peers are.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::mpsc;
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::{CallbackProgression, ServiceName, WaitSetBuilder, ipc};
+use iceoryx2::waitset::WaitSetGuard;
+use zenoh::Wait as _;
+use zenoh::qos::CongestionControl;
+
+use crate::ipc::{Own, Peer, RunBus, RunNode};
+use crate::msg::Member;
+use crate::transport::{Cause, OpenError, cause};
+use crate::zenoh::{ZenohBus, ZenohConfig, decode_raw, encode};
+
+/// How long a change of the routes may take before it is an error.
+const APPLY: Duration = Duration::from_secs(5);
+
+/// The gateway's own bell, rung when the routes change or it is to stop.
+const BELL: &str = "twinlayer/gateway/bell";
+
+/// Where the session of a gateway comes from.
+pub enum Session {
+    /// Opened by the gateway for run `key` (a host daemon's, a client of the
+    /// orchestrator's router).
+    Open {
+        /// The run's key.
+        key: String,
+        /// The session's configuration.
+        config: ZenohConfig,
+    },
+    /// An open one (the orchestrator's router).
+    Use(ZenohBus),
+}
+
+/// The routes as both threads see them.
+#[derive(Default)]
+struct Routes {
+    /// The members that run on other hosts, and their incarnations.
+    remote: BTreeMap<Member, u32>,
+    /// The version asked for, and the one each thread applied.
+    wanted: u64,
+    applied_out: u64,
+    /// Why the last change could not be applied whole (a member's services
+    /// do not exist on this host): told to whoever asked for it.
+    refused: Option<String>,
+    stop: bool,
+    /// Why a thread gave up.
+    failed: Option<String>,
+}
+
+struct Shared {
+    routes: Mutex<Routes>,
+    changed: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Routes> {
+        self.routes.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    fn fail(&self, why: String) {
+        tracing::error!("gateway: {why}");
+        self.lock().failed.get_or_insert(why);
+        self.changed.notify_all();
+    }
+}
+
+/// What the *in* thread is handed.
+enum In {
+    /// Bytes from Zenoh for `to`, a member of this host.
+    Data {
+        to: Member,
+        bytes: Vec<u8>,
+    },
+    /// `member` runs as `incarnation`, on this host or elsewhere.
+    Route {
+        member: Member,
+        incarnation: u32,
+        here: bool,
+        done: mpsc::Sender<Result<(), String>>,
+    },
+    /// Members that joined the run: elsewhere, incarnation 0, until told.
+    Add {
+        members: Vec<Member>,
+        done: mpsc::Sender<Result<(), String>>,
+    },
+    Stop,
+}
+
+/// A host's gateway for one run.
+pub struct Gateway {
+    net: ZenohBus,
+    shared: Arc<Shared>,
+    to_in: mpsc::Sender<In>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl Gateway {
+    /// Starts the gateway of the run `bus` on this host, whose members are
+    /// `members`, all of them elsewhere until [`Gateway::here`] says
+    /// otherwise; payloads are up to `max_len` values long.
+    pub fn start(bus: &RunBus, session: Session, members: &[Member], max_len: usize) -> Result<Self, OpenError> {
+        let shared = Arc::new(Shared { routes: Mutex::new(Routes::default()), changed: Condvar::new() });
+        shared.lock().remote = members.iter().map(|&m| (m, 0)).collect();
+        let (to_in, from_handle) = mpsc::channel();
+        let (ready_tx, ready) = mpsc::channel::<Result<ZenohBus, OpenError>>();
+        let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
+            std::thread::Builder::new()
+                .name(name.to_owned())
+                .spawn(f)
+                .map_err(|e| OpenError::Namespace { key: bus.key().to_owned(), source: cause(e) })
+        };
+        let mut threads = Vec::new();
+        {
+            let (bus, shared, to_in) = (bus.clone(), Arc::clone(&shared), to_in.clone());
+            threads.push(spawn(
+                "gateway-in",
+                Box::new(move || inbound(&bus, session, max_len, &shared, &to_in, &from_handle, &ready_tx)),
+            )?);
+        }
+        let net = ready.recv().unwrap_or_else(|_| {
+            Err(OpenError::Namespace { key: bus.key().to_owned(), source: "the gateway's thread ended".into() })
+        })?;
+        {
+            let (bus, shared, net) = (bus.clone(), Arc::clone(&shared), net.clone());
+            threads.push(spawn("gateway-out", Box::new(move || outbound(&bus, &net, &shared)))?);
+        }
+        let gateway = Self { net, shared, to_in, threads };
+        gateway.await_out(0).map_err(|why| OpenError::Namespace { key: bus.key().to_owned(), source: why.into() })?;
+        Ok(gateway)
+    }
+
+    /// The gateway's Zenoh session.
+    pub fn net(&self) -> &ZenohBus {
+        &self.net
+    }
+
+    /// Waits up to `timeout` until this host's session knows the Zenoh inbox
+    /// of incarnation `incarnation` of `member` (the gateway of its host
+    /// subscribed, and the subscription reached here); whether it does.
+    pub fn reaches(&self, member: Member, incarnation: u32, timeout: Duration) -> bool {
+        let Ok(probe) = self.net.session().declare_publisher(self.net.inbox(member, incarnation)).wait() else {
+            return false;
+        };
+        let until = std::time::Instant::now() + timeout;
+        loop {
+            if probe.matching_status().wait().is_ok_and(|s| s.matching()) {
+                return true;
+            }
+            if std::time::Instant::now() >= until {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// `member` runs on this host now, as incarnation `incarnation`.
+    pub fn here(&self, member: Member, incarnation: u32) -> Result<(), String> {
+        self.ask(|done| In::Route { member, incarnation, here: true, done })
+    }
+
+    /// `member` runs on another host now, as incarnation `incarnation`.
+    pub fn elsewhere(&self, member: Member, incarnation: u32) -> Result<(), String> {
+        self.ask(|done| In::Route { member, incarnation, here: false, done })
+    }
+
+    /// Members that joined: on other hosts, as incarnation 0, until told.
+    pub fn add(&self, members: &[Member]) -> Result<(), String> {
+        let members = members.to_vec();
+        self.ask(|done| In::Add { members, done })
+    }
+
+    fn ask(&self, request: impl FnOnce(mpsc::Sender<Result<(), String>>) -> In) -> Result<(), String> {
+        let (done, reply) = mpsc::channel();
+        self.to_in.send(request(done)).map_err(|_| self.why_gone())?;
+        reply.recv_timeout(APPLY).map_err(|_| self.why_gone())?
+    }
+
+    fn why_gone(&self) -> String {
+        self.shared.lock().failed.clone().unwrap_or_else(|| "the gateway does not answer".to_owned())
+    }
+
+    /// Waits until the *out* thread applied version `version` of the routes.
+    fn await_out(&self, version: u64) -> Result<(), String> {
+        let r = self.shared.lock();
+        let (r, _) = self
+            .shared
+            .changed
+            .wait_timeout_while(r, APPLY, |r| r.applied_out < version && r.failed.is_none())
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        match (&r.failed, r.applied_out >= version) {
+            (Some(why), _) => Err(why.clone()),
+            (None, true) => Ok(()),
+            (None, false) => Err(format!("the gateway did not apply a change within {APPLY:?}")),
+        }
+    }
+}
+
+impl Drop for Gateway {
+    fn drop(&mut self) {
+        self.shared.lock().stop = true;
+        let _ = self.to_in.send(In::Stop);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The *in* thread: opens the session (handing it back), then publishes what
+/// Zenoh brings for this host's members and applies the handle's changes.
+fn inbound(
+    bus: &RunBus,
+    session: Session,
+    max_len: usize,
+    shared: &Shared,
+    to_in: &mpsc::Sender<In>,
+    requests: &mpsc::Receiver<In>,
+    ready: &mpsc::Sender<Result<ZenohBus, OpenError>>,
+) {
+    let setup = || -> Result<(ZenohBus, RunNode, Notifier<ipc::Service>, _), OpenError> {
+        let net = match session {
+            Session::Open { key, config } => ZenohBus::open(&key, &[], &config)?,
+            Session::Use(net) => net,
+        };
+        let node = bus.named_node("gateway-in")?;
+        let fail = |source| OpenError::Service { what: "gateway bell", member: Member::ORCHESTRATOR, source };
+        let name = ServiceName::new(BELL).map_err(|e| fail(cause(e)))?;
+        let bell = node.service_builder(&name).event().open_or_create().map_err(|e| fail(cause(e)))?;
+        let notifier = bell.notifier_builder().create().map_err(|e| fail(cause(e)))?;
+        Ok((net, node, notifier, bell))
+    };
+    let (net, node, notifier, _bell) = match setup() {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let _ = ready.send(Ok(net.clone()));
+    // This host's members' Zenoh inboxes, by member: incarnation and subscription.
+    let mut inboxes: HashMap<Member, (u32, zenoh::pubsub::Subscriber<()>)> = HashMap::new();
+    // A publisher into a member's inbox per sender (`None`: senders whose
+    // header names no member, forwarded for the receiver to count).
+    let mut ports: HashMap<(Option<Member>, Member), Peer> = HashMap::new();
+    let mut malformed = 0u64;
+    let ring_out = |shared: &Shared| -> Result<u64, String> {
+        let version = {
+            let mut r = shared.lock();
+            r.wanted += 1;
+            r.wanted
+        };
+        notifier.notify().map_err(|e| format!("cannot ring the gateway's bell: {e}"))?;
+        Ok(version)
+    };
+    let await_out = |shared: &Shared, version: u64| -> Result<(), String> {
+        let r = shared.lock();
+        let (r, _) = shared
+            .changed
+            .wait_timeout_while(r, APPLY, |r| r.applied_out < version && r.failed.is_none())
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mut r = r;
+        match (r.failed.clone(), r.refused.take()) {
+            (Some(why), _) | (None, Some(why)) => Err(why),
+            (None, None) if r.applied_out >= version => Ok(()),
+            (None, None) => Err(format!("the gateway did not apply a change within {APPLY:?}")),
+        }
+    };
+    while let Ok(request) = requests.recv() {
+        match request {
+            In::Stop => break,
+            In::Data { to, bytes } => {
+                let Ok((header, payload)) = decode_raw(&bytes) else {
+                    malformed += 1;
+                    tracing::warn!(member = %to, malformed, "gateway: skipped {} bytes that are no message", bytes.len());
+                    continue;
+                };
+                let from = header.message(&[]).ok().map(|m| m.from);
+                if payload.len() > max_len {
+                    tracing::warn!(member = %to, len = payload.len(), "gateway: skipped a message longer than the run's");
+                    continue;
+                }
+                let port = match ports.entry((from, to)) {
+                    std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                    std::collections::hash_map::Entry::Vacant(e) => match Peer::open(&node, to, max_len) {
+                        Ok(p) => e.insert(p),
+                        Err(err) => {
+                            tracing::warn!(member = %to, "gateway: cannot reach: {err}");
+                            continue;
+                        }
+                    },
+                };
+                if let Err(e) = port.publish(header, &payload, true) {
+                    tracing::warn!(member = %to, "gateway: cannot deliver: {e}");
+                }
+            }
+            In::Route { member, incarnation, here, done } => {
+                let result = (|| -> Result<(), String> {
+                    if here {
+                        if inboxes.get(&member).is_none_or(|(i, _)| *i != incarnation) {
+                            let tx = to_in.clone();
+                            let sub = net
+                                .session()
+                                .declare_subscriber(net.inbox(member, incarnation))
+                                .callback(move |s| {
+                                    let _ =
+                                        tx.send(In::Data { to: member, bytes: s.payload().to_bytes().into_owned() });
+                                })
+                                .wait()
+                                .map_err(|e| format!("cannot subscribe to {member}'s inbox: {e}"))?;
+                            inboxes.insert(member, (incarnation, sub));
+                        }
+                        // No longer a proxy here.
+                        shared.lock().remote.remove(&member);
+                    } else {
+                        inboxes.remove(&member);
+                        shared.lock().remote.insert(member, incarnation);
+                    }
+                    let version = ring_out(shared)?;
+                    await_out(shared, version)
+                })();
+                let _ = done.send(result);
+            }
+            In::Add { members, done } => {
+                let result = (|| {
+                    {
+                        let mut r = shared.lock();
+                        for m in members {
+                            r.remote.entry(m).or_insert(0);
+                        }
+                    }
+                    let version = ring_out(shared)?;
+                    await_out(shared, version)
+                })();
+                let _ = done.send(result);
+            }
+        }
+    }
+    drop(inboxes);
+    ports.clear();
+    let _ = notifier.notify();
+}
+
+/// A proxy: the ports of a member of another host, on this one.
+struct Proxy {
+    own: Own,
+    /// The incarnation forwarded to, and its publisher.
+    to: Option<(u32, zenoh::pubsub::Publisher<'static>)>,
+}
+
+/// The *out* thread: forwards what this host's members send to members of
+/// other hosts, woken by their bells.
+fn outbound(bus: &RunBus, net: &ZenohBus, shared: &Shared) {
+    if let Err(e) = forward(bus, net, shared) {
+        shared.fail(format!("forwarding stopped: {e}"));
+    }
+}
+
+fn forward(bus: &RunBus, net: &ZenohBus, shared: &Shared) -> Result<(), Cause> {
+    let node = bus.named_node("gateway-out")?;
+    let name = ServiceName::new(BELL).map_err(cause)?;
+    let bell = node.service_builder(&name).event().open_or_create().map_err(cause)?;
+    let bell = bell.listener_builder().create().map_err(cause)?;
+    let mut proxies: BTreeMap<Member, Proxy> = BTreeMap::new();
+    let mut bytes = Vec::new();
+    loop {
+        // Apply the routes: a proxy for each member elsewhere, and no other.
+        let (remote, version) = {
+            let r = shared.lock();
+            if r.stop {
+                return Ok(());
+            }
+            (r.remote.clone(), r.wanted)
+        };
+        proxies.retain(|m, _| remote.contains_key(m));
+        let mut refused = None;
+        for (&m, &incarnation) in &remote {
+            let proxy = match proxies.entry(m) {
+                std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::btree_map::Entry::Vacant(e) => match Own::open(&node, m) {
+                    Ok(own) => e.insert(Proxy { own, to: None }),
+                    Err(why) => {
+                        refused = Some(format!("cannot stand in for {m}: {why}"));
+                        continue;
+                    }
+                },
+            };
+            if proxy.to.as_ref().is_none_or(|(i, _)| *i != incarnation) {
+                let publisher = net
+                    .session()
+                    .declare_publisher(net.inbox(m, incarnation))
+                    .congestion_control(CongestionControl::Block)
+                    .express(true)
+                    .wait()?;
+                proxy.to = Some((incarnation, publisher));
+            }
+        }
+        {
+            let mut r = shared.lock();
+            r.applied_out = version;
+            if refused.is_some() {
+                r.refused = refused;
+            }
+        }
+        shared.changed.notify_all();
+        // Forward until the routes change.
+        let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(cause)?;
+        let bell_guard = waitset.attach_notification(&bell).map_err(cause)?;
+        let guards: Vec<(Member, WaitSetGuard<'_, '_, ipc::Service>)> = proxies
+            .iter()
+            .map(|(&m, p)| waitset.attach_notification(&p.own.listener).map(|g| (m, g)))
+            .collect::<Result<_, _>>()
+            .map_err(cause)?;
+        loop {
+            let (mut woken, mut rung) = (Vec::new(), false);
+            waitset
+                .wait_and_process_once(|id| {
+                    if id.has_event_from(&bell_guard) {
+                        rung = true;
+                    }
+                    woken.extend(guards.iter().filter(|(_, g)| id.has_event_from(g)).map(|(m, _)| *m));
+                    CallbackProgression::Continue
+                })
+                .map_err(cause)?;
+            for m in woken {
+                let proxy = &proxies[&m];
+                let _ = proxy.own.listener.try_wait(|_| {});
+                let Some((_, publisher)) = &proxy.to else { continue };
+                while let Some(sample) = proxy.own.subscriber.receive().map_err(cause)? {
+                    encode(sample.user_header(), sample.payload(), &mut bytes);
+                    if let Err(e) = publisher.put(bytes.clone()).wait() {
+                        tracing::warn!(member = %m, "gateway: cannot forward: {e}");
+                    }
+                }
+            }
+            if rung {
+                let _ = bell.try_wait(|_| {});
+                let r = shared.lock();
+                if r.stop || r.wanted != version {
+                    break;
+                }
+            }
+        }
+    }
+}
