@@ -101,6 +101,14 @@ enum In {
         here: bool,
         done: mpsc::Sender<Result<(), String>>,
     },
+    /// Whether the inbox of `member`'s `incarnation` is known here, waiting
+    /// up to `timeout` for it.
+    Reaches {
+        member: Member,
+        incarnation: u32,
+        timeout: Duration,
+        done: mpsc::Sender<Result<(), String>>,
+    },
     /// Members that joined the run: elsewhere, incarnation 0, until told.
     Add {
         members: Vec<Member>,
@@ -110,8 +118,11 @@ enum In {
 }
 
 /// A host's gateway for one run.
+///
+/// Its Zenoh session lives on its threads only (a session closes when the
+/// last reference goes, and Zenoh's blocking close must not run on a tokio
+/// thread, such as the host daemon's).
 pub struct Gateway {
-    net: ZenohBus,
     shared: Arc<Shared>,
     to_in: mpsc::Sender<In>,
     threads: Vec<JoinHandle<()>>,
@@ -147,33 +158,18 @@ impl Gateway {
             let (bus, shared, net) = (bus.clone(), Arc::clone(&shared), net.clone());
             threads.push(spawn("gateway-out", Box::new(move || outbound(&bus, &net, &shared)))?);
         }
-        let gateway = Self { net, shared, to_in, threads };
+        let gateway = Self { shared, to_in, threads };
         gateway.await_out(0).map_err(|why| OpenError::Namespace { key: bus.key().to_owned(), source: why.into() })?;
         Ok(gateway)
-    }
-
-    /// The gateway's Zenoh session.
-    pub fn net(&self) -> &ZenohBus {
-        &self.net
     }
 
     /// Waits up to `timeout` until this host's session knows the Zenoh inbox
     /// of incarnation `incarnation` of `member` (the gateway of its host
     /// subscribed, and the subscription reached here); whether it does.
     pub fn reaches(&self, member: Member, incarnation: u32, timeout: Duration) -> bool {
-        let Ok(probe) = self.net.session().declare_publisher(self.net.inbox(member, incarnation)).wait() else {
-            return false;
-        };
-        let until = std::time::Instant::now() + timeout;
-        loop {
-            if probe.matching_status().wait().is_ok_and(|s| s.matching()) {
-                return true;
-            }
-            if std::time::Instant::now() >= until {
-                return false;
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        let (done, reply) = mpsc::channel();
+        self.to_in.send(In::Reaches { member, incarnation, timeout, done }).is_ok()
+            && reply.recv_timeout(timeout + APPLY).is_ok_and(|r| r.is_ok())
     }
 
     /// `member` runs on this host now, as incarnation `incarnation`.
@@ -342,6 +338,9 @@ fn inbound(
                 })();
                 let _ = done.send(result);
             }
+            In::Reaches { member, incarnation, timeout, done } => {
+                let _ = done.send(await_subscriber(&net, member, incarnation, timeout));
+            }
             In::Add { members, done } => {
                 let result = (|| {
                     {
@@ -360,6 +359,20 @@ fn inbound(
     drop(inboxes);
     ports.clear();
     let _ = notifier.notify();
+}
+
+fn await_subscriber(net: &ZenohBus, member: Member, incarnation: u32, timeout: Duration) -> Result<(), String> {
+    let probe = net.session().declare_publisher(net.inbox(member, incarnation)).wait().map_err(|e| e.to_string())?;
+    let until = std::time::Instant::now() + timeout;
+    loop {
+        if probe.matching_status().wait().is_ok_and(|s| s.matching()) {
+            return Ok(());
+        }
+        if std::time::Instant::now() >= until {
+            return Err(format!("no subscriber for {member}'s incarnation {incarnation}"));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }
 
 /// A proxy: the ports of a member of another host, on this one.

@@ -43,13 +43,47 @@ pub enum HostRequest {
         /// The resolved scenario.
         scenario: String,
     },
+    /// Make run `run` ready here: create the iceoryx2 services of its
+    /// members (sized as given) and start the host's gateway, a client of
+    /// the orchestrator's router at `router`. Every member runs elsewhere
+    /// until started here.
+    Open {
+        /// The run id.
+        run: String,
+        /// The orchestrator's router, as this host reaches it.
+        router: String,
+        /// The run's members.
+        members: Vec<String>,
+        /// Senders an inbox accepts at once.
+        senders: usize,
+        /// Nodes that may open a service at once.
+        nodes: usize,
+        /// Longest payload, in f64 values.
+        max_len: usize,
+        /// Messages buffered per sender and receiver.
+        buffer: usize,
+    },
+    /// Members that join run `run` (on whichever host): their services here,
+    /// and the gateway's way to them.
+    Prepare {
+        /// The run id.
+        run: String,
+        /// Who.
+        members: Vec<String>,
+    },
+    /// `member` of `run` runs on another host now, as `incarnation`.
+    Route {
+        /// The run id.
+        run: String,
+        /// Who.
+        member: String,
+        /// Its incarnation.
+        incarnation: u32,
+    },
     /// Start a member (its scenario published before).
     Start {
         /// The run id.
         run: String,
-        /// The Zenoh endpoint it connects to: the orchestrator's router, as
-        /// the daemon's host reaches it.
-        router: String,
         /// `twin-3`, `leader`, ….
         member: String,
         /// Its incarnation.

@@ -104,6 +104,15 @@ impl RunBus {
         Ok(bus)
     }
 
+    /// The namespace of run `run_id` on host `host`, a host daemon's and its
+    /// members': a key of its own, so that hosts that share a machine (and
+    /// its /dev/shm) never share a service. The run id stays `run_id`.
+    pub fn on_host(run_id: &str, host: &str) -> Result<Self, OpenError> {
+        let mut bus = Self::in_root(&format!("{run_id}@{host}"), &root_base())?;
+        bus.run_id = run_id.to_owned();
+        Ok(bus)
+    }
+
     /// The run's key (`tl` and 12 hex digits): its iceoryx2 prefix, and a
     /// name safe anywhere (Zenoh key expressions, file names).
     pub fn key(&self) -> &str {

@@ -2,16 +2,19 @@
 //! starts members on an orchestrator's request and reports their ends, and
 //! what an orchestrator needs to place members on hosts.
 //!
-//! The daemon is a Zenoh router listening where it is told. Its members are
-//! processes of the twinlayer executable that talk over Zenoh as clients of
-//! that router; the orchestrator's own router connects to it, so messages
-//! between hosts travel router to router. The daemon answers requests
+//! The daemon is a Zenoh router listening where it is told, for the
+//! orchestrators that connect to it as clients. It answers requests
 //! ([`twinlayer_bus::host::HostRequest`]) as Zenoh queries, publishes every
-//! member's end, and holds a liveliness token while it runs. When a run's
-//! orchestrator goes (its liveliness token withdrawn: it ended, died, or was
-//! cut off) the run's members here are killed and its files removed; so are
-//! all when the daemon stops (SIGTERM, SIGINT). Its members exit by
-//! themselves when it is gone (their parent changed).
+//! member's end, and holds a liveliness token while it runs. For each run it
+//! creates the run's iceoryx2 services on this host and runs the host's
+//! gateway ([`twinlayer_bus::gateway`]), a client of the orchestrator's
+//! router: its members are processes of the twinlayer executable on
+//! iceoryx2, as on the orchestrator's host, and the gateway carries what is
+//! for other hosts. When a run's orchestrator goes (its liveliness token
+//! withdrawn: it ended, died, or was cut off) the run's members here are
+//! killed, its gateway stopped and its files removed; so are all when the
+//! daemon stops (SIGTERM, SIGINT). Its members exit by themselves when it is
+//! gone (their parent changed).
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -21,10 +24,11 @@ use tokio::sync::{mpsc, oneshot};
 
 use tracing::{info, warn};
 use twinlayer_bus::control::codec::{decode, encode};
+use twinlayer_bus::gateway::{Gateway, Session};
 use twinlayer_bus::host::{
     HostAnswer, HostExit, HostReply, HostRequest, alive_key, exits_key, orchestrator_key, request_key,
 };
-use twinlayer_bus::ipc::RunBus;
+use twinlayer_bus::ipc::{Limits, RunBus, RunNode, Services, create_services};
 use twinlayer_bus::msg::Member;
 use twinlayer_bus::registry;
 use twinlayer_bus::transport::OpenError;
@@ -32,7 +36,7 @@ use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
 use zenoh::Wait as _;
 
 use crate::EngineError;
-use crate::process::member_command;
+use crate::process::{Via, member_command};
 use crate::supervisor::Start;
 
 /// Where a host is and which members it takes.
@@ -87,12 +91,23 @@ pub struct HostOptions {
 /// A member the daemon started, while it runs.
 struct Running {
     run: String,
-    /// The run's namespace key (its orchestrator's liveliness names it).
-    key: String,
     member: Member,
     incarnation: u32,
     /// Tells the task that waits for the process to kill it.
     kill: Option<oneshot::Sender<()>>,
+}
+
+/// A run made ready here ([`HostRequest::Open`]). Dropped in this order: the
+/// gateway's ports, the services, the node that made them.
+struct HereRun {
+    /// The run's key across hosts (its Zenoh keys and its orchestrator's
+    /// liveliness token carry it), not this host's iceoryx2 key.
+    key: String,
+    gateway: Gateway,
+    _services: Vec<Services>,
+    node: RunNode,
+    bus: RunBus,
+    limits: Limits,
 }
 
 /// A member's process ended (sent by the task that waited for it).
@@ -113,6 +128,10 @@ pub fn serve(opts: &HostOptions) -> Result<(), EngineError> {
     let config = ZenohConfig { mode: Mode::Router, listen: vec![opts.listen.clone()], connect: vec![], auth };
     // Opened before the runtime: Zenoh's blocking calls must not run inside it.
     let net = ZenohBus::open("host", &[], &config)?;
+    let cleaned = RunBus::clean_stale_runs();
+    if !cleaned.is_empty() {
+        info!(runs = cleaned.len(), "removed shared memory left by killed runs");
+    }
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(EngineError::Runtime)?;
     rt.block_on(daemon(opts, &net))
 }
@@ -141,7 +160,7 @@ async fn daemon(opts: &HostOptions, net: &ZenohBus) -> Result<(), EngineError> {
         warn!(host = %opts.name, "no --secret: anyone who reaches {} can start members here", opts.listen);
     }
     let (ended_tx, mut ended) = mpsc::unbounded_channel();
-    let mut host = Host { opts, running: Vec::new(), ended_tx };
+    let mut host = Host { opts, running: Vec::new(), runs: std::collections::HashMap::new(), ended_tx };
     loop {
         tokio::select! {
             _ = sigint.recv() => break,
@@ -164,17 +183,18 @@ async fn daemon(opts: &HostOptions, net: &ZenohBus) -> Result<(), EngineError> {
                     && let Some(key) = token.key_expr().as_str().split('/').nth(2)
                 {
                     let runs: Vec<String> =
-                        host.running.iter().filter(|r| r.key == key).map(|r| r.run.clone()).collect();
-                    if let Some(run) = runs.first() {
-                        warn!(%run, members = runs.len(), "the run's orchestrator is gone: its members are stopped");
-                        host.stop_run(run, &mut ended, &exits).await;
+                        host.runs.iter().filter(|(_, r)| r.key == key).map(|(run, _)| run.clone()).collect();
+                    for run in runs {
+                        let members = host.running.iter().filter(|r| r.run == run).count();
+                        warn!(%run, members, "the run's orchestrator is gone: its members are stopped");
+                        host.stop_run(&run, &mut ended, &exits).await;
                     }
                 }
             }
         }
     }
     info!(host = %opts.name, members = host.running.len(), "host daemon stopping");
-    let runs: Vec<String> = host.running.iter().map(|r| r.run.clone()).collect();
+    let runs: Vec<String> = host.runs.keys().cloned().collect();
     for run in runs {
         host.stop_run(&run, &mut ended, &exits).await;
     }
@@ -187,6 +207,8 @@ type Exits<'a> = zenoh::pubsub::Publisher<'a>;
 struct Host<'a> {
     opts: &'a HostOptions,
     running: Vec<Running>,
+    /// The runs made ready here, by run id.
+    runs: std::collections::HashMap<String, HereRun>,
     ended_tx: mpsc::UnboundedSender<Ended>,
 }
 
@@ -195,14 +217,47 @@ impl Host<'_> {
         match request {
             HostRequest::Ping => Ok(HostAnswer::Name(self.opts.name.clone())),
             HostRequest::Publish { run, epoch, scenario } => {
-                let bus = RunBus::new(&run).map_err(|e| e.to_string())?;
+                let bus = self.bus(&run)?;
                 let path = registry::epoch_scenario_path(&bus, epoch);
                 std::fs::create_dir_all(bus.root())
                     .map_err(|e| format!("cannot create {}: {e}", bus.root().display()))?;
                 std::fs::write(&path, scenario).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
                 Ok(HostAnswer::Done)
             }
-            HostRequest::Start { run, router, member, incarnation, epoch, window } => {
+            HostRequest::Open { run, router, members, senders, nodes, max_len, buffer } => {
+                if self.runs.contains_key(&run) {
+                    return Err(format!("run {run} is open here already"));
+                }
+                let members = parse_members(&members)?;
+                let bus = self.bus(&run)?;
+                let key = RunBus::new(&run).map_err(|e| e.to_string())?.key().to_owned();
+                bus.clean_dead_nodes();
+                let node = bus.named_node("host").map_err(|e| e.to_string())?;
+                let limits = Limits { senders, nodes, max_len, buffer };
+                let services = create_services(&node, &members, limits).map_err(|e| chain(&e))?;
+                let auth = self.opts.secret.clone().map(|file| Auth { file });
+                let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![router.clone()], auth };
+                let session = Session::Open { key: key.clone(), config };
+                let gateway = Gateway::start(&bus, session, &members, max_len).map_err(|e| chain(&e))?;
+                info!(%run, %router, members = members.len(), "run open: services and gateway up");
+                self.runs.insert(run, HereRun { key, gateway, _services: vec![services], node, bus, limits });
+                Ok(HostAnswer::Done)
+            }
+            HostRequest::Prepare { run, members } => {
+                let members = parse_members(&members)?;
+                let here = self.runs.get_mut(&run).ok_or_else(|| format!("run {run} is not open here"))?;
+                let limits = here.limits;
+                here._services.push(create_services(&here.node, &members, limits).map_err(|e| chain(&e))?);
+                here.gateway.add(&members)?;
+                Ok(HostAnswer::Done)
+            }
+            HostRequest::Route { run, member, incarnation } => {
+                let m: Member = member.parse()?;
+                let here = self.runs.get(&run).ok_or_else(|| format!("run {run} is not open here"))?;
+                here.gateway.elsewhere(m, incarnation)?;
+                Ok(HostAnswer::Done)
+            }
+            HostRequest::Start { run, member, incarnation, epoch, window } => {
                 let m: Member = member.parse()?;
                 // What is left of its earlier incarnation is killed; its end is
                 // reported as that incarnation's.
@@ -212,7 +267,14 @@ impl Host<'_> {
                         let _ = kill.send(());
                     }
                 }
-                let pid = self.spawn(&run, &router, m, Start { incarnation, epoch, window })?;
+                let here = self.runs.get(&run).ok_or_else(|| format!("run {run} is not open here"))?;
+                // The ports of dead incarnations hold slots of the services
+                // until cleaned: freed before the new one opens its own.
+                if incarnation > 0 {
+                    here.bus.clean_dead_nodes();
+                }
+                here.gateway.here(m, incarnation)?;
+                let pid = self.spawn(&run, m, Start { incarnation, epoch, window })?;
                 info!(%run, member = %m, incarnation, pid, "started");
                 Ok(HostAnswer::Pid(pid))
             }
@@ -232,12 +294,17 @@ impl Host<'_> {
         }
     }
 
+    /// The iceoryx2 namespace of `run` on this host.
+    fn bus(&self, run: &str) -> Result<RunBus, String> {
+        RunBus::on_host(run, &self.opts.name).map_err(|e| e.to_string())
+    }
+
     /// Starts member `m` of `run`; a task waits for its end.
-    fn spawn(&mut self, run: &str, router: &str, m: Member, how: Start) -> Result<u32, String> {
-        let bus = RunBus::new(run).map_err(|e| e.to_string())?;
+    fn spawn(&mut self, run: &str, m: Member, how: Start) -> Result<u32, String> {
+        let bus = self.bus(run)?;
         let scenario = registry::epoch_scenario_path(&bus, how.epoch);
         let exe = &self.opts.exe;
-        let cmd = member_command(exe, run, &scenario, m, how, Some((router, self.opts.secret.as_deref())));
+        let cmd = member_command(exe, run, &scenario, m, how, Via::Host(&self.opts.name));
         let mut child = tokio::process::Command::from(cmd)
             .spawn()
             .map_err(|e| format!("cannot start {m} with {}: {e}", exe.display()))?;
@@ -245,13 +312,7 @@ impl Host<'_> {
         let (kill, killed) = oneshot::channel::<()>();
         let ended = self.ended_tx.clone();
         let (run, incarnation) = (run.to_owned(), how.incarnation);
-        self.running.push(Running {
-            run: run.clone(),
-            key: bus.key().to_owned(),
-            member: m,
-            incarnation,
-            kill: Some(kill),
-        });
+        self.running.push(Running { run: run.clone(), member: m, incarnation, kill: Some(kill) });
         tokio::spawn(async move {
             let status = tokio::select! {
                 status = child.wait() => status,
@@ -295,13 +356,40 @@ impl Host<'_> {
             let Some(end) = ended.recv().await else { break };
             self.report(end, exits).await;
         }
-        if let Ok(bus) = RunBus::new(run) {
-            bus.remove_files();
+        // The gateway's ports, then the services and the node, then the files.
+        match self.runs.remove(run) {
+            Some(here) => {
+                let bus = here.bus.clone();
+                drop(here);
+                bus.clean_dead_nodes();
+                bus.remove_files();
+            }
+            None => {
+                if let Ok(bus) = self.bus(run) {
+                    bus.remove_files();
+                }
+            }
         }
     }
 }
 
 type Receiver = mpsc::UnboundedReceiver<Ended>;
+
+fn parse_members(names: &[String]) -> Result<Vec<Member>, String> {
+    names.iter().map(|n| n.parse::<Member>()).collect()
+}
+
+/// An error with its causes, for a reply.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut source = e.source();
+    while let Some(c) = source {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        source = c.source();
+    }
+    s
+}
 
 /// Waits up to `timeout` until the daemon of `host` answers a ping over
 /// `net`. A session just connected learns the daemon's declarations a moment

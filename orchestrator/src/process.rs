@@ -15,8 +15,9 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use twinlayer_bus::control::ControlServer;
 use twinlayer_bus::control::codec::decode;
+use twinlayer_bus::gateway::{Gateway, Session};
 use twinlayer_bus::host::{HostAnswer, HostExit, HostRequest, alive_key, exits_key, orchestrator_key};
-use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, RunNode, Services, create_services};
+use twinlayer_bus::ipc::{IpcEndpoint, Limits, Ringing, RunBus, RunNode, Services, create_services};
 use twinlayer_bus::msg::{Kind, Member, Message, Role};
 use twinlayer_bus::registry::{self, RunInfo, alive};
 use twinlayer_bus::transport::OpenError;
@@ -42,18 +43,32 @@ pub fn role_exe() -> Result<PathBuf, EngineError> {
     }
 }
 
+/// How a member reaches the others.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Via<'a> {
+    /// iceoryx2 on one host, quiet sends as asked.
+    Ipc,
+    /// iceoryx2 on host `host` (not the orchestrator's), whose gateway
+    /// carries what goes to other hosts: every send rings
+    /// ([`twinlayer_bus::ipc::Ringing::Always`]).
+    Host(&'a str),
+    /// Zenoh, every message, through the router at `router` (presenting the
+    /// `user:password` of `secret`).
+    Zenoh { router: &'a str, secret: Option<&'a Path> },
+}
+
 /// The command line that starts `member` of run `run` from `scenario` (how
 /// the orchestrator and host daemons start members alike): `twinlayer ROLE
-/// --run RUN --scenario FILE …`, over Zenoh through `zenoh` = (router,
-/// secret) when given. Its own process group: a terminal's Ctrl-C reaches the
-/// orchestrator only, which then stops everyone in order.
+/// --run RUN --scenario FILE …`, talking `via` as given. Its own process
+/// group: a terminal's Ctrl-C reaches the orchestrator only, which then
+/// stops everyone in order.
 pub(crate) fn member_command(
     exe: &Path,
     run: &str,
     scenario: &Path,
     member: Member,
     how: Start,
-    zenoh: Option<(&str, Option<&Path>)>,
+    via: Via<'_>,
 ) -> Command {
     use std::os::unix::process::CommandExt as _;
     let mut cmd = Command::new(exe);
@@ -65,10 +80,16 @@ pub(crate) fn member_command(
     if matches!(member.role, Role::Twin | Role::Agent) {
         cmd.arg("--id").arg(member.id.to_string());
     }
-    if let Some((router, secret)) = zenoh {
-        cmd.arg("--zenoh").arg(router);
-        if let Some(secret) = secret {
-            cmd.arg("--zenoh-secret").arg(secret);
+    match via {
+        Via::Ipc => {}
+        Via::Host(name) => {
+            cmd.arg("--host").arg(name);
+        }
+        Via::Zenoh { router, secret } => {
+            cmd.arg("--zenoh").arg(router);
+            if let Some(secret) = secret {
+                cmd.arg("--zenoh-secret").arg(secret);
+            }
         }
     }
     cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
@@ -200,6 +221,20 @@ struct ZenohNet {
     secret: Option<PathBuf>,
     /// Members on other hosts, and what is known of them.
     remote: Remote,
+    /// With other hosts: every member talks iceoryx2, and this host's
+    /// gateway (on the router's session) carries what crosses; without, every
+    /// member talks Zenoh itself (`run --transport zenoh`). Set once the
+    /// run's services exist.
+    gateway: Option<HereGateway>,
+    /// Whether members talk through gateways (else all over Zenoh).
+    gateways: bool,
+}
+
+/// This host's gateway, and the members that run elsewhere (whose sends
+/// the clock rings: see [`Ringing`]).
+struct HereGateway {
+    gateway: Gateway,
+    elsewhere: Arc<std::sync::RwLock<std::collections::BTreeSet<Member>>>,
 }
 
 /// Members placed on other hosts (their daemons start them).
@@ -371,21 +406,34 @@ impl ProcessSupervisor {
     /// `tcp/127.0.0.1:PORT`, instead of iceoryx2 (the transport between
     /// hosts, on one host). `ctl` still reaches the run over iceoryx2.
     pub fn over_zenoh(self, port: u16) -> Result<Self, EngineError> {
-        self.on_hosts(port, Vec::new(), Vec::new(), None)
+        self.zenoh_net(port, Vec::new(), Vec::new(), None, false)
     }
 
-    /// Over Zenoh, with the members of `placement` started on other hosts
-    /// by their daemons (`twinlayer host`), whose endpoints `hosts` gives:
-    /// the orchestrator connects to each (presenting the `user:password` of
-    /// `secret`, which daemons started with one require), each must answer
-    /// before anything runs, and the members they start connect to this
-    /// orchestrator's router, on the address by which this host reaches theirs.
+    /// The members of `placement` start on other hosts, by their daemons
+    /// (`twinlayer host`), whose endpoints `hosts` gives: the orchestrator
+    /// connects to each (presenting the `user:password` of `secret`, which
+    /// daemons started with one require), and each must answer before
+    /// anything runs. Members talk iceoryx2 on every host; each host's
+    /// gateway carries what crosses, as a client of this orchestrator's
+    /// Zenoh router on port `port`, dialled at the address by which this
+    /// host reaches the gateway's.
     pub fn on_hosts(
+        self,
+        port: u16,
+        hosts: Vec<HostSpec>,
+        placement: Vec<(Member, String)>,
+        secret: Option<PathBuf>,
+    ) -> Result<Self, EngineError> {
+        self.zenoh_net(port, hosts, placement, secret, true)
+    }
+
+    fn zenoh_net(
         mut self,
         port: u16,
         hosts: Vec<HostSpec>,
         placement: Vec<(Member, String)>,
         secret: Option<PathBuf>,
+        gateways: bool,
     ) -> Result<Self, EngineError> {
         let endpoint = format!("tcp/127.0.0.1:{port}");
         // The router listens on loopback for this host's members, and on
@@ -421,7 +469,7 @@ impl ProcessSupervisor {
         }
         let placement = placement.into_iter().map(|(m, h)| (m, Some(h))).collect();
         let remote = Remote { hosts, links, placement, ..Remote::default() };
-        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote });
+        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote, gateway: None, gateways });
         Ok(self)
     }
 
@@ -510,6 +558,98 @@ impl ProcessSupervisor {
         None
     }
 
+    /// Starts this host's gateway for the run's `members` (all elsewhere
+    /// until started here), and opens the run on every other host: its
+    /// services there and that host's gateway. Returns the members that run
+    /// elsewhere, kept up to date as they start.
+    fn open_gateways(
+        &mut self,
+        members: &[Member],
+        limits: Limits,
+    ) -> Result<Arc<std::sync::RwLock<std::collections::BTreeSet<Member>>>, EngineError> {
+        let z = self.zenoh.as_mut().expect("called with Zenoh");
+        let gateway = Gateway::start(&self.bus, Session::Use(z.router.clone()), members, limits.max_len)?;
+        gateway.here(Member::ORCHESTRATOR, 0).map_err(|why| EngineError::HostRefused {
+            host: "this one".to_owned(),
+            what: "start its gateway".to_owned(),
+            why,
+        })?;
+        let elsewhere = Arc::new(std::sync::RwLock::new(
+            z.remote.placement.iter().filter(|(_, h)| h.is_some()).map(|(m, _)| *m).collect(),
+        ));
+        z.gateway = Some(HereGateway { gateway, elsewhere: Arc::clone(&elsewhere) });
+        let names: Vec<String> = members.iter().map(ToString::to_string).collect();
+        for host in self.host_names() {
+            let router = self.zenoh.as_ref().and_then(|z| z.remote.links.get(&host)).map(|l| l.router.clone());
+            let request = HostRequest::Open {
+                run: self.bus.run_id().to_owned(),
+                router: router.unwrap_or_default(),
+                members: names.clone(),
+                senders: limits.senders,
+                nodes: limits.nodes,
+                max_len: limits.max_len,
+                buffer: limits.buffer,
+            };
+            self.ask(&host, "open the run", &request)?;
+        }
+        Ok(elsewhere)
+    }
+
+    /// The names of the other hosts (not lost).
+    fn host_names(&self) -> Vec<String> {
+        self.zenoh.as_ref().map(|z| z.remote.hosts.iter().map(|h| h.name.clone()).collect()).unwrap_or_default()
+    }
+
+    fn gateway_failed(&self, why: String) -> EngineError {
+        EngineError::HostRefused { host: "this one".to_owned(), what: "route through its gateway".to_owned(), why }
+    }
+
+    /// Tells every gateway that `member` runs as `incarnation` on `host`
+    /// (`None`: this one), before it starts: this host's at once, the
+    /// others' when it is an incarnation they do not expect (a respawn).
+    /// A host that does not answer is lost.
+    fn route(&mut self, member: Member, incarnation: u32, host: Option<&str>) -> Result<(), EngineError> {
+        let Some(g) = self.zenoh.as_ref().and_then(|z| z.gateway.as_ref()) else { return Ok(()) };
+        let routed = match host {
+            None => g.gateway.here(member, incarnation),
+            Some(_) => g.gateway.elsewhere(member, incarnation),
+        };
+        routed.map_err(|why| self.gateway_failed(why))?;
+        if let Ok(mut e) = g.elsewhere.write() {
+            if host.is_some() {
+                e.insert(member);
+            } else {
+                e.remove(&member);
+            }
+        }
+        if incarnation == 0 {
+            return Ok(());
+        }
+        let request = HostRequest::Route { run: self.bus.run_id().to_owned(), member: member.to_string(), incarnation };
+        for other in self.host_names().into_iter().filter(|h| Some(h.as_str()) != host) {
+            if let Err(e) = self.ask(&other, &format!("route to {member}"), &request) {
+                self.lose_host(&other, &e.to_string());
+            }
+        }
+        Ok(())
+    }
+
+    /// Starts `member` on `host`: routes first, then the daemon's start.
+    fn start_on(&mut self, host: &str, member: Member, how: Start) -> Result<u32, EngineError> {
+        self.route(member, how.incarnation, Some(host))?;
+        let request = HostRequest::Start {
+            run: self.bus.run_id().to_owned(),
+            member: member.to_string(),
+            incarnation: how.incarnation,
+            epoch: how.epoch,
+            window: how.window,
+        };
+        match self.ask(host, &format!("start {member}"), &request)? {
+            HostAnswer::Pid(pid) => Ok(pid),
+            _ => Ok(0),
+        }
+    }
+
     /// The run's iceoryx2 namespace.
     pub fn bus(&self) -> &RunBus {
         &self.bus
@@ -531,8 +671,13 @@ impl ProcessSupervisor {
     }
 
     fn spawn(&self, member: Member, how: Start) -> Result<Child, EngineError> {
-        let zenoh = self.zenoh.as_ref().map(|z| (z.endpoint.as_str(), z.secret.as_deref()));
-        let mut cmd = member_command(&self.exe, self.bus.run_id(), &self.scenarios[&how.epoch], member, how, zenoh);
+        let via = match &self.zenoh {
+            None => Via::Ipc,
+            // On the orchestrator's host quiet sends stay quiet (see Ringing).
+            Some(z) if z.gateways => Via::Ipc,
+            Some(z) => Via::Zenoh { router: &z.endpoint, secret: z.secret.as_deref() },
+        };
+        let mut cmd = member_command(&self.exe, self.bus.run_id(), &self.scenarios[&how.epoch], member, how, via);
         cmd.spawn().map_err(|source| EngineError::Start { member, source })
     }
 
@@ -560,7 +705,7 @@ impl Supervisor for ProcessSupervisor {
     type Endpoint = ProcessEndpoint;
 
     fn open(&mut self, members: &[Member], sizing: Sizing) -> Result<ProcessEndpoint, EngineError> {
-        if let Some(z) = &self.zenoh {
+        if let Some(z) = self.zenoh.as_ref().filter(|z| !z.gateways) {
             z.router.register(members);
             let auth = z.secret.clone().map(|file| Auth { file });
             let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![z.endpoint.clone()], auth };
@@ -576,11 +721,15 @@ impl Supervisor for ProcessSupervisor {
         for &m in members.iter().filter(|&&m| m != Member::ORCHESTRATOR) {
             ep.connect(m)?;
         }
+        if self.zenoh.is_some() {
+            let elsewhere = self.open_gateways(members, limits)?;
+            ep = ep.ringing(Ringing::To(elsewhere));
+        }
         Ok(ProcessEndpoint::Ipc(Box::new(ep)))
     }
 
     fn prepare(&mut self, members: &[Member]) -> Result<(), EngineError> {
-        if let Some(z) = &self.zenoh {
+        if let Some(z) = self.zenoh.as_ref().filter(|z| !z.gateways) {
             z.router.register(members);
             return Ok(());
         }
@@ -590,7 +739,15 @@ impl Supervisor for ProcessSupervisor {
         }
         let limits = self.limits.expect("the run's services are open before members join");
         self.services.push(create_services(self.node(), &new, limits)?);
-        self.prepared.extend(new);
+        self.prepared.extend(new.iter().copied());
+        if let Some(g) = self.zenoh.as_ref().and_then(|z| z.gateway.as_ref()) {
+            g.gateway.add(&new).map_err(|why| self.gateway_failed(why))?;
+            let names: Vec<String> = new.iter().map(ToString::to_string).collect();
+            for host in self.host_names() {
+                let request = HostRequest::Prepare { run: self.bus.run_id().to_owned(), members: names.clone() };
+                self.ask(&host, "prepare joining members", &request)?;
+            }
+        }
         Ok(())
     }
 
@@ -621,19 +778,8 @@ impl Supervisor for ProcessSupervisor {
             z.remote.orphans.retain(|o| o.member != member);
         }
         if let Some(host) = self.host_of(member) {
-            let run = self.bus.run_id().to_owned();
-            let router = self.zenoh.as_ref().and_then(|z| z.remote.links.get(&host)).map(|l| l.router.clone());
-            let request = HostRequest::Start {
-                run,
-                router: router.unwrap_or_default(),
-                member: member.to_string(),
-                incarnation: how.incarnation,
-                epoch: how.epoch,
-                window: how.window,
-            };
-            match self.ask(&host, &format!("start {member}"), &request) {
-                Ok(answer) => {
-                    let pid = if let HostAnswer::Pid(pid) = answer { pid } else { 0 };
+            match self.start_on(&host, member, how) {
+                Ok(pid) => {
                     let z = self.zenoh.as_mut().expect("placed members run over Zenoh");
                     z.remote.running.insert(member, (host, how.incarnation, pid));
                     return Ok(());
@@ -647,6 +793,7 @@ impl Supervisor for ProcessSupervisor {
                 }
             }
         }
+        self.route(member, how.incarnation, None)?;
         if let Some(i) = self.procs.iter().position(|(m, _)| *m == member) {
             let (_, mut old) = self.procs.remove(i);
             let _ = old.kill();
@@ -775,6 +922,10 @@ impl Drop for ProcessSupervisor {
             let _ = self.ask(&host, "stop the run", &HostRequest::StopRun { run: self.bus.run_id().to_owned() });
         }
         Self::reap_procs(&mut self.procs, Duration::ZERO);
+        // The gateway's ports before the services they are of.
+        if let Some(z) = self.zenoh.as_mut() {
+            z.gateway = None;
+        }
         self.services.clear();
         self.node = None;
         self.bus.remove_files();

@@ -23,4 +23,4 @@ pub use reply::{Answer, MemberStatus, Refusal, Reply, Status};
 pub use request::{Command, Join, JoinPart};
 
 /// The protocol version this build speaks.
-pub const VERSION: u16 = 2;
+pub const VERSION: u16 = 3;

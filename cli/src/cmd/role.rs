@@ -10,7 +10,7 @@ use std::time::Duration;
 use anyhow::Context as _;
 use clap::Args;
 use twinlayer_bus::control::{Answer, Command, Join, JoinPart};
-use twinlayer_bus::ipc::{IpcEndpoint, RunBus};
+use twinlayer_bus::ipc::{IpcEndpoint, Ringing, RunBus};
 use twinlayer_bus::mailbox::{Mailbox, WaitError};
 use twinlayer_bus::msg::{Member, Role};
 use twinlayer_bus::registry::{self, RunInfo};
@@ -64,6 +64,12 @@ pub struct RoleArgs {
     /// orchestrator's, `tcp/127.0.0.1:PORT`) instead of iceoryx2.
     #[arg(long, value_name = "ENDPOINT", conflicts_with = "join")]
     pub zenoh: Option<String>,
+    /// Started by the daemon of host NAME (`twinlayer host`): the run's
+    /// iceoryx2 namespace is that host's, and every send rings the
+    /// receiver's bell, quiet ones too (the host's gateway, which carries
+    /// what goes to other hosts, is woken only by a ring).
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["join", "zenoh"])]
+    pub host: Option<String>,
     /// With --zenoh, the file of `user:password` to present to the router.
     #[arg(long, value_name = "FILE", requires = "zenoh")]
     pub zenoh_secret: Option<PathBuf>,
@@ -149,8 +155,12 @@ struct Attached {
 fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Result<Attached> {
     let path = args.scenario.as_deref().context("`--scenario` is required without `--join`")?;
     let scenario = load(path).map_err(crate::Invalid)?;
-    let bus = RunBus::new(&args.run)?;
+    let bus = match &args.host {
+        Some(host) => RunBus::on_host(&args.run, host)?,
+        None => RunBus::new(&args.run)?,
+    };
     let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
+    let ep = if args.host.is_some() { ep.ringing(Ringing::Always) } else { ep };
     let mut mb = Mailbox::new(ep, POLL);
     mb.set_epoch(args.epoch);
     let parent = std::os::unix::process::parent_id();

@@ -273,7 +273,11 @@ pub fn as_processes(
             Some(port) => port,
             None => std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port(),
         };
-        sup = sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone(), placement.secret.clone())?;
+        sup = if placement.hosts.is_empty() {
+            sup.over_zenoh(port)?
+        } else {
+            sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone(), placement.secret.clone())?
+        };
     }
     let info = RunInfo {
         run: run_id.to_owned(),
