@@ -10,11 +10,13 @@
 //! member's inbox, ringing its bell, through a publisher per original sender,
 //! so that each sender's messages keep their order and their own buffer.
 //!
-//! Two threads, each owning its iceoryx2 ports: *out* waits on the proxies'
-//! bells (an iceoryx2 WaitSet) and forwards; *in* takes what the Zenoh
-//! subscriptions hand it, and the handle's changes of the routes. A change
-//! returns once both threads apply it, so a member started after it is
-//! reached at once. The transport is the same iceoryx2 every member uses on
+//! *Out*, a thread owning its iceoryx2 ports, waits on the proxies' bells
+//! (an iceoryx2 WaitSet) and forwards. What arrives is published from the
+//! Zenoh subscription's callback itself, through thread-safe ports (the same
+//! shared memory; one wake-up less per message than handing it to a thread
+//! of ours). *In*, a thread, applies the handle's changes of the routes. A
+//! change returns once both threads apply it, so a member started after it
+//! is reached at once. The transport is the same iceoryx2 every member uses on
 //! one host: a run's members do not know on which host their peers are.
 
 use std::collections::{BTreeMap, HashMap};
@@ -24,7 +26,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::prelude::{CallbackProgression, ServiceName, WaitSetBuilder, ipc};
+use iceoryx2::prelude::{CallbackProgression, ServiceName, WaitSetBuilder, ipc, ipc_threadsafe};
 use iceoryx2::waitset::WaitSetGuard;
 use zenoh::Wait as _;
 use zenoh::qos::CongestionControl;
@@ -89,11 +91,6 @@ impl Shared {
 
 /// What the *in* thread is handed.
 enum In {
-    /// Bytes from Zenoh for `to`, a member of this host.
-    Data {
-        to: Member,
-        bytes: Vec<u8>,
-    },
     /// `member` runs as `incarnation`, on this host or elsewhere.
     Route {
         member: Member,
@@ -115,6 +112,47 @@ enum In {
         done: mpsc::Sender<Result<(), String>>,
     },
     Stop,
+}
+
+/// The ports into this host's members' inboxes, used from Zenoh's callbacks:
+/// a publisher per original sender and receiver (`None`: senders whose
+/// header names no member, forwarded for the receiver to count).
+struct Deliveries {
+    /// Gone once the gateway stops: a late callback then delivers nothing.
+    node: Option<iceoryx2::node::Node<ipc_threadsafe::Service>>,
+    ports: HashMap<(Option<Member>, Member), Peer<ipc_threadsafe::Service>>,
+    max_len: usize,
+    malformed: u64,
+}
+
+impl Deliveries {
+    /// Publishes the message in `bytes` into `to`'s inbox and rings its bell.
+    fn deliver(&mut self, to: Member, bytes: &[u8]) {
+        let Some(node) = &self.node else { return };
+        let Ok((header, payload)) = decode_raw(bytes) else {
+            self.malformed += 1;
+            tracing::warn!(member = %to, malformed = self.malformed, "gateway: skipped {} bytes that are no message", bytes.len());
+            return;
+        };
+        if payload.len() > self.max_len {
+            tracing::warn!(member = %to, len = payload.len(), "gateway: skipped a message longer than the run's");
+            return;
+        }
+        let from = header.message(&[]).ok().map(|m| m.from);
+        let port = match self.ports.entry((from, to)) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => match Peer::open(node, to, self.max_len) {
+                Ok(p) => e.insert(p),
+                Err(err) => {
+                    tracing::warn!(member = %to, "gateway: cannot reach: {err}");
+                    return;
+                }
+            },
+        };
+        if let Err(e) = port.publish(header, &payload, true) {
+            tracing::warn!(member = %to, "gateway: cannot deliver: {e}");
+        }
+    }
 }
 
 /// A host's gateway for one run.
@@ -145,10 +183,10 @@ impl Gateway {
         };
         let mut threads = Vec::new();
         {
-            let (bus, shared, to_in) = (bus.clone(), Arc::clone(&shared), to_in.clone());
+            let (bus, shared) = (bus.clone(), Arc::clone(&shared));
             threads.push(spawn(
                 "gateway-in",
-                Box::new(move || inbound(&bus, session, max_len, &shared, &to_in, &from_handle, &ready_tx)),
+                Box::new(move || inbound(&bus, session, max_len, &shared, &from_handle, &ready_tx)),
             )?);
         }
         let net = ready.recv().unwrap_or_else(|_| {
@@ -224,18 +262,25 @@ impl Drop for Gateway {
     }
 }
 
-/// The *in* thread: opens the session (handing it back), then publishes what
-/// Zenoh brings for this host's members and applies the handle's changes.
+/// The *in* thread: opens the session (handing it back), then applies the
+/// handle's changes: this host's members' Zenoh inboxes, whose callbacks
+/// deliver into their iceoryx2 inboxes, and the proxies *out* keeps.
 fn inbound(
     bus: &RunBus,
     session: Session,
     max_len: usize,
     shared: &Shared,
-    to_in: &mpsc::Sender<In>,
     requests: &mpsc::Receiver<In>,
     ready: &mpsc::Sender<Result<ZenohBus, OpenError>>,
 ) {
-    let setup = || -> Result<(ZenohBus, RunNode, Notifier<ipc::Service>, _), OpenError> {
+    type Ready = (
+        ZenohBus,
+        RunNode,
+        Notifier<ipc::Service>,
+        iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+        Arc<Mutex<Deliveries>>,
+    );
+    let setup = || -> Result<Ready, OpenError> {
         let net = match session {
             Session::Open { key, config } => ZenohBus::open(&key, &[], &config)?,
             Session::Use(net) => net,
@@ -245,9 +290,15 @@ fn inbound(
         let name = ServiceName::new(BELL).map_err(|e| fail(cause(e)))?;
         let bell = node.service_builder(&name).event().open_or_create().map_err(|e| fail(cause(e)))?;
         let notifier = bell.notifier_builder().create().map_err(|e| fail(cause(e)))?;
-        Ok((net, node, notifier, bell))
+        let deliveries = Deliveries {
+            node: Some(bus.threadsafe_node("gateway-deliver")?),
+            ports: HashMap::new(),
+            max_len,
+            malformed: 0,
+        };
+        Ok((net, node, notifier, bell, Arc::new(Mutex::new(deliveries))))
     };
-    let (net, node, notifier, _bell) = match setup() {
+    let (net, _node, notifier, _bell, deliveries) = match setup() {
         Ok(s) => s,
         Err(e) => {
             let _ = ready.send(Err(e));
@@ -257,10 +308,6 @@ fn inbound(
     let _ = ready.send(Ok(net.clone()));
     // This host's members' Zenoh inboxes, by member: incarnation and subscription.
     let mut inboxes: HashMap<Member, (u32, zenoh::pubsub::Subscriber<()>)> = HashMap::new();
-    // A publisher into a member's inbox per sender (`None`: senders whose
-    // header names no member, forwarded for the receiver to count).
-    let mut ports: HashMap<(Option<Member>, Member), Peer> = HashMap::new();
-    let mut malformed = 0u64;
     let ring_out = |shared: &Shared| -> Result<u64, String> {
         let version = {
             let mut r = shared.lock();
@@ -272,11 +319,10 @@ fn inbound(
     };
     let await_out = |shared: &Shared, version: u64| -> Result<(), String> {
         let r = shared.lock();
-        let (r, _) = shared
+        let (mut r, _) = shared
             .changed
             .wait_timeout_while(r, APPLY, |r| r.applied_out < version && r.failed.is_none())
             .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let mut r = r;
         match (r.failed.clone(), r.refused.take()) {
             (Some(why), _) | (None, Some(why)) => Err(why),
             (None, None) if r.applied_out >= version => Ok(()),
@@ -286,42 +332,17 @@ fn inbound(
     while let Ok(request) = requests.recv() {
         match request {
             In::Stop => break,
-            In::Data { to, bytes } => {
-                let Ok((header, payload)) = decode_raw(&bytes) else {
-                    malformed += 1;
-                    tracing::warn!(member = %to, malformed, "gateway: skipped {} bytes that are no message", bytes.len());
-                    continue;
-                };
-                let from = header.message(&[]).ok().map(|m| m.from);
-                if payload.len() > max_len {
-                    tracing::warn!(member = %to, len = payload.len(), "gateway: skipped a message longer than the run's");
-                    continue;
-                }
-                let port = match ports.entry((from, to)) {
-                    std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-                    std::collections::hash_map::Entry::Vacant(e) => match Peer::open(&node, to, max_len) {
-                        Ok(p) => e.insert(p),
-                        Err(err) => {
-                            tracing::warn!(member = %to, "gateway: cannot reach: {err}");
-                            continue;
-                        }
-                    },
-                };
-                if let Err(e) = port.publish(header, &payload, true) {
-                    tracing::warn!(member = %to, "gateway: cannot deliver: {e}");
-                }
-            }
             In::Route { member, incarnation, here, done } => {
                 let result = (|| -> Result<(), String> {
                     if here {
                         if inboxes.get(&member).is_none_or(|(i, _)| *i != incarnation) {
-                            let tx = to_in.clone();
+                            let deliveries = Arc::clone(&deliveries);
                             let sub = net
                                 .session()
                                 .declare_subscriber(net.inbox(member, incarnation))
                                 .callback(move |s| {
-                                    let _ =
-                                        tx.send(In::Data { to: member, bytes: s.payload().to_bytes().into_owned() });
+                                    let mut d = deliveries.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                                    d.deliver(member, &s.payload().to_bytes());
                                 })
                                 .wait()
                                 .map_err(|e| format!("cannot subscribe to {member}'s inbox: {e}"))?;
@@ -357,7 +378,12 @@ fn inbound(
         }
     }
     drop(inboxes);
-    ports.clear();
+    // A callback still under way (or late) finds no ports.
+    {
+        let mut d = deliveries.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        d.ports.clear();
+        d.node = None;
+    }
     let _ = notifier.notify();
 }
 

@@ -17,6 +17,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{
     CallbackProgression, Config, FileName, NodeName, Path, SemanticString, ServiceName, SignalHandlingMode, ipc,
+    ipc_threadsafe,
 };
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -42,8 +43,8 @@ pub const SHM: &str = "/dev/shm";
 /// A process's node in a run (its iceoryx2 handle).
 pub type RunNode = Node<ipc::Service>;
 
-type Inbox = publish_subscribe::PortFactory<ipc::Service, [f64], Header>;
-type Bell = event::PortFactory<ipc::Service>;
+type Inbox<S = ipc::Service> = publish_subscribe::PortFactory<S, [f64], Header>;
+type Bell<S = ipc::Service> = event::PortFactory<S>;
 
 /// How much of iceoryx2's own log reaches tracing: errors only by default
 /// (its one routine warning, "No config file was loaded", is about running
@@ -155,13 +156,24 @@ impl RunBus {
     /// A node of this run named `name`, for a process that is not a member
     /// (such as `twinlayer ctl`); signal handling off, as for [`RunBus::node`].
     pub fn named_node(&self, name: &str) -> Result<Node<ipc::Service>, OpenError> {
+        self.node_of(name)
+    }
+
+    /// A node whose ports may be shared between threads (the same shared
+    /// memory as [`RunBus::node`]'s; only the process-local handles differ):
+    /// a gateway's, whose Zenoh callbacks publish into members' inboxes.
+    pub(crate) fn threadsafe_node(&self, name: &str) -> Result<Node<ipc_threadsafe::Service>, OpenError> {
+        self.node_of(name)
+    }
+
+    fn node_of<S: iceoryx2::service::Service>(&self, name: &str) -> Result<Node<S>, OpenError> {
         let fail = |source| OpenError::Node { name: name.to_owned(), source };
         let node_name = NodeName::new(name).map_err(|e| fail(cause(e)))?;
         NodeBuilder::new()
             .config(&self.config)
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(|e| fail(cause(e)))
     }
 
@@ -334,16 +346,16 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
 }
 
 /// The ports to one member's inbox and bell.
-pub(crate) struct Peer {
-    publisher: Publisher<ipc::Service, [f64], Header>,
-    notifier: Notifier<ipc::Service>,
-    _services: (Inbox, Bell),
+pub(crate) struct Peer<S: iceoryx2::service::Service = ipc::Service> {
+    publisher: Publisher<S, [f64], Header>,
+    notifier: Notifier<S>,
+    _services: (Inbox<S>, Bell<S>),
 }
 
-impl Peer {
+impl<S: iceoryx2::service::Service> Peer<S> {
     /// Opens a publisher (for payloads of up to `max_len` values) and a
     /// notifier to `to` on `node`.
-    pub(crate) fn open(node: &Node<ipc::Service>, to: Member, max_len: usize) -> Result<Self, OpenError> {
+    pub(crate) fn open(node: &Node<S>, to: Member, max_len: usize) -> Result<Self, OpenError> {
         let services = open_services(node, to)?;
         let err = |what, source| OpenError::Service { what, member: to, source };
         let publisher = services
@@ -420,7 +432,10 @@ pub struct IpcEndpoint {
     node: Node<ipc::Service>,
 }
 
-pub(crate) fn open_services(node: &Node<ipc::Service>, m: Member) -> Result<(Inbox, Bell), OpenError> {
+pub(crate) fn open_services<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    m: Member,
+) -> Result<(Inbox<S>, Bell<S>), OpenError> {
     let err = |what, source| OpenError::Service { what, member: m, source };
     let inbox = node
         .service_builder(&service_name(m, "inbox", &inbox_name(m))?)

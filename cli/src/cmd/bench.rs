@@ -53,8 +53,9 @@ pub struct BenchArgs {
     /// Instead of the table: the paper's system with members on other hosts,
     /// placed by a hosts file as for `run --hosts` (say, the agents on a
     /// second host whose daemon runs `twinlayer host`). Prints the Zenoh round
-    /// trips on this host and to each host, the hops of a step's critical path
-    /// that cross hosts, the bound they imply, and the steps/s measured.
+    /// trips on this host and to each host, the iceoryx2 hop, the hops of a
+    /// step's critical path that cross hosts, the bound they imply, and the
+    /// steps/s measured.
     #[arg(long, value_name = "FILE")]
     pub hosts: Option<PathBuf>,
     /// With --hosts, the `user:password` file the daemons were started with.
@@ -337,24 +338,41 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
         crate::say!("round trip to host {} ({}, to its daemon and back): {:.0} µs", h.name, h.endpoint, rtt * 1e6);
         net.insert(h.name.clone(), rtt);
     }
-    // A hop costs a member → router → member hop on one host; one that
-    // crosses hosts adds a network leg per remote host it touches (members
-    // on other hosts are clients of the orchestrator's router).
+    let wake = ping_pong(args.round_trips)? / 2.0;
+    crate::say!(
+        "iceoryx2 hop between processes on this host (an event ping-pong's half round trip): {:.0} µs",
+        wake * 1e6
+    );
+    // Members talk iceoryx2 on every host; a hop that crosses hosts goes
+    // through its host's gateway and the other's (two iceoryx2 hops) and a
+    // network leg per remote host it touches (the gateways of other hosts
+    // are clients of the orchestrator's router, in the orchestrator's
+    // process beside this host's gateway). Beside it, the cost model where
+    // every member holds its own Zenoh session: a member → router → member
+    // hop for each, plus the same legs.
     let (o, a, t, g) = (Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(1), Member::agent(1));
     let path = [(o, a), (a, t), (t, g), (g, a), (a, g), (g, o)];
-    let (mut per_step, mut legs) = (0.0, 0);
+    let (mut gateways, mut sessions, mut legs, mut crossings) = (0.0, 0.0, 0, 0);
     for (from, to) in path {
-        per_step += local / 2.0;
         let (hf, ht) = (placement.host_of(from), placement.host_of(to));
-        if hf != ht {
-            for h in [hf, ht].into_iter().flatten() {
-                per_step += net[h] / 2.0;
-                legs += 1;
-            }
+        sessions += local / 2.0;
+        if hf == ht {
+            gateways += wake;
+            continue;
+        }
+        crossings += 1;
+        gateways += 2.0 * wake;
+        for h in [hf, ht].into_iter().flatten() {
+            gateways += net[h] / 2.0;
+            sessions += net[h] / 2.0;
+            legs += 1;
         }
     }
-    let bound = 1.0 / per_step;
-    crate::say!("critical path of a step (W = 1): {CRITICAL_HOPS} hops, {legs} network legs: bound {bound:.0} steps/s");
+    let (bound, sessions_bound) = (1.0 / gateways, 1.0 / sessions);
+    crate::say!(
+        "critical path of a step (W = 1): {CRITICAL_HOPS} hops, {crossings} of them across hosts, {legs} network legs: \
+         bound {bound:.0} steps/s through gateways ({sessions_bound:.0} if every member held a Zenoh session)"
+    );
     let (strict, startup, _) = run_rate(&s, 1, Transport::Zenoh, &placement)?;
     let (windowed, _, _) = run_rate(&s, args.window, Transport::Zenoh, &placement)?;
     crate::say!(
@@ -366,6 +384,7 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
     if args.json {
         let j = serde_json::json!({
             "local_round_trip_s": local, "host_round_trip_s": net, "legs_between_hosts": legs,
+            "iceoryx2_hop_s": wake, "crossings": crossings, "sessions_bound_steps_per_s": sessions_bound,
             "bound_steps_per_s": bound, "strict_steps_per_s": strict, "windowed_steps_per_s": windowed,
             "window": args.window, "startup_s": startup,
         });
