@@ -623,13 +623,16 @@ impl<S: Supervisor> Drive<'_, S> {
         }))
     }
 
-    /// Records the hosts the supervisor gave up on.
-    fn note_lost_hosts(&mut self, k: u64, recorder: &mut Recorder) {
+    /// Records the hosts the supervisor gave up on; returns their members.
+    fn note_lost_hosts(&mut self, k: u64, recorder: &mut Recorder) -> Vec<Member> {
+        let mut lost = Vec::new();
         for loss in self.sup.lost_hosts() {
+            lost.extend(loss.members.iter().copied());
             let members = loss.members.iter().map(Member::to_string).collect();
             recorder
                 .push_event(Event { step: k, kind: EventKind::HostLost { host: loss.host, why: loss.why, members } });
         }
+        lost
     }
 
     /// The fault policy, for a member that died or members that are late at step k.
@@ -642,12 +645,21 @@ impl<S: Supervisor> Drive<'_, S> {
         respawns: &mut HashMap<Member, u32>,
         recorder: &mut Recorder,
     ) -> Result<Handled, EngineError> {
-        self.note_lost_hosts(k, recorder);
-        let members = match &why {
+        let lost = self.note_lost_hosts(k, recorder);
+        let mut members = match &why {
             Why::Interrupted => return Ok(Handled::End(Ending::Interrupted)),
             Why::Died(e, _) => vec![e.member],
             Why::Late(members, _) => members.clone(),
         };
+        // A lost host's followers leave together (each one's end, reported
+        // after, then concerns no member).
+        if self.opts.on_fault == FaultPolicy::Drop && members.iter().any(|m| lost.contains(m)) {
+            for m in lost.into_iter().filter(|m| self.peers.contains(m)) {
+                if !members.contains(&m) {
+                    members.push(m);
+                }
+            }
+        }
         let most = members.iter().map(|m| *respawns.get(m).unwrap_or(&0)).max().unwrap_or(0);
         if self.opts.on_fault == FaultPolicy::Stop || most >= RESPAWNS_PER_STEP {
             let also = if most > 0 { format!(" (after {most} respawns at this step)") } else { String::new() };

@@ -846,6 +846,10 @@ impl Supervisor for ProcessSupervisor {
     }
 
     fn reap(&mut self, members: &[Member], grace: Duration) {
+        // Members of a lost host that leave: their ends concern no one.
+        if let Some(z) = self.zenoh.as_mut() {
+            z.remote.orphans.retain(|o| !members.contains(&o.member));
+        }
         // Remote members were told to stop over the bus: waited for, then killed.
         let until = Instant::now() + grace;
         while members.iter().any(|m| self.zenoh.as_ref().is_some_and(|z| z.remote.running.contains_key(m)))

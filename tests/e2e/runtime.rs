@@ -403,3 +403,47 @@ fn a_host_with_a_secret_refuses_others() {
     assert_clean(&w, &run_id(&w, "ok"));
     let _ = edge.child.kill();
 }
+
+/// Guards `--on-fault drop` across hosts: when a host is lost, its
+/// followers leave together, at one step (here followers 3 and 4, whose
+/// agents and twin-4 ran on `edge`, its daemon killed with SIGKILL), rather
+/// than being started again; the run goes on with the others to the end,
+/// the record names the host and both drops, nothing is respawned, and the
+/// record replays to the same bits.
+#[test]
+fn a_lost_hosts_followers_leave_under_drop() {
+    let _g = serial();
+    let w = Work::new();
+    let mut edge = daemon(&w, "edge", &[]);
+    w.write(
+        "hosts.toml",
+        &format!(
+            "[[host]]\nname = \"edge\"\nendpoint = \"{}\"\nmembers = [\"agent-3\", \"agent-4\", \"twin-4\"]\n",
+            edge.endpoint
+        ),
+    );
+    let args = ["-q", "run", "paper", "--hosts", "hosts.toml", "--on-fault", "drop", "--rate", "300", "--out", "drop"];
+    let run = start(&w, &args, &[]);
+    wait_for_step(&w, "drop", 20);
+    assert!(signal("KILL", edge.child.id()));
+    let _ = edge.child.wait();
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let events = read(&w.path("drop/events.jsonl"));
+    assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
+    let steps_of = |needle: &str| -> Vec<u64> {
+        events
+            .lines()
+            .filter(|l| l.contains(needle))
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["step"].as_u64().unwrap())
+            .collect()
+    };
+    let (drop3, drop4) = (steps_of("{\"follower\":3}"), steps_of("{\"follower\":4}"));
+    assert!(drop3.len() == 1 && drop3 == drop4, "followers 3 and 4 did not leave together: {events}");
+    assert_eq!(steps_of("host-lost"), drop3, "they left at the step the host was lost");
+    assert!(!events.contains("\"respawned\""), "a member was started again: {events}");
+    let o = w.run(&["-q", "replay", "drop"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("drop-replay/trajectory.csv")) == read(&w.path("drop/trajectory.csv")), "the replay differs");
+    assert_clean(&w, &run_id(&w, "drop"));
+}
