@@ -295,6 +295,10 @@ fn draw_panel<DB: DrawingBackend>(
         _ => (0.0, 1.0),
     };
     let (y0, y1) = y_range(p);
+    // Values far beyond the axis (which stops at ±1e300) are drawn one span
+    // past it: off the chart all the same, at pixels that fit plotters' i32.
+    let span = y1 - y0;
+    let near = |y: f64| y.clamp(y0 - span, y1 + span);
     // Whole steps: at most one tick per step on a short window.
     let x_ticks = ((x1 - x0) as usize + 1).min(10);
     let mut chart = ChartBuilder::on(area)
@@ -327,8 +331,8 @@ fn draw_panel<DB: DrawingBackend>(
             .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], shade.filled()));
     }
     if let Some((label, env)) = &p.envelope {
-        let mut outline: Vec<(f64, f64)> = env.iter().map(|&(k, lo, _)| (k, lo)).collect();
-        outline.extend(env.iter().rev().map(|&(k, _, hi)| (k, hi)));
+        let mut outline: Vec<(f64, f64)> = env.iter().map(|&(k, lo, _)| (k, near(lo))).collect();
+        outline.extend(env.iter().rev().map(|&(k, _, hi)| (k, near(hi))));
         let fill = RGBColor(70, 130, 180).mix(0.25);
         chart
             .draw_series(std::iter::once(Polygon::new(outline, fill.filled())))?
@@ -338,7 +342,7 @@ fn draw_panel<DB: DrawingBackend>(
     if let Some((b, label)) = &p.band {
         let red = RGBColor(200, 0, 0);
         for y in [*b, -*b] {
-            let line = DashedLineSeries::new(vec![(x0, y), (x1, y)], 8, 5, red.stroke_width(2));
+            let line = DashedLineSeries::new(vec![(x0, near(y)), (x1, near(y))], 8, 5, red.stroke_width(2));
             let s = chart.draw_series(line)?;
             if y > 0.0 {
                 s.label(label.as_str())
@@ -350,13 +354,14 @@ fn draw_panel<DB: DrawingBackend>(
         let style = l.color.stroke_width(l.width);
         let color = l.color;
         let width = l.width;
-        let s = if l.points.len() == 1 {
+        let points: Vec<(f64, f64)> = l.points.iter().map(|&(x, y)| (x, near(y))).collect();
+        let s = if points.len() == 1 {
             // One step: a line of one point draws nothing.
-            chart.draw_series(l.points.iter().map(|&p| Circle::new(p, 3, style.filled())))?
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, style.filled())))?
         } else if l.dashed {
-            chart.draw_series(DashedLineSeries::new(l.points.clone(), 6, 4, style))?
+            chart.draw_series(DashedLineSeries::new(points, 6, 4, style))?
         } else {
-            chart.draw_series(LineSeries::new(l.points.clone(), style))?
+            chart.draw_series(LineSeries::new(points, style))?
         };
         s.label(l.label.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width)));
