@@ -12,8 +12,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use crate::common::{
-    Daemon, Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, stderr,
-    wait_for_step, wait_until_stepping,
+    Daemon, Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, status,
+    stderr, wait_for_step, wait_until_stepping,
 };
 
 /// Guards the core promise: for every shipped scenario (the 64-follower ring
@@ -446,4 +446,37 @@ fn a_lost_hosts_followers_leave_under_drop() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("drop-replay/trajectory.csv")) == read(&w.path("drop/trajectory.csv")), "the replay differs");
     assert_clean(&w, &run_id(&w, "drop"));
+}
+
+/// Guards a daemon serving two runs at once: each run has its own
+/// services and gateway on the host (and its own Zenoh keys), so two runs
+/// with their agents on the same daemon, side by side, both write the sim's
+/// trajectory, and both leave nothing behind.
+#[test]
+fn one_daemon_serves_two_runs_at_once() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    let want = read(&w.path("sim/trajectory.csv"));
+    let mut edge = daemon(&w, "edge", &[]);
+    w.write(
+        "hosts.toml",
+        &format!("[[host]]\nname = \"edge\"\nendpoint = \"{}\"\nmembers = [\"agent-*\"]\n", edge.endpoint),
+    );
+    let first = start(&w, &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "500", "--out", "one"], &[]);
+    wait_for_step(&w, "one", 10);
+    let second = start(
+        &w,
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--window", "4", "--rate", "500", "--out", "two"],
+        &[],
+    );
+    wait_for_step(&w, "two", 10);
+    assert!(status(&w, "one").is_some(), "the first run ended before the second was under way");
+    for (run, out) in [(first, "one"), (second, "two")] {
+        let o = run.wait();
+        assert!(o.status.success(), "{out}: {}", stderr(&o));
+        assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{out}: the trajectory changed");
+        assert_clean(&w, &run_id(&w, out));
+    }
+    let _ = edge.child.kill();
 }
