@@ -37,6 +37,12 @@ pub fn root_base() -> PathBuf {
     let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
     PathBuf::from(format!("/tmp/twinlayer-{uid}"))
 }
+/// The id from which the iceoryx2 namespace of run `run_id` on host `host`
+/// is derived ([`RunBus::on_host`]).
+pub fn host_run_id(run_id: &str, host: &str) -> String {
+    format!("{run_id}@{host}")
+}
+
 /// Where shared memory files appear.
 pub const SHM: &str = "/dev/shm";
 
@@ -109,7 +115,7 @@ impl RunBus {
     /// members': a key of its own, so that hosts that share a machine (and
     /// its /dev/shm) never share a service. The run id stays `run_id`.
     pub fn on_host(run_id: &str, host: &str) -> Result<Self, OpenError> {
-        let mut bus = Self::in_root(&format!("{run_id}@{host}"), &root_base())?;
+        let mut bus = Self::in_root(&host_run_id(run_id, host), &root_base())?;
         bus.run_id = run_id.to_owned();
         Ok(bus)
     }

@@ -178,6 +178,15 @@ pub fn assert_clean(w: &Work, id: &str) {
     assert!(!bus.root().exists(), "{} left", bus.root().display());
 }
 
+/// Asserts that nothing of run `id` is left in the iceoryx2 namespace of
+/// host `host` (a daemon of the test's on this machine) within 5 s: its
+/// daemon removed it at the run's end, or, killed, when it started again.
+pub fn assert_host_clean(w: &Work, id: &str, host: &str) {
+    let bus = RunBus::in_root(&twinlayer_bus::ipc::host_run_id(id, host), &w.runtime_dir()).unwrap();
+    let clean = || bus.shm_files().is_empty() && !bus.root().exists();
+    assert!(eventually(Duration::from_secs(5), clean), "{id} left {:?} on host {host}", bus.shm_files());
+}
+
 /// The run's namespace as the test's runs see it.
 pub fn bus(w: &Work, id: &str) -> RunBus {
     RunBus::in_root(id, &w.runtime_dir()).unwrap()

@@ -12,8 +12,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use crate::common::{
-    Daemon, Work, assert_clean, bus, eventually, json, member_of, processes_with, read, run_id, serial, start, status,
-    stderr, wait_for_step, wait_until_stepping,
+    Daemon, Work, assert_clean, assert_host_clean, bus, eventually, json, member_of, processes_with, read, run_id,
+    serial, start, status, stderr, wait_for_step, wait_until_stepping,
 };
 
 /// Guards the core promise: for every shipped scenario (the 64-follower ring
@@ -355,6 +355,7 @@ fn members_on_another_host_keep_the_trajectory() {
     assert!(events.contains("on host edge"), "no remote member was killed and respawned: {events}");
     assert!(read(&w.path("h/placement.toml")).contains("\"agent-1\" = \"edge\""));
     assert_clean(&w, &run_id(&w, "h"));
+    assert_host_clean(&w, &run_id(&w, "h"), "edge");
 
     let run = start(&w, &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "300", "--out", "lost"], &[]);
     wait_for_step(&w, "lost", 20);
@@ -372,6 +373,10 @@ fn members_on_another_host_keep_the_trajectory() {
     let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "nohost"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
+    // The killed daemon's shared memory goes when a daemon starts there again.
+    let mut again = daemon(&w, "edge", &[]);
+    assert_host_clean(&w, &run_id(&w, "lost"), "edge");
+    let _ = again.child.kill();
 }
 
 /// Guards the host daemon's authentication: a daemon started with
@@ -401,6 +406,7 @@ fn a_host_with_a_secret_refuses_others() {
     assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
     assert!(read(&w.path("ok/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
     assert_clean(&w, &run_id(&w, "ok"));
+    assert_host_clean(&w, &run_id(&w, "ok"), "edge");
     let _ = edge.child.kill();
 }
 
@@ -446,6 +452,10 @@ fn a_lost_hosts_followers_leave_under_drop() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("drop-replay/trajectory.csv")) == read(&w.path("drop/trajectory.csv")), "the replay differs");
     assert_clean(&w, &run_id(&w, "drop"));
+    // The killed daemon's shared memory goes when a daemon starts there again.
+    let mut again = daemon(&w, "edge", &[]);
+    assert_host_clean(&w, &run_id(&w, "drop"), "edge");
+    let _ = again.child.kill();
 }
 
 /// Guards a daemon serving two runs at once: each run has its own
@@ -477,6 +487,7 @@ fn one_daemon_serves_two_runs_at_once() {
         assert!(o.status.success(), "{out}: {}", stderr(&o));
         assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{out}: the trajectory changed");
         assert_clean(&w, &run_id(&w, out));
+        assert_host_clean(&w, &run_id(&w, out), "edge");
     }
     let _ = edge.child.kill();
 }
