@@ -48,7 +48,7 @@ pub struct HostSpec {
     pub endpoint: String,
     /// Globs over member names (`agent-*`, `twin-3`, `leader`).
     pub members: Vec<String>,
-    /// The orchestrator's router as that host's members reach it, when it
+    /// The orchestrator's router as that host's gateway reaches it, when it
     /// is not the address this host sends from at the router's port (a NAT
     /// or a forwarded port between them): dialled as given.
     pub orchestrator: Option<String>,

@@ -256,7 +256,7 @@ struct Remote {
 
 /// The orchestrator's link to one host's daemon: a client session of the
 /// daemon's router, for requests, the reports of ends and liveliness. The
-/// members it starts connect straight to the orchestrator's router, so no
+/// host's gateway connects straight to the orchestrator's router, so no
 /// two routers ever connect: Zenoh 1.10's routers, linked through a third
 /// that then leaves, were seen to lose each other's declarations for
 /// minutes (a second run found its second host unreachable).
@@ -320,7 +320,7 @@ const HOST_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// The members of one run as OS processes.
 pub struct ProcessSupervisor {
-    /// Members talk over Zenoh rather than iceoryx2 when set.
+    /// With other hosts, or with every member on Zenoh: the Zenoh side.
     zenoh: Option<ZenohNet>,
     bus: RunBus,
     exe: PathBuf,
@@ -464,7 +464,7 @@ impl ProcessSupervisor {
         let mut links = HashMap::new();
         for h in &hosts {
             let link = HostLink::open(h, &key, auth.clone(), reach[&h.name].clone())?;
-            info!(host = %h.name, endpoint = %h.endpoint, members_connect_to = %link.router, "host daemon answers");
+            info!(host = %h.name, endpoint = %h.endpoint, gateway_connects_to = %link.router, "host daemon answers");
             links.insert(h.name.clone(), link);
         }
         let placement = placement.into_iter().map(|(m, h)| (m, Some(h))).collect();

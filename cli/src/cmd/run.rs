@@ -68,7 +68,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE", requires = "hosts")]
     pub secret: Option<std::path::PathBuf>,
     /// With --hosts, the TCP port of the orchestrator's Zenoh router, which
-    /// members on the other hosts connect to (open it in their firewalls);
+    /// the other hosts' gateways connect to (open it in their firewalls);
     /// default: any free port.
     #[arg(long, value_name = "PORT", requires = "hosts", value_parser = clap::value_parser!(u16).range(1..))]
     pub router_port: Option<u16>,
