@@ -48,11 +48,23 @@ pub fn finish(
     wall: f64,
 ) -> anyhow::Result<Exit> {
     warn_assumptions(out);
-    dir.write_trajectory(&out.rows)?;
-    dir.write_events(&out.events)?;
+    if let Some(e) = &out.journal_error {
+        eprintln!(
+            "error: the record cannot be written to {}: {e}\nits complete lines, up to step {}, are kept there",
+            dir.path().display(),
+            out.last_step
+        );
+        return Ok(Exit::Fault);
+    }
+    // A record that streamed to the folder as the run went is there already.
+    if !out.journaled {
+        dir.write_trajectory(&out.rows)?;
+        dir.write_events(&out.events)?;
+    }
     let summary = summarise(scenario, resolved, out, engine, wall);
     dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
     dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
+    dir.complete()?;
     // After the record and the summary: a figure that cannot be drawn loses nothing else.
     match twinlayer_report::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default()) {
         Ok(figures) => tracing::debug!(files = figures.len(), "figures drawn"),

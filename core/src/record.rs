@@ -189,6 +189,7 @@ pub fn csv(rows: &[Row]) -> String {
 
 /// Something that happened during a run, for `events.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(from = "EventLine")]
 pub struct Event {
     /// The step it happened at (or took effect at).
     pub step: u64,
@@ -225,7 +226,9 @@ pub enum EventKind {
         /// Which follower.
         follower: FollowerId,
     },
-    /// The run stopped with a breakdown.
+    /// The run stopped with a breakdown (its step is the event's: written
+    /// once, not again inside).
+    #[serde(serialize_with = "breakdown_line::write", deserialize_with = "breakdown_line::read")]
     Breakdown(Breakdown),
     /// A live change to the model took effect (a `ctl` command); `replay`
     /// applies it again at the same step.
@@ -271,6 +274,48 @@ pub enum EventKind {
     },
 }
 
+/// An event as read: the breakdown's step is the line's.
+#[derive(Deserialize)]
+struct EventLine {
+    step: u64,
+    #[serde(flatten)]
+    kind: EventKind,
+}
+
+impl From<EventLine> for Event {
+    fn from(line: EventLine) -> Self {
+        let mut kind = line.kind;
+        if let EventKind::Breakdown(b) = &mut kind {
+            b.step = line.step;
+        }
+        Self { step: line.step, kind }
+    }
+}
+
+/// A breakdown in an event line: its fields but the step.
+mod breakdown_line {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    use crate::breakdown::{Breakdown, Cause, Layer};
+    use crate::topology::FollowerId;
+
+    #[derive(Serialize, Deserialize)]
+    struct Fields {
+        follower: Option<FollowerId>,
+        layer: Layer,
+        cause: Cause,
+    }
+
+    pub fn write<S: Serializer>(b: &Breakdown, s: S) -> Result<S::Ok, S::Error> {
+        Fields { follower: b.follower, layer: b.layer, cause: b.cause.clone() }.serialize(s)
+    }
+
+    pub fn read<'de, D: Deserializer<'de>>(d: D) -> Result<Breakdown, D::Error> {
+        let f = Fields::deserialize(d)?;
+        Ok(Breakdown { step: 0, follower: f.follower, layer: f.layer, cause: f.cause })
+    }
+}
+
 impl Event {
     /// One line of `events.jsonl` (without the newline).
     pub fn to_json_line(&self) -> String {
@@ -281,6 +326,24 @@ impl Event {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Guards the breakdown's line in `events.jsonl`: its step once (a
+    /// duplicate key made `plot` and `replay` refuse every folder whose run
+    /// broke down), and read back whole, the step included.
+    #[test]
+    fn a_breakdown_event_has_one_step_and_reads_back() {
+        let b = Breakdown {
+            step: 583,
+            follower: Some(2),
+            layer: Layer::Cpl,
+            cause: crate::breakdown::Cause::NonFinite { quantity: "y".into() },
+        };
+        let e = Event { step: 583, kind: EventKind::Breakdown(b) };
+        let line = e.to_json_line();
+        assert_eq!(line.matches("\"step\"").count(), 1, "{line}");
+        let back: Event = serde_json::from_str(&line).unwrap();
+        assert_eq!(back, e);
+    }
 
     /// Guards reading the record back: every row of the paper's run parses
     /// to the same bits, with and without the twin layer; bad lines are named.

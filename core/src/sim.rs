@@ -90,6 +90,36 @@ pub struct SimOutput {
     pub last_step: u64,
     /// Assumption-violation episodes.
     pub violations: ViolationCounts,
+    /// Whether every row and event went to a [`Journal`] as it was made.
+    pub journaled: bool,
+    /// Why the journal could not be written, when it could not: the run
+    /// stopped there ([`Recorder::journal_error`]).
+    pub journal_error: Option<String>,
+}
+
+/// Where a record goes while it is made (the run folder's files), so that
+/// what was computed outlives the process that computed it: each step's rows
+/// and the events since the last call, appended in order.
+pub trait Journal: Send {
+    /// Appends `rows` and `events` where they last ended.
+    fn append(&mut self, rows: &[Row], events: &[Event]) -> std::io::Result<()>;
+}
+
+/// A journal, shared with whoever made it.
+#[derive(Clone)]
+pub struct JournalHandle(pub std::sync::Arc<std::sync::Mutex<dyn Journal>>);
+
+impl JournalHandle {
+    /// Wraps `journal`.
+    pub fn new(journal: impl Journal + 'static) -> Self {
+        Self(std::sync::Arc::new(std::sync::Mutex::new(journal)))
+    }
+}
+
+impl std::fmt::Debug for JournalHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("JournalHandle")
+    }
 }
 
 /// Turns the system's state after each step into rows and events, the same
@@ -100,6 +130,10 @@ pub struct Recorder {
     rows: Vec<Row>,
     events: Vec<Event>,
     last: Option<(u64, bool)>,
+    journal: Option<JournalHandle>,
+    /// Rows and events appended to the journal so far.
+    journaled: (usize, usize),
+    journal_error: Option<String>,
 }
 
 impl Recorder {
@@ -111,7 +145,37 @@ impl Recorder {
             rows: Vec::with_capacity(steps.saturating_mul(scenario.len()).min(1 << 24)),
             events: Vec::new(),
             last: None,
+            journal: None,
+            journaled: (0, 0),
+            journal_error: None,
         }
+    }
+
+    /// Streams the record to `journal` from now on, what was recorded so far first.
+    pub fn attach(&mut self, journal: JournalHandle) {
+        self.journal = Some(journal);
+        self.sync();
+    }
+
+    /// Appends what the journal does not have yet. The first failure is kept
+    /// ([`Recorder::journal_error`]) and nothing more is appended.
+    fn sync(&mut self) {
+        let Some(j) = &self.journal else { return };
+        if self.journal_error.is_some() {
+            return;
+        }
+        let (r, e) = self.journaled;
+        let appended =
+            j.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner).append(&self.rows[r..], &self.events[e..]);
+        match appended {
+            Ok(()) => self.journaled = (self.rows.len(), self.events.len()),
+            Err(err) => self.journal_error = Some(err.to_string()),
+        }
+    }
+
+    /// Why the journal could not be written, once it could not.
+    pub fn journal_error(&self) -> Option<&str> {
+        self.journal_error.as_deref()
     }
 
     /// Records the state after step `state.leader.k`: one row per follower,
@@ -130,6 +194,7 @@ impl Recorder {
             self.monitor.observe(i, &row, &mut self.events);
             self.rows.push(row);
         }
+        self.sync();
     }
 
     /// Follows a change of the follower set: rows from now on are `scenario`'s
@@ -164,12 +229,15 @@ impl Recorder {
         if let Some(b) = &breakdown {
             self.events.push(Event { step: b.step, kind: EventKind::Breakdown(b.clone()) });
         }
+        self.sync();
         SimOutput {
             last_step: self.last.map_or(0, |l| l.0),
             rows: self.rows,
             events: self.events,
             breakdown,
             violations: self.monitor.counts(),
+            journaled: self.journal.is_some() && self.journal_error.is_none(),
+            journal_error: self.journal_error,
         }
     }
 }
@@ -271,15 +339,16 @@ impl<'s> Sim<'s> {
     }
 
     /// Runs to the scenario's last step or to a breakdown.
-    pub fn run(mut self) -> SimOutput {
-        let mut breakdown = None;
-        while self.state.leader.k < self.scenario.steps {
-            if let Err(b) = self.step() {
-                breakdown = Some(b);
-                break;
-            }
+    pub fn run(self) -> SimOutput {
+        match simulate_from(self, &Plan::new(), None) {
+            Ok(out) => out,
+            Err(_) => unreachable!("an empty plan refuses nothing"),
         }
-        self.finish(breakdown)
+    }
+
+    /// Streams the record to `journal` from now on (what is recorded so far first).
+    pub fn journal(&mut self, journal: JournalHandle) {
+        self.recorder.attach(journal);
     }
 
     /// The scenario in force now.
@@ -316,13 +385,44 @@ impl<'s> Sim<'s> {
 /// (what `replay` does with a run's recorded changes). A change that is
 /// refused is an error: the plan does not fit the scenario.
 pub fn simulate_with(scenario: &Scenario, plan: &Plan) -> Result<SimOutput, (u64, Refused)> {
+    simulate_journaled(scenario, plan, None, None)
+}
+
+/// Like [`simulate_with`], stopping after step `until` when given (a
+/// replay of a record that stopped early), the record streamed to
+/// `journal` as it is made. A journal that cannot be written stops the
+/// simulation at once ([`SimOutput::journal_error`]).
+pub fn simulate_journaled(
+    scenario: &Scenario,
+    plan: &Plan,
+    until: Option<u64>,
+    journal: Option<JournalHandle>,
+) -> Result<SimOutput, (u64, Refused)> {
     let mut sim = match Sim::new(scenario) {
         Ok(sim) => sim,
-        Err(_) => return Ok(simulate(scenario)),
+        Err(b) => {
+            let mut recorder = Recorder::new(scenario, 0);
+            if let Some(j) = journal {
+                recorder.attach(j);
+            }
+            return Ok(recorder.finish(Some(b)));
+        }
     };
+    if let Some(j) = journal {
+        sim.journal(j);
+    }
+    let last = until.map_or(scenario.steps, |u| u.min(scenario.steps));
+    let out = simulate_from(sim, plan, Some(last))?;
+    Ok(out)
+}
+
+/// Steps `sim` to step `last` (the scenario's last when `None`), a
+/// breakdown, or a journal that cannot be written; `plan`'s changes at their steps.
+fn simulate_from(mut sim: Sim<'_>, plan: &Plan, last: Option<u64>) -> Result<SimOutput, (u64, Refused)> {
+    let last = last.unwrap_or(sim.scenario.steps);
     let mut plan = plan.iter().peekable();
     let mut breakdown = None;
-    while sim.state.leader.k < scenario.steps {
+    while sim.state.leader.k < last && sim.recorder.journal_error().is_none() {
         let k = sim.state.leader.k + 1;
         while let Some((_, change)) = plan.next_if(|(at, _)| *at <= k) {
             sim.change(change).map_err(|e| (k, e))?;
@@ -332,7 +432,9 @@ pub fn simulate_with(scenario: &Scenario, plan: &Plan) -> Result<SimOutput, (u64
             break;
         }
     }
-    if let Some((at, _)) = plan.next() {
+    if sim.recorder.journal_error().is_none()
+        && let Some((at, _)) = plan.next()
+    {
         return Err((*at, Refused(format!("the run ended at step {} before this change's step", sim.state.leader.k))));
     }
     Ok(sim.finish(breakdown))
@@ -342,12 +444,6 @@ pub fn simulate_with(scenario: &Scenario, plan: &Plan) -> Result<SimOutput, (u64
 pub fn simulate(scenario: &Scenario) -> SimOutput {
     match Sim::new(scenario) {
         Ok(sim) => sim.run(),
-        Err(b) => SimOutput {
-            rows: Vec::new(),
-            events: vec![Event { step: 0, kind: EventKind::Breakdown(b.clone()) }],
-            breakdown: Some(b),
-            last_step: 0,
-            violations: ViolationCounts::default(),
-        },
+        Err(b) => Recorder::new(scenario, 0).finish(Some(b)),
     }
 }

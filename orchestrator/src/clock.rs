@@ -55,6 +55,9 @@ pub fn run<S: Supervisor>(
 
     // The initial state first: a scenario that breaks down at k = 0 starts no member.
     let mut recorder = Recorder::new(scenario, scenario.steps as usize + 1);
+    if let Some(journal) = &opts.journal {
+        recorder.attach(journal.clone());
+    }
     let state = match SystemState::initial(scenario) {
         Ok(s) => s,
         Err(b) => return Ok(broken_at_start(recorder, b)),
@@ -554,6 +557,9 @@ impl<S: Supervisor> Drive<'_, S> {
                 Stepped::End(e) => return Ok(e),
             }
             recorder.record(&state);
+            if let Some(e) = recorder.journal_error() {
+                return Ok(Ending::Fault(format!("the record cannot be written: {e}")));
+            }
             self.live.recorded(k);
             (self.progress)(k);
             debug!(step = k, us = tick_at.elapsed().as_micros() as u64, "step done");

@@ -84,6 +84,9 @@ pub struct RunOptions {
     pub on_fault: FaultPolicy,
     /// Kill a member drawn from a seed every so many steps.
     pub chaos: Option<ChaosSpec>,
+    /// Where the record streams while the run goes (the run folder's files);
+    /// one that cannot be written ends the run at once.
+    pub journal: Option<twinlayer_core::sim::JournalHandle>,
 }
 
 impl Default for RunOptions {
@@ -95,6 +98,7 @@ impl Default for RunOptions {
             window: 1,
             on_fault: FaultPolicy::Respawn,
             chaos: None,
+            journal: None,
         }
     }
 }

@@ -5,6 +5,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use twinlayer_core::record::{self, Event, Row};
+use twinlayer_core::sim::{Journal, JournalHandle};
 
 use crate::ReportError;
 
@@ -20,6 +21,39 @@ pub mod files {
     pub const SUMMARY: &str = "summary.json";
     /// The summary for a person, with the figures.
     pub const SUMMARY_MD: &str = "summary.md";
+    /// Present while the record is being written, and after a writer that
+    /// was killed: the record's complete lines are valid, the summary absent.
+    pub const INCOMPLETE: &str = "INCOMPLETE";
+}
+
+/// The record's files, appended to as the run goes ([`Journal`]): each
+/// step's rows in one write, then the events since, so that a process killed
+/// at any moment leaves whole lines (but perhaps the last) that are all valid.
+pub struct FileJournal {
+    trajectory: fs::File,
+    events: fs::File,
+    buf: String,
+}
+
+impl Journal for FileJournal {
+    fn append(&mut self, rows: &[Row], events: &[Event]) -> std::io::Result<()> {
+        self.buf.clear();
+        for r in rows {
+            r.write_csv(&mut self.buf);
+        }
+        if !self.buf.is_empty() {
+            self.trajectory.write_all(self.buf.as_bytes())?;
+        }
+        self.buf.clear();
+        for e in events {
+            self.buf.push_str(&e.to_json_line());
+            self.buf.push('\n');
+        }
+        if !self.buf.is_empty() {
+            self.events.write_all(self.buf.as_bytes())?;
+        }
+        Ok(())
+    }
 }
 
 /// A created run folder.
@@ -67,12 +101,52 @@ impl RunDir {
         &self.path
     }
 
-    /// Writes `name` in the folder.
+    /// Writes `name` in the folder, whole or not at all: into a temporary
+    /// file beside it, then renamed over it.
     pub fn write(&self, name: &str, contents: &[u8]) -> Result<(), ReportError> {
         let p = self.path.join(name);
-        let mut f =
-            fs::File::create(&p).map_err(|source| ReportError::Io { what: "create", path: p.clone(), source })?;
-        f.write_all(contents).map_err(|source| ReportError::Io { what: "write", path: p, source })
+        let tmp = self.path.join(format!(".{name}.tmp"));
+        let written =
+            fs::File::create(&tmp).and_then(|mut f| f.write_all(contents)).and_then(|()| fs::rename(&tmp, &p));
+        written.map_err(|source| {
+            let _ = fs::remove_file(&tmp);
+            ReportError::Io { what: "write", path: p, source }
+        })
+    }
+
+    /// Starts the record's files (`trajectory.csv` with its header, an empty
+    /// `events.jsonl`) and marks the folder [`files::INCOMPLETE`] until
+    /// [`RunDir::complete`]; the run appends to them through the journal.
+    pub fn journal(&self) -> Result<JournalHandle, ReportError> {
+        self.write(
+            files::INCOMPLETE,
+            b"The record of this run is being written, or its writer was killed: every complete line of \
+              trajectory.csv and events.jsonl is valid; summary.json is written last.\n",
+        )?;
+        let create = |name: &str| {
+            let p = self.path.join(name);
+            fs::File::create(&p).map_err(|source| ReportError::Io { what: "create", path: p, source })
+        };
+        let mut trajectory = create(files::TRAJECTORY)?;
+        let header = format!("{}\n", record::CSV_HEADER);
+        trajectory.write_all(header.as_bytes()).map_err(|source| ReportError::Io {
+            what: "write",
+            path: self.path.join(files::TRAJECTORY),
+            source,
+        })?;
+        let events = create(files::EVENTS)?;
+        Ok(JournalHandle::new(FileJournal { trajectory, events, buf: String::new() }))
+    }
+
+    /// Marks the record complete (removes [`files::INCOMPLETE`]).
+    pub fn complete(&self) -> Result<(), ReportError> {
+        let p = self.path.join(files::INCOMPLETE);
+        match fs::remove_file(&p) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                Err(ReportError::Io { what: "remove", path: p, source: e })
+            }
+            _ => Ok(()),
+        }
     }
 
     /// Writes `trajectory.csv`.
@@ -106,6 +180,15 @@ pub struct Saved {
     pub scenario: twinlayer_core::scenario::Scenario,
     /// `events.jsonl`.
     pub events: Vec<Event>,
+    /// Whether the record is marked [`files::INCOMPLETE`]: its writer was
+    /// killed (or is still writing), and its last line may be cut short.
+    pub incomplete: bool,
+}
+
+/// `text` without a last line cut short (no newline at its end), when the
+/// record is `incomplete`: a writer killed mid-line leaves one.
+fn whole_lines(text: &str, incomplete: bool) -> &str {
+    if incomplete && !text.ends_with('\n') { &text[..text.rfind('\n').map_or(0, |i| i + 1)] } else { text }
 }
 
 /// `name` in run folder `dir`; a missing file means `dir` is not a run folder.
@@ -126,8 +209,10 @@ impl Saved {
             &twinlayer_core::scenario::Overrides::default(),
         )?;
         let events_path = dir.join(files::EVENTS);
+        let incomplete = dir.join(files::INCOMPLETE).exists();
         let mut events = Vec::new();
-        for (n, line) in read_saved_file(dir, files::EVENTS)?.lines().enumerate() {
+        let text = read_saved_file(dir, files::EVENTS)?;
+        for (n, line) in whole_lines(&text, incomplete).lines().enumerate() {
             if line.trim().is_empty() {
                 continue;
             }
@@ -136,12 +221,15 @@ impl Saved {
             })?;
             events.push(event);
         }
-        Ok(Self { scenario_text, scenario, events })
+        Ok(Self { scenario_text, scenario, events, incomplete })
     }
 
-    /// `trajectory.csv` of `dir`, read back bit for bit.
+    /// `trajectory.csv` of `dir`, read back bit for bit (of an incomplete
+    /// record, its whole lines).
     pub fn rows(dir: &Path) -> Result<Vec<Row>, ReportError> {
-        record::parse_csv(&read_saved_file(dir, files::TRAJECTORY)?)
+        let incomplete = dir.join(files::INCOMPLETE).exists();
+        let text = read_saved_file(dir, files::TRAJECTORY)?;
+        record::parse_csv(whole_lines(&text, incomplete))
             .map_err(|e| ReportError::NotARun(format!("{}: {e}", dir.join(files::TRAJECTORY).display())))
     }
 }

@@ -125,7 +125,10 @@ fn breakdown_at_k0_exits_3() {
 }
 
 /// Guards a breakdown end to end: exit 3, the report on stderr, the steps before
-/// it written, summary.json marked incomplete with the report.
+/// it written, summary.json marked incomplete with the report; its event line
+/// has one `step` (a duplicate key once made `plot` and `replay` refuse every
+/// folder whose run broke down), and both read the folder: `replay` breaks
+/// down at the same step with the same rows.
 #[test]
 fn breakdown_exits_3_and_keeps_the_record() {
     let w = Work::new();
@@ -143,7 +146,13 @@ fn breakdown_exits_3_and_keeps_the_record() {
     let csv = read(&w.path("r/trajectory.csv"));
     assert_eq!(csv.lines().count() as u64, 1 + (last + 1) * 4);
     assert!(!csv.contains("NaN") && !csv.contains("inf"));
-    assert!(read(&w.path("r/events.jsonl")).contains("\"event\":\"breakdown\""));
+    let events = read(&w.path("r/events.jsonl"));
+    let line = events.lines().find(|l| l.contains("\"event\":\"breakdown\"")).expect("the breakdown's event");
+    assert_eq!(line.matches("\"step\"").count(), 1, "{line}");
+    assert!(w.run(&["-q", "plot", "r", "--out", "drawn"]).status.success(), "plot refused the folder");
+    let o = w.run(&["-q", "replay", "r", "--out", "again"]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(read(&w.path("again/trajectory.csv")) == csv, "the replay's rows differ");
 }
 
 /// Guards that the literal reading of the paper is not silent: warnings name

@@ -120,7 +120,8 @@ fn live_commands_replay_exactly_with_a_window() {
 /// Guards the control plane against bad input while a run goes on: malformed
 /// bytes and a foreign protocol version get error replies, refused commands
 /// exit 2 with the reason, and none of it changes the run, which then stops
-/// on `ctl stop` with the steps so far written and equal to the sim's.
+/// on `ctl stop` with the steps so far written and equal to the sim's, and
+/// replays to the same step (a replay once ran every step).
 #[test]
 fn bad_commands_are_refused_and_change_nothing() {
     let _g = serial();
@@ -168,6 +169,8 @@ fn bad_commands_are_refused_and_change_nothing() {
     let rows = read(&w.path("r/trajectory.csv"));
     assert!(read(&w.path("plain/trajectory.csv")).starts_with(&rows));
     assert_eq!(rows.lines().count() as u64, 1 + 4 * (last + 1));
+    // Its replay stops where the record stops (it once ran every step).
+    assert_replays(&w, "r", &rows);
     assert_clean(&w, &id);
 }
 

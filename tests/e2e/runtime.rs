@@ -206,6 +206,44 @@ fn a_killed_orchestrator_leaves_nothing_for_long() {
     assert_clean(&w, &run_id(&w, "next"));
 }
 
+/// Guards the durable record: the orchestrator killed with SIGKILL at
+/// several moments (soon after start, mid-run, with a window) leaves a
+/// folder marked INCOMPLETE whose lines are the sim's, step for step, with
+/// no summary; `plot` draws it and `replay` reproduces it up to its last
+/// complete step (the record once existed only at the end: a killed run
+/// left `scenario.toml` alone).
+#[test]
+fn a_killed_orchestrator_leaves_a_record_that_plots_and_replays() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    let sim = read(&w.path("sim/trajectory.csv"));
+    for (out, at, window) in [("k1", 3, "1"), ("k2", 400, "1"), ("k3", 700, "8")] {
+        let args = ["-q", "run", "paper", "--rate", "500", "--window", window, "--out", out];
+        let run = start(&w, &args, &[]);
+        wait_for_step(&w, out, at);
+        let id = run_id(&w, out);
+        assert!(signal("KILL", run.pid()));
+        drop(run.wait());
+        let dir = w.path(out);
+        assert!(dir.join("INCOMPLETE").exists(), "{out}: not marked incomplete");
+        assert!(!dir.join("summary.json").exists(), "{out}: a summary of a record cut short");
+        let text = read(&dir.join("trajectory.csv"));
+        let whole = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
+        assert!(sim.starts_with(whole), "{out}: the record's lines are not the sim's");
+        let steps = whole.lines().count().saturating_sub(1) / 4;
+        assert!(steps as u64 > at, "{out}: {steps} steps recorded, killed after step {at}");
+        let o = w.run(&["-q", "plot", out, "--out", &format!("{out}-plot")]);
+        assert!(o.status.success(), "{out}: plot: {}", stderr(&o));
+        let o = w.run(&["-q", "replay", out]);
+        assert!(o.status.success(), "{out}: replay: {}", stderr(&o));
+        let replayed = read(&w.path(&format!("{out}-replay/trajectory.csv")));
+        assert!(whole.starts_with(&replayed), "{out}: the replay is not the record");
+        assert!(replayed.lines().count() + 4 >= whole.lines().count(), "{out}: the replay stopped early");
+        assert!(eventually(Duration::from_secs(3), || processes_with(&id).is_empty()), "{out}: members outlived it");
+    }
+}
+
 /// Guards respawn of real processes (the default policy): a member of each
 /// role killed with SIGKILL, or hung with SIGSTOP past the deadline, in
 /// strict lockstep and with a window, is started again as a new process from

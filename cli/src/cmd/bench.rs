@@ -308,6 +308,7 @@ fn run_rate(s: &Scenario, window: u64, transport: Transport, placement: &Placeme
         window,
         on_fault: FaultPolicy::Stop,
         chaos: None,
+        journal: None,
     };
     let id = format!("bench-w{window}@{}", dir.display());
     let outcome =

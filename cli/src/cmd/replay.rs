@@ -40,6 +40,16 @@ pub fn recorded_changes(events: &[Event]) -> Plan {
         .collect()
 }
 
+/// The last step whose rows are all in the record: the last one written,
+/// unless it has fewer rows than the step before and no change of the
+/// followers explains it (a writer killed while writing it).
+fn last_complete_step(rows: &[twinlayer_core::record::Row], events: &[Event]) -> Option<u64> {
+    let last = rows.last()?.k;
+    let count = |k: u64| rows.iter().rev().take_while(|r| r.k >= k).filter(|r| r.k == k).count();
+    let changed = events.iter().any(|e| e.step == last && matches!(e.kind, EventKind::Changed { .. }));
+    if last > 0 && !changed && count(last) < count(last - 1) { Some(last - 1) } else { Some(last) }
+}
+
 /// `<run_dir>-replay`, or `-replay-2`, … when that exists.
 fn default_out(run_dir: &Path) -> PathBuf {
     let base = run_dir.as_os_str().to_string_lossy().trim_end_matches('/').to_owned();
@@ -67,8 +77,14 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     // The original's file, so the provenance hash is the same.
     dir.write(files::SCENARIO, text.as_bytes())?;
 
+    // As far as the record goes: a run stopped early (by `ctl stop`, a
+    // fault, or a writer killed) is replayed to its last complete step; one
+    // that broke down, to the breakdown.
+    let broke_down = saved.events.iter().any(|e| matches!(e.kind, EventKind::Breakdown(_)));
+    let until = if broke_down { None } else { last_complete_step(&Saved::rows(&args.run_dir)?, &saved.events) };
+    let journal = dir.journal()?;
     let started = Instant::now();
-    let out = sim::simulate_with(scenario, &plan).map_err(|(k, e)| {
+    let out = sim::simulate_journaled(scenario, &plan, until, Some(journal)).map_err(|(k, e)| {
         let path = args.run_dir.join(files::SCENARIO);
         Invalid(format!("the change recorded for step {k} does not apply to {}: {e}", path.display()))
     })?;
