@@ -12,6 +12,32 @@ use crate::Exit;
 use twinlayer_report::run_dir::{RunDir, files};
 use twinlayer_report::summary::{FaultLatencies, Performance, Provenance, Summary};
 
+/// Refuses run folder `dir` when a live run writes into it (its
+/// orchestrator alive, or processes of its run id): nothing of it may be
+/// overwritten, `--force` or not.
+pub fn refuse_if_live(dir: &RunDir) -> anyhow::Result<()> {
+    let here = dir.path().canonicalize().unwrap_or_else(|_| dir.path().to_path_buf());
+    let live = twinlayer_bus::registry::running().into_iter().find(|r| {
+        std::path::Path::new(&r.folder).canonicalize().is_ok_and(|f| f == here)
+    });
+    if let Some(r) = live {
+        return Err(crate::Invalid(format!(
+            "run folder {} is in use by a live run (orchestrator pid {}): choose another --out",
+            dir.path().display(),
+            r.pid
+        ))
+        .into());
+    }
+    if twinlayer_bus::ipc::RunBus::new(&dir.run_id()).is_ok_and(|b| b.in_use()) {
+        return Err(crate::Invalid(format!(
+            "run folder {} is in use by live processes of its run: choose another --out",
+            dir.path().display()
+        ))
+        .into());
+    }
+    Ok(())
+}
+
 /// How many assumption warnings are printed before the rest go to the record only.
 const WARNINGS_SHOWN: usize = 12;
 

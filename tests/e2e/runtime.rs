@@ -529,3 +529,31 @@ fn one_daemon_serves_two_runs_at_once() {
     }
     let _ = edge.child.kill();
 }
+
+/// Guards a live run's folder: another `run`, a `sim` or a `replay` into it,
+/// even with `--force`, is refused (exit 2, "in use") before it writes
+/// anything: the folder's scenario.toml stays the live run's (a refused
+/// second run once overwrote it), and the live run ends as it would have.
+#[test]
+fn a_live_runs_folder_is_not_overwritten() {
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["-q", "run", "paper", "--rate", "300", "--steps", "400", "--out", "live"], &[]);
+    wait_until_stepping(&w, "live");
+    let scenario = read(&w.path("live/scenario.toml"));
+    assert!(w.run(&["-q", "sim", "paper", "--steps", "5", "--out", "other"]).status.success());
+    for args in [
+        &["-q", "run", "paper-as-printed", "--out", "live", "--force"][..],
+        &["-q", "sim", "paper-as-printed", "--out", "live", "--force"][..],
+        &["-q", "replay", "other", "--out", "live", "--force"][..],
+    ] {
+        let o = w.run(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("is in use by a live run"), "{args:?}: {}", stderr(&o));
+        assert!(read(&w.path("live/scenario.toml")) == scenario, "{args:?} overwrote the live run's scenario");
+    }
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(w.run(&["-q", "sim", "paper", "--steps", "400", "--out", "sim"]).status.success());
+    assert!(read(&w.path("live/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
+}

@@ -73,6 +73,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
         return Err(Invalid("replay writes a new folder, never over the original: choose another --out".into()).into());
     }
     let dir = RunDir::create(Some(&out), &scenario.name, args.force)?;
+    crate::report::refuse_if_live(&dir)?;
     info!(folder = %dir.path().display(), changes = plan.len(), "replaying");
     // The original's file, so the provenance hash is the same.
     dir.write(files::SCENARIO, text.as_bytes())?;

@@ -202,6 +202,7 @@ pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.sim.scenario)?;
     let dir = RunDir::create(args.sim.out.as_deref(), &scenario.name, args.sim.force)?;
+    crate::report::refuse_if_live(&dir)?;
     info!(folder = %dir.path().display(), "run folder");
     let resolved = scenario.resolved_toml();
     dir.write(files::SCENARIO, resolved.as_bytes())?;

@@ -16,6 +16,7 @@ use twinlayer_report::run_dir::{RunDir, files};
 pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.scenario)?;
     let dir = RunDir::create(args.out.as_deref(), &scenario.name, args.force)?;
+    crate::report::refuse_if_live(&dir)?;
     info!(folder = %dir.path().display(), "run folder");
     let resolved = scenario.resolved_toml();
     dir.write(files::SCENARIO, resolved.as_bytes())?;
