@@ -91,6 +91,29 @@ pub enum ExprError {
     /// The expression needs a deeper evaluation stack than [`MAX_DEPTH`].
     #[error("expression is nested too deeply (more than {MAX_DEPTH} levels)")]
     TooDeep,
+    /// The expression's tree is deeper than [`MAX_NEST`] (operators inside
+    /// operators, a sum of that many terms included).
+    #[error("expression is nested more than {MAX_NEST} operators deep (at column {col})")]
+    TooNested {
+        /// Where the limit was passed.
+        col: usize,
+    },
+    /// Parentheses, calls and exponents nested deeper than [`MAX_PARENS`].
+    #[error("parentheses, calls and exponents are nested more than {MAX_PARENS} deep (at column {col})")]
+    TooManyParens {
+        /// Where the limit was passed.
+        col: usize,
+    },
+    /// The expression has more than [`MAX_NODES`] numbers, names and operators.
+    #[error("expression has more than {MAX_NODES} numbers, names and operators")]
+    TooLarge,
+    /// The expression's derivative (∂/∂`var`, which the paper's estimators
+    /// and checks use) needs a deeper evaluation stack than [`MAX_DEPTH`].
+    #[error("its derivative ∂/∂{var} is nested too deeply (more than {MAX_DEPTH} levels): simplify the expression")]
+    DerivativeTooDeep {
+        /// The variable.
+        var: &'static str,
+    },
     /// Nothing but white space.
     #[error("empty expression")]
     Empty,
@@ -105,6 +128,15 @@ pub struct SmallDenominator {
 
 /// Deepest evaluation stack an expression may need.
 pub const MAX_DEPTH: usize = 64;
+/// Deepest tree of an expression: every walk over it (folding, compiling,
+/// differentiating, dropping) recurses that deep at most, far within any
+/// thread's stack; the parser stops there too, so no input overflows it.
+pub const MAX_NEST: usize = 256;
+/// Deepest nesting of parentheses, calls and exponents (the parser's own
+/// recursion: several stack frames a level).
+pub const MAX_PARENS: usize = 64;
+/// Most numbers, names and operators in an expression.
+pub const MAX_NODES: usize = 4096;
 /// Stack size of the fast path.
 const SMALL_DEPTH: usize = 12;
 
@@ -318,8 +350,8 @@ impl Expr {
     /// ```
     pub fn parse(source: &str, vars: &[&'static str]) -> Result<Self, ExprError> {
         let tokens = lex(source)?;
-        let mut parser = Parser { tokens: &tokens, pos: 0, vars };
-        let tree = parser.expr()?;
+        let mut parser = Parser { tokens: &tokens, pos: 0, vars, nest: 0, nodes: 0 };
+        let (tree, _) = parser.expr()?;
         if let Some(tok) = parser.peek() {
             return Err(ExprError::Unexpected {
                 expected: "an operator or the end",
@@ -417,19 +449,30 @@ impl Expr {
     /// The symbolic partial derivative with respect to variable `name`, over
     /// the same variables. `abs`, `sign`, `step`, `min`, `max` are
     /// differentiated piecewise (derivative of `abs(x)` is `sign(x)·x'`).
+    /// Validation computes it for every model ([`Expr::try_derivative`]), so
+    /// that a model of a loaded scenario always has one.
     ///
     /// # Panics
-    /// If `name` is not one of the expression's variables.
+    /// If `name` is not one of the expression's variables, or the derivative
+    /// is too deep to evaluate (which validation refuses).
     pub fn derivative(&self, name: &str) -> Expr {
-        let var = self
-            .vars
-            .iter()
-            .position(|v| *v == name)
-            .unwrap_or_else(|| panic!("`{name}` is not a variable of {:?}", self.source));
+        self.try_derivative(name).unwrap_or_else(|e| panic!("{:?}: {e}", self.source))
+    }
+
+    /// The derivative with respect to `name` ([`Expr::derivative`]), or why
+    /// there is none: `name` is not a variable, or the derivative needs a
+    /// deeper evaluation stack than [`MAX_DEPTH`].
+    pub fn try_derivative(&self, name: &str) -> Result<Expr, ExprError> {
+        let Some(var) = self.vars.iter().position(|v| *v == name) else {
+            return Err(ExprError::UnknownVariable {
+                name: name.to_owned(),
+                col: 0,
+                allowed: describe_vars(&self.vars),
+            });
+        };
         let tree = fold(derive(&self.tree, var), true);
         let source = format!("d/d{name}[{}]", self.source);
-        Self::from_tree(source, self.vars.clone(), tree)
-            .expect("a derivative is no deeper than the limit allows in practice")
+        Self::from_tree(source, self.vars.clone(), tree).map_err(|_| ExprError::DerivativeTooDeep { var: self.vars[var] })
     }
 }
 
@@ -540,6 +583,10 @@ struct Parser<'a> {
     tokens: &'a [Token],
     pos: usize,
     vars: &'a [&'static str],
+    /// Levels of the parser's own recursion now.
+    nest: usize,
+    /// Nodes made so far.
+    nodes: usize,
 }
 
 impl Parser<'_> {
@@ -574,78 +621,129 @@ impl Parser<'_> {
         }
     }
 
-    fn expr(&mut self) -> Result<Node, ExprError> {
-        let mut left = self.term()?;
+    /// A node of depth `depth` made: refused past the limits, before it is built on.
+    fn made(&mut self, node: Node, depth: usize) -> Result<(Node, usize), ExprError> {
+        self.nodes += 1;
+        if self.nodes > MAX_NODES {
+            return Err(ExprError::TooLarge);
+        }
+        if depth > MAX_NEST {
+            return Err(ExprError::TooNested { col: self.peek().map_or_else(|| self.end_col(), |t| t.col) });
+        }
+        Ok((node, depth))
+    }
+
+    /// Enters one more level of the parser's own recursion (a parenthesis, a
+    /// call, an exponent), refused past [`MAX_PARENS`].
+    fn enter(&mut self) -> Result<(), ExprError> {
+        self.nest += 1;
+        if self.nest > MAX_PARENS {
+            return Err(ExprError::TooManyParens { col: self.peek().map_or_else(|| self.end_col(), |t| t.col) });
+        }
+        Ok(())
+    }
+
+    fn expr(&mut self) -> Result<(Node, usize), ExprError> {
+        let (mut left, mut depth) = self.term()?;
         loop {
-            if self.eat(&TokKind::Plus) {
-                left = Node::Add(Box::new(left), Box::new(self.term()?));
+            let sub = if self.eat(&TokKind::Plus) {
+                false
             } else if self.eat(&TokKind::Minus) {
-                left = Node::Sub(Box::new(left), Box::new(self.term()?));
+                true
             } else {
-                return Ok(left);
-            }
+                return Ok((left, depth));
+            };
+            let (right, d) = self.term()?;
+            let (l, r) = (Box::new(left), Box::new(right));
+            (left, depth) = self.made(if sub { Node::Sub(l, r) } else { Node::Add(l, r) }, 1 + depth.max(d))?;
         }
     }
 
-    fn term(&mut self) -> Result<Node, ExprError> {
-        let mut left = self.unary()?;
+    fn term(&mut self) -> Result<(Node, usize), ExprError> {
+        let (mut left, mut depth) = self.unary()?;
         loop {
-            if self.eat(&TokKind::Star) {
-                left = Node::Mul(Box::new(left), Box::new(self.unary()?));
+            let div = if self.eat(&TokKind::Star) {
+                false
             } else if self.eat(&TokKind::Slash) {
-                left = Node::Div(Box::new(left), Box::new(self.unary()?));
+                true
             } else {
-                return Ok(left);
+                return Ok((left, depth));
+            };
+            let (right, d) = self.unary()?;
+            let (l, r) = (Box::new(left), Box::new(right));
+            (left, depth) = self.made(if div { Node::Div(l, r) } else { Node::Mul(l, r) }, 1 + depth.max(d))?;
+        }
+    }
+
+    fn unary(&mut self) -> Result<(Node, usize), ExprError> {
+        // Signs in a row are counted as one level each, iteratively.
+        let mut negate = Vec::new();
+        loop {
+            if self.eat(&TokKind::Minus) {
+                negate.push(true);
+            } else if self.eat(&TokKind::Plus) {
+                negate.push(false);
+            } else {
+                break;
+            }
+            if negate.len() > MAX_NEST {
+                return Err(ExprError::TooNested { col: self.peek().map_or_else(|| self.end_col(), |t| t.col) });
             }
         }
+        let (mut node, mut depth) = self.power()?;
+        for minus in negate.into_iter().rev() {
+            if minus {
+                (node, depth) = self.made(Node::Neg(Box::new(node)), depth + 1)?;
+            }
+        }
+        Ok((node, depth))
     }
 
-    fn unary(&mut self) -> Result<Node, ExprError> {
-        if self.eat(&TokKind::Minus) {
-            return Ok(Node::Neg(Box::new(self.unary()?)));
-        }
-        if self.eat(&TokKind::Plus) {
-            return self.unary();
-        }
-        self.power()
-    }
-
-    fn power(&mut self) -> Result<Node, ExprError> {
-        let base = self.primary()?;
+    fn power(&mut self) -> Result<(Node, usize), ExprError> {
+        let (base, depth) = self.primary()?;
         if self.eat(&TokKind::Caret) {
-            return Ok(Node::Pow(Box::new(base), Box::new(self.unary()?)));
+            self.enter()?;
+            let (exponent, d) = self.unary()?;
+            self.nest -= 1;
+            return self.made(Node::Pow(Box::new(base), Box::new(exponent)), 1 + depth.max(d));
         }
-        Ok(base)
+        Ok((base, depth))
     }
 
-    fn primary(&mut self) -> Result<Node, ExprError> {
+    fn primary(&mut self) -> Result<(Node, usize), ExprError> {
         let Some(tok) = self.peek().cloned() else {
             return Err(self.unexpected("a number, a name or `(`"));
         };
         self.pos += 1;
         match tok.kind {
-            TokKind::Num(v) => Ok(Node::Num(v)),
+            TokKind::Num(v) => self.made(Node::Num(v), 1),
             TokKind::LParen => {
+                self.enter()?;
                 let inner = self.expr()?;
+                self.nest -= 1;
                 self.expect(TokKind::RParen, "`)`")?;
                 Ok(inner)
             }
             TokKind::Name(name) if self.peek().is_some_and(|t| t.kind == TokKind::LParen) => {
                 self.pos += 1;
+                self.enter()?;
                 let mut args = vec![self.expr()?];
                 while self.eat(&TokKind::Comma) {
                     args.push(self.expr()?);
                 }
+                self.nest -= 1;
                 self.expect(TokKind::RParen, "`,` or `)`")?;
-                call(&name, args, tok.col)
+                let depth = 1 + args.iter().map(|(_, d)| *d).max().unwrap_or(0);
+                let node = call(&name, args.into_iter().map(|(n, _)| n).collect(), tok.col)?;
+                self.made(node, depth)
             }
             TokKind::Name(name) => {
                 if let Some(i) = self.vars.iter().position(|v| *v == name) {
-                    return Ok(Node::Var(i));
+                    return self.made(Node::Var(i), 1);
                 }
                 match name.as_str() {
-                    "pi" => Ok(Node::Num(std::f64::consts::PI)),
-                    "e" => Ok(Node::Num(std::f64::consts::E)),
+                    "pi" => self.made(Node::Num(std::f64::consts::PI), 1),
+                    "e" => self.made(Node::Num(std::f64::consts::E), 1),
                     _ => Err(ExprError::UnknownVariable { name, col: tok.col, allowed: describe_vars(self.vars) }),
                 }
             }
@@ -984,8 +1082,43 @@ mod tests {
         assert!(matches!(Expr::parse("y $ 2", YUK).unwrap_err(), ExprError::BadChar { ch: '$', col: 3 }));
         assert!(matches!(Expr::parse("1..2", YUK).unwrap_err(), ExprError::BadNumber { .. }));
         assert!(matches!(Expr::parse("y 2", YUK).unwrap_err(), ExprError::Unexpected { col: 3, .. }));
-        let deep = format!("{}y{}", "(sin(y)+".repeat(80), ")".repeat(80));
-        assert_eq!(Expr::parse(&deep, YUK).unwrap_err(), ExprError::TooDeep);
+        // As deep as the parentheses' limit allows: its stack fits.
+        let deep = format!("{}y{}", "(y-".repeat(MAX_PARENS), ")".repeat(MAX_PARENS));
+        assert!(Expr::parse(&deep, YUK).is_ok());
+        let deeper = format!("{}y{}", "(sin(y)+".repeat(80), ")".repeat(80));
+        assert!(matches!(Expr::parse(&deeper, YUK).unwrap_err(), ExprError::TooManyParens { .. }));
+    }
+
+    /// Guards the parser against input that once overflowed the stack or
+    /// panicked: 10 000 nested signs, calls and parentheses, and a flat sum
+    /// of 7 000 terms are refused with an error (no recursion reaches them),
+    /// as is a model whose derivative is too deep to evaluate; the largest
+    /// allowed sizes still parse.
+    #[test]
+    fn no_input_overflows_the_parser() {
+        for deep in [
+            "-".repeat(10_000) + "u",
+            "sin(".repeat(10_000) + "u" + &")".repeat(10_000),
+            "(".repeat(1_000_000) + "u",
+            "u^".repeat(10_000) + "u",
+            vec!["u"; 7_000].join("+"),
+            vec!["u"; 5_000].join("*"),
+        ] {
+            let err = Expr::parse(&deep, YUK).unwrap_err();
+            assert!(
+                matches!(
+                    err,
+                    ExprError::TooNested { .. } | ExprError::TooManyParens { .. } | ExprError::TooLarge | ExprError::TooDeep
+                ),
+                "{}…: {err}",
+                &deep[..20]
+            );
+        }
+        assert!(Expr::parse(&vec!["u"; MAX_NEST].join("+"), YUK).is_ok(), "a sum of MAX_NEST terms parses");
+        let nested = (0..30).fold("y".to_owned(), |acc, i| format!("max(u, min(y + {i}, {acc}))"));
+        let e = Expr::parse(&nested, YUK).unwrap();
+        assert!(matches!(e.try_derivative("u"), Err(ExprError::DerivativeTooDeep { var: "u" })));
+        assert!(matches!(e.try_derivative("q"), Err(ExprError::UnknownVariable { .. })));
     }
 
     /// Guards the denominator check that turns a vanishing model denominator into a breakdown.

@@ -148,8 +148,26 @@ impl Change {
             Self::DropFollower { follower } => drop_follower(s, &mut file, *follower, &mut warnings)?,
         };
         let scenario = reload(s, &file)?;
+        if let Self::AddFollower(n) = self {
+            starts(&scenario, n.id, k0)?;
+        }
         Ok(Applied { scenario, effect, warnings })
     }
+}
+
+/// Refuses a joiner that could not start: its twin's and agent's initial
+/// values, placed at the step before it joins, are checked as the run will
+/// (the bounds of `breakdown`), so that an accepted change never breaks
+/// down when it takes effect.
+fn starts(s: &Scenario, id: u32, k0: u64) -> Result<(), Refused> {
+    let Some(i) = s.topology.index_of(id) else { return Ok(()) };
+    let f = &s.followers[i];
+    let cannot = |b: crate::breakdown::Breakdown| Refused(format!("follower {id} cannot start: {b}"));
+    if let Some(t) = s.twin_config(i) {
+        t.initial_at(k0 - 1, f.twin_y0, f.twin_u0).map_err(cannot)?;
+    }
+    s.agent_config(i).initial_at(k0 - 1, f.y0, f.u0, 0.0).map_err(cannot)?;
+    Ok(())
 }
 
 /// Validates an edited scenario file as `load` validates a file.
@@ -622,6 +640,10 @@ mod tests {
         let s = paper();
         let refused = |c: Change| c.apply(&s, 300).unwrap_err().0;
         assert!(refused(Change::AddFollower(joiner(3, vec![1], false))).contains("in the run already"));
+        // A joiner that would break down as it starts is refused, not accepted.
+        let far = NewFollower { y0: 2e6, ..joiner(6, vec![1], false) };
+        let why = refused(Change::AddFollower(far));
+        assert!(why.contains("follower 6 cannot start") && why.contains("divergence bound"), "{why}");
         assert!(refused(Change::AddFollower(joiner(6, vec![9], false))).contains("follower 9 is not in the run"));
         assert!(refused(Change::AddFollower(joiner(6, vec![], false))).contains("no path from the leader"));
         let mut no_twin = joiner(6, vec![1], false);

@@ -91,6 +91,31 @@ fn invalid_scenario_is_reported_with_location() {
     );
 }
 
+/// Guards models that validation once passed and that then panicked or
+/// overflowed the stack: a plant whose derivative is too deep, a twin
+/// nested 10 000 signs deep, a flat sum of 7 000 terms. Each is refused
+/// with the file, line and field (exit 2), before anything runs.
+#[test]
+fn models_too_deep_are_refused_with_location() {
+    let w = Work::new();
+    let paper = stdout(&w.run(&["scenarios", "show", "paper"]));
+    let plant = "plant = \"abs(y)*u/(1+abs(y)^2) + 0.2*u\"";
+    assert!(paper.contains(plant));
+    let nested = (0..30).fold("y".to_owned(), |acc, i| format!("max(u, min(y + {i}, {acc}))"));
+    for (model, says) in [
+        (nested, "derivative"),
+        ("-".repeat(10_000) + "u", "nested more than"),
+        (vec!["u"; 7_000].join("+"), "more than"),
+    ] {
+        w.write("deep.toml", &paper.replacen(plant, &format!("plant = \"{model}\""), 1));
+        let o = w.run(&["sim", "deep.toml", "--out", "r"]);
+        assert_eq!(o.status.code(), Some(2), "{says}: {}", stderr(&o));
+        let err = stderr(&o);
+        assert!(err.contains("deep.toml:") && err.contains(".plant") && err.contains(says), "{err}");
+        assert!(!w.path("r").exists(), "nothing is created for an invalid scenario");
+    }
+}
+
 /// Guards unknown scenario names and unreadable files.
 #[test]
 fn unknown_scenario() {

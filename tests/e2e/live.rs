@@ -457,3 +457,30 @@ fn a_run_of_the_user_beside_the_suite_is_not_seen() {
     assert!(theirs.wait().unwrap().success());
     assert_clean(&w, &run_id(&w, "r"));
 }
+
+/// Guards live commands against input that once killed the orchestrator
+/// with nothing recorded: a joiner that breaks down as it starts
+/// (`--y0 2e6`), a 40-deep plant whose derivative is too deep, and a
+/// 20 000-term actuation attack are refused with the reason (exit 2),
+/// nothing changes, and the run ends as the sim does.
+#[test]
+fn live_commands_that_would_crash_are_refused() {
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["-q", "run", "paper", "--rate", "300", "--steps", "600", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let far = ["add", "follower", "--id", "7", "--plant", "u", "--twin", "u", "--pinned", "--y0", "2e6"];
+    assert!(ctl_fails(&w, "r", &far, 2).contains("follower 7 cannot start"));
+    let deep = (0..40).fold("u".to_owned(), |acc, _| format!("(u+1)*({acc}+y)"));
+    let add = ["add", "follower", "--id", "7", "--plant", &deep, "--twin", "u", "--pinned"];
+    let why = ctl_fails(&w, "r", &add, 2);
+    assert!(why.contains("nested") || why.contains("derivative"), "{why}");
+    let long = vec!["k"; 20_000].join("+");
+    let why = ctl_fails(&w, "r", &["aa", "set", "1", &long], 2);
+    assert!(why.contains("more than"), "{why}");
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(count(&events(&w, "r"), "changed"), 0);
+    assert!(w.run(&["-q", "sim", "paper", "--steps", "600", "--out", "sim"]).status.success());
+    assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
+}

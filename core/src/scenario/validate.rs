@@ -44,10 +44,22 @@ impl Checker<'_> {
         match Expr::parse(source, vars) {
             Ok(e) => Some(e),
             Err(e) => {
-                self.err(path, format!("in `{source}`: {e}"));
+                self.err(path, format!("in `{}`: {e}", abbreviated(source)));
                 None
             }
         }
+    }
+
+    /// A model f(y, u, k): parsed, and its ∂f/∂u computed now (the
+    /// estimators and checks use it), so that a model too deep to
+    /// differentiate is refused here rather than failing later.
+    fn model(&mut self, path: &[Seg<'_>], source: &str) -> Option<Expr> {
+        let e = self.expr(path, source, MODEL_VARS)?;
+        if let Err(why) = e.try_derivative("u") {
+            self.err(path, format!("in `{}`: {why}", abbreviated(source)));
+            return None;
+        }
+        Some(e)
     }
 
     fn finite(&mut self, path: &[Seg<'_>], value: f64) -> f64 {
@@ -497,7 +509,7 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
     if f.follower_defaults.is_some() {
         for (field, src) in [("plant", &defaults.plant), ("twin", &defaults.twin)] {
             if let Some(src) = src {
-                c.expr(path!["follower_defaults", field], src, MODEL_VARS);
+                c.model(path!["follower_defaults", field], src);
             }
         }
     }
@@ -523,7 +535,7 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
             None => vec![Seg::Key("topology")],
         };
         let plant = match pick(own.and_then(|o| o.plant.as_ref()), &defaults.plant, "plant") {
-            Some((src, at)) => c.expr(&at, &src, MODEL_VARS),
+            Some((src, at)) => c.model(&at, &src),
             None => {
                 c.err(
                     &here,
@@ -535,7 +547,7 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
             }
         };
         let twin = match pick(own.and_then(|o| o.twin.as_ref()), &defaults.twin, "twin") {
-            Some((src, at)) => c.expr(&at, &src, MODEL_VARS),
+            Some((src, at)) => c.model(&at, &src),
             None if f.twin_layer => {
                 c.err(&here, format!("follower {id} has no twin model: give `twin` in its [[follower]] entry or in [follower_defaults] (or set `twin_layer = false`)"));
                 None
@@ -843,4 +855,16 @@ fn resolve(
         min_denominator: Some(limits.min_denominator),
     };
     r
+}
+
+/// `source` for a message: whole when short, else its first and last characters.
+fn abbreviated(source: &str) -> String {
+    const KEEP: usize = 40;
+    let chars: Vec<char> = source.chars().collect();
+    if chars.len() <= 2 * KEEP + 10 {
+        return source.to_owned();
+    }
+    let head: String = chars[..KEEP].iter().collect();
+    let tail: String = chars[chars.len() - KEEP..].iter().collect();
+    format!("{head} … {tail} ({} characters)", chars.len())
 }
