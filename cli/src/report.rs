@@ -17,9 +17,9 @@ use twinlayer_report::summary::{FaultLatencies, Performance, Provenance, Summary
 /// overwritten, `--force` or not.
 pub fn refuse_if_live(dir: &RunDir) -> anyhow::Result<()> {
     let here = dir.path().canonicalize().unwrap_or_else(|_| dir.path().to_path_buf());
-    let live = twinlayer_bus::registry::running().into_iter().find(|r| {
-        std::path::Path::new(&r.folder).canonicalize().is_ok_and(|f| f == here)
-    });
+    let live = twinlayer_bus::registry::running()
+        .into_iter()
+        .find(|r| std::path::Path::new(&r.folder).canonicalize().is_ok_and(|f| f == here));
     if let Some(r) = live {
         return Err(crate::Invalid(format!(
             "run folder {} is in use by a live run (orchestrator pid {}): choose another --out",

@@ -472,7 +472,8 @@ impl Expr {
         };
         let tree = fold(derive(&self.tree, var), true);
         let source = format!("d/d{name}[{}]", self.source);
-        Self::from_tree(source, self.vars.clone(), tree).map_err(|_| ExprError::DerivativeTooDeep { var: self.vars[var] })
+        Self::from_tree(source, self.vars.clone(), tree)
+            .map_err(|_| ExprError::DerivativeTooDeep { var: self.vars[var] })
     }
 }
 
@@ -1108,7 +1109,10 @@ mod tests {
             assert!(
                 matches!(
                     err,
-                    ExprError::TooNested { .. } | ExprError::TooManyParens { .. } | ExprError::TooLarge | ExprError::TooDeep
+                    ExprError::TooNested { .. }
+                        | ExprError::TooManyParens { .. }
+                        | ExprError::TooLarge
+                        | ExprError::TooDeep
                 ),
                 "{}…: {err}",
                 &deep[..20]
