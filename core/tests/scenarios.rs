@@ -285,3 +285,31 @@ fn bad_targeted_dos_and_segments() {
     let s = load(&ok).unwrap();
     assert_eq!((s.attack.chi(0, 19), s.attack.chi(0, 20), s.attack.chi(0, 25)), (0.01 * 19.0, 0.2, 0.2 - 0.05));
 }
+
+/// Guards the limits on work and memory (each refused with its field and the
+/// limit, where they were once accepted and never finished or took
+/// gigabytes): steps, followers, links, rows of the record; and random DoS
+/// windows drawn only within the run, however far `to` reaches.
+#[test]
+fn limits_on_work_and_memory() {
+    let e = scenario::embedded("paper-random-dos").unwrap();
+    let with = |pairs: &[(&str, &str)]| {
+        let set = pairs.iter().map(|(k, v)| ((*k).to_owned(), (*v).to_owned())).collect();
+        scenario::load(e.name, e.text, &Overrides { set, ..Overrides::default() })
+    };
+    let err = with(&[("steps", "1000000000")]).unwrap_err().to_string();
+    assert_has(&err, &["steps", "must be from 1 to 10000000"]);
+    let err = with(&[("steps", "6000000")]).unwrap_err().to_string();
+    assert_has(&err, &["steps", "rows", "more than the 20000000 allowed"]);
+    let far = with(&[("attack.dos.random.to", "1000000000"), ("attack.dos.random.p_start", "1.0")]).unwrap();
+    let last = far.attack.dos.intervals().last().map(|i| i.off).unwrap();
+    assert!(last <= far.steps + 1, "an attack drawn after the run: {last}");
+    let ring = scenario::embedded("ring64").unwrap();
+    let ring_with = |pairs: &[(&str, &str)]| {
+        let set = pairs.iter().map(|(k, v)| ((*k).to_owned(), (*v).to_owned())).collect();
+        scenario::load(ring.name, ring.text, &Overrides { set, ..Overrides::default() }).unwrap_err().to_string()
+    };
+    let err = ring_with(&[("topology.kind", "\"complete\""), ("topology.n", "300")]);
+    assert_has(&err, &["topology.n", "links, more than the 65536 allowed"]);
+    assert_has(&ring_with(&[("topology.n", "100000")]), &["topology.n", "must be from 1 to 4096"]);
+}

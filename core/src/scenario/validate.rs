@@ -17,10 +17,17 @@ use crate::mfac::{Compensator, Gains};
 use crate::rng::{Rng, stream};
 use crate::topology::{Family, FollowerId, Topology};
 
-/// Largest number of steps accepted (beyond it, the record alone would not fit).
-const MAX_STEPS: u64 = 1_000_000_000;
-/// Largest number of followers accepted.
-const MAX_FOLLOWERS: i64 = 100_000;
+/// Largest number of steps accepted: about an hour of the paper's system
+/// in process here.
+pub const MAX_STEPS: u64 = 10_000_000;
+/// Largest number of followers accepted (as processes, 2N + 3 of them).
+pub const MAX_FOLLOWERS: i64 = 4096;
+/// Most links of the twin layer's graph (a complete graph on 256 followers
+/// has 65 280): each costs work at every step.
+pub const MAX_LINKS: usize = 65_536;
+/// Most rows a record may hold ((steps + 1) × followers): each is about
+/// 140 bytes in memory, so 20 000 000 rows are about 2.8 GB.
+pub const MAX_ROWS: u64 = 20_000_000;
 
 macro_rules! path {
     ($($seg:expr),* $(,)?) => { &[$(Seg::from($seg)),*][..] };
@@ -198,6 +205,17 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
 
     // ---- followers and topology
     let (ids, topology_hears) = followers_and_graph(c, &f);
+    let rows = (f.steps + 1).saturating_mul(ids.len() as u64);
+    if rows > MAX_ROWS {
+        c.err(
+            path!["steps"],
+            format!(
+                "{} steps of {} followers make a record of {rows} rows, more than the {MAX_ROWS} allowed (about 2.8 GB)",
+                f.steps,
+                ids.len()
+            ),
+        );
+    }
     let followers = build_followers(c, &f, &ids);
     let topology = topology(c, &f, &ids, &topology_hears);
 
@@ -468,6 +486,13 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
                     }
                 }
             }
+            let links: usize = lists.values().map(Vec::len).sum();
+            if links > MAX_LINKS {
+                c.err(path!["topology", "hears"], format!("{links} links, more than the {MAX_LINKS} allowed"));
+            }
+            if ids.len() as i64 > MAX_FOLLOWERS {
+                c.err(path!["follower"], format!("{} followers, more than the {MAX_FOLLOWERS} allowed", ids.len()));
+            }
             (ids, lists.into_values().collect())
         }
         (None, Some(kind)) => {
@@ -489,6 +514,17 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
                     return (declared.into_iter().collect(), vec![]);
                 }
             };
+            let links = match family {
+                Family::Complete => u64::from(n) * u64::from(n.saturating_sub(1)),
+                _ => 2 * u64::from(n),
+            };
+            if links > MAX_LINKS as u64 {
+                c.err(
+                    path!["topology", "n"],
+                    format!("a {kind} graph on {n} followers has {links} links, more than the {MAX_LINKS} allowed"),
+                );
+                return (declared.into_iter().collect(), vec![]);
+            }
             for (i, fl) in f.followers.iter().enumerate() {
                 if fl.id > i64::from(n) {
                     c.err(
@@ -655,7 +691,9 @@ fn dos_schedule(
         if to <= from {
             c.err(path!["attack", "dos", "random", "to"], format!("must be after `from` = {from}, not {to}"));
         }
-        let spec = RandomDos { p_start: r.p_start, length: [lo, hi], from, to };
+        // Attacks after the last step change nothing: none is drawn there
+        // (a `to` far beyond the run once drew them all, gigabytes of them).
+        let spec = RandomDos { p_start: r.p_start, length: [lo, hi], from, to: to.min(steps + 1) };
         return (dos::generate(&spec, &bound, &mut Rng::new(seed, stream::DOS)), Some(spec));
     }
     let mut intervals = Vec::with_capacity(d.intervals.len());
