@@ -29,29 +29,53 @@ pub mod files {
 /// The record's files, appended to as the run goes ([`Journal`]): each
 /// step's rows in one write, then the events since, so that a process killed
 /// at any moment leaves whole lines (but perhaps the last) that are all valid.
+/// They are made at the first append, so a run refused before it starts
+/// leaves none.
 pub struct FileJournal {
-    trajectory: fs::File,
-    events: fs::File,
+    dir: PathBuf,
+    files: Option<(fs::File, fs::File)>,
     buf: String,
+}
+
+impl FileJournal {
+    /// Marks the folder [`files::INCOMPLETE`] and starts `trajectory.csv`
+    /// (its header) and `events.jsonl`.
+    fn open(&mut self) -> std::io::Result<&mut (fs::File, fs::File)> {
+        if self.files.is_none() {
+            fs::write(
+                self.dir.join(files::INCOMPLETE),
+                "The record of this run is being written, or its writer was killed: every complete line of \
+                 trajectory.csv and events.jsonl is valid; summary.json is written last.\n",
+            )?;
+            let mut trajectory = fs::File::create(self.dir.join(files::TRAJECTORY))?;
+            trajectory.write_all(format!("{}\n", record::CSV_HEADER).as_bytes())?;
+            let events = fs::File::create(self.dir.join(files::EVENTS))?;
+            self.files = Some((trajectory, events));
+        }
+        Ok(self.files.as_mut().expect("just opened"))
+    }
 }
 
 impl Journal for FileJournal {
     fn append(&mut self, rows: &[Row], events: &[Event]) -> std::io::Result<()> {
-        self.buf.clear();
+        let mut buf = std::mem::take(&mut self.buf);
+        let (trajectory, events_file) = self.open()?;
+        buf.clear();
         for r in rows {
-            r.write_csv(&mut self.buf);
+            r.write_csv(&mut buf);
         }
-        if !self.buf.is_empty() {
-            self.trajectory.write_all(self.buf.as_bytes())?;
+        if !buf.is_empty() {
+            trajectory.write_all(buf.as_bytes())?;
         }
-        self.buf.clear();
+        buf.clear();
         for e in events {
-            self.buf.push_str(&e.to_json_line());
-            self.buf.push('\n');
+            buf.push_str(&e.to_json_line());
+            buf.push('\n');
         }
-        if !self.buf.is_empty() {
-            self.events.write_all(self.buf.as_bytes())?;
+        if !buf.is_empty() {
+            events_file.write_all(buf.as_bytes())?;
         }
+        self.buf = buf;
         Ok(())
     }
 }
@@ -114,28 +138,11 @@ impl RunDir {
         })
     }
 
-    /// Starts the record's files (`trajectory.csv` with its header, an empty
-    /// `events.jsonl`) and marks the folder [`files::INCOMPLETE`] until
-    /// [`RunDir::complete`]; the run appends to them through the journal.
+    /// The record's journal: `trajectory.csv` (with its header) and
+    /// `events.jsonl`, made at its first append, the folder marked
+    /// [`files::INCOMPLETE`] from then until [`RunDir::complete`].
     pub fn journal(&self) -> Result<JournalHandle, ReportError> {
-        self.write(
-            files::INCOMPLETE,
-            b"The record of this run is being written, or its writer was killed: every complete line of \
-              trajectory.csv and events.jsonl is valid; summary.json is written last.\n",
-        )?;
-        let create = |name: &str| {
-            let p = self.path.join(name);
-            fs::File::create(&p).map_err(|source| ReportError::Io { what: "create", path: p, source })
-        };
-        let mut trajectory = create(files::TRAJECTORY)?;
-        let header = format!("{}\n", record::CSV_HEADER);
-        trajectory.write_all(header.as_bytes()).map_err(|source| ReportError::Io {
-            what: "write",
-            path: self.path.join(files::TRAJECTORY),
-            source,
-        })?;
-        let events = create(files::EVENTS)?;
-        Ok(JournalHandle::new(FileJournal { trajectory, events, buf: String::new() }))
+        Ok(JournalHandle::new(FileJournal { dir: self.path.clone(), files: None, buf: String::new() }))
     }
 
     /// Marks the record complete (removes [`files::INCOMPLETE`]).
