@@ -26,16 +26,59 @@ use crate::msg::{Header, Kind, Member, Message};
 use crate::transport::{Endpoint, OpenError, RecvError, SendError, cause};
 
 /// The folder under which every run of this user keeps its iceoryx2 files
-/// other than shared memory: `/tmp/twinlayer-<uid>`, so that users never
-/// share (or block) one another's folder — or the folder named by
-/// [`crate::registry::ROOT_ENV`], which the tests use to see only their own runs.
+/// other than shared memory: the folder named by [`crate::registry::ROOT_ENV`]
+/// (the tests give each test its own), else `$XDG_RUNTIME_DIR/twinlayer`
+/// (the user's own, made by the system), else `/tmp/twinlayer-<uid>`, so
+/// that users never share (or block) one another's folder. [`secure_root`]
+/// makes sure it is this user's.
 pub fn root_base() -> PathBuf {
     use std::os::unix::fs::MetadataExt as _;
     if let Some(dir) = std::env::var_os(crate::registry::ROOT_ENV).filter(|d| !d.is_empty()) {
         return PathBuf::from(dir);
     }
+    if let Some(dir) = std::env::var_os("XDG_RUNTIME_DIR").filter(|d| !d.is_empty()) {
+        return PathBuf::from(dir).join("twinlayer");
+    }
     let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
     PathBuf::from(format!("/tmp/twinlayer-{uid}"))
+}
+
+/// Makes [`root_base`] this user's own folder, or says why it is not: made
+/// (mode 0700) when missing; refused when it is a symbolic link or another
+/// user's (someone who made it first could otherwise read, move or remove
+/// this user's runs, or have a run write where the link points); made
+/// owner-only when it is this user's.
+pub fn secure_root() -> Result<PathBuf, OpenError> {
+    use std::os::unix::fs::{DirBuilderExt as _, MetadataExt as _, PermissionsExt as _};
+    let base = root_base();
+    let refuse = |why: String| OpenError::Namespace {
+        key: base.display().to_string(),
+        source: format!("{why}: remove it, or set {} to a folder of yours", crate::registry::ROOT_ENV).into(),
+    };
+    if let Some(parent) = base.parent() {
+        let _ = std::fs::create_dir_all(parent);
+    }
+    match std::fs::DirBuilder::new().mode(0o700).create(&base) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(refuse(format!("it cannot be made ({e})"))),
+    }
+    let meta = std::fs::symlink_metadata(&base).map_err(|e| refuse(format!("it cannot be read ({e})")))?;
+    if meta.file_type().is_symlink() {
+        return Err(refuse("the runs' folder is a symbolic link".to_owned()));
+    }
+    if !meta.is_dir() {
+        return Err(refuse("the runs' folder is not a folder".to_owned()));
+    }
+    let me = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    if meta.uid() != me {
+        return Err(refuse(format!("the runs' folder belongs to uid {}, not to this user (uid {me})", meta.uid())));
+    }
+    if meta.mode() & 0o077 != 0 {
+        std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o700))
+            .map_err(|e| refuse(format!("it cannot be made owner-only ({e})")))?;
+    }
+    Ok(base)
 }
 /// The id from which the iceoryx2 namespace of run `run_id` on host `host`
 /// is derived ([`RunBus::on_host`]).
@@ -181,6 +224,20 @@ impl RunBus {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<S>()
             .map_err(|e| fail(cause(e)))
+    }
+
+    /// Makes the run's iceoryx2 files that iceoryx2 0.10 creates for every
+    /// user (its node counter, `…global_mgmt`, mode 0666) this user's only:
+    /// another user who wrote into it stopped every node of the run from
+    /// being made. Called right after the run's first node.
+    pub fn restrict(&self) {
+        use std::os::unix::fs::PermissionsExt as _;
+        for f in self.shm_files() {
+            let open = std::fs::metadata(&f).is_ok_and(|m| m.permissions().mode() & 0o077 != 0);
+            if open && let Err(e) = std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o600)) {
+                tracing::warn!(file = %f.display(), "cannot make it owner-only: {e}");
+            }
+        }
     }
 
     /// Removes what dead processes of this run left behind; returns how many

@@ -127,6 +127,7 @@ pub fn serve(opts: &HostOptions) -> Result<(), EngineError> {
     let auth = opts.secret.clone().map(|file| Auth { file });
     let config = ZenohConfig { mode: Mode::Router, listen: vec![opts.listen.clone()], connect: vec![], auth };
     // Opened before the runtime: Zenoh's blocking calls must not run inside it.
+    twinlayer_bus::ipc::secure_root()?;
     let net = ZenohBus::open("host", &[], &config)?;
     let cleaned = RunBus::clean_stale_runs();
     if !cleaned.is_empty() {
@@ -233,6 +234,7 @@ impl Host<'_> {
                 let key = RunBus::new(&run).map_err(|e| e.to_string())?.key().to_owned();
                 bus.clean_dead_nodes();
                 let node = bus.named_node("host").map_err(|e| e.to_string())?;
+                bus.restrict();
                 let limits = Limits { senders, nodes, max_len, buffer };
                 let services = create_services(&node, &members, limits).map_err(|e| chain(&e))?;
                 let auth = self.opts.secret.clone().map(|file| Auth { file });

@@ -352,6 +352,7 @@ impl ProcessSupervisor {
     /// creates the orchestrator's node. `scenario_path` is the run's own
     /// scenario (epoch 0) as members load it.
     pub fn new(run_id: &str, scenario_path: &Path, members: usize) -> Result<Self, EngineError> {
+        twinlayer_bus::ipc::secure_root()?;
         let cleaned = RunBus::clean_stale_runs();
         if !cleaned.is_empty() {
             info!(runs = cleaned.len(), "removed shared memory left by killed runs");
@@ -379,15 +380,7 @@ impl ProcessSupervisor {
         bus.clean_dead_nodes();
         bus.remove_files();
         let node = bus.node(Member::ORCHESTRATOR)?;
-        // iceoryx2 makes the folders group-readable; this user's alone is the
-        // intent (its shared memory and sockets are owner-only already).
-        {
-            use std::os::unix::fs::PermissionsExt as _;
-            let base = twinlayer_bus::ipc::root_base();
-            if let Err(e) = std::fs::set_permissions(&base, std::fs::Permissions::from_mode(0o700)) {
-                warn!(folder = %base.display(), "cannot make the runs' folder owner-only: {e}");
-            }
-        }
+        bus.restrict();
         Ok(Self {
             zenoh: None,
             bus,

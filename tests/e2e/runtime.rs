@@ -557,3 +557,55 @@ fn a_live_runs_folder_is_not_overwritten() {
     assert!(w.run(&["-q", "sim", "paper", "--steps", "400", "--out", "sim"]).status.success());
     assert!(read(&w.path("live/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
 }
+
+/// Guards local security: every shared-memory file of a live run — the
+/// node counter iceoryx2 makes for every user (`…global_mgmt`, mode 0666,
+/// into which another user once wrote and stopped every `ctl`) included — is
+/// this user's only, and so is the runs' folder.
+#[test]
+fn a_runs_files_are_this_users_only() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["-q", "run", "paper", "--rate", "200", "--steps", "400", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let files = bus(&w, &run_id(&w, "r")).shm_files();
+    assert!(files.iter().any(|f| f.to_string_lossy().ends_with(".global_mgmt")), "{files:?}");
+    for f in &files {
+        let mode = std::fs::metadata(f).map(|m| m.permissions().mode() & 0o777).unwrap_or(0);
+        assert_eq!(mode & 0o077, 0, "{} is mode {mode:o}", f.display());
+    }
+    let root = std::fs::metadata(w.runtime_dir()).unwrap().permissions().mode() & 0o777;
+    assert_eq!(root, 0o700, "the runs' folder is mode {root:o}");
+    assert!(run.wait().status.success());
+}
+
+/// Guards the runs' folder: one that is a symbolic link (another user who
+/// made it first could have a run write where it points) or, as root,
+/// another user's (who could move or remove this user's runs) is refused
+/// with the reason before anything runs; `ctl` refuses it too.
+#[test]
+fn an_unsafe_runs_folder_is_refused() {
+    let w = Work::new();
+    std::fs::create_dir_all(w.path("elsewhere")).unwrap();
+    std::os::unix::fs::symlink(w.path("elsewhere"), w.path("link")).unwrap();
+    let mut cases = vec![(w.path("link"), "is a symbolic link")];
+    if rustix::process::geteuid().is_root() {
+        std::fs::create_dir_all(w.path("theirs")).unwrap();
+        let nobody = rustix::process::Uid::from_raw(65534);
+        rustix::fs::chown(w.path("theirs"), Some(nobody), None).unwrap();
+        cases.push((w.path("theirs"), "belongs to uid 65534"));
+    }
+    for (root, says) in cases {
+        for args in [&["-q", "run", "paper", "--steps", "5", "--out", "r"][..], &["ctl", "ls"][..]] {
+            let o = w.command(args).env(twinlayer_bus::registry::ROOT_ENV, &root).output().unwrap();
+            assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+            assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+        }
+        assert!(!w.path("r").exists(), "a run folder was made for a run refused");
+        assert!(
+            std::fs::read_dir(w.path("elsewhere")).unwrap().next().is_none(),
+            "something was written through the link"
+        );
+    }
+}

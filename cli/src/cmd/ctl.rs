@@ -191,6 +191,8 @@ pub enum AaAction {
 
 /// The run `wanted` names (its id, its folder's name or path), or the only one.
 pub fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
+    // Runs are found only in a folder of this user's own.
+    twinlayer_bus::ipc::secure_root()?;
     Ok(twinlayer_bus::registry::find(wanted)?)
 }
 
@@ -208,12 +210,20 @@ impl Session {
     pub fn open(run: RunInfo, name: &str) -> anyhow::Result<Self> {
         let bus = RunBus::new(&run.run)?;
         let node = bus.named_node(name)?;
-        let client = ControlClient::open(&node).map_err(|e| match e {
-            CallError::NotRunning => {
-                anyhow::anyhow!("run {} is not serving control requests (is it ending?)", run.folder)
+        let client = match ControlClient::open(&node) {
+            Ok(c) => c,
+            Err(CallError::NotRunning) => {
+                // The run ended as this node was made: what the node made of
+                // the run's files (iceoryx2's node counter) is removed again
+                // once nothing of the run is alive.
+                drop(node);
+                if !bus.in_use() {
+                    bus.remove_files();
+                }
+                anyhow::bail!("run {} is not serving control requests (is it ending?)", run.folder);
             }
-            e => e.into(),
-        })?;
+            Err(e) => return Err(e.into()),
+        };
         Ok(Self { run, client, _node: node })
     }
 
@@ -237,6 +247,7 @@ impl Session {
 /// Runs `twinlayer ctl`.
 pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
     if matches!(args.action, CtlAction::Ls) {
+        twinlayer_bus::ipc::secure_root()?;
         let runs = running();
         if runs.is_empty() {
             crate::say!("no twinlayer run is running");

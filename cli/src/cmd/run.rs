@@ -201,6 +201,8 @@ pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
 /// Runs the scenario as separate processes and writes the run folder.
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.sim.scenario)?;
+    // The runs' folder is checked before the run folder is made.
+    twinlayer_bus::ipc::secure_root()?;
     let dir = RunDir::create(args.sim.out.as_deref(), &scenario.name, args.sim.force)?;
     crate::report::refuse_if_live(&dir)?;
     info!(folder = %dir.path().display(), "run folder");
