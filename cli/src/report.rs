@@ -76,9 +76,8 @@ pub fn finish(
     warn_assumptions(out);
     if let Some(e) = &out.journal_error {
         eprintln!(
-            "error: the record cannot be written to {}: {e}\nits complete lines, up to step {}, are kept there",
+            "error: the record cannot be written to {}: {e}\nits lines written before are kept there (the folder is marked INCOMPLETE)",
             dir.path().display(),
-            out.last_step
         );
         return Ok(Exit::Fault);
     }

@@ -116,6 +116,36 @@ fn models_too_deep_are_refused_with_location() {
     }
 }
 
+/// Guards a full filesystem (as root: a 300 KB tmpfs in a mount namespace of
+/// the test's own): the run stops at once with the reason (exit 4), the
+/// folder stays marked INCOMPLETE, and the lines written before are the
+/// sim's (the record was once computed whole, then written and cut off).
+#[test]
+fn a_full_disk_stops_the_run_and_keeps_what_was_written() {
+    if !rustix::process::geteuid().is_root() {
+        eprintln!("skipped: mounting a small filesystem needs root");
+        return;
+    }
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    std::fs::create_dir_all(w.path("small")).unwrap();
+    let small = w.path("small");
+    let script = format!(
+        "mount -t tmpfs -o size=300k tmpfs {0} && {1} -q sim paper --out {0}/r; code=$?; cp -r {0}/r {2}/kept; exit $code",
+        small.display(),
+        crate::common::BIN,
+        w.path("").display()
+    );
+    let o = std::process::Command::new("unshare").args(["--mount", "sh", "-c", &script]).output().unwrap();
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(stderr(&o).contains("No space left on device"), "{}", stderr(&o));
+    assert!(w.path("kept/INCOMPLETE").exists());
+    let text = read(&w.path("kept/trajectory.csv"));
+    let whole = &text[..text.rfind('\n').unwrap() + 1];
+    assert!(whole.len() > 100_000, "little was written: {} bytes", whole.len());
+    assert!(read(&w.path("sim/trajectory.csv")).starts_with(whole), "the lines written are not the sim's");
+}
+
 /// Guards unknown scenario names and unreadable files.
 #[test]
 fn unknown_scenario() {
