@@ -142,7 +142,7 @@ impl Recorder {
         Self {
             ids: scenario.topology.ids().to_vec(),
             monitor: Monitor::new(scenario),
-            rows: Vec::with_capacity(steps.saturating_mul(scenario.len()).min(1 << 24)),
+            rows: Vec::with_capacity(steps.saturating_mul(scenario.len()).min(1 << 20)),
             events: Vec::new(),
             last: None,
             journal: None,

@@ -106,6 +106,9 @@ impl Topology {
         debug_assert!(ids.windows(2).all(|w| w[0] < w[1]));
         let index = |id: FollowerId| ids.binary_search(&id).expect("validated id");
         let mut h: Vec<Vec<usize>> = hears.iter().map(|js| js.iter().map(|&j| index(j)).collect()).collect();
+        // A list per follower, also when validation failed before the
+        // lists were read (its other checks still look at the graph).
+        h.resize(ids.len(), Vec::new());
         for list in &mut h {
             list.sort_unstable();
             list.dedup();

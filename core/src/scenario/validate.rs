@@ -192,6 +192,9 @@ fn gains(c: &mut Checker<'_>, section: &'static str, raw: ControlFile) -> Gains 
 
 fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     check_name_and_steps(c, &f);
+    // Out of range, it is refused above; the checks below see it in range,
+    // so that none of them overflows or does the work of a billion steps.
+    let steps = f.steps.clamp(1, MAX_STEPS);
 
     // ---- gains
     let twin_gains = gains(c, "twin_control", f.twin_control);
@@ -205,7 +208,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
 
     // ---- followers and topology
     let (ids, topology_hears) = followers_and_graph(c, &f);
-    let rows = (f.steps + 1).saturating_mul(ids.len() as u64);
+    let rows = (steps + 1).saturating_mul(ids.len() as u64);
     if rows > MAX_ROWS {
         c.err(
             path!["steps"],
@@ -225,7 +228,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     // ---- attacks
     let dos_file = f.attack.dos.clone().unwrap_or_default();
     let (rule, energy) = rule_and_energy(c, &dos_file);
-    let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, f.steps, f.seed);
+    let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, steps, f.seed);
     let actuation = actuation(c, &f.attack.actuation, &ids);
     let targeted = targeted_dos(c, &dos_file, &topology);
     let attack = AttackModel { dos: schedule, targeted, rule, actuation, ids };
