@@ -21,7 +21,13 @@ pub fn read(spec: &str) -> anyhow::Result<Source> {
     let path = Path::new(spec);
     let looks_like_path = spec.contains('/') || spec.ends_with(".toml") || path.exists();
     if looks_like_path {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scenario file {spec}"))?;
+        let bytes = std::fs::read(path).with_context(|| format!("cannot read scenario file {spec}"))?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = good.iter().filter(|&&b| b == b'\n').count() + 1;
+            let col = good.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+            crate::Invalid(format!("{spec}:{line}:{col}: not UTF-8 text (a scenario file is TOML, UTF-8)"))
+        })?;
         return Ok(Source { name: spec.to_owned(), text });
     }
     match scenario::embedded(spec) {

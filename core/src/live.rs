@@ -330,6 +330,13 @@ fn aa_set(
 ) -> Result<String, Refused> {
     let i = follower_index(s, id)?;
     let expr = Expr::parse(signal, SIGNAL_VARS).map_err(|e| Refused(format!("in `{signal}`: {e}")))?;
+    // A χ that is not a number at some step would only break the run down
+    // there (`1/0` was once taken, with a warning).
+    if let Some((k, v)) =
+        (k0..=s.steps).map(|k| (k, expr.eval(&[k as f64, (k - k0) as f64]))).find(|(_, v)| !v.is_finite())
+    {
+        return refuse(format!("χ_{id} = {signal} is {v} at k = {k}: an attack is a finite number at every step"));
+    }
     end_segments(file, id, k0);
     file.attack.actuation.push(ActuationFile {
         follower: i64::from(id),
@@ -640,6 +647,9 @@ mod tests {
         let s = paper();
         let refused = |c: Change| c.apply(&s, 300).unwrap_err().0;
         assert!(refused(Change::AddFollower(joiner(3, vec![1], false))).contains("in the run already"));
+        // A χ that is not a number at some step is refused, not accepted.
+        let why = refused(Change::AaSet { follower: 1, signal: "1/(k-700)".into() });
+        assert!(why.contains("is inf at k = 700"), "{why}");
         // A joiner that would break down as it starts is refused, not accepted.
         let far = NewFollower { y0: 2e6, ..joiner(6, vec![1], false) };
         let why = refused(Change::AddFollower(far));

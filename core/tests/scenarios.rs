@@ -313,3 +313,15 @@ fn limits_on_work_and_memory() {
     assert_has(&err, &["topology.n", "links, more than the 65536 allowed"]);
     assert_has(&ring_with(&[("topology.n", "100000")]), &["topology.n", "must be from 1 to 4096"]);
 }
+
+/// Guards DoS intervals: each is exactly [on, off) — three values were once
+/// cut to two without a word; now refused with the file and line.
+#[test]
+fn an_interval_has_two_steps() {
+    let e = scenario::embedded("paper").unwrap();
+    for bad in ["[[2, 3, 4]]", "[[2]]"] {
+        let set = vec![("attack.dos.intervals".to_owned(), bad.to_owned())];
+        let err = scenario::load(e.name, e.text, &Overrides { set, ..Overrides::default() }).unwrap_err().to_string();
+        assert_has(&err, &["an interval is [on, off), two steps"]);
+    }
+}

@@ -146,6 +146,17 @@ fn a_full_disk_stops_the_run_and_keeps_what_was_written() {
     assert!(read(&w.path("sim/trajectory.csv")).starts_with(whole), "the lines written are not the sim's");
 }
 
+/// Guards a scenario file that is not UTF-8: exit 2 with the file, line and
+/// column (it was exit 1 without a place).
+#[test]
+fn a_file_that_is_not_utf8_is_named_with_its_line() {
+    let w = Work::new();
+    std::fs::write(w.path("bad.toml"), b"name = \"x\"\nsteps = 5\n  \xff\xfe\n").unwrap();
+    let o = w.run(&["sim", "bad.toml", "--out", "r"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("bad.toml:3:3: not UTF-8"), "{}", stderr(&o));
+}
+
 /// Guards unknown scenario names and unreadable files.
 #[test]
 fn unknown_scenario() {

@@ -460,8 +460,9 @@ fn a_run_of_the_user_beside_the_suite_is_not_seen() {
 
 /// Guards live commands against input that once killed the orchestrator
 /// with nothing recorded: a joiner that breaks down as it starts
-/// (`--y0 2e6`), a 40-deep plant whose derivative is too deep, and a
-/// 20 000-term actuation attack are refused with the reason (exit 2),
+/// (`--y0 2e6`), a 40-deep plant whose derivative is too deep, a
+/// 20 000-term actuation attack and one of `1/0` (once taken, with a
+/// warning, and the run broke down) are refused with the reason (exit 2),
 /// nothing changes, and the run ends as the sim does.
 #[test]
 fn live_commands_that_would_crash_are_refused() {
@@ -478,6 +479,8 @@ fn live_commands_that_would_crash_are_refused() {
     let long = vec!["k"; 20_000].join("+");
     let why = ctl_fails(&w, "r", &["aa", "set", "1", &long], 2);
     assert!(why.contains("more than"), "{why}");
+    let why = ctl_fails(&w, "r", &["aa", "set", "1", "1/0"], 2);
+    assert!(why.contains("is inf at k ="), "{why}");
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(count(&events(&w, "r"), "changed"), 0);

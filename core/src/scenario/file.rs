@@ -219,7 +219,7 @@ pub struct AttackFile {
 #[serde(deny_unknown_fields)]
 pub struct DosFile {
     /// Explicit `[on, off)` intervals.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "intervals")]
     pub intervals: Vec<[i64; 2]>,
     /// Assumption 5's bound; checked for intervals, used to draw random DoS.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -242,7 +242,25 @@ pub struct TargetedDosFile {
     /// Links `"J->I"` (follower I hears J; 0 is the leader).
     pub links: Vec<String>,
     /// `[on, off)` intervals.
+    #[serde(deserialize_with = "intervals")]
     pub intervals: Vec<[i64; 2]>,
+}
+
+/// `[on, off)` intervals, each exactly two steps (a third value was once
+/// dropped without a word).
+fn intervals<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<[i64; 2]>, D::Error> {
+    let lists = Vec::<Vec<i64>>::deserialize(d)?;
+    lists
+        .into_iter()
+        .map(|l| match l.as_slice() {
+            [on, off] => Ok([*on, *off]),
+            _ => Err(serde::de::Error::custom(format!(
+                "an interval is [on, off), two steps, not {} value{}: {l:?}",
+                l.len(),
+                if l.len() == 1 { "" } else { "s" }
+            ))),
+        })
+        .collect()
 }
 
 /// `energy = { M = .., beta = .. }`.
