@@ -487,3 +487,26 @@ fn live_commands_that_would_crash_are_refused() {
     assert!(w.run(&["-q", "sim", "paper", "--steps", "600", "--out", "sim"]).status.success());
     assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
 }
+
+/// Guards `ctl` under load: 30 `ctl status` at once against one run all get
+/// their answer (21 % once failed, the control service full).
+#[test]
+fn thirty_ctl_calls_at_once_are_all_answered() {
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["-q", "run", "paper", "--rate", "200", "--steps", "100000", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let piped = |mut c: std::process::Command| {
+        c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap()
+    };
+    let calls: Vec<_> = (0..30).map(|_| piped(w.command(&["ctl", "--run", "r", "status", "--json"]))).collect();
+    let failed: Vec<String> = calls
+        .into_iter()
+        .map(|c| c.wait_with_output().unwrap())
+        .filter(|o| !o.status.success())
+        .map(|o| stderr(&o))
+        .collect();
+    assert!(failed.is_empty(), "{} of 30 failed: {failed:?}", failed.len());
+    assert!(ctl(&w, "r", &["stop"]).contains("the run ends here"));
+    assert!(run.wait().status.success());
+}

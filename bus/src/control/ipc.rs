@@ -44,8 +44,9 @@ use crate::transport::{CallError, cause};
 /// The control service's name, under the run's prefix.
 pub const SERVICE: &str = "twinlayer/control";
 
-/// Clients attached at once (`twinlayer ctl` processes, one client each).
-pub const MAX_CLIENTS: usize = 8;
+/// Clients attached at once (`twinlayer ctl` processes, one client each; a
+/// `ctl` that finds them all taken waits a moment for one to go).
+pub const MAX_CLIENTS: usize = 32;
 
 /// The request and reply size every port preallocates, in bytes. A longer
 /// message makes its port allocate a larger segment (the next power of two)
@@ -164,6 +165,7 @@ impl ControlClient {
                 RequestResponseOpenError::DoesNotExist | RequestResponseOpenError::IsMarkedForDestruction => {
                     CallError::NotRunning
                 }
+                RequestResponseOpenError::ExceedsMaxNumberOfNodes => CallError::TooManyClients(MAX_CLIENTS),
                 e => CallError::Service { what: "service", source: cause(e) },
             })?;
         let client = service

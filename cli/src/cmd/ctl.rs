@@ -196,6 +196,9 @@ pub fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
     Ok(twinlayer_bus::registry::find(wanted)?)
 }
 
+/// How long a `ctl` waits for a client slot of the control service.
+const CLIENT_SLOT_WAIT: Duration = Duration::from_secs(5);
+
 /// A connection to a running orchestrator's control service, for as many
 /// requests as its user makes (`ctl`, `monitor`, a joining role).
 pub struct Session {
@@ -210,7 +213,18 @@ impl Session {
     pub fn open(run: RunInfo, name: &str) -> anyhow::Result<Self> {
         let bus = RunBus::new(&run.run)?;
         let node = bus.named_node(name)?;
-        let client = match ControlClient::open(&node) {
+        // Every client slot taken (as many `ctl`s at once as the service
+        // holds): slots free as those calls end, so it tries again a while.
+        let until = std::time::Instant::now() + CLIENT_SLOT_WAIT;
+        let opened = loop {
+            match ControlClient::open(&node) {
+                Err(CallError::TooManyClients(_)) if std::time::Instant::now() < until => {
+                    std::thread::sleep(Duration::from_millis(10 + u64::from(std::process::id() % 20)));
+                }
+                other => break other,
+            }
+        };
+        let client = match opened {
             Ok(c) => c,
             Err(CallError::NotRunning) => {
                 // The run ended as this node was made: what the node made of
