@@ -27,7 +27,9 @@ pub struct Cli {
     /// More log output (-v, -vv). TWINLAYER_LOG overrides.
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     pub verbose: u8,
-    /// Only errors on stderr; no summary table.
+    /// Only errors on stderr, and no summary table after `sim`, `run` and
+    /// `replay` (what a command is asked to print, such as `check`'s report
+    /// or `ctl status`, is printed still).
     #[arg(short, long, global = true)]
     pub quiet: bool,
     /// What to do.

@@ -216,7 +216,7 @@ fn conditions(s: &Scenario, b_t: Option<&Bound>, b_c: &Bound) -> Vec<Condition> 
     });
     if let Some(c) = s.compensator {
         conditions.push(Condition {
-            source: "eq. (control_compensattion_AAs)".into(),
+            source: "the compensator's gain bound".into(),
             condition: "0 < γ < γ_c".into(),
             value: Some(c.gain),
             holds: Some(c.gain > 0.0 && c.gain < ag.gamma),
@@ -225,7 +225,7 @@ fn conditions(s: &Scenario, b_t: Option<&Bound>, b_c: &Bound) -> Vec<Condition> 
     }
     if s.twin_layer {
         conditions.push(Condition {
-            source: "eq. (16), eq. (control_u1)".into(),
+            source: "eq. (16) and the twin's control law".into(),
             condition: "η_t ≤ 1 and γ_t < 1".into(),
             value: None,
             holds: Some(tg.eta <= 1.0 && tg.gamma < 1.0),

@@ -157,6 +157,24 @@ fn a_file_that_is_not_utf8_is_named_with_its_line() {
     assert!(stderr(&o).contains("bad.toml:3:3: not UTF-8"), "{}", stderr(&o));
 }
 
+/// Guards `check`'s words and `--strict`: values read as values (not
+/// "< 1 = 0.9419"), no raw LaTeX label, and with `--strict` a condition that
+/// does not hold (the paper's η_c = 1) is exit 1 naming it; without, exit 0.
+#[test]
+fn check_reads_well_and_strict_fails_on_a_condition() {
+    let w = Work::new();
+    let o = w.run(&["check", "paper"]);
+    assert_eq!(o.status.code(), Some(0));
+    let out = stdout(&o);
+    assert!(out.contains("< 1 (value 0.9419)") && !out.contains("< 1 = "), "{out}");
+    assert!(!out.contains("control_compensattion") && !out.contains("control_u1"), "{out}");
+    let o = w.run(&["check", "paper", "--strict"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("theorem conditions not met (--strict): Theorem 2, proof (R6)"), "{}", stderr(&o));
+    let o = w.run(&["check", "paper", "--strict", "--set", "agent_control.eta=0.9"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
 /// Guards unknown scenario names and unreadable files.
 #[test]
 fn unknown_scenario() {

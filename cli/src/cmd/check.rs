@@ -16,17 +16,24 @@ pub struct CheckArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Exit 1 when a theorem condition does not hold (for scripts and CI);
+    /// without it the conditions are warnings and a valid scenario exits 0.
+    #[arg(long)]
+    pub strict: bool,
 }
 
 /// Validates the scenario and prints its conditions. The conditions are
 /// sufficient, not necessary: one that fails is a warning, and the exit code
-/// is 0 for every valid scenario.
+/// is 0 for every valid scenario, unless `--strict`.
 pub fn run(args: &CheckArgs) -> anyhow::Result<Exit> {
     let s = source::load(&args.scenario)?;
     let report = check::check(&s);
+    let failed: Vec<&str> =
+        report.conditions.iter().filter(|c| c.holds == Some(false)).map(|c| c.source.as_str()).collect();
+    let exit = if args.strict && !failed.is_empty() { Exit::Failure } else { Exit::Ok };
     if args.json {
         crate::say!("{}", serde_json::to_string_pretty(&report)?);
-        return Ok(Exit::Ok);
+        return Ok(exit);
     }
     crate::say!(
         "{}: valid — {} followers, {} steps, twin layer {}",
@@ -56,7 +63,7 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<Exit> {
             Some(false) => "WARN",
             None => "n/a ",
         };
-        let value = c.value.map_or(String::new(), |v| format!(" = {v:.4}"));
+        let value = c.value.map_or(String::new(), |v| format!(" (value {v:.4})"));
         crate::say!("  [{mark}] {}: {}{value}", c.source, c.condition);
         crate::say!("         {}", c.note);
     }
@@ -79,5 +86,8 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<Exit> {
             crate::say!("  {n}");
         }
     }
-    Ok(Exit::Ok)
+    if args.strict && !failed.is_empty() {
+        eprintln!("error: theorem conditions not met (--strict): {}", failed.join("; "));
+    }
+    Ok(exit)
 }
