@@ -111,7 +111,7 @@ pub struct ScenarioArgs {
     #[arg(default_value = DEFAULT_SCENARIO)]
     pub scenario: String,
     /// Replace the number of steps.
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=twinlayer_core::scenario::MAX_STEPS))]
     pub steps: Option<u64>,
     /// Replace the seed (random DoS).
     #[arg(long)]

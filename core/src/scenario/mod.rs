@@ -9,6 +9,8 @@ pub mod file;
 mod spans;
 mod validate;
 
+pub use validate::{MAX_FOLLOWERS, MAX_LINKS, MAX_ROWS, MAX_STEPS};
+
 use std::fmt;
 
 pub use file::ScenarioFile;
