@@ -82,6 +82,21 @@ impl Shared {
         self.routes.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
+    /// Waits until the *out* thread applied version `version` of the routes;
+    /// why not, when it did not (it failed, refused a member, or is stuck).
+    fn await_out(&self, version: u64) -> Result<(), String> {
+        let r = self.lock();
+        let (mut r, _) = self
+            .changed
+            .wait_timeout_while(r, APPLY, |r| r.applied_out < version && r.failed.is_none())
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        match (r.failed.clone(), r.refused.take()) {
+            (Some(why), _) | (None, Some(why)) => Err(why),
+            (None, None) if r.applied_out >= version => Ok(()),
+            (None, None) => Err(format!("the gateway did not apply a change within {APPLY:?}")),
+        }
+    }
+
     fn fail(&self, why: String) {
         tracing::error!("gateway: {why}");
         self.lock().failed.get_or_insert(why);
@@ -197,7 +212,10 @@ impl Gateway {
             threads.push(spawn("gateway-out", Box::new(move || outbound(&bus, &net, &shared)))?);
         }
         let gateway = Self { shared, to_in, threads };
-        gateway.await_out(0).map_err(|why| OpenError::Namespace { key: bus.key().to_owned(), source: why.into() })?;
+        gateway
+            .shared
+            .await_out(0)
+            .map_err(|why| OpenError::Namespace { key: bus.key().to_owned(), source: why.into() })?;
         Ok(gateway)
     }
 
@@ -234,21 +252,6 @@ impl Gateway {
 
     fn why_gone(&self) -> String {
         self.shared.lock().failed.clone().unwrap_or_else(|| "the gateway does not answer".to_owned())
-    }
-
-    /// Waits until the *out* thread applied version `version` of the routes.
-    fn await_out(&self, version: u64) -> Result<(), String> {
-        let r = self.shared.lock();
-        let (r, _) = self
-            .shared
-            .changed
-            .wait_timeout_while(r, APPLY, |r| r.applied_out < version && r.failed.is_none())
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        match (&r.failed, r.applied_out >= version) {
-            (Some(why), _) => Err(why.clone()),
-            (None, true) => Ok(()),
-            (None, false) => Err(format!("the gateway did not apply a change within {APPLY:?}")),
-        }
     }
 }
 
@@ -317,18 +320,6 @@ fn inbound(
         notifier.notify().map_err(|e| format!("cannot ring the gateway's bell: {e}"))?;
         Ok(version)
     };
-    let await_out = |shared: &Shared, version: u64| -> Result<(), String> {
-        let r = shared.lock();
-        let (mut r, _) = shared
-            .changed
-            .wait_timeout_while(r, APPLY, |r| r.applied_out < version && r.failed.is_none())
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        match (r.failed.clone(), r.refused.take()) {
-            (Some(why), _) | (None, Some(why)) => Err(why),
-            (None, None) if r.applied_out >= version => Ok(()),
-            (None, None) => Err(format!("the gateway did not apply a change within {APPLY:?}")),
-        }
-    };
     while let Ok(request) = requests.recv() {
         match request {
             In::Stop => break,
@@ -355,7 +346,7 @@ fn inbound(
                         shared.lock().remote.insert(member, incarnation);
                     }
                     let version = ring_out(shared)?;
-                    await_out(shared, version)
+                    shared.await_out(version)
                 })();
                 let _ = done.send(result);
             }
@@ -371,7 +362,7 @@ fn inbound(
                         }
                     }
                     let version = ring_out(shared)?;
-                    await_out(shared, version)
+                    shared.await_out(version)
                 })();
                 let _ = done.send(result);
             }
@@ -464,7 +455,11 @@ fn forward(bus: &RunBus, net: &ZenohBus, shared: &Shared) -> Result<(), Cause> {
         }
         shared.changed.notify_all();
         // Forward until the routes change.
-        let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(cause)?;
+        // Signals are the daemon's and the orchestrator's to handle, not iceoryx2's.
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(cause)?;
         let bell_guard = waitset.attach_notification(&bell).map_err(cause)?;
         let guards: Vec<(Member, WaitSetGuard<'_, '_, ipc::Service>)> = proxies
             .iter()

@@ -261,12 +261,26 @@ impl Host<'_> {
             }
             HostRequest::Start { run, member, incarnation, epoch, window } => {
                 let m: Member = member.parse()?;
-                // What is left of its earlier incarnation is killed; its end is
-                // reported as that incarnation's.
-                if let Some(i) = self.running.iter().position(|r| r.run == run && r.member == m) {
-                    let mut old = self.running.remove(i);
+                // What is left of its earlier incarnation is killed and waited
+                // for (its end reported as that incarnation's), as on the
+                // orchestrator's host: a process still dying could leave half
+                // made what the new one opens.
+                if let Some(old) = self.running.iter_mut().find(|r| r.run == run && r.member == m) {
+                    let gone = old.incarnation;
                     if let Some(kill) = old.kill.take() {
                         let _ = kill.send(());
+                    }
+                    let waited = tokio::time::timeout(Duration::from_secs(2), async {
+                        while let Some(end) = ended.recv().await {
+                            let it = end.run == run && end.member == m && end.incarnation == gone;
+                            self.report(end, exits).await;
+                            if it {
+                                break;
+                            }
+                        }
+                    });
+                    if waited.await.is_err() {
+                        warn!(%run, member = %m, "its earlier process did not end within 2 s of SIGKILL");
                     }
                 }
                 let here = self.runs.get(&run).ok_or_else(|| format!("run {run} is not open here"))?;

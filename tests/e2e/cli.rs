@@ -258,7 +258,7 @@ fn check_prints_the_conditions() {
     let o = w.run(&["check", "paper"]);
     assert!(o.status.success());
     let out = stdout(&o);
-    assert!(out.contains("[ok  ] Theorem 1 (a)") && out.contains("= 0.9419"), "{out}");
+    assert!(out.contains("[ok  ] Theorem 1 (a)") && out.contains("(value 0.9419)"), "{out}");
     assert!(out.contains("[WARN] Theorem 2, proof (R6): 0 < η_c < 1"), "{out}");
     let o = w.run(&["check", "paper-as-printed", "--json"]);
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

@@ -154,6 +154,12 @@ fn bad_commands_are_refused_and_change_nothing() {
     let add = ["add", "follower", "--id", "5", "--plant", "0.5*u", "--twin", "0.5*u", "--hears", "4", "--host", "edge"];
     assert!(ctl_fails(&w, "r", &add, 2).contains("this run has no other hosts"));
     assert!(ctl_fails(&w, "nope", &["status"], 2).contains("no running run is `nope`"));
+    // A count of steps past the end saturates at the end (it once wrapped:
+    // "steps 62..60", and never paused).
+    let said = ctl(&w, "r", &["step", "18446744073709551615"]);
+    let range = said.split("steps ").nth(1).and_then(|r| r.split(" then").next()).unwrap_or_default().to_owned();
+    let ends: Vec<u64> = range.split("..").filter_map(|v| v.trim().parse().ok()).collect();
+    assert!(ends.len() == 2 && ends[0] <= ends[1] && ends[1] == 1000, "{said}");
     assert!(ctl(&w, "r", &["stop"]).contains("the run ends here"));
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
