@@ -241,6 +241,11 @@ fn a_killed_orchestrator_leaves_a_record_that_plots_and_replays() {
         assert!(whole.starts_with(&replayed), "{out}: the replay is not the record");
         assert!(replayed.lines().count() + 4 >= whole.lines().count(), "{out}: the replay stopped early");
         assert!(eventually(Duration::from_secs(3), || processes_with(&id).is_empty()), "{out}: members outlived it");
+        // What the killed run left in /dev/shm, as the next run would clean it.
+        let b = bus(&w, &id);
+        b.clean_dead_nodes();
+        b.remove_files();
+        assert_eq!(b.shm_files(), Vec::<PathBuf>::new(), "{out}: shared memory left");
     }
 }
 
