@@ -200,8 +200,11 @@ fn chaos_keeps_every_step_and_every_bit() {
         );
         let ev = events(&w, out);
         let kills = 5000 / if out == "c100" { 100 } else { 37 };
-        assert_eq!(count(&ev, "killed"), kills, "{out}");
-        assert_eq!(count(&ev, "respawned"), kills, "{out}");
+        // (Once, in CI, 49 of 50 kills were recorded: the run's log says why next time.)
+        let log = stderr(&o);
+        let warned: Vec<&str> = log.lines().filter(|l| l.contains("WARN") && !l.contains("killed")).take(8).collect();
+        assert_eq!(count(&ev, "killed"), kills, "{out}: {warned:?}");
+        assert_eq!(count(&ev, "respawned"), kills, "{out}: {warned:?}");
         let faults = &json(&w.path(&format!("{out}/summary.json")))["performance"]["faults"];
         assert_eq!(faults["count"], kills as u64, "{out}: {faults}");
         assert_clean(&w, &run_id(&w, out));
