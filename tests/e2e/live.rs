@@ -180,16 +180,18 @@ fn bad_commands_are_refused_and_change_nothing() {
     assert_clean(&w, &id);
 }
 
-/// Guards the soak of the issue: a kill -9 every 100 steps over 5 000 steps
+/// Guards the soak of the issue: a kill -9 every 100 steps over 5 050 steps
 /// (50 kills of random members) loses no step and changes no bit; and chaos
-/// with a window and another seed likewise.
+/// with a window and another seed likewise. (The run goes on past the last
+/// kill: one at the very last step may land after the member's done, and
+/// then the run ends with nothing to respawn — seen once in CI.)
 #[test]
 fn chaos_keeps_every_step_and_every_bit() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["sim", "paper", "--steps", "5000", "--out", "plain", "-q"]).status.success());
+    assert!(w.run(&["sim", "paper", "--steps", "5050", "--out", "plain", "-q"]).status.success());
     for (out, extra) in [("c100", &["--chaos", "100"][..]), ("c37", &["--chaos", "37:5", "--window", "8"][..])] {
-        let mut args = vec!["run", "paper", "--steps", "5000", "--out", out];
+        let mut args = vec!["run", "paper", "--steps", "5050", "--out", out];
         args.extend_from_slice(extra);
         let o = w.run(&args);
         assert!(o.status.success(), "{out}: {}", stderr(&o));
@@ -199,8 +201,7 @@ fn chaos_keeps_every_step_and_every_bit() {
             "{out}: chaos changed the trajectory"
         );
         let ev = events(&w, out);
-        let kills = 5000 / if out == "c100" { 100 } else { 37 };
-        // (Once, in CI, 49 of 50 kills were recorded: the run's log says why next time.)
+        let kills = 5050 / if out == "c100" { 100 } else { 37 };
         let log = stderr(&o);
         let warned: Vec<&str> = log.lines().filter(|l| l.contains("WARN") && !l.contains("killed")).take(8).collect();
         assert_eq!(count(&ev, "killed"), kills, "{out}: {warned:?}");
