@@ -412,8 +412,7 @@ pub fn simulate_journaled(
         sim.journal(j);
     }
     let last = until.map_or(scenario.steps, |u| u.min(scenario.steps));
-    let out = simulate_from(sim, plan, Some(last))?;
-    Ok(out)
+    simulate_from(sim, plan, Some(last))
 }
 
 /// Steps `sim` to step `last` (the scenario's last when `None`), a

@@ -104,7 +104,7 @@ struct HereRun {
     /// liveliness token carry it), not this host's iceoryx2 key.
     key: String,
     gateway: Gateway,
-    _services: Vec<Services>,
+    services: Vec<Services>,
     node: RunNode,
     bus: RunBus,
     limits: Limits,
@@ -242,14 +242,14 @@ impl Host<'_> {
                 let session = Session::Open { key: key.clone(), config };
                 let gateway = Gateway::start(&bus, session, &members, max_len).map_err(|e| chain(&e))?;
                 info!(%run, %router, members = members.len(), "run open: services and gateway up");
-                self.runs.insert(run, HereRun { key, gateway, _services: vec![services], node, bus, limits });
+                self.runs.insert(run, HereRun { key, gateway, services: vec![services], node, bus, limits });
                 Ok(HostAnswer::Done)
             }
             HostRequest::Prepare { run, members } => {
                 let members = parse_members(&members)?;
                 let here = self.runs.get_mut(&run).ok_or_else(|| format!("run {run} is not open here"))?;
                 let limits = here.limits;
-                here._services.push(create_services(&here.node, &members, limits).map_err(|e| chain(&e))?);
+                here.services.push(create_services(&here.node, &members, limits).map_err(|e| chain(&e))?);
                 here.gateway.add(&members)?;
                 Ok(HostAnswer::Done)
             }

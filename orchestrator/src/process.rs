@@ -745,8 +745,7 @@ impl Supervisor for ProcessSupervisor {
     }
 
     fn publish(&mut self, epoch: u64, scenario: &Scenario) -> Result<(), EngineError> {
-        let hosts: Vec<String> =
-            self.zenoh.as_ref().map(|z| z.remote.hosts.iter().map(|h| h.name.clone()).collect()).unwrap_or_default();
+        let hosts = self.host_names();
         for host in hosts {
             let request =
                 HostRequest::Publish { run: self.bus.run_id().to_owned(), epoch, scenario: scenario.resolved_toml() };
@@ -913,8 +912,7 @@ impl Supervisor for ProcessSupervisor {
 
 impl Drop for ProcessSupervisor {
     fn drop(&mut self) {
-        let hosts: Vec<String> =
-            self.zenoh.as_ref().map(|z| z.remote.hosts.iter().map(|h| h.name.clone()).collect()).unwrap_or_default();
+        let hosts = self.host_names();
         for host in hosts {
             let _ = self.ask(&host, "stop the run", &HostRequest::StopRun { run: self.bus.run_id().to_owned() });
         }
