@@ -522,3 +522,43 @@ fn gateways_follow_a_member_to_another_host() {
         assert_eq!(bus.shm_files(), Vec::<std::path::PathBuf>::new(), "{} left shared memory", bus.key());
     }
 }
+
+/// Guards a member started again after several quick kills (finding: three
+/// kill-all rounds in one second ended a run with iceoryx2's
+/// `ExceedsMaxSupportedSubscribers`): with every receiving port of an inbox
+/// held by dead processes of that member, opening it says so by name, and
+/// [`RunBus::endpoint`] cleans the dead ones and opens it.
+#[test]
+fn an_inbox_held_by_dead_processes_is_cleaned_and_opened() {
+    const CHILD: &str = "TWINLAYER_TEST_DEAD_RECEIVER";
+    let x = Member::twin(1);
+    if let Ok(run) = std::env::var(CHILD) {
+        // The child: takes a receiving port and dies without giving it back.
+        let bus = RunBus::new(&run).unwrap();
+        let ep = IpcEndpoint::open(bus.node(x).unwrap(), x, 0, 64).unwrap();
+        std::mem::forget(ep);
+        std::process::exit(0);
+    }
+    let mut f = Ipc::new("dead-receivers");
+    let _ = f.endpoints(&[Member::LEADER]);
+    let creator = f.bus.node(Member::ORCHESTRATOR).unwrap();
+    let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+    let services = create_services(&creator, &[x], limits).unwrap();
+    for _ in 0..crate::ipc::SUBSCRIBERS {
+        let status = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "conformance::an_inbox_held_by_dead_processes_is_cleaned_and_opened", "--nocapture"])
+            .env(CHILD, f.bus.run_id())
+            .stdout(std::process::Stdio::null())
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+    let full = IpcEndpoint::open(f.bus.node(x).unwrap(), x, 1, 64).map(|_| ()).unwrap_err();
+    assert!(matches!(full, OpenError::Taken { what: "subscriber", .. }), "{full}");
+    assert!(full.to_string().contains("earlier processes of twin-1 are still registered"), "{full}");
+    let mut ep = f.bus.endpoint(x, 1, 64).expect("opened once the dead are cleaned");
+    let mut leader = IpcEndpoint::open(f.bus.node(Member::LEADER).unwrap(), Member::LEADER, 0, 64).unwrap();
+    leader.send(x, Kind::LeaderOutput, 1, &[0.5]).unwrap();
+    assert_eq!(ep.recv(Duration::from_secs(5)).unwrap().expect("delivered").k, 1);
+    drop((ep, leader, services, creator));
+}

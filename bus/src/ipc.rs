@@ -11,10 +11,10 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::{
     CallbackProgression, Config, FileName, NodeName, Path, SemanticString, ServiceName, SignalHandlingMode, ipc,
     ipc_threadsafe,
@@ -202,6 +202,20 @@ impl RunBus {
         self.named_node(&member.to_string())
     }
 
+    /// `me`'s endpoint on a node of its own ([`IpcEndpoint::open`]). When
+    /// its inbox's receiving ports are all taken by dead processes of
+    /// `me` not cleaned yet (several killed in quick succession), they are
+    /// cleaned and the endpoint opened once more.
+    pub fn endpoint(&self, me: Member, incarnation: u32, max_len: usize) -> Result<IpcEndpoint, OpenError> {
+        match IpcEndpoint::open(self.node(me)?, me, incarnation, max_len) {
+            Err(OpenError::Taken { .. }) => {
+                self.clean_dead_nodes();
+                IpcEndpoint::open(self.node(me)?, me, incarnation, max_len)
+            }
+            opened => opened,
+        }
+    }
+
     /// A node of this run named `name`, for a process that is not a member
     /// (such as `twinlayer ctl`); signal handling off, as for [`RunBus::node`].
     pub fn named_node(&self, name: &str) -> Result<Node<ipc::Service>, OpenError> {
@@ -368,7 +382,7 @@ fn service_name(member: Member, what: &'static str, name: &str) -> Result<Servic
 
 /// Receivers an inbox (and bell) takes: its member's, and room for dead
 /// incarnations whose ports are not cleaned yet while a new one opens.
-const SUBSCRIBERS: usize = 4;
+pub(crate) const SUBSCRIBERS: usize = 4;
 
 /// The services of a run, held by the orchestrator for the run's lifetime.
 pub struct Services {
@@ -455,8 +469,15 @@ impl Own {
     pub(crate) fn open(node: &Node<ipc::Service>, m: Member) -> Result<Self, OpenError> {
         let services = open_services(node, m)?;
         let err = |what, source| OpenError::Service { what, member: m, source };
-        let subscriber = services.0.subscriber_builder().create().map_err(|e| err("subscriber", cause(e)))?;
-        let listener = services.1.listener_builder().create().map_err(|e| err("listener", cause(e)))?;
+        let taken = |what| OpenError::Taken { what, member: m, limit: SUBSCRIBERS };
+        let subscriber = services.0.subscriber_builder().create().map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => taken("subscriber"),
+            e => err("subscriber", cause(e)),
+        })?;
+        let listener = services.1.listener_builder().create().map_err(|e| match e {
+            ListenerCreateError::ExceedsMaxSupportedListeners => taken("listener"),
+            e => err("listener", cause(e)),
+        })?;
         Ok(Self { subscriber, listener, _services: services })
     }
 }

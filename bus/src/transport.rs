@@ -30,6 +30,17 @@ pub enum OpenError {
         #[source]
         source: Cause,
     },
+    /// Every receiving port of a member's inbox or bell is taken: its
+    /// earlier processes are still registered (dead, not cleaned yet).
+    #[error("the {what}s of {member} are all taken ({limit}): earlier processes of {member} are still registered")]
+    Taken {
+        /// `subscriber` or `listener`.
+        what: &'static str,
+        /// Whose.
+        member: Member,
+        /// How many the service takes.
+        limit: usize,
+    },
     /// A node could not be created.
     #[error("cannot create node {name}")]
     Node {

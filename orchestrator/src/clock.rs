@@ -401,6 +401,15 @@ impl<S: Supervisor> Drive<'_, S> {
                     members
                 }
                 Why::Interrupted => return Ok(Flow::End(Ending::Interrupted)),
+                Why::Died(e, _) if respawn => {
+                    return Ok(Flow::End(Ending::Fault(format!(
+                        "{what} {}: {} exited again after it was started twice more at step {k} ({}, pid {})",
+                        waiting_list(&waiting),
+                        e.member,
+                        e.status,
+                        e.pid
+                    ))));
+                }
                 other => {
                     return Ok(Flow::End(Ending::Fault(format!(
                         "{what} {}: {}",

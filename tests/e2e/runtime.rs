@@ -341,6 +341,35 @@ fn random_kill_9_keeps_the_trajectory() {
     assert_clean(&w, &id);
 }
 
+/// Guards respawn after kill-all rounds in quick succession (finding: three
+/// in one second ended a run with iceoryx2's
+/// `ExceedsMaxSupportedSubscribers`): every member process is killed three
+/// times, each round as soon as the run steps again, and the trajectory is
+/// the sim's, every death recorded, nothing left behind.
+#[test]
+fn kill_all_rounds_keep_the_trajectory() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    let run = start(&w, &["-q", "run", "paper", "--rate", "500", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let id = run_id(&w, "r");
+    let mut killed = 0;
+    for _ in 0..3 {
+        let members: Vec<u32> = processes_with(&id).into_iter().filter(|&p| p != run.pid()).collect();
+        assert_eq!(members.len(), 10, "members of the paper's run besides the orchestrator");
+        killed += members.iter().filter(|&&p| signal("KILL", p)).count();
+        let k = status(&w, "r").and_then(|s| s["step"].as_u64()).expect("the run answers");
+        wait_for_step(&w, "r", k + 2);
+    }
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")), "the trajectory changed");
+    let respawns = read(&w.path("r/events.jsonl")).matches("\"event\":\"respawned\"").count();
+    assert!(respawns >= killed, "{respawns} respawns recorded for {killed} kills");
+    assert_clean(&w, &id);
+}
+
 /// Guards the protocol between processes over Zenoh (the transport between
 /// hosts, here on loopback): `run --transport zenoh` writes the sim's
 /// trajectory byte for byte, in strict lockstep and with a window under

@@ -159,7 +159,7 @@ fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::R
         Some(host) => RunBus::on_host(&args.run, host)?,
         None => RunBus::new(&args.run)?,
     };
-    let ep = IpcEndpoint::open(bus.node(me)?, me, args.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
+    let ep = bus.endpoint(me, args.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
     let ep = if args.host.is_some() { ep.ringing(Ringing::Always) } else { ep };
     let mut mb = Mailbox::new(ep, POLL);
     mb.set_epoch(args.epoch);
@@ -175,7 +175,7 @@ fn join(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Res
     let run = crate::cmd::ctl::find(Some(&args.run))?;
     let bus = RunBus::new(&run.run)?;
     announce(&run, me, args)?;
-    let ep = IpcEndpoint::open(bus.node(me)?, me, 0, JOINER_MAX_PAYLOAD)?;
+    let ep = bus.endpoint(me, 0, JOINER_MAX_PAYLOAD)?;
     let mut mb = Mailbox::new(ep, POLL);
     let (terminate, pid) = (Arc::clone(terminate), run.pid);
     let mut go_on: Box<dyn FnMut() -> bool> =
