@@ -92,13 +92,35 @@ pub enum Command {
     Host(HostArgs),
     /// Advanced: run the leader role of a running system (the orchestrator starts it).
     #[command(next_help_heading = "Advanced")]
+    #[command(mut_args(|a| hide_unless(a, &[])))]
     Leader(RoleArgs),
-    /// Advanced: run twin i of a running system.
+    /// Advanced: run twin i of a running system (the orchestrator starts it;
+    /// or by hand, with --join). Example: `twinlayer twin --run RUN --join
+    /// --id 5 --model 'abs(y)*u/(1+abs(y)^2) + u' --hears 2,4`.
+    #[command(mut_args(|a| hide_unless(a, &["twin"])))]
     Twin(RoleArgs),
-    /// Advanced: run agent i (controller and plant) of a running system.
+    /// Advanced: run agent i (controller and plant) of a running system (the
+    /// orchestrator starts it; or by hand, with --join). Example: `twinlayer
+    /// agent --run RUN --join --id 5 --plant 'abs(y)*u/(1+abs(y)^2) + 0.6*u'`.
+    #[command(mut_args(|a| hide_unless(a, &["agent"])))]
     Agent(RoleArgs),
-    /// Advanced: run the attacker of a running system.
+    /// Advanced: run the attacker of a running system (the orchestrator starts it).
+    #[command(mut_args(|a| hide_unless(a, &[])))]
     Attacker(RoleArgs),
+}
+
+/// Hides a role flag from the help of the roles it is not for: those for
+/// twins and agents (`--id`, joining), one for twins only (`--model`) or
+/// agents only (`--plant`). `for_roles` names the role whose help this is,
+/// if it is a follower's.
+fn hide_unless(arg: clap::Arg, for_roles: &[&str]) -> clap::Arg {
+    let followers = ["id", "join", "hears", "pinned", "y0"];
+    let hidden = match arg.get_id().as_str() {
+        "model" => !for_roles.contains(&"twin"),
+        "plant" => !for_roles.contains(&"agent"),
+        id => followers.contains(&id) && for_roles.is_empty(),
+    };
+    arg.hide(hidden)
 }
 
 /// The scenario run when none is named.

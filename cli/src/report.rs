@@ -185,10 +185,13 @@ fn print_table(scenario: &Scenario, dir: &RunDir, out: &SimOutput, engine: &Engi
             format!("{processes} processes (up in {:.0} ms)", startup_seconds * 1e3)
         }
     };
+    let followers = match summary.followers_recorded {
+        n if n != scenario.len() => format!("{} followers at the start, {n} in the record", scenario.len()),
+        n => format!("{n} followers"),
+    };
     crate::say!(
-        "{} — {} followers, {} of {} steps, seed {}, {how}: {:.2} ms ({:.0} steps/s)",
+        "{} — {followers}, {} of {} steps, seed {}, {how}: {:.2} ms ({:.0} steps/s)",
         scenario.name,
-        scenario.len(),
         out.last_step,
         scenario.steps,
         scenario.seed,

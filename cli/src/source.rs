@@ -34,8 +34,10 @@ pub fn read(spec: &str) -> anyhow::Result<Source> {
         Some(e) => Ok(Source { name: format!("<embedded {}>", e.name), text: e.text.to_owned() }),
         None => {
             let names: Vec<&str> = scenario::EMBEDDED.iter().map(|e| e.name).collect();
+            let hint = scenario::closest(spec, names.iter().copied())
+                .map_or(String::new(), |name| format!("; did you mean `{name}`?"));
             Err(Invalid(format!(
-                "no scenario `{spec}`: it is not a file, and the embedded scenarios are {}",
+                "no scenario `{spec}`: it is not a file, and the embedded scenarios are {}{hint}",
                 names.join(", ")
             ))
             .into())

@@ -115,14 +115,24 @@ impl AgentConfig {
         self.initial_at(0, y0, u0, chi0)
     }
 
-    /// The same initial state placed at step `k` (for a follower joining at k + 1).
-    pub fn initial_at(&self, k: u64, y0: f64, u0: f64, chi0: f64) -> Result<AgentState, Breakdown> {
+    fn initial_at(&self, k: u64, y0: f64, u0: f64, chi0: f64) -> Result<AgentState, Breakdown> {
         let site = self.site(k);
         let y = site.check("y", y0, &self.limits)?;
         let u = site.check("u", u0, &self.limits)?;
         let ubar = site.check("ubar", u + chi0, &self.limits)?;
         let y_next = site.eval(&self.plant, &[y, ubar, k as f64], "y", &self.limits)?;
         Ok(AgentState { k, y, y_next, u, du: 0.0, ubar, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false })
+    }
+
+    /// The state after step k of a follower that joins a running system at
+    /// k0 = k + 1 with output y0: y(k0) = y0, its first recorded value, the
+    /// plant at rest before (y(k) = y0, u(k) = ū(k) = u0, no attack yet);
+    /// Δu(k) = Δχ̂(k) = 0, φ̂(k) = φ̂(0).
+    pub fn joining_after(&self, k: u64, y0: f64, u0: f64) -> Result<AgentState, Breakdown> {
+        let site = self.site(k + 1);
+        let y = site.check("y", y0, &self.limits)?;
+        let u = site.check("u", u0, &self.limits)?;
+        Ok(AgentState { k, y, y_next: y, u, du: 0.0, ubar: u, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false })
     }
 
     /// The controller at step k = `state.k + 1`: φ̂(k) on the compensated

@@ -156,7 +156,7 @@ impl Change {
 }
 
 /// Refuses a joiner that could not start: its twin's and agent's initial
-/// values, placed at the step before it joins, are checked as the run will
+/// values, as its outputs at the step it joins, are checked as the run will
 /// (the bounds of `breakdown`), so that an accepted change never breaks
 /// down when it takes effect.
 fn starts(s: &Scenario, id: u32, k0: u64) -> Result<(), Refused> {
@@ -164,9 +164,9 @@ fn starts(s: &Scenario, id: u32, k0: u64) -> Result<(), Refused> {
     let f = &s.followers[i];
     let cannot = |b: crate::breakdown::Breakdown| Refused(format!("follower {id} cannot start: {b}"));
     if let Some(t) = s.twin_config(i) {
-        t.initial_at(k0 - 1, f.twin_y0, f.twin_u0).map_err(cannot)?;
+        t.joining_after(k0 - 1, f.twin_y0, f.twin_u0).map_err(cannot)?;
     }
-    s.agent_config(i).initial_at(k0 - 1, f.y0, f.u0, 0.0).map_err(cannot)?;
+    s.agent_config(i).joining_after(k0 - 1, f.y0, f.u0).map_err(cannot)?;
     Ok(())
 }
 
@@ -616,8 +616,10 @@ mod tests {
     }
 
     /// Guards membership changes in the model: a joiner's rows start at its
-    /// step, a dropped follower's end before it, everyone else's rows before
-    /// the change are untouched, and the run completes without a breakdown.
+    /// step with its y0 (finding: `--y0` had no effect), its transient is its
+    /// own, a dropped follower's rows end before it, everyone else's rows
+    /// before the change are untouched, and the run completes without a
+    /// breakdown.
     #[test]
     fn followers_join_and_leave() {
         let s = paper();
@@ -638,6 +640,15 @@ mod tests {
         let five = m.followers.iter().find(|f| f.id == 5).unwrap();
         assert!(five.cpl.max_abs_after.unwrap() < 1.0, "{five:?}");
         assert_eq!(m.followers.len(), 5);
+        // ... counted from its join on: after k0 + 200 = 500.
+        assert!(five.cpl.max_abs_after_step.unwrap() >= 500, "{five:?}");
+        // Its y0 and twin's y0 are its outputs at the step it joins, recorded.
+        let first = out.rows.iter().find(|r| r.id == 5).unwrap();
+        assert_eq!((first.k, first.y, first.twin.unwrap().yt), (300, 0.0, 0.1));
+        let moved = NewFollower { y0: 0.7, twin_y0: -0.3, ..joiner(5, vec![2, 4], false) };
+        let out = simulate_with(&s, &vec![(300, Change::AddFollower(moved))]).unwrap();
+        let first = out.rows.iter().find(|r| r.id == 5).unwrap();
+        assert_eq!((first.k, first.y, first.twin.unwrap().yt), (300, 0.7, -0.3));
     }
 
     /// Guards the refusals of membership changes and the warning when a drop

@@ -114,7 +114,8 @@ pub struct Metrics {
 
 /// Computes the metrics of `rows` (sorted by k, then id, as recorded). The
 /// followers may change during the run (live joins and drops): each is
-/// measured over the steps it has rows for.
+/// measured over the steps it has rows for, and one that joins at k0 is
+/// "after the transient" from k0 + `transient` on.
 pub fn compute(rows: &[Row], transient: u64) -> Metrics {
     if rows.is_empty() {
         // A run that broke down at k = 0 recorded nothing.
@@ -133,6 +134,9 @@ pub fn compute(rows: &[Row], transient: u64) -> Metrics {
         cpl: Acc,
         dos: u64,
         steps: u64,
+        /// Its transient's end: a follower that joins at k0 has a start-up
+        /// of its own, counted until k0 + transient.
+        settled: u64,
     }
     let mut per: std::collections::BTreeMap<FollowerId, Per> = std::collections::BTreeMap::new();
     let mut layer_sq = [(0.0f64, 0u64, 0.0f64, 0u64); 2];
@@ -142,13 +146,15 @@ pub fn compute(rows: &[Row], transient: u64) -> Metrics {
             cpl: Acc::new(),
             dos: 0,
             steps: 0,
+            settled: r.k.saturating_add(transient),
         });
+        let settled = p.settled;
         if let (Some(acc), Some(et)) = (p.tl.as_mut(), r.et()) {
-            acc.add(r.k, et, transient);
-            add_sq(&mut layer_sq[0], r.k, et, transient);
+            acc.add(r.k, et, settled);
+            add_sq(&mut layer_sq[0], r.k, et, settled);
         }
-        p.cpl.add(r.k, r.e(), transient);
-        add_sq(&mut layer_sq[1], r.k, r.e(), transient);
+        p.cpl.add(r.k, r.e(), settled);
+        add_sq(&mut layer_sq[1], r.k, r.e(), settled);
         if r.k >= 1 {
             p.steps += 1;
             p.dos += u64::from(r.dos);

@@ -46,8 +46,8 @@ impl SystemState {
 
     /// The state after step k of a system whose follower set changes from
     /// `old`'s to `new`'s at k + 1: members that stay keep their state, one
-    /// that joins starts from its initial values placed at k, one that leaves
-    /// is gone. The adversary's χ is recomputed at k + 1 anyway; its values
+    /// that joins has its y0 as its output at k + 1 (`joining_after`), one
+    /// that leaves is gone. The adversary's χ is recomputed at k + 1 anyway; its values
     /// after k follow their followers.
     pub fn rebase(&self, old: &Scenario, new: &Scenario) -> Result<Self, Breakdown> {
         let k = self.leader.k;
@@ -65,9 +65,9 @@ impl SystemState {
                 }
                 None => {
                     if let Some(t) = new.twin_config(i) {
-                        twins.push(t.initial_at(k, f.twin_y0, f.twin_u0)?);
+                        twins.push(t.joining_after(k, f.twin_y0, f.twin_u0)?);
                     }
-                    agents.push(new.agent_config(i).initial_at(k, f.y0, f.u0, 0.0)?);
+                    agents.push(new.agent_config(i).joining_after(k, f.y0, f.u0)?);
                     chi.push(0.0);
                 }
             }

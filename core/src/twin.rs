@@ -59,14 +59,22 @@ impl TwinConfig {
         self.initial_at(0, y0, u0)
     }
 
-    /// The same initial state placed at step `k` (a follower that joins a
-    /// running system at k + 1 starts from it as others started from k = 0).
-    pub fn initial_at(&self, k: u64, y0: f64, u0: f64) -> Result<TwinState, Breakdown> {
+    fn initial_at(&self, k: u64, y0: f64, u0: f64) -> Result<TwinState, Breakdown> {
         let site = self.site(k);
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
         let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
         Ok(TwinState { k, y, y_next, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false })
+    }
+
+    /// The state after step k of a twin that joins a running system at
+    /// k0 = k + 1 with output y0: ỹ(k0) = y0, its first recorded value, the
+    /// twin at rest before (ỹ(k) = y0, ũ(k) = u0); Δũ(k) = 0, Φ̂(k) = Φ̂(0).
+    pub fn joining_after(&self, k: u64, y0: f64, u0: f64) -> Result<TwinState, Breakdown> {
+        let site = self.site(k + 1);
+        let y = site.check("yt", y0, &self.limits)?;
+        let u = site.check("ut", u0, &self.limits)?;
+        Ok(TwinState { k, y, y_next: y, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false })
     }
 
     /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the

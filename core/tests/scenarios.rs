@@ -256,6 +256,17 @@ fn set_overrides() {
     assert!(err.contains("`steps` is not a table"), "{err}");
     let err = scenario::load("small.toml", BASE, &set("twin_control.gamma", "\"fast\"")).unwrap_err().to_string();
     assert!(err.contains("after --set"), "{err}");
+    // A value the option set is refused as the option's, not at the file's line.
+    let err = scenario::load("small.toml", BASE, &set("steps", "0")).unwrap_err();
+    assert_eq!(err.issues[0].location, None, "{err}");
+    assert!(err.to_string().contains("steps: must be from 1 to 10000000, not 0 (as set by `--set steps=0`)"), "{err}");
+    let err = scenario::load("small.toml", BASE, &set("twin_control", "{ eta = 3, mu = 1, gamma = 1, lambda = 1 }"))
+        .unwrap_err();
+    assert!(err.to_string().contains("(as set by `--set twin_control="), "{err}");
+    // One the option did not set keeps its line.
+    let bad = BASE.replace("steps = ", "steps = 0 #");
+    let err = scenario::load("small.toml", &bad, &set("seed", "3")).unwrap_err();
+    assert!(err.issues[0].location.is_some() && !err.to_string().contains("as set by"), "{err}");
 }
 
 /// Guards per-link DoS and segmented actuation attacks in files: links that

@@ -190,6 +190,51 @@ fn unknown_scenario() {
     assert!(stderr(&o).contains("cannot read scenario file missing.toml"), "{}", stderr(&o));
 }
 
+/// Guards "did you mean" for a scenario's name and fields, in a file and
+/// in `--set`, and its silence when nothing is close.
+#[test]
+fn slips_get_a_suggestion() {
+    let w = Work::new();
+    let said = |args: &[&str]| {
+        let o = w.run(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        stderr(&o)
+    };
+    assert!(said(&["check", "paper-random-doss"]).contains("did you mean `paper-random-dos`?"));
+    assert!(said(&["check", "paper", "--set", "stesp=3"]).contains("unknown field `stesp`"));
+    assert!(said(&["check", "paper", "--set", "stesp=3"]).contains("did you mean `steps`?"));
+    assert!(said(&["check", "paper", "--set", "twin_control.gama=3"]).contains("did you mean `gamma`?"));
+    std::fs::write(w.path("slip.toml"), "name = \"x\"\nsteps = 10\n[leadr]\n").unwrap();
+    let err = said(&["check", "slip.toml"]);
+    assert!(err.contains("slip.toml:3:2: unknown field `leadr`") && err.contains("did you mean `leader`?"), "{err}");
+    assert!(!said(&["check", "nothing-like-it"]).contains("did you mean"));
+}
+
+/// Guards the role subcommands' flags: each role's help lists only its own,
+/// and a flag of another role is refused with its name (exit 2).
+#[test]
+fn each_role_takes_its_own_flags() {
+    let w = Work::new();
+    let help = |role: &str| stdout(&w.run(&[role, "--help"]));
+    let (leader, twin, agent) = (help("leader"), help("twin"), help("agent"));
+    for flag in ["--id", "--join", "--model", "--plant", "--hears", "--y0"] {
+        assert!(!leader.contains(flag) && !help("attacker").contains(flag), "the leader's help lists {flag}");
+    }
+    assert!(twin.contains("--model") && !twin.contains("--plant") && twin.contains("--hears"), "{twin}");
+    assert!(agent.contains("--plant") && !agent.contains("--model") && agent.contains("--id"), "{agent}");
+    let refused = |args: &[&str]| {
+        let o = w.run(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        stderr(&o)
+    };
+    let err = refused(&["twin", "--run", "r", "--join", "--id", "5", "--plant", "u"]);
+    assert!(err.contains("`twinlayer twin` takes no --plant (an agent's)"), "{err}");
+    let err = refused(&["agent", "--run", "r", "--join", "--id", "5", "--model", "u"]);
+    assert!(err.contains("`twinlayer agent` takes no --model (a twin's)"), "{err}");
+    let err = refused(&["leader", "--run", "r", "--scenario", "s.toml", "--id", "3"]);
+    assert!(err.contains("`twinlayer leader` takes no flags of twins and agents"), "{err}");
+}
+
 /// Guards a breakdown before the first step (a diverging initial value): exit
 /// 3 with the report, for sim and run alike, and no panic on an empty record.
 #[test]

@@ -126,10 +126,10 @@ pub struct AddFollowerArgs {
     /// It hears the leader.
     #[arg(long)]
     pub pinned: bool,
-    /// y when it joins.
+    /// y at the step it joins (its first recorded value).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub y0: f64,
-    /// ỹ when it joins.
+    /// ỹ at the step it joins (its first recorded value).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub twin_y0: f64,
     /// Run its twin and agent on this host of the run's hosts file (by

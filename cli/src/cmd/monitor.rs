@@ -13,7 +13,7 @@ use ratatui::layout::{Constraint, Layout};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, List, ListItem, Paragraph, Row, Table};
+use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, List, ListItem, Paragraph, Row, Table, Wrap};
 use twinlayer_bus::control::{Answer, Command, Status};
 use twinlayer_core::live::Change;
 
@@ -37,15 +37,17 @@ pub struct View {
     pub note: String,
 }
 
-/// Draws one frame for `status` (`None`: not known yet).
+/// Draws one frame for `status` (`None`: not known yet). Sized for a
+/// terminal of 80×24 and up: the header wraps when it is wider than the
+/// screen, the member list takes the rows it needs (the events' panel
+/// gives them up, down to three events), and what still does not fit is
+/// said in the panel's title.
 pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
     let area = frame.area();
-    let rows =
-        Layout::vertical([Constraint::Length(3), Constraint::Min(8), Constraint::Length(10), Constraint::Length(3)])
-            .split(area);
     let Some(s) = status else {
         frame.render_widget(
             Paragraph::new(format!("waiting for the run's status… {}", view.note))
+                .wrap(Wrap { trim: true })
                 .block(Block::default().borders(Borders::ALL).title(" twinlayer monitor ")),
             area,
         );
@@ -56,12 +58,29 @@ pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
     let header = Line::from(vec![
         Span::styled(format!("step {} / {}", s.step, s.steps), Style::default().add_modifier(Modifier::BOLD)),
         Span::raw(format!(
-            "   {state}   pace {pace} (measured {:.1})   window {}   epoch {}",
+            "  {state}  pace {pace} (measured {:.1})  window {}  epoch {}",
             s.measured_rate, s.window, s.epoch
         )),
     ]);
+    let inner = area.width.saturating_sub(2).max(1) as usize;
+    let header_lines = header.width().div_ceil(inner).clamp(1, 3) as u16;
+    let keys = format!("p pause  r resume  d DoS on every link (20 steps)  s stop DoS  q quit   {}", view.note);
+    let keys_lines = (keys.chars().count().div_ceil(area.width.max(1) as usize)).clamp(1, 2) as u16;
+    // The members' table: its rows, a header and borders; the rest of the
+    // height below the header and keys goes to it first, leaving the
+    // bottom panels at least 5 rows (3 events).
+    let free = area.height.saturating_sub(header_lines + 2 + keys_lines);
+    let wanted = s.members.len() as u16 + 3;
+    let middle_rows = wanted.max(free.saturating_sub(10)).min(free.saturating_sub(5)).max(4);
+    let rows = Layout::vertical([
+        Constraint::Length(header_lines + 2),
+        Constraint::Length(middle_rows),
+        Constraint::Min(5),
+        Constraint::Length(keys_lines),
+    ])
+    .split(area);
     frame.render_widget(
-        Paragraph::new(header).block(Block::default().borders(Borders::ALL).title(format!(
+        Paragraph::new(header).wrap(Wrap { trim: true }).block(Block::default().borders(Borders::ALL).title(format!(
             " twinlayer monitor — {} ({}) ",
             s.scenario,
             folder_name(&s.folder)
@@ -70,22 +89,36 @@ pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
     );
 
     let middle = Layout::horizontal([Constraint::Length(44), Constraint::Min(30)]).split(rows[1]);
+    let shown = (middle[0].height.saturating_sub(3) as usize).min(s.members.len());
+    // A host column when members run on several hosts.
+    let hosts = s.members.iter().any(|m| m.host.is_some());
     let members: Vec<Row> = s
         .members
         .iter()
+        .take(shown)
         .map(|m| {
-            Row::new(vec![m.member.clone(), m.pid.to_string(), m.incarnation.to_string(), m.last_step.to_string()])
+            let mut cells =
+                vec![m.member.clone(), m.pid.to_string(), m.incarnation.to_string(), m.last_step.to_string()];
+            if hosts {
+                cells.push(m.host.clone().unwrap_or_else(|| "here".to_owned()));
+            }
+            Row::new(cells)
         })
         .collect();
+    let mut widths = vec![Constraint::Length(11), Constraint::Length(8), Constraint::Length(3), Constraint::Length(9)];
+    let mut heading = vec!["member", "pid", "inc", "last step"];
+    if hosts {
+        widths.push(Constraint::Length(8));
+        heading.push("host");
+    }
+    let title = match s.members.len() - shown {
+        0 => " members ".to_owned(),
+        hidden => format!(" members ({hidden} more in `ctl status`) "),
+    };
     frame.render_widget(
-        Table::new(
-            members,
-            [Constraint::Length(10), Constraint::Length(8), Constraint::Length(5), Constraint::Length(9)],
-        )
-        .header(
-            Row::new(vec!["member", "pid", "inc", "last step"]).style(Style::default().add_modifier(Modifier::BOLD)),
-        )
-        .block(Block::default().borders(Borders::ALL).title(" members ")),
+        Table::new(members, widths)
+            .header(Row::new(heading).style(Style::default().add_modifier(Modifier::BOLD)))
+            .block(Block::default().borders(Borders::ALL).title(title)),
         middle[0],
     );
     render_errors(frame, s, middle[1]);
@@ -97,13 +130,15 @@ pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
         attacks.push(ListItem::new("none"));
     }
     frame.render_widget(List::new(attacks).block(Block::default().borders(Borders::ALL).title(" attacks ")), bottom[0]);
-    let events: Vec<ListItem> = s.events.iter().map(|e| ListItem::new(e.as_str())).collect();
+    // The newest events, as many as fit.
+    let fit = bottom[1].height.saturating_sub(2) as usize;
+    let events: Vec<ListItem> =
+        s.events.iter().skip(s.events.len().saturating_sub(fit)).map(|e| ListItem::new(e.as_str())).collect();
     frame.render_widget(
         List::new(events).block(Block::default().borders(Borders::ALL).title(" last events ")),
         bottom[1],
     );
-    let help = format!("p pause  r resume  d DoS on every link (20 steps)  s stop DoS  q quit   {}", view.note);
-    frame.render_widget(Paragraph::new(help).block(Block::default().borders(Borders::ALL)), rows[3]);
+    frame.render_widget(Paragraph::new(keys).wrap(Wrap { trim: true }), rows[3]);
 }
 
 /// The run folder's name (its path is in `ctl status`).
@@ -132,7 +167,7 @@ fn render_errors(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect)
     datasets.push(line("CPL max |e|", Color::Yellow, &cpl));
     let chart = Chart::new(datasets)
         .hidden_legend_constraints((Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)))
-        .block(Block::default().borders(Borders::ALL).title(" tracking errors, max over followers "))
+        .block(Block::default().borders(Borders::ALL).title(" max |error| over followers "))
         .x_axis(Axis::default().title("k").bounds([x0, x1]).labels([format!("{x0:.0}"), format!("{x1:.0}")]))
         .y_axis(Axis::default().bounds([0.0, top]).labels(["0".to_owned(), format!("{top:.2}")]));
     frame.render_widget(chart, area);
@@ -267,7 +302,7 @@ mod tests {
             "PAUSED",
             "pace 50 steps/s (measured 49.8)",
             "epoch 2",
-            "agent-2    140      1     412",
+            "agent-2     140      1   412",
             "DoS on every link until k = 430",
             "398: agent-2 killed by ctl",
             "TL max |ẽ|",
@@ -281,5 +316,50 @@ mod tests {
         let mut again = Terminal::new(TestBackend::new(120, 32)).unwrap();
         again.draw(|f| render(f, Some(&status()), &view)).unwrap();
         assert_eq!(again.backend().buffer(), &buffer);
+    }
+
+    /// Guards the monitor at 80×24 (finding: it cut the member list and the
+    /// header): the paper's 11 members, the whole header, the newest event
+    /// and the keys are on screen; with more members than rows, the title
+    /// says how many are not shown; members on other hosts get a column.
+    #[test]
+    fn fits_80_by_24() {
+        let mut s = status();
+        let roles = ["leader", "attacker"].map(String::from);
+        let followers = (1..=4).flat_map(|i| [format!("twin-{i}"), format!("agent-{i}")]);
+        s.members = roles
+            .into_iter()
+            .chain(followers)
+            .enumerate()
+            .map(|(i, m)| MemberStatus { member: m, pid: 2000 + i as u32, incarnation: 0, last_step: 412, host: None })
+            .collect();
+        s.events = (0..12).map(|i| format!("{}: event {i}", 300 + i)).collect();
+        s.rate = None;
+        s.measured_rate = 1234.5;
+        let screen = |s: &Status, w: u16, h: u16| {
+            let mut terminal = Terminal::new(TestBackend::new(w, h)).unwrap();
+            terminal.draw(|f| render(f, Some(s), &View::default())).unwrap();
+            let buffer = terminal.backend().buffer().clone();
+            (0..h)
+                .map(|y| (0..w).map(|x| buffer[(x, y)].symbol().to_owned()).collect::<String>())
+                .collect::<Vec<_>>()
+                .join("\n")
+        };
+        let small = screen(&s, 80, 24);
+        for m in &s.members {
+            assert!(small.contains(&format!("{:<11} {:<8}", m.member, m.pid)), "{} is cut:\n{small}", m.member);
+        }
+        for text in
+            ["step 412 / 1000", "pace as fast as it goes", "(measured 1234.5)", "epoch 2", "311: event 11", "q quit"]
+        {
+            assert!(small.contains(text), "the screen lacks {text:?}:\n{small}");
+        }
+        assert!(!small.contains("more:"), "{small}");
+        s.members.extend(s.members.clone());
+        let crowded = screen(&s, 80, 24);
+        assert!(crowded.contains("members (9 more in `ctl status`)"), "{crowded}");
+        s.members[3].host = Some("edge".into());
+        let placed = screen(&s, 80, 24);
+        assert!(placed.contains("host") && placed.contains("412      edge"), "{placed}");
     }
 }

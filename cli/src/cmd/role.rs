@@ -23,11 +23,12 @@ use crate::Exit;
 /// A role process (started by the orchestrator, or by hand with --join).
 #[derive(Debug, Clone, Args)]
 pub struct RoleArgs {
-    /// The run id (the orchestrator passes it); with --join, also the run
-    /// folder's name or path, as for `ctl --run`.
+    /// The run id (the orchestrator passes it); for a twin or agent that
+    /// joins by hand, also the run folder's name or path, as for `ctl --run`.
     #[arg(long)]
     pub run: String,
-    /// The run's resolved scenario file (not with --join: the run gives it).
+    /// The run's resolved scenario file (the orchestrator passes it; a twin
+    /// or agent that joins by hand gets it from the run).
     #[arg(long, required_unless_present = "join")]
     pub scenario: Option<PathBuf>,
     /// Join a running system as a new follower's twin or agent: admitted at
@@ -89,6 +90,20 @@ fn load(path: &std::path::Path) -> Result<Scenario, String> {
 /// Runs one role until the orchestrator stops it, or exits when the
 /// orchestrator is gone (its parent changed) or on SIGTERM.
 pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
+    let foreign = match role {
+        Role::Twin => args.plant.is_some().then_some("--plant (an agent's)"),
+        Role::Agent => args.model.is_some().then_some("--model (a twin's)"),
+        _ => (args.join
+            || args.id.is_some()
+            || args.model.is_some()
+            || args.plant.is_some()
+            || !args.hears.is_empty()
+            || args.pinned)
+            .then_some("flags of twins and agents (--join, --id, --model, --plant, --hears, --pinned)"),
+    };
+    if let Some(flag) = foreign {
+        return Err(crate::Invalid(format!("`twinlayer {}` takes no {flag}", role.name())).into());
+    }
     let me = match role {
         Role::Twin | Role::Agent => {
             let id = args.id.ok_or_else(|| crate::Invalid(format!("`twinlayer {}` needs --id", role.name())))?;

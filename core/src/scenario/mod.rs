@@ -247,6 +247,34 @@ pub fn embedded(name: &str) -> Option<&'static Embedded> {
     EMBEDDED.iter().find(|e| e.name == name)
 }
 
+/// The one of `candidates` that `word` is most likely a slip for (a letter
+/// or two off, for its length), if any: what "did you mean" offers.
+pub fn closest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    let allowed = (word.chars().count() / 3).max(1);
+    candidates
+        .into_iter()
+        .map(|c| (strsim::osa_distance(word, c), c))
+        .filter(|&(d, _)| d <= allowed)
+        .min_by_key(|&(d, _)| d)
+        .map(|(_, c)| c)
+}
+
+/// `message` with "did you mean `…`?" when it is serde's "unknown field
+/// (or variant) `X`, expected …" and one of the expected names is close to X.
+pub(crate) fn with_suggestion(message: &str) -> String {
+    let suggestion = (|| {
+        let rest = message.strip_prefix("unknown field `").or_else(|| message.strip_prefix("unknown variant `"))?;
+        let (word, rest) = rest.split_once('`')?;
+        let expected = rest.split_once("expected")?.1;
+        let names = expected.split('`').skip(1).step_by(2);
+        closest(word, names)
+    })();
+    match suggestion {
+        Some(name) => format!("{message}; did you mean `{name}`?"),
+        None => message.to_owned(),
+    }
+}
+
 /// The description line of a scenario text, if it has one (for listings).
 pub fn description_of(text: &str) -> Option<String> {
     let file: ScenarioFile = toml::from_str(text).ok()?;

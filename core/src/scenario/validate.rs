@@ -36,15 +36,22 @@ macro_rules! path {
 struct Checker<'t> {
     spans: Spans<'t>,
     issues: Vec<Issue>,
+    /// Fields the command line set (dotted path, and the option as typed):
+    /// a problem there is the option's, not the file's line.
+    overridden: Vec<(String, String)>,
 }
 
 impl Checker<'_> {
     fn err(&mut self, path: &[Seg<'_>], message: impl Into<String>) {
-        self.issues.push(Issue {
-            field: if path.is_empty() { None } else { Some(render(path)) },
-            location: self.spans.locate(path),
-            message: message.into(),
+        let field = render(path);
+        let by = self.overridden.iter().find(|(key, _)| {
+            field.strip_prefix(key.as_str()).is_some_and(|rest| rest.is_empty() || rest.starts_with(['.', '[']))
         });
+        let (location, message) = match by {
+            Some((_, option)) => (None, format!("{} (as set by `{option}`)", message.into())),
+            None => (self.spans.locate(path), message.into()),
+        };
+        self.issues.push(Issue { field: if path.is_empty() { None } else { Some(field) }, location, message });
     }
 
     fn expr(&mut self, path: &[Seg<'_>], source: &str, vars: &[&'static str]) -> Option<Expr> {
@@ -114,7 +121,11 @@ pub(super) fn load(source_name: &str, text: &str, overrides: &Overrides) -> Resu
     if let Some(seed) = overrides.seed {
         file.seed = seed;
     }
-    let mut c = Checker { spans, issues: vec![] };
+    let mut overridden: Vec<(String, String)> =
+        overrides.set.iter().map(|(key, value)| (key.clone(), format!("--set {key}={value}"))).collect();
+    overridden.extend(overrides.steps.map(|n| ("steps".to_owned(), format!("--steps {n}"))));
+    overridden.extend(overrides.seed.map(|n| ("seed".to_owned(), format!("--seed {n}"))));
+    let mut c = Checker { spans, issues: vec![], overridden };
     let scenario = validate(&mut c, file);
     match scenario {
         Some(s) if c.issues.is_empty() => Ok(s),
@@ -131,7 +142,7 @@ fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<Scen
     let located = |e: toml::de::Error, field: Option<String>| Issue {
         field,
         location: e.span().map(|s| spans.offset_to_location(s.start)),
-        message: e.message().trim_end().to_owned(),
+        message: super::with_suggestion(e.message().trim_end()),
     };
     if set.is_empty() {
         return toml::from_str(text).map_err(|e| located(e, None));
@@ -152,7 +163,7 @@ fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<Scen
     table.try_into().map_err(|e: toml::de::Error| Issue {
         field: None,
         location: None,
-        message: format!("after --set: {}", e.message().trim_end()),
+        message: format!("after --set: {}", super::with_suggestion(e.message().trim_end())),
     })
 }
 
