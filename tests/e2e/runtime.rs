@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use crate::common::{
     Daemon, Work, assert_clean, assert_host_clean, bus, eventually, json, member_of, processes_with, read, run_id,
-    serial, start, status, stderr, wait_for_step, wait_until_stepping,
+    serial, start, status, stderr, stdout, wait_for_step, wait_until_stepping,
 };
 
 /// Guards the core promise: for every shipped scenario (the 64-follower ring
@@ -642,4 +642,132 @@ fn an_unsafe_runs_folder_is_refused() {
             "something was written through the link"
         );
     }
+}
+
+/// A local user made for a test (as root, by `useradd`), removed on drop
+/// with what its commands left.
+struct OtherUser {
+    name: String,
+    uid: u32,
+    gid: u32,
+}
+
+impl OtherUser {
+    fn create() -> Option<Self> {
+        let name = format!("tlother{}", std::process::id());
+        let made = Command::new("useradd")
+            .args(["--system", "--no-create-home", "--user-group", "--shell", "/usr/sbin/nologin", &name])
+            .status()
+            .ok()?;
+        assert!(made.success(), "useradd {name} failed");
+        let id = |flag: &str| -> u32 {
+            let o = Command::new("id").args([flag, &name]).output().unwrap();
+            String::from_utf8_lossy(&o.stdout).trim().parse().unwrap()
+        };
+        let (uid, gid) = (id("-u"), id("-g"));
+        Some(Self { name, uid, gid })
+    }
+
+    /// `program args` as this user, with a bare environment.
+    fn command(&self, program: &str, args: &[&str]) -> Command {
+        use std::os::unix::process::CommandExt as _;
+        let mut c = Command::new(program);
+        c.args(args).env_clear().env("PATH", "/usr/sbin:/usr/bin:/sbin:/bin").uid(self.uid).gid(self.gid);
+        c.current_dir("/");
+        c
+    }
+}
+
+impl Drop for OtherUser {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(format!("/tmp/twinlayer-{}", self.uid));
+        // Whatever it made in /dev/shm (nothing, if all went well).
+        let _ = Command::new("find")
+            .args(["/dev/shm", "-maxdepth", "1", "-user", &self.uid.to_string(), "-delete"])
+            .status();
+        let _ = Command::new("userdel").arg(&self.name).status();
+    }
+}
+
+/// Guards local security against a second local user (as root: one created
+/// by the test, removed after). While the paper runs, that user can read
+/// and write none of the run's shared memory (iceoryx2's node counter
+/// included) nor anything in the runs' folder, can create nothing there,
+/// cannot signal the run's processes, and its `ctl` finds no run to
+/// command, with the owner's runs' folder or its own; the owner's `ctl`
+/// still works and the trajectory is the sim's.
+#[test]
+fn a_second_user_can_neither_read_nor_disturb_a_run() {
+    if !rustix::process::geteuid().is_root() {
+        eprintln!("skipped: a second local user is made as root");
+        return;
+    }
+    let Some(other) = OtherUser::create() else {
+        eprintln!("skipped: no useradd here");
+        return;
+    };
+    let _g = serial();
+    let w = Work::new();
+    // The test's folder open to others, as a home or /tmp is: what guards the
+    // runs' folder is then its own mode.
+    std::fs::set_permissions(w.path(""), std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    let run = start(&w, &["-q", "run", "paper", "--rate", "400", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let id = run_id(&w, "r");
+    let mut targets: Vec<PathBuf> = bus(&w, &id).shm_files();
+    assert!(targets.iter().any(|f| f.to_string_lossy().ends_with(".global_mgmt")), "{targets:?}");
+    let mut dirs = vec![w.runtime_dir()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            if e.file_type().unwrap().is_dir() {
+                dirs.push(e.path());
+            }
+            targets.push(e.path());
+        }
+    }
+    // The other user tries every file: to read it, to append to it, and
+    // (in the runs' folder; /dev/shm is everyone's) to make one beside it.
+    let script = r#"for f in "$@"; do
+        cat "$f" >/dev/null 2>&1 && echo "read $f"
+        printf x | dd of="$f" conv=notrunc,nocreat oflag=append status=none 2>/dev/null && echo "wrote $f"
+        d=$(dirname "$f")
+        [ "$d" != /dev/shm ] && (: >"$d/intruder") 2>/dev/null && echo "made a file beside $f"
+    done; exit 0"#;
+    let names: Vec<String> = targets.iter().map(|p| p.display().to_string()).collect();
+    let mut args = vec!["-c", script, "sh"];
+    args.extend(names.iter().map(String::as_str));
+    let o = other.command("sh", &args).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(stdout(&o), "", "the other user got in");
+    // Nor can it signal the orchestrator or a member.
+    let member = processes_with(&id).into_iter().find(|&p| p != run.pid()).expect("a member");
+    for pid in [run.pid(), member] {
+        let o = other.command("kill", &["-STOP", &pid.to_string()]).output().unwrap();
+        assert!(!o.status.success(), "the other user stopped pid {pid}");
+    }
+    // Its ctl, with the owner's runs' folder or its own, commands nothing.
+    let bin = std::path::Path::new(crate::common::BIN);
+    let runnable = other.command(crate::common::BIN, &["--version"]).output().is_ok_and(|o| o.status.success());
+    if runnable {
+        let root = w.runtime_dir().display().to_string();
+        let o = other
+            .command(bin.to_str().unwrap(), &["ctl", "--run", &id, "stop"])
+            .env(twinlayer_bus::registry::ROOT_ENV, &root)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "ctl stop of the owner's run: {}", stdout(&o));
+        assert!(stderr(&o).contains("belongs to uid 0"), "{}", stderr(&o));
+        let o = other.command(bin.to_str().unwrap(), &["ctl", "--run", &id, "stop"]).output().unwrap();
+        assert!(!o.status.success() && stderr(&o).contains("no twinlayer run is running"), "{}", stderr(&o));
+    } else {
+        eprintln!("note: the other user cannot run {} (its folders are closed); ctl not tried as it", bin.display());
+    }
+    // The owner's ctl still works, and the run is undisturbed.
+    assert!(status(&w, "r").is_some(), "the owner's ctl stopped working");
+    assert!(ctl_ok(&w, "r", &["rate", "max"]));
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")), "the trajectory changed");
+    assert_clean(&w, &id);
 }
