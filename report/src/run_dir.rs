@@ -126,12 +126,13 @@ impl RunDir {
     }
 
     /// Writes `name` in the folder, whole or not at all: into a temporary
-    /// file beside it, then renamed over it.
+    /// file beside it, synced to disk, then renamed over it.
     pub fn write(&self, name: &str, contents: &[u8]) -> Result<(), ReportError> {
         let p = self.path.join(name);
         let tmp = self.path.join(format!(".{name}.tmp"));
-        let written =
-            fs::File::create(&tmp).and_then(|mut f| f.write_all(contents)).and_then(|()| fs::rename(&tmp, &p));
+        let written = fs::File::create(&tmp)
+            .and_then(|mut f| f.write_all(contents).and_then(|()| f.sync_all()))
+            .and_then(|()| fs::rename(&tmp, &p));
         written.map_err(|source| {
             let _ = fs::remove_file(&tmp);
             ReportError::Io { what: "write", path: p, source }
@@ -141,19 +142,34 @@ impl RunDir {
     /// The record's journal: `trajectory.csv` (with its header) and
     /// `events.jsonl`, made at its first append, the folder marked
     /// [`files::INCOMPLETE`] from then until [`RunDir::complete`].
-    pub fn journal(&self) -> Result<JournalHandle, ReportError> {
-        Ok(JournalHandle::new(FileJournal { dir: self.path.clone(), files: None, buf: String::new() }))
+    pub fn journal(&self) -> JournalHandle {
+        JournalHandle::new(FileJournal { dir: self.path.clone(), files: None, buf: String::new() })
     }
 
-    /// Marks the record complete (removes [`files::INCOMPLETE`]).
+    /// Marks the record complete: once the journal's files and the folder
+    /// are on disk (fsync), removes [`files::INCOMPLETE`], and syncs the
+    /// folder again. A folder without the mark survives a power cut whole.
     pub fn complete(&self) -> Result<(), ReportError> {
+        let sync = |p: PathBuf| {
+            let synced = fs::File::open(&p).and_then(|f| f.sync_all());
+            match synced {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    Err(ReportError::Io { what: "sync", path: p, source: e })
+                }
+                _ => Ok(()),
+            }
+        };
+        sync(self.path.join(files::TRAJECTORY))?;
+        sync(self.path.join(files::EVENTS))?;
+        sync(self.path.clone())?;
         let p = self.path.join(files::INCOMPLETE);
         match fs::remove_file(&p) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                Err(ReportError::Io { what: "remove", path: p, source: e })
+                return Err(ReportError::Io { what: "remove", path: p, source: e });
             }
-            _ => Ok(()),
+            _ => {}
         }
+        sync(self.path.clone())
     }
 
     /// Writes `trajectory.csv`.

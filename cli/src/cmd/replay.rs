@@ -83,7 +83,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     // that broke down, to the breakdown.
     let broke_down = saved.events.iter().any(|e| matches!(e.kind, EventKind::Breakdown(_)));
     let until = if broke_down { None } else { last_complete_step(&Saved::rows(&args.run_dir)?, &saved.events) };
-    let journal = dir.journal()?;
+    let journal = dir.journal();
     let started = Instant::now();
     let out = sim::simulate_journaled(scenario, &plan, until, Some(journal)).map_err(|(k, e)| {
         let path = args.run_dir.join(files::SCENARIO);

@@ -221,7 +221,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         window: args.window,
         on_fault: args.on_fault.into(),
         chaos: args.chaos,
-        journal: Some(dir.journal()?),
+        journal: Some(dir.journal()),
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let run_id = dir.run_id();

@@ -21,7 +21,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
     let resolved = scenario.resolved_toml();
     dir.write(files::SCENARIO, resolved.as_bytes())?;
 
-    let journal = dir.journal()?;
+    let journal = dir.journal();
     let started = Instant::now();
     let out = sim::simulate_journaled(&scenario, &Default::default(), None, Some(journal))
         .map_err(|(k, e)| anyhow::anyhow!("step {k}: {e}"))?;
