@@ -138,8 +138,11 @@ pub struct ScenarioArgs {
     /// Replace the seed (random DoS).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Set a field, as `path=value` with a TOML value (repeatable), e.g.
-    /// `--set agent_control.compensator=false`.
+    /// Set a field, as `path=value` with a TOML value (repeatable): a key
+    /// path, list elements by index from 0 or by a field, e.g. `--set
+    /// agent_control.compensator=false`, `--set 'follower[2].y0=0.5'`,
+    /// `--set 'follower[id=3].plant="0.5*u"'`, `--set
+    /// 'attack.actuation[follower=2].signal=0.05*k'`.
     #[arg(long = "set", value_name = "PATH=VALUE", value_parser = parse_set)]
     pub set: Vec<(String, String)>,
 }
@@ -151,7 +154,7 @@ impl Default for ScenarioArgs {
 }
 
 fn parse_set(s: &str) -> Result<(String, String), String> {
-    let (k, v) = s.split_once('=').ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
+    let (k, v) = twinlayer_core::scenario::split_assignment(s).ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
     let k = k.trim();
     if k.is_empty() {
         return Err(format!("`{s}` has no PATH before `=`"));

@@ -254,8 +254,24 @@ fn set_overrides() {
     assert_eq!(s.twin_gains.gamma, 0.3);
     let err = scenario::load("small.toml", BASE, &set("steps.x", "3")).unwrap_err().to_string();
     assert!(err.contains("`steps` is not a table"), "{err}");
+    // A type error names the field and the override (finding: "invalid type: string", no field).
     let err = scenario::load("small.toml", BASE, &set("twin_control.gamma", "\"fast\"")).unwrap_err().to_string();
-    assert!(err.contains("after --set"), "{err}");
+    assert!(
+        err.contains("small.toml: twin_control.gamma: invalid type: string \"fast\", expected f64 (as set by `--set twin_control.gamma=\"fast\"`)"),
+        "{err}"
+    );
+    // List elements, by index and by a field's value.
+    let s = scenario::load("small.toml", BASE, &set("follower[1].y0", "0.5")).unwrap();
+    assert_eq!(s.followers[1].y0, 0.5);
+    let s = scenario::load("small.toml", BASE, &set("follower[id=1].twin_y0", "-0.25")).unwrap();
+    assert_eq!(s.followers[0].twin_y0, -0.25);
+    let err = scenario::load("small.toml", BASE, &set("follower[id=1].plant", "u*q")).unwrap_err().to_string();
+    assert!(
+        err.contains("follower[0].plant: in `u*q`") && err.contains("(as set by `--set follower[id=1].plant=u*q`)"),
+        "{err}"
+    );
+    let err = scenario::load("small.toml", BASE, &set("follower[9].y0", "1")).unwrap_err().to_string();
+    assert!(err.contains("follower[9].y0: `follower` has"), "{err}");
     // A value the option set is refused as the option's, not at the file's line.
     let err = scenario::load("small.toml", BASE, &set("steps", "0")).unwrap_err();
     assert_eq!(err.issues[0].location, None, "{err}");

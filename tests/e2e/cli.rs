@@ -310,7 +310,8 @@ fn check_prints_the_conditions() {
     assert!(!report["direction_problems"].as_array().unwrap().is_empty());
 }
 
-/// Guards `--steps`, `--seed` and `--set` on the command line.
+/// Guards `--steps`, `--seed` and `--set` on the command line, `--set` on a
+/// list element chosen by a field, and a bad one naming itself.
 #[test]
 fn overrides() {
     let w = Work::new();
@@ -338,6 +339,14 @@ fn overrides() {
     assert_eq!(o.status.code(), Some(2));
     let o = w.run(&["sim", "--set", "=3"]);
     assert_eq!(o.status.code(), Some(2));
+    // List elements, by a field's value: the selector's `=` is the path's.
+    let o = w.run(&["-q", "sim", "paper", "--steps", "3", "--set", "follower[id=3].y0=0.5", "--out", "e"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let row = read(&w.path("e/trajectory.csv")).lines().find(|l| l.starts_with("0,3,")).unwrap().to_owned();
+    assert!(row.split(',').any(|c| c == "0.5"), "{row}");
+    let o = w.run(&["check", "paper", "--set", "follower[id=9].y0=1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("follower[id=9].y0: no entry of `follower` has id = 9 (they have 1, 2, 3, 4)"));
 }
 
 /// Guards `scenarios`: the list and `show`, which prints the embedded file.

@@ -271,6 +271,7 @@ fn a_follower_joins_a_running_system() {
         ctl(&w, "r", &["rate", "max"]);
         let o = run.wait();
         assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+        assert!(stdout(&o).contains("4 followers at the start, 5 in the record"), "{}", stdout(&o));
         let ev = events(&w, "r");
         let k0 = change_step(&ev, "add-follower");
         assert_eq!(count(&ev, "respawned"), 1, "{extra:?}");

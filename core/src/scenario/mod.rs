@@ -6,6 +6,7 @@
 //! Nothing else in twinlayer sees an unvalidated value.
 
 pub mod file;
+mod overrides;
 mod spans;
 mod validate;
 
@@ -14,6 +15,7 @@ pub use validate::{MAX_FOLLOWERS, MAX_LINKS, MAX_ROWS, MAX_STEPS};
 use std::fmt;
 
 pub use file::ScenarioFile;
+pub use overrides::split_assignment;
 use serde::{Deserialize, Serialize};
 pub use spans::Location;
 

@@ -35,6 +35,31 @@ impl From<usize> for Seg<'_> {
     }
 }
 
+/// A path step that owns its key (a path found in a text, or resolved from
+/// an override).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum OwnedSeg {
+    /// A key.
+    Key(String),
+    /// An index.
+    Index(usize),
+}
+
+/// Borrows an owned path as one [`Spans::locate`] takes.
+pub fn borrowed(path: &[OwnedSeg]) -> Vec<Seg<'_>> {
+    path.iter()
+        .map(|s| match s {
+            OwnedSeg::Key(k) => Seg::Key(k),
+            OwnedSeg::Index(i) => Seg::Index(*i),
+        })
+        .collect()
+}
+
+/// Renders an owned path as `a.b[2].c`.
+pub fn render_owned(path: &[OwnedSeg]) -> String {
+    render(&borrowed(path))
+}
+
 /// Renders a path as `a.b[2].c`.
 pub fn render(path: &[Seg<'_>]) -> String {
     let mut out = String::new();
@@ -87,6 +112,36 @@ impl<'t> Spans<'t> {
             }
         }
         best.map(|offset| self.offset_to_location(offset))
+    }
+
+    /// The path of the innermost field whose key or value holds byte
+    /// `offset` (where a parse error points), if any. A `[table]` header's
+    /// span is the header alone, so every branch is searched.
+    pub fn path_at(&self, offset: usize) -> Option<Vec<OwnedSeg>> {
+        /// A child: its step, its key's span (for a table's), its value.
+        type Child<'n, 't> = (OwnedSeg, Option<std::ops::Range<usize>>, &'n Spanned<DeValue<'t>>);
+        fn find(node: &DeValue<'_>, offset: usize, path: &mut Vec<OwnedSeg>) -> bool {
+            let children: Vec<Child<'_, '_>> = match node {
+                DeValue::Table(t) => {
+                    t.iter().map(|(k, v)| (OwnedSeg::Key(k.get_ref().to_string()), Some(k.span()), v)).collect()
+                }
+                DeValue::Array(a) => a.iter().enumerate().map(|(i, v)| (OwnedSeg::Index(i), None, v)).collect(),
+                _ => return false,
+            };
+            for (seg, key_span, v) in children {
+                path.push(seg);
+                if key_span.is_some_and(|s| s.contains(&offset)) || find(v.get_ref(), offset, path) {
+                    return true;
+                }
+                if v.span().contains(&offset) {
+                    return true;
+                }
+                path.pop();
+            }
+            false
+        }
+        let mut path = Vec::new();
+        find(self.root.as_ref()?.get_ref(), offset, &mut path).then_some(path)
     }
 
     /// Line and column of a byte offset.

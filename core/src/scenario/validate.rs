@@ -3,7 +3,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use super::file::*;
-use super::spans::{Seg, Spans, render};
+use super::overrides;
+use super::spans::{Seg, Spans, borrowed, render, render_owned};
 use super::{
     Assumptions, Follower, Issue, LEADER_NEXT_VARS, LEADER_OUTPUT_VARS, MODEL_VARS, Overrides, SIGNAL_VARS, Scenario,
     ScenarioError,
@@ -36,17 +37,15 @@ macro_rules! path {
 struct Checker<'t> {
     spans: Spans<'t>,
     issues: Vec<Issue>,
-    /// Fields the command line set (dotted path, and the option as typed):
-    /// a problem there is the option's, not the file's line.
-    overridden: Vec<(String, String)>,
+    /// Fields the command line set: a problem there is the option's, not
+    /// the file's line.
+    overridden: Overridden,
 }
 
 impl Checker<'_> {
     fn err(&mut self, path: &[Seg<'_>], message: impl Into<String>) {
         let field = render(path);
-        let by = self.overridden.iter().find(|(key, _)| {
-            field.strip_prefix(key.as_str()).is_some_and(|rest| rest.is_empty() || rest.starts_with(['.', '[']))
-        });
+        let by = self.overridden.iter().find(|(key, _)| within(&field, key));
         let (location, message) = match by {
             Some((_, option)) => (None, format!("{} (as set by `{option}`)", message.into())),
             None => (self.spans.locate(path), message.into()),
@@ -114,15 +113,13 @@ impl Checker<'_> {
 pub(super) fn load(source_name: &str, text: &str, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
     let fail = |issues| ScenarioError { source_name: source_name.to_owned(), issues };
     let spans = Spans::new(text);
-    let mut file = parse(text, &overrides.set, &spans).map_err(|issue| fail(vec![issue]))?;
+    let (mut file, mut overridden) = parse(text, &overrides.set, &spans).map_err(|issue| fail(vec![issue]))?;
     if let Some(steps) = overrides.steps {
         file.steps = steps;
     }
     if let Some(seed) = overrides.seed {
         file.seed = seed;
     }
-    let mut overridden: Vec<(String, String)> =
-        overrides.set.iter().map(|(key, value)| (key.clone(), format!("--set {key}={value}"))).collect();
     overridden.extend(overrides.steps.map(|n| ("steps".to_owned(), format!("--steps {n}"))));
     overridden.extend(overrides.seed.map(|n| ("seed".to_owned(), format!("--seed {n}"))));
     let mut c = Checker { spans, issues: vec![], overridden };
@@ -137,49 +134,57 @@ pub(super) fn load(source_name: &str, text: &str, overrides: &Overrides) -> Resu
     }
 }
 
-/// TOML → [`ScenarioFile`], applying `--set` overrides to the tree first.
-fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<ScenarioFile, Issue> {
+/// TOML → [`ScenarioFile`], applying `--set` overrides to the tree first;
+/// with the fields each override set (as messages name them) and the option.
+fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<(ScenarioFile, Overridden), Issue> {
     let located = |e: toml::de::Error, field: Option<String>| Issue {
         field,
         location: e.span().map(|s| spans.offset_to_location(s.start)),
         message: super::with_suggestion(e.message().trim_end()),
     };
     if set.is_empty() {
-        return toml::from_str(text).map_err(|e| located(e, None));
+        return toml::from_str(text).map(|f| (f, Vec::new())).map_err(|e| located(e, None));
     }
     let mut table: toml::Table = toml::from_str(text).map_err(|e| located(e, None))?;
+    let mut overridden = Vec::new();
     for (key, value) in set {
-        let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-            Ok(mut t) => t.remove("v").expect("just parsed"),
-            // A bare word is a string: `--set name=demo`.
-            Err(_) => toml::Value::String(value.clone()),
-        };
-        set_path(&mut table, key, parsed).map_err(|message| Issue {
+        let at = overrides::set(&mut table, key, overrides::value(value)).map_err(|message| Issue {
             field: Some(key.clone()),
             location: None,
             message,
         })?;
+        overridden.push((render_owned(&at), format!("--set {key}={value}")));
     }
-    table.try_into().map_err(|e: toml::de::Error| Issue {
+    // Read back from text, so that an error has a place: in an override, the
+    // override is named; elsewhere, the file's line.
+    let modified = toml::to_string(&table).map_err(|e| Issue {
         field: None,
         location: None,
-        message: format!("after --set: {}", super::with_suggestion(e.message().trim_end())),
-    })
+        message: format!("after --set: the scenario cannot be written back as TOML: {e}"),
+    })?;
+    let file = toml::from_str(&modified).map_err(|e: toml::de::Error| {
+        let message = super::with_suggestion(e.message().trim_end());
+        let path = e.span().and_then(|s| Spans::new(&modified).path_at(s.start));
+        let Some(path) = path else {
+            return Issue { field: None, location: None, message: format!("after --set: {message}") };
+        };
+        let field = render_owned(&path);
+        match overridden.iter().find(|(key, _)| within(&field, key)) {
+            Some((_, option)) => {
+                Issue { field: Some(field), location: None, message: format!("{message} (as set by `{option}`)") }
+            }
+            None => Issue { field: Some(field), location: spans.locate(&borrowed(&path)), message },
+        }
+    })?;
+    Ok((file, overridden))
 }
 
-fn set_path(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
-    let mut parts: Vec<&str> = key.split('.').collect();
-    let last = parts.pop().filter(|p| !p.is_empty()).ok_or("--set needs a key, as in `twin_layer=false`")?;
-    let mut node = table;
-    for part in parts {
-        node = node
-            .entry(part)
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-            .as_table_mut()
-            .ok_or_else(|| format!("`{part}` is not a table, so `{key}` cannot be set"))?;
-    }
-    node.insert(last.to_owned(), value);
-    Ok(())
+/// Fields set on the command line: (the field as messages name it, the option as typed).
+type Overridden = Vec<(String, String)>;
+
+/// Whether field `field` is `key` or inside it.
+fn within(field: &str, key: &str) -> bool {
+    field.strip_prefix(key).is_some_and(|rest| rest.is_empty() || rest.starts_with(['.', '[']))
 }
 
 fn gains(c: &mut Checker<'_>, section: &'static str, raw: ControlFile) -> Gains {
