@@ -62,6 +62,9 @@ pub enum Command {
     Run(RunArgs),
     /// Simulate a scenario in one process and write its run folder.
     Sim(SimArgs),
+    /// Simulate a scenario over a grid of field values (and seeds), in
+    /// process and in parallel: sweep.csv, sweep.md and figures.
+    Sweep(crate::cmd::sweep::SweepArgs),
     /// Validate a scenario and evaluate the paper's theorem conditions.
     Check(CheckArgs),
     /// List the embedded scenarios, or print one.
@@ -153,7 +156,7 @@ impl Default for ScenarioArgs {
     }
 }
 
-fn parse_set(s: &str) -> Result<(String, String), String> {
+pub(crate) fn parse_set(s: &str) -> Result<(String, String), String> {
     let (k, v) = twinlayer_core::scenario::split_assignment(s).ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
     let k = k.trim();
     if k.is_empty() {

@@ -84,6 +84,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         None => cmd::run::run(&cli::RunArgs::default()),
         Some(Command::Run(args)) => cmd::run::run(&args),
         Some(Command::Sim(args)) => cmd::sim::run(&args),
+        Some(Command::Sweep(args)) => cmd::sweep::run(&args),
         Some(Command::Leader(args)) => cmd::role::run(Role::Leader, &args),
         Some(Command::Twin(args)) => cmd::role::run(Role::Twin, &args),
         Some(Command::Agent(args)) => cmd::role::run(Role::Agent, &args),

@@ -54,5 +54,6 @@ pub mod record;
 pub mod rng;
 pub mod scenario;
 pub mod sim;
+pub mod sweep;
 pub mod topology;
 pub mod twin;

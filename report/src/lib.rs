@@ -14,6 +14,7 @@
 pub mod figures;
 pub mod run_dir;
 pub mod summary;
+pub mod sweep;
 
 use std::path::PathBuf;
 

@@ -90,9 +90,14 @@ impl RunDir {
     /// Creates `out`, or `runs/<name>-<UTC time>-<4 random chars>` when `None`.
     /// An existing non-empty `out` is an error unless `force`.
     pub fn create(out: Option<&Path>, name: &str, force: bool) -> Result<Self, ReportError> {
+        Self::create_in(out, "runs", name, force)
+    }
+
+    /// As [`RunDir::create`], the default folder under `base` rather than `runs`.
+    pub fn create_in(out: Option<&Path>, base: &str, name: &str, force: bool) -> Result<Self, ReportError> {
         let path = match out {
             Some(p) => p.to_path_buf(),
-            None => default_path(name),
+            None => default_path(base, name),
         };
         if path.is_file() {
             return Err(ReportError::Refused(format!("--out {} is a file, not a folder", path.display())));
@@ -188,10 +193,10 @@ impl RunDir {
     }
 }
 
-fn default_path(name: &str) -> PathBuf {
+fn default_path(base: &str, name: &str) -> PathBuf {
     let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string().replace(['-', ':'], "");
     let tag: String = (0..4).map(|_| fastrand::alphanumeric().to_ascii_lowercase()).collect();
-    PathBuf::from("runs").join(format!("{name}-{stamp}-{tag}"))
+    PathBuf::from(base).join(format!("{name}-{stamp}-{tag}"))
 }
 
 /// A finished run folder read back (`replay`, `plot`): its resolved scenario,

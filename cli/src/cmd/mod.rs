@@ -11,3 +11,4 @@ pub mod role;
 pub mod run;
 pub mod scenarios;
 pub mod sim;
+pub mod sweep;

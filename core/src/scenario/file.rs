@@ -341,6 +341,22 @@ pub struct MetricsFile {
     /// First step counted as after the transient (default 200).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transient: Option<i64>,
+    /// The bounds after the transient that the scenario's source claims
+    /// (a paper's), for comparison: `sweep` marks them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub claimed: Option<ClaimedFile>,
+}
+
+/// `[metrics] claimed = { tl = …, cpl = … }`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClaimedFile {
+    /// The twin layer's bound.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tl: Option<f64>,
+    /// The cyber-physical layer's bound.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpl: Option<f64>,
 }
 
 /// `[breakdown]`.

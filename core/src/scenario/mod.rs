@@ -105,6 +105,8 @@ pub struct Scenario {
     pub assumptions: Assumptions,
     /// First step after the transient.
     pub transient: u64,
+    /// The bounds after the transient the scenario's source claims (TL, CPL).
+    pub claimed: file::ClaimedFile,
     /// Breakdown limits.
     pub limits: Limits,
     /// The scenario with everything explicit: defaults filled in, generated

@@ -286,6 +286,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
             operating_range: a.operating_range,
         },
         transient,
+        claimed: f.metrics.claimed.unwrap_or_default(),
         limits,
         resolved,
     })
@@ -422,6 +423,12 @@ fn transient_and_limits(c: &mut Checker<'_>, f: &ScenarioFile) -> (u64, Limits) 
         None => 200,
         Some(t) => c.step(path!["metrics", "transient"], t).unwrap_or(200),
     };
+    let claimed = f.metrics.claimed.unwrap_or_default();
+    for (layer, bound) in [("tl", claimed.tl), ("cpl", claimed.cpl)] {
+        if let Some(b) = bound {
+            c.positive(path!["metrics", "claimed", layer], b);
+        }
+    }
     let limits = Limits {
         divergence_bound: f
             .breakdown

@@ -1,0 +1,283 @@
+//! Sweeps: one scenario over a grid of field values and seeds, each point
+//! simulated in process and reduced to the numbers a paper reports (the
+//! bounds after the transient, RMS, a breakdown, the theorem conditions).
+
+use crate::check;
+use crate::metrics;
+use crate::scenario::Scenario;
+use crate::sim;
+
+/// One varied field and its values, as TOML texts (`0.6`, `true`, `"u"`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// The field, as `--set` takes it.
+    pub path: String,
+    /// Its values, in order.
+    pub values: Vec<String>,
+}
+
+/// Most points a sweep takes (grid points × seeds): past this a typo in a
+/// range (a step of 0.0001) is likelier than an intent.
+pub const MAX_RUNS: usize = 100_000;
+
+impl Axis {
+    /// `PATH=VALUES`: a list `0.2,0.4,0.6` (TOML values, commas inside
+    /// brackets or quotes kept), a range `START:END:STEP` (END included), or
+    /// `true,false`.
+    pub fn parse(spec: &str) -> Result<Self, String> {
+        let (path, values) = crate::scenario::split_assignment(spec)
+            .ok_or_else(|| format!("`{spec}` is not PATH=VALUES (e.g. `twin_control.gamma=0.2:1.0:0.1`)"))?;
+        let path = path.trim();
+        if path.is_empty() {
+            return Err(format!("`{spec}` has no PATH before `=`"));
+        }
+        let values = values.trim();
+        let list = if is_range(values) { range(values)? } else { split_list(values) };
+        if list.is_empty() {
+            return Err(format!("`{spec}` has no values"));
+        }
+        Ok(Self { path: path.to_owned(), values: list })
+    }
+}
+
+fn is_range(text: &str) -> bool {
+    let parts: Vec<&str> = text.split(':').collect();
+    parts.len() == 3 && parts.iter().all(|p| p.trim().parse::<f64>().is_ok())
+}
+
+/// `START:END:STEP`, END included; each value written with as many
+/// decimals as the three have, so 0.2:1.0:0.1 gives 0.6 itself, not
+/// 0.6000000000000001.
+fn range(text: &str) -> Result<Vec<String>, String> {
+    let parts: Vec<&str> = text.split(':').map(str::trim).collect();
+    let [start, end, step] = [parts[0], parts[1], parts[2]].map(|p| p.parse::<f64>().expect("checked"));
+    if !(step.is_finite() && step > 0.0 && start.is_finite() && end.is_finite()) {
+        return Err(format!("range `{text}`: STEP must be positive and the ends finite"));
+    }
+    if end < start {
+        return Err(format!("range `{text}`: END is below START"));
+    }
+    let n = ((end - start) / step + 1e-9).floor() as usize + 1;
+    if n > MAX_RUNS {
+        return Err(format!("range `{text}` has {n} values, more than the {MAX_RUNS} a sweep takes"));
+    }
+    let decimals = parts.iter().map(|p| p.split_once('.').map_or(0, |(_, d)| d.len())).max().unwrap_or(0);
+    let integers = decimals == 0 && parts.iter().all(|p| p.parse::<i64>().is_ok());
+    Ok((0..n)
+        .map(|i| {
+            let v = start + i as f64 * step;
+            if integers { format!("{}", v.round() as i64) } else { format!("{v:.decimals$}") }
+        })
+        .collect())
+}
+
+/// Splits at commas outside brackets and quotes.
+fn split_list(text: &str) -> Vec<String> {
+    let (mut out, mut cur, mut depth, mut quoted) = (Vec::new(), String::new(), 0usize, false);
+    for c in text.chars() {
+        match c {
+            '"' => quoted = !quoted,
+            '[' | '{' if !quoted => depth += 1,
+            ']' | '}' if !quoted => depth = depth.saturating_sub(1),
+            ',' if !quoted && depth == 0 => {
+                out.push(std::mem::take(&mut cur).trim().to_owned());
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(c);
+    }
+    out.push(cur.trim().to_owned());
+    out.retain(|v| !v.is_empty());
+    out
+}
+
+/// `--seeds`: `A..B` (both included), a list `1,5,9`, or one seed.
+pub fn parse_seeds(spec: &str) -> Result<Vec<u64>, String> {
+    let bad = || format!("`{spec}` is not seeds: `A..B` (both included), a list `1,5,9`, or one seed");
+    if let Some((a, b)) = spec.split_once("..") {
+        let (a, b): (u64, u64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+        if b < a {
+            return Err(format!("seeds `{spec}`: {b} is below {a}"));
+        }
+        if b - a >= MAX_RUNS as u64 {
+            return Err(format!("seeds `{spec}` are more than the {MAX_RUNS} a sweep takes"));
+        }
+        return Ok((a..=b).collect());
+    }
+    spec.split(',').map(|s| s.trim().parse().map_err(|_| bad())).collect()
+}
+
+/// The points of the Cartesian grid of `axes` (the first axis varies
+/// slowest): one value per axis.
+pub fn grid(axes: &[Axis]) -> Vec<Vec<String>> {
+    let mut points = vec![Vec::new()];
+    for axis in axes {
+        points = points
+            .into_iter()
+            .flat_map(|p| {
+                axis.values.iter().map(move |v| {
+                    let mut q = p.clone();
+                    q.push(v.clone());
+                    q
+                })
+            })
+            .collect();
+    }
+    points
+}
+
+/// A theorem condition at a point: its name, value, and whether it holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConditionAt {
+    /// Where it comes from (`Theorem 1 (a)`).
+    pub source: String,
+    /// What it says.
+    pub condition: String,
+    /// Its value, when it has one.
+    pub value: Option<f64>,
+    /// Whether it holds, when that is known.
+    pub holds: Option<bool>,
+}
+
+/// What one simulation of a point gave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// max |ẽ| after the transient (None: twin layer off, or not reached).
+    pub tl_bound: Option<f64>,
+    /// max |e| after the transient (None: not reached).
+    pub cpl_bound: Option<f64>,
+    /// TL RMS (over k ≥ transient; all steps if not reached).
+    pub tl_rms: Option<f64>,
+    /// CPL RMS.
+    pub cpl_rms: f64,
+    /// The last step computed.
+    pub last_step: u64,
+    /// The breakdown's step and what happened, if it broke down.
+    pub breakdown: Option<(u64, String)>,
+    /// The theorem conditions of `twinlayer check`.
+    pub conditions: Vec<ConditionAt>,
+}
+
+impl Outcome {
+    /// Whether every condition that could be decided holds.
+    pub fn conditions_hold(&self) -> bool {
+        self.conditions.iter().all(|c| c.holds != Some(false))
+    }
+}
+
+/// Simulates `scenario` in process (no files) and reduces it.
+pub fn evaluate(scenario: &Scenario) -> Outcome {
+    let out = sim::simulate(scenario);
+    let m = metrics::compute(&out.rows, scenario.transient);
+    let report = check::check(scenario);
+    Outcome {
+        tl_bound: m.tl.as_ref().and_then(|l| l.max_abs_after),
+        cpl_bound: m.cpl.max_abs_after,
+        tl_rms: m.tl.as_ref().map(|l| l.rms),
+        cpl_rms: m.cpl.rms,
+        last_step: out.last_step,
+        breakdown: out.breakdown.map(|b| (b.step, b.to_string())),
+        conditions: report
+            .conditions
+            .iter()
+            .map(|c| ConditionAt {
+                source: c.source.clone(),
+                condition: c.condition.clone(),
+                value: c.value,
+                holds: c.holds,
+            })
+            .collect(),
+    }
+}
+
+/// Statistics of one number over seeds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stats {
+    /// How many values.
+    pub n: usize,
+    /// Their mean.
+    pub mean: f64,
+    /// Their sample standard deviation (0 for one value).
+    pub std: f64,
+    /// The 95 % confidence interval of the mean (Student's t).
+    pub ci95: (f64, f64),
+    /// The least.
+    pub min: f64,
+    /// The greatest.
+    pub max: f64,
+}
+
+impl Stats {
+    /// Of `values`, if there are any.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        let n = values.len();
+        if n == 0 {
+            return None;
+        }
+        let mean = values.iter().sum::<f64>() / n as f64;
+        let std =
+            if n > 1 { (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { 0.0 };
+        let half = if n > 1 { t95(n - 1) * std / (n as f64).sqrt() } else { 0.0 };
+        let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Some(Self { n, mean, std, ci95: (mean - half, mean + half), min, max })
+    }
+}
+
+/// Student's t for a two-sided 95 % interval with `df` degrees of freedom.
+fn t95(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::NAN,
+        1..=30 => T[df - 1],
+        31..=60 => 2.000,
+        61..=120 => 1.980,
+        _ => 1.960,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Guards the value specs: a range gives exact decimals, END included;
+    /// lists keep commas inside brackets and quotes; seeds as ranges and lists.
+    #[test]
+    fn values_and_seeds() {
+        let a = Axis::parse("twin_control.gamma=0.2:1.0:0.1").unwrap();
+        assert_eq!(a.values.len(), 9);
+        assert_eq!(a.values[4], "0.6");
+        assert_eq!(a.values[4].parse::<f64>().unwrap(), 0.6);
+        assert_eq!(a.values[8], "1.0");
+        assert_eq!(Axis::parse("steps=100:300:100").unwrap().values, ["100", "200", "300"]);
+        assert_eq!(Axis::parse("twin_layer=true,false").unwrap().values, ["true", "false"]);
+        let l = Axis::parse("attack.dos.intervals=[[20,28],[60,66]],[]").unwrap();
+        assert_eq!(l.values, ["[[20,28],[60,66]]", "[]"]);
+        let q = Axis::parse(r#"follower[id=1].plant="max(u, 1)","u""#).unwrap();
+        assert_eq!((q.path.as_str(), q.values.len()), ("follower[id=1].plant", 2));
+        assert!(Axis::parse("gamma").unwrap_err().contains("not PATH=VALUES"));
+        assert!(Axis::parse("x=1:0:0.1").unwrap_err().contains("END is below START"));
+        assert!(Axis::parse("x=0:1:0").unwrap_err().contains("STEP must be positive"));
+        assert_eq!(parse_seeds("1..4").unwrap(), [1, 2, 3, 4]);
+        assert_eq!(parse_seeds("7, 9").unwrap(), [7, 9]);
+        assert!(parse_seeds("4..1").is_err() && parse_seeds("a").is_err());
+        let g = grid(&[Axis::parse("a=1,2").unwrap(), Axis::parse("b=x,y,z").unwrap()]);
+        assert_eq!(g.len(), 6);
+        assert_eq!(g[1], ["1", "y"]);
+    }
+
+    /// Guards the statistics: mean, sample deviation, the t interval.
+    #[test]
+    fn stats_over_seeds() {
+        let s = Stats::of(&[1.0, 2.0, 3.0, 4.0]).unwrap();
+        assert_eq!((s.n, s.mean, s.min, s.max), (4, 2.5, 1.0, 4.0));
+        assert!((s.std - 1.290_994_448_735_805_6).abs() < 1e-12);
+        assert!((s.ci95.1 - (2.5 + 3.182 * s.std / 2.0)).abs() < 1e-12);
+        assert_eq!(Stats::of(&[0.3]).unwrap().ci95, (0.3, 0.3));
+        assert!(Stats::of(&[]).is_none());
+    }
+}

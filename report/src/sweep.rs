@@ -1,0 +1,263 @@
+//! A sweep's files: `sweep.csv` (tidy, one row per point and seed) and
+//! `sweep.md` (per point statistics over seeds, the best point).
+
+use std::fmt::Write as _;
+
+use twinlayer_core::sweep::{Axis, Outcome, Stats};
+
+/// One simulated point: its grid index, its values (one per axis), its
+/// seed, and what it gave.
+#[derive(Debug, Clone)]
+pub struct Done {
+    /// The point's index in the grid.
+    pub point: usize,
+    /// One value per axis.
+    pub values: Vec<String>,
+    /// The seed.
+    pub seed: u64,
+    /// The result.
+    pub outcome: Outcome,
+}
+
+/// A CSV field, quoted when it must be.
+fn field(text: &str) -> String {
+    if text.contains([',', '"', '\n']) { format!("\"{}\"", text.replace('"', "\"\"")) } else { text.to_owned() }
+}
+
+/// `Theorem 2, proof (R6)` → `theorem_2_proof_r6`.
+pub fn slug(text: &str) -> String {
+    let mut out = String::new();
+    for c in text.chars() {
+        if c.is_ascii_alphanumeric() {
+            out.push(c.to_ascii_lowercase());
+        } else if !out.ends_with('_') && !out.is_empty() {
+            out.push('_');
+        }
+    }
+    out.trim_end_matches('_').to_owned()
+}
+
+/// The theorem conditions of the sweep, in the order first met: (source, condition).
+pub fn conditions(done: &[Done]) -> Vec<(String, String)> {
+    let mut all: Vec<(String, String)> = Vec::new();
+    for d in done {
+        for c in &d.outcome.conditions {
+            if !all.iter().any(|(s, _)| *s == c.source) {
+                all.push((c.source.clone(), c.condition.clone()));
+            }
+        }
+    }
+    all
+}
+
+fn number(v: Option<f64>) -> String {
+    v.map_or(String::new(), |v| format!("{v}"))
+}
+
+/// `sweep.csv`: one row per point and seed, in grid order then seed order.
+pub fn csv(axes: &[Axis], done: &[Done]) -> String {
+    let conds = conditions(done);
+    let mut out = String::new();
+    let mut head: Vec<String> = axes.iter().map(|a| field(&a.path)).collect();
+    head.extend(
+        ["seed", "tl_bound", "cpl_bound", "tl_rms", "cpl_rms", "last_step", "breakdown_step", "breakdown"]
+            .map(String::from),
+    );
+    for (source, _) in &conds {
+        let s = slug(source);
+        head.push(s.clone());
+        head.push(format!("{s}_holds"));
+    }
+    head.push("conditions_hold".into());
+    let _ = writeln!(out, "{}", head.join(","));
+    for d in done {
+        let o = &d.outcome;
+        let mut row: Vec<String> = d.values.iter().map(|v| field(v)).collect();
+        row.push(d.seed.to_string());
+        row.push(number(o.tl_bound));
+        row.push(number(o.cpl_bound));
+        row.push(number(o.tl_rms));
+        row.push(format!("{}", o.cpl_rms));
+        row.push(o.last_step.to_string());
+        row.push(o.breakdown.as_ref().map_or(String::new(), |b| b.0.to_string()));
+        row.push(o.breakdown.as_ref().map_or(String::new(), |b| field(&b.1)));
+        for (source, _) in &conds {
+            let c = o.conditions.iter().find(|c| c.source == *source);
+            row.push(number(c.and_then(|c| c.value)));
+            row.push(c.and_then(|c| c.holds).map_or(String::new(), |h| h.to_string()));
+        }
+        row.push(o.conditions_hold().to_string());
+        let _ = writeln!(out, "{}", row.join(","));
+    }
+    out
+}
+
+/// A point's numbers over its seeds.
+#[derive(Debug, Clone)]
+pub struct PointStats {
+    /// The point's index in the grid.
+    pub point: usize,
+    /// One value per axis.
+    pub values: Vec<String>,
+    /// Seeds simulated.
+    pub runs: usize,
+    /// Of which broke down.
+    pub breakdowns: usize,
+    /// TL bound over the seeds that reached the transient.
+    pub tl: Option<Stats>,
+    /// CPL bound likewise.
+    pub cpl: Option<Stats>,
+    /// Every condition held at every seed.
+    pub conditions_hold: bool,
+    /// The TL and CPL bounds at each seed that reached the transient.
+    pub tl_values: Vec<f64>,
+    /// The CPL bounds.
+    pub cpl_values: Vec<f64>,
+}
+
+/// Groups `done` (in grid order) by point.
+pub fn per_point(done: &[Done]) -> Vec<PointStats> {
+    let mut out: Vec<PointStats> = Vec::new();
+    for d in done {
+        if out.last().is_none_or(|p| p.point != d.point) {
+            out.push(PointStats {
+                point: d.point,
+                values: d.values.clone(),
+                runs: 0,
+                breakdowns: 0,
+                tl: None,
+                cpl: None,
+                conditions_hold: true,
+                tl_values: Vec::new(),
+                cpl_values: Vec::new(),
+            });
+        }
+        let p = out.last_mut().expect("just pushed");
+        p.runs += 1;
+        p.breakdowns += usize::from(d.outcome.breakdown.is_some());
+        p.conditions_hold &= d.outcome.conditions_hold();
+        if d.outcome.breakdown.is_none() {
+            p.tl_values.extend(d.outcome.tl_bound);
+            p.cpl_values.extend(d.outcome.cpl_bound);
+        }
+    }
+    for p in &mut out {
+        p.tl = Stats::of(&p.tl_values);
+        p.cpl = Stats::of(&p.cpl_values);
+    }
+    out
+}
+
+/// The point with the least mean CPL bound among those where every
+/// theorem condition holds and no seed broke down.
+pub fn best(points: &[PointStats]) -> Option<&PointStats> {
+    points
+        .iter()
+        .filter(|p| p.conditions_hold && p.breakdowns == 0 && p.cpl.is_some())
+        .min_by(|a, b| a.cpl.map(|s| s.mean).partial_cmp(&b.cpl.map(|s| s.mean)).expect("bounds are finite"))
+}
+
+/// What `sweep.md` says besides the numbers.
+pub struct About<'a> {
+    /// The scenario's name.
+    pub scenario: &'a str,
+    /// The command line.
+    pub command: &'a str,
+    /// The seeds.
+    pub seeds: &'a [u64],
+    /// Steps and transient of the base scenario.
+    pub steps: u64,
+    /// First step after the transient.
+    pub transient: u64,
+    /// Jobs, wall seconds, and whether it was cut short.
+    pub jobs: usize,
+    /// Wall time.
+    pub seconds: f64,
+    /// Runs planned (points × seeds).
+    pub planned: usize,
+    /// The bounds the scenario's source claims.
+    pub claimed: (Option<f64>, Option<f64>),
+}
+
+fn stat_cells(s: Option<Stats>, seeds: usize) -> String {
+    match s {
+        None => if seeds > 1 { "– | – | – | – | –" } else { "–" }.to_owned(),
+        Some(s) if seeds > 1 => {
+            format!("{:.4} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.4}", s.mean, s.std, s.ci95.0, s.ci95.1, s.min, s.max)
+        }
+        Some(s) => format!("{:.4}", s.mean),
+    }
+}
+
+/// `sweep.md`.
+pub fn markdown(about: &About<'_>, axes: &[Axis], done: &[Done]) -> String {
+    let points = per_point(done);
+    let mut o = String::new();
+    let n_points = axes.iter().map(|a| a.values.len()).product::<usize>();
+    let _ = writeln!(o, "# Sweep of {}\n", about.scenario);
+    let _ = writeln!(o, "`{}`\n", about.command);
+    let seeds = match about.seeds {
+        [one] => format!("seed {one}"),
+        s => format!("{} seeds ({} … {})", s.len(), s[0], s[s.len() - 1]),
+    };
+    let _ = writeln!(
+        o,
+        "{n_points} points × {seeds}: {} of {} runs in {:.2} s with {} jobs ({:.1} runs/s); {} steps each, bounds after k = {}.{}\n",
+        done.len(),
+        about.planned,
+        about.seconds,
+        about.jobs,
+        done.len() as f64 / about.seconds.max(1e-9),
+        about.steps,
+        about.transient,
+        if done.len() < about.planned { " **Interrupted**: the runs done are kept." } else { "" }
+    );
+    for a in axes {
+        let _ = writeln!(o, "- `{}`: {}", a.path, a.values.join(", "));
+    }
+    let (tl, cpl) = about.claimed;
+    if tl.is_some() || cpl.is_some() {
+        let show = |v: Option<f64>| v.map_or("–".to_owned(), |v| v.to_string());
+        let _ = writeln!(o, "- claimed by the scenario's source: TL {}, CPL {}", show(tl), show(cpl));
+    }
+    let conds = conditions(done);
+    let _ = writeln!(o, "\n## Best point where every theorem condition holds\n");
+    match best(&points) {
+        Some(b) => {
+            let at: Vec<String> = axes.iter().zip(&b.values).map(|(a, v)| format!("`{}` = {v}", a.path)).collect();
+            let _ = writeln!(
+                o,
+                "{}: CPL bound {:.4}, TL bound {}.",
+                at.join(", "),
+                b.cpl.map_or(f64::NAN, |s| s.mean),
+                b.tl.map_or("–".to_owned(), |s| format!("{:.4}", s.mean))
+            );
+        }
+        None => {
+            let _ = writeln!(o, "None: at every point some condition fails, or a run broke down.");
+        }
+    }
+    let _ = writeln!(o, "\nThe conditions (`twinlayer check`):\n");
+    for (source, condition) in &conds {
+        let _ = writeln!(o, "- {source}: {condition}");
+    }
+    let _ = writeln!(o, "\n## Per point\n");
+    let multi = about.seeds.len() > 1;
+    let stat_head = |layer: &str| {
+        if multi { format!("{layer} mean | std | 95 % CI | min | max") } else { format!("{layer} bound") }
+    };
+    let mut head: Vec<String> = axes.iter().map(|a| format!("`{}`", a.path)).collect();
+    head.extend([stat_head("TL"), stat_head("CPL"), "breakdowns".into(), "conditions hold".into()]);
+    let cols = head.iter().map(|h| h.matches(" | ").count() + 1).sum::<usize>();
+    let _ = writeln!(o, "| {} |", head.join(" | "));
+    let _ = writeln!(o, "|{}", "---|".repeat(cols));
+    for p in &points {
+        let mut row: Vec<String> = p.values.clone();
+        row.push(stat_cells(p.tl, about.seeds.len()));
+        row.push(stat_cells(p.cpl, about.seeds.len()));
+        row.push(format!("{}/{}", p.breakdowns, p.runs));
+        row.push(if p.conditions_hold { "yes" } else { "no" }.into());
+        let _ = writeln!(o, "| {} |", row.join(" | "));
+    }
+    o
+}
