@@ -46,7 +46,7 @@ pub struct Options {
 /// Both formats.
 pub const FORMATS: [&str; 2] = ["svg", "png"];
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
@@ -54,7 +54,7 @@ fn register_font() {
     });
 }
 
-const COLORS: [RGBColor; 10] = [
+pub(crate) const COLORS: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -271,7 +271,9 @@ fn y_range(p: &Panel) -> (f64, f64) {
 }
 
 /// A y tick label with as many decimals as the axis' span needs, and no "-0".
-fn tick(y: f64, span: f64) -> String {
+/// A tick label for `y` on an axis spanning `span`: as many decimals as the
+/// span needs, the same for every tick.
+pub(crate) fn tick(y: f64, span: f64) -> String {
     let digits = ((-span.max(1e-12).log10()).ceil() as i32 + 2).clamp(0, 8) as usize;
     let text = format!("{y:.digits$}");
     if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {

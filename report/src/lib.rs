@@ -15,6 +15,7 @@ pub mod figures;
 pub mod run_dir;
 pub mod summary;
 pub mod sweep;
+pub mod sweep_figures;
 
 use std::path::PathBuf;
 

@@ -10,6 +10,8 @@
 //!   (root): the paper's architecture, a host lost or cut off, a slow link.
 //! - [`live`]: `twinlayer ctl` against running systems, chaos, replay, joins
 //!   by ctl and by hand, the drop policy, isolation from the user's runs.
+//! - [`sweep`]: `twinlayer sweep` over fields and seeds, its files, figures,
+//!   refusals and Ctrl-C.
 //!
 //! The protocol itself is tested in threads, without processes, in
 //! `tests/engine.rs`.
@@ -19,3 +21,4 @@ mod common;
 mod hosts;
 mod live;
 mod runtime;
+mod sweep;

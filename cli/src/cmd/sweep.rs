@@ -162,6 +162,9 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     dir.write("sweep.csv", twinlayer_report::sweep::csv(&args.vary, &done).as_bytes())?;
     dir.write("sweep.md", twinlayer_report::sweep::markdown(&about, &args.vary, &done).as_bytes())?;
     dir.write(twinlayer_report::run_dir::files::SCENARIO, first.resolved_toml().as_bytes())?;
+    if !args.no_figures {
+        twinlayer_report::sweep_figures::draw(dir.path(), &args.vary, &done, about.claimed)?;
+    }
     crate::say!(
         "{} — {} runs of {planned} ({} points × {} seed{}) in {:.2} s with {jobs} jobs: {:.1} runs/s",
         first.name,
