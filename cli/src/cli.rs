@@ -65,6 +65,9 @@ pub enum Command {
     /// Simulate a scenario over a grid of field values (and seeds), in
     /// process and in parallel: sweep.csv, sweep.md and figures.
     Sweep(crate::cmd::sweep::SweepArgs),
+    /// Compare run folders: their bounds side by side and their errors
+    /// overlaid (or, with --ablation, the scheme's ablations of a scenario).
+    Compare(crate::cmd::compare::CompareArgs),
     /// Validate a scenario and evaluate the paper's theorem conditions.
     Check(CheckArgs),
     /// List the embedded scenarios, or print one.
@@ -177,4 +180,7 @@ pub struct SimArgs {
     /// Write into --out even if it is not empty.
     #[arg(long)]
     pub force: bool,
+    /// Draw no figures (the record and summary only; `twinlayer plot` draws them later).
+    #[arg(long)]
+    pub no_figures: bool,
 }

@@ -85,6 +85,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Some(Command::Run(args)) => cmd::run::run(&args),
         Some(Command::Sim(args)) => cmd::sim::run(&args),
         Some(Command::Sweep(args)) => cmd::sweep::run(&args),
+        Some(Command::Compare(args)) => cmd::compare::run(&args),
         Some(Command::Leader(args)) => cmd::role::run(Role::Leader, &args),
         Some(Command::Twin(args)) => cmd::role::run(Role::Twin, &args),
         Some(Command::Agent(args)) => cmd::role::run(Role::Agent, &args),

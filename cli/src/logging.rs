@@ -20,6 +20,11 @@ pub fn is_quiet() -> bool {
     QUIET.load(Ordering::Relaxed)
 }
 
+/// Sets whether commands print their tables (a command running another quietly).
+pub fn set_quiet(quiet: bool) {
+    QUIET.store(quiet, Ordering::Relaxed);
+}
+
 /// Installs the subscriber: `verbose` raises the level, `quiet` shows errors only.
 pub fn init(verbose: u8, quiet: bool) {
     QUIET.store(quiet, Ordering::Relaxed);

@@ -64,7 +64,8 @@ pub enum Engine {
 }
 
 /// Writes the record and summary of `out`, prints the warnings and the table,
-/// and says how the command should exit. `wall` is the stepping time.
+/// and says how the command should exit. `wall` is the stepping time; with
+/// `figures`, the figures are drawn too.
 pub fn finish(
     scenario: &Scenario,
     dir: &RunDir,
@@ -72,6 +73,7 @@ pub fn finish(
     out: &SimOutput,
     engine: &Engine,
     wall: f64,
+    figures: bool,
 ) -> anyhow::Result<Exit> {
     warn_assumptions(out);
     if let Some(e) = &out.journal_error {
@@ -91,9 +93,17 @@ pub fn finish(
     dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
     dir.complete()?;
     // After the record and the summary: a figure that cannot be drawn loses nothing else.
-    match twinlayer_report::figures::draw(dir.path(), &out.rows, &out.events, scenario.transient, &Default::default()) {
-        Ok(figures) => tracing::debug!(files = figures.len(), "figures drawn"),
-        Err(e) => warn!("the figures were not drawn: {e:#}"),
+    if figures {
+        match twinlayer_report::figures::draw(
+            dir.path(),
+            &out.rows,
+            &out.events,
+            scenario.transient,
+            &Default::default(),
+        ) {
+            Ok(files) => tracing::debug!(files = files.len(), "figures drawn"),
+            Err(e) => warn!("the figures were not drawn: {e:#}"),
+        }
     }
     if !crate::logging::is_quiet() {
         print_table(scenario, dir, out, engine, wall, &summary);

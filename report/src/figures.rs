@@ -379,14 +379,25 @@ fn draw_panel<DB: DrawingBackend>(
             chart.draw_series(std::iter::once(text))?;
         }
     }
+    legend(&mut chart)?;
+    Ok(())
+}
+
+/// The legend of a chart, as every figure draws it: upper right, on white.
+pub(crate) fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(RGBColor(180, 180, 180))
         .label_font(("sans-serif", 15))
         .position(SeriesLabelPosition::UpperRight)
-        .draw()?;
-    Ok(())
+        .draw()
 }
 
 fn draw_file(path: &Path, size: (u32, u32), rec: &Record<'_>, panels: &[Panel]) -> Result<(), ReportError> {

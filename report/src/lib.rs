@@ -11,6 +11,7 @@
 //! - [`summary`]: `summary.json`, the table and `summary.md`.
 //! - [`figures`]: the paper's figures for every run, SVG and PNG.
 
+pub mod compare;
 pub mod figures;
 pub mod run_dir;
 pub mod summary;

@@ -223,14 +223,7 @@ where
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.9))
-            .border_style(RGBColor(180, 180, 180))
-            .label_font(("sans-serif", 15))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(text)?;
+        crate::figures::legend(&mut chart).map_err(text)?;
         let note = format!(
             "hollow: a {} condition fails there",
             layers.iter().map(|l| l.theorem).collect::<Vec<_>>().join(" / ")

@@ -1,4 +1,5 @@
-//! `twinlayer sweep`: grids over fields and seeds, their files and figures.
+//! `twinlayer sweep` and `twinlayer compare`: grids over fields and seeds,
+//! runs side by side, their files and figures.
 
 use std::time::Duration;
 
@@ -141,4 +142,62 @@ fn an_interrupted_sweep_keeps_its_rows() {
     let (_, rows) = table(&read(&w.path("s/sweep.csv")));
     assert!(rows.len() < 1601, "{} rows: the sweep was not interrupted", rows.len());
     assert!(read(&w.path("s/sweep.md")).contains("**Interrupted**"));
+}
+
+/// Guards `compare --ablation` (issue: the README's ablation table by one
+/// command): the four variants simulated, one table whose numbers are each
+/// variant's own `sim` summary, one figure per layer; and `sim --no-figures`
+/// (which the ablations use) writes the record without figures.
+#[test]
+fn the_ablation_table_in_one_command() {
+    let w = Work::new();
+    let o = w.run(&["compare", "--ablation", "paper", "--out", "c"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = read(&w.path("c/compare.md"));
+    assert!(stdout(&o).contains(&table), "the table is printed");
+    for (label, set) in [
+        ("double layer", None),
+        ("compensator off", Some("agent_control.compensator=false")),
+        ("twin layer off", Some("twin_layer=false")),
+    ] {
+        let mut args = vec!["-q", "sim", "paper", "--no-figures", "--out", label];
+        if let Some(s) = set {
+            args.extend(["--set", s]);
+        }
+        assert!(w.run(&args).status.success());
+        assert!(!w.path(&format!("{label}/fig-cpl.svg")).exists(), "--no-figures drew figures");
+        let m = &json(&w.path(&format!("{label}/summary.json")))["metrics"];
+        let cpl = format!("{:.4}", m["cpl"]["max_abs_after"].as_f64().unwrap());
+        let line = table.lines().find(|l| l.starts_with(&format!("| {label} |"))).expect(label);
+        assert!(line.contains(&format!("| {cpl} |")), "{label}: {line} lacks {cpl}");
+    }
+    assert!(table.contains("| both off |"));
+    for f in ["compare.csv", "compare-tl.svg", "compare-tl.png", "compare-cpl.svg", "compare-cpl.png"] {
+        assert!(w.path(&format!("c/{f}")).exists(), "{f}");
+    }
+    assert_eq!(read(&w.path("c/compare.csv")).lines().count(), 5);
+}
+
+/// Guards `compare` of run folders: labels, chosen followers, and refusals
+/// (a label count that does not match, a folder that is not a run, a
+/// follower without rows).
+#[test]
+fn run_folders_side_by_side() {
+    let w = Work::new();
+    for (out, set) in [("a", "twin_control.gamma=0.6"), ("b", "twin_control.gamma=0.8")] {
+        assert!(w.run(&["-q", "sim", "paper", "--no-figures", "--set", set, "--out", out]).status.success());
+    }
+    let o = w.run(&["compare", "a", "b", "--labels", "γ 0.6,γ 0.8", "--followers", "2", "--out", "c"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let svg = read(&w.path("c/compare-tl.svg"));
+    assert!(svg.contains("γ 0.6: follower 2") && svg.contains("γ 0.8: follower 2"), "the legend");
+    let refused = |args: &[&str], says: &str| {
+        let o = w.run(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+    };
+    refused(&["compare", "a", "b", "--labels", "one", "--out", "d"], "1 labels for 2 runs");
+    refused(&["compare", "a", "c", "--out", "e"], "is not a run folder");
+    refused(&["compare", "a", "--followers", "9", "--out", "f"], "follower 9 has no rows");
+    assert!(["d", "e", "f"].iter().all(|d| !w.path(d).exists()), "a refused comparison left a folder");
 }

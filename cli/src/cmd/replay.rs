@@ -27,6 +27,9 @@ pub struct ReplayArgs {
     /// Write into --out even if it is not empty.
     #[arg(long)]
     pub force: bool,
+    /// Draw no figures (the record and summary only; `twinlayer plot` draws them later).
+    #[arg(long)]
+    pub no_figures: bool,
 }
 
 /// The live changes among a run's events, with their steps.
@@ -90,5 +93,5 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
         Invalid(format!("the change recorded for step {k} does not apply to {}: {e}", path.display()))
     })?;
     let wall = started.elapsed().as_secs_f64();
-    crate::report::finish(scenario, &dir, text, &out, &Engine::Sim, wall)
+    crate::report::finish(scenario, &dir, text, &out, &Engine::Sim, wall, !args.no_figures)
 }

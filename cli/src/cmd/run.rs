@@ -252,7 +252,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         },
         faults: FaultLatencies::of(&outcome.fault_times.detection, &outcome.fault_times.respawn),
     };
-    report::finish(&scenario, &dir, &resolved, &outcome.out, &engine, outcome.stepping.as_secs_f64())
+    report::finish(
+        &scenario,
+        &dir,
+        &resolved,
+        &outcome.out,
+        &engine,
+        outcome.stepping.as_secs_f64(),
+        !args.sim.no_figures,
+    )
 }
 
 /// Runs `scenario` (saved at `scenario_path`) as one OS process per member

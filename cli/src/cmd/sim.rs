@@ -27,5 +27,5 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
         .map_err(|(k, e)| anyhow::anyhow!("step {k}: {e}"))?;
     let wall = started.elapsed().as_secs_f64();
 
-    crate::report::finish(&scenario, &dir, &resolved, &out, &Engine::Sim, wall)
+    crate::report::finish(&scenario, &dir, &resolved, &out, &Engine::Sim, wall, !args.no_figures)
 }

@@ -1,0 +1,209 @@
+//! Several runs side by side: a table of their bounds (markdown and CSV)
+//! and, per layer, one figure of their errors overlaid — each run's worst
+//! follower's |error| at every step, or chosen followers' errors.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use twinlayer_core::metrics::{self, Metrics};
+use twinlayer_core::record::Row;
+use twinlayer_core::topology::FollowerId;
+
+use crate::ReportError;
+use crate::figures::{COLORS, FORMATS, register_font, tick};
+
+/// One run to compare.
+pub struct Entry {
+    /// Its label in the table and legends.
+    pub label: String,
+    /// Its folder, as given.
+    pub folder: PathBuf,
+    /// Its scenario's name.
+    pub scenario: String,
+    /// The first step after its transient.
+    pub transient: u64,
+    /// Its record.
+    pub rows: Vec<Row>,
+}
+
+impl Entry {
+    fn metrics(&self) -> Metrics {
+        metrics::compute(&self.rows, self.transient)
+    }
+}
+
+fn cell(v: Option<f64>) -> String {
+    v.map_or("–".to_owned(), |v| format!("{v:.4}"))
+}
+
+/// `compare.md`: the bounds side by side.
+pub fn markdown(entries: &[Entry]) -> String {
+    let mut o = String::from("# Comparison\n\n");
+    let _ = writeln!(o, "| run | folder | scenario | steps | TL max k≥T | CPL max k≥T | TL RMS | CPL RMS |");
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
+    for e in entries {
+        let m = e.metrics();
+        let _ = writeln!(
+            o,
+            "| {} | `{}` | {} | {} | {} | {} | {} | {:.4} |",
+            e.label,
+            e.folder.display(),
+            e.scenario,
+            m.last_step,
+            cell(m.tl.as_ref().and_then(|l| l.max_abs_after)),
+            cell(m.cpl.max_abs_after),
+            cell(m.tl.as_ref().map(|l| l.rms)),
+            m.cpl.rms
+        );
+    }
+    let _ = writeln!(o, "\nT is each run's transient (its scenario's `metrics.transient`); RMS is over k ≥ T.");
+    o
+}
+
+/// `compare.csv`: the same numbers, one row per run.
+pub fn csv(entries: &[Entry]) -> String {
+    let q = |t: &str| if t.contains([',', '"']) { format!("\"{}\"", t.replace('"', "\"\"")) } else { t.to_owned() };
+    let n = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+    let mut o = String::from("label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms\n");
+    for e in entries {
+        let m = e.metrics();
+        let _ = writeln!(
+            o,
+            "{},{},{},{},{},{},{},{},{}",
+            q(&e.label),
+            q(&e.folder.display().to_string()),
+            q(&e.scenario),
+            m.last_step,
+            e.transient,
+            n(m.tl.as_ref().and_then(|l| l.max_abs_after)),
+            n(m.cpl.max_abs_after),
+            n(m.tl.as_ref().map(|l| l.rms)),
+            m.cpl.rms
+        );
+    }
+    o
+}
+
+/// One line of a figure.
+struct Series {
+    label: String,
+    color: RGBColor,
+    dashed: bool,
+    points: Vec<(f64, f64)>,
+}
+
+/// The lines of one layer: per run, max over followers of |error| at each
+/// step, or each chosen follower's error.
+fn series(entries: &[Entry], error: impl Fn(&Row) -> Option<f64>, followers: &[FollowerId]) -> Vec<Series> {
+    let mut out = Vec::new();
+    for (i, e) in entries.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        if followers.is_empty() {
+            let mut worst: Vec<(f64, f64)> = Vec::new();
+            for r in &e.rows {
+                let Some(v) = error(r) else { continue };
+                match worst.last_mut() {
+                    Some(last) if last.0 == r.k as f64 => last.1 = last.1.max(v.abs()),
+                    _ => worst.push((r.k as f64, v.abs())),
+                }
+            }
+            if !worst.is_empty() {
+                out.push(Series { label: e.label.clone(), color, dashed: false, points: worst });
+            }
+        } else {
+            for (j, &id) in followers.iter().enumerate() {
+                let points: Vec<(f64, f64)> =
+                    e.rows.iter().filter(|r| r.id == id).filter_map(|r| error(r).map(|v| (r.k as f64, v))).collect();
+                if !points.is_empty() {
+                    out.push(Series {
+                        label: format!("{}: follower {id}", e.label),
+                        color,
+                        dashed: j % 2 == 1,
+                        points,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+fn draw_on<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    y: &str,
+    lines: &[Series],
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let text = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(text)?;
+    let x1 = lines.iter().flat_map(|l| l.points.last()).map(|p| p.0).fold(1.0, f64::max);
+    let lo = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).fold(0.0, f64::min);
+    let hi = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).fold(0.0, f64::max);
+    let pad = ((hi - lo) * 0.08).max(1e-3);
+    let (y0, y1) = (lo - if lo < 0.0 { pad } else { 0.0 }, hi + pad);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..x1, y0..y1)
+        .map_err(text)?;
+    chart
+        .configure_mesh()
+        .x_desc("step k")
+        .y_desc(y)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|v| tick(*v, y1 - y0))
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(text)?;
+    for l in lines {
+        let (color, style) = (l.color, l.color.stroke_width(2));
+        let drawn = if l.dashed {
+            chart.draw_series(DashedLineSeries::new(l.points.clone(), 6, 4, style)).map_err(text)?
+        } else {
+            chart.draw_series(LineSeries::new(l.points.clone(), style)).map_err(text)?
+        };
+        drawn
+            .label(l.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    crate::figures::legend(&mut chart).map_err(text)?;
+    root.present().map_err(text)
+}
+
+/// Draws `compare-tl` (when some run has a twin layer) and `compare-cpl`
+/// into `dir`, SVG and PNG; returns the files.
+pub fn figures(dir: &Path, entries: &[Entry], followers: &[FollowerId]) -> Result<Vec<PathBuf>, ReportError> {
+    register_font();
+    let what = if followers.is_empty() { "worst follower's |error| at each step" } else { "errors" };
+    let layers: [(&str, String, &str, Vec<Series>); 2] = [
+        ("compare-tl", format!("Twin layer: {what}"), "|ẽ|", series(entries, Row::et, followers)),
+        ("compare-cpl", format!("Cyber-physical layer: {what}"), "|e|", series(entries, |r| Some(r.e()), followers)),
+    ];
+    let mut written = Vec::new();
+    for (stem, title, y, lines) in &layers {
+        if lines.is_empty() {
+            continue;
+        }
+        for ext in FORMATS {
+            let path = dir.join(format!("{stem}.{ext}"));
+            let size = (1100, 600);
+            let result = if ext == "svg" {
+                draw_on(SVGBackend::new(&path, size).into_drawing_area(), title, y, lines)
+            } else {
+                draw_on(BitMapBackend::new(&path, size).into_drawing_area(), title, y, lines)
+            };
+            result.map_err(|detail| ReportError::Figure { path: path.clone(), detail })?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
