@@ -68,6 +68,9 @@ pub enum Command {
     /// Compare run folders: their bounds side by side and their errors
     /// overlaid (or, with --ablation, the scheme's ablations of a scenario).
     Compare(crate::cmd::compare::CompareArgs),
+    /// Re-run a run folder's scenario (and recorded changes) in process and
+    /// say whether every byte of its trajectory.csv agrees.
+    Verify(crate::cmd::verify::VerifyArgs),
     /// Validate a scenario and evaluate the paper's theorem conditions.
     Check(CheckArgs),
     /// List the embedded scenarios, or print one.

@@ -80,12 +80,14 @@ pub fn exit_code_of(err: &anyhow::Error) -> Exit {
 
 /// Runs the command `cli` names (the paper scenario in the simulator when none).
 pub fn run(cli: Cli) -> anyhow::Result<Exit> {
+    twinlayer_report::summary::mark_started();
     match cli.command {
         None => cmd::run::run(&cli::RunArgs::default()),
         Some(Command::Run(args)) => cmd::run::run(&args),
         Some(Command::Sim(args)) => cmd::sim::run(&args),
         Some(Command::Sweep(args)) => cmd::sweep::run(&args),
         Some(Command::Compare(args)) => cmd::compare::run(&args),
+        Some(Command::Verify(args)) => cmd::verify::run(&args),
         Some(Command::Leader(args)) => cmd::role::run(Role::Leader, &args),
         Some(Command::Twin(args)) => cmd::role::run(Role::Twin, &args),
         Some(Command::Agent(args)) => cmd::role::run(Role::Agent, &args),

@@ -17,21 +17,81 @@ pub struct Provenance {
     pub version: &'static str,
     /// The git revision built from (`-dirty` with uncommitted changes).
     pub git_revision: &'static str,
+    /// Whether the build had uncommitted changes.
+    pub git_dirty: bool,
     /// SHA-256 of the resolved `scenario.toml`.
     pub scenario_sha256: String,
     /// Version of the `trajectory.csv` columns.
     pub csv_schema_version: u32,
+    /// The command line, after the program's name.
+    pub command: Vec<String>,
+    /// The overrides on it (`--set`, `--steps`, `--seed`), as given.
+    pub overrides: Vec<String>,
+    /// When the command started (UTC, RFC 3339).
+    pub started_utc: String,
+    /// The machine's host name.
+    pub host: String,
+    /// Its CPU (model, and how many this process may use).
+    pub cpu: String,
+    /// The versions of the crates that matter (Cargo.lock's).
+    pub crates: std::collections::BTreeMap<&'static str, &'static str>,
+}
+
+static STARTED: std::sync::OnceLock<std::time::SystemTime> = std::sync::OnceLock::new();
+
+/// Notes when the command started, for [`Provenance::started_utc`] (the
+/// first call counts; without one, the provenance's making does).
+pub fn mark_started() {
+    STARTED.get_or_init(std::time::SystemTime::now);
+}
+
+/// The overrides in command line `args`: `--set X`, `--set=X`, `--steps N`, `--seed N`.
+fn overrides_in(args: &[String]) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        for flag in ["--set", "--steps", "--seed"] {
+            if a == flag {
+                if let Some(v) = it.next() {
+                    out.push(format!("{flag} {v}"));
+                }
+            } else if let Some(v) = a.strip_prefix(&format!("{flag}=")) {
+                out.push(format!("{flag} {v}"));
+            }
+        }
+    }
+    out
+}
+
+fn cpu() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = info
+        .lines()
+        .find_map(|l| l.strip_prefix("model name").and_then(|r| r.split_once(':')).map(|(_, m)| m.trim().to_owned()))
+        .unwrap_or_else(|| std::env::consts::ARCH.to_owned());
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{model} × {n}")
 }
 
 impl Provenance {
     /// Provenance for a run of the resolved scenario text `scenario_toml`.
     pub fn new(scenario_toml: &str) -> Self {
+        let command: Vec<String> = std::env::args().skip(1).collect();
+        let started = *STARTED.get_or_init(std::time::SystemTime::now);
         Self {
             program: "twinlayer",
             version: env!("CARGO_PKG_VERSION"),
             git_revision: env!("TWINLAYER_GIT_REVISION"),
+            git_dirty: env!("TWINLAYER_GIT_REVISION").ends_with("-dirty"),
             scenario_sha256: format!("{:x}", Sha256::digest(scenario_toml.as_bytes())),
             csv_schema_version: CSV_SCHEMA_VERSION,
+            overrides: overrides_in(&command),
+            command,
+            started_utc: humantime::format_rfc3339_seconds(started).to_string(),
+            host: std::fs::read_to_string("/proc/sys/kernel/hostname")
+                .map_or_else(|_| "unknown".into(), |h| h.trim().to_owned()),
+            cpu: cpu(),
+            crates: env!("TWINLAYER_CRATES").split(';').filter_map(|kv| kv.split_once('=')).collect(),
         }
     }
 }
@@ -446,11 +506,20 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
                 );
             }
         }
+        let p = &self.provenance;
         let _ = writeln!(
             o,
             "---
-twinlayer {} ({}), scenario hash `{}`.",
-            self.provenance.version, self.provenance.git_revision, self.provenance.scenario_sha256
+twinlayer {} ({}), scenario hash `{}`.  
+`twinlayer {}`, started {} on {} ({}).  
+`twinlayer verify` on this folder re-runs it and compares every byte of trajectory.csv.",
+            p.version,
+            p.git_revision,
+            p.scenario_sha256,
+            p.command.join(" "),
+            p.started_utc,
+            p.host,
+            p.cpu
         );
     }
 

@@ -34,11 +34,13 @@ fn default_run_is_the_paper_example() {
     assert_eq!(read(&w.path("again/trajectory.csv")), csv, "same scenario, same seed, same bytes");
 }
 
-/// Guards summary.json: metrics near DESIGN.md's, provenance, theorem conditions.
+/// Guards summary.json: metrics near DESIGN.md's, provenance (the command
+/// line and its overrides, start time, host, CPU, crates), theorem conditions;
+/// and `verify`: the folder re-runs to the byte, a changed byte is found.
 #[test]
 fn summary_json_has_metrics_and_provenance() {
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "--out", "r"]).status.success());
+    assert!(w.run(&["-q", "sim", "--set", "seed=1", "--out", "r"]).status.success());
     let s = json(&w.path("r/summary.json"));
     assert_eq!(s["complete"], true);
     assert_eq!(s["last_step"], 1000);
@@ -48,8 +50,24 @@ fn summary_json_has_metrics_and_provenance() {
     assert_eq!(s["provenance"]["csv_schema_version"], 1);
     assert_eq!(s["provenance"]["scenario_sha256"].as_str().unwrap().len(), 64);
     assert!(s["provenance"]["git_revision"].is_string());
+    let p = &s["provenance"];
+    assert_eq!(p["command"], serde_json::json!(["-q", "sim", "--set", "seed=1", "--out", "r"]));
+    assert_eq!(p["overrides"], serde_json::json!(["--set seed=1"]));
+    assert!(p["started_utc"].as_str().unwrap().ends_with('Z') && !p["host"].as_str().unwrap().is_empty());
+    assert!(p["cpu"].is_string() && p["git_dirty"].is_boolean());
+    assert!(p["crates"]["iceoryx2"].is_string() && p["crates"]["zenoh"].is_string(), "{p}");
     assert!(s["theorem_conditions"]["conditions"].as_array().unwrap().len() >= 4);
     assert_eq!(s["metrics"]["followers"].as_array().unwrap().len(), 4);
+    let o = w.run(&["verify", "r"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("every byte of trajectory.csv agrees: 4005 lines"), "{}", stdout(&o));
+    let traj = read(&w.path("r/trajectory.csv"));
+    let nudged = traj.replacen("0.2,", "0.3,", 1);
+    assert_ne!(nudged, traj);
+    w.write("r/trajectory.csv", &nudged);
+    let o = w.run(&["verify", "r"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("differs from a re-run of its scenario, first at line"), "{}", stderr(&o));
 }
 
 /// Guards the run folder rules: a non-empty --out is refused (exit 2) unless --force.

@@ -33,11 +33,15 @@ fn ctl_fails(w: &Work, run: &str, args: &[&str], code: i32) -> String {
     stderr(&o)
 }
 
-/// `twinlayer replay RUN` succeeds and writes `traj`, the original's trajectory, exactly.
+/// `twinlayer replay RUN` succeeds and writes `traj`, the original's trajectory,
+/// exactly; `twinlayer verify RUN` agrees.
 fn assert_replays(w: &Work, run: &str, traj: &str) {
     let o = w.run(&["replay", run, "-q"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path(&format!("{run}-replay/trajectory.csv"))) == traj, "the replay of {run} differs from it");
+    // And `verify` says so, in place.
+    let o = w.run(&["verify", run]);
+    assert!(o.status.success(), "verify {run}: {}", stderr(&o));
 }
 
 fn events(w: &Work, run: &str) -> Vec<serde_json::Value> {

@@ -13,3 +13,4 @@ pub mod run;
 pub mod scenarios;
 pub mod sim;
 pub mod sweep;
+pub mod verify;

@@ -46,7 +46,7 @@ pub fn recorded_changes(events: &[Event]) -> Plan {
 /// The last step whose rows are all in the record: the last one written,
 /// unless it has fewer rows than the step before and no change of the
 /// followers explains it (a writer killed while writing it).
-fn last_complete_step(rows: &[twinlayer_core::record::Row], events: &[Event]) -> Option<u64> {
+pub(crate) fn last_complete_step(rows: &[twinlayer_core::record::Row], events: &[Event]) -> Option<u64> {
     let last = rows.last()?.k;
     let count = |k: u64| rows.iter().rev().take_while(|r| r.k >= k).filter(|r| r.k == k).count();
     let changed = events.iter().any(|e| e.step == last && matches!(e.kind, EventKind::Changed { .. }));

@@ -1,0 +1,68 @@
+//! `twinlayer verify RUN_DIR`: re-runs a run folder's scenario with its
+//! recorded changes, in process, and says whether every byte of its
+//! `trajectory.csv` agrees — the check a reader of a paper can make of a
+//! folder someone sent them.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use twinlayer_core::record::{self, EventKind};
+use twinlayer_core::sim;
+use twinlayer_report::run_dir::{Saved, files, read_saved_file};
+
+use crate::cmd::replay::{last_complete_step, recorded_changes};
+use crate::{Exit, Invalid};
+
+/// `twinlayer verify`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "Example:\n  twinlayer verify runs/paper-20261215T093000Z-ab12")]
+pub struct VerifyArgs {
+    /// The run folder (of `sim`, `run` or `replay`).
+    pub run_dir: PathBuf,
+}
+
+/// Verifies; exit 0 when every byte agrees, 1 when not.
+pub fn run(args: &VerifyArgs) -> anyhow::Result<Exit> {
+    let dir = &args.run_dir;
+    let saved = Saved::read(dir)?;
+    let recorded = read_saved_file(dir, files::TRAJECTORY)?;
+    let plan = recorded_changes(&saved.events);
+    let broke_down = saved.events.iter().any(|e| matches!(e.kind, EventKind::Breakdown(_)));
+    let until = if broke_down { None } else { last_complete_step(&Saved::rows(dir)?, &saved.events) };
+    let out = sim::simulate_journaled(&saved.scenario, &plan, until, None).map_err(|(k, e)| {
+        Invalid(format!(
+            "the change recorded for step {k} does not apply to {}: {e}",
+            dir.join(files::SCENARIO).display()
+        ))
+    })?;
+    let again = record::csv(&out.rows);
+    // An incomplete record is compared as far as its whole lines go.
+    let whole = if saved.incomplete && !recorded.ends_with('\n') {
+        &recorded[..recorded.rfind('\n').map_or(0, |i| i + 1)]
+    } else {
+        recorded.as_str()
+    };
+    let lines = whole.lines().count();
+    let what = if saved.incomplete { " (an incomplete record: its whole lines)" } else { "" };
+    if again.as_bytes() == whole.as_bytes() {
+        crate::say!(
+            "{}: every byte of trajectory.csv agrees{what}: {lines} lines, steps 0 to {}, {} recorded changes",
+            dir.display(),
+            out.last_step,
+            plan.len()
+        );
+        return Ok(Exit::Ok);
+    }
+    let differs = whole.lines().zip(again.lines()).position(|(a, b)| a != b);
+    let line = differs.map_or_else(|| whole.lines().count().min(again.lines().count()) + 1, |i| i + 1);
+    let show = |text: &str| text.lines().nth(line - 1).unwrap_or("(no such line)").to_owned();
+    eprintln!(
+        "{}: trajectory.csv differs from a re-run of its scenario{what}, first at line {line}:\n  recorded: {}\n  re-run:   {}\n({} lines recorded, {} re-run)",
+        dir.display(),
+        show(whole),
+        show(&again),
+        lines,
+        again.lines().count()
+    );
+    Ok(Exit::Failure)
+}
