@@ -12,7 +12,7 @@ use twinlayer_core::record::Row;
 use twinlayer_core::topology::FollowerId;
 
 use crate::ReportError;
-use crate::figures::{COLORS, FORMATS, register_font, tick};
+use crate::figures::{COLORS, FORMATS, Paint, register_font, save, tick};
 
 /// One run to compare.
 pub struct Entry {
@@ -130,6 +130,22 @@ fn series(entries: &[Entry], error: impl Fn(&Row) -> Option<f64>, followers: &[F
     out
 }
 
+/// One layer's lines of every run, overlaid.
+struct Overlaid<'a> {
+    title: &'a str,
+    y: &'a str,
+    lines: &'a [Series],
+}
+
+impl Paint for Overlaid<'_> {
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        draw_on(root, self.title, self.y, self.lines)
+    }
+}
+
 fn draw_on<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     title: &str,
@@ -195,13 +211,7 @@ pub fn figures(dir: &Path, entries: &[Entry], followers: &[FollowerId]) -> Resul
         }
         for ext in FORMATS {
             let path = dir.join(format!("{stem}.{ext}"));
-            let size = (1100, 600);
-            let result = if ext == "svg" {
-                draw_on(SVGBackend::new(&path, size).into_drawing_area(), title, y, lines)
-            } else {
-                draw_on(BitMapBackend::new(&path, size).into_drawing_area(), title, y, lines)
-            };
-            result.map_err(|detail| ReportError::Figure { path: path.clone(), detail })?;
+            save(&path, (1100, 600), ext, &Overlaid { title, y, lines })?;
             written.push(path);
         }
     }

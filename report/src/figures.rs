@@ -39,12 +39,58 @@ pub struct Options {
     pub to: Option<u64>,
     /// Only these followers (default: all, or the envelope and a few).
     pub followers: Option<Vec<FollowerId>>,
-    /// Which files: `svg`, `png` (default: both).
+    /// Which files: `svg`, `png`, `pdf` (default: all three).
     pub formats: Vec<&'static str>,
 }
 
-/// Both formats.
-pub const FORMATS: [&str; 2] = ["svg", "png"];
+/// Every format: SVG and PNG drawn, PDF converted from the SVG (text kept
+/// as text, the font embedded).
+pub const FORMATS: [&str; 3] = ["svg", "png", "pdf"];
+
+/// A figure that can be drawn on any plotters backend.
+pub(crate) trait Paint {
+    /// Draws the whole figure on `root`.
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static;
+}
+
+/// Writes `figure` to `path` as `ext` (`svg`, `png` or `pdf`).
+pub(crate) fn save(path: &Path, size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<(), ReportError> {
+    let result = match ext {
+        "svg" => figure.paint(SVGBackend::new(path, size).into_drawing_area()),
+        "pdf" => {
+            let mut svg = String::new();
+            figure.paint(SVGBackend::with_string(&mut svg, size).into_drawing_area()).and_then(|()| pdf(path, &svg))
+        }
+        _ => figure.paint(BitMapBackend::new(path, size).into_drawing_area()),
+    };
+    result.map_err(|detail| ReportError::Figure { path: path.to_path_buf(), detail })
+}
+
+/// The fonts a PDF may use: the embedded one, as every family.
+fn fonts() -> std::sync::Arc<svg2pdf::usvg::fontdb::Database> {
+    static FONTS: std::sync::OnceLock<std::sync::Arc<svg2pdf::usvg::fontdb::Database>> = std::sync::OnceLock::new();
+    FONTS
+        .get_or_init(|| {
+            let mut db = svg2pdf::usvg::fontdb::Database::new();
+            db.load_font_data(FONT.to_vec());
+            db.set_sans_serif_family("DejaVu Sans");
+            db.set_serif_family("DejaVu Sans");
+            db.set_monospace_family("DejaVu Sans");
+            std::sync::Arc::new(db)
+        })
+        .clone()
+}
+
+/// `svg` as a one-page PDF at `path`.
+fn pdf(path: &Path, svg: &str) -> Result<(), String> {
+    let options = svg2pdf::usvg::Options { fontdb: fonts(), ..Default::default() };
+    let tree = svg2pdf::usvg::Tree::from_str(svg, &options).map_err(|e| format!("the SVG does not parse: {e}"))?;
+    let bytes = svg2pdf::to_pdf(&tree, svg2pdf::ConversionOptions::default(), svg2pdf::PageOptions::default())
+        .map_err(|e| format!("cannot convert to PDF: {e}"))?;
+    std::fs::write(path, bytes).map_err(|e| e.to_string())
+}
 
 pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -400,25 +446,24 @@ pub(crate) fn legend<'a, DB: DrawingBackend + 'a>(
         .draw()
 }
 
-fn draw_file(path: &Path, size: (u32, u32), rec: &Record<'_>, panels: &[Panel]) -> Result<(), ReportError> {
-    fn on<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, rec: &Record<'_>, panels: &[Panel]) -> Result<(), String>
+/// A run figure: panels one above the other.
+struct RunFigure<'r, 'a> {
+    rec: &'r Record<'a>,
+    panels: &'r [Panel],
+}
+
+impl Paint for RunFigure<'_, '_> {
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
     where
         DB::ErrorType: 'static,
     {
         root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let areas = root.split_evenly((panels.len(), 1));
-        for (area, p) in areas.iter().zip(panels) {
-            draw_panel(area, rec, p).map_err(|e| e.to_string())?;
+        let areas = root.split_evenly((self.panels.len(), 1));
+        for (area, p) in areas.iter().zip(self.panels) {
+            draw_panel(area, self.rec, p).map_err(|e| e.to_string())?;
         }
-        root.present().map_err(|e| e.to_string())?;
-        Ok(())
+        root.present().map_err(|e| e.to_string())
     }
-    let result = if path.extension().is_some_and(|e| e == "svg") {
-        on(SVGBackend::new(path, size).into_drawing_area(), rec, panels)
-    } else {
-        on(BitMapBackend::new(path, size).into_drawing_area(), rec, panels)
-    };
-    result.map_err(|detail| ReportError::Figure { path: path.to_path_buf(), detail })
 }
 
 /// The figure files of a run folder, by stem.
@@ -480,7 +525,7 @@ pub fn draw(
         let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
         for ext in formats {
             let path = dir.join(format!("{stem}.{ext}"));
-            draw_file(&path, *size, &rec, panels)?;
+            save(&path, *size, ext, &RunFigure { rec: &rec, panels })?;
             written.push(path);
         }
     }

@@ -10,7 +10,7 @@ use plotters::prelude::*;
 use twinlayer_core::sweep::Axis;
 
 use crate::ReportError;
-use crate::figures::{COLORS, FORMATS, register_font};
+use crate::figures::{COLORS, FORMATS, Paint, register_font, save};
 use crate::sweep::{Done, PointStats, per_point};
 
 /// One layer's numbers: its name, the theorem its conditions come from,
@@ -93,16 +93,23 @@ pub fn draw(
     for (stem, size, draw) in &figures {
         for ext in FORMATS {
             let path = dir.join(format!("{stem}.{ext}"));
-            let result = if ext == "svg" {
-                draw(&mut On(SVGBackend::new(&path, *size).into_drawing_area()))
-            } else {
-                draw(&mut On(BitMapBackend::new(&path, *size).into_drawing_area()))
-            };
-            result.map_err(|detail| ReportError::Figure { path: path.clone(), detail })?;
+            save(&path, *size, ext, &Painted(draw))?;
             written.push(path);
         }
     }
     Ok(written)
+}
+
+/// A painter, as a figure of any backend.
+struct Painted<'p, 'a>(&'p Painter<'a>);
+
+impl Paint for Painted<'_, '_> {
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        (self.0)(&mut On(root))
+    }
 }
 
 /// A drawing area of either backend, as the figures need it.

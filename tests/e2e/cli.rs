@@ -380,8 +380,8 @@ fn scenarios_list_and_show() {
     assert_eq!(w.run(&["scenarios", "show", "nope"]).status.code(), Some(2));
 }
 
-/// Guards the figures of a run folder: `sim` writes every figure (SVG and
-/// PNG, not empty), `plot` draws the same SVGs again from the saved record
+/// Guards the figures of a run folder: `sim` writes every figure (SVG,
+/// PNG and PDF, not empty; the PDF's text selectable), `plot` draws the same SVGs again from the saved record
 /// alone, draws a window of steps and followers, and refuses bad requests.
 #[test]
 fn figures_and_plot_round_trip() {
@@ -389,11 +389,19 @@ fn figures_and_plot_round_trip() {
     assert!(w.run(&["sim", "paper", "--out", "s", "-q"]).status.success());
     let stems = ["fig-tl", "fig-tl-error", "fig-cpl", "fig-cpl-error", "fig-estimates"];
     for stem in stems {
-        for ext in ["svg", "png"] {
+        for ext in ["svg", "png", "pdf"] {
             let p = w.path(&format!("s/{stem}.{ext}"));
             assert!(std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0) > 2000, "{} missing or empty", p.display());
         }
     }
+    // A PDF is a PDF, one page, its font embedded, its text text: every
+    // letter of the title is in the font's map to Unicode.
+    let pdf = std::fs::read(w.path("s/fig-tl.pdf")).unwrap();
+    let text = String::from_utf8_lossy(&pdf);
+    assert!(pdf.starts_with(b"%PDF-") && text.trim_end().ends_with("%%EOF"), "not a PDF");
+    assert_eq!(text.matches("/Type /Page\n").count() + text.matches("/Type /Page ").count(), 1, "one page");
+    assert!(text.contains("/FontFile2") && text.contains("DejaVuSans"), "the font is not embedded");
+    assert!(pdf_characters(&text).is_superset(&"Twin layer: leader and twins step k".chars().collect()), "the text");
     let md = read(&w.path("s/summary.md"));
     for text in
         ["## Tracking-error bounds", "| TL | 0.8296 | 0.4925 | 2 @ 909 |", "![", "fig-cpl-error.png", "Theorem 1 (a)"]
@@ -422,6 +430,24 @@ fn figures_and_plot_round_trip() {
         assert_eq!(o.status.code(), Some(2), "{args:?}");
         assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
     }
+}
+
+/// The characters a PDF's fonts map to Unicode (its `ToUnicode` CMaps'
+/// `bfchar` entries, `<glyph> <UTF-16BE>`): the text a reader can select.
+fn pdf_characters(pdf: &str) -> std::collections::BTreeSet<char> {
+    let mut chars = std::collections::BTreeSet::new();
+    for block in pdf.split("beginbfchar").skip(1) {
+        let block = block.split("endbfchar").next().unwrap_or("");
+        let hex: Vec<&str> = block.split(['<', '>']).map(str::trim).filter(|s| !s.is_empty()).collect();
+        for pair in hex.chunks(2) {
+            if let [_, unicode] = pair
+                && let Ok(u) = u32::from_str_radix(&unicode[..4.min(unicode.len())], 16)
+            {
+                chars.extend(char::from_u32(u));
+            }
+        }
+    }
+    chars
 }
 
 /// Guards drawing at the edges: values near f64::MAX (below a raised

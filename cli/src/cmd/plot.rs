@@ -28,8 +28,8 @@ pub struct PlotArgs {
     /// Where the figures go (default: the run folder itself).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Which files: `svg`, `png` or `both`.
-    #[arg(long, default_value = "both", value_parser = ["svg", "png", "both"])]
+    /// Which files: `svg`, `png`, `pdf` or `all`.
+    #[arg(long, default_value = "all", value_parser = ["svg", "png", "pdf", "all"])]
     pub format: String,
 }
 
@@ -65,6 +65,7 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
         formats: match args.format.as_str() {
             "svg" => vec!["svg"],
             "png" => vec!["png"],
+            "pdf" => vec!["pdf"],
             _ => Vec::new(),
         },
     };
