@@ -575,7 +575,7 @@ mod tests {
         events.push(Event { step: 500, kind: EventKind::Killed { member: "agent-2".into(), by: "ctl".into() } });
         let dir = tempfile::tempdir().unwrap();
         let files = draw(dir.path(), &rows, &events, 200, &Options::default()).unwrap();
-        assert_eq!(files.len(), 10);
+        assert_eq!(files.len(), 15, "five figures, as SVG, PNG and PDF");
         for f in &files {
             assert!(std::fs::metadata(f).unwrap().len() > 2000, "{} is nearly empty", f.display());
         }
