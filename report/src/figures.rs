@@ -9,7 +9,7 @@
 //! Text is drawn with a font embedded in the binary (DejaVu Sans, see
 //! `assets/DejaVuSans-LICENSE`), so a fresh machine needs no system fonts.
 //! With more than [`ALL_UP_TO`] followers a figure shows their envelope and a
-//! few of them highlighted (the worst, and the lowest ids).
+//! few of them highlighted (the worst, every attacked one, the lowest ids).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -41,7 +41,16 @@ pub struct Options {
     pub followers: Option<Vec<FollowerId>>,
     /// Which files: `svg`, `png`, `pdf` (default: all three).
     pub formats: Vec<&'static str>,
+    /// Width and height in inches (default 11 × 6; the estimates' figure
+    /// 11 × 9), at 100 pixels per inch.
+    pub size: Option<(f64, f64)>,
+    /// The axis labels' font size in points (default 16); titles, ticks and
+    /// legends scale with it.
+    pub font_size: Option<f64>,
 }
+
+/// Pixels per inch of the figures (and points per inch of their PDFs: 72).
+pub const PIXELS_PER_INCH: f64 = 100.0;
 
 /// Every format: SVG and PNG drawn, PDF converted from the SVG (text kept
 /// as text, the font embedded).
@@ -142,6 +151,10 @@ struct Record<'a> {
     dos: Vec<(u64, u64)>,
     marks: Vec<(u64, String)>,
     twin_layer: bool,
+    /// Font sizes relative to the default.
+    font: f64,
+    /// Followers with an actuation attack at some step shown.
+    attacked: Vec<FollowerId>,
 }
 
 fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> {
@@ -193,7 +206,9 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
         })
         .collect();
     let twin_layer = shown.first().is_some_and(|r| r.twin.is_some());
-    Record { ks, y0, by_id, dos, marks, twin_layer }
+    let font = opts.font_size.map_or(1.0, |f| f / 16.0);
+    let attacked = by_id.iter().filter(|(_, rows)| rows.iter().any(|r| r.chi != 0.0)).map(|(id, _)| *id).collect();
+    Record { ks, y0, by_id, dos, marks, twin_layer, font, attacked }
 }
 
 fn short_change(c: &twinlayer_core::live::Change) -> String {
@@ -210,7 +225,8 @@ fn short_change(c: &twinlayer_core::live::Change) -> String {
 }
 
 /// Which followers get a line of their own: all up to [`ALL_UP_TO`], else
-/// the worst by `score` and the lowest ids.
+/// the worst by `score`, every attacked follower (up to [`ALL_UP_TO`] lines
+/// in all), and the lowest ids up to [`HIGHLIGHTED`].
 fn highlighted(rec: &Record<'_>, score: impl Fn(&Row) -> f64) -> Vec<FollowerId> {
     let ids: Vec<FollowerId> = rec.by_id.keys().copied().collect();
     if ids.len() <= ALL_UP_TO {
@@ -223,6 +239,14 @@ fn highlighted(rec: &Record<'_>, score: impl Fn(&Row) -> f64) -> Vec<FollowerId>
         .max_by(|a, b| a.1.total_cmp(&b.1))
         .map(|w| w.0);
     let mut out: Vec<FollowerId> = worst.into_iter().collect();
+    for &id in &rec.attacked {
+        if out.len() >= ALL_UP_TO {
+            break;
+        }
+        if !out.contains(&id) {
+            out.push(id);
+        }
+    }
     for id in ids {
         if out.len() >= HIGHLIGHTED {
             break;
@@ -233,6 +257,58 @@ fn highlighted(rec: &Record<'_>, score: impl Fn(&Row) -> f64) -> Vec<FollowerId>
     }
     out.sort_unstable();
     out
+}
+
+/// Event markers close together (each within 3 % of the axis of the one
+/// before) as one label: its first event's text and how many more, at the
+/// group's first step.
+fn grouped(marks: &[(u64, String)], x0: f64, x1: f64) -> Vec<(f64, String)> {
+    let near = (x1 - x0) * 0.03;
+    let mut sorted: Vec<&(u64, String)> = marks.iter().collect();
+    sorted.sort_by_key(|m| m.0);
+    // (first x, last x, text, how many more)
+    let mut groups: Vec<(f64, f64, String, usize)> = Vec::new();
+    for (k, what) in sorted {
+        let x = *k as f64;
+        match groups.last_mut() {
+            Some(g) if x - g.1 <= near => {
+                g.1 = x;
+                g.3 += 1;
+            }
+            _ => groups.push((x, x, what.clone(), 0)),
+        }
+    }
+    groups
+        .into_iter()
+        .map(|(x, _, what, more)| (x, if more == 0 { what } else { format!("{what} (+{more})") }))
+        .collect()
+}
+
+/// Where the legend covers the fewest points of the panel's lines: the
+/// corner (30 % of the width, 35 % of the height) with the least data.
+fn legend_corner(p: &Panel, x: (f64, f64), y: (f64, f64)) -> SeriesLabelPosition {
+    let (w, h) = ((x.1 - x.0) * 0.3, (y.1 - y.0) * 0.35);
+    let corners = [
+        (SeriesLabelPosition::UpperRight, x.1 - w, y.1 - h),
+        (SeriesLabelPosition::UpperLeft, x.0, y.1 - h),
+        (SeriesLabelPosition::LowerRight, x.1 - w, y.0),
+        (SeriesLabelPosition::LowerLeft, x.0, y.0),
+    ];
+    let inside = |cx: f64, cy: f64| {
+        p.lines
+            .iter()
+            .flat_map(|l| l.points.iter())
+            .filter(|(px, py)| *px >= cx && *px <= cx + w && *py >= cy && *py <= cy + h)
+            .count()
+    };
+    let mut best = (SeriesLabelPosition::UpperRight, usize::MAX);
+    for (pos, cx, cy) in corners {
+        let n = inside(cx, cy);
+        if n < best.1 {
+            best = (pos, n);
+        }
+    }
+    best.0
 }
 
 /// One panel of `value` per follower.
@@ -350,8 +426,9 @@ fn draw_panel<DB: DrawingBackend>(
     // Whole steps: at most one tick per step on a short window.
     let x_ticks = ((x1 - x0) as usize + 1).min(10);
     let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, ("sans-serif", 24))
+        .caption(&p.title, ("sans-serif", 24.0 * rec.font))
         .margin(12)
+        .margin_right(32)
         .x_label_area_size(44)
         .y_label_area_size(70)
         .build_cartesian_2d(x0..x1, y0..y1)?;
@@ -362,8 +439,8 @@ fn draw_panel<DB: DrawingBackend>(
         .x_label_formatter(&|x| format!("{x:.0}"))
         .y_label_formatter(&|y| tick(*y, y1 - y0))
         .y_desc(p.y_label.as_str())
-        .label_style(("sans-serif", 16))
-        .axis_desc_style(("sans-serif", 18))
+        .label_style(("sans-serif", 16.0 * rec.font))
+        .axis_desc_style(("sans-serif", 18.0 * rec.font))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()?;
     let shade = RGBColor(200, 200, 200).mix(0.45);
@@ -388,13 +465,14 @@ fn draw_panel<DB: DrawingBackend>(
             .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill.filled()));
     }
     if let Some((b, label)) = &p.band {
-        let red = RGBColor(200, 0, 0);
+        // Black, dashed: no follower's colour.
+        let ink = BLACK;
         for y in [*b, -*b] {
-            let line = DashedLineSeries::new(vec![(x0, near(y)), (x1, near(y))], 8, 5, red.stroke_width(2));
+            let line = DashedLineSeries::new(vec![(x0, near(y)), (x1, near(y))], 8, 5, ink.stroke_width(2));
             let s = chart.draw_series(line)?;
             if y > 0.0 {
                 s.label(label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2)));
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ink.stroke_width(2)));
             }
         }
     }
@@ -414,35 +492,45 @@ fn draw_panel<DB: DrawingBackend>(
         s.label(l.label.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width)));
     }
-    let labelled = rec.marks.len() <= 12;
-    for (k, what) in &rec.marks {
+    let purple = RGBColor(120, 0, 160);
+    for (k, _) in &rec.marks {
         let x = *k as f64;
-        let purple = RGBColor(120, 0, 160);
         chart.draw_series(DashedLineSeries::new(vec![(x, y0), (x, y1)], 4, 4, purple.stroke_width(1)))?;
-        if labelled {
-            let text =
-                Text::new(what.clone(), (x, y1 - (y1 - y0) * 0.02), ("sans-serif", 14).into_font().color(&purple));
-            chart.draw_series(std::iter::once(text))?;
-        }
     }
-    legend(&mut chart)?;
+    // Labels of markers close together are one, with a count; neighbouring
+    // labels alternate between two heights, so none overlaps another.
+    for (i, (x, what)) in grouped(&rec.marks, x0, x1).into_iter().enumerate() {
+        let y = y1 - (y1 - y0) * if i % 2 == 0 { 0.02 } else { 0.08 };
+        let text = Text::new(what, (x, y), ("sans-serif", 14.0 * rec.font).into_font().color(&purple));
+        chart.draw_series(std::iter::once(text))?;
+    }
+    legend_at(&mut chart, legend_corner(p, (x0, x1), (y0, y1)), rec.font)?;
     Ok(())
 }
 
+/// A chart of f64 against f64.
+type Chart2d<'a, DB> =
+    ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+
 /// The legend of a chart, as every figure draws it: upper right, on white.
 pub(crate) fn legend<'a, DB: DrawingBackend + 'a>(
-    chart: &mut ChartContext<
-        'a,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
+    chart: &mut Chart2d<'a, DB>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    legend_at(chart, SeriesLabelPosition::UpperRight, 1.0)
+}
+
+/// The legend at `at`, its font scaled by `font`.
+fn legend_at<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart2d<'a, DB>,
+    at: SeriesLabelPosition,
+    font: f64,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(RGBColor(180, 180, 180))
-        .label_font(("sans-serif", 15))
-        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", 15.0 * font))
+        .position(at)
         .draw()
 }
 
@@ -522,6 +610,10 @@ pub fn draw(
 
     let mut written = Vec::new();
     for (stem, size, panels) in &figures {
+        let size = &match opts.size {
+            Some((w, h)) => ((w * PIXELS_PER_INCH).round() as u32, (h * PIXELS_PER_INCH).round() as u32),
+            None => *size,
+        };
         let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
         for ext in formats {
             let path = dir.join(format!("{stem}.{ext}"));
@@ -600,6 +692,40 @@ mod tests {
         }
         let png = std::fs::read(dir.path().join("fig-cpl.png")).unwrap();
         assert_eq!(&png[1..4], b"PNG");
+    }
+
+    /// Guards what a crowded figure highlights (finding: in a ring of 10
+    /// with follower 5 attacked, the Δχ panel left follower 5 out): every
+    /// attacked follower gets its line; markers close together share a
+    /// label with a count; sizes and fonts follow the options.
+    #[test]
+    fn attacked_followers_are_highlighted() {
+        let e = twinlayer_core::scenario::embedded("ring64").unwrap();
+        let set = |k: &str, v: &str| (k.to_owned(), v.to_owned());
+        let o = twinlayer_core::scenario::Overrides {
+            steps: Some(60),
+            set: vec![
+                set("topology.n", "10"),
+                set("topology.pinned", "[1]"),
+                set("follower", "[]"),
+                set("attack.actuation", "[{ follower = 5, signal = \"0.01*k\" }]"),
+            ],
+            ..Default::default()
+        };
+        let s = twinlayer_core::scenario::load(e.name, e.text, &o).unwrap();
+        let out = twinlayer_core::sim::simulate(&s);
+        let dir = tempfile::tempdir().unwrap();
+        let mut events = out.events.clone();
+        for k in [30, 31, 32] {
+            events.push(Event { step: k, kind: EventKind::Killed { member: format!("agent-{k}"), by: "ctl".into() } });
+        }
+        let opts = Options { size: Some((3.5, 2.4)), font_size: Some(9.0), formats: vec!["svg"], ..Options::default() };
+        draw(dir.path(), &out.rows, &events, 20, &opts).unwrap();
+        let est = std::fs::read_to_string(dir.path().join("fig-estimates.svg")).unwrap();
+        assert!(est.contains("follower 5"), "the attacked follower is not drawn");
+        let cpl = std::fs::read_to_string(dir.path().join("fig-cpl.svg")).unwrap();
+        assert!(cpl.contains("kill agent-30 (+2)") && !cpl.contains("kill agent-31"), "markers not grouped");
+        assert!(cpl.contains("width=\"350\"") && cpl.contains("height=\"240\""), "the size in inches");
     }
 
     /// Guards legibility with many followers: 64 followers are drawn as an
