@@ -80,12 +80,14 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     }
     // Every point is checked before any runs: a grid that leaves the valid
     // range is refused whole, with the points that leave it.
-    let mut tasks: Vec<(usize, u64, Scenario)> = Vec::with_capacity(planned);
+    // Only the (point, seed) pairs are kept: each worker loads its scenario
+    // again, so a grid of 100 000 runs holds no 100 000 scenarios.
+    let mut tasks: Vec<(usize, u64)> = Vec::with_capacity(planned);
     let mut problems = Vec::new();
     for (i, values) in points.iter().enumerate() {
         for &seed in &seeds {
             match load(&source, args, values, Some(seed)) {
-                Ok(s) => tasks.push((i, seed, s)),
+                Ok(_) => tasks.push((i, seed)),
                 Err(e) => problems.push(format!(
                     "{}: {}",
                     describe(&args.vary, values),
@@ -130,9 +132,11 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
                         break;
                     }
                     let t = next.fetch_add(1, Ordering::Relaxed);
-                    let Some((point, seed, scenario)) = tasks.get(t) else { break };
-                    let outcome = sweep::evaluate(scenario);
-                    let done = Done { point: *point, values: points[*point].clone(), seed: *seed, outcome };
+                    let Some(&(point, seed)) = tasks.get(t) else { break };
+                    // Validated above: the same text and overrides load the same.
+                    let Ok(scenario) = load(&source, args, &points[point], Some(seed)) else { continue };
+                    let outcome = sweep::evaluate(&scenario);
+                    let done = Done { point, values: points[point].clone(), seed, outcome };
                     results.lock().unwrap_or_else(std::sync::PoisonError::into_inner)[t] = Some(done);
                     if let Some(bar) = &bar {
                         bar.inc(1);
