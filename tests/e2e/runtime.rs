@@ -209,9 +209,9 @@ fn a_killed_orchestrator_leaves_nothing_for_long() {
 /// Guards the durable record: the orchestrator killed with SIGKILL at
 /// several moments (soon after start, mid-run, with a window) leaves a
 /// folder marked INCOMPLETE whose lines are the sim's, step for step, with
-/// no summary; `plot` draws it and `replay` reproduces it up to its last
-/// complete step (the record once existed only at the end: a killed run
-/// left `scenario.toml` alone).
+/// no summary; `plot` draws it, `replay` reproduces it up to its last
+/// complete step and `verify` agrees (the record once existed only at the
+/// end: a killed run left `scenario.toml` alone).
 #[test]
 fn a_killed_orchestrator_leaves_a_record_that_plots_and_replays() {
     let _g = serial();
@@ -240,6 +240,10 @@ fn a_killed_orchestrator_leaves_a_record_that_plots_and_replays() {
         let replayed = read(&w.path(&format!("{out}-replay/trajectory.csv")));
         assert!(whole.starts_with(&replayed), "{out}: the replay is not the record");
         assert!(replayed.lines().count() + 4 >= whole.lines().count(), "{out}: the replay stopped early");
+        // And `verify` agrees with the record, as far as it goes.
+        let o = w.run(&["verify", out]);
+        assert!(o.status.success(), "{out}: verify: {}{}", stdout(&o), stderr(&o));
+        assert!(stdout(&o).contains("an incomplete record"), "{out}: {}", stdout(&o));
         assert!(eventually(Duration::from_secs(3), || processes_with(&id).is_empty()), "{out}: members outlived it");
         // What the killed run left in /dev/shm, as the next run would clean it.
         let b = bus(&w, &id);

@@ -42,8 +42,19 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<Exit> {
     } else {
         recorded.as_str()
     };
+    // A writer killed mid-step leaves some rows of the step after the last
+    // complete one: the re-run stops before them, and they are not compared.
+    let cut_short = if saved.incomplete && whole.starts_with(&again) { whole.len() - again.len() } else { 0 };
+    let whole = &whole[..whole.len() - cut_short];
     let lines = whole.lines().count();
-    let what = if saved.incomplete { " (an incomplete record: its whole lines)" } else { "" };
+    let what = if saved.incomplete {
+        format!(
+            " (an incomplete record: its whole lines{})",
+            if cut_short > 0 { ", but for the rows of a step cut short" } else { "" }
+        )
+    } else {
+        String::new()
+    };
     if again.as_bytes() == whole.as_bytes() {
         crate::say!(
             "{}: every byte of trajectory.csv agrees{what}: {lines} lines, steps 0 to {}, {} recorded changes",
