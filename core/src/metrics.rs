@@ -134,9 +134,11 @@ pub fn compute(rows: &[Row], transient: u64) -> Metrics {
         cpl: Acc,
         dos: u64,
         steps: u64,
-        /// Its transient's end: a follower that joins at k0 has a start-up
-        /// of its own, counted until k0 + transient.
+        /// Its transient's end: a follower that joins at k0 (or comes back
+        /// at k0) has a start-up of its own, counted until k0 + transient.
         settled: u64,
+        /// Its last step with a row.
+        last: u64,
     }
     let mut per: std::collections::BTreeMap<FollowerId, Per> = std::collections::BTreeMap::new();
     let mut layer_sq = [(0.0f64, 0u64, 0.0f64, 0u64); 2];
@@ -147,7 +149,13 @@ pub fn compute(rows: &[Row], transient: u64) -> Metrics {
             dos: 0,
             steps: 0,
             settled: r.k.saturating_add(transient),
+            last: r.k,
         });
+        // Back after a gap (dropped, then added again): a start-up of its own.
+        if r.k > p.last.saturating_add(1) {
+            p.settled = r.k.saturating_add(transient);
+        }
+        p.last = r.k;
         let settled = p.settled;
         if let (Some(acc), Some(et)) = (p.tl.as_mut(), r.et()) {
             acc.add(r.k, et, settled);

@@ -57,18 +57,30 @@ fn range(text: &str) -> Result<Vec<String>, String> {
     if end < start {
         return Err(format!("range `{text}`: END is below START"));
     }
-    let n = ((end - start) / step + 1e-9).floor() as usize + 1;
-    if n > MAX_RUNS {
-        return Err(format!("range `{text}` has {n} values, more than the {MAX_RUNS} a sweep takes"));
+    let count = ((end - start) / step + 1e-9).floor() + 1.0;
+    if !(count <= MAX_RUNS as f64) {
+        return Err(format!("range `{text}` has {count:.0} values, more than the {MAX_RUNS} a sweep takes"));
     }
-    let decimals = parts.iter().map(|p| p.split_once('.').map_or(0, |(_, d)| d.len())).max().unwrap_or(0);
-    let integers = decimals == 0 && parts.iter().all(|p| p.parse::<i64>().is_ok());
-    Ok((0..n)
+    let n = count as usize;
+    let integers = parts.iter().all(|p| p.parse::<i64>().is_ok());
+    // Each value rounded to 12 significant digits and written in shortest
+    // form: 0.2 + 4 × 0.1 is 0.6, and 1e-4 steps stay 1e-4 steps.
+    let values: Vec<String> = (0..n)
         .map(|i| {
             let v = start + i as f64 * step;
-            if integers { format!("{}", v.round() as i64) } else { format!("{v:.decimals$}") }
+            if integers {
+                format!("{}", v.round() as i64)
+            } else {
+                let rounded: f64 = format!("{v:.11e}").parse().unwrap_or(v);
+                let text = format!("{rounded}");
+                if text.contains(['.', 'e', 'i', 'N']) { text } else { format!("{text}.0") }
+            }
         })
-        .collect())
+        .collect();
+    if let Some(w) = values.windows(2).find(|w| w[0] == w[1]) {
+        return Err(format!("range `{text}` gives {} twice: its STEP is below what 12 digits tell apart", w[0]));
+    }
+    Ok(values)
 }
 
 /// Splits at commas outside brackets and quotes.
@@ -77,8 +89,8 @@ fn split_list(text: &str) -> Vec<String> {
     for c in text.chars() {
         match c {
             '"' => quoted = !quoted,
-            '[' | '{' if !quoted => depth += 1,
-            ']' | '}' if !quoted => depth = depth.saturating_sub(1),
+            '[' | '{' | '(' if !quoted => depth += 1,
+            ']' | '}' | ')' if !quoted => depth = depth.saturating_sub(1),
             ',' if !quoted && depth == 0 => {
                 out.push(std::mem::take(&mut cur).trim().to_owned());
                 continue;
@@ -106,6 +118,28 @@ pub fn parse_seeds(spec: &str) -> Result<Vec<u64>, String> {
         return Ok((a..=b).collect());
     }
     spec.split(',').map(|s| s.trim().parse().map_err(|_| bad())).collect()
+}
+
+/// How many points the grid of `axes` has, if that fits in a usize.
+pub fn grid_size(axes: &[Axis]) -> Option<usize> {
+    axes.iter().try_fold(1usize, |n, a| n.checked_mul(a.values.len()))
+}
+
+/// Refuses axes that cannot make a sweep: a path varied twice, `seed`
+/// (that is `--seeds`), or `steps` beside `--steps`.
+pub fn check_axes(axes: &[Axis], steps_set: bool) -> Result<(), String> {
+    for (i, a) in axes.iter().enumerate() {
+        if axes[..i].iter().any(|b| b.path == a.path) {
+            return Err(format!("`{}` is varied twice: give its values in one --vary", a.path));
+        }
+        if a.path == "seed" {
+            return Err("the seed is varied by --seeds, not --vary (e.g. --seeds 1..32)".into());
+        }
+        if a.path == "steps" && steps_set {
+            return Err("`steps` is varied and set by --steps at once: drop one".into());
+        }
+    }
+    Ok(())
 }
 
 /// The points of the Cartesian grid of `axes` (the first axis varies
@@ -244,8 +278,11 @@ fn t95(df: usize) -> f64 {
 mod tests {
     use super::*;
 
-    /// Guards the value specs: a range gives exact decimals, END included;
-    /// lists keep commas inside brackets and quotes; seeds as ranges and lists.
+    /// Guards the value specs: a range gives exact decimals, END included,
+    /// in exponent notation too, and refuses what it cannot tell apart or
+    /// count; lists keep commas inside brackets, parentheses and quotes;
+    /// seeds as ranges and lists; grids that overflow or vary a path twice,
+    /// or the seed, are refused.
     #[test]
     fn values_and_seeds() {
         let a = Axis::parse("twin_control.gamma=0.2:1.0:0.1").unwrap();
@@ -253,6 +290,12 @@ mod tests {
         assert_eq!(a.values[4], "0.6");
         assert_eq!(a.values[4].parse::<f64>().unwrap(), 0.6);
         assert_eq!(a.values[8], "1.0");
+        let tiny = Axis::parse("x=0:1e-3:1e-4").unwrap();
+        assert_eq!((tiny.values.len(), tiny.values[3].as_str()), (11, "0.0003"));
+        assert!(Axis::parse("x=0:1e20:1").unwrap_err().contains("more than the 100000"));
+        assert!(Axis::parse("x=1:1.0000000000001:1e-15").unwrap_err().contains("twice"));
+        let p = Axis::parse("follower[0].plant=max(u, 1),u").unwrap();
+        assert_eq!(p.values, ["max(u, 1)", "u"]);
         assert_eq!(Axis::parse("steps=100:300:100").unwrap().values, ["100", "200", "300"]);
         assert_eq!(Axis::parse("twin_layer=true,false").unwrap().values, ["true", "false"]);
         let l = Axis::parse("attack.dos.intervals=[[20,28],[60,66]],[]").unwrap();
@@ -265,7 +308,15 @@ mod tests {
         assert_eq!(parse_seeds("1..4").unwrap(), [1, 2, 3, 4]);
         assert_eq!(parse_seeds("7, 9").unwrap(), [7, 9]);
         assert!(parse_seeds("4..1").is_err() && parse_seeds("a").is_err());
-        let g = grid(&[Axis::parse("a=1,2").unwrap(), Axis::parse("b=x,y,z").unwrap()]);
+        let ab = [Axis::parse("a=1,2").unwrap(), Axis::parse("b=x,y,z").unwrap()];
+        assert_eq!(grid_size(&ab), Some(6));
+        let huge = Axis::parse("a=0:99999:1").unwrap();
+        assert_eq!(grid_size(&[huge.clone(), huge.clone(), huge.clone(), huge.clone()]), None, "overflow is None");
+        assert!(check_axes(&[Axis::parse("seed=1,2").unwrap()], false).unwrap_err().contains("--seeds"));
+        assert!(check_axes(&[Axis::parse("steps=10,20").unwrap()], true).unwrap_err().contains("--steps"));
+        assert!(check_axes(&[ab[0].clone(), ab[0].clone()], false).unwrap_err().contains("varied twice"));
+        assert!(check_axes(&ab, false).is_ok());
+        let g = grid(&ab);
         assert_eq!(g.len(), 6);
         assert_eq!(g[1], ["1", "y"]);
     }

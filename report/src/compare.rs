@@ -1,5 +1,5 @@
 //! Several runs side by side: a table of their bounds (markdown and CSV)
-//! and, per layer, one figure of their errors overlaid — each run's worst
+//! and, per layer, one figure (SVG, PNG, PDF) of their errors overlaid — each run's worst
 //! follower's |error| at every step, or chosen followers' errors.
 
 use std::fmt::Write as _;

@@ -76,7 +76,7 @@ fn cpu() -> String {
 impl Provenance {
     /// Provenance for a run of the resolved scenario text `scenario_toml`.
     pub fn new(scenario_toml: &str) -> Self {
-        let command: Vec<String> = std::env::args().skip(1).collect();
+        let command: Vec<String> = std::env::args_os().skip(1).map(|a| a.to_string_lossy().into_owned()).collect();
         let started = *STARTED.get_or_init(std::time::SystemTime::now);
         Self {
             program: "twinlayer",

@@ -1,8 +1,9 @@
-//! A sweep's figures, SVG and PNG: over one varied field the bounds with
+//! A sweep's figures, SVG, PNG and PDF: over one varied field the bounds with
 //! their spread over seeds; over two, a heat map of each layer's bound with
 //! the boundary where that layer's theorem condition stops holding drawn on
 //! it and the claimed bound marked; over seeds, box plots per point.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use plotters::coord::Shift;
@@ -33,12 +34,48 @@ impl Layer {
     }
 }
 
-/// Whether the layer's theorem conditions hold at every seed of point `i`.
-fn holds(done: &[Done], point: usize, theorem: &str) -> bool {
-    done.iter()
-        .filter(|d| d.point == point)
-        .all(|d| d.outcome.conditions.iter().filter(|c| c.source.starts_with(theorem)).all(|c| c.holds != Some(false)))
+/// The sweep's points by grid index, worked out once (a figure looks them
+/// up per cell and per format).
+struct Index<'a> {
+    stats: HashMap<usize, &'a PointStats>,
+    /// Per point and theorem: whether its conditions hold at every seed.
+    holds: HashMap<(usize, &'static str), bool>,
 }
+
+impl<'a> Index<'a> {
+    fn new(points: &'a [PointStats], done: &[Done]) -> Self {
+        let mut holds: HashMap<(usize, &'static str), bool> = HashMap::new();
+        for d in done {
+            for theorem in THEOREMS {
+                let ok = d
+                    .outcome
+                    .conditions
+                    .iter()
+                    .filter(|c| c.source.starts_with(theorem))
+                    .all(|c| c.holds != Some(false));
+                *holds.entry((d.point, theorem)).or_insert(true) &= ok;
+            }
+        }
+        Self { stats: points.iter().map(|p| (p.point, p)).collect(), holds }
+    }
+
+    /// Whether the layer's theorem conditions hold at every seed of `point` (None: not run).
+    fn holds(&self, point: usize, theorem: &'static str) -> Option<bool> {
+        self.holds.get(&(point, theorem)).copied()
+    }
+
+    /// Why a cell of `layer` has no bound.
+    fn missing(&self, point: usize) -> &'static str {
+        match self.stats.get(&point) {
+            None => "not run",
+            Some(p) if p.breakdowns > 0 => "broke down",
+            Some(_) => "no bound",
+        }
+    }
+}
+
+/// The theorems whose conditions the layers' figures draw.
+const THEOREMS: [&str; 2] = ["Theorem 1", "Theorem 2"];
 
 /// What draws one figure on a canvas.
 type Painter<'a> = Box<dyn Fn(&mut dyn Canvas) -> Result<(), String> + 'a>;
@@ -55,6 +92,7 @@ pub fn draw(
     if points.is_empty() {
         return Ok(Vec::new());
     }
+    let ix = &Index::new(&points, done);
     let layers: Vec<Layer> = [
         Layer { name: "TL", theorem: "Theorem 1", color: COLORS[0], claimed: claimed.0 },
         Layer { name: "CPL", theorem: "Theorem 2", color: COLORS[1], claimed: claimed.1 },
@@ -68,21 +106,20 @@ pub fn draw(
         [axis] => figures.push((
             "sweep-bounds".into(),
             (1100, 600),
-            Box::new(|c: &mut dyn Canvas| c.line(axis, &points, &layers, done)),
+            Box::new(|c: &mut dyn Canvas| c.line(axis, &points, &layers, ix)),
         )),
         [ax, ay] => {
-            let points = &points;
             for &layer in &layers {
                 figures.push((
                     format!("sweep-heat-{}", layer.name.to_lowercase()),
                     (1100, 800),
-                    Box::new(move |c: &mut dyn Canvas| c.heat(ax, ay, points, layer, done)),
+                    Box::new(move |c: &mut dyn Canvas| c.heat(ax, ay, layer, ix)),
                 ));
             }
         }
         _ => {}
     }
-    if seeds > 1 {
+    if seeds > 1 && !layers.is_empty() {
         figures.push((
             "sweep-box".into(),
             (1100, 400 * layers.len() as u32),
@@ -114,8 +151,8 @@ impl Paint for Painted<'_, '_> {
 
 /// A drawing area of either backend, as the figures need it.
 trait Canvas {
-    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], done: &[Done]) -> Result<(), String>;
-    fn heat(&mut self, ax: &Axis, ay: &Axis, points: &[PointStats], layer: Layer, done: &[Done]) -> Result<(), String>;
+    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), String>;
+    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), String>;
     fn boxes(&mut self, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), String>;
 }
 
@@ -151,7 +188,7 @@ impl<DB: DrawingBackend> Canvas for On<DB>
 where
     DB::ErrorType: 'static,
 {
-    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], done: &[Done]) -> Result<(), String> {
+    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), String> {
         let root = &self.0;
         root.fill(&WHITE).map_err(text)?;
         let xs: Vec<f64> = numeric(axis).unwrap_or_else(|| (0..axis.values.len()).map(|i| i as f64).collect());
@@ -216,7 +253,7 @@ where
             // Filled where the layer's theorem conditions hold, hollow where not.
             for (x, p) in &series {
                 if let Some(s) = l.stats(p) {
-                    let ok = holds(done, p.point, l.theorem);
+                    let ok = ix.holds(p.point, l.theorem) != Some(false);
                     let style = if ok { color.filled() } else { color.stroke_width(2) };
                     chart.draw_series(std::iter::once(Circle::new((*x, s.mean), 5, style))).map_err(text)?;
                 }
@@ -240,13 +277,13 @@ where
         root.present().map_err(text)
     }
 
-    fn heat(&mut self, ax: &Axis, ay: &Axis, points: &[PointStats], layer: Layer, done: &[Done]) -> Result<(), String> {
+    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), String> {
         let root = &self.0;
         root.fill(&WHITE).map_err(text)?;
         let (nx, ny) = (ax.values.len(), ay.values.len());
         let (main, bar) = root.split_horizontally(root.dim_in_pixel().0 - 150);
-        let bound = |i: usize, j: usize| points.iter().find(|p| p.point == i * ny + j).and_then(|p| layer.stats(p));
-        let all: Vec<f64> = points.iter().filter_map(|p| layer.stats(p).map(|s| s.mean)).collect();
+        let bound = |i: usize, j: usize| ix.stats.get(&(i * ny + j)).and_then(|p| layer.stats(p));
+        let all: Vec<f64> = ix.stats.values().filter_map(|p| layer.stats(p).map(|s| s.mean)).collect();
         let lo = all.iter().copied().chain(layer.claimed).fold(f64::INFINITY, f64::min);
         let hi = all.iter().copied().chain(layer.claimed).fold(f64::NEG_INFINITY, f64::max);
         let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
@@ -302,8 +339,8 @@ where
                     None => {
                         let gray = RGBColor(200, 200, 200);
                         chart.draw_series(std::iter::once(Rectangle::new(cell, gray.filled()))).map_err(text)?;
-                        let label =
-                            Text::new("broke down", (x + 0.1, y + 0.5), ("sans-serif", 13).into_font().color(&BLACK));
+                        let why = ix.missing(i * ny + j);
+                        let label = Text::new(why, (x + 0.1, y + 0.5), ("sans-serif", 13).into_font().color(&BLACK));
                         chart.draw_series(std::iter::once(label)).map_err(text)?;
                     }
                 }
@@ -311,17 +348,19 @@ where
         }
         // The boundary: edges between cells where the layer's conditions
         // hold on one side and not on the other.
-        let ok = |i: usize, j: usize| holds(done, i * ny + j, layer.theorem);
+        let ok = |i: usize, j: usize| ix.holds(i * ny + j, layer.theorem);
+        // Only between cells that both ran.
+        let differ = |a: Option<bool>, b: Option<bool>| matches!((a, b), (Some(a), Some(b)) if a != b);
         let edge = BLACK.stroke_width(4);
         for i in 0..nx {
             for j in 0..ny {
-                if i + 1 < nx && ok(i, j) != ok(i + 1, j) {
+                if i + 1 < nx && differ(ok(i, j), ok(i + 1, j)) {
                     let x = (i + 1) as f64;
                     chart
                         .draw_series(std::iter::once(PathElement::new(vec![(x, j as f64), (x, (j + 1) as f64)], edge)))
                         .map_err(text)?;
                 }
-                if j + 1 < ny && ok(i, j) != ok(i, j + 1) {
+                if j + 1 < ny && differ(ok(i, j), ok(i, j + 1)) {
                     let y = (j + 1) as f64;
                     chart
                         .draw_series(std::iter::once(PathElement::new(vec![(i as f64, y), ((i + 1) as f64, y)], edge)))
@@ -329,7 +368,8 @@ where
                 }
             }
         }
-        let fails = (0..nx).flat_map(|i| (0..ny).map(move |j| (i, j))).filter(|&(i, j)| !ok(i, j)).count();
+        let fails =
+            (0..nx).flat_map(|i| (0..ny).map(move |j| (i, j))).filter(|&(i, j)| ok(i, j) == Some(false)).count();
         let note = format!(
             "black line: where {}'s conditions stop holding ({fails} of {} cells fail){}",
             layer.theorem,

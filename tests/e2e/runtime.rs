@@ -718,6 +718,8 @@ fn a_second_user_can_neither_read_nor_disturb_a_run() {
     assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
     let run = start(&w, &["-q", "run", "paper", "--rate", "400", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
+    // Paused while the other user tries: every member is there throughout.
+    assert!(ctl_ok(&w, "r", &["pause"]));
     let id = run_id(&w, "r");
     let mut targets: Vec<PathBuf> = bus(&w, &id).shm_files();
     assert!(targets.iter().any(|f| f.to_string_lossy().ends_with(".global_mgmt")), "{targets:?}");
@@ -769,6 +771,7 @@ fn a_second_user_can_neither_read_nor_disturb_a_run() {
     }
     // The owner's ctl still works, and the run is undisturbed.
     assert!(status(&w, "r").is_some(), "the owner's ctl stopped working");
+    assert!(ctl_ok(&w, "r", &["resume"]));
     assert!(ctl_ok(&w, "r", &["rate", "max"]));
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));

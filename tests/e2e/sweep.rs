@@ -113,6 +113,16 @@ fn bad_sweeps_are_refused() {
     }
     let o = w.run(&["sweep", "paper", "--vary", "steps=10", "--seeds", "5..1"]);
     assert_eq!(o.status.code(), Some(2));
+    for (args, says) in [
+        (&["sweep", "paper-random-dos", "--vary", "seed=1,2"][..], "varied by --seeds"),
+        (&["sweep", "paper", "--vary", "mu=1,2", "--vary", "mu=3"][..], "varied twice"),
+        (&["sweep", "paper", "--vary", "a=0:1:0.001", "--vary", "b=0:1:0.001"][..], "1001 × 1001 points is more than"),
+    ] {
+        let o = w.run(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+    }
+    assert!(!w.path("sweeps").exists(), "a refused sweep made a folder");
 }
 
 /// Guards Ctrl-C: a long sweep interrupted keeps the runs done, says so in
@@ -199,5 +209,7 @@ fn run_folders_side_by_side() {
     refused(&["compare", "a", "b", "--labels", "one", "--out", "d"], "1 labels for 2 runs");
     refused(&["compare", "a", "c", "--out", "e"], "is not a run folder");
     refused(&["compare", "a", "--followers", "9", "--out", "f"], "follower 9 has no rows");
-    assert!(["d", "e", "f"].iter().all(|d| !w.path(d).exists()), "a refused comparison left a folder");
+    refused(&["compare", "--ablation", "paper", "--labels", "a,b", "--out", "g"], "2 labels for the 4 ablations");
+    refused(&["compare", "--ablation", "papr", "--out", "h"], "did you mean `paper`?");
+    assert!(["d", "e", "f", "g", "h"].iter().all(|d| !w.path(d).exists()), "a refused comparison left a folder");
 }

@@ -51,6 +51,18 @@ const ABLATIONS: [(&str, &[(&str, &str)]); 4] = [
 /// Compares.
 pub fn run(args: &CompareArgs) -> anyhow::Result<Exit> {
     let create = || RunDir::create_in(args.out.as_deref(), "comparisons", "compare", args.force);
+    // What can be refused is refused before anything is made.
+    if let Some(scenario) = &args.ablation {
+        crate::source::load(&ScenarioArgs { scenario: scenario.clone(), ..ScenarioArgs::default() })?;
+        if !args.labels.is_empty() && args.labels.len() != ABLATIONS.len() {
+            return Err(Invalid(format!(
+                "{} labels for the {} ablations: give one per run, comma-separated",
+                args.labels.len(),
+                ABLATIONS.len()
+            ))
+            .into());
+        }
+    }
     // The ablations are simulated into the folder; run folders are read
     // before it is made, so a refused comparison leaves nothing.
     let mut out = None;
@@ -97,7 +109,10 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<Exit> {
     let table = compare::markdown(&entries);
     out.write("compare.md", table.as_bytes())?;
     out.write("compare.csv", compare::csv(&entries).as_bytes())?;
-    compare::figures(out.path(), &entries, &args.followers)?;
+    // After the table: a figure that cannot be drawn loses nothing else.
+    if let Err(e) = compare::figures(out.path(), &entries, &args.followers) {
+        tracing::warn!("the figures were not drawn: {e:#}");
+    }
     if !crate::logging::is_quiet() {
         crate::say_raw!("{table}");
     }

@@ -64,7 +64,17 @@ const SHOWN: usize = 8;
 /// Runs the sweep.
 pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     let source = source::read(&args.scenario)?;
+    sweep::check_axes(&args.vary, args.steps.is_some()).map_err(crate::Invalid)?;
+    let size = sweep::grid_size(&args.vary).filter(|&n| n <= sweep::MAX_RUNS).ok_or_else(|| {
+        let sizes: Vec<String> = args.vary.iter().map(|a| a.values.len().to_string()).collect();
+        crate::Invalid(format!(
+            "a grid of {} points is more than the {} runs a sweep takes",
+            sizes.join(" × "),
+            sweep::MAX_RUNS
+        ))
+    })?;
     let points = sweep::grid(&args.vary);
+    debug_assert_eq!(points.len(), size);
     // The scenario with the common overrides only: its seed is the default.
     let first = load(&source, args, &[], None)?;
     let seeds = args.seeds.clone().map_or_else(|| vec![first.seed], |s| s.0);
@@ -151,7 +161,10 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     let seconds = started.elapsed().as_secs_f64();
     let done: Vec<Done> =
         results.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner).into_iter().flatten().collect();
-    let command = std::iter::once("twinlayer".to_owned()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ");
+    let command = std::iter::once("twinlayer".to_owned())
+        .chain(std::env::args_os().skip(1).map(|a| a.to_string_lossy().into_owned()))
+        .collect::<Vec<_>>()
+        .join(" ");
     let about = About {
         scenario: &first.name,
         command: &command,
@@ -166,8 +179,11 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     dir.write("sweep.csv", twinlayer_report::sweep::csv(&args.vary, &done).as_bytes())?;
     dir.write("sweep.md", twinlayer_report::sweep::markdown(&about, &args.vary, &done).as_bytes())?;
     dir.write(twinlayer_report::run_dir::files::SCENARIO, first.resolved_toml().as_bytes())?;
-    if !args.no_figures {
-        twinlayer_report::sweep_figures::draw(dir.path(), &args.vary, &done, about.claimed)?;
+    // After sweep.csv and sweep.md: a figure that cannot be drawn loses nothing else.
+    if !args.no_figures
+        && let Err(e) = twinlayer_report::sweep_figures::draw(dir.path(), &args.vary, &done, about.claimed)
+    {
+        tracing::warn!("the figures were not drawn: {e:#}");
     }
     crate::say!(
         "{} — {} runs of {planned} ({} points × {} seed{}) in {:.2} s with {jobs} jobs: {:.1} runs/s",
