@@ -58,7 +58,7 @@ fn range(text: &str) -> Result<Vec<String>, String> {
         return Err(format!("range `{text}`: END is below START"));
     }
     let count = ((end - start) / step + 1e-9).floor() + 1.0;
-    if !(count <= MAX_RUNS as f64) {
+    if count.is_nan() || count > MAX_RUNS as f64 {
         return Err(format!("range `{text}` has {count:.0} values, more than the {MAX_RUNS} a sweep takes"));
     }
     let n = count as usize;
