@@ -200,16 +200,22 @@ pub fn markdown(about: &About<'_>, axes: &[Axis], done: &[Done]) -> String {
         [one] => format!("seed {one}"),
         s => format!("{} seeds ({} … {})", s.len(), s[0], s[s.len() - 1]),
     };
+    // Steps and transient as the base scenario has them, unless varied.
+    let varied = |path: &str| axes.iter().any(|a| a.path == path);
+    let steps = if varied("steps") { "steps as varied".to_owned() } else { format!("{} steps each", about.steps) };
+    let transient = if varied("metrics.transient") {
+        "the transient as varied".to_owned()
+    } else {
+        format!("k = {}", about.transient)
+    };
     let _ = writeln!(
         o,
-        "{n_points} points × {seeds}: {} of {} runs in {:.2} s with {} jobs ({:.1} runs/s); {} steps each, bounds after k = {}.{}\n",
+        "{n_points} points × {seeds}: {} of {} runs in {:.2} s with {} jobs ({:.1} runs/s); {steps}, bounds after {transient}.{}\n",
         done.len(),
         about.planned,
         about.seconds,
         about.jobs,
         done.len() as f64 / about.seconds.max(1e-9),
-        about.steps,
-        about.transient,
         if done.len() < about.planned { " **Interrupted**: the runs done are kept." } else { "" }
     );
     for a in axes {

@@ -185,24 +185,26 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     {
         tracing::warn!("the figures were not drawn: {e:#}");
     }
-    crate::say!(
-        "{} — {} runs of {planned} ({} points × {} seed{}) in {:.2} s with {jobs} jobs: {:.1} runs/s",
-        first.name,
-        done.len(),
-        points.len(),
-        seeds.len(),
-        if seeds.len() == 1 { "" } else { "s" },
-        seconds,
-        done.len() as f64 / seconds.max(1e-9)
-    );
-    crate::say!("sweep folder: {}", dir.path().display());
-    let stats = twinlayer_report::sweep::per_point(&done);
-    if let Some(b) = twinlayer_report::sweep::best(&stats) {
+    if !crate::logging::is_quiet() {
         crate::say!(
-            "best point with every theorem condition holding: {} (CPL bound {:.4})",
-            describe(&args.vary, &b.values),
-            b.cpl.map_or(f64::NAN, |s| s.mean)
+            "{} — {} runs of {planned} ({} points × {} seed{}) in {:.2} s with {jobs} jobs: {:.1} runs/s",
+            first.name,
+            done.len(),
+            points.len(),
+            seeds.len(),
+            if seeds.len() == 1 { "" } else { "s" },
+            seconds,
+            done.len() as f64 / seconds.max(1e-9)
         );
+        crate::say!("sweep folder: {}", dir.path().display());
+        let stats = twinlayer_report::sweep::per_point(&done);
+        if let Some(b) = twinlayer_report::sweep::best(&stats) {
+            crate::say!(
+                "best point with every theorem condition holding: {} (CPL bound {:.4})",
+                describe(&args.vary, &b.values),
+                b.cpl.map_or(f64::NAN, |s| s.mean)
+            );
+        }
     }
     if done.len() < planned {
         crate::say!("interrupted: the {} runs done are written", done.len());
