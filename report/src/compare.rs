@@ -28,9 +28,25 @@ pub struct Entry {
     pub rows: Vec<Row>,
 }
 
+/// The numbers of one run that the table shows.
+struct Numbers {
+    last_step: u64,
+    tl_bound: Option<f64>,
+    cpl_bound: Option<f64>,
+    tl_rms: Option<f64>,
+    cpl_rms: f64,
+}
+
 impl Entry {
-    fn metrics(&self) -> Metrics {
-        metrics::compute(&self.rows, self.transient)
+    fn numbers(&self) -> Numbers {
+        let m: Metrics = metrics::compute(&self.rows, self.transient);
+        Numbers {
+            last_step: m.last_step,
+            tl_bound: m.tl.as_ref().and_then(|l| l.max_abs_after),
+            cpl_bound: m.cpl.max_abs_after,
+            tl_rms: m.tl.as_ref().map(|l| l.rms),
+            cpl_rms: m.cpl.rms,
+        }
     }
 }
 
@@ -44,18 +60,18 @@ pub fn markdown(entries: &[Entry]) -> String {
     let _ = writeln!(o, "| run | folder | scenario | steps | TL max k≥T | CPL max k≥T | TL RMS | CPL RMS |");
     let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
     for e in entries {
-        let m = e.metrics();
+        let n = e.numbers();
         let _ = writeln!(
             o,
             "| {} | `{}` | {} | {} | {} | {} | {} | {:.4} |",
             e.label,
             e.folder.display(),
             e.scenario,
-            m.last_step,
-            cell(m.tl.as_ref().and_then(|l| l.max_abs_after)),
-            cell(m.cpl.max_abs_after),
-            cell(m.tl.as_ref().map(|l| l.rms)),
-            m.cpl.rms
+            n.last_step,
+            cell(n.tl_bound),
+            cell(n.cpl_bound),
+            cell(n.tl_rms),
+            n.cpl_rms
         );
     }
     let _ = writeln!(o, "\nT is each run's transient (its scenario's `metrics.transient`); RMS is over k ≥ T.");
@@ -64,23 +80,22 @@ pub fn markdown(entries: &[Entry]) -> String {
 
 /// `compare.csv`: the same numbers, one row per run.
 pub fn csv(entries: &[Entry]) -> String {
-    let q = |t: &str| if t.contains([',', '"']) { format!("\"{}\"", t.replace('"', "\"\"")) } else { t.to_owned() };
-    let n = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+    use crate::sweep::{field, number};
     let mut o = String::from("label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms\n");
     for e in entries {
-        let m = e.metrics();
+        let n = e.numbers();
         let _ = writeln!(
             o,
             "{},{},{},{},{},{},{},{},{}",
-            q(&e.label),
-            q(&e.folder.display().to_string()),
-            q(&e.scenario),
-            m.last_step,
+            field(&e.label),
+            field(&e.folder.display().to_string()),
+            field(&e.scenario),
+            n.last_step,
             e.transient,
-            n(m.tl.as_ref().and_then(|l| l.max_abs_after)),
-            n(m.cpl.max_abs_after),
-            n(m.tl.as_ref().map(|l| l.rms)),
-            m.cpl.rms
+            number(n.tl_bound),
+            number(n.cpl_bound),
+            number(n.tl_rms),
+            n.cpl_rms
         );
     }
     o

@@ -20,7 +20,7 @@ pub struct Done {
 }
 
 /// A CSV field, quoted when it must be.
-fn field(text: &str) -> String {
+pub(crate) fn field(text: &str) -> String {
     if text.contains([',', '"', '\n']) { format!("\"{}\"", text.replace('"', "\"\"")) } else { text.to_owned() }
 }
 
@@ -50,7 +50,8 @@ pub fn conditions(done: &[Done]) -> Vec<(String, String)> {
     all
 }
 
-fn number(v: Option<f64>) -> String {
+/// A number for a CSV cell (empty when there is none), in shortest round-trip form.
+pub(crate) fn number(v: Option<f64>) -> String {
     v.map_or(String::new(), |v| format!("{v}"))
 }
 
