@@ -215,7 +215,7 @@ pub struct Saved {
 
 /// `text` without a last line cut short (no newline at its end), when the
 /// record is `incomplete`: a writer killed mid-line leaves one.
-fn whole_lines(text: &str, incomplete: bool) -> &str {
+pub fn whole_lines(text: &str, incomplete: bool) -> &str {
     if incomplete && !text.ends_with('\n') { &text[..text.rfind('\n').map_or(0, |i| i + 1)] } else { text }
 }
 

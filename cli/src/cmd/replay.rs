@@ -10,7 +10,7 @@ use clap::Args;
 use tracing::info;
 use twinlayer_core::live::Plan;
 use twinlayer_core::record::{Event, EventKind};
-use twinlayer_core::sim;
+use twinlayer_core::sim::{self, JournalHandle, SimOutput};
 use twinlayer_report::run_dir::{RunDir, Saved, files};
 
 use crate::report::Engine;
@@ -46,7 +46,7 @@ pub fn recorded_changes(events: &[Event]) -> Plan {
 /// The last step whose rows are all in the record: the last one written,
 /// unless it has fewer rows than the step before and no change of the
 /// followers explains it (a writer killed while writing it).
-pub(crate) fn last_complete_step(rows: &[twinlayer_core::record::Row], events: &[Event]) -> Option<u64> {
+fn last_complete_step(rows: &[twinlayer_core::record::Row], events: &[Event]) -> Option<u64> {
     let last = rows.last()?.k;
     let count = |k: u64| rows.iter().rev().take_while(|r| r.k >= k).filter(|r| r.k == k).count();
     let changed = events.iter().any(|e| e.step == last && matches!(e.kind, EventKind::Changed { .. }));
@@ -66,6 +66,20 @@ fn default_out(run_dir: &Path) -> PathBuf {
     }
 }
 
+/// Simulates run folder `dir` (read as `saved`) again with the changes its
+/// events record, as far as the record goes: a run stopped early (by `ctl
+/// stop`, a fault, or a writer killed) to its last complete step, one that
+/// broke down to the breakdown. `replay` and `verify` both re-run this way.
+pub(crate) fn rerun(dir: &Path, saved: &Saved, journal: Option<JournalHandle>) -> anyhow::Result<SimOutput> {
+    let plan = recorded_changes(&saved.events);
+    let broke_down = saved.events.iter().any(|e| matches!(e.kind, EventKind::Breakdown(_)));
+    let until = if broke_down { None } else { last_complete_step(&Saved::rows(dir)?, &saved.events) };
+    Ok(sim::simulate_journaled(&saved.scenario, &plan, until, journal).map_err(|(k, e)| {
+        let path = dir.join(files::SCENARIO);
+        Invalid(format!("the change recorded for step {k} does not apply to {}: {e}", path.display()))
+    })?)
+}
+
 /// Replays the run folder into a new one.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     let saved = Saved::read(&args.run_dir)?;
@@ -81,17 +95,9 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     // The original's file, so the provenance hash is the same.
     dir.write(files::SCENARIO, text.as_bytes())?;
 
-    // As far as the record goes: a run stopped early (by `ctl stop`, a
-    // fault, or a writer killed) is replayed to its last complete step; one
-    // that broke down, to the breakdown.
-    let broke_down = saved.events.iter().any(|e| matches!(e.kind, EventKind::Breakdown(_)));
-    let until = if broke_down { None } else { last_complete_step(&Saved::rows(&args.run_dir)?, &saved.events) };
     let journal = dir.journal();
     let started = Instant::now();
-    let out = sim::simulate_journaled(scenario, &plan, until, Some(journal)).map_err(|(k, e)| {
-        let path = args.run_dir.join(files::SCENARIO);
-        Invalid(format!("the change recorded for step {k} does not apply to {}: {e}", path.display()))
-    })?;
+    let out = rerun(&args.run_dir, &saved, Some(journal))?;
     let wall = started.elapsed().as_secs_f64();
     crate::report::finish(scenario, &dir, text, &out, &Engine::Sim, wall, !args.no_figures)
 }

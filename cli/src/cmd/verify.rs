@@ -6,12 +6,11 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use twinlayer_core::record::{self, EventKind};
-use twinlayer_core::sim;
-use twinlayer_report::run_dir::{Saved, files, read_saved_file};
+use twinlayer_core::record;
+use twinlayer_report::run_dir::{Saved, files, read_saved_file, whole_lines};
 
-use crate::cmd::replay::{last_complete_step, recorded_changes};
-use crate::{Exit, Invalid};
+use crate::Exit;
+use crate::cmd::replay::{recorded_changes, rerun};
 
 /// `twinlayer verify`.
 #[derive(Debug, Clone, Args)]
@@ -26,22 +25,11 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<Exit> {
     let dir = &args.run_dir;
     let saved = Saved::read(dir)?;
     let recorded = read_saved_file(dir, files::TRAJECTORY)?;
-    let plan = recorded_changes(&saved.events);
-    let broke_down = saved.events.iter().any(|e| matches!(e.kind, EventKind::Breakdown(_)));
-    let until = if broke_down { None } else { last_complete_step(&Saved::rows(dir)?, &saved.events) };
-    let out = sim::simulate_journaled(&saved.scenario, &plan, until, None).map_err(|(k, e)| {
-        Invalid(format!(
-            "the change recorded for step {k} does not apply to {}: {e}",
-            dir.join(files::SCENARIO).display()
-        ))
-    })?;
+    let changes = recorded_changes(&saved.events).len();
+    let out = rerun(dir, &saved, None)?;
     let again = record::csv(&out.rows);
     // An incomplete record is compared as far as its whole lines go.
-    let whole = if saved.incomplete && !recorded.ends_with('\n') {
-        &recorded[..recorded.rfind('\n').map_or(0, |i| i + 1)]
-    } else {
-        recorded.as_str()
-    };
+    let whole = whole_lines(&recorded, saved.incomplete);
     // A writer killed mid-step leaves some rows of the step after the last
     // complete one: the re-run stops before them, and they are not compared.
     let cut_short = if saved.incomplete && whole.starts_with(&again) { whole.len() - again.len() } else { 0 };
@@ -60,7 +48,7 @@ pub fn run(args: &VerifyArgs) -> anyhow::Result<Exit> {
             "{}: every byte of trajectory.csv agrees{what}: {lines} lines, steps 0 to {}, {} recorded changes",
             dir.display(),
             out.last_step,
-            plan.len()
+            changes
         );
         return Ok(Exit::Ok);
     }
