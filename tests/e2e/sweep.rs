@@ -47,6 +47,8 @@ fn the_papers_gain_grid() {
     assert!(rows.iter().any(|r| !r[column(&head, "breakdown_step")].is_empty()));
     let heat = read(&w.path("s/sweep-heat-tl.svg"));
     assert!(heat.contains("where Theorem 1") && heat.contains("claimed 0.32"), "the heat map's notes");
+    // Theorem 1 (a) holds on part of the grid only, so the boundary runs through it.
+    assert!(heat.contains("(18 of 45 cells fail)"), "the boundary's cells");
     for f in ["sweep-heat-tl.png", "sweep-heat-cpl.svg", "sweep-heat-cpl.png", "sweep.md", "scenario.toml"] {
         assert!(std::fs::metadata(w.path(&format!("s/{f}"))).is_ok_and(|m| m.len() > 0), "{f}");
     }
