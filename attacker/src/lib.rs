@@ -32,7 +32,7 @@ pub fn run<E: Endpoint>(
                 return role::failed(mb, k, go_on);
             }
             // Done before the deliveries: the agents' dones are causally after it.
-            role::done_quiet(mb, k, &state, &mut buf)?;
+            role::done(mb, k, &state, &mut buf)?;
             let (_, LeaderOutput { y0 }) = role::receive(mb, Some(Member::LEADER), k, go_on)?;
             // With the twin layer, the TL links run twin → twin; without it,
             // the single-layer baseline's links run agent → agent.

@@ -164,7 +164,7 @@ impl Deliveries {
                 }
             },
         };
-        if let Err(e) = port.publish(header, &payload, true) {
+        if let Err(e) = port.publish(header, &payload, crate::ipc::Ring::Now) {
             tracing::warn!(member = %to, "gateway: cannot deliver: {e}");
         }
     }

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
-use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::listener::{Listener, ListenerCreateError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
@@ -22,6 +22,7 @@ use iceoryx2::prelude::{
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+use crate::doorbell::{Doorbell, Woken};
 use crate::msg::{Header, Kind, Member, Message};
 use crate::transport::{Endpoint, OpenError, RecvError, SendError, cause};
 
@@ -376,6 +377,21 @@ fn bell_name(m: Member) -> String {
     format!("twinlayer/bell/{m}")
 }
 
+/// Where member `m`'s doorbell lies: beside the run's iceoryx2 files, with
+/// their prefix (so that [`RunBus::shm_files`] finds it and every clean-up
+/// removes it).
+pub(crate) fn doorbell_path(config: &Config, m: Member) -> PathBuf {
+    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
+    PathBuf::from(SHM).join(format!("{prefix}bell_{m}"))
+}
+
+fn open_doorbell(config: &Config, m: Member) -> Result<Doorbell, OpenError> {
+    Doorbell::open(&doorbell_path(config, m)).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => OpenError::NoSuchMember(m),
+        _ => OpenError::Service { what: "doorbell", member: m, source: cause(e) },
+    })
+}
+
 fn service_name(member: Member, what: &'static str, name: &str) -> Result<ServiceName, OpenError> {
     ServiceName::new(name).map_err(|e| OpenError::Service { what, member, source: cause(e) })
 }
@@ -388,14 +404,20 @@ pub(crate) const SUBSCRIBERS: usize = 4;
 pub struct Services {
     _inboxes: Vec<Inbox>,
     _bells: Vec<Bell>,
+    _doorbells: Vec<Doorbell>,
 }
 
-/// Creates the inbox and bell of every member.
+/// Creates the inbox, the doorbell and the bell of every member. The
+/// doorbell ([`crate::doorbell`]) is what wakes the member; the bell, an
+/// iceoryx2 event, wakes a gateway that stands in for a member of another
+/// host (`crate::gateway`).
 pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Limits) -> Result<Services, OpenError> {
     let mut inboxes = Vec::with_capacity(members.len());
     let mut bells = Vec::with_capacity(members.len());
+    let mut doorbells = Vec::with_capacity(members.len());
     for &m in members {
         let err = |what, source| OpenError::Service { what, member: m, source };
+        doorbells.push(Doorbell::create(&doorbell_path(node.config(), m)).map_err(|e| err("doorbell", cause(e)))?);
         inboxes.push(
             node.service_builder(&service_name(m, "inbox", &inbox_name(m))?)
                 .publish_subscribe::<[f64]>()
@@ -419,12 +441,24 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
                 .map_err(|e| err("bell", cause(e)))?,
         );
     }
-    Ok(Services { _inboxes: inboxes, _bells: bells })
+    Ok(Services { _inboxes: inboxes, _bells: bells, _doorbells: doorbells })
 }
 
-/// The ports to one member's inbox and bell.
+/// How a published message wakes its receiver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Ring {
+    /// Not at all: something causally later wakes it ([`Endpoint::send_quiet`]).
+    Quiet,
+    /// Only if it is the last of those the receiver awaits ([`Endpoint::send_counted`]).
+    Counted,
+    /// At once.
+    Now,
+}
+
+/// The ports to one member's inbox, doorbell and bell.
 pub(crate) struct Peer<S: iceoryx2::service::Service = ipc::Service> {
     publisher: Publisher<S, [f64], Header>,
+    doorbell: Doorbell,
     notifier: Notifier<S>,
     _services: (Inbox<S>, Bell<S>),
 }
@@ -442,26 +476,56 @@ impl<S: iceoryx2::service::Service> Peer<S> {
             .create()
             .map_err(|e| err("publisher", cause(e)))?;
         let notifier = services.1.notifier_builder().create().map_err(|e| err("notifier", cause(e)))?;
-        Ok(Self { publisher, notifier, _services: services })
+        let doorbell = open_doorbell(node.config(), to)?;
+        Ok(Self { publisher, doorbell, notifier, _services: services })
     }
 
-    /// Publishes `header` and `payload` as they are, then rings if `ring`.
-    pub(crate) fn publish(&self, header: Header, payload: &[f64], ring: bool) -> Result<(), crate::transport::Cause> {
+    /// Publishes `header` and `payload` as they are, then rings as `ring`
+    /// says: the doorbell, which wakes the member, and the bell, which
+    /// wakes a gateway standing in for it if it is on another host (a
+    /// member listens on no bell, and a bell without listeners costs no
+    /// system call).
+    pub(crate) fn publish(&self, header: Header, payload: &[f64], ring: Ring) -> Result<(), crate::transport::Cause> {
         let mut sample = self.publisher.loan_slice_uninit(payload.len()).map_err(cause)?;
         *sample.user_header_mut() = header;
         sample.write_from_slice(payload).send().map_err(cause)?;
-        if ring {
-            self.notifier.notify().map_err(cause)?;
+        match ring {
+            Ring::Quiet => return Ok(()),
+            Ring::Counted => self.doorbell.ring_counted(),
+            Ring::Now => self.doorbell.ring(),
         }
+        self.notifier.notify().map_err(cause)?;
         Ok(())
     }
 }
 
-/// The receiving ports of one member's inbox and bell.
+/// The receiving ports of one member's inbox and bell: a gateway's, standing
+/// in for a member of another host.
 pub(crate) struct Own {
     pub(crate) subscriber: Subscriber<ipc::Service, [f64], Header>,
     pub(crate) listener: Listener<ipc::Service>,
     _services: (Inbox, Bell),
+}
+
+/// The receiving side of one member's own endpoint: its inbox and doorbell.
+struct Inboxed {
+    subscriber: Subscriber<ipc::Service, [f64], Header>,
+    doorbell: Doorbell,
+    _inbox: Inbox,
+}
+
+impl Inboxed {
+    fn open(node: &Node<ipc::Service>, m: Member) -> Result<Self, OpenError> {
+        let (inbox, _bell) = open_services(node, m)?;
+        let subscriber = inbox.subscriber_builder().create().map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                OpenError::Taken { what: "subscriber", member: m, limit: SUBSCRIBERS }
+            }
+            e => OpenError::Service { what: "subscriber", member: m, source: cause(e) },
+        })?;
+        let doorbell = open_doorbell(node.config(), m)?;
+        Ok(Self { subscriber, doorbell, _inbox: inbox })
+    }
 }
 
 impl Own {
@@ -508,10 +572,14 @@ pub struct IpcEndpoint {
     incarnation: u32,
     max_len: usize,
     peers: HashMap<Member, Peer>,
-    own: Own,
+    own: Inboxed,
     ringing: Ringing,
     malformed: u64,
     epoch: u64,
+    /// Counted messages this endpoint awaits ([`Endpoint::expect`]).
+    expected: u32,
+    /// Signal handlers that ring the doorbell ([`IpcEndpoint::ring_on_signal`]).
+    ringers: Vec<crate::doorbell::Ringer>,
     // Dropped last: the ports above belong to it.
     node: Node<ipc::Service>,
 }
@@ -542,7 +610,7 @@ impl IpcEndpoint {
     /// Opens `me`'s inbox and bell (created by the orchestrator) on `node`.
     /// `max_len` bounds the payloads this endpoint sends.
     pub fn open(node: Node<ipc::Service>, me: Member, incarnation: u32, max_len: usize) -> Result<Self, OpenError> {
-        let own = Own::open(&node, me)?;
+        let own = Inboxed::open(&node, me)?;
         Ok(Self {
             me,
             incarnation,
@@ -552,8 +620,18 @@ impl IpcEndpoint {
             ringing: Ringing::AsAsked,
             malformed: 0,
             epoch: 0,
+            expected: 0,
+            ringers: Vec::new(),
             node,
         })
+    }
+
+    /// Rings this endpoint's own doorbell whenever the process gets
+    /// `signal`, so that a wait ends at once (SIGCHLD for the orchestrator:
+    /// a child's death; SIGTERM for a role), as long as the endpoint lives.
+    pub fn ring_on_signal(&mut self, signal: i32) -> std::io::Result<()> {
+        self.ringers.push(self.own.doorbell.ring_on_signal(signal)?);
+        Ok(())
     }
 
     /// Sets when a quiet send rings nonetheless (see [`Ringing`]).
@@ -599,16 +677,29 @@ impl Endpoint for IpcEndpoint {
     }
 
     fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.publish(to, kind, k, payload, true)
+        self.publish(to, kind, k, payload, Ring::Now)
     }
 
     fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.publish(to, kind, k, payload, false)
+        self.publish(to, kind, k, payload, Ring::Quiet)
+    }
+
+    fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        self.publish(to, kind, k, payload, Ring::Counted)
+    }
+
+    fn expect(&mut self, n: usize) {
+        self.expected = u32::try_from(n).unwrap_or(u32::MAX);
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         let deadline = Instant::now() + timeout;
+        let bell = self.own.doorbell.clone();
         loop {
+            // The order is the doorbell's protocol: the sequence, the target,
+            // then the inbox; sleep only if it was empty.
+            let seen = bell.seq();
+            bell.expect(self.expected);
             if let Some(m) = self.take()? {
                 return Ok(Some(m));
             }
@@ -616,12 +707,11 @@ impl Endpoint for IpcEndpoint {
             if now >= deadline {
                 return Ok(None);
             }
-            match self.own.listener.timed_wait(|_| {}, deadline - now) {
-                Ok(_) => {}
-                // A signal interrupted the wait: hand control back, so the caller
-                // can look at why (its go_on check sees the signal's flag).
-                Err(ListenerWaitError::InterruptSignal) => return Ok(None),
-                Err(e) => return Err(RecvError::Failed(cause(e))),
+            match bell.wait(seen, deadline - now) {
+                Woken::Rung | Woken::TimedOut if !bell.take_signal() => {}
+                // A signal ended the wait: hand control back, so the caller can
+                // look at why (its go_on check sees the signal's flag).
+                _ => return Ok(None),
             }
         }
     }
@@ -642,18 +732,20 @@ impl IpcEndpoint {
     pub(crate) fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), SendError> {
         self.connect(to)?;
         let peer = self.peers.get(&to).expect("just connected");
-        peer.publish(header, payload, true).map_err(|source| SendError::Failed { kind: Kind::Tick, to, source })
+        peer.publish(header, payload, Ring::Now).map_err(|source| SendError::Failed { kind: Kind::Tick, to, source })
     }
 
-    fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: bool) -> Result<(), SendError> {
+    fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: Ring) -> Result<(), SendError> {
         self.connect(to)?;
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
-        let ring = ring
-            || match &self.ringing {
-                Ringing::AsAsked => false,
-                Ringing::Always => true,
-                Ringing::To(remote) => remote.read().is_ok_and(|r| r.contains(&to)),
-            };
+        // What goes to a gateway (or may: from a host of its own) rings at
+        // once: the gateway forwards what it is woken for, and counts nothing.
+        let proxied = match &self.ringing {
+            Ringing::AsAsked => false,
+            Ringing::Always => true,
+            Ringing::To(remote) => remote.read().is_ok_and(|r| r.contains(&to)),
+        };
+        let ring = if proxied { Ring::Now } else { ring };
         let peer = self.peers.get(&to).expect("just connected");
         peer.publish(header, payload, ring).map_err(|source| SendError::Failed { kind, to, source })
     }

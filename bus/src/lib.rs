@@ -13,6 +13,7 @@
 //! - [`wire`]: role states ↔ f64 slices, exactly.
 //! - [`transport`]: the [`transport::Endpoint`] interface every role uses.
 //! - [`ipc`]: the iceoryx2 implementation, per-run isolation and clean-up.
+//! - [`doorbell`]: the futex doorbells beside the iceoryx2 inboxes (the crate's only `unsafe`).
 //! - [`mem`]: an in-memory implementation for tests.
 //! - [`zenoh`]: the Zenoh implementation, between hosts.
 //! - [`gateway`]: a host's gateway between its iceoryx2 and Zenoh.
@@ -24,6 +25,7 @@
 //! - [`registry`]: the running systems of this user, found by run id or folder.
 
 pub mod control;
+pub mod doorbell;
 pub mod gateway;
 pub mod host;
 pub mod ipc;

@@ -222,6 +222,17 @@ impl<E: Endpoint> Mailbox<E> {
         sent
     }
 
+    /// Sends a counted message (see [`Endpoint::send_counted`]).
+    pub fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        self.remember(to, kind, k, payload);
+        self.ep.send_counted(to, kind, k, payload)
+    }
+
+    /// Awaits `n` more counted messages (see [`Endpoint::expect`]).
+    pub fn expect(&mut self, n: usize) {
+        self.ep.expect(n);
+    }
+
     /// Sends through the endpoint without ringing (see [`Endpoint::send_quiet`]).
     pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.remember(to, kind, k, payload);

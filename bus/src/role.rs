@@ -53,15 +53,20 @@ pub type RoleResult = Result<(), RoleError>;
 /// The clock's grants as a member sees them (DESIGN.md §3). A `Tick{k}` grants
 /// every step up to k: in strict lockstep one step at a time; with windowed
 /// grants (W > 1) up to W steps ahead, members then driven by their data.
+/// In strict lockstep twins and agents get no ticks: their data is what
+/// grants them a step (the adversary sends it only once ticked itself).
 pub struct Grants {
     granted: u64,
     windowed: bool,
+    ticked: bool,
 }
 
 impl Grants {
-    /// Grants for a run in strict lockstep (`windowed = false`) or with a window.
-    pub fn new(windowed: bool) -> Self {
-        Self { granted: 0, windowed }
+    /// Grants for `role` in a run in strict lockstep (`windowed = false`)
+    /// or with a window.
+    pub fn new(role: crate::msg::Role, windowed: bool) -> Self {
+        let ticked = windowed || !matches!(role, crate::msg::Role::Twin | crate::msg::Role::Agent);
+        Self { granted: 0, windowed, ticked }
     }
 
     /// Whether data that strict lockstep publishes quietly must ring: with a
@@ -77,7 +82,7 @@ impl Grants {
         k: u64,
         go_on: &mut dyn FnMut() -> bool,
     ) -> Result<(), RoleError> {
-        while self.granted < k {
+        while self.ticked && self.granted < k {
             let tick = |m: &crate::msg::Message| m.kind == Kind::Tick && m.from == Member::ORCHESTRATOR;
             let m = mb.wait_match(None, &tick, go_on)?;
             self.granted = self.granted.max(m.k);
@@ -123,24 +128,12 @@ pub fn restore<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, go_on: &mut dyn FnMut(
     Ok(S::decode(&m.payload)?)
 }
 
-/// Reports step `k` done with the state after it.
+/// Reports step `k` done with the state after it: counted, so that only
+/// the last done of a step wakes the orchestrator (whichever member's it is).
 pub fn done<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, k: u64, state: &S, buf: &mut Vec<f64>) -> Result<(), SendError> {
     buf.clear();
     state.encode(buf);
-    mb.send(Member::ORCHESTRATOR, Kind::Done, k, buf)
-}
-
-/// Like [`done`], without ringing: for a member whose done is causally before
-/// a later member's done that rings (see [`Endpoint::send_quiet`]).
-pub fn done_quiet<S: Wire, E: Endpoint>(
-    mb: &mut Mailbox<E>,
-    k: u64,
-    state: &S,
-    buf: &mut Vec<f64>,
-) -> Result<(), SendError> {
-    buf.clear();
-    state.encode(buf);
-    mb.send_quiet(Member::ORCHESTRATOR, Kind::Done, k, buf)
+    mb.send_counted(Member::ORCHESTRATOR, Kind::Done, k, buf)
 }
 
 /// Reports that step `k` broke down, then waits for the orchestrator's stop.

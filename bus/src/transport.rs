@@ -173,6 +173,21 @@ pub trait Endpoint {
         self.send(to, kind, k, payload)
     }
 
+    /// Sends a message that rings its receiver only if it completes what
+    /// the receiver awaits ([`Endpoint::expect`]): the dones of a step,
+    /// of which only the last wakes the orchestrator. A transport without
+    /// counting rings every one.
+    fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        self.send(to, kind, k, payload)
+    }
+
+    /// This endpoint awaits `n` more counted messages ([`Endpoint::send_counted`]):
+    /// its waits may sleep until the last of them (or any message that
+    /// rings) arrives. 0, the default, wakes it for each.
+    fn expect(&mut self, n: usize) {
+        let _ = n;
+    }
+
     /// The next message in the inbox, waiting up to `timeout` for one.
     /// Malformed messages are logged, counted and skipped.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError>;

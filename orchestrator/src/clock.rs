@@ -292,13 +292,9 @@ impl<S: Supervisor> Drive<'_, S> {
     /// Grants every step up to `upto`.
     fn grant(&mut self, upto: u64) -> Result<(), EngineError> {
         if self.opts.window == 1 {
-            // Twins and agents are woken by their data, which is causally after
-            // their tick; the leader and the attacker, last, are woken by it.
-            for &m in &self.peers {
-                if matches!(m.role, Role::Twin | Role::Agent) {
-                    self.mb.send_quiet(m, Kind::Tick, upto, &[])?;
-                }
-            }
+            // Twins and agents are granted a step by their data, which the
+            // adversary sends only once ticked itself: only the leader and the
+            // adversary are ticked.
             self.mb.send(Member::LEADER, Kind::Tick, upto, &[])?;
             self.mb.send(Member::ATTACKER, Kind::Tick, upto, &[])?;
         } else {
@@ -602,6 +598,8 @@ impl<S: Supervisor> Drive<'_, S> {
                 );
                 (waiting.clone(), message)
             };
+            // Every done is counted: only the last one owed wakes the clock.
+            self.mb.expect(waiting.len());
             let why = match self.wait_for(Some(k), &wanted, deadline, &late)? {
                 Ok(m) if m.kind == Kind::Failed => return self.failed(m.from, k, state),
                 Ok(m) => {

@@ -56,7 +56,7 @@ pub fn serve<E: Endpoint>(
     let mut index = index_in(me, &scenario)?;
     mb.keep_history(window + 3);
     loop {
-        let grants = Grants::new(window > 1);
+        let grants = Grants::new(me.role, window > 1);
         let result = match (me.role, index) {
             (Role::Leader, _) => twinlayer_leader::run(&scenario, grants, mb, go_on),
             (Role::Attacker, _) => twinlayer_attacker::run(&scenario, grants, mb, go_on),

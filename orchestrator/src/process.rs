@@ -711,6 +711,9 @@ impl Supervisor for ProcessSupervisor {
         self.services.push(create_services(self.node(), members, limits)?);
         self.prepared = members.to_vec();
         let mut ep = IpcEndpoint::open(self.bus.node(Member::ORCHESTRATOR)?, Member::ORCHESTRATOR, 0, limits.max_len)?;
+        // A child's death ends the clock's wait at once (a futex wait is
+        // restarted after a signal handler, so the handler rings).
+        ep.ring_on_signal(signal_hook::consts::SIGCHLD).map_err(|e| EngineError::Signal("SIGCHLD", e))?;
         for &m in members.iter().filter(|&&m| m != Member::ORCHESTRATOR) {
             ep.connect(m)?;
         }

@@ -175,7 +175,9 @@ fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::R
         None => RunBus::new(&args.run)?,
     };
     let ep = bus.endpoint(me, args.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
-    let ep = if args.host.is_some() { ep.ringing(Ringing::Always) } else { ep };
+    let mut ep = if args.host.is_some() { ep.ringing(Ringing::Always) } else { ep };
+    // SIGTERM ends a wait at once (a futex wait is restarted after a handler).
+    ep.ring_on_signal(signal_hook::consts::SIGTERM)?;
     let mut mb = Mailbox::new(ep, POLL);
     mb.set_epoch(args.epoch);
     let parent = std::os::unix::process::parent_id();
@@ -190,7 +192,8 @@ fn join(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Res
     let run = crate::cmd::ctl::find(Some(&args.run))?;
     let bus = RunBus::new(&run.run)?;
     announce(&run, me, args)?;
-    let ep = bus.endpoint(me, 0, JOINER_MAX_PAYLOAD)?;
+    let mut ep = bus.endpoint(me, 0, JOINER_MAX_PAYLOAD)?;
+    ep.ring_on_signal(signal_hook::consts::SIGTERM)?;
     let mut mb = Mailbox::new(ep, POLL);
     let (terminate, pid) = (Arc::clone(terminate), run.pid);
     let mut go_on: Box<dyn FnMut() -> bool> =
