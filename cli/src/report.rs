@@ -60,6 +60,8 @@ pub enum Engine {
         stopped_by_user: Option<String>,
         /// Latencies of the faults the orchestrator caused (kills).
         faults: Option<FaultLatencies>,
+        /// Where the processes ran on the CPUs, and why.
+        cpus: String,
     },
 }
 
@@ -147,7 +149,7 @@ fn warn_assumptions(out: &SimOutput) {
 fn summarise(scenario: &Scenario, resolved: &str, out: &SimOutput, engine: &Engine, wall: f64) -> Summary {
     let (engine_name, run_id, processes, stopped, startup, faults) = match engine {
         Engine::Sim => ("sim", None, 1, None, 0.0, None),
-        Engine::Processes { run_id, processes, stopped, startup_seconds, stopped_by_user, faults } => (
+        Engine::Processes { run_id, processes, stopped, startup_seconds, stopped_by_user, faults, .. } => (
             "processes",
             Some(run_id.clone()),
             *processes,
@@ -182,6 +184,10 @@ fn summarise(scenario: &Scenario, resolved: &str, out: &SimOutput, engine: &Engi
             wall_seconds: wall,
             startup_seconds: startup,
             faults,
+            cpus: match engine {
+                Engine::Processes { cpus, .. } => Some(cpus.clone()),
+                Engine::Sim => None,
+            },
         },
         provenance: Provenance::new(resolved),
     }

@@ -50,6 +50,7 @@
 
 mod clock;
 pub mod control;
+pub mod cpus;
 pub mod host;
 mod live;
 pub mod member;

@@ -12,6 +12,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
+use crate::cpus::CpuPlan;
 use tracing::{info, warn};
 use twinlayer_bus::control::ControlServer;
 use twinlayer_bus::control::codec::decode;
@@ -336,6 +337,10 @@ pub struct ProcessSupervisor {
     /// after them.
     services: Vec<Services>,
     node: Option<RunNode>,
+    /// Where its processes run on this host's CPUs.
+    cpus: CpuPlan,
+    /// The clock thread's CPUs before the run pinned it, given back at the end.
+    clock_cpus: Option<rustix::thread::CpuSet>,
 }
 
 fn voluntary_switches_of(status: &str) -> u64 {
@@ -392,7 +397,17 @@ impl ProcessSupervisor {
             prepared: Vec::new(),
             services: Vec::new(),
             node: Some(node),
+            cpus: CpuPlan::os("where the operating system puts them"),
+            clock_cpus: None,
         })
+    }
+
+    /// Places the run's processes on this host's CPUs as `plan` says: each
+    /// member as it is started (and started again), the clock (the calling
+    /// thread) from when the run opens until the supervisor is dropped.
+    pub fn on_cpus(mut self, plan: CpuPlan) -> Self {
+        self.cpus = plan;
+        self
     }
 
     /// Members talk over Zenoh, through a router this process runs on
@@ -671,7 +686,13 @@ impl ProcessSupervisor {
             Some(z) => Via::Zenoh { router: &z.endpoint, secret: z.secret.as_deref() },
         };
         let mut cmd = member_command(&self.exe, self.bus.run_id(), &self.scenarios[&how.epoch], member, how, via);
-        cmd.spawn().map_err(|source| EngineError::Start { member, source })
+        let child = cmd.spawn().map_err(|source| EngineError::Start { member, source })?;
+        if let Some(cpu) = self.cpus.cpu_of(member)
+            && let Err(e) = crate::cpus::pin(Some(child.id()), cpu)
+        {
+            warn!(member = %member, cpu, "cannot place it on its CPU: {e}");
+        }
+        Ok(child)
     }
 
     fn reap_procs(procs: &mut Vec<(Member, Process)>, grace: Duration) {
@@ -708,6 +729,12 @@ impl Supervisor for ProcessSupervisor {
         let limits =
             Limits { senders: sizing.senders, nodes: sizing.nodes, max_len: sizing.max_len, buffer: sizing.buffer };
         self.limits = Some(limits);
+        if let Some(cpu) = self.cpus.cpu_of(Member::ORCHESTRATOR) {
+            self.clock_cpus = self.clock_cpus.take().or_else(crate::cpus::current);
+            if let Err(e) = crate::cpus::pin(None, cpu) {
+                warn!(cpu, "cannot place the clock on its CPU: {e}");
+            }
+        }
         self.services.push(create_services(self.node(), members, limits)?);
         self.prepared = members.to_vec();
         let mut ep = IpcEndpoint::open(self.bus.node(Member::ORCHESTRATOR)?, Member::ORCHESTRATOR, 0, limits.max_len)?;
@@ -927,6 +954,9 @@ impl Drop for ProcessSupervisor {
         self.services.clear();
         self.node = None;
         self.bus.remove_files();
+        if let Some(set) = self.clock_cpus.take() {
+            crate::cpus::restore(&set);
+        }
         let leftover = self.bus.shm_files();
         if !leftover.is_empty() {
             warn!(files = leftover.len(), "shared memory of the run is still present after clean-up");

@@ -97,7 +97,7 @@ impl Provenance {
 }
 
 /// Throughput, measured on the wall clock (never part of the results).
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct Performance {
     /// Steps computed per second of wall time.
     pub steps_per_second: f64,
@@ -109,6 +109,9 @@ pub struct Performance {
     /// fast each was detected and the member back, in milliseconds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub faults: Option<FaultLatencies>,
+    /// Where the processes ran on this host's CPUs, and why (`run --cpus`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpus: Option<String>,
 }
 
 /// Latencies of caused faults, in milliseconds.
@@ -478,6 +481,9 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
             p.wall_seconds,
             if self.engine == "sim" { String::new() } else { format!(", start-up {:.3} s", p.startup_seconds) }
         );
+        if let Some(cpus) = &p.cpus {
+            let _ = writeln!(o, "Processes: {cpus}.\n");
+        }
     }
 
     /// The figures and the provenance line.

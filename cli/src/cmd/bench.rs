@@ -26,6 +26,7 @@ use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
 
 use super::run::{Placement, Transport};
 use crate::Exit;
+use twinlayer_orchestrator::cpus::{self, CpuPlan, Cpus, Hops};
 
 /// `twinlayer bench`.
 #[derive(Debug, Clone, Args)]
@@ -136,22 +137,30 @@ pub struct Row {
     pub steps: u64,
     /// In-process steps/s (best of 3).
     pub sim_steps_per_s: f64,
-    /// Multi-process steps/s in strict lockstep (W = 1), stepping loop only.
+    /// Multi-process steps/s in strict lockstep (W = 1), placed by `--cpus
+    /// auto`, stepping loop only.
     pub run_steps_per_s: f64,
+    /// The same where the operating system puts the processes (`--cpus os`).
+    pub os_steps_per_s: f64,
     /// The grant window of the windowed run.
     pub window: u64,
-    /// Multi-process steps/s with windowed grants.
+    /// Multi-process steps/s with windowed grants (placed by `--cpus auto`).
     pub windowed_steps_per_s: f64,
     /// Measured wake-ups per step with windowed grants.
     pub windowed_wakeups_per_step: f64,
     /// Start-up of the multi-process run, seconds.
     pub startup_s: f64,
-    /// Measured voluntary context switches per step, all processes.
+    /// Where `--cpus auto` put the processes, and why.
+    pub placement: String,
+    /// Wake-ups of a step by the protocol (strict lockstep).
+    pub planned_wakeups_per_step: usize,
+    /// Measured voluntary context switches per step, all processes (W = 1).
     pub wakeups_per_step: f64,
-    /// 1 / (critical hops × one wake-up): the latency bound.
-    pub latency_bound: f64,
-    /// cores / (wake-ups per step × one wake-up): the throughput bound.
-    pub cpu_bound: f64,
+    /// Wake-ups of a step that cross CPUs under the chosen placement.
+    pub crossings_per_step: usize,
+    /// 1 / the predicted step under the chosen placement, from the hops
+    /// measured here: steps/s if a step cost nothing but its wake-ups.
+    pub bound: f64,
 }
 
 /// Runs the benchmark and prints the table (and JSON with `--json`).
@@ -159,21 +168,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
     if let Some(file) = &args.hosts {
         return over_hosts(args, file);
     }
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
-    let rtt = ping_pong(args.round_trips)?;
-    let wake = rtt / 2.0;
-    crate::say!(
-        "wake-up cost (iceoryx2 event ping-pong between two processes, {} round trips): round trip {:.1} µs, one wake-up ≈ {:.1} µs",
-        args.round_trips,
-        rtt * 1e6,
-        wake * 1e6
-    );
-    crate::say!("critical path of a step in strict lockstep (W = 1): {CRITICAL_HOPS} wake-ups; {cores} cores\n");
+    let hops = measure_hops(args.round_trips)?;
     let mut rows = Vec::new();
     for &n in &args.sizes {
-        rows.push(measure(n, args, wake, cores)?);
+        rows.push(measure(n, args, hops)?);
     }
-    print_rows(&rows, args.window);
+    print_rows(&rows, args.window, hops);
     if args.zenoh {
         crate::say!("\nover Zenoh (threads, every message through a router on tcp/127.0.0.1):");
         for &n in args.sizes.iter().filter(|&&n| n <= 16) {
@@ -183,73 +183,107 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<Exit> {
         }
     }
     if args.json {
-        crate::say!("{}", serde_json::to_string_pretty(&serde_json::json!({ "round_trip_s": rtt, "rows": rows }))?);
+        let j = serde_json::json!({ "hop_same_cpu_s": hops.same, "hop_cross_cpu_s": hops.cross, "rows": rows });
+        crate::say!("{}", serde_json::to_string_pretty(&j)?);
     }
     Ok(Exit::Ok)
 }
 
+/// The hop between two processes (an iceoryx2 message and its doorbell)
+/// on one CPU and across two, each the mean of a ping-pong's half round trips.
+fn measure_hops(round_trips: u32) -> anyhow::Result<Hops> {
+    let cpus = twinlayer_orchestrator::cpus::allowed();
+    let (a, b) = (cpus.first().copied().unwrap_or(0), cpus.last().copied().unwrap_or(0));
+    let same = ping_pong(round_trips, Some((b, b)))? / 2.0;
+    let cross = if a == b { same } else { ping_pong(round_trips, Some((b, a)))? / 2.0 };
+    crate::say!(
+        "hop between two processes (an iceoryx2 message and its doorbell; ping-pongs of {round_trips} round trips): \
+         {:.1} µs on one CPU ({b}), {:.1} µs across CPUs ({b} → {a}){}",
+        same * 1e6,
+        cross * 1e6,
+        if a == b { " (one CPU only: no crossing measured)" } else { "" }
+    );
+    Ok(Hops { same, cross })
+}
+
 /// One row of the table: the system of `n` followers in process and as processes.
-fn measure(n: u32, args: &BenchArgs, wake: f64, cores: f64) -> anyhow::Result<Row> {
+fn measure(n: u32, args: &BenchArgs, hops: Hops) -> anyhow::Result<Row> {
     let s = bench_scenario(n, args)?;
     let steps = s.steps;
     let sim = (0..3).map(|_| sim_rate(&s)).fold(0.0, f64::max);
     let here = Placement::default();
-    let (run, startup, wakeups) = run_rate(&s, 1, Transport::Ipc, &here)?;
-    let (windowed, _, windowed_wakeups) = run_rate(&s, args.window, Transport::Ipc, &here)?;
-    let row = Row {
+    let os = Placement { cpus: Cpus::Os, ..Placement::default() };
+    let (run, startup, wakeups, plan) = run_rate(&s, 1, Transport::Ipc, &here)?;
+    let (os_rate, _, _, _) = run_rate(&s, 1, Transport::Ipc, &os)?;
+    let (windowed, _, windowed_wakeups, _) = run_rate(&s, args.window, Transport::Ipc, &here)?;
+    Ok(Row {
         n,
         processes: twinlayer_orchestrator::members(&s).len(),
         steps,
         sim_steps_per_s: sim,
         run_steps_per_s: run,
+        os_steps_per_s: os_rate,
         window: args.window,
         windowed_steps_per_s: windowed,
         windowed_wakeups_per_step: windowed_wakeups,
         startup_s: startup,
+        planned_wakeups_per_step: cpus::wakeups(&s).len(),
         wakeups_per_step: wakeups,
-        latency_bound: 1.0 / (f64::from(CRITICAL_HOPS) * wake),
-        cpu_bound: cores / (wakeups * wake),
-    };
-    Ok(row)
+        crossings_per_step: cpus::crossings(&s, &plan),
+        bound: 1.0 / cpus::predicted_step(&s, &plan, hops),
+        placement: plan.why,
+    })
 }
 
 /// The table, and what its bounds mean.
-fn print_rows(rows: &[Row], window: u64) {
+fn print_rows(rows: &[Row], window: u64, hops: Hops) {
     crate::say!(
-        "{:>4} {:>6} {:>12} {:>12} {:>12} {:>9} {:>11} {:>11} {:>7} {:>11} {:>7}",
+        "\n{:>4} {:>6} {:>11} {:>9} {:>9} {:>9} {:>8} {:>13} {:>9} {:>8} {:>6}",
         "N",
         "procs",
         "sim step/s",
         "run W=1",
-        format!("run W={}", window),
+        "(os W=1)",
+        format!("W={window}"),
         "startup",
         "wakes/step",
-        "lat. bound",
-        "ratio",
-        "cpu bound",
+        "crossings",
+        "bound",
         "ratio"
     );
     for r in rows {
         crate::say!(
-            "{:>4} {:>6} {:>12.0} {:>12.0} {:>12.0} {:>8.2}s {:>11.1} {:>11.0} {:>7.2} {:>11.0} {:>7.2}",
+            "{:>4} {:>6} {:>11.0} {:>9.0} {:>9.0} {:>9.0} {:>7.2}s {:>13} {:>9} {:>8.0} {:>6.2}",
             r.n,
             r.processes,
             r.sim_steps_per_s,
             r.run_steps_per_s,
+            r.os_steps_per_s,
             r.windowed_steps_per_s,
             r.startup_s,
-            r.wakeups_per_step,
-            r.latency_bound,
-            r.run_steps_per_s / r.latency_bound,
-            r.cpu_bound,
-            r.run_steps_per_s / r.cpu_bound
+            format!("{} / {:.1}", r.planned_wakeups_per_step, r.wakeups_per_step),
+            r.crossings_per_step,
+            r.bound,
+            r.run_steps_per_s / r.bound
         );
     }
     crate::say!(
-        "\nwakes/step and the bounds are for W = 1: lat. bound = 1/({CRITICAL_HOPS} hops × wake-up); cpu bound = cores/(wake-ups per step × wake-up), taking a wake-up's CPU cost as its latency."
+        "\nrun W=1: strict lockstep placed by --cpus auto; (os W=1): the same where the operating system puts \
+         the processes; W={window}: windowed grants, placed by auto. wakes/step: the protocol's / measured \
+         (voluntary context switches of every process per step, W = 1). crossings: wake-ups of a step that \
+         cross CPUs as placed. bound: 1 / (the busiest CPU's wake-ups × {:.1} µs + the critical path's \
+         crossings × {:.1} µs), what a step of nothing but its wake-ups allows; ratio: run W=1 / bound.",
+        hops.same * 1e6,
+        hops.cross * 1e6
     );
     for r in rows {
-        crate::say!("N = {}: W = {} takes {:.1} wake-ups per step", r.n, r.window, r.windowed_wakeups_per_step);
+        crate::say!(
+            "N = {}: {}; W = {} takes {:.1} wake-ups per step",
+            r.n,
+            r.placement,
+            r.window,
+            r.windowed_wakeups_per_step
+        );
     }
 }
 
@@ -295,8 +329,13 @@ fn sim_rate(s: &Scenario) -> f64 {
     s.steps as f64 / started.elapsed().as_secs_f64()
 }
 
-/// Steps/s, start-up (s) and wake-ups per step of `s` as processes.
-fn run_rate(s: &Scenario, window: u64, transport: Transport, placement: &Placement) -> anyhow::Result<(f64, f64, f64)> {
+/// Steps/s, start-up (s), wake-ups per step of `s` as processes, and where they ran.
+fn run_rate(
+    s: &Scenario,
+    window: u64,
+    transport: Transport,
+    placement: &Placement,
+) -> anyhow::Result<(f64, f64, f64, CpuPlan)> {
     let dir = std::env::temp_dir().join(format!("twinlayer-bench-{}-{}", std::process::id(), s.name));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("scenario.toml");
@@ -314,12 +353,12 @@ fn run_rate(s: &Scenario, window: u64, transport: Transport, placement: &Placeme
     let outcome =
         super::run::as_processes(s, &id, &path, &opts, transport, placement, false, false, &AtomicBool::new(false));
     let _ = std::fs::remove_dir_all(&dir);
-    let outcome = outcome?;
+    let (outcome, plan) = outcome?;
     if let Some(why) = outcome.ending.reason().filter(|_| outcome.ending != Ending::Completed) {
         anyhow::bail!("the {}-follower run stopped: {why}", s.len());
     }
     let steps = outcome.out.last_step as f64;
-    Ok((steps / outcome.stepping.as_secs_f64(), outcome.startup.as_secs_f64(), outcome.wakeups as f64 / steps))
+    Ok((steps / outcome.stepping.as_secs_f64(), outcome.startup.as_secs_f64(), outcome.wakeups as f64 / steps, plan))
 }
 
 /// `bench --hosts`: the paper's system placed on hosts, against the bound
@@ -339,11 +378,8 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
         crate::say!("round trip to host {} ({}, to its daemon and back): {:.0} µs", h.name, h.endpoint, rtt * 1e6);
         net.insert(h.name.clone(), rtt);
     }
-    let wake = ping_pong(args.round_trips)? / 2.0;
-    crate::say!(
-        "iceoryx2 hop between processes on this host (an event ping-pong's half round trip): {:.0} µs",
-        wake * 1e6
-    );
+    let wake = ping_pong(args.round_trips, None)? / 2.0;
+    crate::say!("iceoryx2 hop between processes on this host (a ping-pong's half round trip): {:.0} µs", wake * 1e6);
     // Members talk iceoryx2 on every host; a hop that crosses hosts goes
     // through its host's gateway and the other's (two iceoryx2 hops) and a
     // network leg per remote host it touches (the gateways of other hosts
@@ -374,8 +410,8 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
         "critical path of a step (W = 1): {CRITICAL_HOPS} hops, {crossings} of them across hosts, {legs} network legs: \
          bound {bound:.0} steps/s through gateways ({sessions_bound:.0} if every member held a Zenoh session)"
     );
-    let (strict, startup, _) = run_rate(&s, 1, Transport::Zenoh, &placement)?;
-    let (windowed, _, _) = run_rate(&s, args.window, Transport::Zenoh, &placement)?;
+    let (strict, startup, _, _) = run_rate(&s, 1, Transport::Zenoh, &placement)?;
+    let (windowed, _, _, _) = run_rate(&s, args.window, Transport::Zenoh, &placement)?;
     crate::say!(
         "measured ({} steps, start-up {startup:.2} s): {strict:.0} steps/s in strict lockstep ({:.2} of the bound), {windowed:.0} with W = {}",
         s.steps,
@@ -450,8 +486,21 @@ fn host_round_trip(h: &HostSpec, secret: Option<&Path>, round_trips: u32) -> any
     Ok(started.elapsed().as_secs_f64() / f64::from(round_trips))
 }
 
-/// Mean round trip of an event ping-pong with a child process, in seconds.
-fn ping_pong(round_trips: u32) -> anyhow::Result<f64> {
+/// Mean round trip of a message ping-pong with a child process, in
+/// seconds; with `cpus` = (mine, the child's), each pinned there.
+fn ping_pong(round_trips: u32, cpus: Option<(usize, usize)>) -> anyhow::Result<f64> {
+    let before = cpus::current();
+    if let Some((mine, _)) = cpus {
+        cpus::pin(None, mine)?;
+    }
+    let rtt = ping_pong_pinned(round_trips, cpus.map(|(_, child)| child));
+    if let Some(set) = before {
+        cpus::restore(&set);
+    }
+    rtt
+}
+
+fn ping_pong_pinned(round_trips: u32, child_cpu: Option<usize>) -> anyhow::Result<f64> {
     let id = format!("bench-pong-{}", std::process::id());
     let bus = RunBus::new(&id)?;
     let result = (|| -> anyhow::Result<f64> {
@@ -464,6 +513,9 @@ fn ping_pong(round_trips: u32) -> anyhow::Result<f64> {
             .stdin(std::process::Stdio::null())
             .spawn()
             .context("cannot start the pong process")?;
+        if let Some(cpu) = child_cpu {
+            cpus::pin(Some(child.id()), cpu)?;
+        }
         let mut alive = || matches!(child.try_wait(), Ok(None));
         mb.wait_any_step(Kind::Hello, Some(Member::LEADER), &mut alive)?;
         let warm = round_trips / 10;

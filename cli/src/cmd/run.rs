@@ -11,6 +11,7 @@ use tracing::info;
 use twinlayer_bus::msg::Member;
 use twinlayer_bus::registry::RunInfo;
 use twinlayer_core::scenario::Scenario;
+use twinlayer_orchestrator::cpus::{self, CpuPlan, Cpus};
 use twinlayer_orchestrator::host::HostSpec;
 use twinlayer_orchestrator::process::ProcessSupervisor;
 use twinlayer_orchestrator::{ChaosSpec, ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
@@ -72,6 +73,14 @@ pub struct RunArgs {
     /// default: any free port.
     #[arg(long, value_name = "PORT", requires = "hosts", value_parser = clap::value_parser!(u16).range(1..))]
     pub router_port: Option<u16>,
+    /// Where the processes run on this host's CPUs: `auto` measures the
+    /// wake-up on one CPU and across two at start and takes the faster
+    /// placement (a small system on one CPU, a large one spread with each
+    /// twin beside its agent); a LIST (`1`, `0,1`, `0-3`) places them over
+    /// those CPUs the same way; `os` leaves it to the operating system.
+    /// Results are the same for every placement.
+    #[arg(long, value_name = "auto|os|LIST", default_value = "auto", value_parser = clap::value_parser!(Cpus))]
+    pub cpus: Cpus,
 }
 
 /// A hosts file.
@@ -113,6 +122,8 @@ pub struct Placement {
     pub secret: Option<std::path::PathBuf>,
     /// The port of the orchestrator's router (None: any free one).
     pub port: Option<u16>,
+    /// Where this host's processes run on its CPUs.
+    pub cpus: Cpus,
 }
 
 impl Placement {
@@ -122,7 +133,7 @@ impl Placement {
         let hosts = hosts.map(read_hosts).transpose()?.unwrap_or_default();
         let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))
             .map_err(crate::Invalid)?;
-        Ok(Self { hosts, placed, secret, port: None })
+        Ok(Self { hosts, placed, secret, port: None, cpus: Cpus::Auto })
     }
 
     /// The host `m` runs on, when it is not the orchestrator's.
@@ -153,6 +164,7 @@ impl Default for RunArgs {
             hosts: None,
             secret: None,
             router_port: None,
+            cpus: Cpus::Auto,
         }
     }
 }
@@ -227,6 +239,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let run_id = dir.run_id();
     let mut placement = Placement::read(args.hosts.as_deref(), args.secret.clone(), &scenario)?;
     placement.port = args.router_port;
+    placement.cpus = args.cpus.clone();
     if !placement.hosts.is_empty() {
         let lines: Vec<String> = placement.placed.iter().map(|(m, h)| format!("\"{m}\" = \"{h}\"")).collect();
         dir.write(
@@ -235,7 +248,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         )?;
     }
     let transport = if placement.hosts.is_empty() { args.transport } else { Transport::Zenoh };
-    let outcome =
+    let (outcome, cpus) =
         as_processes(&scenario, &run_id, &scenario_path, &opts, transport, &placement, true, progress, &interrupted)?;
     let engine = Engine::Processes {
         run_id,
@@ -251,6 +264,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
             _ => None,
         },
         faults: FaultLatencies::of(&outcome.fault_times.detection, &outcome.fault_times.respawn),
+        cpus: cpus.why,
     };
     report::finish(
         &scenario,
@@ -266,6 +280,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
 /// Runs `scenario` (saved at `scenario_path`) as one OS process per member
 /// under run id `run_id`, talking over `transport`; with `control`,
 /// `twinlayer ctl` reaches it; with `progress`, a progress bar on stderr.
+/// Returns the outcome and where the processes ran on the CPUs.
 #[allow(clippy::too_many_arguments)] // each is a separate choice of the caller's
 pub fn as_processes(
     scenario: &Scenario,
@@ -277,9 +292,16 @@ pub fn as_processes(
     control: bool,
     progress: bool,
     interrupted: &AtomicBool,
-) -> anyhow::Result<Outcome> {
+) -> anyhow::Result<(Outcome, CpuPlan)> {
     let members = twinlayer_orchestrator::members(scenario).len();
-    let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?;
+    // Members over Zenoh pay for the network, not for where they wake:
+    // they go where the operating system puts them unless told otherwise.
+    let plan = match (&placement.cpus, transport) {
+        (Cpus::Auto, Transport::Zenoh) => CpuPlan::os("where the operating system puts them (over Zenoh)"),
+        (cpus, _) => cpus::plan(scenario, cpus).map_err(crate::Invalid)?,
+    };
+    info!("processes: {}", plan.why);
+    let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?.on_cpus(plan.clone());
     if transport == Transport::Zenoh {
         let port = match placement.port {
             Some(port) => port,
@@ -317,5 +339,5 @@ pub fn as_processes(
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    Ok(outcome?)
+    Ok((outcome?, plan))
 }
