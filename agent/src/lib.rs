@@ -39,7 +39,8 @@ pub fn run<E: Endpoint>(
                 cfg.control(&state, Guidance::Reference { yt_next: r.yt_next, yt: r.yt })
             };
             let Ok(command) = command else { return role::failed(mb, k, go_on) };
-            mb.post(true, Member::ATTACKER, k, &Command { u: command.u })?;
+            // Counted: the adversary wakes once, for the last of the step's commands.
+            mb.post_counted(Member::ATTACKER, k, &Command { u: command.u })?;
             let (_, a): (_, Actuation) = role::receive(mb, Some(Member::ATTACKER), k, go_on)?;
             state = match cfg.actuate(&state, &command, a.ubar) {
                 Ok(s) => s,

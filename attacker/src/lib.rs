@@ -76,6 +76,8 @@ fn from_each<P: Payload, E: Endpoint>(
     got.fill(false);
     let mut missing = got.len();
     while missing > 0 {
+        // What is counted (the commands) wakes it only once all are in.
+        mb.expect(missing);
         let (from, value) = role::receive::<P, E>(mb, None, k, go_on)?;
         let Some(i) = topo.index_of(from.id).filter(|&i| from == member(topo.ids()[i]) && !got[i]) else {
             continue;

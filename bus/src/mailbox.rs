@@ -233,6 +233,17 @@ impl<E: Endpoint> Mailbox<E> {
         self.ep.expect(n);
     }
 
+    /// Sends `payload` for step `k` to `to`, counted (see [`Endpoint::send_counted`]).
+    pub fn post_counted<P: Payload>(&mut self, to: Member, k: u64, payload: &P) -> Result<(), SendError> {
+        let mut buf = std::mem::take(&mut self.scratch);
+        buf.clear();
+        payload.encode(&mut buf);
+        self.remember(to, P::KIND, k, &buf);
+        let sent = self.ep.send_counted(to, P::KIND, k, &buf);
+        self.scratch = buf;
+        sent
+    }
+
     /// Sends through the endpoint without ringing (see [`Endpoint::send_quiet`]).
     pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.remember(to, kind, k, payload);

@@ -538,6 +538,7 @@ impl<S: Supervisor> Drive<'_, S> {
         let steps = self.current.steps;
         let mut granted = 0;
         self.live.pace = (Instant::now(), 1);
+        let mut trial = Trial::new(self.sup.cpu_placements(), steps, self.opts.rate.is_some());
         for k in 1..=steps {
             // The boundary before step k: control requests, changes due, pause, pace.
             if let Boundary::End(e) = self.boundary(k, granted, &mut state, recorder)? {
@@ -564,6 +565,19 @@ impl<S: Supervisor> Drive<'_, S> {
             recorder.record(&state);
             if let Some(e) = recorder.journal_error() {
                 return Ok(Ending::Fault(format!("the record cannot be written: {e}")));
+            }
+            if let Some(t) = trial.as_mut() {
+                match t.stepped(k, tick_at.elapsed()) {
+                    Tried::Going => {}
+                    Tried::Next(i) => self.sup.use_cpus(i),
+                    Tried::Done(best) => {
+                        if best + 1 != t.rates.len() {
+                            self.sup.use_cpus(best);
+                        }
+                        self.sup.kept_cpus(best, &t.rates);
+                        trial = None;
+                    }
+                }
             }
             self.live.recorded(k);
             (self.progress)(k);
@@ -696,6 +710,60 @@ impl<S: Supervisor> Drive<'_, S> {
             Flow::Go => Handled::Respawned,
             Flow::End(e) => Handled::End(e),
         })
+    }
+}
+
+/// Steps each placement is timed for, after [`TRIAL_FROM`].
+pub const TRIAL_STEPS: u64 = 200;
+
+/// The step from which placements are timed (the first are start-up's).
+const TRIAL_FROM: u64 = 20;
+
+/// Timing the supervisor's placements on the CPUs, one after the other, for
+/// [`TRIAL_STEPS`] steps each; only the steps themselves are timed (not a
+/// pause between them), and the results do not depend on the placement.
+struct Trial {
+    n: usize,
+    /// Steps/s of each placement tried so far.
+    rates: Vec<f64>,
+    timed: Duration,
+    steps: u64,
+}
+
+/// Where a trial stands after a step.
+enum Tried {
+    Going,
+    /// Time placement i next.
+    Next(usize),
+    /// Every placement was timed: keep this one.
+    Done(usize),
+}
+
+impl Trial {
+    /// A trial of `n` placements in a run of `steps` steps; none when
+    /// there is nothing to choose, the run is too short for it to pay, or
+    /// paced (a paced step's time says nothing of the placement).
+    fn new(n: usize, steps: u64, paced: bool) -> Option<Self> {
+        let needed = TRIAL_FROM + n as u64 * TRIAL_STEPS;
+        (n > 1 && !paced && steps >= 4 * needed).then(|| Self { n, rates: Vec::new(), timed: Duration::ZERO, steps: 0 })
+    }
+
+    fn stepped(&mut self, k: u64, took: Duration) -> Tried {
+        if k < TRIAL_FROM {
+            return Tried::Going;
+        }
+        self.timed += took;
+        self.steps += 1;
+        if self.steps < TRIAL_STEPS {
+            return Tried::Going;
+        }
+        self.rates.push(self.steps as f64 / self.timed.as_secs_f64().max(1e-9));
+        (self.timed, self.steps) = (Duration::ZERO, 0);
+        if self.rates.len() < self.n {
+            return Tried::Next(self.rates.len());
+        }
+        let best = (0..self.n).max_by(|&a, &b| self.rates[a].total_cmp(&self.rates[b])).unwrap_or(0);
+        Tried::Done(best)
     }
 }
 

@@ -94,6 +94,8 @@ pub struct CpuPlan {
     pub hub: Option<usize>,
     /// The followers' CPUs, taken in turn by follower id.
     pub followers: Vec<usize>,
+    /// What it is, in a few words ("every process on CPU 1").
+    pub what: String,
     /// What was chosen and why, in a sentence.
     pub why: String,
 }
@@ -101,11 +103,16 @@ pub struct CpuPlan {
 impl CpuPlan {
     /// Every process where the operating system puts it.
     pub fn os(why: impl Into<String>) -> Self {
-        Self { hub: None, followers: Vec::new(), why: why.into() }
+        let what = "where the operating system puts them".to_owned();
+        Self { hub: None, followers: Vec::new(), why: why.into(), what }
     }
 
     fn over(cpus: &[usize], why: String) -> Self {
-        Self { hub: cpus.first().copied(), followers: cpus.to_vec(), why }
+        let what = match cpus {
+            [one] => format!("every process on CPU {one}"),
+            _ => format!("the hubs on CPU {}, the followers over CPUs {}", cpus[0], ranges(cpus)),
+        };
+        Self { hub: cpus.first().copied(), followers: cpus.to_vec(), what, why }
     }
 
     /// The CPU `m` runs on (`None`: anywhere).
@@ -148,10 +155,12 @@ pub fn restore(set: &CpuSet) {
 }
 
 /// The messages of one step in strict lockstep that wake their receiver,
-/// as (sender, receiver), in the order of the step's critical path for each
-/// follower: the ticks, the deliveries, the references, the commands and
-/// actuations, and the last done. Everything else is published before it
-/// is needed (see `Endpoint::send_quiet`) or counted (`send_counted`).
+/// as (sender, receiver): the ticks of the leader and the adversary, each
+/// follower's delivery, reference and actuation, the last of the commands
+/// and the last done (both counted: only the last of them wakes its
+/// receiver; here the last follower's). Everything else is published
+/// before it is needed (see `Endpoint::send_quiet`) or counted
+/// (`Endpoint::send_counted`): 3N + 4 with the twin layer.
 pub fn wakeups(s: &Scenario) -> Vec<(Member, Member)> {
     let (o, l, a) = (Member::ORCHESTRATOR, Member::LEADER, Member::ATTACKER);
     let mut w = vec![(o, l), (o, a)];
@@ -162,11 +171,10 @@ pub fn wakeups(s: &Scenario) -> Vec<(Member, Member)> {
         } else {
             w.push((a, g));
         }
-        w.extend([(g, a), (a, g)]);
+        w.push((a, g));
     }
-    // The last done of the step (an agent's, last on the critical path).
     if let Some(&id) = s.topology.ids().last() {
-        w.push((Member::agent(id), o));
+        w.extend([(Member::agent(id), a), (Member::agent(id), o)]);
     }
     w
 }
@@ -210,9 +218,16 @@ pub fn crossings(s: &Scenario, plan: &CpuPlan) -> usize {
 
 /// Decides where `s`'s processes run.
 pub fn plan(s: &Scenario, cpus: &Cpus) -> Result<CpuPlan, String> {
+    Ok(candidates(s, cpus)?.swap_remove(0))
+}
+
+/// The placements to try for `s`, the predicted best first: one but for
+/// `--cpus auto` on more than one CPU, where the clock times both (one CPU,
+/// spread) and keeps the faster.
+pub fn candidates(s: &Scenario, cpus: &Cpus) -> Result<Vec<CpuPlan>, String> {
     let allowed = allowed();
     let list = match cpus {
-        Cpus::Os => return Ok(CpuPlan::os("where the operating system puts them (--cpus os)")),
+        Cpus::Os => return Ok(vec![CpuPlan::os("where the operating system puts them (--cpus os)")]),
         Cpus::List(list) => list,
         Cpus::Auto => return Ok(auto(s, &allowed)),
     };
@@ -227,58 +242,51 @@ pub fn plan(s: &Scenario, cpus: &Cpus) -> Result<CpuPlan, String> {
             ranges(list)
         ),
     };
-    Ok(CpuPlan::over(list, why))
+    Ok(vec![CpuPlan::over(list, why)])
 }
 
-/// `--cpus auto`: measures the hop on each CPU and between two, and takes
-/// the placement with the shorter predicted step.
-fn auto(s: &Scenario, allowed: &[usize]) -> CpuPlan {
+/// `plan`'s sentence once the clock timed the candidates: `rates` their steps/s.
+pub fn timed(plans: &[CpuPlan], best: usize, rates: &[f64], steps: u64) -> String {
+    let each: Vec<String> = plans.iter().zip(rates).map(|(p, r)| format!("{r:.0} steps/s with {}", p.what)).collect();
+    format!("{} (--cpus auto, timed {steps} steps each: {})", plans[best].what, each.join("; "))
+}
+
+/// `--cpus auto`: measures the hop on each CPU and between two, and puts
+/// the placement with the shorter predicted step first.
+fn auto(s: &Scenario, allowed: &[usize]) -> Vec<CpuPlan> {
     if allowed.len() < 2 {
-        return CpuPlan::os(format!(
-            "where the operating system puts them: this process may run on {}",
-            ranges(allowed)
-        ));
+        let why = format!("where the operating system puts them: this process may run on {}", ranges(allowed));
+        return vec![CpuPlan::os(why)];
     }
     let budget = Duration::from_millis(4);
     // The least busy CPU is the one whose hop is cheapest now.
     let same: Vec<(usize, f64)> = allowed.iter().filter_map(|&c| probe(c, c, budget).map(|h| (c, h))).collect();
+    let unmeasured = || vec![CpuPlan::os("where the operating system puts them: the hop could not be measured")];
     let Some(&(best, same_cost)) = same.iter().min_by(|a, b| a.1.total_cmp(&b.1)) else {
-        return CpuPlan::os("where the operating system puts them: the hop could not be measured");
+        return unmeasured();
     };
     let other = allowed.iter().copied().find(|&c| c != best).unwrap_or(best);
     let Some(cross) = probe(best, other, budget * 4) else {
-        return CpuPlan::os("where the operating system puts them: the hop could not be measured");
+        return unmeasured();
     };
     let hops = Hops { same: same_cost, cross };
     // Spread with the hub on the least busy CPU.
     let mut spread = vec![best];
     spread.extend(allowed.iter().copied().filter(|&c| c != best));
-    let one = CpuPlan::over(&[best], String::new());
-    let many = CpuPlan::over(&spread, String::new());
+    let (mut one, mut many) = (CpuPlan::over(&[best], String::new()), CpuPlan::over(&spread, String::new()));
     let (t_one, t_many) = (predicted_step(s, &one, hops), predicted_step(s, &many, hops));
     let us = |t: f64| t * 1e6;
-    let measured = format!("a hop costs {:.1} µs on one CPU, {:.1} µs across", us(hops.same), us(hops.cross));
-    if t_one <= t_many {
-        CpuPlan::over(
-            &[best],
-            format!(
-                "every process on CPU {best} (--cpus auto: {measured}; predicted {:.0} µs a step on one CPU, {:.0} spread over {})",
-                us(t_one),
-                us(t_many),
-                ranges(&spread)
-            ),
-        )
-    } else {
-        CpuPlan::over(
-            &spread,
-            format!(
-                "the hubs on CPU {best}, the followers over CPUs {}, each twin beside its agent (--cpus auto: {measured}; predicted {:.0} µs a step spread, {:.0} on one CPU)",
-                ranges(&spread),
-                us(t_many),
-                us(t_one)
-            ),
-        )
-    }
+    let predicted = format!(
+        "a hop costs {:.1} µs on one CPU, {:.1} µs across; predicted from the wake-ups alone: {:.0} µs a step on one CPU, {:.0} spread over {}",
+        us(hops.same),
+        us(hops.cross),
+        us(t_one),
+        us(t_many),
+        ranges(&spread)
+    );
+    one.why = format!("{} (--cpus auto: {predicted})", one.what);
+    many.why = format!("{} (--cpus auto: {predicted})", many.what);
+    if t_one <= t_many { vec![one, many] } else { vec![many, one] }
 }
 
 /// `0-3,5` for [0, 1, 2, 3, 5].
@@ -398,7 +406,7 @@ mod tests {
     #[test]
     fn wakeups_and_crossings() {
         let s = paper();
-        assert_eq!(wakeups(&s).len(), 4 * 4 + 3);
+        assert_eq!(wakeups(&s).len(), 3 * 4 + 4);
         let one = CpuPlan::over(&[1], String::new());
         assert_eq!(crossings(&s, &one), 0);
         let two = CpuPlan::over(&[0, 1], String::new());
@@ -408,11 +416,12 @@ mod tests {
         assert_eq!(two.cpu_of(Member::LEADER), Some(0));
         assert_eq!(two.cpu_of(Member::ATTACKER), Some(0));
         assert_eq!(two.cpu_of(Member::agent(1)), Some(1));
-        // Followers 1 and 3 on CPU 1: their deliveries, commands and actuations cross.
-        assert_eq!(crossings(&s, &two), 2 * 3);
+        // Followers 1 and 3 on CPU 1: their deliveries and actuations cross
+        // (the last command and done are follower 4's, on CPU 0).
+        assert_eq!(crossings(&s, &two), 2 * 2);
         let hops = Hops { same: 3e-6, cross: 35e-6 };
         let (t1, t2) = (predicted_step(&s, &one, hops), predicted_step(&s, &two, hops));
-        assert!((t1 - 19.0 * 3e-6).abs() < 1e-12, "{t1}");
+        assert!((t1 - 16.0 * 3e-6).abs() < 1e-12, "{t1}");
         assert!(t2 > t1, "small systems are faster on one CPU: {t2} vs {t1}");
     }
 

@@ -183,6 +183,20 @@ impl Endpoint for ProcessEndpoint {
         }
     }
 
+    fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        match self {
+            Self::Ipc(e) => e.send_counted(to, kind, k, payload),
+            Self::Zenoh(e) => e.send_counted(to, kind, k, payload),
+        }
+    }
+
+    fn expect(&mut self, n: usize) {
+        match self {
+            Self::Ipc(e) => e.expect(n),
+            Self::Zenoh(e) => e.expect(n),
+        }
+    }
+
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         match self {
             Self::Ipc(e) => e.recv(timeout),
@@ -337,8 +351,10 @@ pub struct ProcessSupervisor {
     /// after them.
     services: Vec<Services>,
     node: Option<RunNode>,
-    /// Where its processes run on this host's CPUs.
+    /// Where its processes run on this host's CPUs, and the placements to
+    /// time (the first in force at the start).
     cpus: CpuPlan,
+    candidates: Vec<CpuPlan>,
     /// The clock thread's CPUs before the run pinned it, given back at the end.
     clock_cpus: Option<rustix::thread::CpuSet>,
 }
@@ -398,16 +414,46 @@ impl ProcessSupervisor {
             services: Vec::new(),
             node: Some(node),
             cpus: CpuPlan::os("where the operating system puts them"),
+            candidates: Vec::new(),
             clock_cpus: None,
         })
     }
 
-    /// Places the run's processes on this host's CPUs as `plan` says: each
-    /// member as it is started (and started again), the clock (the calling
-    /// thread) from when the run opens until the supervisor is dropped.
-    pub fn on_cpus(mut self, plan: CpuPlan) -> Self {
-        self.cpus = plan;
+    /// Places the run's processes on this host's CPUs as the first of
+    /// `plans` says: each member as it is started (and started again), the
+    /// clock (the calling thread) from when the run opens until the
+    /// supervisor is dropped. With more than one, the clock times each and
+    /// the fastest is kept ([`Supervisor::cpu_placements`]).
+    pub fn on_cpus(mut self, mut plans: Vec<CpuPlan>) -> Self {
+        if let Some(first) = plans.first() {
+            self.cpus = first.clone();
+        }
+        if plans.len() < 2 {
+            plans.clear();
+        }
+        self.candidates = plans;
         self
+    }
+
+    /// Where the processes ran on the CPUs, and why.
+    pub fn cpu_plan(&self) -> &CpuPlan {
+        &self.cpus
+    }
+
+    /// Puts the clock thread and every member process started here where `self.cpus` says.
+    fn repin(&mut self) {
+        if let Some(cpu) = self.cpus.cpu_of(Member::ORCHESTRATOR)
+            && let Err(e) = crate::cpus::pin(None, cpu)
+        {
+            warn!(cpu, "cannot place the clock on its CPU: {e}");
+        }
+        for (m, p) in &self.procs {
+            if let (Some(cpu), Process::Child(c)) = (self.cpus.cpu_of(*m), p)
+                && let Err(e) = crate::cpus::pin(Some(c.id()), cpu)
+            {
+                warn!(member = %m, cpu, "cannot place it on its CPU: {e}");
+            }
+        }
     }
 
     /// Members talk over Zenoh, through a router this process runs on
@@ -917,6 +963,25 @@ impl Supervisor for ProcessSupervisor {
                 std::fs::read_to_string(format!("/proc/{}/status", p.id())).map_or(0, |s| voluntary_switches_of(&s))
             })
             .sum::<u64>()
+    }
+
+    fn cpu_placements(&self) -> usize {
+        self.candidates.len().max(1)
+    }
+
+    fn use_cpus(&mut self, i: usize) {
+        if let Some(plan) = self.candidates.get(i) {
+            self.cpus = plan.clone();
+            self.repin();
+        }
+    }
+
+    fn kept_cpus(&mut self, i: usize, rates: &[f64]) {
+        if let Some(plan) = self.candidates.get(i) {
+            self.cpus = plan.clone();
+            self.cpus.why = crate::cpus::timed(&self.candidates, i, rates, crate::clock::TRIAL_STEPS);
+            info!("processes: {}", self.cpus.why);
+        }
     }
 
     fn adopt(&mut self, member: Member, pid: u32) -> Result<(), String> {

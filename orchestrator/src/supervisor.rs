@@ -124,6 +124,24 @@ pub trait Supervisor {
         0
     }
 
+    /// How many placements of its processes on the CPUs the supervisor
+    /// would have the clock try (`run --cpus auto`): 1 (the default) for
+    /// none to try. The first is in force at the start.
+    fn cpu_placements(&self) -> usize {
+        1
+    }
+
+    /// Moves the processes to placement `i` (of [`Supervisor::cpu_placements`]).
+    fn use_cpus(&mut self, i: usize) {
+        let _ = i;
+    }
+
+    /// The clock tried every placement for as many steps and keeps `i`;
+    /// `rates` are the steps/s each made.
+    fn kept_cpus(&mut self, i: usize, rates: &[f64]) {
+        let _ = (i, rates);
+    }
+
     /// Takes over `member`, started by hand as process `pid`, to watch it.
     fn adopt(&mut self, member: Member, pid: u32) -> Result<(), String> {
         let _ = (member, pid);

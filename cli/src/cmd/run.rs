@@ -296,12 +296,12 @@ pub fn as_processes(
     let members = twinlayer_orchestrator::members(scenario).len();
     // Members over Zenoh pay for the network, not for where they wake:
     // they go where the operating system puts them unless told otherwise.
-    let plan = match (&placement.cpus, transport) {
-        (Cpus::Auto, Transport::Zenoh) => CpuPlan::os("where the operating system puts them (over Zenoh)"),
-        (cpus, _) => cpus::plan(scenario, cpus).map_err(crate::Invalid)?,
+    let plans = match (&placement.cpus, transport) {
+        (Cpus::Auto, Transport::Zenoh) => vec![CpuPlan::os("where the operating system puts them (over Zenoh)")],
+        (cpus, _) => cpus::candidates(scenario, cpus).map_err(crate::Invalid)?,
     };
-    info!("processes: {}", plan.why);
-    let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?.on_cpus(plan.clone());
+    info!("processes: {}", plans[0].why);
+    let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?.on_cpus(plans);
     if transport == Transport::Zenoh {
         let port = match placement.port {
             Some(port) => port,
@@ -339,5 +339,5 @@ pub fn as_processes(
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    Ok((outcome?, plan))
+    Ok((outcome?, sup.cpu_plan().clone()))
 }
