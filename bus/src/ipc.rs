@@ -546,15 +546,16 @@ impl Own {
     }
 }
 
-/// When a send rings its receiver's bell although the sender asked for a
-/// quiet one ([`Endpoint::send_quiet`]). A quiet message relies on a later
-/// one to the same receiver, or to whoever wakes it; a host's gateway
-/// (`crate::gateway`) forwards only what a ring woke it for, and the later
-/// message may cross on another host's. So a member beside a gateway on a
-/// host of its own rings every send; the clock rings what goes to members
-/// on other hosts; the members on the orchestrator's host stay quiet, since
-/// the clock's ringing tick to the same receiver follows each of their
-/// quiet messages to another host.
+/// When a send rings its receiver at once although the sender asked for a
+/// quiet or counted one ([`Endpoint::send_quiet`], [`Endpoint::send_counted`]).
+/// A quiet message relies on a later one to the same receiver, or to
+/// whoever wakes it; a host's gateway (`crate::gateway`) forwards only what
+/// a ring woke it for, counts nothing, and the later message may cross on
+/// another host's. So a member beside a gateway on a host of its own rings
+/// every send; the clock rings what goes to members on other hosts; the
+/// members on the orchestrator's host stay as asked, since their quiet
+/// messages go only to the adversary (and the clock's ringing tick to it
+/// follows each) and their counted ones only to the clock.
 #[derive(Debug, Clone, Default)]
 pub enum Ringing {
     /// Quiet where asked (one host).

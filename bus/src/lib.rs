@@ -2,10 +2,11 @@
 //! travels (DESIGN.md §2–3, §7–8).
 //!
 //! Every process has one *inbox*: a publish-subscribe service of `[f64]`
-//! slices with a [`msg::Header`] (`#[repr(C)]`, zero-copy), and a *bell*: an
-//! event service that senders ring after publishing, so that a receiver
-//! blocks on exactly one listener. Values travel as f64 bit patterns, so what
-//! arrives is what was sent, to the last bit.
+//! slices with a [`msg::Header`] (`#[repr(C)]`, zero-copy), and a
+//! *doorbell* ([`doorbell`]): a futex word in shared memory that senders
+//! ring after publishing, so that a receiver blocks on exactly one word, for
+//! one system call. Values travel as f64 bit patterns, so what arrives is
+//! what was sent, to the last bit.
 //!
 //! # Layout
 //!

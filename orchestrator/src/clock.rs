@@ -714,20 +714,21 @@ impl<S: Supervisor> Drive<'_, S> {
 }
 
 /// Steps each placement is timed for, after [`TRIAL_FROM`].
-pub const TRIAL_STEPS: u64 = 200;
+pub const TRIAL_STEPS: u64 = 100;
 
 /// The step from which placements are timed (the first are start-up's).
 const TRIAL_FROM: u64 = 20;
 
 /// Timing the supervisor's placements on the CPUs, one after the other, for
 /// [`TRIAL_STEPS`] steps each; only the steps themselves are timed (not a
-/// pause between them), and the results do not depend on the placement.
+/// pause between them), by their median (a step the machine delayed does
+/// not decide), and the results do not depend on the placement.
 struct Trial {
     n: usize,
-    /// Steps/s of each placement tried so far.
+    /// Steps/s of each placement tried so far (1 / its median step).
     rates: Vec<f64>,
-    timed: Duration,
-    steps: u64,
+    /// The steps of the placement being timed.
+    took: Vec<Duration>,
 }
 
 /// Where a trial stands after a step.
@@ -745,20 +746,21 @@ impl Trial {
     /// paced (a paced step's time says nothing of the placement).
     fn new(n: usize, steps: u64, paced: bool) -> Option<Self> {
         let needed = TRIAL_FROM + n as u64 * TRIAL_STEPS;
-        (n > 1 && !paced && steps >= 4 * needed).then(|| Self { n, rates: Vec::new(), timed: Duration::ZERO, steps: 0 })
+        (n > 1 && !paced && steps >= 4 * needed).then(|| Self { n, rates: Vec::new(), took: Vec::new() })
     }
 
     fn stepped(&mut self, k: u64, took: Duration) -> Tried {
         if k < TRIAL_FROM {
             return Tried::Going;
         }
-        self.timed += took;
-        self.steps += 1;
-        if self.steps < TRIAL_STEPS {
+        self.took.push(took);
+        if (self.took.len() as u64) < TRIAL_STEPS {
             return Tried::Going;
         }
-        self.rates.push(self.steps as f64 / self.timed.as_secs_f64().max(1e-9));
-        (self.timed, self.steps) = (Duration::ZERO, 0);
+        self.took.sort_unstable();
+        let median = self.took[self.took.len() / 2];
+        self.rates.push(1.0 / median.as_secs_f64().max(1e-9));
+        self.took.clear();
         if self.rates.len() < self.n {
             return Tried::Next(self.rates.len());
         }

@@ -69,6 +69,18 @@ impl FromStr for Cpus {
     }
 }
 
+impl Cpus {
+    /// Refuses CPUs this process may not run on (before anything is started).
+    pub fn check(&self) -> Result<(), String> {
+        let Self::List(list) = self else { return Ok(()) };
+        let allowed = allowed();
+        match list.iter().find(|c| !allowed.contains(c)) {
+            Some(c) => Err(format!("CPU {c} is not one this process may run on (it may run on {})", ranges(&allowed))),
+            None => Ok(()),
+        }
+    }
+}
+
 /// The CPUs this process may run on.
 pub fn allowed() -> Vec<usize> {
     match sched_getaffinity(None) {
@@ -231,9 +243,7 @@ pub fn candidates(s: &Scenario, cpus: &Cpus) -> Result<Vec<CpuPlan>, String> {
         Cpus::List(list) => list,
         Cpus::Auto => return Ok(auto(s, &allowed)),
     };
-    if let Some(c) = list.iter().find(|c| !allowed.contains(c)) {
-        return Err(format!("CPU {c} is not one this process may run on (it may run on {})", ranges(&allowed)));
-    }
+    cpus.check()?;
     let why = match list.len() {
         1 => format!("every process on CPU {} (--cpus)", list[0]),
         _ => format!(
@@ -248,7 +258,7 @@ pub fn candidates(s: &Scenario, cpus: &Cpus) -> Result<Vec<CpuPlan>, String> {
 /// `plan`'s sentence once the clock timed the candidates: `rates` their steps/s.
 pub fn timed(plans: &[CpuPlan], best: usize, rates: &[f64], steps: u64) -> String {
     let each: Vec<String> = plans.iter().zip(rates).map(|(p, r)| format!("{r:.0} steps/s with {}", p.what)).collect();
-    format!("{} (--cpus auto, timed {steps} steps each: {})", plans[best].what, each.join("; "))
+    format!("{} (--cpus auto, timed {steps} steps each, by the median step: {})", plans[best].what, each.join("; "))
 }
 
 /// `--cpus auto`: measures the hop on each CPU and between two, and puts

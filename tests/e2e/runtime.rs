@@ -778,3 +778,77 @@ fn a_second_user_can_neither_read_nor_disturb_a_run() {
     assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")), "the trajectory changed");
     assert_clean(&w, &id);
 }
+
+/// The CPUs this test process may run on, from /proc (as `0-1`, `3`, …).
+fn allowed_cpus() -> Vec<usize> {
+    let status = read(std::path::Path::new("/proc/self/status"));
+    let list = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap().trim().to_owned();
+    let mut cpus = Vec::new();
+    for part in list.split(',') {
+        match part.split_once('-') {
+            Some((a, b)) => cpus.extend(a.parse::<usize>().unwrap()..=b.parse().unwrap()),
+            None => cpus.push(part.parse().unwrap()),
+        }
+    }
+    cpus
+}
+
+/// Guards placement on the CPUs (`run --cpus`): the trajectory is the sim's
+/// for every placement — one CPU, spread, the operating system's, and
+/// `auto`, which times two placements and moves every process mid-run —
+/// also under chaos; the members really run where they were put (their
+/// affinity, read from /proc while the run is live); the summary says where
+/// and why; and a CPU this process may not use is refused before anything
+/// is made.
+#[test]
+fn every_placement_keeps_the_trajectory() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper", "--steps", "2000", "--out", "sim"]).status.success());
+    let want = read(&w.path("sim/trajectory.csv"));
+    let cpus = allowed_cpus();
+    let (one, all) = (cpus[cpus.len() - 1].to_string(), format!("{}-{}", cpus[0], cpus[cpus.len() - 1]));
+    let cases: &[&[&str]] = &[
+        &["--cpus", "auto"],
+        &["--cpus", "os"],
+        &["--cpus", &one],
+        &["--cpus", &all],
+        &["--cpus", &one, "--chaos", "150"],
+        &["--cpus", "auto", "--chaos", "300"],
+    ];
+    for (i, extra) in cases.iter().enumerate() {
+        let out = format!("r{i}");
+        let mut args = vec!["-q", "run", "paper", "--steps", "2000", "--out", &out];
+        args.extend_from_slice(extra);
+        let o = w.run(&args);
+        assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+        assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{extra:?}: the trajectory changed");
+        let placed = json(&w.path(&format!("{out}/summary.json")))["performance"]["cpus"].as_str().unwrap().to_owned();
+        match extra[1] {
+            "auto" if cpus.len() > 1 => assert!(placed.contains("timed 100 steps each"), "{placed}"),
+            "os" => assert!(placed.contains("operating system"), "{placed}"),
+            c if c == one => assert!(placed.starts_with(&format!("every process on CPU {one}")), "{placed}"),
+            _ => {}
+        }
+        assert!(read(&w.path(&format!("{out}/summary.md"))).contains(&placed));
+        assert_clean(&w, &run_id(&w, &out));
+    }
+    // Where the members are: every one on the CPU asked for.
+    let run = start(&w, &["-q", "run", "paper", "--rate", "200", "--cpus", &one, "--out", "live"], &[]);
+    wait_until_stepping(&w, "live");
+    for member in ["leader", "attacker", "twin-1", "agent-4"] {
+        let (pid, _) = member_of(&w, "live", member).expect("the member runs");
+        let status = read(std::path::Path::new(&format!("/proc/{pid}/status")));
+        let on = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap().trim().to_owned();
+        assert_eq!(on, one, "{member}");
+    }
+    assert!(ctl_ok(&w, "live", &["stop"]));
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&w, &run_id(&w, "live"));
+    // A CPU this process may not run on: refused, nothing made.
+    let o = w.run(&["-q", "run", "paper", "--cpus", "1000", "--out", "refused"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("CPU 1000 is not one this process may run on"), "{}", stderr(&o));
+    assert!(!w.path("refused").exists());
+}

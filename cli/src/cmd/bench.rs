@@ -1,6 +1,8 @@
 //! `twinlayer bench`: whole-system steps/s, in process and as separate
-//! processes, beside the wake-up cost measured on the same machine in the
-//! same run, and the bounds that cost implies (DESIGN.md §8).
+//! processes placed by `--cpus auto` and by the operating system, beside the
+//! hop between two processes measured on one CPU and across two in the same
+//! run, the protocol's and the measured wake-ups of a step, and the bound
+//! those imply (DESIGN.md §8).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -34,7 +36,8 @@ pub struct BenchArgs {
     /// Follower counts to measure.
     #[arg(long, value_delimiter = ',', default_value = "4,16,64")]
     pub sizes: Vec<u32>,
-    /// Steps per run (default: 2000 for N ≤ 8, 1000 up to 32, 500 above).
+    /// Steps per run (default 2000: enough for `--cpus auto` to time one
+    /// CPU against spread before it settles).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
     /// Round trips of the wake-up ping-pong.
@@ -290,11 +293,8 @@ fn print_rows(rows: &[Row], window: u64, hops: Hops) {
 /// The system of `n` followers, for as many steps as `args` asks (by default
 /// fewer for larger systems).
 fn bench_scenario(n: u32, args: &BenchArgs) -> anyhow::Result<Scenario> {
-    let steps = args.steps.unwrap_or(match n {
-        0..=8 => 2000,
-        9..=32 => 1000,
-        _ => 500,
-    });
+    // Long enough for `--cpus auto` to time its placements (DESIGN.md §8).
+    let steps = args.steps.unwrap_or(2000);
     let text = scenario_text(n);
     Ok(scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?)
 }

@@ -213,6 +213,7 @@ pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
 /// Runs the scenario as separate processes and writes the run folder.
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.sim.scenario)?;
+    args.cpus.check().map_err(crate::Invalid)?;
     // The runs' folder is checked before the run folder is made.
     twinlayer_bus::ipc::secure_root()?;
     let dir = RunDir::create(args.sim.out.as_deref(), &scenario.name, args.sim.force)?;
