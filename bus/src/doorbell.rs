@@ -73,6 +73,9 @@ struct Slot {
     count: AtomicU32,
     /// The count at which a counted message rings (wrapping).
     target: AtomicU32,
+    /// Gateways standing in for the member (it is on another host): a ring
+    /// then also rings its iceoryx2 event, which is what they wait on.
+    proxied: AtomicU32,
 }
 
 /// A mapped page; unmapped when dropped.
@@ -233,6 +236,19 @@ impl Doorbell {
         }
     }
 
+    /// Whether a gateway stands in for the owner ([`Doorbell::stand_in`]).
+    pub fn proxied(&self) -> bool {
+        self.slot().proxied.load(Ordering::SeqCst) > 0
+    }
+
+    /// Says, until the guard is dropped, that a gateway stands in for the
+    /// owner: senders then ring its iceoryx2 event too. Call it before
+    /// subscribing to the owner's inbox.
+    pub fn stand_in(&self) -> StandIn {
+        self.slot().proxied.fetch_add(1, Ordering::SeqCst);
+        StandIn(self.clone())
+    }
+
     /// Whether one of this process's signal handlers rang since the last
     /// call (a wait that a signal ended without a message should hand
     /// control back, so that the caller looks at why).
@@ -263,6 +279,16 @@ fn ring(s: &Slot) {
     fence(Ordering::SeqCst);
     if s.sleepers.load(Ordering::SeqCst) > 0 {
         let _ = futex::wake(&s.seq, futex::Flags::empty(), i32::MAX as u32);
+    }
+}
+
+/// A gateway standing in for a doorbell's owner ([`Doorbell::stand_in`]).
+#[derive(Debug)]
+pub struct StandIn(Doorbell);
+
+impl Drop for StandIn {
+    fn drop(&mut self) {
+        self.0.slot().proxied.fetch_sub(1, Ordering::SeqCst);
     }
 }
 
@@ -321,6 +347,23 @@ mod tests {
         let seen = bell.seq();
         other.ring_counted();
         assert_ne!(bell.seq(), seen, "with nothing awaited, each rings");
+    }
+
+    /// Guards the stand-in flag: raised while a gateway's guard lives, by
+    /// every guard, and lowered when the last is dropped.
+    #[test]
+    fn a_stand_in_is_seen_while_it_lasts() {
+        let path = bell_path("proxied");
+        let bell = Doorbell::create(&path).unwrap();
+        let other = Doorbell::open(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(!other.proxied());
+        let (a, b) = (bell.stand_in(), bell.stand_in());
+        assert!(other.proxied());
+        drop(a);
+        assert!(other.proxied());
+        drop(b);
+        assert!(!other.proxied());
     }
 
     /// Guards the file: a doorbell is its owner's only, an existing file is

@@ -6,7 +6,6 @@
 //! creates every service up front, sized for the run (DESIGN.md §8: the
 //! creator fixes the limits); members only open them.
 
-use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -481,10 +480,8 @@ impl<S: iceoryx2::service::Service> Peer<S> {
     }
 
     /// Publishes `header` and `payload` as they are, then rings as `ring`
-    /// says: the doorbell, which wakes the member, and the bell, which
-    /// wakes a gateway standing in for it if it is on another host (a
-    /// member listens on no bell, and a bell without listeners costs no
-    /// system call).
+    /// says: the doorbell, which wakes the member, and the bell if a
+    /// gateway stands in for it (it is on another host; the doorbell says so).
     pub(crate) fn publish(&self, header: Header, payload: &[f64], ring: Ring) -> Result<(), crate::transport::Cause> {
         let mut sample = self.publisher.loan_slice_uninit(payload.len()).map_err(cause)?;
         *sample.user_header_mut() = header;
@@ -494,7 +491,9 @@ impl<S: iceoryx2::service::Service> Peer<S> {
             Ring::Counted => self.doorbell.ring_counted(),
             Ring::Now => self.doorbell.ring(),
         }
-        self.notifier.notify().map_err(cause)?;
+        if self.doorbell.proxied() {
+            self.notifier.notify().map_err(cause)?;
+        }
         Ok(())
     }
 }
@@ -505,6 +504,7 @@ pub(crate) struct Own {
     pub(crate) subscriber: Subscriber<ipc::Service, [f64], Header>,
     pub(crate) listener: Listener<ipc::Service>,
     _services: (Inbox, Bell),
+    _stand_in: crate::doorbell::StandIn,
 }
 
 /// The receiving side of one member's own endpoint: its inbox and doorbell.
@@ -532,6 +532,8 @@ impl Own {
     /// Opens a subscriber to `m`'s inbox and a listener to its bell on `node`.
     pub(crate) fn open(node: &Node<ipc::Service>, m: Member) -> Result<Self, OpenError> {
         let services = open_services(node, m)?;
+        // Before subscribing: what is published from then on rings the bell too.
+        let stand_in = open_doorbell(node.config(), m)?.stand_in();
         let err = |what, source| OpenError::Service { what, member: m, source };
         let taken = |what| OpenError::Taken { what, member: m, limit: SUBSCRIBERS };
         let subscriber = services.0.subscriber_builder().create().map_err(|e| match e {
@@ -542,7 +544,7 @@ impl Own {
             ListenerCreateError::ExceedsMaxSupportedListeners => taken("listener"),
             e => err("listener", cause(e)),
         })?;
-        Ok(Self { subscriber, listener, _services: services })
+        Ok(Self { subscriber, listener, _services: services, _stand_in: stand_in })
     }
 }
 
@@ -567,12 +569,57 @@ pub enum Ringing {
     To(std::sync::Arc<std::sync::RwLock<std::collections::BTreeSet<Member>>>),
 }
 
+/// The ports to an endpoint's peers, found by member without hashing:
+/// the orchestrator, the leader, the adversary, then each follower's twin
+/// and agent by id, in a vector (ids beyond [`Peers::DENSE`] in a list).
+#[derive(Default)]
+struct Peers {
+    dense: Vec<Option<Peer>>,
+    other: Vec<(Member, Peer)>,
+}
+
+impl Peers {
+    /// Follower ids kept in the vector.
+    const DENSE: u32 = 4096;
+
+    fn slot(m: Member) -> Option<usize> {
+        use crate::msg::Role;
+        let follower = |offset: usize| (1..=Self::DENSE).contains(&m.id).then(|| 3 + 2 * (m.id as usize - 1) + offset);
+        match m.role {
+            Role::Orchestrator => Some(0),
+            Role::Leader => Some(1),
+            Role::Attacker => Some(2),
+            Role::Twin => follower(0),
+            Role::Agent => follower(1),
+        }
+    }
+
+    fn get(&self, m: Member) -> Option<&Peer> {
+        match Self::slot(m) {
+            Some(i) => self.dense.get(i).and_then(Option::as_ref),
+            None => self.other.iter().find(|(p, _)| *p == m).map(|(_, peer)| peer),
+        }
+    }
+
+    fn insert(&mut self, m: Member, peer: Peer) {
+        match Self::slot(m) {
+            Some(i) => {
+                if self.dense.len() <= i {
+                    self.dense.resize_with(i + 1, || None);
+                }
+                self.dense[i] = Some(peer);
+            }
+            None => self.other.push((m, peer)),
+        }
+    }
+}
+
 /// A member's endpoint over iceoryx2.
 pub struct IpcEndpoint {
     me: Member,
     incarnation: u32,
     max_len: usize,
-    peers: HashMap<Member, Peer>,
+    peers: Peers,
     own: Inboxed,
     ringing: Ringing,
     malformed: u64,
@@ -616,7 +663,7 @@ impl IpcEndpoint {
             me,
             incarnation,
             max_len,
-            peers: HashMap::new(),
+            peers: Peers::default(),
             own,
             ringing: Ringing::AsAsked,
             malformed: 0,
@@ -648,12 +695,16 @@ impl IpcEndpoint {
 
     /// Opens the ports to `to` now rather than at the first send.
     pub fn connect(&mut self, to: Member) -> Result<(), OpenError> {
-        if self.peers.contains_key(&to) {
-            return Ok(());
+        self.peer(to).map(|_| ())
+    }
+
+    /// The ports to `to`, opened at the first call.
+    fn peer(&mut self, to: Member) -> Result<&Peer, OpenError> {
+        if self.peers.get(to).is_none() {
+            let peer = Peer::open(&self.node, to, self.max_len)?;
+            self.peers.insert(to, peer);
         }
-        let peer = Peer::open(&self.node, to, self.max_len)?;
-        self.peers.insert(to, peer);
-        Ok(())
+        Ok(self.peers.get(to).expect("just opened"))
     }
 
     fn take(&mut self) -> Result<Option<Message>, RecvError> {
@@ -694,6 +745,10 @@ impl Endpoint for IpcEndpoint {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
+        // Most calls find a message at once: no clock read for them.
+        if let Some(m) = self.take()? {
+            return Ok(Some(m));
+        }
         let deadline = Instant::now() + timeout;
         let bell = self.own.doorbell.clone();
         loop {
@@ -731,13 +786,11 @@ impl IpcEndpoint {
     /// or hostile sender could put into an inbox (the conformance tests).
     #[cfg(test)]
     pub(crate) fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), SendError> {
-        self.connect(to)?;
-        let peer = self.peers.get(&to).expect("just connected");
+        let peer = self.peer(to)?;
         peer.publish(header, payload, Ring::Now).map_err(|source| SendError::Failed { kind: Kind::Tick, to, source })
     }
 
     fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: Ring) -> Result<(), SendError> {
-        self.connect(to)?;
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
         // What goes to a gateway (or may: from a host of its own) rings at
         // once: the gateway forwards what it is woken for, and counts nothing.
@@ -747,7 +800,7 @@ impl IpcEndpoint {
             Ringing::To(remote) => remote.read().is_ok_and(|r| r.contains(&to)),
         };
         let ring = if proxied { Ring::Now } else { ring };
-        let peer = self.peers.get(&to).expect("just connected");
+        let peer = self.peer(to)?;
         peer.publish(header, payload, ring).map_err(|source| SendError::Failed { kind, to, source })
     }
 }

@@ -162,10 +162,16 @@ impl<E: Endpoint> Mailbox<E> {
         }
         self.newest = self.newest.max(k);
         let oldest = self.newest.saturating_sub(self.depth);
+        // What falls out of the history lends its buffer to what comes in:
+        // no allocation per message once the history is full.
+        let mut spare = None;
         while self.history.front().is_some_and(|s| s.k < oldest) {
-            self.history.pop_front();
+            spare = self.history.pop_front().map(|s| s.payload);
         }
-        self.history.push_back(Sent { to, kind, k, payload: payload.to_vec() });
+        let mut kept = spare.unwrap_or_default();
+        kept.clear();
+        kept.extend_from_slice(payload);
+        self.history.push_back(Sent { to, kind, k, payload: kept });
     }
 
     /// Resends to `to` everything kept for steps ≥ `from_k` (ringing).
@@ -332,20 +338,21 @@ impl<E: Endpoint> Mailbox<E> {
             return Ok(m);
         }
         // go_on() is asked at every quiet poll, and at least once a poll
-        // period even while unwanted messages keep arriving.
-        let mut asked = Instant::now();
+        // period even while unwanted messages keep arriving (timed from the
+        // first of them: a wait that gets its message at once reads no clock).
+        let mut asked: Option<Instant> = None;
         loop {
-            if asked.elapsed() >= self.poll {
+            if asked.is_some_and(|at| at.elapsed() >= self.poll) {
                 if !go_on() {
                     return Err(WaitError::Orphaned);
                 }
-                asked = Instant::now();
+                asked = Some(Instant::now());
             }
             if self.alarm.as_ref().is_some_and(|a| a.swap(false, Ordering::Relaxed)) {
                 if !go_on() {
                     return Err(WaitError::Orphaned);
                 }
-                asked = Instant::now();
+                asked = Some(Instant::now());
             }
             match self.ep.recv(self.poll)? {
                 Some(m) if self.fenced(&m) => {
@@ -384,8 +391,12 @@ impl<E: Endpoint> Mailbox<E> {
                     if !go_on() {
                         return Err(WaitError::Orphaned);
                     }
-                    asked = Instant::now();
+                    asked = Some(Instant::now());
                 }
+            }
+            // Something unwanted came: the poll period runs from now.
+            if asked.is_none() {
+                asked = Some(Instant::now());
             }
         }
     }
