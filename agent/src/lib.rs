@@ -47,7 +47,7 @@ pub fn run<E: Endpoint>(
                 Err(_) => return role::failed(mb, k, go_on),
             };
             if consensus {
-                mb.post(grants.ring_data(), Member::ATTACKER, k + 1, &AgentOutput { y: state.y_next })?;
+                grants.send_output(mb, k + 1, &AgentOutput { y: state.y_next })?;
             }
             // The agents' dones are the last of a step: they wake the orchestrator.
             role::done(mb, k, &state, &mut buf)?;

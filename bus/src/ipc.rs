@@ -614,6 +614,27 @@ impl Peers {
     }
 }
 
+/// The next well-formed message in `subscriber`'s inbox (malformed ones are
+/// counted in `malformed`, logged as `me`'s, and skipped).
+fn take(
+    subscriber: &Subscriber<ipc::Service, [f64], Header>,
+    malformed: &mut u64,
+    me: Member,
+) -> Result<Option<Message>, RecvError> {
+    loop {
+        let Some(sample) = subscriber.receive().map_err(|e| RecvError::Failed(cause(e)))? else {
+            return Ok(None);
+        };
+        match sample.user_header().message(sample.payload()) {
+            Ok(m) => return Ok(Some(m)),
+            Err(e) => {
+                *malformed += 1;
+                tracing::warn!(member = %me, "skipped: {e}");
+            }
+        }
+    }
+}
+
 /// A member's endpoint over iceoryx2.
 pub struct IpcEndpoint {
     me: Member,
@@ -708,18 +729,7 @@ impl IpcEndpoint {
     }
 
     fn take(&mut self) -> Result<Option<Message>, RecvError> {
-        loop {
-            let Some(sample) = self.own.subscriber.receive().map_err(|e| RecvError::Failed(cause(e)))? else {
-                return Ok(None);
-            };
-            match sample.user_header().message(sample.payload()) {
-                Ok(m) => return Ok(Some(m)),
-                Err(e) => {
-                    self.malformed += 1;
-                    tracing::warn!(member = %self.me, "skipped: {e}");
-                }
-            }
-        }
+        take(&self.own.subscriber, &mut self.malformed, self.me)
     }
 }
 
@@ -750,13 +760,14 @@ impl Endpoint for IpcEndpoint {
             return Ok(Some(m));
         }
         let deadline = Instant::now() + timeout;
-        let bell = self.own.doorbell.clone();
+        let (own, malformed, me) = (&self.own, &mut self.malformed, self.me);
+        let bell = &own.doorbell;
         loop {
             // The order is the doorbell's protocol: the sequence, the target,
             // then the inbox; sleep only if it was empty.
             let seen = bell.seq();
             bell.expect(self.expected);
-            if let Some(m) = self.take()? {
+            if let Some(m) = take(&own.subscriber, malformed, me)? {
                 return Ok(Some(m));
             }
             let now = Instant::now();

@@ -75,6 +75,22 @@ impl Grants {
         self.windowed
     }
 
+    /// Sends a follower's output for step `k` to the adversary: quietly in
+    /// strict lockstep (its tick, causally later, wakes it); counted with
+    /// a window (it awaits every follower's: only the last wakes it).
+    pub fn send_output<P: crate::wire::Payload, E: Endpoint>(
+        &self,
+        mb: &mut Mailbox<E>,
+        k: u64,
+        output: &P,
+    ) -> Result<(), SendError> {
+        if self.windowed {
+            mb.post_counted(Member::ATTACKER, k, output)
+        } else {
+            mb.post(false, Member::ATTACKER, k, output)
+        }
+    }
+
     /// Waits until step `k` is granted.
     pub fn wait<E: Endpoint>(
         &mut self,

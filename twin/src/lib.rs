@@ -39,7 +39,7 @@ pub fn run<E: Endpoint>(
             // Done and the next output before the reference: the agent's done,
             // which wakes the orchestrator, is causally after both.
             role::done(mb, k, &state, &mut buf)?;
-            mb.post(grants.ring_data(), Member::ATTACKER, k + 1, &TwinOutput { yt: state.y_next })?;
+            grants.send_output(mb, k + 1, &TwinOutput { yt: state.y_next })?;
             mb.post(true, Member::agent(cfg.id), k, &Reference { yt_next: state.y_next, yt: state.y })?;
         }
     })
