@@ -446,6 +446,64 @@ fn ipc_run_leaves_nothing_behind() {
     assert!(!bus.root().exists());
 }
 
+/// Guards the doorbell's protocol under load (DESIGN.md §8): three senders,
+/// threads of their own with nodes of their own, answer each of 2000 rounds'
+/// ringing tick with a counted done; the receiver awaits each round's three
+/// with `expect`, so it sleeps until the last of them. No wake-up is lost:
+/// a lost one would leave a wait to its timeout (10 s) and return nothing,
+/// which fails here. Ticks and dones race the receiver's sleep every round.
+#[test]
+fn counted_messages_wake_their_receiver_and_none_is_lost() {
+    let mut f = Ipc::new("counted");
+    let senders = [Member::LEADER, Member::ATTACKER, Member::twin(1)];
+    let all = [&[Member::ORCHESTRATOR][..], &senders[..]].concat();
+    let mut eps = f.endpoints(&all);
+    let mut clock = eps.remove(0);
+    drop(eps);
+    const ROUNDS: u64 = 2000;
+    const LONG: Duration = Duration::from_secs(10);
+    let bus = f.bus.clone();
+    let threads: Vec<_> = senders
+        .iter()
+        .map(|&m| {
+            let bus = bus.clone();
+            std::thread::spawn(move || {
+                let mut ep = IpcEndpoint::open(bus.node(m).unwrap(), m, 0, 64).unwrap();
+                // Subscribed: ticks sent from now on reach it.
+                ep.send(Member::ORCHESTRATOR, Kind::Hello, 0, &[]).unwrap();
+                loop {
+                    let t = ep.recv(LONG).unwrap().expect("a tick, not a lost wake-up");
+                    if t.kind == Kind::Stop {
+                        return;
+                    }
+                    ep.send_counted(Member::ORCHESTRATOR, Kind::Done, t.k, &[t.k as f64]).unwrap();
+                }
+            })
+        })
+        .collect();
+    for _ in &senders {
+        assert_eq!(clock.recv(LONG).unwrap().expect("a hello").kind, Kind::Hello);
+    }
+    for k in 0..ROUNDS {
+        for &m in &senders {
+            clock.send(m, Kind::Tick, k, &[]).unwrap();
+        }
+        let mut missing = senders.len();
+        while missing > 0 {
+            clock.expect(missing);
+            let m = clock.recv(LONG).unwrap().expect("a done, not a lost wake-up");
+            assert_eq!((m.kind, m.k, m.payload.as_slice()), (Kind::Done, k, &[k as f64][..]));
+            missing -= 1;
+        }
+    }
+    for &m in &senders {
+        clock.send(m, Kind::Stop, 0, &[]).unwrap();
+    }
+    for t in threads {
+        t.join().unwrap();
+    }
+}
+
 /// Guards the Zenoh wire format: bytes that are not a header and whole f64
 /// values (too short, a ragged length) are counted and skipped, and the next
 /// good message still arrives.

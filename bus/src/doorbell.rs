@@ -310,14 +310,21 @@ mod tests {
         std::path::PathBuf::from(crate::ipc::SHM).join(format!("tltest{}_{name}", std::process::id()))
     }
 
+    /// A doorbell and a second mapping of it, as another process has it
+    /// (its file already removed: nothing is left behind).
+    fn pair(name: &str) -> (Doorbell, Doorbell) {
+        let path = bell_path(name);
+        let bell = Doorbell::create(&path).unwrap();
+        let other = Doorbell::open(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        (bell, other)
+    }
+
     /// Guards the wake-up: a ring from another thread wakes a waiter, a ring
     /// before the wait makes it return at once, and a quiet timeout says so.
     #[test]
     fn rings_wake_and_timeouts_say_so() {
-        let path = bell_path("rings");
-        let bell = Doorbell::create(&path).unwrap();
-        let other = Doorbell::open(&path).unwrap();
-        std::fs::remove_file(&path).unwrap();
+        let (bell, other) = pair("rings");
         let seen = bell.seq();
         assert_eq!(bell.wait(seen, Duration::from_millis(5)), Woken::TimedOut);
         other.ring();
@@ -332,10 +339,7 @@ mod tests {
     /// and with nothing awaited every counted message rings.
     #[test]
     fn only_the_last_awaited_message_rings() {
-        let path = bell_path("counted");
-        let bell = Doorbell::create(&path).unwrap();
-        let other = Doorbell::open(&path).unwrap();
-        std::fs::remove_file(&path).unwrap();
+        let (bell, other) = pair("counted");
         let seen = bell.seq();
         bell.expect(3);
         other.ring_counted();
@@ -353,10 +357,7 @@ mod tests {
     /// every guard, and lowered when the last is dropped.
     #[test]
     fn a_stand_in_is_seen_while_it_lasts() {
-        let path = bell_path("proxied");
-        let bell = Doorbell::create(&path).unwrap();
-        let other = Doorbell::open(&path).unwrap();
-        std::fs::remove_file(&path).unwrap();
+        let (bell, other) = pair("proxied");
         assert!(!other.proxied());
         let (a, b) = (bell.stand_in(), bell.stand_in());
         assert!(other.proxied());
