@@ -25,10 +25,25 @@
 //!   rings sooner; a target too high (a message that came another way) costs
 //!   one poll period, never a hang: waits always have a timeout.
 //!
+//! # The life word
+//!
+//! The page also holds `life`, a robust futex (futex(2), "robust futexes"):
+//! a member process holds it from a thread of its own ([`Doorbell::hold_life`]),
+//! which stores its thread id there and registers the word with the kernel
+//! by `set_robust_list(2)`. When that thread ends — its process killed, or
+//! exiting — the kernel marks the word `FUTEX_OWNER_DIED` and wakes a
+//! waiter, and it does so at the very start of the exit, before it unmaps
+//! the process's memory, which is what `SIGCHLD` waits for (on this
+//! machine 0.2–1.2 ms: `docs/processes.md`). The orchestrator's watcher
+//! ([`Doorbell::watch_life`]) sets `FUTEX_WAITERS` and sleeps on the word;
+//! the supervisor zeroes it ([`Doorbell::reset_life`]) before it starts the
+//! member's next process, so an end seen is always the current one's.
+//!
 //! # Safety
 //!
-//! The only `unsafe` of the crate is here, in two places: mapping the page,
-//! and a signal handler that rings. The argument:
+//! The only `unsafe` of the crate is here, in three places: mapping the
+//! page, a signal handler that rings, and registering the life word with
+//! the kernel. The argument:
 //!
 //! - The page is `MAP_SHARED` of a file of exactly [`PAGE`] bytes (checked
 //!   before mapping; the creator sizes it before anyone can open it, since
@@ -44,6 +59,13 @@
 //!   as it could with any of iceoryx2's segments.
 //! - The signal handler does three atomic operations and the `futex` system
 //!   call, all async-signal-safe; it allocates nothing and takes no lock.
+//! - The robust list registered for the life thread is the kernel's ABI
+//!   (`struct robust_list_head` of linux/futex.h): a head and one entry,
+//!   leaked so that they live as long as the thread, the entry's futex word
+//!   inside a mapping the thread keeps (it never ends before its process).
+//!   The kernel reads the list, and writes the word, only when that thread
+//!   ends. It replaces glibc's list for that thread only, which locks no
+//!   mutex (it parks for good).
 
 #![allow(unsafe_code)]
 
@@ -76,6 +98,9 @@ struct Slot {
     /// Gateways standing in for the member (it is on another host): a ring
     /// then also rings its iceoryx2 event, which is what they wait on.
     proxied: AtomicU32,
+    /// The member process's life: the thread id of its life thread, with
+    /// the kernel's `FUTEX_WAITERS` and `FUTEX_OWNER_DIED` bits (module docs).
+    life: AtomicU32,
 }
 
 /// A mapped page; unmapped when dropped.
@@ -149,6 +174,7 @@ impl std::fmt::Debug for Doorbell {
             .field("sleepers", &s.sleepers.load(Ordering::Relaxed))
             .field("count", &s.count.load(Ordering::Relaxed))
             .field("target", &s.target.load(Ordering::Relaxed))
+            .field("life", &s.life.load(Ordering::Relaxed))
             .finish()
     }
 }
@@ -222,11 +248,7 @@ impl Doorbell {
     pub fn wait(&self, seen: u32, timeout: Duration) -> Woken {
         let s = self.slot();
         s.sleepers.fetch_add(1, Ordering::SeqCst);
-        let ts = futex::Timespec {
-            tv_sec: timeout.as_secs().min(i64::MAX as u64) as i64,
-            tv_nsec: i64::from(timeout.subsec_nanos()),
-        };
-        let r = futex::wait(&s.seq, futex::Flags::empty(), seen, Some(&ts));
+        let r = futex::wait(&s.seq, futex::Flags::empty(), seen, Some(&timespec(timeout)));
         s.sleepers.fetch_sub(1, Ordering::SeqCst);
         match r {
             Ok(()) => Woken::Rung,
@@ -280,6 +302,140 @@ fn ring(s: &Slot) {
     if s.sleepers.load(Ordering::SeqCst) > 0 {
         let _ = futex::wake(&s.seq, futex::Flags::empty(), i32::MAX as u32);
     }
+}
+
+/// What [`Doorbell::watch_life`] saw of the life word.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Life {
+    /// No process holds it (yet).
+    Unheld,
+    /// A process holds it.
+    Held,
+    /// Its holder has ended: the kernel marked it.
+    Ended,
+}
+
+/// The kernel's `struct robust_list` (linux/futex.h).
+#[repr(C)]
+struct RobustList {
+    next: *mut RobustList,
+}
+
+/// The kernel's `struct robust_list_head` (linux/futex.h).
+#[repr(C)]
+struct RobustListHead {
+    list: RobustList,
+    futex_offset: libc::c_long,
+    list_op_pending: *mut RobustList,
+}
+
+impl Doorbell {
+    /// Holds the owner's life word until this process ends (module docs):
+    /// a thread of its own stores its id there and registers the word as a
+    /// robust futex. Returns once the word is held. Call it once per process.
+    pub fn hold_life(&self) -> io::Result<()> {
+        let map = Arc::clone(&self.map);
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::Builder::new().name("life".into()).stack_size(64 * 1024).spawn(move || {
+            let held = hold(map.slot());
+            let ok = held.is_ok();
+            let _ = tx.send(held);
+            if !ok {
+                return;
+            }
+            // The thread, and with it the hold, lasts as long as the process.
+            loop {
+                std::thread::park();
+            }
+        })?;
+        rx.recv().map_err(|_| io::Error::other("the life thread ended before it held the word"))?
+    }
+
+    /// Marks the life word unheld: before the owner's next process starts
+    /// (the last one has been waited for), so that its end is not taken for
+    /// the next one's.
+    pub fn reset_life(&self) {
+        self.slot().life.store(0, Ordering::SeqCst);
+    }
+
+    /// Waits up to `timeout` for the life word's holder to end (or to take
+    /// it, if no one holds it yet), and says what it saw. Only one watcher
+    /// per word: the kernel wakes one.
+    pub fn watch_life(&self, timeout: Duration) -> Life {
+        let w = &self.slot().life;
+        let mut v = w.load(Ordering::SeqCst);
+        if v & libc::FUTEX_OWNER_DIED != 0 {
+            return Life::Ended;
+        }
+        if v & libc::FUTEX_TID_MASK != 0 && v & libc::FUTEX_WAITERS == 0 {
+            // Tell the kernel that someone waits; the holder's end races
+            // this (the kernel's own compare-and-exchange): look again.
+            match w.compare_exchange(v, v | libc::FUTEX_WAITERS, Ordering::SeqCst, Ordering::SeqCst) {
+                Ok(_) => v |= libc::FUTEX_WAITERS,
+                Err(now) => return if now & libc::FUTEX_OWNER_DIED != 0 { Life::Ended } else { life_of(now) },
+            }
+        }
+        let ts = timespec(timeout);
+        let _ = futex::wait(w, futex::Flags::empty(), v, Some(&ts));
+        life_of(w.load(Ordering::SeqCst))
+    }
+
+    /// Wakes the life word's watcher (one that is to stop looks at why).
+    pub fn wake_life_watcher(&self) {
+        let _ = futex::wake(&self.slot().life, futex::Flags::empty(), i32::MAX as u32);
+    }
+
+    /// Rings as this process's signal handlers do: the owner's wait ends
+    /// and hands control back ([`Doorbell::take_signal`]), so that it looks
+    /// at why (a watcher saw a member end).
+    pub fn alert(&self) {
+        self.map.signalled.store(true, Ordering::SeqCst);
+        ring(self.slot());
+    }
+}
+
+fn life_of(v: u32) -> Life {
+    if v & libc::FUTEX_OWNER_DIED != 0 {
+        Life::Ended
+    } else if v & libc::FUTEX_TID_MASK != 0 {
+        Life::Held
+    } else {
+        Life::Unheld
+    }
+}
+
+fn timespec(timeout: Duration) -> futex::Timespec {
+    futex::Timespec {
+        tv_sec: timeout.as_secs().min(i64::MAX as u64) as i64,
+        tv_nsec: i64::from(timeout.subsec_nanos()),
+    }
+}
+
+/// Makes the calling thread the holder of `slot`'s life word: registers it
+/// with the kernel, stores the thread's id, and wakes a watcher waiting for
+/// it to be held.
+fn hold(slot: &Slot) -> io::Result<()> {
+    let head = Box::leak(Box::new(RobustListHead {
+        list: RobustList { next: std::ptr::null_mut() },
+        futex_offset: 0,
+        list_op_pending: std::ptr::null_mut(),
+    }));
+    let entry: *mut RobustList = Box::leak(Box::new(RobustList { next: &raw mut head.list }));
+    head.list.next = entry;
+    // The kernel finds the word at the entry's address plus the offset.
+    head.futex_offset = ((&raw const slot.life) as isize - entry as isize) as libc::c_long;
+    // SAFETY: the head and its one entry are leaked (they live for good),
+    // the list is circular as the ABI wants (the entry's next is the head),
+    // and the word the offset points at is in a mapping the calling thread
+    // keeps for as long as it lives (the module's safety argument).
+    let r = unsafe { libc::syscall(libc::SYS_set_robust_list, std::ptr::from_mut(head), size_of::<RobustListHead>()) };
+    if r != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    let tid = rustix::thread::gettid().as_raw_nonzero().get() as u32;
+    slot.life.store(tid & libc::FUTEX_TID_MASK, Ordering::SeqCst);
+    let _ = futex::wake(&slot.life, futex::Flags::empty(), i32::MAX as u32);
+    Ok(())
 }
 
 /// A gateway standing in for a doorbell's owner ([`Doorbell::stand_in`]).
@@ -380,6 +536,88 @@ mod tests {
         let e = Doorbell::open(&path).unwrap_err();
         assert!(e.to_string().contains("4096 bytes"), "{e}");
         std::fs::remove_file(&path).unwrap();
+    }
+
+    /// Guards the life word's protocol with a thread as the holder: unheld
+    /// at first, held while the thread lives, marked by the kernel when it
+    /// ends (and the watcher woken), unheld again once reset.
+    #[test]
+    fn a_holder_that_ends_is_seen_by_its_watcher() {
+        let (bell, other) = pair("life");
+        // The holder's mapping outlives the holder (as the life thread's
+        // does): a word unmapped before its thread ends is not marked.
+        let holder = other.clone();
+        assert_eq!(bell.watch_life(Duration::from_millis(5)), Life::Unheld);
+        let (held_tx, held_rx) = std::sync::mpsc::channel();
+        let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+        let t = std::thread::spawn(move || {
+            hold(holder.slot()).unwrap();
+            held_tx.send(()).unwrap();
+            let _ = go_rx.recv();
+            // Returns: the thread ends, and the kernel marks its word.
+        });
+        held_rx.recv().unwrap();
+        assert_eq!(bell.watch_life(Duration::from_millis(5)), Life::Held);
+        go_tx.send(()).unwrap();
+        let mut seen = Life::Held;
+        for _ in 0..20 {
+            seen = bell.watch_life(Duration::from_secs(1));
+            if seen == Life::Ended {
+                break;
+            }
+        }
+        assert_eq!(seen, Life::Ended);
+        t.join().unwrap();
+        drop(other);
+        bell.reset_life();
+        assert_eq!(bell.watch_life(Duration::from_millis(5)), Life::Unheld);
+    }
+
+    /// The child process of `a_killed_process_is_seen_by_its_watcher`: holds
+    /// the word of the doorbell `TL_LIFE_BELL` names until killed.
+    #[test]
+    #[ignore = "run by a_killed_process_is_seen_by_its_watcher, as its child"]
+    fn hold_for_parent() {
+        let path = std::env::var_os("TL_LIFE_BELL").expect("run as a child, with TL_LIFE_BELL");
+        let bell = Doorbell::open(std::path::Path::new(&path)).unwrap();
+        bell.hold_life().unwrap();
+        let seen = bell.seq();
+        loop {
+            let _ = bell.wait(seen, Duration::from_secs(60));
+        }
+    }
+
+    /// Guards what the orchestrator relies on: a member process killed by
+    /// SIGKILL is seen ended through its life word (and then exits as usual).
+    #[test]
+    fn a_killed_process_is_seen_by_its_watcher() {
+        let path = bell_path("killed");
+        let bell = Doorbell::create(&path).unwrap();
+        let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "doorbell::tests::hold_for_parent", "--ignored", "--nocapture", "--test-threads=1"])
+            .env("TL_LIFE_BELL", &path)
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut seen = Life::Unheld;
+        for _ in 0..100 {
+            seen = bell.watch_life(Duration::from_millis(100));
+            if seen != Life::Unheld {
+                break;
+            }
+        }
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(seen, Life::Held, "the child holds the word");
+        child.kill().unwrap();
+        for _ in 0..20 {
+            seen = bell.watch_life(Duration::from_secs(1));
+            if seen == Life::Ended {
+                break;
+            }
+        }
+        assert_eq!(seen, Life::Ended);
+        let status = child.wait().unwrap();
+        assert!(!status.success(), "{status}");
     }
 
     /// Guards the signal path: a signal to the process rings the bell (the

@@ -202,6 +202,12 @@ impl RunBus {
         self.named_node(&member.to_string())
     }
 
+    /// Member `m`'s doorbell (made with its services), for watching its
+    /// life word.
+    pub fn doorbell(&self, m: Member) -> Result<Doorbell, OpenError> {
+        open_doorbell(&self.config, m)
+    }
+
     /// `me`'s endpoint on a node of its own ([`IpcEndpoint::open`]). When
     /// its inbox's receiving ports are all taken by dead processes of
     /// `me` not cleaned yet (several killed in quick succession), they are
@@ -701,6 +707,18 @@ impl IpcEndpoint {
     pub fn ring_on_signal(&mut self, signal: i32) -> std::io::Result<()> {
         self.ringers.push(self.own.doorbell.ring_on_signal(signal)?);
         Ok(())
+    }
+
+    /// Holds this process's life word in its doorbell until the process
+    /// ends, so that the orchestrator sees the end at once
+    /// ([`Doorbell::hold_life`]). A role process calls it once.
+    pub fn hold_life(&self) -> std::io::Result<()> {
+        self.own.doorbell.hold_life()
+    }
+
+    /// This endpoint's own doorbell.
+    pub fn doorbell(&self) -> &Doorbell {
+        &self.own.doorbell
     }
 
     /// Sets when a quiet send rings nonetheless (see [`Ringing`]).

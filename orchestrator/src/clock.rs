@@ -272,7 +272,8 @@ impl<S: Supervisor> Drive<'_, S> {
             why = if interrupted.load(Ordering::Relaxed) {
                 Some(Why::Interrupted)
             } else if let Some(e) = sup.exited() {
-                Some(Why::Died(e, Instant::now()))
+                let seen = e.seen.unwrap_or_else(Instant::now);
+                Some(Why::Died(e, seen))
             } else if Instant::now() >= deadline {
                 let (members, message) = late();
                 Some(Why::Late(members, message))

@@ -9,13 +9,14 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::cpus::CpuPlan;
 use tracing::{info, warn};
 use twinlayer_bus::control::ControlServer;
 use twinlayer_bus::control::codec::decode;
+use twinlayer_bus::doorbell::{Doorbell, Life};
 use twinlayer_bus::gateway::{Gateway, Session};
 use twinlayer_bus::host::{HostAnswer, HostExit, HostRequest, alive_key, exits_key, orchestrator_key};
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, Ringing, RunBus, RunNode, Services, create_services};
@@ -101,8 +102,9 @@ pub(crate) fn member_command(
 /// that joined the run. Only children can be waited for; a hand-started
 /// process is watched by its pid (a zombie or a missing `/proc/<pid>` is an exit).
 enum Process {
-    /// Started by the orchestrator.
-    Child(Child),
+    /// Started by the orchestrator, and watched through its life word when
+    /// it has one.
+    Child(Child, Option<Watch>),
     /// Started by hand, admitted by pid.
     External(u32),
 }
@@ -110,25 +112,36 @@ enum Process {
 impl Process {
     fn id(&self) -> u32 {
         match self {
-            Self::Child(c) => c.id(),
+            Self::Child(c, _) => c.id(),
             Self::External(pid) => *pid,
         }
     }
 
-    /// How it ended, if it has.
-    fn exited(&mut self) -> Option<String> {
+    /// How it ended, if it has, and when that was seen if before now.
+    fn exited(&mut self) -> Option<(String, Option<Instant>)> {
         match self {
-            Self::Child(c) => match c.try_wait() {
-                Ok(Some(status)) => Some(status.to_string()),
-                _ => None,
+            Self::Child(c, watch) => match c.try_wait() {
+                Ok(Some(status)) => Some((status.to_string(), watch.as_ref().and_then(Watch::ended))),
+                // Its life word says it ended: the kernel is tearing it down,
+                // and its status follows within a few milliseconds.
+                Ok(None) => {
+                    let ended = watch.as_ref().and_then(Watch::ended)?;
+                    if !exits_within(c.id(), Watch::TEARDOWN) {
+                        warn!(pid = c.id(), "its life word says it ended, yet it runs on: SIGCHLD will tell");
+                        *watch = None;
+                        return None;
+                    }
+                    c.wait().ok().map(|status| (status.to_string(), Some(ended)))
+                }
+                Err(_) => None,
             },
-            Self::External(pid) => (!alive(*pid)).then(|| "status unknown: it was started by hand".into()),
+            Self::External(pid) => (!alive(*pid)).then(|| ("status unknown: it was started by hand".into(), None)),
         }
     }
 
     fn kill(&mut self) -> std::io::Result<()> {
         match self {
-            Self::Child(c) => c.kill(),
+            Self::Child(c, _) => c.kill(),
             Self::External(pid) => {
                 let pid = rustix::process::Pid::from_raw(*pid as i32).ok_or(std::io::ErrorKind::InvalidInput)?;
                 rustix::process::kill_process(pid, rustix::process::Signal::KILL).map_err(std::io::Error::from)
@@ -139,7 +152,7 @@ impl Process {
     /// Waits until it has exited (a hand-started one for at most a second).
     fn wait(&mut self) {
         match self {
-            Self::Child(c) => {
+            Self::Child(c, _) => {
                 let _ = c.wait();
             }
             Self::External(pid) => {
@@ -149,6 +162,62 @@ impl Process {
                 }
             }
         }
+    }
+}
+
+/// Whether process `pid` (a child) has exited, or does so within `timeout`:
+/// its pidfd becomes readable then. False where pidfds are not supported.
+fn exits_within(pid: u32, timeout: Duration) -> bool {
+    let Some(pid) = rustix::process::Pid::from_raw(pid as i32) else { return false };
+    let Ok(fd) = rustix::process::pidfd_open(pid, rustix::process::PidfdFlags::empty()) else { return false };
+    let ts = rustix::event::Timespec { tv_sec: timeout.as_secs() as i64, tv_nsec: i64::from(timeout.subsec_nanos()) };
+    let mut fds = [rustix::event::PollFd::new(&fd, rustix::event::PollFlags::IN)];
+    rustix::event::poll(&mut fds, Some(&ts)).is_ok_and(|n| n > 0)
+}
+
+/// A thread watching a child's life word (`twinlayer_bus::doorbell`): when
+/// the kernel marks the child ended, it notes when, raises the alarm, and
+/// alerts the clock's doorbell, so the clock's wait ends before the kernel
+/// has torn the child down (which is when SIGCHLD comes). Stops when dropped.
+struct Watch {
+    ended: Arc<std::sync::OnceLock<Instant>>,
+    stop: Arc<AtomicBool>,
+    bell: Doorbell,
+}
+
+impl Watch {
+    /// How long a watcher sleeps before it looks whether it is to stop, if
+    /// its wake-up at the stop was missed (it is woken at once otherwise).
+    const PATROL: Duration = Duration::from_secs(1);
+    /// How long a process whose life word says it ended may take to become
+    /// a zombie (1–2 ms measured here) before the word is distrusted.
+    const TEARDOWN: Duration = Duration::from_millis(500);
+
+    fn start(member: Member, bell: Doorbell, alarm: Arc<AtomicBool>, clock: Doorbell) -> std::io::Result<Self> {
+        let (ended, stop) = (Arc::new(std::sync::OnceLock::new()), Arc::new(AtomicBool::new(false)));
+        let (e, s, b) = (Arc::clone(&ended), Arc::clone(&stop), bell.clone());
+        std::thread::Builder::new().name(format!("watch {member}")).stack_size(64 * 1024).spawn(move || {
+            while !s.load(Ordering::SeqCst) {
+                if b.watch_life(Self::PATROL) == Life::Ended {
+                    let _ = e.set(Instant::now());
+                    alarm.store(true, Ordering::SeqCst);
+                    clock.alert();
+                    return;
+                }
+            }
+        })?;
+        Ok(Self { ended, stop, bell })
+    }
+
+    fn ended(&self) -> Option<Instant> {
+        self.ended.get().copied()
+    }
+}
+
+impl Drop for Watch {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.bell.wake_life_watcher();
     }
 }
 
@@ -357,6 +426,9 @@ pub struct ProcessSupervisor {
     candidates: Vec<CpuPlan>,
     /// The clock thread's CPUs before the run pinned it, given back at the end.
     clock_cpus: Option<rustix::thread::CpuSet>,
+    /// The clock's own doorbell (over iceoryx2), which the watchers of the
+    /// children's life words alert.
+    clock_bell: Option<Doorbell>,
 }
 
 fn voluntary_switches_of(status: &str) -> u64 {
@@ -416,6 +488,7 @@ impl ProcessSupervisor {
             cpus: CpuPlan::os("where the operating system puts them"),
             candidates: Vec::new(),
             clock_cpus: None,
+            clock_bell: None,
         })
     }
 
@@ -448,7 +521,7 @@ impl ProcessSupervisor {
             warn!(cpu, "cannot place the clock on its CPU: {e}");
         }
         for (m, p) in &self.procs {
-            if let (Some(cpu), Process::Child(c)) = (self.cpus.cpu_of(*m), p)
+            if let (Some(cpu), Process::Child(c, _)) = (self.cpus.cpu_of(*m), p)
                 && let Err(e) = crate::cpus::pin(Some(c.id()), cpu)
             {
                 warn!(member = %m, cpu, "cannot place it on its CPU: {e}");
@@ -568,7 +641,7 @@ impl ProcessSupervisor {
         let gone: Vec<Member> = z.remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
         for &m in &gone {
             let (_, _, pid) = z.remote.running.remove(&m).expect("listed");
-            z.remote.orphans.push(Exited { member: m, pid, status: format!("host {host} lost") });
+            z.remote.orphans.push(Exited { member: m, pid, status: format!("host {host} lost"), seen: None });
         }
         z.remote.lost.push(HostLoss { host: host.to_owned(), why: why.to_owned(), members: gone });
     }
@@ -605,7 +678,7 @@ impl ProcessSupervisor {
                 let current = z.remote.running.get(&member).is_some_and(|(_, inc, _)| *inc == exit.incarnation);
                 if exit.run == run && current {
                     let (host, _, pid) = z.remote.running.remove(&member).expect("just found");
-                    return Some(Exited { member, pid, status: format!("{} on host {host}", exit.status) });
+                    return Some(Exited { member, pid, status: format!("{} on host {host}", exit.status), seen: None });
                 }
             }
         }
@@ -787,6 +860,8 @@ impl Supervisor for ProcessSupervisor {
         // A child's death ends the clock's wait at once (a futex wait is
         // restarted after a signal handler, so the handler rings).
         ep.ring_on_signal(signal_hook::consts::SIGCHLD).map_err(|e| EngineError::Signal("SIGCHLD", e))?;
+        // Sooner still: the watchers of the children's life words alert it.
+        self.clock_bell = Some(ep.doorbell().clone());
         for &m in members.iter().filter(|&&m| m != Member::ORCHESTRATOR) {
             ep.connect(m)?;
         }
@@ -870,8 +945,20 @@ impl Supervisor for ProcessSupervisor {
             // cleaned: free them before the next one opens its own.
             self.bus.clean_dead_nodes();
         }
+        // Its life word, unheld until the new process holds it: an end
+        // seen there is this process's.
+        let bell = self.clock_bell.as_ref().and_then(|_| self.bus.doorbell(member).ok());
+        if let Some(b) = &bell {
+            b.reset_life();
+        }
         let child = self.spawn(member, how)?;
-        self.procs.push((member, Process::Child(child)));
+        let watch = match (bell, &self.clock_bell) {
+            (Some(b), Some(clock)) => Watch::start(member, b, Arc::clone(&self.child_exited), clock.clone())
+                .map_err(|e| warn!(member = %member, "cannot watch its life word (its end is seen by SIGCHLD): {e}"))
+                .ok(),
+            _ => None,
+        };
+        self.procs.push((member, Process::Child(child, watch)));
         Ok(())
     }
 
@@ -909,7 +996,7 @@ impl Supervisor for ProcessSupervisor {
         let local = self
             .procs
             .iter_mut()
-            .find_map(|(m, p)| p.exited().map(|status| Exited { member: *m, pid: p.id(), status }));
+            .find_map(|(m, p)| p.exited().map(|(status, seen)| Exited { member: *m, pid: p.id(), status, seen }));
         local.or_else(|| self.remote_exit())
     }
 

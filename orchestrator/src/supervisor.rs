@@ -48,6 +48,10 @@ pub struct Exited {
     pub pid: u32,
     /// How it ended, in words (`signal: 9 (SIGKILL)`, `returned an error: …`).
     pub status: String,
+    /// When its end was seen, if earlier than now: a process's life word
+    /// tells of its end before the kernel has torn it down and reports its
+    /// status (see `twinlayer_bus::doorbell`).
+    pub seen: Option<std::time::Instant>,
 }
 
 /// A host given up on: its members run elsewhere from now on.

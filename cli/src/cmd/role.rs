@@ -178,6 +178,8 @@ fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::R
     let mut ep = if args.host.is_some() { ep.ringing(Ringing::Always) } else { ep };
     // SIGTERM ends a wait at once (a futex wait is restarted after a handler).
     ep.ring_on_signal(signal_hook::consts::SIGTERM)?;
+    // The orchestrator sees this process end as soon as its exit begins.
+    ep.hold_life()?;
     let mut mb = Mailbox::new(ep, POLL);
     mb.set_epoch(args.epoch);
     let parent = std::os::unix::process::parent_id();
