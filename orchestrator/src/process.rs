@@ -1,9 +1,11 @@
 //! Members as OS processes over iceoryx2 (DESIGN.md §2, §4, §8): the
 //! supervisor of `twinlayer run`. It creates the run's services up front,
 //! starts every member as a child process of the twinlayer executable
-//! (`twinlayer ROLE --run ID --scenario FILE …`), notices a child's exit at
-//! once (SIGCHLD interrupts the clock's wait), watches processes started by
-//! hand by their pid, and removes the run's shared memory at the end.
+//! (`twinlayer ROLE --run ID --scenario FILE …`), notices a child's end as
+//! soon as its exit begins (a watcher of its life word alerts the clock's
+//! doorbell; SIGCHLD rings it too, after the kernel's teardown), watches
+//! processes started by hand by their pid, and removes the run's shared
+//! memory at the end.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -187,8 +189,10 @@ struct Watch {
 
 impl Watch {
     /// How long a watcher sleeps before it looks whether it is to stop, if
-    /// its wake-up at the stop was missed (it is woken at once otherwise).
-    const PATROL: Duration = Duration::from_secs(1);
+    /// its wake-up at the stop was missed. A watch is dropped only once its
+    /// process is gone, so the kernel's mark has woken it already unless
+    /// the process died before it held the word.
+    const PATROL: Duration = Duration::from_secs(10);
     /// How long a process whose life word says it ended may take to become
     /// a zombie (1–2 ms measured here) before the word is distrusted.
     const TEARDOWN: Duration = Duration::from_millis(500);
