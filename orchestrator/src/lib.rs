@@ -312,7 +312,14 @@ pub fn sizing(s: &Scenario, window: u64) -> Sizing {
         nodes: members + 64,
         max_len: max_payload(s),
         // A sender is at most W steps ahead of its receiver, with a message or
-        // two per step: the buffer holds that, so safe overflow never drops one.
-        buffer: 2 * window as usize + 8,
+        // two per step; and when members are respawned together, the clock
+        // sends each a burst before it can drain its inbox (a notice per
+        // restarted peer, its state and grant, then a resend request per
+        // other respawned member). The buffer holds both, so safe overflow
+        // never drops one (finding: a kill-all round under load lost a
+        // restored member's state this way, and every follower then missed
+        // the step deadline). What it costs is the pages touched: 12 → 17 MB
+        // of /dev/shm at N = 64.
+        buffer: 2 * window as usize + 8 + 2 * members,
     }
 }

@@ -349,13 +349,16 @@ fn random_kill_9_keeps_the_trajectory() {
 /// in one second ended a run with iceoryx2's
 /// `ExceedsMaxSupportedSubscribers`): every member process is killed three
 /// times, each round as soon as the run steps again, and the trajectory is
-/// the sim's, every death recorded, nothing left behind.
+/// the sim's, every death recorded, no restored member stalls, nothing
+/// left behind.
 #[test]
 fn kill_all_rounds_keep_the_trajectory() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
-    let run = start(&w, &["-q", "run", "paper", "--rate", "500", "--out", "r"], &[]);
+    // 8 s at 500 steps/s: the three rounds end long before the run, even
+    // on a loaded machine (each round's `ctl status` is a process).
+    assert!(w.run(&["-q", "sim", "paper", "--steps", "4000", "--out", "sim"]).status.success());
+    let run = start(&w, &["-q", "run", "paper", "--steps", "4000", "--rate", "500", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     let mut killed = 0;
@@ -369,8 +372,13 @@ fn kill_all_rounds_keep_the_trajectory() {
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")), "the trajectory changed");
-    let respawns = read(&w.path("r/events.jsonl")).matches("\"event\":\"respawned\"").count();
+    let events = read(&w.path("r/events.jsonl"));
+    let respawns = events.matches("\"event\":\"respawned\"").count();
     assert!(respawns >= killed, "{respawns} respawns recorded for {killed} kills");
+    // Every member restored at once gets its state: none misses the step
+    // deadline after a round (finding: the burst of a round overflowed the
+    // inboxes, and under load all followers stalled until respawned again).
+    assert!(!events.contains("missed the deadline"), "a restored member stalled:\n{events}");
     assert_clean(&w, &id);
 }
 
