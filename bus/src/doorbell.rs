@@ -404,11 +404,9 @@ fn life_of(v: u32) -> Life {
     }
 }
 
+/// `timeout` as the kernel takes it (one beyond its range as the longest).
 fn timespec(timeout: Duration) -> futex::Timespec {
-    futex::Timespec {
-        tv_sec: timeout.as_secs().min(i64::MAX as u64) as i64,
-        tv_nsec: i64::from(timeout.subsec_nanos()),
-    }
+    futex::Timespec::try_from(timeout).unwrap_or(futex::Timespec { tv_sec: i64::MAX, tv_nsec: 0 })
 }
 
 /// Makes the calling thread the holder of `slot`'s life word: registers it

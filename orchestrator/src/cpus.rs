@@ -191,8 +191,11 @@ pub fn wakeups(s: &Scenario) -> Vec<(Member, Member)> {
     w
 }
 
-/// The hops of the critical path of follower `id`'s step.
-fn critical_path(s: &Scenario, id: u32) -> Vec<(Member, Member)> {
+/// The hops of the critical path of follower `id`'s step in strict
+/// lockstep: tick → adversary → twin (delivery) → agent (reference) →
+/// adversary (command) → agent (actuation) → orchestrator (done). Every
+/// other message of the step is published before it is needed.
+pub fn critical_path(s: &Scenario, id: u32) -> Vec<(Member, Member)> {
     let (o, a, t, g) = (Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(id), Member::agent(id));
     if s.twin_layer {
         vec![(o, a), (a, t), (t, g), (g, a), (a, g), (g, o)]

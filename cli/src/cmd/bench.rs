@@ -75,12 +75,6 @@ pub struct PongArgs {
     pub run: String,
 }
 
-/// Hops on a step's critical path in strict lockstep: tick → attacker →
-/// twin (delivery) → agent (reference) → attacker (command) → agent
-/// (actuation) → orchestrator (done). Every other message of the step is
-/// published before it is needed and wakes no one (see `Endpoint::send_quiet`).
-pub const CRITICAL_HOPS: u32 = 6;
-
 /// The scenario of size `n`: the paper's for 4, else a ring with every fourth
 /// follower pinned, paper-like models, the paper's DoS and three ramp attacks.
 pub fn scenario_text(n: u32) -> String {
@@ -387,10 +381,10 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
     // process beside this host's gateway). Beside it, the cost model where
     // every member holds its own Zenoh session: a member → router → member
     // hop for each, plus the same legs.
-    let (o, a, t, g) = (Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(1), Member::agent(1));
-    let path = [(o, a), (a, t), (t, g), (g, a), (a, g), (g, o)];
+    let first = s.topology.ids().first().copied().context("the bench system has followers")?;
+    let path = cpus::critical_path(&s, first);
     let (mut gateways, mut sessions, mut legs, mut crossings) = (0.0, 0.0, 0, 0);
-    for (from, to) in path {
+    for &(from, to) in &path {
         let (hf, ht) = (placement.host_of(from), placement.host_of(to));
         sessions += local / 2.0;
         if hf == ht {
@@ -407,8 +401,9 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
     }
     let (bound, sessions_bound) = (1.0 / gateways, 1.0 / sessions);
     crate::say!(
-        "critical path of a step (W = 1): {CRITICAL_HOPS} hops, {crossings} of them across hosts, {legs} network legs: \
-         bound {bound:.0} steps/s through gateways ({sessions_bound:.0} if every member held a Zenoh session)"
+        "critical path of a step (W = 1): {} hops, {crossings} of them across hosts, {legs} network legs: \
+         bound {bound:.0} steps/s through gateways ({sessions_bound:.0} if every member held a Zenoh session)",
+        path.len()
     );
     let (strict, startup, _, _) = run_rate(&s, 1, Transport::Zenoh, &placement)?;
     let (windowed, _, _, _) = run_rate(&s, args.window, Transport::Zenoh, &placement)?;
