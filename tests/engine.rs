@@ -20,7 +20,7 @@ use twinlayer_bus::mem::MemEndpoint;
 use twinlayer_bus::msg::{Kind, Member, Message};
 use twinlayer_bus::registry::RunInfo;
 use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
-use twinlayer_bus::zenoh::ZenohEndpoint;
+use twinlayer_bus::zenoh::{Security, ZenohEndpoint};
 use twinlayer_core::live::{Change, NewFollower};
 use twinlayer_core::record::{self, EventKind};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
@@ -454,16 +454,17 @@ fn an_interrupt_ends_at_the_next_boundary() {
 }
 
 /// Guards the protocol over the transport between hosts: the paper's system
-/// with every member a Zenoh session of its own, every message over TCP
-/// through a router on loopback, in strict lockstep and with a window, and a
+/// with every member a Zenoh session of its own, every message through a
+/// router on a Unix socket, in strict lockstep and with a window, and a
 /// twin that dies mid-run and is respawned — the record is the sim's.
 #[test]
 fn the_protocol_over_zenoh_equals_sim() {
     let s = scenario("paper", &[]);
     let want = csv(&sim::simulate(&s));
     for window in [1, 8] {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        let net = ZenohThreads::new(&format!("engine-zenoh-{window}"), port).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let endpoint = twinlayer_bus::zenoh::unix_endpoint(&dir.path().join("router.sock"));
+        let net = ZenohThreads::new(&format!("engine-zenoh-{window}"), endpoint, Security::Local).unwrap();
         let (victim, fault) = (Member::twin(2), Fault::Crash(300));
         let mut sup = ThreadSupervisor::over(net, move |launch: Launch<ZenohEndpoint>| {
             if launch.member == victim && launch.start.incarnation == 0 {

@@ -10,10 +10,11 @@
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use twinlayer_bus::keys::Ephemeral;
 use twinlayer_bus::mem::MemBus;
 use twinlayer_bus::msg::{Kind, Member};
 use twinlayer_bus::transport::Endpoint;
-use twinlayer_bus::zenoh::{Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
+use twinlayer_bus::zenoh::{Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint};
 
 const WAIT: Duration = Duration::from_secs(5);
 
@@ -45,27 +46,30 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-fn zenoh_pair(router: bool) -> (ZenohEndpoint, ZenohEndpoint, Option<ZenohBus>) {
+/// Two endpoints over mutual TLS (QUIC) on loopback (as between hosts), through a
+/// router or peer to peer, and what must outlive them.
+fn zenoh_pair(router: bool) -> (ZenohEndpoint, ZenohEndpoint, Option<ZenohBus>, Ephemeral) {
     let (a, b) = (Member::ORCHESTRATOR, Member::LEADER);
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("quic/127.0.0.1:{}", free_port());
+    let keys = Ephemeral::new(&std::env::temp_dir()).unwrap();
+    let security = Security::Tls(keys.keys().clone());
+    let config = |mode, listen: &[&String], connect: &[&String]| ZenohConfig {
+        mode,
+        listen: listen.iter().map(|e| (*e).clone()).collect(),
+        connect: connect.iter().map(|e| (*e).clone()).collect(),
+        security: security.clone(),
+    };
     let (first, second, hub) = if router {
-        let hub = ZenohBus::open(
-            "bench",
-            &[],
-            &ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None },
-        )
-        .unwrap();
-        let client = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![endpoint], auth: None };
+        let hub = ZenohBus::open("bench", &[], &config(Mode::Router, &[&endpoint], &[])).unwrap();
+        let client = config(Mode::Client, &[], &[&endpoint]);
         (client.clone(), client, Some(hub))
     } else {
-        let listen = ZenohConfig { mode: Mode::Peer, listen: vec![endpoint.clone()], connect: vec![], auth: None };
-        let connect = ZenohConfig { mode: Mode::Peer, listen: vec![], connect: vec![endpoint], auth: None };
-        (listen, connect, None)
+        (config(Mode::Peer, &[&endpoint], &[]), config(Mode::Peer, &[], &[&endpoint]), None)
     };
     let mut ea = ZenohBus::open("bench", &[a, b], &first).unwrap().endpoint(a, 0).unwrap();
     let mut eb = ZenohBus::open("bench", &[a, b], &second).unwrap().endpoint(b, 0).unwrap();
     assert!(ea.connect(b, WAIT).unwrap() && eb.connect(a, WAIT).unwrap());
-    (ea, eb, hub)
+    (ea, eb, hub, keys)
 }
 
 fn round_trips(c: &mut Criterion) {
@@ -80,7 +84,7 @@ fn round_trips(c: &mut Criterion) {
         (false, "round trip: zenoh peer to peer, tcp loopback"),
         (true, "round trip: zenoh through a router, tcp loopback"),
     ] {
-        let (ea, eb, hub) = zenoh_pair(router);
+        let (ea, eb, hub, _keys) = zenoh_pair(router);
         let t = echo(eb, a);
         ping(c, name, ea, b);
         t.join().unwrap();

@@ -4,11 +4,12 @@
 use std::time::Duration;
 
 use crate::ipc::{IpcEndpoint, Limits, RunBus, create_services};
+use crate::keys::Ephemeral;
 use crate::mailbox::{Mailbox, WaitError};
 use crate::mem::MemBus;
 use crate::msg::{Header, Kind, Member};
 use crate::transport::{Endpoint, OpenError, SendError};
-use crate::zenoh::{Mode, ZenohBus, ZenohConfig};
+use crate::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
 
 const SHORT: Duration = Duration::from_millis(50);
 
@@ -70,28 +71,44 @@ impl Fabric for Ipc {
     }
 }
 
+/// A QUIC endpoint (TLS 1.3) on a free port of loopback, and keys of its own for it
+/// (mutual TLS, as between hosts; removed when dropped).
+fn loopback_tls() -> (String, Ephemeral) {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    (format!("quic/127.0.0.1:{port}"), Ephemeral::new(&std::env::temp_dir()).unwrap())
+}
+
 /// A Zenoh network of its own per test, on loopback only: a router on a
 /// free port of 127.0.0.1 and one client session per endpoint, so every
-/// message crosses a real TCP connection and the router.
+/// message crosses a real QUIC connection with mutual TLS (as between hosts) and the router.
 struct Zenoh {
     router: Option<crate::zenoh::ZenohBus>,
     endpoint: String,
+    keys: Ephemeral,
 }
 
 impl Zenoh {
     fn new() -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None };
-        Self { router: Some(ZenohBus::open("conformance", &[], &config).unwrap()), endpoint }
+        let (endpoint, keys) = loopback_tls();
+        let config = ZenohConfig {
+            mode: Mode::Router,
+            listen: vec![endpoint.clone()],
+            connect: vec![],
+            security: Security::Tls(keys.keys().clone()),
+        };
+        Self { router: Some(ZenohBus::open("conformance", &[], &config).unwrap()), endpoint, keys }
     }
 }
 
 impl Fabric for Zenoh {
     type E = crate::zenoh::ZenohEndpoint;
     fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
-        let config =
-            ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()], auth: None };
+        let config = ZenohConfig {
+            mode: Mode::Client,
+            listen: vec![],
+            connect: vec![self.endpoint.clone()],
+            security: Security::Tls(self.keys.keys().clone()),
+        };
         let mut eps: Vec<Self::E> = members
             .iter()
             .map(|&m| ZenohBus::open("conformance", members, &config).unwrap().endpoint(m, 0).unwrap())
@@ -127,23 +144,19 @@ impl Drop for Zenoh {
 struct Gateways {
     hosts: Vec<(RunBus, Option<crate::ipc::Services>, Option<crate::gateway::Gateway>)>,
     endpoint: String,
+    keys: Ephemeral,
     key: String,
     creators: Vec<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
 }
 
 impl Gateways {
     fn new(test: &str) -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let (endpoint, keys) = loopback_tls();
         let hosts = ["a", "b"]
             .iter()
             .map(|h| (RunBus::new(&format!("gateways-{test}-{}-{h}", std::process::id())).unwrap(), None, None))
             .collect();
-        Self {
-            hosts,
-            endpoint: format!("tcp/127.0.0.1:{port}"),
-            key: format!("gw{}", std::process::id()),
-            creators: vec![],
-        }
+        Self { hosts, endpoint, keys, key: format!("gw{}", std::process::id()), creators: vec![] }
     }
 }
 
@@ -176,7 +189,7 @@ impl Fabric for Gateways {
                     mode: Mode::Router,
                     listen: vec![self.endpoint.clone()],
                     connect: vec![],
-                    auth: None,
+                    security: Security::Tls(self.keys.keys().clone()),
                 };
                 Session::Use(ZenohBus::open(&self.key, &[], &config).unwrap())
             } else {
@@ -184,7 +197,7 @@ impl Fabric for Gateways {
                     mode: Mode::Client,
                     listen: vec![],
                     connect: vec![self.endpoint.clone()],
-                    auth: None,
+                    security: Security::Tls(self.keys.keys().clone()),
                 };
                 Session::Open { key: self.key.clone(), config }
             };
@@ -406,7 +419,7 @@ macro_rules! conformance {
                 drop(f);
             }
 
-            /// Over Zenoh, through a router on loopback.
+            /// Over Zenoh, through a router on loopback, over mutual TLS.
             #[test]
             fn zenoh() {
                 $check(&mut Zenoh::new());

@@ -16,7 +16,9 @@
 //! - [`ipc`]: the iceoryx2 implementation, per-run isolation and clean-up.
 //! - [`doorbell`]: the futex doorbells beside the iceoryx2 inboxes (the crate's only `unsafe`).
 //! - [`mem`]: an in-memory implementation for tests.
-//! - [`zenoh`]: the Zenoh implementation, between hosts.
+//! - [`zenoh`]: the Zenoh implementation, between hosts (mutual TLS), or on
+//!   one host over a Unix socket in the owner-only runs' folder.
+//! - [`keys`]: a deployment's certificate authority and host keys.
 //! - [`gateway`]: a host's gateway between its iceoryx2 and Zenoh.
 //! - [`host`]: what an orchestrator asks of a host daemon, and what it reports.
 //! - [`mailbox`]: step-aware receiving: keeps early messages, drops stale ones.
@@ -30,6 +32,7 @@ pub mod doorbell;
 pub mod gateway;
 pub mod host;
 pub mod ipc;
+pub mod keys;
 pub mod mailbox;
 pub mod mem;
 pub mod msg;

@@ -9,7 +9,10 @@
 //!
 //! Sessions connect only to the endpoints they are given: multicast and
 //! gossip scouting are off, so a session never learns (or connects to) an
-//! address nobody named.
+//! address nobody named. Which endpoints a session may use is its
+//! [`Security`]'s decision: between hosts mutual TLS with the deployment's
+//! keys ([`crate::keys`]), on one host a Unix socket in the owner-only runs'
+//! folder, plain TCP only when asked for (`--insecure`).
 
 use std::collections::{BTreeSet, HashMap};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,6 +25,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
+use crate::keys::Keys;
 use crate::msg::{Header, Kind, Member, Message};
 use crate::transport::{Cause, Endpoint, OpenError, RecvError, SendError};
 
@@ -39,7 +43,8 @@ pub const LEASE_MS: u64 = 3000;
 pub const BLOCK_BEFORE_CLOSE_MS: u64 = 100;
 
 /// Where a session listens and whom it connects to, in Zenoh's endpoint
-/// syntax (`tcp/127.0.0.1:7447`).
+/// syntax (`quic/10.0.0.2:7447`, `unixsock-stream//run/user/1000/x.sock`),
+/// and how its links are secured.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct ZenohConfig {
     /// `router` (routes for the clients connected to it) or `client` (all
@@ -49,34 +54,87 @@ pub struct ZenohConfig {
     pub listen: Vec<String>,
     /// Endpoints to connect to.
     pub connect: Vec<String>,
-    /// Zenoh's user/password authentication: the session presents the
-    /// secret where it connects and requires it of whoever connects to it.
-    pub auth: Option<Auth>,
+    /// Which endpoints it may use, and the keys of its TLS links.
+    pub security: Security,
 }
 
-/// A shared secret: a file whose first line is `user:password`. Every
-/// session of a run that uses one presents it and requires it (Zenoh refuses
-/// a session with credentials that meets one without).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Auth {
-    /// The file.
-    pub file: std::path::PathBuf,
+/// How a session's links are secured; it decides which endpoints a session
+/// may use at all ([`Security::check`]).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum Security {
+    /// Unix sockets only (`unixsock-stream/PATH`), in a folder only this user
+    /// may enter (the runs' folder): on one host, for this user's processes.
+    #[default]
+    Local,
+    /// Mutual TLS 1.3 over QUIC (`quic/ADDR:PORT`) with this host's keys: every byte
+    /// encrypted, every peer proving itself with a certificate of the
+    /// deployment's authority, and dialled peers proving the name or address
+    /// they were dialled by. Unix sockets too.
+    Tls(Keys),
+    /// Plain TCP (`tcp/ADDR:PORT`), asked for by `--insecure`: nothing
+    /// encrypted, anyone who reaches the port admitted. Unix sockets too.
+    Insecure,
 }
 
-impl Auth {
-    /// The user and password of the file.
-    pub fn credentials(&self) -> Result<(String, String), String> {
-        let text = std::fs::read_to_string(&self.file)
-            .map_err(|e| format!("cannot read the secret file {}: {e}", self.file.display()))?;
-        let line = text.lines().next().unwrap_or_default().trim();
-        match line.split_once(':') {
-            Some((user, password)) if !user.is_empty() && !password.is_empty() => {
-                Ok((user.to_owned(), password.to_owned()))
-            }
-            _ => Err(format!("the secret file {} does not begin with a line `user:password`", self.file.display())),
+/// Why a session may not use an endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum EndpointError {
+    /// A TCP endpoint without `--insecure`.
+    #[error(
+        "`{0}` is plain TCP (everything in clear, anyone who reaches it admitted): name it `quic/…` and give --keys DIR, or add --insecure in a closed lab"
+    )]
+    Cleartext(String),
+    /// A QUIC (TLS) endpoint without keys.
+    #[error(
+        "`{0}` is TLS, which needs this host's keys: give --keys DIR (make them with `twinlayer keys init CA_DIR` and `twinlayer keys issue NAME --dir CA_DIR --address ADDR`)"
+    )]
+    NoKeys(String),
+    /// A QUIC (TLS) endpoint with `--insecure`.
+    #[error("`{0}` is TLS but --insecure asks for plain TCP: name it `tcp/…`, or give --keys DIR instead")]
+    Mixed(String),
+    /// Neither TCP, TLS nor a Unix socket.
+    #[error("`{0}` is not an endpoint twinlayer uses: `quic/ADDR:PORT` (or `tcp/ADDR:PORT` with --insecure)")]
+    Unknown(String),
+    /// Zenoh's TLS over TCP, which stalls.
+    #[error(
+        "`{0}` is Zenoh's TLS over TCP, whose links stall messages for seconds under a run's traffic (zenoh 1.10: measured 44 steps/s with 77 members respawned for missed deadlines, against 1 000 over QUIC): name it `quic/…` (mutual TLS 1.3 as well)"
+    )]
+    TlsOverTcp(String),
+}
+
+impl Security {
+    /// Whether a session secured so may use `endpoint`.
+    pub fn check(&self, endpoint: &str) -> Result<(), EndpointError> {
+        let scheme = endpoint.split_once('/').map_or("", |(s, _)| s);
+        let owned = || endpoint.to_owned();
+        match (scheme, self) {
+            ("unixsock-stream", _) | ("quic", Self::Tls(_)) | ("tcp", Self::Insecure) => Ok(()),
+            ("tls", _) => Err(EndpointError::TlsOverTcp(owned())),
+            ("tcp", _) => Err(EndpointError::Cleartext(owned())),
+            ("quic", Self::Insecure) => Err(EndpointError::Mixed(owned())),
+            ("quic", Self::Local) => Err(EndpointError::NoKeys(owned())),
+            _ => Err(EndpointError::Unknown(owned())),
+        }
+    }
+
+    /// The scheme of the network endpoints of a session secured so (`tls`,
+    /// or `tcp` when insecure; none for a local one).
+    pub fn scheme(&self) -> Option<&'static str> {
+        match self {
+            Self::Local => None,
+            Self::Tls(_) => Some("quic"),
+            Self::Insecure => Some("tcp"),
         }
     }
 }
+
+/// The endpoint of a Unix socket at `path`.
+pub fn unix_endpoint(path: &std::path::Path) -> String {
+    format!("unixsock-stream/{}", path.display())
+}
+
+/// A Unix socket's path is at most this long (`sun_path`, less its NUL).
+pub const UNIX_PATH_MAX: usize = 107;
 
 /// A Zenoh session's role in the network.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -101,6 +159,10 @@ impl Mode {
 }
 
 fn zenoh_config(c: &ZenohConfig) -> Result<zenoh::Config, Cause> {
+    for endpoint in c.listen.iter().chain(&c.connect) {
+        c.security.check(endpoint)?;
+    }
+    let quoted = |v: &str| serde_json::to_string(v).expect("strings serialise");
     let list = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", &format!("\"{}\"", c.mode.name()))?;
@@ -122,12 +184,18 @@ fn zenoh_config(c: &ZenohConfig) -> Result<zenoh::Config, Cause> {
     // Fail at once when a named endpoint cannot be reached, rather than retry forever.
     config.insert_json5("connect/timeout_ms", "5000")?;
     config.insert_json5("connect/exit_on_failure", "true")?;
-    if let Some(auth) = &c.auth {
-        let (user, password) = auth.credentials()?;
-        let quoted = |v: &str| serde_json::to_string(v).expect("strings serialise");
-        config.insert_json5("transport/auth/usrpwd/user", &quoted(&user))?;
-        config.insert_json5("transport/auth/usrpwd/password", &quoted(&password))?;
-        config.insert_json5("transport/auth/usrpwd/dictionary_file", &quoted(&auth.file.display().to_string()))?;
+    if let Security::Tls(keys) = &c.security {
+        let path = |p: std::path::PathBuf| quoted(&p.display().to_string());
+        let tls = "transport/link/tls";
+        // Whom to trust, and who this is, whether it listens or dials.
+        config.insert_json5(&format!("{tls}/root_ca_certificate"), &path(keys.ca()))?;
+        for side in ["listen", "connect"] {
+            config.insert_json5(&format!("{tls}/{side}_private_key"), &path(keys.key()))?;
+            config.insert_json5(&format!("{tls}/{side}_certificate"), &path(keys.cert()))?;
+        }
+        // Both ends prove themselves, and a dialled peer the name it was dialled by.
+        config.insert_json5(&format!("{tls}/enable_mtls"), "true")?;
+        config.insert_json5(&format!("{tls}/verify_name_on_connect"), "true")?;
     }
     Ok(config)
 }

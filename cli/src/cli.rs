@@ -97,8 +97,13 @@ pub enum Command {
     BenchPong(PongArgs),
     /// Run a host daemon: it starts members of runs placed on this host by
     /// `twinlayer run --hosts FILE`, and stops them when their run ends or on
-    /// Ctrl-C. Example: `twinlayer host --listen tcp/127.0.0.1:7448 --name edge`.
+    /// Ctrl-C. Example: `twinlayer host --listen quic/10.0.0.2:7447 --name
+    /// edge --keys ca/edge`.
     Host(HostArgs),
+    /// Make a deployment's certificate authority and its hosts' keys, for
+    /// mutual TLS between hosts (`host`, `run --hosts` and `bench --hosts`
+    /// take `--keys DIR`).
+    Keys(crate::cmd::keys::KeysArgs),
     /// Advanced: run the leader role of a running system (the orchestrator starts it).
     #[command(next_help_heading = "Advanced")]
     #[command(mut_args(|a| hide_unless(a, &[])))]

@@ -101,5 +101,6 @@ pub fn run(cli: Cli) -> anyhow::Result<Exit> {
         Some(Command::Bench(args)) => cmd::bench::run(&args),
         Some(Command::BenchPong(args)) => cmd::bench::pong(&args),
         Some(Command::Host(args)) => cmd::host::run(&args),
+        Some(Command::Keys(args)) => cmd::keys::run(&args),
     }
 }

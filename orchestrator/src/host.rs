@@ -32,7 +32,7 @@ use twinlayer_bus::ipc::{Limits, RunBus, RunNode, Services, create_services};
 use twinlayer_bus::msg::Member;
 use twinlayer_bus::registry;
 use twinlayer_bus::transport::OpenError;
-use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
+use twinlayer_bus::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
 use zenoh::Wait as _;
 
 use crate::EngineError;
@@ -44,7 +44,7 @@ use crate::supervisor::Start;
 pub struct HostSpec {
     /// Its name.
     pub name: String,
-    /// Its daemon's Zenoh endpoint (`tcp/10.0.0.2:7447`).
+    /// Its daemon's Zenoh endpoint (`quic/10.0.0.2:7447`).
     pub endpoint: String,
     /// Globs over member names (`agent-*`, `twin-3`, `leader`).
     pub members: Vec<String>,
@@ -83,9 +83,11 @@ pub struct HostOptions {
     pub listen: String,
     /// The executable its members run.
     pub exe: PathBuf,
-    /// A file whose first line is `user:password`: when given, only a
-    /// session presenting it may connect (orchestrators, its own members).
-    pub secret: Option<PathBuf>,
+    /// How its links are secured: mutual TLS with this host's keys (only
+    /// orchestrators with a certificate of the same authority connect, and
+    /// its gateways dial only routers that prove their address), or plain
+    /// TCP when asked for.
+    pub security: Security,
 }
 
 /// A member the daemon started, while it runs.
@@ -124,8 +126,19 @@ struct Ended {
 /// each child), the orchestrators' liveliness and the signals are events,
 /// with no polling.
 pub fn serve(opts: &HostOptions) -> Result<(), EngineError> {
-    let auth = opts.secret.clone().map(|file| Auth { file });
-    let config = ZenohConfig { mode: Mode::Router, listen: vec![opts.listen.clone()], connect: vec![], auth };
+    let config = ZenohConfig {
+        mode: Mode::Router,
+        listen: vec![opts.listen.clone()],
+        connect: vec![],
+        security: opts.security.clone(),
+    };
+    // A connection holds a descriptor until its TLS handshake ends or times
+    // out: a flood of silent ones from an address must not exhaust them
+    // before it exhausts itself (`transport/unicast/accept_pending` counts
+    // only sessions past the handshake, which needs this authority's keys).
+    if let Err(e) = rlimit::increase_nofile_limit(u64::MAX) {
+        warn!("the limit of open files stays as it is: {e}");
+    }
     // Opened before the runtime: Zenoh's blocking calls must not run inside it.
     twinlayer_bus::ipc::secure_root()?;
     let net = ZenohBus::open("host", &[], &config)?;
@@ -156,9 +169,14 @@ async fn daemon(opts: &HostOptions, net: &ZenohBus) -> Result<(), EngineError> {
     let signal = |kind, name| signal(kind).map_err(|e| EngineError::Signal(name, e));
     let mut sigint = signal(SignalKind::interrupt(), "SIGINT")?;
     let mut sigterm = signal(SignalKind::terminate(), "SIGTERM")?;
-    info!(host = %opts.name, listen = %opts.listen, authenticated = opts.secret.is_some(), "host daemon up");
-    if opts.secret.is_none() {
-        warn!(host = %opts.name, "no --secret: anyone who reaches {} can start members here", opts.listen);
+    let tls = matches!(opts.security, Security::Tls(_));
+    info!(host = %opts.name, listen = %opts.listen, tls, "host daemon up");
+    if opts.security == Security::Insecure {
+        warn!(
+            host = %opts.name,
+            "INSECURE: plain TCP: anyone who reaches {} can start members here and read or forge every message of its runs",
+            opts.listen
+        );
     }
     let (ended_tx, mut ended) = mpsc::unbounded_channel();
     let mut host = Host { opts, running: Vec::new(), runs: std::collections::HashMap::new(), ended_tx };
@@ -237,8 +255,12 @@ impl Host<'_> {
                 bus.restrict();
                 let limits = Limits { senders, nodes, max_len, buffer };
                 let services = create_services(&node, &members, limits).map_err(|e| chain(&e))?;
-                let auth = self.opts.secret.clone().map(|file| Auth { file });
-                let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![router.clone()], auth };
+                let config = ZenohConfig {
+                    mode: Mode::Client,
+                    listen: vec![],
+                    connect: vec![router.clone()],
+                    security: self.opts.security.clone(),
+                };
                 let session = Session::Open { key: key.clone(), config };
                 let gateway = Gateway::start(&bus, session, &members, max_len).map_err(|e| chain(&e))?;
                 info!(%run, %router, members = members.len(), "run open: services and gateway up");

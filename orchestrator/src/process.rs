@@ -26,7 +26,7 @@ use twinlayer_bus::msg::{Kind, Member, Message, Role};
 use twinlayer_bus::registry::{self, RunInfo, alive};
 use twinlayer_bus::transport::OpenError;
 use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
-use twinlayer_bus::zenoh::{Auth, Members, Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
+use twinlayer_bus::zenoh::{Members, Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint, unix_endpoint};
 use twinlayer_core::scenario::Scenario;
 use zenoh::Wait as _;
 
@@ -56,9 +56,9 @@ pub(crate) enum Via<'a> {
     /// carries what goes to other hosts: every send rings
     /// ([`twinlayer_bus::ipc::Ringing::Always`]).
     Host(&'a str),
-    /// Zenoh, every message, through the router at `router` (presenting the
-    /// `user:password` of `secret`).
-    Zenoh { router: &'a str, secret: Option<&'a Path> },
+    /// Zenoh, every message, through the router at `router`: a Unix socket
+    /// in the run's owner-only folder (`run --transport zenoh`).
+    Zenoh { router: &'a str },
 }
 
 /// The command line that starts `member` of run `run` from `scenario` (how
@@ -89,11 +89,8 @@ pub(crate) fn member_command(
         Via::Host(name) => {
             cmd.arg("--host").arg(name);
         }
-        Via::Zenoh { router, secret } => {
+        Via::Zenoh { router } => {
             cmd.arg("--zenoh").arg(router);
-            if let Some(secret) = secret {
-                cmd.arg("--zenoh-secret").arg(secret);
-            }
         }
     }
     cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
@@ -311,11 +308,10 @@ impl Endpoint for ProcessEndpoint {
 /// Members over Zenoh: the router the orchestrator runs, and where it listens.
 struct ZenohNet {
     router: ZenohBus,
+    /// Where this host's members reach it over Zenoh (`run --transport
+    /// zenoh`): a Unix socket in the run's owner-only folder.
     endpoint: String,
     members: Members,
-    /// The `user:password` file the router presents, which its own members
-    /// present to it as well (a router with credentials expects them).
-    secret: Option<PathBuf>,
     /// Members on other hosts, and what is known of them.
     remote: Remote,
     /// With other hosts: every member talks iceoryx2, and this host's
@@ -370,13 +366,20 @@ struct HostLink {
 }
 
 impl HostLink {
-    fn open(h: &HostSpec, run_key: &str, auth: Option<Auth>, router: String) -> Result<Self, EngineError> {
+    fn open(h: &HostSpec, run_key: &str, security: &Security, router: String) -> Result<Self, EngineError> {
         let unreachable = |why: String| EngineError::HostUnreachable {
             host: h.name.clone(),
             endpoint: h.endpoint.clone(),
-            why: format!("{why} (is its daemon running, reachable, and started with the same --secret?)"),
+            why: format!(
+                "{why} (is its daemon running and reachable, with keys of the same authority, and its certificate issued for the address it is dialled by?)"
+            ),
         };
-        let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![h.endpoint.clone()], auth };
+        let config = ZenohConfig {
+            mode: Mode::Client,
+            listen: vec![],
+            connect: vec![h.endpoint.clone()],
+            security: security.clone(),
+        };
         let net = ZenohBus::open("host", &[], &config).map_err(|e| {
             // Zenoh says what failed in the error's source.
             unreachable(std::error::Error::source(&e).map_or_else(|| e.to_string(), ToString::to_string))
@@ -393,11 +396,15 @@ impl HostLink {
     }
 }
 
-/// The address this machine sends from to reach `endpoint` (`tcp/ADDR:PORT`):
-/// where that host reaches this one. (A UDP socket's connect sends nothing.)
+/// The address this machine sends from to reach `endpoint` (`quic/ADDR:PORT`
+/// or `tcp/ADDR:PORT`): where that host reaches this one. (A UDP socket's
+/// connect sends nothing.)
 fn source_ip(endpoint: &str) -> Result<std::net::IpAddr, String> {
     use std::net::ToSocketAddrs as _;
-    let addr = endpoint.strip_prefix("tcp/").ok_or_else(|| format!("`{endpoint}` is not a tcp/ADDR:PORT endpoint"))?;
+    let addr = ["quic/", "tcp/"]
+        .iter()
+        .find_map(|p| endpoint.strip_prefix(p))
+        .ok_or_else(|| format!("`{endpoint}` is not a quic/ADDR:PORT endpoint"))?;
     let addr = addr.split(['#', '?']).next().unwrap_or(addr);
     let to = addr
         .to_socket_addrs()
@@ -542,74 +549,101 @@ impl ProcessSupervisor {
         }
     }
 
-    /// Members talk over Zenoh, through a router this process runs on
-    /// `tcp/127.0.0.1:PORT`, instead of iceoryx2 (the transport between
-    /// hosts, on one host). `ctl` still reaches the run over iceoryx2.
-    pub fn over_zenoh(self, port: u16) -> Result<Self, EngineError> {
-        self.zenoh_net(port, Vec::new(), Vec::new(), None, false)
+    /// Members talk over Zenoh, through a router this process runs on a
+    /// Unix socket in the run's owner-only folder (no other user may enter
+    /// it, so none reaches the router), instead of iceoryx2: the transport
+    /// between hosts, on one host. `ctl` still reaches the run over iceoryx2.
+    pub fn over_zenoh(self) -> Result<Self, EngineError> {
+        let socket = self.bus.root().join("zenoh.sock");
+        let path_len = socket.as_os_str().len();
+        if path_len > twinlayer_bus::zenoh::UNIX_PATH_MAX {
+            return Err(EngineError::Bus(
+                OpenError::Namespace {
+                    key: self.bus.key().to_owned(),
+                    source: format!(
+                        "the router's socket {} is {path_len} bytes long, more than a Unix socket's {}: set {} to a shorter folder",
+                        socket.display(),
+                        twinlayer_bus::zenoh::UNIX_PATH_MAX,
+                        registry::ROOT_ENV
+                    )
+                    .into(),
+                }
+                .into(),
+            ));
+        }
+        let endpoint = unix_endpoint(&socket);
+        self.zenoh_net(vec![endpoint.clone()], endpoint, Vec::new(), Vec::new(), Security::Local, false)
     }
 
     /// The members of `placement` start on other hosts, by their daemons
     /// (`twinlayer host`), whose endpoints `hosts` gives: the orchestrator
-    /// connects to each (presenting the `user:password` of `secret`, which
-    /// daemons started with one require), and each must answer before
-    /// anything runs. Members talk iceoryx2 on every host; each host's
-    /// gateway carries what crosses, as a client of this orchestrator's
-    /// Zenoh router on port `port`, dialled at the address by which this
-    /// host reaches the gateway's.
+    /// connects to each as `security` says (mutual TLS with this host's
+    /// keys over QUIC, unless `--insecure`), and each must answer before anything
+    /// runs. Members talk iceoryx2 on every host; each host's gateway
+    /// carries what crosses, as a client of this orchestrator's Zenoh router
+    /// on port `port`, dialled at the address by which this host reaches the
+    /// gateway's (so the router listens only there, with the same security).
     pub fn on_hosts(
         self,
         port: u16,
         hosts: Vec<HostSpec>,
         placement: Vec<(Member, String)>,
-        secret: Option<PathBuf>,
+        security: Security,
     ) -> Result<Self, EngineError> {
-        self.zenoh_net(port, hosts, placement, secret, true)
+        let Some(scheme) = security.scheme() else {
+            return Err(EngineError::HostUnreachable {
+                host: hosts.first().map_or_else(String::new, |h| h.name.clone()),
+                endpoint: hosts.first().map_or_else(String::new, |h| h.endpoint.clone()),
+                why: "hosts are reached over TLS (--keys DIR) or, in a closed lab, plain TCP (--insecure)".to_owned(),
+            });
+        };
+        let mut listen = Vec::new();
+        let mut reached = Vec::new();
+        for h in hosts {
+            let unusable =
+                |why: String| EngineError::HostUnreachable { host: h.name.clone(), endpoint: h.endpoint.clone(), why };
+            security.check(&h.endpoint).map_err(|e| unusable(e.to_string()))?;
+            let ip = source_ip(&h.endpoint).map_err(unusable)?;
+            // Its gateway dials the router as the orchestrator dials its daemon.
+            let scheme = h.endpoint.split_once('/').map_or(scheme, |(s, _)| s);
+            let at = format!("{scheme}/{}", std::net::SocketAddr::new(ip, port));
+            if let Some(o) = &h.orchestrator {
+                security.check(o).map_err(|e| unusable(format!("its `orchestrator`: {e}")))?;
+            }
+            if !listen.contains(&at) {
+                listen.push(at.clone());
+            }
+            // Its gateway dials the router where this host reaches that one,
+            // unless the hosts file says how that host reaches the router.
+            let router = h.orchestrator.clone().unwrap_or(at);
+            reached.push((h, router));
+        }
+        self.zenoh_net(listen, String::new(), reached, placement, security, true)
     }
 
     fn zenoh_net(
         mut self,
-        port: u16,
-        hosts: Vec<HostSpec>,
+        listen: Vec<String>,
+        endpoint: String,
+        hosts: Vec<(HostSpec, String)>,
         placement: Vec<(Member, String)>,
-        secret: Option<PathBuf>,
+        security: Security,
         gateways: bool,
     ) -> Result<Self, EngineError> {
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        // The router listens on loopback for this host's members, and on
-        // the address each other host is reached by, for theirs.
-        let mut listen = vec![endpoint.clone()];
-        let mut reach = HashMap::new();
-        for h in &hosts {
-            let ip = source_ip(&h.endpoint).map_err(|why| EngineError::HostUnreachable {
-                host: h.name.clone(),
-                endpoint: h.endpoint.clone(),
-                why,
-            })?;
-            let at = if ip.is_loopback() {
-                endpoint.clone()
-            } else {
-                format!("tcp/{}", std::net::SocketAddr::new(ip, port))
-            };
-            if !listen.contains(&at) {
-                listen.push(at.clone());
-            }
-            reach.insert(h.name.clone(), h.orchestrator.clone().unwrap_or(at));
-        }
         let members = Members::default();
-        let auth = secret.clone().map(|file| Auth { file });
-        let config = ZenohConfig { mode: Mode::Router, listen, connect: vec![], auth: auth.clone() };
+        let config = ZenohConfig { mode: Mode::Router, listen, connect: vec![], security: security.clone() };
         let key = self.bus.key().to_owned();
         let router = ZenohBus::open_shared(&key, std::sync::Arc::clone(&members), &config)?;
         let mut links = HashMap::new();
-        for h in &hosts {
-            let link = HostLink::open(h, &key, auth.clone(), reach[&h.name].clone())?;
+        for (h, router) in &hosts {
+            let link = HostLink::open(h, &key, &security, router.clone())?;
             info!(host = %h.name, endpoint = %h.endpoint, gateway_connects_to = %link.router, "host daemon answers");
             links.insert(h.name.clone(), link);
         }
+        let hosts = hosts.into_iter().map(|(h, _)| h).collect();
         let placement = placement.into_iter().map(|(m, h)| (m, Some(h))).collect();
         let remote = Remote { hosts, links, placement, ..Remote::default() };
-        self.zenoh = Some(ZenohNet { router, endpoint, members, secret, remote, gateway: None, gateways });
+        self.zenoh = Some(ZenohNet { router, endpoint, members, remote, gateway: None, gateways });
         Ok(self)
     }
 
@@ -815,7 +849,7 @@ impl ProcessSupervisor {
             None => Via::Ipc,
             // On the orchestrator's host quiet sends stay quiet (see Ringing).
             Some(z) if z.gateways => Via::Ipc,
-            Some(z) => Via::Zenoh { router: &z.endpoint, secret: z.secret.as_deref() },
+            Some(z) => Via::Zenoh { router: &z.endpoint },
         };
         let mut cmd = member_command(&self.exe, self.bus.run_id(), &self.scenarios[&how.epoch], member, how, via);
         let child = cmd.spawn().map_err(|source| EngineError::Start { member, source })?;
@@ -853,8 +887,8 @@ impl Supervisor for ProcessSupervisor {
     fn open(&mut self, members: &[Member], sizing: Sizing) -> Result<ProcessEndpoint, EngineError> {
         if let Some(z) = self.zenoh.as_ref().filter(|z| !z.gateways) {
             z.router.register(members);
-            let auth = z.secret.clone().map(|file| Auth { file });
-            let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![z.endpoint.clone()], auth };
+            let config =
+                ZenohConfig { mode: Mode::Client, connect: vec![z.endpoint.clone()], ..ZenohConfig::default() };
             let bus = ZenohBus::open_shared(self.bus.key(), std::sync::Arc::clone(&z.members), &config)?;
             return Ok(ProcessEndpoint::Zenoh(Box::new(bus.endpoint(Member::ORCHESTRATOR, 0)?)));
         }
@@ -902,7 +936,10 @@ impl Supervisor for ProcessSupervisor {
             let names: Vec<String> = new.iter().map(ToString::to_string).collect();
             for host in self.host_names() {
                 let request = HostRequest::Prepare { run: self.bus.run_id().to_owned(), members: names.clone() };
-                self.ask(&host, "prepare joining members", &request)?;
+                // A host that does not answer is lost, as when it cannot start a member.
+                if let Err(e) = self.ask(&host, "prepare joining members", &request) {
+                    self.lose_host(&host, &e.to_string());
+                }
             }
         }
         Ok(())
@@ -913,7 +950,16 @@ impl Supervisor for ProcessSupervisor {
         for host in hosts {
             let request =
                 HostRequest::Publish { run: self.bus.run_id().to_owned(), epoch, scenario: scenario.resolved_toml() };
-            self.ask(&host, "keep the scenario", &request)?;
+            // Before the run starts, a host that refuses is an error; later
+            // (a change of epoch) it is lost, as when it cannot start a member:
+            // over QUIC a killed host is silent until its lease ends, after
+            // the step deadline that made this epoch.
+            match self.ask(&host, "keep the scenario", &request) {
+                Err(e) if epoch > 0 => self.lose_host(&host, &e.to_string()),
+                r => {
+                    r?;
+                }
+            }
         }
         if epoch == 0 {
             return Ok(()); // the run folder's scenario.toml

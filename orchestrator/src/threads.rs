@@ -26,7 +26,7 @@ use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::mem::{MemBus, MemEndpoint};
 use twinlayer_bus::msg::Member;
 use twinlayer_bus::transport::Endpoint;
-use twinlayer_bus::zenoh::{Members, Mode, ZenohBus, ZenohConfig, ZenohEndpoint};
+use twinlayer_bus::zenoh::{Members, Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint};
 use twinlayer_core::scenario::Scenario;
 
 use crate::supervisor::{Exited, Sizing, Start, Supervisor};
@@ -81,24 +81,30 @@ impl ThreadTransport for MemBus {
     }
 }
 
-/// Member threads over Zenoh on loopback: a router on a port of 127.0.0.1,
-/// and every member (the orchestrator too) a client session of its own, so
-/// that every message crosses TCP and the router.
+/// Member threads over Zenoh: a router, and every member (the orchestrator
+/// too) a client session of its own, so that every message crosses a link
+/// and the router.
 pub struct ZenohThreads {
     router: ZenohBus,
     endpoint: String,
+    security: Security,
     run: String,
     members: Members,
 }
 
 impl ZenohThreads {
-    /// A router listening on `tcp/127.0.0.1:PORT` for run key `run`.
-    pub fn new(run: &str, port: u16) -> Result<Self, EngineError> {
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+    /// A router listening on `endpoint` (a Unix socket in a folder of this
+    /// user's, or TLS on loopback with `security`'s keys) for run key `run`.
+    pub fn new(run: &str, endpoint: String, security: Security) -> Result<Self, EngineError> {
         let members = Members::default();
-        let config = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None };
+        let config = ZenohConfig {
+            mode: Mode::Router,
+            listen: vec![endpoint.clone()],
+            connect: vec![],
+            security: security.clone(),
+        };
         let router = ZenohBus::open_shared(run, Arc::clone(&members), &config)?;
-        Ok(Self { router, endpoint, run: run.to_owned(), members })
+        Ok(Self { router, endpoint, security, run: run.to_owned(), members })
     }
 }
 
@@ -115,8 +121,12 @@ impl ThreadTransport for ZenohThreads {
         incarnation: u32,
         killed: Arc<AtomicBool>,
     ) -> Result<ZenohEndpoint, EngineError> {
-        let config =
-            ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![self.endpoint.clone()], auth: None };
+        let config = ZenohConfig {
+            mode: Mode::Client,
+            listen: vec![],
+            connect: vec![self.endpoint.clone()],
+            security: self.security.clone(),
+        };
         let bus = ZenohBus::open_shared(&self.run, Arc::clone(&self.members), &config)?;
         Ok(bus.endpoint(member, incarnation)?.killed_by(killed))
     }

@@ -53,6 +53,25 @@ impl Work {
         self.command(args).output().expect("the binary runs")
     }
 
+    /// The keys folder of host `name` for TLS between hosts (`--keys`),
+    /// issued by the test's own authority (`ca/`, made at the first call)
+    /// for the addresses `addresses` it is dialled by; issued once.
+    pub fn keys(&self, name: &str, addresses: &[&str]) -> String {
+        if !self.path("ca/ca.pem").exists() {
+            let o = self.run(&["-q", "keys", "init", "ca"]);
+            assert!(o.status.success(), "keys init: {}", stderr(&o));
+        }
+        if !self.path(&format!("ca/{name}")).exists() {
+            let mut args = vec!["-q", "keys", "issue", name, "--dir", "ca"];
+            for a in addresses {
+                args.extend(["--address", a]);
+            }
+            let o = self.run(&args);
+            assert!(o.status.success(), "keys issue {name}: {}", stderr(&o));
+        }
+        self.path(&format!("ca/{name}")).display().to_string()
+    }
+
     pub fn write(&self, rel: &str, text: &str) -> PathBuf {
         let p = self.path(rel);
         std::fs::write(&p, text).unwrap();

@@ -89,10 +89,26 @@ impl Hosts {
         self.on(w, host, args).output().unwrap()
     }
 
-    /// A host daemon on `host`, listening on `listen` (its address, if None).
+    /// Keys of the test's authority for every host of the set (`ca/NAME`),
+    /// each for its address (and loopback).
+    fn keys(&self, w: &Work) {
+        for &name in &self.names {
+            w.keys(name, &[&self.addr(name), "127.0.0.1"]);
+        }
+    }
+
+    /// A host daemon on `host`, listening on `listen` (TLS on its address,
+    /// if None) with its keys (`ca/HOST`), unless `extra` says otherwise.
     fn daemon(&self, w: &Work, host: &str, listen: Option<&str>, extra: &[&str]) -> Daemon {
-        let endpoint = listen.map_or_else(|| format!("tcp/{}:7447", self.addr(host)), str::to_owned);
+        self.keys(w);
+        let insecure = extra.contains(&"--insecure");
+        let scheme = if insecure { "tcp" } else { "quic" };
+        let endpoint = listen.map_or_else(|| format!("{scheme}/{}:7447", self.addr(host)), str::to_owned);
+        let keys = format!("ca/{host}");
         let mut args = vec!["host", "--listen", &endpoint, "--name", host];
+        if !insecure {
+            args.extend(["--keys", &keys]);
+        }
         args.extend_from_slice(extra);
         Daemon::spawn(self.on(w, host, &args), endpoint)
     }
@@ -144,11 +160,12 @@ impl Drop for Hosts {
     }
 }
 
-/// The placement of the tests: agents on edge, twins on cloud.
+/// The placement of the tests: agents on edge, twins on cloud (daemons on
+/// QUIC with mutual TLS).
 fn hosts_file(w: &Work, hosts: &Hosts) {
     let host = |name: &str, members: &str| {
         format!(
-            "[[host]]\nname = \"{name}\"\nendpoint = \"tcp/{}:7447\"\nmembers = [\"{members}\"]\n",
+            "[[host]]\nname = \"{name}\"\nendpoint = \"quic/{}:7447\"\nmembers = [\"{members}\"]\n",
             hosts.addr(name)
         )
     };
@@ -164,8 +181,8 @@ fn sim(w: &Work) -> String {
 /// Guards the paper's architecture on separate network stacks: twins on one
 /// host, agents on another, the leader and the attacker on the
 /// orchestrator's, each with its own /dev/shm and /tmp. An orchestrator
-/// without the daemons' secret is refused (naming the host) before anything
-/// runs; with it, `run --hosts` writes the sim's trajectory byte for byte in
+/// with keys of another authority is refused (naming the host) before
+/// anything runs; with the deployment's, `run --hosts` writes the sim's trajectory byte for byte in
 /// strict lockstep (the orchestrator's router on a port given), and with a
 /// window of 8 under chaos (members on the remote
 /// hosts killed and respawned there); afterwards no shared memory is left on
@@ -178,19 +195,28 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     let w = Work::new();
     let Some(hosts) = Hosts::up(&w, &["main", "edge", "cloud"]) else { return };
     let want = sim(&w);
-    let secret = w.write("secret", "twinlayer:a-secret-of-this-test\n");
-    let secret = secret.to_str().unwrap();
-    let edge = hosts.daemon(&w, "edge", None, &["--secret", secret]);
-    let cloud = hosts.daemon(&w, "cloud", None, &["--secret", secret]);
+    let edge = hosts.daemon(&w, "edge", None, &[]);
+    let cloud = hosts.daemon(&w, "cloud", None, &[]);
     hosts_file(&w, &hosts);
 
-    let o = hosts.run(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "refused"]);
+    let other = Work::new();
+    let foreign = other.keys("main", &["10.77.0.1"]);
+    // Its folder must be visible inside the hosts: a copy in the test's.
+    std::fs::create_dir(w.path("foreign")).unwrap();
+    for f in ["ca.pem", "cert.pem", "key.pem"] {
+        std::fs::copy(Path::new(&foreign).join(f), w.path("foreign").join(f)).unwrap();
+    }
+    let o = hosts.run(
+        &w,
+        "main",
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "foreign", "--out", "refused"],
+    );
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
     assert!(!w.path("refused/trajectory.csv").exists(), "a refused run ran");
 
     for (out, extra) in [("strict", &["--router-port", "7500"][..]), ("w8", &["--window", "8", "--chaos", "60"][..])] {
-        let mut args = vec!["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", secret, "--out", out];
+        let mut args = vec!["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", out];
         args.extend_from_slice(extra);
         let o = hosts.run(&w, "main", &args);
         assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
@@ -204,7 +230,7 @@ fn hosts_on_separate_network_stacks_equal_sim() {
 
     // Live: `ctl ls` and `ctl status` say where members run; a follower that
     // joins goes where `--host` says (or the globs), and the record replays.
-    let args = ["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", secret, "--rate", "200", "--steps", "600"];
+    let args = ["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "200", "--steps", "600"];
     let run = hosts.start(&w, "main", &[&args[..], &["--out", "live"]].concat());
     hosts.wait_for_step(&w, "live", 5);
     let ls = stdout(&hosts.run(&w, "main", &["ctl", "ls"]));
@@ -257,8 +283,11 @@ fn a_host_lost_on_the_network_is_replaced() {
     hosts_file(&w, &hosts);
 
     let edge = hosts.daemon(&w, "edge", None, &[]);
-    let run =
-        hosts.start(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "killed"]);
+    let run = hosts.start(
+        &w,
+        "main",
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "250", "--out", "killed"],
+    );
     hosts.wait_for_step(&w, "killed", 20);
     for pid in hosts.pids("edge") {
         let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
@@ -271,8 +300,11 @@ fn a_host_lost_on_the_network_is_replaced() {
     assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
 
     let edge = hosts.daemon(&w, "edge", None, &[]);
-    let run =
-        hosts.start(&w, "main", &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "250", "--out", "cut"]);
+    let run = hosts.start(
+        &w,
+        "main",
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "250", "--out", "cut"],
+    );
     hosts.wait_for_step(&w, "cut", 20);
     let before = hosts.pids("edge").len();
     assert!(before >= 5, "the daemon and its 4 agents run on edge: {:?}", hosts.pids("edge"));
@@ -371,14 +403,15 @@ impl Drop for SlowLink {
 /// members' (each through a relay on edge: the hosts file's `orchestrator`
 /// sends edge's members to it) — the run completes and is the sim's, byte
 /// for byte (the clock's deadlines are about liveness, not speed). It prints
-/// the steps/s it got; nothing asserts on time.
+/// the steps/s it got; nothing asserts on time. The relays are TCP, so the
+/// links are plain TCP (`--insecure`): the test is about time, not keys.
 #[test]
 fn a_slow_link_keeps_the_trajectory() {
     let _g = serial();
     let w = Work::new();
     let Some(hosts) = Hosts::up(&w, &["main", "edge"]) else { return };
     let want = sim(&w);
-    let edge = hosts.daemon(&w, "edge", Some("tcp/127.0.0.1:7447"), &[]);
+    let edge = hosts.daemon(&w, "edge", Some("tcp/127.0.0.1:7447"), &["--insecure"]);
     let netns = format!("{}-edge", hosts.prefix);
     let at = |host: &str, port: u16| -> SocketAddr { format!("{}:{port}", hosts.addr(host)).parse().unwrap() };
     let delay = Duration::from_millis(1);
@@ -396,7 +429,7 @@ fn a_slow_link_keeps_the_trajectory() {
     let o = hosts.run(
         &w,
         "main",
-        &["-q", "run", "paper", "--hosts", "hosts.toml", "--router-port", "7500", "--out", "slow"],
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--insecure", "--router-port", "7500", "--out", "slow"],
     );
     let took = started.elapsed();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -404,4 +437,129 @@ fn a_slow_link_keeps_the_trajectory() {
     let rate = crate::common::json(&w.path("slow/summary.json"))["performance"]["steps_per_second"].as_f64();
     eprintln!("1 ms each way to the agents' host: {rate:.0?} steps/s stepping, {took:.1?} in all with start and end");
     hosts.assert_clean(&[&edge]);
+}
+
+/// Every byte on the wire between hosts, captured from the switch's
+/// network namespace (all its interfaces: the hosts' veth peers and the
+/// bridge) until dropped.
+struct Capture {
+    stop: Arc<AtomicBool>,
+    bytes: Option<std::thread::JoinHandle<Vec<u8>>>,
+}
+
+impl Capture {
+    fn start(hosts: &Hosts) -> Self {
+        use rustix::net::{AddressFamily, SocketType, eth, recv, sockopt};
+        let netns = format!("/run/netns/{}-sw", hosts.prefix);
+        let stop = Arc::new(AtomicBool::new(false));
+        let stopped = Arc::clone(&stop);
+        let (ready, is_ready) = std::sync::mpsc::channel();
+        let bytes = std::thread::spawn(move || {
+            let ns = std::fs::File::open(&netns).unwrap();
+            rustix::thread::move_into_link_name_space(ns.as_fd(), Some(rustix::thread::LinkNameSpaceType::Network))
+                .unwrap();
+            let sock = rustix::net::socket(AddressFamily::PACKET, SocketType::RAW, Some(eth::ALL)).unwrap();
+            sockopt::set_socket_timeout(&sock, sockopt::Timeout::Recv, Some(Duration::from_millis(50))).unwrap();
+            ready.send(()).unwrap();
+            let (mut all, mut frame) = (Vec::new(), vec![0u8; 1 << 16]);
+            // Bounded: 256 MiB at most (a run across hosts sends a few MB).
+            while !stopped.load(Ordering::Relaxed) && all.len() < 256 << 20 {
+                if let Ok((n, _)) = recv(&sock, &mut frame[..], rustix::net::RecvFlags::empty()) {
+                    all.extend_from_slice(&frame[..n]);
+                }
+            }
+            all
+        });
+        is_ready.recv().unwrap();
+        Self { stop, bytes: Some(bytes) }
+    }
+
+    /// What was captured.
+    fn finish(mut self) -> Vec<u8> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.bytes.take().unwrap().join().unwrap()
+    }
+}
+
+impl Drop for Capture {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// What must never cross the network in clear during run `rel`: its run
+/// key, the scenario's text, and sample values as they travel (f64 bits,
+/// little-endian) — the leader's output and the twins' at steps 300..310.
+fn secrets_of(w: &Work, rel: &str) -> Vec<(String, Vec<u8>)> {
+    let id = crate::common::run_id(w, rel);
+    let key = twinlayer_bus::ipc::RunBus::new(&id).unwrap().key().to_owned();
+    let mut needles = vec![
+        (format!("run key {key}"), key.into_bytes()),
+        ("the scenario's text".to_owned(), b"abs(y)*u/(1+abs(y)^2)".to_vec()),
+        ("a key expression".to_owned(), b"twinlayer/".to_vec()),
+    ];
+    let csv = read(&w.path(&format!("{rel}/trajectory.csv")));
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let k: u64 = f[0].parse().unwrap();
+        if (300..310).contains(&k) {
+            for c in ["y0", "yt"] {
+                let v: f64 = f[col(c)].parse().unwrap();
+                needles.push((format!("{c} = {v} at k = {k}"), v.to_bits().to_le_bytes().to_vec()));
+            }
+        }
+    }
+    needles
+}
+
+/// The needles found in `hay`.
+fn found(hay: &[u8], needles: &[(String, Vec<u8>)]) -> Vec<String> {
+    needles
+        .iter()
+        .filter(|(_, n)| hay.windows(n.len()).any(|w| w == n.as_slice()))
+        .map(|(what, _)| what.clone())
+        .collect()
+}
+
+/// Guards finding 3 of the red-team pass: on the wire between two hosts,
+/// during a run with the deployment's keys, no sample value, no scenario
+/// text, no key expression and no run key appear in clear (mutual TLS).
+/// The same capture of an `--insecure` run finds them — the capture sees
+/// the traffic, so its silence under TLS means something.
+#[test]
+fn nothing_crosses_the_network_in_clear() {
+    let _g = serial();
+    let w = Work::new();
+    let Some(hosts) = Hosts::up(&w, &["main", "edge"]) else { return };
+    let one_host = |scheme: &str| {
+        let file =
+            format!("[[host]]\nname = \"edge\"\nendpoint = \"{scheme}/10.77.0.2:7447\"\nmembers = [\"twin-*\"]\n");
+        w.write("hosts.toml", &file);
+    };
+    let run = |extra: &[&str], out: &str| {
+        let args =
+            [&["-q", "run", "paper", "--steps", "400", "--hosts", "hosts.toml", "--out", out][..], extra].concat();
+        let capture = Capture::start(&hosts);
+        let o = hosts.run(&w, "main", &args);
+        assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
+        capture.finish()
+    };
+    let edge = hosts.daemon(&w, "edge", None, &[]);
+    one_host("quic");
+    let wire = run(&["--keys", "ca/main"], "tls");
+    let secrets = secrets_of(&w, "tls");
+    assert!(wire.len() > 100_000, "the capture saw only {} bytes", wire.len());
+    assert_eq!(found(&wire, &secrets), Vec::<String>::new(), "in clear on the wire under TLS");
+    drop(edge);
+
+    let edge = hosts.daemon(&w, "edge", None, &["--insecure"]);
+    one_host("tcp");
+    let wire = run(&["--insecure"], "cleartext");
+    let seen = found(&wire, &secrets_of(&w, "cleartext"));
+    assert!(seen.iter().any(|s| s.starts_with("y0")), "no sample seen in a cleartext run's capture: {seen:?}");
+    assert!(seen.iter().any(|s| s == "the scenario's text"), "{seen:?}");
+    drop(edge);
+    hosts.assert_clean(&[]);
 }

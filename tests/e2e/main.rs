@@ -10,6 +10,8 @@
 //!   (root): the paper's architecture, a host lost or cut off, a slow link.
 //! - [`live`]: `twinlayer ctl` against running systems, chaos, replay, joins
 //!   by ctl and by hand, the drop policy, isolation from the user's runs.
+//! - [`security`]: who may reach a run: keys between hosts, refused
+//!   clients and certificates, a flood of silent connections, other users.
 //! - [`sweep`]: `twinlayer sweep` over fields and seeds, its files, figures,
 //!   refusals and Ctrl-C.
 //!
@@ -21,4 +23,5 @@ mod common;
 mod hosts;
 mod live;
 mod runtime;
+mod security;
 mod sweep;

@@ -405,11 +405,15 @@ fn processes_over_zenoh_equal_sim_under_chaos() {
     }
 }
 
-/// A `twinlayer host` daemon of the test's on a free port of 127.0.0.1.
-fn daemon(w: &Work, name: &str, extra: &[&str]) -> Daemon {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut args = vec!["host", "--listen", &endpoint, "--name", name];
+/// A `twinlayer host` daemon of the test's on a free port of 127.0.0.1,
+/// over QUIC (mutual TLS) with keys of the test's authority (`ca/NAME`), and keys for the
+/// orchestrator that reaches it (`--keys ca/main`).
+pub(crate) fn daemon(w: &Work, name: &str, extra: &[&str]) -> Daemon {
+    w.keys("main", &["127.0.0.1"]);
+    let keys = w.keys(name, &["127.0.0.1"]);
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("quic/127.0.0.1:{port}");
+    let mut args = vec!["host", "--listen", &endpoint, "--name", name, "--keys", &keys];
     args.extend_from_slice(extra);
     Daemon::spawn(w.command(&args), endpoint)
 }
@@ -432,7 +436,21 @@ fn members_on_another_host_keep_the_trajectory() {
     let hosts =
         |endpoint: &str| format!("[[host]]\nname = \"edge\"\nendpoint = \"{endpoint}\"\nmembers = [\"agent-*\"]\n");
     w.write("hosts.toml", &hosts(&edge.endpoint));
-    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--window", "4", "--chaos", "50", "--out", "h"]);
+    let o = w.run(&[
+        "-q",
+        "run",
+        "paper",
+        "--hosts",
+        "hosts.toml",
+        "--keys",
+        "ca/main",
+        "--window",
+        "4",
+        "--chaos",
+        "50",
+        "--out",
+        "h",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("h/trajectory.csv")) == want, "with agents on another host the trajectory changed");
     let events = read(&w.path("h/events.jsonl"));
@@ -441,7 +459,11 @@ fn members_on_another_host_keep_the_trajectory() {
     assert_clean(&w, &run_id(&w, "h"));
     assert_host_clean(&w, &run_id(&w, "h"), "edge");
 
-    let run = start(&w, &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "300", "--out", "lost"], &[]);
+    let run = start(
+        &w,
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "300", "--out", "lost"],
+        &[],
+    );
     wait_for_step(&w, "lost", 20);
     assert!(signal("KILL", edge.child.id()));
     let _ = edge.child.wait();
@@ -454,7 +476,7 @@ fn members_on_another_host_keep_the_trajectory() {
     assert_clean(&w, &run_id(&w, "lost"));
 
     // Nobody listens there any more.
-    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--out", "nohost"]);
+    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", "nohost"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
     // The killed daemon's shared memory goes when a daemon starts there again.
@@ -463,42 +485,13 @@ fn members_on_another_host_keep_the_trajectory() {
     let _ = again.child.kill();
 }
 
-/// Guards the host daemon's authentication: a daemon started with
-/// `--secret FILE` (a `user:password` line) refuses an orchestrator that does
-/// not present it — an error naming the host, nothing run — and serves one
-/// that does (`run --secret FILE`), its own members presenting it too.
-#[test]
-fn a_host_with_a_secret_refuses_others() {
-    let _g = serial();
-    let w = Work::new();
-    let secret = w.write("secret", "twinlayer:s3cr3t-for-this-test\n");
-    w.write("wrong", "twinlayer:not-it\n");
-    let mut edge = daemon(&w, "edge", &["--secret", secret.to_str().unwrap()]);
-    w.write(
-        "hosts.toml",
-        &format!("[[host]]\nname = \"edge\"\nendpoint = \"{}\"\nmembers = [\"twin-*\"]\n", edge.endpoint),
-    );
-    for args in [&["--hosts", "hosts.toml"][..], &["--hosts", "hosts.toml", "--secret", "wrong"][..]] {
-        let mut all = vec!["-q", "run", "paper", "--steps", "50", "--out", "refused", "--force"];
-        all.extend_from_slice(args);
-        let o = w.run(&all);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
-        assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
-    }
-    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--secret", "secret", "--out", "ok"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
-    assert!(read(&w.path("ok/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
-    assert_clean(&w, &run_id(&w, "ok"));
-    assert_host_clean(&w, &run_id(&w, "ok"), "edge");
-    let _ = edge.child.kill();
-}
-
 /// Guards `--on-fault drop` across hosts: when a host is lost, its
 /// followers leave together, at one step (here followers 3 and 4, whose
 /// agents and twin-4 ran on `edge`, its daemon killed with SIGKILL), rather
 /// than being started again; the run goes on with the others to the end,
-/// the record names the host and both drops, nothing is respawned, and the
+/// the record names both drops (and the host, when its loss is noticed
+/// first: over QUIC a killed host is silent, noticed by the step deadline
+/// or by its lease, whichever ends first), nothing is respawned, and the
 /// record replays to the same bits.
 #[test]
 fn a_lost_hosts_followers_leave_under_drop() {
@@ -512,7 +505,21 @@ fn a_lost_hosts_followers_leave_under_drop() {
             edge.endpoint
         ),
     );
-    let args = ["-q", "run", "paper", "--hosts", "hosts.toml", "--on-fault", "drop", "--rate", "300", "--out", "drop"];
+    let args = [
+        "-q",
+        "run",
+        "paper",
+        "--hosts",
+        "hosts.toml",
+        "--keys",
+        "ca/main",
+        "--on-fault",
+        "drop",
+        "--rate",
+        "300",
+        "--out",
+        "drop",
+    ];
     let run = start(&w, &args, &[]);
     wait_for_step(&w, "drop", 20);
     assert!(signal("KILL", edge.child.id()));
@@ -520,7 +527,6 @@ fn a_lost_hosts_followers_leave_under_drop() {
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
     let events = read(&w.path("drop/events.jsonl"));
-    assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
     let steps_of = |needle: &str| -> Vec<u64> {
         events
             .lines()
@@ -530,7 +536,8 @@ fn a_lost_hosts_followers_leave_under_drop() {
     };
     let (drop3, drop4) = (steps_of("{\"follower\":3}"), steps_of("{\"follower\":4}"));
     assert!(drop3.len() == 1 && drop3 == drop4, "followers 3 and 4 did not leave together: {events}");
-    assert_eq!(steps_of("host-lost"), drop3, "they left at the step the host was lost");
+    let lost = steps_of("\"event\":\"host-lost\",\"host\":\"edge\"");
+    assert!(lost.is_empty() || lost == drop3, "they did not leave at the step the host was lost: {events}");
     assert!(!events.contains("\"respawned\""), "a member was started again: {events}");
     let o = w.run(&["-q", "replay", "drop"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -557,11 +564,29 @@ fn one_daemon_serves_two_runs_at_once() {
         "hosts.toml",
         &format!("[[host]]\nname = \"edge\"\nendpoint = \"{}\"\nmembers = [\"agent-*\"]\n", edge.endpoint),
     );
-    let first = start(&w, &["-q", "run", "paper", "--hosts", "hosts.toml", "--rate", "500", "--out", "one"], &[]);
+    let first = start(
+        &w,
+        &["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "500", "--out", "one"],
+        &[],
+    );
     wait_for_step(&w, "one", 10);
     let second = start(
         &w,
-        &["-q", "run", "paper", "--hosts", "hosts.toml", "--window", "4", "--rate", "500", "--out", "two"],
+        &[
+            "-q",
+            "run",
+            "paper",
+            "--hosts",
+            "hosts.toml",
+            "--keys",
+            "ca/main",
+            "--window",
+            "4",
+            "--rate",
+            "500",
+            "--out",
+            "two",
+        ],
         &[],
     );
     wait_for_step(&w, "two", 10);

@@ -14,11 +14,12 @@ use clap::Args;
 use serde::Serialize;
 use twinlayer_bus::host::HostRequest;
 use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, create_services};
+use twinlayer_bus::keys::Ephemeral;
 use twinlayer_bus::mailbox::Mailbox;
 use twinlayer_bus::msg::{Kind, Member};
 use twinlayer_bus::registry::RunInfo;
 use twinlayer_bus::transport::Endpoint as _;
-use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
+use twinlayer_bus::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sim::Sim;
 use twinlayer_orchestrator::host::{self, HostSpec};
@@ -28,6 +29,7 @@ use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
 
 use super::run::{Placement, Transport};
 use crate::Exit;
+use crate::cmd::keys::SecurityArgs;
 use twinlayer_orchestrator::cpus::{self, CpuPlan, Cpus, Hops};
 
 /// `twinlayer bench`.
@@ -62,9 +64,10 @@ pub struct BenchArgs {
     /// steps/s measured.
     #[arg(long, value_name = "FILE")]
     pub hosts: Option<PathBuf>,
-    /// With --hosts, the `user:password` file the daemons were started with.
-    #[arg(long, value_name = "FILE", requires = "hosts")]
-    pub secret: Option<PathBuf>,
+    /// With --hosts, how the hosts are reached: `--keys DIR` (this host's
+    /// keys, as for `run --hosts`) or `--insecure`.
+    #[command(flatten)]
+    pub security: SecurityArgs,
 }
 
 /// `twinlayer bench-pong`.
@@ -293,10 +296,12 @@ fn bench_scenario(n: u32, args: &BenchArgs) -> anyhow::Result<Scenario> {
     Ok(scenario::load(&format!("bench-{n}"), &text, &Overrides { steps: Some(steps), ..Overrides::default() })?)
 }
 
-/// Steps/s of `s` as threads over Zenoh through a router on loopback.
+/// Steps/s of `s` as threads over Zenoh through a router on loopback (over
+/// TLS, as between hosts).
 fn zenoh_rate(s: &Scenario, window: u64) -> anyhow::Result<f64> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-    let net = ZenohThreads::new(&format!("bench-{}", std::process::id()), port)?;
+    let (endpoint, keys) = loopback_tls()?;
+    let security = Security::Tls(keys.keys().clone());
+    let net = ZenohThreads::new(&format!("bench-{}", std::process::id()), endpoint, security)?;
     let mut sup = ThreadSupervisor::over(net, Launch::run);
     let info = RunInfo {
         run: "bench-zenoh".into(),
@@ -359,7 +364,7 @@ fn run_rate(
 /// of its critical path's hops.
 fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
     let s = bench_scenario(4, args)?;
-    let placement = Placement::read(Some(file), args.secret.clone(), &s)?;
+    let placement = Placement::read(Some(file), &args.security, &s)?;
     let local = zenoh_round_trip(args.round_trips)?;
     crate::say!(
         "Zenoh round trip on this host (member → router → member and back, {} round trips): {:.0} µs",
@@ -368,7 +373,7 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
     );
     let mut net = HashMap::new();
     for h in &placement.hosts {
-        let rtt = host_round_trip(h, args.secret.as_deref(), (args.round_trips / 4).max(1))?;
+        let rtt = host_round_trip(h, &placement.security, (args.round_trips / 4).max(1))?;
         crate::say!("round trip to host {} ({}, to its daemon and back): {:.0} µs", h.name, h.endpoint, rtt * 1e6);
         net.insert(h.name.clone(), rtt);
     }
@@ -425,16 +430,25 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
     Ok(Exit::Ok)
 }
 
+/// A Zenoh endpoint on loopback, mutual TLS over QUIC with keys made for the bench (as
+/// links between hosts are), and those keys (removed when dropped).
+fn loopback_tls() -> anyhow::Result<(String, Ephemeral)> {
+    let keys = Ephemeral::new(&twinlayer_bus::ipc::secure_root()?)?;
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
+    Ok((format!("quic/127.0.0.1:{port}"), keys))
+}
+
 /// Mean round trip between two member sessions through a Zenoh router on
-/// loopback, in seconds.
+/// loopback (over TLS, as between hosts), in seconds.
 fn zenoh_round_trip(round_trips: u32) -> anyhow::Result<f64> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let (endpoint, keys) = loopback_tls()?;
+    let security = Security::Tls(keys.keys().clone());
     let key = format!("bench-rtt-{}", std::process::id());
     let members = [Member::ORCHESTRATOR, Member::LEADER];
-    let router = ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], auth: None };
+    let router =
+        ZenohConfig { mode: Mode::Router, listen: vec![endpoint.clone()], connect: vec![], security: security.clone() };
     let _router = ZenohBus::open(&key, &members, &router)?;
-    let client = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![endpoint], auth: None };
+    let client = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![endpoint], security };
     let mut ping = ZenohBus::open(&key, &members, &client)?.endpoint(Member::ORCHESTRATOR, 0)?;
     let mut pong = ZenohBus::open(&key, &members, &client)?.endpoint(Member::LEADER, 0)?;
     for (ep, to) in [(&mut ping, Member::LEADER), (&mut pong, Member::ORCHESTRATOR)] {
@@ -465,10 +479,14 @@ fn zenoh_round_trip(round_trips: u32) -> anyhow::Result<f64> {
 }
 
 /// Mean round trip of a ping to host `h`'s daemon, router to router, in seconds.
-fn host_round_trip(h: &HostSpec, secret: Option<&Path>, round_trips: u32) -> anyhow::Result<f64> {
-    let auth = secret.map(|file| Auth { file: file.to_path_buf() });
+fn host_round_trip(h: &HostSpec, security: &Security, round_trips: u32) -> anyhow::Result<f64> {
     // A client of the daemon's router, as the orchestrator's link to it is.
-    let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![h.endpoint.clone()], auth };
+    let config = ZenohConfig {
+        mode: Mode::Client,
+        listen: vec![],
+        connect: vec![h.endpoint.clone()],
+        security: security.clone(),
+    };
     let net = ZenohBus::open("bench-hosts", &[], &config)
         .with_context(|| format!("host {} ({}) cannot be reached", h.name, h.endpoint))?;
     host::await_host(&net, &h.name, Duration::from_secs(5))

@@ -5,6 +5,7 @@ pub mod check;
 pub mod compare;
 pub mod ctl;
 pub mod host;
+pub mod keys;
 pub mod monitor;
 pub mod plot;
 pub mod replay;

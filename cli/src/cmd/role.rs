@@ -14,7 +14,7 @@ use twinlayer_bus::ipc::{IpcEndpoint, Ringing, RunBus};
 use twinlayer_bus::mailbox::{Mailbox, WaitError};
 use twinlayer_bus::msg::{Member, Role};
 use twinlayer_bus::registry::{self, RunInfo};
-use twinlayer_bus::zenoh::{Auth, Mode, ZenohBus, ZenohConfig};
+use twinlayer_bus::zenoh::{Mode, ZenohBus, ZenohConfig};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_orchestrator::member::{self, MemberError};
 
@@ -62,7 +62,8 @@ pub struct RoleArgs {
     #[arg(long, default_value_t = 1)]
     pub window: u64,
     /// Talk over Zenoh through the router at this endpoint (the
-    /// orchestrator's, `tcp/127.0.0.1:PORT`) instead of iceoryx2.
+    /// orchestrator's Unix socket, `unixsock-stream/PATH`, in the run's
+    /// owner-only folder) instead of iceoryx2.
     #[arg(long, value_name = "ENDPOINT", conflicts_with = "join")]
     pub zenoh: Option<String>,
     /// Started by the daemon of host NAME (`twinlayer host`): the run's
@@ -71,9 +72,6 @@ pub struct RoleArgs {
     /// what goes to other hosts, is woken only by a ring).
     #[arg(long, value_name = "NAME", conflicts_with_all = ["join", "zenoh"])]
     pub host: Option<String>,
-    /// With --zenoh, the file of `user:password` to present to the router.
-    #[arg(long, value_name = "FILE", requires = "zenoh")]
-    pub zenoh_secret: Option<PathBuf>,
     /// The model's epoch the scenario file is of (0: the run's start).
     #[arg(long, default_value_t = 0)]
     pub epoch: u64,
@@ -135,13 +133,14 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
 }
 
 /// Started by the orchestrator to talk over Zenoh, through the router at
-/// `router`: every message over TCP, as between hosts.
+/// `router`: every message through Zenoh, as between hosts.
 fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<AtomicBool>) -> anyhow::Result<()> {
     let path = args.scenario.as_deref().context("`--scenario` is required without `--join`")?;
     let scenario = load(path).map_err(crate::Invalid)?;
     let bus = RunBus::new(&args.run)?;
-    let auth = args.zenoh_secret.clone().map(|file| Auth { file });
-    let config = ZenohConfig { mode: Mode::Client, listen: vec![], connect: vec![router.to_owned()], auth };
+    // A local session: only a Unix socket is accepted (a run's router on one
+    // host listens on nothing else).
+    let config = ZenohConfig { mode: Mode::Client, connect: vec![router.to_owned()], ..ZenohConfig::default() };
     let net = ZenohBus::open(bus.key(), &twinlayer_orchestrator::members(&scenario), &config)?;
     let mut mb = Mailbox::new(net.endpoint(me, args.incarnation)?, POLL);
     mb.set_epoch(args.epoch);

@@ -1,6 +1,6 @@
 //! `twinlayer run`: the multi-process system, one OS process per role.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -10,6 +10,7 @@ use clap::Args;
 use tracing::info;
 use twinlayer_bus::msg::Member;
 use twinlayer_bus::registry::RunInfo;
+use twinlayer_bus::zenoh::Security;
 use twinlayer_core::scenario::Scenario;
 use twinlayer_orchestrator::cpus::{self, CpuPlan, Cpus};
 use twinlayer_orchestrator::host::HostSpec;
@@ -20,6 +21,7 @@ use twinlayer_report::summary::FaultLatencies;
 
 use crate::Exit;
 use crate::cli::SimArgs;
+use crate::cmd::keys::SecurityArgs;
 use crate::report::{self, Engine};
 use crate::source;
 
@@ -54,20 +56,22 @@ pub struct RunArgs {
     #[arg(long, value_name = "EVERY[:SEED]", value_parser = parse_chaos)]
     pub chaos: Option<ChaosSpec>,
     /// What the members talk over: `ipc` (iceoryx2 shared memory, the
-    /// default) or `zenoh` (every message over TCP through a router on
-    /// 127.0.0.1, as between hosts; the same results, slower).
+    /// default) or `zenoh` (every message through a Zenoh router, as between
+    /// hosts, on a Unix socket in the run's owner-only folder; the same
+    /// results, slower).
     #[arg(long, value_enum, default_value_t = Transport::Ipc)]
     pub transport: Transport,
     /// Place members on other hosts: a TOML file of `[[host]]` tables with
     /// `name`, `endpoint` (a `twinlayer host` daemon's) and `members` (globs
     /// over `leader`, `attacker`, `twin-I`, `agent-I`). Members no host
-    /// claims run here. Implies `--transport zenoh`.
+    /// claims run here. Implies `--transport zenoh`. Endpoints are
+    /// `quic/ADDR:PORT`, reached with `--keys` (`tcp/…` only with `--insecure`).
     #[arg(long, value_name = "FILE")]
     pub hosts: Option<std::path::PathBuf>,
-    /// With --hosts, a file whose first line is `user:password`, presented
-    /// to host daemons started with `--secret`.
-    #[arg(long, value_name = "FILE", requires = "hosts")]
-    pub secret: Option<std::path::PathBuf>,
+    /// With --hosts, how the other hosts are reached: `--keys DIR`, this
+    /// host's keys (`twinlayer keys`), or `--insecure`.
+    #[command(flatten)]
+    pub security: SecurityArgs,
     /// With --hosts, the TCP port of the orchestrator's Zenoh router, which
     /// the other hosts' gateways connect to (open it in their firewalls);
     /// default: any free port.
@@ -111,6 +115,24 @@ fn read_hosts(path: &Path) -> anyhow::Result<Vec<HostSpec>> {
         .collect())
 }
 
+/// How the links to `hosts` are secured, as `flags` ask (none without
+/// hosts), and every host's endpoint allowed by it.
+fn host_security(hosts: &[HostSpec], flags: &SecurityArgs) -> anyhow::Result<Security> {
+    if hosts.is_empty() {
+        if flags.given() {
+            return Err(crate::Invalid("--keys and --insecure are for --hosts".to_owned()).into());
+        }
+        return Ok(Security::Local);
+    }
+    let security = flags.security()?;
+    for h in hosts {
+        for endpoint in std::iter::once(&h.endpoint).chain(&h.orchestrator) {
+            security.check(endpoint).map_err(|e| crate::Invalid(format!("host {}: {e}", h.name)))?;
+        }
+    }
+    Ok(security)
+}
+
 /// Which members run on which other hosts.
 #[derive(Debug, Clone, Default)]
 pub struct Placement {
@@ -118,8 +140,8 @@ pub struct Placement {
     pub hosts: Vec<HostSpec>,
     /// Each placed member's host.
     pub placed: Vec<(Member, String)>,
-    /// The `user:password` file presented to the hosts.
-    pub secret: Option<std::path::PathBuf>,
+    /// How the hosts are reached (TLS with this host's keys, or plain TCP).
+    pub security: Security,
     /// The port of the orchestrator's router (None: any free one).
     pub port: Option<u16>,
     /// Where this host's processes run on its CPUs.
@@ -128,12 +150,14 @@ pub struct Placement {
 
 impl Placement {
     /// The placement of `scenario`'s members by the hosts file `hosts` (none:
-    /// every member here), with `secret` to present to the daemons.
-    pub fn read(hosts: Option<&Path>, secret: Option<PathBuf>, scenario: &Scenario) -> anyhow::Result<Self> {
+    /// every member here), reached as `security` says (checked against
+    /// every host's endpoint).
+    pub fn read(hosts: Option<&Path>, security: &SecurityArgs, scenario: &Scenario) -> anyhow::Result<Self> {
         let hosts = hosts.map(read_hosts).transpose()?.unwrap_or_default();
+        let security = host_security(&hosts, security)?;
         let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))
             .map_err(crate::Invalid)?;
-        Ok(Self { hosts, placed, secret, port: None, cpus: Cpus::Auto })
+        Ok(Self { hosts, placed, security, port: None, cpus: Cpus::Auto })
     }
 
     /// The host `m` runs on, when it is not the orchestrator's.
@@ -162,7 +186,7 @@ impl Default for RunArgs {
             chaos: None,
             transport: Transport::Ipc,
             hosts: None,
-            secret: None,
+            security: SecurityArgs::default(),
             router_port: None,
             cpus: Cpus::Auto,
         }
@@ -214,6 +238,9 @@ pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.sim.scenario)?;
     args.cpus.check().map_err(crate::Invalid)?;
+    let mut placement = Placement::read(args.hosts.as_deref(), &args.security, &scenario)?;
+    placement.port = args.router_port;
+    placement.cpus = args.cpus.clone();
     // The runs' folder is checked before the run folder is made.
     twinlayer_bus::ipc::secure_root()?;
     let dir = RunDir::create(args.sim.out.as_deref(), &scenario.name, args.sim.force)?;
@@ -238,9 +265,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let run_id = dir.run_id();
-    let mut placement = Placement::read(args.hosts.as_deref(), args.secret.clone(), &scenario)?;
-    placement.port = args.router_port;
-    placement.cpus = args.cpus.clone();
     if !placement.hosts.is_empty() {
         let lines: Vec<String> = placement.placed.iter().map(|(m, h)| format!("\"{m}\" = \"{h}\"")).collect();
         dir.write(
@@ -304,14 +328,14 @@ pub fn as_processes(
     info!("processes: {}", plans[0].why);
     let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?.on_cpus(plans);
     if transport == Transport::Zenoh {
-        let port = match placement.port {
-            Some(port) => port,
-            None => std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port(),
-        };
         sup = if placement.hosts.is_empty() {
-            sup.over_zenoh(port)?
+            sup.over_zenoh()?
         } else {
-            sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone(), placement.secret.clone())?
+            let port = match placement.port {
+                Some(port) => port,
+                None => std::net::TcpListener::bind("0.0.0.0:0")?.local_addr()?.port(),
+            };
+            sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone(), placement.security.clone())?
         };
     }
     let info = RunInfo {
