@@ -168,6 +168,7 @@ pub(crate) fn parse_set(s: &str) -> Result<(String, String), String> {
     if k.is_empty() {
         return Err(format!("`{s}` has no PATH before `=`"));
     }
+    twinlayer_core::scenario::check_path(k)?;
     Ok((k.to_owned(), v.trim().to_owned()))
 }
 

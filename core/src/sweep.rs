@@ -31,6 +31,7 @@ impl Axis {
         if path.is_empty() {
             return Err(format!("`{spec}` has no PATH before `=`"));
         }
+        crate::scenario::check_path(path)?;
         let values = values.trim();
         let list = if is_range(values) { range(values)? } else { split_list(values) };
         if list.is_empty() {
@@ -277,6 +278,17 @@ fn t95(df: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Guards finding 7 of issue 20 for `sweep --vary`: a path of 12 000
+    /// steps is refused as the option is read, by its count (it once took
+    /// gigabytes for every point, then overflowed the stack).
+    #[test]
+    fn a_varied_path_of_too_many_steps_is_refused() {
+        let spec = format!("x{}=1,2", ".a".repeat(12_000));
+        let why = Axis::parse(&spec).unwrap_err();
+        assert!(why.contains("12001 steps") && why.contains("at most 16"), "{why}");
+        assert!(Axis::parse("follower[0].y0=1,2").is_ok());
+    }
 
     /// Guards the value specs: a range gives exact decimals, END included,
     /// in exponent notation too, and refuses what it cannot tell apart or

@@ -352,3 +352,39 @@ fn an_interval_has_two_steps() {
         assert_has(&err, &["an interval is [on, off), two steps"]);
     }
 }
+
+/// Guards finding 11 of issue 20: a generated topology whose `n` is out of
+/// range, or that cannot be generated at all, is one problem with its
+/// field, not followed by a "follower N is not defined" for every pinned
+/// follower and attack (ring64 with `topology.n = 100000` once gave 17 of
+/// them); the checks that name no follower (the leader, say) still report.
+#[test]
+fn a_graph_without_followers_is_one_problem() {
+    let ring = scenario::embedded("ring64").unwrap();
+    let load = |pairs: &[(&str, &str)]| {
+        let set = pairs.iter().map(|(k, v)| ((*k).to_owned(), (*v).to_owned())).collect();
+        scenario::load(ring.name, ring.text, &Overrides { set, ..Overrides::default() }).unwrap_err()
+    };
+    for n in ["100000", "0", "-3"] {
+        let e = load(&[("topology.n", n)]);
+        assert_eq!(e.issues.len(), 1, "n = {n}: {e}");
+        assert_has(&e.to_string(), &["topology.n", "must be from 1 to 4096", "(as set by `--set topology.n="]);
+    }
+    for bad in [&[("topology.kind", "\"hexagon\"")][..], &[("topology.n", "5000"), ("topology.kind", "\"complete\"")]] {
+        let e = load(bad);
+        assert_eq!(e.issues.len(), 1, "{bad:?}: {e}");
+    }
+    let e = load(&[("topology.n", "100000"), ("leader.output", "\"sin(q)\"")]);
+    assert_eq!(e.issues.len(), 2, "{e}");
+    assert_has(&e.to_string(), &["leader.output", "topology.n"]);
+    assert!(!e.to_string().contains("is not defined"), "{e}");
+}
+
+/// Guards finding 11 of issue 20 in files: a follower that lists 0 among
+/// those it hears is told that 0 is the leader and that a follower hearing
+/// it is listed in `pinned`.
+#[test]
+fn hearing_the_leader_is_pinning() {
+    let msg = error(&edit("2 = [1] }", "2 = [1, 0] }"));
+    assert_has(&msg, &["topology.hears.2[1]", "0 is the leader", "`pinned`"]);
+}

@@ -38,10 +38,48 @@ pub(super) fn value(text: &str) -> toml::Value {
     }
 }
 
+/// Most steps (keys, indexes and selectors) a path may have. The scenario's
+/// deepest field has 6 (`attack.dos.targeted[0].intervals[1]`); each step
+/// beyond is a table to make and write back (12 000 once took 3.5 GB, then
+/// overflowed the stack).
+pub const MAX_PATH_STEPS: usize = 16;
+
+/// The steps of `path`, counted in one pass without parsing it: a key
+/// between dots, and each `[…]`.
+fn count_steps(path: &str) -> usize {
+    let (mut n, mut depth) = (1usize, 0usize);
+    for c in path.chars() {
+        match c {
+            '[' => {
+                n += usize::from(depth == 0);
+                depth += 1;
+            }
+            ']' => depth = depth.saturating_sub(1),
+            '.' if depth == 0 => n += 1,
+            _ => {}
+        }
+    }
+    n
+}
+
+/// Checks a path as `--set` and `--vary` take it, before anything is built
+/// from it: at most [`MAX_PATH_STEPS`] steps, each well formed.
+pub fn check_path(path: &str) -> Result<(), String> {
+    steps(path).map(|_| ())
+}
+
 fn steps(path: &str) -> Result<Vec<Step>, String> {
+    let n = count_steps(path);
+    if n > MAX_PATH_STEPS {
+        return Err(format!(
+            "`{}` has {n} steps: a field path has at most {MAX_PATH_STEPS} (keys, indexes and selectors; the scenario's deepest field has 6)",
+            super::validate::abbreviated(path)
+        ));
+    }
     let bad = |why: &str| {
         format!(
-            "`{path}` is not a field path ({why}); e.g. `twin_control.gamma`, `follower[2].y0`, `follower[id=3].plant`"
+            "`{}` is not a field path ({why}); e.g. `twin_control.gamma`, `follower[2].y0`, `follower[id=3].plant`",
+            super::validate::abbreviated(path)
         )
     };
     let mut out = Vec::new();
@@ -208,5 +246,24 @@ mod tests {
         assert!(why(&mut t, "follower[x].y0").contains("an index is a whole number"));
         assert!(why(&mut t, "follower[0.y0").contains("not closed"));
         assert!(why(&mut t, "a..b").contains("a name is missing"));
+    }
+
+    /// Guards finding 7 of issue 20: a path of 12 000 steps (`x.a.a…`) is
+    /// refused by its count, before a table is built (it once took 3.5 GB,
+    /// then overflowed the stack), whether in brackets or dots; the limit
+    /// itself is taken, and a selector's dots do not count.
+    #[test]
+    fn a_path_of_too_many_steps_is_refused_before_it_is_built() {
+        let mut t = tree();
+        let long = format!("x{}", ".a".repeat(12_000));
+        let why = set(&mut t, &long, value("1")).unwrap_err();
+        assert!(why.contains("12001 steps") && why.contains(&format!("at most {MAX_PATH_STEPS}")), "{why}");
+        assert!(why.len() < 400, "the message repeats the whole path: {} bytes", why.len());
+        assert!(check_path(&format!("follower{}", "[0]".repeat(12_000))).unwrap_err().contains("12001 steps"));
+        assert!(!t.contains_key("x"), "a refused path changed the tree");
+        let deepest = format!("x{}", ".a".repeat(MAX_PATH_STEPS - 1));
+        set(&mut t, &deepest, value("1")).unwrap();
+        assert!(check_path(&format!("{deepest}.a")).is_err());
+        assert_eq!(count_steps("attack.actuation[follower=2.5].signal"), 4);
     }
 }

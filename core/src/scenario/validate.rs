@@ -222,8 +222,18 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     );
     let compensator = compensator(c, &ac);
 
-    // ---- followers and topology
-    let (ids, topology_hears) = followers_and_graph(c, &f);
+    // ---- leader, DoS schedule, assumptions, limits: whoever the followers are
+    let leader = leader(c, &f.leader);
+    let dos_file = f.attack.dos.clone().unwrap_or_default();
+    let (rule, energy) = rule_and_energy(c, &dos_file);
+    let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, steps, f.seed);
+    let a = f.assumptions;
+    check_assumptions(c, &a);
+    let (transient, limits) = transient_and_limits(c, &f);
+
+    // ---- followers and topology; without them (said why), nothing that
+    // names a follower can be checked: each would only say it is not defined.
+    let (ids, topology_hears) = followers_and_graph(c, &f)?;
     let rows = (steps + 1).saturating_mul(ids.len() as u64);
     if rows > MAX_ROWS {
         c.err(
@@ -238,24 +248,13 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     let followers = build_followers(c, &f, &ids);
     let topology = topology(c, &f, &ids, &topology_hears);
 
-    // ---- leader
-    let leader = leader(c, &f.leader);
-
-    // ---- attacks
-    let dos_file = f.attack.dos.clone().unwrap_or_default();
-    let (rule, energy) = rule_and_energy(c, &dos_file);
-    let (schedule, random_dos) = dos_schedule(c, &dos_file, energy, steps, f.seed);
+    // ---- attacks on followers
     let actuation = actuation(c, &f.attack.actuation, &ids);
     let targeted = targeted_dos(c, &dos_file, &topology);
     let attack = AttackModel { dos: schedule, targeted, rule, actuation, ids };
     if let Some(bound) = &energy {
         check_energy(c, &attack, bound);
     }
-
-    // ---- assumptions, metrics, limits
-    let a = f.assumptions;
-    check_assumptions(c, &a);
-    let (transient, limits) = transient_and_limits(c, &f);
 
     let leader = leader?;
     if !c.issues.is_empty() {
@@ -453,10 +452,12 @@ fn list_ids(ids: &[FollowerId]) -> String {
     if ids.is_empty() { "no followers are defined".into() } else { format!("followers: {}", list(ids)) }
 }
 
-/// The follower ids (sorted) and, per id, the ids it hears.
+/// The follower ids (sorted) and, per id, the ids it hears; `None` (with
+/// the reason said) when the graph gives no follower set: neither or both
+/// ways of giving it, an unknown `kind`, a missing or out-of-range `n`.
 // Long on purpose: both ways of giving the graph (`hears` lists, a generated
 // `kind`) are checked in one pass, each problem with its own path.
-fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId>, Vec<Vec<FollowerId>>) {
+fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> Option<(Vec<FollowerId>, Vec<Vec<FollowerId>>)> {
     let t = &f.topology;
     let mut declared = BTreeSet::new();
     for (i, fl) in f.followers.iter().enumerate() {
@@ -469,11 +470,11 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
     match (&t.hears, &t.kind) {
         (Some(_), Some(_)) => {
             c.err(path!["topology", "kind"], "give either `hears` lists or a generated `kind`, not both");
-            (declared.into_iter().collect(), vec![])
+            None
         }
         (None, None) => {
             c.err(path!["topology"], "give `hears` lists (follower id → ids it hears) or a generated `kind` (ring, line, star, complete) with `n`");
-            (declared.into_iter().collect(), vec![])
+            None
         }
         (Some(hears), None) => {
             if t.n.is_some() {
@@ -502,6 +503,10 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
                 }
                 for (j, &h) in heard.iter().enumerate() {
                     let at = path!["topology", "hears", key.as_str(), j];
+                    if h == i64::from(crate::attacker::LEADER_ID) {
+                        c.err(at, format!("0 is the leader: list follower {id} in `pinned` for it to hear the leader"));
+                        continue;
+                    }
                     let Some(h) = c.id(at, h) else { continue };
                     if h == id {
                         c.err(at, format!("follower {id} cannot hear itself"));
@@ -519,7 +524,7 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
             if ids.len() as i64 > MAX_FOLLOWERS {
                 c.err(path!["follower"], format!("{} followers, more than the {MAX_FOLLOWERS} allowed", ids.len()));
             }
-            (ids, lists.into_values().collect())
+            Some((ids, lists.into_values().collect()))
         }
         (None, Some(kind)) => {
             let Some(family) = Family::by_name(kind) else {
@@ -527,17 +532,17 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
                     path!["topology", "kind"],
                     format!("`{kind}` is not a topology kind: use ring, line, star or complete"),
                 );
-                return (declared.into_iter().collect(), vec![]);
+                return None;
             };
             let n = match t.n {
                 Some(n) if (1..=MAX_FOLLOWERS).contains(&n) => n as FollowerId,
                 Some(n) => {
                     c.err(path!["topology", "n"], format!("must be from 1 to {MAX_FOLLOWERS}, not {n}"));
-                    return (declared.into_iter().collect(), vec![]);
+                    return None;
                 }
                 None => {
                     c.err(path!["topology"], format!("a generated `{kind}` needs `n`, the number of followers"));
-                    return (declared.into_iter().collect(), vec![]);
+                    return None;
                 }
             };
             let links = match family {
@@ -549,7 +554,7 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
                     path!["topology", "n"],
                     format!("a {kind} graph on {n} followers has {links} links, more than the {MAX_LINKS} allowed"),
                 );
-                return (declared.into_iter().collect(), vec![]);
+                return None;
             }
             for (i, fl) in f.followers.iter().enumerate() {
                 if fl.id > i64::from(n) {
@@ -561,7 +566,7 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> (Vec<FollowerId
             }
             let ids: Vec<FollowerId> = (1..=n).collect();
             let lists = ids.iter().map(|&id| family.hears(id, n, t.directed)).collect();
-            (ids, lists)
+            Some((ids, lists))
         }
     }
 }
@@ -922,7 +927,7 @@ fn resolve(
 }
 
 /// `source` for a message: whole when short, else its first and last characters.
-fn abbreviated(source: &str) -> String {
+pub(super) fn abbreviated(source: &str) -> String {
     const KEEP: usize = 40;
     let chars: Vec<char> = source.chars().collect();
     if chars.len() <= 2 * KEEP + 10 {
