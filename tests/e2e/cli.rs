@@ -468,3 +468,46 @@ fn figures_at_the_edges() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("one/fig-cpl.svg")).contains("<circle"), "a one-step window draws its points");
 }
+
+/// Guards findings 7 and 11 of issue 20 at the command line, each refused
+/// at once with exit 2 and the limit: a file named `paper` in the working
+/// folder does not stand in for the embedded scenario (not even for `check`
+/// with no argument), `./paper` reads it; `/dev/zero` as a scenario is
+/// refused at 16 MiB (it once filled the memory); a `--set` or `--vary`
+/// path of 12 000 steps is refused by its count (once 3.5 GB, then a stack
+/// overflow, exit 134); a hosts file likewise has a size limit.
+#[test]
+fn oversized_and_ambiguous_inputs_are_refused() {
+    let w = Work::new();
+    w.write("paper", "this is not TOML\n");
+    let o = w.run(&["check"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stdout(&o).contains("paper: valid"), "{}", stdout(&o));
+    let o = w.run(&["check", "paper"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("give ./paper"), "{}", stderr(&o));
+    let o = w.run(&["check", "./paper"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("./paper:1:"), "{}", stderr(&o));
+
+    let o = w.run(&["check", "/dev/zero"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("larger than the 16 MiB a scenario file may have"), "{}", stderr(&o));
+
+    let long = format!("x{}=1", ".a".repeat(12_000));
+    for args in [&["check", "--set", &long][..], &["sweep", "paper", "--vary", &format!("{long},2")]] {
+        let o = w.run(args);
+        assert_eq!(o.status.code(), Some(2), "{}", args[0]);
+        let why = stderr(&o);
+        assert!(
+            why.contains("12001 steps") && why.contains("at most 16"),
+            "{}: {}",
+            args[0],
+            &why[..why.len().min(600)]
+        );
+    }
+
+    let o = w.run(&["run", "paper", "--hosts", "/dev/zero", "--out", "r"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("larger than the 1 MiB a hosts file may have"), "{}", stderr(&o));
+}

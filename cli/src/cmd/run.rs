@@ -101,9 +101,13 @@ struct HostEntry {
     orchestrator: Option<String>,
 }
 
+/// Most bytes a hosts file may have (one `[[host]]` is a few lines).
+const MAX_HOSTS_BYTES: u64 = 1 << 20;
+
 /// The hosts of `path`.
 fn read_hosts(path: &Path) -> anyhow::Result<Vec<HostSpec>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read hosts file {}", path.display()))?;
+    let bytes = crate::source::read_limited(path, MAX_HOSTS_BYTES, "hosts file")?;
+    let text = String::from_utf8(bytes).map_err(|_| crate::Invalid(format!("{}: not UTF-8 text", path.display())))?;
     let file: HostsFile = toml::from_str(&text).map_err(|e| crate::Invalid(format!("{}: {e}", path.display())))?;
     let hosts = file.host.into_iter();
     Ok(hosts
