@@ -336,6 +336,19 @@ impl Drop for StopOnPanic<'_> {
     }
 }
 
+/// `add follower` for a paper-like follower `id` hearing followers 2 and 4.
+fn joiner(id: u32) -> Command {
+    Command::Change(Change::AddFollower(NewFollower {
+        id,
+        plant: "abs(y)*u/(1+abs(y)^2) + 0.6*u".into(),
+        twin: Some("abs(y)*u/(1+abs(y)^2) + u".into()),
+        hears: vec![2, 4],
+        pinned: false,
+        y0: 0.0,
+        twin_y0: 0.1,
+    }))
+}
+
 /// Drives a live session over the control channel of a run in threads:
 /// pause, then every kind of change and a kill, then resume.
 fn session(ctl: &ControlHandle, kill: Member) -> Vec<u64> {
@@ -352,15 +365,7 @@ fn session(ctl: &ControlHandle, kill: Member) -> Vec<u64> {
     for c in [
         Command::Change(Change::DosStart { links: None, steps: Some(60) }),
         Command::Change(Change::AaSet { follower: 2, signal: "0.02*k + 0.2*sin(t/50)".into() }),
-        Command::Change(Change::AddFollower(NewFollower {
-            id: 5,
-            plant: "abs(y)*u/(1+abs(y)^2) + 0.6*u".into(),
-            twin: Some("abs(y)*u/(1+abs(y)^2) + u".into()),
-            hears: vec![2, 4],
-            pinned: false,
-            y0: 0.0,
-            twin_y0: 0.1,
-        })),
+        joiner(5),
         Command::Kill { member: kill.to_string() },
         Command::Step { steps: 40 },
     ] {
@@ -432,6 +437,64 @@ fn ctl_stop_ends_at_a_boundary() {
     assert!(matches!(&got.ending, Ending::StoppedByCtl(why) if why.contains("ctl stop")), "{:?}", got.ending);
     assert_eq!(got.out.last_step, from + 499);
     assert!(csv(&sim::simulate(&s)).starts_with(&csv(&got.out)));
+}
+
+/// A control port that hands the clock all its commands in one serve, as
+/// requests of several `ctl`s that arrive together: used by
+/// `commands_racing_ctl_stop_are_refused_or_recorded` to race `ctl stop`
+/// at one boundary, which real processes hit only now and then.
+struct Batch {
+    commands: Vec<Command>,
+    replies: std::sync::mpsc::Sender<Reply>,
+}
+
+impl ControlPort for Batch {
+    fn serve(
+        &mut self,
+        handle: &mut dyn FnMut(Command) -> Reply,
+    ) -> Result<usize, twinlayer_bus::transport::CallError> {
+        let n = self.commands.len();
+        for c in self.commands.drain(..) {
+            let _ = self.replies.send(handle(c));
+        }
+        Ok(n)
+    }
+}
+
+/// Guards finding 9 of issue 20: commands that reach the clock at the
+/// boundary where `ctl stop` does. One answered before the stop (a joiner)
+/// does not take effect: the stop's reply names it and the record says it
+/// was not applied; those after the stop are refused as the run is
+/// stopping (they were acknowledged, "k = 1: follower 6 joins", and never
+/// took effect); `status` is still answered; nothing changed the model.
+#[test]
+fn commands_racing_ctl_stop_are_refused_or_recorded() {
+    let s = scenario("paper", &[]);
+    let (tx, rx) = std::sync::mpsc::channel();
+    let commands = vec![joiner(5), Command::Stop, joiner(6), Command::Pause, Command::Status];
+    let port = Batch { commands, replies: tx };
+    let got = run_with(&s, &mut ThreadSupervisor::new(), &opts(1, FaultPolicy::Respawn), Some(Box::new(port)));
+    let replies: Vec<Reply> = rx.try_iter().collect();
+    assert_eq!(replies.len(), 5, "{replies:?}");
+    assert_eq!(accepted(replies[0].clone()), 1);
+    match &replies[1] {
+        Ok(Answer::Accepted { effect, .. }) => {
+            assert!(effect.contains("not applied") && effect.contains("k = 1: add follower --id 5"), "{effect}")
+        }
+        other => panic!("{other:?}"),
+    }
+    for r in &replies[2..4] {
+        assert!(matches!(r, Err(Refusal::Stopping(why)) if why.contains("the run is stopping")), "{r:?}");
+    }
+    assert!(matches!(replies[4], Ok(Answer::Status(_))), "{:?}", replies[4]);
+    assert!(matches!(&got.ending, Ending::StoppedByCtl(_)), "{:?}", got.ending);
+    let events: Vec<&EventKind> = got.out.events.iter().map(|e| &e.kind).collect();
+    assert!(!events.iter().any(|e| matches!(e, EventKind::Changed { .. })), "{events:?}");
+    let dropped = events.iter().any(|e| {
+        matches!(e, EventKind::Command { command } if command.starts_with("add follower --id 5") && command.contains("not applied: the run stopped"))
+    });
+    assert!(dropped, "{events:?}");
+    assert!(!got.out.rows.iter().any(|r| r.id == 5 || r.id == 6));
 }
 
 /// Guards an interrupt (the caller's flag, as SIGINT sets it): the run ends

@@ -119,6 +119,14 @@ impl Actuation {
     }
 }
 
+/// χ of follower `id` at step k as the adversary checks it every step: a
+/// value that is not a number, or whose magnitude passes the divergence
+/// bound, is a breakdown of the attack layer (a live `aa set` is refused by
+/// the same rule).
+pub(crate) fn checked_chi(id: FollowerId, k: u64, chi: f64, limits: &Limits) -> Result<f64, Breakdown> {
+    Site { step: k, follower: Some(id), layer: Layer::Attack }.check("chi", chi, limits)
+}
+
 /// The adversary's configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AttackModel {
@@ -211,15 +219,7 @@ impl AttackModel {
     pub fn advance(&self, state: &mut AttackerState, k: u64, limits: &Limits) -> Result<(), Breakdown> {
         state.chi.clear();
         for (i, segments) in self.actuation.iter().enumerate() {
-            let value = if segments.is_empty() {
-                0.0
-            } else {
-                Site { step: k, follower: Some(self.ids[i]), layer: Layer::Attack }.check(
-                    "chi",
-                    self.chi(i, k),
-                    limits,
-                )?
-            };
+            let value = if segments.is_empty() { 0.0 } else { checked_chi(self.ids[i], k, self.chi(i, k), limits)? };
             state.chi.push(value);
         }
         state.k = k;

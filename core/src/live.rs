@@ -11,10 +11,12 @@
 use serde::{Deserialize, Serialize};
 
 use crate::attacker::Link;
+use crate::breakdown::{Breakdown, Cause};
 use crate::dos::{FIRST_DOS_STEP, Interval, Schedule};
 use crate::expr::Expr;
 use crate::scenario::file::{ActuationFile, DosFile, ScenarioFile, TargetedDosFile};
 use crate::scenario::{Overrides, SIGNAL_VARS, Scenario, load};
+use crate::sim::{Sim, SystemState};
 use crate::topology::FollowerId;
 
 /// A change to the model, taking effect at a step boundary.
@@ -330,12 +332,22 @@ fn aa_set(
 ) -> Result<String, Refused> {
     let i = follower_index(s, id)?;
     let expr = Expr::parse(signal, SIGNAL_VARS).map_err(|e| Refused(format!("in `{signal}`: {e}")))?;
-    // A χ that is not a number at some step would only break the run down
-    // there (`1/0` was once taken, with a warning).
-    if let Some((k, v)) =
-        (k0..=s.steps).map(|k| (k, expr.eval(&[k as f64, (k - k0) as f64]))).find(|(_, v)| !v.is_finite())
-    {
-        return refuse(format!("χ_{id} = {signal} is {v} at k = {k}: an attack is a finite number at every step"));
+    // A χ the adversary would break down on at some step of the run (not a
+    // number, or beyond the divergence bound) is refused: it would only
+    // end the run there (`1/0` and `2e6` were once taken, with a warning).
+    for k in k0..=s.steps {
+        let v = expr.eval(&[k as f64, (k - k0) as f64]);
+        if let Err(b) = crate::attacker::checked_chi(id, k, v, &s.limits) {
+            return refuse(match b.cause {
+                Cause::NonFinite { .. } => {
+                    format!("χ_{id} = {signal} is {v} at k = {k}: an attack is a finite number at every step")
+                }
+                _ => format!(
+                    "χ_{id} = {signal} is {v} at k = {k}, beyond the divergence bound {} (`breakdown.divergence_bound`): the run would break down there",
+                    s.limits.divergence_bound
+                ),
+            });
+        }
     }
     end_segments(file, id, k0);
     file.attack.actuation.push(ActuationFile {
@@ -385,6 +397,9 @@ fn add_follower(s: &Scenario, file: &mut ScenarioFile, n: &NewFollower) -> Resul
     }
     if s.topology.index_of(n.id).is_some() {
         return refuse(format!("follower {} is in the run already", n.id));
+    }
+    if n.hears.contains(&crate::attacker::LEADER_ID) {
+        return refuse(format!("0 is the leader: follower {} hears it with --pinned, not in --hears", n.id));
     }
     for h in &n.hears {
         follower_index(s, *h)?;
@@ -488,6 +503,68 @@ fn drop_follower(
 
 /// Changes with the steps they take effect at, in order.
 pub type Plan = Vec<(u64, Change)>;
+
+/// Steps a live change is rehearsed for before it is accepted, from the
+/// step it takes effect at (fewer where the run ends sooner).
+pub const REHEARSAL_STEPS: u64 = 10;
+
+/// Rehearses `change`, to take effect at step `at`, on a running system
+/// before it is accepted: from `state` (the system after some step of
+/// `s`), with the changes already accepted (`pending`, at their steps),
+/// the system is stepped in process through [`REHEARSAL_STEPS`] steps from
+/// `at` by the very step functions its members run, so by the same
+/// breakdown rules. Refused when it breaks down there with `change` and
+/// not without it: a joiner whose model breaks down at its first steps
+/// (`u/(y-y)`, `exp(1000)*u`), say. A breakdown that comes anyway is not
+/// the change's.
+pub fn rehearse(
+    s: &Scenario,
+    state: &SystemState,
+    pending: &[(u64, Change)],
+    at: u64,
+    change: &Change,
+) -> Result<(), Refused> {
+    let through = at.saturating_add(REHEARSAL_STEPS - 1).min(s.steps);
+    let Some(b) = trial(s, state, pending, Some((at, change)), through)? else { return Ok(()) };
+    if let Some(anyway) = trial(s, state, pending, None, through)?
+        && anyway.step <= b.step
+    {
+        return Ok(());
+    }
+    refuse(match change {
+        Change::AddFollower(n) => format!("follower {} cannot start: {b}", n.id),
+        _ => format!("it would break the run down: {b}"),
+    })
+}
+
+/// Steps `s` from `state` through step `through` with `pending` and then
+/// `candidate` applied at their steps; the breakdown, if one comes. A
+/// pending change that no longer applies is left out, as the run leaves
+/// it out; the candidate refused is the refusal.
+fn trial(
+    s: &Scenario,
+    state: &SystemState,
+    pending: &[(u64, Change)],
+    candidate: Option<(u64, &Change)>,
+    through: u64,
+) -> Result<Option<Breakdown>, Refused> {
+    let mut sim = Sim::rehearsal(s, state.clone(), through.saturating_sub(state.leader.k));
+    let mut plan =
+        pending.iter().map(|(at, c)| (*at, c, false)).chain(candidate.map(|(at, c)| (at, c, true))).peekable();
+    while sim.state().leader.k < through {
+        let k = sim.state().leader.k + 1;
+        while let Some((_, change, is_candidate)) = plan.next_if(|(at, _, _)| *at <= k) {
+            match sim.change(change) {
+                Err(why) if is_candidate => return Err(why),
+                _ => {}
+            }
+        }
+        if let Err(b) = sim.step() {
+            return Ok(Some(b));
+        }
+    }
+    Ok(None)
+}
 
 /// The attacks of `s` in force at step `k`, and the next DoS after it, in words
 /// (for `ctl status` and the monitor).
@@ -685,6 +762,85 @@ mod tests {
         )
         .unwrap();
         assert!(out.breakdown.is_none() && out.last_step == 1000);
+    }
+
+    /// The system of `s` after step `k`, as a run holds it at boundary k + 1.
+    fn after(s: &Scenario, k: u64) -> SystemState {
+        let mut sim = Sim::new(s).unwrap();
+        for _ in 0..k {
+            sim.step().unwrap();
+        }
+        sim.state().clone()
+    }
+
+    /// Guards finding 8 of issue 20: a joiner whose model breaks down at its
+    /// first steps (a zero denominator, inf, NaN, in the plant or the twin)
+    /// is refused with the simulator's report, where it was once accepted
+    /// and the run broke down (exit 3); a sound joiner passes, and so does
+    /// a change made just before a breakdown that comes anyway.
+    #[test]
+    fn a_joiner_that_breaks_down_at_once_is_refused() {
+        let s = paper();
+        let state = after(&s, 299);
+        let rehearsed = |n: NewFollower| rehearse(&s, &state, &[], 300, &Change::AddFollower(n));
+        rehearsed(joiner(6, vec![1], false)).unwrap();
+        let with = |plant: &str, twin: &str| NewFollower {
+            plant: plant.into(),
+            twin: Some(twin.into()),
+            ..joiner(6, vec![1], false)
+        };
+        for (plant, twin, cause) in [
+            ("u/(y-y)", "u", "a denominator of `u/(y-y)` is 0"),
+            ("u*1e308*1e308", "u", "is not a finite number"),
+            ("exp(1000)*u", "u", "is not a finite number"),
+            ("u", "u/0", "a denominator of `u/0` is 0"),
+        ] {
+            let why = rehearsed(with(plant, twin)).unwrap_err().0;
+            assert!(why.starts_with("follower 6 cannot start: breakdown at step 30"), "{plant} / {twin}: {why}");
+            assert!(why.contains(cause), "{plant} / {twin}: {why}");
+        }
+        // A run that breaks down at k = 295 by itself (χ₁ = 3400 k passes
+        // the bound): a change at 290 is not refused for it, a joiner that
+        // breaks down at once still is.
+        let doomed = load(
+            "paper",
+            embedded("paper").unwrap().text,
+            &Overrides {
+                set: vec![("attack.actuation[0].signal".into(), "\"3.4e3*k\"".into())],
+                ..Overrides::default()
+            },
+        )
+        .unwrap();
+        let state = after(&doomed, 289);
+        rehearse(&doomed, &state, &[], 290, &Change::DosStart { links: None, steps: Some(3) }).unwrap();
+        rehearse(&doomed, &state, &[], 290, &Change::AaClear { follower: 2 }).unwrap();
+        let why = rehearse(&doomed, &state, &[], 290, &Change::AddFollower(with("u/(y-y)", "u"))).unwrap_err().0;
+        assert!(why.contains("step 290"), "{why}");
+    }
+
+    /// Guards finding 8 of issue 20 for attacks: `aa set` with a χ beyond
+    /// the divergence bound at any step it would act in the run (`2e6` at
+    /// once, `1e4*t` a hundred steps on) is refused, naming the step and
+    /// the bound, where it was only warned about and the run broke down; a
+    /// χ within the bound to the end is taken.
+    #[test]
+    fn an_attack_beyond_the_divergence_bound_is_refused() {
+        let s = paper();
+        let refused = |signal: &str| Change::AaSet { follower: 1, signal: signal.into() }.apply(&s, 300).unwrap_err().0;
+        let why = refused("2e6");
+        assert!(why.contains("is 2000000 at k = 300") && why.contains("divergence bound 1000000"), "{why}");
+        assert!(refused("1e4*t").contains("at k = 401"));
+        assert!(refused("1/(k-700)").contains("is inf at k = 700"));
+        Change::AaSet { follower: 1, signal: "1e3*t/700".into() }.apply(&s, 300).unwrap();
+    }
+
+    /// Guards finding 11 of issue 20: a joiner that names 0 (the leader)
+    /// among those it hears is pointed to `--pinned`, not told that
+    /// "follower 0 is not in the run".
+    #[test]
+    fn hearing_the_leader_is_pinned() {
+        let why = Change::AddFollower(joiner(6, vec![0, 1], false)).apply(&paper(), 300).unwrap_err().0;
+        assert!(why.contains("0 is the leader") && why.contains("--pinned"), "{why}");
     }
 
     /// Guards the stop semantics: `dos stop` inside a scheduled interval ends

@@ -266,8 +266,15 @@ impl<'s> Sim<'s> {
     /// Continues from `state` (of this scenario, after some step k); the rows
     /// of steps up to k are not recorded again.
     pub fn from_state(scenario: &'s Scenario, state: SystemState) -> Self {
+        let remaining = scenario.steps.saturating_sub(state.leader.k);
+        Self::rehearsal(scenario, state, remaining)
+    }
+
+    /// Continues from `state` like [`Sim::from_state`], for about `steps`
+    /// steps: its record is sized for those (a live change's rehearsal).
+    pub fn rehearsal(scenario: &'s Scenario, state: SystemState, steps: u64) -> Self {
         let n = scenario.len();
-        let remaining = scenario.steps.saturating_sub(state.leader.k) as usize + 1;
+        let remaining = steps as usize + 1;
         Self {
             scenario: Cow::Borrowed(scenario),
             twins: (0..n).filter_map(|i| scenario.twin_config(i)).collect(),

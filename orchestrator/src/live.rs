@@ -142,7 +142,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 return Ok(Boundary::End(end));
             }
             // Paced: sleep until the step is due, answering requests meanwhile.
-            match self.pace(k, granted, recorder) {
+            match self.pace(k, granted, state, recorder) {
                 Paced::Due => return Ok(Boundary::Go),
                 Paced::Again => continue,
                 Paced::End(e) => return Ok(Boundary::End(e)),
@@ -160,7 +160,7 @@ impl<S: Supervisor> Drive<'_, S> {
         recorder: &mut Recorder,
     ) -> Result<Option<Ending>, EngineError> {
         loop {
-            if let Some(why) = self.serve(k, granted, recorder) {
+            if let Some(why) = self.serve(k, granted, state, recorder) {
                 return Ok(Some(Ending::StoppedByCtl(why)));
             }
             if !self.live.partial.is_empty() {
@@ -188,7 +188,7 @@ impl<S: Supervisor> Drive<'_, S> {
     }
 
     /// Waits, answering requests, until step k is due at the rate set.
-    fn pace(&mut self, k: u64, granted: u64, recorder: &mut Recorder) -> Paced {
+    fn pace(&mut self, k: u64, granted: u64, state: &SystemState, recorder: &mut Recorder) -> Paced {
         let Some(rate) = self.live.rate else { return Paced::Due };
         let due = self.live.pace.0 + Duration::from_secs_f64(k.saturating_sub(self.live.pace.1) as f64 / rate);
         while let Some(wait) = due.checked_duration_since(Instant::now()) {
@@ -196,7 +196,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 return Paced::End(Ending::Interrupted);
             }
             std::thread::sleep(wait.min(DETECTION_POLL));
-            if let Some(why) = self.serve(k, granted, recorder) {
+            if let Some(why) = self.serve(k, granted, state, recorder) {
                 return Paced::End(Ending::StoppedByCtl(why));
             }
             if self.live.paused || self.live.rate != Some(rate) || self.live.due(k) {
@@ -210,15 +210,22 @@ impl<S: Supervisor> Drive<'_, S> {
         Paced::Due
     }
 
-    /// Answers every control request waiting; the reason, if one was `ctl stop`.
-    fn serve(&mut self, k: u64, granted: u64, recorder: &mut Recorder) -> Option<String> {
+    /// Answers every control request waiting; the reason, if one was `ctl
+    /// stop`. Once it was, the run is stopping: the requests after it are
+    /// refused (but `status`), since none would take effect.
+    fn serve(&mut self, k: u64, granted: u64, state: &SystemState, recorder: &mut Recorder) -> Option<String> {
         let mut control = self.live.control.take()?;
-        let mut stop = None;
+        let mut stop: Option<String> = None;
         let mut handle = |c: Command| {
+            if let Some(why) = &stop
+                && c != Command::Status
+            {
+                return Err(Refusal::Stopping(format!("the run is stopping ({why}): `{c}` would not take effect")));
+            }
             if c == Command::Stop {
                 stop = Some(format!("stopped by `ctl stop` before step {k}"));
             }
-            self.execute(c, k, granted, recorder)
+            self.execute(c, k, granted, state, recorder)
         };
         if let Err(e) = control.serve(&mut handle) {
             warn!("control requests could not be read: {e}");
@@ -227,7 +234,14 @@ impl<S: Supervisor> Drive<'_, S> {
         stop
     }
 
-    fn execute(&mut self, command: Command, k: u64, granted: u64, recorder: &mut Recorder) -> Reply {
+    fn execute(
+        &mut self,
+        command: Command,
+        k: u64,
+        granted: u64,
+        state: &SystemState,
+        recorder: &mut Recorder,
+    ) -> Reply {
         let accepted = |step: u64, effect: String| Ok(Answer::Accepted { step, effect, warnings: Vec::new() });
         let note = |recorder: &mut Recorder, c: &Command| {
             recorder.push_event(Event { step: k, kind: EventKind::Command { command: c.to_string() } });
@@ -270,15 +284,20 @@ impl<S: Supervisor> Drive<'_, S> {
             }
             Command::Stop => {
                 note(recorder, &command);
-                accepted(k, "the run ends here; the record so far is written".to_owned())
+                let dropped = self.abandon_pending(k, recorder);
+                let also = match dropped.as_slice() {
+                    [] => String::new(),
+                    changes => format!("; not applied, accepted for later steps: {}", changes.join("; ")),
+                };
+                accepted(k, format!("the run ends here; the record so far is written{also}"))
             }
             Command::Kill { member } => {
                 let m: Member = member.parse().map_err(Refusal::BadMember)?;
                 self.kill(m, "ctl", k, recorder)?;
                 accepted(k, format!("{m} killed (SIGKILL); the fault policy handles it"))
             }
-            Command::Change(change) => return self.accept(change.clone(), k, granted),
-            Command::Join(join) => return self.join(join, k, granted),
+            Command::Change(change) => return self.accept(change.clone(), k, granted, state),
+            Command::Join(join) => return self.join(join, k, granted, state),
             Command::Place { follower, host } => {
                 if self.current.topology.ids().contains(follower) {
                     return Err(Refusal::NoHost(format!("follower {follower} runs already: place it before it joins")));
@@ -330,10 +349,13 @@ impl<S: Supervisor> Drive<'_, S> {
     }
 
     /// Accepts `change` for the first step not granted yet (with W = 1, k
-    /// itself), if it applies there after the changes accepted before it.
-    fn accept(&mut self, change: Change, k: u64, granted: u64) -> Reply {
+    /// itself), if it applies there after the changes accepted before it
+    /// and its rehearsal from `state` (after k − 1) does not break down.
+    fn accept(&mut self, change: Change, k: u64, granted: u64, state: &SystemState) -> Reply {
         let at = k.max(granted + 1);
         let applied = self.validate(&change, &self.planned(), at)?;
+        let pending: Vec<(u64, Change)> = self.live.pending.iter().map(|p| (p.at, p.change.clone())).collect();
+        live::rehearse(&self.current, state, &pending, at, &change).map_err(|e| Refusal::Change(e.0))?;
         info!(step = at, "accepted `{change}`: {}", applied.effect);
         self.live.pending.push(Pending { at, change });
         Ok(Answer::Accepted { step: at, effect: applied.effect, warnings: applied.warnings })
@@ -342,7 +364,7 @@ impl<S: Supervisor> Drive<'_, S> {
     /// A hand-started process announces itself: its transport is made ready,
     /// and once its follower's processes are all there the follower is
     /// accepted as a change, to be admitted at the next boundary.
-    fn join(&mut self, join: &Join, k: u64, granted: u64) -> Reply {
+    fn join(&mut self, join: &Join, k: u64, granted: u64, state: &SystemState) -> Reply {
         let m: Member = join.member.parse().map_err(Refusal::BadMember)?;
         let id = m.id;
         self.sup.joiner_alive(m, join.pid).map_err(Refusal::Join)?;
@@ -388,7 +410,7 @@ impl<S: Supervisor> Drive<'_, S> {
         };
         self.live.partial.remove(&id);
         let change = Change::AddFollower(NewFollower { id, plant, twin, hears, pinned, y0, twin_y0 });
-        match self.accept(change, k, granted) {
+        match self.accept(change, k, granted, state) {
             Ok(reply) => {
                 self.live.external.insert(Member::agent(id), agent_pid);
                 if let Some(pid) = twin_pid {
@@ -468,16 +490,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 }
                 // Something since its acceptance (a drop) made it impossible.
                 Err(why) => {
-                    warn!(step = k, "`{}` no longer applies: {why}", p.change);
-                    let command = format!("{} (accepted, then refused at k = {k}: {why})", p.change);
-                    recorder.push_event(Event { step: k, kind: EventKind::Command { command } });
-                    if let Change::AddFollower(n) = &p.change {
-                        for m in [Member::twin(n.id), Member::agent(n.id)] {
-                            if self.live.external.remove(&m).is_some() {
-                                let _ = self.mb.send(m, Kind::Stop, k, &[]);
-                            }
-                        }
-                    }
+                    self.not_applied(&p, &format!("refused at k = {k}: {why}"), k, recorder);
                 }
             }
         }
@@ -485,6 +498,35 @@ impl<S: Supervisor> Drive<'_, S> {
             return Ok(Flow::Go);
         }
         self.reconfigure(&old, k, state, granted, recorder)
+    }
+
+    /// Records that the accepted change `p` does not take effect, and why;
+    /// a joiner's hand-started processes waiting for it are told to stop.
+    fn not_applied(&mut self, p: &Pending, why: &str, k: u64, recorder: &mut Recorder) {
+        warn!(step = k, "`{}` accepted for k = {}, not applied: {why}", p.change, p.at);
+        let command = format!("{} (accepted for k = {}, then {why})", p.change, p.at);
+        recorder.push_event(Event { step: k, kind: EventKind::Command { command } });
+        if let Change::AddFollower(n) = &p.change {
+            for m in [Member::twin(n.id), Member::agent(n.id)] {
+                if self.live.external.remove(&m).is_some() {
+                    let _ = self.mb.send(m, Kind::Stop, k, &[]);
+                }
+            }
+        }
+    }
+
+    /// `ctl stop` at boundary k: the changes accepted for k or later will
+    /// not take effect; each is recorded so. Returns them, as `k = N: change`.
+    fn abandon_pending(&mut self, k: u64, recorder: &mut Recorder) -> Vec<String> {
+        let pending = std::mem::take(&mut self.live.pending);
+        let why = format!("not applied: the run stopped before step {k} (`ctl stop`)");
+        pending
+            .iter()
+            .map(|p| {
+                self.not_applied(p, &why, k, recorder);
+                format!("k = {}: {}", p.at, p.change)
+            })
+            .collect()
     }
 
     /// Makes an applied change the run's scenario, and records it at k.

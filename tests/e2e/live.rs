@@ -478,7 +478,12 @@ fn a_run_of_the_user_beside_the_suite_is_not_seen() {
 /// (`--y0 2e6`), a 40-deep plant whose derivative is too deep, a
 /// 20 000-term actuation attack and one of `1/0` (once taken, with a
 /// warning, and the run broke down) are refused with the reason (exit 2),
-/// nothing changes, and the run ends as the sim does.
+/// nothing changes, and the run ends as the sim does. And findings 8 and
+/// 11 of issue 20: joiners whose models break down at their first step
+/// (`u/(y-y)`, `u*1e308*1e308`, `exp(1000)*u`, a twin `u/0`; once
+/// accepted, and the run ended with exit 3), an attack beyond the
+/// divergence bound (`aa set 1 2e6`, once only warned about), and
+/// `--hears 0` (pointed to `--pinned`).
 #[test]
 fn live_commands_that_would_crash_are_refused() {
     let _g = serial();
@@ -496,6 +501,15 @@ fn live_commands_that_would_crash_are_refused() {
     assert!(why.contains("more than"), "{why}");
     let why = ctl_fails(&w, "r", &["aa", "set", "1", "1/0"], 2);
     assert!(why.contains("is inf at k ="), "{why}");
+    for (plant, twin) in [("u/(y-y)", "u"), ("u*1e308*1e308", "u"), ("exp(1000)*u", "u"), ("u", "u/0")] {
+        let add = ["add", "follower", "--id", "7", "--plant", plant, "--twin", twin, "--pinned", "--y0", "0.3"];
+        let why = ctl_fails(&w, "r", &add, 2);
+        assert!(why.contains("follower 7 cannot start: breakdown at step"), "{plant} / {twin}: {why}");
+    }
+    let why = ctl_fails(&w, "r", &["aa", "set", "1", "2e6"], 2);
+    assert!(why.contains("beyond the divergence bound"), "{why}");
+    let add = ["add", "follower", "--id", "7", "--plant", "u", "--twin", "u", "--hears", "0"];
+    assert!(ctl_fails(&w, "r", &add, 2).contains("--pinned"));
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(count(&events(&w, "r"), "changed"), 0);

@@ -66,6 +66,9 @@ pub enum Refusal {
     /// This engine cannot do it (a member it did not start, say).
     #[error("{0}")]
     Unsupported(String),
+    /// The run is stopping (`ctl stop` came first): nothing more takes effect.
+    #[error("{0}")]
+    Stopping(String),
 }
 
 /// A running system as `ctl status` shows it.

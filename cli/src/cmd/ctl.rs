@@ -120,7 +120,7 @@ pub struct AddFollowerArgs {
     /// Its twin's model ỹ(k+1) = f̃(y, u, k) (needed with the twin layer).
     #[arg(long)]
     pub twin: Option<String>,
-    /// The followers it hears, comma-separated.
+    /// The followers it hears, comma-separated (the leader: --pinned).
     #[arg(long, value_delimiter = ',')]
     pub hears: Vec<u32>,
     /// It hears the leader.
