@@ -479,7 +479,7 @@ fn commands_racing_ctl_stop_are_refused_or_recorded() {
     assert_eq!(accepted(replies[0].clone()), 1);
     match &replies[1] {
         Ok(Answer::Accepted { effect, .. }) => {
-            assert!(effect.contains("not applied") && effect.contains("k = 1: add follower --id 5"), "{effect}")
+            assert!(effect.contains("will not take effect: k = 1: add follower --id 5"), "{effect}")
         }
         other => panic!("{other:?}"),
     }

@@ -287,7 +287,9 @@ impl<S: Supervisor> Drive<'_, S> {
                 let dropped = self.abandon_pending(k, recorder);
                 let also = match dropped.as_slice() {
                     [] => String::new(),
-                    changes => format!("; not applied, accepted for later steps: {}", changes.join("; ")),
+                    changes => {
+                        format!("; accepted before it, these changes will not take effect: {}", changes.join("; "))
+                    }
                 };
                 accepted(k, format!("the run ends here; the record so far is written{also}"))
             }
