@@ -9,13 +9,28 @@ use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::SimOutput;
 
 use crate::Exit;
+use twinlayer_report::ReportError;
 use twinlayer_report::run_dir::{RunDir, files};
 use twinlayer_report::summary::{FaultLatencies, Performance, Provenance, Summary};
+
+/// The folder a command writes its output into: `out`, or a new one under
+/// `base` named after `name` ([`RunDir::create_in`]: this user's own, and
+/// empty unless `force`); refused when a live run writes into it; with
+/// `force`, what an earlier run wrote there is removed first, so nothing of
+/// it is left beside the new output.
+pub fn output_folder(out: Option<&std::path::Path>, base: &str, name: &str, force: bool) -> anyhow::Result<RunDir> {
+    let dir = RunDir::create_in(out, base, name, force)?;
+    refuse_if_live(&dir)?;
+    if force {
+        dir.remove_earlier_output()?;
+    }
+    Ok(dir)
+}
 
 /// Refuses run folder `dir` when a live run writes into it (its
 /// orchestrator alive, or processes of its run id): nothing of it may be
 /// overwritten, `--force` or not.
-pub fn refuse_if_live(dir: &RunDir) -> anyhow::Result<()> {
+fn refuse_if_live(dir: &RunDir) -> anyhow::Result<()> {
     let here = dir.path().canonicalize().unwrap_or_else(|_| dir.path().to_path_buf());
     let live = twinlayer_bus::registry::running()
         .into_iter()
@@ -80,32 +95,25 @@ pub fn finish(
     warn_assumptions(out);
     if let Some(e) = &out.journal_error {
         eprintln!(
-            "error: the record cannot be written to {}: {e}\nits lines written before are kept there (the folder is marked INCOMPLETE)",
+            "error: the record cannot be written to {}: {e}\nits whole lines written before are kept there (the folder is marked INCOMPLETE)",
             dir.path().display(),
         );
         return Ok(Exit::Fault);
     }
-    // A record that streamed to the folder as the run went is there already.
-    if !out.journaled {
-        dir.write_trajectory(&out.rows)?;
-        dir.write_events(&out.events)?;
-    }
     let summary = summarise(scenario, resolved, out, engine, wall);
-    dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
-    dir.write(files::SUMMARY_MD, summary.markdown().as_bytes())?;
-    dir.complete()?;
-    // After the record and the summary: a figure that cannot be drawn loses nothing else.
-    if figures {
-        match twinlayer_report::figures::draw(
-            dir.path(),
-            &out.rows,
-            &out.events,
-            scenario.transient,
-            &Default::default(),
-        ) {
-            Ok(files) => tracing::debug!(files = files.len(), "figures drawn"),
-            Err(e) => warn!("the figures were not drawn: {e:#}"),
+    match write_record(scenario, dir, out, &summary, figures) {
+        Ok(()) => {}
+        // A full disk: what is written stays, and says it is not all.
+        Err(e @ ReportError::Io { .. }) => {
+            eprintln!(
+                "error: {:#}\nthe record is kept in {} (the folder stays marked INCOMPLETE); once there is room, \
+                 `twinlayer plot` draws its figures",
+                anyhow::Error::from(e),
+                dir.path().display(),
+            );
+            return Ok(Exit::Fault);
         }
+        Err(e) => return Err(e.into()),
     }
     if !crate::logging::is_quiet() {
         print_table(scenario, dir, out, engine, wall, &summary);
@@ -127,6 +135,51 @@ pub fn finish(
         return Ok(Exit::Fault);
     }
     Ok(Exit::Ok)
+}
+
+/// Writes what the run folder still lacks, each file whole or not at all:
+/// the record (when it did not stream there), `summary.json`, the figures,
+/// then `summary.md` linking those written, and only then takes the
+/// folder's INCOMPLETE mark away. A figure that cannot be drawn (not
+/// written) is a warning; a file that cannot be written ends it.
+fn write_record(
+    scenario: &Scenario,
+    dir: &RunDir,
+    out: &SimOutput,
+    summary: &Summary,
+    figures: bool,
+) -> Result<(), ReportError> {
+    // A record that streamed to the folder as the run went is there already.
+    if !out.journaled {
+        dir.write_trajectory(&out.rows)?;
+        dir.write_events(&out.events)?;
+    }
+    dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
+    let drawn = if figures {
+        let opts = Default::default();
+        drawn(twinlayer_report::figures::draw(dir.folder(), &out.rows, &out.events, scenario.transient, &opts))?
+    } else {
+        Vec::new()
+    };
+    dir.write(files::SUMMARY_MD, summary.markdown(&drawn).as_bytes())?;
+    dir.complete()
+}
+
+/// The figures a drawing wrote; one that cannot be drawn is a warning (the
+/// rest is kept, and no file of it is there); one that cannot be written
+/// (a full disk) is the error.
+pub fn drawn(figures: Result<Vec<std::path::PathBuf>, ReportError>) -> Result<Vec<std::path::PathBuf>, ReportError> {
+    match figures {
+        Ok(files) => {
+            tracing::debug!(files = files.len(), "figures drawn");
+            Ok(files)
+        }
+        Err(e @ ReportError::Figure { .. }) => {
+            warn!("the figures were not drawn: {e:#}");
+            Ok(Vec::new())
+        }
+        Err(e) => Err(e),
+    }
 }
 
 /// The first assumption warnings to the terminal; the rest are in the record.

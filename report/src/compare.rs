@@ -3,7 +3,7 @@
 //! follower's |error| at every step, or chosen followers' errors.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -13,6 +13,7 @@ use twinlayer_core::topology::FollowerId;
 
 use crate::ReportError;
 use crate::figures::{COLORS, FORMATS, Paint, register_font, save, tick};
+use crate::folder::Folder;
 
 /// One run to compare.
 pub struct Entry {
@@ -212,7 +213,7 @@ where
 
 /// Draws `compare-tl` (when some run has a twin layer) and `compare-cpl`
 /// into `dir`, SVG and PNG; returns the files.
-pub fn figures(dir: &Path, entries: &[Entry], followers: &[FollowerId]) -> Result<Vec<PathBuf>, ReportError> {
+pub fn figures(dir: &Folder, entries: &[Entry], followers: &[FollowerId]) -> Result<Vec<PathBuf>, ReportError> {
     register_font();
     let what = if followers.is_empty() { "worst follower's |error| at each step" } else { "errors" };
     let layers: [(&str, String, &str, Vec<Series>); 2] = [
@@ -225,9 +226,7 @@ pub fn figures(dir: &Path, entries: &[Entry], followers: &[FollowerId]) -> Resul
             continue;
         }
         for ext in FORMATS {
-            let path = dir.join(format!("{stem}.{ext}"));
-            save(&path, (1100, 600), ext, &Overlaid { title, y, lines })?;
-            written.push(path);
+            written.push(save(dir, &format!("{stem}.{ext}"), (1100, 600), ext, &Overlaid { title, y, lines })?);
         }
     }
     Ok(written)

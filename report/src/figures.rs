@@ -12,7 +12,7 @@
 //! few of them highlighted (the worst, every attacked one, the lowest ids).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -21,6 +21,7 @@ use twinlayer_core::record::{Event, EventKind, Row};
 use twinlayer_core::topology::FollowerId;
 
 use crate::ReportError;
+use crate::folder::Folder;
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
@@ -64,17 +65,45 @@ pub(crate) trait Paint {
         DB::ErrorType: 'static;
 }
 
-/// Writes `figure` to `path` as `ext` (`svg`, `png` or `pdf`).
-pub(crate) fn save(path: &Path, size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<(), ReportError> {
-    let result = match ext {
-        "svg" => figure.paint(SVGBackend::new(path, size).into_drawing_area()),
-        "pdf" => {
-            let mut svg = String::new();
-            figure.paint(SVGBackend::with_string(&mut svg, size).into_drawing_area()).and_then(|()| pdf(path, &svg))
-        }
-        _ => figure.paint(BitMapBackend::new(path, size).into_drawing_area()),
+/// Writes `figure` as `name` (`ext`: `svg`, `png` or `pdf`) in `dir`, whole
+/// or not at all: drawn in memory, then written by [`Folder::write`].
+pub(crate) fn save(
+    dir: &Folder,
+    name: &str,
+    size: (u32, u32),
+    ext: &str,
+    figure: &impl Paint,
+) -> Result<PathBuf, ReportError> {
+    let path = dir.path().join(name);
+    let drawn = render(size, ext, figure).map_err(|detail| ReportError::Figure { path: path.clone(), detail })?;
+    dir.write(name, &drawn)?;
+    Ok(path)
+}
+
+/// `figure`'s bytes as `ext`.
+fn render(size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<Vec<u8>, String> {
+    let svg = || {
+        let mut svg = String::new();
+        figure.paint(SVGBackend::with_string(&mut svg, size).into_drawing_area()).map(|()| svg)
     };
-    result.map_err(|detail| ReportError::Figure { path: path.to_path_buf(), detail })
+    match ext {
+        "svg" => svg().map(String::into_bytes),
+        "pdf" => pdf(&svg()?),
+        _ => {
+            let mut rgb = vec![0; size.0 as usize * size.1 as usize * 3];
+            figure.paint(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())?;
+            let mut png = Vec::new();
+            image::ImageEncoder::write_image(
+                image::codecs::png::PngEncoder::new(&mut png),
+                &rgb,
+                size.0,
+                size.1,
+                image::ColorType::Rgb8,
+            )
+            .map_err(|e| format!("cannot encode the PNG: {e}"))?;
+            Ok(png)
+        }
+    }
 }
 
 /// The fonts a PDF may use: the embedded one, as every family.
@@ -92,13 +121,12 @@ fn fonts() -> std::sync::Arc<svg2pdf::usvg::fontdb::Database> {
         .clone()
 }
 
-/// `svg` as a one-page PDF at `path`.
-fn pdf(path: &Path, svg: &str) -> Result<(), String> {
+/// `svg` as a one-page PDF.
+fn pdf(svg: &str) -> Result<Vec<u8>, String> {
     let options = svg2pdf::usvg::Options { fontdb: fonts(), ..Default::default() };
     let tree = svg2pdf::usvg::Tree::from_str(svg, &options).map_err(|e| format!("the SVG does not parse: {e}"))?;
-    let bytes = svg2pdf::to_pdf(&tree, svg2pdf::ConversionOptions::default(), svg2pdf::PageOptions::default())
-        .map_err(|e| format!("cannot convert to PDF: {e}"))?;
-    std::fs::write(path, bytes).map_err(|e| e.to_string())
+    svg2pdf::to_pdf(&tree, svg2pdf::ConversionOptions::default(), svg2pdf::PageOptions::default())
+        .map_err(|e| format!("cannot convert to PDF: {e}"))
 }
 
 pub(crate) fn register_font() {
@@ -557,9 +585,11 @@ impl Paint for RunFigure<'_, '_> {
 /// The figure files of a run folder, by stem.
 pub const FIGURES: [&str; 5] = ["fig-tl", "fig-tl-error", "fig-cpl", "fig-cpl-error", "fig-estimates"];
 
-/// Draws every figure of the record into `dir` (SVG and PNG each); returns the files written.
+/// Draws every figure of the record into `dir` (SVG, PNG and PDF each, or
+/// the formats asked for), each file whole or not at all; returns the files
+/// written. The first that cannot be drawn or written ends it.
 pub fn draw(
-    dir: &Path,
+    dir: &Folder,
     rows: &[Row],
     events: &[Event],
     transient: u64,
@@ -616,9 +646,7 @@ pub fn draw(
         };
         let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
         for ext in formats {
-            let path = dir.join(format!("{stem}.{ext}"));
-            save(&path, *size, ext, &RunFigure { rec: &rec, panels })?;
-            written.push(path);
+            written.push(save(dir, &format!("{stem}.{ext}"), *size, ext, &RunFigure { rec: &rec, panels })?);
         }
     }
     Ok(written)
@@ -666,7 +694,7 @@ mod tests {
         let (rows, mut events) = paper_record();
         events.push(Event { step: 500, kind: EventKind::Killed { member: "agent-2".into(), by: "ctl".into() } });
         let dir = tempfile::tempdir().unwrap();
-        let files = draw(dir.path(), &rows, &events, 200, &Options::default()).unwrap();
+        let files = draw(&Folder::open(dir.path()).unwrap(), &rows, &events, 200, &Options::default()).unwrap();
         assert_eq!(files.len(), 15, "five figures, as SVG, PNG and PDF");
         for f in &files {
             assert!(std::fs::metadata(f).unwrap().len() > 2000, "{} is nearly empty", f.display());
@@ -720,7 +748,7 @@ mod tests {
             events.push(Event { step: k, kind: EventKind::Killed { member: format!("agent-{k}"), by: "ctl".into() } });
         }
         let opts = Options { size: Some((3.5, 2.4)), font_size: Some(9.0), formats: vec!["svg"], ..Options::default() };
-        draw(dir.path(), &out.rows, &events, 20, &opts).unwrap();
+        draw(&Folder::open(dir.path()).unwrap(), &out.rows, &events, 20, &opts).unwrap();
         let est = std::fs::read_to_string(dir.path().join("fig-estimates.svg")).unwrap();
         assert!(est.contains("follower 5"), "the attacked follower is not drawn");
         let cpl = std::fs::read_to_string(dir.path().join("fig-cpl.svg")).unwrap();
@@ -737,7 +765,7 @@ mod tests {
         let s = twinlayer_core::scenario::load(e.name, e.text, &o).unwrap();
         let out = twinlayer_core::sim::simulate(&s);
         let dir = tempfile::tempdir().unwrap();
-        draw(dir.path(), &out.rows, &out.events, 200, &Options::default()).unwrap();
+        draw(&Folder::open(dir.path()).unwrap(), &out.rows, &out.events, 200, &Options::default()).unwrap();
         let svg = std::fs::read_to_string(dir.path().join("fig-cpl.svg")).unwrap();
         assert!(svg.contains("followers 1–64 (envelope)"), "no envelope");
         assert_eq!(svg.matches("\nfollower ").count(), HIGHLIGHTED, "highlighted followers");

@@ -7,12 +7,15 @@
 //!
 //! # Layout
 //!
+//! - [`folder`]: a folder of this user's, every file in it made relative to
+//!   it without following links (the one place output files are created).
 //! - [`run_dir`]: the folder, its files, reading a finished folder back.
 //! - [`summary`]: `summary.json`, the table and `summary.md`.
 //! - [`figures`]: the paper's figures for every run, SVG and PNG.
 
 pub mod compare;
 pub mod figures;
+pub mod folder;
 pub mod run_dir;
 pub mod summary;
 pub mod sweep;

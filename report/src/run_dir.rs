@@ -3,11 +3,13 @@
 use std::fs;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use twinlayer_core::record::{self, Event, Row};
 use twinlayer_core::sim::{Journal, JournalHandle};
 
 use crate::ReportError;
+use crate::folder::Folder;
 
 /// The files of a run folder.
 pub mod files {
@@ -24,33 +26,93 @@ pub mod files {
     /// Present while the record is being written, and after a writer that
     /// was killed: the record's complete lines are valid, the summary absent.
     pub const INCOMPLETE: &str = "INCOMPLETE";
+    /// Which member ran on which other host (`run --hosts`).
+    pub const PLACEMENT: &str = "placement.toml";
+
+    /// The files twinlayer writes into a folder (a run's, a sweep's, a
+    /// comparison's, figures), which `--force` removes before writing there.
+    const OUTPUTS: [&str; 11] = [
+        SCENARIO,
+        TRAJECTORY,
+        EVENTS,
+        SUMMARY,
+        SUMMARY_MD,
+        INCOMPLETE,
+        PLACEMENT,
+        "sweep.csv",
+        "sweep.md",
+        "compare.md",
+        "compare.csv",
+    ];
+
+    /// Whether `name` is a file twinlayer writes: one of the record's,
+    /// sweep's or comparison's files, a figure (`fig-*`, `sweep-*`,
+    /// `compare-*` as SVG, PNG or PDF), or the temporary file of one
+    /// (`.NAME.*.tmp`).
+    pub fn is_output(name: &str) -> bool {
+        let stem = |n: &str| {
+            OUTPUTS.contains(&n)
+                || ["fig-", "sweep-", "compare-"].iter().any(|p| n.starts_with(p))
+                    && [".svg", ".png", ".pdf"].iter().any(|e| n.ends_with(e))
+        };
+        match name.strip_prefix('.').and_then(|n| n.strip_suffix(".tmp")) {
+            // `.NAME.tmp` (before) or `.NAME.XXXXXX.tmp`.
+            Some(inner) => stem(inner) || inner.rsplit_once('.').is_some_and(|(n, _)| stem(n)),
+            None => stem(name),
+        }
+    }
 }
 
 /// The record's files, appended to as the run goes ([`Journal`]): each
 /// step's rows in one write, then the events since, so that a process killed
 /// at any moment leaves whole lines (but perhaps the last) that are all valid.
 /// They are made at the first append, so a run refused before it starts
-/// leaves none.
+/// leaves none. A write that fails (a full disk) is cut back to the lines
+/// written before it, so the record stops on a whole line.
 pub struct FileJournal {
-    dir: PathBuf,
-    files: Option<(fs::File, fs::File)>,
+    folder: Arc<Folder>,
+    files: Option<[Appended; 2]>,
     buf: String,
+}
+
+/// A file of the journal and how much of it holds whole lines.
+struct Appended {
+    file: fs::File,
+    whole: u64,
+}
+
+impl Appended {
+    /// Appends `bytes`, or, when that fails part way, cuts the file back to
+    /// its whole lines.
+    fn append(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        match self.file.write_all(bytes) {
+            Ok(()) => {
+                self.whole += bytes.len() as u64;
+                Ok(())
+            }
+            Err(e) => {
+                let _ = self.file.set_len(self.whole);
+                Err(e)
+            }
+        }
+    }
 }
 
 impl FileJournal {
     /// Marks the folder [`files::INCOMPLETE`] and starts `trajectory.csv`
     /// (its header) and `events.jsonl`.
-    fn open(&mut self) -> std::io::Result<&mut (fs::File, fs::File)> {
+    fn open(&mut self) -> std::io::Result<&mut [Appended; 2]> {
         if self.files.is_none() {
-            fs::write(
-                self.dir.join(files::INCOMPLETE),
-                "The record of this run is being written, or its writer was killed: every complete line of \
-                 trajectory.csv and events.jsonl is valid; summary.json is written last.\n",
+            self.folder.replace(files::INCOMPLETE)?.write_all(
+                b"The record of this run is being written, or its writer was stopped or killed: every complete \
+                  line of trajectory.csv and events.jsonl is valid; the summary and the figures are written last, \
+                  and then this file is removed.\n",
             )?;
-            let mut trajectory = fs::File::create(self.dir.join(files::TRAJECTORY))?;
-            trajectory.write_all(format!("{}\n", record::CSV_HEADER).as_bytes())?;
-            let events = fs::File::create(self.dir.join(files::EVENTS))?;
-            self.files = Some((trajectory, events));
+            let open = |name| self.folder.replace(name).map(|file| Appended { file, whole: 0 });
+            let mut trajectory = open(files::TRAJECTORY)?;
+            let events = open(files::EVENTS)?;
+            trajectory.append(format!("{}\n", record::CSV_HEADER).as_bytes())?;
+            self.files = Some([trajectory, events]);
         }
         Ok(self.files.as_mut().expect("just opened"))
     }
@@ -59,13 +121,13 @@ impl FileJournal {
 impl Journal for FileJournal {
     fn append(&mut self, rows: &[Row], events: &[Event]) -> std::io::Result<()> {
         let mut buf = std::mem::take(&mut self.buf);
-        let (trajectory, events_file) = self.open()?;
+        let [trajectory, events_file] = self.open()?;
         buf.clear();
         for r in rows {
             r.write_csv(&mut buf);
         }
         if !buf.is_empty() {
-            trajectory.write_all(buf.as_bytes())?;
+            trajectory.append(buf.as_bytes())?;
         }
         buf.clear();
         for e in events {
@@ -73,17 +135,18 @@ impl Journal for FileJournal {
             buf.push('\n');
         }
         if !buf.is_empty() {
-            events_file.write_all(buf.as_bytes())?;
+            events_file.append(buf.as_bytes())?;
         }
         self.buf = buf;
         Ok(())
     }
 }
 
-/// A created run folder.
+/// A created run folder (or a sweep's, a comparison's): a [`Folder`] of
+/// this user's, its files written relative to it.
 #[derive(Debug, Clone)]
 pub struct RunDir {
-    path: PathBuf,
+    folder: Arc<Folder>,
 }
 
 impl RunDir {
@@ -94,87 +157,90 @@ impl RunDir {
     }
 
     /// As [`RunDir::create`], the default folder under `base` rather than `runs`.
+    /// The folder must be this user's and writable by no one else ([`Folder`]).
     pub fn create_in(out: Option<&Path>, base: &str, name: &str, force: bool) -> Result<Self, ReportError> {
         let path = match out {
             Some(p) => p.to_path_buf(),
             None => default_path(base, name),
         };
-        if path.is_file() {
-            return Err(ReportError::Refused(format!("--out {} is a file, not a folder", path.display())));
-        }
-        let non_empty = fs::read_dir(&path).is_ok_and(|mut d| d.next().is_some());
-        if non_empty && !force {
+        let folder = Folder::create(&path)?;
+        if !force && !folder.names()?.is_empty() {
             return Err(ReportError::Refused(format!(
                 "run folder {} exists and is not empty: choose another --out, or add --force to write into it",
                 path.display()
             )));
         }
-        fs::create_dir_all(&path).map_err(|source| ReportError::Io {
-            what: "create run folder",
-            path: path.clone(),
-            source,
-        })?;
-        Ok(Self { path })
+        Ok(Self { folder: Arc::new(folder) })
     }
 
     /// The run id: the folder's name (what `ctl ls` will show), made unique
     /// by the folder's absolute path so two folders of one name never share a bus.
     pub fn run_id(&self) -> String {
-        let abs = self.path.canonicalize().unwrap_or_else(|_| self.path.clone());
+        let path = self.path();
+        let abs = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
         let name = abs.file_name().map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
         format!("{name}@{}", abs.display())
     }
 
     /// The folder.
     pub fn path(&self) -> &Path {
-        &self.path
+        self.folder.path()
     }
 
-    /// Writes `name` in the folder, whole or not at all: into a temporary
-    /// file beside it, synced to disk, then renamed over it.
+    /// The folder, to write other files into.
+    pub fn folder(&self) -> &Folder {
+        &self.folder
+    }
+
+    /// Removes what an earlier run of twinlayer wrote here ([`files::is_output`]),
+    /// for `--force`: links among them are removed, not followed; other files are kept.
+    pub fn remove_earlier_output(&self) -> Result<(), ReportError> {
+        for name in self.folder.names()? {
+            let Some(text) = name.to_str() else { continue };
+            if files::is_output(text) && self.folder.has_file(&name) {
+                self.folder.remove(&name).map_err(|source| self.folder.error("remove", text, source))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Removes the files written for a run that was refused before its
+    /// record began (no [`files::INCOMPLETE`]): the scenario and the
+    /// placement; and the folder itself when this run made it and it is
+    /// empty then. A retry then finds the folder as it was.
+    pub fn discard_unstarted(&self) {
+        if self.folder.has_file(files::INCOMPLETE) {
+            return;
+        }
+        for name in [files::SCENARIO, files::PLACEMENT] {
+            let _ = self.folder.remove(name);
+        }
+        if self.folder.was_made() && self.folder.names().is_ok_and(|n| n.is_empty()) {
+            let _ = fs::remove_dir(self.path());
+        }
+    }
+
+    /// Writes `name` in the folder, whole or not at all ([`Folder::write`]).
     pub fn write(&self, name: &str, contents: &[u8]) -> Result<(), ReportError> {
-        let p = self.path.join(name);
-        let tmp = self.path.join(format!(".{name}.tmp"));
-        let written = fs::File::create(&tmp)
-            .and_then(|mut f| f.write_all(contents).and_then(|()| f.sync_all()))
-            .and_then(|()| fs::rename(&tmp, &p));
-        written.map_err(|source| {
-            let _ = fs::remove_file(&tmp);
-            ReportError::Io { what: "write", path: p, source }
-        })
+        self.folder.write(name, contents)
     }
 
     /// The record's journal: `trajectory.csv` (with its header) and
     /// `events.jsonl`, made at its first append, the folder marked
     /// [`files::INCOMPLETE`] from then until [`RunDir::complete`].
     pub fn journal(&self) -> JournalHandle {
-        JournalHandle::new(FileJournal { dir: self.path.clone(), files: None, buf: String::new() })
+        JournalHandle::new(FileJournal { folder: Arc::clone(&self.folder), files: None, buf: String::new() })
     }
 
     /// Marks the record complete: once the journal's files and the folder
     /// are on disk (fsync), removes [`files::INCOMPLETE`], and syncs the
     /// folder again. A folder without the mark survives a power cut whole.
     pub fn complete(&self) -> Result<(), ReportError> {
-        let sync = |p: PathBuf| {
-            let synced = fs::File::open(&p).and_then(|f| f.sync_all());
-            match synced {
-                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                    Err(ReportError::Io { what: "sync", path: p, source: e })
-                }
-                _ => Ok(()),
-            }
-        };
-        sync(self.path.join(files::TRAJECTORY))?;
-        sync(self.path.join(files::EVENTS))?;
-        sync(self.path.clone())?;
-        let p = self.path.join(files::INCOMPLETE);
-        match fs::remove_file(&p) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(ReportError::Io { what: "remove", path: p, source: e });
-            }
-            _ => {}
-        }
-        sync(self.path.clone())
+        self.folder.sync_file(files::TRAJECTORY)?;
+        self.folder.sync_file(files::EVENTS)?;
+        self.folder.sync()?;
+        self.folder.remove(files::INCOMPLETE).map_err(|e| self.folder.error("remove", files::INCOMPLETE, e))?;
+        self.folder.sync()
     }
 
     /// Writes `trajectory.csv`.
@@ -259,5 +325,33 @@ impl Saved {
         let text = read_saved_file(dir, files::TRAJECTORY)?;
         record::parse_csv(whole_lines(&text, incomplete))
             .map_err(|e| ReportError::NotARun(format!("{}: {e}", dir.join(files::TRAJECTORY).display())))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::files::is_output;
+
+    /// Guards what `--force` removes: the files twinlayer writes and their
+    /// temporary files, and nothing else of the user's.
+    #[test]
+    fn outputs_are_twinlayers_files_only() {
+        for name in [
+            "trajectory.csv",
+            "INCOMPLETE",
+            "placement.toml",
+            "fig-tl.svg",
+            "fig-estimates.pdf",
+            "sweep-heat-cpl.png",
+            "compare.csv",
+            ".summary.json.tmp",
+            ".summary.md.a1B2c3.tmp",
+            ".fig-cpl.png.xyzxyz.tmp",
+        ] {
+            assert!(is_output(name), "{name}");
+        }
+        for name in ["notes.txt", "fig-notes.txt", "my.svg", "trajectory.csv.bak", ".notes.tmp", ".fig-.tmp", "runs"] {
+            assert!(!is_output(name), "{name}");
+        }
     }
 }

@@ -292,14 +292,16 @@ impl Summary {
         s
     }
 
-    /// `summary.md`: the summary for a person, with the figures.
-    pub fn markdown(&self) -> String {
+    /// `summary.md`: the summary for a person, with those of the run's
+    /// figures whose PNG is among `written` (the files the figures wrote;
+    /// none, no figure section).
+    pub fn markdown(&self, written: &[std::path::PathBuf]) -> String {
         let mut o = String::new();
         self.md_head(&mut o);
         self.md_bounds(&mut o);
         self.md_theorems(&mut o);
         self.md_faults_and_speed(&mut o);
-        self.md_figures(&mut o);
+        self.md_figures(&mut o, written);
         o
     }
 
@@ -486,14 +488,10 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
         }
     }
 
-    /// The figures and the provenance line.
-    fn md_figures(&self, o: &mut String) {
+    /// The figures written, and the provenance line.
+    fn md_figures(&self, o: &mut String, written: &[std::path::PathBuf]) {
         use std::fmt::Write as _;
-        let _ = writeln!(
-            o,
-            "## Figures
-"
-        );
+        let png = |stem: &str| written.iter().any(|p| p.file_name().is_some_and(|n| *n == *format!("{stem}.png")));
         let figs: &[(&str, &str)] = &[
             ("fig-tl", "Twin layer: leader and twins, DoS shaded (the paper's Fig. 3)"),
             ("fig-tl-error", "Twin-layer tracking errors with the measured bound (Fig. 4)"),
@@ -501,16 +499,12 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
             ("fig-cpl-error", "CPL tracking errors with the measured bound (Fig. 6)"),
             ("fig-estimates", "PPD estimates, and the attack increment estimated against the true one"),
         ];
-        for (stem, caption) in figs {
-            if *stem != "fig-tl" && *stem != "fig-tl-error" || self.twin_layer {
-                let _ = writeln!(
-                    o,
-                    "**{caption}**
-
-![{caption}]({stem}.png)
-"
-                );
-            }
+        let drawn: Vec<_> = figs.iter().filter(|(stem, _)| png(stem)).collect();
+        if !drawn.is_empty() {
+            let _ = writeln!(o, "## Figures\n");
+        }
+        for (stem, caption) in drawn {
+            let _ = writeln!(o, "**{caption}**\n\n![{caption}]({stem}.png)\n");
         }
         let p = &self.provenance;
         let _ = writeln!(

@@ -4,7 +4,7 @@
 //! it and the claimed bound marked; over seeds, box plots per point.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -12,6 +12,7 @@ use twinlayer_core::sweep::Axis;
 
 use crate::ReportError;
 use crate::figures::{COLORS, FORMATS, Paint, register_font, save};
+use crate::folder::Folder;
 use crate::sweep::{Done, PointStats, per_point};
 
 /// One layer's numbers: its name, the theorem its conditions come from,
@@ -82,7 +83,7 @@ type Painter<'a> = Box<dyn Fn(&mut dyn Canvas) -> Result<(), String> + 'a>;
 
 /// Draws what suits the sweep's shape into `dir`; returns the files.
 pub fn draw(
-    dir: &Path,
+    dir: &Folder,
     axes: &[Axis],
     done: &[Done],
     claimed: (Option<f64>, Option<f64>),
@@ -129,9 +130,7 @@ pub fn draw(
     let mut written = Vec::new();
     for (stem, size, draw) in &figures {
         for ext in FORMATS {
-            let path = dir.join(format!("{stem}.{ext}"));
-            save(&path, *size, ext, &Painted(draw))?;
-            written.push(path);
+            written.push(save(dir, &format!("{stem}.{ext}"), *size, ext, &Painted(draw))?);
         }
     }
     Ok(written)

@@ -158,10 +158,10 @@ fn a_full_disk_stops_the_run_and_keeps_what_was_written() {
     assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
     assert!(stderr(&o).contains("No space left on device"), "{}", stderr(&o));
     assert!(w.path("kept/INCOMPLETE").exists());
-    let text = read(&w.path("kept/trajectory.csv"));
-    let whole = &text[..text.rfind('\n').unwrap() + 1];
+    let whole = read(&w.path("kept/trajectory.csv"));
+    assert!(whole.ends_with('\n'), "a torn last row is left");
     assert!(whole.len() > 100_000, "little was written: {} bytes", whole.len());
-    assert!(read(&w.path("sim/trajectory.csv")).starts_with(whole), "the lines written are not the sim's");
+    assert!(read(&w.path("sim/trajectory.csv")).starts_with(&whole), "the lines written are not the sim's");
 }
 
 /// Guards a scenario file that is not UTF-8: exit 2 with the file, line and

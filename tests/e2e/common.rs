@@ -53,6 +53,25 @@ impl Work {
         self.command(args).output().expect("the binary runs")
     }
 
+    /// Runs `twinlayer ARGS` to the end as [`Work::run`] does, every file it
+    /// writes limited to `bytes` (RLIMIT_FSIZE, set by `prlimit`), so that a
+    /// write beyond fails with EFBIG as it would on a full disk (SIGXFSZ
+    /// ignored, as the shell leaves it); None where there is no `prlimit`.
+    pub fn run_with_file_limit(&self, bytes: u64, args: &[&str]) -> Option<Output> {
+        Command::new("prlimit").arg("--version").output().ok()?;
+        let inner = self.command(args);
+        let mut c = Command::new("sh");
+        c.args(["-c", "trap '' XFSZ; exec prlimit --fsize=\"$0\" -- \"$@\""]).arg(bytes.to_string());
+        c.arg(inner.get_program()).args(inner.get_args()).current_dir(self.dir.path());
+        for (k, v) in inner.get_envs() {
+            match v {
+                Some(v) => c.env(k, v),
+                None => c.env_remove(k),
+            };
+        }
+        Some(c.output().expect("sh runs"))
+    }
+
     pub fn write(&self, rel: &str, text: &str) -> PathBuf {
         let p = self.path(rel);
         std::fs::write(&p, text).unwrap();
@@ -250,5 +269,51 @@ impl Drop for Daemon {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// A local user made for a test (as root, by `useradd`), removed on drop
+/// with what its commands left.
+pub struct OtherUser {
+    name: String,
+    pub uid: u32,
+    gid: u32,
+}
+
+impl OtherUser {
+    /// The user, or None where there is no `useradd`.
+    pub fn create() -> Option<Self> {
+        let name = format!("tlother{}", std::process::id());
+        let made = Command::new("useradd")
+            .args(["--system", "--no-create-home", "--user-group", "--shell", "/usr/sbin/nologin", &name])
+            .status()
+            .ok()?;
+        assert!(made.success(), "useradd {name} failed");
+        let id = |flag: &str| -> u32 {
+            let o = Command::new("id").args([flag, &name]).output().unwrap();
+            String::from_utf8_lossy(&o.stdout).trim().parse().unwrap()
+        };
+        let (uid, gid) = (id("-u"), id("-g"));
+        Some(Self { name, uid, gid })
+    }
+
+    /// `program args` as this user, with a bare environment.
+    pub fn command(&self, program: &str, args: &[&str]) -> Command {
+        use std::os::unix::process::CommandExt as _;
+        let mut c = Command::new(program);
+        c.args(args).env_clear().env("PATH", "/usr/sbin:/usr/bin:/sbin:/bin").uid(self.uid).gid(self.gid);
+        c.current_dir("/");
+        c
+    }
+}
+
+impl Drop for OtherUser {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(format!("/tmp/twinlayer-{}", self.uid));
+        // Whatever it made in /dev/shm (nothing, if all went well).
+        let _ = Command::new("find")
+            .args(["/dev/shm", "-maxdepth", "1", "-user", &self.uid.to_string(), "-delete"])
+            .status();
+        let _ = Command::new("userdel").arg(&self.name).status();
     }
 }

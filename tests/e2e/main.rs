@@ -12,12 +12,15 @@
 //!   by ctl and by hand, the drop policy, isolation from the user's runs.
 //! - [`sweep`]: `twinlayer sweep` over fields and seeds, its files, figures,
 //!   refusals and Ctrl-C.
+//! - [`folders`]: the folders commands write into, against other users and
+//!   links, on a full disk, under `--force`, after a refused run.
 //!
 //! The protocol itself is tested in threads, without processes, in
 //! `tests/engine.rs`.
 
 mod cli;
 mod common;
+mod folders;
 mod hosts;
 mod live;
 mod runtime;

@@ -656,51 +656,6 @@ fn an_unsafe_runs_folder_is_refused() {
     }
 }
 
-/// A local user made for a test (as root, by `useradd`), removed on drop
-/// with what its commands left.
-struct OtherUser {
-    name: String,
-    uid: u32,
-    gid: u32,
-}
-
-impl OtherUser {
-    fn create() -> Option<Self> {
-        let name = format!("tlother{}", std::process::id());
-        let made = Command::new("useradd")
-            .args(["--system", "--no-create-home", "--user-group", "--shell", "/usr/sbin/nologin", &name])
-            .status()
-            .ok()?;
-        assert!(made.success(), "useradd {name} failed");
-        let id = |flag: &str| -> u32 {
-            let o = Command::new("id").args([flag, &name]).output().unwrap();
-            String::from_utf8_lossy(&o.stdout).trim().parse().unwrap()
-        };
-        let (uid, gid) = (id("-u"), id("-g"));
-        Some(Self { name, uid, gid })
-    }
-
-    /// `program args` as this user, with a bare environment.
-    fn command(&self, program: &str, args: &[&str]) -> Command {
-        use std::os::unix::process::CommandExt as _;
-        let mut c = Command::new(program);
-        c.args(args).env_clear().env("PATH", "/usr/sbin:/usr/bin:/sbin:/bin").uid(self.uid).gid(self.gid);
-        c.current_dir("/");
-        c
-    }
-}
-
-impl Drop for OtherUser {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(format!("/tmp/twinlayer-{}", self.uid));
-        // Whatever it made in /dev/shm (nothing, if all went well).
-        let _ = Command::new("find")
-            .args(["/dev/shm", "-maxdepth", "1", "-user", &self.uid.to_string(), "-delete"])
-            .status();
-        let _ = Command::new("userdel").arg(&self.name).status();
-    }
-}
-
 /// Guards local security against a second local user (as root: one created
 /// by the test, removed after). While the paper runs, that user can read
 /// and write none of the run's shared memory (iceoryx2's node counter
@@ -714,7 +669,7 @@ fn a_second_user_can_neither_read_nor_disturb_a_run() {
         eprintln!("skipped: a second local user is made as root");
         return;
     }
-    let Some(other) = OtherUser::create() else {
+    let Some(other) = crate::common::OtherUser::create() else {
         eprintln!("skipped: no useradd here");
         return;
     };

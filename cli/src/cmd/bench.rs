@@ -29,6 +29,7 @@ use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
 use super::run::{Placement, Transport};
 use crate::Exit;
 use twinlayer_orchestrator::cpus::{self, CpuPlan, Cpus, Hops};
+use twinlayer_report::run_dir::files;
 
 /// `twinlayer bench`.
 #[derive(Debug, Clone, Args)]
@@ -330,10 +331,11 @@ fn run_rate(
     transport: Transport,
     placement: &Placement,
 ) -> anyhow::Result<(f64, f64, f64, CpuPlan)> {
+    // A folder of this user's in the shared temporary folder (one another
+    // user made first under this name is refused), the scenario written in it.
     let dir = std::env::temp_dir().join(format!("twinlayer-bench-{}-{}", std::process::id(), s.name));
-    std::fs::create_dir_all(&dir)?;
-    let path = dir.join("scenario.toml");
-    std::fs::write(&path, s.resolved_toml())?;
+    twinlayer_report::folder::Folder::create(&dir)?.write(files::SCENARIO, s.resolved_toml().as_bytes())?;
+    let path = dir.join(files::SCENARIO);
     let opts = RunOptions {
         rate: None,
         step_deadline: Duration::from_secs(5),

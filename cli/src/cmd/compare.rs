@@ -50,7 +50,7 @@ const ABLATIONS: [(&str, &[(&str, &str)]); 4] = [
 
 /// Compares.
 pub fn run(args: &CompareArgs) -> anyhow::Result<Exit> {
-    let create = || RunDir::create_in(args.out.as_deref(), "comparisons", "compare", args.force);
+    let create = || crate::report::output_folder(args.out.as_deref(), "comparisons", "compare", args.force);
     // What can be refused is refused before anything is made.
     if let Some(scenario) = &args.ablation {
         crate::source::load(&ScenarioArgs { scenario: scenario.clone(), ..ScenarioArgs::default() })?;
@@ -110,9 +110,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<Exit> {
     out.write("compare.md", table.as_bytes())?;
     out.write("compare.csv", compare::csv(&entries).as_bytes())?;
     // After the table: a figure that cannot be drawn loses nothing else.
-    if let Err(e) = compare::figures(out.path(), &entries, &args.followers) {
-        tracing::warn!("the figures were not drawn: {e:#}");
-    }
+    crate::report::drawn(compare::figures(out.folder(), &entries, &args.followers))?;
     if !crate::logging::is_quiet() {
         crate::say_raw!("{table}");
     }

@@ -4,9 +4,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context as _;
 use clap::Args;
 use twinlayer_report::figures::{self, Options};
+use twinlayer_report::folder::Folder;
 use twinlayer_report::run_dir::Saved;
 
 use crate::{Exit, Invalid};
@@ -64,8 +64,8 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
     if !rows.iter().any(|r| r.k >= from && r.k <= to) {
         return Err(Invalid("no step of the run is in the window asked for".into()).into());
     }
-    let out = args.out.clone().unwrap_or_else(|| dir.clone());
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    // This user's own folder, writable by no one else, whatever it holds.
+    let out = Folder::create(args.out.as_deref().unwrap_or(dir))?;
     let opts = Options {
         from: args.from,
         to: args.to,

@@ -11,7 +11,7 @@ use tracing::info;
 use twinlayer_core::live::Plan;
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::sim::{self, JournalHandle, SimOutput};
-use twinlayer_report::run_dir::{RunDir, Saved, files};
+use twinlayer_report::run_dir::{Saved, files};
 
 use crate::report::Engine;
 use crate::{Exit, Invalid};
@@ -89,8 +89,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     if out.canonicalize().ok().is_some_and(|o| args.run_dir.canonicalize().is_ok_and(|r| o == r)) {
         return Err(Invalid("replay writes a new folder, never over the original: choose another --out".into()).into());
     }
-    let dir = RunDir::create(Some(&out), &scenario.name, args.force)?;
-    crate::report::refuse_if_live(&dir)?;
+    let dir = crate::report::output_folder(Some(&out), "runs", &scenario.name, args.force)?;
     info!(folder = %dir.path().display(), changes = plan.len(), "replaying");
     // The original's file, so the provenance hash is the same.
     dir.write(files::SCENARIO, text.as_bytes())?;

@@ -15,7 +15,7 @@ use twinlayer_orchestrator::cpus::{self, CpuPlan, Cpus};
 use twinlayer_orchestrator::host::HostSpec;
 use twinlayer_orchestrator::process::ProcessSupervisor;
 use twinlayer_orchestrator::{ChaosSpec, ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
-use twinlayer_report::run_dir::{RunDir, files};
+use twinlayer_report::run_dir::files;
 use twinlayer_report::summary::FaultLatencies;
 
 use crate::Exit;
@@ -214,10 +214,12 @@ pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.sim.scenario)?;
     args.cpus.check().map_err(crate::Invalid)?;
+    let mut placement = Placement::read(args.hosts.as_deref(), args.secret.clone(), &scenario)?;
+    placement.port = args.router_port;
+    placement.cpus = args.cpus.clone();
     // The runs' folder is checked before the run folder is made.
     twinlayer_bus::ipc::secure_root()?;
-    let dir = RunDir::create(args.sim.out.as_deref(), &scenario.name, args.sim.force)?;
-    crate::report::refuse_if_live(&dir)?;
+    let dir = crate::report::output_folder(args.sim.out.as_deref(), "runs", &scenario.name, args.sim.force)?;
     info!(folder = %dir.path().display(), "run folder");
     let resolved = scenario.resolved_toml();
     dir.write(files::SCENARIO, resolved.as_bytes())?;
@@ -238,19 +240,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let run_id = dir.run_id();
-    let mut placement = Placement::read(args.hosts.as_deref(), args.secret.clone(), &scenario)?;
-    placement.port = args.router_port;
-    placement.cpus = args.cpus.clone();
     if !placement.hosts.is_empty() {
         let lines: Vec<String> = placement.placed.iter().map(|(m, h)| format!("\"{m}\" = \"{h}\"")).collect();
         dir.write(
-            "placement.toml",
+            files::PLACEMENT,
             format!("# member = host; the rest ran on the orchestrator's host\n{}\n", lines.join("\n")).as_bytes(),
         )?;
     }
     let transport = if placement.hosts.is_empty() { args.transport } else { Transport::Zenoh };
-    let (outcome, cpus) =
-        as_processes(&scenario, &run_id, &scenario_path, &opts, transport, &placement, true, progress, &interrupted)?;
+    let started =
+        as_processes(&scenario, &run_id, &scenario_path, &opts, transport, &placement, true, progress, &interrupted);
+    // Refused before it started (a host not reached): a retry finds the folder as it was.
+    let (outcome, cpus) = started.inspect_err(|_| dir.discard_unstarted())?;
     let engine = Engine::Processes {
         run_id,
         processes: outcome.members,

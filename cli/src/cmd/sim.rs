@@ -10,13 +10,12 @@ use crate::Exit;
 pub use crate::cli::SimArgs;
 use crate::report::Engine;
 use crate::source;
-use twinlayer_report::run_dir::{RunDir, files};
+use twinlayer_report::run_dir::files;
 
 /// Simulates the scenario and writes the run folder.
 pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.scenario)?;
-    let dir = RunDir::create(args.out.as_deref(), &scenario.name, args.force)?;
-    crate::report::refuse_if_live(&dir)?;
+    let dir = crate::report::output_folder(args.out.as_deref(), "runs", &scenario.name, args.force)?;
     info!(folder = %dir.path().display(), "run folder");
     let resolved = scenario.resolved_toml();
     dir.write(files::SCENARIO, resolved.as_bytes())?;

@@ -10,7 +10,6 @@ use std::time::Instant;
 use clap::Args;
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sweep::{self, Axis};
-use twinlayer_report::run_dir::RunDir;
 use twinlayer_report::sweep::{About, Done};
 
 use crate::Exit;
@@ -116,7 +115,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
         ))
         .into());
     }
-    let dir = RunDir::create_in(args.out.as_deref(), "sweeps", &first.name, args.force)?;
+    let dir = crate::report::output_folder(args.out.as_deref(), "sweeps", &first.name, args.force)?;
     let jobs = args.jobs.map_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()), |j| j as usize);
     let jobs = jobs.min(tasks.len()).max(1);
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -180,10 +179,8 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     dir.write("sweep.md", twinlayer_report::sweep::markdown(&about, &args.vary, &done).as_bytes())?;
     dir.write(twinlayer_report::run_dir::files::SCENARIO, first.resolved_toml().as_bytes())?;
     // After sweep.csv and sweep.md: a figure that cannot be drawn loses nothing else.
-    if !args.no_figures
-        && let Err(e) = twinlayer_report::sweep_figures::draw(dir.path(), &args.vary, &done, about.claimed)
-    {
-        tracing::warn!("the figures were not drawn: {e:#}");
+    if !args.no_figures {
+        crate::report::drawn(twinlayer_report::sweep_figures::draw(dir.folder(), &args.vary, &done, about.claimed))?;
     }
     if !crate::logging::is_quiet() {
         crate::say!(
