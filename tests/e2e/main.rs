@@ -14,12 +14,15 @@
 //!   clients and certificates, a flood of silent connections, other users.
 //! - [`sweep`]: `twinlayer sweep` over fields and seeds, its files, figures,
 //!   refusals and Ctrl-C.
+//! - [`folders`]: the folders commands write into, against other users and
+//!   links, on a full disk, under `--force`, after a refused run.
 //!
 //! The protocol itself is tested in threads, without processes, in
 //! `tests/engine.rs`.
 
 mod cli;
 mod common;
+mod folders;
 mod hosts;
 mod live;
 mod runtime;
