@@ -9,7 +9,7 @@
 # stack. Needs root and iproute2 (`ip`), util-linux (`unshare`, `nsenter`).
 #
 #   scripts/hosts.sh up main edge cloud      # three hosts: 10.77.0.1, .2, .3
-#   scripts/hosts.sh on edge twinlayer host --listen tcp/10.77.0.2:7447 --name edge
+#   scripts/hosts.sh on edge twinlayer host --listen quic/10.77.0.2:7447 --name edge --keys ca/edge
 #   scripts/hosts.sh on main twinlayer run paper --hosts hosts.toml
 #   scripts/hosts.sh cut edge                # unplug edge's cable (heal: plug it back)
 #   scripts/hosts.sh down                    # kill what runs on them, remove them

@@ -213,14 +213,16 @@ fn a_full_disk_leaves_whole_lines_only() {
 fn a_run_refused_before_it_starts_leaves_the_folder_as_it_was() {
     let _g = serial();
     let w = Work::new();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     w.write(
         "hosts.toml",
-        &format!("[[host]]\nname = \"edge\"\nendpoint = \"tcp/127.0.0.1:{port}\"\nmembers = [\"agent-*\"]\n"),
+        &format!("[[host]]\nname = \"edge\"\nendpoint = \"quic/127.0.0.1:{port}\"\nmembers = [\"agent-*\"]\n"),
     );
+    w.keys("main", &["127.0.0.1"]);
     std::fs::create_dir(w.path("given")).unwrap();
     for out in ["made", "made", "given", "given"] {
-        let o = w.run(&["-q", "run", "paper", "--steps", "20", "--hosts", "hosts.toml", "--out", out]);
+        let args = ["-q", "run", "paper", "--steps", "20", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", out];
+        let o = w.run(&args);
         assert_eq!(o.status.code(), Some(1), "{out}: {}", stderr(&o));
         assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
     }
