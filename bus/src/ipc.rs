@@ -374,24 +374,99 @@ pub struct Limits {
     pub buffer: usize,
 }
 
-fn inbox_name(m: Member) -> String {
-    format!("twinlayer/inbox/{m}")
+/// The file of the runs' folder that holds its secret ([`tag`]).
+pub const SALT: &str = "salt";
+
+/// The secret of the runs' folder `base`: 16 random bytes in hex, in the
+/// file [`SALT`] there (mode 0600, made once, published whole by a link),
+/// read once per process and folder.
+fn salt(base: &std::path::Path) -> Result<String, std::io::Error> {
+    use std::io::{Read as _, Write as _};
+    use std::os::unix::fs::OpenOptionsExt as _;
+    static SALTS: std::sync::Mutex<Vec<(PathBuf, String)>> = std::sync::Mutex::new(Vec::new());
+    let mut salts = SALTS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some((_, s)) = salts.iter().find(|(b, _)| b == base) {
+        return Ok(s.clone());
+    }
+    let path = base.join(SALT);
+    let read = |path: &std::path::Path| -> Result<String, std::io::Error> {
+        let mut text = String::new();
+        std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW).open(path)?.read_to_string(&mut text)?;
+        let text = text.trim().to_owned();
+        if text.len() != 32 || !text.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(std::io::Error::other(format!("{} is not a runs' folder's secret", path.display())));
+        }
+        Ok(text)
+    };
+    let s = match read(&path) {
+        Ok(s) => s,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let mut bytes = [0u8; 16];
+            std::fs::File::open("/dev/urandom")?.read_exact(&mut bytes)?;
+            let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+            let tmp = base.join(format!(".{SALT}.{}.tmp", std::process::id()));
+            let mut f = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .mode(0o600)
+                .custom_flags(libc::O_NOFOLLOW)
+                .open(&tmp)?;
+            f.write_all(hex.as_bytes())?;
+            f.sync_all()?;
+            // Published whole, and only if no other process was first.
+            let linked = std::fs::hard_link(&tmp, &path);
+            let _ = std::fs::remove_file(&tmp);
+            match linked {
+                Ok(()) => hex,
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => read(&path)?,
+                Err(e) => return Err(e),
+            }
+        }
+        Err(e) => return Err(e),
+    };
+    salts.push((base.to_path_buf(), s.clone()));
+    Ok(s)
 }
 
-fn bell_name(m: Member) -> String {
-    format!("twinlayer/bell/{m}")
+/// The part of member `m`'s names in a run that no one but this user can
+/// know: 16 hex digits of SHA-256 over the runs' folder's secret and `m`.
+/// Another local user sees the names of a run's files in `/dev/shm`, and
+/// from them the run's key and which members exist; without this, the name
+/// of a joiner's doorbell and services followed, and a file made first
+/// under it made the join fail (a red-team finding). Every process of the
+/// user's runs on this host reads the same secret ([`salt`]), so each
+/// finds the others' names.
+fn tag(config: &Config, m: Member) -> Result<String, OpenError> {
+    use sha2::Digest as _;
+    let root = PathBuf::from(String::from_utf8_lossy(config.global.root_path().as_bytes()).into_owned());
+    let base = root.parent().unwrap_or(&root);
+    let key = String::from_utf8_lossy(config.global.prefix.as_bytes()).trim_end_matches('_').to_owned();
+    let secret = salt(base).map_err(|e| OpenError::Namespace {
+        key: key.clone(),
+        source: format!("the runs' folder's secret ({}): {e}", base.join(SALT).display()).into(),
+    })?;
+    let digest = sha2::Sha256::new().chain_update(secret).chain_update(m.to_string()).finalize();
+    Ok(digest[..8].iter().map(|b| format!("{b:02x}")).collect())
+}
+
+fn inbox_name(config: &Config, m: Member) -> Result<String, OpenError> {
+    Ok(format!("twinlayer/inbox/{m}/{}", tag(config, m)?))
+}
+
+fn bell_name(config: &Config, m: Member) -> Result<String, OpenError> {
+    Ok(format!("twinlayer/bell/{m}/{}", tag(config, m)?))
 }
 
 /// Where member `m`'s doorbell lies: beside the run's iceoryx2 files, with
 /// their prefix (so that [`RunBus::shm_files`] finds it and every clean-up
-/// removes it).
-pub(crate) fn doorbell_path(config: &Config, m: Member) -> PathBuf {
+/// removes it), named with its [`tag`].
+pub(crate) fn doorbell_path(config: &Config, m: Member) -> Result<PathBuf, OpenError> {
     let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
-    PathBuf::from(SHM).join(format!("{prefix}bell_{m}"))
+    Ok(PathBuf::from(SHM).join(format!("{prefix}bell_{m}_{}", tag(config, m)?)))
 }
 
 fn open_doorbell(config: &Config, m: Member) -> Result<Doorbell, OpenError> {
-    Doorbell::open(&doorbell_path(config, m)).map_err(|e| match e.kind() {
+    Doorbell::open(&doorbell_path(config, m)?).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => OpenError::NoSuchMember(m),
         _ => OpenError::Service { what: "doorbell", member: m, source: cause(e) },
     })
@@ -422,9 +497,10 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
     let mut doorbells = Vec::with_capacity(members.len());
     for &m in members {
         let err = |what, source| OpenError::Service { what, member: m, source };
-        doorbells.push(Doorbell::create(&doorbell_path(node.config(), m)).map_err(|e| err("doorbell", cause(e)))?);
+        let config = node.config();
+        doorbells.push(Doorbell::create(&doorbell_path(config, m)?).map_err(|e| err("doorbell", cause(e)))?);
         inboxes.push(
-            node.service_builder(&service_name(m, "inbox", &inbox_name(m))?)
+            node.service_builder(&service_name(m, "inbox", &inbox_name(config, m)?)?)
                 .publish_subscribe::<[f64]>()
                 .user_header::<Header>()
                 .max_publishers(limits.senders)
@@ -437,7 +513,7 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
                 .map_err(|e| err("inbox", cause(e)))?,
         );
         bells.push(
-            node.service_builder(&service_name(m, "bell", &bell_name(m))?)
+            node.service_builder(&service_name(m, "bell", &bell_name(config, m)?)?)
                 .event()
                 .max_notifiers(limits.senders)
                 .max_listeners(SUBSCRIBERS)
@@ -665,7 +741,7 @@ pub(crate) fn open_services<S: iceoryx2::service::Service>(
 ) -> Result<(Inbox<S>, Bell<S>), OpenError> {
     let err = |what, source| OpenError::Service { what, member: m, source };
     let inbox = node
-        .service_builder(&service_name(m, "inbox", &inbox_name(m))?)
+        .service_builder(&service_name(m, "inbox", &inbox_name(node.config(), m)?)?)
         .publish_subscribe::<[f64]>()
         .user_header::<Header>()
         .open()
@@ -674,7 +750,7 @@ pub(crate) fn open_services<S: iceoryx2::service::Service>(
             e => err("inbox", cause(e)),
         })?;
     let bell = node
-        .service_builder(&service_name(m, "bell", &bell_name(m))?)
+        .service_builder(&service_name(m, "bell", &bell_name(node.config(), m)?)?)
         .event()
         .open()
         .map_err(|e| err("bell", cause(e)))?;

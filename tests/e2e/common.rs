@@ -302,7 +302,10 @@ pub struct OtherUser {
 impl OtherUser {
     /// The user, or None where there is no `useradd`.
     pub fn create() -> Option<Self> {
-        let name = format!("tlother{}", std::process::id());
+        // One per test: tests that run at once must not share (nor remove) a user.
+        static MADE: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let name = format!("tlother{}x{n}", std::process::id());
         let made = Command::new("useradd")
             .args(["--system", "--no-create-home", "--user-group", "--shell", "/usr/sbin/nologin", &name])
             .status()

@@ -197,3 +197,51 @@ fn a_flood_of_silent_connections_does_not_shut_a_daemon() {
     assert_clean(&w, &run_id(&w, "ok"));
     assert_host_clean(&w, &run_id(&w, "ok"), "edge");
 }
+
+/// Guards finding 5 of the red-team pass: another local user, who sees the
+/// names of a run's files in `/dev/shm` (and so its key and members), makes
+/// files first under the names a joiner's doorbells had (`<key>_bell_twin-5`,
+/// `<key>_bell_agent-5`, as the listing suggests) and under the same names
+/// with every suffix the listing shows; `ctl add follower --id 5` is still
+/// accepted, follower 5 joins and the run ends well. (A joiner's names
+/// carry a tag only this user can compute, from a secret of the owner-only
+/// runs' folder.)
+#[test]
+fn another_users_files_in_dev_shm_cannot_stop_a_join() {
+    if !rustix::process::geteuid().is_root() {
+        eprintln!("skipped: a second local user is made as root");
+        return;
+    }
+    let Some(other) = crate::common::OtherUser::create() else {
+        eprintln!("skipped: no useradd here");
+        return;
+    };
+    let _g = serial();
+    let w = Work::new();
+    let run = start(&w, &["-q", "run", "paper", "--rate", "300", "--steps", "400", "--out", "r"], &[]);
+    wait_until_stepping(&w, "r");
+    let bus = crate::common::bus(&w, &run_id(&w, "r"));
+    // The names the listing shows for follower 4, and those follower 5's would follow from them.
+    let mut planted = Vec::new();
+    for f in bus.shm_files() {
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        if name.contains("-4") {
+            planted.push(format!("/dev/shm/{}", name.replace("-4", "-5")));
+        }
+    }
+    let key = bus.key().to_owned();
+    planted.extend(["twin-5", "agent-5"].map(|m| format!("/dev/shm/{key}_bell_{m}")));
+    let mut args = vec!["-c", "for f in \"$@\"; do : > \"$f\" || exit 1; done", "sh"];
+    args.extend(planted.iter().map(String::as_str));
+    let o = other.command("sh", &args).output().unwrap();
+    assert!(o.status.success(), "the other user could not make its files: {}", stderr(&o));
+    let add = ["add", "follower", "--id", "5", "--plant", "0.5*u", "--twin", "0.5*u", "--hears", "4"];
+    let o = w.run(&[&["ctl", "--run", "r"][..], &add].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(w.run(&["ctl", "--run", "r", "rate", "max"]).status.success());
+    let o = run.wait();
+    assert!(o.status.success(), "the run did not end well: {}", stderr(&o));
+    let traj = read(&w.path("r/trajectory.csv"));
+    assert!(traj.lines().any(|l| l.split(',').nth(1) == Some("5")), "follower 5 never joined");
+    assert_clean(&w, &run_id(&w, "r"));
+}
