@@ -106,7 +106,7 @@ pub struct SecurityArgs {
 }
 
 /// What a command that talks to other hosts without keys is told.
-pub const NO_KEYS: &str = "links between hosts are mutual TLS and need this host's keys: give --keys DIR. \
+pub const NO_KEYS: &str = "links between hosts are mutual TLS over QUIC (endpoints quic/ADDR:PORT) and need this host's keys: give --keys DIR. \
 Make them once: `twinlayer keys init ca`, then `twinlayer keys issue NAME --dir ca --address ADDR` for each \
 host (copy ca/NAME to it). In a closed lab, --insecure uses plain TCP instead (anyone who reaches a port \
 reads and forges everything)";
