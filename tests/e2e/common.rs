@@ -300,6 +300,20 @@ pub struct OtherUser {
 }
 
 impl OtherUser {
+    /// A user for a test, or None (saying why the test skips) when this is
+    /// not root or there is no `useradd`.
+    pub fn for_test() -> Option<Self> {
+        if !rustix::process::geteuid().is_root() {
+            eprintln!("skipped: a second local user is made as root");
+            return None;
+        }
+        let other = Self::create();
+        if other.is_none() {
+            eprintln!("skipped: no useradd here");
+        }
+        other
+    }
+
     /// The user, or None where there is no `useradd`.
     pub fn create() -> Option<Self> {
         // One per test: tests that run at once must not share (nor remove) a user.

@@ -64,14 +64,7 @@ fn a_folder_others_can_write_or_a_link_is_refused() {
 /// unchanged (the run once overwrote it through them).
 #[test]
 fn another_users_folder_is_refused() {
-    if !rustix::process::geteuid().is_root() {
-        eprintln!("skipped: a second local user is made as root");
-        return;
-    }
-    let Some(other) = OtherUser::create() else {
-        eprintln!("skipped: no useradd here");
-        return;
-    };
+    let Some(other) = OtherUser::for_test() else { return };
     let w = Work::new();
     std::fs::set_permissions(w.path(""), std::fs::Permissions::from_mode(0o755)).unwrap();
     assert!(w.run(&["-q", "sim", "paper", "--steps", "20", "--out", "s"]).status.success());

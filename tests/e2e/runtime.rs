@@ -690,14 +690,7 @@ fn an_unsafe_runs_folder_is_refused() {
 /// still works and the trajectory is the sim's.
 #[test]
 fn a_second_user_can_neither_read_nor_disturb_a_run() {
-    if !rustix::process::geteuid().is_root() {
-        eprintln!("skipped: a second local user is made as root");
-        return;
-    }
-    let Some(other) = crate::common::OtherUser::create() else {
-        eprintln!("skipped: no useradd here");
-        return;
-    };
+    let Some(other) = crate::common::OtherUser::for_test() else { return };
     let _g = serial();
     let w = Work::new();
     // The test's folder open to others, as a home or /tmp is: what guards the

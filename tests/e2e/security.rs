@@ -208,14 +208,7 @@ fn a_flood_of_silent_connections_does_not_shut_a_daemon() {
 /// runs' folder.)
 #[test]
 fn another_users_files_in_dev_shm_cannot_stop_a_join() {
-    if !rustix::process::geteuid().is_root() {
-        eprintln!("skipped: a second local user is made as root");
-        return;
-    }
-    let Some(other) = crate::common::OtherUser::create() else {
-        eprintln!("skipped: no useradd here");
-        return;
-    };
+    let Some(other) = crate::common::OtherUser::for_test() else { return };
     let _g = serial();
     let w = Work::new();
     let run = start(&w, &["-q", "run", "paper", "--rate", "300", "--steps", "400", "--out", "r"], &[]);
