@@ -309,7 +309,8 @@ impl Endpoint for ProcessEndpoint {
 struct ZenohNet {
     router: ZenohBus,
     /// Where this host's members reach it over Zenoh (`run --transport
-    /// zenoh`): a Unix socket in the run's owner-only folder.
+    /// zenoh`): a Unix socket in the run's owner-only folder. (Empty with
+    /// gateways: members then talk iceoryx2.)
     endpoint: String,
     members: Members,
     /// Members on other hosts, and what is known of them.
@@ -604,8 +605,6 @@ impl ProcessSupervisor {
                 |why: String| EngineError::HostUnreachable { host: h.name.clone(), endpoint: h.endpoint.clone(), why };
             security.check(&h.endpoint).map_err(|e| unusable(e.to_string()))?;
             let ip = source_ip(&h.endpoint).map_err(unusable)?;
-            // Its gateway dials the router as the orchestrator dials its daemon.
-            let scheme = h.endpoint.split_once('/').map_or(scheme, |(s, _)| s);
             let at = format!("{scheme}/{}", std::net::SocketAddr::new(ip, port));
             if let Some(o) = &h.orchestrator {
                 security.check(o).map_err(|e| unusable(format!("its `orchestrator`: {e}")))?;
