@@ -73,7 +73,7 @@ impl Fabric for Ipc {
 
 /// A QUIC endpoint (TLS 1.3) on a free port of loopback, and keys of its own for it
 /// (mutual TLS, as between hosts; removed when dropped).
-fn loopback_tls() -> (String, Ephemeral) {
+fn loopback_quic() -> (String, Ephemeral) {
     let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     (format!("quic/127.0.0.1:{port}"), Ephemeral::new(&std::env::temp_dir()).unwrap())
 }
@@ -89,7 +89,7 @@ struct Zenoh {
 
 impl Zenoh {
     fn new() -> Self {
-        let (endpoint, keys) = loopback_tls();
+        let (endpoint, keys) = loopback_quic();
         let config = ZenohConfig {
             mode: Mode::Router,
             listen: vec![endpoint.clone()],
@@ -151,7 +151,7 @@ struct Gateways {
 
 impl Gateways {
     fn new(test: &str) -> Self {
-        let (endpoint, keys) = loopback_tls();
+        let (endpoint, keys) = loopback_quic();
         let hosts = ["a", "b"]
             .iter()
             .map(|h| (RunBus::new(&format!("gateways-{test}-{}-{h}", std::process::id())).unwrap(), None, None))

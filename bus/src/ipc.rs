@@ -381,7 +381,7 @@ pub const SALT: &str = "salt";
 /// file [`SALT`] there (mode 0600, made once, published whole by a link),
 /// read once per process and folder.
 fn salt(base: &std::path::Path) -> Result<String, std::io::Error> {
-    use std::io::{Read as _, Write as _};
+    use std::io::Read as _;
     use std::os::unix::fs::OpenOptionsExt as _;
     static SALTS: std::sync::Mutex<Vec<(PathBuf, String)>> = std::sync::Mutex::new(Vec::new());
     let mut salts = SALTS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -405,14 +405,7 @@ fn salt(base: &std::path::Path) -> Result<String, std::io::Error> {
             std::fs::File::open("/dev/urandom")?.read_exact(&mut bytes)?;
             let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
             let tmp = base.join(format!(".{SALT}.{}.tmp", std::process::id()));
-            let mut f = std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .mode(0o600)
-                .custom_flags(libc::O_NOFOLLOW)
-                .open(&tmp)?;
-            f.write_all(hex.as_bytes())?;
-            f.sync_all()?;
+            crate::keys::write_private(&tmp, &hex)?;
             // Published whole, and only if no other process was first.
             let linked = std::fs::hard_link(&tmp, &path);
             let _ = std::fs::remove_file(&tmp);

@@ -153,19 +153,24 @@ fn private_dir(dir: &Path) -> Result<(), KeysError> {
 }
 
 /// Writes `text` to a new file `path`, mode 0600, never through a link nor
-/// over an existing file.
-fn write_new(path: &Path, text: &str) -> Result<(), KeysError> {
+/// over an existing file, and syncs it (the keys here, the runs' folder's
+/// secret in [`crate::ipc`]).
+pub(crate) fn write_private(path: &Path, text: &str) -> std::io::Result<()> {
     let mut f = std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
         .mode(0o600)
         .custom_flags(libc::O_NOFOLLOW)
-        .open(path)
-        .map_err(|e| match e.kind() {
-            std::io::ErrorKind::AlreadyExists => KeysError::Exists(path.to_owned()),
-            _ => KeysError::Io { path: path.to_owned(), source: e },
-        })?;
-    f.write_all(text.as_bytes()).and_then(|()| f.sync_all()).map_err(io(path))
+        .open(path)?;
+    f.write_all(text.as_bytes())?;
+    f.sync_all()
+}
+
+fn write_new(path: &Path, text: &str) -> Result<(), KeysError> {
+    write_private(path, text).map_err(|e| match e.kind() {
+        std::io::ErrorKind::AlreadyExists => KeysError::Exists(path.to_owned()),
+        _ => KeysError::Io { path: path.to_owned(), source: e },
+    })
 }
 
 /// From a day ago (clocks of hosts differ) to `days` from now.

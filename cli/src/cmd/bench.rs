@@ -300,7 +300,7 @@ fn bench_scenario(n: u32, args: &BenchArgs) -> anyhow::Result<Scenario> {
 /// Steps/s of `s` as threads over Zenoh through a router on loopback (over
 /// TLS, as between hosts).
 fn zenoh_rate(s: &Scenario, window: u64) -> anyhow::Result<f64> {
-    let (endpoint, keys) = loopback_tls()?;
+    let (endpoint, keys) = loopback_quic()?;
     let security = Security::Tls(keys.keys().clone());
     let net = ZenohThreads::new(&format!("bench-{}", std::process::id()), endpoint, security)?;
     let mut sup = ThreadSupervisor::over(net, Launch::run);
@@ -434,7 +434,7 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
 
 /// A Zenoh endpoint on loopback, mutual TLS over QUIC with keys made for the bench (as
 /// links between hosts are), and those keys (removed when dropped).
-fn loopback_tls() -> anyhow::Result<(String, Ephemeral)> {
+fn loopback_quic() -> anyhow::Result<(String, Ephemeral)> {
     let keys = Ephemeral::new(&twinlayer_bus::ipc::secure_root()?)?;
     let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
     Ok((format!("quic/127.0.0.1:{port}"), keys))
@@ -443,7 +443,7 @@ fn loopback_tls() -> anyhow::Result<(String, Ephemeral)> {
 /// Mean round trip between two member sessions through a Zenoh router on
 /// loopback (over TLS, as between hosts), in seconds.
 fn zenoh_round_trip(round_trips: u32) -> anyhow::Result<f64> {
-    let (endpoint, keys) = loopback_tls()?;
+    let (endpoint, keys) = loopback_quic()?;
     let security = Security::Tls(keys.keys().clone());
     let key = format!("bench-rtt-{}", std::process::id());
     let members = [Member::ORCHESTRATOR, Member::LEADER];

@@ -122,11 +122,9 @@ impl SecurityArgs {
     /// that says how to make keys.
     pub fn security(&self) -> anyhow::Result<Security> {
         if self.secret.is_some() {
-            return Err(Invalid(format!(
-                "--secret is gone ({}): {NO_KEYS}",
-                "its password crossed the network in clear"
-            ))
-            .into());
+            return Err(
+                Invalid(format!("--secret is gone (its password crossed the network in clear): {NO_KEYS}")).into()
+            );
         }
         match (&self.keys, self.insecure) {
             (Some(dir), _) => Ok(Security::Tls(Keys::open(dir).map_err(|e| Invalid(format!("--keys: {e}")))?)),
