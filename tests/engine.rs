@@ -15,19 +15,21 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use twinlayer_bus::control::{Answer, Command, Refusal, Reply};
-use twinlayer_bus::mem::MemEndpoint;
-use twinlayer_bus::msg::{Kind, Member, Message};
-use twinlayer_bus::registry::RunInfo;
-use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
-use twinlayer_bus::zenoh::{Security, ZenohEndpoint};
 use twinlayer_core::live::{Change, NewFollower};
 use twinlayer_core::record::{self, EventKind};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sim::{self, SimOutput};
+use twinlayer_ipc::registry::RunInfo;
+use twinlayer_net::zenoh::{Security, ZenohEndpoint};
 use twinlayer_orchestrator::control::{self, ControlHandle};
 use twinlayer_orchestrator::threads::{Launch, ThreadSupervisor, ThreadTransport, ZenohThreads};
 use twinlayer_orchestrator::{ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
+use twinlayer_wire::bells::{BellBus, BellEndpoint, PATIENCE};
+use twinlayer_wire::control::{Answer, Command, Refusal, Reply};
+use twinlayer_wire::mem::MemEndpoint;
+use twinlayer_wire::msg::{Kind, Member, Message, Role};
+use twinlayer_wire::protocol::{Flow, Protocol, Ring};
+use twinlayer_wire::transport::{Endpoint, RecvError, SendError};
 
 /// An embedded scenario with `--set` overrides.
 fn scenario(name: &str, set: &[(&str, &str)]) -> Scenario {
@@ -138,12 +140,8 @@ impl<E: Endpoint> Endpoint for Faulty<E> {
         self.ep.me()
     }
 
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send(to, kind, k, payload))
-    }
-
-    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send_quiet(to, kind, k, payload))
+    fn send_as(&mut self, ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send_as(ring, to, kind, k, payload))
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
@@ -452,7 +450,7 @@ impl ControlPort for Batch {
     fn serve(
         &mut self,
         handle: &mut dyn FnMut(Command) -> Reply,
-    ) -> Result<usize, twinlayer_bus::transport::CallError> {
+    ) -> Result<usize, twinlayer_wire::transport::CallError> {
         let n = self.commands.len();
         for c in self.commands.drain(..) {
             let _ = self.replies.send(handle(c));
@@ -526,7 +524,7 @@ fn the_protocol_over_zenoh_equals_sim() {
     let want = csv(&sim::simulate(&s));
     for window in [1, 8] {
         let dir = tempfile::tempdir().unwrap();
-        let endpoint = twinlayer_bus::zenoh::unix_endpoint(&dir.path().join("router.sock"));
+        let endpoint = twinlayer_net::zenoh::unix_endpoint(&dir.path().join("router.sock"));
         let net = ZenohThreads::new(&format!("engine-zenoh-{window}"), endpoint, Security::Local).unwrap();
         let (victim, fault) = (Member::twin(2), Fault::Crash(300));
         let mut sup = ThreadSupervisor::over(net, move |launch: Launch<ZenohEndpoint>| {
@@ -541,5 +539,132 @@ fn the_protocol_over_zenoh_equals_sim() {
         assert_eq!(got.ending, Ending::Completed, "W={window}");
         assert!(csv(&got.out) == want, "W={window}: over Zenoh the record differs from the sim's");
         assert_eq!(respawned(&got.out).len(), 1, "W={window}");
+    }
+}
+
+/// The data messages a run of `s` under `p` sends over `steps` steps with
+/// no fault and no change, by kind and how each rings: the protocol's
+/// flows every step, each flow's first output after the restore, and the
+/// ticks of its grants.
+fn predicted(s: &Scenario, p: &Protocol) -> std::collections::HashMap<(Kind, Ring), u64> {
+    let n = s.len() as u64;
+    let follower = |r: Role| matches!(r, Role::Twin | Role::Agent);
+    let kind = |flow: Flow, from: Role| match flow {
+        Flow::Tick => Kind::Tick,
+        Flow::LeaderOutput => Kind::LeaderOutput,
+        Flow::FollowerOutput if from == Role::Twin => Kind::TwinOutput,
+        Flow::FollowerOutput => Kind::AgentOutput,
+        Flow::Restated => unreachable!("not a flow of every step"),
+        Flow::Delivery => Kind::Delivery,
+        Flow::Reference => Kind::Reference,
+        Flow::Command => Kind::Command,
+        Flow::Actuation => Kind::Actuation,
+        Flow::Done => Kind::Done,
+    };
+    let mut grants = 0;
+    let mut granted = 0;
+    for k in 1..=s.steps {
+        if let Some(upto) = p.next_grant(k, granted, s.steps) {
+            granted = upto;
+            grants += 1;
+        }
+    }
+    let mut want = std::collections::HashMap::new();
+    for (flow, from, to) in p.flows() {
+        let per = if follower(from) || follower(to) { n } else { 1 };
+        let times = if flow == Flow::Tick { grants } else { s.steps };
+        *want.entry((kind(flow, from), p.ring(flow))).or_insert(0) += per * times;
+    }
+    // Each output of step k + 1 is published at step k: the first after the restore.
+    *want.entry((Kind::LeaderOutput, p.ring(Flow::Restated))).or_insert(0) += 1;
+    let net = if p.twin_layer() { Kind::TwinOutput } else { Kind::AgentOutput };
+    *want.entry((net, p.ring(Flow::Restated))).or_insert(0) += n;
+    want
+}
+
+const DATA: [Kind; 9] = [
+    Kind::Tick,
+    Kind::LeaderOutput,
+    Kind::TwinOutput,
+    Kind::AgentOutput,
+    Kind::Delivery,
+    Kind::Reference,
+    Kind::Command,
+    Kind::Actuation,
+    Kind::Done,
+];
+
+/// Guards the step protocol as one module predicts it (wire::protocol),
+/// over a transport that wakes as the doorbells do (quiet messages wake
+/// nobody, counted ones only the last awaited): for both layers, strict and
+/// windowed, every wait is woken (no message ever waits in an inbox with
+/// nothing to ring for it), nothing overflows, the messages sent are
+/// exactly the protocol's flows by kind and ring, the wake-ups of strict
+/// lockstep stay within its rings per step, and the record is the sim's.
+#[test]
+fn the_protocol_wakes_every_wait_and_sends_what_it_predicts() {
+    for (set, windows) in [(&[][..], &[1, 8][..]), (&[("twin_layer", "false")][..], &[1, 4][..])] {
+        let mut set = set.to_vec();
+        set.push(("steps", "300"));
+        let s = scenario("paper", &set);
+        let want = csv(&sim::simulate(&s));
+        for &w in windows {
+            let p = Protocol::new(w, s.twin_layer).unwrap();
+            let bus = BellBus::patient(1, PATIENCE);
+            let mut sup = ThreadSupervisor::over(bus.clone(), Launch::run);
+            let got = run_with(&s, &mut sup, &opts(w, FaultPolicy::Stop), None);
+            assert_eq!(got.ending, Ending::Completed, "{set:?} W={w}");
+            assert!(csv(&got.out) == want, "{set:?} W={w}: the trajectory changed");
+            let c = bus.counts();
+            assert_eq!((c.lost, c.overflowed), (0, 0), "{set:?} W={w}: {c:?}");
+            eprintln!("{set:?} W={w}: {:.2} wake-ups a step", c.wakeups as f64 / s.steps as f64);
+            let predicted = predicted(&s, &p);
+            for kind in DATA {
+                for ring in [Ring::Quiet, Ring::Counted, Ring::Now] {
+                    let sent = c.sent.get(&(kind, ring)).copied().unwrap_or(0);
+                    let want = predicted.get(&(kind, ring)).copied().unwrap_or(0);
+                    assert_eq!(sent, want, "{set:?} W={w}: {kind:?} {ring:?}");
+                }
+            }
+            if w == 1 {
+                // Start-up and the end (hellos, restores, stops) ring once a member each.
+                let members = twinlayer_orchestrator::members(&s).len() as u64;
+                let bound = s.steps * p.traffic(s.len(), true).rings() as u64 + 3 * members;
+                assert!(c.wakeups <= bound, "{set:?}: {} wake-ups, more than the protocol's {bound}", c.wakeups);
+            }
+        }
+    }
+}
+
+/// Guards the inbox size (wire::protocol's `inbox_buffer`) against the
+/// burst it was once too small for: every member hangs at the same step,
+/// all miss the deadline, and all are respawned at once — the clock's
+/// burst to each (a notice per restarted peer, state, grant, a resend
+/// request per other) and the peers' resends fit every inbox of the size
+/// the run's sizing gives, and the record is the sim's.
+#[test]
+fn a_respawn_burst_of_every_member_fits_every_inbox() {
+    let s = scenario("paper", &[("steps", "120")]);
+    let want = csv(&sim::simulate(&s));
+    for w in [1, 8] {
+        let bus = BellBus::new(1);
+        let mut sup = ThreadSupervisor::over(bus.clone(), |launch: Launch<BellEndpoint>| {
+            if launch.start.incarnation == 0 {
+                let killed = Arc::clone(&launch.killed);
+                launch.run_over(move |ep| Faulty { ep, fault: Fault::Hang(60), killed })
+            } else {
+                launch.run()
+            }
+        });
+        let o = RunOptions { step_deadline: Duration::from_millis(300), ..opts(w, FaultPolicy::Respawn) };
+        let got = run_with(&s, &mut sup, &o, None);
+        assert_eq!(got.ending, Ending::Completed, "W={w}");
+        assert!(csv(&got.out) == want, "W={w}: the trajectory changed");
+        let r = respawned(&got.out);
+        let members = twinlayer_orchestrator::members(&s).len() - 1;
+        assert_eq!(r.len(), members, "W={w}: every member respawned once: {r:?}");
+        assert!(r.iter().all(|e| e.0 == r[0].0), "W={w}: all at one step: {r:?}");
+        let c = bus.counts();
+        assert_eq!(c.overflowed, 0, "W={w}: {c:?}");
     }
 }

@@ -3,40 +3,42 @@
 //! forwards unchanged; under DoS it drops what it cuts and says so in the
 //! delivery's mask; it adds χ_i(k) to agent i's command.
 
-use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::msg::Member;
-use twinlayer_bus::role::{self, Grants, RoleError, RoleResult};
-use twinlayer_bus::transport::{Endpoint, SendError};
-use twinlayer_bus::wire::{Actuation, AgentOutput, Command, Delivery, LeaderOutput, Payload, TwinOutput};
 use twinlayer_core::attacker::AttackerState;
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::topology::Topology;
+use twinlayer_wire::mailbox::Mailbox;
+use twinlayer_wire::msg::{Member, Role};
+use twinlayer_wire::payload::{Actuation, AgentOutput, Command, Delivery, LeaderOutput, Payload, TwinOutput};
+use twinlayer_wire::protocol::{Flow, Grants, Protocol};
+use twinlayer_wire::role::{self, RoleError, RoleResult};
+use twinlayer_wire::transport::{Endpoint, SendError};
 
 /// Runs the adversary until stopped.
 pub fn run<E: Endpoint>(
     scenario: &Scenario,
-    mut grants: Grants,
+    protocol: &Protocol,
     mb: &mut Mailbox<E>,
     go_on: &mut dyn FnMut() -> bool,
 ) -> RoleResult {
     let topo = &scenario.topology;
     let n = topo.len();
+    let mut grants = Grants::new(protocol, Role::Attacker);
     role::until_stopped(|| {
         let mut state: AttackerState = role::restore(mb, go_on)?;
         let (mut outputs, mut delivery, mut buf) = (vec![0.0; n], Delivery::default(), Vec::new());
         let mut got = vec![false; n];
         loop {
             let k = state.k + 1;
-            grants.wait(mb, k, go_on)?;
+            role::granted(mb, &mut grants, k, go_on)?;
             if scenario.attack.advance(&mut state, k, &scenario.limits).is_err() {
                 return role::failed(mb, k, go_on);
             }
-            // Done before the deliveries: the agents' dones are causally after it.
-            role::done(mb, k, &state, &mut buf)?;
+            // Done first (the protocol's order: the last done of a step is an agent's).
+            role::done(mb, protocol, k, &state, &mut buf)?;
             let (_, LeaderOutput { y0 }) = role::receive(mb, Some(Member::LEADER), k, go_on)?;
             // With the twin layer, the TL links run twin → twin; without it,
             // the single-layer baseline's links run agent → agent.
-            if scenario.twin_layer {
+            if protocol.twin_layer() {
                 from_each(mb, topo, Member::twin, k, &mut got, go_on, |_, i, o: TwinOutput| {
                     outputs[i] = o.yt;
                     Ok(())
@@ -48,14 +50,15 @@ pub fn run<E: Endpoint>(
                 })?;
             }
             let cuts = scenario.attack.cuts(k);
-            let receiver = if scenario.twin_layer { Member::twin } else { Member::agent };
+            let networked = protocol.networked();
             for (i, &id) in topo.ids().iter().enumerate() {
                 scenario.attack.deliver(&cuts, topo, i, |j| outputs[j], y0, &mut delivery.links);
-                mb.post(true, receiver(id), k, &delivery)?;
+                role::send(mb, protocol, Flow::Delivery, Member { role: networked, id }, k, &delivery)?;
             }
             // Each command comes back as its actuation, χ added, at once.
             from_each(mb, topo, Member::agent, k, &mut got, go_on, |mb, i, c: Command| {
-                mb.post(true, Member::agent(topo.ids()[i]), k, &Actuation { ubar: c.u + state.chi[i] })
+                let actuation = Actuation { ubar: c.u + state.chi[i] };
+                role::send(mb, protocol, Flow::Actuation, Member::agent(topo.ids()[i]), k, &actuation)
             })?;
         }
     })

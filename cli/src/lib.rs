@@ -36,7 +36,7 @@ pub mod source;
 use std::process::ExitCode;
 
 use cli::{Cli, Command};
-use twinlayer_bus::msg::Role;
+use twinlayer_wire::msg::Role;
 
 /// Exit codes (documented in the README).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,7 +73,7 @@ pub fn exit_code_of(err: &anyhow::Error) -> Exit {
         e.is::<twinlayer_core::scenario::ScenarioError>()
             || e.is::<Invalid>()
             || e.downcast_ref::<twinlayer_report::ReportError>().is_some_and(|r| r.is_usage())
-            || e.downcast_ref::<twinlayer_bus::registry::FindError>().is_some_and(|f| f.is_usage())
+            || e.downcast_ref::<twinlayer_ipc::registry::FindError>().is_some_and(|f| f.is_usage())
     };
     if err.chain().any(usage) { Exit::Invalid } else { Exit::Failure }
 }

@@ -35,7 +35,7 @@ pub fn init(verbose: u8, quiet: bool) {
         (false, _) => "debug,twinlayer=trace",
     };
     let filter = EnvFilter::try_from_env("TWINLAYER_LOG").unwrap_or_else(|_| EnvFilter::new(default));
-    twinlayer_bus::ipc::set_log_verbosity(if quiet { 0 } else { verbose });
+    twinlayer_ipc::set_log_verbosity(if quiet { 0 } else { verbose });
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

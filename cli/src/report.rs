@@ -32,7 +32,7 @@ pub fn output_folder(out: Option<&std::path::Path>, base: &str, name: &str, forc
 /// overwritten, `--force` or not.
 fn refuse_if_live(dir: &RunDir) -> anyhow::Result<()> {
     let here = dir.path().canonicalize().unwrap_or_else(|_| dir.path().to_path_buf());
-    let live = twinlayer_bus::registry::running()
+    let live = twinlayer_ipc::registry::running()
         .into_iter()
         .find(|r| std::path::Path::new(&r.folder).canonicalize().is_ok_and(|f| f == here));
     if let Some(r) = live {
@@ -43,7 +43,7 @@ fn refuse_if_live(dir: &RunDir) -> anyhow::Result<()> {
         ))
         .into());
     }
-    if twinlayer_bus::ipc::RunBus::new(&dir.run_id()).is_ok_and(|b| b.in_use()) {
+    if twinlayer_ipc::RunBus::new(&dir.run_id()).is_ok_and(|b| b.in_use()) {
         return Err(crate::Invalid(format!(
             "run folder {} is in use by live processes of its run: choose another --out",
             dir.path().display()

@@ -4,6 +4,6 @@
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|bytes: &[u8]| {
-    let _ = twinlayer_bus::control::codec::decode_command(bytes);
-    let _ = twinlayer_bus::control::codec::decode_reply(bytes);
+    let _ = twinlayer_wire::control::codec::decode_command(bytes);
+    let _ = twinlayer_wire::control::codec::decode_reply(bytes);
 });

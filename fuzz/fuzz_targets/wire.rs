@@ -5,6 +5,6 @@
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|bytes: &[u8]| {
-    let _ = twinlayer_bus::zenoh::decode(bytes);
-    let _ = twinlayer_bus::zenoh::decode_raw(bytes);
+    let _ = twinlayer_wire::bytes::decode(bytes);
+    let _ = twinlayer_wire::bytes::decode_raw(bytes);
 });

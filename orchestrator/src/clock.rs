@@ -8,13 +8,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use tracing::{debug, info, warn};
-use twinlayer_bus::mailbox::{Mailbox, WaitError};
-use twinlayer_bus::msg::{Kind, Member, Message, Role};
-use twinlayer_bus::registry::RunInfo;
-use twinlayer_bus::wire::{self, Reload, Resend, Wire};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, Sim, SystemState};
+use twinlayer_ipc::registry::RunInfo;
+use twinlayer_wire::mailbox::{Mailbox, WaitError};
+use twinlayer_wire::msg::{Kind, Member, Message, Role};
+use twinlayer_wire::payload::{self, Reload, Resend, Wire};
+use twinlayer_wire::protocol::{Protocol, Ring};
 
 use crate::live::{Boundary, Live};
 use crate::supervisor::{Exited, Sizing, Start, Supervisor};
@@ -44,14 +45,14 @@ pub fn run<S: Supervisor>(
     interrupted: &AtomicBool,
     progress: &mut dyn FnMut(u64),
 ) -> Result<Outcome, EngineError> {
+    let protocol = Protocol::new(opts.window, scenario.twin_layer)?;
     let members = crate::members(scenario);
-    let sizing = crate::sizing(scenario, opts.window);
+    let sizing = crate::sizing(scenario, &protocol);
     let mut mb = Mailbox::new(sup.open(&members, sizing)?, DETECTION_POLL);
     if let Some(alarm) = sup.alarm() {
         mb.set_alarm(alarm);
     }
-    // It sends a tick to every member every step and is never asked to resend.
-    mb.keep_history(0);
+    mb.keep_history(protocol.history_depth(Role::Orchestrator));
 
     // The initial state first: a scenario that breaks down at k = 0 starts no member.
     let mut recorder = Recorder::new(scenario, scenario.steps as usize + 1);
@@ -74,6 +75,7 @@ pub fn run<S: Supervisor>(
     info!(members = peers.len() + 1, "started");
     let mut drive = Drive {
         current: scenario.clone(),
+        protocol,
         opts,
         interrupted,
         incarnations: peers.iter().map(|&m| (m, 0)).collect(),
@@ -130,6 +132,8 @@ fn broken_at_start(recorder: Recorder, b: twinlayer_core::breakdown::Breakdown) 
 pub(crate) struct Drive<'a, S: Supervisor> {
     /// The scenario in force (changed by live commands).
     pub(crate) current: Scenario,
+    /// Who is ticked, who rings whom.
+    pub(crate) protocol: Protocol,
     pub(crate) opts: &'a RunOptions,
     pub(crate) interrupted: &'a AtomicBool,
     /// Every member but the orchestrator.
@@ -215,7 +219,7 @@ pub(crate) fn encode_member_state(state: &SystemState, s: &Scenario, m: Member, 
 fn decode_member_state(next: &mut SystemState, index: &HashMap<u32, usize>, m: &Message) -> Result<(), EngineError> {
     let bad = |why: String| EngineError::MalformedState { member: m.from, k: m.k, why };
     let i = || index.get(&m.from.id).copied().ok_or_else(|| bad("not a follower of this run".into()));
-    let malformed = |e: wire::Malformed| bad(e.to_string());
+    let malformed = |e: payload::Malformed| bad(e.to_string());
     let k = match m.from.role {
         Role::Leader => {
             next.leader = Wire::decode(&m.payload).map_err(malformed)?;
@@ -290,18 +294,20 @@ impl<S: Supervisor> Drive<'_, S> {
         }
     }
 
-    /// Grants every step up to `upto`.
+    /// Grants every step up to `upto` to the members the protocol ticks.
     fn grant(&mut self, upto: u64) -> Result<(), EngineError> {
-        if self.opts.window == 1 {
-            // Twins and agents are granted a step by their data, which the
-            // adversary sends only once ticked itself: only the leader and the
-            // adversary are ticked.
-            self.mb.send(Member::LEADER, Kind::Tick, upto, &[])?;
-            self.mb.send(Member::ATTACKER, Kind::Tick, upto, &[])?;
-        } else {
-            for &m in &self.peers {
+        for &m in &self.peers {
+            if self.protocol.ticked(m.role) {
                 self.mb.send(m, Kind::Tick, upto, &[])?;
             }
+        }
+        Ok(())
+    }
+
+    /// Grants `m` (just restored) every step granted so far, if the protocol ticks it.
+    pub(crate) fn regrant(&mut self, m: Member, granted: u64) -> Result<(), EngineError> {
+        if self.protocol.ticked(m.role) {
+            self.mb.send(m, Kind::Tick, granted, &[])?;
         }
         Ok(())
     }
@@ -381,7 +387,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 Why::Late(..) if Instant::now() < deadline => {
                     for &m in &external {
                         let epoch = self.mb.epoch();
-                        self.mb.post(true, m, k, &Reload { epoch })?;
+                        self.mb.post(Ring::Now, m, k, &Reload { epoch })?;
                     }
                     continue;
                 }
@@ -464,17 +470,17 @@ impl<S: Supervisor> Drive<'_, S> {
             // it resends nothing).
             for (&peer, &incarnation) in &self.incarnations {
                 if peer != m && incarnation > 0 {
-                    self.mb.post(true, m, k, &Resend { member: peer, incarnation })?;
+                    self.mb.post(Ring::Now, m, k, &Resend { member: peer, incarnation })?;
                 }
             }
             buf.clear();
             encode_member_state(state, &self.current, m, &mut buf);
             self.mb.send(m, Kind::Restore, k - 1, &buf)?;
-            self.mb.send(m, Kind::Tick, granted, &[])?;
+            self.regrant(m, granted)?;
             for &peer in &self.peers {
                 if peer != m {
                     let incarnation = self.incarnations[&m];
-                    self.mb.post(true, peer, k, &Resend { member: m, incarnation })?;
+                    self.mb.post(Ring::Now, peer, k, &Resend { member: m, incarnation })?;
                 }
             }
         }
@@ -549,11 +555,9 @@ impl<S: Supervisor> Drive<'_, S> {
             if self.interrupted.load(Ordering::Relaxed) {
                 return Ok(Ending::Interrupted);
             }
-            // Keep the grant W steps ahead (in chunks of W/2 when W > 1; every
-            // step in strict lockstep), never past a change still to come.
+            // Never past a change still to come.
             let cap = self.live.grant_cap().unwrap_or(steps).min(steps);
-            if granted < k + self.opts.window / 2 && granted < cap {
-                let upto = (k + self.opts.window - 1).min(cap);
+            if let Some(upto) = self.protocol.next_grant(k, granted, cap) {
                 self.grant(upto)?;
                 granted = upto;
             }

@@ -6,9 +6,10 @@
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::Duration;
 
-use twinlayer_bus::control::codec::{decode_command, encode_reply};
-use twinlayer_bus::control::{Command, ControlServer, Refusal, Reply};
-use twinlayer_bus::transport::CallError;
+use twinlayer_control::ControlServer;
+use twinlayer_wire::control::codec::{decode_command, encode_reply};
+use twinlayer_wire::control::{Command, Refusal, Reply};
+use twinlayer_wire::transport::CallError;
 
 /// A source of control requests.
 pub trait ControlPort {
@@ -17,7 +18,7 @@ pub trait ControlPort {
 }
 
 /// The run's control service over iceoryx2: requests decoded, replies
-/// encoded (the codec is [`twinlayer_bus::control::codec`]'s). A message that
+/// encoded (the codec is [`twinlayer_wire::control::codec`]'s). A message that
 /// does not decode gets a [`Refusal::Malformed`] reply and changes nothing.
 pub struct IpcControl {
     server: ControlServer,

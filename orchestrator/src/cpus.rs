@@ -17,9 +17,10 @@ use std::time::{Duration, Instant};
 
 use rustix::thread::{CpuSet, sched_getaffinity, sched_setaffinity};
 use serde::Serialize;
-use twinlayer_bus::doorbell::{Doorbell, Woken};
-use twinlayer_bus::msg::{Member, Role};
 use twinlayer_core::scenario::Scenario;
+use twinlayer_ipc::doorbell::{Doorbell, Woken};
+use twinlayer_wire::msg::{Member, Role};
+use twinlayer_wire::protocol::Protocol;
 
 /// How a run places its processes on CPUs.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -167,41 +168,15 @@ pub fn restore(set: &CpuSet) {
 }
 
 /// The messages of one step in strict lockstep that wake their receiver,
-/// as (sender, receiver): the ticks of the leader and the adversary, each
-/// follower's delivery, reference and actuation, the last of the commands
-/// and the last done (both counted: only the last of them wakes its
-/// receiver; here the last follower's). Everything else is published
-/// before it is needed (see `Endpoint::send_quiet`) or counted
-/// (`Endpoint::send_counted`): 3N + 4 with the twin layer.
+/// as (sender, receiver) ([`Protocol::wakeups`]): 3N + 4 with the twin layer.
 pub fn wakeups(s: &Scenario) -> Vec<(Member, Member)> {
-    let (o, l, a) = (Member::ORCHESTRATOR, Member::LEADER, Member::ATTACKER);
-    let mut w = vec![(o, l), (o, a)];
-    for &id in s.topology.ids() {
-        let (t, g) = (Member::twin(id), Member::agent(id));
-        if s.twin_layer {
-            w.extend([(a, t), (t, g)]);
-        } else {
-            w.push((a, g));
-        }
-        w.push((a, g));
-    }
-    if let Some(&id) = s.topology.ids().last() {
-        w.extend([(Member::agent(id), a), (Member::agent(id), o)]);
-    }
-    w
+    Protocol::strict(s.twin_layer).wakeups(s.topology.ids())
 }
 
 /// The hops of the critical path of follower `id`'s step in strict
-/// lockstep: tick → adversary → twin (delivery) → agent (reference) →
-/// adversary (command) → agent (actuation) → orchestrator (done). Every
-/// other message of the step is published before it is needed.
+/// lockstep ([`Protocol::critical_path`]).
 pub fn critical_path(s: &Scenario, id: u32) -> Vec<(Member, Member)> {
-    let (o, a, t, g) = (Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(id), Member::agent(id));
-    if s.twin_layer {
-        vec![(o, a), (a, t), (t, g), (g, a), (a, g), (g, o)]
-    } else {
-        vec![(o, a), (a, g), (g, a), (a, g), (g, o)]
-    }
+    Protocol::strict(s.twin_layer).critical_path(id)
 }
 
 /// A step's predicted time under `plan`: the busiest CPU's wake-ups at the
@@ -324,7 +299,7 @@ pub fn ranges(cpus: &[usize]) -> String {
 /// round trips); `None` if it could not be set up.
 pub fn probe(a: usize, b: usize, budget: Duration) -> Option<f64> {
     let name = |side: &str| {
-        std::path::PathBuf::from(twinlayer_bus::ipc::SHM).join(format!(
+        std::path::PathBuf::from(twinlayer_ipc::SHM).join(format!(
             "tlprobe{}_{a}_{b}_{side}_{:x}",
             std::process::id(),
             fastrand::u64(..)

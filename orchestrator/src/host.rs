@@ -4,10 +4,10 @@
 //!
 //! The daemon is a Zenoh router listening where it is told, for the
 //! orchestrators that connect to it as clients. It answers requests
-//! ([`twinlayer_bus::host::HostRequest`]) as Zenoh queries, publishes every
+//! ([`twinlayer_net::host::HostRequest`]) as Zenoh queries, publishes every
 //! member's end, and holds a liveliness token while it runs. For each run it
 //! creates the run's iceoryx2 services on this host and runs the host's
-//! gateway ([`twinlayer_bus::gateway`]), a client of the orchestrator's
+//! gateway ([`twinlayer_net::gateway`]), a client of the orchestrator's
 //! router: its members are processes of the twinlayer executable on
 //! iceoryx2, as on the orchestrator's host, and the gateway carries what is
 //! for other hosts. When a run's orchestrator goes (its liveliness token
@@ -23,20 +23,20 @@ use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::{mpsc, oneshot};
 
 use tracing::{info, warn};
-use twinlayer_bus::control::codec::{decode, encode};
-use twinlayer_bus::gateway::{Gateway, Session};
-use twinlayer_bus::host::{
+use twinlayer_ipc::registry;
+use twinlayer_ipc::{Limits, RunBus, RunNode, Services, create_services};
+use twinlayer_net::gateway::{Gateway, Session};
+use twinlayer_net::host::{
     HostAnswer, HostExit, HostReply, HostRequest, alive_key, exits_key, orchestrator_key, request_key,
 };
-use twinlayer_bus::ipc::{Limits, RunBus, RunNode, Services, create_services};
-use twinlayer_bus::msg::Member;
-use twinlayer_bus::registry;
-use twinlayer_bus::transport::OpenError;
-use twinlayer_bus::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
+use twinlayer_net::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
+use twinlayer_wire::control::codec::{decode, encode};
+use twinlayer_wire::msg::Member;
+use twinlayer_wire::transport::OpenError;
 use zenoh::Wait as _;
 
 use crate::EngineError;
-use crate::process::{Via, member_command};
+use crate::launch::{Flags, Via};
 use crate::supervisor::Start;
 
 /// Where a host is and which members it takes.
@@ -140,7 +140,7 @@ pub fn serve(opts: &HostOptions) -> Result<(), EngineError> {
         warn!("the limit of open files stays as it is: {e}");
     }
     // Opened before the runtime: Zenoh's blocking calls must not run inside it.
-    twinlayer_bus::ipc::secure_root()?;
+    twinlayer_ipc::secure_root()?;
     let net = ZenohBus::open("host", &[], &config)?;
     let cleaned = RunBus::clean_stale_runs();
     if !cleaned.is_empty() {
@@ -342,7 +342,7 @@ impl Host<'_> {
         let bus = self.bus(run)?;
         let scenario = registry::epoch_scenario_path(&bus, how.epoch);
         let exe = &self.opts.exe;
-        let cmd = member_command(exe, run, &scenario, m, how, Via::Host(&self.opts.name));
+        let cmd = Flags::new(run, &scenario, m, how, Via::Host(&self.opts.name)).command(exe, m.role);
         let mut child = tokio::process::Command::from(cmd)
             .spawn()
             .map_err(|e| format!("cannot start {m} with {}: {e}", exe.display()))?;

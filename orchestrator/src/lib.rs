@@ -17,6 +17,7 @@
 //! - [`threads`]: members as threads over the in-memory bus (tests, and
 //!   anyone who wants a whole system in one process).
 //! - [`member`]: one member's life: its role's loop, reloads at new epochs.
+//! - [`launch`]: the flags a member process is started with, written and read by one struct.
 //! - [`control`]: where control requests come from (iceoryx2 or a channel).
 //! - [`host`]: the host daemon, and placing members on hosts.
 //! - `clock` and `live` (private): the stepping loop, faults and respawns;
@@ -33,7 +34,7 @@
 //!
 //! ```
 //! use std::sync::atomic::AtomicBool;
-//! use twinlayer_bus::registry::RunInfo;
+//! use twinlayer_ipc::registry::RunInfo;
 //! use twinlayer_core::{record, scenario, sim};
 //! use twinlayer_orchestrator::{Ending, RunOptions, threads::ThreadSupervisor};
 //!
@@ -52,6 +53,7 @@ mod clock;
 pub mod control;
 pub mod cpus;
 pub mod host;
+pub mod launch;
 mod live;
 pub mod member;
 pub mod process;
@@ -60,11 +62,12 @@ pub mod threads;
 
 use std::time::Duration;
 
-use twinlayer_bus::msg::Member;
-use twinlayer_bus::transport::BusError;
 use twinlayer_core::breakdown::Breakdown;
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::SimOutput;
+use twinlayer_wire::msg::Member;
+use twinlayer_wire::protocol::Protocol;
+use twinlayer_wire::transport::BusError;
 
 pub use clock::run;
 pub use control::ControlPort;
@@ -213,6 +216,9 @@ pub enum EngineError {
     /// Another live run uses this run id.
     #[error("run {0} is in use by live processes: choose another --out")]
     InUse(String),
+    /// The grant window is not one the protocol runs.
+    #[error(transparent)]
+    Window(#[from] twinlayer_wire::protocol::BadWindow),
     /// A member reported a state that is not one.
     #[error("{member} sent a malformed state for step {k}: {why}")]
     MalformedState {
@@ -257,14 +263,14 @@ pub enum EngineError {
     },
     /// A wait of the orchestrator's ended in a way only members' waits do.
     #[error(transparent)]
-    Wait(twinlayer_bus::mailbox::WaitError),
+    Wait(twinlayer_wire::mailbox::WaitError),
 }
 
 /// The bus's operation errors, each as [`EngineError::Bus`].
 macro_rules! from_bus {
     ($($e:ident),+) => {$(
-        impl From<twinlayer_bus::transport::$e> for EngineError {
-            fn from(e: twinlayer_bus::transport::$e) -> Self {
+        impl From<twinlayer_wire::transport::$e> for EngineError {
+            fn from(e: twinlayer_wire::transport::$e) -> Self {
                 Self::Bus(e.into())
             }
         }
@@ -302,8 +308,8 @@ fn payload(links: usize, followers: usize) -> usize {
     (2 * links).max(2 + followers)
 }
 
-/// How the transport of a run of `s` with window `window` is sized.
-pub fn sizing(s: &Scenario, window: u64) -> Sizing {
+/// How the transport of a run of `s` under `protocol` is sized.
+pub fn sizing(s: &Scenario, protocol: &Protocol) -> Sizing {
     let members = members(s).len();
     Sizing {
         // Room for respawned and joining members: a dead incarnation holds
@@ -311,15 +317,7 @@ pub fn sizing(s: &Scenario, window: u64) -> Sizing {
         senders: members + 32,
         nodes: members + 64,
         max_len: max_payload(s),
-        // A sender is at most W steps ahead of its receiver, with a message or
-        // two per step; and when members are respawned together, the clock
-        // sends each a burst before it can drain its inbox (a notice per
-        // restarted peer, its state and grant, then a resend request per
-        // other respawned member). The buffer holds both, so safe overflow
-        // never drops one (finding: a kill-all round under load lost a
-        // restored member's state this way, and every follower then missed
-        // the step deadline). What it costs is the pages touched: 12 → 17 MB
-        // of /dev/shm at N = 64.
-        buffer: 2 * window as usize + 8 + 2 * members,
+        // What 12 → 17 MB of /dev/shm at N = 64 buys: see the protocol.
+        buffer: protocol.inbox_buffer(members),
     }
 }

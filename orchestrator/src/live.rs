@@ -11,15 +11,16 @@ use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use tracing::{info, warn};
-use twinlayer_bus::control::{Answer, Command, Join, JoinPart, MemberStatus, Refusal, Reply, Status};
-use twinlayer_bus::msg::{Kind, Member, Role};
-use twinlayer_bus::registry::RunInfo;
-use twinlayer_bus::wire::Reload;
 use twinlayer_core::live::{self, Applied, Change, NewFollower};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::rng::{Rng, stream};
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, SystemState};
+use twinlayer_ipc::registry::RunInfo;
+use twinlayer_wire::control::{Answer, Command, Join, JoinPart, MemberStatus, Refusal, Reply, Status};
+use twinlayer_wire::msg::{Kind, Member, Role};
+use twinlayer_wire::payload::Reload;
+use twinlayer_wire::protocol::Ring;
 
 use crate::clock::{DETECTION_POLL, Drive, Flow, encode_member_state};
 use crate::supervisor::{Start, Supervisor};
@@ -614,7 +615,7 @@ impl<S: Supervisor> Drive<'_, S> {
         // Those that stay load the new scenario; those that join start.
         for &m in &self.peers {
             if !leaving.contains(&m) {
-                self.mb.post(true, m, k, &Reload { epoch })?;
+                self.mb.post(Ring::Now, m, k, &Reload { epoch })?;
             }
         }
         self.sup.prepare(&joining)?;
@@ -622,7 +623,7 @@ impl<S: Supervisor> Drive<'_, S> {
             match self.live.external.remove(&m) {
                 // Started by hand and waiting: admitted like the others reload.
                 Some(pid) if self.sup.adopt(m, pid).is_ok() => {
-                    self.mb.post(true, m, k, &Reload { epoch })?;
+                    self.mb.post(Ring::Now, m, k, &Reload { epoch })?;
                 }
                 _ => self.sup.start(m, Start { incarnation: 0, epoch, window: self.opts.window })?,
             }
@@ -637,12 +638,12 @@ impl<S: Supervisor> Drive<'_, S> {
             return Ok(Flow::End(e));
         }
         let mut buf = Vec::new();
-        for &m in &self.peers {
+        for m in self.peers.clone() {
             buf.clear();
             encode_member_state(state, &self.current, m, &mut buf);
             self.mb.send(m, Kind::Restore, k - 1, &buf)?;
             if granted >= k {
-                self.mb.send(m, Kind::Tick, granted, &[])?;
+                self.regrant(m, granted)?;
             }
         }
         info!(

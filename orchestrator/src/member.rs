@@ -3,11 +3,12 @@
 //! scenario whenever the model changes (DESIGN.md §4), until the
 //! orchestrator says stop.
 
-use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::msg::{Member, Role};
-use twinlayer_bus::role::{Grants, RoleError};
-use twinlayer_bus::transport::Endpoint;
 use twinlayer_core::scenario::Scenario;
+use twinlayer_wire::mailbox::Mailbox;
+use twinlayer_wire::msg::{Member, Role};
+use twinlayer_wire::protocol::{BadWindow, Protocol};
+use twinlayer_wire::role::RoleError;
+use twinlayer_wire::transport::Endpoint;
 
 /// Why a member stopped other than by the orchestrator's `Stop`.
 #[derive(Debug, thiserror::Error)]
@@ -19,6 +20,9 @@ pub enum MemberError {
     /// Its follower is not in the scenario it was given.
     #[error("follower {0} is not in the scenario")]
     NotInScenario(u32),
+    /// Its grant window is not one the protocol runs.
+    #[error(transparent)]
+    Window(#[from] BadWindow),
     /// The orchestrator cannot be one.
     #[error("the orchestrator is not a member role")]
     NotARole,
@@ -54,14 +58,14 @@ pub fn serve<E: Endpoint>(
     go_on: &mut dyn FnMut() -> bool,
 ) -> Result<(), MemberError> {
     let mut index = index_in(me, &scenario)?;
-    mb.keep_history(window + 3);
     loop {
-        let grants = Grants::new(me.role, window > 1);
+        let protocol = Protocol::new(window, scenario.twin_layer)?;
+        mb.keep_history(protocol.history_depth(me.role));
         let result = match (me.role, index) {
-            (Role::Leader, _) => twinlayer_leader::run(&scenario, grants, mb, go_on),
-            (Role::Attacker, _) => twinlayer_attacker::run(&scenario, grants, mb, go_on),
-            (Role::Twin, Some(i)) => twinlayer_twin::run(&scenario, i, grants, mb, go_on),
-            (Role::Agent, Some(i)) => twinlayer_agent::run(&scenario, i, grants, mb, go_on),
+            (Role::Leader, _) => twinlayer_leader::run(&scenario, &protocol, mb, go_on),
+            (Role::Attacker, _) => twinlayer_attacker::run(&scenario, &protocol, mb, go_on),
+            (Role::Twin, Some(i)) => twinlayer_twin::run(&scenario, i, &protocol, mb, go_on),
+            (Role::Agent, Some(i)) => twinlayer_agent::run(&scenario, i, &protocol, mb, go_on),
             _ => return Err(MemberError::NotARole),
         };
         match result {

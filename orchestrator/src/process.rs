@@ -9,30 +9,31 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::cpus::CpuPlan;
 use tracing::{info, warn};
-use twinlayer_bus::control::ControlServer;
-use twinlayer_bus::control::codec::decode;
-use twinlayer_bus::doorbell::{Doorbell, Life};
-use twinlayer_bus::gateway::{Gateway, Session};
-use twinlayer_bus::host::{HostAnswer, HostExit, HostRequest, alive_key, exits_key, orchestrator_key};
-use twinlayer_bus::ipc::{IpcEndpoint, Limits, Ringing, RunBus, RunNode, Services, create_services};
-use twinlayer_bus::msg::{Kind, Member, Message, Role};
-use twinlayer_bus::registry::{self, RunInfo, alive};
-use twinlayer_bus::transport::OpenError;
-use twinlayer_bus::transport::{Endpoint, RecvError, SendError};
-use twinlayer_bus::zenoh::{Members, Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint, unix_endpoint};
+use twinlayer_control::ControlServer;
 use twinlayer_core::scenario::Scenario;
+use twinlayer_ipc::doorbell::{Doorbell, Life};
+use twinlayer_ipc::registry::{self, RunInfo, alive};
+use twinlayer_ipc::{IpcEndpoint, Limits, Placement, Ring, RunBus, RunNode, Services, create_services};
+use twinlayer_net::gateway::{Gateway, Session};
+use twinlayer_net::host::{HostAnswer, HostExit, HostRequest, alive_key, exits_key, orchestrator_key};
+use twinlayer_net::zenoh::{Members, Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint, unix_endpoint};
+use twinlayer_wire::control::codec::decode;
+use twinlayer_wire::msg::{Kind, Member, Message};
+use twinlayer_wire::transport::OpenError;
+use twinlayer_wire::transport::{Endpoint, RecvError, SendError};
 use zenoh::Wait as _;
 
 use crate::EngineError;
 use crate::control::IpcControl;
 use crate::host::{self, HostSpec};
+use crate::launch::{Flags, Via};
 use crate::supervisor::{Exited, HostLoss, Sizing, Start, Supervisor};
 
 /// Environment variable naming the executable to start roles with (tests set
@@ -45,56 +46,6 @@ pub fn role_exe() -> Result<PathBuf, EngineError> {
         Some(p) => Ok(PathBuf::from(p)),
         None => std::env::current_exe().map_err(EngineError::Executable),
     }
-}
-
-/// How a member reaches the others.
-#[derive(Debug, Clone, Copy)]
-pub(crate) enum Via<'a> {
-    /// iceoryx2 on one host, quiet sends as asked.
-    Ipc,
-    /// iceoryx2 on host `host` (not the orchestrator's), whose gateway
-    /// carries what goes to other hosts: every send rings
-    /// ([`twinlayer_bus::ipc::Ringing::Always`]).
-    Host(&'a str),
-    /// Zenoh, every message, through the router at `router`: a Unix socket
-    /// in the run's owner-only folder (`run --transport zenoh`).
-    Zenoh { router: &'a str },
-}
-
-/// The command line that starts `member` of run `run` from `scenario` (how
-/// the orchestrator and host daemons start members alike): `twinlayer ROLE
-/// --run RUN --scenario FILE …`, talking `via` as given. Its own process
-/// group: a terminal's Ctrl-C reaches the orchestrator only, which then
-/// stops everyone in order.
-pub(crate) fn member_command(
-    exe: &Path,
-    run: &str,
-    scenario: &Path,
-    member: Member,
-    how: Start,
-    via: Via<'_>,
-) -> Command {
-    use std::os::unix::process::CommandExt as _;
-    let mut cmd = Command::new(exe);
-    cmd.arg(member.role.name()).arg("--run").arg(run).arg("--scenario").arg(scenario);
-    cmd.arg("--window").arg(how.window.to_string()).arg("--incarnation").arg(how.incarnation.to_string());
-    if how.epoch > 0 {
-        cmd.arg("--epoch").arg(how.epoch.to_string());
-    }
-    if matches!(member.role, Role::Twin | Role::Agent) {
-        cmd.arg("--id").arg(member.id.to_string());
-    }
-    match via {
-        Via::Ipc => {}
-        Via::Host(name) => {
-            cmd.arg("--host").arg(name);
-        }
-        Via::Zenoh { router } => {
-            cmd.arg("--zenoh").arg(router);
-        }
-    }
-    cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
-    cmd
 }
 
 /// A member's OS process: a child, or a process a person started by hand
@@ -183,7 +134,7 @@ fn exits_within(pid: u32, timeout: Duration) -> bool {
     }
 }
 
-/// A thread watching a child's life word (`twinlayer_bus::doorbell`): when
+/// A thread watching a child's life word (`twinlayer_ipc::doorbell`): when
 /// the kernel marks the child ended, it notes when, raises the alarm, and
 /// alerts the clock's doorbell, so the clock's wait ends before the kernel
 /// has torn the child down (which is when SIGCHLD comes). Stops when dropped.
@@ -248,24 +199,10 @@ impl Endpoint for ProcessEndpoint {
         }
     }
 
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+    fn send_as(&mut self, ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         match self {
-            Self::Ipc(e) => e.send(to, kind, k, payload),
-            Self::Zenoh(e) => e.send(to, kind, k, payload),
-        }
-    }
-
-    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        match self {
-            Self::Ipc(e) => e.send_quiet(to, kind, k, payload),
-            Self::Zenoh(e) => e.send_quiet(to, kind, k, payload),
-        }
-    }
-
-    fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        match self {
-            Self::Ipc(e) => e.send_counted(to, kind, k, payload),
-            Self::Zenoh(e) => e.send_counted(to, kind, k, payload),
+            Self::Ipc(e) => e.send_as(ring, to, kind, k, payload),
+            Self::Zenoh(e) => e.send_as(ring, to, kind, k, payload),
         }
     }
 
@@ -325,7 +262,7 @@ struct ZenohNet {
 }
 
 /// This host's gateway, and the members that run elsewhere (whose sends
-/// the clock rings: see [`Ringing`]).
+/// the clock rings: see [`Placement`]).
 struct HereGateway {
     gateway: Gateway,
     elsewhere: Arc<std::sync::RwLock<std::collections::BTreeSet<Member>>>,
@@ -466,7 +403,7 @@ impl ProcessSupervisor {
     /// creates the orchestrator's node. `scenario_path` is the run's own
     /// scenario (epoch 0) as members load it.
     pub fn new(run_id: &str, scenario_path: &Path, members: usize) -> Result<Self, EngineError> {
-        twinlayer_bus::ipc::secure_root()?;
+        twinlayer_ipc::secure_root()?;
         let cleaned = RunBus::clean_stale_runs();
         if !cleaned.is_empty() {
             info!(runs = cleaned.len(), "removed shared memory left by killed runs");
@@ -557,14 +494,14 @@ impl ProcessSupervisor {
     pub fn over_zenoh(self) -> Result<Self, EngineError> {
         let socket = self.bus.root().join("zenoh.sock");
         let path_len = socket.as_os_str().len();
-        if path_len > twinlayer_bus::zenoh::UNIX_PATH_MAX {
+        if path_len > twinlayer_net::zenoh::UNIX_PATH_MAX {
             return Err(EngineError::Bus(
                 OpenError::Namespace {
                     key: self.bus.key().to_owned(),
                     source: format!(
                         "the router's socket {} is {path_len} bytes long, more than a Unix socket's {}: set {} to a shorter folder",
                         socket.display(),
-                        twinlayer_bus::zenoh::UNIX_PATH_MAX,
+                        twinlayer_net::zenoh::UNIX_PATH_MAX,
                         registry::ROOT_ENV
                     )
                     .into(),
@@ -846,11 +783,12 @@ impl ProcessSupervisor {
     fn spawn(&self, member: Member, how: Start) -> Result<Child, EngineError> {
         let via = match &self.zenoh {
             None => Via::Ipc,
-            // On the orchestrator's host quiet sends stay quiet (see Ringing).
+            // On the orchestrator's host quiet sends stay quiet (see Placement).
             Some(z) if z.gateways => Via::Ipc,
             Some(z) => Via::Zenoh { router: &z.endpoint },
         };
-        let mut cmd = member_command(&self.exe, self.bus.run_id(), &self.scenarios[&how.epoch], member, how, via);
+        let mut cmd = Flags::new(self.bus.run_id(), &self.scenarios[&how.epoch], member, how, via)
+            .command(&self.exe, member.role);
         let child = cmd.spawn().map_err(|source| EngineError::Start { member, source })?;
         if let Some(cpu) = self.cpus.cpu_of(member)
             && let Err(e) = crate::cpus::pin(Some(child.id()), cpu)
@@ -913,7 +851,7 @@ impl Supervisor for ProcessSupervisor {
         }
         if self.zenoh.is_some() {
             let elsewhere = self.open_gateways(members, limits)?;
-            ep = ep.ringing(Ringing::To(elsewhere));
+            ep = ep.placed(Placement::Clock(elsewhere));
         }
         Ok(ProcessEndpoint::Ipc(Box::new(ep)))
     }

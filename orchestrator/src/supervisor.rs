@@ -8,9 +8,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use twinlayer_bus::msg::Member;
-use twinlayer_bus::transport::Endpoint;
 use twinlayer_core::scenario::Scenario;
+use twinlayer_wire::msg::Member;
+use twinlayer_wire::transport::Endpoint;
 
 use crate::EngineError;
 
@@ -50,7 +50,7 @@ pub struct Exited {
     pub status: String,
     /// When its end was seen, if earlier than now: a process's life word
     /// tells of its end before the kernel has torn it down and reports its
-    /// status (see `twinlayer_bus::doorbell`).
+    /// status (see `twinlayer_ipc::doorbell`).
     pub seen: Option<std::time::Instant>,
 }
 

@@ -12,7 +12,8 @@
 //! its endpoint: the tests use it for members that crash, hang or lie.
 //!
 //! The threads talk over a [`ThreadTransport`]: the in-memory bus (the
-//! default), or Zenoh ([`ZenohThreads`]: every member a session of its own,
+//! default), the bell bus (which wakes as the doorbells do, and counts: the
+//! protocol's tests), or Zenoh ([`ZenohThreads`]: every member a session of its own,
 //! every message over TCP through a router on loopback), which runs the whole
 //! protocol over the transport between hosts.
 
@@ -22,12 +23,13 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::mem::{MemBus, MemEndpoint};
-use twinlayer_bus::msg::Member;
-use twinlayer_bus::transport::Endpoint;
-use twinlayer_bus::zenoh::{Members, Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint};
 use twinlayer_core::scenario::Scenario;
+use twinlayer_net::zenoh::{Members, Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint};
+use twinlayer_wire::bells::{BellBus, BellEndpoint};
+use twinlayer_wire::mailbox::Mailbox;
+use twinlayer_wire::mem::{MemBus, MemEndpoint};
+use twinlayer_wire::msg::Member;
+use twinlayer_wire::transport::Endpoint;
 
 use crate::supervisor::{Exited, Sizing, Start, Supervisor};
 use crate::{EngineError, member};
@@ -60,6 +62,11 @@ pub trait ThreadTransport: Send + Sync + 'static {
     /// Makes the transport ready for `members` (a member may send to them
     /// before they start).
     fn register(&self, members: &[Member]);
+    /// Sizes the transport as the run asks (a transport without limits
+    /// ignores it).
+    fn size(&self, sizing: Sizing) {
+        let _ = sizing;
+    }
     /// `member`'s endpoint for its incarnation `incarnation`.
     fn endpoint(
         &self,
@@ -78,6 +85,22 @@ impl ThreadTransport for MemBus {
 
     fn endpoint(&self, member: Member, incarnation: u32, killed: Arc<AtomicBool>) -> Result<MemEndpoint, EngineError> {
         Ok(MemBus::endpoint(self, member, incarnation).killed_by(killed))
+    }
+}
+
+impl ThreadTransport for BellBus {
+    type Endpoint = BellEndpoint;
+
+    fn register(&self, members: &[Member]) {
+        BellBus::register(self, members);
+    }
+
+    fn size(&self, sizing: Sizing) {
+        self.set_buffer(sizing.buffer);
+    }
+
+    fn endpoint(&self, member: Member, incarnation: u32, killed: Arc<AtomicBool>) -> Result<BellEndpoint, EngineError> {
+        Ok(BellBus::endpoint(self, member, incarnation).killed_by(killed))
     }
 }
 
@@ -228,7 +251,8 @@ impl<T: ThreadTransport> ThreadSupervisor<T> {
 impl<T: ThreadTransport> Supervisor for ThreadSupervisor<T> {
     type Endpoint = T::Endpoint;
 
-    fn open(&mut self, members: &[Member], _sizing: Sizing) -> Result<T::Endpoint, EngineError> {
+    fn open(&mut self, members: &[Member], sizing: Sizing) -> Result<T::Endpoint, EngineError> {
+        self.bus.size(sizing);
         self.bus.register(members);
         self.bus.endpoint(Member::ORCHESTRATOR, 0, Arc::new(AtomicBool::new(false)))
     }

@@ -12,7 +12,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use tempfile::TempDir;
-use twinlayer_bus::ipc::RunBus;
+use twinlayer_ipc::RunBus;
 
 /// The binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_twinlayer");
@@ -43,7 +43,7 @@ impl Work {
         c.args(args)
             .current_dir(self.dir.path())
             .env("TWINLAYER_ROLE_EXE", BIN)
-            .env(twinlayer_bus::registry::ROOT_ENV, self.runtime_dir())
+            .env(twinlayer_ipc::registry::ROOT_ENV, self.runtime_dir())
             .env_remove("TWINLAYER_LOG");
         c
     }
@@ -220,7 +220,7 @@ pub fn assert_clean(w: &Work, id: &str) {
 /// host `host` (a daemon of the test's on this machine) within 5 s: its
 /// daemon removed it at the run's end, or, killed, when it started again.
 pub fn assert_host_clean(w: &Work, id: &str, host: &str) {
-    let bus = RunBus::in_root(&twinlayer_bus::ipc::host_run_id(id, host), &w.runtime_dir()).unwrap();
+    let bus = RunBus::in_root(&twinlayer_ipc::host_run_id(id, host), &w.runtime_dir()).unwrap();
     let clean = || bus.shm_files().is_empty() && !bus.root().exists();
     assert!(eventually(Duration::from_secs(5), clean), "{id} left {:?} on host {host}", bus.shm_files());
 }

@@ -74,7 +74,7 @@ impl Hosts {
             .args(args)
             .current_dir(w.path(""))
             .env("TWINLAYER_ROLE_EXE", BIN)
-            .env_remove(twinlayer_bus::registry::ROOT_ENV)
+            .env_remove(twinlayer_ipc::registry::ROOT_ENV)
             .env_remove("TWINLAYER_LOG");
         c
     }
@@ -492,7 +492,7 @@ impl Drop for Capture {
 /// little-endian) — the leader's output and the twins' at steps 300..310.
 fn secrets_of(w: &Work, rel: &str) -> Vec<(String, Vec<u8>)> {
     let id = crate::common::run_id(w, rel);
-    let key = twinlayer_bus::ipc::RunBus::new(&id).unwrap().key().to_owned();
+    let key = twinlayer_ipc::RunBus::new(&id).unwrap().key().to_owned();
     let mut needles = vec![
         (format!("run key {key}"), key.into_bytes()),
         ("the scenario's text".to_owned(), b"abs(y)*u/(1+abs(y)^2)".to_vec()),

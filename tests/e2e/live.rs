@@ -12,8 +12,9 @@ use crate::common::{
     Work, assert_clean, bus, eventually, json, read, run_id, serial, start, stderr, stdout, wait_for_step,
     wait_until_stepping,
 };
-use twinlayer_bus::control::codec::{decode_reply, encode_command};
-use twinlayer_bus::control::{Command, ControlClient, Refusal, VERSION};
+use twinlayer_control::ControlClient;
+use twinlayer_wire::control::codec::{decode_reply, encode_command};
+use twinlayer_wire::control::{Command, Refusal, VERSION};
 
 /// `twinlayer ctl --run RUN ARGS`, checked to succeed; its stdout.
 fn ctl(w: &Work, run: &str, args: &[&str]) -> String {
@@ -449,11 +450,11 @@ fn a_run_of_the_user_beside_the_suite_is_not_seen() {
     let _g = serial();
     let (user, w) = (Work::new(), Work::new());
     let mut theirs = user.command(&["-q", "run", "paper", "--rate", "20", "--steps", "100000", "--out", "theirs"]);
-    theirs.env_remove(twinlayer_bus::registry::ROOT_ENV);
+    theirs.env_remove(twinlayer_ipc::registry::ROOT_ENV);
     let mut theirs = theirs.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let as_user = |args: &[&str]| {
         let mut c = user.command(args);
-        c.env_remove(twinlayer_bus::registry::ROOT_ENV);
+        c.env_remove(twinlayer_ipc::registry::ROOT_ENV);
         c.output().unwrap()
     };
     assert!(

@@ -669,7 +669,7 @@ fn an_unsafe_runs_folder_is_refused() {
     }
     for (root, says) in cases {
         for args in [&["-q", "run", "paper", "--steps", "5", "--out", "r"][..], &["ctl", "ls"][..]] {
-            let o = w.command(args).env(twinlayer_bus::registry::ROOT_ENV, &root).output().unwrap();
+            let o = w.command(args).env(twinlayer_ipc::registry::ROOT_ENV, &root).output().unwrap();
             assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
             assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
         }
@@ -740,7 +740,7 @@ fn a_second_user_can_neither_read_nor_disturb_a_run() {
         let root = w.runtime_dir().display().to_string();
         let o = other
             .command(bin.to_str().unwrap(), &["ctl", "--run", &id, "stop"])
-            .env(twinlayer_bus::registry::ROOT_ENV, &root)
+            .env(twinlayer_ipc::registry::ROOT_ENV, &root)
             .output()
             .unwrap();
         assert!(!o.status.success(), "ctl stop of the owner's run: {}", stdout(&o));

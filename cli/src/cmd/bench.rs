@@ -12,20 +12,20 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use clap::Args;
 use serde::Serialize;
-use twinlayer_bus::host::HostRequest;
-use twinlayer_bus::ipc::{IpcEndpoint, Limits, RunBus, create_services};
-use twinlayer_bus::keys::Ephemeral;
-use twinlayer_bus::mailbox::Mailbox;
-use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::registry::RunInfo;
-use twinlayer_bus::transport::Endpoint as _;
-use twinlayer_bus::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
 use twinlayer_core::sim::Sim;
+use twinlayer_ipc::registry::RunInfo;
+use twinlayer_ipc::{IpcEndpoint, Limits, RunBus, create_services};
+use twinlayer_net::host::HostRequest;
+use twinlayer_net::keys::Ephemeral;
+use twinlayer_net::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
 use twinlayer_orchestrator::host::{self, HostSpec};
 use twinlayer_orchestrator::process::role_exe;
 use twinlayer_orchestrator::threads::{Launch, ThreadSupervisor, ZenohThreads};
 use twinlayer_orchestrator::{Ending, FaultPolicy, RunOptions};
+use twinlayer_wire::mailbox::Mailbox;
+use twinlayer_wire::msg::{Kind, Member};
+use twinlayer_wire::transport::Endpoint as _;
 
 use super::run::{Placement, Transport};
 use crate::Exit;
@@ -435,7 +435,7 @@ fn over_hosts(args: &BenchArgs, file: &Path) -> anyhow::Result<Exit> {
 /// A Zenoh endpoint on loopback, mutual TLS over QUIC with keys made for the bench (as
 /// links between hosts are), and those keys (removed when dropped).
 fn loopback_quic() -> anyhow::Result<(String, Ephemeral)> {
-    let keys = Ephemeral::new(&twinlayer_bus::ipc::secure_root()?)?;
+    let keys = Ephemeral::new(&twinlayer_ipc::secure_root()?)?;
     let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
     Ok((format!("quic/127.0.0.1:{port}"), keys))
 }

@@ -8,12 +8,13 @@ use std::path::Path;
 use std::time::Duration;
 
 use clap::{Args, Subcommand};
-use twinlayer_bus::control::codec::{decode_reply, encode_command};
-use twinlayer_bus::control::{Answer, Command, ControlClient, Reply, Status};
-use twinlayer_bus::ipc::{RunBus, RunNode};
-use twinlayer_bus::registry::{RunInfo, alive, running};
-use twinlayer_bus::transport::CallError;
+use twinlayer_control::ControlClient;
 use twinlayer_core::live::{Change, NewFollower};
+use twinlayer_ipc::registry::{RunInfo, alive, running};
+use twinlayer_ipc::{RunBus, RunNode};
+use twinlayer_wire::control::codec::{decode_reply, encode_command};
+use twinlayer_wire::control::{Answer, Command, Reply, Status};
+use twinlayer_wire::transport::CallError;
 
 use crate::cmd::run::parse_rate;
 use crate::{Exit, Invalid};
@@ -192,8 +193,8 @@ pub enum AaAction {
 /// The run `wanted` names (its id, its folder's name or path), or the only one.
 pub fn find(wanted: Option<&str>) -> anyhow::Result<RunInfo> {
     // Runs are found only in a folder of this user's own.
-    twinlayer_bus::ipc::secure_root()?;
-    Ok(twinlayer_bus::registry::find(wanted)?)
+    twinlayer_ipc::secure_root()?;
+    Ok(twinlayer_ipc::registry::find(wanted)?)
 }
 
 /// How long a `ctl` waits for a client slot of the control service.
@@ -261,7 +262,7 @@ impl Session {
 /// Runs `twinlayer ctl`.
 pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
     if matches!(args.action, CtlAction::Ls) {
-        twinlayer_bus::ipc::secure_root()?;
+        twinlayer_ipc::secure_root()?;
         let runs = running();
         if runs.is_empty() {
             crate::say!("no twinlayer run is running");

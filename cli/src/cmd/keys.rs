@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
 use tracing::warn;
-use twinlayer_bus::keys::{self, Keys};
-use twinlayer_bus::zenoh::Security;
+use twinlayer_net::keys::{self, Keys};
+use twinlayer_net::zenoh::Security;
 
 use crate::{Exit, Invalid};
 

@@ -14,8 +14,8 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, List, ListItem, Paragraph, Row, Table, Wrap};
-use twinlayer_bus::control::{Answer, Command, Status};
 use twinlayer_core::live::Change;
+use twinlayer_wire::control::{Answer, Command, Status};
 
 use crate::Exit;
 
@@ -201,7 +201,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
                 Ok(Answer::Status(s)) => status = Some(s),
                 Ok(_) => {}
                 Err(e) => {
-                    if !twinlayer_bus::registry::alive(pid) {
+                    if !twinlayer_ipc::registry::alive(pid) {
                         break Ok(format!(
                             "the run ended (last seen at step {})",
                             status.as_ref().map_or(0, |s| s.step)
@@ -257,7 +257,7 @@ mod tests {
     use ratatui::backend::TestBackend;
 
     use super::*;
-    use twinlayer_bus::control::MemberStatus;
+    use twinlayer_wire::control::MemberStatus;
 
     fn status() -> Status {
         Status {

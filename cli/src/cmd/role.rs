@@ -2,39 +2,33 @@
 //! the orchestrator starts it (advanced usage: a person can start one by hand
 //! the same way, with `--join`).
 
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use anyhow::Context as _;
 use clap::Args;
-use twinlayer_bus::control::{Answer, Command, Join, JoinPart};
-use twinlayer_bus::ipc::{IpcEndpoint, Ringing, RunBus};
-use twinlayer_bus::mailbox::{Mailbox, WaitError};
-use twinlayer_bus::msg::{Member, Role};
-use twinlayer_bus::registry::{self, RunInfo};
-use twinlayer_bus::zenoh::{Mode, ZenohBus, ZenohConfig};
 use twinlayer_core::scenario::{self, Overrides, Scenario};
+use twinlayer_ipc::registry::{self, RunInfo};
+use twinlayer_ipc::{IpcEndpoint, Placement, RunBus};
+use twinlayer_net::zenoh::{Mode, ZenohBus, ZenohConfig};
+use twinlayer_orchestrator::launch::Flags;
 use twinlayer_orchestrator::member::{self, MemberError};
+use twinlayer_wire::control::{Answer, Command, Join, JoinPart};
+use twinlayer_wire::mailbox::{Mailbox, WaitError};
+use twinlayer_wire::msg::{Member, Role};
 
 use crate::Exit;
 
 /// A role process (started by the orchestrator, or by hand with --join).
 #[derive(Debug, Clone, Args)]
 pub struct RoleArgs {
-    /// The run id (the orchestrator passes it); for a twin or agent that
-    /// joins by hand, also the run folder's name or path, as for `ctl --run`.
-    #[arg(long)]
-    pub run: String,
-    /// The run's resolved scenario file (the orchestrator passes it; a twin
-    /// or agent that joins by hand gets it from the run).
-    #[arg(long, required_unless_present = "join")]
-    pub scenario: Option<PathBuf>,
+    /// How the orchestrator (or a host daemon) started this process.
+    #[command(flatten)]
+    pub launch: Flags,
     /// Join a running system as a new follower's twin or agent: admitted at
     /// the next step boundary once both are there (the agent alone without
     /// the twin layer).
-    #[arg(long, conflicts_with = "scenario")]
+    #[arg(long, conflicts_with_all = ["scenario", "zenoh", "host"])]
     pub join: bool,
     /// With --join, a twin's model f̃(y, u, k).
     #[arg(long, requires = "join")]
@@ -52,29 +46,6 @@ pub struct RoleArgs {
     /// With --join, the twin's ỹ or the agent's y when it joins.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, requires = "join")]
     pub y0: f64,
-    /// The follower id (twins and agents).
-    #[arg(long)]
-    pub id: Option<u32>,
-    /// This process's incarnation (bumped at each respawn).
-    #[arg(long, default_value_t = 0)]
-    pub incarnation: u32,
-    /// The run's grant window W (1: strict lockstep).
-    #[arg(long, default_value_t = 1)]
-    pub window: u64,
-    /// Talk over Zenoh through the router at this endpoint (the
-    /// orchestrator's Unix socket, `unixsock-stream/PATH`, in the run's
-    /// owner-only folder) instead of iceoryx2.
-    #[arg(long, value_name = "ENDPOINT", conflicts_with = "join")]
-    pub zenoh: Option<String>,
-    /// Started by the daemon of host NAME (`twinlayer host`): the run's
-    /// iceoryx2 namespace is that host's, and every send rings the
-    /// receiver's bell, quiet ones too (the host's gateway, which carries
-    /// what goes to other hosts, is woken only by a ring).
-    #[arg(long, value_name = "NAME", conflicts_with_all = ["join", "zenoh"])]
-    pub host: Option<String>,
-    /// The model's epoch the scenario file is of (0: the run's start).
-    #[arg(long, default_value_t = 0)]
-    pub epoch: u64,
 }
 
 /// How often a member's wait asks whether its orchestrator is still there.
@@ -92,7 +63,7 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         Role::Twin => args.plant.is_some().then_some("--plant (an agent's)"),
         Role::Agent => args.model.is_some().then_some("--model (a twin's)"),
         _ => (args.join
-            || args.id.is_some()
+            || args.launch.id.is_some()
             || args.model.is_some()
             || args.plant.is_some()
             || !args.hears.is_empty()
@@ -104,14 +75,14 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
     }
     let me = match role {
         Role::Twin | Role::Agent => {
-            let id = args.id.ok_or_else(|| crate::Invalid(format!("`twinlayer {}` needs --id", role.name())))?;
+            let id = args.launch.id.ok_or_else(|| crate::Invalid(format!("`twinlayer {}` needs --id", role.name())))?;
             Member { role, id }
         }
         _ => Member { role, id: 0 },
     };
     let terminate = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&terminate))?;
-    let served = match &args.zenoh {
+    let served = match &args.launch.zenoh {
         Some(router) if !args.join => serve_over_zenoh(me, args, router, &terminate),
         _ => {
             let Attached { bus, mut mb, scenario: s, window, mut go_on } =
@@ -135,15 +106,19 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
 /// Started by the orchestrator to talk over Zenoh, through the router at
 /// `router`: every message through Zenoh, as between hosts.
 fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<AtomicBool>) -> anyhow::Result<()> {
-    let path = args.scenario.as_deref().context("`--scenario` is required without `--join`")?;
+    let path = args
+        .launch
+        .scenario
+        .as_deref()
+        .ok_or_else(|| crate::Invalid("`--scenario` is required without `--join`".into()))?;
     let scenario = load(path).map_err(crate::Invalid)?;
-    let bus = RunBus::new(&args.run)?;
+    let bus = RunBus::new(&args.launch.run)?;
     // A local session: only a Unix socket is accepted (a run's router on one
     // host listens on nothing else).
     let config = ZenohConfig { mode: Mode::Client, connect: vec![router.to_owned()], ..ZenohConfig::default() };
     let net = ZenohBus::open(bus.key(), &twinlayer_orchestrator::members(&scenario), &config)?;
-    let mut mb = Mailbox::new(net.endpoint(me, args.incarnation)?, POLL);
-    mb.set_epoch(args.epoch);
+    let mut mb = Mailbox::new(net.endpoint(me, args.launch.incarnation)?, POLL);
+    mb.set_epoch(args.launch.epoch);
     let parent = std::os::unix::process::parent_id();
     let terminate = Arc::clone(terminate);
     let mut go_on = move || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent;
@@ -153,7 +128,7 @@ fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<A
         net.register(&twinlayer_orchestrator::members(&s));
         Ok(s)
     };
-    Ok(member::serve(me, scenario, args.window, &mut mb, &mut load_epoch, &mut go_on)?)
+    Ok(member::serve(me, scenario, args.launch.window, &mut mb, &mut load_epoch, &mut go_on)?)
 }
 
 /// A member on its run's bus, ready to serve.
@@ -167,30 +142,34 @@ struct Attached {
 
 /// Started by the orchestrator: its child, on the run's bus.
 fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Result<Attached> {
-    let path = args.scenario.as_deref().context("`--scenario` is required without `--join`")?;
+    let path = args
+        .launch
+        .scenario
+        .as_deref()
+        .ok_or_else(|| crate::Invalid("`--scenario` is required without `--join`".into()))?;
     let scenario = load(path).map_err(crate::Invalid)?;
-    let bus = match &args.host {
-        Some(host) => RunBus::on_host(&args.run, host)?,
-        None => RunBus::new(&args.run)?,
+    let bus = match &args.launch.host {
+        Some(host) => RunBus::on_host(&args.launch.run, host)?,
+        None => RunBus::new(&args.launch.run)?,
     };
-    let ep = bus.endpoint(me, args.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
-    let mut ep = if args.host.is_some() { ep.ringing(Ringing::Always) } else { ep };
+    let ep = bus.endpoint(me, args.launch.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
+    let mut ep = if args.launch.host.is_some() { ep.placed(Placement::Alone) } else { ep };
     // SIGTERM ends a wait at once (a futex wait is restarted after a handler).
     ep.ring_on_signal(signal_hook::consts::SIGTERM)?;
     // The orchestrator sees this process end as soon as its exit begins.
     ep.hold_life()?;
     let mut mb = Mailbox::new(ep, POLL);
-    mb.set_epoch(args.epoch);
+    mb.set_epoch(args.launch.epoch);
     let parent = std::os::unix::process::parent_id();
     let terminate = Arc::clone(terminate);
     let go_on = Box::new(move || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent);
-    Ok(Attached { bus, mb, scenario, window: args.window, go_on })
+    Ok(Attached { bus, mb, scenario, window: args.launch.window, go_on })
 }
 
 /// Started by hand: announces itself, then waits to be admitted. The
 /// orchestrator is not its parent, so it watches the orchestrator's pid.
 fn join(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Result<Attached> {
-    let run = crate::cmd::ctl::find(Some(&args.run))?;
+    let run = crate::cmd::ctl::find(Some(&args.launch.run))?;
     let bus = RunBus::new(&run.run)?;
     announce(&run, me, args)?;
     let mut ep = bus.endpoint(me, 0, JOINER_MAX_PAYLOAD)?;

@@ -8,16 +8,16 @@ use std::time::Duration;
 use anyhow::Context as _;
 use clap::Args;
 use tracing::info;
-use twinlayer_bus::msg::Member;
-use twinlayer_bus::registry::RunInfo;
-use twinlayer_bus::zenoh::Security;
 use twinlayer_core::scenario::Scenario;
+use twinlayer_ipc::registry::RunInfo;
+use twinlayer_net::zenoh::Security;
 use twinlayer_orchestrator::cpus::{self, CpuPlan, Cpus};
 use twinlayer_orchestrator::host::HostSpec;
 use twinlayer_orchestrator::process::ProcessSupervisor;
 use twinlayer_orchestrator::{ChaosSpec, ControlPort, Ending, FaultPolicy, Outcome, RunOptions};
 use twinlayer_report::run_dir::files;
 use twinlayer_report::summary::FaultLatencies;
+use twinlayer_wire::msg::Member;
 
 use crate::Exit;
 use crate::cli::SimArgs;
@@ -37,7 +37,7 @@ pub struct RunArgs {
     /// Windowed grants: the clock lets members run up to W steps ahead of the
     /// record, driven by their data (1: strict lockstep). Results are the same
     /// for every W.
-    #[arg(long, value_name = "W", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    #[arg(long, value_name = "W", default_value_t = 1, value_parser = twinlayer_orchestrator::launch::parse_window)]
     pub window: u64,
     /// A step that takes longer than this (start-up excluded) is a fault of
     /// the members that still owe it.
@@ -246,7 +246,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     placement.port = args.router_port;
     placement.cpus = args.cpus.clone();
     // The runs' folder is checked before the run folder is made.
-    twinlayer_bus::ipc::secure_root()?;
+    twinlayer_ipc::secure_root()?;
     let dir = crate::report::output_folder(args.sim.out.as_deref(), "runs", &scenario.name, args.sim.force)?;
     info!(folder = %dir.path().display(), "run folder");
     let resolved = scenario.resolved_toml();

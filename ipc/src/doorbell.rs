@@ -461,7 +461,7 @@ mod tests {
     use super::*;
 
     fn bell_path(name: &str) -> std::path::PathBuf {
-        std::path::PathBuf::from(crate::ipc::SHM).join(format!("tltest{}_{name}", std::process::id()))
+        std::path::PathBuf::from(crate::SHM).join(format!("tltest{}_{name}", std::process::id()))
     }
 
     /// A doorbell and a second mapping of it, as another process has it

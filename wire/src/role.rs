@@ -2,9 +2,10 @@
 //! reporting a step done or broken down.
 
 use crate::mailbox::{Mailbox, WaitError};
-use crate::msg::{Kind, Member};
+use crate::msg::{Kind, Member, Message};
+use crate::payload::{Malformed, Payload, Wire};
+use crate::protocol::{Flow, Grants, Protocol};
 use crate::transport::{BusError, Endpoint, SendError};
-use crate::wire::{Malformed, Payload, Wire};
 
 /// Why a role stopped other than by the orchestrator's `Stop`.
 #[derive(Debug, thiserror::Error)]
@@ -50,61 +51,32 @@ impl From<WaitError> for RoleError {
 /// Outcome of a role's loop.
 pub type RoleResult = Result<(), RoleError>;
 
-/// The clock's grants as a member sees them (DESIGN.md §3). A `Tick{k}` grants
-/// every step up to k: in strict lockstep one step at a time; with windowed
-/// grants (W > 1) up to W steps ahead, members then driven by their data.
-/// In strict lockstep twins and agents get no ticks: their data is what
-/// grants them a step (the adversary sends it only once ticked itself).
-pub struct Grants {
-    granted: u64,
-    windowed: bool,
-    ticked: bool,
+/// Waits until step `k` is granted: at once for a member the clock does
+/// not tick ([`crate::protocol::Protocol::ticked`]), else for the tick.
+pub fn granted<E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    grants: &mut Grants,
+    k: u64,
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<(), RoleError> {
+    while grants.needs(k) {
+        let tick = |m: &Message| m.kind == Kind::Tick && m.from == Member::ORCHESTRATOR;
+        let m = mb.wait_match(None, &tick, go_on)?;
+        grants.granted(m.k);
+    }
+    Ok(())
 }
 
-impl Grants {
-    /// Grants for `role` in a run in strict lockstep (`windowed = false`)
-    /// or with a window.
-    pub fn new(role: crate::msg::Role, windowed: bool) -> Self {
-        let ticked = windowed || !matches!(role, crate::msg::Role::Twin | crate::msg::Role::Agent);
-        Self { granted: 0, windowed, ticked }
-    }
-
-    /// Whether data that strict lockstep publishes quietly must ring: with a
-    /// window nothing ticks the receiver per step, so no tick orders it.
-    pub fn ring_data(&self) -> bool {
-        self.windowed
-    }
-
-    /// Sends a follower's output for step `k` to the adversary: quietly in
-    /// strict lockstep (its tick, causally later, wakes it); counted with
-    /// a window (it awaits every follower's: only the last wakes it).
-    pub fn send_output<P: crate::wire::Payload, E: Endpoint>(
-        &self,
-        mb: &mut Mailbox<E>,
-        k: u64,
-        output: &P,
-    ) -> Result<(), SendError> {
-        if self.windowed {
-            mb.post_counted(Member::ATTACKER, k, output)
-        } else {
-            mb.post(false, Member::ATTACKER, k, output)
-        }
-    }
-
-    /// Waits until step `k` is granted.
-    pub fn wait<E: Endpoint>(
-        &mut self,
-        mb: &mut Mailbox<E>,
-        k: u64,
-        go_on: &mut dyn FnMut() -> bool,
-    ) -> Result<(), RoleError> {
-        while self.ticked && self.granted < k {
-            let tick = |m: &crate::msg::Message| m.kind == Kind::Tick && m.from == Member::ORCHESTRATOR;
-            let m = mb.wait_match(None, &tick, go_on)?;
-            self.granted = self.granted.max(m.k);
-        }
-        Ok(())
-    }
+/// Sends `flow`'s `payload` of step `k` to `to`, ringing as the protocol says.
+pub fn send<P: Payload, E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    protocol: &Protocol,
+    flow: Flow,
+    to: Member,
+    k: u64,
+    payload: &P,
+) -> Result<(), SendError> {
+    mb.post(protocol.ring(flow), to, k, payload)
 }
 
 /// Waits for the `P` of step `k` from `from` (from anyone when `None`):
@@ -126,7 +98,7 @@ pub fn delivery<'a, E: Endpoint>(
     topo: &twinlayer_core::topology::Topology,
     i: usize,
     k: u64,
-    heard: &'a mut crate::wire::Delivery,
+    heard: &'a mut crate::payload::Delivery,
     go_on: &mut dyn FnMut() -> bool,
 ) -> Result<twinlayer_core::topology::Delivery<'a>, RoleError> {
     let m = mb.wait(Kind::Delivery, Some(Member::ATTACKER), k, go_on)?;
@@ -144,12 +116,18 @@ pub fn restore<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, go_on: &mut dyn FnMut(
     Ok(S::decode(&m.payload)?)
 }
 
-/// Reports step `k` done with the state after it: counted, so that only
-/// the last done of a step wakes the orchestrator (whichever member's it is).
-pub fn done<S: Wire, E: Endpoint>(mb: &mut Mailbox<E>, k: u64, state: &S, buf: &mut Vec<f64>) -> Result<(), SendError> {
+/// Reports step `k` done with the state after it ([`Flow::Done`]: counted,
+/// so that only the last done of a step wakes the orchestrator).
+pub fn done<S: Wire, E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    protocol: &Protocol,
+    k: u64,
+    state: &S,
+    buf: &mut Vec<f64>,
+) -> Result<(), SendError> {
     buf.clear();
     state.encode(buf);
-    mb.send_counted(Member::ORCHESTRATOR, Kind::Done, k, buf)
+    mb.send_as(protocol.ring(Flow::Done), Member::ORCHESTRATOR, Kind::Done, k, buf)
 }
 
 /// Reports that step `k` broke down, then waits for the orchestrator's stop.

@@ -16,8 +16,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::msg::{Kind, Member, Message};
+use crate::payload::{Payload, Reload, Resend};
+use crate::protocol::Ring;
 use crate::transport::{BusError, Endpoint, RecvError, SendError};
-use crate::wire::{Payload, Reload, Resend};
 
 /// Why a wait ended without its message.
 #[derive(Debug, thiserror::Error)]
@@ -92,7 +93,7 @@ impl<E: Endpoint> Mailbox<E> {
             stale: 0,
             poll,
             history: VecDeque::new(),
-            depth: 3,
+            depth: crate::protocol::SLACK_STEPS,
             newest: 0,
             alarm: None,
             epoch: 0,
@@ -148,12 +149,11 @@ impl<E: Endpoint> Mailbox<E> {
         self.alarm = Some(alarm);
     }
 
-    /// Keeps what was sent for `steps` steps back (default 3): a respawned
-    /// peer redoes the step after the last one recorded, and with windowed
-    /// grants its peers may be up to W steps past it. 0 keeps nothing (the
-    /// orchestrator, which is never asked to resend).
+    /// Keeps what was sent for `steps` steps back, for resending to a
+    /// respawned peer ([`crate::protocol::Protocol::history_depth`] says how
+    /// many; [`crate::protocol::SLACK_STEPS`] until told). 0 keeps nothing.
     pub fn keep_history(&mut self, steps: u64) {
-        self.depth = if steps == 0 { 0 } else { steps.max(2) };
+        self.depth = steps;
     }
 
     fn remember(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) {
@@ -199,61 +199,30 @@ impl<E: Endpoint> Mailbox<E> {
         self.stale
     }
 
-    /// Sends through the endpoint.
+    /// Sends through the endpoint, ringing the receiver at once.
     pub fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.remember(to, kind, k, payload);
-        self.ep.send(to, kind, k, payload)
+        self.send_as(Ring::Now, to, kind, k, payload)
     }
 
-    /// Sends, ringing the receiver's bell or not.
-    pub fn send_ringing(
-        &mut self,
-        ring: bool,
-        to: Member,
-        kind: Kind,
-        k: u64,
-        payload: &[f64],
-    ) -> Result<(), SendError> {
+    /// Sends through the endpoint, ringing as `ring` says.
+    pub fn send_as(&mut self, ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.remember(to, kind, k, payload);
-        if ring { self.ep.send(to, kind, k, payload) } else { self.ep.send_quiet(to, kind, k, payload) }
+        self.ep.send_as(ring, to, kind, k, payload)
     }
 
-    /// Sends `payload` for step `k` to `to`, ringing its bell or not.
-    pub fn post<P: Payload>(&mut self, ring: bool, to: Member, k: u64, payload: &P) -> Result<(), SendError> {
+    /// Sends `payload` for step `k` to `to`, ringing as `ring` says.
+    pub fn post<P: Payload>(&mut self, ring: Ring, to: Member, k: u64, payload: &P) -> Result<(), SendError> {
         let mut buf = std::mem::take(&mut self.scratch);
         buf.clear();
         payload.encode(&mut buf);
-        let sent = self.send_ringing(ring, to, P::KIND, k, &buf);
+        let sent = self.send_as(ring, to, P::KIND, k, &buf);
         self.scratch = buf;
         sent
-    }
-
-    /// Sends a counted message (see [`Endpoint::send_counted`]).
-    pub fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.remember(to, kind, k, payload);
-        self.ep.send_counted(to, kind, k, payload)
     }
 
     /// Awaits `n` more counted messages (see [`Endpoint::expect`]).
     pub fn expect(&mut self, n: usize) {
         self.ep.expect(n);
-    }
-
-    /// Sends `payload` for step `k` to `to`, counted (see [`Endpoint::send_counted`]).
-    pub fn post_counted<P: Payload>(&mut self, to: Member, k: u64, payload: &P) -> Result<(), SendError> {
-        let mut buf = std::mem::take(&mut self.scratch);
-        buf.clear();
-        payload.encode(&mut buf);
-        self.remember(to, P::KIND, k, &buf);
-        let sent = self.ep.send_counted(to, P::KIND, k, &buf);
-        self.scratch = buf;
-        sent
-    }
-
-    /// Sends through the endpoint without ringing (see [`Endpoint::send_quiet`]).
-    pub fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.remember(to, kind, k, payload);
-        self.ep.send_quiet(to, kind, k, payload)
     }
 
     /// Waits for a `kind` message for step `k` from `from` (any sender when

@@ -2,7 +2,7 @@
 //! `twinlayer host` over Zenoh, and what the daemon tells it. Requests are
 //! Zenoh queries on [`request_key`]; a member's end is published on
 //! [`exits_key`]; the daemon holds a liveliness token on [`alive_key`] while
-//! it runs, and the orchestrator one on [`orchestrator_key`]. Encoded by [`crate::control::codec`], versioned like `ctl`'s.
+//! it runs, and the orchestrator one on [`orchestrator_key`]. Encoded by [`twinlayer_wire::control::codec`], versioned like `ctl`'s.
 
 use serde::{Deserialize, Serialize};
 
@@ -22,7 +22,7 @@ pub fn alive_key(host: &str) -> String {
 }
 
 /// The liveliness token an orchestrator placing members on hosts holds for
-/// run `key` (its namespace key, [`crate::ipc::RunBus::key`]): when it goes
+/// run `key` (its namespace key, [`twinlayer_ipc::RunBus::key`]): when it goes
 /// (the orchestrator ended, died, or was cut off), daemons stop the run's
 /// members.
 pub fn orchestrator_key(key: &str) -> String {

@@ -4,13 +4,13 @@
 //! same ones. Each must be taken or refused — never a panic or an abort —
 //! and a refused scenario names its file and line.
 
-use twinlayer_bus::control::codec::{decode_command, encode_command};
-use twinlayer_bus::control::{Command, Join, JoinPart};
-use twinlayer_bus::msg::Header;
 use twinlayer_core::attacker::Link;
 use twinlayer_core::live::{Change, NewFollower};
 use twinlayer_core::scenario::{self, Overrides};
 use twinlayer_core::sim::Sim;
+use twinlayer_wire::control::codec::{decode_command, encode_command};
+use twinlayer_wire::control::{Command, Join, JoinPart};
+use twinlayer_wire::msg::Header;
 
 /// xorshift64*: a few lines, no dependency, the same draws everywhere.
 struct Draw(u64);
@@ -243,7 +243,7 @@ fn ten_thousand_control_messages_and_samples() {
             bytes.truncate(keep);
         }
         let _ = decode_command(&bytes);
-        let _ = twinlayer_bus::zenoh::decode(&bytes);
+        let _ = twinlayer_wire::bytes::decode(&bytes);
         let h = Header {
             kind: d.next() as u32 % 40,
             role: d.next() as u32 % 8,

@@ -3,8 +3,6 @@
 use std::fmt;
 use std::str::FromStr;
 
-use iceoryx2::prelude::ZeroCopySend;
-
 /// The roles of DESIGN.md §2.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u32)]
@@ -23,6 +21,7 @@ pub enum Role {
 
 impl Role {
     /// The role with this wire number.
+    /// The kind numbered `v` on the wire, if there is one.
     pub fn from_u32(v: u32) -> Option<Self> {
         Some(match v {
             0 => Self::Orchestrator,
@@ -110,7 +109,7 @@ impl FromStr for Member {
     }
 }
 
-/// What a message is (DESIGN.md §3). The payload of each kind is in [`crate::wire`].
+/// What a message is (DESIGN.md §3). The payload of each kind is in [`crate::payload`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum Kind {
@@ -150,7 +149,8 @@ pub enum Kind {
 }
 
 impl Kind {
-    fn from_u32(v: u32) -> Option<Self> {
+    /// The kind numbered `v` on the wire, if there is one.
+    pub fn from_u32(v: u32) -> Option<Self> {
         Some(match v {
             1 => Self::Hello,
             2 => Self::Restore,
@@ -173,8 +173,8 @@ impl Kind {
 }
 
 /// The header of every message: what it is, for which step, from whom.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("twinlayer::Header")]
+/// (iceoryx2 carries it as `twinlayer_ipc::ShmHeader`, the same fields.)
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 #[repr(C)]
 pub struct Header {
     /// [`Kind`] as u32.

@@ -11,14 +11,13 @@
 //! - [`request`]: client → orchestrator ([`Command`]).
 //! - [`reply`]: orchestrator → client ([`Reply`]: an [`Answer`] or a [`Refusal`]).
 //! - [`codec`]: the encoding (postcard), and the only module that names it.
-//! - [`ipc`]: the iceoryx2 request-response transport of the bytes.
+//!
+//! How the bytes travel (iceoryx2 request-response) is `twinlayer-control`'s.
 
 pub mod codec;
-pub mod ipc;
 pub mod reply;
 pub mod request;
 
-pub use ipc::{ControlClient, ControlServer};
 pub use reply::{Answer, MemberStatus, Refusal, Reply, Status};
 pub use request::{Command, Join, JoinPart};
 

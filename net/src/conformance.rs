@@ -3,13 +3,14 @@
 
 use std::time::Duration;
 
-use crate::ipc::{IpcEndpoint, Limits, RunBus, create_services};
 use crate::keys::Ephemeral;
-use crate::mailbox::{Mailbox, WaitError};
-use crate::mem::MemBus;
-use crate::msg::{Header, Kind, Member};
-use crate::transport::{Endpoint, OpenError, SendError};
 use crate::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
+use twinlayer_ipc::{IpcEndpoint, Limits, RunBus, create_services};
+use twinlayer_wire::mailbox::{Mailbox, WaitError};
+use twinlayer_wire::mem::MemBus;
+use twinlayer_wire::msg::{Header, Kind, Member};
+use twinlayer_wire::protocol::Ring;
+use twinlayer_wire::transport::{Endpoint, OpenError, SendError};
 
 const SHORT: Duration = Duration::from_millis(50);
 
@@ -24,7 +25,7 @@ trait Fabric {
 struct Mem(MemBus);
 
 impl Fabric for Mem {
-    type E = crate::mem::MemEndpoint;
+    type E = twinlayer_wire::mem::MemEndpoint;
     fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
         members.iter().map(|&m| self.0.endpoint(m, 0)).collect()
     }
@@ -37,7 +38,7 @@ impl Fabric for Mem {
 /// An iceoryx2 run of its own per test; its files are removed on drop.
 struct Ipc {
     bus: RunBus,
-    _services: Option<crate::ipc::Services>,
+    _services: Option<twinlayer_ipc::Services>,
     _creator: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
 }
 
@@ -124,7 +125,7 @@ impl Fabric for Zenoh {
 
     fn inject(&mut self, from: &mut Self::E, to: Member, header: Header, payload: &[f64]) {
         let mut bytes = Vec::new();
-        crate::zenoh::encode(&header, payload, &mut bytes);
+        twinlayer_wire::bytes::encode(&header, payload, &mut bytes);
         from.send_bytes(to, &bytes).unwrap();
     }
 }
@@ -142,7 +143,7 @@ impl Drop for Zenoh {
 /// member, and some stay on one host. Every send rings, as for members
 /// beside a gateway.
 struct Gateways {
-    hosts: Vec<(RunBus, Option<crate::ipc::Services>, Option<crate::gateway::Gateway>)>,
+    hosts: Vec<(RunBus, Option<twinlayer_ipc::Services>, Option<crate::gateway::Gateway>)>,
     endpoint: String,
     keys: Ephemeral,
     key: String,
@@ -219,7 +220,7 @@ impl Fabric for Gateways {
             .enumerate()
             .map(|(i, &m)| {
                 let bus = &self.hosts[host_of(i)].0;
-                IpcEndpoint::open(bus.node(m).unwrap(), m, 0, 64).unwrap().ringing(crate::ipc::Ringing::Always)
+                IpcEndpoint::open(bus.node(m).unwrap(), m, 0, 64).unwrap().placed(twinlayer_ipc::Placement::Alone)
             })
             .collect()
     }
@@ -306,14 +307,17 @@ fn resend_replays_the_history<F: Fabric>(f: &mut F) {
     let (mut eo, ea, mut eb) = (eps.remove(0), eps.remove(0), eps.remove(0));
     let mut ma = Mailbox::new(ea, SHORT);
     ma.send(b, Kind::Delivery, 1, &[1.0]).unwrap();
-    ma.send_quiet(b, Kind::Delivery, 2, &[2.0]).unwrap();
+    ma.send_as(Ring::Quiet, b, Kind::Delivery, 2, &[2.0]).unwrap();
     for _ in 0..2 {
         eb.recv(Duration::from_secs(2)).unwrap().expect("original");
     }
     // twin-1 was respawned for step 2: the attacker resends what it sent for k ≥ 2.
     let mut resend = Vec::new();
     // (Its incarnation stays 0 here: the endpoints are all incarnation 0's.)
-    crate::wire::Payload::encode(&crate::wire::Resend { member: b, incarnation: 0 }, &mut resend);
+    twinlayer_wire::payload::Payload::encode(
+        &twinlayer_wire::payload::Resend { member: b, incarnation: 0 },
+        &mut resend,
+    );
     eo.send(a, Kind::Resend, 2, &resend).unwrap();
     eo.send(a, Kind::Tick, 3, &[]).unwrap();
     ma.wait(Kind::Tick, Some(o), 3, &mut || true).unwrap();
@@ -380,7 +384,10 @@ fn earlier_incarnations_are_fenced<F: Fabric>(f: &mut F) {
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 8, 0), &[0.8]);
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 1, 8, 0), &[1.8]);
     let mut resend = Vec::new();
-    crate::wire::Payload::encode(&crate::wire::Resend { member: a, incarnation: 1 }, &mut resend);
+    twinlayer_wire::payload::Payload::encode(
+        &twinlayer_wire::payload::Resend { member: a, incarnation: 1 },
+        &mut resend,
+    );
     eo.send(b, Kind::Resend, 6, &resend).unwrap();
     eo.send(b, Kind::Tick, 6, &[]).unwrap();
     mb.wait(Kind::Tick, Some(o), 6, &mut || true).unwrap();
@@ -489,7 +496,7 @@ fn counted_messages_wake_their_receiver_and_none_is_lost() {
                     if t.kind == Kind::Stop {
                         return;
                     }
-                    ep.send_counted(Member::ORCHESTRATOR, Kind::Done, t.k, &[t.k as f64]).unwrap();
+                    ep.send_as(Ring::Counted, Member::ORCHESTRATOR, Kind::Done, t.k, &[t.k as f64]).unwrap();
                 }
             })
         })
@@ -528,7 +535,7 @@ fn zenoh_skips_bytes_that_are_no_message() {
     let (mut ea, mut eb) = (eps.remove(0), eps.remove(0));
     ea.send_bytes(b, &[1, 2, 3]).unwrap();
     let mut ragged = Vec::new();
-    crate::zenoh::encode(&Header::new(Kind::Tick, a, 0, 1, 0), &[1.0], &mut ragged);
+    twinlayer_wire::bytes::encode(&Header::new(Kind::Tick, a, 0, 1, 0), &[1.0], &mut ragged);
     ragged.push(0);
     ea.send_bytes(b, &ragged).unwrap();
     ea.send(b, Kind::LeaderOutput, 2, &[0.25]).unwrap();
@@ -577,7 +584,7 @@ fn gateways_follow_a_member_to_another_host() {
     f.hosts[0].2.as_ref().unwrap().add(&[z]).unwrap();
     f.hosts[1].2.as_ref().unwrap().add(&[z]).unwrap();
     f.hosts[1].2.as_ref().unwrap().here(z, 0).unwrap();
-    let mut ez = IpcEndpoint::open(bus_b.node(z).unwrap(), z, 0, 64).unwrap().ringing(crate::ipc::Ringing::Always);
+    let mut ez = IpcEndpoint::open(bus_b.node(z).unwrap(), z, 0, 64).unwrap().placed(twinlayer_ipc::Placement::Alone);
     assert!(f.hosts[1].2.as_ref().unwrap().reaches(x, 1, Duration::from_secs(10)));
     ez.send(x, Kind::Command, 3, &[3.0]).unwrap();
     let m = new_x.recv(Duration::from_secs(5)).unwrap().expect("from host b");
@@ -615,7 +622,7 @@ fn an_inbox_held_by_dead_processes_is_cleaned_and_opened() {
     let creator = f.bus.node(Member::ORCHESTRATOR).unwrap();
     let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
     let services = create_services(&creator, &[x], limits).unwrap();
-    for _ in 0..crate::ipc::SUBSCRIBERS {
+    for _ in 0..twinlayer_ipc::SUBSCRIBERS {
         let status = std::process::Command::new(std::env::current_exe().unwrap())
             .args(["--exact", "conformance::an_inbox_held_by_dead_processes_is_cleaned_and_opened", "--nocapture"])
             .env(CHILD, f.bus.run_id())

@@ -16,8 +16,7 @@
 //! private key another user may read (or that is not this user's) is
 //! refused, as OpenSSH refuses such keys.
 
-use std::io::Write as _;
-use std::os::unix::fs::{DirBuilderExt as _, MetadataExt as _, OpenOptionsExt as _};
+use std::os::unix::fs::{DirBuilderExt as _, MetadataExt as _};
 use std::path::{Path, PathBuf};
 
 use rcgen::{
@@ -152,22 +151,8 @@ fn private_dir(dir: &Path) -> Result<(), KeysError> {
     std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700)).map_err(io(dir))
 }
 
-/// Writes `text` to a new file `path`, mode 0600, never through a link nor
-/// over an existing file, and syncs it (the keys here, the runs' folder's
-/// secret in [`crate::ipc`]).
-pub(crate) fn write_private(path: &Path, text: &str) -> std::io::Result<()> {
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .custom_flags(libc::O_NOFOLLOW)
-        .open(path)?;
-    f.write_all(text.as_bytes())?;
-    f.sync_all()
-}
-
 fn write_new(path: &Path, text: &str) -> Result<(), KeysError> {
-    write_private(path, text).map_err(|e| match e.kind() {
+    twinlayer_ipc::private::write_private(path, text).map_err(|e| match e.kind() {
         std::io::ErrorKind::AlreadyExists => KeysError::Exists(path.to_owned()),
         _ => KeysError::Io { path: path.to_owned(), source: e },
     })

@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use crate::msg::{Kind, Member, Message};
+use crate::protocol::Ring;
 
 /// The transport's own error, kept as the source of ours.
 pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
@@ -162,26 +163,19 @@ pub trait Endpoint {
     /// Who this endpoint is.
     fn me(&self) -> Member;
 
-    /// Sends a message of `kind` for step `k` to `to`'s inbox and rings its bell.
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError>;
+    /// Sends a message of `kind` for step `k` to `to`'s inbox, ringing
+    /// its receiver as `ring` says ([`crate::protocol`] decides which).
+    /// [`Ring::Quiet`] saves a wake-up, the dominant cost of a step
+    /// (DESIGN.md §8); a transport without quiet or counted sends rings
+    /// every one.
+    fn send_as(&mut self, ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError>;
 
-    /// Sends without ringing: for a message that is causally before another
-    /// one that rings the same receiver (or whose receiver is woken by it), so
-    /// that the receiver finds it when it wakes for the other. Saves a
-    /// wake-up, the dominant cost of a step (DESIGN.md §8).
-    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.send(to, kind, k, payload)
+    /// Sends a message that rings its receiver at once.
+    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        self.send_as(Ring::Now, to, kind, k, payload)
     }
 
-    /// Sends a message that rings its receiver only if it completes what
-    /// the receiver awaits ([`Endpoint::expect`]): the dones of a step,
-    /// of which only the last wakes the orchestrator. A transport without
-    /// counting rings every one.
-    fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.send(to, kind, k, payload)
-    }
-
-    /// This endpoint awaits `n` more counted messages ([`Endpoint::send_counted`]):
+    /// This endpoint awaits `n` more counted messages ([`Ring::Counted`]):
     /// its waits may sleep until the last of them (or any message that
     /// rings) arrives. 0, the default, wakes it for each.
     fn expect(&mut self, n: usize) {

@@ -14,6 +14,7 @@ use iceoryx2::port::listener::{Listener, ListenerCreateError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::prelude::{
     CallbackProgression, Config, FileName, NodeName, Path, SemanticString, ServiceName, SignalHandlingMode, ipc,
     ipc_threadsafe,
@@ -22,8 +23,9 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::doorbell::{Doorbell, Woken};
-use crate::msg::{Header, Kind, Member, Message};
-use crate::transport::{Endpoint, OpenError, RecvError, SendError, cause};
+use twinlayer_wire::msg::{Header, Kind, Member, Message};
+pub use twinlayer_wire::protocol::{Placement, Ring};
+use twinlayer_wire::transport::{Endpoint, OpenError, RecvError, SendError, cause};
 
 /// The folder under which every run of this user keeps its iceoryx2 files
 /// other than shared memory: the folder named by [`crate::registry::ROOT_ENV`]
@@ -86,13 +88,41 @@ pub fn host_run_id(run_id: &str, host: &str) -> String {
     format!("{run_id}@{host}")
 }
 
+/// The header of a message as iceoryx2 carries it, zero-copy: the fields
+/// of [`Header`] (which knows no transport), in its order.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("twinlayer::Header")]
+#[repr(C)]
+pub struct ShmHeader {
+    kind: u32,
+    role: u32,
+    id: u32,
+    incarnation: u32,
+    k: u64,
+    epoch: u64,
+}
+
+impl From<Header> for ShmHeader {
+    fn from(h: Header) -> Self {
+        let Header { kind, role, id, incarnation, k, epoch } = h;
+        Self { kind, role, id, incarnation, k, epoch }
+    }
+}
+
+impl From<ShmHeader> for Header {
+    fn from(h: ShmHeader) -> Self {
+        let ShmHeader { kind, role, id, incarnation, k, epoch } = h;
+        Self { kind, role, id, incarnation, k, epoch }
+    }
+}
+
 /// Where shared memory files appear.
 pub const SHM: &str = "/dev/shm";
 
 /// A process's node in a run (its iceoryx2 handle).
 pub type RunNode = Node<ipc::Service>;
 
-type Inbox<S = ipc::Service> = publish_subscribe::PortFactory<S, [f64], Header>;
+type Inbox<S = ipc::Service> = publish_subscribe::PortFactory<S, [f64], ShmHeader>;
 type Bell<S = ipc::Service> = event::PortFactory<S>;
 
 /// How much of iceoryx2's own log reaches tracing: errors only by default
@@ -231,7 +261,7 @@ impl RunBus {
     /// A node whose ports may be shared between threads (the same shared
     /// memory as [`RunBus::node`]'s; only the process-local handles differ):
     /// a gateway's, whose Zenoh callbacks publish into members' inboxes.
-    pub(crate) fn threadsafe_node(&self, name: &str) -> Result<Node<ipc_threadsafe::Service>, OpenError> {
+    pub fn threadsafe_node(&self, name: &str) -> Result<Node<ipc_threadsafe::Service>, OpenError> {
         self.node_of(name)
     }
 
@@ -405,7 +435,7 @@ fn salt(base: &std::path::Path) -> Result<String, std::io::Error> {
             std::fs::File::open("/dev/urandom")?.read_exact(&mut bytes)?;
             let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
             let tmp = base.join(format!(".{SALT}.{}.tmp", std::process::id()));
-            crate::keys::write_private(&tmp, &hex)?;
+            crate::private::write_private(&tmp, &hex)?;
             // Published whole, and only if no other process was first.
             let linked = std::fs::hard_link(&tmp, &path);
             let _ = std::fs::remove_file(&tmp);
@@ -471,7 +501,7 @@ fn service_name(member: Member, what: &'static str, name: &str) -> Result<Servic
 
 /// Receivers an inbox (and bell) takes: its member's, and room for dead
 /// incarnations whose ports are not cleaned yet while a new one opens.
-pub(crate) const SUBSCRIBERS: usize = 4;
+pub const SUBSCRIBERS: usize = 4;
 
 /// The services of a run, held by the orchestrator for the run's lifetime.
 pub struct Services {
@@ -483,7 +513,7 @@ pub struct Services {
 /// Creates the inbox, the doorbell and the bell of every member. The
 /// doorbell ([`crate::doorbell`]) is what wakes the member; the bell, an
 /// iceoryx2 event, wakes a gateway that stands in for a member of another
-/// host (`crate::gateway`).
+/// host (`twinlayer_net::gateway`).
 pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Limits) -> Result<Services, OpenError> {
     let mut inboxes = Vec::with_capacity(members.len());
     let mut bells = Vec::with_capacity(members.len());
@@ -495,7 +525,7 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
         inboxes.push(
             node.service_builder(&service_name(m, "inbox", &inbox_name(config, m)?)?)
                 .publish_subscribe::<[f64]>()
-                .user_header::<Header>()
+                .user_header::<ShmHeader>()
                 .max_publishers(limits.senders)
                 .max_subscribers(SUBSCRIBERS)
                 .max_nodes(limits.nodes)
@@ -518,20 +548,9 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
     Ok(Services { _inboxes: inboxes, _bells: bells, _doorbells: doorbells })
 }
 
-/// How a published message wakes its receiver.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Ring {
-    /// Not at all: something causally later wakes it ([`Endpoint::send_quiet`]).
-    Quiet,
-    /// Only if it is the last of those the receiver awaits ([`Endpoint::send_counted`]).
-    Counted,
-    /// At once.
-    Now,
-}
-
 /// The ports to one member's inbox, doorbell and bell.
-pub(crate) struct Peer<S: iceoryx2::service::Service = ipc::Service> {
-    publisher: Publisher<S, [f64], Header>,
+pub struct Peer<S: iceoryx2::service::Service = ipc::Service> {
+    publisher: Publisher<S, [f64], ShmHeader>,
     doorbell: Doorbell,
     notifier: Notifier<S>,
     _services: (Inbox<S>, Bell<S>),
@@ -540,7 +559,7 @@ pub(crate) struct Peer<S: iceoryx2::service::Service = ipc::Service> {
 impl<S: iceoryx2::service::Service> Peer<S> {
     /// Opens a publisher (for payloads of up to `max_len` values) and a
     /// notifier to `to` on `node`.
-    pub(crate) fn open(node: &Node<S>, to: Member, max_len: usize) -> Result<Self, OpenError> {
+    pub fn open(node: &Node<S>, to: Member, max_len: usize) -> Result<Self, OpenError> {
         let services = open_services(node, to)?;
         let err = |what, source| OpenError::Service { what, member: to, source };
         let publisher = services
@@ -557,9 +576,9 @@ impl<S: iceoryx2::service::Service> Peer<S> {
     /// Publishes `header` and `payload` as they are, then rings as `ring`
     /// says: the doorbell, which wakes the member, and the bell if a
     /// gateway stands in for it (it is on another host; the doorbell says so).
-    pub(crate) fn publish(&self, header: Header, payload: &[f64], ring: Ring) -> Result<(), crate::transport::Cause> {
+    pub fn publish(&self, header: Header, payload: &[f64], ring: Ring) -> Result<(), twinlayer_wire::transport::Cause> {
         let mut sample = self.publisher.loan_slice_uninit(payload.len()).map_err(cause)?;
-        *sample.user_header_mut() = header;
+        *sample.user_header_mut() = header.into();
         sample.write_from_slice(payload).send().map_err(cause)?;
         match ring {
             Ring::Quiet => return Ok(()),
@@ -575,16 +594,18 @@ impl<S: iceoryx2::service::Service> Peer<S> {
 
 /// The receiving ports of one member's inbox and bell: a gateway's, standing
 /// in for a member of another host.
-pub(crate) struct Own {
-    pub(crate) subscriber: Subscriber<ipc::Service, [f64], Header>,
-    pub(crate) listener: Listener<ipc::Service>,
+pub struct Own {
+    /// What is published to the member.
+    pub subscriber: Subscriber<ipc::Service, [f64], ShmHeader>,
+    /// Its bell, rung for what is published to it while it is elsewhere.
+    pub listener: Listener<ipc::Service>,
     _services: (Inbox, Bell),
     _stand_in: crate::doorbell::StandIn,
 }
 
 /// The receiving side of one member's own endpoint: its inbox and doorbell.
 struct Inboxed {
-    subscriber: Subscriber<ipc::Service, [f64], Header>,
+    subscriber: Subscriber<ipc::Service, [f64], ShmHeader>,
     doorbell: Doorbell,
     _inbox: Inbox,
 }
@@ -605,7 +626,7 @@ impl Inboxed {
 
 impl Own {
     /// Opens a subscriber to `m`'s inbox and a listener to its bell on `node`.
-    pub(crate) fn open(node: &Node<ipc::Service>, m: Member) -> Result<Self, OpenError> {
+    pub fn open(node: &Node<ipc::Service>, m: Member) -> Result<Self, OpenError> {
         let services = open_services(node, m)?;
         // Before subscribing: what is published from then on rings the bell too.
         let stand_in = open_doorbell(node.config(), m)?.stand_in();
@@ -623,27 +644,6 @@ impl Own {
     }
 }
 
-/// When a send rings its receiver at once although the sender asked for a
-/// quiet or counted one ([`Endpoint::send_quiet`], [`Endpoint::send_counted`]).
-/// A quiet message relies on a later one to the same receiver, or to
-/// whoever wakes it; a host's gateway (`crate::gateway`) forwards only what
-/// a ring woke it for, counts nothing, and the later message may cross on
-/// another host's. So a member beside a gateway on a host of its own rings
-/// every send; the clock rings what goes to members on other hosts; the
-/// members on the orchestrator's host stay as asked, since their quiet
-/// messages go only to the adversary (and the clock's ringing tick to it
-/// follows each) and their counted ones only to the clock.
-#[derive(Debug, Clone, Default)]
-pub enum Ringing {
-    /// Quiet where asked (one host).
-    #[default]
-    AsAsked,
-    /// Every send rings.
-    Always,
-    /// Sends to these members ring (they are on other hosts).
-    To(std::sync::Arc<std::sync::RwLock<std::collections::BTreeSet<Member>>>),
-}
-
 /// The ports to an endpoint's peers, found by member without hashing:
 /// the orchestrator, the leader, the adversary, then each follower's twin
 /// and agent by id, in a vector (ids beyond [`Peers::DENSE`] in a list).
@@ -658,7 +658,7 @@ impl Peers {
     const DENSE: u32 = 4096;
 
     fn slot(m: Member) -> Option<usize> {
-        use crate::msg::Role;
+        use twinlayer_wire::msg::Role;
         let follower = |offset: usize| (1..=Self::DENSE).contains(&m.id).then(|| 3 + 2 * (m.id as usize - 1) + offset);
         match m.role {
             Role::Orchestrator => Some(0),
@@ -692,7 +692,7 @@ impl Peers {
 /// The next well-formed message in `subscriber`'s inbox (malformed ones are
 /// counted in `malformed`, logged as `me`'s, and skipped).
 fn take(
-    subscriber: &Subscriber<ipc::Service, [f64], Header>,
+    subscriber: &Subscriber<ipc::Service, [f64], ShmHeader>,
     malformed: &mut u64,
     me: Member,
 ) -> Result<Option<Message>, RecvError> {
@@ -700,7 +700,7 @@ fn take(
         let Some(sample) = subscriber.receive().map_err(|e| RecvError::Failed(cause(e)))? else {
             return Ok(None);
         };
-        match sample.user_header().message(sample.payload()) {
+        match Header::from(*sample.user_header()).message(sample.payload()) {
             Ok(m) => return Ok(Some(m)),
             Err(e) => {
                 *malformed += 1;
@@ -717,7 +717,7 @@ pub struct IpcEndpoint {
     max_len: usize,
     peers: Peers,
     own: Inboxed,
-    ringing: Ringing,
+    placement: Placement,
     malformed: u64,
     epoch: u64,
     /// Counted messages this endpoint awaits ([`Endpoint::expect`]).
@@ -728,7 +728,8 @@ pub struct IpcEndpoint {
     node: Node<ipc::Service>,
 }
 
-pub(crate) fn open_services<S: iceoryx2::service::Service>(
+/// Opens the inbox and bell services of `m` on `node` (the orchestrator made them).
+pub fn open_services<S: iceoryx2::service::Service>(
     node: &Node<S>,
     m: Member,
 ) -> Result<(Inbox<S>, Bell<S>), OpenError> {
@@ -736,7 +737,7 @@ pub(crate) fn open_services<S: iceoryx2::service::Service>(
     let inbox = node
         .service_builder(&service_name(m, "inbox", &inbox_name(node.config(), m)?)?)
         .publish_subscribe::<[f64]>()
-        .user_header::<Header>()
+        .user_header::<ShmHeader>()
         .open()
         .map_err(|e| match e {
             PublishSubscribeOpenError::DoesNotExist => OpenError::NoSuchMember(m),
@@ -761,7 +762,7 @@ impl IpcEndpoint {
             max_len,
             peers: Peers::default(),
             own,
-            ringing: Ringing::AsAsked,
+            placement: Placement::Here,
             malformed: 0,
             epoch: 0,
             expected: 0,
@@ -790,9 +791,10 @@ impl IpcEndpoint {
         &self.own.doorbell
     }
 
-    /// Sets when a quiet send rings nonetheless (see [`Ringing`]).
-    pub fn ringing(mut self, ringing: Ringing) -> Self {
-        self.ringing = ringing;
+    /// Says where this endpoint's process runs, which makes some of its
+    /// quiet or counted sends ring ([`Placement`]).
+    pub fn placed(mut self, placement: Placement) -> Self {
+        self.placement = placement;
         self
     }
 
@@ -825,16 +827,8 @@ impl Endpoint for IpcEndpoint {
         self.me
     }
 
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.publish(to, kind, k, payload, Ring::Now)
-    }
-
-    fn send_quiet(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.publish(to, kind, k, payload, Ring::Quiet)
-    }
-
-    fn send_counted(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
-        self.publish(to, kind, k, payload, Ring::Counted)
+    fn send_as(&mut self, ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        self.publish(to, kind, k, payload, ring)
     }
 
     fn expect(&mut self, n: usize) {
@@ -882,22 +876,15 @@ impl Endpoint for IpcEndpoint {
 impl IpcEndpoint {
     /// Publishes `header` and `payload` as they are, unchecked: what a broken
     /// or hostile sender could put into an inbox (the conformance tests).
-    #[cfg(test)]
-    pub(crate) fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), SendError> {
+    #[cfg(any(test, feature = "hostile"))]
+    pub fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), SendError> {
         let peer = self.peer(to)?;
         peer.publish(header, payload, Ring::Now).map_err(|source| SendError::Failed { kind: Kind::Tick, to, source })
     }
 
     fn publish(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64], ring: Ring) -> Result<(), SendError> {
         let header = Header::new(kind, self.me, self.incarnation, k, self.epoch);
-        // What goes to a gateway (or may: from a host of its own) rings at
-        // once: the gateway forwards what it is woken for, and counts nothing.
-        let proxied = match &self.ringing {
-            Ringing::AsAsked => false,
-            Ringing::Always => true,
-            Ringing::To(remote) => remote.read().is_ok_and(|r| r.contains(&to)),
-        };
-        let ring = if proxied { Ring::Now } else { ring };
+        let ring = self.placement.ring(ring, to);
         let peer = self.peer(to)?;
         peer.publish(header, payload, ring).map_err(|source| SendError::Failed { kind, to, source })
     }

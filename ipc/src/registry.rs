@@ -1,6 +1,6 @@
 //! The running systems of this user (DESIGN.md §4): each orchestrator writes
 //! a [`RunInfo`] into its run's private folder under the runs' root
-//! ([`crate::ipc::root_base`]), owner-only like the run's shared memory, so
+//! ([`crate::root_base`]), owner-only like the run's shared memory, so
 //! only the user who started a run finds it. `twinlayer ctl`, the monitor and
 //! a hand-started joiner find runs here, by run id, folder name or path.
 //!
@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::ipc::{RunBus, root_base};
+use crate::{RunBus, root_base};
 
 /// Environment variable that moves the runs' root folder (default
 /// `/tmp/twinlayer-<uid>`). Runs under different roots never see each other.

@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::msg::{Header, Kind, Member, Message};
+use crate::protocol::Ring;
 use crate::transport::{Endpoint, OpenError, RecvError, SendError};
 
 /// Every member's inbox: `None` while no endpoint receives it (not started
@@ -82,7 +83,7 @@ impl Endpoint for MemEndpoint {
         self.me
     }
 
-    fn send(&mut self, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+    fn send_as(&mut self, _ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         if self.is_killed() {
             return Err(SendError::Killed { kind, to });
         }

@@ -21,7 +21,7 @@
 //!   memory: a 1 MiB reply grew the server's to 48 chunks of 2 MiB, hence the
 //!   256 KiB limit).
 //! - A killed server (`kill -9` of the orchestrator) still looks connected
-//!   until its dead node is cleaned ([`crate::ipc::RunBus::clean_dead_nodes`]):
+//!   until its dead node is cleaned ([`twinlayer_ipc::RunBus::clean_dead_nodes`]):
 //!   calls time out until then and give [`CallError::NotRunning`] after. A
 //!   killed client keeps one of the [`MAX_CLIENTS`] slots until the same
 //!   clean-up.
@@ -39,7 +39,7 @@ use iceoryx2::service::builder::request_response::{RequestResponseCreateError, R
 use iceoryx2::service::port_factory::client::ClientCreateError;
 use iceoryx2::service::port_factory::request_response;
 
-use crate::transport::{CallError, cause};
+use twinlayer_wire::transport::{CallError, cause};
 
 /// The control service's name, under the run's prefix.
 pub const SERVICE: &str = "twinlayer/control";
@@ -230,8 +230,8 @@ mod tests {
     use std::thread::JoinHandle;
 
     use super::*;
-    use crate::ipc::RunBus;
-    use crate::msg::Member;
+    use twinlayer_ipc::RunBus;
+    use twinlayer_wire::msg::Member;
 
     const LONG: Duration = Duration::from_secs(10);
 
@@ -530,7 +530,7 @@ mod tests {
         let run = Run::new("killed");
         let child = Child(
             std::process::Command::new(std::env::current_exe().unwrap())
-                .args(["--exact", "control::ipc::tests::a_killed_server_times_out", "--nocapture"])
+                .args(["--exact", "tests::a_killed_server_times_out", "--nocapture"])
                 .env(CHILD_SERVER, run.bus.run_id())
                 .stdout(std::process::Stdio::null())
                 .spawn()

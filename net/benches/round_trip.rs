@@ -10,11 +10,11 @@
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use twinlayer_bus::keys::Ephemeral;
-use twinlayer_bus::mem::MemBus;
-use twinlayer_bus::msg::{Kind, Member};
-use twinlayer_bus::transport::Endpoint;
-use twinlayer_bus::zenoh::{Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint};
+use twinlayer_net::keys::Ephemeral;
+use twinlayer_net::zenoh::{Mode, Security, ZenohBus, ZenohConfig, ZenohEndpoint};
+use twinlayer_wire::mem::MemBus;
+use twinlayer_wire::msg::{Kind, Member};
+use twinlayer_wire::transport::Endpoint;
 
 const WAIT: Duration = Duration::from_secs(5);
 

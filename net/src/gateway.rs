@@ -31,10 +31,11 @@ use iceoryx2::waitset::WaitSetGuard;
 use zenoh::Wait as _;
 use zenoh::qos::CongestionControl;
 
-use crate::ipc::{Own, Peer, RunBus, RunNode};
-use crate::msg::Member;
-use crate::transport::{Cause, OpenError, cause};
-use crate::zenoh::{ZenohBus, ZenohConfig, decode_raw, encode};
+use crate::zenoh::{ZenohBus, ZenohConfig};
+use twinlayer_ipc::{Own, Peer, RunBus, RunNode};
+use twinlayer_wire::bytes::{decode_raw, encode};
+use twinlayer_wire::msg::Member;
+use twinlayer_wire::transport::{Cause, OpenError, cause};
 
 /// How long a change of the routes may take before it is an error.
 const APPLY: Duration = Duration::from_secs(5);
@@ -164,7 +165,7 @@ impl Deliveries {
                 }
             },
         };
-        if let Err(e) = port.publish(header, &payload, crate::ipc::Ring::Now) {
+        if let Err(e) = port.publish(header, &payload, twinlayer_ipc::Ring::Now) {
             tracing::warn!(member = %to, "gateway: cannot deliver: {e}");
         }
     }
@@ -482,7 +483,7 @@ fn forward(bus: &RunBus, net: &ZenohBus, shared: &Shared) -> Result<(), Cause> {
                 let _ = proxy.own.listener.try_wait(|_| {});
                 let Some((_, publisher)) = &proxy.to else { continue };
                 while let Some(sample) = proxy.own.subscriber.receive().map_err(cause)? {
-                    encode(sample.user_header(), sample.payload(), &mut bytes);
+                    encode(&(*sample.user_header()).into(), sample.payload(), &mut bytes);
                     if let Err(e) = publisher.put(bytes.clone()).wait() {
                         tracing::warn!(member = %m, "gateway: cannot forward: {e}");
                     }
