@@ -72,6 +72,8 @@ pub fn exit_code_of(err: &anyhow::Error) -> Exit {
     let usage = |e: &(dyn std::error::Error + 'static)| {
         e.is::<twinlayer_core::scenario::ScenarioError>()
             || e.is::<Invalid>()
+            || e.is::<twinlayer_orchestrator::cpus::CpusError>()
+            || e.is::<twinlayer_orchestrator::host::PlacementError>()
             || e.downcast_ref::<twinlayer_report::ReportError>().is_some_and(|r| r.is_usage())
             || e.downcast_ref::<twinlayer_ipc::registry::FindError>().is_some_and(|f| f.is_usage())
     };

@@ -66,12 +66,7 @@ pub fn run<S: Supervisor>(
     sup.publish(0, scenario)?;
     let peers: Vec<Member> = members[1..].to_vec();
     let started = Instant::now();
-    for &m in &peers {
-        if let Err(e) = sup.start(m, Start { incarnation: 0, epoch: 0, window: opts.window }) {
-            sup.reap(&peers, Duration::ZERO);
-            return Err(e);
-        }
-    }
+    start_all(sup, &peers, opts.window)?;
     info!(members = peers.len() + 1, "started");
     let mut drive = Drive {
         current: scenario.clone(),
@@ -100,19 +95,19 @@ pub fn run<S: Supervisor>(
     if stale > 0 {
         debug!(messages = stale, "late or duplicate messages dropped");
     }
-    let breakdown = match &r.ending {
-        Ending::Breakdown(b) => Some(b.clone()),
-        _ => None,
-    };
-    Ok(Outcome {
-        out: recorder.finish(breakdown),
-        ending: r.ending,
-        members,
-        startup: r.startup,
-        stepping: r.stepping,
-        wakeups: r.wakeups,
-        fault_times,
-    })
+    Ok(r.outcome(recorder, members, fault_times))
+}
+
+/// Starts the first incarnation of every one of `peers`; if one cannot be
+/// started, the others are reaped.
+fn start_all<S: Supervisor>(sup: &mut S, peers: &[Member], window: u64) -> Result<(), EngineError> {
+    for &m in peers {
+        if let Err(e) = sup.start(m, Start { incarnation: 0, epoch: 0, window }) {
+            sup.reap(peers, Duration::ZERO);
+            return Err(e);
+        }
+    }
+    Ok(())
 }
 
 /// The outcome of a run whose initial state breaks down: nothing was started.
@@ -181,6 +176,27 @@ struct Driven {
     startup: Duration,
     stepping: Duration,
     wakeups: u64,
+}
+
+impl Driven {
+    /// The run's outcome: the record `recorder` finishes (with the
+    /// breakdown that ended it, if one did), `members` that took part and
+    /// the faults' times.
+    fn outcome(self, recorder: Recorder, members: usize, fault_times: FaultTimes) -> Outcome {
+        let breakdown = match &self.ending {
+            Ending::Breakdown(b) => Some(b.clone()),
+            _ => None,
+        };
+        Outcome {
+            out: recorder.finish(breakdown),
+            ending: self.ending,
+            members,
+            startup: self.startup,
+            stepping: self.stepping,
+            wakeups: self.wakeups,
+            fault_times,
+        }
+    }
 }
 
 /// How one step went.
@@ -359,6 +375,7 @@ impl<S: Supervisor> Drive<'_, S> {
     /// Waits for a hello from each of `waiting`. A member that dies meanwhile
     /// is started again (each at most twice, and it joins `restarted`);
     /// anything else ends the run, `what` saying what was going on.
+    // Long by design: every way a wait for hellos can end, handled in one place and in order.
     pub(crate) fn await_hellos(
         &mut self,
         mut waiting: Vec<Member>,
@@ -374,7 +391,10 @@ impl<S: Supervisor> Drive<'_, S> {
         while !waiting.is_empty() {
             // A process started by hand may open its inbox only after the
             // Reload that admits it was sent: it is sent again until it answers.
-            let external: Vec<Member> = waiting.iter().copied().filter(|m| self.sup.is_external(*m)).collect();
+            let external: Vec<Member> = match self.sup.joiners() {
+                Some(j) => waiting.iter().copied().filter(|m| j.is_external(*m)).collect(),
+                None => Vec::new(),
+            };
             let until = if external.is_empty() { deadline } else { deadline.min(Instant::now() + JOINER_NUDGE) };
             let why = match self.hello(&waiting, until, &format!("{what}: a member did not start"))? {
                 Ok(m) => {
@@ -532,11 +552,11 @@ impl<S: Supervisor> Drive<'_, S> {
         driven.startup = started.elapsed();
         info!(ms = driven.startup.as_millis() as u64, "every member is up");
         recorder.record(&state);
-        let switches_before = self.sup.wakeups();
+        let switches_before = self.wakeups();
         let clock = Instant::now();
         driven.ending = self.steps(state, recorder)?;
         driven.stepping = clock.elapsed();
-        driven.wakeups = self.sup.wakeups().saturating_sub(switches_before);
+        driven.wakeups = self.wakeups().saturating_sub(switches_before);
         Ok(driven)
     }
 
@@ -545,7 +565,8 @@ impl<S: Supervisor> Drive<'_, S> {
         let steps = self.current.steps;
         let mut granted = 0;
         self.live.pace = (Instant::now(), 1);
-        let mut trial = Trial::new(self.sup.cpu_placements(), steps, self.opts.rate.is_some());
+        let placements = self.sup.cpus().map_or(1, |c| c.placements());
+        let mut trial = Trial::new(placements, steps, self.opts.rate.is_some());
         for k in 1..=steps {
             // The boundary before step k: control requests, changes due, pause, pace.
             if let Boundary::End(e) = self.boundary(k, granted, &mut state, recorder)? {
@@ -571,15 +592,18 @@ impl<S: Supervisor> Drive<'_, S> {
             if let Some(e) = recorder.journal_error() {
                 return Ok(Ending::Fault(format!("the record cannot be written: {e}")));
             }
-            if let Some(t) = trial.as_mut() {
+            // A trial is made only of a supervisor's placements on the CPUs.
+            if let Some(t) = trial.as_mut()
+                && let Some(cpus) = self.sup.cpus()
+            {
                 match t.stepped(k, tick_at.elapsed()) {
                     Tried::Going => {}
-                    Tried::Next(i) => self.sup.use_cpus(i),
+                    Tried::Next(i) => cpus.use_placement(i),
                     Tried::Done(best) => {
                         if best + 1 != t.rates.len() {
-                            self.sup.use_cpus(best);
+                            cpus.use_placement(best);
                         }
-                        self.sup.kept_cpus(best, &t.rates);
+                        cpus.keep_placement(best, &t.rates);
                         trial = None;
                     }
                 }
@@ -655,10 +679,17 @@ impl<S: Supervisor> Drive<'_, S> {
         }))
     }
 
+    /// Voluntary context switches of the run's processes so far, where the
+    /// supervisor counts them.
+    fn wakeups(&mut self) -> u64 {
+        self.sup.cpus().map_or(0, |c| c.wakeups())
+    }
+
     /// Records the hosts the supervisor gave up on; returns their members.
     fn note_lost_hosts(&mut self, k: u64, recorder: &mut Recorder) -> Vec<Member> {
         let mut lost = Vec::new();
-        for loss in self.sup.lost_hosts() {
+        let losses = self.sup.hosts().map(|h| h.lost_hosts()).unwrap_or_default();
+        for loss in losses {
             lost.extend(loss.members.iter().copied());
             let members = loss.members.iter().map(Member::to_string).collect();
             recorder

@@ -36,18 +36,36 @@ pub enum Cpus {
     List(Vec<usize>),
 }
 
+/// Why a `--cpus` is refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CpusError {
+    /// A part of the list is neither a CPU number nor a range of them.
+    #[error("`{part}` is not a CPU number or range (say `auto`, `os`, or a list like 0,2-3)")]
+    Syntax {
+        /// The part, as given.
+        part: String,
+    },
+    /// A CPU this process may not run on (its affinity excludes it).
+    #[error("CPU {cpu} is not one this process may run on (it may run on {})", ranges(allowed))]
+    NotAllowed {
+        /// The CPU.
+        cpu: usize,
+        /// The CPUs it may run on.
+        allowed: Vec<usize>,
+    },
+}
+
 impl FromStr for Cpus {
-    type Err = String;
+    type Err = CpusError;
 
     /// `auto`, `os`, or a list of CPUs and ranges: `1`, `0,2`, `0-3`.
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, CpusError> {
         match s.trim() {
             "auto" => return Ok(Self::Auto),
             "os" => return Ok(Self::Os),
             _ => {}
         }
-        let bad =
-            |part: &str| format!("`{part}` is not a CPU number or range (say `auto`, `os`, or a list like 0,2-3)");
+        let bad = |part: &str| CpusError::Syntax { part: part.to_owned() };
         let mut cpus = Vec::new();
         for part in s.split(',').map(str::trim) {
             let (from, to) = match part.split_once('-') {
@@ -72,11 +90,11 @@ impl FromStr for Cpus {
 
 impl Cpus {
     /// Refuses CPUs this process may not run on (before anything is started).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), CpusError> {
         let Self::List(list) = self else { return Ok(()) };
         let allowed = allowed();
         match list.iter().find(|c| !allowed.contains(c)) {
-            Some(c) => Err(format!("CPU {c} is not one this process may run on (it may run on {})", ranges(&allowed))),
+            Some(&cpu) => Err(CpusError::NotAllowed { cpu, allowed }),
             None => Ok(()),
         }
     }
@@ -207,14 +225,14 @@ pub fn crossings(s: &Scenario, plan: &CpuPlan) -> usize {
 }
 
 /// Decides where `s`'s processes run.
-pub fn plan(s: &Scenario, cpus: &Cpus) -> Result<CpuPlan, String> {
+pub fn plan(s: &Scenario, cpus: &Cpus) -> Result<CpuPlan, CpusError> {
     Ok(candidates(s, cpus)?.swap_remove(0))
 }
 
 /// The placements to try for `s`, the predicted best first: one but for
 /// `--cpus auto` on more than one CPU, where the clock times both (one CPU,
 /// spread) and keeps the faster.
-pub fn candidates(s: &Scenario, cpus: &Cpus) -> Result<Vec<CpuPlan>, String> {
+pub fn candidates(s: &Scenario, cpus: &Cpus) -> Result<Vec<CpuPlan>, CpusError> {
     let allowed = allowed();
     let list = match cpus {
         Cpus::Os => return Ok(vec![CpuPlan::os("where the operating system puts them (--cpus os)")]),
@@ -382,7 +400,7 @@ mod tests {
         assert_eq!("1".parse::<Cpus>(), Ok(Cpus::List(vec![1])));
         assert_eq!("0,2-4,2".parse::<Cpus>(), Ok(Cpus::List(vec![0, 2, 3, 4])));
         for bad in ["", "x", "3-1", "1,,2", "99999"] {
-            let e = bad.parse::<Cpus>().unwrap_err();
+            let e = bad.parse::<Cpus>().unwrap_err().to_string();
             assert!(e.contains("not a CPU number or range"), "{bad}: {e}");
         }
         assert_eq!(ranges(&[5, 0, 1, 2, 3]), "0-3,5");
@@ -424,7 +442,7 @@ mod tests {
     /// Guards the refusal of CPUs the process may not use.
     #[test]
     fn foreign_cpus_are_refused() {
-        let e = plan(&paper(), &Cpus::List(vec![CpuSet::MAX_CPU - 1])).unwrap_err();
+        let e = plan(&paper(), &Cpus::List(vec![CpuSet::MAX_CPU - 1])).unwrap_err().to_string();
         assert!(e.contains("is not one this process may run on"), "{e}");
     }
 }

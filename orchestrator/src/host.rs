@@ -30,14 +30,14 @@ use twinlayer_net::host::{
     HostAnswer, HostExit, HostReply, HostRequest, alive_key, exits_key, orchestrator_key, request_key,
 };
 use twinlayer_net::zenoh::{Mode, Security, ZenohBus, ZenohConfig};
-use twinlayer_wire::control::codec::{decode, encode};
+use twinlayer_wire::control::codec::{DecodeError, decode, encode};
 use twinlayer_wire::msg::Member;
 use twinlayer_wire::transport::OpenError;
 use zenoh::Wait as _;
 
-use crate::EngineError;
 use crate::launch::{Flags, Via};
 use crate::supervisor::Start;
+use crate::{EngineError, chain};
 
 /// Where a host is and which members it takes.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -54,17 +54,31 @@ pub struct HostSpec {
     pub orchestrator: Option<String>,
 }
 
+/// A host's member glob that is not a glob.
+#[derive(Debug, thiserror::Error)]
+#[error("host {host}: `{glob}` is not a glob of member names")]
+pub struct PlacementError {
+    /// The host whose globs it is among.
+    pub host: String,
+    /// The glob, as given.
+    pub glob: String,
+    /// What is wrong with it.
+    #[source]
+    pub source: glob::PatternError,
+}
+
 /// The host of each member that some host claims (the first whose globs
 /// match its name); members no host claims are not in the map.
-pub fn placement(hosts: &[HostSpec], members: &[Member]) -> Result<Vec<(Member, String)>, String> {
+pub fn placement(hosts: &[HostSpec], members: &[Member]) -> Result<Vec<(Member, String)>, PlacementError> {
     let mut placed = Vec::new();
     let patterns: Vec<(String, Vec<glob::Pattern>)> = hosts
         .iter()
         .map(|h| {
-            let p = h.members.iter().map(|g| glob::Pattern::new(g).map_err(|e| format!("host {}: `{g}`: {e}", h.name)));
-            Ok((h.name.clone(), p.collect::<Result<Vec<_>, String>>()?))
+            let bad = |g: &String, source| PlacementError { host: h.name.clone(), glob: g.clone(), source };
+            let p = h.members.iter().map(|g| glob::Pattern::new(g).map_err(|e| bad(g, e)));
+            Ok((h.name.clone(), p.collect::<Result<Vec<_>, _>>()?))
         })
-        .collect::<Result<_, String>>()?;
+        .collect::<Result<_, PlacementError>>()?;
     for &m in members.iter().filter(|&&m| m != Member::ORCHESTRATOR) {
         let name = m.to_string();
         if let Some((host, _)) = patterns.iter().find(|(_, ps)| ps.iter().any(|p| p.matches(&name))) {
@@ -232,11 +246,12 @@ struct Host<'a> {
 }
 
 impl Host<'_> {
+    /// Does what `request` asks; the reply is text for the orchestrator.
     async fn handle(&mut self, request: HostRequest, ended: &mut Receiver, exits: &Exits<'_>) -> HostReply {
         match request {
             HostRequest::Ping => Ok(HostAnswer::Name(self.opts.name.clone())),
             HostRequest::Publish { run, epoch, scenario } => {
-                let bus = self.bus(&run)?;
+                let bus = self.bus(&run).map_err(|e| e.to_string())?;
                 let path = registry::epoch_scenario_path(&bus, epoch);
                 std::fs::create_dir_all(bus.root())
                     .map_err(|e| format!("cannot create {}: {e}", bus.root().display()))?;
@@ -244,31 +259,10 @@ impl Host<'_> {
                 Ok(HostAnswer::Done)
             }
             HostRequest::Open { run, router, members, senders, nodes, max_len, buffer } => {
-                if self.runs.contains_key(&run) {
-                    return Err(format!("run {run} is open here already"));
-                }
-                let members = parse_members(&members)?;
-                let bus = self.bus(&run)?;
-                let key = RunBus::new(&run).map_err(|e| e.to_string())?.key().to_owned();
-                bus.clean_dead_nodes();
-                let node = bus.named_node("host").map_err(|e| e.to_string())?;
-                bus.restrict();
-                let limits = Limits { senders, nodes, max_len, buffer };
-                let services = create_services(&node, &members, limits).map_err(|e| chain(&e))?;
-                let config = ZenohConfig {
-                    mode: Mode::Client,
-                    listen: vec![],
-                    connect: vec![router.clone()],
-                    security: self.opts.security.clone(),
-                };
-                let session = Session::Open { key: key.clone(), config };
-                let gateway = Gateway::start(&bus, session, &members, max_len).map_err(|e| chain(&e))?;
-                info!(%run, %router, members = members.len(), "run open: services and gateway up");
-                self.runs.insert(run, HereRun { key, gateway, services: vec![services], node, bus, limits });
-                Ok(HostAnswer::Done)
+                self.open(run, router, &members, Limits { senders, nodes, max_len, buffer })
             }
             HostRequest::Prepare { run, members } => {
-                let members = parse_members(&members)?;
+                let members: Vec<Member> = members.iter().map(|n| n.parse()).collect::<Result<_, _>>()?;
                 let here = self.runs.get_mut(&run).ok_or_else(|| format!("run {run} is not open here"))?;
                 let limits = here.limits;
                 here.services.push(create_services(&here.node, &members, limits).map_err(|e| chain(&e))?);
@@ -283,38 +277,7 @@ impl Host<'_> {
             }
             HostRequest::Start { run, member, incarnation, epoch, window } => {
                 let m: Member = member.parse()?;
-                // What is left of its earlier incarnation is killed and waited
-                // for (its end reported as that incarnation's), as on the
-                // orchestrator's host: a process still dying could leave half
-                // made what the new one opens.
-                if let Some(old) = self.running.iter_mut().find(|r| r.run == run && r.member == m) {
-                    let gone = old.incarnation;
-                    if let Some(kill) = old.kill.take() {
-                        let _ = kill.send(());
-                    }
-                    let waited = tokio::time::timeout(Duration::from_secs(2), async {
-                        while let Some(end) = ended.recv().await {
-                            let it = end.run == run && end.member == m && end.incarnation == gone;
-                            self.report(end, exits).await;
-                            if it {
-                                break;
-                            }
-                        }
-                    });
-                    if waited.await.is_err() {
-                        warn!(%run, member = %m, "its earlier process did not end within 2 s of SIGKILL");
-                    }
-                }
-                let here = self.runs.get(&run).ok_or_else(|| format!("run {run} is not open here"))?;
-                // The ports of dead incarnations hold slots of the services
-                // until cleaned: freed before the new one opens its own.
-                if incarnation > 0 {
-                    here.bus.clean_dead_nodes();
-                }
-                here.gateway.here(m, incarnation)?;
-                let pid = self.spawn(&run, m, Start { incarnation, epoch, window })?;
-                info!(%run, member = %m, incarnation, pid, "started");
-                Ok(HostAnswer::Pid(pid))
+                self.start(&run, m, Start { incarnation, epoch, window }, ended, exits).await
             }
             HostRequest::Kill { run, member } => {
                 let m: Member = member.parse()?;
@@ -332,20 +295,86 @@ impl Host<'_> {
         }
     }
 
+    /// Makes `run` ready here for `members`: its services, sized by
+    /// `limits`, and this host's gateway, a client of the orchestrator's
+    /// router at `router`.
+    fn open(&mut self, run: String, router: String, members: &[String], limits: Limits) -> HostReply {
+        if self.runs.contains_key(&run) {
+            return Err(format!("run {run} is open here already"));
+        }
+        let members: Vec<Member> = members.iter().map(|n| n.parse()).collect::<Result<_, _>>()?;
+        let bus = self.bus(&run).map_err(|e| e.to_string())?;
+        let key = RunBus::new(&run).map_err(|e| e.to_string())?.key().to_owned();
+        bus.clean_dead_nodes();
+        let node = bus.named_node("host").map_err(|e| e.to_string())?;
+        bus.restrict();
+        let services = create_services(&node, &members, limits).map_err(|e| chain(&e))?;
+        let config = ZenohConfig {
+            mode: Mode::Client,
+            listen: vec![],
+            connect: vec![router.clone()],
+            security: self.opts.security.clone(),
+        };
+        let session = Session::Open { key: key.clone(), config };
+        let gateway = Gateway::start(&bus, session, &members, limits.max_len).map_err(|e| chain(&e))?;
+        info!(%run, %router, members = members.len(), "run open: services and gateway up");
+        self.runs.insert(run, HereRun { key, gateway, services: vec![services], node, bus, limits });
+        Ok(HostAnswer::Done)
+    }
+
+    /// Starts member `m` of `run` as `how` says, once what is left of its
+    /// earlier incarnation here has ended; the reply is its pid.
+    async fn start(&mut self, run: &str, m: Member, how: Start, ended: &mut Receiver, exits: &Exits<'_>) -> HostReply {
+        // What is left of its earlier incarnation is killed and waited
+        // for (its end reported as that incarnation's), as on the
+        // orchestrator's host: a process still dying could leave half
+        // made what the new one opens.
+        if let Some(old) = self.running.iter_mut().find(|r| r.run == run && r.member == m) {
+            let gone = old.incarnation;
+            if let Some(kill) = old.kill.take() {
+                let _ = kill.send(());
+            }
+            let waited = tokio::time::timeout(Duration::from_secs(2), async {
+                while let Some(end) = ended.recv().await {
+                    let it = end.run == run && end.member == m && end.incarnation == gone;
+                    self.report(end, exits).await;
+                    if it {
+                        break;
+                    }
+                }
+            });
+            if waited.await.is_err() {
+                warn!(%run, member = %m, "its earlier process did not end within 2 s of SIGKILL");
+            }
+        }
+        let here = self.runs.get(run).ok_or_else(|| format!("run {run} is not open here"))?;
+        // The ports of dead incarnations hold slots of the services
+        // until cleaned: freed before the new one opens its own.
+        if how.incarnation > 0 {
+            here.bus.clean_dead_nodes();
+        }
+        here.gateway.here(m, how.incarnation)?;
+        let pid = self.spawn(run, m, how).map_err(|e| chain(&e))?;
+        info!(%run, member = %m, incarnation = how.incarnation, pid, "started");
+        Ok(HostAnswer::Pid(pid))
+    }
+
     /// The iceoryx2 namespace of `run` on this host.
-    fn bus(&self, run: &str) -> Result<RunBus, String> {
-        RunBus::on_host(run, &self.opts.name).map_err(|e| e.to_string())
+    fn bus(&self, run: &str) -> Result<RunBus, OpenError> {
+        RunBus::on_host(run, &self.opts.name)
     }
 
     /// Starts member `m` of `run`; a task waits for its end.
-    fn spawn(&mut self, run: &str, m: Member, how: Start) -> Result<u32, String> {
+    fn spawn(&mut self, run: &str, m: Member, how: Start) -> Result<u32, SpawnError> {
         let bus = self.bus(run)?;
         let scenario = registry::epoch_scenario_path(&bus, how.epoch);
         let exe = &self.opts.exe;
         let cmd = Flags::new(run, &scenario, m, how, Via::Host(&self.opts.name)).command(exe, m.role);
-        let mut child = tokio::process::Command::from(cmd)
-            .spawn()
-            .map_err(|e| format!("cannot start {m} with {}: {e}", exe.display()))?;
+        let mut child = tokio::process::Command::from(cmd).spawn().map_err(|source| SpawnError::Exec {
+            member: m,
+            exe: exe.clone(),
+            source,
+        })?;
         let pid = child.id().unwrap_or(0);
         let (kill, killed) = oneshot::channel::<()>();
         let ended = self.ended_tx.clone();
@@ -413,27 +442,53 @@ impl Host<'_> {
 
 type Receiver = mpsc::UnboundedReceiver<Ended>;
 
-fn parse_members(names: &[String]) -> Result<Vec<Member>, String> {
-    names.iter().map(|n| n.parse::<Member>()).collect()
+/// Why the daemon could not start a member.
+#[derive(Debug, thiserror::Error)]
+enum SpawnError {
+    /// The run's iceoryx2 namespace on this host cannot be had.
+    #[error(transparent)]
+    Bus(#[from] OpenError),
+    /// The executable did not start.
+    #[error("cannot start {member} with {}", exe.display())]
+    Exec {
+        /// Whom.
+        member: Member,
+        /// The executable.
+        exe: PathBuf,
+        /// What the system said.
+        #[source]
+        source: std::io::Error,
+    },
 }
 
-/// An error with its causes, for a reply.
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut source = e.source();
-    while let Some(c) = source {
-        s.push_str(": ");
-        s.push_str(&c.to_string());
-        source = c.source();
-    }
-    s
+/// Why a host's daemon gave no answer to a request, or refused it.
+#[derive(Debug, thiserror::Error)]
+pub enum AskError {
+    /// The request could not be sent over the link (Zenoh says why).
+    #[error("the request could not be sent: {0}")]
+    Send(zenoh::Error),
+    /// The daemon's reply is not one of the host protocol's.
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
+    /// The daemon refused the request, saying why.
+    #[error("{0}")]
+    Refused(String),
+    /// The daemon's router answered with an error rather than the daemon's reply.
+    #[error("error reply: {0:?}")]
+    ErrorReply(Vec<u8>),
+    /// No daemon of that name is connected (the query ended at once, unanswered).
+    #[error("no daemon named {0} answers (not connected)")]
+    NotConnected(String),
+    /// No reply came in time.
+    #[error("no answer within {0:?}")]
+    Timeout(Duration),
 }
 
 /// Waits up to `timeout` until the daemon of `host` answers a ping over
 /// `net`. A session just connected learns the daemon's declarations a moment
 /// after its link is up, and a query sent before that reaches no one and
 /// ends at once: it is sent again.
-pub fn await_host(net: &ZenohBus, host: &str, timeout: Duration) -> Result<(), String> {
+pub fn await_host(net: &ZenohBus, host: &str, timeout: Duration) -> Result<(), AskError> {
     let until = std::time::Instant::now() + timeout;
     loop {
         let left = until.saturating_duration_since(std::time::Instant::now());
@@ -449,7 +504,7 @@ pub fn await_host(net: &ZenohBus, host: &str, timeout: Duration) -> Result<(), S
 }
 
 /// Asks the daemon of `host` over `net`, waiting up to `timeout` for its reply.
-pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration) -> Result<HostAnswer, String> {
+pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration) -> Result<HostAnswer, AskError> {
     let started = std::time::Instant::now();
     let replies = net
         .session()
@@ -457,13 +512,13 @@ pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration)
         .payload(encode(request))
         .timeout(timeout)
         .wait()
-        .map_err(|e| e.to_string())?;
+        .map_err(AskError::Send)?;
     match replies.recv() {
         Ok(reply) => match reply.into_result() {
-            Ok(sample) => decode::<HostReply>(&sample.payload().to_bytes()).map_err(|e| e.to_string())?,
-            Err(e) => Err(format!("error reply: {:?}", e.payload().to_bytes())),
+            Ok(sample) => decode::<HostReply>(&sample.payload().to_bytes())?.map_err(AskError::Refused),
+            Err(e) => Err(AskError::ErrorReply(e.payload().to_bytes().into_owned())),
         },
-        Err(_) if started.elapsed() < timeout => Err(format!("no daemon named {host} answers (not connected)")),
-        Err(_) => Err(format!("no answer within {timeout:?}")),
+        Err(_) if started.elapsed() < timeout => Err(AskError::NotConnected(host.to_owned())),
+        Err(_) => Err(AskError::Timeout(timeout)),
     }
 }

@@ -9,15 +9,27 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use twinlayer_wire::msg::{Member, Role};
-use twinlayer_wire::protocol::Protocol;
+use twinlayer_wire::protocol::{BadWindow, Protocol};
 
 use crate::supervisor::Start;
 
+/// Why a `--window` is refused. (Its text is all a command line shows: the
+/// cause is in it.)
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WindowError {
+    /// Not a whole number.
+    #[error("not a whole number of steps: {0}")]
+    NotANumber(std::num::ParseIntError),
+    /// A number of steps the protocol does not run.
+    #[error(transparent)]
+    Bad(#[from] BadWindow),
+}
+
 /// A grant window W, as the protocol takes it (1: strict lockstep).
-pub fn parse_window(text: &str) -> Result<u64, String> {
-    let w: u64 = text.parse().map_err(|e| format!("not a whole number of steps: {e}"))?;
+pub fn parse_window(text: &str) -> Result<u64, WindowError> {
+    let w: u64 = text.parse().map_err(WindowError::NotANumber)?;
     // The window's bounds do not depend on the layers.
-    Protocol::new(w, true).map(|p| p.window()).map_err(|e| e.to_string())
+    Ok(Protocol::new(w, true)?.window())
 }
 
 /// How a member reaches the others.

@@ -71,7 +71,7 @@ use twinlayer_wire::transport::BusError;
 
 pub use clock::run;
 pub use control::ControlPort;
-pub use supervisor::{Exited, Sizing, Start, Supervisor};
+pub use supervisor::{CpuPlacement, Exited, Hosts, Joiners, Sizing, Start, Supervisor};
 
 /// How a run is driven.
 #[derive(Debug, Clone)]
@@ -277,6 +277,19 @@ macro_rules! from_bus {
     )+};
 }
 from_bus!(OpenError, SendError, RecvError, CallError);
+
+/// An error and its causes in one line (`what failed: why: …`), where an
+/// error becomes text: a refusal, a daemon's reply, a member's status.
+pub(crate) fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut source = e.source();
+    while let Some(c) = source {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        source = c.source();
+    }
+    s
+}
 
 /// Every member of a run of `s`, the orchestrator first.
 pub fn members(s: &Scenario) -> Vec<Member> {

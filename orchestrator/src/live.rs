@@ -23,7 +23,7 @@ use twinlayer_wire::payload::Reload;
 use twinlayer_wire::protocol::Ring;
 
 use crate::clock::{DETECTION_POLL, Drive, Flow, encode_member_state};
-use crate::supervisor::{Start, Supervisor};
+use crate::supervisor::{JoinerError, PlaceError, Start, Supervisor};
 use crate::{ChaosSpec, ControlPort, Ending, EngineError, FaultTimes};
 
 /// A change accepted, waiting for its step. It is applied again when its
@@ -235,6 +235,7 @@ impl<S: Supervisor> Drive<'_, S> {
         stop
     }
 
+    // Long by design: one short arm per control command, read best side by side.
     fn execute(
         &mut self,
         command: Command,
@@ -302,12 +303,7 @@ impl<S: Supervisor> Drive<'_, S> {
             Command::Change(change) => return self.accept(change.clone(), k, granted, state),
             Command::Join(join) => return self.join(join, k, granted, state),
             Command::Place { follower, host } => {
-                if self.current.topology.ids().contains(follower) {
-                    return Err(Refusal::NoHost(format!("follower {follower} runs already: place it before it joins")));
-                }
-                for m in [Member::twin(*follower), Member::agent(*follower)] {
-                    self.sup.place(m, host).map_err(Refusal::NoHost)?;
-                }
+                self.place(*follower, host)?;
                 note(recorder, &command);
                 accepted(k, format!("follower {follower} will run on host {host}"))
             }
@@ -316,6 +312,19 @@ impl<S: Supervisor> Drive<'_, S> {
             info!(step = k, "ctl {command}");
         }
         reply
+    }
+
+    /// Follower `follower`, which is to join, will run on host `host`.
+    fn place(&mut self, follower: u32, host: &str) -> Result<(), Refusal> {
+        if self.current.topology.ids().contains(&follower) {
+            return Err(Refusal::NoHost(format!("follower {follower} runs already: place it before it joins")));
+        }
+        let refused = |e: PlaceError| Refusal::NoHost(e.to_string());
+        let hosts = self.sup.hosts().ok_or_else(|| refused(PlaceError::NoHosts { host: host.to_owned() }))?;
+        for m in [Member::twin(follower), Member::agent(follower)] {
+            hosts.place(m, host).map_err(refused)?;
+        }
+        Ok(())
     }
 
     /// `change` applied to `base` at `at`, within the room this run was sized for.
@@ -370,7 +379,8 @@ impl<S: Supervisor> Drive<'_, S> {
     fn join(&mut self, join: &Join, k: u64, granted: u64, state: &SystemState) -> Reply {
         let m: Member = join.member.parse().map_err(Refusal::BadMember)?;
         let id = m.id;
-        self.sup.joiner_alive(m, join.pid).map_err(Refusal::Join)?;
+        let joiners = self.sup.joiners().ok_or(JoinerError::Unsupported);
+        joiners.and_then(|j| j.joiner_alive(m, join.pid)).map_err(|e| Refusal::Join(e.to_string()))?;
         if self.planned().topology.index_of(id).is_some() {
             return Err(Refusal::Join(format!("follower {id} is in the run already")));
         }
@@ -385,7 +395,7 @@ impl<S: Supervisor> Drive<'_, S> {
         let partial = self.live.partial.entry(id).or_default();
         let place = if slot == Role::Twin { &mut partial.twin } else { &mut partial.agent };
         if let Some((pid, _)) = place
-            && self.sup.joiner_alive(m, *pid).is_ok()
+            && self.sup.joiners().is_some_and(|j| j.joiner_alive(m, *pid).is_ok())
         {
             return Err(Refusal::Join(format!("{m} has announced itself already (pid {pid})")));
         }
@@ -433,11 +443,12 @@ impl<S: Supervisor> Drive<'_, S> {
 
     /// Forgets announced joiners whose processes died before admission.
     fn prune_joiners(&mut self) {
-        let sup = &*self.sup;
+        // A supervisor without joiners announced none.
+        let Some(joiners) = self.sup.joiners() else { return };
         self.live.partial.retain(|id, p| {
             let dead = [(&p.twin, Member::twin(*id)), (&p.agent, Member::agent(*id))]
                 .into_iter()
-                .any(|(part, m)| part.as_ref().is_some_and(|(pid, _)| sup.joiner_alive(m, *pid).is_err()));
+                .any(|(part, m)| part.as_ref().is_some_and(|(pid, _)| joiners.joiner_alive(m, *pid).is_err()));
             if dead {
                 warn!(follower = id, "a hand-started process of this follower exited before it was admitted");
             }
@@ -452,7 +463,7 @@ impl<S: Supervisor> Drive<'_, S> {
             return Err(Refusal::NoSuchMember { member: m.to_string(), members: names.join(", ") });
         }
         let pid = self.sup.pid(m).unwrap_or(0);
-        self.sup.kill(m).map_err(|why| Refusal::CannotKill { member: m.to_string(), pid, why })?;
+        self.sup.kill(m).map_err(|e| Refusal::CannotKill { member: m.to_string(), pid, why: crate::chain(&e) })?;
         self.live.killed_at.insert(m, Instant::now());
         warn!(step = k, member = %m, pid, by, "killed");
         recorder.push_event(Event { step: k, kind: EventKind::Killed { member: m.to_string(), by: by.to_owned() } });
@@ -622,7 +633,7 @@ impl<S: Supervisor> Drive<'_, S> {
         for &m in &joining {
             match self.live.external.remove(&m) {
                 // Started by hand and waiting: admitted like the others reload.
-                Some(pid) if self.sup.adopt(m, pid).is_ok() => {
+                Some(pid) if self.sup.joiners().is_some_and(|j| j.adopt(m, pid).is_ok()) => {
                     self.mb.post(Ring::Now, m, k, &Reload { epoch })?;
                 }
                 _ => self.sup.start(m, Start { incarnation: 0, epoch, window: self.opts.window })?,
@@ -657,7 +668,7 @@ impl<S: Supervisor> Drive<'_, S> {
         Ok(Flow::Go)
     }
 
-    fn status(&self, k: u64, recorder: &Recorder) -> Status {
+    fn status(&mut self, k: u64, recorder: &Recorder) -> Status {
         let members = self
             .peers
             .iter()
@@ -667,7 +678,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 incarnation: self.incarnations.get(&m).copied().unwrap_or(0),
                 // Status is served at boundary k: every member has reported k − 1.
                 last_step: k - 1,
-                host: self.sup.host(m),
+                host: self.sup.hosts().and_then(|h| h.host(m)),
             })
             .collect();
         let events = recorder.events();

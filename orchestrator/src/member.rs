@@ -27,14 +27,20 @@ pub enum MemberError {
     #[error("the orchestrator is not a member role")]
     NotARole,
     /// The scenario of a new epoch could not be had.
-    #[error("cannot load the scenario of epoch {epoch}: {why}")]
+    #[error("cannot load the scenario of epoch {epoch}")]
     Load {
         /// The epoch.
         epoch: u64,
-        /// Why.
-        why: String,
+        /// What the loader said.
+        #[source]
+        source: LoadError,
     },
 }
+
+/// Why a loader could not give the scenario of an epoch: whatever its
+/// source says (a file that cannot be read or is not a scenario, an epoch
+/// never published).
+pub type LoadError = Box<dyn std::error::Error + Send + Sync>;
 
 /// The follower index of `me` in `s` (none for the leader and the attacker).
 pub fn index_in(me: Member, s: &Scenario) -> Result<Option<usize>, MemberError> {
@@ -54,7 +60,7 @@ pub fn serve<E: Endpoint>(
     mut scenario: Scenario,
     window: u64,
     mb: &mut Mailbox<E>,
-    load: &mut dyn FnMut(u64) -> Result<Scenario, String>,
+    load: &mut dyn FnMut(u64) -> Result<Scenario, LoadError>,
     go_on: &mut dyn FnMut() -> bool,
 ) -> Result<(), MemberError> {
     let mut index = index_in(me, &scenario)?;
@@ -73,7 +79,7 @@ pub fn serve<E: Endpoint>(
             // epoch's scenario, from the state the orchestrator hands back.
             Err(RoleError::Reload { epoch, from }) => {
                 tracing::debug!(member = %me, epoch, from, "loading the changed scenario");
-                scenario = load(epoch).map_err(|why| MemberError::Load { epoch, why })?;
+                scenario = load(epoch).map_err(|source| MemberError::Load { epoch, source })?;
                 index = index_in(me, &scenario)?;
             }
             other => return Ok(other?),

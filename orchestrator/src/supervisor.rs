@@ -3,6 +3,13 @@
 //! implementations: OS processes over iceoryx2 ([`crate::process`]) and
 //! threads over the in-memory bus ([`crate::threads`]). The clock itself never
 //! knows which.
+//!
+//! [`Supervisor`] is what every supervisor does. What only some can do is a
+//! capability of its own, which a supervisor offers through an accessor
+//! (`None` by default): members on other hosts ([`Hosts`]), its processes
+//! placed on this host's CPUs ([`CpuPlacement`]), processes started by hand
+//! that join ([`Joiners`]). The clock asks for the capability where it
+//! needs it, and does without when there is none.
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -84,24 +91,8 @@ pub trait Supervisor {
     /// Starts `member` (its incarnation `how.incarnation`).
     fn start(&mut self, member: Member, how: Start) -> Result<(), EngineError>;
 
-    /// The other host `member` runs on (`None`: this one).
-    fn host(&self, _member: Member) -> Option<String> {
-        None
-    }
-
-    /// Runs `member` on host `host` when it starts; an unknown host is refused.
-    fn place(&mut self, _member: Member, host: &str) -> Result<(), String> {
-        Err(format!("no host {host}: this run has no other hosts (run --hosts)"))
-    }
-
-    /// The hosts lost since last asked (each reported once); a supervisor
-    /// of one host loses none.
-    fn lost_hosts(&mut self) -> Vec<HostLoss> {
-        Vec::new()
-    }
-
     /// Kills `member` at once, as SIGKILL does: it computes and sends nothing more.
-    fn kill(&mut self, member: Member) -> Result<(), String>;
+    fn kill(&mut self, member: Member) -> Result<(), KillError>;
 
     /// A member that has ended since it was started, if one has; each end is
     /// reported once.
@@ -122,46 +113,123 @@ pub trait Supervisor {
     /// Frees what ended members (or killed clients) left in the transport.
     fn clean(&mut self) {}
 
-    /// Voluntary context switches (wake-ups) of every member and the
-    /// orchestrator so far, where the platform counts them.
-    fn wakeups(&self) -> u64 {
-        0
+    /// Its members on other hosts, if it places members on hosts.
+    fn hosts(&mut self) -> Option<&mut dyn Hosts> {
+        None
     }
 
-    /// How many placements of its processes on the CPUs the supervisor
-    /// would have the clock try (`run --cpus auto`): 1 (the default) for
-    /// none to try. The first is in force at the start.
-    fn cpu_placements(&self) -> usize {
-        1
+    /// Its processes on this host's CPUs, if it places them there.
+    fn cpus(&mut self) -> Option<&mut dyn CpuPlacement> {
+        None
     }
 
-    /// Moves the processes to placement `i` (of [`Supervisor::cpu_placements`]).
-    fn use_cpus(&mut self, i: usize) {
-        let _ = i;
+    /// Processes started by hand that join, if it can watch them.
+    fn joiners(&mut self) -> Option<&mut dyn Joiners> {
+        None
     }
+}
+
+/// A supervisor that runs members on other hosts (`run --hosts`).
+pub trait Hosts {
+    /// The other host `member` runs on (`None`: this one).
+    fn host(&self, member: Member) -> Option<String>;
+
+    /// Runs `member` on host `host` when it starts; an unknown host is refused.
+    fn place(&mut self, member: Member, host: &str) -> Result<(), PlaceError>;
+
+    /// The hosts lost since last asked (each reported once).
+    fn lost_hosts(&mut self) -> Vec<HostLoss>;
+}
+
+/// A supervisor whose processes are placed on this host's CPUs, with
+/// placements for the clock to time (`run --cpus auto`).
+pub trait CpuPlacement {
+    /// How many placements of its processes on the CPUs the clock is to
+    /// try: 1 for none to try. The first is in force at the start.
+    fn placements(&self) -> usize;
+
+    /// Moves the processes to placement `i` (of [`CpuPlacement::placements`]).
+    fn use_placement(&mut self, i: usize);
 
     /// The clock tried every placement for as many steps and keeps `i`;
     /// `rates` are the steps/s each made.
-    fn kept_cpus(&mut self, i: usize, rates: &[f64]) {
-        let _ = (i, rates);
-    }
+    fn keep_placement(&mut self, i: usize, rates: &[f64]);
 
+    /// Voluntary context switches (wake-ups) of every member and the
+    /// orchestrator so far, where the platform counts them.
+    fn wakeups(&self) -> u64;
+}
+
+/// A supervisor that watches processes started by hand (`twinlayer ROLE
+/// --join`) once they are admitted.
+pub trait Joiners {
     /// Takes over `member`, started by hand as process `pid`, to watch it.
-    fn adopt(&mut self, member: Member, pid: u32) -> Result<(), String> {
-        let _ = (member, pid);
-        Err("this engine runs no hand-started processes".into())
-    }
+    fn adopt(&mut self, member: Member, pid: u32) -> Result<(), JoinerError>;
 
     /// Whether `member` runs in a process started by hand.
-    fn is_external(&self, member: Member) -> bool {
-        let _ = member;
-        false
-    }
+    fn is_external(&self, member: Member) -> bool;
 
     /// Whether `pid` is a hand-started `twinlayer ROLE --join` process of this
     /// user that is still alive.
-    fn joiner_alive(&self, member: Member, pid: u32) -> Result<(), String> {
-        let _ = (member, pid);
-        Err("this engine runs no hand-started processes".into())
-    }
+    fn joiner_alive(&self, member: Member, pid: u32) -> Result<(), JoinerError>;
+}
+
+/// Why a member could not be killed.
+#[derive(Debug, thiserror::Error)]
+pub enum KillError {
+    /// No process of the member's runs here (it was never started, or reaped).
+    #[error("{0} has no process")]
+    NoProcess(Member),
+    /// No thread of the member's runs (it was never started, or reaped).
+    #[error("{0} has no thread")]
+    NoThread(Member),
+    /// The system refused the signal.
+    #[error("cannot kill {member} (pid {pid})")]
+    Signal {
+        /// Whom.
+        member: Member,
+        /// Its process.
+        pid: u32,
+        /// What the system said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The daemon of the host it runs on did not kill it.
+    #[error(transparent)]
+    Host(Box<EngineError>),
+}
+
+/// Why a member cannot be placed on a host.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PlaceError {
+    /// The run has no hosts but the orchestrator's.
+    #[error("no host {host}: this run has no other hosts (run --hosts)")]
+    NoHosts {
+        /// The host asked for.
+        host: String,
+    },
+    /// The host is not one of the run's (or it was lost).
+    #[error("no host {host} among this run's: {}", hosts.join(", "))]
+    Unknown {
+        /// The host asked for.
+        host: String,
+        /// The run's hosts, not lost.
+        hosts: Vec<String>,
+    },
+}
+
+/// Why a hand-started process cannot join, or be watched.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum JoinerError {
+    /// The supervisor runs no processes started by hand (threads, say).
+    #[error("this engine runs no hand-started processes")]
+    Unsupported,
+    /// The pid is not (or no longer) a live `twinlayer ROLE --join` process of this role.
+    #[error("pid {pid} is not a `twinlayer {role} --join` process")]
+    NotAJoiner {
+        /// The pid it announced.
+        pid: u32,
+        /// The role it announced itself as (`twin`, `agent`).
+        role: &'static str,
+    },
 }

@@ -31,8 +31,9 @@ use twinlayer_wire::mem::{MemBus, MemEndpoint};
 use twinlayer_wire::msg::Member;
 use twinlayer_wire::transport::Endpoint;
 
-use crate::supervisor::{Exited, Sizing, Start, Supervisor};
-use crate::{EngineError, member};
+use crate::member::{self, MemberError};
+use crate::supervisor::{Exited, KillError, Sizing, Start, Supervisor};
+use crate::{EngineError, chain};
 
 /// The scenarios of a run by epoch, shared with its member threads.
 #[derive(Clone, Default)]
@@ -40,11 +41,22 @@ pub struct Scenarios {
     by_epoch: Arc<Mutex<HashMap<u64, Scenario>>>,
 }
 
+/// Why a member thread cannot have the scenario of an epoch.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ScenariosError {
+    /// A thread panicked while it held the scenarios.
+    #[error("the scenarios' lock is poisoned")]
+    Poisoned,
+    /// The epoch's scenario was never published ([`Supervisor::publish`]).
+    #[error("no scenario was published for epoch {0}")]
+    Unpublished(u64),
+}
+
 impl Scenarios {
     /// The scenario of `epoch`.
-    pub fn load(&self, epoch: u64) -> Result<Scenario, String> {
-        let map = self.by_epoch.lock().map_err(|_| "the scenarios' lock is poisoned".to_owned())?;
-        map.get(&epoch).cloned().ok_or_else(|| format!("no scenario was published for epoch {epoch}"))
+    pub fn load(&self, epoch: u64) -> Result<Scenario, ScenariosError> {
+        let map = self.by_epoch.lock().map_err(|_| ScenariosError::Poisoned)?;
+        map.get(&epoch).cloned().ok_or(ScenariosError::Unpublished(epoch))
     }
 
     fn insert(&self, epoch: u64, s: &Scenario) {
@@ -174,27 +186,28 @@ const POLL: Duration = Duration::from_millis(20);
 
 impl<E: Endpoint> Launch<E> {
     /// Runs the member's real role until it is stopped or killed.
-    pub fn run(self) -> Result<(), String> {
+    pub fn run(self) -> Result<(), MemberError> {
         self.run_over(|ep| ep)
     }
 
     /// Runs the real role over the endpoint `wrap` makes of the member's
     /// own (a test's misbehaving endpoint, say).
-    pub fn run_over<W: Endpoint>(self, wrap: impl FnOnce(E) -> W) -> Result<(), String> {
+    pub fn run_over<W: Endpoint>(self, wrap: impl FnOnce(E) -> W) -> Result<(), MemberError> {
         let Launch { member, start, endpoint, scenarios, killed } = self;
-        let scenario = scenarios.load(start.epoch)?;
+        let scenario =
+            scenarios.load(start.epoch).map_err(|e| MemberError::Load { epoch: start.epoch, source: e.into() })?;
         let mut mb = Mailbox::new(wrap(endpoint), POLL);
         mb.set_epoch(start.epoch);
         let mut go_on = || !killed.load(Ordering::Acquire);
-        let mut load = |epoch| scenarios.load(epoch);
-        member::serve(member, scenario, start.window, &mut mb, &mut load, &mut go_on).map_err(|e| e.to_string())
+        let mut load = |epoch| scenarios.load(epoch).map_err(Into::into);
+        member::serve(member, scenario, start.window, &mut mb, &mut load, &mut go_on)
     }
 }
 
-type Roles<E> = Arc<dyn Fn(Launch<E>) -> Result<(), String> + Send + Sync>;
+type Roles<E> = Arc<dyn Fn(Launch<E>) -> Result<(), MemberError> + Send + Sync>;
 
 struct Running {
-    handle: Option<JoinHandle<Result<(), String>>>,
+    handle: Option<JoinHandle<Result<(), MemberError>>>,
     killed: Arc<AtomicBool>,
     tid: u32,
     reported: bool,
@@ -224,14 +237,17 @@ impl ThreadSupervisor {
 
     /// Members over the in-memory bus running what `roles` makes of their
     /// launch (usually [`Launch::run`], for some a misbehaving variant).
-    pub fn with_roles(roles: impl Fn(Launch) -> Result<(), String> + Send + Sync + 'static) -> Self {
+    pub fn with_roles(roles: impl Fn(Launch) -> Result<(), MemberError> + Send + Sync + 'static) -> Self {
         Self::over(MemBus::new(), roles)
     }
 }
 
 impl<T: ThreadTransport> ThreadSupervisor<T> {
     /// Members over `bus`, running what `roles` makes of their launch.
-    pub fn over(bus: T, roles: impl Fn(Launch<T::Endpoint>) -> Result<(), String> + Send + Sync + 'static) -> Self {
+    pub fn over(
+        bus: T,
+        roles: impl Fn(Launch<T::Endpoint>) -> Result<(), MemberError> + Send + Sync + 'static,
+    ) -> Self {
         Self {
             bus,
             scenarios: Scenarios::default(),
@@ -295,8 +311,8 @@ impl<T: ThreadTransport> Supervisor for ThreadSupervisor<T> {
         Ok(())
     }
 
-    fn kill(&mut self, member: Member) -> Result<(), String> {
-        let t = self.threads.get(&member).ok_or_else(|| format!("{member} has no thread"))?;
+    fn kill(&mut self, member: Member) -> Result<(), KillError> {
+        let t = self.threads.get(&member).ok_or(KillError::NoThread(member))?;
         t.killed.store(true, Ordering::Release);
         Ok(())
     }
@@ -310,8 +326,8 @@ impl<T: ThreadTransport> Supervisor for ThreadSupervisor<T> {
             t.reported = true;
             let status = match t.handle.take().map(JoinHandle::join) {
                 Some(Ok(Ok(()))) => "returned".to_owned(),
-                Some(Ok(Err(e))) if t.killed.load(Ordering::Acquire) => format!("killed ({e})"),
-                Some(Ok(Err(e))) => format!("failed: {e}"),
+                Some(Ok(Err(e))) if t.killed.load(Ordering::Acquire) => format!("killed ({})", chain(&e)),
+                Some(Ok(Err(e))) => format!("failed: {}", chain(&e)),
                 Some(Err(_)) => "panicked".to_owned(),
                 None => "gone".to_owned(),
             };

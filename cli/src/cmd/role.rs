@@ -87,7 +87,7 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         _ => {
             let Attached { bus, mut mb, scenario: s, window, mut go_on } =
                 if args.join { join(me, args, &terminate)? } else { attach(me, args, &terminate)? };
-            let mut load_epoch = |epoch| load(&registry::epoch_scenario_path(&bus, epoch));
+            let mut load_epoch = |epoch| load(&registry::epoch_scenario_path(&bus, epoch)).map_err(Into::into);
             member::serve(me, s, window, &mut mb, &mut load_epoch, &mut go_on).map_err(anyhow::Error::from)
         }
     };
@@ -123,7 +123,7 @@ fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<A
     let terminate = Arc::clone(terminate);
     let mut go_on = move || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent;
     // A changed scenario may name members that joined: they can be sent to from then on.
-    let mut load_epoch = |epoch| {
+    let mut load_epoch = |epoch| -> Result<Scenario, member::LoadError> {
         let s = load(&registry::epoch_scenario_path(&bus, epoch))?;
         net.register(&twinlayer_orchestrator::members(&s));
         Ok(s)

@@ -159,8 +159,7 @@ impl Placement {
     pub fn read(hosts: Option<&Path>, security: &SecurityArgs, scenario: &Scenario) -> anyhow::Result<Self> {
         let hosts = hosts.map(read_hosts).transpose()?.unwrap_or_default();
         let security = host_security(&hosts, security)?;
-        let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))
-            .map_err(crate::Invalid)?;
+        let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))?;
         Ok(Self { hosts, placed, security, port: None, cpus: Cpus::Auto })
     }
 
@@ -241,7 +240,7 @@ pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
 /// Runs the scenario as separate processes and writes the run folder.
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.sim.scenario)?;
-    args.cpus.check().map_err(crate::Invalid)?;
+    args.cpus.check()?;
     let mut placement = Placement::read(args.hosts.as_deref(), &args.security, &scenario)?;
     placement.port = args.router_port;
     placement.cpus = args.cpus.clone();
@@ -328,7 +327,7 @@ pub fn as_processes(
     // they go where the operating system puts them unless told otherwise.
     let plans = match (&placement.cpus, transport) {
         (Cpus::Auto, Transport::Zenoh) => vec![CpuPlan::os("where the operating system puts them (over Zenoh)")],
-        (cpus, _) => cpus::candidates(scenario, cpus).map_err(crate::Invalid)?,
+        (cpus, _) => cpus::candidates(scenario, cpus)?,
     };
     info!("processes: {}", plans[0].why);
     let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?.on_cpus(plans);
