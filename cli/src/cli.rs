@@ -167,11 +167,12 @@ impl Default for ScenarioArgs {
     }
 }
 
-pub(crate) fn parse_set(s: &str) -> Result<(String, String), String> {
-    let (k, v) = twinlayer_core::scenario::split_assignment(s).ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
+pub(crate) fn parse_set(s: &str) -> anyhow::Result<(String, String)> {
+    let (k, v) =
+        twinlayer_core::scenario::split_assignment(s).ok_or_else(|| anyhow::anyhow!("`{s}` is not PATH=VALUE"))?;
     let k = k.trim();
     if k.is_empty() {
-        return Err(format!("`{s}` has no PATH before `=`"));
+        anyhow::bail!("`{s}` has no PATH before `=`");
     }
     twinlayer_core::scenario::check_path(k)?;
     Ok((k.to_owned(), v.trim().to_owned()))

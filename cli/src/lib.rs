@@ -71,6 +71,7 @@ pub struct Invalid(pub String);
 pub fn exit_code_of(err: &anyhow::Error) -> Exit {
     let usage = |e: &(dyn std::error::Error + 'static)| {
         e.is::<twinlayer_core::scenario::ScenarioError>()
+            || e.is::<twinlayer_core::sweep::AxesError>()
             || e.is::<Invalid>()
             || e.downcast_ref::<twinlayer_report::ReportError>().is_some_and(|r| r.is_usage())
             || e.downcast_ref::<twinlayer_bus::registry::FindError>().is_some_and(|f| f.is_usage())

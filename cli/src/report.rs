@@ -175,7 +175,7 @@ pub fn drawn(figures: Result<Vec<std::path::PathBuf>, ReportError>) -> Result<Ve
             Ok(files)
         }
         Err(e @ ReportError::Figure { .. }) => {
-            warn!("the figures were not drawn: {e:#}");
+            warn!("the figures were not drawn: {:#}", anyhow::Error::from(e));
             Ok(Vec::new())
         }
         Err(e) => Err(e),

@@ -40,28 +40,47 @@ impl std::fmt::Display for Link {
     }
 }
 
-impl std::str::FromStr for Link {
-    type Err = String;
+/// Why a text is not a link `J->I`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LinkError {
+    /// Not two ids joined by `->`.
+    #[error("`{text}` is not a link: write J->I, follower I hearing J (0 is the leader){}", shell_hint(text))]
+    NotALink {
+        /// The text given.
+        text: String,
+    },
+    /// A link into the leader, who hears no one.
+    #[error("`{text}`: the leader hears no one, so no link runs into 0")]
+    IntoLeader {
+        /// The text given.
+        text: String,
+    },
+}
 
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || {
-            let hint = if s.ends_with('-') { " (in a shell, quote it: '2->1'; a bare > redirects)" } else { "" };
-            format!("`{s}` is not a link: write J->I, follower I hearing J (0 is the leader){hint}")
-        };
+/// What to say of `2-` (a shell took `>1` as a redirection).
+fn shell_hint(text: &str) -> &'static str {
+    if text.ends_with('-') { " (in a shell, quote it: '2->1'; a bare > redirects)" } else { "" }
+}
+
+impl std::str::FromStr for Link {
+    type Err = LinkError;
+
+    fn from_str(s: &str) -> Result<Self, LinkError> {
+        let bad = || LinkError::NotALink { text: s.to_owned() };
         let (j, i) = s.split_once("->").ok_or_else(bad)?;
         let from = j.trim().parse().map_err(|_| bad())?;
         let to = i.trim().parse().map_err(|_| bad())?;
         if to == LEADER_ID {
-            return Err(format!("`{s}`: the leader hears no one, so no link runs into 0"));
+            return Err(LinkError::IntoLeader { text: s.to_owned() });
         }
         Ok(Self { from, to })
     }
 }
 
 impl TryFrom<String> for Link {
-    type Error = String;
+    type Error = LinkError;
 
-    fn try_from(s: String) -> Result<Self, String> {
+    fn try_from(s: String) -> Result<Self, LinkError> {
         s.parse()
     }
 }

@@ -124,46 +124,95 @@ pub fn push_f64(out: &mut String, v: f64) {
     let _ = write!(out, "{v}");
 }
 
+/// Why a `trajectory.csv` text is not a record.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CsvError {
+    /// The text is empty: not even a header.
+    #[error("empty file: no header")]
+    Empty,
+    /// The first line is not [`CSV_HEADER`].
+    #[error("line 1: the header is `{found}`, not `{CSV_HEADER}` (schema {CSV_SCHEMA_VERSION})")]
+    Header {
+        /// The first line as found.
+        found: String,
+    },
+    /// A line is not a row.
+    #[error("line {line}: {row}")]
+    Row {
+        /// Its number, from 1 (the header's).
+        line: usize,
+        /// What is wrong with it.
+        row: RowError,
+    },
+}
+
+/// Why a line of `trajectory.csv` is not a row.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RowError {
+    /// Not the 15 fields of [`CSV_HEADER`].
+    #[error("{0} fields, not 15")]
+    FieldCount(usize),
+    /// A field that should be a number is not.
+    #[error("field {field} `{text}` is not a number")]
+    NotANumber {
+        /// Which field, from 1.
+        field: usize,
+        /// Its text.
+        text: String,
+    },
+    /// Some of the twin's three columns are empty and some not.
+    #[error("the twin columns are partly empty")]
+    TwinPartlyEmpty,
+    /// The step k is not a whole number.
+    #[error("step `{0}` is not a whole number")]
+    Step(String),
+    /// The follower id is not a whole number.
+    #[error("id `{0}` is not a whole number")]
+    Id(String),
+    /// The DoS flag is not 0 or 1.
+    #[error("dos `{0}` is not 0 or 1")]
+    Dos(String),
+}
+
 /// Rows from `trajectory.csv` text (what [`csv`] wrote): the same values, bit
 /// for bit. An error names the line and what is wrong with it.
-pub fn parse_csv(text: &str) -> Result<Vec<Row>, String> {
+pub fn parse_csv(text: &str) -> Result<Vec<Row>, CsvError> {
     let mut lines = text.lines();
     match lines.next() {
         Some(h) if h == CSV_HEADER => {}
-        Some(h) => {
-            return Err(format!("line 1: the header is `{h}`, not `{CSV_HEADER}` (schema {CSV_SCHEMA_VERSION})"));
-        }
-        None => return Err("empty file: no header".into()),
+        Some(h) => return Err(CsvError::Header { found: h.to_owned() }),
+        None => return Err(CsvError::Empty),
     }
     lines
         .enumerate()
         .filter(|(_, l)| !l.is_empty())
-        .map(|(n, l)| Row::parse_csv(l).map_err(|e| format!("line {}: {e}", n + 2)))
+        .map(|(n, l)| Row::parse_csv(l).map_err(|row| CsvError::Row { line: n + 2, row }))
         .collect()
 }
 
 impl Row {
     /// One line of `trajectory.csv`, without its newline.
-    pub fn parse_csv(line: &str) -> Result<Self, String> {
+    pub fn parse_csv(line: &str) -> Result<Self, RowError> {
         let f: Vec<&str> = line.split(',').collect();
         if f.len() != 15 {
-            return Err(format!("{} fields, not 15", f.len()));
+            return Err(RowError::FieldCount(f.len()));
         }
-        let num = |i: usize| f[i].parse::<f64>().map_err(|_| format!("field {} `{}` is not a number", i + 1, f[i]));
+        let num =
+            |i: usize| f[i].parse::<f64>().map_err(|_| RowError::NotANumber { field: i + 1, text: f[i].to_owned() });
         let opt = |i: usize| if f[i].is_empty() { Ok(None) } else { num(i).map(Some) };
         let twin = match (opt(4)?, opt(5)?, opt(6)?) {
             (Some(yt), Some(ut), Some(phit)) => Some(TwinColumns { yt, ut, phit }),
             (None, None, None) => None,
-            _ => return Err("the twin columns are partly empty".into()),
+            _ => return Err(RowError::TwinPartlyEmpty),
         };
         Ok(Self {
-            k: f[0].parse().map_err(|_| format!("step `{}` is not a whole number", f[0]))?,
-            id: f[1].parse().map_err(|_| format!("id `{}` is not a whole number", f[1]))?,
+            k: f[0].parse().map_err(|_| RowError::Step(f[0].to_owned()))?,
+            id: f[1].parse().map_err(|_| RowError::Id(f[1].to_owned()))?,
             y0: num(2)?,
             dos: match f[3] {
                 "0" => false,
                 "1" => true,
-                d => return Err(format!("dos `{d}` is not 0 or 1")),
+                d => return Err(RowError::Dos(d.to_owned())),
             },
             twin,
             y: num(7)?,
@@ -361,9 +410,9 @@ mod tests {
                 assert_eq!(a.y.to_bits(), b.y.to_bits());
             }
         }
-        assert!(parse_csv("k,id\n").unwrap_err().contains("line 1"));
+        assert!(parse_csv("k,id\n").unwrap_err().to_string().contains("line 1"));
         let bad = format!("{CSV_HEADER}\n1,2,x,0,,,,1,1,1,1,0,0,,0\n");
-        assert!(parse_csv(&bad).unwrap_err().contains("line 2: field 3 `x`"));
+        assert!(parse_csv(&bad).unwrap_err().to_string().contains("line 2: field 3 `x`"));
     }
 
     /// Guards the CSV column order and the float format (shortest round-trip, `-0`, no exponent).

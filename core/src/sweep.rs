@@ -20,22 +20,76 @@ pub struct Axis {
 /// range (a step of 0.0001) is likelier than an intent.
 pub const MAX_RUNS: usize = 100_000;
 
+/// Why a `--vary` text is not an axis.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AxisError {
+    /// No `=` between a path and values.
+    #[error("`{spec}` is not PATH=VALUES (e.g. `twin_control.gamma=0.2:1.0:0.1`)")]
+    NotAssignment {
+        /// The text given.
+        spec: String,
+    },
+    /// Nothing before the `=`.
+    #[error("`{spec}` has no PATH before `=`")]
+    NoPath {
+        /// The text given.
+        spec: String,
+    },
+    /// The path is not a field path.
+    #[error(transparent)]
+    Path(#[from] crate::scenario::PathError),
+    /// Nothing after the `=`.
+    #[error("`{spec}` has no values")]
+    NoValues {
+        /// The text given.
+        spec: String,
+    },
+    /// A range whose step is not positive or whose ends are not finite.
+    #[error("range `{range}`: STEP must be positive and the ends finite")]
+    RangeStep {
+        /// The range, `START:END:STEP`.
+        range: String,
+    },
+    /// A range that ends before it starts.
+    #[error("range `{range}`: END is below START")]
+    RangeReversed {
+        /// The range, `START:END:STEP`.
+        range: String,
+    },
+    /// A range of more values than a sweep takes.
+    #[error("range `{range}` has {count:.0} values, more than the {MAX_RUNS} a sweep takes")]
+    RangeTooLong {
+        /// The range, `START:END:STEP`.
+        range: String,
+        /// How many values it has (NaN when they cannot be counted).
+        count: f64,
+    },
+    /// A range whose step is too fine for its values to be told apart.
+    #[error("range `{range}` gives {value} twice: its STEP is below what 12 digits tell apart")]
+    RangeTooFine {
+        /// The range, `START:END:STEP`.
+        range: String,
+        /// The value it gives twice.
+        value: String,
+    },
+}
+
 impl Axis {
     /// `PATH=VALUES`: a list `0.2,0.4,0.6` (TOML values, commas inside
     /// brackets or quotes kept), a range `START:END:STEP` (END included), or
     /// `true,false`.
-    pub fn parse(spec: &str) -> Result<Self, String> {
+    pub fn parse(spec: &str) -> Result<Self, AxisError> {
         let (path, values) = crate::scenario::split_assignment(spec)
-            .ok_or_else(|| format!("`{spec}` is not PATH=VALUES (e.g. `twin_control.gamma=0.2:1.0:0.1`)"))?;
+            .ok_or_else(|| AxisError::NotAssignment { spec: spec.to_owned() })?;
         let path = path.trim();
         if path.is_empty() {
-            return Err(format!("`{spec}` has no PATH before `=`"));
+            return Err(AxisError::NoPath { spec: spec.to_owned() });
         }
         crate::scenario::check_path(path)?;
         let values = values.trim();
         let list = if is_range(values) { range(values)? } else { split_list(values) };
         if list.is_empty() {
-            return Err(format!("`{spec}` has no values"));
+            return Err(AxisError::NoValues { spec: spec.to_owned() });
         }
         Ok(Self { path: path.to_owned(), values: list })
     }
@@ -49,18 +103,18 @@ fn is_range(text: &str) -> bool {
 /// `START:END:STEP`, END included; each value written with as many
 /// decimals as the three have, so 0.2:1.0:0.1 gives 0.6 itself, not
 /// 0.6000000000000001.
-fn range(text: &str) -> Result<Vec<String>, String> {
+fn range(text: &str) -> Result<Vec<String>, AxisError> {
     let parts: Vec<&str> = text.split(':').map(str::trim).collect();
     let [start, end, step] = [parts[0], parts[1], parts[2]].map(|p| p.parse::<f64>().expect("checked"));
     if !(step.is_finite() && step > 0.0 && start.is_finite() && end.is_finite()) {
-        return Err(format!("range `{text}`: STEP must be positive and the ends finite"));
+        return Err(AxisError::RangeStep { range: text.to_owned() });
     }
     if end < start {
-        return Err(format!("range `{text}`: END is below START"));
+        return Err(AxisError::RangeReversed { range: text.to_owned() });
     }
     let count = ((end - start) / step + 1e-9).floor() + 1.0;
     if count.is_nan() || count > MAX_RUNS as f64 {
-        return Err(format!("range `{text}` has {count:.0} values, more than the {MAX_RUNS} a sweep takes"));
+        return Err(AxisError::RangeTooLong { range: text.to_owned(), count });
     }
     let n = count as usize;
     let integers = parts.iter().all(|p| p.parse::<i64>().is_ok());
@@ -79,7 +133,7 @@ fn range(text: &str) -> Result<Vec<String>, String> {
         })
         .collect();
     if let Some(w) = values.windows(2).find(|w| w[0] == w[1]) {
-        return Err(format!("range `{text}` gives {} twice: its STEP is below what 12 digits tell apart", w[0]));
+        return Err(AxisError::RangeTooFine { range: text.to_owned(), value: w[0].clone() });
     }
     Ok(values)
 }
@@ -105,16 +159,43 @@ fn split_list(text: &str) -> Vec<String> {
     out
 }
 
+/// Why a `--seeds` text is not seeds.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SeedsError {
+    /// Neither a range, a list nor one whole number.
+    #[error("`{spec}` is not seeds: `A..B` (both included), a list `1,5,9`, or one seed")]
+    NotSeeds {
+        /// The text given.
+        spec: String,
+    },
+    /// A range `A..B` with B below A.
+    #[error("seeds `{spec}`: {to} is below {from}")]
+    Reversed {
+        /// The text given.
+        spec: String,
+        /// Its first seed A.
+        from: u64,
+        /// Its last seed B.
+        to: u64,
+    },
+    /// A range of more seeds than a sweep takes.
+    #[error("seeds `{spec}` are more than the {MAX_RUNS} a sweep takes")]
+    TooMany {
+        /// The text given.
+        spec: String,
+    },
+}
+
 /// `--seeds`: `A..B` (both included), a list `1,5,9`, or one seed.
-pub fn parse_seeds(spec: &str) -> Result<Vec<u64>, String> {
-    let bad = || format!("`{spec}` is not seeds: `A..B` (both included), a list `1,5,9`, or one seed");
+pub fn parse_seeds(spec: &str) -> Result<Vec<u64>, SeedsError> {
+    let bad = || SeedsError::NotSeeds { spec: spec.to_owned() };
     if let Some((a, b)) = spec.split_once("..") {
         let (a, b): (u64, u64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
         if b < a {
-            return Err(format!("seeds `{spec}`: {b} is below {a}"));
+            return Err(SeedsError::Reversed { spec: spec.to_owned(), from: a, to: b });
         }
         if b - a >= MAX_RUNS as u64 {
-            return Err(format!("seeds `{spec}` are more than the {MAX_RUNS} a sweep takes"));
+            return Err(SeedsError::TooMany { spec: spec.to_owned() });
         }
         return Ok((a..=b).collect());
     }
@@ -126,18 +207,35 @@ pub fn grid_size(axes: &[Axis]) -> Option<usize> {
     axes.iter().try_fold(1usize, |n, a| n.checked_mul(a.values.len()))
 }
 
+/// Why axes cannot make a sweep together.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum AxesError {
+    /// Two `--vary` of one path.
+    #[error("`{path}` is varied twice: give its values in one --vary")]
+    VariedTwice {
+        /// The path varied twice.
+        path: String,
+    },
+    /// `--vary seed=…`, which `--seeds` does.
+    #[error("the seed is varied by --seeds, not --vary (e.g. --seeds 1..32)")]
+    Seed,
+    /// `--vary steps=…` beside `--steps`.
+    #[error("`steps` is varied and set by --steps at once: drop one")]
+    StepsSetTwice,
+}
+
 /// Refuses axes that cannot make a sweep: a path varied twice, `seed`
 /// (that is `--seeds`), or `steps` beside `--steps`.
-pub fn check_axes(axes: &[Axis], steps_set: bool) -> Result<(), String> {
+pub fn check_axes(axes: &[Axis], steps_set: bool) -> Result<(), AxesError> {
     for (i, a) in axes.iter().enumerate() {
         if axes[..i].iter().any(|b| b.path == a.path) {
-            return Err(format!("`{}` is varied twice: give its values in one --vary", a.path));
+            return Err(AxesError::VariedTwice { path: a.path.clone() });
         }
         if a.path == "seed" {
-            return Err("the seed is varied by --seeds, not --vary (e.g. --seeds 1..32)".into());
+            return Err(AxesError::Seed);
         }
         if a.path == "steps" && steps_set {
-            return Err("`steps` is varied and set by --steps at once: drop one".into());
+            return Err(AxesError::StepsSetTwice);
         }
     }
     Ok(())
@@ -285,7 +383,7 @@ mod tests {
     #[test]
     fn a_varied_path_of_too_many_steps_is_refused() {
         let spec = format!("x{}=1,2", ".a".repeat(12_000));
-        let why = Axis::parse(&spec).unwrap_err();
+        let why = Axis::parse(&spec).unwrap_err().to_string();
         assert!(why.contains("12001 steps") && why.contains("at most 16"), "{why}");
         assert!(Axis::parse("follower[0].y0=1,2").is_ok());
     }
@@ -304,8 +402,8 @@ mod tests {
         assert_eq!(a.values[8], "1.0");
         let tiny = Axis::parse("x=0:1e-3:1e-4").unwrap();
         assert_eq!((tiny.values.len(), tiny.values[3].as_str()), (11, "0.0003"));
-        assert!(Axis::parse("x=0:1e20:1").unwrap_err().contains("more than the 100000"));
-        assert!(Axis::parse("x=1:1.0000000000001:1e-15").unwrap_err().contains("twice"));
+        assert!(Axis::parse("x=0:1e20:1").unwrap_err().to_string().contains("more than the 100000"));
+        assert!(Axis::parse("x=1:1.0000000000001:1e-15").unwrap_err().to_string().contains("twice"));
         let p = Axis::parse("follower[0].plant=max(u, 1),u").unwrap();
         assert_eq!(p.values, ["max(u, 1)", "u"]);
         assert_eq!(Axis::parse("steps=100:300:100").unwrap().values, ["100", "200", "300"]);
@@ -314,9 +412,9 @@ mod tests {
         assert_eq!(l.values, ["[[20,28],[60,66]]", "[]"]);
         let q = Axis::parse(r#"follower[id=1].plant="max(u, 1)","u""#).unwrap();
         assert_eq!((q.path.as_str(), q.values.len()), ("follower[id=1].plant", 2));
-        assert!(Axis::parse("gamma").unwrap_err().contains("not PATH=VALUES"));
-        assert!(Axis::parse("x=1:0:0.1").unwrap_err().contains("END is below START"));
-        assert!(Axis::parse("x=0:1:0").unwrap_err().contains("STEP must be positive"));
+        assert!(Axis::parse("gamma").unwrap_err().to_string().contains("not PATH=VALUES"));
+        assert!(Axis::parse("x=1:0:0.1").unwrap_err().to_string().contains("END is below START"));
+        assert!(Axis::parse("x=0:1:0").unwrap_err().to_string().contains("STEP must be positive"));
         assert_eq!(parse_seeds("1..4").unwrap(), [1, 2, 3, 4]);
         assert_eq!(parse_seeds("7, 9").unwrap(), [7, 9]);
         assert!(parse_seeds("4..1").is_err() && parse_seeds("a").is_err());
@@ -324,9 +422,9 @@ mod tests {
         assert_eq!(grid_size(&ab), Some(6));
         let huge = Axis::parse("a=0:99999:1").unwrap();
         assert_eq!(grid_size(&[huge.clone(), huge.clone(), huge.clone(), huge.clone()]), None, "overflow is None");
-        assert!(check_axes(&[Axis::parse("seed=1,2").unwrap()], false).unwrap_err().contains("--seeds"));
-        assert!(check_axes(&[Axis::parse("steps=10,20").unwrap()], true).unwrap_err().contains("--steps"));
-        assert!(check_axes(&[ab[0].clone(), ab[0].clone()], false).unwrap_err().contains("varied twice"));
+        assert!(check_axes(&[Axis::parse("seed=1,2").unwrap()], false).unwrap_err().to_string().contains("--seeds"));
+        assert!(check_axes(&[Axis::parse("steps=10,20").unwrap()], true).unwrap_err().to_string().contains("--steps"));
+        assert!(check_axes(&[ab[0].clone(), ab[0].clone()], false).unwrap_err().to_string().contains("varied twice"));
         assert!(check_axes(&ab, false).is_ok());
         let g = grid(&ab);
         assert_eq!(g.len(), 6);

@@ -12,7 +12,7 @@ use twinlayer_core::record::Row;
 use twinlayer_core::topology::FollowerId;
 
 use crate::ReportError;
-use crate::figures::{COLORS, FORMATS, Paint, register_font, save, tick};
+use crate::figures::{COLORS, DrawError, FORMATS, Paint, register_font, save, tick};
 use crate::folder::Folder;
 
 /// One run to compare.
@@ -154,7 +154,7 @@ struct Overlaid<'a> {
 }
 
 impl Paint for Overlaid<'_> {
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
@@ -167,12 +167,11 @@ fn draw_on<DB: DrawingBackend>(
     title: &str,
     y: &str,
     lines: &[Series],
-) -> Result<(), String>
+) -> Result<(), DrawError>
 where
     DB::ErrorType: 'static,
 {
-    let text = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-    root.fill(&WHITE).map_err(text)?;
+    root.fill(&WHITE)?;
     let x1 = lines.iter().flat_map(|l| l.points.last()).map(|p| p.0).fold(1.0, f64::max);
     let lo = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).fold(0.0, f64::min);
     let hi = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).fold(0.0, f64::max);
@@ -183,8 +182,7 @@ where
         .margin(14)
         .x_label_area_size(44)
         .y_label_area_size(70)
-        .build_cartesian_2d(0.0..x1, y0..y1)
-        .map_err(text)?;
+        .build_cartesian_2d(0.0..x1, y0..y1)?;
     chart
         .configure_mesh()
         .x_desc("step k")
@@ -194,21 +192,20 @@ where
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
         .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(text)?;
+        .draw()?;
     for l in lines {
         let (color, style) = (l.color, l.color.stroke_width(2));
         let drawn = if l.dashed {
-            chart.draw_series(DashedLineSeries::new(l.points.clone(), 6, 4, style)).map_err(text)?
+            chart.draw_series(DashedLineSeries::new(l.points.clone(), 6, 4, style))?
         } else {
-            chart.draw_series(LineSeries::new(l.points.clone(), style)).map_err(text)?
+            chart.draw_series(LineSeries::new(l.points.clone(), style))?
         };
         drawn
             .label(l.label.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
     }
-    crate::figures::legend(&mut chart).map_err(text)?;
-    root.present().map_err(text)
+    crate::figures::legend(&mut chart)?;
+    Ok(root.present()?)
 }
 
 /// Draws `compare-tl` (when some run has a twin layer) and `compare-cpl`

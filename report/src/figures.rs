@@ -57,10 +57,34 @@ pub const PIXELS_PER_INCH: f64 = 100.0;
 /// as text, the font embedded).
 pub const FORMATS: [&str; 3] = ["svg", "png", "pdf"];
 
+/// Why a figure could not be drawn in memory (so no file of it was written).
+#[derive(Debug, thiserror::Error)]
+pub enum DrawError {
+    /// The drawing library failed on its backend (the SVG text or the pixels).
+    #[error(transparent)]
+    Plot(Box<dyn std::error::Error + Send + Sync>),
+    /// The pixels drawn could not be encoded as PNG.
+    #[error("cannot encode the PNG")]
+    Png(#[source] image::ImageError),
+    /// The SVG drawn does not parse, so it cannot become a PDF.
+    #[error("the SVG does not parse")]
+    Svg(#[source] svg2pdf::usvg::Error),
+    /// The SVG could not be converted to PDF (its error is no
+    /// `std::error::Error`, so it is said here rather than chained).
+    #[error("cannot convert to PDF: {0}")]
+    Pdf(svg2pdf::ConversionError),
+}
+
+impl<E: std::error::Error + Send + Sync + 'static> From<DrawingAreaErrorKind<E>> for DrawError {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        Self::Plot(Box::new(e))
+    }
+}
+
 /// A figure that can be drawn on any plotters backend.
 pub(crate) trait Paint {
     /// Draws the whole figure on `root`.
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static;
 }
@@ -75,13 +99,13 @@ pub(crate) fn save(
     figure: &impl Paint,
 ) -> Result<PathBuf, ReportError> {
     let path = dir.path().join(name);
-    let drawn = render(size, ext, figure).map_err(|detail| ReportError::Figure { path: path.clone(), detail })?;
+    let drawn = render(size, ext, figure).map_err(|source| ReportError::Figure { path: path.clone(), source })?;
     dir.write(name, &drawn)?;
     Ok(path)
 }
 
 /// `figure`'s bytes as `ext`.
-fn render(size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<Vec<u8>, String> {
+fn render(size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<Vec<u8>, DrawError> {
     let svg = || {
         let mut svg = String::new();
         figure.paint(SVGBackend::with_string(&mut svg, size).into_drawing_area()).map(|()| svg)
@@ -100,7 +124,7 @@ fn render(size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<Vec<u8>, S
                 size.1,
                 image::ColorType::Rgb8,
             )
-            .map_err(|e| format!("cannot encode the PNG: {e}"))?;
+            .map_err(DrawError::Png)?;
             Ok(png)
         }
     }
@@ -122,11 +146,11 @@ fn fonts() -> std::sync::Arc<svg2pdf::usvg::fontdb::Database> {
 }
 
 /// `svg` as a one-page PDF.
-fn pdf(svg: &str) -> Result<Vec<u8>, String> {
+fn pdf(svg: &str) -> Result<Vec<u8>, DrawError> {
     let options = svg2pdf::usvg::Options { fontdb: fonts(), ..Default::default() };
-    let tree = svg2pdf::usvg::Tree::from_str(svg, &options).map_err(|e| format!("the SVG does not parse: {e}"))?;
+    let tree = svg2pdf::usvg::Tree::from_str(svg, &options).map_err(DrawError::Svg)?;
     svg2pdf::to_pdf(&tree, svg2pdf::ConversionOptions::default(), svg2pdf::PageOptions::default())
-        .map_err(|e| format!("cannot convert to PDF: {e}"))
+        .map_err(DrawError::Pdf)
 }
 
 pub(crate) fn register_font() {
@@ -569,16 +593,16 @@ struct RunFigure<'r, 'a> {
 }
 
 impl Paint for RunFigure<'_, '_> {
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.fill(&WHITE)?;
         let areas = root.split_evenly((self.panels.len(), 1));
         for (area, p) in areas.iter().zip(self.panels) {
-            draw_panel(area, self.rec, p).map_err(|e| e.to_string())?;
+            draw_panel(area, self.rec, p)?;
         }
-        root.present().map_err(|e| e.to_string())
+        Ok(root.present()?)
     }
 }
 

@@ -47,12 +47,13 @@ pub enum ReportError {
     #[error(transparent)]
     Scenario(#[from] twinlayer_core::scenario::ScenarioError),
     /// A figure could not be drawn.
-    #[error("cannot draw {}: {detail}", path.display())]
+    #[error("cannot draw {}", path.display())]
     Figure {
         /// The figure's file.
         path: PathBuf,
-        /// What the drawing library said.
-        detail: String,
+        /// Why.
+        #[source]
+        source: figures::DrawError,
     },
 }
 

@@ -11,7 +11,7 @@ use plotters::prelude::*;
 use twinlayer_core::sweep::Axis;
 
 use crate::ReportError;
-use crate::figures::{COLORS, FORMATS, Paint, register_font, save};
+use crate::figures::{COLORS, DrawError, FORMATS, Paint, register_font, save};
 use crate::folder::Folder;
 use crate::sweep::{Done, PointStats, per_point};
 
@@ -79,7 +79,7 @@ impl<'a> Index<'a> {
 const THEOREMS: [&str; 2] = ["Theorem 1", "Theorem 2"];
 
 /// What draws one figure on a canvas.
-type Painter<'a> = Box<dyn Fn(&mut dyn Canvas) -> Result<(), String> + 'a>;
+type Painter<'a> = Box<dyn Fn(&mut dyn Canvas) -> Result<(), DrawError> + 'a>;
 
 /// Draws what suits the sweep's shape into `dir`; returns the files.
 pub fn draw(
@@ -140,7 +140,7 @@ pub fn draw(
 struct Painted<'p, 'a>(&'p Painter<'a>);
 
 impl Paint for Painted<'_, '_> {
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
@@ -150,16 +150,12 @@ impl Paint for Painted<'_, '_> {
 
 /// A drawing area of either backend, as the figures need it.
 trait Canvas {
-    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), String>;
-    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), String>;
-    fn boxes(&mut self, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), String>;
+    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), DrawError>;
+    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), DrawError>;
+    fn boxes(&mut self, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), DrawError>;
 }
 
 struct On<DB: DrawingBackend>(DrawingArea<DB, Shift>);
-
-fn text<E: std::fmt::Display>(e: E) -> String {
-    e.to_string()
-}
 
 /// The axis's values as numbers, if they all are.
 fn numeric(axis: &Axis) -> Option<Vec<f64>> {
@@ -187,9 +183,9 @@ impl<DB: DrawingBackend> Canvas for On<DB>
 where
     DB::ErrorType: 'static,
 {
-    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), String> {
+    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), DrawError> {
         let root = &self.0;
-        root.fill(&WHITE).map_err(text)?;
+        root.fill(&WHITE)?;
         let xs: Vec<f64> = numeric(axis).unwrap_or_else(|| (0..axis.values.len()).map(|i| i as f64).collect());
         let categorical = numeric(axis).is_none();
         let (x0, x1) =
@@ -207,8 +203,7 @@ where
             .margin(14)
             .x_label_area_size(48)
             .y_label_area_size(70)
-            .build_cartesian_2d((x0 - pad)..(x1 + pad), 0.0..top)
-            .map_err(text)?;
+            .build_cartesian_2d((x0 - pad)..(x1 + pad), 0.0..top)?;
         let labels = axis.values.clone();
         chart
             .configure_mesh()
@@ -226,8 +221,7 @@ where
             .label_style(("sans-serif", 16))
             .axis_desc_style(("sans-serif", 18))
             .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(text)?;
+            .draw()?;
         for &l in layers {
             let series: Vec<(f64, &PointStats)> = xs.iter().copied().zip(points).collect();
             let spread: Vec<(f64, f64, f64)> =
@@ -237,16 +231,14 @@ where
                 outline.extend(spread.iter().rev().map(|s| (s.0, s.2)));
                 let fill = l.color.mix(0.2);
                 chart
-                    .draw_series(std::iter::once(Polygon::new(outline, fill.filled())))
-                    .map_err(text)?
+                    .draw_series(std::iter::once(Polygon::new(outline, fill.filled())))?
                     .label(format!("{} min–max over seeds", l.name))
                     .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill.filled()));
             }
             let means: Vec<(f64, f64)> = series.iter().filter_map(|(x, p)| l.stats(p).map(|s| (*x, s.mean))).collect();
             let color = l.color;
             chart
-                .draw_series(LineSeries::new(means.clone(), color.stroke_width(2)))
-                .map_err(text)?
+                .draw_series(LineSeries::new(means.clone(), color.stroke_width(2)))?
                 .label(format!("{} bound (mean over seeds)", l.name))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             // Filled where the layer's theorem conditions hold, hollow where not.
@@ -254,31 +246,29 @@ where
                 if let Some(s) = l.stats(p) {
                     let ok = ix.holds(p.point, l.theorem) != Some(false);
                     let style = if ok { color.filled() } else { color.stroke_width(2) };
-                    chart.draw_series(std::iter::once(Circle::new((*x, s.mean), 5, style))).map_err(text)?;
+                    chart.draw_series(std::iter::once(Circle::new((*x, s.mean), 5, style)))?;
                 }
             }
             if let Some(b) = l.claimed {
                 let dash = DashedLineSeries::new(vec![(x0 - pad, b), (x1 + pad, b)], 10, 6, color.stroke_width(1));
                 chart
-                    .draw_series(dash)
-                    .map_err(text)?
+                    .draw_series(dash)?
                     .label(format!("{} bound claimed: {b}", l.name))
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
             }
         }
-        crate::figures::legend(&mut chart).map_err(text)?;
+        crate::figures::legend(&mut chart)?;
         let note = format!(
             "hollow: a {} condition fails there",
             layers.iter().map(|l| l.theorem).collect::<Vec<_>>().join(" / ")
         );
-        root.draw(&Text::new(note, (80, 585), ("sans-serif", 14).into_font().color(&RGBColor(90, 90, 90))))
-            .map_err(text)?;
-        root.present().map_err(text)
+        root.draw(&Text::new(note, (80, 585), ("sans-serif", 14).into_font().color(&RGBColor(90, 90, 90))))?;
+        Ok(root.present()?)
     }
 
-    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), String> {
+    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), DrawError> {
         let root = &self.0;
-        root.fill(&WHITE).map_err(text)?;
+        root.fill(&WHITE)?;
         let (nx, ny) = (ax.values.len(), ay.values.len());
         let (main, bar) = root.split_horizontally(root.dim_in_pixel().0 - 150);
         let bound = |i: usize, j: usize| ix.stats.get(&(i * ny + j)).and_then(|p| layer.stats(p));
@@ -295,8 +285,7 @@ where
             .margin(14)
             .x_label_area_size(52)
             .y_label_area_size(80)
-            .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)
-            .map_err(text)?;
+            .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)?;
         let (xl, yl) = (ax.values.clone(), ay.values.clone());
         chart
             .configure_mesh()
@@ -309,8 +298,7 @@ where
             .y_label_formatter(&|y| cell_label(&yl, *y))
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 18))
-            .draw()
-            .map_err(text)?;
+            .draw()?;
         for i in 0..nx {
             for j in 0..ny {
                 let (x, y) = (i as f64, j as f64);
@@ -318,7 +306,7 @@ where
                 match bound(i, j) {
                     Some(s) => {
                         let color = ramp(t(s.mean));
-                        chart.draw_series(std::iter::once(Rectangle::new(cell, color.filled()))).map_err(text)?;
+                        chart.draw_series(std::iter::once(Rectangle::new(cell, color.filled())))?;
                         let ink = if t(s.mean) > 0.6 { BLACK } else { WHITE };
                         let label = Text::new(
                             format!("{:.3}", s.mean),
@@ -328,19 +316,19 @@ where
                                 plotters::style::text_anchor::VPos::Center,
                             )),
                         );
-                        chart.draw_series(std::iter::once(label)).map_err(text)?;
+                        chart.draw_series(std::iter::once(label))?;
                         if layer.claimed.is_some_and(|c| s.mean <= c) {
                             let outline =
                                 Rectangle::new([(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)], RED.stroke_width(3));
-                            chart.draw_series(std::iter::once(outline)).map_err(text)?;
+                            chart.draw_series(std::iter::once(outline))?;
                         }
                     }
                     None => {
                         let gray = RGBColor(200, 200, 200);
-                        chart.draw_series(std::iter::once(Rectangle::new(cell, gray.filled()))).map_err(text)?;
+                        chart.draw_series(std::iter::once(Rectangle::new(cell, gray.filled())))?;
                         let why = ix.missing(i * ny + j);
                         let label = Text::new(why, (x + 0.1, y + 0.5), ("sans-serif", 13).into_font().color(&BLACK));
-                        chart.draw_series(std::iter::once(label)).map_err(text)?;
+                        chart.draw_series(std::iter::once(label))?;
                     }
                 }
             }
@@ -355,15 +343,17 @@ where
             for j in 0..ny {
                 if i + 1 < nx && differ(ok(i, j), ok(i + 1, j)) {
                     let x = (i + 1) as f64;
-                    chart
-                        .draw_series(std::iter::once(PathElement::new(vec![(x, j as f64), (x, (j + 1) as f64)], edge)))
-                        .map_err(text)?;
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![(x, j as f64), (x, (j + 1) as f64)],
+                        edge,
+                    )))?;
                 }
                 if j + 1 < ny && differ(ok(i, j), ok(i, j + 1)) {
                     let y = (j + 1) as f64;
-                    chart
-                        .draw_series(std::iter::once(PathElement::new(vec![(i as f64, y), ((i + 1) as f64, y)], edge)))
-                        .map_err(text)?;
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![(i as f64, y), ((i + 1) as f64, y)],
+                        edge,
+                    )))?;
                 }
             }
         }
@@ -379,8 +369,7 @@ where
             note,
             (90, main.dim_in_pixel().1 as i32 - 14),
             ("sans-serif", 14).into_font().color(&RGBColor(60, 60, 60)),
-        ))
-        .map_err(text)?;
+        ))?;
         // The colour bar, with the claimed bound on it.
         // The colour bar in t (0 to 1), labelled with the bound at each tick.
         let value_at = move |t: f64| if log { lo * (hi / lo).powf(t) } else { lo + (hi - lo) * t };
@@ -391,8 +380,7 @@ where
             .margin_right(70)
             .y_label_area_size(0)
             .right_y_label_area_size(60)
-            .build_cartesian_2d(0.0..1.0, 0.0..1.0)
-            .map_err(text)?;
+            .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
         scale
             .configure_mesh()
             .disable_mesh()
@@ -403,27 +391,24 @@ where
                 crate::figures::tick(v, if log { v } else { hi - lo })
             })
             .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(text)?;
+            .draw()?;
         let steps = 60;
         for k in 0..steps {
             let (a, b) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
-            scale.draw_series(std::iter::once(Rectangle::new([(0.0, a), (1.0, b)], ramp(a).filled()))).map_err(text)?;
+            scale.draw_series(std::iter::once(Rectangle::new([(0.0, a), (1.0, b)], ramp(a).filled())))?;
         }
         if let Some(c) = layer.claimed {
             let at = t(c);
-            scale
-                .draw_series(std::iter::once(PathElement::new(vec![(0.0, at), (1.0, at)], RED.stroke_width(3))))
-                .map_err(text)?;
+            scale.draw_series(std::iter::once(PathElement::new(vec![(0.0, at), (1.0, at)], RED.stroke_width(3))))?;
             let label = Text::new(format!("claimed {c}"), (0.05, at), ("sans-serif", 13).into_font().color(&WHITE));
-            scale.draw_series(std::iter::once(label)).map_err(text)?;
+            scale.draw_series(std::iter::once(label))?;
         }
-        root.present().map_err(text)
+        Ok(root.present()?)
     }
 
-    fn boxes(&mut self, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), String> {
+    fn boxes(&mut self, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), DrawError> {
         let root = &self.0;
-        root.fill(&WHITE).map_err(text)?;
+        root.fill(&WHITE)?;
         let areas = root.split_evenly((layers.len(), 1));
         let n = points.len();
         for (area, &l) in areas.iter().zip(layers) {
@@ -435,8 +420,7 @@ where
                 .margin(12)
                 .x_label_area_size(if axes.len() == 1 { 44 } else { 60 })
                 .y_label_area_size(70)
-                .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)
-                .map_err(text)?;
+                .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)?;
             let names: Vec<String> = points.iter().map(|p| p.values.join(", ")).collect();
             chart
                 .configure_mesh()
@@ -453,8 +437,7 @@ where
                 .y_label_formatter(&|y| crate::figures::tick(*y, top))
                 .label_style(("sans-serif", 13))
                 .light_line_style(RGBColor(235, 235, 235))
-                .draw()
-                .map_err(text)?;
+                .draw()?;
             for (i, p) in points.iter().enumerate() {
                 let mut v = l.values(p).to_vec();
                 if v.is_empty() {
@@ -469,40 +452,28 @@ where
                 let x = i as f64;
                 let w = 0.3;
                 let style = l.color.stroke_width(2);
-                chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [(x - w, q(0.25)), (x + w, q(0.75))],
-                        l.color.mix(0.25).filled(),
-                    )))
-                    .map_err(text)?;
-                chart
-                    .draw_series(std::iter::once(Rectangle::new([(x - w, q(0.25)), (x + w, q(0.75))], style)))
-                    .map_err(text)?;
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(x - w, q(0.5)), (x + w, q(0.5))],
-                        BLACK.stroke_width(2),
-                    )))
-                    .map_err(text)?;
-                chart
-                    .draw_series(std::iter::once(PathElement::new(vec![(x, v[0]), (x, q(0.25))], style)))
-                    .map_err(text)?;
-                chart
-                    .draw_series(std::iter::once(PathElement::new(vec![(x, q(0.75)), (x, v[v.len() - 1])], style)))
-                    .map_err(text)?;
+                chart.draw_series(std::iter::once(Rectangle::new(
+                    [(x - w, q(0.25)), (x + w, q(0.75))],
+                    l.color.mix(0.25).filled(),
+                )))?;
+                chart.draw_series(std::iter::once(Rectangle::new([(x - w, q(0.25)), (x + w, q(0.75))], style)))?;
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(x - w, q(0.5)), (x + w, q(0.5))],
+                    BLACK.stroke_width(2),
+                )))?;
+                chart.draw_series(std::iter::once(PathElement::new(vec![(x, v[0]), (x, q(0.25))], style)))?;
+                chart.draw_series(std::iter::once(PathElement::new(vec![(x, q(0.75)), (x, v[v.len() - 1])], style)))?;
             }
             if let Some(c) = l.claimed {
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        vec![(-0.5, c), (n as f64 - 0.5, c)],
-                        10,
-                        6,
-                        RED.stroke_width(1),
-                    ))
-                    .map_err(text)?;
+                chart.draw_series(DashedLineSeries::new(
+                    vec![(-0.5, c), (n as f64 - 0.5, c)],
+                    10,
+                    6,
+                    RED.stroke_width(1),
+                ))?;
             }
         }
-        root.present().map_err(text)
+        Ok(root.present()?)
     }
 }
 

@@ -167,7 +167,7 @@ pub enum DosAction {
     Stop,
 }
 
-fn parse_link(s: &str) -> Result<twinlayer_core::attacker::Link, String> {
+fn parse_link(s: &str) -> Result<twinlayer_core::attacker::Link, twinlayer_core::attacker::LinkError> {
     s.parse()
 }
 

@@ -63,7 +63,7 @@ const SHOWN: usize = 8;
 /// Runs the sweep.
 pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     let source = source::read(&args.scenario)?;
-    sweep::check_axes(&args.vary, args.steps.is_some()).map_err(crate::Invalid)?;
+    sweep::check_axes(&args.vary, args.steps.is_some())?;
     let size = sweep::grid_size(&args.vary).filter(|&n| n <= sweep::MAX_RUNS).ok_or_else(|| {
         let sizes: Vec<String> = args.vary.iter().map(|a| a.values.len().to_string()).collect();
         crate::Invalid(format!(

@@ -15,7 +15,7 @@ pub use validate::{MAX_FOLLOWERS, MAX_LINKS, MAX_ROWS, MAX_STEPS};
 use std::fmt;
 
 pub use file::ScenarioFile;
-pub use overrides::{MAX_PATH_STEPS, check_path, split_assignment};
+pub use overrides::{MAX_PATH_STEPS, PathError, PathFault, check_path, split_assignment};
 use serde::{Deserialize, Serialize};
 pub use spans::Location;
 

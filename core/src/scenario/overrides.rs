@@ -62,55 +62,98 @@ fn count_steps(path: &str) -> usize {
     n
 }
 
+/// Why a text is not a field path.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PathError {
+    /// More steps than [`MAX_PATH_STEPS`].
+    #[error(
+        "`{path}` has {steps} steps: a field path has at most {MAX_PATH_STEPS} (keys, indexes and selectors; the scenario's deepest field has 6)"
+    )]
+    TooDeep {
+        /// The path, abbreviated when long.
+        path: String,
+        /// How many steps it has.
+        steps: usize,
+    },
+    /// A step that is not well formed.
+    #[error(
+        "`{path}` is not a field path ({fault}); e.g. `twin_control.gamma`, `follower[2].y0`, `follower[id=3].plant`"
+    )]
+    Malformed {
+        /// The path, abbreviated when long.
+        path: String,
+        /// What is wrong with it.
+        fault: PathFault,
+    },
+    /// No step at all.
+    #[error("--set needs a key, as in `twin_layer=false`")]
+    Empty,
+}
+
+/// What is wrong with a step of a field path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PathFault {
+    /// A key is empty (`a..b`, `.a`, `[0]`).
+    #[error("a name is missing")]
+    MissingName,
+    /// A `[` without its `]`.
+    #[error("a `[` is not closed")]
+    Unclosed,
+    /// A selector `[=3]` without the field it compares.
+    #[error("a selector needs a field, as in `[id=3]`")]
+    SelectorWithoutField,
+    /// An index that is not a whole number from 0.
+    #[error("an index is a whole number from 0")]
+    BadIndex,
+    /// A path ending with `.`.
+    #[error("it ends with a dot")]
+    TrailingDot,
+    /// Something other than `.`, `[` or the end after a `]`.
+    #[error("a `]` must be followed by `.`, `[` or the end")]
+    AfterBracket,
+}
+
 /// Checks a path as `--set` and `--vary` take it, before anything is built
 /// from it: at most [`MAX_PATH_STEPS`] steps, each well formed.
-pub fn check_path(path: &str) -> Result<(), String> {
+pub fn check_path(path: &str) -> Result<(), PathError> {
     steps(path).map(|_| ())
 }
 
-fn steps(path: &str) -> Result<Vec<Step>, String> {
+fn steps(path: &str) -> Result<Vec<Step>, PathError> {
     let n = count_steps(path);
     if n > MAX_PATH_STEPS {
-        return Err(format!(
-            "`{}` has {n} steps: a field path has at most {MAX_PATH_STEPS} (keys, indexes and selectors; the scenario's deepest field has 6)",
-            super::validate::abbreviated(path)
-        ));
+        return Err(PathError::TooDeep { path: super::validate::abbreviated(path), steps: n });
     }
-    let bad = |why: &str| {
-        format!(
-            "`{}` is not a field path ({why}); e.g. `twin_control.gamma`, `follower[2].y0`, `follower[id=3].plant`",
-            super::validate::abbreviated(path)
-        )
-    };
+    let bad = |fault| PathError::Malformed { path: super::validate::abbreviated(path), fault };
     let mut out = Vec::new();
     let mut rest = path;
     while !rest.is_empty() {
         let end = rest.find(['.', '[']).unwrap_or(rest.len());
         let (name, tail) = rest.split_at(end);
         if name.is_empty() {
-            return Err(bad("a name is missing"));
+            return Err(bad(PathFault::MissingName));
         }
         out.push(Step::Key(name.to_owned()));
         rest = tail;
         while let Some(inner) = rest.strip_prefix('[') {
-            let close = inner.find(']').ok_or_else(|| bad("a `[` is not closed"))?;
+            let close = inner.find(']').ok_or_else(|| bad(PathFault::Unclosed))?;
             let selector = inner[..close].trim();
             out.push(match selector.split_once('=') {
                 Some((field, v)) if !field.trim().is_empty() => Step::Where(field.trim().to_owned(), value(v.trim())),
-                Some(_) => return Err(bad("a selector needs a field, as in `[id=3]`")),
-                None => Step::Index(selector.parse().map_err(|_| bad("an index is a whole number from 0"))?),
+                Some(_) => return Err(bad(PathFault::SelectorWithoutField)),
+                None => Step::Index(selector.parse().map_err(|_| bad(PathFault::BadIndex))?),
             });
             rest = &inner[close + 1..];
         }
         match rest.strip_prefix('.') {
-            Some("") => return Err(bad("it ends with a dot")),
+            Some("") => return Err(bad(PathFault::TrailingDot)),
             Some(next) => rest = next,
             None if rest.is_empty() => {}
-            None => return Err(bad("a `]` must be followed by `.`, `[` or the end")),
+            None => return Err(bad(PathFault::AfterBracket)),
         }
     }
     if out.is_empty() {
-        return Err("--set needs a key, as in `twin_layer=false`".to_owned());
+        return Err(PathError::Empty);
     }
     Ok(out)
 }
@@ -119,10 +162,73 @@ fn describe(path: &[OwnedSeg]) -> String {
     super::spans::render_owned(path)
 }
 
+/// Why a `--set` value cannot be put at its path.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub(super) enum SetError {
+    /// The path itself is not a field path.
+    #[error(transparent)]
+    Path(#[from] PathError),
+    /// A key of the path is under a value that is not a table.
+    #[error("`{here}` is not a table, so `{path}` cannot be set")]
+    NotATable {
+        /// Where the path reached a value that is not a table.
+        here: String,
+        /// The whole path, as given.
+        path: String,
+    },
+    /// An index or a selector follows a key the scenario does not have.
+    #[error("the scenario has no `{list}` list to select from")]
+    NoList {
+        /// The missing list's path.
+        list: String,
+    },
+    /// An index or a selector is under a value that is not a list.
+    #[error("`{here}` is not a list, so `{path}` cannot be set")]
+    NotAList {
+        /// Where the path reached a value that is not a list.
+        here: String,
+        /// The whole path, as given.
+        path: String,
+    },
+    /// An index past the list's end (lists are not extended).
+    #[error("{}", out_of_range(here, *len, *index))]
+    OutOfRange {
+        /// The list's path.
+        here: String,
+        /// How many entries it has.
+        len: usize,
+        /// The index asked for.
+        index: usize,
+    },
+    /// No entry of the list has the selector's value.
+    #[error("no entry of `{here}` has {field} = {wanted}{}", they_have(have))]
+    NoMatch {
+        /// The list's path.
+        here: String,
+        /// The field the selector compares.
+        field: String,
+        /// The value it looks for.
+        wanted: toml::Value,
+        /// The values of that field the entries have.
+        have: Vec<String>,
+    },
+}
+
+fn out_of_range(here: &str, len: usize, index: usize) -> String {
+    match len {
+        0 => format!("`{here}` is empty, so `{here}[{index}]` does not exist"),
+        len => format!("`{here}` has {len} entries, [0] to [{}]: `{here}[{index}]` does not exist", len - 1),
+    }
+}
+
+fn they_have(have: &[String]) -> String {
+    if have.is_empty() { String::new() } else { format!(" (they have {})", have.join(", ")) }
+}
+
 /// Puts `value` at `path` in `table`; returns the path as the scenario's
 /// messages name it (selectors resolved to indexes: `follower[2].plant`).
 /// Tables on the way are made when missing; list elements must exist.
-pub(super) fn set(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<Vec<OwnedSeg>, String> {
+pub(super) fn set(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<Vec<OwnedSeg>, SetError> {
     let steps = steps(path)?;
     let mut root = toml::Value::Table(std::mem::take(table));
     let result = put(&mut root, &steps, value, path);
@@ -132,7 +238,7 @@ pub(super) fn set(table: &mut toml::Table, path: &str, value: toml::Value) -> Re
     result
 }
 
-fn put(root: &mut toml::Value, steps: &[Step], value: toml::Value, path: &str) -> Result<Vec<OwnedSeg>, String> {
+fn put(root: &mut toml::Value, steps: &[Step], value: toml::Value, path: &str) -> Result<Vec<OwnedSeg>, SetError> {
     let mut node = root;
     let mut at: Vec<OwnedSeg> = Vec::new();
     let mut value = Some(value);
@@ -142,7 +248,7 @@ fn put(root: &mut toml::Value, steps: &[Step], value: toml::Value, path: &str) -
             Step::Key(k) => {
                 let here = describe(&at);
                 let toml::Value::Table(t) = node else {
-                    return Err(format!("`{here}` is not a table, so `{path}` cannot be set"));
+                    return Err(SetError::NotATable { here, path: path.to_owned() });
                 };
                 at.push(OwnedSeg::Key(k.clone()));
                 if last {
@@ -151,41 +257,30 @@ fn put(root: &mut toml::Value, steps: &[Step], value: toml::Value, path: &str) -
                 }
                 node = match steps[i + 1] {
                     Step::Key(_) => t.entry(k.clone()).or_insert_with(|| toml::Value::Table(toml::Table::new())),
-                    _ => t
-                        .get_mut(k)
-                        .ok_or_else(|| format!("the scenario has no `{}` list to select from", describe(&at)))?,
+                    _ => t.get_mut(k).ok_or_else(|| SetError::NoList { list: describe(&at) })?,
                 };
                 continue;
             }
             Step::Index(n) => {
                 let here = describe(&at);
                 let toml::Value::Array(a) = &*node else {
-                    return Err(format!("`{here}` is not a list, so `{path}` cannot be set"));
+                    return Err(SetError::NotAList { here, path: path.to_owned() });
                 };
                 if *n >= a.len() {
-                    return Err(match a.len() {
-                        0 => format!("`{here}` is empty, so `{here}[{n}]` does not exist"),
-                        len => {
-                            format!("`{here}` has {len} entries, [0] to [{}]: `{here}[{n}]` does not exist", len - 1)
-                        }
-                    });
+                    return Err(SetError::OutOfRange { here, len: a.len(), index: *n });
                 }
                 *n
             }
             Step::Where(field, wanted) => {
                 let here = describe(&at);
                 let toml::Value::Array(a) = &*node else {
-                    return Err(format!("`{here}` is not a list, so `{path}` cannot be set"));
+                    return Err(SetError::NotAList { here, path: path.to_owned() });
                 };
                 match a.iter().position(|e| e.get(field) == Some(wanted)) {
                     Some(n) => n,
                     None => {
-                        let have: Vec<String> =
-                            a.iter().filter_map(|e| e.get(field)).map(ToString::to_string).collect();
-                        return Err(format!(
-                            "no entry of `{here}` has {field} = {wanted}{}",
-                            if have.is_empty() { String::new() } else { format!(" (they have {})", have.join(", ")) }
-                        ));
+                        let have = a.iter().filter_map(|e| e.get(field)).map(ToString::to_string).collect();
+                        return Err(SetError::NoMatch { here, field: field.clone(), wanted: wanted.clone(), have });
                     }
                 }
             }
@@ -237,7 +332,7 @@ mod tests {
     #[test]
     fn bad_paths_say_why() {
         let mut t = tree();
-        let why = |t: &mut toml::Table, p: &str| set(t, p, value("1")).unwrap_err();
+        let why = |t: &mut toml::Table, p: &str| set(t, p, value("1")).unwrap_err().to_string();
         assert!(why(&mut t, "follower[7].y0").contains("`follower` has 2 entries, [0] to [1]"));
         assert!(why(&mut t, "follower[id=9].y0").contains("no entry of `follower` has id = 9 (they have 1, 3)"));
         assert!(why(&mut t, "steps.x").contains("`steps` is not a table"));
@@ -256,10 +351,12 @@ mod tests {
     fn a_path_of_too_many_steps_is_refused_before_it_is_built() {
         let mut t = tree();
         let long = format!("x{}", ".a".repeat(12_000));
-        let why = set(&mut t, &long, value("1")).unwrap_err();
+        let why = set(&mut t, &long, value("1")).unwrap_err().to_string();
         assert!(why.contains("12001 steps") && why.contains(&format!("at most {MAX_PATH_STEPS}")), "{why}");
         assert!(why.len() < 400, "the message repeats the whole path: {} bytes", why.len());
-        assert!(check_path(&format!("follower{}", "[0]".repeat(12_000))).unwrap_err().contains("12001 steps"));
+        assert!(
+            check_path(&format!("follower{}", "[0]".repeat(12_000))).unwrap_err().to_string().contains("12001 steps")
+        );
         assert!(!t.contains_key("x"), "a refused path changed the tree");
         let deepest = format!("x{}", ".a".repeat(MAX_PATH_STEPS - 1));
         set(&mut t, &deepest, value("1")).unwrap();

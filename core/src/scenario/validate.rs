@@ -148,10 +148,10 @@ fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<(Sce
     let mut table: toml::Table = toml::from_str(text).map_err(|e| located(e, None))?;
     let mut overridden = Vec::new();
     for (key, value) in set {
-        let at = overrides::set(&mut table, key, overrides::value(value)).map_err(|message| Issue {
+        let at = overrides::set(&mut table, key, overrides::value(value)).map_err(|e| Issue {
             field: Some(key.clone()),
             location: None,
-            message,
+            message: e.to_string(),
         })?;
         overridden.push((render_owned(&at), format!("--set {key}={value}")));
     }
@@ -812,7 +812,7 @@ fn targeted_dos(c: &mut Checker<'_>, d: &DosFile, topology: &Topology) -> Vec<Ta
                         }
                     ),
                 ),
-                Err(e) => c.err(path!["attack", "dos", "targeted", n, "links", l], e),
+                Err(e) => c.err(path!["attack", "dos", "targeted", n, "links", l], e.to_string()),
             }
         }
         links.sort();
