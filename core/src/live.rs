@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::attacker::Link;
 use crate::breakdown::{Breakdown, Cause};
-use crate::dos::{FIRST_DOS_STEP, Interval, Schedule};
+use crate::dos::{EnergyBound, FIRST_DOS_STEP, Interval, Schedule};
 use crate::expr::Expr;
 use crate::scenario::file::{ActuationFile, DosFile, ScenarioFile, TargetedDosFile};
 use crate::scenario::{Overrides, SIGNAL_VARS, Scenario, load};
@@ -182,8 +182,9 @@ fn dos_file(file: &mut ScenarioFile) -> &mut DosFile {
     file.attack.dos.get_or_insert_with(DosFile::default)
 }
 
-// Long on purpose: the interval, its links, the energy bound's cut and the
-// words of its effect are one decision, made in this order.
+/// DoS from k₀ (or [`FIRST_DOS_STEP`]) for `steps` steps: the interval is
+/// checked, its links, then cut to what the energy bound allows, then
+/// written into `file`; returns its effect in words.
 fn dos_start(
     s: &Scenario,
     file: &mut ScenarioFile,
@@ -202,54 +203,86 @@ fn dos_start(
         return refuse(format!("DoS acts from k = {FIRST_DOS_STEP} on, and the run ends at {}", s.steps));
     }
     if let Some(links) = links {
-        if links.is_empty() {
-            return refuse("name at least one link J->I");
-        }
-        let missing: Vec<String> = links.iter().filter(|l| !l.exists_in(&s.topology)).map(Link::to_string).collect();
-        if !missing.is_empty() {
-            return refuse(format!(
-                "not a link of the topology: {} (J->I means follower I hears J; 0 is the leader)",
-                missing.join(", ")
-            ));
-        }
+        check_links(s, links)?;
     }
     if links.is_none() && s.attack.dos_at(on) {
         let until = s.attack.dos.intervals().iter().find(|iv| iv.on <= on && on < iv.off).map_or(end, |iv| iv.off);
         return refuse(format!("DoS already cuts every link at step {on} (until {until}): stop it first"));
     }
-    // Assumption 5, when the scenario bounds DoS: the attack lasts as long as
-    // the bound allows, like a drawn one.
     if let Some(bound) = &s.energy {
-        let fits = |off: u64| {
-            let mut all = s.attack.union().intervals().to_vec();
-            all.push(Interval { on, off });
-            Schedule::merged(all).check_energy(bound).is_none()
-        };
-        if !fits(on + 1) {
-            return refuse(format!(
-                "the energy bound of Assumption 5 (M = {}, β = {}) leaves no DoS at step {on}: {} steps are attacked by then",
-                bound.m,
-                bound.beta,
-                s.attack.union().attacked_up_to(on)
-            ));
-        }
-        if !fits(off) {
-            // The longest attack that fits: fits() is monotone in off.
-            let (mut lo, mut hi) = (on + 1, off);
-            while hi - lo > 1 {
-                let mid = lo + (hi - lo) / 2;
-                if fits(mid) { lo = mid } else { hi = mid }
-            }
-            warnings.push(format!(
-                "cut short at k = {lo} by the energy bound of Assumption 5 (M = {}, β = {}); asked until {off}",
-                bound.m, bound.beta
-            ));
-            off = lo;
-        }
+        off = within_energy(s, bound, on, off, warnings)?;
     }
+    let what = write_dos(s, file, on, off, links, warnings);
+    Ok(format!("DoS on {what} for k in [{on}, {off})"))
+}
+
+/// Refuses an empty list of links, or one with a link the topology lacks.
+fn check_links(s: &Scenario, links: &[Link]) -> Result<(), Refused> {
+    if links.is_empty() {
+        return refuse("name at least one link J->I");
+    }
+    let missing: Vec<String> = links.iter().filter(|l| !l.exists_in(&s.topology)).map(Link::to_string).collect();
+    if !missing.is_empty() {
+        return refuse(format!(
+            "not a link of the topology: {} (J->I means follower I hears J; 0 is the leader)",
+            missing.join(", ")
+        ));
+    }
+    Ok(())
+}
+
+/// Assumption 5, when the scenario bounds DoS: the attack [on, off) lasts
+/// as long as the bound allows, like a drawn one; returns its end, said in
+/// `warnings` when cut short, refused when not even step `on` fits.
+fn within_energy(
+    s: &Scenario,
+    bound: &EnergyBound,
+    on: u64,
+    off: u64,
+    warnings: &mut Vec<String>,
+) -> Result<u64, Refused> {
+    let fits = |off: u64| {
+        let mut all = s.attack.union().intervals().to_vec();
+        all.push(Interval { on, off });
+        Schedule::merged(all).check_energy(bound).is_none()
+    };
+    if !fits(on + 1) {
+        return refuse(format!(
+            "the energy bound of Assumption 5 (M = {}, β = {}) leaves no DoS at step {on}: {} steps are attacked by then",
+            bound.m,
+            bound.beta,
+            s.attack.union().attacked_up_to(on)
+        ));
+    }
+    if fits(off) {
+        return Ok(off);
+    }
+    // The longest attack that fits: fits() is monotone in off.
+    let (mut lo, mut hi) = (on + 1, off);
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if fits(mid) { lo = mid } else { hi = mid }
+    }
+    warnings.push(format!(
+        "cut short at k = {lo} by the energy bound of Assumption 5 (M = {}, β = {}); asked until {off}",
+        bound.m, bound.beta
+    ));
+    Ok(lo)
+}
+
+/// Writes DoS on [on, off) into `file`: merged into the schedule of every
+/// link, or a targeted attack on `links`; returns what it cuts, in words.
+fn write_dos(
+    s: &Scenario,
+    file: &mut ScenarioFile,
+    on: u64,
+    off: u64,
+    links: Option<&[Link]>,
+    warnings: &mut Vec<String>,
+) -> String {
     let interval = [on as i64, off as i64];
     let dos = dos_file(file);
-    let what = match links {
+    match links {
         None => {
             let mut all: Vec<Interval> = s.attack.dos.intervals().to_vec();
             all.push(Interval { on, off });
@@ -267,8 +300,7 @@ fn dos_start(
             }
             format!("link{} {}", if names.len() == 1 { "" } else { "s" }, names.join(", "))
         }
-    };
-    Ok(format!("DoS on {what} for k in [{on}, {off})"))
+    }
 }
 
 fn dos_stop(file: &mut ScenarioFile, k0: u64) -> Result<String, Refused> {

@@ -129,17 +129,48 @@ pub fn compute(rows: &[Row], transient: u64) -> Metrics {
             followers: Vec::new(),
         };
     }
-    struct Per {
-        tl: Option<Acc>,
-        cpl: Acc,
-        dos: u64,
-        steps: u64,
-        /// Its transient's end: a follower that joins at k0 (or comes back
-        /// at k0) has a start-up of its own, counted until k0 + transient.
-        settled: u64,
-        /// Its last step with a row.
-        last: u64,
+    let (per, layer_sq) = accumulate(rows, transient);
+    let last_step = rows.last().map_or(0, |r| r.k);
+    let followers: Vec<FollowerMetrics> = per
+        .into_iter()
+        .map(|(id, p)| FollowerMetrics {
+            id,
+            tl: p.tl.map(Acc::finish),
+            cpl: p.cpl.finish(),
+            dos_share: if p.steps == 0 { 0.0 } else { p.dos as f64 / p.steps as f64 },
+        })
+        .collect();
+    let tl_stats: Option<Vec<(FollowerId, ErrorStats)>> = followers.iter().map(|f| f.tl.map(|s| (f.id, s))).collect();
+    Metrics {
+        transient,
+        last_step,
+        reaches_transient: last_step >= transient,
+        tl: tl_stats.map(|s| layer(s, layer_sq[0])),
+        cpl: layer(followers.iter().map(|f| (f.id, f.cpl)).collect(), layer_sq[1]),
+        followers,
     }
+}
+
+/// One follower's sums while the record is read.
+struct Per {
+    tl: Option<Acc>,
+    cpl: Acc,
+    dos: u64,
+    steps: u64,
+    /// Its transient's end: a follower that joins at k0 (or comes back
+    /// at k0) has a start-up of its own, counted until k0 + transient.
+    settled: u64,
+    /// Its last step with a row.
+    last: u64,
+}
+
+/// A layer's squared errors: (Σe² after the transient, how many, Σe² over
+/// all steps, how many).
+type SquareSums = (f64, u64, f64, u64);
+
+/// Reads `rows` once: each follower's sums, and each layer's (TL, CPL)
+/// squared errors over every follower.
+fn accumulate(rows: &[Row], transient: u64) -> (std::collections::BTreeMap<FollowerId, Per>, [SquareSums; 2]) {
     let mut per: std::collections::BTreeMap<FollowerId, Per> = std::collections::BTreeMap::new();
     let mut layer_sq = [(0.0f64, 0u64, 0.0f64, 0u64); 2];
     for r in rows {
@@ -168,45 +199,30 @@ pub fn compute(rows: &[Row], transient: u64) -> Metrics {
             p.dos += u64::from(r.dos);
         }
     }
-    let last_step = rows.last().map_or(0, |r| r.k);
-    let followers: Vec<FollowerMetrics> = per
-        .into_iter()
-        .map(|(id, p)| FollowerMetrics {
-            id,
-            tl: p.tl.map(Acc::finish),
-            cpl: p.cpl.finish(),
-            dos_share: if p.steps == 0 { 0.0 } else { p.dos as f64 / p.steps as f64 },
-        })
-        .collect();
-    let layer = |stats: Vec<(FollowerId, ErrorStats)>, sq: (f64, u64, f64, u64)| -> LayerMetrics {
-        let max_abs = stats.iter().map(|s| s.1.max_abs).fold(0.0, f64::max);
-        let after = stats
-            .iter()
-            .filter_map(|s| s.1.max_abs_after.map(|m| (m, s.0, s.1.max_abs_after_step.unwrap_or(0))))
-            .fold(None, |best: Option<(f64, FollowerId, u64)>, x| match best {
-                Some(b) if b.0 >= x.0 => Some(b),
-                _ => Some(x),
-            });
-        let worst_all = stats.iter().fold((0.0, stats[0].0, 0), |b, s| {
-            if s.1.max_abs > b.0 { (s.1.max_abs, s.0, s.1.max_abs_step) } else { b }
-        });
-        let (_, worst_follower, worst_step) = after.unwrap_or(worst_all);
-        let (sq_after, n_after, sq_all, n_all) = sq;
-        let rms = if n_after > 0 { (sq_after / n_after as f64).sqrt() } else { (sq_all / n_all.max(1) as f64).sqrt() };
-        LayerMetrics { max_abs, max_abs_after: after.map(|a| a.0), worst_follower, worst_step, rms }
-    };
-    let tl_stats: Option<Vec<(FollowerId, ErrorStats)>> = followers.iter().map(|f| f.tl.map(|s| (f.id, s))).collect();
-    Metrics {
-        transient,
-        last_step,
-        reaches_transient: last_step >= transient,
-        tl: tl_stats.map(|s| layer(s, layer_sq[0])),
-        cpl: layer(followers.iter().map(|f| (f.id, f.cpl)).collect(), layer_sq[1]),
-        followers,
-    }
+    (per, layer_sq)
 }
 
-fn add_sq(acc: &mut (f64, u64, f64, u64), k: u64, e: f64, transient: u64) {
+/// A layer's worst follower and RMS, from its followers' stats and its
+/// squared errors.
+fn layer(stats: Vec<(FollowerId, ErrorStats)>, sq: SquareSums) -> LayerMetrics {
+    let max_abs = stats.iter().map(|s| s.1.max_abs).fold(0.0, f64::max);
+    let after = stats
+        .iter()
+        .filter_map(|s| s.1.max_abs_after.map(|m| (m, s.0, s.1.max_abs_after_step.unwrap_or(0))))
+        .fold(None, |best: Option<(f64, FollowerId, u64)>, x| match best {
+            Some(b) if b.0 >= x.0 => Some(b),
+            _ => Some(x),
+        });
+    let worst_all = stats
+        .iter()
+        .fold((0.0, stats[0].0, 0), |b, s| if s.1.max_abs > b.0 { (s.1.max_abs, s.0, s.1.max_abs_step) } else { b });
+    let (_, worst_follower, worst_step) = after.unwrap_or(worst_all);
+    let (sq_after, n_after, sq_all, n_all) = sq;
+    let rms = if n_after > 0 { (sq_after / n_after as f64).sqrt() } else { (sq_all / n_all.max(1) as f64).sqrt() };
+    LayerMetrics { max_abs, max_abs_after: after.map(|a| a.0), worst_follower, worst_step, rms }
+}
+
+fn add_sq(acc: &mut SquareSums, k: u64, e: f64, transient: u64) {
     if k >= transient {
         acc.0 += e * e;
         acc.1 += 1;

@@ -85,6 +85,101 @@ impl FollowerWatch {
             prev2: None,
         }
     }
+
+    /// Assumptions 4 and 7: the plant's and the twin's control directions
+    /// keep the signs `sign` and `twin_sign` the controllers assume.
+    fn watch_directions(&mut self, row: &Row, sign: f64, twin_sign: f64, out: &mut Vec<Event>) {
+        let (k, id) = (row.k, self.id);
+        let kf = k as f64;
+        let d = self.plant_du.eval(&[row.y, row.ubar, kf]);
+        self.direction.observe(
+            k,
+            id,
+            d * sign > 0.0,
+            || {
+                format!(
+                    "the plant's control direction ∂f/∂u = {d:.4} at y = {:.4} is no longer {} (Assumption 4)",
+                    row.y,
+                    sign_name(sign)
+                )
+            },
+            out,
+        );
+        if let (Some(t), Some(tw)) = (&self.twin_du, row.twin) {
+            let d = t.eval(&[tw.yt, tw.ut, kf]);
+            self.twin_direction.observe(
+                k,
+                id,
+                d * twin_sign > 0.0,
+                || {
+                    format!(
+                        "the twin's control direction ∂f̃/∂ũ = {d:.4} at ỹ = {:.4} is no longer {} (Assumption 7)",
+                        tw.yt,
+                        sign_name(twin_sign)
+                    )
+                },
+                out,
+            );
+        }
+    }
+
+    /// Assumptions 3 and 7, when b_c and b_t are given: |Δy(k)| ≤ b·|Δū(k−1)|,
+    /// Δy(k) = y(k) − y(k−1) paired with Δū(k−1) = ū(k−1) − ū(k−2).
+    fn watch_lipschitz(&mut self, row: &Row, b_c: Option<f64>, b_t: Option<f64>, out: &mut Vec<Event>) {
+        let (k, id) = (row.k, self.id);
+        let (Some(p1), Some(p2)) = (self.prev, self.prev2) else { return };
+        if let Some(b) = b_c {
+            let (dy, du) = (row.y - p1.y, p1.ubar - p2.ubar);
+            let holds = du == 0.0 || dy.abs() <= b * du.abs();
+            self.lipschitz.observe(
+                k,
+                id,
+                holds,
+                || format!("|Δy| = {:.4} exceeds b_c·|Δū| = {b}·{:.4} (Assumption 3)", dy.abs(), du.abs()),
+                out,
+            );
+        }
+        if let (Some(b), Some(t0), Some(t1), Some(t2)) = (b_t, row.twin, p1.twin, p2.twin) {
+            let (dy, du) = (t0.yt - t1.yt, t1.ut - t2.ut);
+            let holds = du == 0.0 || dy.abs() <= b * du.abs();
+            self.twin_lipschitz.observe(
+                k,
+                id,
+                holds,
+                || format!("|Δỹ| = {:.4} exceeds b_t·|Δũ| = {b}·{:.4} (Assumption 7)", dy.abs(), du.abs()),
+                out,
+            );
+        }
+    }
+
+    /// Assumption 6: |Δχ| < d̄, and χ grows from zero (at the first row).
+    fn watch_attack_rate(&mut self, row: &Row, d_bar: f64, out: &mut Vec<Event>) {
+        let (k, id) = (row.k, self.id);
+        match self.prev {
+            Some(p1) => {
+                let dchi = row.chi - p1.chi;
+                self.attack_rate.observe(
+                    k,
+                    id,
+                    dchi.abs() < d_bar,
+                    || {
+                        format!(
+                            "the attack's increment |Δχ| = {:.4} is not below d̄ = {d_bar} (Assumption 6)",
+                            dchi.abs()
+                        )
+                    },
+                    out,
+                );
+            }
+            None => self.attack_rate.observe(
+                k,
+                id,
+                row.chi == 0.0,
+                || format!("χ({k}) = {} ≠ 0: Assumption 6 asks attacks to grow from zero", row.chi),
+                out,
+            ),
+        }
+    }
 }
 
 /// Counts of violation episodes, for the summary.
@@ -145,95 +240,16 @@ impl Monitor {
             .collect();
     }
 
-    /// Observes follower index `i`'s row of step k; warnings go to `out`.
-    // Long on purpose: the episodes of Assumptions 3, 4, 6 and 7 share the
-    // follower's watch state and are tracked side by side.
+    /// Observes follower index `i`'s row of step k; warnings go to `out`
+    /// (Assumptions 4 and 7's directions, 3 and 7's Lipschitz bounds, then
+    /// 6's attack rate, in that order).
     pub fn observe(&mut self, i: usize, row: &Row, out: &mut Vec<Event>) {
         let (sign, twin_sign, b_c, b_t, d_bar) = (self.sign, self.twin_sign, self.b_c, self.b_t, self.d_bar);
         let w = &mut self.followers[i];
-        let (k, id) = (row.k, w.id);
-        let kf = k as f64;
-
-        let d = w.plant_du.eval(&[row.y, row.ubar, kf]);
-        w.direction.observe(
-            k,
-            id,
-            d * sign > 0.0,
-            || {
-                format!(
-                    "the plant's control direction ∂f/∂u = {d:.4} at y = {:.4} is no longer {} (Assumption 4)",
-                    row.y,
-                    sign_name(sign)
-                )
-            },
-            out,
-        );
-        if let (Some(t), Some(tw)) = (&w.twin_du, row.twin) {
-            let d = t.eval(&[tw.yt, tw.ut, kf]);
-            w.twin_direction.observe(
-                k,
-                id,
-                d * twin_sign > 0.0,
-                || {
-                    format!(
-                        "the twin's control direction ∂f̃/∂ũ = {d:.4} at ỹ = {:.4} is no longer {} (Assumption 7)",
-                        tw.yt,
-                        sign_name(twin_sign)
-                    )
-                },
-                out,
-            );
-        }
-        // Assumption 3 pairs Δy(k) = y(k) − y(k−1) with Δū(k−1) = ū(k−1) − ū(k−2).
-        if let (Some(p1), Some(p2)) = (w.prev, w.prev2) {
-            if let Some(b) = b_c {
-                let (dy, du) = (row.y - p1.y, p1.ubar - p2.ubar);
-                let holds = du == 0.0 || dy.abs() <= b * du.abs();
-                w.lipschitz.observe(
-                    k,
-                    id,
-                    holds,
-                    || format!("|Δy| = {:.4} exceeds b_c·|Δū| = {b}·{:.4} (Assumption 3)", dy.abs(), du.abs()),
-                    out,
-                );
-            }
-            if let (Some(b), Some(t0), Some(t1), Some(t2)) = (b_t, row.twin, p1.twin, p2.twin) {
-                let (dy, du) = (t0.yt - t1.yt, t1.ut - t2.ut);
-                let holds = du == 0.0 || dy.abs() <= b * du.abs();
-                w.twin_lipschitz.observe(
-                    k,
-                    id,
-                    holds,
-                    || format!("|Δỹ| = {:.4} exceeds b_t·|Δũ| = {b}·{:.4} (Assumption 7)", dy.abs(), du.abs()),
-                    out,
-                );
-            }
-        }
+        w.watch_directions(row, sign, twin_sign, out);
+        w.watch_lipschitz(row, b_c, b_t, out);
         if let Some(d_bar) = d_bar {
-            match w.prev {
-                Some(p1) => {
-                    let dchi = row.chi - p1.chi;
-                    w.attack_rate.observe(
-                        k,
-                        id,
-                        dchi.abs() < d_bar,
-                        || {
-                            format!(
-                                "the attack's increment |Δχ| = {:.4} is not below d̄ = {d_bar} (Assumption 6)",
-                                dchi.abs()
-                            )
-                        },
-                        out,
-                    );
-                }
-                None => w.attack_rate.observe(
-                    k,
-                    id,
-                    row.chi == 0.0,
-                    || format!("χ({k}) = {} ≠ 0: Assumption 6 asks attacks to grow from zero", row.chi),
-                    out,
-                ),
-            }
+            w.watch_attack_rate(row, d_bar, out);
         }
         w.prev2 = w.prev;
         w.prev = Some(*row);

@@ -234,17 +234,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     // ---- followers and topology; without them (said why), nothing that
     // names a follower can be checked: each would only say it is not defined.
     let (ids, topology_hears) = followers_and_graph(c, &f)?;
-    let rows = (steps + 1).saturating_mul(ids.len() as u64);
-    if rows > MAX_ROWS {
-        c.err(
-            path!["steps"],
-            format!(
-                "{} steps of {} followers make a record of {rows} rows, more than the {MAX_ROWS} allowed (about 2.8 GB)",
-                f.steps,
-                ids.len()
-            ),
-        );
-    }
+    check_record_size(c, &f, steps, ids.len());
     let followers = build_followers(c, &f, &ids);
     let topology = topology(c, &f, &ids, &topology_hears);
 
@@ -289,6 +279,21 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         limits,
         resolved,
     })
+}
+
+/// Refuses a record of more than [`MAX_ROWS`] rows: `steps` (in range) of
+/// `followers` followers.
+fn check_record_size(c: &mut Checker<'_>, f: &ScenarioFile, steps: u64, followers: usize) {
+    let rows = (steps + 1).saturating_mul(followers as u64);
+    if rows > MAX_ROWS {
+        c.err(
+            path!["steps"],
+            format!(
+                "{} steps of {followers} followers make a record of {rows} rows, more than the {MAX_ROWS} allowed (about 2.8 GB)",
+                f.steps,
+            ),
+        );
+    }
 }
 
 /// The scenario's name (it names run folders) and its number of steps.
@@ -455,8 +460,6 @@ fn list_ids(ids: &[FollowerId]) -> String {
 /// The follower ids (sorted) and, per id, the ids it hears; `None` (with
 /// the reason said) when the graph gives no follower set: neither or both
 /// ways of giving it, an unknown `kind`, a missing or out-of-range `n`.
-// Long on purpose: both ways of giving the graph (`hears` lists, a generated
-// `kind`) are checked in one pass, each problem with its own path.
 fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> Option<(Vec<FollowerId>, Vec<Vec<FollowerId>>)> {
     let t = &f.topology;
     let mut declared = BTreeSet::new();
@@ -476,99 +479,113 @@ fn followers_and_graph(c: &mut Checker<'_>, f: &ScenarioFile) -> Option<(Vec<Fol
             c.err(path!["topology"], "give `hears` lists (follower id → ids it hears) or a generated `kind` (ring, line, star, complete) with `n`");
             None
         }
-        (Some(hears), None) => {
-            if t.n.is_some() {
-                c.err(
-                    path!["topology", "n"],
-                    "`n` goes with a generated `kind`; with `hears` lists the followers are the [[follower]] entries",
-                );
-            }
-            let ids: Vec<FollowerId> = declared.into_iter().collect();
-            if ids.is_empty() {
-                c.err(path!["follower"], "no followers: add [[follower]] entries");
-            }
-            let mut lists: BTreeMap<FollowerId, Vec<FollowerId>> = ids.iter().map(|&id| (id, vec![])).collect();
-            for (key, heard) in hears {
-                let Some(id) = key.parse::<i64>().ok().and_then(|v| c.id(path!["topology", "hears", key.as_str()], v))
-                else {
-                    c.err(path!["topology", "hears", key.as_str()], format!("`{key}` is not a follower id"));
-                    continue;
-                };
-                if !lists.contains_key(&id) {
-                    c.err(
-                        path!["topology", "hears", key.as_str()],
-                        format!("follower {id} is not defined ({})", list_ids(&ids)),
-                    );
-                    continue;
-                }
-                for (j, &h) in heard.iter().enumerate() {
-                    let at = path!["topology", "hears", key.as_str(), j];
-                    if h == i64::from(crate::attacker::LEADER_ID) {
-                        c.err(at, format!("0 is the leader: list follower {id} in `pinned` for it to hear the leader"));
-                        continue;
-                    }
-                    let Some(h) = c.id(at, h) else { continue };
-                    if h == id {
-                        c.err(at, format!("follower {id} cannot hear itself"));
-                    } else if !lists.contains_key(&h) {
-                        c.err(at, format!("follower {h} is not defined ({})", list_ids(&ids)));
-                    } else {
-                        lists.get_mut(&id).expect("checked").push(h);
-                    }
-                }
-            }
-            let links: usize = lists.values().map(Vec::len).sum();
-            if links > MAX_LINKS {
-                c.err(path!["topology", "hears"], format!("{links} links, more than the {MAX_LINKS} allowed"));
-            }
-            if ids.len() as i64 > MAX_FOLLOWERS {
-                c.err(path!["follower"], format!("{} followers, more than the {MAX_FOLLOWERS} allowed", ids.len()));
-            }
-            Some((ids, lists.into_values().collect()))
+        (Some(hears), None) => Some(listed_graph(c, t, hears, declared)),
+        (None, Some(kind)) => generated_graph(c, f, kind),
+    }
+}
+
+/// The graph of `hears` lists over the `declared` [[follower]] ids.
+fn listed_graph(
+    c: &mut Checker<'_>,
+    t: &TopologyFile,
+    hears: &BTreeMap<String, Vec<i64>>,
+    declared: BTreeSet<FollowerId>,
+) -> (Vec<FollowerId>, Vec<Vec<FollowerId>>) {
+    if t.n.is_some() {
+        c.err(
+            path!["topology", "n"],
+            "`n` goes with a generated `kind`; with `hears` lists the followers are the [[follower]] entries",
+        );
+    }
+    let ids: Vec<FollowerId> = declared.into_iter().collect();
+    if ids.is_empty() {
+        c.err(path!["follower"], "no followers: add [[follower]] entries");
+    }
+    let mut lists: BTreeMap<FollowerId, Vec<FollowerId>> = ids.iter().map(|&id| (id, vec![])).collect();
+    for (key, heard) in hears {
+        let Some(id) = key.parse::<i64>().ok().and_then(|v| c.id(path!["topology", "hears", key.as_str()], v)) else {
+            c.err(path!["topology", "hears", key.as_str()], format!("`{key}` is not a follower id"));
+            continue;
+        };
+        if !lists.contains_key(&id) {
+            c.err(
+                path!["topology", "hears", key.as_str()],
+                format!("follower {id} is not defined ({})", list_ids(&ids)),
+            );
+            continue;
         }
-        (None, Some(kind)) => {
-            let Some(family) = Family::by_name(kind) else {
-                c.err(
-                    path!["topology", "kind"],
-                    format!("`{kind}` is not a topology kind: use ring, line, star or complete"),
-                );
-                return None;
-            };
-            let n = match t.n {
-                Some(n) if (1..=MAX_FOLLOWERS).contains(&n) => n as FollowerId,
-                Some(n) => {
-                    c.err(path!["topology", "n"], format!("must be from 1 to {MAX_FOLLOWERS}, not {n}"));
-                    return None;
-                }
-                None => {
-                    c.err(path!["topology"], format!("a generated `{kind}` needs `n`, the number of followers"));
-                    return None;
-                }
-            };
-            let links = match family {
-                Family::Complete => u64::from(n) * u64::from(n.saturating_sub(1)),
-                _ => 2 * u64::from(n),
-            };
-            if links > MAX_LINKS as u64 {
-                c.err(
-                    path!["topology", "n"],
-                    format!("a {kind} graph on {n} followers has {links} links, more than the {MAX_LINKS} allowed"),
-                );
-                return None;
+        for (j, &h) in heard.iter().enumerate() {
+            let at = path!["topology", "hears", key.as_str(), j];
+            if h == i64::from(crate::attacker::LEADER_ID) {
+                c.err(at, format!("0 is the leader: list follower {id} in `pinned` for it to hear the leader"));
+                continue;
             }
-            for (i, fl) in f.followers.iter().enumerate() {
-                if fl.id > i64::from(n) {
-                    c.err(
-                        path!["follower", i, "id"],
-                        format!("follower {} is outside the generated {kind} of n = {n} (ids 1..={n})", fl.id),
-                    );
-                }
+            let Some(h) = c.id(at, h) else { continue };
+            if h == id {
+                c.err(at, format!("follower {id} cannot hear itself"));
+            } else if !lists.contains_key(&h) {
+                c.err(at, format!("follower {h} is not defined ({})", list_ids(&ids)));
+            } else {
+                lists.get_mut(&id).expect("checked").push(h);
             }
-            let ids: Vec<FollowerId> = (1..=n).collect();
-            let lists = ids.iter().map(|&id| family.hears(id, n, t.directed)).collect();
-            Some((ids, lists))
         }
     }
+    let links: usize = lists.values().map(Vec::len).sum();
+    if links > MAX_LINKS {
+        c.err(path!["topology", "hears"], format!("{links} links, more than the {MAX_LINKS} allowed"));
+    }
+    if ids.len() as i64 > MAX_FOLLOWERS {
+        c.err(path!["follower"], format!("{} followers, more than the {MAX_FOLLOWERS} allowed", ids.len()));
+    }
+    (ids, lists.into_values().collect())
+}
+
+/// The graph of a generated `kind` on `n` followers (ids 1..=n); `None`
+/// (said why) for an unknown kind, a missing or out-of-range `n`, or too
+/// many links.
+fn generated_graph(
+    c: &mut Checker<'_>,
+    f: &ScenarioFile,
+    kind: &str,
+) -> Option<(Vec<FollowerId>, Vec<Vec<FollowerId>>)> {
+    let t = &f.topology;
+    let Some(family) = Family::by_name(kind) else {
+        c.err(path!["topology", "kind"], format!("`{kind}` is not a topology kind: use ring, line, star or complete"));
+        return None;
+    };
+    let n = match t.n {
+        Some(n) if (1..=MAX_FOLLOWERS).contains(&n) => n as FollowerId,
+        Some(n) => {
+            c.err(path!["topology", "n"], format!("must be from 1 to {MAX_FOLLOWERS}, not {n}"));
+            return None;
+        }
+        None => {
+            c.err(path!["topology"], format!("a generated `{kind}` needs `n`, the number of followers"));
+            return None;
+        }
+    };
+    let links = match family {
+        Family::Complete => u64::from(n) * u64::from(n.saturating_sub(1)),
+        _ => 2 * u64::from(n),
+    };
+    if links > MAX_LINKS as u64 {
+        c.err(
+            path!["topology", "n"],
+            format!("a {kind} graph on {n} followers has {links} links, more than the {MAX_LINKS} allowed"),
+        );
+        return None;
+    }
+    for (i, fl) in f.followers.iter().enumerate() {
+        if fl.id > i64::from(n) {
+            c.err(
+                path!["follower", i, "id"],
+                format!("follower {} is outside the generated {kind} of n = {n} (ids 1..={n})", fl.id),
+            );
+        }
+    }
+    let ids: Vec<FollowerId> = (1..=n).collect();
+    let lists = ids.iter().map(|&id| family.hears(id, n, t.directed)).collect();
+    Some((ids, lists))
 }
 
 fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) -> Vec<Follower> {
