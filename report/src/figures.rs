@@ -561,7 +561,7 @@ fn draw_panel<DB: DrawingBackend>(
 }
 
 /// A chart of f64 against f64.
-type Chart2d<'a, DB> =
+pub(crate) type Chart2d<'a, DB> =
     ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
 
 /// The legend of a chart, as every figure draws it: upper right, on white.
