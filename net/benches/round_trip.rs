@@ -3,7 +3,7 @@
 //! peer), all in this process. What a cross-host hop costs is the Zenoh
 //! number's half (DESIGN.md §9).
 //!
-//! `cargo bench -p twinlayer-bus --bench round_trip`
+//! `cargo bench -p twinlayer-net --bench round_trip`
 
 #![allow(missing_docs)] // criterion's macros generate undocumented functions
 

@@ -21,6 +21,17 @@
 //!   adversary awaits every agent's), and with a window the followers'
 //!   outputs (no tick orders them for the adversary).
 //!
+//! Control messages (hello, restore, resend, reload, stop, failed) always
+//! ring: each may be the one thing its receiver waits for.
+//!
+//! # Order within a step
+//!
+//! A member sends its done before its other sends of the step where it can,
+//! so that the last done, the one that wakes the clock, is an agent's: the
+//! adversary's precedes its deliveries, a twin's its output and reference.
+//! A twin's output and done precede its reference, so that the agent's done
+//! is causally after both; the leader publishes y₀(k+1) before its done of k.
+//!
 //! # Ticks
 //!
 //! The clock grants steps with `Tick{k}` (every step up to k). In strict
