@@ -167,13 +167,46 @@ impl Default for ScenarioArgs {
     }
 }
 
-pub(crate) fn parse_set(s: &str) -> Result<(String, String), String> {
-    let (k, v) = twinlayer_core::scenario::split_assignment(s).ok_or_else(|| format!("`{s}` is not PATH=VALUE"))?;
+/// Why a value on the command line is refused as its option is read (clap
+/// prints it after the option's name). Each holds the text given.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum BadValue {
+    /// `--set`: no `=` outside brackets and quotes.
+    #[error("`{0}` is not PATH=VALUE")]
+    NotAssignment(String),
+    /// `--set`: nothing before the `=`.
+    #[error("`{0}` has no PATH before `=`")]
+    NoPath(String),
+    /// `--set`: a PATH that names no field the way a scenario's are named.
+    #[error("{0}")]
+    Path(twinlayer_wire::transport::Cause),
+    /// `ctl --timeout`.
+    #[error("`{0}` is not a number of seconds in (0, 3600]")]
+    Timeout(String),
+    /// `run --rate`, `ctl rate`.
+    #[error("`{0}` is not a number of steps per second from 0.001 to 1e9")]
+    Rate(String),
+    /// `run --chaos`: the part after `:`.
+    #[error("`{0}` is not a seed (a whole number)")]
+    Seed(String),
+    /// `run --chaos`: the part before `:`.
+    #[error("`{0}` is not a number of steps ≥ 1 (write EVERY or EVERY:SEED)")]
+    Every(String),
+    /// `plot --size`.
+    #[error("`{0}` is not WIDTH,HEIGHT in inches (each 1 to 40), e.g. 3.5,2.4")]
+    Size(String),
+    /// `plot --font-size`.
+    #[error("`{0}` is not a font size in points from 4 to 72")]
+    Font(String),
+}
+
+pub(crate) fn parse_set(s: &str) -> Result<(String, String), BadValue> {
+    let (k, v) = twinlayer_core::scenario::split_assignment(s).ok_or_else(|| BadValue::NotAssignment(s.to_owned()))?;
     let k = k.trim();
     if k.is_empty() {
-        return Err(format!("`{s}` has no PATH before `=`"));
+        return Err(BadValue::NoPath(s.to_owned()));
     }
-    twinlayer_core::scenario::check_path(k)?;
+    twinlayer_core::scenario::check_path(k).map_err(|why| BadValue::Path(why.into()))?;
     Ok((k.to_owned(), v.trim().to_owned()))
 }
 

@@ -575,7 +575,8 @@ fn gateways_follow_a_member_to_another_host() {
     let z = Member::agent(2);
     // A member that joins: its services first, on every host, then the routes.
     let err = f.hosts[0].2.as_ref().unwrap().add(&[z]).unwrap_err();
-    assert!(err.contains("agent-2 has no inbox"), "{err}");
+    assert!(matches!(err, crate::gateway::GatewayError::NoProxy { member, .. } if member == z), "{err}");
+    assert!(err.to_string().contains("agent-2 has no inbox"), "{err}");
     let creator = bus_b.node(Member::ORCHESTRATOR).unwrap();
     let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
     let services = create_services(&creator, &[z], limits).unwrap();

@@ -25,6 +25,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{CallbackProgression, ServiceName, WaitSetBuilder, ipc, ipc_threadsafe};
 use iceoryx2::waitset::WaitSetGuard;
@@ -57,6 +58,49 @@ pub enum Session {
     Use(ZenohBus),
 }
 
+/// Why the gateway could not apply a change of its routes.
+///
+/// Each message carries its cause's text, as the gateway's messages always
+/// did: the orchestrator and the host daemon hand them on as text (a
+/// daemon's reply crosses hosts), so no cause is left for a chain to print.
+#[derive(Debug, thiserror::Error)]
+pub enum GatewayError {
+    /// The *out* thread gave up, so no change is applied any more: the
+    /// gateway must be started again.
+    #[error("forwarding stopped: {0}")]
+    Stopped(Arc<Cause>),
+    /// A member's services do not exist on this host, so the gateway cannot
+    /// stand in for it: its services are made here first (a host daemon's
+    /// `Open` or `Prepare`).
+    #[error("cannot stand in for {member}: {cause}")]
+    NoProxy {
+        /// The member elsewhere.
+        member: Member,
+        /// Why its ports could not be opened.
+        cause: OpenError,
+    },
+    /// Zenoh refused the subscription to a member's inbox on this host.
+    #[error("cannot subscribe to {member}'s inbox: {cause}")]
+    Subscribe {
+        /// The member here.
+        member: Member,
+        /// What Zenoh said.
+        cause: zenoh::Error,
+    },
+    /// The gateway's own bell could not be rung, so its *out* thread does
+    /// not learn of the change.
+    #[error("cannot ring the gateway's bell: {0}")]
+    Bell(iceoryx2::port::notifier::NotifierNotifyError),
+    /// The *out* thread did not apply the change in time (it is stuck on a
+    /// member's port or a Zenoh publisher).
+    #[error("the gateway did not apply a change within {0:?}")]
+    Timeout(Duration),
+    /// The gateway's *in* thread is gone or did not reply in time, and no
+    /// thread said why.
+    #[error("the gateway does not answer")]
+    Gone,
+}
+
 /// The routes as both threads see them.
 #[derive(Default)]
 struct Routes {
@@ -67,10 +111,10 @@ struct Routes {
     applied_out: u64,
     /// Why the last change could not be applied whole (a member's services
     /// do not exist on this host): told to whoever asked for it.
-    refused: Option<String>,
+    refused: Option<GatewayError>,
     stop: bool,
-    /// Why a thread gave up.
-    failed: Option<String>,
+    /// Why the *out* thread gave up: told to everyone who asks from then on.
+    failed: Option<Arc<Cause>>,
 }
 
 struct Shared {
@@ -85,21 +129,24 @@ impl Shared {
 
     /// Waits until the *out* thread applied version `version` of the routes;
     /// why not, when it did not (it failed, refused a member, or is stuck).
-    fn await_out(&self, version: u64) -> Result<(), String> {
+    fn await_out(&self, version: u64) -> Result<(), GatewayError> {
         let r = self.lock();
         let (mut r, _) = self
             .changed
             .wait_timeout_while(r, APPLY, |r| r.applied_out < version && r.failed.is_none())
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         match (r.failed.clone(), r.refused.take()) {
-            (Some(why), _) | (None, Some(why)) => Err(why),
+            (Some(why), _) => Err(GatewayError::Stopped(why)),
+            (None, Some(refused)) => Err(refused),
             (None, None) if r.applied_out >= version => Ok(()),
-            (None, None) => Err(format!("the gateway did not apply a change within {APPLY:?}")),
+            (None, None) => Err(GatewayError::Timeout(APPLY)),
         }
     }
 
-    fn fail(&self, why: String) {
-        tracing::error!("gateway: {why}");
+    /// The *out* thread gave up, for `why`.
+    fn fail(&self, why: Cause) {
+        let why = Arc::new(why);
+        tracing::error!("gateway: {}", GatewayError::Stopped(Arc::clone(&why)));
         self.lock().failed.get_or_insert(why);
         self.changed.notify_all();
     }
@@ -112,7 +159,7 @@ enum In {
         member: Member,
         incarnation: u32,
         here: bool,
-        done: mpsc::Sender<Result<(), String>>,
+        done: mpsc::Sender<Result<(), GatewayError>>,
     },
     /// Whether the inbox of `member`'s `incarnation` is known here, waiting
     /// up to `timeout` for it.
@@ -120,12 +167,12 @@ enum In {
         member: Member,
         incarnation: u32,
         timeout: Duration,
-        done: mpsc::Sender<Result<(), String>>,
+        done: mpsc::Sender<bool>,
     },
     /// Members that joined the run: elsewhere, incarnation 0, until told.
     Add {
         members: Vec<Member>,
-        done: mpsc::Sender<Result<(), String>>,
+        done: mpsc::Sender<Result<(), GatewayError>>,
     },
     Stop,
 }
@@ -216,7 +263,7 @@ impl Gateway {
         gateway
             .shared
             .await_out(0)
-            .map_err(|why| OpenError::Namespace { key: bus.key().to_owned(), source: why.into() })?;
+            .map_err(|why| OpenError::Namespace { key: bus.key().to_owned(), source: cause(why) })?;
         Ok(gateway)
     }
 
@@ -226,33 +273,33 @@ impl Gateway {
     pub fn reaches(&self, member: Member, incarnation: u32, timeout: Duration) -> bool {
         let (done, reply) = mpsc::channel();
         self.to_in.send(In::Reaches { member, incarnation, timeout, done }).is_ok()
-            && reply.recv_timeout(timeout + APPLY).is_ok_and(|r| r.is_ok())
+            && reply.recv_timeout(timeout + APPLY).unwrap_or(false)
     }
 
     /// `member` runs on this host now, as incarnation `incarnation`.
-    pub fn here(&self, member: Member, incarnation: u32) -> Result<(), String> {
+    pub fn here(&self, member: Member, incarnation: u32) -> Result<(), GatewayError> {
         self.ask(|done| In::Route { member, incarnation, here: true, done })
     }
 
     /// `member` runs on another host now, as incarnation `incarnation`.
-    pub fn elsewhere(&self, member: Member, incarnation: u32) -> Result<(), String> {
+    pub fn elsewhere(&self, member: Member, incarnation: u32) -> Result<(), GatewayError> {
         self.ask(|done| In::Route { member, incarnation, here: false, done })
     }
 
     /// Members that joined: on other hosts, as incarnation 0, until told.
-    pub fn add(&self, members: &[Member]) -> Result<(), String> {
+    pub fn add(&self, members: &[Member]) -> Result<(), GatewayError> {
         let members = members.to_vec();
         self.ask(|done| In::Add { members, done })
     }
 
-    fn ask(&self, request: impl FnOnce(mpsc::Sender<Result<(), String>>) -> In) -> Result<(), String> {
+    fn ask(&self, request: impl FnOnce(mpsc::Sender<Result<(), GatewayError>>) -> In) -> Result<(), GatewayError> {
         let (done, reply) = mpsc::channel();
         self.to_in.send(request(done)).map_err(|_| self.why_gone())?;
         reply.recv_timeout(APPLY).map_err(|_| self.why_gone())?
     }
 
-    fn why_gone(&self) -> String {
-        self.shared.lock().failed.clone().unwrap_or_else(|| "the gateway does not answer".to_owned())
+    fn why_gone(&self) -> GatewayError {
+        self.shared.lock().failed.clone().map_or(GatewayError::Gone, GatewayError::Stopped)
     }
 }
 
@@ -277,14 +324,47 @@ fn inbound(
     requests: &mpsc::Receiver<In>,
     ready: &mpsc::Sender<Result<ZenohBus, OpenError>>,
 ) {
-    type Ready = (
-        ZenohBus,
-        RunNode,
-        Notifier<ipc::Service>,
-        iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-        Arc<Mutex<Deliveries>>,
-    );
-    let setup = || -> Result<Ready, OpenError> {
+    let mut inbound = match Inbound::open(bus, session, max_len) {
+        Ok(i) => i,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let _ = ready.send(Ok(inbound.net.clone()));
+    while let Ok(request) = requests.recv() {
+        match request {
+            In::Stop => break,
+            In::Route { member, incarnation, here, done } => {
+                let _ = done.send(inbound.route(shared, member, incarnation, here));
+            }
+            In::Reaches { member, incarnation, timeout, done } => {
+                let _ = done.send(await_subscriber(&inbound.net, member, incarnation, timeout));
+            }
+            In::Add { members, done } => {
+                let _ = done.send(inbound.add(shared, &members));
+            }
+        }
+    }
+    inbound.close();
+}
+
+/// What the *in* thread holds. Its fields drop in this order: the
+/// subscriptions first, the session last.
+struct Inbound {
+    /// This host's members' Zenoh inboxes, by member: incarnation and subscription.
+    inboxes: HashMap<Member, (u32, zenoh::pubsub::Subscriber<()>)>,
+    deliveries: Arc<Mutex<Deliveries>>,
+    _bell: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    /// Rings the gateway's bell: the *out* thread applies the routes.
+    notifier: Notifier<ipc::Service>,
+    _node: RunNode,
+    net: ZenohBus,
+}
+
+impl Inbound {
+    /// Opens the session, the gateway's bell and the ports deliveries go through.
+    fn open(bus: &RunBus, session: Session, max_len: usize) -> Result<Self, OpenError> {
         let net = match session {
             Session::Open { key, config } => ZenohBus::open(&key, &[], &config)?,
             Session::Use(net) => net,
@@ -300,94 +380,98 @@ fn inbound(
             max_len,
             malformed: 0,
         };
-        Ok((net, node, notifier, bell, Arc::new(Mutex::new(deliveries))))
-    };
-    let (net, _node, notifier, _bell, deliveries) = match setup() {
-        Ok(s) => s,
-        Err(e) => {
-            let _ = ready.send(Err(e));
-            return;
+        Ok(Self {
+            inboxes: HashMap::new(),
+            deliveries: Arc::new(Mutex::new(deliveries)),
+            _bell: bell,
+            notifier,
+            _node: node,
+            net,
+        })
+    }
+
+    /// `member` runs as `incarnation` here (its Zenoh inbox delivered into
+    /// its iceoryx2 one) or elsewhere (a proxy of *out*'s).
+    fn route(&mut self, shared: &Shared, member: Member, incarnation: u32, here: bool) -> Result<(), GatewayError> {
+        if here {
+            if self.inboxes.get(&member).is_none_or(|(i, _)| *i != incarnation) {
+                let deliveries = Arc::clone(&self.deliveries);
+                let sub = self
+                    .net
+                    .session()
+                    .declare_subscriber(self.net.inbox(member, incarnation))
+                    .callback(move |s| {
+                        let mut d = deliveries.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                        d.deliver(member, &s.payload().to_bytes());
+                    })
+                    .wait()
+                    .map_err(|cause| GatewayError::Subscribe { member, cause })?;
+                self.inboxes.insert(member, (incarnation, sub));
+            }
+            // No longer a proxy here.
+            shared.lock().remote.remove(&member);
+        } else {
+            self.inboxes.remove(&member);
+            shared.lock().remote.insert(member, incarnation);
         }
-    };
-    let _ = ready.send(Ok(net.clone()));
-    // This host's members' Zenoh inboxes, by member: incarnation and subscription.
-    let mut inboxes: HashMap<Member, (u32, zenoh::pubsub::Subscriber<()>)> = HashMap::new();
-    let ring_out = |shared: &Shared| -> Result<u64, String> {
+        let version = self.ring_out(shared)?;
+        shared.await_out(version)
+    }
+
+    /// Members that joined: proxies, as incarnation 0, until told.
+    fn add(&self, shared: &Shared, members: &[Member]) -> Result<(), GatewayError> {
+        {
+            let mut r = shared.lock();
+            for &m in members {
+                r.remote.entry(m).or_insert(0);
+            }
+        }
+        let version = self.ring_out(shared)?;
+        shared.await_out(version)
+    }
+
+    /// Asks for a new version of the routes and rings *out*'s bell; the version.
+    fn ring_out(&self, shared: &Shared) -> Result<u64, GatewayError> {
         let version = {
             let mut r = shared.lock();
             r.wanted += 1;
             r.wanted
         };
-        notifier.notify().map_err(|e| format!("cannot ring the gateway's bell: {e}"))?;
+        self.notifier.notify().map_err(GatewayError::Bell)?;
         Ok(version)
-    };
-    while let Ok(request) = requests.recv() {
-        match request {
-            In::Stop => break,
-            In::Route { member, incarnation, here, done } => {
-                let result = (|| -> Result<(), String> {
-                    if here {
-                        if inboxes.get(&member).is_none_or(|(i, _)| *i != incarnation) {
-                            let deliveries = Arc::clone(&deliveries);
-                            let sub = net
-                                .session()
-                                .declare_subscriber(net.inbox(member, incarnation))
-                                .callback(move |s| {
-                                    let mut d = deliveries.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-                                    d.deliver(member, &s.payload().to_bytes());
-                                })
-                                .wait()
-                                .map_err(|e| format!("cannot subscribe to {member}'s inbox: {e}"))?;
-                            inboxes.insert(member, (incarnation, sub));
-                        }
-                        // No longer a proxy here.
-                        shared.lock().remote.remove(&member);
-                    } else {
-                        inboxes.remove(&member);
-                        shared.lock().remote.insert(member, incarnation);
-                    }
-                    let version = ring_out(shared)?;
-                    shared.await_out(version)
-                })();
-                let _ = done.send(result);
-            }
-            In::Reaches { member, incarnation, timeout, done } => {
-                let _ = done.send(await_subscriber(&net, member, incarnation, timeout));
-            }
-            In::Add { members, done } => {
-                let result = (|| {
-                    {
-                        let mut r = shared.lock();
-                        for m in members {
-                            r.remote.entry(m).or_insert(0);
-                        }
-                    }
-                    let version = ring_out(shared)?;
-                    shared.await_out(version)
-                })();
-                let _ = done.send(result);
-            }
+    }
+
+    /// Drops the subscriptions, empties the ports a late callback would use,
+    /// and rings *out*'s bell (it is to stop).
+    fn close(mut self) {
+        self.inboxes.clear();
+        // A callback still under way (or late) finds no ports.
+        {
+            let mut d = self.deliveries.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            d.ports.clear();
+            d.node = None;
         }
+        let _ = self.notifier.notify();
     }
-    drop(inboxes);
-    // A callback still under way (or late) finds no ports.
-    {
-        let mut d = deliveries.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        d.ports.clear();
-        d.node = None;
-    }
-    let _ = notifier.notify();
 }
 
-fn await_subscriber(net: &ZenohBus, member: Member, incarnation: u32, timeout: Duration) -> Result<(), String> {
-    let probe = net.session().declare_publisher(net.inbox(member, incarnation)).wait().map_err(|e| e.to_string())?;
+/// Whether a subscriber of the Zenoh inbox of `member`'s `incarnation` is
+/// known here within `timeout`.
+fn await_subscriber(net: &ZenohBus, member: Member, incarnation: u32, timeout: Duration) -> bool {
+    let probe = match net.session().declare_publisher(net.inbox(member, incarnation)).wait() {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::debug!(member = %member, incarnation, "gateway: cannot look for its inbox: {e}");
+            return false;
+        }
+    };
     let until = std::time::Instant::now() + timeout;
     loop {
         if probe.matching_status().wait().is_ok_and(|s| s.matching()) {
-            return Ok(());
+            return true;
         }
         if std::time::Instant::now() >= until {
-            return Err(format!("no subscriber for {member}'s incarnation {incarnation}"));
+            return false;
         }
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -404,7 +488,7 @@ struct Proxy {
 /// other hosts, woken by their bells.
 fn outbound(bus: &RunBus, net: &ZenohBus, shared: &Shared) {
     if let Err(e) = forward(bus, net, shared) {
-        shared.fail(format!("forwarding stopped: {e}"));
+        shared.fail(e);
     }
 }
 
@@ -416,7 +500,6 @@ fn forward(bus: &RunBus, net: &ZenohBus, shared: &Shared) -> Result<(), Cause> {
     let mut proxies: BTreeMap<Member, Proxy> = BTreeMap::new();
     let mut bytes = Vec::new();
     loop {
-        // Apply the routes: a proxy for each member elsewhere, and no other.
         let (remote, version) = {
             let r = shared.lock();
             if r.stop {
@@ -424,29 +507,7 @@ fn forward(bus: &RunBus, net: &ZenohBus, shared: &Shared) -> Result<(), Cause> {
             }
             (r.remote.clone(), r.wanted)
         };
-        proxies.retain(|m, _| remote.contains_key(m));
-        let mut refused = None;
-        for (&m, &incarnation) in &remote {
-            let proxy = match proxies.entry(m) {
-                std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-                std::collections::btree_map::Entry::Vacant(e) => match Own::open(&node, m) {
-                    Ok(own) => e.insert(Proxy { own, to: None }),
-                    Err(why) => {
-                        refused = Some(format!("cannot stand in for {m}: {why}"));
-                        continue;
-                    }
-                },
-            };
-            if proxy.to.as_ref().is_none_or(|(i, _)| *i != incarnation) {
-                let publisher = net
-                    .session()
-                    .declare_publisher(net.inbox(m, incarnation))
-                    .congestion_control(CongestionControl::Block)
-                    .express(true)
-                    .wait()?;
-                proxy.to = Some((incarnation, publisher));
-            }
-        }
+        let refused = apply(&node, net, &remote, &mut proxies)?;
         {
             let mut r = shared.lock();
             r.applied_out = version;
@@ -455,46 +516,93 @@ fn forward(bus: &RunBus, net: &ZenohBus, shared: &Shared) -> Result<(), Cause> {
             }
         }
         shared.changed.notify_all();
-        // Forward until the routes change.
-        // Signals are the daemon's and the orchestrator's to handle, not iceoryx2's.
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+        forward_until_changed(&bell, &proxies, shared, version, &mut bytes)?;
+    }
+}
+
+/// Applies the routes `remote`: a proxy for each member elsewhere, and no
+/// other. Why a member could not be stood in for, if one could not (the
+/// others are).
+fn apply(
+    node: &RunNode,
+    net: &ZenohBus,
+    remote: &BTreeMap<Member, u32>,
+    proxies: &mut BTreeMap<Member, Proxy>,
+) -> Result<Option<GatewayError>, Cause> {
+    proxies.retain(|m, _| remote.contains_key(m));
+    let mut refused = None;
+    for (&m, &incarnation) in remote {
+        let proxy = match proxies.entry(m) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => match Own::open(node, m) {
+                Ok(own) => e.insert(Proxy { own, to: None }),
+                Err(cause) => {
+                    refused = Some(GatewayError::NoProxy { member: m, cause });
+                    continue;
+                }
+            },
+        };
+        if proxy.to.as_ref().is_none_or(|(i, _)| *i != incarnation) {
+            let publisher = net
+                .session()
+                .declare_publisher(net.inbox(m, incarnation))
+                .congestion_control(CongestionControl::Block)
+                .express(true)
+                .wait()?;
+            proxy.to = Some((incarnation, publisher));
+        }
+    }
+    Ok(refused)
+}
+
+/// Forwards what the proxies receive, as their bells ring, until the
+/// gateway's own bell says that the routes changed from `version` (or that
+/// it is to stop).
+fn forward_until_changed(
+    bell: &Listener<ipc::Service>,
+    proxies: &BTreeMap<Member, Proxy>,
+    shared: &Shared,
+    version: u64,
+    bytes: &mut Vec<u8>,
+) -> Result<(), Cause> {
+    // Signals are the daemon's and the orchestrator's to handle, not iceoryx2's.
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(cause)?;
+    let bell_guard = waitset.attach_notification(bell).map_err(cause)?;
+    let guards: Vec<(Member, WaitSetGuard<'_, '_, ipc::Service>)> = proxies
+        .iter()
+        .map(|(&m, p)| waitset.attach_notification(&p.own.listener).map(|g| (m, g)))
+        .collect::<Result<_, _>>()
+        .map_err(cause)?;
+    loop {
+        let (mut woken, mut rung) = (Vec::new(), false);
+        waitset
+            .wait_and_process_once(|id| {
+                if id.has_event_from(&bell_guard) {
+                    rung = true;
+                }
+                woken.extend(guards.iter().filter(|(_, g)| id.has_event_from(g)).map(|(m, _)| *m));
+                CallbackProgression::Continue
+            })
             .map_err(cause)?;
-        let bell_guard = waitset.attach_notification(&bell).map_err(cause)?;
-        let guards: Vec<(Member, WaitSetGuard<'_, '_, ipc::Service>)> = proxies
-            .iter()
-            .map(|(&m, p)| waitset.attach_notification(&p.own.listener).map(|g| (m, g)))
-            .collect::<Result<_, _>>()
-            .map_err(cause)?;
-        loop {
-            let (mut woken, mut rung) = (Vec::new(), false);
-            waitset
-                .wait_and_process_once(|id| {
-                    if id.has_event_from(&bell_guard) {
-                        rung = true;
-                    }
-                    woken.extend(guards.iter().filter(|(_, g)| id.has_event_from(g)).map(|(m, _)| *m));
-                    CallbackProgression::Continue
-                })
-                .map_err(cause)?;
-            for m in woken {
-                let proxy = &proxies[&m];
-                let _ = proxy.own.listener.try_wait(|_| {});
-                let Some((_, publisher)) = &proxy.to else { continue };
-                while let Some(sample) = proxy.own.subscriber.receive().map_err(cause)? {
-                    encode(&(*sample.user_header()).into(), sample.payload(), &mut bytes);
-                    if let Err(e) = publisher.put(bytes.clone()).wait() {
-                        tracing::warn!(member = %m, "gateway: cannot forward: {e}");
-                    }
+        for m in woken {
+            let proxy = &proxies[&m];
+            let _ = proxy.own.listener.try_wait(|_| {});
+            let Some((_, publisher)) = &proxy.to else { continue };
+            while let Some(sample) = proxy.own.subscriber.receive().map_err(cause)? {
+                encode(&(*sample.user_header()).into(), sample.payload(), bytes);
+                if let Err(e) = publisher.put(bytes.clone()).wait() {
+                    tracing::warn!(member = %m, "gateway: cannot forward: {e}");
                 }
             }
-            if rung {
-                let _ = bell.try_wait(|_| {});
-                let r = shared.lock();
-                if r.stop || r.wanted != version {
-                    break;
-                }
+        }
+        if rung {
+            let _ = bell.try_wait(|_| {});
+            let r = shared.lock();
+            if r.stop || r.wanted != version {
+                return Ok(());
             }
         }
     }

@@ -109,7 +109,32 @@ pub enum HostRequest {
 
 /// The daemon's answer: a value (a pid for `Start`, the daemon's name for
 /// `Ping`), or why it could not.
-pub type HostReply = Result<HostAnswer, String>;
+pub type HostReply = Result<HostAnswer, HostRefusal>;
+
+/// Why a daemon could not do what it was asked, in its own words: the reason
+/// is made on the daemon's host and crosses to the orchestrator's as text
+/// (encoded as a string, as it always was), where it is told, not matched.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, thiserror::Error)]
+#[error("{0}")]
+pub struct HostRefusal(pub String);
+
+impl From<String> for HostRefusal {
+    fn from(why: String) -> Self {
+        Self(why)
+    }
+}
+
+impl From<crate::gateway::GatewayError> for HostRefusal {
+    fn from(e: crate::gateway::GatewayError) -> Self {
+        Self(e.to_string())
+    }
+}
+
+impl From<twinlayer_wire::msg::ParseMemberError> for HostRefusal {
+    fn from(e: twinlayer_wire::msg::ParseMemberError) -> Self {
+        Self(e.to_string())
+    }
+}
 
 /// What a request got.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -135,4 +160,21 @@ pub struct HostExit {
     pub pid: u32,
     /// How it ended.
     pub status: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use twinlayer_wire::control::codec::{decode, encode};
+
+    /// Guards the daemon's replies against a change of their bytes: a refusal
+    /// is encoded as the string it was before it had a type, so a daemon and
+    /// an orchestrator of either side of that change understand each other.
+    #[test]
+    fn a_refusal_is_encoded_as_its_text() {
+        let refused: HostReply = Err(HostRefusal("run r is not open here".to_owned()));
+        let text: Result<HostAnswer, String> = Err("run r is not open here".to_owned());
+        assert_eq!(encode(&refused), encode(&text));
+        assert_eq!(decode::<HostReply>(&encode(&text)).unwrap(), refused);
+    }
 }

@@ -188,8 +188,8 @@ async fn daemon(opts: &HostOptions, net: &ZenohBus) -> Result<(), EngineError> {
                 let Ok(query) = query else { break };
                 let reply = match query.payload().map(|p| decode::<HostRequest>(&p.to_bytes())) {
                     Some(Ok(request)) => host.handle(request, &mut ended, &exits).await,
-                    Some(Err(e)) => Err(format!("not a request: {e}")),
-                    None => Err("an empty request".to_owned()),
+                    Some(Err(e)) => Err(format!("not a request: {e}").into()),
+                    None => Err("an empty request".to_owned().into()),
                 };
                 if let Err(e) = query.reply(query.key_expr().clone(), encode(&reply)).await {
                     warn!("a reply was not sent: {e}");
@@ -245,7 +245,7 @@ impl Host<'_> {
             }
             HostRequest::Open { run, router, members, senders, nodes, max_len, buffer } => {
                 if self.runs.contains_key(&run) {
-                    return Err(format!("run {run} is open here already"));
+                    return Err(format!("run {run} is open here already").into());
                 }
                 let members = parse_members(&members)?;
                 let bus = self.bus(&run)?;
@@ -414,7 +414,7 @@ impl Host<'_> {
 type Receiver = mpsc::UnboundedReceiver<Ended>;
 
 fn parse_members(names: &[String]) -> Result<Vec<Member>, String> {
-    names.iter().map(|n| n.parse::<Member>()).collect()
+    names.iter().map(|n| n.parse::<Member>().map_err(|e| e.to_string())).collect()
 }
 
 /// An error with its causes, for a reply.
@@ -460,7 +460,9 @@ pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration)
         .map_err(|e| e.to_string())?;
     match replies.recv() {
         Ok(reply) => match reply.into_result() {
-            Ok(sample) => decode::<HostReply>(&sample.payload().to_bytes()).map_err(|e| e.to_string())?,
+            Ok(sample) => {
+                decode::<HostReply>(&sample.payload().to_bytes()).map_err(|e| e.to_string())?.map_err(|r| r.0)
+            }
             Err(e) => Err(format!("error reply: {:?}", e.payload().to_bytes())),
         },
         Err(_) if started.elapsed() < timeout => Err(format!("no daemon named {host} answers (not connected)")),

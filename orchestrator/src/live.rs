@@ -295,7 +295,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 accepted(k, format!("the run ends here; the record so far is written{also}"))
             }
             Command::Kill { member } => {
-                let m: Member = member.parse().map_err(Refusal::BadMember)?;
+                let m = member.parse::<Member>().map_err(|e| Refusal::BadMember(e.to_string()))?;
                 self.kill(m, "ctl", k, recorder)?;
                 accepted(k, format!("{m} killed (SIGKILL); the fault policy handles it"))
             }
@@ -368,7 +368,7 @@ impl<S: Supervisor> Drive<'_, S> {
     /// and once its follower's processes are all there the follower is
     /// accepted as a change, to be admitted at the next boundary.
     fn join(&mut self, join: &Join, k: u64, granted: u64, state: &SystemState) -> Reply {
-        let m: Member = join.member.parse().map_err(Refusal::BadMember)?;
+        let m = join.member.parse::<Member>().map_err(|e| Refusal::BadMember(e.to_string()))?;
         let id = m.id;
         self.sup.joiner_alive(m, join.pid).map_err(Refusal::Join)?;
         if self.planned().topology.index_of(id).is_some() {

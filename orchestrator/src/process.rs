@@ -682,7 +682,7 @@ impl ProcessSupervisor {
         gateway.here(Member::ORCHESTRATOR, 0).map_err(|why| EngineError::HostRefused {
             host: "this one".to_owned(),
             what: "start its gateway".to_owned(),
-            why,
+            why: why.to_string(),
         })?;
         let elsewhere = Arc::new(std::sync::RwLock::new(
             z.remote.placement.iter().filter(|(_, h)| h.is_some()).map(|(m, _)| *m).collect(),
@@ -724,7 +724,7 @@ impl ProcessSupervisor {
             None => g.gateway.here(member, incarnation),
             Some(_) => g.gateway.elsewhere(member, incarnation),
         };
-        routed.map_err(|why| self.gateway_failed(why))?;
+        routed.map_err(|why| self.gateway_failed(why.to_string()))?;
         if let Ok(mut e) = g.elsewhere.write() {
             if host.is_some() {
                 e.insert(member);
@@ -869,7 +869,7 @@ impl Supervisor for ProcessSupervisor {
         self.services.push(create_services(self.node(), &new, limits)?);
         self.prepared.extend(new.iter().copied());
         if let Some(g) = self.zenoh.as_ref().and_then(|z| z.gateway.as_ref()) {
-            g.gateway.add(&new).map_err(|why| self.gateway_failed(why))?;
+            g.gateway.add(&new).map_err(|why| self.gateway_failed(why.to_string()))?;
             let names: Vec<String> = new.iter().map(ToString::to_string).collect();
             for host in self.host_names() {
                 let request = HostRequest::Prepare { run: self.bus.run_id().to_owned(), members: names.clone() };

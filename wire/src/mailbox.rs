@@ -288,6 +288,20 @@ impl<E: Endpoint> Mailbox<E> {
         }
     }
 
+    /// Keeps `m` for a later wait: one message per kind, step and sender. A
+    /// later incarnation's replaces an earlier one's (which a fence is about
+    /// to drop), anything else is a repeat.
+    fn keep(&mut self, m: Message) {
+        match self.pending.iter().position(|p| p.kind == m.kind && p.k == m.k && p.from == m.from) {
+            Some(i) if self.pending[i].incarnation < m.incarnation => {
+                self.pending[i] = m;
+                self.stale += 1;
+            }
+            Some(_) => self.stale += 1,
+            None => self.pending.push(m),
+        }
+    }
+
     /// Waits for the first message `wanted` accepts. With `step`, messages
     /// for earlier steps are dropped as stale; `Stop` always ends the wait.
     pub fn wait_match(
@@ -343,19 +357,7 @@ impl<E: Endpoint> Mailbox<E> {
                     self.stale += 1;
                     tracing::debug!(member = %self.ep.me(), kind = ?m.kind, from = %m.from, late = m.k, "dropped a message for a finished step");
                 }
-                Some(m) => {
-                    // One message per kind, step and sender: a later
-                    // incarnation's replaces an earlier one's (which a fence
-                    // is about to drop), anything else is a repeat.
-                    match self.pending.iter().position(|p| p.kind == m.kind && p.k == m.k && p.from == m.from) {
-                        Some(i) if self.pending[i].incarnation < m.incarnation => {
-                            self.pending[i] = m;
-                            self.stale += 1;
-                        }
-                        Some(_) => self.stale += 1,
-                        None => self.pending.push(m),
-                    }
-                }
+                Some(m) => self.keep(m),
                 None => {
                     if !go_on() {
                         return Err(WaitError::Orphaned);

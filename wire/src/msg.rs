@@ -82,12 +82,29 @@ impl fmt::Display for Member {
     }
 }
 
-impl FromStr for Member {
-    type Err = String;
+/// Why a text is not a member's name (`leader`, `attacker`, `twin-3`, `agent-1`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ParseMemberError {
+    /// What follows the `-` is not a number.
+    #[error("`{0}` is not a follower id")]
+    NotAnId(String),
+    /// What comes before the `-` (or the whole text) names no role.
+    #[error("`{0}` is not a role (leader, twin, agent, attacker)")]
+    NotARole(String),
+    /// A twin or an agent without a follower id (or with id 0).
+    #[error("{} needs a follower id, as in `{}-1`", .0.name(), .0.name())]
+    NeedsId(Role),
+    /// The leader, the attacker or the orchestrator with an id.
+    #[error("{} takes no id", .0.name())]
+    TakesNoId(Role),
+}
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl FromStr for Member {
+    type Err = ParseMemberError;
+
+    fn from_str(s: &str) -> Result<Self, ParseMemberError> {
         let (role, id) = match s.split_once('-') {
-            Some((r, id)) => (r, Some(id.parse::<u32>().map_err(|_| format!("`{id}` is not a follower id"))?)),
+            Some((r, id)) => (r, Some(id.parse::<u32>().map_err(|_| ParseMemberError::NotAnId(id.to_owned()))?)),
             None => (s, None),
         };
         let role = match role {
@@ -96,15 +113,13 @@ impl FromStr for Member {
             "twin" => Role::Twin,
             "agent" => Role::Agent,
             "attacker" => Role::Attacker,
-            _ => return Err(format!("`{role}` is not a role (leader, twin, agent, attacker)")),
+            _ => return Err(ParseMemberError::NotARole(role.to_owned())),
         };
         match (role, id) {
             (Role::Twin | Role::Agent, Some(id)) if id >= 1 => Ok(Self { role, id }),
-            (Role::Twin | Role::Agent, _) => {
-                Err(format!("{} needs a follower id, as in `{}-1`", role.name(), role.name()))
-            }
+            (Role::Twin | Role::Agent, _) => Err(ParseMemberError::NeedsId(role)),
             (_, None) => Ok(Self { role, id: 0 }),
-            (_, Some(_)) => Err(format!("{} takes no id", role.name())),
+            (_, Some(_)) => Err(ParseMemberError::TakesNoId(role)),
         }
     }
 }
@@ -244,9 +259,13 @@ mod tests {
         for m in [Member::ORCHESTRATOR, Member::LEADER, Member::ATTACKER, Member::twin(3), Member::agent(64)] {
             assert_eq!(m.to_string().parse::<Member>().unwrap(), m);
         }
-        assert!("twin".parse::<Member>().unwrap_err().contains("needs a follower id"));
-        assert!("leader-2".parse::<Member>().unwrap_err().contains("takes no id"));
-        assert!("ghost-1".parse::<Member>().unwrap_err().contains("not a role"));
+        assert_eq!("twin".parse::<Member>().unwrap_err().to_string(), "twin needs a follower id, as in `twin-1`");
+        assert_eq!("leader-2".parse::<Member>().unwrap_err().to_string(), "leader takes no id");
+        assert_eq!(
+            "ghost-1".parse::<Member>().unwrap_err().to_string(),
+            "`ghost` is not a role (leader, twin, agent, attacker)"
+        );
+        assert_eq!("twin-x".parse::<Member>().unwrap_err().to_string(), "`x` is not a follower id");
         assert!("twin-0".parse::<Member>().is_err());
     }
 

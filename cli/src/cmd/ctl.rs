@@ -16,6 +16,7 @@ use twinlayer_wire::control::codec::{decode_reply, encode_command};
 use twinlayer_wire::control::{Answer, Command, Reply, Status};
 use twinlayer_wire::transport::CallError;
 
+use crate::cli::BadValue;
 use crate::cmd::run::parse_rate;
 use crate::{Exit, Invalid};
 
@@ -34,10 +35,10 @@ pub struct CtlArgs {
     pub action: CtlAction,
 }
 
-fn parse_timeout(s: &str) -> Result<f64, String> {
+fn parse_timeout(s: &str) -> Result<f64, BadValue> {
     match s.parse::<f64>() {
         Ok(v) if v > 0.0 && v <= 3600.0 => Ok(v),
-        _ => Err(format!("`{s}` is not a number of seconds in (0, 3600]")),
+        _ => Err(BadValue::Timeout(s.to_owned())),
     }
 }
 
@@ -144,7 +145,7 @@ pub struct AddFollowerArgs {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LiveRate(pub Option<f64>);
 
-fn parse_live_rate(s: &str) -> Result<LiveRate, String> {
+fn parse_live_rate(s: &str) -> Result<LiveRate, BadValue> {
     if s == "max" {
         return Ok(LiveRate(None));
     }
@@ -158,7 +159,7 @@ pub enum DosAction {
     /// energy bound in the scenario it lasts at most what Assumption 5 allows.
     Start {
         /// Only these links, as J->I (follower I hears J; 0 is the leader), comma-separated.
-        #[arg(long, value_delimiter = ',', value_parser = parse_link)]
+        #[arg(long, value_delimiter = ',', value_parser = str::parse::<twinlayer_core::attacker::Link>)]
         links: Vec<twinlayer_core::attacker::Link>,
         /// For N steps (default: to the end of the run).
         #[arg(long = "for", value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
@@ -166,10 +167,6 @@ pub enum DosAction {
     },
     /// Stop every DoS on at the next step (scheduled ones later stay).
     Stop,
-}
-
-fn parse_link(s: &str) -> Result<twinlayer_core::attacker::Link, String> {
-    s.parse()
 }
 
 /// `ctl aa`.
@@ -261,59 +258,9 @@ impl Session {
 
 /// Runs `twinlayer ctl`.
 pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
-    if matches!(args.action, CtlAction::Ls) {
-        twinlayer_ipc::secure_root()?;
-        let runs = running();
-        if runs.is_empty() {
-            crate::say!("no twinlayer run is running");
-        }
-        for r in runs {
-            let hosts = if r.hosts.is_empty() { String::new() } else { format!("  hosts {}", r.hosts.join(",")) };
-            crate::say!(
-                "{}  {}  pid {}  {}{hosts}",
-                Path::new(&r.folder).file_name().map_or(r.folder.clone(), |n| n.to_string_lossy().into_owned()),
-                r.scenario,
-                r.pid,
-                r.folder
-            );
-        }
-        return Ok(Exit::Ok);
-    }
     let command = match &args.action {
-        CtlAction::Ls => unreachable!("answered above"),
-        CtlAction::Status { .. } => Command::Status,
-        CtlAction::Pause => Command::Pause,
-        CtlAction::Resume => Command::Resume,
-        CtlAction::Step { n } => Command::Step { steps: *n },
-        CtlAction::Rate { hz } => Command::Rate { hz: hz.0 },
-        CtlAction::Stop => Command::Stop,
-        CtlAction::Kill { role, id } => Command::Kill {
-            member: match (role.as_str(), id) {
-                ("leader" | "attacker", None) => role.clone(),
-                ("leader" | "attacker", Some(_)) => return Err(Invalid(format!("the {role} has no id")).into()),
-                (_, Some(id)) => format!("{role}-{id}"),
-                (_, None) => {
-                    return Err(Invalid(format!("which {role}? give its follower id: `ctl kill {role} ID`")).into());
-                }
-            },
-        },
-        CtlAction::Dos { action: DosAction::Start { links, steps } } => {
-            Command::Change(Change::DosStart { links: (!links.is_empty()).then(|| links.clone()), steps: *steps })
-        }
-        CtlAction::Dos { action: DosAction::Stop } => Command::Change(Change::DosStop),
-        CtlAction::Aa { action: AaAction::Set { id, expr } } => {
-            Command::Change(Change::AaSet { follower: *id, signal: expr.clone() })
-        }
-        CtlAction::Aa { action: AaAction::Clear { id } } => Command::Change(Change::AaClear { follower: *id }),
-        CtlAction::Add { what: AddWhat::Follower(a) } => Command::Change(Change::AddFollower(NewFollower {
-            id: a.id,
-            plant: a.plant.clone(),
-            twin: a.twin.clone(),
-            hears: a.hears.clone(),
-            pinned: a.pinned,
-            y0: a.y0,
-            twin_y0: a.twin_y0,
-        })),
+        CtlAction::Ls => return list(),
+        action => command(action)?,
     };
     let run = find(args.run.as_deref())?;
     let session = Session::open(run, &format!("ctl-{}", std::process::id()))?;
@@ -341,6 +288,64 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
         }
         Err(why) => Err(Invalid(format!("refused `{command}`: {why}")).into()),
     }
+}
+
+/// `ctl ls`: this user's running systems, one a line.
+fn list() -> anyhow::Result<Exit> {
+    twinlayer_ipc::secure_root()?;
+    let runs = running();
+    if runs.is_empty() {
+        crate::say!("no twinlayer run is running");
+    }
+    for r in runs {
+        let hosts = if r.hosts.is_empty() { String::new() } else { format!("  hosts {}", r.hosts.join(",")) };
+        crate::say!(
+            "{}  {}  pid {}  {}{hosts}",
+            Path::new(&r.folder).file_name().map_or(r.folder.clone(), |n| n.to_string_lossy().into_owned()),
+            r.scenario,
+            r.pid,
+            r.folder
+        );
+    }
+    Ok(Exit::Ok)
+}
+
+/// The control command `action` sends (any but `ls`, which sends none).
+fn command(action: &CtlAction) -> Result<Command, Invalid> {
+    Ok(match action {
+        CtlAction::Ls => unreachable!("ls sends no command"),
+        CtlAction::Status { .. } => Command::Status,
+        CtlAction::Pause => Command::Pause,
+        CtlAction::Resume => Command::Resume,
+        CtlAction::Step { n } => Command::Step { steps: *n },
+        CtlAction::Rate { hz } => Command::Rate { hz: hz.0 },
+        CtlAction::Stop => Command::Stop,
+        CtlAction::Kill { role, id } => Command::Kill {
+            member: match (role.as_str(), id) {
+                ("leader" | "attacker", None) => role.clone(),
+                ("leader" | "attacker", Some(_)) => return Err(Invalid(format!("the {role} has no id"))),
+                (_, Some(id)) => format!("{role}-{id}"),
+                (_, None) => return Err(Invalid(format!("which {role}? give its follower id: `ctl kill {role} ID`"))),
+            },
+        },
+        CtlAction::Dos { action: DosAction::Start { links, steps } } => {
+            Command::Change(Change::DosStart { links: (!links.is_empty()).then(|| links.clone()), steps: *steps })
+        }
+        CtlAction::Dos { action: DosAction::Stop } => Command::Change(Change::DosStop),
+        CtlAction::Aa { action: AaAction::Set { id, expr } } => {
+            Command::Change(Change::AaSet { follower: *id, signal: expr.clone() })
+        }
+        CtlAction::Aa { action: AaAction::Clear { id } } => Command::Change(Change::AaClear { follower: *id }),
+        CtlAction::Add { what: AddWhat::Follower(a) } => Command::Change(Change::AddFollower(NewFollower {
+            id: a.id,
+            plant: a.plant.clone(),
+            twin: a.twin.clone(),
+            hears: a.hears.clone(),
+            pinned: a.pinned,
+            y0: a.y0,
+            twin_y0: a.twin_y0,
+        })),
+    })
 }
 
 /// `ctl status` for a person.

@@ -53,15 +53,7 @@ pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
         );
         return;
     };
-    let pace = s.rate.map_or("as fast as it goes".to_owned(), |hz| format!("{hz} steps/s"));
-    let state = if s.paused { "PAUSED" } else { "running" };
-    let header = Line::from(vec![
-        Span::styled(format!("step {} / {}", s.step, s.steps), Style::default().add_modifier(Modifier::BOLD)),
-        Span::raw(format!(
-            "  {state}  pace {pace} (measured {:.1})  window {}  epoch {}",
-            s.measured_rate, s.window, s.epoch
-        )),
-    ]);
+    let header = header(s);
     let inner = area.width.saturating_sub(2).max(1) as usize;
     let header_lines = header.width().div_ceil(inner).clamp(1, 3) as u16;
     let keys = format!("p pause  r resume  d DoS on every link (20 steps)  s stop DoS  q quit   {}", view.note);
@@ -89,8 +81,33 @@ pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
     );
 
     let middle = Layout::horizontal([Constraint::Length(44), Constraint::Min(30)]).split(rows[1]);
-    let shown = (middle[0].height.saturating_sub(3) as usize).min(s.members.len());
-    // A host column when members run on several hosts.
+    render_members(frame, s, middle[0]);
+    render_errors(frame, s, middle[1]);
+
+    let bottom = Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).split(rows[2]);
+    render_attacks(frame, s, bottom[0]);
+    render_events(frame, s, bottom[1]);
+    frame.render_widget(Paragraph::new(keys).wrap(Wrap { trim: true }), rows[3]);
+}
+
+/// The step, pace, window and epoch, on one line (wrapped when it is wider
+/// than the screen).
+fn header(s: &Status) -> Line<'static> {
+    let pace = s.rate.map_or("as fast as it goes".to_owned(), |hz| format!("{hz} steps/s"));
+    let state = if s.paused { "PAUSED" } else { "running" };
+    Line::from(vec![
+        Span::styled(format!("step {} / {}", s.step, s.steps), Style::default().add_modifier(Modifier::BOLD)),
+        Span::raw(format!(
+            "  {state}  pace {pace} (measured {:.1})  window {}  epoch {}",
+            s.measured_rate, s.window, s.epoch
+        )),
+    ])
+}
+
+/// The members' table: as many as `area` holds, the title saying how many
+/// more there are; a host column when members run on several hosts.
+fn render_members(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect) {
+    let shown = (area.height.saturating_sub(3) as usize).min(s.members.len());
     let hosts = s.members.iter().any(|m| m.host.is_some());
     let members: Vec<Row> = s
         .members
@@ -119,26 +136,26 @@ pub fn render(frame: &mut Frame<'_>, status: Option<&Status>, view: &View) {
         Table::new(members, widths)
             .header(Row::new(heading).style(Style::default().add_modifier(Modifier::BOLD)))
             .block(Block::default().borders(Borders::ALL).title(title)),
-        middle[0],
+        area,
     );
-    render_errors(frame, s, middle[1]);
+}
 
-    let bottom = Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).split(rows[2]);
+/// The attacks in force and the changes pending.
+fn render_attacks(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect) {
     let mut attacks: Vec<ListItem> = s.attacks.iter().map(|a| ListItem::new(a.as_str())).collect();
     attacks.extend(s.pending.iter().map(|p| ListItem::new(format!("pending: {p}"))));
     if attacks.is_empty() {
         attacks.push(ListItem::new("none"));
     }
-    frame.render_widget(List::new(attacks).block(Block::default().borders(Borders::ALL).title(" attacks ")), bottom[0]);
-    // The newest events, as many as fit.
-    let fit = bottom[1].height.saturating_sub(2) as usize;
+    frame.render_widget(List::new(attacks).block(Block::default().borders(Borders::ALL).title(" attacks ")), area);
+}
+
+/// The newest events, as many as fit.
+fn render_events(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect) {
+    let fit = area.height.saturating_sub(2) as usize;
     let events: Vec<ListItem> =
         s.events.iter().skip(s.events.len().saturating_sub(fit)).map(|e| ListItem::new(e.as_str())).collect();
-    frame.render_widget(
-        List::new(events).block(Block::default().borders(Borders::ALL).title(" last events ")),
-        bottom[1],
-    );
-    frame.render_widget(Paragraph::new(keys).wrap(Wrap { trim: true }), rows[3]);
+    frame.render_widget(List::new(events).block(Block::default().borders(Borders::ALL).title(" last events ")), area);
 }
 
 /// The run folder's name (its path is in `ctl status`).
@@ -178,9 +195,8 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
     let run = crate::cmd::ctl::find(args.run.as_deref())?;
     let pid = run.pid;
     let session = crate::cmd::ctl::Session::open(run, &format!("monitor-{}", std::process::id()))?;
-    let call = |c: &Command| -> Result<Answer, String> {
-        session.request(c, Duration::from_secs(2)).map_err(|e| format!("{e:#}"))?.map_err(|r| r.to_string())
-    };
+    // Unanswered or refused: either is told with its causes (`{:#}`).
+    let call = |c: &Command| -> anyhow::Result<Answer> { Ok(session.request(c, Duration::from_secs(2))??) };
     // SIGTERM and SIGHUP end the loop like `q`, so the terminal is restored.
     let ended = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP] {
@@ -207,7 +223,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
                             status.as_ref().map_or(0, |s| s.step)
                         ));
                     }
-                    view.note = format!("status: {e}");
+                    view.note = format!("status: {e:#}");
                 }
             }
         }
@@ -238,7 +254,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
             view.note = match call(&command) {
                 Ok(Answer::Accepted { step, effect, .. }) => format!("{command}: k = {step}: {effect}"),
                 Ok(_) => format!("{command}: done"),
-                Err(e) => format!("{command}: refused: {e}"),
+                Err(e) => format!("{command}: refused: {e:#}"),
             };
             next = Instant::now();
         }

@@ -9,6 +9,7 @@ use twinlayer_report::figures::{self, Options};
 use twinlayer_report::folder::Folder;
 use twinlayer_report::run_dir::Saved;
 
+use crate::cli::BadValue;
 use crate::{Exit, Invalid};
 
 /// `twinlayer plot`.
@@ -90,17 +91,17 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
 }
 
 /// `W,H` in inches, each from 1 to 40.
-fn parse_size(text: &str) -> Result<(f64, f64), String> {
-    let bad = || format!("`{text}` is not WIDTH,HEIGHT in inches (each 1 to 40), e.g. 3.5,2.4");
+fn parse_size(text: &str) -> Result<(f64, f64), BadValue> {
+    let bad = || BadValue::Size(text.to_owned());
     let (w, h) = text.split_once(',').ok_or_else(bad)?;
     let (w, h): (f64, f64) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
     if (1.0..=40.0).contains(&w) && (1.0..=40.0).contains(&h) { Ok((w, h)) } else { Err(bad()) }
 }
 
 /// A font size in points, from 4 to 72.
-fn parse_font(text: &str) -> Result<f64, String> {
+fn parse_font(text: &str) -> Result<f64, BadValue> {
     match text.parse::<f64>() {
         Ok(pt) if (4.0..=72.0).contains(&pt) => Ok(pt),
-        _ => Err(format!("`{text}` is not a font size in points from 4 to 72")),
+        _ => Err(BadValue::Font(text.to_owned())),
     }
 }

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Args;
-use twinlayer_core::scenario::{self, Overrides, Scenario};
+use twinlayer_core::scenario::{self, Overrides, Scenario, ScenarioError};
 use twinlayer_ipc::registry::{self, RunInfo};
 use twinlayer_ipc::{IpcEndpoint, Placement, RunBus};
 use twinlayer_net::zenoh::{Mode, ZenohBus, ZenohConfig};
@@ -51,9 +51,30 @@ pub struct RoleArgs {
 /// How often a member's wait asks whether its orchestrator is still there.
 const POLL: Duration = Duration::from_millis(100);
 
-fn load(path: &std::path::Path) -> Result<Scenario, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read scenario {}: {e}", path.display()))?;
-    scenario::load(&path.display().to_string(), &text, &Overrides::default()).map_err(|e| e.to_string())
+/// Why a member cannot load the scenario it was started with.
+#[derive(Debug, thiserror::Error)]
+enum LoadError {
+    /// The file could not be read.
+    #[error("cannot read scenario {}: {io}", path.display())]
+    Read {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the system said.
+        io: std::io::Error,
+    },
+    /// The file is no valid scenario.
+    #[error(transparent)]
+    Invalid(#[from] ScenarioError),
+}
+
+fn load(path: &std::path::Path) -> Result<Scenario, LoadError> {
+    let text = std::fs::read_to_string(path).map_err(|io| LoadError::Read { path: path.to_owned(), io })?;
+    Ok(scenario::load(&path.display().to_string(), &text, &Overrides::default())?)
+}
+
+/// The scenario of `epoch`, as [`member::serve`] loads it (its reason as text).
+fn load_epoch(bus: &RunBus, epoch: u64) -> Result<Scenario, String> {
+    load(&registry::epoch_scenario_path(bus, epoch)).map_err(|e| e.to_string())
 }
 
 /// Runs one role until the orchestrator stops it, or exits when the
@@ -87,7 +108,7 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
         _ => {
             let Attached { bus, mut mb, scenario: s, window, mut go_on } =
                 if args.join { join(me, args, &terminate)? } else { attach(me, args, &terminate)? };
-            let mut load_epoch = |epoch| load(&registry::epoch_scenario_path(&bus, epoch));
+            let mut load_epoch = |epoch| load_epoch(&bus, epoch);
             member::serve(me, s, window, &mut mb, &mut load_epoch, &mut go_on).map_err(anyhow::Error::from)
         }
     };
@@ -111,7 +132,7 @@ fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<A
         .scenario
         .as_deref()
         .ok_or_else(|| crate::Invalid("`--scenario` is required without `--join`".into()))?;
-    let scenario = load(path).map_err(crate::Invalid)?;
+    let scenario = load(path).map_err(|e| crate::Invalid(e.to_string()))?;
     let bus = RunBus::new(&args.launch.run)?;
     // A local session: only a Unix socket is accepted (a run's router on one
     // host listens on nothing else).
@@ -124,7 +145,7 @@ fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<A
     let mut go_on = move || !terminate.load(Ordering::Relaxed) && std::os::unix::process::parent_id() == parent;
     // A changed scenario may name members that joined: they can be sent to from then on.
     let mut load_epoch = |epoch| {
-        let s = load(&registry::epoch_scenario_path(&bus, epoch))?;
+        let s = load_epoch(&bus, epoch)?;
         net.register(&twinlayer_orchestrator::members(&s));
         Ok(s)
     };
@@ -147,7 +168,7 @@ fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::R
         .scenario
         .as_deref()
         .ok_or_else(|| crate::Invalid("`--scenario` is required without `--join`".into()))?;
-    let scenario = load(path).map_err(crate::Invalid)?;
+    let scenario = load(path).map_err(|e| crate::Invalid(e.to_string()))?;
     let bus = match &args.launch.host {
         Some(host) => RunBus::on_host(&args.launch.run, host)?,
         None => RunBus::new(&args.launch.run)?,
@@ -188,7 +209,7 @@ fn join(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Res
         Err(e) => return Err(e.into()),
         Ok(_) => unreachable!("nothing is wanted"),
     };
-    let scenario = load(&registry::epoch_scenario_path(&bus, epoch)).map_err(anyhow::Error::msg)?;
+    let scenario = load(&registry::epoch_scenario_path(&bus, epoch))?;
     eprintln!("{me}: admitted (epoch {epoch})");
     Ok(Attached { bus, mb, scenario, window: run.window, go_on })
 }

@@ -20,7 +20,7 @@ use twinlayer_report::summary::FaultLatencies;
 use twinlayer_wire::msg::Member;
 
 use crate::Exit;
-use crate::cli::SimArgs;
+use crate::cli::{BadValue, SimArgs};
 use crate::cmd::keys::SecurityArgs;
 use crate::report::{self, Engine};
 use crate::source;
@@ -218,23 +218,21 @@ impl From<OnFault> for FaultPolicy {
     }
 }
 
-fn parse_chaos(s: &str) -> Result<ChaosSpec, String> {
+fn parse_chaos(s: &str) -> Result<ChaosSpec, BadValue> {
     let (every, seed) = match s.split_once(':') {
-        Some((e, seed)) => {
-            (e, Some(seed.parse::<u64>().map_err(|_| format!("`{seed}` is not a seed (a whole number)"))?))
-        }
+        Some((e, seed)) => (e, Some(seed.parse::<u64>().map_err(|_| BadValue::Seed(seed.to_owned()))?)),
         None => (s, None),
     };
     match every.parse::<u64>() {
         Ok(every) if every >= 1 => Ok(ChaosSpec { every, seed }),
-        _ => Err(format!("`{every}` is not a number of steps ≥ 1 (write EVERY or EVERY:SEED)")),
+        _ => Err(BadValue::Every(every.to_owned())),
     }
 }
 
-pub(crate) fn parse_rate(s: &str) -> Result<f64, String> {
+pub(crate) fn parse_rate(s: &str) -> Result<f64, BadValue> {
     match s.parse::<f64>() {
         Ok(v) if (0.001..=1e9).contains(&v) => Ok(v),
-        _ => Err(format!("`{s}` is not a number of steps per second from 0.001 to 1e9")),
+        _ => Err(BadValue::Rate(s.to_owned())),
     }
 }
 

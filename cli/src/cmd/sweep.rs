@@ -63,58 +63,8 @@ const SHOWN: usize = 8;
 /// Runs the sweep.
 pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     let source = source::read(&args.scenario)?;
-    sweep::check_axes(&args.vary, args.steps.is_some()).map_err(crate::Invalid)?;
-    let size = sweep::grid_size(&args.vary).filter(|&n| n <= sweep::MAX_RUNS).ok_or_else(|| {
-        let sizes: Vec<String> = args.vary.iter().map(|a| a.values.len().to_string()).collect();
-        crate::Invalid(format!(
-            "a grid of {} points is more than the {} runs a sweep takes",
-            sizes.join(" × "),
-            sweep::MAX_RUNS
-        ))
-    })?;
-    let points = sweep::grid(&args.vary);
-    debug_assert_eq!(points.len(), size);
-    // The scenario with the common overrides only: its seed is the default.
-    let first = load(&source, args, &[], None)?;
-    let seeds = args.seeds.clone().map_or_else(|| vec![first.seed], |s| s.0);
-    let planned = points.len() * seeds.len();
-    if planned > sweep::MAX_RUNS {
-        return Err(crate::Invalid(format!(
-            "{} points × {} seeds are {planned} runs, more than the {} a sweep takes",
-            points.len(),
-            seeds.len(),
-            sweep::MAX_RUNS
-        ))
-        .into());
-    }
-    // Every point is checked before any runs: a grid that leaves the valid
-    // range is refused whole, with the points that leave it.
-    // Only the (point, seed) pairs are kept: each worker loads its scenario
-    // again, so a grid of 100 000 runs holds no 100 000 scenarios.
-    let mut tasks: Vec<(usize, u64)> = Vec::with_capacity(planned);
-    let mut problems = Vec::new();
-    for (i, values) in points.iter().enumerate() {
-        for &seed in &seeds {
-            match load(&source, args, values, Some(seed)) {
-                Ok(_) => tasks.push((i, seed)),
-                Err(e) => problems.push(format!(
-                    "{}: {}",
-                    describe(&args.vary, values),
-                    format!("{e:#}").trim_end().replace('\n', "\n    ")
-                )),
-            }
-        }
-    }
-    if !problems.is_empty() {
-        let n = problems.len();
-        problems.truncate(SHOWN);
-        let more = if n > SHOWN { format!("\n  … and {} more", n - SHOWN) } else { String::new() };
-        return Err(crate::Invalid(format!(
-            "{n} of {planned} runs of the sweep are invalid:\n  {}{more}",
-            problems.join("\n  ")
-        ))
-        .into());
-    }
+    let plan = plan(&source, args)?;
+    let Plan { first, points, seeds, tasks, planned } = &plan;
     let dir = crate::report::output_folder(args.out.as_deref(), "sweeps", &first.name, args.force)?;
     let jobs = args.jobs.map_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()), |j| j as usize);
     let jobs = jobs.min(tasks.len()).max(1);
@@ -122,44 +72,9 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&interrupted))?;
     }
-    let bar = (!crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
-        let bar = indicatif::ProgressBar::new(tasks.len() as u64);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {per_sec}  eta {eta}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        bar
-    });
     let started = Instant::now();
-    let results: Mutex<Vec<Option<Done>>> = Mutex::new(vec![None; tasks.len()]);
-    let next = AtomicUsize::new(0);
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| {
-                loop {
-                    if interrupted.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    let t = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(point, seed)) = tasks.get(t) else { break };
-                    // Validated above: the same text and overrides load the same.
-                    let Ok(scenario) = load(&source, args, &points[point], Some(seed)) else { continue };
-                    let outcome = sweep::evaluate(&scenario);
-                    let done = Done { point, values: points[point].clone(), seed, outcome };
-                    results.lock().unwrap_or_else(std::sync::PoisonError::into_inner)[t] = Some(done);
-                    if let Some(bar) = &bar {
-                        bar.inc(1);
-                    }
-                }
-            });
-        }
-    });
-    if let Some(bar) = bar {
-        bar.finish_and_clear();
-    }
+    let done = simulate(&source, args, &plan, jobs, &interrupted);
     let seconds = started.elapsed().as_secs_f64();
-    let done: Vec<Done> =
-        results.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner).into_iter().flatten().collect();
     let command = std::iter::once("twinlayer".to_owned())
         .chain(std::env::args_os().skip(1).map(|a| a.to_string_lossy().into_owned()))
         .collect::<Vec<_>>()
@@ -167,12 +82,12 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
     let about = About {
         scenario: &first.name,
         command: &command,
-        seeds: &seeds,
+        seeds,
         steps: first.steps,
         transient: first.transient,
         jobs,
         seconds,
-        planned,
+        planned: *planned,
         claimed: (first.claimed.tl, first.claimed.cpl),
     };
     dir.write("sweep.csv", twinlayer_report::sweep::csv(&args.vary, &done).as_bytes())?;
@@ -203,11 +118,127 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
             );
         }
     }
-    if done.len() < planned {
+    if done.len() < *planned {
         crate::say!("interrupted: the {} runs done are written", done.len());
         return Ok(Exit::Fault);
     }
     Ok(Exit::Ok)
+}
+
+/// A sweep checked whole before any of it runs.
+struct Plan {
+    /// The scenario with the common overrides only: its seed is the default.
+    first: Scenario,
+    /// The grid's points: a value per axis.
+    points: Vec<Vec<String>>,
+    /// The seeds each point runs with.
+    seeds: Vec<u64>,
+    /// The runs, as (point, seed): each worker loads its scenario again, so
+    /// a grid of 100 000 runs holds no 100 000 scenarios.
+    tasks: Vec<(usize, u64)>,
+    /// How many runs there are.
+    planned: usize,
+}
+
+/// The sweep's runs, every point checked: a grid that leaves the valid
+/// range is refused whole, with the points that leave it.
+fn plan(source: &source::Source, args: &SweepArgs) -> anyhow::Result<Plan> {
+    sweep::check_axes(&args.vary, args.steps.is_some()).map_err(crate::Invalid)?;
+    let size = sweep::grid_size(&args.vary).filter(|&n| n <= sweep::MAX_RUNS).ok_or_else(|| {
+        let sizes: Vec<String> = args.vary.iter().map(|a| a.values.len().to_string()).collect();
+        crate::Invalid(format!(
+            "a grid of {} points is more than the {} runs a sweep takes",
+            sizes.join(" × "),
+            sweep::MAX_RUNS
+        ))
+    })?;
+    let points = sweep::grid(&args.vary);
+    debug_assert_eq!(points.len(), size);
+    let first = load(source, args, &[], None)?;
+    let seeds = args.seeds.clone().map_or_else(|| vec![first.seed], |s| s.0);
+    let planned = points.len() * seeds.len();
+    if planned > sweep::MAX_RUNS {
+        return Err(crate::Invalid(format!(
+            "{} points × {} seeds are {planned} runs, more than the {} a sweep takes",
+            points.len(),
+            seeds.len(),
+            sweep::MAX_RUNS
+        ))
+        .into());
+    }
+    let mut tasks: Vec<(usize, u64)> = Vec::with_capacity(planned);
+    let mut problems = Vec::new();
+    for (i, values) in points.iter().enumerate() {
+        for &seed in &seeds {
+            match load(source, args, values, Some(seed)) {
+                Ok(_) => tasks.push((i, seed)),
+                Err(e) => problems.push(format!(
+                    "{}: {}",
+                    describe(&args.vary, values),
+                    format!("{e:#}").trim_end().replace('\n', "\n    ")
+                )),
+            }
+        }
+    }
+    if !problems.is_empty() {
+        let n = problems.len();
+        problems.truncate(SHOWN);
+        let more = if n > SHOWN { format!("\n  … and {} more", n - SHOWN) } else { String::new() };
+        return Err(crate::Invalid(format!(
+            "{n} of {planned} runs of the sweep are invalid:\n  {}{more}",
+            problems.join("\n  ")
+        ))
+        .into());
+    }
+    Ok(Plan { first, points, seeds, tasks, planned })
+}
+
+/// Simulates the plan's runs on `jobs` threads, with a progress bar on a
+/// terminal, until they are done or `interrupted`; the runs done, in the
+/// plan's order.
+fn simulate(
+    source: &source::Source,
+    args: &SweepArgs,
+    plan: &Plan,
+    jobs: usize,
+    interrupted: &AtomicBool,
+) -> Vec<Done> {
+    let Plan { points, tasks, .. } = plan;
+    let bar = (!crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
+        let bar = indicatif::ProgressBar::new(tasks.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {per_sec}  eta {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    });
+    let results: Mutex<Vec<Option<Done>>> = Mutex::new(vec![None; tasks.len()]);
+    let next = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                loop {
+                    if interrupted.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let t = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(point, seed)) = tasks.get(t) else { break };
+                    // Validated above: the same text and overrides load the same.
+                    let Ok(scenario) = load(source, args, &points[point], Some(seed)) else { continue };
+                    let outcome = sweep::evaluate(&scenario);
+                    let done = Done { point, values: points[point].clone(), seed, outcome };
+                    results.lock().unwrap_or_else(std::sync::PoisonError::into_inner)[t] = Some(done);
+                    if let Some(bar) = &bar {
+                        bar.inc(1);
+                    }
+                }
+            });
+        }
+    });
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    results.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner).into_iter().flatten().collect()
 }
 
 /// The scenario at one point (and seed), validated.
