@@ -177,9 +177,10 @@ pub(crate) enum BadValue {
     /// `--set`: nothing before the `=`.
     #[error("`{0}` has no PATH before `=`")]
     NoPath(String),
-    /// `--set`: a PATH that names no field the way a scenario's are named.
+    /// `--set`: a PATH that is not written as a scenario's key paths are
+    /// (the scenario's parser says how).
     #[error("{0}")]
-    Path(twinlayer_wire::transport::Cause),
+    Path(Box<dyn std::error::Error + Send + Sync>),
     /// `ctl --timeout`.
     #[error("`{0}` is not a number of seconds in (0, 3600]")]
     Timeout(String),
