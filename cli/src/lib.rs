@@ -71,6 +71,7 @@ pub struct Invalid(pub String);
 pub fn exit_code_of(err: &anyhow::Error) -> Exit {
     let usage = |e: &(dyn std::error::Error + 'static)| {
         e.is::<twinlayer_core::scenario::ScenarioError>()
+            || e.is::<twinlayer_core::sweep::AxesError>()
             || e.is::<Invalid>()
             || e.is::<twinlayer_orchestrator::cpus::CpusError>()
             || e.is::<twinlayer_orchestrator::host::PlacementError>()

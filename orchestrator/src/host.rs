@@ -202,8 +202,8 @@ async fn daemon(opts: &HostOptions, net: &ZenohBus) -> Result<(), EngineError> {
                 let Ok(query) = query else { break };
                 let reply = match query.payload().map(|p| decode::<HostRequest>(&p.to_bytes())) {
                     Some(Ok(request)) => host.handle(request, &mut ended, &exits).await,
-                    Some(Err(e)) => Err(format!("not a request: {e}")),
-                    None => Err("an empty request".to_owned()),
+                    Some(Err(e)) => Err(format!("not a request: {e}").into()),
+                    None => Err("an empty request".to_owned().into()),
                 };
                 if let Err(e) = query.reply(query.key_expr().clone(), encode(&reply)).await {
                     warn!("a reply was not sent: {e}");
@@ -300,7 +300,7 @@ impl Host<'_> {
     /// router at `router`.
     fn open(&mut self, run: String, router: String, members: &[String], limits: Limits) -> HostReply {
         if self.runs.contains_key(&run) {
-            return Err(format!("run {run} is open here already"));
+            return Err(format!("run {run} is open here already").into());
         }
         let members: Vec<Member> = members.iter().map(|n| n.parse()).collect::<Result<_, _>>()?;
         let bus = self.bus(&run).map_err(|e| e.to_string())?;
@@ -515,7 +515,7 @@ pub fn ask(net: &ZenohBus, host: &str, request: &HostRequest, timeout: Duration)
         .map_err(AskError::Send)?;
     match replies.recv() {
         Ok(reply) => match reply.into_result() {
-            Ok(sample) => decode::<HostReply>(&sample.payload().to_bytes())?.map_err(AskError::Refused),
+            Ok(sample) => decode::<HostReply>(&sample.payload().to_bytes())?.map_err(|r| AskError::Refused(r.0)),
             Err(e) => Err(AskError::ErrorReply(e.payload().to_bytes().into_owned())),
         },
         Err(_) if started.elapsed() < timeout => Err(AskError::NotConnected(host.to_owned())),

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Args;
-use twinlayer_core::scenario::{self, Overrides, Scenario};
+use twinlayer_core::scenario::{self, Overrides, Scenario, ScenarioError};
 use twinlayer_ipc::registry::{self, RunInfo};
 use twinlayer_ipc::{IpcEndpoint, Placement, RunBus};
 use twinlayer_net::zenoh::{Mode, ZenohBus, ZenohConfig};
@@ -51,11 +51,28 @@ pub struct RoleArgs {
 /// How often a member's wait asks whether its orchestrator is still there.
 const POLL: Duration = Duration::from_millis(100);
 
-fn load(path: &std::path::Path) -> Result<Scenario, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read scenario {}: {e}", path.display()))?;
-    scenario::load(&path.display().to_string(), &text, &Overrides::default()).map_err(|e| e.to_string())
+/// Why a member cannot load the scenario it was started with.
+#[derive(Debug, thiserror::Error)]
+enum LoadError {
+    /// The file could not be read.
+    #[error("cannot read scenario {}: {io}", path.display())]
+    Read {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What the system said.
+        io: std::io::Error,
+    },
+    /// The file is no valid scenario.
+    #[error(transparent)]
+    Invalid(#[from] ScenarioError),
 }
 
+fn load(path: &std::path::Path) -> Result<Scenario, LoadError> {
+    let text = std::fs::read_to_string(path).map_err(|io| LoadError::Read { path: path.to_owned(), io })?;
+    Ok(scenario::load(&path.display().to_string(), &text, &Overrides::default())?)
+}
+
+/// The scenario of `epoch`, as [`member::serve`] loads it (its reason as text).
 /// Runs one role until the orchestrator stops it, or exits when the
 /// orchestrator is gone (its parent changed) or on SIGTERM.
 pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
@@ -111,7 +128,7 @@ fn serve_over_zenoh(me: Member, args: &RoleArgs, router: &str, terminate: &Arc<A
         .scenario
         .as_deref()
         .ok_or_else(|| crate::Invalid("`--scenario` is required without `--join`".into()))?;
-    let scenario = load(path).map_err(crate::Invalid)?;
+    let scenario = load(path).map_err(|e| crate::Invalid(e.to_string()))?;
     let bus = RunBus::new(&args.launch.run)?;
     // A local session: only a Unix socket is accepted (a run's router on one
     // host listens on nothing else).
@@ -147,7 +164,7 @@ fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::R
         .scenario
         .as_deref()
         .ok_or_else(|| crate::Invalid("`--scenario` is required without `--join`".into()))?;
-    let scenario = load(path).map_err(crate::Invalid)?;
+    let scenario = load(path).map_err(|e| crate::Invalid(e.to_string()))?;
     let bus = match &args.launch.host {
         Some(host) => RunBus::on_host(&args.launch.run, host)?,
         None => RunBus::new(&args.launch.run)?,
@@ -188,7 +205,7 @@ fn join(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::Res
         Err(e) => return Err(e.into()),
         Ok(_) => unreachable!("nothing is wanted"),
     };
-    let scenario = load(&registry::epoch_scenario_path(&bus, epoch)).map_err(anyhow::Error::msg)?;
+    let scenario = load(&registry::epoch_scenario_path(&bus, epoch))?;
     eprintln!("{me}: admitted (epoch {epoch})");
     Ok(Attached { bus, mb, scenario, window: run.window, go_on })
 }

@@ -137,7 +137,7 @@ impl ProcessSupervisor {
         gateway.here(Member::ORCHESTRATOR, 0).map_err(|why| EngineError::HostRefused {
             host: "this one".to_owned(),
             what: "start its gateway".to_owned(),
-            why,
+            why: why.to_string(),
         })?;
         let elsewhere = Arc::new(RwLock::new(self.remote.placed_elsewhere()));
         z.gateway = Some(HereGateway { gateway, elsewhere: Arc::clone(&elsewhere) });
@@ -148,7 +148,7 @@ impl ProcessSupervisor {
     /// each other host's (a host that does not answer is lost).
     pub(super) fn prepare_gateways(&mut self, new: &[Member]) -> Result<(), EngineError> {
         let Some(g) = self.zenoh.as_ref().and_then(|z| z.gateway.as_ref()) else { return Ok(()) };
-        g.gateway.add(new).map_err(|why| self.gateway_failed(why))?;
+        g.gateway.add(new).map_err(|why| self.gateway_failed(why.to_string()))?;
         self.prepare_on_hosts(new);
         Ok(())
     }
@@ -167,7 +167,7 @@ impl ProcessSupervisor {
             None => g.gateway.here(member, incarnation),
             Some(_) => g.gateway.elsewhere(member, incarnation),
         };
-        routed.map_err(|why| self.gateway_failed(why))?;
+        routed.map_err(|why| self.gateway_failed(why.to_string()))?;
         if let Ok(mut e) = g.elsewhere.write() {
             if host.is_some() {
                 e.insert(member);
