@@ -105,6 +105,27 @@ enum Fault {
     Lie(u64),
 }
 
+/// The methods of a wrapping endpoint that only pass on to its `ep`.
+macro_rules! forward_to_ep {
+    () => {
+        fn me(&self) -> Member {
+            self.ep.me()
+        }
+
+        fn malformed(&self) -> u64 {
+            self.ep.malformed()
+        }
+
+        fn set_epoch(&mut self, epoch: u64) {
+            self.ep.set_epoch(epoch);
+        }
+
+        fn fence(&mut self, member: Member, incarnation: u32) {
+            self.ep.fence(member, incarnation);
+        }
+    };
+}
+
 /// A member's endpoint with a [`Fault`] at one step.
 struct Faulty<E = MemEndpoint> {
     ep: E,
@@ -136,9 +157,7 @@ impl<E: Endpoint> Faulty<E> {
 }
 
 impl<E: Endpoint> Endpoint for Faulty<E> {
-    fn me(&self) -> Member {
-        self.ep.me()
-    }
+    forward_to_ep!();
 
     fn send_as(&mut self, ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
         self.intercept(to, kind, k, payload).unwrap_or_else(|| self.ep.send_as(ring, to, kind, k, payload))
@@ -146,18 +165,6 @@ impl<E: Endpoint> Endpoint for Faulty<E> {
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         self.ep.recv(timeout)
-    }
-
-    fn malformed(&self) -> u64 {
-        self.ep.malformed()
-    }
-
-    fn set_epoch(&mut self, epoch: u64) {
-        self.ep.set_epoch(epoch);
-    }
-
-    fn fence(&mut self, member: Member, incarnation: u32) {
-        self.ep.fence(member, incarnation);
     }
 }
 
@@ -191,6 +198,12 @@ fn threads_equal_sim_for_every_shipped_scenario_and_window() {
         ("paper", &[("twin_layer", "false")], &[1, 4]),
         ("paper", &[("agent_control.compensator", "false")], &[1]),
         ("ring64", &[], &[1, 8]),
+        // Attacks on links (DESIGN.md §10) and the multiplicative actuation attack.
+        ("paper-fdi", &[], &[1, 8]),
+        ("paper-replay", &[], &[1, 8]),
+        ("paper-delay", &[], &[1, 8]),
+        ("paper-loss", &[], &[1, 8]),
+        ("paper-delay", &[("twin_layer", "false")], &[1, 4]),
     ];
     for (name, set, windows) in cases {
         let s = scenario(name, set);
@@ -202,6 +215,138 @@ fn threads_equal_sim_for_every_shipped_scenario_and_window() {
             assert_eq!(got.out.events, want.events, "{name} {set:?} W={w}");
             assert_eq!(got.members, twinlayer_orchestrator::members(&s).len());
         }
+    }
+}
+
+/// Guards the adversary's tape as part of its state (DESIGN.md §10): killed
+/// while it records a replay, while it replays, in a delay, under loss and
+/// false data, in strict lockstep and with a window, the adversary is
+/// started again from its state and the record is the sim's.
+#[test]
+fn killing_the_adversary_mid_attack_changes_nothing() {
+    let cases: &[(&str, &[u64])] = &[
+        ("paper-replay", &[150, 199, 400, 555]),
+        ("paper-delay", &[300, 302, 700, 760]),
+        ("paper-loss", &[400]),
+        ("paper-fdi", &[300, 700]),
+    ];
+    for (name, steps) in cases {
+        let s = scenario(name, &[]);
+        let want = csv(&sim::simulate(&s));
+        for window in [1, 8] {
+            for &k in *steps {
+                let sup = &mut faulty(Member::ATTACKER, Fault::Crash(k));
+                let got = run_with(&s, sup, &opts(window, FaultPolicy::Respawn), None);
+                assert_eq!(got.ending, Ending::Completed, "{name}: attacker at {k}, W={window}");
+                assert!(csv(&got.out) == want, "{name}: attacker at {k}, W={window}: the trajectory changed");
+                assert_eq!(respawned(&got.out).len(), 1, "{name}: attacker at {k}, W={window}");
+            }
+        }
+    }
+}
+
+/// What a twin was delivered: (k, the values per link, `None` where nothing came).
+type Deliveries = Arc<std::sync::Mutex<Vec<(u64, Vec<Option<f64>>)>>>;
+
+/// A twin's endpoint that writes down every delivery it receives, as it
+/// came off the transport. Used by `the_adversary_really_attacks_what_twins_receive`.
+struct Spy<E> {
+    ep: E,
+    seen: Deliveries,
+}
+
+impl<E: Endpoint> Endpoint for Spy<E> {
+    forward_to_ep!();
+
+    fn send_as(&mut self, ring: Ring, to: Member, kind: Kind, k: u64, payload: &[f64]) -> Result<(), SendError> {
+        self.ep.send_as(ring, to, kind, k, payload)
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
+        let m = self.ep.recv(timeout)?;
+        if let Some(m) = m.as_ref().filter(|m| m.kind == Kind::Delivery) {
+            let d = <twinlayer_wire::payload::Delivery as twinlayer_wire::payload::Payload>::decode(&m.payload)
+                .expect("a delivery");
+            self.seen.lock().unwrap().push((m.k, d.links));
+        }
+        Ok(m)
+    }
+}
+
+/// Runs `s` in threads with twin `id`'s deliveries written down; returns
+/// them by step (the first of each step: later copies are duplicates).
+fn deliveries_to(s: &Scenario, id: u32, window: u64) -> std::collections::BTreeMap<u64, Vec<Option<f64>>> {
+    let seen: Deliveries = Arc::default();
+    let log = Arc::clone(&seen);
+    let mut sup = ThreadSupervisor::with_roles(move |launch: Launch| {
+        if launch.member == Member::twin(id) {
+            let seen = Arc::clone(&log);
+            launch.run_over(move |ep| Spy { ep, seen })
+        } else {
+            launch.run()
+        }
+    });
+    let got = run_with(s, &mut sup, &opts(window, FaultPolicy::Stop), None);
+    assert_eq!(got.ending, Ending::Completed);
+    let mut by_step = std::collections::BTreeMap::new();
+    for (k, links) in seen.lock().unwrap().drain(..) {
+        by_step.entry(k).or_insert(links);
+    }
+    by_step
+}
+
+/// Guards that the attacks happen on the wire, in the real adversary role:
+/// what twin 1 receives (it hears twin 4, then the leader) differs from
+/// what was sent — the sim's ỹ_4 and y_0 — by exactly each attack of
+/// docs/algorithm.md, and equals it outside the attacks' steps.
+#[test]
+fn the_adversary_really_attacks_what_twins_receive() {
+    let sent = |s: &Scenario| {
+        let out = sim::simulate(s);
+        // y_0(k) and ỹ_4(k) by step, as the leader and twin 4 sent them.
+        let mut y0 = vec![0.0; s.steps as usize + 1];
+        let mut yt4 = vec![0.0; s.steps as usize + 1];
+        for r in out.rows.iter() {
+            y0[r.k as usize] = r.y0;
+            if r.id == 4 {
+                yt4[r.k as usize] = r.twin.expect("twins").yt;
+            }
+        }
+        (y0, yt4)
+    };
+    let dos = |s: &Scenario, k: u64| s.attack.cuts(k).cut(4, 1);
+    for window in [1, 8] {
+        // False data: 0->1 carries v + 0.3 over [300, 500).
+        let s = scenario("paper-fdi", &[]);
+        let (y0, _) = sent(&s);
+        for (k, links) in deliveries_to(&s, 1, window) {
+            let want = if (300..500).contains(&k) { y0[k as usize] + 0.3 } else { y0[k as usize] };
+            assert_eq!(links[1], (!dos(&s, k)).then_some(want), "fdi, W={window}, k={k}");
+        }
+        // Replay: 0->1 carries y_0 of [100, 200), looped, over [400, 700).
+        let s = scenario("paper-replay", &[]);
+        let (y0, _) = sent(&s);
+        for (k, links) in deliveries_to(&s, 1, window) {
+            let from = if (400..700).contains(&k) { 100 + (k - 400) % 100 } else { k };
+            assert_eq!(links[1], (!dos(&s, k)).then_some(y0[from as usize]), "replay, W={window}, k={k}");
+        }
+        // Delay: 4->1 carries ỹ_4(k − 3) over [300, 600).
+        let s = scenario("paper-delay", &[]);
+        let (_, yt4) = sent(&s);
+        for (k, links) in deliveries_to(&s, 1, window) {
+            let from = if (300..600).contains(&k) { k - 3 } else { k };
+            assert_eq!(links[0], (!dos(&s, k)).then_some(yt4[from as usize]), "delay, W={window}, k={k}");
+        }
+        // Loss: 4->1 loses exactly the messages the draw says, over [250, 750).
+        let s = scenario("paper-loss", &[]);
+        let (_, yt4) = sent(&s);
+        let mut lost = 0;
+        for (k, links) in deliveries_to(&s, 1, window) {
+            let drop = (250..750).contains(&k) && twinlayer_core::rng::link_draw(s.seed, 4, 1, k) < 0.3;
+            lost += usize::from(drop);
+            assert_eq!(links[0], (!dos(&s, k) && !drop).then_some(yt4[k as usize]), "loss, W={window}, k={k}");
+        }
+        assert!((110..190).contains(&lost), "{lost} of 500 lost at p = 0.3");
     }
 }
 

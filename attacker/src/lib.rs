@@ -1,7 +1,9 @@
 //! The adversary process, a man in the middle (DESIGN.md §2): twin-layer
 //! messages and actuator commands pass through it. With no attack it
 //! forwards unchanged; under DoS it drops what it cuts and says so in the
-//! delivery's mask; it adds χ_i(k) to agent i's command.
+//! delivery's mask; it falsifies, delays, replays or loses what the attacks
+//! on links say (`twinlayer_core::tamper`, DESIGN.md §10); it turns agent
+//! i's command u into ū = (1 + θ_i(k))·u + χ_i(k).
 
 use twinlayer_core::attacker::AttackerState;
 use twinlayer_core::scenario::Scenario;
@@ -33,8 +35,6 @@ pub fn run<E: Endpoint>(
             if scenario.attack.advance(&mut state, k, &scenario.limits).is_err() {
                 return role::failed(mb, k, go_on);
             }
-            // Done first (the protocol's order: the last done of a step is an agent's).
-            role::done(mb, protocol, k, &state, &mut buf)?;
             let (_, LeaderOutput { y0 }) = role::receive(mb, Some(Member::LEADER), k, go_on)?;
             // With the twin layer, the TL links run twin → twin; without it,
             // the single-layer baseline's links run agent → agent.
@@ -52,12 +52,22 @@ pub fn run<E: Endpoint>(
             let cuts = scenario.attack.cuts(k);
             let networked = protocol.networked();
             for (i, &id) in topo.ids().iter().enumerate() {
-                scenario.attack.deliver(&cuts, topo, i, |j| outputs[j], y0, &mut delivery.links);
+                let (tape, limits) = (&mut state.tape, &scenario.limits);
+                if scenario
+                    .attack
+                    .deliver(&cuts, topo, i, |j| outputs[j], y0, tape, &mut delivery.links, limits)
+                    .is_err()
+                {
+                    return role::failed(mb, k, go_on);
+                }
                 role::send(mb, protocol, Flow::Delivery, Member { role: networked, id }, k, &delivery)?;
             }
-            // Each command comes back as its actuation, χ added, at once.
+            // Done once the tape holds step k's values, before the commands
+            // (the protocol's order: the last done of a step is an agent's).
+            role::done(mb, protocol, k, &state, &mut buf)?;
+            // Each command comes back as its actuation, attacked, at once.
             from_each(mb, topo, Member::agent, k, &mut got, go_on, |mb, i, c: Command| {
-                let actuation = Actuation { ubar: c.u + state.chi[i] };
+                let actuation = Actuation { ubar: scenario.attack.ubar(i, k, c.u, state.chi[i]) };
                 role::send(mb, protocol, Flow::Actuation, Member::agent(topo.ids()[i]), k, &actuation)
             })?;
         }

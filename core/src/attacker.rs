@@ -1,11 +1,14 @@
-//! The adversary: DoS on the twin layer's links and actuation attacks χ_i(k)
-//! on the physical actuators (DESIGN.md §1, R4, R9).
+//! The adversary: DoS on the twin layer's links, actuation attacks χ_i(k)
+//! (additive) and θ_i(k) (multiplicative) on the physical actuators
+//! (DESIGN.md §1, R4, R9), and the attacks on links of [`crate::tamper`]
+//! (§10).
 
 use serde::{Deserialize, Serialize};
 
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
 use crate::dos::{FIRST_DOS_STEP, Schedule};
 use crate::expr::Expr;
+use crate::tamper::LinkAttacks;
 use crate::topology::{FollowerId, Source, Topology};
 
 /// What a twin does with a partial delivery under per-link DoS (DESIGN.md §1).
@@ -112,11 +115,15 @@ pub struct TargetedDos {
 }
 
 /// One segment of an actuation attack on one follower: χ(k) = signal(k, t)
-/// for `from ≤ k < until`, t = k − from the steps since it began.
+/// and, when `gain` is given, θ(k) = gain(k, t), for `from ≤ k < until`,
+/// t = k − from the steps since it began. The actuator then applies
+/// ū = (1 + θ)·u + χ (ū = u + χ without a gain).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Actuation {
     /// χ over `k` and `t`.
     pub signal: Expr,
+    /// θ over `k` and `t`: the multiplicative part, if any.
+    pub gain: Option<Expr>,
     /// First attacked step.
     pub from: u64,
     /// First step no longer attacked (`None`: never ends).
@@ -157,6 +164,8 @@ pub struct AttackModel {
     pub rule: DosRule,
     /// Per follower index, its actuation attack's segments, in order and disjoint.
     pub actuation: Vec<Vec<Actuation>>,
+    /// False data, replay, delay and loss on links.
+    pub links: LinkAttacks,
     /// Follower ids by index, for reports.
     pub ids: Vec<FollowerId>,
 }
@@ -170,6 +179,10 @@ pub struct AttackerState {
     pub dos: bool,
     /// χ_i(k) per follower index.
     pub chi: Vec<f64>,
+    /// What the adversary recorded of the links it delays or replays (the
+    /// layout is [`LinkAttacks`]'s); empty without such attacks.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tape: Vec<f64>,
 }
 
 /// Which links DoS cuts at one step.
@@ -182,6 +195,11 @@ pub struct Cuts<'a> {
 }
 
 impl Cuts<'_> {
+    /// The step.
+    pub fn step(&self) -> u64 {
+        self.k
+    }
+
     /// Whether the link from `from` (0: the leader) to follower `to` is cut.
     pub fn cut(&self, from: u32, to: FollowerId) -> bool {
         self.all
@@ -227,14 +245,31 @@ impl AttackModel {
         self.actuation[i].iter().find(|a| a.covers(k)).map_or(0.0, |a| a.chi(k))
     }
 
-    /// The state at step `k` (a function of k alone).
+    /// ū_i(k) for the command `u` of follower index i, whose χ_i(k) is `chi`:
+    /// (1 + θ_i(k))·u + χ_i(k) while a segment with a gain covers k,
+    /// u + χ_i(k) otherwise.
+    pub fn ubar(&self, i: usize, k: u64, u: f64, chi: f64) -> f64 {
+        let segment = self.actuation[i].iter().find(|a| a.covers(k));
+        match segment.and_then(|a| a.gain.as_ref().map(|g| (a, g))) {
+            Some((a, gain)) => (1.0 + gain.eval(&[k as f64, (k - a.from) as f64])) * u + chi,
+            None => u + chi,
+        }
+    }
+
+    /// The state at step `k` with an empty tape (a function of k alone).
     pub fn at(&self, k: u64, limits: &Limits) -> Result<AttackerState, Breakdown> {
-        let mut state = AttackerState { k, dos: false, chi: Vec::with_capacity(self.actuation.len()) };
+        let mut state = AttackerState {
+            k,
+            dos: false,
+            chi: Vec::with_capacity(self.actuation.len()),
+            tape: vec![0.0; self.links.tape_len()],
+        };
         self.advance(&mut state, k, limits)?;
         Ok(state)
     }
 
-    /// Overwrites `state` with the state at step `k`, reusing its buffer.
+    /// Overwrites `state` with the state at step `k`, reusing its buffer;
+    /// the tape stays as it is (what was recorded of earlier steps).
     pub fn advance(&self, state: &mut AttackerState, k: u64, limits: &Limits) -> Result<(), Breakdown> {
         state.chi.clear();
         for (i, segments) in self.actuation.iter().enumerate() {
@@ -248,7 +283,11 @@ impl AttackModel {
 
     /// The values that reach follower index `i` at step k, in its delivery's
     /// order (the followers it hears by ascending id, then the leader if it is
-    /// pinned), `None` where DoS cut the link.
+    /// pinned): `None` where DoS cut the link or an attack on it left nothing
+    /// ([`LinkAttacks::deliver`], which records on `tape` what it needs). A
+    /// value an attack made that is not a number, or passes the divergence
+    /// bound, is a breakdown of the attack layer.
+    #[allow(clippy::too_many_arguments)] // the step's inputs, each once
     pub fn deliver(
         &self,
         cuts: &Cuts<'_>,
@@ -256,14 +295,30 @@ impl AttackModel {
         i: usize,
         output: impl Fn(usize) -> f64,
         y0: f64,
+        tape: &mut [f64],
         out: &mut Vec<Option<f64>>,
-    ) {
+        limits: &Limits,
+    ) -> Result<(), Breakdown> {
         let ids = topo.ids();
         let to = ids[i];
         out.clear();
-        out.extend(topo.links_into(i).map(|source| match source {
-            Source::Follower(j) => (!cuts.cut(ids[j], to)).then(|| output(j)),
-            Source::Leader => (!cuts.cut(LEADER_ID, to)).then_some(y0),
-        }));
+        if self.links.is_empty() {
+            out.extend(topo.links_into(i).map(|source| match source {
+                Source::Follower(j) => (!cuts.cut(ids[j], to)).then(|| output(j)),
+                Source::Leader => (!cuts.cut(LEADER_ID, to)).then_some(y0),
+            }));
+            return Ok(());
+        }
+        let k = cuts.step();
+        let site = Site { step: k, follower: Some(to), layer: Layer::Attack };
+        for source in topo.links_into(i) {
+            let (from, v) = match source {
+                Source::Follower(j) => (ids[j], output(j)),
+                Source::Leader => (LEADER_ID, y0),
+            };
+            let got = self.links.deliver(Link { from, to }, k, v, cuts.cut(from, to), tape);
+            out.push(got.map(|v| site.check("link value", v, limits)).transpose()?);
+        }
+        Ok(())
     }
 }

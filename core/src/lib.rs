@@ -55,5 +55,6 @@ pub mod rng;
 pub mod scenario;
 pub mod sim;
 pub mod sweep;
+pub mod tamper;
 pub mod topology;
 pub mod twin;

@@ -385,6 +385,7 @@ fn aa_set(
     file.attack.actuation.push(ActuationFile {
         follower: i64::from(id),
         signal: signal.to_owned(),
+        gain: None,
         from: Some(k0 as i64),
         until: None,
     });

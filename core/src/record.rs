@@ -255,6 +255,16 @@ pub enum EventKind {
     DosStart,
     /// DoS stopped.
     DosStop,
+    /// An attack on links began acting (false data, replay, delay, loss).
+    AttackStart {
+        /// What it does, on which links (`fdi on 2->1: v + 0.2`).
+        attack: String,
+    },
+    /// An attack on links stopped acting.
+    AttackStop {
+        /// What it did, as at its start.
+        attack: String,
+    },
     /// An assumption of the paper stopped holding (a warning).
     AssumptionViolated {
         /// Its number in the paper (3, 4, 6, 7).

@@ -15,6 +15,25 @@ pub mod stream {
     pub const DOS: u64 = 1;
     /// Chaos-mode kills.
     pub const CHAOS: u64 = 2;
+    /// Random loss on links ([`super::link_draw`]).
+    pub const LOSS: u64 = 3;
+}
+
+/// The loss draw of link `from -> to` at step k, uniform in [0, 1), a
+/// function of (seed, link, step) alone, so that a respawned adversary and
+/// one on another host draw the same: ChaCha20 keyed by the seed (LE, bytes
+/// 0–7), `from` (LE, 8–11) and `to` (LE, 12–15), zeros after, on stream
+/// [`stream::LOSS`]; the first 64 bits of block k (word 0 low, word 1 high),
+/// their top 53 scaled by 2⁻⁵³.
+pub fn link_draw(seed: u64, from: u32, to: u32, k: u64) -> f64 {
+    let mut key = [0u8; 32];
+    key[..8].copy_from_slice(&seed.to_le_bytes());
+    key[8..12].copy_from_slice(&from.to_le_bytes());
+    key[12..16].copy_from_slice(&to.to_le_bytes());
+    let mut inner = ChaCha20Rng::from_seed(key);
+    inner.set_stream(stream::LOSS);
+    inner.set_word_pos(u128::from(k) * 16);
+    Rng { inner }.uniform()
 }
 
 /// A seeded generator on one stream.
@@ -86,6 +105,19 @@ mod tests {
         // The ChaCha20 keystream for key = 1u64 LE ‖ 0…, counter 0, stream 1,
         // as computed independently by Python's `cryptography` (nonce = 0u64 LE ‖ 1u64 LE).
         assert_eq!(first, [3648030940767199206, 15558939344987910539, 131691806920639693]);
+    }
+
+    /// Guards the loss draw's definition (docs/algorithm.md): the ChaCha20
+    /// block of key seed ‖ from ‖ to, stream 3, counter k, as computed
+    /// independently by Python's `cryptography` (nonce = k LE ‖ 3 LE).
+    #[test]
+    fn link_draws_are_the_specified_keystream() {
+        for (seed, from, to, k, first) in
+            [(7u64, 2u32, 1u32, 5u64, 9_261_630_975_565_428_656u64), (42, 0, 3, 1_000_000, 13_625_856_545_937_908_339)]
+        {
+            let want = (first >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+            assert_eq!(link_draw(seed, from, to, k), want, "{seed} {from}->{to} at {k}");
+        }
     }
 
     /// Guards the ranges of the samplers.

@@ -72,7 +72,10 @@ impl SystemState {
                 }
             }
         }
-        let attacker = AttackerState { k, dos: self.attacker.dos, chi };
+        // The tape's layout is the attacks on links', which a change of followers leaves as they are.
+        let mut tape = self.attacker.tape.clone();
+        tape.resize(new.attack.links.tape_len(), 0.0);
+        let attacker = AttackerState { k, dos: self.attacker.dos, chi, tape };
         Ok(Self { leader: self.leader, twins, agents, attacker })
     }
 }
@@ -126,6 +129,8 @@ impl std::fmt::Debug for JournalHandle {
 /// way for the in-process sim and the multi-process recorder.
 pub struct Recorder {
     ids: Vec<crate::topology::FollowerId>,
+    /// The attacks on links: their steps [from, until) and what they do, in words.
+    link_attacks: Vec<(u64, Option<u64>, String)>,
     monitor: Monitor,
     rows: Vec<Row>,
     events: Vec<Event>,
@@ -141,6 +146,7 @@ impl Recorder {
     pub fn new(scenario: &Scenario, steps: usize) -> Self {
         Self {
             ids: scenario.topology.ids().to_vec(),
+            link_attacks: link_attacks(scenario),
             monitor: Monitor::new(scenario),
             rows: Vec::with_capacity(steps.saturating_mul(scenario.len()).min(1 << 20)),
             events: Vec::new(),
@@ -189,6 +195,13 @@ impl Recorder {
             self.events.push(Event { step: k, kind: if cut { EventKind::DosStart } else { EventKind::DosStop } });
         }
         self.last = Some((k, cut));
+        for (from, until, attack) in &self.link_attacks {
+            if k == *from {
+                self.events.push(Event { step: k, kind: EventKind::AttackStart { attack: attack.clone() } });
+            } else if Some(k) == *until {
+                self.events.push(Event { step: k, kind: EventKind::AttackStop { attack: attack.clone() } });
+            }
+        }
         for (i, &id) in self.ids.iter().enumerate() {
             let row = Row::assemble(id, i, &state.leader, state.twins.get(i), &state.agents[i], &state.attacker);
             self.monitor.observe(i, &row, &mut self.events);
@@ -201,6 +214,7 @@ impl Recorder {
     /// followers', and the monitor keeps watching those that stay.
     pub fn rebase(&mut self, scenario: &Scenario) {
         self.ids = scenario.topology.ids().to_vec();
+        self.link_attacks = link_attacks(scenario);
         self.monitor.rebase(scenario);
     }
 
@@ -240,6 +254,11 @@ impl Recorder {
             journal_error: self.journal_error,
         }
     }
+}
+
+/// The attacks on links of `s`, as the recorder announces them.
+fn link_attacks(s: &Scenario) -> Vec<(u64, Option<u64>, String)> {
+    s.attack.links.attacks().iter().map(|a| (a.from, a.until, a.describe())).collect()
 }
 
 /// A simulator stepping one scenario.
@@ -300,15 +319,14 @@ impl<'s> Sim<'s> {
         let leader = s.leader.step(&self.state.leader, limits)?;
         let k = leader.k;
         s.attack.advance(&mut self.state.attacker, k, limits)?;
-        let attacker = &self.state.attacker;
         let cuts = s.attack.cuts(k);
 
         // Twin layer: every twin from the values of step k, simultaneously.
         if s.twin_layer {
             self.next_twins.clear();
             for (i, cfg) in self.twins.iter().enumerate() {
-                let twins = &self.state.twins;
-                s.attack.deliver(&cuts, topo, i, |j| twins[j].y_next, leader.y0, &mut self.heard);
+                let (twins, tape) = (&self.state.twins, &mut self.state.attacker.tape);
+                s.attack.deliver(&cuts, topo, i, |j| twins[j].y_next, leader.y0, tape, &mut self.heard, limits)?;
                 let delivery = topo.delivery(i, &self.heard).expect("the adversary delivers one value per link");
                 self.next_twins.push(cfg.step(&self.state.twins[i], delivery)?);
             }
@@ -328,12 +346,12 @@ impl<'s> Sim<'s> {
                 let t = &self.state.twins[i];
                 cfg.control(prev, Guidance::Reference { yt_next: t.y_next, yt: t.y })?
             } else {
-                let y_now = &self.y_now;
-                s.attack.deliver(&cuts, topo, i, |j| y_now[j], leader.y0, &mut self.heard);
+                let (y_now, tape) = (&self.y_now, &mut self.state.attacker.tape);
+                s.attack.deliver(&cuts, topo, i, |j| y_now[j], leader.y0, tape, &mut self.heard, limits)?;
                 let delivery = topo.delivery(i, &self.heard).expect("the adversary delivers one value per link");
                 cfg.control(prev, Guidance::Neighbours(delivery))?
             };
-            let ubar = command.u + attacker.chi[i];
+            let ubar = s.attack.ubar(i, k, command.u, self.state.attacker.chi[i]);
             self.state.agents[i] = cfg.actuate(prev, &command, ubar)?;
         }
         self.state.leader = leader;

@@ -730,6 +730,8 @@ fn describe_event(e: &Event) -> String {
     let what = match &e.kind {
         EventKind::DosStart => "DoS started".to_owned(),
         EventKind::DosStop => "DoS stopped".to_owned(),
+        EventKind::AttackStart { attack } => format!("{attack} started"),
+        EventKind::AttackStop { attack } => format!("{attack} stopped"),
         EventKind::AssumptionViolated { assumption, follower, message, .. } => {
             format!("Assumption {assumption}, follower {follower}: {message}")
         }

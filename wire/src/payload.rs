@@ -118,20 +118,31 @@ wire_state!(LeaderState, "leader state", [k, y0]);
 wire_state!(TwinState, "twin state", [k, y, y_next, u, du, phi_hat, xi, dos]);
 wire_state!(AgentState, "agent state", [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos]);
 
-/// k, the DoS flag, then χ of every follower.
+/// k, the DoS flag, the number n of followers, χ of every follower, then
+/// the tape (what the adversary recorded of the links it delays or replays).
 impl Wire for AttackerState {
     const NAME: &'static str = "attacker state";
 
     fn encode(&self, out: &mut Vec<f64>) {
-        out.extend([self.k.put(), self.dos.put()]);
+        out.extend([self.k.put(), self.dos.put(), (self.chi.len() as u64).put()]);
         out.extend_from_slice(&self.chi);
+        out.extend_from_slice(&self.tape);
     }
 
     fn decode(p: &[f64]) -> Result<Self, Malformed> {
-        let [k, dos, chi @ ..] = p else {
-            return Err(malformed(Self::NAME, format!("{} values, expected at least 2", p.len())));
+        let [k, dos, n, rest @ ..] = p else {
+            return Err(malformed(Self::NAME, format!("{} values, expected at least 3", p.len())));
         };
-        Ok(Self { k: u64::get(Self::NAME, *k)?, dos: bool::get(Self::NAME, *dos)?, chi: chi.to_vec() })
+        let n = u64::get(Self::NAME, *n)?;
+        let Some((chi, tape)) = usize::try_from(n).ok().and_then(|n| rest.split_at_checked(n)) else {
+            return Err(malformed(Self::NAME, format!("χ of {n} followers in {} values", rest.len())));
+        };
+        Ok(Self {
+            k: u64::get(Self::NAME, *k)?,
+            dos: bool::get(Self::NAME, *dos)?,
+            chi: chi.to_vec(),
+            tape: tape.to_vec(),
+        })
     }
 }
 
@@ -327,7 +338,8 @@ mod tests {
             dchi_hat: 0.001,
             dos: false,
         });
-        round_trip(AttackerState { k: 9, dos: true, chi: vec![0.09, -0.18, 0.0] });
+        round_trip(AttackerState { k: 9, dos: true, chi: vec![0.09, -0.18, 0.0], tape: vec![] });
+        round_trip(AttackerState { k: 9, dos: false, chi: vec![0.5], tape: vec![1.0, 2.0, -3.5] });
     }
 
     /// Guards every message payload: each decodes to what was encoded, to the bit.
@@ -354,6 +366,7 @@ mod tests {
         assert!(LeaderState::decode(&[1.5, 0.0]).unwrap_err().why.contains("not a step"));
         assert!(TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]).unwrap_err().why.contains("not a flag"));
         assert!(AttackerState::decode(&[]).is_err());
+        assert!(AttackerState::decode(&[1.0, 0.0, 3.0, 0.5]).unwrap_err().why.contains("χ of 3 followers in 1 values"));
         assert!(Delivery::decode(&[1.0, 2.0, 1.0]).is_err());
         assert!(Delivery::decode(&[1.0, 2.0]).unwrap_err().why.contains("not a flag"));
         assert!(Reference::decode(&[1.0]).is_err());

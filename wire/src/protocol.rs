@@ -28,7 +28,10 @@
 //!
 //! A member sends its done before its other sends of the step where it can,
 //! so that the last done, the one that wakes the clock, is an agent's: the
-//! adversary's precedes its deliveries, a twin's its output and reference.
+//! adversary's follows its deliveries (its state then holds what it recorded
+//! of the step's link values, for delays and replays) and precedes its
+//! actuations, so that every agent's done is causally after it; a twin's
+//! precedes its output and reference.
 //! A twin's output and done precede its reference, so that the agent's done
 //! is causally after both; the leader publishes y₀(k+1) before its done of k.
 //!
@@ -264,6 +267,27 @@ impl Protocol {
         flows
     }
 
+    /// Whom `me` sends to in a step of a run of the followers `ids`: the
+    /// receivers of its flows — its own follower's twin or agent where a
+    /// flow runs within a follower, every follower's from the leader and
+    /// the adversary. A member opens its ports to them before its first
+    /// step, so that the first step pays for no connection.
+    pub fn receivers(&self, me: Member, ids: &[u32]) -> Vec<Member> {
+        let follower = |role: Role| matches!(role, Role::Twin | Role::Agent);
+        let mut out = Vec::new();
+        for (_, from, to) in self.flows() {
+            match to {
+                _ if from != me.role => {}
+                to if follower(to) && follower(me.role) => out.push(Member { role: to, id: me.id }),
+                to if follower(to) => out.extend(ids.iter().map(|&id| Member { role: to, id })),
+                to => out.push(Member { role: to, id: 0 }),
+            }
+        }
+        out.sort();
+        out.dedup();
+        out
+    }
+
     /// The roles of the run's members other than the clock.
     fn roles(&self) -> Vec<Role> {
         let mut roles = vec![Role::Leader, Role::Attacker];
@@ -448,6 +472,24 @@ mod tests {
         assert!(Protocol::new(1, true).is_ok());
         assert!(Protocol::new(MAX_WINDOW, false).is_ok());
         assert_eq!(Protocol::new(MAX_WINDOW + 1, true), Err(BadWindow(MAX_WINDOW + 1)));
+    }
+
+    /// Guards whom each member opens ports to before its first step: its
+    /// flows' receivers, its own follower's only between twin and agent.
+    #[test]
+    fn receivers_are_the_flows_receivers() {
+        let p = Protocol::strict(true);
+        let ids = [1, 2];
+        let o = Member::ORCHESTRATOR;
+        assert_eq!(p.receivers(Member::LEADER, &ids), [o, Member::ATTACKER]);
+        assert_eq!(p.receivers(Member::twin(2), &ids), [o, Member::agent(2), Member::ATTACKER]);
+        assert_eq!(p.receivers(Member::agent(2), &ids), [o, Member::ATTACKER]);
+        let all = [o, Member::twin(1), Member::twin(2), Member::agent(1), Member::agent(2)];
+        assert_eq!(p.receivers(Member::ATTACKER, &ids), all);
+        // Without twins the adversary delivers to the agents.
+        let single = Protocol::strict(false);
+        assert_eq!(single.receivers(Member::ATTACKER, &ids), [o, Member::agent(1), Member::agent(2)]);
+        assert_eq!(single.receivers(Member::agent(1), &ids), [o, Member::ATTACKER]);
     }
 
     /// Guards the grant rule: strict lockstep grants every step; W = 8

@@ -16,6 +16,7 @@ use twinlayer_orchestrator::member::{self, MemberError};
 use twinlayer_wire::control::{Answer, Command, Join, JoinPart};
 use twinlayer_wire::mailbox::{Mailbox, WaitError};
 use twinlayer_wire::msg::{Member, Role};
+use twinlayer_wire::protocol::Protocol;
 
 use crate::Exit;
 
@@ -171,6 +172,12 @@ fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::R
     };
     let ep = bus.endpoint(me, args.launch.incarnation, twinlayer_orchestrator::max_payload(&scenario))?;
     let mut ep = if args.launch.host.is_some() { ep.placed(Placement::Alone) } else { ep };
+    // Its ports to whom it sends, now: start-up is not held against a step's
+    // deadline, and 131 processes connecting at step 1 made it miss one.
+    let protocol = Protocol::new(args.launch.window, scenario.twin_layer)?;
+    for to in protocol.receivers(me, scenario.topology.ids()) {
+        ep.connect(to)?;
+    }
     // SIGTERM ends a wait at once (a futex wait is restarted after a handler).
     ep.ring_on_signal(signal_hook::consts::SIGTERM)?;
     // The orchestrator sees this process end as soon as its exit begins.

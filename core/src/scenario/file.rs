@@ -212,6 +212,98 @@ pub struct AttackFile {
     /// Actuation attacks.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub actuation: Vec<ActuationFile>,
+    /// False data on links.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fdi: Vec<FdiFile>,
+    /// Replays on links.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub replay: Vec<ReplayFile>,
+    /// Delays on links.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub delay: Vec<DelayFile>,
+    /// Random loss on links.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub loss: Vec<LossFile>,
+}
+
+/// `[[attack.fdi]]`: what the links carry becomes `value`, an expression in
+/// `v` (the true value), `k` and `t` = k − from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FdiFile {
+    /// Links `"J->I"` (follower I hears J; 0 is the leader).
+    pub links: Vec<String>,
+    /// a(k, t, v).
+    pub value: String,
+    /// First attacked step (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+    /// First step no longer attacked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<i64>,
+}
+
+/// `[[attack.replay]]`: the links' values over `record = [from, until)`
+/// are delivered again over the attack's steps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplayFile {
+    /// Links `"J->I"`.
+    pub links: Vec<String>,
+    /// The recorded steps `[from, until)`, all before the attack's `from`.
+    #[serde(deserialize_with = "interval")]
+    pub record: [i64; 2],
+    /// Whether the recording repeats (default: played once, which ends the
+    /// attack when it is over).
+    #[serde(default, rename = "loop", skip_serializing_if = "is_false")]
+    pub looped: bool,
+    /// First replayed step.
+    pub from: i64,
+    /// First step no longer replayed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<i64>,
+}
+
+/// `[[attack.delay]]`: the links' values arrive `steps` steps late.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DelayFile {
+    /// Links `"J->I"`.
+    pub links: Vec<String>,
+    /// d: a whole number, or an expression in `k` and `t` whose value is one.
+    pub steps: StepsFile,
+    /// First delayed step (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+    /// First step no longer delayed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<i64>,
+}
+
+/// A number of steps: written as a whole number or as an expression.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum StepsFile {
+    /// `steps = 5`.
+    Whole(i64),
+    /// `steps = "2 + (k > 400)"`.
+    Expr(String),
+}
+
+/// `[[attack.loss]]`: each message of the links is dropped with probability `p`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LossFile {
+    /// Links `"J->I"`.
+    pub links: Vec<String>,
+    /// The probability, in [0, 1].
+    pub p: f64,
+    /// First step (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+    /// First step without loss.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<i64>,
 }
 
 /// `[attack.dos]`.
@@ -263,6 +355,15 @@ fn intervals<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<[i64; 2]>, D:
         .collect()
 }
 
+/// One `[on, off)` interval, exactly two steps.
+fn interval<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[i64; 2], D::Error> {
+    let l = Vec::<i64>::deserialize(d)?;
+    match l.as_slice() {
+        [on, off] => Ok([*on, *off]),
+        _ => Err(serde::de::Error::custom(format!("an interval is [on, off), two steps, not {l:?}"))),
+    }
+}
+
 /// `energy = { M = .., beta = .. }`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -298,6 +399,9 @@ pub struct ActuationFile {
     pub follower: i64,
     /// χ, an expression in `k` and `t` = k − from.
     pub signal: String,
+    /// θ, the multiplicative part (ū = (1 + θ)·u + χ), an expression in `k` and `t`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<String>,
     /// First attacked step (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub from: Option<i64>,

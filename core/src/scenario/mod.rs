@@ -243,6 +243,10 @@ pub const EMBEDDED: &[Embedded] = &[
     Embedded { name: "paper-as-printed", text: include_str!("../../../scenarios/paper-as-printed.toml") },
     Embedded { name: "paper-random-dos", text: include_str!("../../../scenarios/paper-random-dos.toml") },
     Embedded { name: "paper-link-dos", text: include_str!("../../../scenarios/paper-link-dos.toml") },
+    Embedded { name: "paper-fdi", text: include_str!("../../../scenarios/paper-fdi.toml") },
+    Embedded { name: "paper-replay", text: include_str!("../../../scenarios/paper-replay.toml") },
+    Embedded { name: "paper-delay", text: include_str!("../../../scenarios/paper-delay.toml") },
+    Embedded { name: "paper-loss", text: include_str!("../../../scenarios/paper-loss.toml") },
     Embedded { name: "ring64", text: include_str!("../../../scenarios/ring64.toml") },
 ];
 

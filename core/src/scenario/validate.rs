@@ -34,6 +34,8 @@ macro_rules! path {
     ($($seg:expr),* $(,)?) => { &[$(Seg::from($seg)),*][..] };
 }
 
+mod links;
+
 struct Checker<'t> {
     spans: Spans<'t>,
     issues: Vec<Issue>,
@@ -241,7 +243,8 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     // ---- attacks on followers
     let actuation = actuation(c, &f.attack.actuation, &ids);
     let targeted = targeted_dos(c, &dos_file, &topology);
-    let attack = AttackModel { dos: schedule, targeted, rule, actuation, ids };
+    let links = links::link_attacks(c, &f.attack, &topology, steps, f.seed);
+    let attack = AttackModel { dos: schedule, targeted, rule, actuation, links, ids };
     if let Some(bound) = &energy {
         check_energy(c, &attack, bound);
     }
@@ -783,8 +786,11 @@ fn actuation(c: &mut Checker<'_>, list: &[ActuationFile], ids: &[FollowerId]) ->
         {
             c.err(path!["attack", "actuation", n, "until"], format!("must be after `from` = {from}, not {u}"));
         }
-        if let Some(signal) = c.expr(path!["attack", "actuation", n, "signal"], &a.signal, SIGNAL_VARS) {
-            out[i].push((n, Actuation { signal, from, until }));
+        let gain = a.gain.as_ref().map(|g| c.expr(path!["attack", "actuation", n, "gain"], g, SIGNAL_VARS));
+        if let Some(signal) = c.expr(path!["attack", "actuation", n, "signal"], &a.signal, SIGNAL_VARS)
+            && let Some(gain) = gain.map_or(Some(None), |g| g.map(Some))
+        {
+            out[i].push((n, Actuation { signal, gain, from, until }));
         }
     }
     // A follower may be attacked in several segments (live `aa set` makes
@@ -813,25 +819,9 @@ fn actuation(c: &mut Checker<'_>, list: &[ActuationFile], ids: &[FollowerId]) ->
 fn targeted_dos(c: &mut Checker<'_>, d: &DosFile, topology: &Topology) -> Vec<TargetedDos> {
     let mut out = Vec::with_capacity(d.targeted.len());
     for (n, t) in d.targeted.iter().enumerate() {
-        let mut links = Vec::with_capacity(t.links.len());
-        for (l, text) in t.links.iter().enumerate() {
-            match text.parse::<Link>() {
-                Ok(link) if link.exists_in(topology) => links.push(link),
-                Ok(link) => c.err(
-                    path!["attack", "dos", "targeted", n, "links", l],
-                    format!(
-                        "link {link} is not in the topology: follower {} does not hear {}",
-                        link.to,
-                        if link.from == LEADER_ID {
-                            "the leader".to_owned()
-                        } else {
-                            format!("follower {}", link.from)
-                        }
-                    ),
-                ),
-                Err(e) => c.err(path!["attack", "dos", "targeted", n, "links", l], e.to_string()),
-            }
-        }
+        let mut links: Vec<Link> = (t.links.iter().enumerate())
+            .filter_map(|(l, text)| link(c, path!["attack", "dos", "targeted", n, "links", l], text, topology))
+            .collect();
         links.sort();
         links.dedup();
         if t.links.is_empty() {
@@ -854,6 +844,23 @@ fn targeted_dos(c: &mut Checker<'_>, d: &DosFile, topology: &Topology) -> Vec<Ta
         }
     }
     out
+}
+
+/// The link `text` names, when it is one of `topology`'s.
+fn link(c: &mut Checker<'_>, at: &[Seg<'_>], text: &str, topology: &Topology) -> Option<Link> {
+    match text.parse::<Link>() {
+        Ok(link) if link.exists_in(topology) => Some(link),
+        Ok(link) => {
+            let sender =
+                if link.from == LEADER_ID { "the leader".to_owned() } else { format!("follower {}", link.from) };
+            c.err(at, format!("link {link} is not in the topology: follower {} does not hear {sender}", link.to));
+            None
+        }
+        Err(e) => {
+            c.err(at, e.to_string());
+            None
+        }
+    }
 }
 
 fn schedule_error_index(e: &ScheduleError) -> usize {
