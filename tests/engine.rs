@@ -559,6 +559,83 @@ fn a_live_session_replays_exactly() {
     }
 }
 
+/// Waits until the run driven by `call` is paused.
+fn until_paused(call: &dyn Fn(Command) -> Reply) {
+    while !matches!(call(Command::Status), Ok(Answer::Status(s)) if s.paused) {
+        std::thread::yield_now();
+    }
+}
+
+/// A session of live attacks on links: at step ~300, a looped replay of
+/// what the leader sent over [100, 200), a delay and false data; 40 steps
+/// on, the replay stopped, the false data stopped on one of its links, a
+/// kill of the adversary mid-delay; refusals of what does not fit.
+fn attack_session(ctl: &ControlHandle) -> Vec<u64> {
+    use twinlayer_core::attacker::Link;
+    use twinlayer_core::live::LinkTamper;
+    let _guard = StopOnPanic(ctl);
+    let call = |c: Command| ctl.call(c, Duration::from_secs(30)).expect("the clock answers");
+    let link = |from, to| Link { from, to };
+    let attack =
+        |attack, links: &[Link], steps| Command::Change(Change::Attack { attack, links: links.to_vec(), steps });
+    let mut steps = vec![accepted(call(Command::Step { steps: 300 }))];
+    until_paused(&call);
+    // A recording that is not over, a link not in the topology, a second delay on one link.
+    let replay = |from| LinkTamper::Replay { record: [from, from + 100], looped: true };
+    assert!(matches!(call(attack(replay(500), &[link(0, 1)], None)), Err(Refusal::Change(_))));
+    assert!(matches!(call(attack(replay(100), &[link(0, 2)], None)), Err(Refusal::Change(_))));
+    for c in [
+        attack(replay(100), &[link(0, 1), link(0, 3)], None),
+        attack(LinkTamper::Delay { steps: "3".into() }, &[link(4, 1), link(1, 2)], Some(200)),
+        attack(LinkTamper::Fdi { value: "v + 0.2".into() }, &[link(3, 2), link(2, 3)], None),
+        Command::Step { steps: 40 },
+    ] {
+        steps.push(accepted(call(c)));
+    }
+    assert!(matches!(
+        call(attack(LinkTamper::Delay { steps: "1".into() }, &[link(1, 2)], None)),
+        Err(Refusal::Change(_))
+    ));
+    until_paused(&call);
+    for c in [
+        Command::Change(Change::AttackStop { kind: Some("replay".into()), links: None }),
+        Command::Change(Change::AttackStop { kind: None, links: Some(vec![link(2, 3)]) }),
+        Command::Kill { member: Member::ATTACKER.to_string() },
+        Command::Resume,
+    ] {
+        steps.push(accepted(call(c)));
+    }
+    steps
+}
+
+/// Guards live attacks on links (DESIGN.md §10) end to end in threads, with
+/// strict lockstep and a window: each is recorded with its step, a kill of
+/// the adversary mid-attack changes nothing, and `replay`'s computation of
+/// the recorded changes gives the run's bits.
+#[test]
+fn live_attacks_on_links_replay_exactly() {
+    for window in [1, 8] {
+        let s = scenario("paper", &[("steps", "1200")]);
+        let (port, handle) = control::channel();
+        let o = RunOptions { rate: Some(20_000.0), ..opts(window, FaultPolicy::Respawn) };
+        let driver = std::thread::spawn(move || attack_session(&handle));
+        let got = run_with(&s, &mut ThreadSupervisor::new(), &o, Some(Box::new(port)));
+        let steps = driver.join().expect("the session ran");
+        assert_eq!(got.ending, Ending::Completed, "W={window}");
+        let plan = plan(&got.out);
+        assert_eq!(plan.len(), 5, "W={window}: {plan:?}");
+        for (at, _) in &plan {
+            assert!(steps.contains(at), "W={window}: a change at {at}, replies {steps:?}");
+        }
+        assert_eq!(respawned(&got.out).len(), 1, "W={window}");
+        let replay = sim::simulate_with(&s, &plan).unwrap();
+        assert!(csv(&got.out) == csv(&replay), "W={window}: the run and its replay differ");
+        assert!(csv(&got.out) != csv(&sim::simulate(&s)), "W={window}: the attacks changed nothing");
+        let starts = got.out.events.iter().filter(|e| matches!(e.kind, EventKind::AttackStart { .. })).count();
+        assert_eq!(starts, 3, "W={window}");
+    }
+}
+
 /// Guards `ctl stop`: it ends the run at a boundary as its own [`Ending`],
 /// with the steps so far exactly the sim's.
 #[test]

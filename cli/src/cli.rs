@@ -184,6 +184,12 @@ pub(crate) enum BadValue {
     /// `ctl --timeout`.
     #[error("`{0}` is not a number of seconds in (0, 3600]")]
     Timeout(String),
+    /// `ctl attack replay --record`.
+    #[error("`{0}` is not a recording FROM:UNTIL of steps (1 ≤ FROM < UNTIL), e.g. 100:200")]
+    Record(String),
+    /// `ctl attack loss --p`.
+    #[error("`{0}` is not a probability in [0, 1]")]
+    Probability(String),
     /// `run --rate`, `ctl rate`.
     #[error("`{0}` is not a number of steps per second from 0.001 to 1e9")]
     Rate(String),

@@ -290,6 +290,27 @@ fn dos_condition(s: &Scenario) -> Condition {
     }
 }
 
+/// What an attack on links leaves of the paper's assumptions.
+fn link_attack_note(a: &crate::tamper::LinkAttack) -> String {
+    use crate::tamper::Tamper;
+    let until = a.until.map_or_else(|| "the end".to_owned(), |u| u.to_string());
+    let leaves = match a.tamper {
+        Tamper::FalseData(_) => {
+            "No assumption of the paper covers false data on a link: Theorem 1 assumes a twin receives what its neighbours sent, so its bounds do not hold while it acts."
+        }
+        Tamper::Replay { .. } => {
+            "No assumption of the paper covers a replay: Theorem 1 assumes a twin receives the values of the step, so its bounds do not hold while it acts."
+        }
+        Tamper::Delay { .. } => {
+            "No assumption of the paper covers delays: Theorem 1 assumes synchronous delivery; before anything arrives a twin holds ũ as under DoS, but the delayed values themselves are outside the theorem."
+        }
+        Tamper::Loss { .. } => {
+            "A lost message is handled by the DoS rule at the receiver, but loss is random and outside Assumption 5's energy bound, so condition 1(b) does not account for it."
+        }
+    };
+    format!("{} for k in [{}, {until}) (beyond the paper). {leaves}", a.describe(), a.from)
+}
+
 fn attack_notes(s: &Scenario) -> Vec<String> {
     let mut notes = Vec::new();
     let dos = &s.attack.dos;
@@ -325,11 +346,18 @@ fn attack_notes(s: &Scenario) -> Vec<String> {
             crate::attacker::DosRule::UseReceived => "Rule `use-received`: ξ̃ comes from the links that delivered, a time-varying graph outside Theorem 1, whose conditions above then do not apply to the twin layer. Theorem 2 does not depend on DoS.".to_owned(),
         });
     }
+    notes.extend(s.attack.links.attacks().iter().map(link_attack_note));
     for (i, segments) in s.attack.actuation.iter().enumerate() {
         if segments.is_empty() {
             continue;
         }
         let id = s.attack.ids[i];
+        if let Some(a) = segments.iter().find(|a| a.gain.is_some()) {
+            notes.push(format!(
+                "Multiplicative actuation attack on follower {id} from k = {} (beyond the paper): ū = (1 + θ)·u + χ. Assumption 6 bounds |Δχ| only; the attack is then θu + χ, covered only while |Δ(θu + χ)| < d̄, which depends on u and is not known before the run.",
+                a.from
+            ));
+        }
         let chi = |k| s.attack.chi(i, k);
         if chi(0) != 0.0 {
             notes.push(format!("Assumption 6: χ_{id}(0) = {} ≠ 0 (attacks should grow from zero).", chi(0)));

@@ -14,7 +14,9 @@ use crate::attacker::Link;
 use crate::breakdown::{Breakdown, Cause};
 use crate::dos::{EnergyBound, FIRST_DOS_STEP, Interval, Schedule};
 use crate::expr::Expr;
-use crate::scenario::file::{ActuationFile, DosFile, ScenarioFile, TargetedDosFile};
+use crate::scenario::file::{
+    ActuationFile, DelayFile, DosFile, FdiFile, LossFile, ReplayFile, ScenarioFile, StepsFile, TargetedDosFile,
+};
 use crate::scenario::{Overrides, SIGNAL_VARS, Scenario, load};
 use crate::sim::{Sim, SystemState};
 use crate::topology::FollowerId;
@@ -49,6 +51,25 @@ pub enum Change {
         /// The follower.
         follower: FollowerId,
     },
+    /// From the step on, an attack on `links` (false data, a replay, a delay,
+    /// loss) for `steps` steps or to the end (DESIGN.md §10).
+    Attack {
+        /// What it does.
+        attack: LinkTamper,
+        /// The links `J->I`.
+        links: Vec<Link>,
+        /// How long; `None`: to the end of the run.
+        steps: Option<u64>,
+    },
+    /// Every attack on links on at the step ends there — of one kind
+    /// (`fdi`, `replay`, `delay`, `loss`) or every kind, on the links given
+    /// or on all (scheduled later ones stay).
+    AttackStop {
+        /// Only attacks of this kind.
+        kind: Option<String>,
+        /// Only these links (an attack on others goes on there).
+        links: Option<Vec<Link>>,
+    },
     /// A new follower (twin and agent) takes part from the step on.
     AddFollower(NewFollower),
     /// A follower leaves at the step (the `drop` fault policy); the followers
@@ -58,6 +79,51 @@ pub enum Change {
         follower: FollowerId,
     },
 }
+
+/// What a live attack on links does ([`Change::Attack`]), with the fields of
+/// its scenario table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinkTamper {
+    /// `[[attack.fdi]]`: the links carry `value`, in `v`, `k`, `t`.
+    Fdi {
+        /// a(k, t, v).
+        value: String,
+    },
+    /// `[[attack.replay]]`: the values of steps `record` = [r0, r1), again.
+    Replay {
+        /// [r0, r1).
+        record: [u64; 2],
+        /// Looped.
+        looped: bool,
+    },
+    /// `[[attack.delay]]`: the values `steps` steps late (a whole number or
+    /// an expression in `k`, `t`).
+    Delay {
+        /// d(k, t).
+        steps: String,
+    },
+    /// `[[attack.loss]]`: each message dropped with probability `p`.
+    Loss {
+        /// The probability.
+        p: f64,
+    },
+}
+
+impl LinkTamper {
+    /// Its name: the scenario table's and the command's.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Fdi { .. } => "fdi",
+            Self::Replay { .. } => "replay",
+            Self::Delay { .. } => "delay",
+            Self::Loss { .. } => "loss",
+        }
+    }
+}
+
+/// The kinds of attack on links, as `ctl attack stop` names them.
+pub const LINK_ATTACK_KINDS: &[&str] = &["fdi", "replay", "delay", "loss"];
 
 /// A follower joining a running system.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -95,6 +161,31 @@ impl std::fmt::Display for Change {
             Self::DosStop => write!(f, "dos stop"),
             Self::AaSet { follower, signal } => write!(f, "aa set {follower} '{signal}'"),
             Self::AaClear { follower } => write!(f, "aa clear {follower}"),
+            Self::Attack { attack, links, steps } => {
+                write!(f, "attack {} --links {}", attack.kind(), join_links(links))?;
+                match attack {
+                    LinkTamper::Fdi { value } => write!(f, " --value '{value}'")?,
+                    LinkTamper::Replay { record, looped } => {
+                        write!(f, " --record {}:{}{}", record[0], record[1], if *looped { " --loop" } else { "" })?;
+                    }
+                    LinkTamper::Delay { steps } => write!(f, " --steps '{steps}'")?,
+                    LinkTamper::Loss { p } => write!(f, " --p {p}")?,
+                }
+                if let Some(n) = steps {
+                    write!(f, " --for {n}")?;
+                }
+                Ok(())
+            }
+            Self::AttackStop { kind, links } => {
+                write!(f, "attack stop")?;
+                if let Some(kind) = kind {
+                    write!(f, " --kind {kind}")?;
+                }
+                if let Some(links) = links {
+                    write!(f, " --links {}", join_links(links))?;
+                }
+                Ok(())
+            }
             Self::AddFollower(n) => {
                 let hears: Vec<String> = n.hears.iter().map(|h| h.to_string()).collect();
                 write!(f, "add follower --id {} --plant '{}'", n.id, n.plant)?;
@@ -110,6 +201,10 @@ impl std::fmt::Display for Change {
             Self::DropFollower { follower } => write!(f, "drop follower {follower}"),
         }
     }
+}
+
+fn join_links(links: &[Link]) -> String {
+    links.iter().map(Link::to_string).collect::<Vec<_>>().join(",")
 }
 
 /// A change applied: the scenario from its step on, and what it did.
@@ -146,6 +241,18 @@ impl Change {
             Self::DosStop => dos_stop(&mut file, k0)?,
             Self::AaSet { follower, signal } => aa_set(s, &mut file, k0, *follower, signal, &mut warnings)?,
             Self::AaClear { follower } => aa_clear(s, &mut file, k0, *follower)?,
+            Self::Attack { attack, links, steps } => {
+                warnings.push(match attack {
+                    LinkTamper::Loss { .. } => {
+                        "loss is handled by the DoS rule but is outside Assumption 5's energy bound".to_owned()
+                    }
+                    _ => {
+                        format!("{} on links is beyond the paper: no assumption of Theorem 1 covers it", attack.kind())
+                    }
+                });
+                attack_start(s, &mut file, k0, attack, links, *steps)?
+            }
+            Self::AttackStop { kind, links } => attack_stop(s, &mut file, k0, kind.as_deref(), links.as_deref())?,
             Self::AddFollower(n) => add_follower(s, &mut file, n)?,
             Self::DropFollower { follower } => drop_follower(s, &mut file, *follower, &mut warnings)?,
         };
@@ -419,6 +526,137 @@ fn aa_clear(s: &Scenario, file: &mut ScenarioFile, k0: u64, id: FollowerId) -> R
     Ok(format!("no actuation attack on follower {id} from k = {k0}"))
 }
 
+/// An attack on links from k₀ for `steps` steps, added to `file` as its
+/// table's entry (the scenario's validation then checks it with the rest).
+fn attack_start(
+    s: &Scenario,
+    file: &mut ScenarioFile,
+    k0: u64,
+    attack: &LinkTamper,
+    links: &[Link],
+    steps: Option<u64>,
+) -> Result<String, Refused> {
+    if steps == Some(0) {
+        return refuse("an attack of 0 steps does nothing: give --for N with N ≥ 1");
+    }
+    check_links(s, links)?;
+    let texts: Vec<String> = links.iter().map(Link::to_string).collect();
+    let (from, until) = (Some(k0 as i64), steps.map(|n| k0.saturating_add(n).min(s.steps + 1) as i64));
+    let a = &mut file.attack;
+    match attack {
+        LinkTamper::Fdi { value } => a.fdi.push(FdiFile { links: texts, value: value.clone(), from, until }),
+        LinkTamper::Replay { record, looped } => a.replay.push(ReplayFile {
+            links: texts,
+            record: [record[0] as i64, record[1] as i64],
+            looped: *looped,
+            from: k0 as i64,
+            until,
+        }),
+        LinkTamper::Delay { steps } => {
+            let steps = steps.trim().parse::<i64>().map_or_else(|_| StepsFile::Expr(steps.clone()), StepsFile::Whole);
+            a.delay.push(DelayFile { links: texts, steps, from, until });
+        }
+        LinkTamper::Loss { p } => a.loss.push(LossFile { links: texts, p: *p, from, until }),
+    }
+    let end = until.map_or_else(|| "the end".to_owned(), |u| u.to_string());
+    Ok(format!("{} on {} for k in [{k0}, {end})", attack.kind(), join_links(links)))
+}
+
+/// Ends at k₀ the attacks on links of `kind` (every kind when `None`) on
+/// `links` (every link when `None`); one that also acts on other links goes
+/// on there. Scheduled later ones stay.
+fn attack_stop(
+    s: &Scenario,
+    file: &mut ScenarioFile,
+    k0: u64,
+    kind: Option<&str>,
+    links: Option<&[Link]>,
+) -> Result<String, Refused> {
+    if let Some(kind) = kind.filter(|k| !LINK_ATTACK_KINDS.contains(k)) {
+        return refuse(format!("`{kind}` is not a kind of attack on links ({})", LINK_ATTACK_KINDS.join(", ")));
+    }
+    if let Some(links) = links {
+        check_links(s, links)?;
+    }
+    let stopping = |k: &str| kind.is_none_or(|want| want == k);
+    let on = |l: &String| links.is_none_or(|ls| l.parse::<Link>().is_ok_and(|l| ls.contains(&l)));
+    let (a, k) = (&mut file.attack, k0 as i64);
+    let mut stopped = 0;
+    if stopping("fdi") {
+        stopped += stop_entries(&mut a.fdi, k, &on);
+    }
+    if stopping("replay") {
+        stopped += stop_entries(&mut a.replay, k, &on);
+    }
+    if stopping("delay") {
+        stopped += stop_entries(&mut a.delay, k, &on);
+    }
+    if stopping("loss") {
+        stopped += stop_entries(&mut a.loss, k, &on);
+    }
+    if stopped == 0 {
+        return refuse(format!(
+            "no attack on links{} is on at step {k0}",
+            kind.map(|k| format!(" of kind {k}")).unwrap_or_default()
+        ));
+    }
+    Ok(format!("attacks on links stopped at k = {k0} ({stopped})"))
+}
+
+/// An entry of an attack-on-links table, as `attack stop` edits it.
+trait LinkEntry: Clone {
+    fn links(&mut self) -> &mut Vec<String>;
+    fn from(&self) -> i64;
+    fn until(&mut self) -> &mut Option<i64>;
+}
+
+macro_rules! link_entry {
+    ($($ty:ty => $from:expr),+ $(,)?) => {$(
+        impl LinkEntry for $ty {
+            fn links(&mut self) -> &mut Vec<String> {
+                &mut self.links
+            }
+            fn from(&self) -> i64 {
+                $from(self)
+            }
+            fn until(&mut self) -> &mut Option<i64> {
+                &mut self.until
+            }
+        }
+    )+};
+}
+
+link_entry!(
+    FdiFile => |e: &FdiFile| e.from.unwrap_or(1),
+    ReplayFile => |e: &ReplayFile| e.from,
+    DelayFile => |e: &DelayFile| e.from.unwrap_or(1),
+    LossFile => |e: &LossFile| e.from.unwrap_or(1),
+);
+
+/// Ends at k the entries of `list` on at k on a link `on` names; an entry
+/// also on other links is split, those going on as they were (same `from`,
+/// so `t` and a replay's place run on). Returns how many were on.
+fn stop_entries<E: LinkEntry>(list: &mut Vec<E>, k: i64, on: &impl Fn(&String) -> bool) -> usize {
+    let mut stopped = 0;
+    let mut going_on = Vec::new();
+    for e in list.iter_mut() {
+        if e.from() >= k || e.until().is_some_and(|u| u <= k) || !e.links().iter().any(on) {
+            continue;
+        }
+        stopped += 1;
+        let (stop, keep): (Vec<String>, Vec<String>) = e.links().drain(..).partition(|l| on(l));
+        if !keep.is_empty() {
+            let mut rest = e.clone();
+            *rest.links() = keep;
+            going_on.push(rest);
+        }
+        *e.links() = stop;
+        *e.until() = Some(k);
+    }
+    list.extend(going_on);
+    stopped
+}
+
 fn hears_map(file: &mut ScenarioFile) -> &mut std::collections::BTreeMap<String, Vec<i64>> {
     // The resolved file always lists `hears` explicitly.
     file.topology.hears.get_or_insert_with(Default::default)
@@ -506,12 +744,22 @@ fn drop_follower(
     }
     file.topology.pinned.retain(|&p| p != gone);
     file.attack.actuation.retain(|a| a.follower != gone);
+    let untouched = |l: &String| l.parse::<Link>().is_ok_and(|l| l.from != id && l.to != id);
     if let Some(dos) = &mut file.attack.dos {
         for t in &mut dos.targeted {
-            t.links.retain(|l| l.parse::<Link>().is_ok_and(|l| l.from != id && l.to != id));
+            t.links.retain(untouched);
         }
         dos.targeted.retain(|t| !t.links.is_empty());
     }
+    let a = &mut file.attack;
+    a.fdi.iter_mut().for_each(|e| e.links.retain(untouched));
+    a.fdi.retain(|e| !e.links.is_empty());
+    a.replay.iter_mut().for_each(|e| e.links.retain(untouched));
+    a.replay.retain(|e| !e.links.is_empty());
+    a.delay.iter_mut().for_each(|e| e.links.retain(untouched));
+    a.delay.retain(|e| !e.links.is_empty());
+    a.loss.iter_mut().for_each(|e| e.links.retain(untouched));
+    a.loss.retain(|e| !e.links.is_empty());
     // Who is left without a path from the leader: warned, and allowed.
     let mut probe = file.clone();
     probe.topology.allow_unreachable = true;
@@ -627,8 +875,13 @@ pub fn attacks_at(s: &Scenario, k: u64) -> Vec<String> {
     for (i, segments) in s.attack.actuation.iter().enumerate() {
         if let Some(a) = segments.iter().find(|a| a.covers(k)) {
             let until = a.until.map_or(String::new(), |u| format!(" until k = {u}"));
-            out.push(format!("χ_{} = {} from k = {}{until}", s.attack.ids[i], a.signal.source(), a.from));
+            let gain = a.gain.as_ref().map_or(String::new(), |g| format!(", θ = {}", g.source()));
+            out.push(format!("χ_{} = {}{gain} from k = {}{until}", s.attack.ids[i], a.signal.source(), a.from));
         }
+    }
+    for a in s.attack.links.attacks().iter().filter(|a| a.covers(k)) {
+        let until = a.until.map_or(String::new(), |u| format!(" until k = {u}"));
+        out.push(format!("{} from k = {}{until}", a.describe(), a.from));
     }
     out
 }

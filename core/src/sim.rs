@@ -44,6 +44,13 @@ impl SystemState {
         Ok(Self { leader: scenario.leader.initial(limits)?, twins, agents, attacker })
     }
 
+    /// Whether a system moving from `old` to `new` must [`SystemState::rebase`]
+    /// its state: the followers changed, or the attacks on links (whose tape
+    /// is laid out by them).
+    pub fn needs_rebase(old: &Scenario, new: &Scenario) -> bool {
+        old.topology.ids() != new.topology.ids() || old.attack.links != new.attack.links
+    }
+
     /// The state after step k of a system whose follower set changes from
     /// `old`'s to `new`'s at k + 1: members that stay keep their state, one
     /// that joins has its y0 as its output at k + 1 (`joining_after`), one
@@ -72,9 +79,7 @@ impl SystemState {
                 }
             }
         }
-        // The tape's layout is the attacks on links', which a change of followers leaves as they are.
-        let mut tape = self.attacker.tape.clone();
-        tape.resize(new.attack.links.tape_len(), 0.0);
+        let tape = new.attack.links.carry(&old.attack.links, &self.attacker.tape, k);
         let attacker = AttackerState { k, dos: self.attacker.dos, chi, tape };
         Ok(Self { leader: self.leader, twins, agents, attacker })
     }
@@ -386,7 +391,7 @@ impl<'s> Sim<'s> {
         let k = self.state.leader.k + 1;
         let applied = change.apply(&self.scenario, k)?;
         let s = applied.scenario;
-        if s.topology.ids() != self.scenario.topology.ids() {
+        if SystemState::needs_rebase(&self.scenario, &s) {
             self.state = self.state.rebase(&self.scenario, &s).map_err(|b| Refused(b.to_string()))?;
             self.recorder.rebase(&s);
         }

@@ -195,6 +195,16 @@ impl LinkAttack {
     }
 }
 
+/// Whether two attacks tamper alike (a delay's longest aside, which follows its end).
+fn same_tampering(a: &Tamper, b: &Tamper) -> bool {
+    match (a, b) {
+        (Tamper::FalseData(x), Tamper::FalseData(y)) => x.source() == y.source(),
+        (Tamper::Delay { steps: x, .. }, Tamper::Delay { steps: y, .. }) => x.source() == y.source(),
+        (Tamper::Replay { .. }, Tamper::Replay { .. }) | (Tamper::Loss { .. }, Tamper::Loss { .. }) => a == b,
+        _ => false,
+    }
+}
+
 /// Every attack on links of a scenario, with the layout of the adversary's tape.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LinkAttacks {
@@ -252,6 +262,35 @@ impl LinkAttacks {
             }
         }
         out
+    }
+
+    /// The tape of these attacks after step k, from `old_tape` of the
+    /// attacks `old` (a live change, or a follower gone): each attack that
+    /// was there before (the same tampering from the same step, whatever its
+    /// end) keeps what it recorded on each link it still attacks; the rest
+    /// starts empty.
+    pub fn carry(&self, old: &LinkAttacks, old_tape: &[f64], k: u64) -> Vec<f64> {
+        let mut tape = vec![0.0; self.tape_len];
+        for a in &self.attacks {
+            let Some(b) = old.attacks.iter().find(|b| b.from == a.from && same_tampering(&a.tamper, &b.tamper)) else {
+                continue;
+            };
+            for (l, link) in a.links.iter().enumerate() {
+                let Ok(m) = b.links.binary_search(link) else { continue };
+                // Every step either keeps, back to the longest reach of either.
+                let reach = a.tamper.tape_per_link().max(b.tamper.tape_per_link()) as u64;
+                let steps = match a.tamper {
+                    Tamper::Replay { from, until, .. } => from..until,
+                    _ => k.saturating_sub(reach)..k + 1,
+                };
+                for step in steps {
+                    if let (Some(to), Some(from)) = (a.slot(l, step), b.slot(m, step)) {
+                        tape[to] = old_tape.get(from).copied().unwrap_or(0.0);
+                    }
+                }
+            }
+        }
+        tape
     }
 
     /// Whether some attack on links acts at step k.

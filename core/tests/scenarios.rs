@@ -313,6 +313,68 @@ fn bad_targeted_dos_and_segments() {
     assert_eq!((s.attack.chi(0, 19), s.attack.chi(0, 20), s.attack.chi(0, 25)), (0.01 * 19.0, 0.2, 0.2 - 0.05));
 }
 
+/// Guards the attacks on links in files (DESIGN.md §10): each bad field is
+/// named with its line and what is wrong — links not in the topology, a
+/// window that ends before it starts, a recording not over before its
+/// replay or shorter than a replay played once, a delay that is not a whole
+/// number in range at some step, a probability outside [0, 1], two attacks
+/// of one class on one link at once, a tape too big for the adversary's state.
+#[test]
+fn bad_attacks_on_links() {
+    let with = |tables: &str| format!("{BASE}\n{tables}");
+    let ok = with(
+        "[[attack.fdi]]\nlinks = [\"0->1\"]\nvalue = \"v + 0.1\"\nfrom = 5\nuntil = 9\n\n[[attack.delay]]\nlinks = [\"2->1\"]\nsteps = \"1 + step(k - 20)\"\n\n[[attack.replay]]\nlinks = [\"0->1\"]\nrecord = [1, 10]\nloop = true\nfrom = 20\n\n[[attack.loss]]\nlinks = [\"1->2\"]\np = 0.5\n",
+    );
+    let s = load(&ok).unwrap();
+    assert_eq!(s.attack.links.attacks().len(), 4);
+    assert_eq!(s.attack.links.tape_len(), 3 + 9, "a delay of at most 2 keeps 3 values, the replay 9");
+    let msg = error(&with("[[attack.fdi]]\nlinks = [\"0->2\", \"1->9\"]\nvalue = \"v + w\"\nfrom = 0\n"));
+    assert_has(
+        &msg,
+        &[
+            "attack.fdi[0].links[0]: link 0->2 is not in the topology: follower 2 does not hear the leader",
+            "attack.fdi[0].links[1]: link 1->9 is not in the topology",
+            "attack.fdi[0].value: in `v + w`: unknown variable `w`",
+            "attack.fdi[0].from: attacks on links act from step 1 on",
+        ],
+    );
+    let msg = error(&with("[[attack.replay]]\nlinks = [\"0->1\"]\nrecord = [10, 30]\nfrom = 20\n"));
+    assert_has(&msg, &["attack.replay[0].record: the recording [10, 30) must be over before the replay starts at 20"]);
+    let msg = error(&with("[[attack.replay]]\nlinks = [\"0->1\"]\nrecord = [1, 5]\nfrom = 20\nuntil = 30\n"));
+    assert_has(
+        &msg,
+        &["attack.replay[0].until: a replay played once lasts as long as its recording, 4 steps: until ≤ 24"],
+    );
+    let msg = error(&with("[[attack.delay]]\nlinks = [\"2->1\"]\nsteps = \"t/2\"\nfrom = 3\n"));
+    assert_has(
+        &msg,
+        &["attack.delay[0].steps: a delay is a whole number of steps from 0 to 1000, but it is 0.5 at k = 4"],
+    );
+    let msg = error(&with("[[attack.delay]]\nlinks = [\"2->1\"]\nsteps = -1\n"));
+    assert_has(
+        &msg,
+        &["attack.delay[0].steps: a delay is a whole number of steps from 0 to 1000, but it is -1 at k = 1"],
+    );
+    let msg = error(&with("[[attack.loss]]\nlinks = [\"1->2\"]\np = 1.5\nuntil = 1\n"));
+    assert_has(
+        &msg,
+        &[
+            "attack.loss[0].p: a probability is in [0, 1], not 1.5",
+            "attack.loss[0].until: must be after `from` = 1, not 1",
+        ],
+    );
+    let two = "[[attack.delay]]\nlinks = [\"2->1\", \"0->1\"]\nsteps = 1\nuntil = 30\n\n[[attack.replay]]\nlinks = [\"0->1\"]\nrecord = [1, 10]\nfrom = 25\n";
+    let msg = error(&with(two));
+    assert_has(
+        &msg,
+        &["attack.delay[0]: link 0->1 has two delays or replays at step 25: this one and [[attack.replay]] entry 0"],
+    );
+    let big =
+        "[[attack.replay]]\nlinks = [\"0->1\", \"2->1\", \"1->2\"]\nrecord = [1, 2000]\nloop = true\nfrom = 2000\n";
+    let msg = error(&format!("{}\n{big}", BASE.replace("steps = 50", "steps = 3000")));
+    assert_has(&msg, &["attack: the delays and replays keep 5997 values of the links they attack, more than the 4096"]);
+}
+
 /// Guards the limits on work and memory (each refused with its field and the
 /// limit, where they were once accepted and never finished or took
 /// gigabytes): steps, followers, links, rows of the record; and random DoS

@@ -24,6 +24,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::doorbell::{Doorbell, Woken};
 use twinlayer_wire::msg::{Header, Kind, Member, Message};
+use twinlayer_wire::protocol::Protocol;
 pub use twinlayer_wire::protocol::{Placement, Ring};
 use twinlayer_wire::transport::{Endpoint, OpenError, RecvError, SendError, cause};
 
@@ -811,7 +812,7 @@ impl IpcEndpoint {
     /// The ports to `to`, opened at the first call.
     fn peer(&mut self, to: Member) -> Result<&Peer, OpenError> {
         if self.peers.get(to).is_none() {
-            let peer = Peer::open(&self.node, to, self.max_len)?;
+            let peer = Peer::open(&self.node, to, Protocol::room(Some(self.me), to, self.max_len))?;
             self.peers.insert(to, peer);
         }
         Ok(self.peers.get(to).expect("just opened"))

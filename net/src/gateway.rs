@@ -36,6 +36,7 @@ use crate::zenoh::{ZenohBus, ZenohConfig};
 use twinlayer_ipc::{Own, Peer, RunBus, RunNode};
 use twinlayer_wire::bytes::{decode_raw, encode};
 use twinlayer_wire::msg::Member;
+use twinlayer_wire::protocol::Protocol;
 use twinlayer_wire::transport::{Cause, OpenError, cause};
 
 /// How long a change of the routes may take before it is an error.
@@ -197,14 +198,15 @@ impl Deliveries {
             tracing::warn!(member = %to, malformed = self.malformed, "gateway: skipped {} bytes that are no message", bytes.len());
             return;
         };
-        if payload.len() > self.max_len {
+        let from = header.message(&[]).ok().map(|m| m.from);
+        let room = Protocol::room(from, to, self.max_len);
+        if payload.len() > room {
             tracing::warn!(member = %to, len = payload.len(), "gateway: skipped a message longer than the run's");
             return;
         }
-        let from = header.message(&[]).ok().map(|m| m.from);
         let port = match self.ports.entry((from, to)) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => match Peer::open(node, to, self.max_len) {
+            std::collections::hash_map::Entry::Vacant(e) => match Peer::open(node, to, room) {
                 Ok(p) => e.insert(p),
                 Err(err) => {
                     tracing::warn!(member = %to, "gateway: cannot reach: {err}");

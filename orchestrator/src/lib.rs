@@ -307,18 +307,19 @@ pub const JOIN_ROOM: usize = 8;
 /// The longest payload any member of `s` sends, in f64 values, with room
 /// for followers that join.
 pub fn max_payload(s: &Scenario) -> usize {
-    payload(s.topology.max_in_degree() + 1 + JOIN_ROOM, s.len() + JOIN_ROOM, s.attack.links.tape_len()).max(16)
+    payload(s.topology.max_in_degree() + 1 + JOIN_ROOM, s.len() + JOIN_ROOM).max(16)
 }
 
 /// The longest payload `s` needs as it is.
 pub fn payload_needed(s: &Scenario) -> usize {
-    payload(s.topology.max_in_degree() + 1, s.len(), s.attack.links.tape_len())
+    payload(s.topology.max_in_degree() + 1, s.len())
 }
 
 /// A delivery holds a value and a flag per link (the leader's included); the
-/// attacker's state k, dos, n, χ per follower and its tape.
-fn payload(links: usize, followers: usize, tape: usize) -> usize {
-    (2 * links).max(3 + followers + tape)
+/// attacker's state k, dos, n and χ per follower, and its tape, which
+/// [`twinlayer_wire::protocol::Protocol::room`] adds to the ports it travels.
+fn payload(links: usize, followers: usize) -> usize {
+    (2 * links).max(3 + followers)
 }
 
 /// How the transport of a run of `s` under `protocol` is sized.

@@ -613,7 +613,7 @@ impl<S: Supervisor> Drive<'_, S> {
         let now: Vec<Member> = crate::members(&self.current)[1..].to_vec();
         let joining: Vec<Member> = now.iter().copied().filter(|m| !self.peers.contains(m)).collect();
         let leaving: Vec<Member> = self.peers.iter().copied().filter(|m| !now.contains(m)).collect();
-        if self.current.topology.ids() != old.topology.ids() {
+        if SystemState::needs_rebase(old, &self.current) {
             *state = state.rebase(old, &self.current).map_err(EngineError::Rebase)?;
             recorder.rebase(&self.current);
         }

@@ -251,7 +251,10 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
             let what = match &e.kind {
                 EventKind::Killed { member, .. } => format!("kill {member}"),
                 EventKind::Respawned { member, .. } => format!("respawn {member}"),
-                EventKind::Changed { change, .. } => short_change(change),
+                EventKind::Changed { change, .. } => short_change(change)?,
+                // An attack on links, from the file or live: "fdi 0->1 on", "fdi 0->1 off".
+                EventKind::AttackStart { attack } => format!("{} on", short_attack(attack)),
+                EventKind::AttackStop { attack } => format!("{} off", short_attack(attack)),
                 _ => return None,
             };
             Some((e.step, what))
@@ -263,9 +266,17 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
     Record { ks, y0, by_id, dos, marks, twin_layer, font, attacked }
 }
 
-fn short_change(c: &twinlayer_core::live::Change) -> String {
+/// `fdi on 0->1: v + 0.3` as `fdi 0->1`.
+fn short_attack(attack: &str) -> String {
+    attack.split(':').next().unwrap_or(attack).replacen(" on ", " ", 1)
+}
+
+/// A live change's mark; none for an attack on links, whose start and end
+/// are marked by their own events.
+fn short_change(c: &twinlayer_core::live::Change) -> Option<String> {
     use twinlayer_core::live::Change;
-    match c {
+    Some(match c {
+        Change::Attack { .. } | Change::AttackStop { .. } => return None,
         Change::DosStart { links: None, .. } => "DoS start".into(),
         Change::DosStart { links: Some(_), .. } => "link DoS start".into(),
         Change::DosStop => "DoS stop".into(),
@@ -273,7 +284,7 @@ fn short_change(c: &twinlayer_core::live::Change) -> String {
         Change::AaClear { follower } => format!("χ{follower} cleared"),
         Change::AddFollower(n) => format!("{} joins", n.id),
         Change::DropFollower { follower } => format!("{follower} leaves"),
-    }
+    })
 }
 
 /// Which followers get a line of their own: all up to [`ALL_UP_TO`], else

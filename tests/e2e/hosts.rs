@@ -186,7 +186,8 @@ fn sim(w: &Work) -> String {
 /// strict lockstep (the orchestrator's router on a port given), and with a
 /// window of 8 under chaos (members on the remote
 /// hosts killed and respawned there); afterwards no shared memory is left on
-/// any host and no process but the daemons. Live, `ctl ls` and `ctl status`
+/// any host and no process but the daemons. So do false data and delays,
+/// the adversary's attacked messages crossing to the twins' host. Live, `ctl ls` and `ctl status`
 /// name the hosts, a follower added with `--host edge` runs there, an
 /// unknown host is refused, and the record with the join replays exactly.
 #[test]
@@ -227,6 +228,21 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     }
     let events = read(&w.path("w8/events.jsonl"));
     assert!(events.contains("on host edge") || events.contains("on host cloud"), "no remote respawn: {events}");
+
+    // Attacks on links across the network (DESIGN.md §10): the adversary on
+    // main falsifies, then delays, what the twins on cloud receive — the sim's bits.
+    for (name, extra) in [("paper-fdi", &[][..]), ("paper-delay", &["--window", "8"][..])] {
+        let (sim, out) = (format!("{name}-sim"), format!("{name}-hosts"));
+        assert!(w.run(&["-q", "sim", name, "--out", &sim]).status.success());
+        let mut args = vec!["-q", "run", name, "--hosts", "hosts.toml", "--keys", "ca/main", "--out", &out];
+        args.extend_from_slice(extra);
+        let o = hosts.run(&w, "main", &args);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let (got, want) =
+            (read(&w.path(&format!("{out}/trajectory.csv"))), read(&w.path(&format!("{sim}/trajectory.csv"))));
+        assert!(got == want, "{name} across hosts: the trajectory changed");
+        hosts.assert_clean(&[&edge, &cloud]);
+    }
 
     // Live: `ctl ls` and `ctl status` say where members run; a follower that
     // joins goes where `--host` says (or the globs), and the record replays.

@@ -217,6 +217,40 @@ fn chaos_keeps_every_step_and_every_bit() {
     }
 }
 
+/// Guards the adversary's tape across real kills (DESIGN.md §10): under
+/// chaos, in processes, the adversary is killed mid-replay and mid-delay
+/// (each seen in the events), started again from its state, and the
+/// trajectory is byte-identical to the sim's, in strict lockstep and with a window.
+#[test]
+fn chaos_kills_of_the_adversary_mid_attack_keep_every_bit() {
+    let _g = serial();
+    let w = Work::new();
+    // (scenario, the attack's steps, chaos, extra)
+    let cases: &[(&str, std::ops::Range<u64>, &str, &[&str])] =
+        &[("paper-replay", 100..700, "7:3", &[]), ("paper-delay", 300..850, "9:4", &["--window", "8"])];
+    for (name, attacked, chaos, extra) in cases {
+        let sim = format!("{name}-sim");
+        assert!(w.run(&["sim", name, "--out", &sim, "-q"]).status.success());
+        let out = format!("{name}-chaos");
+        let mut args = vec!["run", name, "--out", &out, "--chaos", chaos, "-q"];
+        args.extend_from_slice(extra);
+        let o = w.run(&args);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let ev = events(&w, &out);
+        let mid_attack = ev
+            .iter()
+            .filter(|e| e["event"] == "killed" && e["member"] == "attacker")
+            .filter(|e| attacked.contains(&e["step"].as_u64().unwrap()))
+            .count();
+        assert!(mid_attack > 0, "{name}: chaos {chaos} never killed the adversary during its attack");
+        assert!(
+            read(&w.path(&format!("{out}/trajectory.csv"))) == read(&w.path(&format!("{sim}/trajectory.csv"))),
+            "{name}: chaos changed the trajectory"
+        );
+        assert_clean(&w, &run_id(&w, &out));
+    }
+}
+
 /// Guards `replay`'s refusals: a folder that is not a run, and writing over the original.
 #[test]
 fn replay_refuses_what_is_not_a_run() {

@@ -39,6 +39,15 @@ fn run_equals_sim_for_every_shipped_scenario() {
         ("paper-link-dos", &[]),
         ("paper-link-dos", &["--set", "attack.dos.rule=use-received", "--window", "8"]),
         ("paper-link-dos", &["--set", "twin_layer=false"]),
+        // Attacks on links and the multiplicative actuation attack (DESIGN.md §10).
+        ("paper-fdi", &[]),
+        ("paper-fdi", &["--window", "8"]),
+        ("paper-replay", &[]),
+        ("paper-replay", &["--window", "8"]),
+        ("paper-delay", &[]),
+        ("paper-delay", &["--window", "8"]),
+        ("paper-loss", &[]),
+        ("paper-loss", &["--window", "8"]),
     ];
     for (i, (name, extra)) in cases.iter().enumerate() {
         let (run, sim) = (format!("run{i}"), format!("sim{i}"));

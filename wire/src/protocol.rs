@@ -267,6 +267,19 @@ impl Protocol {
         flows
     }
 
+    /// The longest message from `from` to `to`, in f64 values, in a run
+    /// whose messages are up to `max_len` long: room for the adversary's
+    /// state too between it and the clock (its dones and restores), whose
+    /// tape a live attack may grow up to `tamper::MAX_TAPE` values. Only
+    /// those two ports pay for it.
+    pub fn room(from: Option<Member>, to: Member, max_len: usize) -> usize {
+        let state = |a: Member, b: Member| a.role == Role::Attacker && b == Member::ORCHESTRATOR;
+        match from {
+            Some(from) if state(from, to) || state(to, from) => max_len + twinlayer_core::tamper::MAX_TAPE,
+            _ => max_len,
+        }
+    }
+
     /// Whom `me` sends to in a step of a run of the followers `ids`: the
     /// receivers of its flows — its own follower's twin or agent where a
     /// flow runs within a follower, every follower's from the leader and
@@ -490,6 +503,20 @@ mod tests {
         let single = Protocol::strict(false);
         assert_eq!(single.receivers(Member::ATTACKER, &ids), [o, Member::agent(1), Member::agent(2)]);
         assert_eq!(single.receivers(Member::agent(1), &ids), [o, Member::ATTACKER]);
+    }
+
+    /// Guards the room for the adversary's state: only between it and the
+    /// clock, both ways, are messages longer than the run's.
+    #[test]
+    fn only_the_adversary_and_the_clock_have_room_for_its_tape() {
+        let (a, o) = (Member::ATTACKER, Member::ORCHESTRATOR);
+        let big = 30 + twinlayer_core::tamper::MAX_TAPE;
+        assert_eq!(Protocol::room(Some(a), o, 30), big);
+        assert_eq!(Protocol::room(Some(o), a, 30), big);
+        for (from, to) in [(Some(a), Member::twin(1)), (Some(Member::twin(1)), o), (Some(o), Member::LEADER), (None, o)]
+        {
+            assert_eq!(Protocol::room(from, to, 30), 30, "{from:?} -> {to}");
+        }
     }
 
     /// Guards the grant rule: strict lockstep grants every step; W = 8

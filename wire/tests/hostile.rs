@@ -5,7 +5,7 @@
 //! and a refused scenario names its file and line.
 
 use twinlayer_core::attacker::Link;
-use twinlayer_core::live::{Change, NewFollower};
+use twinlayer_core::live::{Change, LinkTamper, NewFollower};
 use twinlayer_core::scenario::{self, Overrides};
 use twinlayer_core::sim::Sim;
 use twinlayer_wire::control::codec::{decode_command, encode_command};
@@ -88,7 +88,7 @@ fn mutate(text: &str, d: &mut Draw) -> String {
         return String::new();
     }
     let i = d.below(out.len());
-    match d.below(8) {
+    match d.below(10) {
         // A value replaced.
         0 | 1 => {
             if let Some((key, _)) = out[i].split_once('=') {
@@ -108,7 +108,7 @@ fn mutate(text: &str, d: &mut Draw) -> String {
         }
         5 => {
             let model = nasty_model(d);
-            let key = *d.pick(&["plant", "twin", "signal", "y0"]);
+            let key = *d.pick(&["plant", "twin", "signal", "y0", "value", "gain", "steps"]);
             if let Some(line) = out.iter_mut().find(|l| l.trim_start().starts_with(key)) {
                 *line = format!("{key} = \"{model}\"");
             }
@@ -117,6 +117,32 @@ fn mutate(text: &str, d: &mut Draw) -> String {
             let cut = d.below(text.len());
             let cut = (0..=cut).rev().find(|&c| text.is_char_boundary(c)).unwrap_or(0);
             return text[..cut].to_owned();
+        }
+        // The attacks' steps moved to the first few, so that the sim below
+        // runs them (those shipped start after step 200).
+        8 => {
+            let soon = 1 + d.below(4);
+            for line in &mut out {
+                let key = line.split('=').next().unwrap_or("").trim().to_owned();
+                match key.as_str() {
+                    "from" => *line = format!("from = {}", soon + 2),
+                    "until" => *line = format!("until = {}", soon + 3 + d.below(10)),
+                    "record" => *line = format!("record = [1, {}]", 1 + d.below(3)),
+                    _ => {}
+                }
+            }
+        }
+        // An attack's own field given a hostile value.
+        9 => {
+            let key = *d.pick(&["links", "record", "p", "loop", "steps", "value", "gain", "from", "until"]);
+            let value = *d.pick(
+                &[VALUES, &["[\"0->1\", \"0->1\"]", "[\"9->1\"]", "[\"1->0\"]", "[5, 1]", "[0, 0]", "\"1e9\""]]
+                    .concat(),
+            );
+            match out.iter_mut().filter(|l| l.trim_start().starts_with(key)).nth(d.below(3)) {
+                Some(line) => *line = format!("{key} = {value}"),
+                None => out.insert(i, format!("{key} = {value}")),
+            }
         }
         _ => {
             let key = *d.pick(&["steps", "seed", "transient", "[topology]\nn", "bogus"]);
@@ -175,12 +201,34 @@ fn ten_thousand_drawn_live_changes() {
     let (mut taken, mut refused) = (0, 0);
     for _ in 0..10_000 {
         let id = *d.pick(&[0u32, 1, 2, 4, 5, 7, u32::MAX]);
-        let change = match d.below(6) {
+        let links = |d: &mut Draw| -> Vec<Link> {
+            (0..d.below(4)).map(|_| Link { from: d.below(6) as u32, to: d.below(6) as u32 }).collect()
+        };
+        let steps = [None, Some(0), Some(1), Some(u64::MAX)][d.below(4)];
+        let change = match d.below(8) {
             0 => {
-                let links = (d.below(2) == 0).then(|| {
-                    (0..d.below(4)).map(|_| Link { from: d.below(6) as u32, to: d.below(6) as u32 }).collect()
-                });
-                Change::DosStart { links, steps: [None, Some(0), Some(1), Some(u64::MAX)][d.below(4)] }
+                let links = (d.below(2) == 0).then(|| links(&mut d));
+                Change::DosStart { links, steps }
+            }
+            6 => {
+                let attack = match d.below(4) {
+                    0 => LinkTamper::Fdi { value: nasty_model(&mut d).replace(['u', 'y'], "v") },
+                    1 => LinkTamper::Replay {
+                        record: [*d.pick(&[0, 1, 5, 400, u64::MAX]), *d.pick(&[0, 2, 300, 2000, u64::MAX])],
+                        looped: d.below(2) == 0,
+                    },
+                    2 => LinkTamper::Delay {
+                        steps: d.pick(&[VALUES, &["t", "k", "1000", "1001", "t/2"]].concat()).to_string(),
+                    },
+                    _ => LinkTamper::Loss { p: number(&mut d) },
+                };
+                Change::Attack { attack, links: links(&mut d), steps }
+            }
+            7 => {
+                let kind =
+                    (d.below(2) == 0).then(|| d.pick(&["fdi", "replay", "delay", "loss", "dos", ""]).to_string());
+                let links = (d.below(2) == 0).then(|| links(&mut d));
+                Change::AttackStop { kind, links }
             }
             1 => Change::DosStop,
             2 => Change::AaSet { follower: id, signal: nasty_model(&mut d).replace(['u', 'y'], "k") },
@@ -204,6 +252,16 @@ fn ten_thousand_drawn_live_changes() {
             Ok(applied) => {
                 taken += 1;
                 let _ = applied.scenario.resolved_toml();
+                // What an attack on links makes of the run, from its first step.
+                if matches!(change, Change::Attack { .. })
+                    && let Ok(mut sim) = Sim::new(&applied.scenario)
+                {
+                    for _ in 0..30 {
+                        if sim.step().is_err() {
+                            break;
+                        }
+                    }
+                }
             }
             Err(_) => refused += 1,
         }

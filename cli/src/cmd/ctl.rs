@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use clap::{Args, Subcommand};
 use twinlayer_control::ControlClient;
-use twinlayer_core::live::{Change, NewFollower};
+use twinlayer_core::attacker::Link;
+use twinlayer_core::live::{Change, LinkTamper, NewFollower};
 use twinlayer_ipc::registry::{RunInfo, alive, running};
 use twinlayer_ipc::{RunBus, RunNode};
 use twinlayer_wire::control::codec::{decode_reply, encode_command};
@@ -93,6 +94,14 @@ pub enum CtlAction {
         #[command(subcommand)]
         action: AaAction,
     },
+    /// Attacks on links beyond the paper — false data, replay, delay,
+    /// random loss — from the next step not yet granted, e.g.
+    /// `ctl attack fdi --links 0->1 --value 'v + 0.3' --for 200`.
+    Attack {
+        /// Which attack, or stop.
+        #[command(subcommand)]
+        action: AttackAction,
+    },
     /// Add a member to the running system, from the next step not yet granted.
     Add {
         /// What to add.
@@ -167,6 +176,106 @@ pub enum DosAction {
     },
     /// Stop every DoS on at the next step (scheduled ones later stay).
     Stop,
+}
+
+/// The links and the length of a `ctl attack`.
+#[derive(Debug, Clone, Args)]
+pub struct AttackOn {
+    /// The links, as J->I (follower I hears J; 0 is the leader), comma-separated; quote them in a shell.
+    #[arg(long, value_delimiter = ',', value_parser = str::parse::<Link>, required = true)]
+    links: Vec<Link>,
+    /// For N steps (default: to the end of the run).
+    #[arg(long = "for", value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    lasting: Option<u64>,
+}
+
+/// `ctl attack`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum AttackAction {
+    /// False data: the links carry VALUE instead, an expression in `v` (the
+    /// true value), `k` and `t` (steps since it began): 'v + 0.3', '1.5*v'.
+    Fdi {
+        /// The links and how long.
+        #[command(flatten)]
+        on: AttackOn,
+        /// a(k, t, v).
+        #[arg(long)]
+        value: String,
+    },
+    /// Replay: the links carry again what they carried over FROM:UNTIL
+    /// (steps before now), once, or over and over with --loop.
+    Replay {
+        /// The links and how long.
+        #[command(flatten)]
+        on: AttackOn,
+        /// The recorded steps FROM:UNTIL.
+        #[arg(long, value_parser = parse_record)]
+        record: [u64; 2],
+        /// Play the recording over and over.
+        #[arg(long = "loop")]
+        looped: bool,
+    },
+    /// Delay: the links' values arrive STEPS late: a whole number, or an
+    /// expression in `k`, `t` whose value is one ('2 + 3*step(t - 50)').
+    Delay {
+        /// The links and how long.
+        #[command(flatten)]
+        on: AttackOn,
+        /// d(k, t), 0 to 1000.
+        #[arg(long)]
+        steps: String,
+    },
+    /// Random loss: each message of the links dropped with probability P
+    /// (drawn from the seed, link and step: the same in a replay).
+    Loss {
+        /// The links and how long.
+        #[command(flatten)]
+        on: AttackOn,
+        /// The probability, 0 to 1.
+        #[arg(long, value_parser = parse_probability)]
+        p: f64,
+    },
+    /// End the attacks on links on now: every one, of one kind, or on the links given.
+    Stop {
+        /// Only attacks of this kind.
+        #[arg(long, value_parser = ["fdi", "replay", "delay", "loss"])]
+        kind: Option<String>,
+        /// Only on these links, comma-separated.
+        #[arg(long, value_delimiter = ',', value_parser = str::parse::<Link>)]
+        links: Vec<Link>,
+    },
+}
+
+fn parse_record(s: &str) -> Result<[u64; 2], BadValue> {
+    let bad = || BadValue::Record(s.to_owned());
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    match (a.trim().parse::<u64>(), b.trim().parse::<u64>()) {
+        (Ok(a), Ok(b)) if 1 <= a && a < b => Ok([a, b]),
+        _ => Err(bad()),
+    }
+}
+
+fn parse_probability(s: &str) -> Result<f64, BadValue> {
+    match s.parse::<f64>() {
+        Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
+        _ => Err(BadValue::Probability(s.to_owned())),
+    }
+}
+
+impl AttackAction {
+    /// The change it asks for.
+    fn change(&self) -> Change {
+        let attack = |attack, on: &AttackOn| Change::Attack { attack, links: on.links.clone(), steps: on.lasting };
+        match self {
+            Self::Fdi { on, value } => attack(LinkTamper::Fdi { value: value.clone() }, on),
+            Self::Replay { on, record, looped } => attack(LinkTamper::Replay { record: *record, looped: *looped }, on),
+            Self::Delay { on, steps } => attack(LinkTamper::Delay { steps: steps.clone() }, on),
+            Self::Loss { on, p } => attack(LinkTamper::Loss { p: *p }, on),
+            Self::Stop { kind, links } => {
+                Change::AttackStop { kind: kind.clone(), links: (!links.is_empty()).then(|| links.clone()) }
+            }
+        }
+    }
 }
 
 /// `ctl aa`.
@@ -336,6 +445,7 @@ fn command(action: &CtlAction) -> Result<Command, Invalid> {
             Command::Change(Change::AaSet { follower: *id, signal: expr.clone() })
         }
         CtlAction::Aa { action: AaAction::Clear { id } } => Command::Change(Change::AaClear { follower: *id }),
+        CtlAction::Attack { action } => Command::Change(action.change()),
         CtlAction::Add { what: AddWhat::Follower(a) } => Command::Change(Change::AddFollower(NewFollower {
             id: a.id,
             plant: a.plant.clone(),
@@ -396,4 +506,109 @@ pub fn render_status(s: &Status) -> String {
         let _ = writeln!(out, "\nlast events\n  {}", s.events.join("\n  "));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::{CommandFactory, Parser};
+
+    use super::*;
+    use crate::cli::{Cli, Command as Cmd};
+
+    /// Guards the command line's definition as clap checks it (two options
+    /// of one id once made `ctl attack delay` unusable).
+    #[test]
+    fn the_command_line_is_well_formed() {
+        Cli::command().debug_assert();
+    }
+
+    /// The change `twinlayer ctl ARGS` asks for.
+    fn change(args: &[&str]) -> Change {
+        let cli =
+            Cli::try_parse_from([&["twinlayer", "ctl"], args].concat()).unwrap_or_else(|e| panic!("{args:?}: {e}"));
+        match cli.command {
+            Some(Cmd::Ctl(CtlArgs { action: CtlAction::Attack { action }, .. })) => action.change(),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// Guards each `ctl attack` form: what it parses to, and that its
+    /// change reads back from its own words (events.jsonl shows them).
+    #[test]
+    fn ctl_attack_forms_parse_to_their_changes() {
+        let l = |s: &str| s.parse::<Link>().unwrap();
+        let cases = [
+            (
+                &["attack", "fdi", "--links", "0->1,3->2", "--value", "v + 0.3", "--for", "20"][..],
+                Change::Attack {
+                    attack: LinkTamper::Fdi { value: "v + 0.3".into() },
+                    links: vec![l("0->1"), l("3->2")],
+                    steps: Some(20),
+                },
+            ),
+            (
+                &["attack", "replay", "--links", "0->1", "--record", "100:200", "--loop"],
+                Change::Attack {
+                    attack: LinkTamper::Replay { record: [100, 200], looped: true },
+                    links: vec![l("0->1")],
+                    steps: None,
+                },
+            ),
+            (
+                &["attack", "delay", "--links", "4->1", "--steps", "3", "--for", "100"],
+                Change::Attack {
+                    attack: LinkTamper::Delay { steps: "3".into() },
+                    links: vec![l("4->1")],
+                    steps: Some(100),
+                },
+            ),
+            (
+                &["attack", "loss", "--links", "4->1", "--p", "0.25"],
+                Change::Attack { attack: LinkTamper::Loss { p: 0.25 }, links: vec![l("4->1")], steps: None },
+            ),
+            (
+                &["attack", "stop", "--kind", "delay", "--links", "4->1"],
+                Change::AttackStop { kind: Some("delay".into()), links: Some(vec![l("4->1")]) },
+            ),
+            (&["attack", "stop"], Change::AttackStop { kind: None, links: None }),
+        ];
+        for (args, want) in cases {
+            assert_eq!(change(args), want, "{args:?}");
+            let words = want.to_string();
+            let again: Vec<String> = shell_words(&words);
+            let again: Vec<&str> = again.iter().map(String::as_str).collect();
+            assert_eq!(change(&again), want, "{words}");
+        }
+        for bad in [
+            &["attack", "replay", "--links", "0->1", "--record", "200:100"][..],
+            &["attack", "loss", "--links", "0->1", "--p", "1.5"],
+            &["attack", "fdi", "--value", "v"],
+            &["attack", "stop", "--kind", "dos"],
+        ] {
+            assert!(Cli::try_parse_from([&["twinlayer", "ctl"], bad].concat()).is_err(), "{bad:?} was taken");
+        }
+    }
+
+    /// Splits a change's words as a shell would, for the quoting its
+    /// `Display` uses (single quotes).
+    fn shell_words(s: &str) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut word = String::new();
+        let mut quoted = false;
+        for c in s.chars() {
+            match c {
+                '\'' => quoted = !quoted,
+                ' ' if !quoted => {
+                    if !word.is_empty() {
+                        out.push(std::mem::take(&mut word));
+                    }
+                }
+                c => word.push(c),
+            }
+        }
+        if !word.is_empty() {
+            out.push(word);
+        }
+        out
+    }
 }
