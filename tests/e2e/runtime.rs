@@ -842,3 +842,83 @@ fn every_placement_keeps_the_trajectory() {
     assert!(stderr(&o).contains("CPU 1000 is not one this process may run on"), "{}", stderr(&o));
     assert!(!w.path("refused").exists());
 }
+
+/// What twin 1 of a scenario's run was delivered, by step, as read by a spy
+/// subscribed to its iceoryx2 inbox while the run goes (up to step `last`).
+fn deliveries_to_twin_1(w: &Work, name: &str, last: u64) -> std::collections::BTreeMap<u64, Vec<Option<f64>>> {
+    use twinlayer_wire::msg::{Header, Kind, Member};
+    use twinlayer_wire::payload::{Delivery, Payload};
+    let out = format!("{name}-run");
+    let run = start(w, &["-q", "run", name, "--rate", "300", "--out", &out], &[]);
+    wait_until_stepping(w, &out);
+    let bus = bus(w, &run_id(w, &out));
+    let node = bus.named_node("spy").unwrap();
+    let spy = twinlayer_ipc::Own::open(&node, Member::twin(1)).unwrap();
+    let mut seen = std::collections::BTreeMap::new();
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    while !seen.contains_key(&last) && std::time::Instant::now() < until {
+        // What is published to twin 1 rings the bell while a spy stands in.
+        let _ = spy.listener.timed_wait(|_| {}, Duration::from_millis(100));
+        while let Ok(Some(sample)) = spy.subscriber.receive() {
+            if let Ok(m) = Header::from(*sample.user_header()).message(sample.payload())
+                && m.kind == Kind::Delivery
+            {
+                seen.entry(m.k).or_insert_with(|| Delivery::decode(&m.payload).expect("a delivery").links);
+            }
+        }
+    }
+    drop(spy);
+    let o = run.wait();
+    assert!(o.status.success(), "{name}: {}", stderr(&o));
+    seen
+}
+
+/// Guards that each attack on links happens on the wire between real
+/// processes: what twin 1 (hearing twin 4, then the leader) was delivered
+/// by the adversary's process, read off its iceoryx2 inbox by a spy,
+/// differs from what the sim says was sent — y₀ and ỹ₄ — by exactly the
+/// attack over its steps, and equals it before and after (no DoS after 208).
+#[test]
+fn the_adversary_process_publishes_the_attacked_values() {
+    let _g = serial();
+    let w = Work::new();
+    // (scenario, steps to see through, what twin 1 should get at k from y0 and ỹ₄ by step)
+    type Want = fn(u64, &dyn Fn(u64) -> f64, &dyn Fn(u64) -> f64) -> [Option<f64>; 2];
+    let cases: [(&str, u64, Want); 4] = [
+        ("paper-fdi", 510, |k, y0, yt4| {
+            [Some(yt4(k)), Some(if (300..500).contains(&k) { y0(k) + 0.3 } else { y0(k) })]
+        }),
+        ("paper-replay", 710, |k, y0, yt4| {
+            [Some(yt4(k)), Some(y0(if (400..700).contains(&k) { 100 + (k - 400) % 100 } else { k }))]
+        }),
+        ("paper-delay", 610, |k, y0, yt4| [Some(yt4(if (300..600).contains(&k) { k - 3 } else { k })), Some(y0(k))]),
+        ("paper-loss", 760, |k, y0, yt4| {
+            let lost = |from| (250..750).contains(&k) && twinlayer_core::rng::link_draw(1, from, 1, k) < 0.3;
+            [(!lost(4)).then(|| yt4(k)), (!lost(0)).then(|| y0(k))]
+        }),
+    ];
+    for (name, last, want) in cases {
+        let sim = format!("{name}-sim");
+        assert!(w.run(&["-q", "sim", name, "--out", &sim]).status.success());
+        // y₀(k) and ỹ₄(k) by step, as the leader and twin 4 sent them.
+        let rows: Vec<Vec<String>> = read(&w.path(&format!("{sim}/trajectory.csv")))
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(str::to_owned).collect())
+            .collect();
+        let column = |id: &str, col: usize| -> std::collections::BTreeMap<u64, f64> {
+            rows.iter().filter(|f| f[1] == id).map(|f| (f[0].parse().unwrap(), f[col].parse().unwrap())).collect()
+        };
+        let (y0, yt4) = (column("1", 2), column("4", 4));
+        let seen = deliveries_to_twin_1(&w, name, last);
+        for k in [250, 299, 300, 400, 499, 500, 599, 600, 699, 700, 749, 750] {
+            if k <= last {
+                assert!(seen.contains_key(&k), "{name}: the spy saw no delivery of step {k}");
+            }
+        }
+        for (k, links) in seen.iter().filter(|(k, _)| **k > 208) {
+            let got: [Option<f64>; 2] = [links[0], links[1]];
+            assert_eq!(got, want(*k, &|s| y0[&s], &|s| yt4[&s]), "{name}, step {k}: what twin 1 got");
+        }
+    }
+}
