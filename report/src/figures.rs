@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use twinlayer_core::metrics;
 use twinlayer_core::record::{Event, EventKind, Row};
@@ -201,6 +202,8 @@ struct Record<'a> {
     y0: Vec<(f64, f64)>,
     by_id: BTreeMap<FollowerId, Vec<&'a Row>>,
     dos: Vec<(u64, u64)>,
+    /// Steps [on, off) an attack on links acts (false data, replay, delay, loss).
+    linked: Vec<(u64, u64)>,
     marks: Vec<(u64, String)>,
     twin_layer: bool,
     /// Font sizes relative to the default.
@@ -244,6 +247,7 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
     if let (Some(s), Some(&last)) = (on, ks.last()) {
         dos.push((s, last + 1));
     }
+    let linked = attack_spans(events, from, ks.last().map_or(from, |&l| l + 1));
     let marks = events
         .iter()
         .filter(|e| e.step >= from && e.step <= to)
@@ -263,7 +267,49 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
     let twin_layer = shown.first().is_some_and(|r| r.twin.is_some());
     let font = opts.font_size.map_or(1.0, |f| f / 16.0);
     let attacked = by_id.iter().filter(|(_, rows)| rows.iter().any(|r| r.chi != 0.0)).map(|(id, _)| *id).collect();
-    Record { ks, y0, by_id, dos, marks, twin_layer, font, attacked }
+    Record { ks, y0, by_id, dos, linked, marks, twin_layer, font, attacked }
+}
+
+/// The steps [on, off) within [from, end) that an attack on links acts, from
+/// its start and stop events (one not stopped acts to `end`).
+fn attack_spans(events: &[Event], from: u64, end: u64) -> Vec<(u64, u64)> {
+    let mut open: Vec<(&str, u64)> = Vec::new();
+    let mut spans = Vec::new();
+    for e in events {
+        match &e.kind {
+            EventKind::AttackStart { attack } => open.push((attack, e.step)),
+            EventKind::AttackStop { attack } => {
+                if let Some(i) = open.iter().position(|(a, _)| a == attack) {
+                    spans.push((open.remove(i).1, e.step));
+                }
+            }
+            _ => {}
+        }
+    }
+    spans.extend(open.into_iter().map(|(_, on)| (on, end)));
+    spans.into_iter().map(|(on, off)| (on.max(from), off.min(end))).filter(|(on, off)| on < off).collect()
+}
+
+/// Shades the steps of `spans` across the chart, with one legend entry.
+fn shade<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    spans: &[(u64, u64)],
+    (y0, y1, x1): (f64, f64, f64),
+    color: RGBAColor,
+    label: &str,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    for &(on, off) in spans {
+        let r = Rectangle::new([(on as f64, y0), ((off as f64).min(x1), y1)], color.filled());
+        chart.draw_series(std::iter::once(r))?;
+    }
+    if !spans.is_empty() {
+        let x0 = spans[0].0 as f64;
+        chart
+            .draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0, y0)], color.filled())))?
+            .label(label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], color.filled()));
+    }
+    Ok(())
 }
 
 /// `fdi on 0->1: v + 0.3` as `fdi 0->1`.
@@ -506,18 +552,9 @@ fn draw_panel<DB: DrawingBackend>(
         .axis_desc_style(("sans-serif", 18.0 * rec.font))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()?;
-    let shade = RGBColor(200, 200, 200).mix(0.45);
-    for &(on, off) in &rec.dos {
-        let r = Rectangle::new([(on as f64, y0), ((off as f64).min(x1), y1)], shade.filled());
-        chart.draw_series(std::iter::once(r))?;
-    }
-    if !rec.dos.is_empty() {
-        // A legend entry for the shading.
-        chart
-            .draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0, y0)], shade.filled())))?
-            .label("DoS (some link cut)")
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], shade.filled()));
-    }
+    let grey = RGBColor(200, 200, 200).mix(0.45);
+    shade(&mut chart, &rec.dos, (y0, y1, x1), grey, "nothing on some link (DoS, loss, delay)")?;
+    shade(&mut chart, &rec.linked, (y0, y1, x1), RGBColor(255, 160, 60).mix(0.18), "attack on links")?;
     if let Some((label, env)) = &p.envelope {
         let mut outline: Vec<(f64, f64)> = env.iter().map(|&(k, lo, _)| (k, near(lo))).collect();
         outline.extend(env.iter().rev().map(|&(k, _, hi)| (k, near(hi))));
@@ -713,6 +750,25 @@ fn attack_panel(rec: &Record<'_>, all: &[Row]) -> Panel {
 
 #[cfg(test)]
 mod tests {
+    use twinlayer_core::record::{Event, EventKind};
+
+    /// Guards the shading of attacks on links: each start paired with its
+    /// stop, one never stopped shaded to the end, all clipped to the steps shown.
+    #[test]
+    fn attack_spans_pair_starts_with_stops() {
+        let ev = |step, start: bool, attack: &str| Event {
+            step,
+            kind: if start {
+                EventKind::AttackStart { attack: attack.into() }
+            } else {
+                EventKind::AttackStop { attack: attack.into() }
+            },
+        };
+        let events = [ev(10, true, "a"), ev(20, true, "b"), ev(30, false, "a"), ev(50, true, "a")];
+        assert_eq!(super::attack_spans(&events, 0, 100), [(10, 30), (20, 100), (50, 100)]);
+        assert_eq!(super::attack_spans(&events, 25, 60), [(25, 30), (25, 60), (50, 60)]);
+    }
+
     use super::*;
 
     fn paper_record() -> (Vec<Row>, Vec<Event>) {
@@ -741,7 +797,7 @@ mod tests {
             "leader y₀",
             "follower 1",
             "follower 4",
-            "DoS (some link cut)",
+            "nothing on some link (DoS, loss, delay)",
             "step k",
             "kill agent-2",
         ] {
