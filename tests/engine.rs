@@ -502,12 +502,12 @@ fn session(ctl: &ControlHandle, kill: Member) -> Vec<u64> {
     assert!(matches!(call(Command::Step { steps: 0 }), Err(Refusal::OutOfRange(_))));
     assert!(matches!(call(Command::Kill { member: "twin-9".into() }), Err(Refusal::NoSuchMember { .. })));
     assert!(matches!(
-        call(Command::Change(Change::AaSet { follower: 1, signal: "k*z".into() })),
+        call(Command::Change(Change::AaSet { follower: 1, signal: "k*z".into(), gain: None })),
         Err(Refusal::Change(_))
     ));
     for c in [
         Command::Change(Change::DosStart { links: None, steps: Some(60) }),
-        Command::Change(Change::AaSet { follower: 2, signal: "0.02*k + 0.2*sin(t/50)".into() }),
+        Command::Change(Change::AaSet { follower: 2, signal: "0.02*k + 0.2*sin(t/50)".into(), gain: None }),
         joiner(5),
         Command::Kill { member: kill.to_string() },
         Command::Step { steps: 40 },
@@ -523,7 +523,7 @@ fn session(ctl: &ControlHandle, kill: Member) -> Vec<u64> {
         }
     }
     steps.push(accepted(call(Command::Change(Change::AaClear { follower: 2 }))));
-    steps.push(accepted(call(Command::Change(Change::AaSet { follower: 3, signal: "-0.01*k".into() }))));
+    steps.push(accepted(call(Command::Change(Change::AaSet { follower: 3, signal: "-0.01*k".into(), gain: None }))));
     steps.push(accepted(call(Command::Resume)));
     steps
 }
@@ -567,7 +567,8 @@ fn until_paused(call: &dyn Fn(Command) -> Reply) {
 }
 
 /// A session of live attacks on links: at step ~300, a looped replay of
-/// what the leader sent over [100, 200), a delay and false data; 40 steps
+/// what the leader sent over [100, 200), a delay, false data and a
+/// multiplicative actuation attack; 40 steps
 /// on, the replay stopped, the false data stopped on one of its links, a
 /// kill of the adversary mid-delay; refusals of what does not fit.
 fn attack_session(ctl: &ControlHandle) -> Vec<u64> {
@@ -588,6 +589,7 @@ fn attack_session(ctl: &ControlHandle) -> Vec<u64> {
         attack(replay(100), &[link(0, 1), link(0, 3)], None),
         attack(LinkTamper::Delay { steps: "3".into() }, &[link(4, 1), link(1, 2)], Some(200)),
         attack(LinkTamper::Fdi { value: "v + 0.2".into() }, &[link(3, 2), link(2, 3)], None),
+        Command::Change(Change::AaSet { follower: 2, signal: "0.02*k".into(), gain: Some("0.001*t".into()) }),
         Command::Step { steps: 40 },
     ] {
         steps.push(accepted(call(c)));
@@ -623,7 +625,7 @@ fn live_attacks_on_links_replay_exactly() {
         let steps = driver.join().expect("the session ran");
         assert_eq!(got.ending, Ending::Completed, "W={window}");
         let plan = plan(&got.out);
-        assert_eq!(plan.len(), 5, "W={window}: {plan:?}");
+        assert_eq!(plan.len(), 6, "W={window}: {plan:?}");
         for (at, _) in &plan {
             assert!(steps.contains(at), "W={window}: a change at {at}, replies {steps:?}");
         }

@@ -39,12 +39,16 @@ pub enum Change {
     /// Every DoS on at the step ends there (scheduled later ones stay).
     DosStop,
     /// From the step on, χ of `follower` is `signal` (in `k` and `t`, the
-    /// steps since the change).
+    /// steps since the change), and θ is `gain` when given: ū = (1 + θ)·u + χ.
     AaSet {
         /// The attacked follower.
         follower: FollowerId,
         /// χ(k, t).
         signal: String,
+        /// θ(k, t), the multiplicative part (beyond the paper); absent in
+        /// records written before it existed.
+        #[serde(default)]
+        gain: Option<String>,
     },
     /// From the step on, no actuation attack on `follower`.
     AaClear {
@@ -159,7 +163,13 @@ impl std::fmt::Display for Change {
                 Ok(())
             }
             Self::DosStop => write!(f, "dos stop"),
-            Self::AaSet { follower, signal } => write!(f, "aa set {follower} '{signal}'"),
+            Self::AaSet { follower, signal, gain } => {
+                write!(f, "aa set {follower} '{signal}'")?;
+                if let Some(gain) = gain {
+                    write!(f, " --gain '{gain}'")?;
+                }
+                Ok(())
+            }
             Self::AaClear { follower } => write!(f, "aa clear {follower}"),
             Self::Attack { attack, links, steps } => {
                 write!(f, "attack {} --links {}", attack.kind(), join_links(links))?;
@@ -239,7 +249,9 @@ impl Change {
         let effect = match self {
             Self::DosStart { links, steps } => dos_start(s, &mut file, k0, links.as_deref(), *steps, &mut warnings)?,
             Self::DosStop => dos_stop(&mut file, k0)?,
-            Self::AaSet { follower, signal } => aa_set(s, &mut file, k0, *follower, signal, &mut warnings)?,
+            Self::AaSet { follower, signal, gain } => {
+                aa_set(s, &mut file, k0, *follower, signal, gain.as_deref(), &mut warnings)?
+            }
             Self::AaClear { follower } => aa_clear(s, &mut file, k0, *follower)?,
             Self::Attack { attack, links, steps } => {
                 warnings.push(match attack {
@@ -467,10 +479,17 @@ fn aa_set(
     k0: u64,
     id: FollowerId,
     signal: &str,
+    gain: Option<&str>,
     warnings: &mut Vec<String>,
 ) -> Result<String, Refused> {
     let i = follower_index(s, id)?;
     let expr = Expr::parse(signal, SIGNAL_VARS).map_err(|e| Refused(format!("in `{signal}`: {e}")))?;
+    if let Some(g) = gain {
+        Expr::parse(g, SIGNAL_VARS).map_err(|e| Refused(format!("in the gain `{g}`: {e}")))?;
+        warnings.push(format!(
+            "θ_{id} = {g}: a multiplicative attack (beyond the paper) is covered by Assumption 6 only while |Δ(θu + χ)| < d̄"
+        ));
+    }
     // A χ the adversary would break down on at some step of the run (not a
     // number, or beyond the divergence bound) is refused: it would only
     // end the run there (`1/0` and `2e6` were once taken, with a warning).
@@ -492,7 +511,7 @@ fn aa_set(
     file.attack.actuation.push(ActuationFile {
         follower: i64::from(id),
         signal: signal.to_owned(),
-        gain: None,
+        gain: gain.map(str::to_owned),
         from: Some(k0 as i64),
         until: None,
     });
@@ -892,6 +911,18 @@ mod tests {
     use crate::scenario::embedded;
     use crate::sim::{simulate, simulate_with};
 
+    /// Guards reading records written before `aa set --gain` existed: an
+    /// `aa-set` without a gain is one without a multiplicative attack.
+    #[test]
+    fn an_old_aa_set_reads_without_a_gain() {
+        let c: Change = serde_json::from_str(r#"{"aa-set":{"follower":1,"signal":"0.01*k"}}"#).unwrap();
+        assert_eq!(c, Change::AaSet { follower: 1, signal: "0.01*k".into(), gain: None });
+        let with = Change::AaSet { follower: 1, signal: "0.01*k".into(), gain: Some("0.1".into()) };
+        let a = with.apply(&paper(), 400).unwrap();
+        assert_eq!(a.scenario.attack.ubar(0, 450, 2.0, 0.5), (1.0 + 0.1) * 2.0 + 0.5);
+        assert_eq!(a.scenario.attack.ubar(0, 399, 2.0, 0.5), 2.0 + 0.5);
+    }
+
     fn paper() -> Scenario {
         let e = embedded("paper").unwrap();
         load(e.name, e.text, &Overrides::default()).unwrap()
@@ -910,7 +941,7 @@ mod tests {
         for change in [
             Change::DosStart { links: None, steps: Some(15) },
             Change::DosStart { links: Some(vec!["0->1".parse().unwrap(), "3->2".parse().unwrap()]), steps: None },
-            Change::AaSet { follower: 2, signal: "0.02*t".into() },
+            Change::AaSet { follower: 2, signal: "0.02*t".into(), gain: None },
             Change::AaClear { follower: 1 },
         ] {
             let out = simulate_with(&s, &vec![(300, change.clone())]).unwrap();
@@ -943,8 +974,8 @@ mod tests {
         assert!(
             refused(Change::DosStart { links: Some(vec!["2->1".parse().unwrap()]), steps: None }, 300).contains("2->1")
         );
-        assert!(refused(Change::AaSet { follower: 9, signal: "k".into() }, 300).contains("follower 9"));
-        assert!(refused(Change::AaSet { follower: 1, signal: "k*z".into() }, 300).contains("k*z"));
+        assert!(refused(Change::AaSet { follower: 9, signal: "k".into(), gain: None }, 300).contains("follower 9"));
+        assert!(refused(Change::AaSet { follower: 1, signal: "k*z".into(), gain: None }, 300).contains("k*z"));
         let cleared = Change::AaClear { follower: 2 }.apply(&s, 300).unwrap().scenario;
         assert!(Change::AaClear { follower: 2 }.apply(&cleared, 301).unwrap_err().0.contains("no actuation attack"));
         assert!(refused(Change::DosStop, 5000).contains("outside"));
@@ -956,7 +987,7 @@ mod tests {
     #[test]
     fn actuation_segments() {
         let s = paper();
-        let a = Change::AaSet { follower: 1, signal: "0.5 + 0.001*t".into() }.apply(&s, 400).unwrap();
+        let a = Change::AaSet { follower: 1, signal: "0.5 + 0.001*t".into(), gain: None }.apply(&s, 400).unwrap();
         assert_eq!(a.scenario.attack.chi(0, 399), s.attack.chi(0, 399));
         assert_eq!(a.scenario.attack.chi(0, 400), 0.5);
         assert_eq!(a.scenario.attack.chi(0, 410), 0.5 + 0.001 * 10.0);
@@ -1022,7 +1053,7 @@ mod tests {
         let refused = |c: Change| c.apply(&s, 300).unwrap_err().0;
         assert!(refused(Change::AddFollower(joiner(3, vec![1], false))).contains("in the run already"));
         // A χ that is not a number at some step is refused, not accepted.
-        let why = refused(Change::AaSet { follower: 1, signal: "1/(k-700)".into() });
+        let why = refused(Change::AaSet { follower: 1, signal: "1/(k-700)".into(), gain: None });
         assert!(why.contains("is inf at k = 700"), "{why}");
         // A joiner that would break down as it starts is refused, not accepted.
         let far = NewFollower { y0: 2e6, ..joiner(6, vec![1], false) };
@@ -1112,12 +1143,14 @@ mod tests {
     #[test]
     fn an_attack_beyond_the_divergence_bound_is_refused() {
         let s = paper();
-        let refused = |signal: &str| Change::AaSet { follower: 1, signal: signal.into() }.apply(&s, 300).unwrap_err().0;
+        let refused = |signal: &str| {
+            Change::AaSet { follower: 1, signal: signal.into(), gain: None }.apply(&s, 300).unwrap_err().0
+        };
         let why = refused("2e6");
         assert!(why.contains("is 2000000 at k = 300") && why.contains("divergence bound 1000000"), "{why}");
         assert!(refused("1e4*t").contains("at k = 401"));
         assert!(refused("1/(k-700)").contains("is inf at k = 700"));
-        Change::AaSet { follower: 1, signal: "1e3*t/700".into() }.apply(&s, 300).unwrap();
+        Change::AaSet { follower: 1, signal: "1e3*t/700".into(), gain: None }.apply(&s, 300).unwrap();
     }
 
     /// Guards finding 11 of issue 20: a joiner that names 0 (the leader)

@@ -231,7 +231,7 @@ fn ten_thousand_drawn_live_changes() {
                 Change::AttackStop { kind, links }
             }
             1 => Change::DosStop,
-            2 => Change::AaSet { follower: id, signal: nasty_model(&mut d).replace(['u', 'y'], "k") },
+            2 => Change::AaSet { follower: id, signal: nasty_model(&mut d).replace(['u', 'y'], "k"), gain: None },
             3 => Change::AaClear { follower: id },
             4 => {
                 let twin = (d.below(2) == 0).then(|| nasty_model(&mut d));
@@ -279,7 +279,7 @@ fn ten_thousand_control_messages_and_samples() {
     let valid: Vec<Vec<u8>> = [
         Command::Status,
         Command::Step { steps: u64::MAX },
-        Command::Change(Change::AaSet { follower: 1, signal: "0.1*k".into() }),
+        Command::Change(Change::AaSet { follower: 1, signal: "0.1*k".into(), gain: None }),
         Command::Join(Join {
             member: "twin-5".into(),
             pid: 1,

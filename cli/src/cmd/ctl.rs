@@ -288,6 +288,10 @@ pub enum AaAction {
         id: u32,
         /// The signal.
         expr: String,
+        /// θ, a multiplicative attack beside χ (beyond the paper): ū = (1 + θ)·u + χ,
+        /// an expression in `k` and `t`, e.g. '0.001*t'.
+        #[arg(long)]
+        gain: Option<String>,
     },
     /// From the next step on, no actuation attack on follower ID.
     Clear {
@@ -441,8 +445,8 @@ fn command(action: &CtlAction) -> Result<Command, Invalid> {
             Command::Change(Change::DosStart { links: (!links.is_empty()).then(|| links.clone()), steps: *steps })
         }
         CtlAction::Dos { action: DosAction::Stop } => Command::Change(Change::DosStop),
-        CtlAction::Aa { action: AaAction::Set { id, expr } } => {
-            Command::Change(Change::AaSet { follower: *id, signal: expr.clone() })
+        CtlAction::Aa { action: AaAction::Set { id, expr, gain } } => {
+            Command::Change(Change::AaSet { follower: *id, signal: expr.clone(), gain: gain.clone() })
         }
         CtlAction::Aa { action: AaAction::Clear { id } } => Command::Change(Change::AaClear { follower: *id }),
         CtlAction::Attack { action } => Command::Change(action.change()),
@@ -528,6 +532,9 @@ mod tests {
             Cli::try_parse_from([&["twinlayer", "ctl"], args].concat()).unwrap_or_else(|e| panic!("{args:?}: {e}"));
         match cli.command {
             Some(Cmd::Ctl(CtlArgs { action: CtlAction::Attack { action }, .. })) => action.change(),
+            Some(Cmd::Ctl(CtlArgs { action: CtlAction::Aa { action: AaAction::Set { id, expr, gain } }, .. })) => {
+                Change::AaSet { follower: id, signal: expr, gain }
+            }
             other => panic!("{other:?}"),
         }
     }
@@ -571,6 +578,10 @@ mod tests {
                 Change::AttackStop { kind: Some("delay".into()), links: Some(vec![l("4->1")]) },
             ),
             (&["attack", "stop"], Change::AttackStop { kind: None, links: None }),
+            (
+                &["aa", "set", "2", "0.02*k", "--gain", "0.001*t"],
+                Change::AaSet { follower: 2, signal: "0.02*k".into(), gain: Some("0.001*t".into()) },
+            ),
         ];
         for (args, want) in cases {
             assert_eq!(change(args), want, "{args:?}");

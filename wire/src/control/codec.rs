@@ -99,7 +99,7 @@ mod tests {
                 steps: Some(40),
             }),
             Command::Change(Change::DosStop),
-            Command::Change(Change::AaSet { follower: 3, signal: "0.1*sin(t)".into() }),
+            Command::Change(Change::AaSet { follower: 3, signal: "0.1*sin(t)".into(), gain: None }),
             Command::Change(Change::AaClear { follower: 3 }),
         ];
         for c in commands {
