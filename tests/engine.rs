@@ -442,9 +442,14 @@ fn a_lying_member_is_an_error_not_a_panic() {
 /// and the record is exactly what `replay` computes from the recorded change.
 #[test]
 fn drop_policy_removes_the_follower_and_replays() {
-    for (name, window) in [("paper", 1), ("paper", 8), ("ring64", 4)] {
+    // paper-delay: twin 4 leaves mid-delay, and with it its links out of the attack.
+    for (name, window) in [("paper", 1), ("paper", 8), ("ring64", 4), ("paper-delay", 1), ("paper-delay", 8)] {
         let s = scenario(name, &[]);
-        let victim = if name == "paper" { Member::twin(2) } else { Member::agent(10) };
+        let victim = match name {
+            "paper" => Member::twin(2),
+            "paper-delay" => Member::twin(4),
+            _ => Member::agent(10),
+        };
         let got = run_with(&s, &mut faulty(victim, Fault::Crash(300)), &opts(window, FaultPolicy::Drop), None);
         assert_eq!(got.ending, Ending::Completed, "{name} W={window}");
         let plan = plan(&got.out);
