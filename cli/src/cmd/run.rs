@@ -335,7 +335,7 @@ pub fn as_processes(
         } else {
             let port = match placement.port {
                 Some(port) => port,
-                None => std::net::TcpListener::bind("0.0.0.0:0")?.local_addr()?.port(),
+                None => free_port()?,
             };
             sup.on_hosts(port, placement.hosts.clone(), placement.placed.clone(), placement.security.clone())?
         };
@@ -367,4 +367,17 @@ pub fn as_processes(
         bar.finish_and_clear();
     }
     Ok((outcome?, sup.cpu_plan().clone()))
+}
+
+/// A port free for UDP and for TCP now, for the router: it listens on QUIC
+/// (UDP), or TCP with `--insecure`. One free for TCP alone was once a port
+/// another process's UDP socket held, and the router could not listen.
+fn free_port() -> std::io::Result<u16> {
+    for _ in 0..64 {
+        let port = std::net::UdpSocket::bind("0.0.0.0:0")?.local_addr()?.port();
+        if std::net::TcpListener::bind(("0.0.0.0", port)).is_ok() {
+            return Ok(port);
+        }
+    }
+    Err(std::io::Error::new(std::io::ErrorKind::AddrInUse, "no port is free for both UDP and TCP"))
 }
