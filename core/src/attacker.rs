@@ -133,7 +133,7 @@ pub struct Actuation {
 impl Actuation {
     /// Whether the segment covers step k.
     pub fn covers(&self, k: u64) -> bool {
-        k >= self.from && self.until.is_none_or(|u| k < u)
+        in_steps(k, self.from, self.until)
     }
 
     /// χ(k), unchecked (0 outside the segment).
@@ -143,6 +143,12 @@ impl Actuation {
         }
         self.signal.eval(&[k as f64, (k - self.from) as f64])
     }
+}
+
+/// Whether step k is in `[from, until)` (`until` absent: no end), the steps
+/// of every attack segment.
+pub(crate) fn in_steps(k: u64, from: u64, until: Option<u64>) -> bool {
+    k >= from && until.is_none_or(|u| k < u)
 }
 
 /// χ of follower `id` at step k as the adversary checks it every step: a

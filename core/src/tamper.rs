@@ -104,19 +104,6 @@ impl Tamper {
     }
 }
 
-impl std::fmt::Display for Tamper {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Self::FalseData(a) => write!(f, "false data {}", a.source()),
-            Self::Delay { steps, .. } => write!(f, "delay of {} steps", steps.source()),
-            Self::Replay { from, until, looped } => {
-                write!(f, "replay of [{from}, {until}){}", if *looped { " looped" } else { "" })
-            }
-            Self::Loss { p } => write!(f, "loss with p = {p}"),
-        }
-    }
-}
-
 /// One attack on some links over steps `[from, until)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LinkAttack {
@@ -156,7 +143,7 @@ impl LinkAttack {
 
     /// Whether it acts at step k.
     pub fn covers(&self, k: u64) -> bool {
-        k >= self.from && self.until.is_none_or(|u| k < u)
+        crate::attacker::in_steps(k, self.from, self.until)
     }
 
     /// The tape slot of value `step` of link number `l` of this attack, when it keeps it.
@@ -291,11 +278,6 @@ impl LinkAttacks {
             }
         }
         tape
-    }
-
-    /// Whether some attack on links acts at step k.
-    pub fn any_at(&self, k: u64) -> bool {
-        self.attacks.iter().any(|a| a.covers(k))
     }
 }
 

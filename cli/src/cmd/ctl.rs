@@ -238,7 +238,7 @@ pub enum AttackAction {
     /// End the attacks on links on now: every one, of one kind, or on the links given.
     Stop {
         /// Only attacks of this kind.
-        #[arg(long, value_parser = ["fdi", "replay", "delay", "loss"])]
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(twinlayer_core::live::LINK_ATTACK_KINDS))]
         kind: Option<String>,
         /// Only on these links, comma-separated.
         #[arg(long, value_delimiter = ',', value_parser = str::parse::<Link>)]
