@@ -43,7 +43,7 @@ pub fn run<E: Endpoint>(
             let Ok(command) = command else { return role::failed(mb, k, go_on) };
             role::send(mb, protocol, Flow::Command, Member::ATTACKER, k, &Command { u: command.u })?;
             let (_, a): (_, Actuation) = role::receive(mb, Some(Member::ATTACKER), k, go_on)?;
-            state = match cfg.actuate(&state, &command, a.ubar) {
+            state = match cfg.actuate(&state, command, a.ubar) {
                 Ok(s) => s,
                 Err(_) => return role::failed(mb, k, go_on),
             };

@@ -31,7 +31,8 @@ fn one_follower_step(c: &mut Criterion) {
         b.iter(|| {
             let t = twin.step(black_box(&t0), Delivery { neighbours: &heard, leader: Some(black_box(0.5)) }).unwrap();
             let cmd = agent.control(black_box(&a0), Guidance::Reference { yt_next: t.y_next, yt: t.y }).unwrap();
-            let a = agent.actuate(&a0, &cmd, cmd.u + black_box(0.01)).unwrap();
+            let ubar = cmd.u + black_box(0.01);
+            let a = agent.actuate(&a0, cmd, ubar).unwrap();
             black_box(a)
         })
     });

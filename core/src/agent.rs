@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::attacker::DosRule;
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
+use crate::detect::Watching;
 use crate::expr::Expr;
 use crate::mfac::{self, Compensator, Gains};
 use crate::topology::{Delivery, FollowerId};
@@ -45,10 +46,13 @@ pub struct AgentConfig {
     pub mode: AgentMode,
     /// Breakdown limits.
     pub limits: Limits,
+    /// The detector, if on: on r = y − ỹ (one channel) when tracking the
+    /// twin, on the links as delivered in single-layer mode.
+    pub detect: Option<Watching>,
 }
 
 /// Agent i after step k: its controller's memory and its plant's output.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AgentState {
     /// The last step computed.
     pub k: u64,
@@ -69,6 +73,9 @@ pub struct AgentState {
     pub dchi_hat: f64,
     /// Whether some expected link was cut at step k (single-layer mode only).
     pub dos: bool,
+    /// The detector's memory ([`crate::detect`]); empty when it is off.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub watch: Vec<f64>,
 }
 
 /// What guides agent i at step k.
@@ -88,7 +95,7 @@ pub enum Guidance<'a> {
 
 /// The controller's output at step k, before the actuator: u(k) and the
 /// estimates it was computed with.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Command {
     /// The step.
     pub k: u64,
@@ -102,6 +109,9 @@ pub struct Command {
     pub dchi_hat: f64,
     /// Whether a link was cut (single-layer mode).
     pub dos: bool,
+    /// The detector's memory after step k.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub watch: Vec<f64>,
 }
 
 impl AgentConfig {
@@ -121,7 +131,8 @@ impl AgentConfig {
         let u = site.check("u", u0, &self.limits)?;
         let ubar = site.check("ubar", u + chi0, &self.limits)?;
         let y_next = site.eval(&self.plant, &[y, ubar, k as f64], "y", &self.limits)?;
-        Ok(AgentState { k, y, y_next, u, du: 0.0, ubar, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false })
+        let watch = self.fresh_watch();
+        Ok(AgentState { k, y, y_next, u, du: 0.0, ubar, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false, watch })
     }
 
     /// The state after step k of a follower that joins a running system at
@@ -132,7 +143,41 @@ impl AgentConfig {
         let site = self.site(k + 1);
         let y = site.check("y", y0, &self.limits)?;
         let u = site.check("u", u0, &self.limits)?;
-        Ok(AgentState { k, y, y_next: y, u, du: 0.0, ubar: u, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false })
+        let watch = self.fresh_watch();
+        Ok(AgentState {
+            k,
+            y,
+            y_next: y,
+            u,
+            du: 0.0,
+            ubar: u,
+            phi_hat: self.gains.phi0,
+            dchi_hat: 0.0,
+            dos: false,
+            watch,
+        })
+    }
+
+    fn fresh_watch(&self) -> Vec<f64> {
+        self.detect.map_or_else(Vec::new, |d| d.fresh())
+    }
+
+    /// The detector's memory after step k, from the residual r = y − ỹ or
+    /// the links as delivered.
+    fn watch(&self, state: &AgentState, k: u64, y: f64, guidance: &Guidance<'_>) -> Vec<f64> {
+        let mut watch = state.watch.clone();
+        let Some(d) = &self.detect else { return watch };
+        d.fit(&mut watch);
+        match guidance {
+            Guidance::Reference { yt, .. } => d.test.observe_residual(&mut watch, 0, k, y - yt),
+            Guidance::Neighbours(Delivery { neighbours, leader }) => {
+                let pinned = matches!(self.mode, AgentMode::Consensus { pinned: true, .. });
+                for (c, v) in neighbours.iter().copied().chain(pinned.then_some(*leader)).enumerate() {
+                    d.test.observe_value(&mut watch, c, k, v);
+                }
+            }
+        }
+        watch
     }
 
     /// The controller at step k = `state.k + 1`: φ̂(k) on the compensated
@@ -165,12 +210,13 @@ impl AgentConfig {
             (Some(_), None) => state.dchi_hat,
         };
         let u = site.check("u", state.u + drive - dchi_hat, &self.limits)?;
-        Ok(Command { k, y, u, phi_hat, dchi_hat, dos })
+        let watch = self.watch(state, k, y, &guidance);
+        Ok(Command { k, y, u, phi_hat, dchi_hat, dos, watch })
     }
 
     /// The plant at step k: y(k+1) = f(y(k), ū(k)), with ū(k) as delivered by
     /// the adversary.
-    pub fn actuate(&self, state: &AgentState, command: &Command, ubar: f64) -> Result<AgentState, Breakdown> {
+    pub fn actuate(&self, state: &AgentState, command: Command, ubar: f64) -> Result<AgentState, Breakdown> {
         let site = self.site(command.k);
         let ubar = site.check("ubar", ubar, &self.limits)?;
         let y_next = site.eval(&self.plant, &[command.y, ubar, command.k as f64], "y", &self.limits)?;
@@ -184,6 +230,7 @@ impl AgentConfig {
             phi_hat: command.phi_hat,
             dchi_hat: command.dchi_hat,
             dos: command.dos,
+            watch: command.watch,
         })
     }
 }

@@ -265,6 +265,34 @@ pub enum EventKind {
         /// What it did, as at its start.
         attack: String,
     },
+    /// A detector's statistic went over its threshold (DESIGN.md §10).
+    Alarm {
+        /// Which statistic.
+        statistic: crate::detect::Statistic,
+        /// Where the detector runs: TL (a twin, on its links) or CPL (an agent).
+        layer: Layer,
+        /// The follower whose twin or agent raised it.
+        follower: FollowerId,
+        /// The link watched, absent for the residual r = y − ỹ.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        link: Option<crate::attacker::Link>,
+        /// The statistic's value at the step.
+        value: f64,
+        /// Its threshold.
+        threshold: f64,
+    },
+    /// A detector's statistic is back at or under its threshold.
+    AlarmCleared {
+        /// Which statistic.
+        statistic: crate::detect::Statistic,
+        /// Where.
+        layer: Layer,
+        /// Whose.
+        follower: FollowerId,
+        /// The link watched, absent for the residual.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        link: Option<crate::attacker::Link>,
+    },
     /// An assumption of the paper stopped holding (a warning).
     AssumptionViolated {
         /// Its number in the paper (3, 4, 6, 7).

@@ -7,6 +7,7 @@ use std::borrow::Cow;
 use crate::agent::{AgentConfig, AgentState, Guidance};
 use crate::attacker::AttackerState;
 use crate::breakdown::Breakdown;
+use crate::detect::{Channel, Statistic, Test};
 use crate::leader::LeaderState;
 use crate::live::{Change, Plan, Refused};
 use crate::monitor::{Monitor, ViolationCounts};
@@ -64,10 +65,21 @@ impl SystemState {
         for (i, f) in new.followers.iter().enumerate() {
             match old.topology.index_of(f.id) {
                 Some(j) => {
+                    // A detector's channels follow their links ([`crate::detect::Test::carry`]).
+                    let ((old_tl, old_cpl), (tl, cpl)) = (old.watched(j), new.watched(i));
+                    let (tl_test, cpl_test) = new.tests();
                     if new.twin_layer {
-                        twins.push(self.twins[j]);
+                        let mut twin = self.twins[j].clone();
+                        if let Some(t) = tl_test {
+                            twin.watch = t.carry(&old_tl, &tl, &twin.watch);
+                        }
+                        twins.push(twin);
                     }
-                    agents.push(self.agents[j]);
+                    let mut agent = self.agents[j].clone();
+                    if let Some(t) = cpl_test {
+                        agent.watch = t.carry(&old_cpl, &cpl, &agent.watch);
+                    }
+                    agents.push(agent);
                     chi.push(self.attacker.chi[j]);
                 }
                 None => {
@@ -134,6 +146,9 @@ impl std::fmt::Debug for JournalHandle {
 /// way for the in-process sim and the multi-process recorder.
 pub struct Recorder {
     ids: Vec<crate::topology::FollowerId>,
+    /// The detectors: per follower the channels its twin and agent watch,
+    /// the tests, and the alarms up now.
+    detect: Alarms,
     /// The attacks on links: their steps [from, until) and what they do, in words.
     link_attacks: Vec<(u64, Option<u64>, String)>,
     monitor: Monitor,
@@ -152,6 +167,7 @@ impl Recorder {
         Self {
             ids: scenario.topology.ids().to_vec(),
             link_attacks: link_attacks(scenario),
+            detect: Alarms::new(scenario),
             monitor: Monitor::new(scenario),
             rows: Vec::with_capacity(steps.saturating_mul(scenario.len()).min(1 << 20)),
             events: Vec::new(),
@@ -207,6 +223,7 @@ impl Recorder {
                 self.events.push(Event { step: k, kind: EventKind::AttackStop { attack: attack.clone() } });
             }
         }
+        self.detect.observe(k, state, &mut self.events);
         for (i, &id) in self.ids.iter().enumerate() {
             let row = Row::assemble(id, i, &state.leader, state.twins.get(i), &state.agents[i], &state.attacker);
             self.monitor.observe(i, &row, &mut self.events);
@@ -220,6 +237,7 @@ impl Recorder {
     pub fn rebase(&mut self, scenario: &Scenario) {
         self.ids = scenario.topology.ids().to_vec();
         self.link_attacks = link_attacks(scenario);
+        self.detect.rebase(scenario);
         self.monitor.rebase(scenario);
     }
 
@@ -258,6 +276,81 @@ impl Recorder {
             journaled: self.journal.is_some() && self.journal_error.is_none(),
             journal_error: self.journal_error,
         }
+    }
+}
+
+/// What the recorder knows of the detectors: their channels and tests, and
+/// which alarms are up, so that it records each alarm's rise and fall.
+struct Alarms {
+    watched: Vec<(Vec<Channel>, Vec<Channel>)>,
+    tests: (Option<Test>, Option<Test>),
+    up: Vec<(Channel, Statistic)>,
+}
+
+impl Alarms {
+    fn new(s: &Scenario) -> Self {
+        Self { watched: (0..s.len()).map(|i| s.watched(i)).collect(), tests: s.tests(), up: Vec::new() }
+    }
+
+    fn rebase(&mut self, s: &Scenario) {
+        self.watched = (0..s.len()).map(|i| s.watched(i)).collect();
+        self.tests = s.tests();
+    }
+
+    /// The alarms of the state after step k that rose or fell, as events.
+    fn observe(&mut self, k: u64, state: &SystemState, out: &mut Vec<Event>) {
+        if self.tests == (None, None) && self.up.is_empty() {
+            return;
+        }
+        let mut now = Vec::new();
+        for (i, (tl, cpl)) in self.watched.iter().enumerate() {
+            let sides = [
+                (self.tests.0, tl, state.twins.get(i).map(|t| &t.watch)),
+                (self.tests.1, cpl, state.agents.get(i).map(|a| &a.watch)),
+            ];
+            for (test, channels, watch) in sides {
+                let (Some(test), Some(watch)) = (test, watch) else { continue };
+                for (c, &ch) in channels.iter().enumerate() {
+                    let Some(reading) = test.read(watch, c) else { continue };
+                    for stat in Statistic::ALL {
+                        if reading.alarm(stat) {
+                            now.push((ch, stat));
+                            if !self.up.contains(&(ch, stat)) {
+                                let threshold = match stat {
+                                    Statistic::Chi2 => test.chi2.map_or(0.0, |x| x.threshold),
+                                    Statistic::Cusum => test.cusum.map_or(0.0, |x| x.threshold),
+                                };
+                                out.push(Event {
+                                    step: k,
+                                    kind: EventKind::Alarm {
+                                        statistic: stat,
+                                        layer: ch.layer,
+                                        follower: ch.follower,
+                                        link: ch.link,
+                                        value: reading.value(stat),
+                                        threshold,
+                                    },
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        for &(ch, stat) in &self.up {
+            if !now.contains(&(ch, stat)) {
+                out.push(Event {
+                    step: k,
+                    kind: EventKind::AlarmCleared {
+                        statistic: stat,
+                        layer: ch.layer,
+                        follower: ch.follower,
+                        link: ch.link,
+                    },
+                });
+            }
+        }
+        self.up = now;
     }
 }
 
@@ -357,7 +450,7 @@ impl<'s> Sim<'s> {
                 cfg.control(prev, Guidance::Neighbours(delivery))?
             };
             let ubar = s.attack.ubar(i, k, command.u, self.state.attacker.chi[i]);
-            self.state.agents[i] = cfg.actuate(prev, &command, ubar)?;
+            self.state.agents[i] = cfg.actuate(prev, command, ubar)?;
         }
         self.state.leader = leader;
         self.record();

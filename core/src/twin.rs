@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::attacker::DosRule;
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
+use crate::detect::Watching;
 use crate::expr::Expr;
 use crate::mfac::{self, Gains};
 use crate::topology::FollowerId;
@@ -24,10 +25,12 @@ pub struct TwinConfig {
     pub rule: DosRule,
     /// Breakdown limits.
     pub limits: Limits,
+    /// The detector on its links, if on (one channel per link, as delivered).
+    pub detect: Option<Watching>,
 }
 
 /// Twin i after step k. Everything a respawned twin needs to redo step k+1.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TwinState {
     /// The last step computed.
     pub k: u64,
@@ -45,6 +48,9 @@ pub struct TwinState {
     pub xi: f64,
     /// Whether some expected value did not arrive at step k (1 − ψ(k) under `hold`).
     pub dos: bool,
+    /// The detector's memory ([`crate::detect`]); empty when it is off.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub watch: Vec<f64>,
 }
 
 pub use crate::topology::Delivery;
@@ -64,7 +70,17 @@ impl TwinConfig {
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
         let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
-        Ok(TwinState { k, y, y_next, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false })
+        Ok(TwinState {
+            k,
+            y,
+            y_next,
+            u,
+            du: 0.0,
+            phi_hat: self.gains.phi0,
+            xi: 0.0,
+            dos: false,
+            watch: self.fresh_watch(),
+        })
     }
 
     /// The state after step k of a twin that joins a running system at
@@ -74,11 +90,17 @@ impl TwinConfig {
         let site = self.site(k + 1);
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
-        Ok(TwinState { k, y, y_next: y, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false })
+        let watch = self.fresh_watch();
+        Ok(TwinState { k, y, y_next: y, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false, watch })
+    }
+
+    fn fresh_watch(&self) -> Vec<f64> {
+        self.detect.map_or_else(Vec::new, |d| d.fresh())
     }
 
     /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the
-    /// delivery, ũ(k) gated by ψ(k), then ỹ(k+1) from the twin model.
+    /// delivery, ũ(k) gated by ψ(k), then ỹ(k+1) from the twin model; the
+    /// detector, when on, sees each link's value as delivered.
     pub fn step(&self, state: &TwinState, delivery: Delivery<'_>) -> Result<TwinState, Breakdown> {
         let k = state.k + 1;
         let site = self.site(k);
@@ -91,6 +113,14 @@ impl TwinConfig {
         let u = if psi { state.u + mfac::law_gain(phi_hat, self.gains.gamma, self.gains.lambda) * xi } else { state.u };
         let u = site.check("ut", u, &self.limits)?;
         let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
-        Ok(TwinState { k, y, y_next, u, du: u - state.u, phi_hat, xi, dos: !complete })
+        let mut watch = state.watch.clone();
+        if let Some(d) = &self.detect {
+            d.fit(&mut watch);
+            let values = delivery.neighbours.iter().copied().chain(self.pinned.then_some(delivery.leader));
+            for (c, v) in values.enumerate() {
+                d.test.observe_value(&mut watch, c, k, v);
+            }
+        }
+        Ok(TwinState { k, y, y_next, u, du: u - state.u, phi_hat, xi, dos: !complete, watch })
     }
 }

@@ -375,6 +375,44 @@ fn bad_attacks_on_links() {
     assert_has(&msg, &["attack: the delays and replays keep 5997 values of the links they attack, more than the 4096"]);
 }
 
+/// Guards `[detect]`'s validation: σ, windows, thresholds, drift and steps
+/// each refused with its field; a detector testing nothing refused with the
+/// reason; without the twin layer, the agents watch their links.
+#[test]
+fn bad_detectors() {
+    let with = |tables: &str| format!("{BASE}\n{tables}");
+    let ok = with(
+        "[detect.links]\nsigma = 0.01\nchi2 = { window = 4, threshold = 20 }\n\n[detect.residual]\nsigma = 0.1\ncusum = { drift = 1, threshold = 5 }\nfrom = 7\n",
+    );
+    let s = load(&ok).unwrap();
+    assert_eq!(s.detect.links.map(|t| t.from), Some(200), "from defaults to the transient");
+    assert_eq!(s.detect.residual.map(|t| t.from), Some(7));
+    let again = load(&s.resolved_toml()).unwrap();
+    assert_eq!(again.detect, s.detect, "the resolved scenario keeps the detectors");
+    let msg = error(&with(
+        "[detect.links]\nsigma = -1\nchi2 = { window = 0, threshold = nan }\ncusum = { drift = -2, threshold = 0 }\nfrom = -3\n",
+    ));
+    assert_has(
+        &msg,
+        &[
+            "detect.links.sigma: must be positive, not -1",
+            "detect.links.chi2: window must be a whole number of residuals from 1 to 100, not 0",
+            "detect.links.chi2: must be positive, not NaN",
+            "detect.links.cusum: drift must be zero or positive, not -2",
+            "detect.links.cusum: must be positive, not 0",
+            "detect.links.from: steps are whole numbers from 0 on, not -3",
+        ],
+    );
+    let msg = error(&with("[detect.residual]\nsigma = 1\n"));
+    assert_has(&msg, &["detect.residual: give chi2 = { window, threshold }, cusum = { drift, threshold } or both"]);
+    // The ablation without twins keeps its detectors: the residual watches nothing, links the agents' links.
+    let single = BASE.replacen("seed = 3", "seed = 3\ntwin_layer = false", 1);
+    let s = load(&format!("{single}\n{}", ok.trim_start_matches(BASE))).unwrap();
+    assert_eq!((s.tests().0, s.tests().1), (None, s.detect.links));
+    let msg = error(&with("[detect.links]\nsigma = 1\nchi2 = { window = 101, threshold = 1 }\nspeed = 3\n"));
+    assert_has(&msg, &["speed"]);
+}
+
 /// Guards the limits on work and memory (each refused with its field and the
 /// limit, where they were once accepted and never finished or took
 /// gigabytes): steps, followers, links, rows of the record; and random DoS

@@ -307,12 +307,23 @@ pub const JOIN_ROOM: usize = 8;
 /// The longest payload any member of `s` sends, in f64 values, with room
 /// for followers that join.
 pub fn max_payload(s: &Scenario) -> usize {
-    payload(s.topology.max_in_degree() + 1 + JOIN_ROOM, s.len() + JOIN_ROOM).max(16)
+    let links = s.topology.max_in_degree() + 1 + JOIN_ROOM;
+    payload(links, s.len() + JOIN_ROOM).max(watched_state(s, links)).max(16)
 }
 
 /// The longest payload `s` needs as it is.
 pub fn payload_needed(s: &Scenario) -> usize {
-    payload(s.topology.max_in_degree() + 1, s.len())
+    let links = s.topology.max_in_degree() + 1;
+    payload(links, s.len()).max(watched_state(s, links))
+}
+
+/// The longest twin or agent state with its detector's memory (none when
+/// the detectors are off), for receivers of up to `links` links.
+fn watched_state(s: &Scenario, links: usize) -> usize {
+    let (tl, cpl) = s.tests();
+    let cpl_channels = if s.twin_layer { 1 } else { links };
+    let fixed = 9;
+    fixed + tl.map_or(0, |t| links * t.stride()).max(cpl.map_or(0, |t| cpl_channels * t.stride()))
 }
 
 /// A delivery holds a value and a flag per link (the leader's included); the

@@ -11,6 +11,7 @@ use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use tracing::{info, warn};
+use twinlayer_core::detect::alarm_site;
 use twinlayer_core::live::{self, Applied, Change, NewFollower};
 use twinlayer_core::record::{Event, EventKind};
 use twinlayer_core::rng::{Rng, stream};
@@ -732,6 +733,12 @@ fn describe_event(e: &Event) -> String {
         EventKind::DosStop => "DoS stopped".to_owned(),
         EventKind::AttackStart { attack } => format!("{attack} started"),
         EventKind::AttackStop { attack } => format!("{attack} stopped"),
+        EventKind::Alarm { statistic, layer, follower, link, value, threshold } => {
+            format!("alarm: {} at {value:.3} > {threshold}", alarm_site(*statistic, *layer, *follower, *link))
+        }
+        EventKind::AlarmCleared { statistic, layer, follower, link } => {
+            format!("alarm cleared: {}", alarm_site(*statistic, *layer, *follower, *link))
+        }
         EventKind::AssumptionViolated { assumption, follower, message, .. } => {
             format!("Assumption {assumption}, follower {follower}: {message}")
         }

@@ -184,6 +184,9 @@ pub struct Summary {
     pub followers_detail: Vec<FollowerDetail>,
     /// What happened to the processes and the model while the run went on.
     pub faults_and_changes: Happenings,
+    /// How the detectors did, per attack (absent when they are off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detection: Option<twinlayer_core::detect::DetectionReport>,
     /// Throughput.
     pub performance: Performance,
     /// Where the result came from.
@@ -300,6 +303,7 @@ impl Summary {
         self.md_head(&mut o);
         self.md_bounds(&mut o);
         self.md_theorems(&mut o);
+        self.md_detection(&mut o);
         self.md_faults_and_speed(&mut o);
         self.md_figures(&mut o, written);
         o
@@ -441,6 +445,37 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
 ",
             v.control_direction, v.twin_control_direction, v.lipschitz, v.twin_lipschitz, v.attack_rate
         );
+    }
+
+    /// The detectors against the attacks, when they ran.
+    fn md_detection(&self, o: &mut String) {
+        use std::fmt::Write as _;
+        let Some(d) = &self.detection else { return };
+        let _ = writeln!(
+            o,
+            "## Detectors
+"
+        );
+        let _ = writeln!(
+            o,
+            "{} alarms raised; {} false (outside every attack window), {} of them before the first attack; {} of {} attack windows missed.\n",
+            d.alarms,
+            d.false_alarms,
+            d.false_alarms_before_first,
+            d.missed,
+            d.attacks.len()
+        );
+        if d.attacks.is_empty() {
+            return;
+        }
+        let _ = writeln!(o, "| attack | steps | detected after | first alarm |\n|---|---|---|---|");
+        for a in &d.attacks {
+            let until = a.until.map_or_else(|| "…".to_owned(), |u| u.to_string());
+            let delay = a.delay.map_or_else(|| "missed".to_owned(), |d| format!("{d} steps"));
+            let _ =
+                writeln!(o, "| {} | [{}, {until}) | {delay} | {} |", a.attack, a.from, a.by.as_deref().unwrap_or("–"));
+        }
+        let _ = writeln!(o);
     }
 
     /// Faults, live changes and speed.

@@ -217,10 +217,12 @@ fn chaos_keeps_every_step_and_every_bit() {
     }
 }
 
-/// Guards the adversary's tape across real kills (DESIGN.md §10): under
-/// chaos, in processes, the adversary is killed mid-replay and mid-delay
-/// (each seen in the events), started again from its state, and the
-/// trajectory is byte-identical to the sim's, in strict lockstep and with a window.
+/// Guards the adversary's tape and the detectors' memory across real kills
+/// (DESIGN.md §10): under chaos, in processes, the adversary is killed
+/// mid-replay and mid-delay and twins and agents while their detectors
+/// watch (each seen in the events), started again from their states, and
+/// the trajectory is byte-identical to the sim's and so is every alarm, in
+/// strict lockstep and with a window.
 #[test]
 fn chaos_kills_of_the_adversary_mid_attack_keep_every_bit() {
     let _g = serial();
@@ -243,10 +245,25 @@ fn chaos_kills_of_the_adversary_mid_attack_keep_every_bit() {
             .filter(|e| attacked.contains(&e["step"].as_u64().unwrap()))
             .count();
         assert!(mid_attack > 0, "{name}: chaos {chaos} never killed the adversary during its attack");
+        let watching = |e: &&serde_json::Value| {
+            e["event"] == "killed"
+                && e["step"].as_u64().unwrap() > 250
+                && ["twin-", "agent-"].iter().any(|r| e["member"].as_str().unwrap().starts_with(r))
+        };
+        assert!(
+            ev.iter().filter(watching).count() > 0,
+            "{name}: chaos {chaos} killed no twin or agent while detectors watched"
+        );
         assert!(
             read(&w.path(&format!("{out}/trajectory.csv"))) == read(&w.path(&format!("{sim}/trajectory.csv"))),
             "{name}: chaos changed the trajectory"
         );
+        let alarms = |ev: &[serde_json::Value]| -> Vec<serde_json::Value> {
+            ev.iter().filter(|e| e["event"] == "alarm" || e["event"] == "alarm-cleared").cloned().collect()
+        };
+        let (got, want) = (alarms(&ev), alarms(&events(&w, &sim)));
+        assert!(!want.is_empty(), "{name}: the sim raised no alarm");
+        assert_eq!(got, want, "{name}: chaos changed the alarms");
         assert_clean(&w, &run_id(&w, &out));
     }
 }

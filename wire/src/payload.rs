@@ -107,16 +107,36 @@ macro_rules! fixed {
     };
 }
 
-/// The field order of each state, once.
+/// The field order of each state, once: its fixed fields, then (for the
+/// follower states) its detector's memory, as long as the rest of the payload.
 macro_rules! wire_state {
     ($ty:ty, $name:literal, [$($field:ident),+ $(,)?]) => {
         fixed!(Wire, $ty, $name, [$($field),+]);
     };
+    ($ty:ty, $name:literal, [$($field:ident),+ $(,)?], ..$rest:ident) => {
+        impl Wire for $ty {
+            const NAME: &'static str = $name;
+
+            fn encode(&self, out: &mut Vec<f64>) {
+                out.extend([$(Field::put(&self.$field)),+]);
+                out.extend_from_slice(&self.$rest);
+            }
+
+            fn decode(p: &[f64]) -> Result<Self, Malformed> {
+                const N: usize = [$(stringify!($field)),+].len();
+                let Some((head, rest)) = p.split_at_checked(N) else {
+                    return Err(malformed(Self::NAME, format!("{} values, expected at least {N}", p.len())));
+                };
+                let mut values = head.iter().copied();
+                Ok(Self { $($field: Field::get(Self::NAME, values.next().expect("N values"))?,)+ $rest: rest.to_vec() })
+            }
+        }
+    };
 }
 
 wire_state!(LeaderState, "leader state", [k, y0]);
-wire_state!(TwinState, "twin state", [k, y, y_next, u, du, phi_hat, xi, dos]);
-wire_state!(AgentState, "agent state", [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos]);
+wire_state!(TwinState, "twin state", [k, y, y_next, u, du, phi_hat, xi, dos], ..watch);
+wire_state!(AgentState, "agent state", [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos], ..watch);
 
 /// k, the DoS flag, the number n of followers, χ of every follower, then
 /// the tape (what the adversary recorded of the links it delays or replays).
@@ -326,6 +346,19 @@ mod tests {
             phi_hat: 1.0,
             xi: -0.2,
             dos: true,
+            watch: vec![],
+        });
+        // With a detector's memory after the fixed fields.
+        round_trip(TwinState {
+            k: 2,
+            y: 0.1,
+            y_next: 0.2,
+            u: 0.3,
+            du: 0.4,
+            phi_hat: 0.5,
+            xi: 0.6,
+            dos: false,
+            watch: vec![1.0, -0.0, 5e-324, 3.0],
         });
         round_trip(AgentState {
             k: 3,
@@ -337,6 +370,7 @@ mod tests {
             phi_hat: 0.9,
             dchi_hat: 0.001,
             dos: false,
+            watch: vec![0.25; 9],
         });
         round_trip(AttackerState { k: 9, dos: true, chi: vec![0.09, -0.18, 0.0], tape: vec![] });
         round_trip(AttackerState { k: 9, dos: false, chi: vec![0.5], tape: vec![1.0, 2.0, -3.5] });

@@ -61,6 +61,64 @@ pub struct ScenarioFile {
     /// When a run counts as broken down.
     #[serde(default)]
     pub breakdown: BreakdownFile,
+    /// Detectors, off unless given (beyond the paper).
+    #[serde(default, skip_serializing_if = "DetectFile::is_empty")]
+    pub detect: DetectFile,
+}
+
+/// `[detect]`: `[detect.links]` and `[detect.residual]`, each off when absent.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectFile {
+    /// On every received value against its prediction 2v(k−1) − v(k−2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub links: Option<TestFile>,
+    /// On each agent's r = y − ỹ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residual: Option<TestFile>,
+}
+
+impl DetectFile {
+    fn is_empty(&self) -> bool {
+        self.links.is_none() && self.residual.is_none()
+    }
+}
+
+/// One detector: σ, and a χ² test, a CUSUM or both.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TestFile {
+    /// The residual's nominal scale: z = r / σ.
+    pub sigma: f64,
+    /// `{ window = w, threshold = h }`: alarm while Σ z² over the last w residuals > h.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chi2: Option<Chi2File>,
+    /// `{ drift = b, threshold = h }`: alarm while S = max(0, S + |z| − b) > h.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cusum: Option<CusumFile>,
+    /// The first step tested (default: `[metrics] transient`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+}
+
+/// `chi2 = { window, threshold }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Chi2File {
+    /// w, in residuals.
+    pub window: i64,
+    /// h.
+    pub threshold: f64,
+}
+
+/// `cusum = { drift, threshold }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CusumFile {
+    /// b.
+    pub drift: f64,
+    /// h.
+    pub threshold: f64,
 }
 
 /// `[leader]`: exactly one of `output` or `next` (with `y0_init`).

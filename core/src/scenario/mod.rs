@@ -21,7 +21,8 @@ pub use spans::Location;
 
 use crate::agent::AgentConfig;
 use crate::attacker::AttackModel;
-use crate::breakdown::Limits;
+use crate::breakdown::{Layer, Limits};
+use crate::detect::{self, Channel, Watching};
 use crate::dos::{EnergyBound, RandomDos};
 use crate::expr::Expr;
 use crate::leader::LeaderModel;
@@ -109,6 +110,8 @@ pub struct Scenario {
     pub claimed: file::ClaimedFile,
     /// Breakdown limits.
     pub limits: Limits,
+    /// The detectors (beyond the paper), each off when `None`.
+    pub detect: crate::detect::Detectors,
     /// The scenario with everything explicit: defaults filled in, generated
     /// topology and random DoS written out. Running it gives the same result.
     pub resolved: ScenarioFile,
@@ -135,6 +138,7 @@ impl Scenario {
             pinned: self.topology.pinned(i),
             rule: self.attack.rule,
             limits: self.limits,
+            detect: self.detect.links.map(|test| Watching { test, channels: self.topology.in_degree(i) }),
         })
     }
 
@@ -153,7 +157,35 @@ impl Scenario {
                 AgentMode::Consensus { pinned: self.topology.pinned(i), rule: self.attack.rule }
             },
             limits: self.limits,
+            detect: if self.twin_layer {
+                self.detect.residual.map(|test| Watching { test, channels: 1 })
+            } else {
+                self.detect.links.map(|test| Watching { test, channels: self.topology.in_degree(i) })
+            },
         }
+    }
+
+    /// The channels follower `i`'s twin (TL) and agent (CPL) watch, in
+    /// their watches' order (none for a detector that is off).
+    pub fn watched(&self, i: usize) -> (Vec<Channel>, Vec<Channel>) {
+        let topo = &self.topology;
+        let tl = if self.twin_layer && self.detect.links.is_some() {
+            detect::channels(topo, i, Layer::Tl, true)
+        } else {
+            Vec::new()
+        };
+        let cpl = match (self.twin_layer, self.detect.residual, self.detect.links) {
+            (true, Some(_), _) => detect::channels(topo, i, Layer::Cpl, false),
+            (false, _, Some(_)) => detect::channels(topo, i, Layer::Cpl, true),
+            _ => Vec::new(),
+        };
+        (tl, cpl)
+    }
+
+    /// The test of the twins' detector and of the agents'.
+    pub fn tests(&self) -> (Option<detect::Test>, Option<detect::Test>) {
+        let tl = if self.twin_layer { self.detect.links } else { None };
+        (tl, if self.twin_layer { self.detect.residual } else { self.detect.links })
     }
 
     /// The resolved scenario as TOML text, as written to `scenario.toml`.

@@ -34,6 +34,7 @@ macro_rules! path {
     ($($seg:expr),* $(,)?) => { &[$(Seg::from($seg)),*][..] };
 }
 
+mod detect;
 mod links;
 
 struct Checker<'t> {
@@ -249,6 +250,8 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         check_energy(c, &attack, bound);
     }
 
+    let detect = detect::detectors(c, &f.detect, transient);
+
     let leader = leader?;
     if !c.issues.is_empty() {
         return None;
@@ -280,6 +283,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         transient,
         claimed: f.metrics.claimed.unwrap_or_default(),
         limits,
+        detect,
         resolved,
     })
 }
