@@ -373,13 +373,16 @@ impl<S: Supervisor> Drive<'_, S> {
     }
 
     /// Waits for a hello from each of `waiting`. A member that dies meanwhile
-    /// is started again (each at most twice, and it joins `restarted`);
-    /// anything else ends the run, `what` saying what was going on.
+    /// is started again (each at most twice, and it joins `restarted`) —
+    /// but a follower's member that ended with its lost host, when `lost` is
+    /// given, is not: it joins `lost`, for its follower to leave; anything
+    /// else ends the run, `what` saying what was going on.
     // Long by design: every way a wait for hellos can end, handled in one place and in order.
     pub(crate) fn await_hellos(
         &mut self,
         mut waiting: Vec<Member>,
         restarted: &mut Vec<Member>,
+        mut lost: Option<&mut Vec<Member>>,
         k: u64,
         recorder: &mut Recorder,
         what: &str,
@@ -409,6 +412,15 @@ impl<S: Supervisor> Drive<'_, S> {
                         let epoch = self.mb.epoch();
                         self.mb.post(Ring::Now, m, k, &Reload { epoch })?;
                     }
+                    continue;
+                }
+                // Its host is lost (the loss recorded at k): it is not started here.
+                Why::Died(e, _)
+                    if e.host_lost && matches!(e.member.role, Role::Twin | Role::Agent) && lost.is_some() =>
+                {
+                    self.note_lost_hosts(k, recorder);
+                    waiting.retain(|&w| w != e.member);
+                    lost.as_mut().expect("given").push(e.member);
                     continue;
                 }
                 Why::Died(e, _) if respawn && again(&restarts, &e.member) => {
@@ -479,7 +491,7 @@ impl<S: Supervisor> Drive<'_, S> {
         // Free the dead incarnations' ports, so that services never run out of slots.
         self.sup.clean();
         // Each says hello; then its state, its grant, and the resends.
-        if let Flow::End(e) = self.await_hellos(members.clone(), &mut members, k, recorder, "respawning")? {
+        if let Flow::End(e) = self.await_hellos(members.clone(), &mut members, None, k, recorder, "respawning")? {
             return Ok(Flow::End(e));
         }
         let mut buf = Vec::new();

@@ -24,7 +24,7 @@ use twinlayer_wire::protocol::Ring;
 
 use crate::clock::{DETECTION_POLL, Drive, Flow, encode_member_state};
 use crate::supervisor::{JoinerError, PlaceError, Start, Supervisor};
-use crate::{ChaosSpec, ControlPort, Ending, EngineError, FaultTimes};
+use crate::{ChaosSpec, ControlPort, Ending, EngineError, FaultPolicy, FaultTimes};
 
 /// A change accepted, waiting for its step. It is applied again when its
 /// step comes, to the scenario then in force (a follower may have been
@@ -643,10 +643,22 @@ impl<S: Supervisor> Drive<'_, S> {
         }
         self.peers = now;
         let mut restarted = Vec::new();
+        // Under the drop policy, a host lost meanwhile (as a publish to it
+        // finds) takes its followers along, rather than their members starting here.
+        let mut lost = Vec::new();
+        let drop_lost = (self.opts.on_fault == FaultPolicy::Drop).then_some(&mut lost);
         if let Flow::End(e) =
-            self.await_hellos(self.peers.clone(), &mut restarted, k, recorder, "changing the scenario")?
+            self.await_hellos(self.peers.clone(), &mut restarted, drop_lost, k, recorder, "changing the scenario")?
         {
             return Ok(Flow::End(e));
+        }
+        // They leave at k too, in a second change of epoch (the others, told
+        // to reload again, are restored and granted by that one).
+        if !lost.is_empty() {
+            let ids: Vec<u32> = lost.iter().map(|m| m.id).collect();
+            let names: Vec<String> = lost.iter().map(Member::to_string).collect();
+            let cause = format!("{} ended with its host", names.join(", "));
+            return self.drop_followers(&ids, &cause, k, state, granted, recorder);
         }
         let mut buf = Vec::new();
         for m in self.peers.clone() {

@@ -59,6 +59,9 @@ pub struct Exited {
     /// tells of its end before the kernel has torn it down and reports its
     /// status (see `twinlayer_ipc::doorbell`).
     pub seen: Option<std::time::Instant>,
+    /// It ended with its host, which was lost ([`Hosts::lost_hosts`]): its
+    /// end was not seen but presumed.
+    pub host_lost: bool,
 }
 
 /// A host given up on: its members run elsewhere from now on.

@@ -331,7 +331,7 @@ impl<T: ThreadTransport> Supervisor for ThreadSupervisor<T> {
                 Some(Err(_)) => "panicked".to_owned(),
                 None => "gone".to_owned(),
             };
-            return Some(Exited { member, pid: t.tid, status, seen: None });
+            return Some(Exited { member, pid: t.tid, status, seen: None, host_lost: false });
         }
         None
     }

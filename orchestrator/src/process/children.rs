@@ -233,9 +233,9 @@ impl ProcessSupervisor {
 
     /// A process on this host that has ended, if one has.
     pub(super) fn exited_here(&mut self) -> Option<Exited> {
-        self.procs
-            .iter_mut()
-            .find_map(|(m, p)| p.exited().map(|(status, seen)| Exited { member: *m, pid: p.id(), status, seen }))
+        self.procs.iter_mut().find_map(|(m, p)| {
+            p.exited().map(|(status, seen)| Exited { member: *m, pid: p.id(), status, seen, host_lost: false })
+        })
     }
 
     /// Waits up to `grace` for the processes of `members` on this host, kills

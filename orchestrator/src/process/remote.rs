@@ -273,7 +273,13 @@ impl ProcessSupervisor {
         let gone: Vec<Member> = remote.running.iter().filter(|(_, (h, _, _))| h == host).map(|(m, _)| *m).collect();
         for &m in &gone {
             let (_, _, pid) = remote.running.remove(&m).expect("listed");
-            remote.orphans.push(Exited { member: m, pid, status: format!("host {host} lost"), seen: None });
+            remote.orphans.push(Exited {
+                member: m,
+                pid,
+                status: format!("host {host} lost"),
+                seen: None,
+                host_lost: true,
+            });
         }
         remote.lost.push(HostLoss { host: host.to_owned(), why: why.to_owned(), members: gone });
     }
@@ -310,7 +316,13 @@ impl ProcessSupervisor {
                 let current = remote.running.get(&member).is_some_and(|(_, inc, _)| *inc == exit.incarnation);
                 if exit.run == run && current {
                     let (host, _, pid) = remote.running.remove(&member).expect("just found");
-                    return Some(Exited { member, pid, status: format!("{} on host {host}", exit.status), seen: None });
+                    return Some(Exited {
+                        member,
+                        pid,
+                        status: format!("{} on host {host}", exit.status),
+                        seen: None,
+                        host_lost: false,
+                    });
                 }
             }
         }
