@@ -187,7 +187,6 @@ fn faulty(member: Member, fault: Fault) -> ThreadSupervisor {
 /// sim's, events included.
 #[test]
 fn threads_equal_sim_for_every_shipped_scenario_and_window() {
-    type Case = (&'static str, &'static [(&'static str, &'static str)], &'static [u64]);
     let cases: &[Case] = &[
         ("paper", &[], &[1, 2, 8]),
         ("paper-as-printed", &[], &[1, 64]),
@@ -204,6 +203,9 @@ fn threads_equal_sim_for_every_shipped_scenario_and_window() {
         ("paper-delay", &[], &[1, 8]),
         ("paper-loss", &[], &[1, 8]),
         ("paper-delay", &[("twin_layer", "false")], &[1, 4]),
+        // Attacks on readings: references and measurements through the adversary.
+        ("paper-sensor", &[], &[1, 8]),
+        ("paper-sensor", &[("twin_layer", "false")], &[1, 4]),
     ];
     for (name, set, windows) in cases {
         let s = scenario(name, set);
@@ -224,35 +226,44 @@ fn threads_equal_sim_for_every_shipped_scenario_and_window() {
 /// started again from its state and the record is the sim's.
 #[test]
 fn killing_the_adversary_mid_attack_changes_nothing() {
-    let cases: &[(&str, &[u64])] = &[
-        ("paper-replay", &[150, 199, 400, 555]),
-        ("paper-delay", &[300, 302, 700, 760]),
-        ("paper-loss", &[400]),
-        ("paper-fdi", &[300, 700]),
+    let a = Member::ATTACKER;
+    let cases: &[(&str, Member, &[u64])] = &[
+        ("paper-replay", a, &[150, 199, 400, 555]),
+        ("paper-delay", a, &[300, 302, 700, 760]),
+        ("paper-loss", a, &[400]),
+        ("paper-fdi", a, &[300, 700]),
+        // Readings through the adversary: it, and an agent holding its reference, killed mid-attack.
+        ("paper-sensor", a, &[300, 560, 760]),
+        ("paper-sensor", Member::agent(4), &[760]),
     ];
-    for (name, steps) in cases {
+    for (name, victim, steps) in cases {
         let s = scenario(name, &[]);
         let want = csv(&sim::simulate(&s));
         for window in [1, 8] {
             for &k in *steps {
-                let sup = &mut faulty(Member::ATTACKER, Fault::Crash(k));
+                let sup = &mut faulty(*victim, Fault::Crash(k));
                 let got = run_with(&s, sup, &opts(window, FaultPolicy::Respawn), None);
-                assert_eq!(got.ending, Ending::Completed, "{name}: attacker at {k}, W={window}");
-                assert!(csv(&got.out) == want, "{name}: attacker at {k}, W={window}: the trajectory changed");
-                assert_eq!(respawned(&got.out).len(), 1, "{name}: attacker at {k}, W={window}");
+                assert_eq!(got.ending, Ending::Completed, "{name}: {victim} at {k}, W={window}");
+                assert!(csv(&got.out) == want, "{name}: {victim} at {k}, W={window}: the trajectory changed");
+                assert_eq!(respawned(&got.out).len(), 1, "{name}: {victim} at {k}, W={window}");
             }
         }
     }
 }
 
-/// What a twin was delivered: (k, the values per link, `None` where nothing came).
-type Deliveries = Arc<std::sync::Mutex<Vec<(u64, Vec<Option<f64>>)>>>;
+/// A scenario, its `--set`s and the windows to run it with.
+type Case = (&'static str, &'static [(&'static str, &'static str)], &'static [u64]);
 
-/// A twin's endpoint that writes down every delivery it receives, as it
-/// came off the transport. Used by `the_adversary_really_attacks_what_twins_receive`.
+/// What a member received of one kind: (k, the payload).
+type Received = Arc<std::sync::Mutex<Vec<(u64, Vec<f64>)>>>;
+
+/// A member's endpoint that writes down every message of `kind` it
+/// receives, as it came off the transport. Used by the tests that the
+/// adversary really attacks what twins receive and agents read.
 struct Spy<E> {
     ep: E,
-    seen: Deliveries,
+    kind: Kind,
+    seen: Received,
 }
 
 impl<E: Endpoint> Endpoint for Spy<E> {
@@ -264,24 +275,22 @@ impl<E: Endpoint> Endpoint for Spy<E> {
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         let m = self.ep.recv(timeout)?;
-        if let Some(m) = m.as_ref().filter(|m| m.kind == Kind::Delivery) {
-            let d = <twinlayer_wire::payload::Delivery as twinlayer_wire::payload::Payload>::decode(&m.payload)
-                .expect("a delivery");
-            self.seen.lock().unwrap().push((m.k, d.links));
+        if let Some(m) = m.as_ref().filter(|m| m.kind == self.kind) {
+            self.seen.lock().unwrap().push((m.k, m.payload.clone()));
         }
         Ok(m)
     }
 }
 
-/// Runs `s` in threads with twin `id`'s deliveries written down; returns
-/// them by step (the first of each step: later copies are duplicates).
-fn deliveries_to(s: &Scenario, id: u32, window: u64) -> std::collections::BTreeMap<u64, Vec<Option<f64>>> {
-    let seen: Deliveries = Arc::default();
+/// Runs `s` in threads with what `member` receives of `kind` written down;
+/// returns it by step (the first of each step: later copies are duplicates).
+fn received_by(s: &Scenario, member: Member, kind: Kind, window: u64) -> std::collections::BTreeMap<u64, Vec<f64>> {
+    let seen: Received = Arc::default();
     let log = Arc::clone(&seen);
     let mut sup = ThreadSupervisor::with_roles(move |launch: Launch| {
-        if launch.member == Member::twin(id) {
+        if launch.member == member {
             let seen = Arc::clone(&log);
-            launch.run_over(move |ep| Spy { ep, seen })
+            launch.run_over(move |ep| Spy { ep, kind, seen })
         } else {
             launch.run()
         }
@@ -289,10 +298,54 @@ fn deliveries_to(s: &Scenario, id: u32, window: u64) -> std::collections::BTreeM
     let got = run_with(s, &mut sup, &opts(window, FaultPolicy::Stop), None);
     assert_eq!(got.ending, Ending::Completed);
     let mut by_step = std::collections::BTreeMap::new();
-    for (k, links) in seen.lock().unwrap().drain(..) {
-        by_step.entry(k).or_insert(links);
+    for (k, payload) in seen.lock().unwrap().drain(..) {
+        by_step.entry(k).or_insert(payload);
     }
     by_step
+}
+
+/// What twin `id` was delivered, by step: the values per link, `None` where nothing came.
+fn deliveries_to(s: &Scenario, id: u32, window: u64) -> std::collections::BTreeMap<u64, Vec<Option<f64>>> {
+    use twinlayer_wire::payload::{Delivery, Payload};
+    let got = received_by(s, Member::twin(id), Kind::Delivery, window);
+    got.into_iter().map(|(k, p)| (k, Delivery::decode(&p).expect("a delivery").links)).collect()
+}
+
+/// Guards that the attacks on readings happen on the wire (DESIGN.md §10):
+/// in paper-sensor, what agents 2, 3 and 4 read from the adversary differs
+/// from what twin 2 sent and plant 3 measured — the sim's ỹ and y — by
+/// exactly each attack of docs/algorithm.md (a reference 0.2 too high over
+/// [550, 650), a sensor 0.1 too high over [300, 450), no reference over
+/// [750, 800)), and equals it outside their steps.
+#[test]
+fn the_adversary_really_attacks_what_agents_read() {
+    use twinlayer_wire::payload::{Payload, Readings};
+    let s = scenario("paper-sensor", &[]);
+    let out = sim::simulate(&s);
+    let value =
+        |k: u64, id: u32, f: &dyn Fn(&record::Row) -> f64| f(out.rows.iter().find(|r| r.k == k && r.id == id).unwrap());
+    let yt = |r: &record::Row| r.twin.expect("twins").yt;
+    for window in [1, 8] {
+        let read = |id| received_by(&s, Member::agent(id), Kind::Readings, window);
+        let (two, three, four) = (read(2), read(3), read(4));
+        assert_eq!(two.len() as u64, s.steps, "one readings message a step, W={window}");
+        for k in 1..=s.steps {
+            let r2 = Readings::decode(&two[&k]).unwrap();
+            let bias = if (550..650).contains(&k) { 0.2 } else { 0.0 };
+            // ỹ(k + 1) is in the record up to the last step's.
+            let want_next = if k < s.steps { value(k + 1, 2, &yt) } else { r2.yt_next - bias };
+            let add = |v: f64| if bias == 0.0 { v } else { v + bias };
+            let want = (true, add(want_next), add(value(k, 2, &yt)));
+            assert_eq!((r2.reference, r2.yt_next, r2.yt), want, "agent 2, k={k}");
+            assert_eq!(r2.y, value(k, 2, &|r| r.y), "agent 2 reads its true y, k={k}");
+            let r3 = Readings::decode(&three[&k]).unwrap();
+            let y3 = value(k, 3, &|r| r.y);
+            let want = if (300..450).contains(&k) { y3 + 0.1 } else { y3 };
+            assert_eq!(r3.y, want, "agent 3's sensor, k={k}");
+            let r4 = Readings::decode(&four[&k]).unwrap();
+            assert_eq!(r4.reference, !(750..800).contains(&k), "agent 4's reference, k={k}");
+        }
+    }
 }
 
 /// Guards that the attacks happen on the wire, in the real adversary role:
@@ -788,6 +841,8 @@ fn predicted(s: &Scenario, p: &Protocol) -> std::collections::HashMap<(Kind, Rin
         Flow::Reference => Kind::Reference,
         Flow::Command => Kind::Command,
         Flow::Actuation => Kind::Actuation,
+        Flow::Measurement => Kind::Measurement,
+        Flow::Readings => Kind::Readings,
         Flow::Done => Kind::Done,
     };
     let mut grants = 0;
@@ -808,10 +863,13 @@ fn predicted(s: &Scenario, p: &Protocol) -> std::collections::HashMap<(Kind, Rin
     *want.entry((Kind::LeaderOutput, p.ring(Flow::Restated))).or_insert(0) += 1;
     let net = if p.twin_layer() { Kind::TwinOutput } else { Kind::AgentOutput };
     *want.entry((net, p.ring(Flow::Restated))).or_insert(0) += n;
+    if p.readings_through_adversary() {
+        *want.entry((Kind::Measurement, p.ring(Flow::Restated))).or_insert(0) += n;
+    }
     want
 }
 
-const DATA: [Kind; 9] = [
+const DATA: [Kind; 11] = [
     Kind::Tick,
     Kind::LeaderOutput,
     Kind::TwinOutput,
@@ -820,6 +878,8 @@ const DATA: [Kind; 9] = [
     Kind::Reference,
     Kind::Command,
     Kind::Actuation,
+    Kind::Measurement,
+    Kind::Readings,
     Kind::Done,
 ];
 
@@ -832,13 +892,20 @@ const DATA: [Kind; 9] = [
 /// lockstep stay within its rings per step, and the record is the sim's.
 #[test]
 fn the_protocol_wakes_every_wait_and_sends_what_it_predicts() {
-    for (set, windows) in [(&[][..], &[1, 8][..]), (&[("twin_layer", "false")][..], &[1, 4][..])] {
+    let cases: [Case; 4] = [
+        ("paper", &[], &[1, 8]),
+        ("paper", &[("twin_layer", "false")], &[1, 4]),
+        // Readings through the adversary (DESIGN.md §10), with and without twins.
+        ("paper-sensor", &[], &[1, 8]),
+        ("paper-sensor", &[("twin_layer", "false")], &[1, 4]),
+    ];
+    for (name, set, windows) in cases {
         let mut set = set.to_vec();
         set.push(("steps", "300"));
-        let s = scenario("paper", &set);
+        let s = scenario(name, &set);
         let want = csv(&sim::simulate(&s));
         for &w in windows {
-            let p = Protocol::new(w, s.twin_layer).unwrap();
+            let p = Protocol::of(w, &s).unwrap();
             let bus = BellBus::patient(1, PATIENCE);
             let mut sup = ThreadSupervisor::over(bus.clone(), Launch::run);
             let got = run_with(&s, &mut sup, &opts(w, FaultPolicy::Stop), None);

@@ -5,7 +5,7 @@ use twinlayer_core::agent::{AgentMode, AgentState, Guidance};
 use twinlayer_core::scenario::Scenario;
 use twinlayer_wire::mailbox::Mailbox;
 use twinlayer_wire::msg::{Member, Role};
-use twinlayer_wire::payload::{Actuation, AgentOutput, Command, Delivery, Reference};
+use twinlayer_wire::payload::{Actuation, AgentOutput, Command, Delivery, Measurement, Readings, Reference};
 use twinlayer_wire::protocol::{Flow, Grants, Protocol};
 use twinlayer_wire::role::{self, RoleResult};
 use twinlayer_wire::transport::Endpoint;
@@ -23,6 +23,7 @@ pub fn run<E: Endpoint>(
     let topo = &scenario.topology;
     let consensus = matches!(cfg.mode, AgentMode::Consensus { .. });
     let mut grants = Grants::new(protocol, Role::Agent);
+    let through_adversary = protocol.readings_through_adversary();
     role::until_stopped(|| {
         let mut state: AgentState = role::restore(mb, go_on)?;
         let (mut heard, mut buf) = (Delivery::default(), Vec::new());
@@ -30,15 +31,31 @@ pub fn run<E: Endpoint>(
             // Single-layer: y(k+1) goes to the adversary as soon as it is known.
             role::send(mb, protocol, Flow::Restated, Member::ATTACKER, state.k + 1, &AgentOutput { y: state.y_next })?;
         }
+        if through_adversary {
+            // So does the measurement the controller will read, when the adversary stands between.
+            role::send(mb, protocol, Flow::Restated, Member::ATTACKER, state.k + 1, &Measurement { y: state.y_next })?;
+        }
         loop {
             let k = state.k + 1;
             role::granted(mb, &mut grants, k, go_on)?;
+            // What the controller reads: its own sensor and its twin's reference
+            // directly, or both as the adversary lets them through (DESIGN.md §10).
+            let readings = if through_adversary {
+                Some(role::receive::<Readings, E>(mb, Some(Member::ATTACKER), k, go_on)?.1)
+            } else {
+                None
+            };
+            let y_seen = readings.map_or(state.y_next, |r| r.y);
             let command = if consensus {
                 let delivery = role::delivery(mb, topo, index, k, &mut heard, go_on)?;
-                cfg.control(&state, Guidance::Neighbours(delivery))
+                cfg.control(&state, Guidance::Neighbours(delivery), y_seen)
+            } else if let Some(r) = readings {
+                let guidance =
+                    if r.reference { Guidance::Reference { yt_next: r.yt_next, yt: r.yt } } else { Guidance::Held };
+                cfg.control(&state, guidance, y_seen)
             } else {
                 let (_, r): (_, Reference) = role::receive(mb, Some(twin), k, go_on)?;
-                cfg.control(&state, Guidance::Reference { yt_next: r.yt_next, yt: r.yt })
+                cfg.control(&state, Guidance::Reference { yt_next: r.yt_next, yt: r.yt }, y_seen)
             };
             let Ok(command) = command else { return role::failed(mb, k, go_on) };
             role::send(mb, protocol, Flow::Command, Member::ATTACKER, k, &Command { u: command.u })?;
@@ -56,6 +73,9 @@ pub fn run<E: Endpoint>(
                     k + 1,
                     &AgentOutput { y: state.y_next },
                 )?;
+            }
+            if through_adversary {
+                role::send(mb, protocol, Flow::Measurement, Member::ATTACKER, k + 1, &Measurement { y: state.y_next })?;
             }
             // The agents' dones are the last of a step: they wake the orchestrator.
             role::done(mb, protocol, k, &state, &mut buf)?;

@@ -30,7 +30,8 @@ fn one_follower_step(c: &mut Criterion) {
     c.bench_function("one follower: TL step + CPL step", |b| {
         b.iter(|| {
             let t = twin.step(black_box(&t0), Delivery { neighbours: &heard, leader: Some(black_box(0.5)) }).unwrap();
-            let cmd = agent.control(black_box(&a0), Guidance::Reference { yt_next: t.y_next, yt: t.y }).unwrap();
+            let reference = Guidance::Reference { yt_next: t.y_next, yt: t.y };
+            let cmd = agent.control(black_box(&a0), reference, a0.y_next).unwrap();
             let ubar = cmd.u + black_box(0.01);
             let a = agent.actuate(&a0, cmd, ubar).unwrap();
             black_box(a)

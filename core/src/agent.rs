@@ -73,6 +73,13 @@ pub struct AgentState {
     pub dchi_hat: f64,
     /// Whether some expected link was cut at step k (single-layer mode only).
     pub dos: bool,
+    /// ŷ(k): y(k) as the controller read it (its sensor may be attacked).
+    pub y_seen: f64,
+    /// The reference the controller used at step k, ỹ(k+1) and ỹ(k) as they
+    /// arrived: what it holds when the next one does not.
+    pub ref_next: f64,
+    /// See `ref_next`.
+    pub ref_now: f64,
     /// The detector's memory ([`crate::detect`]); empty when it is off.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub watch: Vec<f64>,
@@ -88,6 +95,9 @@ pub enum Guidance<'a> {
         /// ỹ_i(k).
         yt: f64,
     },
+    /// From twin i, but nothing arrived (the reference link cut): the
+    /// reference of the step before, held.
+    Held,
     /// Single-layer mode: y_j(k) of the agents heard (ascending id, `None`
     /// when cut) and y_0(k) when pinned and delivered.
     Neighbours(Delivery<'a>),
@@ -99,8 +109,12 @@ pub enum Guidance<'a> {
 pub struct Command {
     /// The step.
     pub k: u64,
-    /// y(k), the output the command was computed from.
+    /// y(k), the plant's true output (the plant steps from it).
     pub y: f64,
+    /// ŷ(k), what the controller read of it.
+    pub y_seen: f64,
+    /// The reference used, ỹ(k+1) and ỹ(k) (held or as it arrived).
+    pub reference: (f64, f64),
     /// u(k).
     pub u: f64,
     /// φ̂(k).
@@ -132,7 +146,22 @@ impl AgentConfig {
         let ubar = site.check("ubar", u + chi0, &self.limits)?;
         let y_next = site.eval(&self.plant, &[y, ubar, k as f64], "y", &self.limits)?;
         let watch = self.fresh_watch();
-        Ok(AgentState { k, y, y_next, u, du: 0.0, ubar, phi_hat: self.gains.phi0, dchi_hat: 0.0, dos: false, watch })
+        let (phi_hat, y_seen, ref_next, ref_now) = (self.gains.phi0, y, y, y);
+        Ok(AgentState {
+            k,
+            y,
+            y_next,
+            u,
+            du: 0.0,
+            ubar,
+            phi_hat,
+            dchi_hat: 0.0,
+            dos: false,
+            y_seen,
+            ref_next,
+            ref_now,
+            watch,
+        })
     }
 
     /// The state after step k of a follower that joins a running system at
@@ -154,6 +183,9 @@ impl AgentConfig {
             phi_hat: self.gains.phi0,
             dchi_hat: 0.0,
             dos: false,
+            y_seen: y,
+            ref_next: y,
+            ref_now: y,
             watch,
         })
     }
@@ -162,14 +194,15 @@ impl AgentConfig {
         self.detect.map_or_else(Vec::new, |d| d.fresh())
     }
 
-    /// The detector's memory after step k, from the residual r = y − ỹ or
-    /// the links as delivered.
-    fn watch(&self, state: &AgentState, k: u64, y: f64, guidance: &Guidance<'_>) -> Vec<f64> {
+    /// The detector's memory after step k, from the residual r = ŷ − ỹ (what
+    /// the controller read of its output and of its reference) or the links
+    /// as delivered.
+    fn watch(&self, state: &AgentState, k: u64, y: f64, yt: f64, guidance: &Guidance<'_>) -> Vec<f64> {
         let mut watch = state.watch.clone();
         let Some(d) = &self.detect else { return watch };
         d.fit(&mut watch);
         match guidance {
-            Guidance::Reference { yt, .. } => d.test.observe_residual(&mut watch, 0, k, y - yt),
+            Guidance::Reference { .. } | Guidance::Held => d.test.observe_residual(&mut watch, 0, k, y - yt),
             Guidance::Neighbours(Delivery { neighbours, leader }) => {
                 let pinned = matches!(self.mode, AgentMode::Consensus { pinned: true, .. });
                 for (c, v) in neighbours.iter().copied().chain(pinned.then_some(*leader)).enumerate() {
@@ -180,19 +213,26 @@ impl AgentConfig {
         watch
     }
 
-    /// The controller at step k = `state.k + 1`: φ̂(k) on the compensated
-    /// increment Δu(k−1) + Δχ̂(k−1) (R8), Δχ̂(k) (R7: before u), then u(k).
-    pub fn control(&self, state: &AgentState, guidance: Guidance<'_>) -> Result<Command, Breakdown> {
+    /// The controller at step k = `state.k + 1`, reading `y_seen` for its
+    /// output y(k) (the plant's true y(k) unless a sensor attack changed
+    /// it): φ̂(k) on the compensated increment Δu(k−1) + Δχ̂(k−1) (R8),
+    /// Δχ̂(k) (R7: before u), then u(k).
+    pub fn control(&self, state: &AgentState, guidance: Guidance<'_>, y_seen: f64) -> Result<Command, Breakdown> {
         let k = state.k + 1;
         let site = self.site(k);
         let g = &self.gains;
-        let y = state.y_next;
-        let dy = y - state.y;
+        let y = site.check("y seen", y_seen, &self.limits)?;
+        let dy = y - state.y_seen;
         let phi_hat = mfac::estimate_ppd(state.phi_hat, state.du + state.dchi_hat, dy, g);
         let phi_hat = site.check("phi", phi_hat, &self.limits)?;
         let rho = mfac::law_gain(phi_hat, g.gamma, g.lambda);
+        let mut reference = (state.ref_next, state.ref_now);
         let (sigma, drive, dos) = match (guidance, self.mode) {
-            (Guidance::Reference { yt_next, yt }, AgentMode::TrackTwin) => (Some(yt - y), rho * (yt_next - y), false),
+            (Guidance::Reference { yt_next, yt }, AgentMode::TrackTwin) => {
+                reference = (yt_next, yt);
+                (Some(yt - y), rho * (yt_next - y), false)
+            }
+            (Guidance::Held, AgentMode::TrackTwin) => (Some(reference.1 - y), rho * (reference.0 - y), false),
             (Guidance::Neighbours(Delivery { neighbours, leader }), AgentMode::Consensus { pinned, rule }) => {
                 let complete = neighbours.iter().all(Option::is_some) && (!pinned || leader.is_some());
                 let xi = mfac::local_error(y, neighbours, leader);
@@ -210,8 +250,8 @@ impl AgentConfig {
             (Some(_), None) => state.dchi_hat,
         };
         let u = site.check("u", state.u + drive - dchi_hat, &self.limits)?;
-        let watch = self.watch(state, k, y, &guidance);
-        Ok(Command { k, y, u, phi_hat, dchi_hat, dos, watch })
+        let watch = self.watch(state, k, y, reference.1, &guidance);
+        Ok(Command { k, y: state.y_next, y_seen: y, reference, u, phi_hat, dchi_hat, dos, watch })
     }
 
     /// The plant at step k: y(k+1) = f(y(k), ū(k)), with ū(k) as delivered by
@@ -230,6 +270,9 @@ impl AgentConfig {
             phi_hat: command.phi_hat,
             dchi_hat: command.dchi_hat,
             dos: command.dos,
+            y_seen: command.y_seen,
+            ref_next: command.reference.0,
+            ref_now: command.reference.1,
             watch: command.watch,
         })
     }

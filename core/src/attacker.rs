@@ -172,6 +172,8 @@ pub struct AttackModel {
     pub actuation: Vec<Vec<Actuation>>,
     /// False data, replay, delay and loss on links.
     pub links: LinkAttacks,
+    /// Attacks on what agents read: their twins' references and their sensors.
+    pub cpl: crate::cpl_attack::CplAttacks,
     /// Follower ids by index, for reports.
     pub ids: Vec<FollowerId>,
 }

@@ -43,6 +43,7 @@ pub mod agent;
 pub mod attacker;
 pub mod breakdown;
 pub mod check;
+pub mod cpl_attack;
 pub mod detect;
 pub mod dos;
 pub mod expr;

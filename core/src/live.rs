@@ -10,6 +10,10 @@
 
 use serde::{Deserialize, Serialize};
 
+mod readings;
+
+pub use readings::{READING_ATTACK_KINDS, ReadingTamper};
+
 use crate::attacker::Link;
 use crate::breakdown::{Breakdown, Cause};
 use crate::dos::{EnergyBound, FIRST_DOS_STEP, Interval, Schedule};
@@ -81,6 +85,25 @@ pub enum Change {
     DropFollower {
         /// The follower.
         follower: FollowerId,
+    },
+    /// From the step on, an attack on what the agents of `followers` read —
+    /// their sensor or their twin's reference — for `steps` steps or to the
+    /// end (DESIGN.md §10); the run must route readings through the adversary.
+    Reading {
+        /// What it does.
+        attack: ReadingTamper,
+        /// Whose readings.
+        followers: Vec<FollowerId>,
+        /// How long; `None`: to the end of the run.
+        steps: Option<u64>,
+    },
+    /// Every attack on readings on at the step ends there — of one kind
+    /// (`sensor`, `reference`) or both, on the followers given or on all.
+    ReadingStop {
+        /// Only attacks of this kind.
+        kind: Option<String>,
+        /// Only these followers.
+        followers: Option<Vec<FollowerId>>,
     },
 }
 
@@ -196,6 +219,34 @@ impl std::fmt::Display for Change {
                 }
                 Ok(())
             }
+            Self::Reading { attack, followers, steps } => {
+                let ids: Vec<String> = followers.iter().map(u32::to_string).collect();
+                write!(f, "attack {} --followers {}", attack.kind(), ids.join(","))?;
+                match attack {
+                    ReadingTamper::Sensor { value } | ReadingTamper::Reference { value } => {
+                        write!(f, " --value '{value}'")?;
+                    }
+                    ReadingTamper::Cut => write!(f, " --cut")?,
+                }
+                if let Some(n) = steps {
+                    write!(f, " --for {n}")?;
+                }
+                Ok(())
+            }
+            Self::ReadingStop { kind, followers } => {
+                // Neither a kind nor followers: `--readings` says it is these attacks.
+                write!(f, "attack stop")?;
+                match (kind, followers) {
+                    (None, None) => write!(f, " --readings")?,
+                    (Some(kind), _) => write!(f, " --kind {kind}")?,
+                    (None, Some(_)) => {}
+                }
+                if let Some(ids) = followers {
+                    let ids: Vec<String> = ids.iter().map(u32::to_string).collect();
+                    write!(f, " --followers {}", ids.join(","))?;
+                }
+                Ok(())
+            }
             Self::AddFollower(n) => {
                 let hears: Vec<String> = n.hears.iter().map(|h| h.to_string()).collect();
                 write!(f, "add follower --id {} --plant '{}'", n.id, n.plant)?;
@@ -267,6 +318,16 @@ impl Change {
             Self::AttackStop { kind, links } => attack_stop(s, &mut file, k0, kind.as_deref(), links.as_deref())?,
             Self::AddFollower(n) => add_follower(s, &mut file, n)?,
             Self::DropFollower { follower } => drop_follower(s, &mut file, *follower, &mut warnings)?,
+            Self::Reading { attack, followers, steps } => {
+                warnings.push(format!(
+                    "a {} attack is beyond the paper: no assumption of Theorem 1 covers it",
+                    attack.kind()
+                ));
+                readings::reading_start(s, &mut file, k0, attack, followers, *steps)?
+            }
+            Self::ReadingStop { kind, followers } => {
+                readings::reading_stop(s, &mut file, k0, kind.as_deref(), followers.as_deref())?
+            }
         };
         let scenario = reload(s, &file)?;
         if let Self::AddFollower(n) = self {
@@ -899,6 +960,10 @@ pub fn attacks_at(s: &Scenario, k: u64) -> Vec<String> {
         }
     }
     for a in s.attack.links.attacks().iter().filter(|a| a.covers(k)) {
+        let until = a.until.map_or(String::new(), |u| format!(" until k = {u}"));
+        out.push(format!("{} from k = {}{until}", a.describe(), a.from));
+    }
+    for a in s.attack.cpl.attacks.iter().filter(|a| crate::attacker::in_steps(k, a.from, a.until)) {
         let until = a.until.map_or(String::new(), |u| format!(" until k = {u}"));
         out.push(format!("{} from k = {}{until}", a.describe(), a.from));
     }

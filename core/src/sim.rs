@@ -354,9 +354,10 @@ impl Alarms {
     }
 }
 
-/// The attacks on links of `s`, as the recorder announces them.
+/// The attacks on links and on readings of `s`, as the recorder announces them.
 fn link_attacks(s: &Scenario) -> Vec<(u64, Option<u64>, String)> {
-    s.attack.links.attacks().iter().map(|a| (a.from, a.until, a.describe())).collect()
+    let links = s.attack.links.attacks().iter().map(|a| (a.from, a.until, a.describe()));
+    links.chain(s.attack.cpl.attacks.iter().map(|a| (a.from, a.until, a.describe()))).collect()
 }
 
 /// A simulator stepping one scenario.
@@ -440,14 +441,21 @@ impl<'s> Sim<'s> {
         for i in 0..self.agents.len() {
             let cfg = &self.agents[i];
             let prev = &self.state.agents[i];
+            // What the controller reads: its sensor and its reference, as
+            // the adversary lets them through (DESIGN.md §10).
+            let y_seen = s.attack.cpl.measure(cfg.id, k, prev.y_next, limits)?;
             let command = if s.twin_layer {
                 let t = &self.state.twins[i];
-                cfg.control(prev, Guidance::Reference { yt_next: t.y_next, yt: t.y })?
+                let guidance = match s.attack.cpl.reference(cfg.id, k, (t.y_next, t.y), limits)? {
+                    Some((yt_next, yt)) => Guidance::Reference { yt_next, yt },
+                    None => Guidance::Held,
+                };
+                cfg.control(prev, guidance, y_seen)?
             } else {
                 let (y_now, tape) = (&self.y_now, &mut self.state.attacker.tape);
                 s.attack.deliver(&cuts, topo, i, |j| y_now[j], leader.y0, tape, &mut self.heard, limits)?;
                 let delivery = topo.delivery(i, &self.heard).expect("the adversary delivers one value per link");
-                cfg.control(prev, Guidance::Neighbours(delivery))?
+                cfg.control(prev, Guidance::Neighbours(delivery), y_seen)?
             };
             let ubar = s.attack.ubar(i, k, command.u, self.state.attacker.chi[i]);
             self.state.agents[i] = cfg.actuate(prev, command, ubar)?;

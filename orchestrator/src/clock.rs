@@ -45,7 +45,7 @@ pub fn run<S: Supervisor>(
     interrupted: &AtomicBool,
     progress: &mut dyn FnMut(u64),
 ) -> Result<Outcome, EngineError> {
-    let protocol = Protocol::new(opts.window, scenario.twin_layer)?;
+    let protocol = Protocol::of(opts.window, scenario)?;
     let members = crate::members(scenario);
     let sizing = crate::sizing(scenario, &protocol);
     let mut mb = Mailbox::new(sup.open(&members, sizing)?, DETECTION_POLL);

@@ -188,13 +188,13 @@ pub fn restore(set: &CpuSet) {
 /// The messages of one step in strict lockstep that wake their receiver,
 /// as (sender, receiver) ([`Protocol::wakeups`]): 3N + 4 with the twin layer.
 pub fn wakeups(s: &Scenario) -> Vec<(Member, Member)> {
-    Protocol::strict(s.twin_layer).wakeups(s.topology.ids())
+    Protocol::strict(s.twin_layer).with_readings(s.attack.cpl.through_adversary).wakeups(s.topology.ids())
 }
 
 /// The hops of the critical path of follower `id`'s step in strict
 /// lockstep ([`Protocol::critical_path`]).
 pub fn critical_path(s: &Scenario, id: u32) -> Vec<(Member, Member)> {
-    Protocol::strict(s.twin_layer).critical_path(id)
+    Protocol::strict(s.twin_layer).with_readings(s.attack.cpl.through_adversary).critical_path(id)
 }
 
 /// A step's predicted time under `plan`: the busiest CPU's wake-ups at the

@@ -322,7 +322,7 @@ pub fn payload_needed(s: &Scenario) -> usize {
 fn watched_state(s: &Scenario, links: usize) -> usize {
     let (tl, cpl) = s.tests();
     let cpl_channels = if s.twin_layer { 1 } else { links };
-    let fixed = 9;
+    let fixed = 12;
     fixed + tl.map_or(0, |t| links * t.stride()).max(cpl.map_or(0, |t| cpl_channels * t.stride()))
 }
 

@@ -65,7 +65,7 @@ pub fn serve<E: Endpoint>(
 ) -> Result<(), MemberError> {
     let mut index = index_in(me, &scenario)?;
     loop {
-        let protocol = Protocol::new(window, scenario.twin_layer)?;
+        let protocol = Protocol::of(window, &scenario)?;
         mb.keep_history(protocol.history_depth(me.role));
         let result = match (me.role, index) {
             (Role::Leader, _) => twinlayer_leader::run(&scenario, &protocol, mb, go_on),

@@ -317,12 +317,14 @@ fn short_attack(attack: &str) -> String {
     attack.split(':').next().unwrap_or(attack).replacen(" on ", " ", 1)
 }
 
-/// A live change's mark; none for an attack on links, whose start and end
+/// A live change's mark; none for an attack on links or readings, whose start and end
 /// are marked by their own events.
 fn short_change(c: &twinlayer_core::live::Change) -> Option<String> {
     use twinlayer_core::live::Change;
     Some(match c {
-        Change::Attack { .. } | Change::AttackStop { .. } => return None,
+        Change::Attack { .. } | Change::AttackStop { .. } | Change::Reading { .. } | Change::ReadingStop { .. } => {
+            return None;
+        }
         Change::DosStart { links: None, .. } => "DoS start".into(),
         Change::DosStart { links: Some(_), .. } => "link DoS start".into(),
         Change::DosStop => "DoS stop".into(),

@@ -37,11 +37,13 @@ pub fn run<E: Endpoint>(
                 Err(_) => return role::failed(mb, k, go_on),
             };
             // Done and the next output before the reference: the agent's done,
-            // which wakes the orchestrator, is causally after both.
+            // which wakes the orchestrator, is causally after both. The
+            // reference goes to the agent, or to the adversary when it stands
+            // between them (DESIGN.md §10).
             role::done(mb, protocol, k, &state, &mut buf)?;
             role::send(mb, protocol, Flow::FollowerOutput, Member::ATTACKER, k + 1, &TwinOutput { yt: state.y_next })?;
             let reference = Reference { yt_next: state.y_next, yt: state.y };
-            role::send(mb, protocol, Flow::Reference, Member::agent(cfg.id), k, &reference)?;
+            role::send(mb, protocol, Flow::Reference, protocol.reference_to(cfg.id), k, &reference)?;
         }
     })
 }

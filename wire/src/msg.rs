@@ -161,6 +161,11 @@ pub enum Kind {
     /// command); load the scenario of the epoch in the payload, say hello
     /// again and take the state handed back.
     Reload = 15,
+    /// agent i → attacker, readings through the adversary: y_i(k).
+    Measurement = 16,
+    /// attacker → agent i, readings through the adversary: what it reads at
+    /// step k (its reference, or none, and its output).
+    Readings = 17,
 }
 
 impl Kind {
@@ -182,6 +187,8 @@ impl Kind {
             13 => Self::AgentOutput,
             14 => Self::Resend,
             15 => Self::Reload,
+            16 => Self::Measurement,
+            17 => Self::Readings,
             _ => return None,
         })
     }

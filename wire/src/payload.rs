@@ -136,7 +136,12 @@ macro_rules! wire_state {
 
 wire_state!(LeaderState, "leader state", [k, y0]);
 wire_state!(TwinState, "twin state", [k, y, y_next, u, du, phi_hat, xi, dos], ..watch);
-wire_state!(AgentState, "agent state", [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos], ..watch);
+wire_state!(
+    AgentState,
+    "agent state",
+    [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos, y_seen, ref_next, ref_now],
+    ..watch
+);
 
 /// k, the DoS flag, the number n of followers, χ of every follower, then
 /// the tape (what the adversary recorded of the links it delays or replays).
@@ -208,6 +213,31 @@ pub struct AgentOutput {
     pub y: f64,
 }
 fixed!(Payload, AgentOutput, "agent output", AgentOutput => [y]);
+
+/// agent i → attacker, when readings pass through the adversary: y_i(k),
+/// the plant's true output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// y_i(k).
+    pub y: f64,
+}
+fixed!(Payload, Measurement, "measurement", Measurement => [y]);
+
+/// attacker → agent i, when readings pass through the adversary: what its
+/// controller reads at step k — the reference ỹ_i(k+1), ỹ_i(k) unless it was
+/// cut (`reference` 0: hold the last), and ŷ_i(k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Readings {
+    /// Whether a reference arrived (1) or was cut (0); 0 without a twin layer.
+    pub reference: bool,
+    /// ỹ_i(k+1) as it arrived (0 when none).
+    pub yt_next: f64,
+    /// ỹ_i(k) as it arrived (0 when none).
+    pub yt: f64,
+    /// ŷ_i(k).
+    pub y: f64,
+}
+fixed!(Payload, Readings, "readings", Readings => [reference, yt_next, yt, y]);
 
 /// twin i → agent i: ỹ_i(k+1), ỹ_i(k).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -370,6 +400,9 @@ mod tests {
             phi_hat: 0.9,
             dchi_hat: 0.001,
             dos: false,
+            y_seen: 0.35,
+            ref_next: -0.0,
+            ref_now: 1e-310,
             watch: vec![0.25; 9],
         });
         round_trip(AttackerState { k: 9, dos: true, chi: vec![0.09, -0.18, 0.0], tape: vec![] });
@@ -382,6 +415,9 @@ mod tests {
         round_trip_payload(LeaderOutput { y0: -0.0 });
         round_trip_payload(TwinOutput { yt: 5e-324 });
         round_trip_payload(AgentOutput { y: 1e300 });
+        round_trip_payload(Measurement { y: -0.25 });
+        round_trip_payload(Readings { reference: true, yt_next: 0.5, yt: -0.0, y: 1e-300 });
+        round_trip_payload(Readings { reference: false, yt_next: 0.0, yt: 0.0, y: 2.0 });
         round_trip_payload(Reference { yt_next: 0.1, yt: -0.2 });
         round_trip_payload(Command { u: 2.5 });
         round_trip_payload(Actuation { ubar: -1.0 });

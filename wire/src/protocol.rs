@@ -104,6 +104,12 @@ pub enum Flow {
     Command,
     /// Adversary → agent: ū(k) = u(k) + χ(k).
     Actuation,
+    /// Agent → adversary, readings through the adversary: y(k+1), published
+    /// at step k.
+    Measurement,
+    /// Adversary → agent, readings through the adversary: the reference (or
+    /// none) and ŷ(k), what its controller reads.
+    Readings,
     /// Member → clock: step k done, with the state after it.
     Done,
 }
@@ -128,6 +134,9 @@ pub struct BadWindow(pub u64);
 pub struct Protocol {
     window: u64,
     twin_layer: bool,
+    /// Whether twins' references and agents' measurements pass through the
+    /// adversary (a scenario that attacks them, DESIGN.md §10).
+    readings: bool,
 }
 
 /// The messages of one step over the whole run, as [`Protocol::traffic`]
@@ -159,12 +168,36 @@ impl Protocol {
         if !(1..=MAX_WINDOW).contains(&window) {
             return Err(BadWindow(window));
         }
-        Ok(Self { window, twin_layer })
+        Ok(Self { window, twin_layer, readings: false })
     }
 
     /// Strict lockstep (W = 1), with the twin layer or without.
     pub fn strict(twin_layer: bool) -> Self {
-        Self { window: 1, twin_layer }
+        Self { window: 1, twin_layer, readings: false }
+    }
+
+    /// The protocol of a run of `scenario` with window `window`: its layers,
+    /// and its readings through the adversary when it routes them there.
+    pub fn of(window: u64, scenario: &twinlayer_core::scenario::Scenario) -> Result<Self, BadWindow> {
+        Ok(Self::new(window, scenario.twin_layer)?.with_readings(scenario.attack.cpl.through_adversary))
+    }
+
+    /// The same with readings through the adversary (`on`) or direct.
+    pub fn with_readings(self, on: bool) -> Self {
+        Self { readings: on, ..self }
+    }
+
+    /// Whether twins' references and agents' measurements pass through the
+    /// adversary: then a twin sends its reference to the adversary, each
+    /// agent its measurement, and the adversary sends each agent its
+    /// [`Flow::Readings`].
+    pub fn readings_through_adversary(&self) -> bool {
+        self.readings
+    }
+
+    /// Whom twin `id` sends its reference to.
+    pub fn reference_to(&self, id: u32) -> Member {
+        if self.readings { Member::ATTACKER } else { Member::agent(id) }
     }
 
     /// The grant window W.
@@ -197,7 +230,15 @@ impl Protocol {
     /// How `flow` rings its receiver.
     pub fn ring(&self, flow: Flow) -> Ring {
         match flow {
-            Flow::Tick | Flow::Restated | Flow::Delivery | Flow::Reference | Flow::Actuation => Ring::Now,
+            // Through the adversary, it awaits every twin's reference.
+            Flow::Reference if self.readings => Ring::Counted,
+            Flow::Tick | Flow::Restated | Flow::Delivery | Flow::Reference | Flow::Actuation | Flow::Readings => {
+                Ring::Now
+            }
+            // A measurement is published like an output: before the tick in
+            // strict lockstep, awaited (all of them) with a window.
+            Flow::Measurement if self.windowed() => Ring::Counted,
+            Flow::Measurement => Ring::Quiet,
             // Strict: the adversary's tick, causally later, wakes it.
             // Windowed: nothing ticks it per step, so the leader's output rings.
             Flow::LeaderOutput if self.windowed() => Ring::Now,
@@ -213,8 +254,13 @@ impl Protocol {
         match flow {
             // The TL links (or the single layer's), the leader's pinning and
             // the actuator commands: what DESIGN.md §2 puts in the middle.
-            Flow::LeaderOutput | Flow::FollowerOutput | Flow::Restated | Flow::Command => Route::ThroughAdversary,
-            Flow::Tick | Flow::Delivery | Flow::Reference | Flow::Actuation | Flow::Done => Route::Direct,
+            Flow::LeaderOutput | Flow::FollowerOutput | Flow::Restated | Flow::Command | Flow::Measurement => {
+                Route::ThroughAdversary
+            }
+            Flow::Reference if self.readings => Route::ThroughAdversary,
+            Flow::Tick | Flow::Delivery | Flow::Reference | Flow::Actuation | Flow::Readings | Flow::Done => {
+                Route::Direct
+            }
         }
     }
 
@@ -255,8 +301,14 @@ impl Protocol {
             (Flow::Command, Role::Agent, Role::Attacker),
             (Flow::Actuation, Role::Attacker, Role::Agent),
         ];
-        if self.twin_layer {
-            flows.push((Flow::Reference, Role::Twin, Role::Agent));
+        match (self.twin_layer, self.readings) {
+            (true, false) => flows.push((Flow::Reference, Role::Twin, Role::Agent)),
+            (true, true) => flows.push((Flow::Reference, Role::Twin, Role::Attacker)),
+            (false, _) => {}
+        }
+        if self.readings {
+            flows.push((Flow::Measurement, Role::Agent, Role::Attacker));
+            flows.push((Flow::Readings, Role::Attacker, Role::Agent));
         }
         for role in self.roles() {
             if self.ticked(role) {
@@ -359,14 +411,18 @@ impl Protocol {
 
     /// The hops of follower `id`'s step that follow one another, in strict
     /// lockstep: tick → adversary → twin (delivery) → agent (reference) →
-    /// adversary (command) → agent (actuation) → clock (done). Every other
+    /// adversary (command) → agent (actuation) → clock (done); with readings
+    /// through the adversary the reference goes twin → adversary → agent
+    /// (readings), one hop more. Every other
     /// message of the step is published before it is needed.
     pub fn critical_path(&self, id: u32) -> Vec<(Member, Member)> {
         let (o, a, t, g) = (Member::ORCHESTRATOR, Member::ATTACKER, Member::twin(id), Member::agent(id));
         let net = Self::member(self.networked(), id);
         let mut path = vec![(o, a), (a, net)];
-        if self.twin_layer {
-            path.push((t, g));
+        match (self.twin_layer, self.readings) {
+            (true, false) => path.push((t, g)),
+            (true, true) => path.extend([(t, a), (a, g)]),
+            (false, _) => {}
         }
         path.extend([(g, a), (a, g), (g, o)]);
         path

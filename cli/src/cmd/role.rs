@@ -174,7 +174,7 @@ fn attach(me: Member, args: &RoleArgs, terminate: &Arc<AtomicBool>) -> anyhow::R
     let mut ep = if args.launch.host.is_some() { ep.placed(Placement::Alone) } else { ep };
     // Its ports to whom it sends, now: start-up is not held against a step's
     // deadline, and 131 processes connecting at step 1 made it miss one.
-    let protocol = Protocol::new(args.launch.window, scenario.twin_layer)?;
+    let protocol = Protocol::of(args.launch.window, &scenario)?;
     for to in protocol.receivers(me, scenario.topology.ids()) {
         ep.connect(to)?;
     }

@@ -282,6 +282,56 @@ pub struct AttackFile {
     /// Random loss on links.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub loss: Vec<LossFile>,
+    /// Attacks on agents' sensors.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sensor: Vec<SensorFile>,
+    /// Attacks on twins' references to their agents (the TL→CPL link).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reference: Vec<ReferenceFile>,
+    /// Whether `run` passes each twin's reference and each agent's
+    /// measurement through the adversary (default: when an attack above
+    /// needs it); a live `ctl attack sensor|reference` needs it on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub through_adversary: Option<bool>,
+}
+
+/// `[[attack.sensor]]`: what the controllers of `followers` read of their
+/// output y becomes `value`, an expression in `y`, `k` and `t` = k − from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorFile {
+    /// Follower ids.
+    pub followers: Vec<i64>,
+    /// s(k, t, y).
+    pub value: String,
+    /// First attacked step (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+    /// First step no longer attacked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<i64>,
+}
+
+/// `[[attack.reference]]`: each value v of the references twins send the
+/// agents of `followers` becomes `value` (in `v`, `k`, `t`), or, with
+/// `cut = true`, none arrives and the agents hold their last one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceFile {
+    /// Follower ids.
+    pub followers: Vec<i64>,
+    /// a(k, t, v), unless `cut`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<String>,
+    /// DoS on the link: nothing arrives.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cut: Option<bool>,
+    /// First attacked step (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<i64>,
+    /// First step no longer attacked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<i64>,
 }
 
 /// `[[attack.fdi]]`: what the links carry becomes `value`, an expression in

@@ -279,6 +279,7 @@ pub const EMBEDDED: &[Embedded] = &[
     Embedded { name: "paper-replay", text: include_str!("../../../scenarios/paper-replay.toml") },
     Embedded { name: "paper-delay", text: include_str!("../../../scenarios/paper-delay.toml") },
     Embedded { name: "paper-loss", text: include_str!("../../../scenarios/paper-loss.toml") },
+    Embedded { name: "paper-sensor", text: include_str!("../../../scenarios/paper-sensor.toml") },
     Embedded { name: "ring64", text: include_str!("../../../scenarios/ring64.toml") },
 ];
 

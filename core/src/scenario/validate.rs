@@ -34,6 +34,7 @@ macro_rules! path {
     ($($seg:expr),* $(,)?) => { &[$(Seg::from($seg)),*][..] };
 }
 
+mod cpl;
 mod detect;
 mod links;
 
@@ -245,7 +246,8 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     let actuation = actuation(c, &f.attack.actuation, &ids);
     let targeted = targeted_dos(c, &dos_file, &topology);
     let links = links::link_attacks(c, &f.attack, &topology, steps, f.seed);
-    let attack = AttackModel { dos: schedule, targeted, rule, actuation, links, ids };
+    let cpl = cpl::cpl_attacks(c, &f.attack, &ids);
+    let attack = AttackModel { dos: schedule, targeted, rule, actuation, links, cpl, ids };
     if let Some(bound) = &energy {
         check_energy(c, &attack, bound);
     }
@@ -257,8 +259,9 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
         return None;
     }
 
-    let resolved =
+    let mut resolved =
         resolve(&f, &followers, &topology, &attack.dos, twin_gains, agent_gains, compensator, transient, limits);
+    resolved.attack.through_adversary = attack.cpl.through_adversary.then_some(true);
     Some(Scenario {
         name: f.name,
         steps: f.steps,
