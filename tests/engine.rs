@@ -696,6 +696,72 @@ fn live_attacks_on_links_replay_exactly() {
     }
 }
 
+/// A live session of attacks on readings against a run that passes them
+/// through the adversary: after 300 steps, a follower not in the run
+/// refused; a sensor bias on 3 for 100 steps, a cut of 4's reference for 50,
+/// false data on 2's reference; 40 steps on, 2's stopped and agent 4 (holding
+/// its reference) killed. Returns the steps the changes took effect at.
+fn readings_session(ctl: &ControlHandle) -> Vec<u64> {
+    use twinlayer_core::live::ReadingTamper;
+    let _guard = StopOnPanic(ctl);
+    let call = |c: Command| ctl.call(c, Duration::from_secs(30)).expect("the clock answers");
+    let reading = |attack, followers: &[u32], steps| {
+        Command::Change(Change::Reading { attack, followers: followers.to_vec(), steps })
+    };
+    let sensor = ReadingTamper::Sensor { value: "y + 0.1".into() };
+    let mut steps = vec![accepted(call(Command::Step { steps: 300 }))];
+    until_paused(&call);
+    assert!(matches!(call(reading(sensor.clone(), &[9], None)), Err(Refusal::Change(_))));
+    for c in [
+        reading(sensor, &[3], Some(100)),
+        reading(ReadingTamper::Cut, &[4], Some(50)),
+        reading(ReadingTamper::Reference { value: "v + 0.2".into() }, &[2], None),
+        Command::Step { steps: 40 },
+    ] {
+        steps.push(accepted(call(c)));
+    }
+    until_paused(&call);
+    for c in [
+        Command::Change(Change::ReadingStop { kind: Some("reference".into()), followers: Some(vec![2]) }),
+        Command::Kill { member: Member::agent(4).to_string() },
+        Command::Resume,
+    ] {
+        steps.push(accepted(call(c)));
+    }
+    steps
+}
+
+/// Guards live attacks on readings (DESIGN.md §10) end to end in threads,
+/// strict and windowed: each is recorded with its step, a kill of an agent
+/// holding its reference changes nothing, and `replay`'s computation of the
+/// recorded changes gives the run's bits; a run that passes readings
+/// directly refuses them, saying why.
+#[test]
+fn live_attacks_on_readings_replay_exactly() {
+    for window in [1, 8] {
+        let s = scenario("paper", &[("attack.through_adversary", "true")]);
+        let (port, handle) = control::channel();
+        let o = RunOptions { rate: Some(20_000.0), ..opts(window, FaultPolicy::Respawn) };
+        let driver = std::thread::spawn(move || readings_session(&handle));
+        let got = run_with(&s, &mut ThreadSupervisor::new(), &o, Some(Box::new(port)));
+        let steps = driver.join().expect("the session ran");
+        assert_eq!(got.ending, Ending::Completed, "W={window}");
+        let plan = plan(&got.out);
+        assert_eq!(plan.len(), 4, "W={window}: {plan:?}");
+        for (at, _) in &plan {
+            assert!(steps.contains(at), "W={window}: a change at {at}, replies {steps:?}");
+        }
+        assert_eq!(respawned(&got.out).len(), 1, "W={window}");
+        let replay = sim::simulate_with(&s, &plan).unwrap();
+        assert!(csv(&got.out) == csv(&replay), "W={window}: the run and its replay differ");
+        assert!(csv(&got.out) != csv(&sim::simulate(&s)), "W={window}: the attacks changed nothing");
+    }
+    let direct = scenario("paper", &[]);
+    let change = Change::Reading { attack: twinlayer_core::live::ReadingTamper::Cut, followers: vec![2], steps: None };
+    let why = change.apply(&direct, 10).unwrap_err().0;
+    assert!(why.contains("through_adversary = true"), "{why}");
+}
+
 /// Guards `ctl stop`: it ends the run at a boundary as its own [`Ending`],
 /// with the steps so far exactly the sim's.
 #[test]

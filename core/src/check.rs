@@ -311,6 +311,24 @@ fn link_attack_note(a: &crate::tamper::LinkAttack) -> String {
     format!("{} for k in [{}, {until}) (beyond the paper). {leaves}", a.describe(), a.from)
 }
 
+/// What an attack on readings leaves of the paper's assumptions.
+fn reading_attack_note(a: &crate::cpl_attack::CplAttack) -> String {
+    use crate::cpl_attack::CplTamper;
+    let until = a.until.map_or_else(|| "the end".to_owned(), |u| u.to_string());
+    let leaves = match a.tamper {
+        CplTamper::Sensor(_) => {
+            "No assumption of the paper covers a sensor attack: Theorem 2 assumes the controller measures y, so the CPL bound holds for what it reads, not for the plant, while it acts. The twin layer (Theorem 1) is untouched."
+        }
+        CplTamper::Reference(_) => {
+            "R9 leaves the TL→CPL link unattacked: with false data on it, Theorem 2 bounds the agent's distance to what it receives, not to its twin, while it acts. The twin layer is untouched."
+        }
+        CplTamper::Cut => {
+            "R9 leaves the TL→CPL link unattacked: while it is cut the agent holds its last reference, a constant target outside Theorem 2's tracking of ỹ(k+1). The twin layer is untouched."
+        }
+    };
+    format!("{} for k in [{}, {until}) (beyond the paper). {leaves}", a.describe(), a.from)
+}
+
 fn attack_notes(s: &Scenario) -> Vec<String> {
     let mut notes = Vec::new();
     let dos = &s.attack.dos;
@@ -347,6 +365,7 @@ fn attack_notes(s: &Scenario) -> Vec<String> {
         });
     }
     notes.extend(s.attack.links.attacks().iter().map(link_attack_note));
+    notes.extend(s.attack.cpl.attacks.iter().map(reading_attack_note));
     for (i, segments) in s.attack.actuation.iter().enumerate() {
         if segments.is_empty() {
             continue;

@@ -375,6 +375,52 @@ fn bad_attacks_on_links() {
     assert_has(&msg, &["attack: the delays and replays keep 5997 values of the links they attack, more than the 4096"]);
 }
 
+/// Guards `[[attack.sensor]]` and `[[attack.reference]]`: followers,
+/// expressions, steps, a reference both false and cut or neither, two of a
+/// kind on one follower at once, and readings kept from the adversary while
+/// attacked — each refused with its field; a valid pair routes readings
+/// through the adversary.
+#[test]
+fn bad_attacks_on_readings() {
+    let with = |tables: &str| format!("{BASE}\n{tables}");
+    let ok = with(
+        "[[attack.sensor]]\nfollowers = [1]\nvalue = \"y + 0.1*t\"\nfrom = 5\nuntil = 9\n\n[[attack.reference]]\nfollowers = [2]\ncut = true\nfrom = 3\n",
+    );
+    let s = load(&ok).unwrap();
+    assert_eq!(s.attack.cpl.attacks.len(), 2);
+    assert!(s.attack.cpl.through_adversary, "attacked readings pass through the adversary");
+    assert!(load(&s.resolved_toml()).unwrap().attack.cpl.through_adversary);
+    assert!(!load(BASE).unwrap().attack.cpl.through_adversary, "and only then");
+    let msg = error(&with("[[attack.sensor]]\nfollowers = [0, 7]\nvalue = \"y + v\"\nfrom = 0\nuntil = 0\n"));
+    assert_has(
+        &msg,
+        &[
+            "attack.sensor[0].followers[0]: follower ids are whole numbers from 1 on",
+            "attack.sensor[0].followers[1]: follower 7 is not defined",
+            "attack.sensor[0].value: in `y + v`: unknown variable `v`",
+            "attack.sensor[0].from: attacks on readings act from step 1 on, not 0",
+        ],
+    );
+    let msg = error(&with(
+        "[[attack.reference]]\nfollowers = [1]\nvalue = \"v\"\ncut = true\n\n[[attack.reference]]\nfollowers = []\n",
+    ));
+    assert_has(
+        &msg,
+        &[
+            "attack.reference[0]: give `value` (false data) or `cut = true` (nothing arrives), not both",
+            "attack.reference[1].followers: name at least one follower",
+            "attack.reference[1]: give `value` = a(k, t, v) (false data) or `cut = true`",
+        ],
+    );
+    let two = "[[attack.sensor]]\nfollowers = [1, 2]\nvalue = \"y\"\nfrom = 2\nuntil = 10\n\n[[attack.sensor]]\nfollowers = [2]\nvalue = \"2*y\"\nfrom = 8\n";
+    assert_has(&error(&with(two)), &["attack.sensor[1]: follower 2 has two sensor attacks at step 8"]);
+    let kept = "[attack]\nthrough_adversary = false\n\n[[attack.sensor]]\nfollowers = [1]\nvalue = \"y\"\n";
+    assert_has(
+        &error(&with(kept)),
+        &["attack.through_adversary: the attacks on sensors and references act in the adversary"],
+    );
+}
+
 /// Guards `[detect]`'s validation: σ, windows, thresholds, drift and steps
 /// each refused with its field; a detector testing nothing refused with the
 /// reason; without the twin layer, the agents watch their links.

@@ -219,7 +219,7 @@ fn chaos_keeps_every_step_and_every_bit() {
 
 /// Guards the adversary's tape and the detectors' memory across real kills
 /// (DESIGN.md §10): under chaos, in processes, the adversary is killed
-/// mid-replay and mid-delay and twins and agents while their detectors
+/// mid-replay, mid-delay and while it passes attacked readings, and twins and agents while their detectors
 /// watch (each seen in the events), started again from their states, and
 /// the trajectory is byte-identical to the sim's and so is every alarm, in
 /// strict lockstep and with a window.
@@ -228,8 +228,11 @@ fn chaos_kills_of_the_adversary_mid_attack_keep_every_bit() {
     let _g = serial();
     let w = Work::new();
     // (scenario, the attack's steps, chaos, extra)
-    let cases: &[(&str, std::ops::Range<u64>, &str, &[&str])] =
-        &[("paper-replay", 100..700, "7:3", &[]), ("paper-delay", 300..850, "9:4", &["--window", "8"])];
+    let cases: &[(&str, std::ops::Range<u64>, &str, &[&str])] = &[
+        ("paper-replay", 100..700, "7:3", &[]),
+        ("paper-delay", 300..850, "9:4", &["--window", "8"]),
+        ("paper-sensor", 300..800, "7:5", &[]),
+    ];
     for (name, attacked, chaos, extra) in cases {
         let sim = format!("{name}-sim");
         assert!(w.run(&["sim", name, "--out", &sim, "-q"]).status.success());

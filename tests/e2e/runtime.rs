@@ -48,6 +48,9 @@ fn run_equals_sim_for_every_shipped_scenario() {
         ("paper-delay", &["--window", "8"]),
         ("paper-loss", &[]),
         ("paper-loss", &["--window", "8"]),
+        // Attacks on readings: references and measurements through the adversary process.
+        ("paper-sensor", &[]),
+        ("paper-sensor", &["--window", "8"]),
     ];
     for (i, (name, extra)) in cases.iter().enumerate() {
         let (run, sim) = (format!("run{i}"), format!("sim{i}"));

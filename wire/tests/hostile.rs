@@ -134,10 +134,35 @@ fn mutate(text: &str, d: &mut Draw) -> String {
         }
         // An attack's own field given a hostile value.
         9 => {
-            let key = *d.pick(&["links", "record", "p", "loop", "steps", "value", "gain", "from", "until"]);
+            let key = *d.pick(&[
+                "links",
+                "record",
+                "p",
+                "loop",
+                "steps",
+                "value",
+                "gain",
+                "from",
+                "until",
+                "followers",
+                "cut",
+                "through_adversary",
+                "sigma",
+                "chi2",
+                "cusum",
+            ]);
             let value = *d.pick(
-                &[VALUES, &["[\"0->1\", \"0->1\"]", "[\"9->1\"]", "[\"1->0\"]", "[5, 1]", "[0, 0]", "\"1e9\""]]
-                    .concat(),
+                &[
+                    VALUES,
+                    &["[\"0->1\", \"0->1\"]", "[\"9->1\"]", "[\"1->0\"]", "[5, 1]", "[0, 0]", "\"1e9\""],
+                    &["[0]", "[99]", "[-1]", "[]", "[1, 1, 3]", "true", "false"],
+                    &[
+                        "{ window = 0, threshold = 1 }",
+                        "{ window = 100000, threshold = 1 }",
+                        "{ drift = -1, threshold = 1e308 }",
+                    ],
+                ]
+                .concat(),
             );
             match out.iter_mut().filter(|l| l.trim_start().starts_with(key)).nth(d.below(3)) {
                 Some(line) => *line = format!("{key} = {value}"),
@@ -189,14 +214,17 @@ fn ten_thousand_mutated_scenarios() {
     assert!(taken > 100 && refused > 1000, "the mutations should both pass and fail: {taken} taken, {refused} refused");
 }
 
-/// Guards live changes: 10 000 drawn changes (attacks, joiners with extreme
-/// values and models, drops, at any step) applied to the paper's scenario,
+/// Guards live changes: 10 000 drawn changes (attacks on links and on
+/// readings, joiners with extreme values and models, drops, at any step)
+/// applied to the paper's scenario (readings through the adversary or not),
 /// each accepted or refused, never a panic.
 #[test]
 fn ten_thousand_drawn_live_changes() {
     let mut d = seed(0x0dd_c0ffee);
     let e = scenario::embedded("paper").unwrap();
-    let s = scenario::load(e.name, e.text, &Overrides::default()).unwrap();
+    let direct = scenario::load(e.name, e.text, &Overrides::default()).unwrap();
+    let set = vec![("attack.through_adversary".to_owned(), "true".to_owned())];
+    let routed = scenario::load(e.name, e.text, &Overrides { set, ..Overrides::default() }).unwrap();
     let number = |d: &mut Draw| -> f64 { d.pick(VALUES).parse().unwrap_or_else(|_| d.below(100) as f64) };
     let (mut taken, mut refused) = (0, 0);
     for _ in 0..10_000 {
@@ -205,7 +233,23 @@ fn ten_thousand_drawn_live_changes() {
             (0..d.below(4)).map(|_| Link { from: d.below(6) as u32, to: d.below(6) as u32 }).collect()
         };
         let steps = [None, Some(0), Some(1), Some(u64::MAX)][d.below(4)];
-        let change = match d.below(8) {
+        let s = if d.below(4) == 0 { &direct } else { &routed };
+        let change = match d.below(10) {
+            8 => {
+                use twinlayer_core::live::ReadingTamper;
+                let attack = match d.below(3) {
+                    0 => ReadingTamper::Sensor { value: nasty_model(&mut d).replace('u', "t") },
+                    1 => ReadingTamper::Reference { value: nasty_model(&mut d).replace(['u', 'y'], "v") },
+                    _ => ReadingTamper::Cut,
+                };
+                let followers = (0..d.below(4)).map(|_| *d.pick(&[0u32, 1, 3, 4, 9, u32::MAX])).collect();
+                Change::Reading { attack, followers, steps }
+            }
+            9 => {
+                let kind = (d.below(2) == 0).then(|| d.pick(&["sensor", "reference", "fdi", ""]).to_string());
+                let followers = (d.below(2) == 0).then(|| (0..d.below(3)).map(|_| d.below(6) as u32).collect());
+                Change::ReadingStop { kind, followers }
+            }
             0 => {
                 let links = (d.below(2) == 0).then(|| links(&mut d));
                 Change::DosStart { links, steps }
@@ -248,12 +292,12 @@ fn ten_thousand_drawn_live_changes() {
             _ => Change::DropFollower { follower: id },
         };
         let k0 = *d.pick(&[0, 1, 2, 500, 1000, 1001, u64::MAX]);
-        match change.apply(&s, k0) {
+        match change.apply(s, k0) {
             Ok(applied) => {
                 taken += 1;
                 let _ = applied.scenario.resolved_toml();
                 // What an attack on links makes of the run, from its first step.
-                if matches!(change, Change::Attack { .. })
+                if matches!(change, Change::Attack { .. } | Change::Reading { .. })
                     && let Ok(mut sim) = Sim::new(&applied.scenario)
                 {
                     for _ in 0..30 {

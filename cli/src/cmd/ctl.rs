@@ -10,7 +10,7 @@ use std::time::Duration;
 use clap::{Args, Subcommand};
 use twinlayer_control::ControlClient;
 use twinlayer_core::attacker::Link;
-use twinlayer_core::live::{Change, LinkTamper, NewFollower};
+use twinlayer_core::live::{Change, LinkTamper, NewFollower, READING_ATTACK_KINDS, ReadingTamper};
 use twinlayer_ipc::registry::{RunInfo, alive, running};
 use twinlayer_ipc::{RunBus, RunNode};
 use twinlayer_wire::control::codec::{decode_reply, encode_command};
@@ -189,6 +189,23 @@ pub struct AttackOn {
     lasting: Option<u64>,
 }
 
+/// The followers and the length of a `ctl attack sensor|reference`.
+#[derive(Debug, Clone, Args)]
+pub struct ReadingsOn {
+    /// Whose readings: follower ids, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    followers: Vec<u32>,
+    /// For N steps (default: to the end of the run).
+    #[arg(long = "for", value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    lasting: Option<u64>,
+}
+
+/// Every kind `ctl attack stop --kind` takes.
+fn attack_kinds() -> Vec<&'static str> {
+    let live = twinlayer_core::live::LINK_ATTACK_KINDS.iter();
+    live.chain(twinlayer_core::live::READING_ATTACK_KINDS).copied().collect()
+}
+
 /// `ctl attack`.
 #[derive(Debug, Clone, Subcommand)]
 pub enum AttackAction {
@@ -235,14 +252,47 @@ pub enum AttackAction {
         #[arg(long, value_parser = parse_probability)]
         p: f64,
     },
-    /// End the attacks on links on now: every one, of one kind, or on the links given.
+    /// Sensor attack: the controllers of the followers read VALUE instead of
+    /// their output, an expression in `y` (the true output), `k` and `t`
+    /// ('y + 0.1'); their plants are untouched. The run must pass readings
+    /// through the adversary (`through_adversary = true` under [attack]).
+    Sensor {
+        /// The followers and how long.
+        #[command(flatten)]
+        on: ReadingsOn,
+        /// s(k, t, y).
+        #[arg(long)]
+        value: String,
+    },
+    /// Attack on twin i's reference to agent i (the TL→CPL link): false data
+    /// (--value, in `v`, `k`, `t`) or nothing at all (--cut: the agent holds
+    /// its last reference). The run must pass readings through the adversary.
+    Reference {
+        /// The followers and how long.
+        #[command(flatten)]
+        on: ReadingsOn,
+        /// a(k, t, v).
+        #[arg(long, required_unless_present = "cut", conflicts_with = "cut")]
+        value: Option<String>,
+        /// Nothing arrives.
+        #[arg(long)]
+        cut: bool,
+    },
+    /// End attacks on now: on links (every one, of one kind, or on the links
+    /// given), or on readings (--kind sensor|reference, --followers, or --readings for both).
     Stop {
         /// Only attacks of this kind.
-        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(twinlayer_core::live::LINK_ATTACK_KINDS))]
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(attack_kinds()))]
         kind: Option<String>,
         /// Only on these links, comma-separated.
-        #[arg(long, value_delimiter = ',', value_parser = str::parse::<Link>)]
+        #[arg(long, value_delimiter = ',', value_parser = str::parse::<Link>, conflicts_with_all = ["followers", "readings"])]
         links: Vec<Link>,
+        /// Only the attacks on these followers' readings, comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        followers: Vec<u32>,
+        /// Every attack on readings (sensors and references).
+        #[arg(long, conflicts_with = "kind")]
+        readings: bool,
     },
 }
 
@@ -266,13 +316,28 @@ impl AttackAction {
     /// The change it asks for.
     fn change(&self) -> Change {
         let attack = |attack, on: &AttackOn| Change::Attack { attack, links: on.links.clone(), steps: on.lasting };
+        let reading =
+            |attack, on: &ReadingsOn| Change::Reading { attack, followers: on.followers.clone(), steps: on.lasting };
         match self {
             Self::Fdi { on, value } => attack(LinkTamper::Fdi { value: value.clone() }, on),
             Self::Replay { on, record, looped } => attack(LinkTamper::Replay { record: *record, looped: *looped }, on),
             Self::Delay { on, steps } => attack(LinkTamper::Delay { steps: steps.clone() }, on),
             Self::Loss { on, p } => attack(LinkTamper::Loss { p: *p }, on),
-            Self::Stop { kind, links } => {
-                Change::AttackStop { kind: kind.clone(), links: (!links.is_empty()).then(|| links.clone()) }
+            Self::Sensor { on, value } => reading(ReadingTamper::Sensor { value: value.clone() }, on),
+            Self::Reference { on, value: Some(value), .. } => {
+                reading(ReadingTamper::Reference { value: value.clone() }, on)
+            }
+            Self::Reference { on, value: None, .. } => reading(ReadingTamper::Cut, on),
+            Self::Stop { kind, links, followers, readings } => {
+                let on_readings = kind.as_deref().is_some_and(|k| READING_ATTACK_KINDS.contains(&k));
+                if on_readings || *readings || !followers.is_empty() {
+                    Change::ReadingStop {
+                        kind: kind.clone(),
+                        followers: (!followers.is_empty()).then(|| followers.clone()),
+                    }
+                } else {
+                    Change::AttackStop { kind: kind.clone(), links: (!links.is_empty()).then(|| links.clone()) }
+                }
             }
         }
     }
@@ -579,6 +644,32 @@ mod tests {
             ),
             (&["attack", "stop"], Change::AttackStop { kind: None, links: None }),
             (
+                &["attack", "sensor", "--followers", "3", "--value", "y + 0.1", "--for", "150"],
+                Change::Reading {
+                    attack: ReadingTamper::Sensor { value: "y + 0.1".into() },
+                    followers: vec![3],
+                    steps: Some(150),
+                },
+            ),
+            (
+                &["attack", "reference", "--followers", "2,4", "--value", "v + 0.2"],
+                Change::Reading {
+                    attack: ReadingTamper::Reference { value: "v + 0.2".into() },
+                    followers: vec![2, 4],
+                    steps: None,
+                },
+            ),
+            (
+                &["attack", "reference", "--followers", "4", "--cut", "--for", "50"],
+                Change::Reading { attack: ReadingTamper::Cut, followers: vec![4], steps: Some(50) },
+            ),
+            (
+                &["attack", "stop", "--kind", "sensor", "--followers", "3"],
+                Change::ReadingStop { kind: Some("sensor".into()), followers: Some(vec![3]) },
+            ),
+            (&["attack", "stop", "--followers", "2"], Change::ReadingStop { kind: None, followers: Some(vec![2]) }),
+            (&["attack", "stop", "--readings"], Change::ReadingStop { kind: None, followers: None }),
+            (
                 &["aa", "set", "2", "0.02*k", "--gain", "0.001*t"],
                 Change::AaSet { follower: 2, signal: "0.02*k".into(), gain: Some("0.001*t".into()) },
             ),
@@ -595,6 +686,10 @@ mod tests {
             &["attack", "loss", "--links", "0->1", "--p", "1.5"],
             &["attack", "fdi", "--value", "v"],
             &["attack", "stop", "--kind", "dos"],
+            &["attack", "reference", "--followers", "2"],
+            &["attack", "reference", "--followers", "2", "--cut", "--value", "v"],
+            &["attack", "sensor", "--value", "y"],
+            &["attack", "stop", "--links", "0->1", "--followers", "1"],
         ] {
             assert!(Cli::try_parse_from([&["twinlayer", "ctl"], bad].concat()).is_err(), "{bad:?} was taken");
         }
