@@ -1,8 +1,10 @@
 //! Sweeps: one scenario over a grid of field values and seeds, each point
 //! simulated in process and reduced to the numbers a paper reports (the
-//! bounds after the transient, RMS, a breakdown, the theorem conditions).
+//! bounds after the transient, RMS, a breakdown, the theorem conditions,
+//! and how the detectors did when the scenario has them).
 
 use crate::check;
+use crate::detect::{self, DetectionReport};
 use crate::metrics;
 use crate::scenario::Scenario;
 use crate::sim;
@@ -290,6 +292,9 @@ pub struct Outcome {
     pub breakdown: Option<(u64, String)>,
     /// The theorem conditions of `twinlayer check`.
     pub conditions: Vec<ConditionAt>,
+    /// The detectors scored against the attack windows, when the scenario
+    /// has detectors (as in the run's summary).
+    pub detection: Option<DetectionReport>,
 }
 
 impl Outcome {
@@ -321,6 +326,7 @@ pub fn evaluate(scenario: &Scenario) -> Outcome {
                 holds: c.holds,
             })
             .collect(),
+        detection: scenario.detect.armed().map(|armed| detect::report(&out.events, armed)),
     }
 }
 

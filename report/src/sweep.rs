@@ -3,6 +3,7 @@
 
 use std::fmt::Write as _;
 
+use twinlayer_core::detect::DetectionReport;
 use twinlayer_core::sweep::{Axis, Outcome, Stats};
 
 /// One simulated point: its grid index, its values (one per axis), its
@@ -50,6 +51,37 @@ pub fn conditions(done: &[Done]) -> Vec<(String, String)> {
     all
 }
 
+/// How the detectors did at one run, in the numbers a detection curve needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Detected {
+    /// Attack windows in which an alarm was raised.
+    pub detected: u64,
+    /// Attack windows without one.
+    pub missed: u64,
+    /// Alarms outside every window (and its linger).
+    pub false_alarms: u64,
+    /// Alarms raised in all.
+    pub alarms: u64,
+    /// The first detected window's delay, in steps.
+    pub first_delay: Option<u64>,
+}
+
+impl Detected {
+    /// The numbers of `report`.
+    pub fn of(report: &DetectionReport) -> Self {
+        Self {
+            detected: report.attacks.len() as u64 - report.missed,
+            missed: report.missed,
+            false_alarms: report.false_alarms,
+            alarms: report.alarms,
+            first_delay: report.first_delay(),
+        }
+    }
+}
+
+/// The detection columns of `sweep.csv`, present when some run had detectors.
+const DETECTION_COLUMNS: [&str; 5] = ["detected", "missed", "false_alarms", "alarms", "first_delay"];
+
 /// A number for a CSV cell (empty when there is none), in shortest round-trip form.
 pub(crate) fn number(v: Option<f64>) -> String {
     v.map_or(String::new(), |v| format!("{v}"))
@@ -70,6 +102,10 @@ pub fn csv(axes: &[Axis], done: &[Done]) -> String {
         head.push(format!("{s}_holds"));
     }
     head.push("conditions_hold".into());
+    let detectors = done.iter().any(|d| d.outcome.detection.is_some());
+    if detectors {
+        head.extend(DETECTION_COLUMNS.map(String::from));
+    }
     let _ = writeln!(out, "{}", head.join(","));
     for d in done {
         let o = &d.outcome;
@@ -88,6 +124,18 @@ pub fn csv(axes: &[Axis], done: &[Done]) -> String {
             row.push(c.and_then(|c| c.holds).map_or(String::new(), |h| h.to_string()));
         }
         row.push(o.conditions_hold().to_string());
+        if detectors {
+            match o.detection.as_ref().map(Detected::of) {
+                Some(d) => row.extend([
+                    d.detected.to_string(),
+                    d.missed.to_string(),
+                    d.false_alarms.to_string(),
+                    d.alarms.to_string(),
+                    d.first_delay.map_or(String::new(), |k| k.to_string()),
+                ]),
+                None => row.extend(DETECTION_COLUMNS.map(|_| String::new())),
+            }
+        }
         let _ = writeln!(out, "{}", row.join(","));
     }
     out
@@ -114,6 +162,8 @@ pub struct PointStats {
     pub tl_values: Vec<f64>,
     /// The CPL bounds.
     pub cpl_values: Vec<f64>,
+    /// How the detectors did at each seed that had them.
+    pub detection: Vec<Detected>,
 }
 
 /// Groups `done` (in grid order) by point.
@@ -131,12 +181,14 @@ pub fn per_point(done: &[Done]) -> Vec<PointStats> {
                 conditions_hold: true,
                 tl_values: Vec::new(),
                 cpl_values: Vec::new(),
+                detection: Vec::new(),
             });
         }
         let p = out.last_mut().expect("just pushed");
         p.runs += 1;
         p.breakdowns += usize::from(d.outcome.breakdown.is_some());
         p.conditions_hold &= d.outcome.conditions_hold();
+        p.detection.extend(d.outcome.detection.as_ref().map(Detected::of));
         if d.outcome.breakdown.is_none() {
             p.tl_values.extend(d.outcome.tl_bound);
             p.cpl_values.extend(d.outcome.cpl_bound);
@@ -188,6 +240,30 @@ fn stat_cells(s: Option<Stats>, seeds: usize) -> String {
         }
         Some(s) => format!("{:.4}", s.mean),
     }
+}
+
+/// The mean of `values` for a table cell: as is for one run, two decimals
+/// over several, `–` for none.
+fn mean_cell(values: &[u64]) -> String {
+    match values {
+        [] => "–".to_owned(),
+        [one] => one.to_string(),
+        _ => format!("{:.2}", values.iter().sum::<u64>() as f64 / values.len() as f64),
+    }
+}
+
+/// A point's detection cells: detected, missed, false alarms, alarms (means
+/// over its seeds) and the first delay (mean over the seeds that detected,
+/// with how many did when not all).
+fn detection_cells(d: &[Detected]) -> [String; 5] {
+    let of = |f: fn(&Detected) -> u64| mean_cell(&d.iter().map(f).collect::<Vec<_>>());
+    let delays: Vec<u64> = d.iter().filter_map(|x| x.first_delay).collect();
+    let delay = match (delays.len(), d.len()) {
+        (0, _) => "–".to_owned(),
+        (n, all) if n == all => mean_cell(&delays),
+        (n, all) => format!("{} ({n} of {all} seeds)", mean_cell(&delays)),
+    };
+    [of(|x| x.detected), of(|x| x.missed), of(|x| x.false_alarms), of(|x| x.alarms), delay]
 }
 
 /// `sweep.md`.
@@ -255,6 +331,13 @@ pub fn markdown(about: &About<'_>, axes: &[Axis], done: &[Done]) -> String {
     };
     let mut head: Vec<String> = axes.iter().map(|a| format!("`{}`", a.path)).collect();
     head.extend([stat_head("TL"), stat_head("CPL"), "breakdowns".into(), "conditions hold".into()]);
+    let detectors = points.iter().any(|p| !p.detection.is_empty());
+    if detectors {
+        let mean = if multi { " (mean)" } else { "" };
+        head.extend(
+            ["windows detected", "missed", "false alarms", "alarms", "first delay"].map(|h| format!("{h}{mean}")),
+        );
+    }
     let cols = head.iter().map(|h| h.matches(" | ").count() + 1).sum::<usize>();
     let _ = writeln!(o, "| {} |", head.join(" | "));
     let _ = writeln!(o, "|{}", "---|".repeat(cols));
@@ -264,7 +347,17 @@ pub fn markdown(about: &About<'_>, axes: &[Axis], done: &[Done]) -> String {
         row.push(stat_cells(p.cpl, about.seeds.len()));
         row.push(format!("{}/{}", p.breakdowns, p.runs));
         row.push(if p.conditions_hold { "yes" } else { "no" }.into());
+        if detectors {
+            row.extend(detection_cells(&p.detection));
+        }
         let _ = writeln!(o, "| {} |", row.join(" | "));
+    }
+    if detectors {
+        let _ = writeln!(
+            o,
+            "\nDetectors (`[detect]`): attack windows detected and missed, alarms outside every window \
+             (false) and in all, and the first detected window's delay in steps, as in a run's summary."
+        );
     }
     o
 }

@@ -61,6 +61,46 @@ fn the_papers_gain_grid() {
     assert!(!w.path("one/sweep-heat-tl.svg").exists(), "--no-figures drew figures");
 }
 
+/// Guards the detection columns (a sweep over an attack's magnitude is the
+/// detectors' detection curve): paper-fdi's bias on 0->1 swept from
+/// v + 0.001 to v + 0.3 gives `detected`, `missed`, `false_alarms`, `alarms`
+/// and `first_delay` per row, each equal to the numbers `sim` of that point
+/// writes in its summary; there the tiny bias's window is missed and the
+/// large one's detected, so the large bias's row detects more and misses less.
+#[test]
+fn a_sweep_over_an_attacks_magnitude_scores_the_detectors() {
+    let w = Work::new();
+    let values = ["v + 0.001", "v + 0.3"];
+    let vary = format!("attack.fdi[0].value={}", values.map(|v| format!("\"{v}\"")).join(","));
+    let o = w.run(&["sweep", "paper-fdi", "--vary", &vary, "--no-figures", "--out", "s"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (head, rows) = table(&read(&w.path("s/sweep.csv")));
+    assert_eq!(rows.len(), 2);
+    let cell = |r: usize, name: &str| rows[r][column(&head, name)].clone();
+    let mut caught = Vec::new();
+    for (r, v) in values.iter().enumerate() {
+        let out = format!("sim{r}");
+        let set = format!("attack.fdi[0].value=\"{v}\"");
+        assert!(w.run(&["-q", "sim", "paper-fdi", "--no-figures", "--set", &set, "--out", &out]).status.success());
+        let d = &json(&w.path(&format!("{out}/summary.json")))["detection"];
+        let attacks = d["attacks"].as_array().unwrap();
+        let missed = d["missed"].as_u64().unwrap();
+        assert_eq!(cell(r, "detected"), (attacks.len() as u64 - missed).to_string(), "{v}");
+        assert_eq!(cell(r, "missed"), missed.to_string(), "{v}");
+        assert_eq!(cell(r, "false_alarms"), d["false_alarms"].to_string(), "{v}");
+        assert_eq!(cell(r, "alarms"), d["alarms"].to_string(), "{v}");
+        let first = attacks.iter().find_map(|a| a["delay"].as_u64()).map_or(String::new(), |k| k.to_string());
+        assert_eq!(cell(r, "first_delay"), first, "{v}");
+        let bias = attacks.iter().find(|a| a["attack"].as_str().unwrap().starts_with("fdi on 0->1")).unwrap();
+        caught.push(!bias["delay"].is_null());
+    }
+    assert_eq!(caught, [false, true], "the tiny bias is missed, the large one caught");
+    let n = |r: usize, name: &str| cell(r, name).parse::<u64>().unwrap();
+    assert!(n(1, "detected") > n(0, "detected") && n(1, "missed") < n(0, "missed"));
+    let md = read(&w.path("s/sweep.md"));
+    assert!(md.contains("| windows detected | missed | false alarms | alarms | first delay |"), "{md}");
+}
+
 /// Guards seeds (issue: `--seeds 1..32` on `paper-random-dos`): 32 rows per
 /// point, statistics over them in `sweep.md`, the bounds' figure and box
 /// plots; seeds change the random DoS, so the bounds differ between seeds.
