@@ -4,7 +4,9 @@
 //! and its tracking errors with the measured bound as a band (Fig. 4), the
 //! same for the cyber-physical layer (Figs. 5, 6), and the estimates — Φ̂,
 //! φ̂, and Δχ̂ against the true Δχ. Kills, respawns, joins and attack
-//! changes are labelled vertical markers.
+//! changes are labelled vertical markers; the detectors' alarms are small
+//! triangles on the trajectories' bottom edge, the twins' on the TL figure
+//! and the agents' on the CPL figure.
 //!
 //! Text is drawn with a font embedded in the binary (DejaVu Sans, see
 //! `assets/DejaVuSans-LICENSE`), so a fresh machine needs no system fonts.
@@ -17,6 +19,7 @@ use std::path::PathBuf;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use twinlayer_core::breakdown::Layer;
 use twinlayer_core::metrics;
 use twinlayer_core::record::{Event, EventKind, Row};
 use twinlayer_core::topology::FollowerId;
@@ -194,6 +197,8 @@ struct Panel {
     envelope: Option<Envelope>,
     /// ± this bound, with its label.
     band: Option<(f64, String)>,
+    /// The detectors' alarms raised at each step shown: (k, how many).
+    alarms: Vec<(u64, usize)>,
 }
 
 /// The record, arranged for drawing.
@@ -205,6 +210,8 @@ struct Record<'a> {
     /// Steps [on, off) an attack on links acts (false data, replay, delay, loss).
     linked: Vec<(u64, u64)>,
     marks: Vec<(u64, String)>,
+    /// The alarms raised (rising edges) at steps shown, with the layer whose detector raised each.
+    alarms: Vec<(u64, Layer)>,
     twin_layer: bool,
     /// Font sizes relative to the default.
     font: f64,
@@ -264,10 +271,30 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
             Some((e.step, what))
         })
         .collect();
+    let alarms = events
+        .iter()
+        .filter(|e| e.step >= from && e.step <= to)
+        .filter_map(|e| match &e.kind {
+            EventKind::Alarm { layer, .. } => Some((e.step, *layer)),
+            _ => None,
+        })
+        .collect();
     let twin_layer = shown.first().is_some_and(|r| r.twin.is_some());
     let font = opts.font_size.map_or(1.0, |f| f / 16.0);
     let attacked = by_id.iter().filter(|(_, rows)| rows.iter().any(|r| r.chi != 0.0)).map(|(id, _)| *id).collect();
-    Record { ks, y0, by_id, dos, linked, marks, twin_layer, font, attacked }
+    Record { ks, y0, by_id, dos, linked, marks, alarms, twin_layer, font, attacked }
+}
+
+/// The alarms of `layer`'s detectors as markers: one per step with any,
+/// with how many were raised there, in step order.
+fn alarm_marks(alarms: &[(u64, Layer)], layer: Layer) -> Vec<(u64, usize)> {
+    let mut at: BTreeMap<u64, usize> = BTreeMap::new();
+    for &(k, l) in alarms {
+        if l == layer {
+            *at.entry(k).or_insert(0) += 1;
+        }
+    }
+    at.into_iter().collect()
 }
 
 /// The steps [on, off) within [from, end) that an attack on links acts, from
@@ -303,9 +330,10 @@ fn shade<DB: DrawingBackend>(
         chart.draw_series(std::iter::once(r))?;
     }
     if !spans.is_empty() {
-        let x0 = spans[0].0 as f64;
+        // The legend's entry on a series of no element: a rectangle of no
+        // size would be written as width="0", which the PDF's SVG reader warns of.
         chart
-            .draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0, y0)], color.filled())))?
+            .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?
             .label(label)
             .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], color.filled()));
     }
@@ -467,7 +495,7 @@ fn panel(
         };
         (label, per_k.into_iter().map(|(k, (lo, hi))| (k as f64, lo, hi)).collect())
     });
-    Panel { title: title.into(), y_label: y_label.into(), lines, envelope, band }
+    Panel { title: title.into(), y_label: y_label.into(), lines, envelope, band, alarms: Vec::new() }
 }
 
 fn y_range(p: &Panel) -> (f64, f64) {
@@ -592,6 +620,7 @@ fn draw_panel<DB: DrawingBackend>(
         s.label(l.label.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width)));
     }
+    draw_alarms(&mut chart, &p.alarms, (x0, x1, y0, y1), rec.font)?;
     let purple = RGBColor(120, 0, 160);
     for (k, _) in &rec.marks {
         let x = *k as f64;
@@ -605,6 +634,36 @@ fn draw_panel<DB: DrawingBackend>(
         chart.draw_series(std::iter::once(text))?;
     }
     legend_at(&mut chart, legend_corner(p, (x0, x1), (y0, y1)), rec.font)?;
+    Ok(())
+}
+
+/// The alarms' markers: a small triangle at each step with alarms on the
+/// chart's bottom edge, below most of the data; alarms close together
+/// share one count label, "(+2)" for two more than the first, as the
+/// event markers' labels do.
+fn draw_alarms<DB: DrawingBackend>(
+    chart: &mut Chart2d<'_, DB>,
+    alarms: &[(u64, usize)],
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+    font: f64,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    if alarms.is_empty() {
+        return Ok(());
+    }
+    let red = RGBColor(170, 0, 20);
+    let y = y0 + (y1 - y0) * 0.025;
+    chart
+        .draw_series(alarms.iter().map(|&(k, _)| TriangleMarker::new((k as f64, y), 5, red.filled())))?
+        .label("alarm (χ²/CUSUM)")
+        .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 5, red.filled()));
+    // One label per group of nearby alarms, when the group is more than one.
+    let each: Vec<(u64, String)> =
+        alarms.iter().flat_map(|&(k, n)| std::iter::repeat_n((k, String::new()), n)).collect();
+    let style = ("sans-serif", 12.0 * font).into_font().color(&red);
+    let labels = grouped(&each, x0, x1).into_iter().filter(|(_, more)| !more.is_empty());
+    chart.draw_series(
+        labels.map(|(x, more)| Text::new(more.trim_start().to_owned(), (x, y0 + (y1 - y0) * 0.06), style.clone())),
+    )?;
     Ok(())
 }
 
@@ -681,7 +740,9 @@ pub fn draw(
     if rec.twin_layer {
         let yt: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.yt);
         let et: &dyn Fn(&Row) -> Option<f64> = &|r| r.et();
-        figures.push(("fig-tl", SIZE, vec![panel(&rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None)]));
+        let mut tl = panel(&rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None);
+        tl.alarms = alarm_marks(&rec.alarms, Layer::Tl);
+        figures.push(("fig-tl", SIZE, vec![tl]));
         figures.push((
             "fig-tl-error",
             SIZE,
@@ -690,11 +751,9 @@ pub fn draw(
     }
     let y: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.y);
     let e: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.e());
-    figures.push((
-        "fig-cpl",
-        SIZE,
-        vec![panel(&rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None)],
-    ));
+    let mut cpl = panel(&rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None);
+    cpl.alarms = alarm_marks(&rec.alarms, Layer::Cpl);
+    figures.push(("fig-cpl", SIZE, vec![cpl]));
     figures.push((
         "fig-cpl-error",
         SIZE,
@@ -811,6 +870,54 @@ mod tests {
         }
         let png = std::fs::read(dir.path().join("fig-cpl.png")).unwrap();
         assert_eq!(&png[1..4], b"PNG");
+    }
+
+    /// Guards the alarms' markers: each alarm (a rising edge; clearings are
+    /// not marked) is a marker at its step on its layer's trajectories, several
+    /// at one step are one marker counted, the window shown clips them, and
+    /// the figures with alarms carry the legend entry and the count label.
+    #[test]
+    fn alarms_are_marked_at_their_steps() {
+        let (rows, mut events) = paper_record();
+        let alarm = |step, layer, follower| Event {
+            step,
+            kind: EventKind::Alarm {
+                statistic: twinlayer_core::detect::Statistic::Chi2,
+                layer,
+                follower,
+                link: None,
+                value: 30.0,
+                threshold: 25.0,
+            },
+        };
+        let cleared = Event {
+            step: 310,
+            kind: EventKind::AlarmCleared {
+                statistic: twinlayer_core::detect::Statistic::Chi2,
+                layer: Layer::Tl,
+                follower: 1,
+                link: None,
+            },
+        };
+        events.extend([alarm(300, Layer::Tl, 1), alarm(300, Layer::Tl, 2), alarm(300, Layer::Tl, 3), cleared]);
+        events.extend([alarm(700, Layer::Tl, 1), alarm(500, Layer::Cpl, 4)]);
+        let rec = arrange(&rows, &events, &Options::default());
+        assert_eq!(alarm_marks(&rec.alarms, Layer::Tl), [(300, 3), (700, 1)]);
+        assert_eq!(alarm_marks(&rec.alarms, Layer::Cpl), [(500, 1)]);
+        let late = arrange(&rows, &events, &Options { from: Some(400), ..Options::default() });
+        assert_eq!(alarm_marks(&late.alarms, Layer::Tl), [(700, 1)]);
+        let dir = tempfile::tempdir().unwrap();
+        let opts = Options { formats: vec!["svg"], ..Options::default() };
+        draw(&Folder::open(dir.path()).unwrap(), &rows, &events, 200, &opts).unwrap();
+        let svg = |stem: &str| std::fs::read_to_string(dir.path().join(format!("{stem}.svg"))).unwrap();
+        let (tl, cpl) = (svg("fig-tl"), svg("fig-cpl"));
+        assert!(tl.contains("alarm (χ²/CUSUM)") && tl.contains("\n(+2)\n"), "fig-tl.svg: the legend, the count");
+        assert!(cpl.contains("alarm (χ²/CUSUM)") && !cpl.contains("\n(+"), "fig-cpl.svg: one alarm, no count");
+        assert!(!svg("fig-tl-error").contains("alarm (χ²/CUSUM)"), "alarms only on the trajectories");
+        let (plain, _) = paper_record();
+        let (_, quiet) = paper_record();
+        draw(&Folder::open(dir.path()).unwrap(), &plain, &quiet, 200, &opts).unwrap();
+        assert!(!svg("fig-tl").contains("alarm (χ²/CUSUM)"), "no alarm, no legend entry");
     }
 
     /// Guards what a crowded figure highlights (finding: in a ring of 10
