@@ -410,9 +410,106 @@ impl Event {
     }
 }
 
+/// An alarm raised and not cleared yet: where, and since which step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlarmUp {
+    /// The step it was raised at.
+    pub since: u64,
+    /// Which statistic.
+    pub statistic: crate::detect::Statistic,
+    /// Whose detector: TL (a twin) or CPL (an agent).
+    pub layer: Layer,
+    /// The follower whose twin or agent raised it.
+    pub follower: FollowerId,
+    /// The link watched, `None` for the residual r = y − ỹ.
+    pub link: Option<crate::attacker::Link>,
+}
+
+impl std::fmt::Display for AlarmUp {
+    /// `chi2 on 0->1 (TL) since 400`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let site = crate::detect::alarm_site(self.statistic, self.layer, self.follower, self.link);
+        write!(f, "{site} since {}", self.since)
+    }
+}
+
+/// The alarms up at the end of a record, read from its events (each
+/// [`EventKind::Alarm`] raises one, its [`EventKind::AlarmCleared`] ends it)
+/// as they are appended: each call reads only the events new since the last.
+#[derive(Debug, Clone, Default)]
+pub struct AlarmsUp {
+    read: usize,
+    up: Vec<AlarmUp>,
+}
+
+impl AlarmsUp {
+    /// Reads the events of `events` past those read before (`events` grows
+    /// only: it is the same record each time).
+    pub fn follow(&mut self, events: &[Event]) {
+        for e in events.get(self.read..).unwrap_or_default() {
+            match e.kind {
+                EventKind::Alarm { statistic, layer, follower, link, .. } => {
+                    self.up.push(AlarmUp { since: e.step, statistic, layer, follower, link });
+                }
+                EventKind::AlarmCleared { statistic, layer, follower, link } => {
+                    self.up
+                        .retain(|a| (a.statistic, a.layer, a.follower, a.link) != (statistic, layer, follower, link));
+                }
+                _ => {}
+            }
+        }
+        self.read = self.read.max(events.len());
+    }
+
+    /// The alarms up, oldest first (in the record's order at one step).
+    pub fn up(&self) -> &[AlarmUp] {
+        &self.up
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Guards the alarms up: raised by an alarm event, ended by its
+    /// clearing (another site's clearing ends nothing), read incrementally
+    /// from a growing record, oldest first.
+    #[test]
+    fn alarms_up_follow_their_rises_and_falls() {
+        use crate::attacker::Link;
+        use crate::detect::Statistic;
+        let link = Some(Link { from: 0, to: 1 });
+        let alarm = |step, statistic, layer, follower, link| Event {
+            step,
+            kind: EventKind::Alarm { statistic, layer, follower, link, value: 30.0, threshold: 25.0 },
+        };
+        let cleared = |step, statistic, layer, follower, link| Event {
+            step,
+            kind: EventKind::AlarmCleared { statistic, layer, follower, link },
+        };
+        let mut events = vec![
+            alarm(400, Statistic::Chi2, Layer::Tl, 1, link),
+            alarm(400, Statistic::Cusum, Layer::Tl, 1, link),
+            Event { step: 401, kind: EventKind::DosStart },
+            alarm(402, Statistic::Chi2, Layer::Cpl, 3, None),
+        ];
+        let mut up = AlarmsUp::default();
+        up.follow(&events);
+        let shown: Vec<String> = up.up().iter().map(ToString::to_string).collect();
+        assert_eq!(
+            shown,
+            ["chi2 on 0->1 (TL) since 400", "cusum on 0->1 (TL) since 400", "chi2 on r3 (CPL) since 402"]
+        );
+        events.push(cleared(405, Statistic::Chi2, Layer::Tl, 1, link));
+        events.push(cleared(405, Statistic::Chi2, Layer::Tl, 2, link));
+        up.follow(&events);
+        up.follow(&events);
+        let shown: Vec<String> = up.up().iter().map(ToString::to_string).collect();
+        assert_eq!(shown, ["cusum on 0->1 (TL) since 400", "chi2 on r3 (CPL) since 402"]);
+        events.push(alarm(410, Statistic::Chi2, Layer::Tl, 1, link));
+        up.follow(&events);
+        assert_eq!(up.up().last().unwrap().to_string(), "chi2 on 0->1 (TL) since 410", "raised again, since anew");
+    }
 
     /// Guards the breakdown's line in `events.jsonl`: its step once (a
     /// duplicate key made `plot` and `replay` refuse every folder whose run

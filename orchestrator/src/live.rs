@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use twinlayer_core::detect::alarm_site;
 use twinlayer_core::live::{self, Applied, Change, NewFollower};
-use twinlayer_core::record::{Event, EventKind};
+use twinlayer_core::record::{AlarmsUp, Event, EventKind};
 use twinlayer_core::rng::{Rng, stream};
 use twinlayer_core::scenario::Scenario;
 use twinlayer_core::sim::{Recorder, SystemState};
@@ -63,6 +63,8 @@ pub(crate) struct Live {
     external: HashMap<Member, u32>,
     /// When dead nodes were last cleaned.
     cleaned: Instant,
+    /// The detectors' alarms up, as the record's events say.
+    alarms: AlarmsUp,
 }
 
 impl Live {
@@ -88,6 +90,7 @@ impl Live {
             partial: HashMap::new(),
             external: HashMap::new(),
             cleaned: Instant::now(),
+            alarms: AlarmsUp::default(),
         }
     }
 
@@ -250,7 +253,7 @@ impl<S: Supervisor> Drive<'_, S> {
             recorder.push_event(Event { step: k, kind: EventKind::Command { command: c.to_string() } });
         };
         let reply = match &command {
-            Command::Status => return Ok(Answer::Status(self.status(k, recorder))),
+            Command::Status => return Ok(Answer::Status(Box::new(self.status(k, recorder)))),
             Command::Pause => {
                 self.live.paused = true;
                 note(recorder, &command);
@@ -695,6 +698,7 @@ impl<S: Supervisor> Drive<'_, S> {
             })
             .collect();
         let events = recorder.events();
+        self.live.alarms.follow(events);
         Status {
             run: self.live.info.run.clone(),
             folder: self.live.info.folder.clone(),
@@ -712,6 +716,7 @@ impl<S: Supervisor> Drive<'_, S> {
             pending: self.live.pending.iter().map(|p| format!("k = {}: {}", p.at, p.change)).collect(),
             events: events[events.len().saturating_sub(8)..].iter().map(describe_event).collect(),
             errors: recent_errors(recorder.rows(), STATUS_ERRORS),
+            alarms: self.live.alarms.up().iter().map(ToString::to_string).collect(),
         }
     }
 }

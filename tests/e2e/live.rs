@@ -122,6 +122,65 @@ fn live_commands_replay_exactly_with_a_window() {
     live_session(&["--window", "8"]);
 }
 
+/// The alarms up after step `k` of a record, as `ctl status` words them:
+/// raised by an `alarm` event, ended by its `alarm-cleared`, oldest first.
+fn alarms_up_at(events: &[serde_json::Value], k: u64) -> Vec<String> {
+    let site = |e: &serde_json::Value| {
+        let on = e["link"].as_str().map_or_else(|| format!("r{}", e["follower"]), str::to_owned);
+        let layer = e["layer"].as_str().unwrap().to_uppercase();
+        (format!("{} on {on} ({layer})", e["statistic"].as_str().unwrap()), e["follower"].clone())
+    };
+    let mut up: Vec<((String, serde_json::Value), u64)> = Vec::new();
+    for e in events.iter().filter(|e| e["step"].as_u64().unwrap() <= k) {
+        match e["event"].as_str() {
+            Some("alarm") => up.push((site(e), e["step"].as_u64().unwrap())),
+            Some("alarm-cleared") => up.retain(|(s, _)| *s != site(e)),
+            _ => {}
+        }
+    }
+    up.into_iter().map(|((s, _), since)| format!("{s} since {since}")).collect()
+}
+
+/// Guards the alarms in `ctl status`: paper-replay run live and paused at
+/// a step past the replay's start (k = 400) where its record has alarms up,
+/// `status --json` lists exactly the alarms up there in the sim's record of
+/// the same scenario, and `status` shows them.
+#[test]
+fn status_lists_the_alarms_up() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["sim", "paper-replay", "--no-figures", "--out", "plain", "-q"]).status.success());
+    let sim = events(&w, "plain");
+    let run = start(&w, &["run", "paper-replay", "--rate", "50", "--no-figures", "--out", "r"], &[]);
+    wait_for_step(&w, "r", 300);
+    ctl(&w, "r", &["pause"]);
+    let json_status = || -> serde_json::Value { serde_json::from_str(&ctl(&w, "r", &["status", "--json"])).unwrap() };
+    assert!(eventually(Duration::from_secs(5), || json_status()["paused"] == true));
+    let paused = json_status()["step"].as_u64().unwrap();
+    // The first step from there on, past 400, at which the record has alarms up.
+    let target = (paused.max(400)..1000).find(|&k| !alarms_up_at(&sim, k).is_empty()).expect("alarms after 400");
+    if target > paused {
+        ctl(&w, "r", &["step", &(target - paused).to_string()]);
+    }
+    assert!(
+        eventually(Duration::from_secs(30), || {
+            let s = json_status();
+            s["paused"] == true && s["step"].as_u64() == Some(target)
+        }),
+        "the run did not pause at step {target}"
+    );
+    let want = alarms_up_at(&sim, target);
+    let got: Vec<String> =
+        json_status()["alarms"].as_array().unwrap().iter().map(|a| a.as_str().unwrap().to_owned()).collect();
+    assert_eq!(got, want, "at step {target}");
+    let text = ctl(&w, "r", &["status"]);
+    assert!(text.contains(&format!("alarms   {}", want[0])), "{text}");
+    assert!(ctl(&w, "r", &["stop"]).contains("the run ends here"));
+    let o = run.wait();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean(&w, &run_id(&w, "r"));
+}
+
 /// Guards the control plane against bad input while a run goes on: malformed
 /// bytes and a foreign protocol version get error replies, refused commands
 /// exit 2 with the reason, and none of it changes the run, which then stops

@@ -49,7 +49,7 @@ pub enum CtlAction {
     /// List this user's running systems.
     Ls,
     /// The members (role, id, pid, incarnation, last step), step, rate,
-    /// attacks in force and the last events.
+    /// attacks in force, the detectors' alarms up and the last events.
     Status {
         /// Print it as JSON.
         #[arg(long)]
@@ -462,6 +462,18 @@ fn command(action: &CtlAction) -> Result<Command, Invalid> {
     })
 }
 
+/// How many alarms `ctl status` lists one by one (`--json` has them all).
+const STATUS_ALARMS: usize = 4;
+
+/// The first `shown` of the alarms up, then `+N more` for the rest.
+pub fn alarms_shown(alarms: &[String], shown: usize) -> Vec<String> {
+    let mut out: Vec<String> = alarms.iter().take(shown).cloned().collect();
+    if alarms.len() > shown {
+        out.push(format!("+{} more", alarms.len() - shown));
+    }
+    out
+}
+
 /// `ctl status` for a person.
 pub fn render_status(s: &Status) -> String {
     use std::fmt::Write as _;
@@ -486,6 +498,9 @@ pub fn render_status(s: &Status) -> String {
         "attacks  {}",
         if s.attacks.is_empty() { "none".to_owned() } else { s.attacks.join("\n         ") }
     );
+    if !s.alarms.is_empty() {
+        let _ = writeln!(out, "alarms   {}", alarms_shown(&s.alarms, STATUS_ALARMS).join("\n         "));
+    }
     if !s.pending.is_empty() {
         let _ = writeln!(out, "pending  {}", s.pending.join("\n         "));
     }

@@ -140,9 +140,14 @@ fn render_members(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect
     );
 }
 
-/// The attacks in force and the changes pending.
+/// The attacks in force, the alarms up (the oldest, and how many more) and
+/// the changes pending.
 fn render_attacks(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect) {
     let mut attacks: Vec<ListItem> = s.attacks.iter().map(|a| ListItem::new(a.as_str())).collect();
+    if !s.alarms.is_empty() {
+        let alarms = crate::cmd::ctl::alarms_shown(&s.alarms, 1).join(", ");
+        attacks.push(ListItem::new(format!("alarms: {alarms}")).style(Style::default().fg(Color::Red)));
+    }
     attacks.extend(s.pending.iter().map(|p| ListItem::new(format!("pending: {p}"))));
     if attacks.is_empty() {
         attacks.push(ListItem::new("none"));
@@ -214,7 +219,7 @@ pub fn run(args: &MonitorArgs) -> anyhow::Result<Exit> {
         if Instant::now() >= next {
             next = Instant::now() + every;
             match call(&Command::Status) {
-                Ok(Answer::Status(s)) => status = Some(s),
+                Ok(Answer::Status(s)) => status = Some(*s),
                 Ok(_) => {}
                 Err(e) => {
                     if !twinlayer_ipc::registry::alive(pid) {
@@ -296,6 +301,11 @@ mod tests {
             pending: vec![],
             events: vec!["398: agent-2 killed by ctl".into(), "398: agent-2 respawned (incarnation 1)".into()],
             errors: (300..=412).map(|k| (k, 0.3 + 0.001 * (k - 300) as f64, 0.4)).collect(),
+            alarms: vec![
+                "chi2 on 0->1 (TL) since 400".into(),
+                "cusum on 0->1 (TL) since 400".into(),
+                "chi2 on 0->3 (TL) since 401".into(),
+            ],
         }
     }
 
@@ -320,6 +330,7 @@ mod tests {
             "epoch 2",
             "agent-2     140      1   412",
             "DoS on every link until k = 430",
+            "alarms: chi2 on 0->1 (TL) since 400, +2 more",
             "398: agent-2 killed by ctl",
             "TL max |ẽ|",
             "CPL max |e|",

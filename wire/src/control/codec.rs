@@ -128,9 +128,10 @@ mod tests {
             pending: vec![],
             events: vec!["40: respawned".into()],
             errors: vec![(39, 0.1, 0.2), (40, 0.15, -0.0)],
+            alarms: vec!["chi2 on 0->1 (TL) since 400".into()],
         };
         for r in [
-            Ok(Answer::Status(status)),
+            Ok(Answer::Status(Box::new(status))),
             Ok(Answer::Accepted { step: 41, effect: "paused".into(), warnings: vec!["w".into()] }),
             Err(Refusal::Change("no DoS is on at step 41".to_owned())),
         ] {

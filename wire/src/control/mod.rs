@@ -21,5 +21,7 @@ pub mod request;
 pub use reply::{Answer, MemberStatus, Refusal, Reply, Status};
 pub use request::{Command, Join, JoinPart};
 
-/// The protocol version this build speaks.
-pub const VERSION: u16 = 3;
+/// The protocol version this build speaks: 4 since `Status` has the alarms
+/// up (postcard has no optional fields, so a reply of version 3 is refused
+/// by name rather than misread).
+pub const VERSION: u16 = 4;

@@ -5,8 +5,9 @@ use serde::{Deserialize, Serialize};
 /// A command's result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Answer {
-    /// For [`Command::Status`](super::Command::Status).
-    Status(Status),
+    /// For [`Command::Status`](super::Command::Status) (boxed: it is most
+    /// of the size of every reply otherwise).
+    Status(Box<Status>),
     /// Any other command: accepted, and takes effect at `step`.
     Accepted {
         /// The step boundary it takes (or took) effect at: before step `step` is computed.
@@ -106,6 +107,11 @@ pub struct Status {
     pub events: Vec<String>,
     /// The last steps' tracking errors: (k, max over followers of |ẽ|, of |e|).
     pub errors: Vec<(u64, f64, f64)>,
+    /// The detectors' alarms up (raised and not cleared), oldest first, in
+    /// words with their step: `chi2 on 0->1 (TL) since 400`. Absent from
+    /// the JSON of a build before detectors: none.
+    #[serde(default)]
+    pub alarms: Vec<String>,
 }
 
 /// One member of a running system.
