@@ -476,18 +476,22 @@ fn stop_policy_ends_the_run() {
 }
 
 /// Guards a member that reports a state that is not one: the engine says
-/// which member and step, as an error, and stops every member (no panic, no hang).
+/// which member and step, as an error, and stops every member (no panic, no
+/// hang) — also when only its detector's memory is a value short (paper-replay
+/// has detectors: the state decodes, the memory is not its detector's size).
 #[test]
 fn a_lying_member_is_an_error_not_a_panic() {
-    let s = scenario("paper", &[]);
-    let mut sup = faulty(Member::agent(1), Fault::Lie(12));
-    let never = AtomicBool::new(false);
-    let o = opts(1, FaultPolicy::Respawn);
-    let err = match twinlayer_orchestrator::run(&s, &mut sup, None, info(&s, 1), &o, &never, &mut |_| {}) {
-        Err(e) => e.to_string(),
-        Ok(_) => panic!("a malformed state was accepted"),
-    };
-    assert!(err.contains("agent-1 sent a malformed state for step 12"), "{err}");
+    for name in ["paper", "paper-replay"] {
+        let s = scenario(name, &[]);
+        let mut sup = faulty(Member::agent(1), Fault::Lie(12));
+        let never = AtomicBool::new(false);
+        let o = opts(1, FaultPolicy::Respawn);
+        let err = match twinlayer_orchestrator::run(&s, &mut sup, None, info(&s, 1), &o, &never, &mut |_| {}) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("{name}: a malformed state was accepted"),
+        };
+        assert!(err.contains("agent-1 sent a malformed state for step 12"), "{name}: {err}");
+    }
 }
 
 /// Guards the drop policy: a twin that dies at step 300 takes its follower
@@ -755,6 +759,33 @@ fn live_attacks_on_readings_replay_exactly() {
         let replay = sim::simulate_with(&s, &plan).unwrap();
         assert!(csv(&got.out) == csv(&replay), "W={window}: the run and its replay differ");
         assert!(csv(&got.out) != csv(&sim::simulate(&s)), "W={window}: the attacks changed nothing");
+        // Each live attack on readings is announced at its start and its end
+        // (the stop of 2's reference at the stop's step), as the sim records them.
+        let marks = |kind: fn(&EventKind) -> bool| -> Vec<u64> {
+            got.out.events.iter().filter(|e| kind(&e.kind)).map(|e| e.step).collect()
+        };
+        let (stop, at) = (plan[3].0, plan[0].0);
+        assert_eq!(marks(|k| matches!(k, EventKind::AttackStart { .. })), [at, at, at], "W={window}");
+        let mut stops = marks(|k| matches!(k, EventKind::AttackStop { .. }));
+        let mut want = [at + 50, at + 100, stop];
+        (stops.sort_unstable(), want.sort_unstable());
+        assert_eq!(stops, want, "W={window}");
+        let replayed: Vec<_> = replay
+            .events
+            .iter()
+            .filter(|e| {
+                !matches!(e.kind, EventKind::Respawned { .. } | EventKind::Killed { .. } | EventKind::Command { .. })
+            })
+            .collect();
+        let ran: Vec<_> = got
+            .out
+            .events
+            .iter()
+            .filter(|e| {
+                !matches!(e.kind, EventKind::Respawned { .. } | EventKind::Killed { .. } | EventKind::Command { .. })
+            })
+            .collect();
+        assert_eq!(ran, replayed, "W={window}: the events differ from the replay's");
     }
     let direct = scenario("paper", &[]);
     let change = Change::Reading { attack: twinlayer_core::live::ReadingTamper::Cut, followers: vec![2], steps: None };

@@ -229,7 +229,7 @@ fn summarise(scenario: &Scenario, resolved: &str, out: &SimOutput, engine: &Engi
         breakdown: out.breakdown.clone(),
         followers_detail: twinlayer_report::summary::follower_details(&out.rows, &metrics),
         faults_and_changes: twinlayer_report::summary::Happenings::of(&out.events),
-        detection: scenario.detect.armed().map(|armed| twinlayer_core::detect::report(&out.events, armed)),
+        detection: scenario.armed().map(|armed| twinlayer_core::detect::report(&out.events, armed)),
         metrics,
         assumption_violations: out.violations,
         theorem_conditions: check::check(scenario),

@@ -190,12 +190,17 @@ impl Test {
         let z = r / self.sigma;
         let mut flags = 0;
         if let Some(c) = self.chi2 {
+            // The count is kept below 2w: n and w + (n mod w) fill the same
+            // slot and sum the same min(n, w) values (a restored state may
+            // hold any number there).
+            let w = c.window;
             let count = b[Block::Count as usize] as usize;
+            let count = if count >= w { w + count % w } else { count };
             let ring = &mut b[Block::Ring as usize..];
-            ring[count % c.window] = z * z;
-            let count = count + 1;
-            let m = count.min(c.window);
-            let g = (count - m..count).fold(0.0, |g, j| g + ring[j % c.window]);
+            ring[count % w] = z * z;
+            let count = if count + 1 >= 2 * w { count + 1 - w } else { count + 1 };
+            let m = count.min(w);
+            let g = (count - m..count).fold(0.0, |g, j| g + ring[j % w]);
             b[Block::Count as usize] = count as f64;
             b[Block::Chi2 as usize] = g;
             if g > c.threshold {
@@ -341,19 +346,13 @@ impl DetectionReport {
 /// system settling back), counted neither as detections nor as false alarms.
 pub const LINGER: u64 = 10;
 
-impl Detectors {
-    /// The first step any detector tests, when one is on.
-    pub fn armed(&self) -> Option<u64> {
-        [self.links, self.residual].iter().flatten().map(|t| t.from).min()
-    }
-}
-
 /// Scores the alarms of `events` against the attack windows they record
-/// (DoS episodes and the attacks on links, each from its start event to its
-/// stop event or the end of the record). Windows over before step `armed`,
-/// when no detector tested yet, are not scored. An alarm in [from, until) of
-/// a window detects it; one in none of the windows, nor in the [`LINGER`]
-/// steps after one, is false.
+/// (DoS episodes, the attacks on links and on readings, each from its start
+/// event to its stop event or the end of the record). Windows over before
+/// step `armed`, when no detector tested yet, are not scored. An alarm in
+/// [from, until) of a scored window detects it; one in none of the windows,
+/// nor in the [`LINGER`] steps after one, is false; of those, the ones
+/// before the first window's start are counted apart.
 pub fn report(events: &[Event], armed: u64) -> DetectionReport {
     let mut attacks: Vec<Scored> = Vec::new();
     let open = |attacks: &mut Vec<Scored>, attack: String, from: u64| {
@@ -377,13 +376,16 @@ pub fn report(events: &[Event], armed: u64) -> DetectionReport {
             _ => {}
         }
     }
-    attacks.retain(|a| a.until.is_none_or(|u| u > armed));
+    // Every window excuses the alarms of its steps and its linger; those over
+    // before `armed` are not scored (listed, detected or missed).
     let inside = |a: &Scored, k: u64| k >= a.from && a.until.is_none_or(|u| k < u);
     let after = |a: &Scored, k: u64| k >= a.from && a.until.is_none_or(|u| k < u + LINGER);
     let first_attack = attacks.iter().map(|a| a.from).min();
+    let excused: Vec<bool> = alarms.iter().map(|(k, _)| attacks.iter().any(|a| after(a, *k))).collect();
+    attacks.retain(|a| a.until.is_none_or(|u| u > armed));
     let mut out = DetectionReport { alarms: alarms.len() as u64, ..Default::default() };
-    for (k, by) in &alarms {
-        if !attacks.iter().any(|a| after(a, *k)) {
+    for ((k, by), excused) in alarms.iter().zip(excused) {
+        if !excused {
             out.false_alarms += 1;
             if first_attack.is_none_or(|f| *k < f) {
                 out.false_alarms_before_first += 1;

@@ -840,6 +840,10 @@ fn drop_follower(
     a.delay.retain(|e| !e.links.is_empty());
     a.loss.iter_mut().for_each(|e| e.links.retain(untouched));
     a.loss.retain(|e| !e.links.is_empty());
+    a.sensor.iter_mut().for_each(|e| e.followers.retain(|&f| f != gone));
+    a.sensor.retain(|e| !e.followers.is_empty());
+    a.reference.iter_mut().for_each(|e| e.followers.retain(|&f| f != gone));
+    a.reference.retain(|e| !e.followers.is_empty());
     // Who is left without a path from the leader: warned, and allowed.
     let mut probe = file.clone();
     probe.topology.allow_unreachable = true;
@@ -975,6 +979,21 @@ mod tests {
     use super::*;
     use crate::scenario::embedded;
     use crate::sim::{simulate, simulate_with};
+
+    /// Guards a drop of a follower whose readings are attacked: it leaves
+    /// the attacks (an entry of it alone goes), the others keep theirs, and
+    /// the run still passes readings through the adversary.
+    #[test]
+    fn a_dropped_follower_leaves_the_attacks_on_readings() {
+        let e = embedded("paper-sensor").unwrap();
+        let s = load(e.name, e.text, &Overrides::default()).unwrap();
+        for id in [2, 3, 4] {
+            let applied = Change::DropFollower { follower: id }.apply(&s, 310).unwrap();
+            let cpl = &applied.scenario.attack.cpl;
+            assert_eq!(cpl.attacks.len(), 2, "follower {id}");
+            assert!(cpl.attacks.iter().all(|a| !a.followers.contains(&id)) && cpl.through_adversary);
+        }
+    }
 
     /// Guards reading records written before `aa set --gain` existed: an
     /// `aa-set` without a gain is one without a multiplicative attack.

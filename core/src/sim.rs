@@ -232,8 +232,9 @@ impl Recorder {
         self.sync();
     }
 
-    /// Follows a change of the follower set: rows from now on are `scenario`'s
-    /// followers', and the monitor keeps watching those that stay.
+    /// Follows a change of the model (any accepted change): rows from now on
+    /// are `scenario`'s followers', the attacks it announces `scenario`'s,
+    /// and the monitor keeps watching those that stay.
     pub fn rebase(&mut self, scenario: &Scenario) {
         self.ids = scenario.topology.ids().to_vec();
         self.link_attacks = link_attacks(scenario);
@@ -494,8 +495,9 @@ impl<'s> Sim<'s> {
         let s = applied.scenario;
         if SystemState::needs_rebase(&self.scenario, &s) {
             self.state = self.state.rebase(&self.scenario, &s).map_err(|b| Refused(b.to_string()))?;
-            self.recorder.rebase(&s);
         }
+        // The attacks it announces may change without the state's layout.
+        self.recorder.rebase(&s);
         let n = s.len();
         self.twins = (0..n).filter_map(|i| s.twin_config(i)).collect();
         self.agents = (0..n).map(|i| s.agent_config(i)).collect();

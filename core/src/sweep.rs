@@ -326,7 +326,7 @@ pub fn evaluate(scenario: &Scenario) -> Outcome {
                 holds: c.holds,
             })
             .collect(),
-        detection: scenario.detect.armed().map(|armed| detect::report(&out.events, armed)),
+        detection: scenario.armed().map(|armed| detect::report(&out.events, armed)),
     }
 }
 

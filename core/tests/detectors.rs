@@ -28,7 +28,7 @@ fn y0(rows: &[Row], k: u64) -> f64 {
 fn a_replay_is_caught_by_chi2_at_its_first_step() {
     let s = load("paper-replay", &[]);
     let out = sim::simulate(&s);
-    let report = detect::report(&out.events, s.detect.armed().unwrap());
+    let report = detect::report(&out.events, s.armed().unwrap());
     let replay = report.attacks.iter().find(|a| a.attack.starts_with("replay")).unwrap();
     assert_eq!((replay.from, replay.delay), (400, Some(0)), "{report:?}");
     assert_eq!(replay.by.as_deref(), Some("chi2 on 0->1 (TL)"));
@@ -56,7 +56,7 @@ fn a_replay_is_caught_by_chi2_at_its_first_step() {
 fn a_stealthy_ramp_is_missed_and_a_bias_is_caught() {
     let stealthy = load("paper-fdi", &[("attack.fdi[0].value", "\"v + 0.001*t\"")]);
     let out = sim::simulate(&stealthy);
-    let report = detect::report(&out.events, stealthy.detect.armed().unwrap());
+    let report = detect::report(&out.events, stealthy.armed().unwrap());
     let ramp = report.attacks.iter().find(|a| a.attack.starts_with("fdi on 0->1")).unwrap();
     assert_eq!((ramp.from, ramp.delay), (300, None), "{report:?}");
     assert!(
@@ -65,7 +65,7 @@ fn a_stealthy_ramp_is_missed_and_a_bias_is_caught() {
     );
     let shipped = load("paper-fdi", &[]);
     let out = sim::simulate(&shipped);
-    let report = detect::report(&out.events, shipped.detect.armed().unwrap());
+    let report = detect::report(&out.events, shipped.armed().unwrap());
     let bias = report.attacks.iter().find(|a| a.attack.starts_with("fdi on 0->1")).unwrap();
     assert_eq!(bias.delay, Some(0), "{report:?}");
 }

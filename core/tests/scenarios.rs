@@ -414,6 +414,14 @@ fn bad_attacks_on_readings() {
     );
     let two = "[[attack.sensor]]\nfollowers = [1, 2]\nvalue = \"y\"\nfrom = 2\nuntil = 10\n\n[[attack.sensor]]\nfollowers = [2]\nvalue = \"2*y\"\nfrom = 8\n";
     assert_has(&error(&with(two)), &["attack.sensor[1]: follower 2 has two sensor attacks at step 8"]);
+    // Without twins there is no reference: its attacks are checked and do nothing.
+    let single = BASE.replacen("seed = 3", "seed = 3\ntwin_layer = false", 1);
+    let s = load(&format!("{single}\n[[attack.reference]]\nfollowers = [1]\ncut = true\n")).unwrap();
+    assert!(s.attack.cpl.attacks.is_empty() && !s.attack.cpl.through_adversary);
+    assert!(
+        error(&format!("{single}\n[[attack.reference]]\nfollowers = [8]\ncut = true\n"))
+            .contains("follower 8 is not defined")
+    );
     let kept = "[attack]\nthrough_adversary = false\n\n[[attack.sensor]]\nfollowers = [1]\nvalue = \"y\"\n";
     assert_has(
         &error(&with(kept)),

@@ -232,7 +232,12 @@ pub(crate) fn encode_member_state(state: &SystemState, s: &Scenario, m: Member, 
     }
 }
 
-fn decode_member_state(next: &mut SystemState, index: &HashMap<u32, usize>, m: &Message) -> Result<(), EngineError> {
+fn decode_member_state(
+    next: &mut SystemState,
+    s: &Scenario,
+    index: &HashMap<u32, usize>,
+    m: &Message,
+) -> Result<(), EngineError> {
     let bad = |why: String| EngineError::MalformedState { member: m.from, k: m.k, why };
     let i = || index.get(&m.from.id).copied().ok_or_else(|| bad("not a follower of this run".into()));
     let malformed = |e: payload::Malformed| bad(e.to_string());
@@ -248,11 +253,13 @@ fn decode_member_state(next: &mut SystemState, index: &HashMap<u32, usize>, m: &
         Role::Twin => {
             let i = i()?;
             next.twins[i] = Wire::decode(&m.payload).map_err(malformed)?;
+            watch_fits(next.twins[i].watch.len(), s.watch_lens(i).0).map_err(bad)?;
             next.twins[i].k
         }
         Role::Agent => {
             let i = i()?;
             next.agents[i] = Wire::decode(&m.payload).map_err(malformed)?;
+            watch_fits(next.agents[i].watch.len(), s.watch_lens(i).1).map_err(bad)?;
             next.agents[i].k
         }
         Role::Orchestrator => return Err(bad("the orchestrator does not report to itself".into())),
@@ -261,6 +268,12 @@ fn decode_member_state(next: &mut SystemState, index: &HashMap<u32, usize>, m: &
         return Err(bad(format!("its state is after step {k}, not {}", m.k)));
     }
     Ok(())
+}
+
+/// A reported detector's memory has its detector's size, so that the
+/// record reads every block where it is.
+fn watch_fits(got: usize, want: usize) -> Result<(), String> {
+    if got == want { Ok(()) } else { Err(format!("its detector's memory has {got} values, not {want}")) }
 }
 
 fn index_of(s: &Scenario) -> HashMap<u32, usize> {
@@ -658,7 +671,7 @@ impl<S: Supervisor> Drive<'_, S> {
             let why = match self.wait_for(Some(k), &wanted, deadline, &late)? {
                 Ok(m) if m.kind == Kind::Failed => return self.failed(m.from, k, state),
                 Ok(m) => {
-                    decode_member_state(&mut next, &self.index.1, &m)?;
+                    decode_member_state(&mut next, &self.current, &self.index.1, &m)?;
                     waiting.retain(|&w| w != m.from);
                     continue;
                 }

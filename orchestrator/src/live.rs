@@ -619,8 +619,9 @@ impl<S: Supervisor> Drive<'_, S> {
         let leaving: Vec<Member> = self.peers.iter().copied().filter(|m| !now.contains(m)).collect();
         if SystemState::needs_rebase(old, &self.current) {
             *state = state.rebase(old, &self.current).map_err(EngineError::Rebase)?;
-            recorder.rebase(&self.current);
         }
+        // The attacks the record announces may change without the state's layout.
+        recorder.rebase(&self.current);
         // Those that leave: stopped and forgotten, so their exit is no fault.
         for &m in &leaving {
             let _ = self.mb.send(m, Kind::Stop, k, &[]);

@@ -182,6 +182,22 @@ impl Scenario {
         (tl, cpl)
     }
 
+    /// The lengths of follower `i`'s twin's and agent's watches ([`crate::detect`]):
+    /// what a state reported by them must hold.
+    pub fn watch_lens(&self, i: usize) -> (usize, usize) {
+        let (tl, cpl) = self.tests();
+        let links = self.topology.in_degree(i);
+        let cpl_channels = if self.twin_layer { 1 } else { links };
+        (tl.map_or(0, |t| links * t.stride()), cpl.map_or(0, |t| cpl_channels * t.stride()))
+    }
+
+    /// The first step a detector tests, when one is on (a detector that
+    /// watches nothing, the residual without twins, does not count).
+    pub fn armed(&self) -> Option<u64> {
+        let (tl, cpl) = self.tests();
+        [tl, cpl].iter().flatten().map(|t| t.from).min()
+    }
+
     /// The test of the twins' detector and of the agents'.
     pub fn tests(&self) -> (Option<detect::Test>, Option<detect::Test>) {
         let tl = if self.twin_layer { self.detect.links } else { None };

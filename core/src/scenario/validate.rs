@@ -246,7 +246,7 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     let actuation = actuation(c, &f.attack.actuation, &ids);
     let targeted = targeted_dos(c, &dos_file, &topology);
     let links = links::link_attacks(c, &f.attack, &topology, steps, f.seed);
-    let cpl = cpl::cpl_attacks(c, &f.attack, &ids);
+    let cpl = cpl::cpl_attacks(c, &f.attack, &ids, f.twin_layer);
     let attack = AttackModel { dos: schedule, targeted, rule, actuation, links, cpl, ids };
     if let Some(bound) = &energy {
         check_energy(c, &attack, bound);

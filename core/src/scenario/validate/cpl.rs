@@ -8,8 +8,10 @@ use crate::scenario::spans::Seg;
 use crate::tamper::FDI_VARS;
 use crate::topology::FollowerId;
 
-/// The attacks on agents' readings of `f`, for followers `ids`.
-pub(super) fn cpl_attacks(c: &mut Checker<'_>, f: &AttackFile, ids: &[FollowerId]) -> CplAttacks {
+/// The attacks on agents' readings of `f`, for followers `ids`. Without the
+/// twin layer there is no reference: its attacks are checked, and do nothing
+/// (the ablation of a scenario that has them runs its sensor attacks alone).
+pub(super) fn cpl_attacks(c: &mut Checker<'_>, f: &AttackFile, ids: &[FollowerId], twin_layer: bool) -> CplAttacks {
     let mut read: Vec<(&'static str, usize, CplAttack)> = Vec::new();
     for (n, a) in f.sensor.iter().enumerate() {
         let w = window(c, "sensor", n, &a.followers, a.from, a.until, ids);
@@ -40,7 +42,9 @@ pub(super) fn cpl_attacks(c: &mut Checker<'_>, f: &AttackFile, ids: &[FollowerId
                 None
             }
         };
-        if let (Some((followers, from, until)), Some(tamper)) = (w, tamper) {
+        if let (Some((followers, from, until)), Some(tamper)) = (w, tamper)
+            && twin_layer
+        {
             read.push(("reference", n, CplAttack { tamper, followers, from, until }));
         }
     }
