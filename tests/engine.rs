@@ -768,7 +768,8 @@ fn live_attacks_on_readings_replay_exactly() {
         assert_eq!(marks(|k| matches!(k, EventKind::AttackStart { .. })), [at, at, at], "W={window}");
         let mut stops = marks(|k| matches!(k, EventKind::AttackStop { .. }));
         let mut want = [at + 50, at + 100, stop];
-        (stops.sort_unstable(), want.sort_unstable());
+        stops.sort_unstable();
+        want.sort_unstable();
         assert_eq!(stops, want, "W={window}");
         let replayed: Vec<_> = replay
             .events
