@@ -846,27 +846,32 @@ fn every_placement_keeps_the_trajectory() {
     assert!(!w.path("refused").exists());
 }
 
-/// What twin 1 of a scenario's run was delivered, by step, as read by a spy
-/// subscribed to its iceoryx2 inbox while the run goes (up to step `last`).
-fn deliveries_to_twin_1(w: &Work, name: &str, last: u64) -> std::collections::BTreeMap<u64, Vec<Option<f64>>> {
-    use twinlayer_wire::msg::{Header, Kind, Member};
-    use twinlayer_wire::payload::{Delivery, Payload};
-    let out = format!("{name}-run");
+/// What `member` of a scenario's run received of `kind`, by step, as read
+/// by a spy subscribed to its iceoryx2 inbox while the run goes (up to step `last`).
+fn received_by(
+    w: &Work,
+    name: &str,
+    member: twinlayer_wire::msg::Member,
+    kind: twinlayer_wire::msg::Kind,
+    last: u64,
+) -> std::collections::BTreeMap<u64, Vec<f64>> {
+    use twinlayer_wire::msg::Header;
+    let out = format!("{name}-run-{member}");
     let run = start(w, &["-q", "run", name, "--rate", "300", "--out", &out], &[]);
     wait_until_stepping(w, &out);
     let bus = bus(w, &run_id(w, &out));
     let node = bus.named_node("spy").unwrap();
-    let spy = twinlayer_ipc::Own::open(&node, Member::twin(1)).unwrap();
+    let spy = twinlayer_ipc::Own::open(&node, member).unwrap();
     let mut seen = std::collections::BTreeMap::new();
     let until = std::time::Instant::now() + Duration::from_secs(60);
     while !seen.contains_key(&last) && std::time::Instant::now() < until {
-        // What is published to twin 1 rings the bell while a spy stands in.
+        // What is published to the member rings the bell while a spy stands in.
         let _ = spy.listener.timed_wait(|_| {}, Duration::from_millis(100));
         while let Ok(Some(sample)) = spy.subscriber.receive() {
             if let Ok(m) = Header::from(*sample.user_header()).message(sample.payload())
-                && m.kind == Kind::Delivery
+                && m.kind == kind
             {
-                seen.entry(m.k).or_insert_with(|| Delivery::decode(&m.payload).expect("a delivery").links);
+                seen.entry(m.k).or_insert(m.payload);
             }
         }
     }
@@ -874,6 +879,47 @@ fn deliveries_to_twin_1(w: &Work, name: &str, last: u64) -> std::collections::BT
     let o = run.wait();
     assert!(o.status.success(), "{name}: {}", stderr(&o));
     seen
+}
+
+/// What twin 1 of a scenario's run was delivered, by step (see [`received_by`]).
+fn deliveries_to_twin_1(w: &Work, name: &str, last: u64) -> std::collections::BTreeMap<u64, Vec<Option<f64>>> {
+    use twinlayer_wire::msg::{Kind, Member};
+    use twinlayer_wire::payload::{Delivery, Payload};
+    let seen = received_by(w, name, Member::twin(1), Kind::Delivery, last);
+    seen.into_iter().map(|(k, p)| (k, Delivery::decode(&p).expect("a delivery").links)).collect()
+}
+
+/// Guards that the attacks on readings happen on the wire between real
+/// processes (DESIGN.md §10): in paper-sensor, what agent 3 reads from the
+/// adversary's process, off its iceoryx2 inbox, is its plant's y (the sim's)
+/// plus 0.1 over [300, 450) and y itself around it; agent 4 gets no
+/// reference over [750, 800) and one around it.
+#[test]
+fn the_adversary_process_passes_the_attacked_readings() {
+    use twinlayer_wire::msg::{Kind, Member};
+    use twinlayer_wire::payload::{Payload, Readings};
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["-q", "sim", "paper-sensor", "--out", "sim"]).status.success());
+    let y3: std::collections::BTreeMap<u64, f64> = read(&w.path("sim/trajectory.csv"))
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[1] == "3")
+        .map(|f| (f[0].parse().unwrap(), f[7].parse().unwrap()))
+        .collect();
+    let three = received_by(&w, "paper-sensor", Member::agent(3), Kind::Readings, 460);
+    for k in [299, 300, 301, 400, 449, 450, 451] {
+        let r = Readings::decode(&three[&k]).expect("readings");
+        let want = if (300..450).contains(&k) { y3[&k] + 0.1 } else { y3[&k] };
+        assert_eq!(r.y, want, "agent 3 at k = {k}");
+        assert!(r.reference, "agent 3's reference is not attacked, k = {k}");
+    }
+    let four = received_by(&w, "paper-sensor", Member::agent(4), Kind::Readings, 810);
+    for k in [749, 750, 799, 800] {
+        let r = Readings::decode(&four[&k]).expect("readings");
+        assert_eq!(r.reference, !(750..800).contains(&k), "agent 4's reference at k = {k}");
+    }
 }
 
 /// Guards that each attack on links happens on the wire between real
