@@ -33,14 +33,6 @@ pub enum CplTamper {
 }
 
 impl CplTamper {
-    /// Its name in the scenario, in `ctl` and in events.
-    pub fn name(&self) -> &'static str {
-        match self {
-            CplTamper::Sensor(_) => "sensor",
-            CplTamper::Reference(_) | CplTamper::Cut => "reference",
-        }
-    }
-
     /// Whether it acts on the sensor (else on the reference): one of each
     /// may act on a follower at a step.
     pub fn on_sensor(&self) -> bool {
@@ -125,11 +117,6 @@ impl CplAttacks {
             }
             CplTamper::Sensor(_) => unreachable!("a reference attack acts on the reference"),
         }
-    }
-
-    /// Whether any attack acts on some follower's readings at step k.
-    pub fn any_at(&self, k: u64) -> bool {
-        self.attacks.iter().any(|a| in_steps(k, a.from, a.until))
     }
 }
 

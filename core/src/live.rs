@@ -19,7 +19,8 @@ use crate::breakdown::{Breakdown, Cause};
 use crate::dos::{EnergyBound, FIRST_DOS_STEP, Interval, Schedule};
 use crate::expr::Expr;
 use crate::scenario::file::{
-    ActuationFile, DelayFile, DosFile, FdiFile, LossFile, ReplayFile, ScenarioFile, StepsFile, TargetedDosFile,
+    ActuationFile, DelayFile, DosFile, FdiFile, LossFile, ReferenceFile, ReplayFile, ScenarioFile, SensorFile,
+    StepsFile, TargetedDosFile,
 };
 use crate::scenario::{Overrides, SIGNAL_VARS, Scenario, load};
 use crate::sim::{Sim, SystemState};
@@ -683,18 +684,22 @@ fn attack_stop(
     Ok(format!("attacks on links stopped at k = {k0} ({stopped})"))
 }
 
-/// An entry of an attack-on-links table, as `attack stop` edits it.
-trait LinkEntry: Clone {
-    fn links(&mut self) -> &mut Vec<String>;
+/// An entry of an attack table, as `attack stop` edits it: what it acts on
+/// (links, or followers' readings) and its steps.
+trait Entry: Clone {
+    /// A link's text, or a follower's id.
+    type Target;
+    fn targets(&mut self) -> &mut Vec<Self::Target>;
     fn from(&self) -> i64;
     fn until(&mut self) -> &mut Option<i64>;
 }
 
-macro_rules! link_entry {
-    ($($ty:ty => $from:expr),+ $(,)?) => {$(
-        impl LinkEntry for $ty {
-            fn links(&mut self) -> &mut Vec<String> {
-                &mut self.links
+macro_rules! entry {
+    ($($ty:ty, $targets:ident: $target:ty => $from:expr),+ $(,)?) => {$(
+        impl Entry for $ty {
+            type Target = $target;
+            fn targets(&mut self) -> &mut Vec<$target> {
+                &mut self.$targets
             }
             fn from(&self) -> i64 {
                 $from(self)
@@ -706,31 +711,33 @@ macro_rules! link_entry {
     )+};
 }
 
-link_entry!(
-    FdiFile => |e: &FdiFile| e.from.unwrap_or(1),
-    ReplayFile => |e: &ReplayFile| e.from,
-    DelayFile => |e: &DelayFile| e.from.unwrap_or(1),
-    LossFile => |e: &LossFile| e.from.unwrap_or(1),
+entry!(
+    FdiFile, links: String => |e: &FdiFile| e.from.unwrap_or(1),
+    ReplayFile, links: String => |e: &ReplayFile| e.from,
+    DelayFile, links: String => |e: &DelayFile| e.from.unwrap_or(1),
+    LossFile, links: String => |e: &LossFile| e.from.unwrap_or(1),
+    SensorFile, followers: i64 => |e: &SensorFile| e.from.unwrap_or(1),
+    ReferenceFile, followers: i64 => |e: &ReferenceFile| e.from.unwrap_or(1),
 );
 
-/// Ends at k the entries of `list` on at k on a link `on` names; an entry
-/// also on other links is split, those going on as they were (same `from`,
+/// Ends at k the entries of `list` on at k on a target `on` names; an entry
+/// also on other targets is split, those going on as they were (same `from`,
 /// so `t` and a replay's place run on). Returns how many were on.
-fn stop_entries<E: LinkEntry>(list: &mut Vec<E>, k: i64, on: &impl Fn(&String) -> bool) -> usize {
+fn stop_entries<E: Entry>(list: &mut Vec<E>, k: i64, on: &impl Fn(&E::Target) -> bool) -> usize {
     let mut stopped = 0;
     let mut going_on = Vec::new();
     for e in list.iter_mut() {
-        if e.from() >= k || e.until().is_some_and(|u| u <= k) || !e.links().iter().any(on) {
+        if e.from() >= k || e.until().is_some_and(|u| u <= k) || !e.targets().iter().any(on) {
             continue;
         }
         stopped += 1;
-        let (stop, keep): (Vec<String>, Vec<String>) = e.links().drain(..).partition(|l| on(l));
+        let (stop, keep): (Vec<E::Target>, Vec<E::Target>) = e.targets().drain(..).partition(|t| on(t));
         if !keep.is_empty() {
             let mut rest = e.clone();
-            *rest.links() = keep;
+            *rest.targets() = keep;
             going_on.push(rest);
         }
-        *e.links() = stop;
+        *e.targets() = stop;
         *e.until() = Some(k);
     }
     list.extend(going_on);

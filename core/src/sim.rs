@@ -286,11 +286,14 @@ struct Alarms {
     watched: Vec<(Vec<Channel>, Vec<Channel>)>,
     tests: (Option<Test>, Option<Test>),
     up: Vec<(Channel, Statistic)>,
+    /// Scratch for the alarms up after a step, reused every step.
+    now: Vec<(Channel, Statistic)>,
 }
 
 impl Alarms {
     fn new(s: &Scenario) -> Self {
-        Self { watched: (0..s.len()).map(|i| s.watched(i)).collect(), tests: s.tests(), up: Vec::new() }
+        let watched = (0..s.len()).map(|i| s.watched(i)).collect();
+        Self { watched, tests: s.tests(), up: Vec::new(), now: Vec::new() }
     }
 
     fn rebase(&mut self, s: &Scenario) {
@@ -303,7 +306,8 @@ impl Alarms {
         if self.tests == (None, None) && self.up.is_empty() {
             return;
         }
-        let mut now = Vec::new();
+        let now = &mut self.now;
+        now.clear();
         for (i, (tl, cpl)) in self.watched.iter().enumerate() {
             let sides = [
                 (self.tests.0, tl, state.twins.get(i).map(|t| &t.watch)),
@@ -351,7 +355,7 @@ impl Alarms {
                 });
             }
         }
-        self.up = now;
+        std::mem::swap(&mut self.up, &mut self.now);
     }
 }
 

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Refused, follower_index, refuse};
+use super::{Refused, follower_index, refuse, stop_entries};
 use crate::scenario::Scenario;
 use crate::scenario::file::{ReferenceFile, ScenarioFile, SensorFile};
 use crate::topology::FollowerId;
@@ -108,54 +108,6 @@ pub(super) fn reading_start(
     Ok(format!("{} attack on {} for k in [{k0}, {end})", attack.kind(), names(followers)))
 }
 
-/// An entry of the readings' tables, as `attack stop` edits it.
-trait ReadingEntry: Clone {
-    fn followers(&mut self) -> &mut Vec<i64>;
-    fn from(&self) -> i64;
-    fn until(&mut self) -> &mut Option<i64>;
-}
-
-macro_rules! reading_entry {
-    ($($ty:ty),+) => {$(
-        impl ReadingEntry for $ty {
-            fn followers(&mut self) -> &mut Vec<i64> {
-                &mut self.followers
-            }
-            fn from(&self) -> i64 {
-                self.from.unwrap_or(1)
-            }
-            fn until(&mut self) -> &mut Option<i64> {
-                &mut self.until
-            }
-        }
-    )+};
-}
-
-reading_entry!(SensorFile, ReferenceFile);
-
-/// Ends at k the entries of `list` on at k on a follower `on` names; an
-/// entry on others too is split, those going on as they were.
-fn stop_entries<E: ReadingEntry>(list: &mut Vec<E>, k: i64, on: &impl Fn(i64) -> bool) -> usize {
-    let mut stopped = 0;
-    let mut going_on = Vec::new();
-    for e in list.iter_mut() {
-        if e.from() >= k || e.until().is_some_and(|u| u <= k) || !e.followers().iter().any(|&f| on(f)) {
-            continue;
-        }
-        stopped += 1;
-        let (stop, keep): (Vec<i64>, Vec<i64>) = e.followers().drain(..).partition(|&f| on(f));
-        if !keep.is_empty() {
-            let mut rest = e.clone();
-            *rest.followers() = keep;
-            going_on.push(rest);
-        }
-        *e.followers() = stop;
-        *e.until() = Some(k);
-    }
-    list.extend(going_on);
-    stopped
-}
-
 /// Ends at k₀ the attacks on readings of `kind` (both when `None`) on
 /// `followers` (all when `None`).
 pub(super) fn reading_stop(
@@ -172,7 +124,7 @@ pub(super) fn reading_stop(
         check_followers(s, f)?;
     }
     let stopping = |k: &str| kind.is_none_or(|want| want == k);
-    let on = |f: i64| followers.is_none_or(|fs| fs.iter().any(|&id| i64::from(id) == f));
+    let on = |&f: &i64| followers.is_none_or(|fs| fs.iter().any(|&id| i64::from(id) == f));
     let (a, k) = (&mut file.attack, k0 as i64);
     let mut stopped = 0;
     if stopping("sensor") {

@@ -91,25 +91,7 @@ fn window(
     }
     whom.sort_unstable();
     whom.dedup();
-    let from = match from.map(u64::try_from) {
-        None => 1,
-        Some(Ok(k)) if k >= 1 => k,
-        Some(_) => {
-            c.err(
-                path!["attack", table, n, "from"],
-                format!("attacks on readings act from step 1 on, not {}", from.unwrap_or(0)),
-            );
-            ok = false;
-            1
-        }
-    };
-    let until = until.and_then(|v| c.step(path!["attack", table, n, "until"], v));
-    if let Some(u) = until
-        && u <= from
-    {
-        c.err(path!["attack", table, n, "until"], format!("must be after `from` = {from}, not {u}"));
-        ok = false;
-    }
+    let (from, until) = super::links::attack_steps(c, table, n, from, until, "attacks on readings act from step 1 on")?;
     ok.then_some((whom, from, until))
 }
 

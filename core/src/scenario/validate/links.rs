@@ -94,15 +94,28 @@ fn window(
         c.err(path!["attack", table, n, "links"], "name at least one link J->I");
         ok = false;
     }
+    let steps = attack_steps(c, table, n, from, until, "attacks on links act from step 1 on (step 0 delivers nothing)");
+    let (from, until) = steps?;
+    ok.then_some(Window { links, from, until })
+}
+
+/// The steps [from, until) of entry `n` of `[[attack.<table>]]`: `from` ≥ 1
+/// (default 1; refused with `rule`), `until` after it; `None` when refused.
+pub(super) fn attack_steps(
+    c: &mut Checker<'_>,
+    table: &'static str,
+    n: usize,
+    from: Option<i64>,
+    until: Option<i64>,
+    rule: &str,
+) -> Option<(u64, Option<u64>)> {
+    let mut ok = true;
     let from = match from {
         None => 1,
         Some(v) => match u64::try_from(v) {
             Ok(k) if k >= 1 => k,
             _ => {
-                c.err(
-                    path!["attack", table, n, "from"],
-                    format!("attacks on links act from step 1 on (step 0 delivers nothing), not {v}"),
-                );
+                c.err(path!["attack", table, n, "from"], format!("{rule}, not {v}"));
                 ok = false;
                 1
             }
@@ -115,7 +128,7 @@ fn window(
         c.err(path!["attack", table, n, "until"], format!("must be after `from` = {from}, not {u}"));
         ok = false;
     }
-    ok.then_some(Window { links, from, until })
+    ok.then_some((from, until))
 }
 
 /// A replay of `record` over `w`: recorded before it is played; played
