@@ -539,15 +539,21 @@ mod tests {
         {
             let node = run.client_node();
             let started = Instant::now();
+            // The child creates the service before its server port: until
+            // both exist, opening or calling says NotRunning.
             let client = loop {
-                match ControlClient::open(&node) {
+                let reply = ControlClient::open(&node).and_then(|c| c.call(b"hi", LONG).map(|r| (c, r)));
+                match reply {
                     Err(CallError::NotRunning) if started.elapsed() < LONG => {
                         std::thread::sleep(Duration::from_millis(5))
                     }
-                    client => break client.unwrap(),
+                    reply => {
+                        let (client, reply) = reply.unwrap();
+                        assert_eq!(reply, b"hi");
+                        break client;
+                    }
                 }
             };
-            assert_eq!(client.call(b"hi", LONG).unwrap(), b"hi");
             let pid = child.0.id().to_string();
             let killer = std::thread::spawn(move || {
                 std::thread::sleep(Duration::from_millis(50));
