@@ -11,6 +11,7 @@ use crate::attacker::DosRule;
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
 use crate::detect::Watching;
 use crate::expr::Expr;
+use crate::law::{self, Law};
 use crate::mfac::{self, Compensator, Gains};
 use crate::topology::{Delivery, FollowerId};
 
@@ -40,7 +41,10 @@ pub struct AgentConfig {
     pub plant: Expr,
     /// η_c, μ_c, γ_c, λ_c, φ̂(0), ε.
     pub gains: Gains,
-    /// The attack compensator, `None` when switched off (Δχ̂ ≡ 0).
+    /// The control law (the paper's unless the scenario chose another).
+    pub law: Law,
+    /// The attack compensator, `None` when switched off (Δχ̂ ≡ 0); only
+    /// with the paper's law.
     pub compensator: Option<Compensator>,
     /// Tracking the twin, or single-layer consensus.
     pub mode: AgentMode,
@@ -80,6 +84,9 @@ pub struct AgentState {
     pub ref_next: f64,
     /// See `ref_next`.
     pub ref_now: f64,
+    /// The law's memory ([`Law::fresh`]); empty for the paper's law.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub law: Vec<f64>,
     /// The detector's memory ([`crate::detect`]); empty when it is off.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub watch: Vec<f64>,
@@ -123,6 +130,9 @@ pub struct Command {
     pub dchi_hat: f64,
     /// Whether a link was cut (single-layer mode).
     pub dos: bool,
+    /// The law's memory after step k.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub law: Vec<f64>,
     /// The detector's memory after step k.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub watch: Vec<f64>,
@@ -160,6 +170,7 @@ impl AgentConfig {
             y_seen,
             ref_next,
             ref_now,
+            law: self.law.fresh(),
             watch,
         })
     }
@@ -186,6 +197,7 @@ impl AgentConfig {
             y_seen: y,
             ref_next: y,
             ref_now: y,
+            law: self.law.fresh(),
             watch,
         })
     }
@@ -225,21 +237,21 @@ impl AgentConfig {
         let dy = y - state.y_seen;
         let phi_hat = mfac::estimate_ppd(state.phi_hat, state.du + state.dchi_hat, dy, g);
         let phi_hat = site.check("phi", phi_hat, &self.limits)?;
-        let rho = mfac::law_gain(phi_hat, g.gamma, g.lambda);
         let mut reference = (state.ref_next, state.ref_now);
-        let (sigma, drive, dos) = match (guidance, self.mode) {
+        // e(k) for the law, σ(k) for the compensator (None: DoS withholds ξ).
+        let (err, sigma, dos) = match (guidance, self.mode) {
             (Guidance::Reference { yt_next, yt }, AgentMode::TrackTwin) => {
                 reference = (yt_next, yt);
-                (Some(yt - y), rho * (yt_next - y), false)
+                (Some(yt_next - y), Some(yt - y), false)
             }
-            (Guidance::Held, AgentMode::TrackTwin) => (Some(reference.1 - y), rho * (reference.0 - y), false),
+            (Guidance::Held, AgentMode::TrackTwin) => (Some(reference.0 - y), Some(reference.1 - y), false),
             (Guidance::Neighbours(Delivery { neighbours, leader }), AgentMode::Consensus { pinned, rule }) => {
                 let complete = neighbours.iter().all(Option::is_some) && (!pinned || leader.is_some());
-                let xi = mfac::local_error(y, neighbours, leader);
+                let xi = self.law.local_error(y, neighbours, leader);
                 if complete || rule == DosRule::UseReceived {
-                    (Some(xi), rho * xi, !complete)
+                    (Some(xi), Some(xi), !complete)
                 } else {
-                    (None, 0.0, true)
+                    (None, None, true)
                 }
             }
             (guidance, mode) => panic!("agent {} in mode {mode:?} was given {guidance:?}", self.id),
@@ -249,9 +261,17 @@ impl AgentConfig {
             (Some(c), Some(sigma)) => mfac::estimate_attack_increment(state.dchi_hat, phi_hat, sigma, g.lambda, &c),
             (Some(_), None) => state.dchi_hat,
         };
-        let u = site.check("u", state.u + drive - dchi_hat, &self.limits)?;
+        let mut memory = state.law.clone();
+        let commanded = match err {
+            Some(err) => {
+                let input = law::Input { err, y, u: state.u, phi: phi_hat, k };
+                self.law.update(g, input, &mut memory, site, &self.limits)?
+            }
+            None => state.u + 0.0,
+        };
+        let u = site.check("u", commanded - dchi_hat, &self.limits)?;
         let watch = self.watch(state, k, y, reference.1, &guidance);
-        Ok(Command { k, y: state.y_next, y_seen: y, reference, u, phi_hat, dchi_hat, dos, watch })
+        Ok(Command { k, y: state.y_next, y_seen: y, reference, u, phi_hat, dchi_hat, dos, law: memory, watch })
     }
 
     /// The plant at step k: y(k+1) = f(y(k), ū(k)), with ū(k) as delivered by
@@ -273,6 +293,7 @@ impl AgentConfig {
             y_seen: command.y_seen,
             ref_next: command.reference.0,
             ref_now: command.reference.1,
+            law: command.law,
             watch: command.watch,
         })
     }

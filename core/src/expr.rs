@@ -314,6 +314,19 @@ impl Bin {
     }
 }
 
+/// Whether `name` is a name an expression can read: a letter or `_`, then
+/// letters, digits or `_` (what the lexer reads as one name).
+pub fn is_name(name: &str) -> bool {
+    let mut chars = name.chars();
+    chars.next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// Whether `name` is a function or a constant (`pi`, `e`) of expressions.
+pub fn is_reserved(name: &str) -> bool {
+    Func1::by_name(name).is_some() || matches!(name, "min" | "max" | "pi" | "e")
+}
+
 /// A parsed, compiled expression over a fixed list of variables.
 #[derive(Clone)]
 pub struct Expr {
@@ -349,8 +362,22 @@ impl Expr {
     /// assert_eq!(f.derivative("u").eval(&[1.0, 2.0, 0.0]), 0.7);
     /// ```
     pub fn parse(source: &str, vars: &[&'static str]) -> Result<Self, ExprError> {
+        Self::parse_with(source, vars, &[])
+    }
+
+    /// Like [`Expr::parse`], with named constants: each `(name, value)` is
+    /// read as the number `value` wherever `name` appears (a variable of the
+    /// same name wins).
+    ///
+    /// ```
+    /// use twinlayer_core::expr::Expr;
+    ///
+    /// let f = Expr::parse_with("u + kp*err", &["err", "u"], &[("kp".to_owned(), 0.5)]).unwrap();
+    /// assert_eq!(f.eval(&[2.0, 1.0]), 2.0);
+    /// ```
+    pub fn parse_with(source: &str, vars: &[&'static str], constants: &[(String, f64)]) -> Result<Self, ExprError> {
         let tokens = lex(source)?;
-        let mut parser = Parser { tokens: &tokens, pos: 0, vars, nest: 0, nodes: 0 };
+        let mut parser = Parser { tokens: &tokens, pos: 0, vars, constants, nest: 0, nodes: 0 };
         let (tree, _) = parser.expr()?;
         if let Some(tok) = parser.peek() {
             return Err(ExprError::Unexpected {
@@ -584,6 +611,7 @@ struct Parser<'a> {
     tokens: &'a [Token],
     pos: usize,
     vars: &'a [&'static str],
+    constants: &'a [(String, f64)],
     /// Levels of the parser's own recursion now.
     nest: usize,
     /// Nodes made so far.
@@ -741,6 +769,9 @@ impl Parser<'_> {
             TokKind::Name(name) => {
                 if let Some(i) = self.vars.iter().position(|v| *v == name) {
                     return self.made(Node::Var(i), 1);
+                }
+                if let Some((_, v)) = self.constants.iter().find(|(c, _)| *c == name) {
+                    return self.made(Node::Num(*v), 1);
                 }
                 match name.as_str() {
                     "pi" => self.made(Node::Num(std::f64::consts::PI), 1),

@@ -47,6 +47,7 @@ pub mod cpl_attack;
 pub mod detect;
 pub mod dos;
 pub mod expr;
+pub mod law;
 pub mod leader;
 pub mod live;
 pub mod metrics;

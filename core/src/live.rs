@@ -798,6 +798,8 @@ fn add_follower(s: &Scenario, file: &mut ScenarioFile, n: &NewFollower) -> Resul
             twin_y0: s.twin_layer.then_some(n.twin_y0),
             u0: Some(0.0),
             twin_u0: s.twin_layer.then_some(0.0),
+            twin_control: None,
+            agent_control: None,
         },
     );
     let heard = if n.hears.is_empty() {

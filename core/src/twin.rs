@@ -7,6 +7,7 @@ use crate::attacker::DosRule;
 use crate::breakdown::{Breakdown, Layer, Limits, Site};
 use crate::detect::Watching;
 use crate::expr::Expr;
+use crate::law::{self, Law};
 use crate::mfac::{self, Gains};
 use crate::topology::FollowerId;
 
@@ -19,6 +20,8 @@ pub struct TwinConfig {
     pub model: Expr,
     /// η_t, μ_t, γ_t, λ_t, Φ̂(0), ε.
     pub gains: Gains,
+    /// The control law (the paper's unless the scenario chose another).
+    pub law: Law,
     /// Whether twin i hears the leader (c_i = 1).
     pub pinned: bool,
     /// Under partial delivery: hold ũ, or use what arrived.
@@ -48,6 +51,9 @@ pub struct TwinState {
     pub xi: f64,
     /// Whether some expected value did not arrive at step k (1 − ψ(k) under `hold`).
     pub dos: bool,
+    /// The law's memory ([`Law::fresh`]); empty for the paper's law.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub law: Vec<f64>,
     /// The detector's memory ([`crate::detect`]); empty when it is off.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub watch: Vec<f64>,
@@ -79,6 +85,7 @@ impl TwinConfig {
             phi_hat: self.gains.phi0,
             xi: 0.0,
             dos: false,
+            law: self.law.fresh(),
             watch: self.fresh_watch(),
         })
     }
@@ -90,8 +97,8 @@ impl TwinConfig {
         let site = self.site(k + 1);
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
-        let watch = self.fresh_watch();
-        Ok(TwinState { k, y, y_next: y, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false, watch })
+        let (law, watch) = (self.law.fresh(), self.fresh_watch());
+        Ok(TwinState { k, y, y_next: y, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false, law, watch })
     }
 
     fn fresh_watch(&self) -> Vec<f64> {
@@ -99,7 +106,7 @@ impl TwinConfig {
     }
 
     /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the
-    /// delivery, ũ(k) gated by ψ(k), then ỹ(k+1) from the twin model; the
+    /// delivery, ũ(k) by the law and gated by ψ(k), then ỹ(k+1) from the twin model; the
     /// detector, when on, sees each link's value as delivered.
     pub fn step(&self, state: &TwinState, delivery: Delivery<'_>) -> Result<TwinState, Breakdown> {
         let k = state.k + 1;
@@ -108,9 +115,15 @@ impl TwinConfig {
         let dy = y - state.y;
         let phi_hat = site.check("Phit", mfac::estimate_ppd(state.phi_hat, state.du, dy, &self.gains), &self.limits)?;
         let complete = delivery.neighbours.iter().all(Option::is_some) && (!self.pinned || delivery.leader.is_some());
-        let xi = mfac::local_error(y, delivery.neighbours, delivery.leader);
+        let xi = self.law.local_error(y, delivery.neighbours, delivery.leader);
         let psi = complete || self.rule == DosRule::UseReceived;
-        let u = if psi { state.u + mfac::law_gain(phi_hat, self.gains.gamma, self.gains.lambda) * xi } else { state.u };
+        let mut memory = state.law.clone();
+        let u = if psi {
+            let input = law::Input { err: xi, y, u: state.u, phi: phi_hat, k };
+            self.law.update(&self.gains, input, &mut memory, site, &self.limits)?
+        } else {
+            state.u
+        };
         let u = site.check("ut", u, &self.limits)?;
         let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
         let mut watch = state.watch.clone();
@@ -121,6 +134,6 @@ impl TwinConfig {
                 d.test.observe_value(&mut watch, c, k, v);
             }
         }
-        Ok(TwinState { k, y, y_next, u, du: u - state.u, phi_hat, xi, dos: !complete, watch })
+        Ok(TwinState { k, y, y_next, u, du: u - state.u, phi_hat, xi, dos: !complete, law: memory, watch })
     }
 }

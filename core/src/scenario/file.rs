@@ -162,7 +162,7 @@ pub struct TopologyFile {
 }
 
 /// `[twin_control]`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControlFile {
     /// η.
@@ -179,10 +179,74 @@ pub struct ControlFile {
     /// ε (default 1e-5, R5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub epsilon: Option<f64>,
+    /// The control law: `dmfac` (default), `wmsr`, `pid` or `expr`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law: Option<String>,
+    /// The gains of `law = "pid"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pid: Option<PidFile>,
+    /// The trim of `law = "wmsr"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wmsr: Option<WmsrFile>,
+    /// The law of `law = "expr"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expr: Option<ExprLawFile>,
+}
+
+/// A follower's own law on one layer (`[[follower]] twin_control` or
+/// `agent_control`): what it gives replaces the layer's.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LawFile {
+    /// As in the layer's table.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law: Option<String>,
+    /// As in the layer's table.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pid: Option<PidFile>,
+    /// As in the layer's table.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wmsr: Option<WmsrFile>,
+    /// As in the layer's table.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expr: Option<ExprLawFile>,
+}
+
+/// `pid = { kp, ki, kd }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidFile {
+    /// K_p.
+    pub kp: f64,
+    /// K_i (default 0).
+    #[serde(default)]
+    pub ki: f64,
+    /// K_d (default 0).
+    #[serde(default)]
+    pub kd: f64,
+}
+
+/// `wmsr = { trim }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WmsrFile {
+    /// F: values discarded above and below one's own.
+    pub trim: i64,
+}
+
+/// `expr = { u, params }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExprLawFile {
+    /// u(k) in `err`, `err1`, `y`, `u`, `phi`, `k` and the parameters.
+    pub u: String,
+    /// Named constants the expression may read.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub params: BTreeMap<String, f64>,
 }
 
 /// `[agent_control]`: the CPL gains and the attack compensator.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AgentControlFile {
     /// η_c.
@@ -199,15 +263,55 @@ pub struct AgentControlFile {
     /// ε (default 1e-5, R5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub epsilon: Option<f64>,
-    /// Ablation: `false` switches the attack compensator off.
-    #[serde(default = "yes")]
-    pub compensator: bool,
+    /// Ablation: `false` switches the attack compensator off (default: on
+    /// with the paper's law, off with any other).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compensator: Option<bool>,
     /// γ of the compensator (default 0.4, R5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compensator_gain: Option<f64>,
     /// d̄, the bound of |Δχ| (required with the compensator).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub d_bar: Option<f64>,
+    /// As in `[twin_control]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law: Option<String>,
+    /// As in `[twin_control]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pid: Option<PidFile>,
+    /// As in `[twin_control]` (single-layer only: a tracking agent has no neighbours).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wmsr: Option<WmsrFile>,
+    /// As in `[twin_control]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expr: Option<ExprLawFile>,
+}
+
+impl ControlFile {
+    /// Its law's fields.
+    pub fn law_file(&self) -> LawFile {
+        LawFile { law: self.law.clone(), pid: self.pid, wmsr: self.wmsr, expr: self.expr.clone() }
+    }
+}
+
+impl AgentControlFile {
+    /// Its law's fields.
+    pub fn law_file(&self) -> LawFile {
+        LawFile { law: self.law.clone(), pid: self.pid, wmsr: self.wmsr, expr: self.expr.clone() }
+    }
+}
+
+impl LawFile {
+    /// `own` over `self`: each field `own` gives replaces this one.
+    pub fn over(&self, own: Option<&LawFile>) -> LawFile {
+        let Some(own) = own else { return self.clone() };
+        LawFile {
+            law: own.law.clone().or_else(|| self.law.clone()),
+            pid: own.pid.or(self.pid),
+            wmsr: own.wmsr.or(self.wmsr),
+            expr: own.expr.clone().or_else(|| self.expr.clone()),
+        }
+    }
 }
 
 /// `[follower_defaults]`: like a follower without `id`.
@@ -258,6 +362,12 @@ pub struct FollowerFile {
     /// ũ(0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub twin_u0: Option<f64>,
+    /// This follower's own twin-layer law (beyond the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twin_control: Option<LawFile>,
+    /// This follower's own CPL law (beyond the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agent_control: Option<LawFile>,
 }
 
 /// `[attack]`.

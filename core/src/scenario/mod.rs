@@ -25,6 +25,7 @@ use crate::breakdown::{Layer, Limits};
 use crate::detect::{self, Channel, Watching};
 use crate::dos::{EnergyBound, RandomDos};
 use crate::expr::Expr;
+use crate::law::Law;
 use crate::leader::LeaderModel;
 use crate::mfac::{Compensator, Gains};
 use crate::topology::{FollowerId, Topology};
@@ -56,6 +57,10 @@ pub struct Follower {
     pub u0: f64,
     /// ũ(0).
     pub twin_u0: f64,
+    /// Its twin's control law.
+    pub twin_law: Law,
+    /// Its agent's control law.
+    pub agent_law: Law,
 }
 
 /// The constants of the paper's assumptions, as given in the file.
@@ -135,6 +140,7 @@ impl Scenario {
             id: f.id,
             model: f.twin.clone()?,
             gains: self.twin_gains,
+            law: f.twin_law.clone(),
             pinned: self.topology.pinned(i),
             rule: self.attack.rule,
             limits: self.limits,
@@ -150,7 +156,8 @@ impl Scenario {
             id: f.id,
             plant: f.plant.clone(),
             gains: self.agent_gains,
-            compensator: self.compensator,
+            law: f.agent_law.clone(),
+            compensator: if f.agent_law.is_papers() { self.compensator } else { None },
             mode: if self.twin_layer {
                 AgentMode::TrackTwin
             } else {

@@ -13,6 +13,7 @@ use crate::attacker::{Actuation, AttackModel, DosRule, LEADER_ID, Link, Targeted
 use crate::breakdown::Limits;
 use crate::dos::{self, EnergyBound, Interval, RandomDos, Schedule, ScheduleError};
 use crate::expr::Expr;
+use crate::law::Law;
 use crate::leader::LeaderModel;
 use crate::mfac::{Compensator, Gains};
 use crate::rng::{Rng, stream};
@@ -36,6 +37,7 @@ macro_rules! path {
 
 mod cpl;
 mod detect;
+mod laws;
 mod links;
 
 struct Checker<'t> {
@@ -191,8 +193,11 @@ fn within(field: &str, key: &str) -> bool {
     field.strip_prefix(key).is_some_and(|rest| rest.is_empty() || rest.starts_with(['.', '[']))
 }
 
-fn gains(c: &mut Checker<'_>, section: &'static str, raw: ControlFile) -> Gains {
-    let ControlFile { eta, mu, gamma, lambda, phi0, epsilon } = raw;
+/// η, μ, γ, λ, Φ̂(0), ε of `section` as given.
+type RawGains = (f64, f64, f64, f64, Option<f64>, Option<f64>);
+
+fn gains(c: &mut Checker<'_>, section: &'static str, raw: RawGains) -> Gains {
+    let (eta, mu, gamma, lambda, phi0, epsilon) = raw;
     if !(eta.is_finite() && eta > 0.0 && eta < 2.0) {
         c.err(path![section, "eta"], format!("the estimator step η must be in (0, 2), not {eta}"));
     }
@@ -217,14 +222,11 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     let steps = f.steps.clamp(1, MAX_STEPS);
 
     // ---- gains
-    let twin_gains = gains(c, "twin_control", f.twin_control);
-    let ac = f.agent_control;
-    let agent_gains = gains(
-        c,
-        "agent_control",
-        ControlFile { eta: ac.eta, mu: ac.mu, gamma: ac.gamma, lambda: ac.lambda, phi0: ac.phi0, epsilon: ac.epsilon },
-    );
-    let compensator = compensator(c, &ac);
+    let tc = &f.twin_control;
+    let twin_gains = gains(c, "twin_control", (tc.eta, tc.mu, tc.gamma, tc.lambda, tc.phi0, tc.epsilon));
+    let ac = &f.agent_control;
+    let agent_gains = gains(c, "agent_control", (ac.eta, ac.mu, ac.gamma, ac.lambda, ac.phi0, ac.epsilon));
+    let compensator = compensator(c, ac);
 
     // ---- leader, DoS schedule, assumptions, limits: whoever the followers are
     let leader = leader(c, &f.leader);
@@ -239,7 +241,12 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     // names a follower can be checked: each would only say it is not defined.
     let (ids, topology_hears) = followers_and_graph(c, &f)?;
     check_record_size(c, &f, steps, ids.len());
-    let followers = build_followers(c, &f, &ids);
+    let mut followers = build_followers(c, &f, &ids);
+    if let Some(laws) = laws::laws(c, &f, &ids) {
+        for (fl, (twin, agent)) in followers.iter_mut().zip(laws) {
+            (fl.twin_law, fl.agent_law) = (twin, agent);
+        }
+    }
     let topology = topology(c, &f, &ids, &topology_hears);
 
     // ---- attacks on followers
@@ -325,9 +332,13 @@ fn check_name_and_steps(c: &mut Checker<'_>, f: &ScenarioFile) {
     }
 }
 
-/// The attack compensator of `[agent_control]`, when on.
+/// The attack compensator of `[agent_control]`, when on (by default when
+/// the layer's law is the paper's). It is part of the paper's law:
+/// followers whose CPL law is another run without it
+/// ([`Scenario::agent_config`]).
 fn compensator(c: &mut Checker<'_>, ac: &AgentControlFile) -> Option<Compensator> {
-    if ac.compensator {
+    let papers = ac.law.as_deref().is_none_or(|l| l == "dmfac");
+    if ac.compensator.unwrap_or(papers) {
         let gain = c.positive(path!["agent_control", "compensator_gain"], ac.compensator_gain.unwrap_or(0.4));
         let d_bar = match ac.d_bar {
             Some(d) => c.positive(path!["agent_control", "d_bar"], d),
@@ -652,6 +663,8 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
         let y0 = num(own.and_then(|o| o.y0), defaults.y0).unwrap_or(0.0);
         let fl = Follower {
             id,
+            twin_law: Law::Dmfac,
+            agent_law: Law::Dmfac,
             plant: plant.unwrap_or_else(|| Expr::parse("0", MODEL_VARS).expect("constant")),
             twin: if f.twin_layer { twin } else { None },
             y0,
@@ -931,12 +944,15 @@ fn resolve(
             twin_y0: f.twin_layer.then_some(fl.twin_y0),
             u0: Some(fl.u0),
             twin_u0: f.twin_layer.then_some(fl.twin_u0),
+            twin_control: f.followers.iter().find(|o| o.id == i64::from(fl.id)).and_then(|o| o.twin_control.clone()),
+            agent_control: f.followers.iter().find(|o| o.id == i64::from(fl.id)).and_then(|o| o.agent_control.clone()),
         })
         .collect();
     r.twin_control.phi0 = Some(twin.phi0);
     r.twin_control.epsilon = Some(twin.epsilon);
     r.agent_control.phi0 = Some(agent.phi0);
     r.agent_control.epsilon = Some(agent.epsilon);
+    r.agent_control.compensator = Some(compensator.is_some());
     if let Some(c) = compensator {
         r.agent_control.compensator_gain = Some(c.gain);
         r.agent_control.d_bar = Some(c.d_bar);
