@@ -2,6 +2,8 @@
 //! evaluated for a scenario, with the constants b_t, b_c taken from the file or
 //! estimated from the models over the operating range.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 use crate::expr::Expr;
@@ -172,7 +174,10 @@ fn conditions(s: &Scenario, b_t: Option<&Bound>, b_c: &Bound) -> Vec<Condition> 
     let tg = s.twin_gains;
     let ag = s.agent_gains;
     let degree = s.topology.max_in_degree() as f64;
+    let tl_other = s.twin_layer.then(|| other_laws(s, true)).flatten();
+    let cpl_other = other_laws(s, false);
     match b_t {
+        Some(_) if tl_other.is_some() => conditions.push(not_applicable("Theorem 1", tl_other.as_deref())),
         Some(b) => {
             let v = b.value() * tg.gamma * degree / (2.0 * tg.lambda.sqrt());
             conditions.push(Condition {
@@ -198,7 +203,13 @@ fn conditions(s: &Scenario, b_t: Option<&Bound>, b_c: &Bound) -> Vec<Condition> 
                     .into(),
         }),
     }
-    conditions.push(dos_condition(s));
+    if tl_other.is_none() {
+        conditions.push(dos_condition(s));
+    }
+    if cpl_other.is_some() {
+        conditions.push(not_applicable("Theorem 2", cpl_other.as_deref()));
+        return conditions;
+    }
     let v = ag.gamma * b_c.value() / (2.0 * ag.lambda.sqrt());
     conditions.push(Condition {
         source: "Theorem 2 (c)".into(),
@@ -223,7 +234,7 @@ fn conditions(s: &Scenario, b_t: Option<&Bound>, b_c: &Bound) -> Vec<Condition> 
             note: format!("compensator gain γ = {}, γ_c = {}", c.gain, ag.gamma),
         });
     }
-    if s.twin_layer {
+    if s.twin_layer && tl_other.is_none() {
         conditions.push(Condition {
             source: "eq. (16) and the twin's control law".into(),
             condition: "η_t ≤ 1 and γ_t < 1".into(),
@@ -233,6 +244,57 @@ fn conditions(s: &Scenario, b_t: Option<&Bound>, b_c: &Bound) -> Vec<Condition> 
         });
     }
     conditions
+}
+
+/// Which followers run another law than the paper's on the twin layer
+/// (`twin`) or the CPL, as "follower(s) 2, 3 run pid", if any do.
+fn other_laws(s: &Scenario, twin: bool) -> Option<String> {
+    let mut by: BTreeMap<&'static str, Vec<String>> = BTreeMap::new();
+    for f in &s.followers {
+        let law = if twin { &f.twin_law } else { &f.agent_law };
+        if !law.is_papers() {
+            by.entry(law.name()).or_default().push(f.id.to_string());
+        }
+    }
+    let parts: Vec<String> =
+        by.into_iter().map(|(law, ids)| format!("follower(s) {} run {law}", ids.join(", "))).collect();
+    (!parts.is_empty()).then(|| parts.join("; "))
+}
+
+/// A theorem that does not apply, because some followers run another law.
+fn not_applicable(theorem: &str, why: Option<&str>) -> Condition {
+    Condition {
+        source: theorem.into(),
+        condition: "(the paper's law)".into(),
+        value: None,
+        holds: None,
+        note: format!(
+            "does not apply: {}, and {theorem} is about the paper's DMFAC law",
+            why.unwrap_or("another law runs")
+        ),
+    }
+}
+
+/// The W-MSR trim against what each follower hears: trimming F on each
+/// side needs at least 2F + 1 values (a necessary condition of resilient
+/// consensus; sufficient ones are about the graph's robustness).
+fn wmsr_notes(s: &Scenario) -> Vec<String> {
+    let mut notes = Vec::new();
+    for (i, f) in s.followers.iter().enumerate() {
+        for (layer, law, on) in [("twin", &f.twin_law, s.twin_layer), ("agent", &f.agent_law, !s.twin_layer)] {
+            if let (crate::law::Law::Wmsr { trim }, true) = (law, on) {
+                let heard = s.topology.in_degree(i);
+                if heard < 2 * trim + 1 {
+                    notes.push(format!(
+                        "W-MSR on follower {}'s {layer} trims F = {trim} on each side of the {heard} value(s) it hears: fewer than 2F + 1 = {}, so it can discard everything it hears and stand still.",
+                        f.id,
+                        2 * trim + 1
+                    ));
+                }
+            }
+        }
+    }
+    notes
 }
 
 /// What `check` says beside the conditions: Assumption 1, the attacks, the leader.
@@ -253,6 +315,7 @@ fn notes(s: &Scenario) -> Vec<String> {
         )
     });
     notes.extend(attack_notes(s));
+    notes.extend(wmsr_notes(s));
     if matches!(s.leader, LeaderModel::Dynamics { .. }) {
         notes.push("The leader is given by dynamics; its range was found by iterating them.".into());
     }
