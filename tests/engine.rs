@@ -206,6 +206,9 @@ fn threads_equal_sim_for_every_shipped_scenario_and_window() {
         // Attacks on readings: references and measurements through the adversary.
         ("paper-sensor", &[], &[1, 8]),
         ("paper-sensor", &[("twin_layer", "false")], &[1, 4]),
+        // A law per follower (PID, an expression law, W-MSR, DMFAC), with and without twins.
+        ("paper-laws", &[], &[1, 8]),
+        ("paper-laws", &[("twin_layer", "false")], &[1, 4]),
     ];
     for (name, set, windows) in cases {
         let s = scenario(name, set);
@@ -424,6 +427,31 @@ fn respawn_of_every_role_at_chosen_steps() {
                 assert_eq!(r.len(), 1, "{m} at {k}, W={window}: {r:?}");
                 assert_eq!((r[0].1.as_str(), r[0].2), (m.to_string().as_str(), 1), "{m} at {k}, W={window}");
                 assert!(if window == 1 { r[0].0 == k } else { r[0].0 <= k }, "{m} at {k}, W={window}: {r:?}");
+            }
+        }
+    }
+}
+
+/// Guards the laws' memory as part of a member's state: in paper-laws the
+/// twins and agents that run PID (follower 1: its integral and last error),
+/// the expression law (2: its last error) and W-MSR (3), killed early, in the
+/// middle and at the end, strict and windowed, and with the twin layer off,
+/// are started again from their states and the record is the sim's.
+#[test]
+fn respawn_of_members_running_each_law() {
+    let members = [Member::twin(1), Member::agent(1), Member::twin(2), Member::agent(2), Member::twin(3)];
+    for (set, members) in [(&[][..], &members[..]), (&[("twin_layer", "false")][..], &members[1..2])] {
+        let s = scenario("paper-laws", set);
+        let want = csv(&sim::simulate(&s));
+        for window in [1, 8] {
+            for &m in members {
+                for k in [2, 333, 999] {
+                    let sup = &mut faulty(m, Fault::Crash(k));
+                    let got = run_with(&s, sup, &opts(window, FaultPolicy::Respawn), None);
+                    assert_eq!(got.ending, Ending::Completed, "{set:?} {m} at {k}, W={window}");
+                    assert!(csv(&got.out) == want, "{set:?} {m} at {k}, W={window}: the trajectory changed");
+                    assert_eq!(respawned(&got.out).len(), 1, "{set:?} {m} at {k}, W={window}");
+                }
             }
         }
     }

@@ -36,6 +36,9 @@ struct Numbers {
     cpl_bound: Option<f64>,
     tl_rms: Option<f64>,
     cpl_rms: f64,
+    /// Σ ũ² and Σ u² over k ≥ T and the followers, per follower.
+    tl_effort: Option<f64>,
+    cpl_effort: f64,
 }
 
 impl Entry {
@@ -47,7 +50,17 @@ impl Entry {
             cpl_bound: m.cpl.max_abs_after,
             tl_rms: m.tl.as_ref().map(|l| l.rms),
             cpl_rms: m.cpl.rms,
+            tl_effort: m.tl.as_ref().map(|_| self.effort(|r| r.twin.as_ref().map_or(0.0, |t| t.ut))),
+            cpl_effort: self.effort(|r| r.u),
         }
+    }
+
+    /// Σ v² over the rows after the transient, divided by the number of
+    /// followers (the control effort per follower).
+    fn effort(&self, v: impl Fn(&Row) -> f64) -> f64 {
+        let after = self.rows.iter().filter(|r| r.k >= self.transient);
+        let followers = after.clone().map(|r| r.id).collect::<std::collections::BTreeSet<_>>().len().max(1);
+        after.map(|r| v(r).powi(2)).sum::<f64>() / followers as f64
     }
 }
 
@@ -58,13 +71,16 @@ fn cell(v: Option<f64>) -> String {
 /// `compare.md`: the bounds side by side.
 pub fn markdown(entries: &[Entry]) -> String {
     let mut o = String::from("# Comparison\n\n");
-    let _ = writeln!(o, "| run | folder | scenario | steps | TL max k≥T | CPL max k≥T | TL RMS | CPL RMS |");
-    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        o,
+        "| run | folder | scenario | steps | TL max k≥T | CPL max k≥T | TL RMS | CPL RMS | TL Σũ² | CPL Σu² |"
+    );
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|");
     for e in entries {
         let n = e.numbers();
         let _ = writeln!(
             o,
-            "| {} | `{}` | {} | {} | {} | {} | {} | {:.4} |",
+            "| {} | `{}` | {} | {} | {} | {} | {} | {:.4} | {} | {:.4} |",
             e.label,
             e.folder.display(),
             e.scenario,
@@ -72,22 +88,28 @@ pub fn markdown(entries: &[Entry]) -> String {
             cell(n.tl_bound),
             cell(n.cpl_bound),
             cell(n.tl_rms),
-            n.cpl_rms
+            n.cpl_rms,
+            cell(n.tl_effort),
+            n.cpl_effort
         );
     }
-    let _ = writeln!(o, "\nT is each run's transient (its scenario's `metrics.transient`); RMS is over k ≥ T.");
+    let _ = writeln!(
+        o,
+        "\nT is each run's transient (its scenario's `metrics.transient`); RMS is over k ≥ T; Σũ² and Σu², the control effort, are over k ≥ T per follower."
+    );
     o
 }
 
 /// `compare.csv`: the same numbers, one row per run.
 pub fn csv(entries: &[Entry]) -> String {
     use crate::sweep::{field, number};
-    let mut o = String::from("label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms\n");
+    let mut o =
+        String::from("label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms,tl_effort,cpl_effort\n");
     for e in entries {
         let n = e.numbers();
         let _ = writeln!(
             o,
-            "{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{}",
             field(&e.label),
             field(&e.folder.display().to_string()),
             field(&e.scenario),
@@ -96,7 +118,9 @@ pub fn csv(entries: &[Entry]) -> String {
             number(n.tl_bound),
             number(n.cpl_bound),
             number(n.tl_rms),
-            n.cpl_rms
+            n.cpl_rms,
+            number(n.tl_effort),
+            n.cpl_effort
         );
     }
     o

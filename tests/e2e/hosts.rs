@@ -231,7 +231,8 @@ fn hosts_on_separate_network_stacks_equal_sim() {
 
     // Attacks on links across the network (DESIGN.md §10): the adversary on
     // main falsifies, then delays, what the twins on cloud receive — the sim's bits.
-    for (name, extra) in [("paper-fdi", &[][..]), ("paper-delay", &["--window", "8"][..])] {
+    // And a law per follower, the baselines' memory in states that cross hosts.
+    for (name, extra) in [("paper-fdi", &[][..]), ("paper-delay", &["--window", "8"][..]), ("paper-laws", &[][..])] {
         let (sim, out) = (format!("{name}-sim"), format!("{name}-hosts"));
         assert!(w.run(&["-q", "sim", name, "--out", &sim]).status.success());
         let mut args = vec!["-q", "run", name, "--hosts", "hosts.toml", "--keys", "ca/main", "--out", &out];

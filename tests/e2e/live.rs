@@ -276,6 +276,32 @@ fn chaos_keeps_every_step_and_every_bit() {
     }
 }
 
+/// Guards the laws' memory across real kills (DESIGN.md §11): paper-laws
+/// (PID, an expression law, W-MSR, DMFAC per follower) under chaos in
+/// processes, strict and windowed, kills twins and agents that run each
+/// baseline, and the trajectory is byte-identical to the sim's.
+#[test]
+fn chaos_with_a_law_per_follower_keeps_every_bit() {
+    let _g = serial();
+    let w = Work::new();
+    assert!(w.run(&["sim", "paper-laws", "--out", "sim", "-q"]).status.success());
+    for (out, extra) in [("c7", &["--chaos", "7:5"][..]), ("c9", &["--chaos", "9:2", "--window", "8"][..])] {
+        let mut args = vec!["run", "paper-laws", "--out", out, "-q"];
+        args.extend_from_slice(extra);
+        let o = w.run(&args);
+        assert!(o.status.success(), "{out}: {}", stderr(&o));
+        let ev = events(&w, out);
+        let baselines = ["twin-1", "agent-1", "twin-2", "agent-2", "twin-3"];
+        let hit = ev.iter().filter(|e| e["event"] == "killed" && baselines.contains(&e["member"].as_str().unwrap()));
+        assert!(hit.count() > 0, "{out}: chaos killed no member that runs a baseline");
+        assert!(
+            read(&w.path(&format!("{out}/trajectory.csv"))) == read(&w.path("sim/trajectory.csv")),
+            "{out}: chaos changed the trajectory"
+        );
+        assert_clean(&w, &run_id(&w, out));
+    }
+}
+
 /// Guards the adversary's tape and the detectors' memory across real kills
 /// (DESIGN.md §10): under chaos, in processes, the adversary is killed
 /// mid-replay, mid-delay and while it passes attacked readings, and twins and agents while their detectors

@@ -51,6 +51,10 @@ fn run_equals_sim_for_every_shipped_scenario() {
         // Attacks on readings: references and measurements through the adversary process.
         ("paper-sensor", &[]),
         ("paper-sensor", &["--window", "8"]),
+        // A law per follower: PID, an expression law, W-MSR and DMFAC (DESIGN.md §11).
+        ("paper-laws", &[]),
+        ("paper-laws", &["--window", "8"]),
+        ("paper-laws", &["--set", "twin_layer=false"]),
     ];
     for (i, (name, extra)) in cases.iter().enumerate() {
         let (run, sim) = (format!("run{i}"), format!("sim{i}"));
