@@ -141,9 +141,8 @@ impl Law {
 /// fewer), of those below it the first `trim`. The kept ones are summed as
 /// [`mfac::local_error`] sums, in delivery order.
 fn trimmed_error(own: f64, neighbours: &[Option<f64>], leader: Option<f64>, trim: usize) -> f64 {
-    let delivered = || {
-        neighbours.iter().copied().chain(std::iter::once(leader)).enumerate().filter_map(|(p, v)| Some((v?, p)))
-    };
+    let delivered =
+        || neighbours.iter().copied().chain(std::iter::once(leader)).enumerate().filter_map(|(p, v)| Some((v?, p)));
     // A value's rank among the others on its side, by counting: in-degrees
     // are small, and this keeps the step free of allocation.
     let after = |v: f64, p: usize| delivered().filter(|&(w, q)| w > own && (w, q) > (v, p)).count();
@@ -190,7 +189,10 @@ mod tests {
         assert_eq!(law.local_error(1.0, &[None, Some(1.0), Some(9.0)], Some(1.5)), 0.0 + 0.5);
         // F = 0 is the plain local error.
         let values = [Some(0.3), None, Some(-0.7)];
-        assert_eq!(Law::Wmsr { trim: 0 }.local_error(0.1, &values, Some(0.2)), mfac::local_error(0.1, &values, Some(0.2)));
+        assert_eq!(
+            Law::Wmsr { trim: 0 }.local_error(0.1, &values, Some(0.2)),
+            mfac::local_error(0.1, &values, Some(0.2))
+        );
     }
 
     /// Guards that of equal values above one's own the later one goes first.

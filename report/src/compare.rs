@@ -103,8 +103,9 @@ pub fn markdown(entries: &[Entry]) -> String {
 /// `compare.csv`: the same numbers, one row per run.
 pub fn csv(entries: &[Entry]) -> String {
     use crate::sweep::{field, number};
-    let mut o =
-        String::from("label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms,tl_effort,cpl_effort\n");
+    let mut o = String::from(
+        "label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms,tl_effort,cpl_effort\n",
+    );
     for e in entries {
         let n = e.numbers();
         let _ = writeln!(

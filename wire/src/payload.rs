@@ -446,10 +446,14 @@ mod tests {
     fn malformed_payloads_are_rejected() {
         assert!(LeaderState::decode(&[1.0]).unwrap_err().why.contains("1 values, expected 2"));
         assert!(LeaderState::decode(&[1.5, 0.0]).unwrap_err().why.contains("not a step"));
-        assert!(TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0]).unwrap_err().why.contains("not a flag"));
+        assert!(
+            TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0]).unwrap_err().why.contains("not a flag")
+        );
         // The law's memory: no length, a length that is not a count, one longer than what is left.
         assert!(TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap_err().why.contains("at least 9"));
-        assert!(TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]).unwrap_err().why.contains("not a step"));
+        assert!(
+            TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]).unwrap_err().why.contains("not a step")
+        );
         let long = TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 1.0]).unwrap_err();
         assert!(long.why.contains("law memory of 3 values in 1 left"), "{long}");
         assert!(AttackerState::decode(&[]).is_err());

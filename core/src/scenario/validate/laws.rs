@@ -18,7 +18,9 @@ const MAX_TRIM: i64 = 1 << 16;
 pub(super) enum Layer {
     Twin,
     /// The CPL; `consensus` when the twin layer is off.
-    Agent { consensus: bool },
+    Agent {
+        consensus: bool,
+    },
 }
 
 impl Layer {
@@ -132,7 +134,8 @@ fn law(c: &mut Checker<'_>, at: &[Seg<'_>], file: &LawFile, layer: Layer) -> Opt
             }
         }
         other => {
-            let hint = crate::scenario::closest(other, NAMES).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
+            let hint =
+                crate::scenario::closest(other, NAMES).map(|n| format!("; did you mean `{n}`?")).unwrap_or_default();
             c.err(&field("law"), format!("unknown law `{other}`: one of {}{hint}", NAMES.join(", ")));
             None
         }
