@@ -230,6 +230,46 @@ fn the_ablation_table_in_one_command() {
     assert_eq!(read(&w.path("c/compare.csv")).lines().count(), 5);
 }
 
+/// Guards `compare --controllers` (DESIGN.md §11): the paper's law and the
+/// four baselines simulated, each row's CPL bound that of its own `sim` with
+/// the same law (the defaults written out by hand, not taken from compare),
+/// the effort column, and one figure per layer.
+#[test]
+fn the_controllers_table_in_one_command() {
+    let w = Work::new();
+    let o = w.run(&["compare", "--controllers", "paper", "--out", "c"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = read(&w.path("c/compare.md"));
+    assert!(table.contains("| TL Σũ² | CPL Σu² |"), "{table}");
+    let pid_tl = ["twin_control.law=pid", "twin_control.pid={ kp = 0.1, ki = 0.2 }"];
+    let cases: [(&str, Vec<&str>); 4] = [
+        ("dmfac (paper)", vec![]),
+        ("single-layer dmfac", vec!["twin_layer=false"]),
+        (
+            "pid both layers",
+            [&pid_tl[..], &["agent_control.law=pid", "agent_control.pid={ kp = 0.3, ki = 0.3 }"]].concat(),
+        ),
+        ("wmsr twin layer", vec!["twin_control.law=wmsr", "twin_control.wmsr={ trim = 1 }"]),
+    ];
+    for (i, (label, set)) in cases.iter().enumerate() {
+        let out = format!("s{i}");
+        let mut args = vec!["-q", "sim", "paper", "--no-figures", "--out", &out];
+        for s in set {
+            args.extend(["--set", s]);
+        }
+        assert!(w.run(&args).status.success(), "{label}");
+        let m = &json(&w.path(&format!("{out}/summary.json")))["metrics"];
+        let cpl = format!("{:.4}", m["cpl"]["max_abs_after"].as_f64().unwrap());
+        let line = table.lines().find(|l| l.starts_with(&format!("| {label} |"))).expect(label);
+        assert!(line.contains(&format!("| {cpl} |")), "{label}: {line} lacks {cpl}");
+    }
+    assert!(table.contains("| pid twin layer |"));
+    assert_eq!(read(&w.path("c/compare.csv")).lines().count(), 6);
+    for f in ["compare-tl.svg", "compare-cpl.svg", "runs/3-pid-twin-layer/trajectory.csv"] {
+        assert!(w.path(&format!("c/{f}")).exists(), "{f}");
+    }
+}
+
 /// Guards `compare` of run folders: labels, chosen followers, and refusals
 /// (a label count that does not match, a folder that is not a run, a
 /// follower without rows).
@@ -253,5 +293,6 @@ fn run_folders_side_by_side() {
     refused(&["compare", "a", "--followers", "9", "--out", "f"], "follower 9 has no rows");
     refused(&["compare", "--ablation", "paper", "--labels", "a,b", "--out", "g"], "2 labels for the 4 ablations");
     refused(&["compare", "--ablation", "papr", "--out", "h"], "did you mean `paper`?");
-    assert!(["d", "e", "f", "g", "h"].iter().all(|d| !w.path(d).exists()), "a refused comparison left a folder");
+    refused(&["compare", "--controllers", "paper", "--labels", "a", "--out", "i"], "1 labels for the 5 controllers");
+    assert!(["d", "e", "f", "g", "h", "i"].iter().all(|d| !w.path(d).exists()), "a refused comparison left a folder");
 }
