@@ -230,6 +230,10 @@ fn summarise(scenario: &Scenario, resolved: &str, out: &SimOutput, engine: &Engi
         followers_detail: twinlayer_report::summary::follower_details(&out.rows, &metrics),
         faults_and_changes: twinlayer_report::summary::Happenings::of(&out.events),
         detection: scenario.armed().map(|armed| twinlayer_core::detect::report(&out.events, armed)),
+        transmissions: scenario.followers.iter().any(|f| f.trigger.is_some()).then(|| {
+            let trigger = |id| scenario.followers.iter().find(|f| f.id == id).and_then(|f| f.trigger);
+            metrics::transmissions(&out.rows, trigger)
+        }),
         metrics,
         assumption_violations: out.violations,
         theorem_conditions: check::check(scenario),

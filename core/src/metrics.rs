@@ -230,3 +230,43 @@ fn add_sq(acc: &mut SquareSums, k: u64, e: f64, transient: u64) {
     acc.2 += e * e;
     acc.3 += 1;
 }
+
+/// How many outputs one twin sent its neighbours: every one, or under
+/// event-triggered transmission (threshold δ) those that moved more than δ
+/// from the last one sent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Transmissions {
+    /// The follower.
+    pub id: FollowerId,
+    /// δ, when its twin's transmission is event-triggered.
+    pub trigger: Option<f64>,
+    /// Outputs sent, one per step k ≥ 1 it took part in without a trigger.
+    pub sent: u64,
+    /// Steps k ≥ 1 it took part in: what it would have sent without one.
+    pub steps: u64,
+}
+
+/// Each twin's [`Transmissions`], recounted from the record: the twin's
+/// first broadcast is its output at its first step k ≥ 1, b = ỹ(k); at each
+/// later step it sends ỹ(k) when |ỹ(k) − b| > δ (and b becomes ỹ(k)),
+/// exactly the rule its state followed (docs/algorithm.md, "Controllers").
+/// Empty with the twin layer off.
+pub fn transmissions(rows: &[Row], trigger: impl Fn(FollowerId) -> Option<f64>) -> Vec<Transmissions> {
+    let mut by: std::collections::BTreeMap<FollowerId, (Option<f64>, Transmissions)> = Default::default();
+    for r in rows.iter().filter(|r| r.k >= 1) {
+        let Some(t) = r.twin else { continue };
+        let (b, n) = by
+            .entry(r.id)
+            .or_insert_with(|| (None, Transmissions { id: r.id, trigger: trigger(r.id), sent: 0, steps: 0 }));
+        n.steps += 1;
+        let send = match (*b, n.trigger) {
+            (Some(last), Some(delta)) => (t.yt - last).abs() > delta,
+            _ => true,
+        };
+        if send {
+            *b = Some(t.yt);
+            n.sent += 1;
+        }
+    }
+    by.into_values().map(|(_, n)| n).collect()
+}

@@ -430,7 +430,7 @@ impl<'s> Sim<'s> {
             self.next_twins.clear();
             for (i, cfg) in self.twins.iter().enumerate() {
                 let (twins, tape) = (&self.state.twins, &mut self.state.attacker.tape);
-                s.attack.deliver(&cuts, topo, i, |j| twins[j].y_next, leader.y0, tape, &mut self.heard, limits)?;
+                s.attack.deliver(&cuts, topo, i, |j| twins[j].sent, leader.y0, tape, &mut self.heard, limits)?;
                 let delivery = topo.delivery(i, &self.heard).expect("the adversary delivers one value per link");
                 self.next_twins.push(cfg.step(&self.state.twins[i], delivery)?);
             }

@@ -22,6 +22,8 @@ pub struct TwinConfig {
     pub gains: Gains,
     /// The control law (the paper's unless the scenario chose another).
     pub law: Law,
+    /// δ: event-triggered transmission, when given (beyond the paper).
+    pub trigger: Option<f64>,
     /// Whether twin i hears the leader (c_i = 1).
     pub pinned: bool,
     /// Under partial delivery: hold ũ, or use what arrived.
@@ -41,6 +43,10 @@ pub struct TwinState {
     pub y: f64,
     /// ỹ(k+1) = f̃(ỹ(k), ũ(k)): the reference sent to agent i.
     pub y_next: f64,
+    /// b(k+1): what twin i sends its neighbours for step k+1 — ỹ(k+1), or
+    /// under event-triggered transmission the last value it sent unless
+    /// ỹ(k+1) moved more than δ from it.
+    pub sent: f64,
     /// ũ(k).
     pub u: f64,
     /// Δũ(k) = ũ(k) − ũ(k−1).
@@ -80,6 +86,7 @@ impl TwinConfig {
             k,
             y,
             y_next,
+            sent: y_next,
             u,
             du: 0.0,
             phi_hat: self.gains.phi0,
@@ -98,7 +105,8 @@ impl TwinConfig {
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
         let (law, watch) = (self.law.fresh(), self.fresh_watch());
-        Ok(TwinState { k, y, y_next: y, u, du: 0.0, phi_hat: self.gains.phi0, xi: 0.0, dos: false, law, watch })
+        let phi_hat = self.gains.phi0;
+        Ok(TwinState { k, y, y_next: y, sent: y, u, du: 0.0, phi_hat, xi: 0.0, dos: false, law, watch })
     }
 
     fn fresh_watch(&self) -> Vec<f64> {
@@ -134,6 +142,11 @@ impl TwinConfig {
                 d.test.observe_value(&mut watch, c, k, v);
             }
         }
-        Ok(TwinState { k, y, y_next, u, du: u - state.u, phi_hat, xi, dos: !complete, law: memory, watch })
+        let sent = match self.trigger {
+            Some(delta) if (y_next - state.sent).abs() <= delta => state.sent,
+            _ => y_next,
+        };
+        let du = u - state.u;
+        Ok(TwinState { k, y, y_next, sent, u, du, phi_hat, xi, dos: !complete, law: memory, watch })
     }
 }

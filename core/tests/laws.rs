@@ -112,3 +112,79 @@ fn bad_laws_are_refused_by_field() {
     assert!(e.contains("follower[1].twin_control.law") && e.contains("needs `expr = {"), "{e}");
     assert!(e.contains("follower[2].agent_control.law") && e.contains("did you mean `dmfac`?"), "{e}");
 }
+
+/// Guards event-triggered transmission by hand: a twin that hears nobody,
+/// ỹ(k+1) = ỹ(k) + 0.1 from ỹ(0) = 0, δ = 0.25, sends b(1) = ỹ(1) = 0.1,
+/// holds it while ỹ moves by at most δ (0.2, 0.3), sends 0.4 at k = 4;
+/// and the record's recount finds the same two sends of four.
+#[test]
+fn event_triggered_transmission_by_hand() {
+    use twinlayer_core::breakdown::Limits;
+    use twinlayer_core::expr::Expr;
+    use twinlayer_core::mfac::Gains;
+    use twinlayer_core::twin::{Delivery, TwinConfig};
+    let gains = Gains { eta: 1.0, mu: 1.0, gamma: 0.5, lambda: 1.0, phi0: 1.0, epsilon: 1e-5 };
+    let cfg = TwinConfig {
+        id: 1,
+        model: Expr::parse("y + 0.1", scenario::MODEL_VARS).unwrap(),
+        gains,
+        law: Law::Dmfac,
+        trigger: Some(0.25),
+        pinned: false,
+        rule: twinlayer_core::attacker::DosRule::Hold,
+        limits: Limits::default(),
+        detect: None,
+    };
+    let mut state = cfg.initial(0.0, 0.0).unwrap();
+    let mut sent = vec![state.sent];
+    let nobody = Delivery { neighbours: &[], leader: None };
+    for _ in 0..3 {
+        state = cfg.step(&state, nobody).unwrap();
+        sent.push(state.sent);
+    }
+    // b(1..=4): 0.1, held twice, then ỹ(4) = ((0.1 + 0.1) + 0.1) + 0.1.
+    assert_eq!(sent, [0.1, 0.1, 0.1, 0.1 + 0.1 + 0.1 + 0.1]);
+    let untriggered = TwinConfig { trigger: None, ..cfg.clone() };
+    assert_eq!(untriggered.step(&untriggered.initial(0.0, 0.0).unwrap(), nobody).unwrap().sent, 0.1 + 0.1);
+}
+
+/// Guards the recount of transmissions from a record against the twins':
+/// in paper-laws (follower 4 event-triggered, δ = 0.05), what the summary
+/// counts equals the sends of the twin's own state, step by step.
+#[test]
+fn transmissions_recounted_from_the_record_are_the_twins() {
+    let e = embedded("paper-laws").unwrap();
+    let s = scenario::load(e.name, e.text, &Overrides::default()).unwrap();
+    let i = s.topology.index_of(4).unwrap();
+    let cfg = s.twin_config(i).unwrap();
+    assert_eq!(cfg.trigger, Some(0.05));
+    let out = sim::simulate(&s);
+    let counted =
+        twinlayer_core::metrics::transmissions(&out.rows, |id| s.followers.iter().find(|f| f.id == id)?.trigger);
+    let four = counted.iter().find(|t| t.id == 4).unwrap();
+    assert_eq!(four.steps, s.steps);
+    assert!(four.sent > 10 && four.sent < four.steps / 2, "{four:?}");
+    assert!(counted.iter().filter(|t| t.id != 4).all(|t| t.sent == t.steps));
+    // The twin's own broadcasts, b(k) of its state step by step: a send is
+    // a change of b (a send moves it by more than δ ≥ 0), b(1) the first.
+    let mut sim = sim::Sim::new(&s).unwrap();
+    let mut b = sim.state().twins[i].sent;
+    let mut by_state = 1;
+    for _ in 1..s.steps {
+        sim.step().unwrap();
+        let next = sim.state().twins[i].sent;
+        by_state += u64::from(next.to_bits() != b.to_bits());
+        b = next;
+    }
+    assert_eq!(four.sent, by_state);
+}
+
+/// Guards the trigger's refusals: below zero, and on an agent.
+#[test]
+fn bad_triggers_are_refused() {
+    let e = error(&[("twin_control.trigger", "-0.1")]);
+    assert!(e.contains("twin_control.trigger") && e.contains("≥ 0"), "{e}");
+    let e = error(&[("follower[id=2].agent_control", "{ trigger = 0.1 }")]);
+    assert!(e.contains("follower[1].agent_control.trigger") && e.contains("twin layer's"), "{e}");
+    assert!(paper(&[("twin_control.trigger", "0.0")]).is_ok());
+}

@@ -27,6 +27,8 @@ pub struct Entry {
     pub transient: u64,
     /// Its record.
     pub rows: Vec<Row>,
+    /// Each follower's event-trigger threshold δ, where its twin has one.
+    pub triggers: Vec<(FollowerId, f64)>,
 }
 
 /// The numbers of one run that the table shows.
@@ -39,6 +41,8 @@ struct Numbers {
     /// Σ ũ² and Σ u² over k ≥ T and the followers, per follower.
     tl_effort: Option<f64>,
     cpl_effort: f64,
+    /// The twins' outputs sent over the run (event-triggered or not).
+    tl_sent: Option<u64>,
 }
 
 impl Entry {
@@ -52,6 +56,10 @@ impl Entry {
             cpl_rms: m.cpl.rms,
             tl_effort: m.tl.as_ref().map(|_| self.effort(|r| r.twin.as_ref().map_or(0.0, |t| t.ut))),
             cpl_effort: self.effort(|r| r.u),
+            tl_sent: m.tl.as_ref().map(|_| {
+                let trigger = |id| self.triggers.iter().find(|t| t.0 == id).map(|t| t.1);
+                metrics::transmissions(&self.rows, trigger).iter().map(|t| t.sent).sum()
+            }),
         }
     }
 
@@ -73,14 +81,14 @@ pub fn markdown(entries: &[Entry]) -> String {
     let mut o = String::from("# Comparison\n\n");
     let _ = writeln!(
         o,
-        "| run | folder | scenario | steps | TL max k≥T | CPL max k≥T | TL RMS | CPL RMS | TL Σũ² | CPL Σu² |"
+        "| run | folder | scenario | steps | TL max k≥T | CPL max k≥T | TL RMS | CPL RMS | TL Σũ² | CPL Σu² | TL sent |"
     );
-    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|---|---|---|");
     for e in entries {
         let n = e.numbers();
         let _ = writeln!(
             o,
-            "| {} | `{}` | {} | {} | {} | {} | {} | {:.4} | {} | {:.4} |",
+            "| {} | `{}` | {} | {} | {} | {} | {} | {:.4} | {} | {:.4} | {} |",
             e.label,
             e.folder.display(),
             e.scenario,
@@ -90,12 +98,13 @@ pub fn markdown(entries: &[Entry]) -> String {
             cell(n.tl_rms),
             n.cpl_rms,
             cell(n.tl_effort),
-            n.cpl_effort
+            n.cpl_effort,
+            n.tl_sent.map_or("–".to_owned(), |v| v.to_string())
         );
     }
     let _ = writeln!(
         o,
-        "\nT is each run's transient (its scenario's `metrics.transient`); RMS is over k ≥ T; Σũ² and Σu², the control effort, are over k ≥ T per follower."
+        "\nT is each run's transient (its scenario's `metrics.transient`); RMS is over k ≥ T; Σũ² and Σu², the control effort, are over k ≥ T per follower; TL sent counts the twins' outputs sent over the whole run (each to every twin that hears its sender; fewer under event-triggered transmission)."
     );
     o
 }
@@ -104,13 +113,13 @@ pub fn markdown(entries: &[Entry]) -> String {
 pub fn csv(entries: &[Entry]) -> String {
     use crate::sweep::{field, number};
     let mut o = String::from(
-        "label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms,tl_effort,cpl_effort\n",
+        "label,folder,scenario,last_step,transient,tl_bound,cpl_bound,tl_rms,cpl_rms,tl_effort,cpl_effort,tl_sent\n",
     );
     for e in entries {
         let n = e.numbers();
         let _ = writeln!(
             o,
-            "{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
             field(&e.label),
             field(&e.folder.display().to_string()),
             field(&e.scenario),
@@ -121,7 +130,8 @@ pub fn csv(entries: &[Entry]) -> String {
             number(n.tl_rms),
             n.cpl_rms,
             number(n.tl_effort),
-            n.cpl_effort
+            n.cpl_effort,
+            n.tl_sent.map_or(String::new(), |v| v.to_string())
         );
     }
     o

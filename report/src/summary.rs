@@ -187,6 +187,10 @@ pub struct Summary {
     /// How the detectors did, per attack (absent when they are off).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub detection: Option<twinlayer_core::detect::DetectionReport>,
+    /// Each twin's outputs sent, when some twin's transmission is
+    /// event-triggered (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub transmissions: Option<Vec<twinlayer_core::metrics::Transmissions>>,
     /// Throughput.
     pub performance: Performance,
     /// Where the result came from.
@@ -304,6 +308,7 @@ impl Summary {
         self.md_bounds(&mut o);
         self.md_theorems(&mut o);
         self.md_detection(&mut o);
+        self.md_transmissions(&mut o);
         self.md_faults_and_speed(&mut o);
         self.md_figures(&mut o, written);
         o
@@ -445,6 +450,25 @@ Assumption monitor (episodes): control direction CPL {} / TL {}, Lipschitz CPL {
 ",
             v.control_direction, v.twin_control_direction, v.lipschitz, v.twin_lipschitz, v.attack_rate
         );
+    }
+
+    /// The twins' transmissions, when some are event-triggered.
+    fn md_transmissions(&self, o: &mut String) {
+        use std::fmt::Write as _;
+        let Some(t) = &self.transmissions else { return };
+        let (sent, steps) = t.iter().fold((0, 0), |(a, b), n| (a + n.sent, b + n.steps));
+        let _ = writeln!(o, "## Event-triggered transmission\n");
+        let _ = writeln!(
+            o,
+            "The twins sent {sent} of their {steps} outputs ({:.1} %); each goes to every twin that hears the sender.\n",
+            100.0 * sent as f64 / steps.max(1) as f64
+        );
+        let _ = writeln!(o, "| follower | δ | sent | of |\n|---|---|---|---|");
+        for n in t {
+            let delta = n.trigger.map_or("–".to_owned(), |d| d.to_string());
+            let _ = writeln!(o, "| {} | {delta} | {} | {} |", n.id, n.sent, n.steps);
+        }
+        o.push('\n');
     }
 
     /// The detectors against the attacks, when they ran.

@@ -240,7 +240,7 @@ fn the_controllers_table_in_one_command() {
     let o = w.run(&["compare", "--controllers", "paper", "--out", "c"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let table = read(&w.path("c/compare.md"));
-    assert!(table.contains("| TL Σũ² | CPL Σu² |"), "{table}");
+    assert!(table.contains("| TL Σũ² | CPL Σu² | TL sent |"), "{table}");
     let pid_tl = ["twin_control.law=pid", "twin_control.pid={ kp = 0.1, ki = 0.2 }"];
     let cases: [(&str, Vec<&str>); 4] = [
         ("dmfac (paper)", vec![]),
@@ -264,7 +264,8 @@ fn the_controllers_table_in_one_command() {
         assert!(line.contains(&format!("| {cpl} |")), "{label}: {line} lacks {cpl}");
     }
     assert!(table.contains("| pid twin layer |"));
-    assert_eq!(read(&w.path("c/compare.csv")).lines().count(), 6);
+    assert!(table.lines().any(|l| l.starts_with("| dmfac event-triggered |")), "{table}");
+    assert_eq!(read(&w.path("c/compare.csv")).lines().count(), 7);
     for f in ["compare-tl.svg", "compare-cpl.svg", "runs/3-pid-twin-layer/trajectory.csv"] {
         assert!(w.path(&format!("c/{f}")).exists(), "{f}");
     }
@@ -293,6 +294,6 @@ fn run_folders_side_by_side() {
     refused(&["compare", "a", "--followers", "9", "--out", "f"], "follower 9 has no rows");
     refused(&["compare", "--ablation", "paper", "--labels", "a,b", "--out", "g"], "2 labels for the 4 ablations");
     refused(&["compare", "--ablation", "papr", "--out", "h"], "did you mean `paper`?");
-    refused(&["compare", "--controllers", "paper", "--labels", "a", "--out", "i"], "1 labels for the 5 controllers");
+    refused(&["compare", "--controllers", "paper", "--labels", "a", "--out", "i"], "1 labels for the 6 controllers");
     assert!(["d", "e", "f", "g", "h", "i"].iter().all(|d| !w.path(d).exists()), "a refused comparison left a folder");
 }

@@ -26,8 +26,9 @@ pub fn run<E: Endpoint>(
     role::until_stopped(|| {
         let mut state: TwinState = role::restore(mb, go_on)?;
         let (mut heard, mut buf) = (Delivery::default(), Vec::new());
-        // ỹ(k+1) is known at the end of step k: published then.
-        role::send(mb, protocol, Flow::Restated, Member::ATTACKER, state.k + 1, &TwinOutput { yt: state.y_next })?;
+        // ỹ(k+1) is known at the end of step k: published then (b(k+1),
+        // the value held under event-triggered transmission).
+        role::send(mb, protocol, Flow::Restated, Member::ATTACKER, state.k + 1, &TwinOutput { yt: state.sent })?;
         loop {
             let k = state.k + 1;
             role::granted(mb, &mut grants, k, go_on)?;
@@ -41,7 +42,7 @@ pub fn run<E: Endpoint>(
             // reference goes to the agent, or to the adversary when it stands
             // between them (DESIGN.md §10).
             role::done(mb, protocol, k, &state, &mut buf)?;
-            role::send(mb, protocol, Flow::FollowerOutput, Member::ATTACKER, k + 1, &TwinOutput { yt: state.y_next })?;
+            role::send(mb, protocol, Flow::FollowerOutput, Member::ATTACKER, k + 1, &TwinOutput { yt: state.sent })?;
             let reference = Reference { yt_next: state.y_next, yt: state.y };
             role::send(mb, protocol, Flow::Reference, protocol.reference_to(cfg.id), k, &reference)?;
         }

@@ -143,7 +143,7 @@ macro_rules! wire_state {
 }
 
 wire_state!(LeaderState, "leader state", [k, y0]);
-wire_state!(TwinState, "twin state", [k, y, y_next, u, du, phi_hat, xi, dos], ..law, ..watch);
+wire_state!(TwinState, "twin state", [k, y, y_next, sent, u, du, phi_hat, xi, dos], ..law, ..watch);
 wire_state!(
     AgentState,
     "agent state",
@@ -380,6 +380,7 @@ mod tests {
             k: 1 << 40,
             y: 0.1,
             y_next: 5e-324,
+            sent: -0.0,
             u: -1.5,
             du: 1e300,
             phi_hat: 1.0,
@@ -393,6 +394,7 @@ mod tests {
             k: 2,
             y: 0.1,
             y_next: 0.2,
+            sent: 0.15,
             u: 0.3,
             du: 0.4,
             phi_hat: 0.5,

@@ -34,11 +34,11 @@ pub struct CompareArgs {
     #[arg(long, value_name = "SCENARIO", conflicts_with = "controllers")]
     pub ablation: Option<String>,
     /// Simulate SCENARIO under the paper's law and each baseline — the
-    /// single-layer DMFAC, PID on the twin layer, PID on both layers and
-    /// W-MSR on the twin layer — into `<out>/runs/`, then compare them. A
-    /// baseline's gains are the scenario's `pid` / `wmsr` tables where it
-    /// has them, else twin layer kp = 0.1, ki = 0.2; CPL kp = 0.3, ki = 0.3;
-    /// trim = 1.
+    /// single-layer DMFAC, PID on the twin layer, PID on both layers, W-MSR
+    /// on the twin layer and event-triggered twin transmission — into
+    /// `<out>/runs/`, then compare them. A baseline's parameters are the
+    /// scenario's `pid` / `wmsr` / `trigger` where it has them, else twin
+    /// layer kp = 0.1, ki = 0.2; CPL kp = 0.3, ki = 0.3; trim = 1; δ = 0.01.
     #[arg(long, value_name = "SCENARIO")]
     pub controllers: Option<String>,
     /// Where compare.md, compare.csv and the figures go (default:
@@ -86,12 +86,17 @@ fn controller_variants(s: &twinlayer_core::scenario::Scenario) -> Vec<Variant> {
     if tl.wmsr.is_none() {
         wmsr.push(("twin_control.wmsr".into(), "{ trim = 1 }".into()));
     }
+    let mut et = set(&[("twin_control.law", "dmfac"), ("agent_control.law", "dmfac")]);
+    if tl.trigger.is_none() {
+        et.push(("twin_control.trigger".into(), "0.01".into()));
+    }
     vec![
         ("dmfac (paper)".into(), set(&[("twin_control.law", "dmfac"), ("agent_control.law", "dmfac")])),
         ("single-layer dmfac".into(), set(&[("twin_layer", "false")])),
         ("pid twin layer".into(), tl_pid),
         ("pid both layers".into(), both_pid),
         ("wmsr twin layer".into(), wmsr),
+        ("dmfac event-triggered".into(), et),
     ]
 }
 
@@ -154,6 +159,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<Exit> {
             folder: folder.clone(),
             scenario: saved.scenario.name.clone(),
             transient: saved.scenario.transient,
+            triggers: saved.scenario.followers.iter().filter_map(|f| Some((f.id, f.trigger?))).collect(),
             rows,
         });
     }

@@ -191,6 +191,10 @@ pub struct ControlFile {
     /// The law of `law = "expr"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub expr: Option<ExprLawFile>,
+    /// δ ≥ 0: event-triggered transmission, a twin sends its output only
+    /// when it moved more than δ from what it last sent (any law).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trigger: Option<f64>,
 }
 
 /// A follower's own law on one layer (`[[follower]] twin_control` or
@@ -210,6 +214,9 @@ pub struct LawFile {
     /// As in the layer's table.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub expr: Option<ExprLawFile>,
+    /// As in `[twin_control]` (the twin layer only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trigger: Option<f64>,
 }
 
 /// `pid = { kp, ki, kd }`.
@@ -290,14 +297,20 @@ pub struct AgentControlFile {
 impl ControlFile {
     /// Its law's fields.
     pub fn law_file(&self) -> LawFile {
-        LawFile { law: self.law.clone(), pid: self.pid, wmsr: self.wmsr, expr: self.expr.clone() }
+        LawFile {
+            law: self.law.clone(),
+            pid: self.pid,
+            wmsr: self.wmsr,
+            expr: self.expr.clone(),
+            trigger: self.trigger,
+        }
     }
 }
 
 impl AgentControlFile {
     /// Its law's fields.
     pub fn law_file(&self) -> LawFile {
-        LawFile { law: self.law.clone(), pid: self.pid, wmsr: self.wmsr, expr: self.expr.clone() }
+        LawFile { law: self.law.clone(), pid: self.pid, wmsr: self.wmsr, expr: self.expr.clone(), trigger: None }
     }
 }
 
@@ -310,6 +323,7 @@ impl LawFile {
             pid: own.pid.or(self.pid),
             wmsr: own.wmsr.or(self.wmsr),
             expr: own.expr.clone().or_else(|| self.expr.clone()),
+            trigger: own.trigger.or(self.trigger),
         }
     }
 }

@@ -61,6 +61,8 @@ pub struct Follower {
     pub twin_law: Law,
     /// Its agent's control law.
     pub agent_law: Law,
+    /// δ of its twin's event-triggered transmission, if on.
+    pub trigger: Option<f64>,
 }
 
 /// The constants of the paper's assumptions, as given in the file.
@@ -141,6 +143,7 @@ impl Scenario {
             model: f.twin.clone()?,
             gains: self.twin_gains,
             law: f.twin_law.clone(),
+            trigger: f.trigger,
             pinned: self.topology.pinned(i),
             rule: self.attack.rule,
             limits: self.limits,

@@ -243,8 +243,9 @@ fn validate(c: &mut Checker<'_>, f: ScenarioFile) -> Option<Scenario> {
     check_record_size(c, &f, steps, ids.len());
     let mut followers = build_followers(c, &f, &ids);
     if let Some(laws) = laws::laws(c, &f, &ids) {
-        for (fl, (twin, agent)) in followers.iter_mut().zip(laws) {
-            (fl.twin_law, fl.agent_law) = (twin, agent);
+        for (fl, laws) in followers.iter_mut().zip(laws) {
+            (fl.twin_law, fl.agent_law) = (laws.twin, laws.agent);
+            fl.trigger = laws.trigger.filter(|_| f.twin_layer);
         }
     }
     let topology = topology(c, &f, &ids, &topology_hears);
@@ -665,6 +666,7 @@ fn build_followers(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
             id,
             twin_law: Law::Dmfac,
             agent_law: Law::Dmfac,
+            trigger: None,
             plant: plant.unwrap_or_else(|| Expr::parse("0", MODEL_VARS).expect("constant")),
             twin: if f.twin_layer { twin } else { None },
             y0,

@@ -32,35 +32,64 @@ impl Layer {
     }
 }
 
-/// Each follower's twin-layer and CPL laws, in `ids` order: the layer's,
-/// or the follower's own where it gives one. `None` after an error (said).
-pub(super) fn laws(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) -> Option<Vec<(Law, Law)>> {
+/// A follower's laws: its twin's and its agent's, and its twin's
+/// transmission threshold δ (event-triggered, when given).
+pub(super) struct Laws {
+    pub twin: Law,
+    pub agent: Law,
+    pub trigger: Option<f64>,
+}
+
+/// Each follower's laws, in `ids` order: the layer's, or the follower's own
+/// where it gives one. `None` after an error (said).
+pub(super) fn laws(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) -> Option<Vec<Laws>> {
     let agent = Layer::Agent { consensus: !f.twin_layer };
     let tl_file = f.twin_control.law_file();
     let cpl_file = f.agent_control.law_file();
     let tl = law(c, &[Seg::Key("twin_control")], &tl_file, Layer::Twin);
     let cpl = law(c, &[Seg::Key("agent_control")], &cpl_file, agent);
+    let tl_trigger = trigger(c, &[Seg::Key("twin_control")], tl_file.trigger);
     let mut out = Vec::with_capacity(ids.len());
     for &id in ids {
         let entry = f.followers.iter().enumerate().find(|(_, fl)| fl.id == i64::from(id));
-        let pick = |c: &mut Checker<'_>, layer: Layer, base: &LawFile, given: &Option<Law>| {
-            let own = entry.and_then(|(i, fl)| match layer {
+        let own = |layer: Layer| {
+            entry.and_then(|(i, fl)| match layer {
                 Layer::Twin => Some((i, fl.twin_control.as_ref()?)),
                 Layer::Agent { .. } => Some((i, fl.agent_control.as_ref()?)),
-            });
-            match own {
-                Some((i, own)) => {
-                    let at = [Seg::Key("follower"), Seg::Index(i), Seg::Key(layer.section())];
-                    law(c, &at, &base.over(Some(own)), layer)
-                }
-                None => given.clone(),
-            }
+            })
+        };
+        let at = |i: usize, layer: Layer| [Seg::Key("follower"), Seg::Index(i), Seg::Key(layer.section())];
+        let pick = |c: &mut Checker<'_>, layer: Layer, base: &LawFile, given: &Option<Law>| match own(layer) {
+            Some((i, own)) => law(c, &at(i, layer), &base.over(Some(own)), layer),
+            None => given.clone(),
         };
         let twin = pick(c, Layer::Twin, &tl_file, &tl);
         let agent_law = pick(c, agent, &cpl_file, &cpl);
-        out.push(twin.zip(agent_law));
+        let trigger = match own(Layer::Twin) {
+            Some((i, own)) if own.trigger.is_some() => trigger(c, &at(i, Layer::Twin), own.trigger),
+            _ => tl_trigger,
+        };
+        if let Some((i, own)) = own(agent)
+            && own.trigger.is_some()
+        {
+            let field = [&at(i, agent)[..], &[Seg::Key("trigger")]].concat();
+            c.err(&field, "`trigger` is the twin layer's (a twin's transmissions): give it in `twin_control`");
+        }
+        out.push(twin.zip(agent_law).map(|(twin, agent)| Laws { twin, agent, trigger: trigger.flatten() }));
     }
     out.into_iter().collect()
+}
+
+/// δ of `at.trigger`, checked: `Some(None)` when absent, `None` after an error.
+fn trigger(c: &mut Checker<'_>, at: &[Seg<'_>], given: Option<f64>) -> Option<Option<f64>> {
+    match given {
+        Some(d) if !(d.is_finite() && d >= 0.0) => {
+            let field = [at, &[Seg::Key("trigger")]].concat();
+            c.err(&field, format!("the transmission threshold δ must be a finite number ≥ 0, not {d}"));
+            None
+        }
+        d => Some(d),
+    }
 }
 
 /// One law from its fields at `at`.
