@@ -188,3 +188,29 @@ fn bad_triggers_are_refused() {
     assert!(e.contains("follower[1].agent_control.trigger") && e.contains("twin layer's"), "{e}");
     assert!(paper(&[("twin_control.trigger", "0.0")]).is_ok());
 }
+
+/// Guards `check` under other laws: the theorems are marked not applicable,
+/// naming the followers and laws, only for the layer that leaves the
+/// paper's law, and W-MSR's 2F + 1 is checked against what each hears.
+#[test]
+fn check_applies_the_theorems_only_to_the_papers_law() {
+    use twinlayer_core::check::check;
+    let sources = |s: &Scenario| -> Vec<(String, Option<bool>)> {
+        check(s).conditions.iter().map(|c| (c.source.clone(), c.holds)).collect()
+    };
+    let paper_conditions = sources(&paper(&[]).unwrap());
+    assert!(paper_conditions.iter().any(|(s, h)| s == "Theorem 1 (a)" && h.is_some()));
+    let pid = paper(&[("follower[id=3].twin_control", "{ law = \"pid\", pid = { kp = 0.1 } }")]).unwrap();
+    let report = check(&pid);
+    let t1 = report.conditions.iter().find(|c| c.source == "Theorem 1").expect("Theorem 1 marked");
+    assert_eq!(t1.holds, None);
+    assert!(t1.note.contains("follower(s) 3 run pid"), "{}", t1.note);
+    assert!(report.conditions.iter().all(|c| c.source != "Theorem 1 (a)"));
+    // The CPL keeps the paper's law: Theorem 2 is still evaluated.
+    assert!(report.conditions.iter().any(|c| c.source == "Theorem 2 (c)" && c.holds.is_some()));
+    let wmsr = paper(&[("twin_control.law", "wmsr"), ("twin_control.wmsr", "{ trim = 1 }")]).unwrap();
+    let notes = check(&wmsr).notes.join("\n");
+    assert!(notes.contains("follower 2's twin trims F = 1 on each side of the 2 value(s)"), "{notes}");
+    let trim0 = paper(&[("twin_control.law", "wmsr"), ("twin_control.wmsr", "{ trim = 0 }")]).unwrap();
+    assert!(!check(&trim0).notes.iter().any(|n| n.contains("W-MSR")));
+}

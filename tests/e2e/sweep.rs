@@ -61,6 +61,36 @@ fn the_papers_gain_grid() {
     assert!(!w.path("one/sweep-heat-tl.svg").exists(), "--no-figures drew figures");
 }
 
+/// Guards a sweep over the control law, a categorical field (DESIGN.md
+/// §11): `--vary twin_control.law=dmfac,pid,wmsr` over two seeds gives six
+/// rows, each law's bounds those of its own `sim`, and the theorem columns
+/// empty where the law is not the paper's.
+#[test]
+fn a_sweep_over_the_law() {
+    let w = Work::new();
+    let tables = ["--set", "twin_control.pid={ kp = 0.1, ki = 0.2 }", "--set", "twin_control.wmsr={ trim = 1 }"];
+    let mut args = vec!["sweep", "paper", "--vary", "twin_control.law=dmfac,pid,wmsr", "--seeds", "1,2"];
+    args.extend(tables);
+    args.extend(["--no-figures", "--out", "s"]);
+    let o = w.run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (head, rows) = table(&read(&w.path("s/sweep.csv")));
+    assert_eq!(rows.len(), 6);
+    let (law, t1) = (column(&head, "twin_control.law"), column(&head, "theorem_1_a_holds"));
+    for name in ["dmfac", "pid", "wmsr"] {
+        let row = rows.iter().find(|r| r[law] == name).expect(name);
+        let mut sim = vec!["-q", "sim", "paper", "--no-figures", "--out", name, "--set"];
+        let set = format!("twin_control.law={name}");
+        sim.push(&set);
+        sim.extend(tables);
+        assert!(w.run(&sim).status.success(), "{name}");
+        let m = &json(&w.path(&format!("{name}/summary.json")))["metrics"];
+        let got: f64 = row[column(&head, "cpl_bound")].parse().unwrap();
+        assert_eq!(got.to_bits(), m["cpl"]["max_abs_after"].as_f64().unwrap().to_bits(), "{name}");
+        assert_eq!(row[t1].is_empty(), name != "dmfac", "{name}: {}", row[t1]);
+    }
+}
+
 /// Guards the detection columns (a sweep over an attack's magnitude is the
 /// detectors' detection curve): paper-fdi's bias on 0->1 swept from
 /// v + 0.001 to v + 0.3 gives `detected`, `missed`, `false_alarms`, `alarms`
