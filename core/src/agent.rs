@@ -84,12 +84,11 @@ pub struct AgentState {
     pub ref_next: f64,
     /// See `ref_next`.
     pub ref_now: f64,
-    /// The law's memory ([`Law::fresh`]); empty for the paper's law.
+    /// The law's memory ([`Law::fresh`]), then the detector's
+    /// ([`crate::detect`]); empty for the paper's law without a detector.
+    /// One vector, so that the state stays small enough to move inline.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub law: Vec<f64>,
-    /// The detector's memory ([`crate::detect`]); empty when it is off.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub watch: Vec<f64>,
+    pub memory: Vec<f64>,
 }
 
 /// What guides agent i at step k.
@@ -130,12 +129,9 @@ pub struct Command {
     pub dchi_hat: f64,
     /// Whether a link was cut (single-layer mode).
     pub dos: bool,
-    /// The law's memory after step k.
+    /// The law's and the detector's memory after step k.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub law: Vec<f64>,
-    /// The detector's memory after step k.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub watch: Vec<f64>,
+    pub memory: Vec<f64>,
 }
 
 impl AgentConfig {
@@ -155,7 +151,7 @@ impl AgentConfig {
         let u = site.check("u", u0, &self.limits)?;
         let ubar = site.check("ubar", u + chi0, &self.limits)?;
         let y_next = site.eval(&self.plant, &[y, ubar, k as f64], "y", &self.limits)?;
-        let watch = self.fresh_watch();
+        let memory = self.fresh_memory();
         let (phi_hat, y_seen, ref_next, ref_now) = (self.gains.phi0, y, y, y);
         Ok(AgentState {
             k,
@@ -170,8 +166,7 @@ impl AgentConfig {
             y_seen,
             ref_next,
             ref_now,
-            law: self.law.fresh(),
-            watch,
+            memory,
         })
     }
 
@@ -183,7 +178,7 @@ impl AgentConfig {
         let site = self.site(k + 1);
         let y = site.check("y", y0, &self.limits)?;
         let u = site.check("u", u0, &self.limits)?;
-        let watch = self.fresh_watch();
+        let memory = self.fresh_memory();
         Ok(AgentState {
             k,
             y,
@@ -197,32 +192,40 @@ impl AgentConfig {
             y_seen: y,
             ref_next: y,
             ref_now: y,
-            law: self.law.fresh(),
-            watch,
+            memory,
         })
     }
 
-    fn fresh_watch(&self) -> Vec<f64> {
-        self.detect.map_or_else(Vec::new, |d| d.fresh())
+    /// The memory before any step: the law's, then the detector's.
+    fn fresh_memory(&self) -> Vec<f64> {
+        let mut memory = self.law.fresh();
+        if let Some(d) = &self.detect {
+            memory.extend(d.fresh());
+        }
+        memory
     }
 
-    /// The detector's memory after step k, from the residual r = ŷ − ỹ (what
-    /// the controller read of its output and of its reference) or the links
-    /// as delivered.
-    fn watch(&self, state: &AgentState, k: u64, y: f64, yt: f64, guidance: &Guidance<'_>) -> Vec<f64> {
-        let mut watch = state.watch.clone();
-        let Some(d) = &self.detect else { return watch };
-        d.fit(&mut watch);
+    /// The memory of a state from elsewhere, or a fresh one if it is not
+    /// of this agent's size (the clock refuses such states).
+    fn memory_of(&self, state: &AgentState) -> Vec<f64> {
+        let len = self.law.memory_len() + self.detect.map_or(0, |d| d.len());
+        if state.memory.len() == len { state.memory.clone() } else { self.fresh_memory() }
+    }
+
+    /// The detector's memory after step k (`watch`), from the residual
+    /// r = ŷ − ỹ (what the controller read of its output and of its
+    /// reference) or the links as delivered.
+    fn observe(&self, watch: &mut [f64], k: u64, y: f64, yt: f64, guidance: &Guidance<'_>) {
+        let Some(d) = &self.detect else { return };
         match guidance {
-            Guidance::Reference { .. } | Guidance::Held => d.test.observe_residual(&mut watch, 0, k, y - yt),
+            Guidance::Reference { .. } | Guidance::Held => d.test.observe_residual(watch, 0, k, y - yt),
             Guidance::Neighbours(Delivery { neighbours, leader }) => {
                 let pinned = matches!(self.mode, AgentMode::Consensus { pinned: true, .. });
                 for (c, v) in neighbours.iter().copied().chain(pinned.then_some(*leader)).enumerate() {
-                    d.test.observe_value(&mut watch, c, k, v);
+                    d.test.observe_value(watch, c, k, v);
                 }
             }
         }
-        watch
     }
 
     /// The controller at step k = `state.k + 1`, reading `y_seen` for its
@@ -261,17 +264,18 @@ impl AgentConfig {
             (Some(c), Some(sigma)) => mfac::estimate_attack_increment(state.dchi_hat, phi_hat, sigma, g.lambda, &c),
             (Some(_), None) => state.dchi_hat,
         };
-        let mut memory = state.law.clone();
+        let mut memory = self.memory_of(state);
+        let (law_memory, watch) = memory.split_at_mut(self.law.memory_len());
         let commanded = match err {
             Some(err) => {
                 let input = law::Input { err, y, u: state.u, phi: phi_hat, k };
-                self.law.update(g, input, &mut memory, site, &self.limits)?
+                self.law.update(g, input, law_memory, site, &self.limits)?
             }
             None => state.u + 0.0,
         };
         let u = site.check("u", commanded - dchi_hat, &self.limits)?;
-        let watch = self.watch(state, k, y, reference.1, &guidance);
-        Ok(Command { k, y: state.y_next, y_seen: y, reference, u, phi_hat, dchi_hat, dos, law: memory, watch })
+        self.observe(watch, k, y, reference.1, &guidance);
+        Ok(Command { k, y: state.y_next, y_seen: y, reference, u, phi_hat, dchi_hat, dos, memory })
     }
 
     /// The plant at step k: y(k+1) = f(y(k), ū(k)), with ū(k) as delivered by
@@ -293,8 +297,7 @@ impl AgentConfig {
             y_seen: command.y_seen,
             ref_next: command.reference.0,
             ref_now: command.reference.1,
-            law: command.law,
-            watch: command.watch,
+            memory: command.memory,
         })
     }
 }

@@ -261,12 +261,14 @@ impl Watching {
         self.test.fresh(self.channels)
     }
 
-    /// Makes `watch` this detector's: one not of its size (restored from
-    /// elsewhere) starts fresh, so a channel is never read past its end.
-    pub fn fit(&self, watch: &mut Vec<f64>) {
-        if watch.len() != self.channels * self.test.stride() {
-            *watch = self.fresh();
-        }
+    /// The length of its memory.
+    pub fn len(&self) -> usize {
+        self.channels * self.test.stride()
+    }
+
+    /// Whether it watches nothing (no channel).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 

@@ -68,16 +68,24 @@ impl SystemState {
                     // A detector's channels follow their links ([`crate::detect::Test::carry`]).
                     let ((old_tl, old_cpl), (tl, cpl)) = (old.watched(j), new.watched(i));
                     let (tl_test, cpl_test) = new.tests();
+                    let (tl_law, cpl_law) = new.law_lens(i);
+                    // The law's memory stays; the detector's, after it, is carried.
+                    let carry = |t: &crate::detect::Test, old, new, memory: &mut Vec<f64>, law: usize| {
+                        let at = law.min(memory.len());
+                        let watch = t.carry(old, new, &memory[at..]);
+                        memory.truncate(at);
+                        memory.extend(watch);
+                    };
                     if new.twin_layer {
                         let mut twin = self.twins[j].clone();
                         if let Some(t) = tl_test {
-                            twin.watch = t.carry(&old_tl, &tl, &twin.watch);
+                            carry(&t, &old_tl, &tl, &mut twin.memory, tl_law);
                         }
                         twins.push(twin);
                     }
                     let mut agent = self.agents[j].clone();
                     if let Some(t) = cpl_test {
-                        agent.watch = t.carry(&old_cpl, &cpl, &agent.watch);
+                        carry(&t, &old_cpl, &cpl, &mut agent.memory, cpl_law);
                     }
                     agents.push(agent);
                     chi.push(self.attacker.chi[j]);
@@ -284,6 +292,8 @@ impl Recorder {
 /// which alarms are up, so that it records each alarm's rise and fall.
 struct Alarms {
     watched: Vec<(Vec<Channel>, Vec<Channel>)>,
+    /// Per follower, where its twin's and agent's detector memory starts.
+    laws: Vec<(usize, usize)>,
     tests: (Option<Test>, Option<Test>),
     up: Vec<(Channel, Statistic)>,
     /// Scratch for the alarms up after a step, reused every step.
@@ -293,11 +303,13 @@ struct Alarms {
 impl Alarms {
     fn new(s: &Scenario) -> Self {
         let watched = (0..s.len()).map(|i| s.watched(i)).collect();
-        Self { watched, tests: s.tests(), up: Vec::new(), now: Vec::new() }
+        let laws = (0..s.len()).map(|i| s.law_lens(i)).collect();
+        Self { watched, laws, tests: s.tests(), up: Vec::new(), now: Vec::new() }
     }
 
     fn rebase(&mut self, s: &Scenario) {
         self.watched = (0..s.len()).map(|i| s.watched(i)).collect();
+        self.laws = (0..s.len()).map(|i| s.law_lens(i)).collect();
         self.tests = s.tests();
     }
 
@@ -308,10 +320,10 @@ impl Alarms {
         }
         let now = &mut self.now;
         now.clear();
-        for (i, (tl, cpl)) in self.watched.iter().enumerate() {
+        for (i, ((tl, cpl), &(tl_law, cpl_law))) in self.watched.iter().zip(&self.laws).enumerate() {
             let sides = [
-                (self.tests.0, tl, state.twins.get(i).map(|t| &t.watch)),
-                (self.tests.1, cpl, state.agents.get(i).map(|a| &a.watch)),
+                (self.tests.0, tl, state.twins.get(i).and_then(|t| t.memory.get(tl_law..))),
+                (self.tests.1, cpl, state.agents.get(i).and_then(|a| a.memory.get(cpl_law..))),
             ];
             for (test, channels, watch) in sides {
                 let (Some(test), Some(watch)) = (test, watch) else { continue };

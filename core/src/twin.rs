@@ -57,12 +57,11 @@ pub struct TwinState {
     pub xi: f64,
     /// Whether some expected value did not arrive at step k (1 − ψ(k) under `hold`).
     pub dos: bool,
-    /// The law's memory ([`Law::fresh`]); empty for the paper's law.
+    /// The law's memory ([`Law::fresh`]), then the detector's
+    /// ([`crate::detect`]); empty for the paper's law without a detector.
+    /// One vector, so that the state stays small enough to move inline.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub law: Vec<f64>,
-    /// The detector's memory ([`crate::detect`]); empty when it is off.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub watch: Vec<f64>,
+    pub memory: Vec<f64>,
 }
 
 pub use crate::topology::Delivery;
@@ -92,8 +91,7 @@ impl TwinConfig {
             phi_hat: self.gains.phi0,
             xi: 0.0,
             dos: false,
-            law: self.law.fresh(),
-            watch: self.fresh_watch(),
+            memory: self.fresh_memory(),
         })
     }
 
@@ -104,13 +102,25 @@ impl TwinConfig {
         let site = self.site(k + 1);
         let y = site.check("yt", y0, &self.limits)?;
         let u = site.check("ut", u0, &self.limits)?;
-        let (law, watch) = (self.law.fresh(), self.fresh_watch());
-        let phi_hat = self.gains.phi0;
-        Ok(TwinState { k, y, y_next: y, sent: y, u, du: 0.0, phi_hat, xi: 0.0, dos: false, law, watch })
+        let (phi_hat, memory) = (self.gains.phi0, self.fresh_memory());
+        Ok(TwinState { k, y, y_next: y, sent: y, u, du: 0.0, phi_hat, xi: 0.0, dos: false, memory })
     }
 
-    fn fresh_watch(&self) -> Vec<f64> {
-        self.detect.map_or_else(Vec::new, |d| d.fresh())
+    /// The memory before any step: the law's, then the detector's.
+    fn fresh_memory(&self) -> Vec<f64> {
+        let mut memory = self.law.fresh();
+        if let Some(d) = &self.detect {
+            memory.extend(d.fresh());
+        }
+        memory
+    }
+
+    /// The memory of a state from elsewhere, or a fresh one if it is not
+    /// of this twin's size (the clock refuses such states; a channel is
+    /// never read past its end).
+    fn memory_of(&self, state: &TwinState) -> Vec<f64> {
+        let len = self.law.memory_len() + self.detect.map_or(0, |d| d.len());
+        if state.memory.len() == len { state.memory.clone() } else { self.fresh_memory() }
     }
 
     /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the
@@ -125,21 +135,20 @@ impl TwinConfig {
         let complete = delivery.neighbours.iter().all(Option::is_some) && (!self.pinned || delivery.leader.is_some());
         let xi = self.law.local_error(y, delivery.neighbours, delivery.leader);
         let psi = complete || self.rule == DosRule::UseReceived;
-        let mut memory = state.law.clone();
+        let mut memory = self.memory_of(state);
+        let (law_memory, watch) = memory.split_at_mut(self.law.memory_len());
         let u = if psi {
             let input = law::Input { err: xi, y, u: state.u, phi: phi_hat, k };
-            self.law.update(&self.gains, input, &mut memory, site, &self.limits)?
+            self.law.update(&self.gains, input, law_memory, site, &self.limits)?
         } else {
             state.u
         };
         let u = site.check("ut", u, &self.limits)?;
         let y_next = site.eval(&self.model, &[y, u, k as f64], "yt", &self.limits)?;
-        let mut watch = state.watch.clone();
         if let Some(d) = &self.detect {
-            d.fit(&mut watch);
             let values = delivery.neighbours.iter().copied().chain(self.pinned.then_some(delivery.leader));
             for (c, v) in values.enumerate() {
-                d.test.observe_value(&mut watch, c, k, v);
+                d.test.observe_value(watch, c, k, v);
             }
         }
         let sent = match self.trigger {
@@ -147,6 +156,6 @@ impl TwinConfig {
             _ => y_next,
         };
         let du = u - state.u;
-        Ok(TwinState { k, y, y_next, sent, u, du, phi_hat, xi, dos: !complete, law: memory, watch })
+        Ok(TwinState { k, y, y_next, sent, u, du, phi_hat, xi, dos: !complete, memory })
     }
 }

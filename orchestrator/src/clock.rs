@@ -253,17 +253,13 @@ fn decode_member_state(
         Role::Twin => {
             let i = i()?;
             next.twins[i] = Wire::decode(&m.payload).map_err(malformed)?;
-            let t = &next.twins[i];
-            fits("detector's", t.watch.len(), s.watch_lens(i).0).map_err(bad)?;
-            fits("law's", t.law.len(), s.followers[i].twin_law.memory_len()).map_err(bad)?;
+            fits(next.twins[i].memory.len(), s.law_lens(i).0 + s.watch_lens(i).0).map_err(bad)?;
             next.twins[i].k
         }
         Role::Agent => {
             let i = i()?;
             next.agents[i] = Wire::decode(&m.payload).map_err(malformed)?;
-            let a = &next.agents[i];
-            fits("detector's", a.watch.len(), s.watch_lens(i).1).map_err(bad)?;
-            fits("law's", a.law.len(), s.followers[i].agent_law.memory_len()).map_err(bad)?;
+            fits(next.agents[i].memory.len(), s.law_lens(i).1 + s.watch_lens(i).1).map_err(bad)?;
             next.agents[i].k
         }
         Role::Orchestrator => return Err(bad("the orchestrator does not report to itself".into())),
@@ -274,10 +270,11 @@ fn decode_member_state(
     Ok(())
 }
 
-/// A reported detector's or law's memory has its size, so that the record
-/// reads every block where it is and a restored member steps from it.
-fn fits(whose: &str, got: usize, want: usize) -> Result<(), String> {
-    if got == want { Ok(()) } else { Err(format!("its {whose} memory has {got} values, not {want}")) }
+/// A reported memory (its law's, then its detector's) has its size, so
+/// that the record reads every block where it is and a restored member
+/// steps from it.
+fn fits(got: usize, want: usize) -> Result<(), String> {
+    if got == want { Ok(()) } else { Err(format!("its law's and detector's memory has {got} values, not {want}")) }
 }
 
 fn index_of(s: &Scenario) -> HashMap<u32, usize> {

@@ -108,48 +108,40 @@ macro_rules! fixed {
 }
 
 /// The field order of each state, once: its fixed fields, then (for the
-/// follower states) the length m of its law's memory, those m values, and
-/// its detector's memory, as long as the rest of the payload.
+/// follower states) its memory — its law's, then its detector's — as long
+/// as the rest of the payload.
 macro_rules! wire_state {
     ($ty:ty, $name:literal, [$($field:ident),+ $(,)?]) => {
         fixed!(Wire, $ty, $name, [$($field),+]);
     };
-    ($ty:ty, $name:literal, [$($field:ident),+ $(,)?], ..$law:ident, ..$rest:ident) => {
+    ($ty:ty, $name:literal, [$($field:ident),+ $(,)?], ..$rest:ident) => {
         impl Wire for $ty {
             const NAME: &'static str = $name;
 
             fn encode(&self, out: &mut Vec<f64>) {
                 out.extend([$(Field::put(&self.$field)),+]);
-                out.push((self.$law.len() as u64).put());
-                out.extend_from_slice(&self.$law);
                 out.extend_from_slice(&self.$rest);
             }
 
             fn decode(p: &[f64]) -> Result<Self, Malformed> {
                 const N: usize = [$(stringify!($field)),+].len();
-                let Some((head, rest)) = p.split_at_checked(N + 1) else {
-                    return Err(malformed(Self::NAME, format!("{} values, expected at least {}", p.len(), N + 1)));
+                let Some((head, rest)) = p.split_at_checked(N) else {
+                    return Err(malformed(Self::NAME, format!("{} values, expected at least {N}", p.len())));
                 };
                 let mut values = head.iter().copied();
-                $(let $field = Field::get(Self::NAME, values.next().expect("N values"))?;)+
-                let m: u64 = Field::get(Self::NAME, values.next().expect("N + 1 values"))?;
-                let Some((law, rest)) = usize::try_from(m).ok().and_then(|m| rest.split_at_checked(m)) else {
-                    return Err(malformed(Self::NAME, format!("a law memory of {m} values in {} left", rest.len())));
-                };
-                Ok(Self { $($field,)+ $law: law.to_vec(), $rest: rest.to_vec() })
+                Ok(Self { $($field: Field::get(Self::NAME, values.next().expect("N values"))?,)+ $rest: rest.to_vec() })
             }
         }
     };
 }
 
 wire_state!(LeaderState, "leader state", [k, y0]);
-wire_state!(TwinState, "twin state", [k, y, y_next, sent, u, du, phi_hat, xi, dos], ..law, ..watch);
+wire_state!(TwinState, "twin state", [k, y, y_next, sent, u, du, phi_hat, xi, dos], ..memory);
 wire_state!(
     AgentState,
     "agent state",
     [k, y, y_next, u, du, ubar, phi_hat, dchi_hat, dos, y_seen, ref_next, ref_now],
-    ..law,
-    ..watch
+    ..memory
 );
 
 /// k, the DoS flag, the number n of followers, χ of every follower, then
@@ -386,8 +378,7 @@ mod tests {
             phi_hat: 1.0,
             xi: -0.2,
             dos: true,
-            law: vec![],
-            watch: vec![],
+            memory: vec![],
         });
         // With a law's and a detector's memory after the fixed fields.
         round_trip(TwinState {
@@ -400,8 +391,7 @@ mod tests {
             phi_hat: 0.5,
             xi: 0.6,
             dos: false,
-            law: vec![7.0, -0.0],
-            watch: vec![1.0, -0.0, 5e-324, 3.0],
+            memory: vec![7.0, -0.0, 1.0, -0.0, 5e-324, 3.0],
         });
         round_trip(AgentState {
             k: 3,
@@ -416,8 +406,7 @@ mod tests {
             y_seen: 0.35,
             ref_next: -0.0,
             ref_now: 1e-310,
-            law: vec![0.5],
-            watch: vec![0.25; 9],
+            memory: vec![0.5, 0.25, 0.25, 0.25],
         });
         round_trip(AttackerState { k: 9, dos: true, chi: vec![0.09, -0.18, 0.0], tape: vec![] });
         round_trip(AttackerState { k: 9, dos: false, chi: vec![0.5], tape: vec![1.0, 2.0, -3.5] });
@@ -448,16 +437,10 @@ mod tests {
     fn malformed_payloads_are_rejected() {
         assert!(LeaderState::decode(&[1.0]).unwrap_err().why.contains("1 values, expected 2"));
         assert!(LeaderState::decode(&[1.5, 0.0]).unwrap_err().why.contains("not a step"));
-        assert!(
-            TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0]).unwrap_err().why.contains("not a flag")
-        );
-        // The law's memory: no length, a length that is not a count, one longer than what is left.
-        assert!(TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap_err().why.contains("at least 9"));
-        assert!(
-            TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]).unwrap_err().why.contains("not a step")
-        );
-        let long = TwinState::decode(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 1.0]).unwrap_err();
-        assert!(long.why.contains("law memory of 3 values in 1 left"), "{long}");
+        // Nine fixed fields (the flag last), then the memory.
+        let z = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        assert!(TwinState::decode(&[&z[..], &[0.5]].concat()).unwrap_err().why.contains("not a flag"));
+        assert!(TwinState::decode(&z).unwrap_err().why.contains("8 values, expected at least 9"));
         assert!(AttackerState::decode(&[]).is_err());
         assert!(AttackerState::decode(&[1.0, 0.0, 3.0, 0.5]).unwrap_err().why.contains("χ of 3 followers in 1 values"));
         assert!(Delivery::decode(&[1.0, 2.0, 1.0]).is_err());

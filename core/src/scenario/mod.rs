@@ -201,6 +201,13 @@ impl Scenario {
         (tl.map_or(0, |t| links * t.stride()), cpl.map_or(0, |t| cpl_channels * t.stride()))
     }
 
+    /// The lengths of follower `i`'s twin's and agent's law memories: where
+    /// their detectors' memories start in their states' `memory`.
+    pub fn law_lens(&self, i: usize) -> (usize, usize) {
+        let f = &self.followers[i];
+        (f.twin_law.memory_len(), f.agent_law.memory_len())
+    }
+
     /// The first step a detector tests, when one is on (a detector that
     /// watches nothing, the residual without twins, does not count).
     pub fn armed(&self) -> Option<u64> {
