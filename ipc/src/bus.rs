@@ -876,8 +876,10 @@ impl Endpoint for IpcEndpoint {
 
 impl IpcEndpoint {
     /// Publishes `header` and `payload` as they are, unchecked: what a broken
-    /// or hostile sender could put into an inbox (the conformance tests).
-    #[cfg(any(test, feature = "hostile"))]
+    /// or hostile sender could put into an inbox (other crates' conformance
+    /// tests; no program calls it). Compiled in every build, so that the
+    /// test build and the release build share this crate's artifacts.
+    #[doc(hidden)]
     pub fn send_raw(&mut self, to: Member, header: Header, payload: &[f64]) -> Result<(), SendError> {
         let peer = self.peer(to)?;
         peer.publish(header, payload, Ring::Now).map_err(|source| SendError::Failed { kind: Kind::Tick, to, source })
