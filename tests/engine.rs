@@ -209,6 +209,7 @@ fn threads_equal_sim_for_every_shipped_scenario_and_window() {
         // A law per follower (PID, an expression law, W-MSR, DMFAC), with and without twins.
         ("paper-laws", &[], &[1, 8]),
         ("paper-laws", &[("twin_layer", "false")], &[1, 4]),
+        ("paper-wmsr", &[("twin_control.law", "\"wmsr\"")], &[1, 8]),
     ];
     for (name, set, windows) in cases {
         let s = scenario(name, set);

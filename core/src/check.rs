@@ -282,11 +282,11 @@ fn wmsr_notes(s: &Scenario) -> Vec<String> {
     let mut notes = Vec::new();
     for (i, f) in s.followers.iter().enumerate() {
         for (layer, law, on) in [("twin", &f.twin_law, s.twin_layer), ("agent", &f.agent_law, !s.twin_layer)] {
-            if let (crate::law::Law::Wmsr { trim }, true) = (law, on) {
-                let heard = s.topology.in_degree(i);
+            if let (crate::law::Law::Wmsr { trim, trust_leader }, true) = (law, on) {
+                let heard = s.topology.in_degree(i) - usize::from(*trust_leader && s.topology.pinned(i));
                 if heard < 2 * trim + 1 {
                     notes.push(format!(
-                        "W-MSR on follower {}'s {layer} trims F = {trim} on each side of the {heard} value(s) it hears: fewer than 2F + 1 = {}, so it can discard everything it hears and stand still.",
+                        "W-MSR on follower {}'s {layer} trims F = {trim} on each side of the {heard} value(s) it trims among (a trusted leader's aside): fewer than 2F + 1 = {}, so it can discard all of them.",
                         f.id,
                         2 * trim + 1
                     ));

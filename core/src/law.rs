@@ -29,6 +29,9 @@ pub enum Law {
     Wmsr {
         /// F, the number of values discarded on each side.
         trim: usize,
+        /// Whether the leader's value is trusted: never discarded, and not
+        /// counted among those trimmed (the trusted-node variant).
+        trust_leader: bool,
     },
     /// Distributed PID on the error: I(k) = I(k−1) + e(k),
     /// u(k) = K_p e(k) + K_i I(k) + K_d (e(k) − e(k−1)).
@@ -100,7 +103,7 @@ impl Law {
     #[inline]
     pub fn local_error(&self, own: f64, neighbours: &[Option<f64>], leader: Option<f64>) -> f64 {
         match self {
-            Self::Wmsr { trim } => trimmed_error(own, neighbours, leader, *trim),
+            Self::Wmsr { trim, trust_leader } => trimmed_error(own, neighbours, leader, *trim, *trust_leader),
             _ => mfac::local_error(own, neighbours, leader),
         }
     }
@@ -139,10 +142,13 @@ impl Law {
 /// ascending id order, then the leader) are ordered by (value, position);
 /// of those above `own`, the last `trim` are discarded (all of them when
 /// fewer), of those below it the first `trim`. The kept ones are summed as
-/// [`mfac::local_error`] sums, in delivery order.
-fn trimmed_error(own: f64, neighbours: &[Option<f64>], leader: Option<f64>, trim: usize) -> f64 {
+/// [`mfac::local_error`] sums, in delivery order. A trusted leader's value
+/// is neither trimmed nor counted, and is added last: the trim is over the
+/// neighbours' values.
+fn trimmed_error(own: f64, neighbours: &[Option<f64>], leader: Option<f64>, trim: usize, trust_leader: bool) -> f64 {
+    let untrusted = if trust_leader { None } else { leader };
     let delivered =
-        || neighbours.iter().copied().chain(std::iter::once(leader)).enumerate().filter_map(|(p, v)| Some((v?, p)));
+        || neighbours.iter().copied().chain(std::iter::once(untrusted)).enumerate().filter_map(|(p, v)| Some((v?, p)));
     // A value's rank among the others on its side, by counting: in-degrees
     // are small, and this keeps the step free of allocation.
     let after = |v: f64, p: usize| delivered().filter(|&(w, q)| w > own && (w, q) > (v, p)).count();
@@ -153,6 +159,9 @@ fn trimmed_error(own: f64, neighbours: &[Option<f64>], leader: Option<f64>, trim
         if !dropped {
             xi += v - own;
         }
+    }
+    if let (true, Some(y0)) = (trust_leader, leader) {
+        xi += y0 - own;
     }
     xi
 }
@@ -177,22 +186,35 @@ mod tests {
     /// (−4), leaving −1 + 0.5 + 2 = 1.5.
     #[test]
     fn wmsr_by_hand() {
-        let law = Law::Wmsr { trim: 1 };
+        let law = Law::Wmsr { trim: 1, trust_leader: false };
         let xi = law.local_error(0.0, &[Some(5.0), Some(-1.0), Some(0.5), Some(-4.0)], Some(2.0));
         assert_eq!(xi, -1.0 + 0.5 + 2.0);
         // Fewer above than F: every one above goes, none below is touched
         // beyond F. Own 1: above {3}, below {0, −2}; F = 2 drops all three.
-        let law = Law::Wmsr { trim: 2 };
+        let law = Law::Wmsr { trim: 2, trust_leader: false };
         assert_eq!(law.local_error(1.0, &[Some(3.0), Some(0.0), Some(-2.0)], None), 0.0);
         // Cut links and values equal to one's own: equal values are kept.
-        let law = Law::Wmsr { trim: 1 };
+        let law = Law::Wmsr { trim: 1, trust_leader: false };
         assert_eq!(law.local_error(1.0, &[None, Some(1.0), Some(9.0)], Some(1.5)), 0.0 + 0.5);
         // F = 0 is the plain local error.
         let values = [Some(0.3), None, Some(-0.7)];
         assert_eq!(
-            Law::Wmsr { trim: 0 }.local_error(0.1, &values, Some(0.2)),
+            Law::Wmsr { trim: 0, trust_leader: false }.local_error(0.1, &values, Some(0.2)),
             mfac::local_error(0.1, &values, Some(0.2))
         );
+    }
+
+    /// Guards the trusted leader by hand: own 0, neighbours 5, −1, 0.5 and
+    /// the leader 9. Untrusted, F = 1 drops 9 (the largest above) and −1;
+    /// trusted, the leader stays and F = 1 drops 5 and −1 among the
+    /// neighbours: 0.5 + 9.
+    #[test]
+    fn wmsr_trusted_leader_by_hand() {
+        let values = [Some(5.0), Some(-1.0), Some(0.5)];
+        assert_eq!(Law::Wmsr { trim: 1, trust_leader: false }.local_error(0.0, &values, Some(9.0)), 5.0 + 0.5);
+        assert_eq!(Law::Wmsr { trim: 1, trust_leader: true }.local_error(0.0, &values, Some(9.0)), 0.5 + 9.0);
+        // A leader not delivered (cut) adds nothing.
+        assert_eq!(Law::Wmsr { trim: 1, trust_leader: true }.local_error(0.0, &values, None), 0.5);
     }
 
     /// Guards that of equal values above one's own the later one goes first.
@@ -200,7 +222,7 @@ mod tests {
     fn wmsr_ties_drop_the_later() {
         // Own 0: values 0.1, 2, 2 (positions 0, 1, 2); F = 1 drops position 2,
         // so the sum is (0.1 + 2) in that order.
-        let xi = Law::Wmsr { trim: 1 }.local_error(0.0, &[Some(0.1), Some(2.0), Some(2.0)], None);
+        let xi = Law::Wmsr { trim: 1, trust_leader: false }.local_error(0.0, &[Some(0.1), Some(2.0), Some(2.0)], None);
         assert_eq!(xi, 0.1 + 2.0);
     }
 
@@ -209,7 +231,7 @@ mod tests {
     fn wmsr_many_neighbours() {
         let values: Vec<Option<f64>> = (0..40).map(|j| Some(f64::from(j) - 20.0)).collect();
         // Own 0: above 1..=19, below −20..=−1; F = 3 drops 17, 18, 19 and −20, −19, −18.
-        let xi = Law::Wmsr { trim: 3 }.local_error(0.0, &values, None);
+        let xi = Law::Wmsr { trim: 3, trust_leader: false }.local_error(0.0, &values, None);
         let kept: f64 = (-17..=16).map(f64::from).sum();
         assert_eq!(xi, kept);
     }

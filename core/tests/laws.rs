@@ -214,3 +214,28 @@ fn check_applies_the_theorems_only_to_the_papers_law() {
     let trim0 = paper(&[("twin_control.law", "wmsr"), ("twin_control.wmsr", "{ trim = 0 }")]).unwrap();
     assert!(!check(&trim0).notes.iter().any(|n| n.contains("W-MSR")));
 }
+
+/// Guards W-MSR where it can work: on paper-wmsr (complete graph, every
+/// twin pinned, F = 1, trusted leader) the twin layer's bound after the
+/// transient is the same with paper-fdi's false data as without it, while
+/// the paper's law on the same graph is moved by it.
+#[test]
+fn wmsr_discards_false_data_where_the_graph_allows() {
+    let e = embedded("paper-wmsr").unwrap();
+    let load = |set: &[(&str, &str)]| {
+        let o = Overrides {
+            set: set.iter().map(|(k, v)| ((*k).to_owned(), (*v).to_owned())).collect(),
+            ..Overrides::default()
+        };
+        scenario::load(e.name, e.text, &o).unwrap()
+    };
+    let tl = |s: &Scenario| {
+        let out = sim::simulate(s);
+        twinlayer_core::metrics::compute(&out.rows, s.transient).tl.unwrap().max_abs_after.unwrap()
+    };
+    let wmsr = [("twin_control.law", "wmsr")];
+    let clean = [("twin_control.law", "wmsr"), ("attack.fdi", "[]")];
+    assert_eq!(tl(&load(&wmsr)).to_bits(), tl(&load(&clean)).to_bits());
+    assert!(tl(&load(&[])) > tl(&load(&[("attack.fdi", "[]")])), "the paper's law does not feel the false data");
+    assert!(tl(&load(&wmsr)) < tl(&load(&[])));
+}

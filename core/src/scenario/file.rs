@@ -239,6 +239,9 @@ pub struct PidFile {
 pub struct WmsrFile {
     /// F: values discarded above and below one's own.
     pub trim: i64,
+    /// Never discard the leader's value (default false: it is trimmed like any).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub trust_leader: bool,
 }
 
 /// `expr = { u, params }`.

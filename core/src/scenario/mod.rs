@@ -309,6 +309,7 @@ pub const EMBEDDED: &[Embedded] = &[
     Embedded { name: "paper-random-dos", text: include_str!("../../../scenarios/paper-random-dos.toml") },
     Embedded { name: "paper-link-dos", text: include_str!("../../../scenarios/paper-link-dos.toml") },
     Embedded { name: "paper-laws", text: include_str!("../../../scenarios/paper-laws.toml") },
+    Embedded { name: "paper-wmsr", text: include_str!("../../../scenarios/paper-wmsr.toml") },
     Embedded { name: "paper-fdi", text: include_str!("../../../scenarios/paper-fdi.toml") },
     Embedded { name: "paper-replay", text: include_str!("../../../scenarios/paper-replay.toml") },
     Embedded { name: "paper-delay", text: include_str!("../../../scenarios/paper-delay.toml") },

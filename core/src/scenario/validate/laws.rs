@@ -115,7 +115,7 @@ fn law(c: &mut Checker<'_>, at: &[Seg<'_>], file: &LawFile, layer: Layer) -> Opt
                 c.err(&field("wmsr"), format!("trim must be from 0 to {MAX_TRIM}, not {}", w.trim));
                 return None;
             }
-            Some(Law::Wmsr { trim: w.trim as usize })
+            Some(Law::Wmsr { trim: w.trim as usize, trust_leader: w.trust_leader })
         }
         "pid" => {
             let Some(p) = file.pid else { return needs(c, "pid", "{ kp = 0.3, ki = 0.01, kd = 0.0 }") };
