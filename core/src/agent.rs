@@ -196,20 +196,8 @@ impl AgentConfig {
         })
     }
 
-    /// The memory before any step: the law's, then the detector's.
     fn fresh_memory(&self) -> Vec<f64> {
-        let mut memory = self.law.fresh();
-        if let Some(d) = &self.detect {
-            memory.extend(d.fresh());
-        }
-        memory
-    }
-
-    /// The memory of a state from elsewhere, or a fresh one if it is not
-    /// of this agent's size (the clock refuses such states).
-    fn memory_of(&self, state: &AgentState) -> Vec<f64> {
-        let len = self.law.memory_len() + self.detect.map_or(0, |d| d.len());
-        if state.memory.len() == len { state.memory.clone() } else { self.fresh_memory() }
+        law::fresh_memory(&self.law, self.detect.as_ref())
     }
 
     /// The detector's memory after step k (`watch`), from the residual
@@ -264,13 +252,14 @@ impl AgentConfig {
             (Some(c), Some(sigma)) => mfac::estimate_attack_increment(state.dchi_hat, phi_hat, sigma, g.lambda, &c),
             (Some(_), None) => state.dchi_hat,
         };
-        let mut memory = self.memory_of(state);
+        let mut memory = law::memory_or_fresh(&state.memory, &self.law, self.detect.as_ref());
         let (law_memory, watch) = memory.split_at_mut(self.law.memory_len());
         let commanded = match err {
             Some(err) => {
                 let input = law::Input { err, y, u: state.u, phi: phi_hat, k };
                 self.law.update(g, input, law_memory, site, &self.limits)?
             }
+            // Held; `+ 0.0` as before the laws, so that −0.0 becomes 0.0 the same way.
             None => state.u + 0.0,
         };
         let u = site.check("u", commanded - dchi_hat, &self.limits)?;

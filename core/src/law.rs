@@ -12,6 +12,7 @@
 //! the rest and a respawned member goes on exactly.
 
 use crate::breakdown::{Breakdown, Limits, Site};
+use crate::detect::Watching;
 use crate::expr::Expr;
 use crate::mfac::{self, Gains};
 
@@ -135,6 +136,28 @@ impl Law {
                 Ok(u)
             }
         }
+    }
+}
+
+/// A follower state's memory before any step: its law's, then its
+/// detector's (one vector, so that the state stays small enough to move
+/// inline).
+pub(crate) fn fresh_memory(law: &Law, detect: Option<&Watching>) -> Vec<f64> {
+    let mut memory = law.fresh();
+    if let Some(d) = detect {
+        memory.extend(d.fresh());
+    }
+    memory
+}
+
+/// The memory of a state from elsewhere, or a fresh one if it is not of
+/// `law`'s and `detect`'s size (the clock refuses such states; a
+/// detector's channel is never read past its end).
+pub(crate) fn memory_or_fresh(memory: &[f64], law: &Law, detect: Option<&Watching>) -> Vec<f64> {
+    if memory.len() == law.memory_len() + detect.map_or(0, Watching::len) {
+        memory.to_vec()
+    } else {
+        fresh_memory(law, detect)
     }
 }
 

@@ -106,21 +106,8 @@ impl TwinConfig {
         Ok(TwinState { k, y, y_next: y, sent: y, u, du: 0.0, phi_hat, xi: 0.0, dos: false, memory })
     }
 
-    /// The memory before any step: the law's, then the detector's.
     fn fresh_memory(&self) -> Vec<f64> {
-        let mut memory = self.law.fresh();
-        if let Some(d) = &self.detect {
-            memory.extend(d.fresh());
-        }
-        memory
-    }
-
-    /// The memory of a state from elsewhere, or a fresh one if it is not
-    /// of this twin's size (the clock refuses such states; a channel is
-    /// never read past its end).
-    fn memory_of(&self, state: &TwinState) -> Vec<f64> {
-        let len = self.law.memory_len() + self.detect.map_or(0, |d| d.len());
-        if state.memory.len() == len { state.memory.clone() } else { self.fresh_memory() }
+        law::fresh_memory(&self.law, self.detect.as_ref())
     }
 
     /// Step k = `state.k + 1`: Φ̂(k) (eq. 16 with reset), ξ̃(k) from the
@@ -135,7 +122,7 @@ impl TwinConfig {
         let complete = delivery.neighbours.iter().all(Option::is_some) && (!self.pinned || delivery.leader.is_some());
         let xi = self.law.local_error(y, delivery.neighbours, delivery.leader);
         let psi = complete || self.rule == DosRule::UseReceived;
-        let mut memory = self.memory_of(state);
+        let mut memory = law::memory_or_fresh(&state.memory, &self.law, self.detect.as_ref());
         let (law_memory, watch) = memory.split_at_mut(self.law.memory_len());
         let u = if psi {
             let input = law::Input { err: xi, y, u: state.u, phi: phi_hat, k };

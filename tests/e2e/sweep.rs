@@ -226,6 +226,15 @@ fn an_interrupted_sweep_keeps_its_rows() {
     assert!(read(&w.path("s/sweep.md")).contains("**Interrupted**"));
 }
 
+/// Asserts that `table`'s row `label` has the CPL bound of the run folder
+/// `out` (a `sim` of the same variant) in it.
+fn row_has_its_sims_bound(w: &Work, table: &str, label: &str, out: &str) {
+    let m = &json(&w.path(&format!("{out}/summary.json")))["metrics"];
+    let cpl = format!("{:.4}", m["cpl"]["max_abs_after"].as_f64().unwrap());
+    let line = table.lines().find(|l| l.starts_with(&format!("| {label} |"))).expect(label);
+    assert!(line.contains(&format!("| {cpl} |")), "{label}: {line} lacks {cpl}");
+}
+
 /// Guards `compare --ablation` (issue: the README's ablation table by one
 /// command): the four variants simulated, one table whose numbers are each
 /// variant's own `sim` summary, one figure per layer; and `sim --no-figures`
@@ -248,10 +257,7 @@ fn the_ablation_table_in_one_command() {
         }
         assert!(w.run(&args).status.success());
         assert!(!w.path(&format!("{label}/fig-cpl.svg")).exists(), "--no-figures drew figures");
-        let m = &json(&w.path(&format!("{label}/summary.json")))["metrics"];
-        let cpl = format!("{:.4}", m["cpl"]["max_abs_after"].as_f64().unwrap());
-        let line = table.lines().find(|l| l.starts_with(&format!("| {label} |"))).expect(label);
-        assert!(line.contains(&format!("| {cpl} |")), "{label}: {line} lacks {cpl}");
+        row_has_its_sims_bound(&w, &table, label, label);
     }
     assert!(table.contains("| both off |"));
     for f in ["compare.csv", "compare-tl.svg", "compare-tl.png", "compare-cpl.svg", "compare-cpl.png"] {
@@ -288,10 +294,7 @@ fn the_controllers_table_in_one_command() {
             args.extend(["--set", s]);
         }
         assert!(w.run(&args).status.success(), "{label}");
-        let m = &json(&w.path(&format!("{out}/summary.json")))["metrics"];
-        let cpl = format!("{:.4}", m["cpl"]["max_abs_after"].as_f64().unwrap());
-        let line = table.lines().find(|l| l.starts_with(&format!("| {label} |"))).expect(label);
-        assert!(line.contains(&format!("| {cpl} |")), "{label}: {line} lacks {cpl}");
+        row_has_its_sims_bound(&w, &table, label, &out);
     }
     assert!(table.contains("| pid twin layer |"));
     assert!(table.lines().any(|l| l.starts_with("| dmfac event-triggered |")), "{table}");

@@ -938,7 +938,8 @@ fn resolve(
     r.follower_defaults = None;
     r.followers = followers
         .iter()
-        .map(|fl| FollowerFile {
+        .map(|fl| (fl, f.followers.iter().find(|o| o.id == i64::from(fl.id))))
+        .map(|(fl, given)| FollowerFile {
             id: i64::from(fl.id),
             plant: Some(fl.plant.source().to_owned()),
             twin: fl.twin.as_ref().map(|t| t.source().to_owned()),
@@ -946,8 +947,8 @@ fn resolve(
             twin_y0: f.twin_layer.then_some(fl.twin_y0),
             u0: Some(fl.u0),
             twin_u0: f.twin_layer.then_some(fl.twin_u0),
-            twin_control: f.followers.iter().find(|o| o.id == i64::from(fl.id)).and_then(|o| o.twin_control.clone()),
-            agent_control: f.followers.iter().find(|o| o.id == i64::from(fl.id)).and_then(|o| o.agent_control.clone()),
+            twin_control: given.and_then(|o| o.twin_control.clone()),
+            agent_control: given.and_then(|o| o.agent_control.clone()),
         })
         .collect();
     r.twin_control.phi0 = Some(twin.phi0);

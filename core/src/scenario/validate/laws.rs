@@ -49,9 +49,11 @@ pub(super) fn laws(c: &mut Checker<'_>, f: &ScenarioFile, ids: &[FollowerId]) ->
     let tl = law(c, &[Seg::Key("twin_control")], &tl_file, Layer::Twin);
     let cpl = law(c, &[Seg::Key("agent_control")], &cpl_file, agent);
     let tl_trigger = trigger(c, &[Seg::Key("twin_control")], tl_file.trigger);
+    let by_id: std::collections::BTreeMap<i64, usize> =
+        f.followers.iter().enumerate().map(|(i, fl)| (fl.id, i)).collect();
     let mut out = Vec::with_capacity(ids.len());
     for &id in ids {
-        let entry = f.followers.iter().enumerate().find(|(_, fl)| fl.id == i64::from(id));
+        let entry = by_id.get(&i64::from(id)).map(|&i| (i, &f.followers[i]));
         let own = |layer: Layer| {
             entry.and_then(|(i, fl)| match layer {
                 Layer::Twin => Some((i, fl.twin_control.as_ref()?)),
