@@ -171,6 +171,9 @@ impl Default for ScenarioArgs {
 /// prints it after the option's name). Each holds the text given.
 #[derive(Debug, thiserror::Error)]
 pub(crate) enum BadValue {
+    /// `--python-plant`: not ID=FILE[:FUNCTION].
+    #[error("`{0}` is not ID=FILE[:FUNCTION] (e.g. `2=plant.py` or `2=models.py:valve`)")]
+    PythonPlant(String),
     /// `--set`: no `=` outside brackets and quotes.
     #[error("`{0}` is not PATH=VALUE")]
     NotAssignment(String),

@@ -142,7 +142,7 @@ pub fn finish(
 /// then `summary.md` linking those written, and only then takes the
 /// folder's INCOMPLETE mark away. A figure that cannot be drawn (not
 /// written) is a warning; a file that cannot be written ends it.
-fn write_record(
+pub fn write_record(
     scenario: &Scenario,
     dir: &RunDir,
     out: &SimOutput,
@@ -199,7 +199,7 @@ fn warn_assumptions(out: &SimOutput) {
 }
 
 /// The summary of a run's record.
-fn summarise(scenario: &Scenario, resolved: &str, out: &SimOutput, engine: &Engine, wall: f64) -> Summary {
+pub fn summarise(scenario: &Scenario, resolved: &str, out: &SimOutput, engine: &Engine, wall: f64) -> Summary {
     let (engine_name, run_id, processes, stopped, startup, faults) = match engine {
         Engine::Sim => ("sim", None, 1, None, 0.0, None),
         Engine::Processes { run_id, processes, stopped, startup_seconds, stopped_by_user, faults, .. } => (

@@ -327,7 +327,12 @@ pub fn is_reserved(name: &str) -> bool {
     Func1::by_name(name).is_some() || matches!(name, "min" | "max" | "pi" | "e")
 }
 
-/// A parsed, compiled expression over a fixed list of variables.
+/// A function given from outside the expression language — a Python
+/// callable from the Python package — evaluated where an expression would be.
+pub type ExternalFn = dyn Fn(&[f64]) -> f64 + Send + Sync;
+
+/// A parsed, compiled expression over a fixed list of variables, or a
+/// function given from outside ([`Expr::external`]).
 #[derive(Clone)]
 pub struct Expr {
     source: String,
@@ -335,6 +340,8 @@ pub struct Expr {
     tree: Node,
     program: Vec<Op>,
     depth: usize,
+    /// Set for [`Expr::external`]: evaluated instead of `program`.
+    external: Option<std::sync::Arc<ExternalFn>>,
 }
 
 impl fmt::Debug for Expr {
@@ -345,7 +352,11 @@ impl fmt::Debug for Expr {
 
 impl PartialEq for Expr {
     fn eq(&self, other: &Self) -> bool {
-        self.tree == other.tree && self.vars == other.vars
+        match (&self.external, &other.external) {
+            (None, None) => self.tree == other.tree && self.vars == other.vars,
+            (Some(a), Some(b)) => std::sync::Arc::ptr_eq(a, b) && self.vars == other.vars,
+            _ => false,
+        }
     }
 }
 
@@ -396,7 +407,31 @@ impl Expr {
         if depth > MAX_DEPTH {
             return Err(ExprError::TooDeep);
         }
-        Ok(Self { source, vars, tree, program, depth })
+        Ok(Self { source, vars, tree, program, depth, external: None })
+    }
+
+    /// A function `f(values)` over `vars` in place of an expression: a
+    /// model or a law written in another language (the Python package's
+    /// plants, twin models and controllers). `name` is what
+    /// [`Expr::source`] says of it (`python:plant.py:plant`); it is no
+    /// expression, so a scenario written with it does not load again.
+    /// Its value is `f`'s, bit for bit: no denominator is checked (a model's
+    /// non-finite value is caught where it is stored, as for expressions).
+    /// Its derivative ([`Expr::try_derivative`]) is a central difference.
+    pub fn external(name: impl Into<String>, vars: &[&'static str], f: std::sync::Arc<ExternalFn>) -> Self {
+        Self {
+            source: name.into(),
+            vars: vars.to_vec(),
+            tree: Node::Num(f64::NAN),
+            program: Vec::new(),
+            depth: 0,
+            external: Some(f),
+        }
+    }
+
+    /// Whether this is a function given from outside ([`Expr::external`]).
+    pub fn is_external(&self) -> bool {
+        self.external.is_some()
     }
 
     /// The text the expression was parsed from.
@@ -409,6 +444,10 @@ impl Expr {
         let Some(index) = self.vars.iter().position(|v| *v == name) else {
             return false;
         };
+        if self.external.is_some() {
+            // What a function reads is not known: every variable, to be safe.
+            return true;
+        }
         self.program.iter().any(|op| matches!(*op, Op::Var(i) | Op::BinVar(_, i) if i == index))
     }
 
@@ -434,6 +473,9 @@ impl Expr {
     #[inline]
     fn run(&self, values: &[f64], min_denominator: Option<f64>) -> Result<f64, SmallDenominator> {
         assert!(values.len() >= self.vars.len(), "expression needs {} values", self.vars.len());
+        if let Some(f) = &self.external {
+            return Ok(f(&values[..self.vars.len()]));
+        }
         // Models are shallow: a small stack is cheaper to set up than the largest.
         if self.depth <= SMALL_DEPTH {
             self.run_on(&mut [0.0f64; SMALL_DEPTH], values, min_denominator)
@@ -497,11 +539,31 @@ impl Expr {
                 allowed: describe_vars(&self.vars),
             });
         };
-        let tree = fold(derive(&self.tree, var), true);
         let source = format!("d/d{name}[{}]", self.source);
+        if let Some(f) = &self.external {
+            let f = std::sync::Arc::clone(f);
+            return Ok(Self::external(
+                source,
+                &self.vars,
+                std::sync::Arc::new(move |x: &[f64]| central_difference(&*f, x, var)),
+            ));
+        }
+        let tree = fold(derive(&self.tree, var), true);
         Self::from_tree(source, self.vars.clone(), tree)
             .map_err(|_| ExprError::DerivativeTooDeep { var: self.vars[var] })
     }
+}
+
+/// ∂f/∂x_var at `x` by a central difference with h = 10⁻⁶·max(1, |x_var|):
+/// the derivative of an external function, which has no tree to derive.
+fn central_difference(f: &ExternalFn, x: &[f64], var: usize) -> f64 {
+    let h = 1e-6 * x[var].abs().max(1.0);
+    let mut at = x.to_vec();
+    at[var] = x[var] + h;
+    let above = f(&at);
+    at[var] = x[var] - h;
+    let below = f(&at);
+    (above - below) / (2.0 * h)
 }
 
 // ---------------------------------------------------------------- lexer
@@ -1061,6 +1123,29 @@ mod tests {
 
     fn ev(src: &str, y: f64, u: f64, k: f64) -> f64 {
         Expr::parse(src, YUK).unwrap().eval(&[y, u, k])
+    }
+
+    /// Guards an external function: its values are the function's, it
+    /// equals only itself, and its derivative is the central difference
+    /// (exact for a function linear in the variable, up to rounding).
+    #[test]
+    fn an_external_function_is_evaluated_as_given() {
+        let f: std::sync::Arc<ExternalFn> = std::sync::Arc::new(|x: &[f64]| x[0] * 0.5 + x[1] * x[1]);
+        let e = Expr::external("python:f", YUK, f.clone());
+        assert_eq!(e.eval(&[1.0, 3.0, 7.0]), 9.5);
+        assert_eq!(e.eval_checked(&[1.0, 3.0, 7.0], 1e300), Ok(9.5));
+        assert_eq!(e.source(), "python:f");
+        assert!(e.is_external() && e.uses("k"));
+        assert_eq!(e, e.clone());
+        assert_eq!(e, Expr::external("python:f", YUK, f.clone()), "the same function");
+        let g: std::sync::Arc<ExternalFn> = std::sync::Arc::new(move |x: &[f64]| f(x));
+        assert_ne!(e, Expr::external("python:f", YUK, g), "another function");
+        assert_ne!(e, Expr::parse("y*0.5 + u*u", YUK).unwrap());
+        let d = e.try_derivative("y").unwrap();
+        assert!((d.eval(&[1.0, 3.0, 7.0]) - 0.5).abs() < 1e-9);
+        let du = e.try_derivative("u").unwrap();
+        assert!((du.eval(&[1.0, 3.0, 7.0]) - 6.0).abs() < 1e-6);
+        assert!(e.try_derivative("z").is_err());
     }
 
     /// Guards operator precedence and associativity as documented in the module.

@@ -35,7 +35,7 @@ use twinlayer_wire::msg::Member;
 use twinlayer_wire::transport::OpenError;
 use zenoh::Wait as _;
 
-use crate::launch::{Flags, Via};
+use crate::launch::{Flags, Program, Via};
 use crate::supervisor::Start;
 use crate::{EngineError, chain};
 
@@ -95,8 +95,8 @@ pub struct HostOptions {
     pub name: String,
     /// The Zenoh endpoint it listens on.
     pub listen: String,
-    /// The executable its members run.
-    pub exe: PathBuf,
+    /// The program its members run.
+    pub exe: Program,
     /// How its links are secured: mutual TLS with this host's keys (only
     /// orchestrators with a certificate of the same authority connect, and
     /// its gateways dial only routers that prove their address), or plain
@@ -372,7 +372,7 @@ impl Host<'_> {
         let cmd = Flags::new(run, &scenario, m, how, Via::Host(&self.opts.name)).command(exe, m.role);
         let mut child = tokio::process::Command::from(cmd).spawn().map_err(|source| SpawnError::Exec {
             member: m,
-            exe: exe.clone(),
+            exe: exe.exe.clone(),
             source,
         })?;
         let pid = child.id().unwrap_or(0);

@@ -32,6 +32,64 @@ pub fn parse_window(text: &str) -> Result<u64, WindowError> {
     Ok(Protocol::new(w, true)?.window())
 }
 
+/// What a member process runs: an executable and the arguments before the
+/// role (`twinlayer agent …`, or `python3 -m twinlayer agent …` for the
+/// Python package's members), and after its flags (`--python-plant F`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Program {
+    /// The executable.
+    pub exe: PathBuf,
+    /// Arguments before the role's name.
+    pub prefix: Vec<OsString>,
+    /// Arguments after the role's flags.
+    pub suffix: Vec<OsString>,
+}
+
+/// Environment variable naming the executable to start roles with (tests
+/// set it to the built binary: in a test, the current executable is the
+/// harness; the Python package sets it to its interpreter).
+pub const ROLE_EXE_ENV: &str = "TWINLAYER_ROLE_EXE";
+
+/// Environment variable with the arguments that come before the role's
+/// name, split at whitespace (the Python package: `-m twinlayer`).
+pub const ROLE_ARGS_ENV: &str = "TWINLAYER_ROLE_ARGS";
+
+/// Environment variable naming the Python interpreter that runs members
+/// whose model is a Python function (default `python3`, as found on PATH).
+pub const PYTHON_ENV: &str = "TWINLAYER_PYTHON";
+
+impl Program {
+    /// An executable run as it is.
+    pub fn exe(exe: PathBuf) -> Self {
+        Self { exe, prefix: Vec::new(), suffix: Vec::new() }
+    }
+
+    /// The program that runs roles: `$TWINLAYER_ROLE_EXE` with
+    /// `$TWINLAYER_ROLE_ARGS` before the role, else this executable.
+    pub fn roles() -> std::io::Result<Self> {
+        let Some(exe) = std::env::var_os(ROLE_EXE_ENV) else {
+            return Ok(Self::exe(std::env::current_exe()?));
+        };
+        let prefix = std::env::var(ROLE_ARGS_ENV).unwrap_or_default().split_whitespace().map(OsString::from).collect();
+        Ok(Self { exe: PathBuf::from(exe), prefix, suffix: Vec::new() })
+    }
+
+    /// The Python package's member whose model comes from `spec`
+    /// (`FILE[:FUNCTION]`): `python3 -m twinlayer ROLE … --python-plant
+    /// SPEC`, with this program's interpreter when it is the package's
+    /// already, else `$TWINLAYER_PYTHON`'s.
+    pub fn python_plant(&self, spec: &str) -> Self {
+        let mut p = if self.prefix.first().is_some_and(|a| a == "-m") {
+            self.clone()
+        } else {
+            let exe = std::env::var_os(PYTHON_ENV).map_or_else(|| PathBuf::from("python3"), PathBuf::from);
+            Self { exe, prefix: vec!["-m".into(), "twinlayer".into()], suffix: Vec::new() }
+        };
+        p.suffix = vec!["--python-plant".into(), spec.into()];
+        p
+    }
+}
+
 /// How a member reaches the others.
 #[derive(Debug, Clone, Copy)]
 pub enum Via<'a> {
@@ -131,13 +189,13 @@ impl Flags {
         argv
     }
 
-    /// The command that starts `role` with these flags from `exe`, in a
+    /// The command that starts `role` with these flags from `program`, in a
     /// process group of its own: a terminal's Ctrl-C reaches the
     /// orchestrator only, which then stops everyone in order.
-    pub fn command(&self, exe: &Path, role: Role) -> Command {
+    pub fn command(&self, program: &Program, role: Role) -> Command {
         use std::os::unix::process::CommandExt as _;
-        let mut cmd = Command::new(exe);
-        cmd.arg(role.name()).args(self.argv());
+        let mut cmd = Command::new(&program.exe);
+        cmd.args(&program.prefix).arg(role.name()).args(self.argv()).args(&program.suffix);
         cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit()).process_group(0);
         cmd
     }

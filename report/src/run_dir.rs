@@ -28,10 +28,12 @@ pub mod files {
     pub const INCOMPLETE: &str = "INCOMPLETE";
     /// Which member ran on which other host (`run --hosts`).
     pub const PLACEMENT: &str = "placement.toml";
+    /// Agents whose plant was a Python function (`run --python-plant`).
+    pub const PYTHON_PLANTS: &str = "python-plants.toml";
 
     /// The files twinlayer writes into a folder (a run's, a sweep's, a
     /// comparison's, figures), which `--force` removes before writing there.
-    const OUTPUTS: [&str; 11] = [
+    const OUTPUTS: [&str; 12] = [
         SCENARIO,
         TRAJECTORY,
         EVENTS,
@@ -39,6 +41,7 @@ pub mod files {
         SUMMARY_MD,
         INCOMPLETE,
         PLACEMENT,
+        PYTHON_PLANTS,
         "sweep.csv",
         "sweep.md",
         "compare.md",
@@ -302,10 +305,17 @@ impl Saved {
             &scenario_text,
             &twinlayer_core::scenario::Overrides::default(),
         )?;
+        let incomplete = dir.join(files::INCOMPLETE).exists();
+        let events = Self::events(dir)?;
+        Ok(Self { scenario_text, scenario, events, incomplete })
+    }
+
+    /// `events.jsonl` of `dir` (of an incomplete record, its whole lines).
+    pub fn events(dir: &Path) -> Result<Vec<Event>, ReportError> {
         let events_path = dir.join(files::EVENTS);
         let incomplete = dir.join(files::INCOMPLETE).exists();
-        let mut events = Vec::new();
         let text = read_saved_file(dir, files::EVENTS)?;
+        let mut events = Vec::new();
         for (n, line) in whole_lines(&text, incomplete).lines().enumerate() {
             if line.trim().is_empty() {
                 continue;
@@ -315,7 +325,7 @@ impl Saved {
             })?;
             events.push(event);
         }
-        Ok(Self { scenario_text, scenario, events, incomplete })
+        Ok(events)
     }
 
     /// `trajectory.csv` of `dir`, read back bit for bit (of an incomplete
@@ -340,6 +350,7 @@ mod tests {
             "trajectory.csv",
             "INCOMPLETE",
             "placement.toml",
+            "python-plants.toml",
             "fig-tl.svg",
             "fig-estimates.pdf",
             "sweep-heat-cpl.png",

@@ -523,7 +523,9 @@ fn ping_pong_pinned(round_trips: u32, child_cpu: Option<usize>) -> anyhow::Resul
         let members = [Member::ORCHESTRATOR, Member::LEADER];
         let _services = create_services(&node, &members, Limits { senders: 4, nodes: 4, max_len: 4, buffer: 4 })?;
         let mut mb = Mailbox::new(IpcEndpoint::open(node, Member::ORCHESTRATOR, 0, 4)?, Duration::from_millis(100));
-        let mut child = std::process::Command::new(role_exe()?)
+        let program = role_exe()?;
+        let mut child = std::process::Command::new(&program.exe)
+            .args(&program.prefix)
             .args(["bench-pong", "--run", &id])
             .stdin(std::process::Stdio::null())
             .spawn()

@@ -436,8 +436,32 @@ impl Session {
 
 /// Runs `twinlayer ctl`.
 pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
+    if matches!(args.action, CtlAction::Ls) {
+        return list();
+    }
+    match ask(args)? {
+        Answer::Status(status) => {
+            if matches!(args.action, CtlAction::Status { json: true }) {
+                crate::say!("{}", serde_json::to_string_pretty(&status)?);
+            } else {
+                crate::say_raw!("{}", render_status(&status));
+            }
+        }
+        Answer::Accepted { step, effect, warnings } => {
+            crate::say!("k = {step}: {effect}");
+            for w in warnings {
+                eprintln!("warning: {w}");
+            }
+        }
+    }
+    Ok(Exit::Ok)
+}
+
+/// Sends the command of `args` (any but `ls`) to its run and returns the
+/// answer; a refusal is the error (the Python package's `Run` asks this way).
+pub fn ask(args: &CtlArgs) -> anyhow::Result<Answer> {
     let command = match &args.action {
-        CtlAction::Ls => return list(),
+        CtlAction::Ls => return Err(Invalid("`ls` asks no run: it lists them".into()).into()),
         action => command(action)?,
     };
     let run = find(args.run.as_deref())?;
@@ -448,24 +472,9 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<Exit> {
             return Err(Invalid(format!("refused `{place}`: {why}")).into());
         }
     }
-    match session.request(&command, Duration::from_secs_f64(args.timeout))? {
-        Ok(Answer::Status(status)) => {
-            if matches!(args.action, CtlAction::Status { json: true }) {
-                crate::say!("{}", serde_json::to_string_pretty(&status)?);
-            } else {
-                crate::say_raw!("{}", render_status(&status));
-            }
-            Ok(Exit::Ok)
-        }
-        Ok(Answer::Accepted { step, effect, warnings }) => {
-            crate::say!("k = {step}: {effect}");
-            for w in warnings {
-                eprintln!("warning: {w}");
-            }
-            Ok(Exit::Ok)
-        }
-        Err(why) => Err(Invalid(format!("refused `{command}`: {why}")).into()),
-    }
+    session
+        .request(&command, Duration::from_secs_f64(args.timeout))?
+        .map_err(|why| Invalid(format!("refused `{command}`: {why}")).into())
 }
 
 /// `ctl ls`: this user's running systems, one a line.

@@ -2,11 +2,14 @@
 //! the orchestrator starts it (advanced usage: a person can start one by hand
 //! the same way, with `--join`).
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
+
+use anyhow::Context as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Args;
+use twinlayer_core::expr::Expr;
 use twinlayer_core::scenario::{self, Overrides, Scenario, ScenarioError};
 use twinlayer_ipc::registry::{self, RunInfo};
 use twinlayer_ipc::{IpcEndpoint, Placement, RunBus};
@@ -47,6 +50,29 @@ pub struct RoleArgs {
     /// With --join, the twin's ỹ or the agent's y when it joins.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, requires = "join")]
     pub y0: f64,
+    /// An agent whose plant is the Python function FUNCTION (default
+    /// `plant`) of FILE, f(y, u, k) → float, in place of the scenario's
+    /// plant: only the Python package's twinlayer (`python3 -m twinlayer
+    /// agent …`) runs it; `run --python-plant` starts such agents.
+    #[arg(long, value_name = "FILE[:FUNCTION]")]
+    pub python_plant: Option<String>,
+}
+
+/// What makes a plant of a `--python-plant` spec: set by the Python
+/// package's native module, absent in the `twinlayer` executable.
+pub type PythonPlants = dyn Fn(&str) -> anyhow::Result<Expr> + Send + Sync;
+
+static PYTHON_PLANTS: OnceLock<Box<PythonPlants>> = OnceLock::new();
+
+/// This process's Python plant, once `--python-plant` made it: its
+/// follower, and the function as an expression ([`load`] puts it in place
+/// of the scenario's plant at every load, epochs included).
+static PYTHON_PLANT: OnceLock<(u32, Expr)> = OnceLock::new();
+
+/// Lets this process run `--python-plant` agents, with `make` turning a
+/// spec into a plant (the Python package calls it once, at import).
+pub fn set_python_plants(make: Box<PythonPlants>) {
+    let _ = PYTHON_PLANTS.set(make);
 }
 
 /// How often a member's wait asks whether its orchestrator is still there.
@@ -70,7 +96,32 @@ enum LoadError {
 
 fn load(path: &std::path::Path) -> Result<Scenario, LoadError> {
     let text = std::fs::read_to_string(path).map_err(|io| LoadError::Read { path: path.to_owned(), io })?;
-    Ok(scenario::load(&path.display().to_string(), &text, &Overrides::default())?)
+    let mut s = scenario::load(&path.display().to_string(), &text, &Overrides::default())?;
+    if let Some((id, plant)) = PYTHON_PLANT.get()
+        && let Some(f) = s.followers.iter_mut().find(|f| f.id == *id)
+    {
+        f.plant = plant.clone();
+    }
+    Ok(s)
+}
+
+/// Makes this agent's plant the Python function `spec` names, for every
+/// scenario it loads from now on.
+fn use_python_plant(role: Role, id: Option<u32>, spec: &str) -> anyhow::Result<()> {
+    let (Role::Agent, Some(id)) = (role, id) else {
+        return Err(crate::Invalid("--python-plant is an agent's (with --id)".into()).into());
+    };
+    let make = PYTHON_PLANTS.get().ok_or_else(|| {
+        crate::Invalid(
+            "--python-plant runs in the Python package's twinlayer (`pip install ./python`, then \
+             `python3 -m twinlayer agent …`), not in this executable"
+                .into(),
+        )
+    })?;
+    let plant = make(spec).with_context(|| format!("--python-plant {spec}"))?;
+    tracing::info!(follower = id, plant = plant.source(), "the plant is a Python function");
+    let _ = PYTHON_PLANT.set((id, plant));
+    Ok(())
 }
 
 /// The scenario of `epoch`, as [`member::serve`] loads it (its reason as text).
@@ -90,6 +141,9 @@ pub fn run(role: Role, args: &RoleArgs) -> anyhow::Result<Exit> {
     };
     if let Some(flag) = foreign {
         return Err(crate::Invalid(format!("`twinlayer {}` takes no {flag}", role.name())).into());
+    }
+    if let Some(spec) = &args.python_plant {
+        use_python_plant(role, args.launch.id, spec)?;
     }
     let me = match role {
         Role::Twin | Role::Agent => {

@@ -1,5 +1,6 @@
 //! `twinlayer run`: the multi-process system, one OS process per role.
 
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -85,6 +86,58 @@ pub struct RunArgs {
     /// Results are the same for every placement.
     #[arg(long, value_name = "auto|os|LIST", default_value = "auto", value_parser = clap::value_parser!(Cpus))]
     pub cpus: Cpus,
+    /// Run follower ID's agent with a plant written in Python: the function
+    /// FUNCTION (default `plant`) of FILE, f(y, u, k) → float, in place of
+    /// the scenario's. The agent is a process of the Python package
+    /// (`$TWINLAYER_PYTHON -m twinlayer`, default `python3`), started and
+    /// respawned like any member; the run folder's `python-plants.toml`
+    /// says which. Repeatable. E.g. `--python-plant 2=plant.py`.
+    #[arg(long, value_name = "ID=FILE[:FUNCTION]", value_parser = parse_python_plant)]
+    pub python_plant: Vec<(u32, String)>,
+}
+
+/// `ID=FILE[:FUNCTION]` of `--python-plant`.
+fn parse_python_plant(s: &str) -> Result<(u32, String), BadValue> {
+    let bad = || BadValue::PythonPlant(s.to_owned());
+    let (id, spec) = s.split_once('=').ok_or_else(bad)?;
+    let id: u32 = id.trim().parse().map_err(|_| bad())?;
+    if spec.is_empty() {
+        return Err(bad());
+    }
+    Ok((id, spec.to_owned()))
+}
+
+/// The agents of `--python-plant`, checked against the scenario and the
+/// placement: follower id → `FILE[:FUNCTION]` with FILE made absolute (a
+/// member starts wherever its host daemon or orchestrator is).
+fn python_plants(args: &RunArgs, scenario: &Scenario, placement: &Placement) -> anyhow::Result<HashMap<u32, String>> {
+    let mut plants = HashMap::new();
+    for (id, spec) in &args.python_plant {
+        if !scenario.followers.iter().any(|f| f.id == *id) {
+            return Err(crate::Invalid(format!("--python-plant {id}=…: the scenario has no follower {id}")).into());
+        }
+        if let Some(host) = placement.host_of(Member::agent(*id)) {
+            return Err(crate::Invalid(format!(
+                "--python-plant {id}=…: agent-{id} is placed on host {host}; Python plants run on this host"
+            ))
+            .into());
+        }
+        let (file, function) = match spec.rsplit_once(':') {
+            Some((file, f)) if twinlayer_core::expr::is_name(f) => (file, Some(f)),
+            _ => (spec.as_str(), None),
+        };
+        let file = Path::new(file)
+            .canonicalize()
+            .map_err(|e| crate::Invalid(format!("--python-plant {id}={spec}: cannot read {file}: {e}")))?;
+        let spec = match function {
+            Some(f) => format!("{}:{f}", file.display()),
+            None => file.display().to_string(),
+        };
+        if plants.insert(*id, spec).is_some() {
+            return Err(crate::Invalid(format!("--python-plant {id}=… is given twice")).into());
+        }
+    }
+    Ok(plants)
 }
 
 /// A hosts file.
@@ -150,6 +203,8 @@ pub struct Placement {
     pub port: Option<u16>,
     /// Where this host's processes run on its CPUs.
     pub cpus: Cpus,
+    /// Agents whose plant is a Python function (`--python-plant`).
+    pub python_plants: HashMap<u32, String>,
 }
 
 impl Placement {
@@ -160,7 +215,7 @@ impl Placement {
         let hosts = hosts.map(read_hosts).transpose()?.unwrap_or_default();
         let security = host_security(&hosts, security)?;
         let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))?;
-        Ok(Self { hosts, placed, security, port: None, cpus: Cpus::Auto })
+        Ok(Self { hosts, placed, security, port: None, cpus: Cpus::Auto, python_plants: HashMap::new() })
     }
 
     /// The host `m` runs on, when it is not the orchestrator's.
@@ -192,6 +247,7 @@ impl Default for RunArgs {
             security: SecurityArgs::default(),
             router_port: None,
             cpus: Cpus::Auto,
+            python_plant: Vec::new(),
         }
     }
 }
@@ -242,6 +298,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let mut placement = Placement::read(args.hosts.as_deref(), &args.security, &scenario)?;
     placement.port = args.router_port;
     placement.cpus = args.cpus.clone();
+    placement.python_plants = python_plants(args, &scenario, &placement)?;
     // The runs' folder is checked before the run folder is made.
     twinlayer_ipc::secure_root()?;
     let dir = crate::report::output_folder(args.sim.out.as_deref(), "runs", &scenario.name, args.sim.force)?;
@@ -270,6 +327,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         dir.write(
             files::PLACEMENT,
             format!("# member = host; the rest ran on the orchestrator's host\n{}\n", lines.join("\n")).as_bytes(),
+        )?;
+    }
+    if !placement.python_plants.is_empty() {
+        let mut lines: Vec<(u32, String)> = placement.python_plants.iter().map(|(id, p)| (*id, p.clone())).collect();
+        lines.sort();
+        let lines: Vec<String> =
+            lines.iter().map(|(id, p)| format!("{id} = {}", toml::Value::from(p.as_str()))).collect();
+        dir.write(
+            files::PYTHON_PLANTS,
+            format!(
+                "# follower = its agent's plant: a Python function (FILE[:FUNCTION]) in place of the scenario's\n{}\n",
+                lines.join("\n")
+            )
+            .as_bytes(),
         )?;
     }
     let transport = if placement.hosts.is_empty() { args.transport } else { Transport::Zenoh };
@@ -328,7 +399,9 @@ pub fn as_processes(
         (cpus, _) => cpus::candidates(scenario, cpus)?,
     };
     info!("processes: {}", plans[0].why);
-    let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?.on_cpus(plans);
+    let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?
+        .on_cpus(plans)
+        .with_python_plants(placement.python_plants.clone());
     if transport == Transport::Zenoh {
         sup = if placement.hosts.is_empty() {
             sup.over_zenoh()?

@@ -60,20 +60,35 @@ pub struct Seeds(pub Vec<u64>);
 /// Most problems listed when points are invalid.
 const SHOWN: usize = 8;
 
-/// Runs the sweep.
+/// Runs the sweep, with a progress bar on a terminal.
 pub fn run(args: &SweepArgs) -> anyhow::Result<Exit> {
-    let source = source::read(&args.scenario)?;
-    let plan = plan(&source, args)?;
+    run_with(args, &source::read(&args.scenario)?, None)
+}
+
+/// What a sweep tells of its progress: `(runs done, runs planned)` after
+/// each run (from the worker threads, in any order).
+pub type Progress<'a> = &'a (dyn Fn(usize, usize) + Sync);
+
+/// Runs the sweep of `source` (`args.scenario` is not read again);
+/// `progress`, when given, hears of each run done instead of a progress
+/// bar (the Python package's notebooks).
+pub fn run_with(args: &SweepArgs, source: &source::Source, progress: Option<Progress<'_>>) -> anyhow::Result<Exit> {
+    let plan = plan(source, args)?;
     let Plan { first, points, seeds, tasks, planned } = &plan;
     let dir = crate::report::output_folder(args.out.as_deref(), "sweeps", &first.name, args.force)?;
     let jobs = args.jobs.map_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()), |j| j as usize);
     let jobs = jobs.min(tasks.len()).max(1);
     let interrupted = Arc::new(AtomicBool::new(false));
+    let mut handlers = Vec::new();
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&interrupted))?;
+        handlers.push(signal_hook::flag::register(sig, Arc::clone(&interrupted))?);
     }
     let started = Instant::now();
-    let done = simulate(&source, args, &plan, jobs, &interrupted);
+    let done = simulate(source, args, &plan, jobs, &interrupted, progress);
+    // A process that goes on (Python's) keeps no handler of this sweep.
+    for id in handlers {
+        signal_hook::low_level::unregister(id);
+    }
     let seconds = started.elapsed().as_secs_f64();
     let command = std::iter::once("twinlayer".to_owned())
         .chain(std::env::args_os().skip(1).map(|a| a.to_string_lossy().into_owned()))
@@ -202,9 +217,11 @@ fn simulate(
     plan: &Plan,
     jobs: usize,
     interrupted: &AtomicBool,
+    progress: Option<Progress<'_>>,
 ) -> Vec<Done> {
     let Plan { points, tasks, .. } = plan;
-    let bar = (!crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
+    let terminal = progress.is_none() && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let bar = (!crate::logging::is_quiet() && terminal).then(|| {
         let bar = indicatif::ProgressBar::new(tasks.len() as u64);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {per_sec}  eta {eta}")
@@ -214,6 +231,7 @@ fn simulate(
     });
     let results: Mutex<Vec<Option<Done>>> = Mutex::new(vec![None; tasks.len()]);
     let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             scope.spawn(|| {
@@ -230,6 +248,9 @@ fn simulate(
                     results.lock().unwrap_or_else(std::sync::PoisonError::into_inner)[t] = Some(done);
                     if let Some(bar) = &bar {
                         bar.inc(1);
+                    }
+                    if let Some(tell) = progress {
+                        tell(finished.fetch_add(1, Ordering::Relaxed) + 1, tasks.len());
                     }
                 }
             });

@@ -60,6 +60,16 @@ impl Checker<'_> {
     }
 
     fn expr(&mut self, path: &[Seg<'_>], source: &str, vars: &[&'static str]) -> Option<Expr> {
+        if let Some(name) = source.strip_prefix("python:") {
+            self.err(
+                path,
+                format!(
+                    "`{source}` is the Python function {name} a run of the Python package used here: \
+                     this record loads only with it (`twinlayer.sim(..., plants=…)`), or with an expression in its place"
+                ),
+            );
+            return None;
+        }
         match Expr::parse(source, vars) {
             Ok(e) => Some(e),
             Err(e) => {

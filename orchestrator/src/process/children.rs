@@ -15,7 +15,7 @@ use tracing::warn;
 use twinlayer_ipc::IpcEndpoint;
 use twinlayer_ipc::doorbell::{Doorbell, Life};
 use twinlayer_ipc::registry::alive;
-use twinlayer_wire::msg::Member;
+use twinlayer_wire::msg::{Member, Role};
 
 use super::ProcessSupervisor;
 use crate::EngineError;
@@ -218,8 +218,12 @@ impl ProcessSupervisor {
 
     /// Spawns `member`'s process and places it on its CPU.
     fn spawn(&self, member: Member, how: Start) -> Result<Child, EngineError> {
+        let program = match self.python_plants.get(&member.id) {
+            Some(spec) if member.role == Role::Agent => self.exe.python_plant(spec),
+            _ => self.exe.clone(),
+        };
         let mut cmd = Flags::new(self.bus.run_id(), &self.scenarios[&how.epoch], member, how, self.via())
-            .command(&self.exe, member.role);
+            .command(&program, member.role);
         let child = cmd.spawn().map_err(|source| EngineError::Start { member, source })?;
         self.pin_member(member, child.id());
         Ok(child)

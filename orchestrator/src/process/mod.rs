@@ -46,6 +46,7 @@ use twinlayer_wire::msg::Member;
 use crate::EngineError;
 use crate::control::IpcControl;
 use crate::cpus::CpuPlan;
+use crate::launch::Program;
 use crate::supervisor::{CpuPlacement, Exited, Hosts, Joiners, KillError, Sizing, Start, Supervisor};
 
 use self::children::Process;
@@ -53,16 +54,11 @@ pub use self::endpoint::ProcessEndpoint;
 use self::remote::Remote;
 use self::zenoh::ZenohNet;
 
-/// Environment variable naming the executable to start roles with (tests set
-/// it to the built binary: in a test, the current executable is the harness).
-pub const ROLE_EXE_ENV: &str = "TWINLAYER_ROLE_EXE";
+pub use crate::launch::ROLE_EXE_ENV;
 
-/// The executable that runs roles: `$TWINLAYER_ROLE_EXE`, else this one.
-pub fn role_exe() -> Result<PathBuf, EngineError> {
-    match std::env::var_os(ROLE_EXE_ENV) {
-        Some(p) => Ok(PathBuf::from(p)),
-        None => std::env::current_exe().map_err(EngineError::Executable),
-    }
+/// The program that runs roles ([`Program::roles`]).
+pub fn role_exe() -> Result<Program, EngineError> {
+    Program::roles().map_err(EngineError::Executable)
 }
 
 /// The members of one run as OS processes.
@@ -73,7 +69,9 @@ pub struct ProcessSupervisor {
     /// other hosts). Dropped after the router, as when it was part of it.
     remote: Remote,
     bus: RunBus,
-    exe: PathBuf,
+    exe: Program,
+    /// Agents whose plant is a Python function: follower id → `FILE[:FUNCTION]`.
+    python_plants: HashMap<u32, String>,
     /// Where each epoch's scenario is, for members started or reloading.
     scenarios: HashMap<u64, PathBuf>,
     procs: Vec<(Member, Process)>,
@@ -98,6 +96,14 @@ pub struct ProcessSupervisor {
 }
 
 impl ProcessSupervisor {
+    /// Starts the agents of `plants` (follower id → `FILE[:FUNCTION]`) as
+    /// the Python package's members, whose plant is that Python function
+    /// ([`Program::python_plant`]); a respawn starts them the same way.
+    pub fn with_python_plants(mut self, plants: HashMap<u32, String>) -> Self {
+        self.python_plants = plants;
+        self
+    }
+
     /// Makes run `run_id` ready: removes what killed runs left, refuses a run
     /// id in use, raises the open-file limit for `members` processes, and
     /// creates the orchestrator's node. `scenario_path` is the run's own
@@ -137,6 +143,7 @@ impl ProcessSupervisor {
             remote: Remote::default(),
             bus,
             exe: role_exe()?,
+            python_plants: HashMap::new(),
             scenarios: HashMap::from([(0, scenario_path.to_path_buf())]),
             procs: Vec::new(),
             child_exited,

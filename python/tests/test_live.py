@@ -1,0 +1,100 @@
+"""run and attach: live multi-process runs (one OS process per member over
+iceoryx2) driven from Python — controlled, replayed, a Python member killed
+with SIGKILL and restored, a run of the CLI attached to."""
+
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+import twinlayer as tl
+from conftest import cli, same_bits
+
+
+def cmdline(pid):
+    with open(f"/proc/{pid}/cmdline", "rb") as f:
+        return f.read().split(b"\0")
+
+
+def member(status, name):
+    return next(m for m in status["members"] if m["member"] == name)
+
+
+def test_a_live_run_controlled_from_python_replays_identically(tmp_path):
+    """Guards run(): pause, step, attacks and resume from Python take effect
+    and are recorded, and `twinlayer replay` of the folder gives the same bits."""
+    with tl.run("paper", steps=400, rate=200, out=tmp_path / "live") as live:
+        live.pause()
+        assert live.status()["paused"]
+        live.step(3)
+        live.aa_set(2, "0.05*t")
+        live.dos_start(steps=6)
+        live.attack("loss", links=["0->1"], p=0.5, for_=20)
+        with pytest.raises(tl.ScenarioError, match="refused"):
+            live.aa_set(99, "0.1")
+        live.resume()
+        live.rate(None)
+        result = live.wait(120)
+    assert result.summary["complete"] and not result.incomplete
+    changes = [e for e in result.events if e["event"] == "changed"]
+    assert len(changes) >= 3, changes
+    cli("replay", tmp_path / "live", "--out", tmp_path / "replayed", "--no-figures")
+    assert (tmp_path / "live" / "trajectory.csv").read_bytes() == (tmp_path / "replayed" / "trajectory.csv").read_bytes()
+    # The live changes made a different trajectory from the plain scenario's.
+    assert not same_bits(result.trajectory, tl.sim("paper", steps=400).trajectory)
+
+
+def test_a_python_member_killed_with_sigkill_is_restored_exactly(tmp_path, plant_file):
+    """Guards a Python member: agent-2 with its plant in Python, killed with
+    kill -9, is started again as a Python member and the trajectory is the
+    scenario's (the same formula as its expression) bit for bit."""
+    with tl.run("paper", steps=300, rate=300, out=tmp_path / "r", members={"agent-2": plant_file}) as live:
+        live.pause()
+        pid = member(live.status(), "agent-2")["pid"]
+        assert b"--python-plant" in cmdline(pid)
+        os.kill(pid, signal.SIGKILL)
+        live.step(1)  # the next step waits for agent-2 again, respawned
+        again = member(live.status(), "agent-2")
+        assert again["pid"] != pid and again["incarnation"] == 1
+        assert b"--python-plant" in cmdline(again["pid"])
+        live.resume()
+        result = live.wait(120)
+    assert any(e["event"] == "respawned" and e["member"] == "agent-2" for e in result.events)
+    assert same_bits(result.trajectory, tl.sim("paper", steps=300).trajectory)
+    assert str(plant_file) in (tmp_path / "r" / "python-plants.toml").read_text()
+
+
+def test_a_python_plant_that_differs_changes_the_run(tmp_path):
+    """Guards that the member really runs the Python plant: another formula, another trajectory."""
+    other = tmp_path / "other.py"
+    other.write_text("def valve(y, u, k):\n    return 0.5*y + 0.9*u\n")
+    live = tl.run("paper", steps=100, out=tmp_path / "r", members={"agent-2": f"{other}:valve"}, figures=False)
+    result = live.wait(120)
+    expected = tl.sim("paper", steps=100, plants={2: lambda y, u, k: 0.5 * y + 0.9 * u})
+    assert same_bits(result.trajectory, expected.trajectory)
+    with pytest.raises(tl.TwinlayerError, match="no function `nothere`"):
+        tl.run("paper", steps=100, out=tmp_path / "bad", members={"agent-2": f"{other}:nothere"}).wait(120)
+    with pytest.raises(tl.ScenarioError, match="agent-ID"):
+        tl.run("paper", members={"twin-2": other})
+
+
+def test_attach_to_a_run_the_cli_started(tmp_path):
+    """Guards attach(): a run started by `twinlayer run` is found by its folder, controlled and waited for."""
+    folder = tmp_path / "cli-run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "twinlayer", "--quiet", "run", "paper", "--rate", "100", "--out", str(folder), "--no-figures"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        live = tl.attach(folder, timeout=60)
+        assert live.status()["scenario"] == "paper"
+        live.stop()
+        result = live.wait(60)
+        assert p.wait(60) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert result.summary["last_step"] < 1000 and result.summary["stopped"]
