@@ -417,7 +417,7 @@ impl<S: Supervisor> Drive<'_, S> {
                 warnings: Vec::new(),
             })
         };
-        let Some((agent_pid, JoinPart::Agent { plant, y0, hears, pinned })) = agent else {
+        let Some((agent_pid, JoinPart::Agent { plant, y0, hears, pinned, python_plant })) = agent else {
             return waiting("agent", "--plant");
         };
         let (twin, twin_y0, hears, pinned, twin_pid) = match twin {
@@ -429,6 +429,9 @@ impl<S: Supervisor> Drive<'_, S> {
         let change = Change::AddFollower(NewFollower { id, plant, twin, hears, pinned, y0, twin_y0 });
         match self.accept(change, k, granted, state) {
             Ok(reply) => {
+                if let (Some(spec), Some(joiners)) = (python_plant, self.sup.joiners()) {
+                    joiners.python_plant(id, spec);
+                }
                 self.live.external.insert(Member::agent(id), agent_pid);
                 if let Some(pid) = twin_pid {
                     self.live.external.insert(Member::twin(id), pid);

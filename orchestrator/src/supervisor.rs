@@ -175,6 +175,10 @@ pub trait Joiners {
     /// Whether `pid` is a hand-started `twinlayer ROLE --join` process of this
     /// user that is still alive.
     fn joiner_alive(&self, member: Member, pid: u32) -> Result<(), JoinerError>;
+
+    /// Follower `id`'s agent, joined with its plant in Python (`spec`), is
+    /// started that way when it is started again.
+    fn python_plant(&mut self, id: u32, spec: String);
 }
 
 /// Why a member could not be killed.

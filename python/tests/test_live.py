@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -16,6 +17,17 @@ from conftest import cli, same_bits
 def cmdline(pid):
     with open(f"/proc/{pid}/cmdline", "rb") as f:
         return f.read().split(b"\0")
+
+
+def eventually(condition, seconds):
+    """Whether `condition()` holds within `seconds` (asked every 10 ms): for
+    what another process does at a step boundary of its own."""
+    until = time.monotonic() + seconds
+    while not condition():
+        if time.monotonic() > until:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def member(status, name):
@@ -98,3 +110,37 @@ def test_attach_to_a_run_the_cli_started(tmp_path):
         if p.poll() is None:
             p.kill()
     assert result.summary["last_step"] < 1000 and result.summary["stopped"]
+
+
+def test_a_python_agent_joined_by_hand_keeps_its_plant_when_restarted(tmp_path):
+    """Guards a Python member joined by hand: admitted with its twin, killed,
+    started again by the orchestrator as a Python member, and the record
+    (whose events name the plant's expression, the same formula) replays to
+    the same bits."""
+    plant = tmp_path / "plant5.py"
+    plant.write_text("def plant(y, u, k):\n    return abs(y)*u/(1+abs(y)**2) + 0.6*u\n")
+    folder = tmp_path / "r"
+    with tl.run("paper", steps=600, rate=300, out=folder, figures=False) as live:
+        def by_hand(*args):
+            return subprocess.Popen([sys.executable, "-m", "twinlayer", *map(str, args)],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        twin = by_hand("twin", "--run", folder, "--join", "--id", 5, "--model", "abs(y)*u/(1+abs(y)^2) + u",
+                       "--hears", "2,4", "--y0", 0.1)
+        agent = by_hand("agent", "--run", folder, "--join", "--id", 5, "--plant", "abs(y)*u/(1+abs(y)^2) + 0.6*u",
+                        "--python-plant", plant)
+        # Admitted at a step boundary once both have announced themselves.
+        assert eventually(lambda: "agent-5" in [m["member"] for m in live.status()["members"]], 30)
+        live.pause()
+        assert member(live.status(), "agent-5")["pid"] == agent.pid
+        live.kill("agent-5")
+        live.step(1)
+        again = member(live.status(), "agent-5")
+        assert again["incarnation"] == 1 and b"--python-plant" in cmdline(again["pid"])
+        live.resume()
+        live.rate(None)
+        result = live.wait(120)
+    for p in (twin, agent):
+        p.wait(60)
+    assert (result.trajectory["id"] == 5).any()
+    cli("replay", folder, "--out", tmp_path / "replayed", "--no-figures")
+    assert (folder / "trajectory.csv").read_bytes() == (tmp_path / "replayed" / "trajectory.csv").read_bytes()

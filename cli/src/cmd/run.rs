@@ -122,10 +122,7 @@ fn python_plants(args: &RunArgs, scenario: &Scenario, placement: &Placement) -> 
             ))
             .into());
         }
-        let (file, function) = match spec.rsplit_once(':') {
-            Some((file, f)) if twinlayer_core::expr::is_name(f) => (file, Some(f)),
-            _ => (spec.as_str(), None),
-        };
+        let (file, function) = crate::cmd::role::split_spec(spec);
         let file = Path::new(file)
             .canonicalize()
             .map_err(|e| crate::Invalid(format!("--python-plant {id}={spec}: cannot read {file}: {e}")))?;

@@ -11,6 +11,10 @@ use super::children::Process;
 use crate::supervisor::{JoinerError, Joiners};
 
 impl Joiners for ProcessSupervisor {
+    fn python_plant(&mut self, id: u32, spec: String) {
+        self.python_plants.insert(id, spec);
+    }
+
     fn adopt(&mut self, member: Member, pid: u32) -> Result<(), JoinerError> {
         self.joiner_alive(member, pid)?;
         self.procs.push((member, Process::External(pid)));

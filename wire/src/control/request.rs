@@ -81,6 +81,11 @@ pub enum JoinPart {
         hears: Vec<u32>,
         /// Whether it hears the leader (single-layer runs).
         pinned: bool,
+        /// Its plant is this Python function (`FILE[:FUNCTION]`, the file's
+        /// path absolute) in place of `plant`, which the record keeps: a
+        /// respawn starts it as the Python package's member again.
+        #[serde(default)]
+        python_plant: Option<String>,
     },
 }
 
