@@ -44,6 +44,9 @@ def test_a_live_run_controlled_from_python_replays_identically(tmp_path):
         live.aa_set(2, "0.05*t")
         live.dos_start(steps=6)
         live.attack("loss", links=["0->1"], p=0.5, for_=20)
+        joined = live.add_follower(5, "abs(y)*u/(1+abs(y)^2) + 0.6*u", twin="abs(y)*u/(1+abs(y)^2) + u",
+                                   hears=[2, 4], twin_y0=0.1)
+        assert "follower 5 joins" in joined["effect"]
         with pytest.raises(tl.ScenarioError, match="refused"):
             live.aa_set(99, "0.1")
         live.resume()
@@ -51,7 +54,8 @@ def test_a_live_run_controlled_from_python_replays_identically(tmp_path):
         result = live.wait(120)
     assert result.summary["complete"] and not result.incomplete
     changes = [e for e in result.events if e["event"] == "changed"]
-    assert len(changes) >= 3, changes
+    assert len(changes) >= 4, changes
+    assert (result.trajectory["id"] == 5).any()
     cli("replay", tmp_path / "live", "--out", tmp_path / "replayed", "--no-figures")
     assert (tmp_path / "live" / "trajectory.csv").read_bytes() == (tmp_path / "replayed" / "trajectory.csv").read_bytes()
     # The live changes made a different trajectory from the plain scenario's.
