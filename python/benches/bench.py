@@ -52,10 +52,15 @@ def main():
             cli("--quiet", "sim", "paper", "--out", tmp / f"cli{i}", "--no-figures")
             whole.append(time.perf_counter() - t)
             stepping.append(json.loads((tmp / f"cli{i}" / "summary.json").read_text())["performance"]["wall_seconds"])
-        rust = statistics.median(stepping)
+        cli_stepping = statistics.median(stepping)
         py = median_time(lambda: tl.sim(s))
-        rows.append(("sim('paper'), Python (simulation + summary + result)", f"{py * 1e3:.2f} ms", f"{py / rust:.2f}× Rust's stepping"))
-        rows.append(("twinlayer sim paper: stepping (summary.json)", f"{rust * 1e3:.2f} ms", ""))
+        # The Rust simulation alone, in this process: what the result's summary measured around it.
+        rust = statistics.median(tl.sim(s).summary["performance"]["wall_seconds"] for _ in range(REPEAT))
+        rows.append(("sim('paper') from Python (simulation + summary + result)", f"{py * 1e3:.2f} ms", f"{py / rust:.2f}× the Rust simulation alone"))
+        rows.append(("  of which the Rust simulation (sim::simulate)", f"{rust * 1e3:.2f} ms", ""))
+        summary = median_time(lambda: tl.sim(s).summary) - py
+        rows.append(("the summary, made when first asked for (metrics, check)", f"{summary * 1e3:.2f} ms", ""))
+        rows.append(("twinlayer sim paper: stepping, record streamed to disk", f"{cli_stepping * 1e3:.2f} ms", ""))
         rows.append(("twinlayer sim paper --no-figures: whole command", f"{statistics.median(whole) * 1e3:.1f} ms", ""))
         r = tl.sim(s)
         frame = median_time(lambda: tl.Result(r._n).trajectory)
@@ -72,7 +77,7 @@ def main():
 
         plant = tmp / "plant.py"
         plant.write_text("def plant(y, u, k):\n    return abs(y)*u/(1+abs(y)**3) + 0.9*u\n")
-        for label, members in [("run paper (11 members of the package)", None), ("run paper, agent-2's plant in Python", {"agent-2": plant})]:
+        for label, members in [("run paper --steps 5000 (11 members of the package)", None), ("the same, agent-2's plant in Python", {"agent-2": plant})]:
             rates = []
             for i in range(3 if QUICK else 5):
                 res = tl.run("paper", steps=5000, out=tmp / f"run-{len(rows)}-{i}", figures=False, members=members).wait(300)

@@ -4,6 +4,7 @@
 //! events as JSON lines, the summary as JSON.
 
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::time::Instant;
 
 use pyo3::prelude::*;
@@ -25,7 +26,9 @@ use crate::{ScenarioError, TwinlayerError, to_py};
 /// Where a result's record is.
 enum Record {
     /// Simulated here: the scenario as it ran (Python's models in it).
-    Sim { scenario: Box<twinlayer_core::scenario::Scenario>, resolved: String, out: SimOutput, summary: Box<Summary> },
+    /// The resolved scenario and the summary are made when first asked for:
+    /// `sim` itself costs the simulation (and a copy of the scenario).
+    Sim(Box<Simulated>),
     /// Read from a run folder (perhaps one still being written).
     Folder {
         path: PathBuf,
@@ -37,6 +40,30 @@ enum Record {
     },
 }
 
+/// A simulation's record, and what is made of it once asked for.
+struct Simulated {
+    scenario: twinlayer_core::scenario::Scenario,
+    /// The models and laws Python gave: (follower, field, name).
+    marks: Vec<(u32, &'static str, String)>,
+    out: SimOutput,
+    /// The simulation's wall time in seconds.
+    wall: f64,
+    resolved: OnceLock<String>,
+    summary: OnceLock<Summary>,
+}
+
+impl Simulated {
+    fn resolved(&self) -> &str {
+        self.resolved.get_or_init(|| marked(&self.scenario.resolved_toml(), &self.marks))
+    }
+
+    fn summary(&self) -> &Summary {
+        self.summary.get_or_init(|| {
+            twinlayer::report::summarise(&self.scenario, self.resolved(), &self.out, &Engine::Sim, self.wall)
+        })
+    }
+}
+
 /// A run's record (`twinlayer.Result` wraps it).
 #[pyclass(frozen, module = "twinlayer._native")]
 pub struct Result {
@@ -46,14 +73,14 @@ pub struct Result {
 impl Result {
     fn rows(&self) -> &[Row] {
         match &self.record {
-            Record::Sim { out, .. } => &out.rows,
+            Record::Sim(sim) => &sim.out.rows,
             Record::Folder { rows, .. } => rows,
         }
     }
 
     fn event_list(&self) -> &[Event] {
         match &self.record {
-            Record::Sim { out, .. } => &out.events,
+            Record::Sim(sim) => &sim.out.events,
             Record::Folder { events, .. } => events,
         }
     }
@@ -127,7 +154,7 @@ impl Result {
     /// `summary.json` (None for a folder that has none yet).
     fn summary_json(&self) -> Option<String> {
         match &self.record {
-            Record::Sim { summary, .. } => Some(summary.to_json()),
+            Record::Sim(sim) => Some(sim.summary().to_json()),
             Record::Folder { summary, .. } => summary.clone(),
         }
     }
@@ -135,7 +162,7 @@ impl Result {
     /// The resolved scenario (`scenario.toml`).
     fn scenario_toml(&self) -> String {
         match &self.record {
-            Record::Sim { resolved, .. } => resolved.clone(),
+            Record::Sim(sim) => sim.resolved().to_owned(),
             Record::Folder { scenario_toml, .. } => scenario_toml.clone(),
         }
     }
@@ -143,7 +170,7 @@ impl Result {
     /// Why the simulation broke down, if it did (the steps before it are kept).
     fn breakdown(&self) -> Option<String> {
         match &self.record {
-            Record::Sim { out, .. } => out.breakdown.as_ref().map(ToString::to_string),
+            Record::Sim(sim) => sim.out.breakdown.as_ref().map(ToString::to_string),
             Record::Folder { .. } => None,
         }
     }
@@ -152,7 +179,7 @@ impl Result {
     fn folder(&self) -> Option<PathBuf> {
         match &self.record {
             Record::Folder { path, .. } => Some(path.clone()),
-            Record::Sim { .. } => None,
+            Record::Sim(_) => None,
         }
     }
 
@@ -173,7 +200,7 @@ impl Result {
                 Ok(figures::draw(&folder, self.rows(), self.event_list(), transient, &opts)?)
             };
             let files = match &self.record {
-                Record::Sim { scenario, .. } => drawn_in(&scratch, scenario.transient)?,
+                Record::Sim(sim) => drawn_in(&scratch, sim.scenario.transient)?,
                 Record::Folder { path, scenario_toml, .. } => {
                     let mut have: Vec<PathBuf> = std::fs::read_dir(path)?
                         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -212,7 +239,7 @@ impl Result {
     /// returns its path.
     #[pyo3(signature = (folder, force = false, figures = true))]
     fn save(&self, py: Python<'_>, folder: PathBuf, force: bool, figures: bool) -> PyResult<PathBuf> {
-        let Record::Sim { scenario, resolved, out, summary } = &self.record else {
+        let Record::Sim(sim) = &self.record else {
             let from = self.folder().unwrap_or_default();
             return Err(TwinlayerError::new_err(format!(
                 "this record was read from {}: it is saved there already (copy the folder to keep it elsewhere)",
@@ -220,9 +247,9 @@ impl Result {
             )));
         };
         py.detach(|| {
-            let dir = twinlayer::report::output_folder(Some(&folder), "runs", &scenario.name, force)?;
-            dir.write(files::SCENARIO, resolved.as_bytes())?;
-            twinlayer::report::write_record(scenario, &dir, out, summary, figures)?;
+            let dir = twinlayer::report::output_folder(Some(&folder), "runs", &sim.scenario.name, force)?;
+            dir.write(files::SCENARIO, sim.resolved().as_bytes())?;
+            twinlayer::report::write_record(&sim.scenario, &dir, &sim.out, sim.summary(), figures)?;
             Ok(dir.path().to_owned())
         })
         .map_err(|e: anyhow::Error| to_py(&e))
@@ -292,9 +319,8 @@ pub fn simulate(
     if let Some(e) = raised.take() {
         return Err(e);
     }
-    let resolved = marked(&s.resolved_toml(), &marks);
-    let summary = twinlayer::report::summarise(&s, &resolved, &out, &Engine::Sim, wall);
-    Ok(Result { record: Record::Sim { scenario: Box::new(s), resolved, out, summary: Box::new(summary) } })
+    let simulated = Simulated { scenario: s, marks, out, wall, resolved: OnceLock::new(), summary: OnceLock::new() };
+    Ok(Result { record: Record::Sim(Box::new(simulated)) })
 }
 
 /// `resolved` with each (follower, field, name) of `marks` written in:

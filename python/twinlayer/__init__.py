@@ -229,6 +229,7 @@ class Result:
         self._n = native
         self._trajectory = None
         self._svgs: Optional[Dict[str, str]] = None
+        self._summary: Optional[Dict[str, Any]] = None
 
     @property
     def trajectory(self):
@@ -246,8 +247,10 @@ class Result:
     @property
     def summary(self) -> Dict[str, Any]:
         """``summary.json`` as a dict (empty for a folder still being written)."""
-        text = self._n.summary_json()
-        return json.loads(text) if text else {}
+        if self._summary is None:
+            text = self._n.summary_json()
+            self._summary = json.loads(text) if text else {}
+        return self._summary
 
     @property
     def events(self) -> List[Dict[str, Any]]:
