@@ -56,7 +56,7 @@ def main():
         py = median_time(lambda: tl.sim(s))
         # The Rust simulation alone, in this process: what the result's summary measured around it.
         rust = statistics.median(tl.sim(s).summary["performance"]["wall_seconds"] for _ in range(REPEAT))
-        rows.append(("sim('paper') from Python (simulation + summary + result)", f"{py * 1e3:.2f} ms", f"{py / rust:.2f}× the Rust simulation alone"))
+        rows.append(("sim('paper') from Python (the call, to its Result)", f"{py * 1e3:.2f} ms", f"{py / rust:.2f}× the Rust simulation alone"))
         rows.append(("  of which the Rust simulation (sim::simulate)", f"{rust * 1e3:.2f} ms", ""))
         summary = median_time(lambda: tl.sim(s).summary) - py
         rows.append(("the summary, made when first asked for (metrics, check)", f"{summary * 1e3:.2f} ms", ""))
