@@ -33,13 +33,13 @@ use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 
 create_exception!(
-    _native,
+    twinlayer,
     TwinlayerError,
     PyException,
     "An error of twinlayer: the message is the one the command line prints."
 );
 create_exception!(
-    _native,
+    twinlayer,
     ScenarioError,
     TwinlayerError,
     "A scenario, a field path or a value that is not valid: nothing was run. The message names the \

@@ -1,5 +1,6 @@
 """Shared helpers of the Python package's tests. Every test writes only under
-its own ``tmp_path`` and talks only to runs it started (by their folder)."""
+its own ``tmp_path`` (or under the temporary folders the package makes and
+removes) and talks only to runs it started (by their folder)."""
 
 import os
 import subprocess

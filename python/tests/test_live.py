@@ -62,11 +62,13 @@ def test_a_live_run_controlled_from_python_replays_identically(tmp_path):
     assert not same_bits(result.trajectory, tl.sim("paper", steps=400).trajectory)
 
 
-def test_a_python_member_killed_with_sigkill_is_restored_exactly(tmp_path, plant_file):
-    """Guards a Python member: agent-2 with its plant in Python, killed with
-    kill -9, is started again as a Python member and the trajectory is the
-    scenario's (the same formula as its expression) bit for bit."""
-    with tl.run("paper", steps=300, rate=300, out=tmp_path / "r", members={"agent-2": plant_file}) as live:
+def test_a_python_member_killed_with_sigkill_is_restored_exactly(tmp_path):
+    """Guards a Python member: agent-2 with its plant in Python (not the
+    scenario's formula), killed with kill -9, is started again as a Python
+    member, and the trajectory is sim's with that plant, bit for bit."""
+    plant = tmp_path / "valve.py"
+    plant.write_text("def plant(y, u, k):\n    return 0.5*y + 0.9*u\n")
+    with tl.run("paper", steps=300, rate=300, out=tmp_path / "r", members={"agent-2": plant}) as live:
         live.pause()
         pid = member(live.status(), "agent-2")["pid"]
         assert b"--python-plant" in cmdline(pid)
@@ -78,8 +80,11 @@ def test_a_python_member_killed_with_sigkill_is_restored_exactly(tmp_path, plant
         live.resume()
         result = live.wait(120)
     assert any(e["event"] == "respawned" and e["member"] == "agent-2" for e in result.events)
-    assert same_bits(result.trajectory, tl.sim("paper", steps=300).trajectory)
-    assert str(plant_file) in (tmp_path / "r" / "python-plants.toml").read_text()
+    # Not the scenario's plant: a respawn that ran the expression would differ.
+    expected = tl.sim("paper", steps=300, plants={2: lambda y, u, k: 0.5 * y + 0.9 * u})
+    assert same_bits(result.trajectory, expected.trajectory)
+    assert not same_bits(result.trajectory, tl.sim("paper", steps=300).trajectory)
+    assert str(plant) in (tmp_path / "r" / "python-plants.toml").read_text()
 
 
 def test_a_python_plant_that_differs_changes_the_run(tmp_path):
@@ -102,7 +107,7 @@ def test_attach_to_a_run_the_cli_started(tmp_path):
     p = subprocess.Popen(
         [sys.executable, "-m", "twinlayer", "--quiet", "run", "paper", "--rate", "100", "--out", str(folder), "--no-figures"],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
     )
     try:
         live = tl.attach(folder, timeout=60)

@@ -41,13 +41,13 @@ def test_check_gives_the_conditions():
 
 def test_errors_name_file_line_and_field(tmp_path):
     """Guards errors: every problem of a file at once, with line and field, in .issues."""
-    text = tl.Scenario.load("paper").to_toml().replace("gamma = ", "gamma = -", 1)
-    path = tmp_path / "bad.toml"
+    text = tl.Scenario.load("paper").to_toml().replace("gamma = ", "gamma = -", 1).replace("lambda = ", "lambda = -", 1)
+    path = tmp_path / "gamma=bad.toml"  # a path with `=` is still a path
     path.write_text(text)
     with pytest.raises(tl.ScenarioError) as e:
-        tl.Scenario.load(path)
-    assert str(path) in str(e.value) and "gamma" in str(e.value)
-    assert e.value.issues and e.value.issues[0]["line"] is not None
+        tl.Scenario.load(str(path))
+    assert str(path) in str(e.value) and "gamma" in str(e.value) and "lambda" in str(e.value)
+    assert len(e.value.issues) >= 2 and all(i["line"] is not None for i in e.value.issues)
     with pytest.raises(tl.ScenarioError, match="did you mean `paper`"):
         tl.Scenario.load("papr")
     with pytest.raises(tl.ScenarioError, match="twin_control.gamma"):
@@ -56,3 +56,15 @@ def test_errors_name_file_line_and_field(tmp_path):
         tl.Scenario.load("paper").set("twin_control..gamma", 1.0)
     with pytest.raises(TypeError):
         tl.Scenario.load("paper").set("twin_control.gamma", object())
+    with pytest.raises(tl.ScenarioError) as e:
+        tl.Scenario.load("paper").set("steps", -1)
+    assert e.value.issues == []
+
+
+def test_numpy_values_are_values():
+    """Guards numpy scalars and arrays as field values, steps and seeds."""
+    import numpy as np
+
+    s = tl.Scenario.load("paper").set({"twin_control.gamma": np.float64(0.5), "steps": np.int64(20)})
+    assert "gamma = 0.5" in s.to_toml() and s.steps == 20
+    assert len(tl.sweep(s, {"twin_control.gamma": np.linspace(0.2, 0.4, 2)}, progress=False)) == 2

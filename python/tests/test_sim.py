@@ -36,6 +36,8 @@ def test_the_result_holds_trajectory_summary_events_bounds():
     assert any(e["event"] == "dos-start" for e in r.events)
     # e = y0 - y and et = yt - y0 as the CSV's columns are.
     assert np.array_equal(df["e"].to_numpy(), (df["y0"] - df["y"]).to_numpy())
+    assert np.array_equal(df["et"].to_numpy(), (df["y0"] - df["yt"]).to_numpy())
+    df.loc[0, "e"] = 1.0  # a DataFrame of the user's: writable
     assert r.breakdown is None and r.folder is None
 
 
@@ -45,6 +47,8 @@ def test_python_models_give_the_expressions_bits():
     twins = {
         1: lambda y, u, k: abs(y) * u / (1 + abs(y) ** 2) + u,
         2: lambda y, u, k: abs(y) * u / (2 + abs(y) ** 3) + 0.5 * u,
+        3: lambda y, u, k: abs(y) * u / (1 + abs(y) ** 3) + 0.8 * u,
+        4: lambda y, u, k: abs(y) * u / (1 + abs(y) ** 4) + u,
     }
     base = tl.sim("paper")
     python = tl.sim("paper", plants=PAPER_PLANTS, twins=twins)
@@ -91,7 +95,7 @@ def test_errors_of_python_functions_are_raised():
         tl.sim("paper", plants={1: 3.0})
     with pytest.raises(tl.ScenarioError, match="no follower 9"):
         tl.sim("paper", plants={9: lambda y, u, k: u})
-    with pytest.raises(tl.ScenarioError, match="not"):
+    with pytest.raises(tl.ScenarioError, match=r"is not \(\"twin\" or \"agent\""):
         tl.sim("paper", controllers={("cpl", 1): lambda *a: 0.0})
 
 
@@ -120,7 +124,9 @@ def test_open_reads_finished_and_incomplete_folders(tmp_path):
 
 
 def test_a_result_shows_its_table_and_figures():
-    """Guards the notebook view: the summary table and the figures as inline SVG."""
+    """Guards the notebook view: the summary table and the figures as inline SVG
+    (of a run shorter than the transient too, which has no bound)."""
+    assert "— (worst" in tl.sim("paper", steps=100)._repr_html_()
     r = tl.sim("paper", steps=300)
     page = r._repr_html_()
     assert "<table>" in page and "CPL bound" in page and page.count("<svg") >= 4

@@ -27,8 +27,10 @@ from __future__ import annotations
 import builtins
 import html
 import json
+import operator
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -53,6 +55,7 @@ __all__ = [
     "TwinlayerError",
     "ScenarioError",
     "BreakdownWarning",
+    "FaultWarning",
 ]
 
 __version__: str = _native.version()
@@ -66,6 +69,15 @@ class BreakdownWarning(UserWarning):
     """A simulation broke down (a non-finite or diverging value); the steps before it are kept."""
 
 
+class FaultWarning(UserWarning):
+    """A live run could not go on (a member died or missed its deadline under
+    ``--on-fault stop``, or it was interrupted); the steps before it are kept."""
+
+
+# Every ScenarioError has .issues (empty when the problem is not a scenario's field).
+ScenarioError.issues = []
+
+
 def scenarios() -> List[str]:
     """The names of the embedded scenarios (``twinlayer scenarios``)."""
     return list(_native.embedded())
@@ -76,11 +88,16 @@ def scenarios() -> List[str]:
 
 def _toml_value(value: Any) -> str:
     """A Python value as the TOML value ``--set`` takes."""
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        value = value.item()  # a numpy scalar: its Python value
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):
+        if not -(2**63) <= value < 2**63:
+            raise ScenarioError(f"{value} is beyond the whole numbers a scenario takes (64-bit)")
         return str(value)
     if isinstance(value, float):
+        value = float(value)
         if value != value:
             return "nan"
         if value in (float("inf"), float("-inf")):
@@ -88,14 +105,14 @@ def _toml_value(value: Any) -> str:
         return repr(value)
     if isinstance(value, str):
         # A JSON string is a TOML basic string (the same escapes).
-        return json.dumps(value)
+        return json.dumps(value, ensure_ascii=False)
     if isinstance(value, Mapping):
         items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
         return "{ " + items + " }" if items else "{}"
+    if hasattr(value, "tolist"):
+        value = value.tolist()  # a numpy array
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if hasattr(value, "item"):  # a numpy scalar
-        return _toml_value(value.item())
     raise TypeError(f"{type(value).__name__} is not a value a scenario field takes (number, bool, str, list, dict)")
 
 
@@ -134,6 +151,8 @@ class Scenario:
             path = os.fspath(spec)
             # A path, never an embedded name: `./paper` is the file.
             s = cls(_native.Scenario(*_native.read_source(path if "/" in path else "./" + path)))
+        elif isinstance(spec, str) and "\n" not in spec and (os.path.isfile(spec) or spec.endswith(".toml")):
+            s = cls(_native.Scenario(*_native.read_source(spec if "/" in spec else "./" + spec)))
         elif isinstance(spec, str) and ("\n" in spec or "[" in spec or "=" in spec):
             s = cls(_native.Scenario("<text>", spec))
         elif isinstance(spec, str):
@@ -153,9 +172,13 @@ class Scenario:
                 s = s.set(p, v)
             return s
         if path in ("steps", "seed"):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            try:
+                number = operator.index(value)
+            except TypeError:
+                number = -1
+            if isinstance(value, bool) or not 0 <= number < 2**64:
                 raise ScenarioError(f"{path}: a whole number ≥ 0, not {value!r}")
-            return Scenario(self._n.with_run(**{path: value}))
+            return Scenario(self._n.with_run(**{path: number}))
         return Scenario(self._n.set(path, _toml_value(value)))
 
     def to_toml(self) -> str:
@@ -240,7 +263,8 @@ class Result:
             import numpy as np
             import pandas as pd
 
-            columns = {name: np.frombuffer(data, dtype=dtype) for name, data, dtype in self._n.columns()}
+            # Writable arrays (a bytearray each), one copy of the record's bytes.
+            columns = {name: np.frombuffer(bytearray(data), dtype=dtype) for name, data, dtype in self._n.columns()}
             self._trajectory = pd.DataFrame(columns, copy=False)
         return self._trajectory
 
@@ -268,8 +292,12 @@ class Result:
 
     @property
     def breakdown(self) -> Optional[str]:
-        """Why the simulation broke down, if it did."""
-        return self._n.breakdown()
+        """Why the simulation broke down, if it did (of a folder: its summary's breakdown)."""
+        why = self._n.breakdown()
+        if why is None and self.folder is not None:
+            b = self.summary.get("breakdown")
+            why = (b if isinstance(b, str) else json.dumps(b)) if b else None
+        return why
 
     @property
     def folder(self) -> Optional[pathlib.Path]:
@@ -310,10 +338,11 @@ class Result:
         for layer in ("tl", "cpl"):
             lm = m.get(layer)
             if lm:
+                num = lambda v: "—" if v is None else f"{v:.4g}"  # noqa: E731
                 rows.append(
                     (
                         f"{layer.upper()} bound (k ≥ {m.get('transient')})",
-                        f"{lm.get('max_abs_after'):.4g} (worst follower {lm.get('worst_follower')}, RMS {lm.get('rms'):.4g})",
+                        f"{num(lm.get('max_abs_after'))} (worst follower {lm.get('worst_follower')}, RMS {num(lm.get('rms'))})",
                     )
                 )
         for c in (s.get("theorem_conditions") or {}).get("conditions", []):
@@ -471,8 +500,16 @@ def sweep(
 
     if out is not None:
         return go(os.fspath(out))
-    with tempfile.TemporaryDirectory(prefix="twinlayer-sweep-") as tmp:
-        return go(os.path.join(tmp, "sweep"))
+    tmp = tempfile.mkdtemp(prefix="twinlayer-sweep-")
+    try:
+        df = go(os.path.join(tmp, "sweep"))
+    except BaseException:
+        # An interrupted sweep's runs done stay where its error says they are.
+        if not os.path.exists(os.path.join(tmp, "sweep", "sweep.csv")):
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    shutil.rmtree(tmp, ignore_errors=True)
+    return df
 
 
 # ------------------------------------------------------------------ live runs
@@ -537,7 +574,7 @@ class Run:
 
     def aa_set(self, follower: int, signal: str, gain: Optional[str] = None) -> Dict[str, Any]:
         """Actuation attack χ = ``signal`` (in ``k`` and ``t``) on ``follower`` from the next step."""
-        return self.ctl("aa", "set", follower, signal, *(["--gain", gain] if gain else []))
+        return self.ctl("aa", "set", follower, signal, *(["--gain", gain] if gain is not None else []))
 
     def aa_clear(self, follower: int) -> Dict[str, Any]:
         return self.ctl("aa", "clear", follower)
@@ -602,8 +639,14 @@ class Run:
                 code = self.process.wait(timeout)
             except subprocess.TimeoutExpired:
                 raise TwinlayerError(f"the run in {self.folder} is still going after {timeout} s") from None
+            message = self._stderr()
+            self._close()
             if code not in (0, 3, 4):
-                raise TwinlayerError(f"twinlayer run exited with {code}: {self._stderr()}")
+                raise TwinlayerError(f"twinlayer run exited with {code}: {message}")
+            if code == 3:
+                warnings.warn(f"the run broke down: {message[-2000:]}", BreakdownWarning, stacklevel=2)
+            elif code == 4:
+                warnings.warn(f"the run could not go on: {message[-2000:]}", FaultWarning, stacklevel=2)
         else:
             # Its orchestrator's end, not the end of its answers: the record is
             # written after the control service closes.
@@ -615,11 +658,17 @@ class Run:
         return open(self.folder)
 
     def _stderr(self) -> str:
+        """What the orchestrator and its members wrote to stderr so far."""
         err = getattr(self, "_err", None)
-        if err is None:
+        if err is None or err.closed:
             return ""
         err.seek(0)
         return err.read().decode(errors="replace").strip()
+
+    def _close(self) -> None:
+        err = getattr(self, "_err", None)
+        if err is not None:
+            err.close()
 
     def __enter__(self) -> "Run":
         return self
@@ -635,6 +684,7 @@ class Run:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait()
+        self._close()
 
     def __repr__(self) -> str:
         return f"<Run in {self.folder}{'' if self.running() else ' (ended)'}>"
@@ -643,9 +693,11 @@ class Run:
 def _python_members(members: Optional[Mapping[str, PathLike]]) -> List[str]:
     flags = []
     for member, spec in (members or {}).items():
-        role, _, fid = member.partition("-")
+        role, _, fid = (f"agent-{member}" if isinstance(member, int) else str(member)).partition("-")
         if role != "agent" or not fid.isdigit():
             raise ScenarioError(f"members: {member!r} is not agent-ID (a Python member is an agent whose plant is Python)")
+        if not isinstance(spec, (str, os.PathLike)):
+            raise TypeError(f"members[{member!r}] is a file FILE[:FUNCTION] (a path), not {type(spec).__name__}")
         flags += ["--python-plant", f"{fid}={os.fspath(spec)}"]
     return flags
 
@@ -675,12 +727,15 @@ def run(
     other hosts (docs/hosts.md). ``args``: more ``twinlayer run`` flags.
     The run folder is ``out`` (default ``runs/NAME-…`` as the CLI makes it)."""
     s = _scenario(scenario, steps, seed)
+    python_members = _python_members(members)
+    made = out is None
     if out is None:
         os.makedirs("runs", exist_ok=True)
         out = tempfile.mkdtemp(prefix=f"{s.name}-", dir="runs")
     folder = pathlib.Path(out).absolute()
-    read, write = os.pipe()
-    argv = [sys.executable, "-m", "twinlayer", "--quiet", "run", f"/dev/fd/{read}", "--out", str(folder)]
+    # The scenario through the orchestrator's stdin (its members' is /dev/null):
+    # nothing is written but the run folder.
+    argv = [sys.executable, "-m", "twinlayer", "--quiet", "run", "/dev/stdin", "--out", str(folder)]
     if force:
         argv.append("--force")
     if not figures:
@@ -693,21 +748,28 @@ def run(
         argv += ["--hosts", os.fspath(hosts)]
     if keys is not None:
         argv += ["--keys", os.fspath(keys)]
-    argv += _python_members(members) + [str(a) for a in args]
+    argv += python_members + [str(a) for a in args]
     err = tempfile.TemporaryFile()
     try:
-        process = subprocess.Popen(argv, pass_fds=(read,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
-    finally:
-        os.close(read)
-    # The scenario through a pipe: nothing is written but the run folder.
-    writer = threading.Thread(target=_write_all, args=(write, s.to_toml().encode()), daemon=True)
+        process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
+    except OSError:
+        err.close()
+        _remove_if_empty(folder, made)
+        raise
+    writer = threading.Thread(target=_write_all, args=(process.stdin, s.to_toml().encode()), daemon=True)
     writer.start()
     live = Run(folder, process)
     live._err = err  # type: ignore[attr-defined]
     until = time.monotonic() + ready_timeout
     while True:
-        if process.poll() is not None:
-            raise TwinlayerError(f"twinlayer run exited with {process.returncode} before it answered: {live._stderr()}")
+        code = process.poll()
+        if code in (0, 3):
+            return live  # ended already (a short run): wait() gives its record
+        if code is not None:
+            message = live._stderr()
+            live._close()
+            _remove_if_empty(folder, made)
+            raise TwinlayerError(f"twinlayer run exited with {code} before it answered: {message}")
         try:
             live.status()
             return live
@@ -715,14 +777,24 @@ def run(
             if time.monotonic() > until:
                 process.kill()
                 process.wait()
-                raise TwinlayerError(f"the run in {folder} did not answer within {ready_timeout} s: {live._stderr()}") from None
+                message = live._stderr()
+                live._close()
+                raise TwinlayerError(f"the run in {folder} did not answer within {ready_timeout} s: {message}") from None
             time.sleep(0.01)
 
 
-def _write_all(fd: int, data: bytes) -> None:
+def _remove_if_empty(folder: pathlib.Path, made: bool) -> None:
+    if made:
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
+
+
+def _write_all(pipe: Any, data: bytes) -> None:
     try:
-        with os.fdopen(fd, "wb") as w:
-            w.write(data)
+        with pipe:
+            pipe.write(data)
     except OSError:
         pass
 
