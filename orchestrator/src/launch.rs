@@ -75,18 +75,12 @@ impl Program {
     }
 
     /// The Python package's member whose model comes from `spec`
-    /// (`FILE[:FUNCTION]`): `python3 -m twinlayer ROLE … --python-plant
-    /// SPEC`, with this program's interpreter when it is the package's
-    /// already, else `$TWINLAYER_PYTHON`'s.
-    pub fn python_plant(&self, spec: &str) -> Self {
-        let mut p = if self.prefix.first().is_some_and(|a| a == "-m") {
-            self.clone()
-        } else {
-            let exe = std::env::var_os(PYTHON_ENV).map_or_else(|| PathBuf::from("python3"), PathBuf::from);
-            Self { exe, prefix: vec!["-m".into(), "twinlayer".into()], suffix: Vec::new() }
-        };
-        p.suffix = vec!["--python-plant".into(), spec.into()];
-        p
+    /// (`FILE[:FUNCTION]`): `$TWINLAYER_PYTHON -m twinlayer ROLE …
+    /// --python-plant SPEC` (`python3` by default; `python -m twinlayer`
+    /// sets it to its own interpreter).
+    pub fn python_plant(spec: &str) -> Self {
+        let exe = std::env::var_os(PYTHON_ENV).map_or_else(|| PathBuf::from("python3"), PathBuf::from);
+        Self { exe, prefix: vec!["-m".into(), "twinlayer".into()], suffix: vec!["--python-plant".into(), spec.into()] }
     }
 }
 

@@ -91,10 +91,13 @@ pub fn name_of(py: Python<'_>, func: &Py<PyAny>) -> String {
 }
 
 /// The plant of a `--python-plant FILE[:FUNCTION]` member: the function
-/// `twinlayer._member.load_plant` finds, as an expression over y, u, k.
+/// `twinlayer._member.load_plant` loads from FILE, as an expression over y, u, k.
 pub fn python_plant(spec: &str) -> anyhow::Result<Expr> {
     Python::attach(|py| {
-        let f = py.import("twinlayer._member")?.call_method1("load_plant", (spec,))?.unbind();
+        // The CLI's reading of the spec, which the orchestrator made absolute.
+        let (file, function) = twinlayer::cmd::role::split_spec(spec);
+        let f =
+            py.import("twinlayer._member")?.call_method1("load_plant", (file, function.unwrap_or("plant")))?.unbind();
         let name = format!("python:{spec}");
         Ok(external(name, twinlayer_core::scenario::MODEL_VARS, f, &Raised::printed()))
     })

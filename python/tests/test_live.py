@@ -42,6 +42,10 @@ def test_a_live_run_controlled_from_python_replays_identically(tmp_path):
         assert live.status()["paused"]
         live.step(3)
         live.aa_set(2, "0.05*t")
+        live.aa_clear(2)
+        live.dos_start(steps=6)
+        live.dos_stop()
+        live.aa_set(2, "0.05*t")
         live.dos_start(steps=6)
         live.attack("loss", links=["0->1"], p=0.5, for_=20)
         joined = live.add_follower(5, "abs(y)*u/(1+abs(y)^2) + 0.6*u", twin="abs(y)*u/(1+abs(y)^2) + u",

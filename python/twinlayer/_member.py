@@ -1,17 +1,14 @@
 """What a member process of this package loads: the Python plant of
-``--python-plant FILE[:FUNCTION]`` (the native module calls :func:`load_plant`)."""
+``--python-plant FILE[:FUNCTION]`` (the native module splits the spec as the
+CLI does and calls :func:`load_plant`)."""
 
 import os
 import runpy
 
 
-def load_plant(spec: str):
-    """The function FUNCTION (default ``plant``) of the Python file FILE, checked
-    to be callable; it is called as ``f(y, u, k)`` and returns y(k+1)."""
-    file, function = spec, "plant"
-    head, sep, tail = spec.rpartition(":")
-    if sep and tail.isidentifier():
-        file, function = head, tail
+def load_plant(file: str, function: str = "plant"):
+    """The function ``function`` of the Python file ``file``, checked to be
+    callable; it is called as ``f(y, u, k)`` and returns y(k+1)."""
     if not os.path.isfile(file):
         raise FileNotFoundError(f"{file}: no such file (a Python plant is FILE[:FUNCTION])")
     namespace = runpy.run_path(file, run_name="twinlayer_plant")

@@ -107,22 +107,22 @@ fn load(path: &std::path::Path) -> Result<Scenario, LoadError> {
 
 /// `FILE[:FUNCTION]` as (FILE, FUNCTION): the part after the last `:` is
 /// the function when it is a name (a path may hold `:` too).
-pub(crate) fn split_spec(spec: &str) -> (&str, Option<&str>) {
+pub fn split_spec(spec: &str) -> (&str, Option<&str>) {
     match spec.rsplit_once(':') {
         Some((file, f)) if twinlayer_core::expr::is_name(f) => (file, Some(f)),
         _ => (spec, None),
     }
 }
 
-/// `FILE[:FUNCTION]` with FILE absolute (as given when it cannot be resolved:
-/// loading it then says why).
-fn absolute_spec(spec: &str) -> String {
+/// `FILE[:FUNCTION]` with FILE absolute: a member starts wherever its
+/// orchestrator is, not in this working folder.
+pub(crate) fn absolute_spec(spec: &str) -> std::io::Result<String> {
     let (file, function) = split_spec(spec);
-    let file = std::path::Path::new(file).canonicalize().map_or_else(|_| file.to_owned(), |p| p.display().to_string());
-    match function {
+    let file = std::path::Path::new(file).canonicalize()?.display().to_string();
+    Ok(match function {
         Some(f) => format!("{file}:{f}"),
         None => file,
-    }
+    })
 }
 
 /// Makes this agent's plant the Python function `spec` names, for every
@@ -311,7 +311,8 @@ fn announce(run: &RunInfo, me: Member, args: &RoleArgs) -> anyhow::Result<()> {
             y0: args.y0,
             hears: args.hears.clone(),
             pinned: args.pinned,
-            python_plant: args.python_plant.as_deref().map(absolute_spec),
+            // One that cannot be resolved goes as given: loading it here said why already.
+            python_plant: args.python_plant.as_deref().map(|s| absolute_spec(s).unwrap_or_else(|_| s.to_owned())),
         },
         _ => {
             return Err(crate::Invalid(format!(

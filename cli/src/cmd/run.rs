@@ -1,6 +1,6 @@
 //! `twinlayer run`: the multi-process system, one OS process per role.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -110,8 +110,8 @@ fn parse_python_plant(s: &str) -> Result<(u32, String), BadValue> {
 /// The agents of `--python-plant`, checked against the scenario and the
 /// placement: follower id → `FILE[:FUNCTION]` with FILE made absolute (a
 /// member starts wherever its host daemon or orchestrator is).
-fn python_plants(args: &RunArgs, scenario: &Scenario, placement: &Placement) -> anyhow::Result<HashMap<u32, String>> {
-    let mut plants = HashMap::new();
+fn python_plants(args: &RunArgs, scenario: &Scenario, placement: &Placement) -> anyhow::Result<BTreeMap<u32, String>> {
+    let mut plants = BTreeMap::new();
     for (id, spec) in &args.python_plant {
         if !scenario.followers.iter().any(|f| f.id == *id) {
             return Err(crate::Invalid(format!("--python-plant {id}=…: the scenario has no follower {id}")).into());
@@ -122,14 +122,10 @@ fn python_plants(args: &RunArgs, scenario: &Scenario, placement: &Placement) -> 
             ))
             .into());
         }
-        let (file, function) = crate::cmd::role::split_spec(spec);
-        let file = Path::new(file)
-            .canonicalize()
-            .map_err(|e| crate::Invalid(format!("--python-plant {id}={spec}: cannot read {file}: {e}")))?;
-        let spec = match function {
-            Some(f) => format!("{}:{f}", file.display()),
-            None => file.display().to_string(),
-        };
+        let spec = crate::cmd::role::absolute_spec(spec).map_err(|e| {
+            let file = crate::cmd::role::split_spec(spec).0;
+            crate::Invalid(format!("--python-plant {id}={spec}: cannot read {file}: {e}"))
+        })?;
         if plants.insert(*id, spec).is_some() {
             return Err(crate::Invalid(format!("--python-plant {id}=… is given twice")).into());
         }
@@ -201,7 +197,7 @@ pub struct Placement {
     /// Where this host's processes run on its CPUs.
     pub cpus: Cpus,
     /// Agents whose plant is a Python function (`--python-plant`).
-    pub python_plants: HashMap<u32, String>,
+    pub python_plants: BTreeMap<u32, String>,
 }
 
 impl Placement {
@@ -212,7 +208,7 @@ impl Placement {
         let hosts = hosts.map(read_hosts).transpose()?.unwrap_or_default();
         let security = host_security(&hosts, security)?;
         let placed = twinlayer_orchestrator::host::placement(&hosts, &twinlayer_orchestrator::members(scenario))?;
-        Ok(Self { hosts, placed, security, port: None, cpus: Cpus::Auto, python_plants: HashMap::new() })
+        Ok(Self { hosts, placed, security, port: None, cpus: Cpus::Auto, python_plants: BTreeMap::new() })
     }
 
     /// The host `m` runs on, when it is not the orchestrator's.
@@ -327,10 +323,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         )?;
     }
     if !placement.python_plants.is_empty() {
-        let mut lines: Vec<(u32, String)> = placement.python_plants.iter().map(|(id, p)| (*id, p.clone())).collect();
-        lines.sort();
         let lines: Vec<String> =
-            lines.iter().map(|(id, p)| format!("{id} = {}", toml::Value::from(p.as_str()))).collect();
+            placement.python_plants.iter().map(|(id, p)| format!("{id} = {}", toml::Value::from(p.as_str()))).collect();
         dir.write(
             files::PYTHON_PLANTS,
             format!(
@@ -398,7 +392,7 @@ pub fn as_processes(
     info!("processes: {}", plans[0].why);
     let mut sup = ProcessSupervisor::new(run_id, scenario_path, members)?
         .on_cpus(plans)
-        .with_python_plants(placement.python_plants.clone());
+        .with_python_plants(placement.python_plants.clone().into_iter().collect());
     if transport == Transport::Zenoh {
         sup = if placement.hosts.is_empty() {
             sup.over_zenoh()?

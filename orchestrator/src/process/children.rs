@@ -19,7 +19,7 @@ use twinlayer_wire::msg::{Member, Role};
 
 use super::ProcessSupervisor;
 use crate::EngineError;
-use crate::launch::Flags;
+use crate::launch::{Flags, Program};
 use crate::supervisor::{Exited, KillError, Start};
 
 /// A member's OS process: a child, or a process a person started by hand
@@ -219,7 +219,7 @@ impl ProcessSupervisor {
     /// Spawns `member`'s process and places it on its CPU.
     fn spawn(&self, member: Member, how: Start) -> Result<Child, EngineError> {
         let program = match self.python_plants.get(&member.id) {
-            Some(spec) if member.role == Role::Agent => self.exe.python_plant(spec),
+            Some(spec) if member.role == Role::Agent => Program::python_plant(spec),
             _ => self.exe.clone(),
         };
         let mut cmd = Flags::new(self.bus.run_id(), &self.scenarios[&how.epoch], member, how, self.via())
