@@ -77,7 +77,7 @@ pub fn run<S: Supervisor>(
         peers,
         sup,
         mb: &mut mb,
-        live: Live::new(control, info, opts.rate, opts.chaos, scenario.seed),
+        live: Live::new(control, info, opts, scenario.seed),
         sizing,
         initial_followers: scenario.len(),
         joined: 0,

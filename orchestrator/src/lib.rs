@@ -88,6 +88,9 @@ pub struct RunOptions {
     pub on_fault: FaultPolicy,
     /// Kill a member drawn from a seed every so many steps.
     pub chaos: Option<ChaosSpec>,
+    /// Start with the clock paused before step 1 (members up, nothing
+    /// computed) until a control request resumes or steps it.
+    pub paused: bool,
     /// Where the record streams while the run goes (the run folder's files);
     /// one that cannot be written ends the run at once.
     pub journal: Option<twinlayer_core::sim::JournalHandle>,
@@ -102,6 +105,7 @@ impl Default for RunOptions {
             window: 1,
             on_fault: FaultPolicy::Respawn,
             chaos: None,
+            paused: false,
             journal: None,
         }
     }

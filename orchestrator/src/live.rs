@@ -25,7 +25,7 @@ use twinlayer_wire::protocol::Ring;
 
 use crate::clock::{DETECTION_POLL, Drive, Flow, encode_member_state};
 use crate::supervisor::{JoinerError, PlaceError, Start, Supervisor};
-use crate::{ChaosSpec, ControlPort, Ending, EngineError, FaultPolicy, FaultTimes};
+use crate::{ControlPort, Ending, EngineError, FaultPolicy, FaultTimes};
 
 /// A change accepted, waiting for its step. It is applied again when its
 /// step comes, to the scenario then in force (a follower may have been
@@ -71,20 +71,24 @@ impl Live {
     pub(crate) fn new(
         control: Option<Box<dyn ControlPort>>,
         info: RunInfo,
-        rate: Option<f64>,
-        chaos: Option<ChaosSpec>,
+        opts: &crate::RunOptions,
         seed: u64,
     ) -> Self {
+        // Paused from the start only where a request can resume it.
+        let paused = opts.paused && control.is_some();
+        if paused {
+            info!("paused before step 1 (`--paused`): `ctl resume` or `ctl step N` to go on");
+        }
         Self {
             control,
             info,
-            paused: false,
+            paused,
             pause_at: None,
-            rate,
+            rate: opts.rate,
             pace: (Instant::now(), 1),
             pending: Vec::new(),
             meter: (Instant::now(), 0, 0.0),
-            chaos: chaos.map(|c| (c.every, Rng::new(c.seed.unwrap_or(seed), stream::CHAOS))),
+            chaos: opts.chaos.map(|c| (c.every, Rng::new(c.seed.unwrap_or(seed), stream::CHAOS))),
             killed_at: HashMap::new(),
             times: FaultTimes::default(),
             partial: HashMap::new(),

@@ -12,9 +12,10 @@ import twinlayer as tl
 plant = pathlib.Path("plant2.py")
 plant.write_text("def plant(y, u, k):\n    return abs(y)*u/(1+abs(y)**3) + 0.9*u\n")
 
-with tl.run("paper", steps=400, rate=400, out="live-run", force=True, members={"agent-2": plant}) as live:
+# paused=True: every process is up, and nothing moves until resume() — so the
+# attacks below act at known steps, the same ones on every machine.
+with tl.run("paper", steps=400, rate=400, paused=True, out="live-run", force=True, members={"agent-2": plant}) as live:
     print("step", live.status()["step"], "of", live.status()["steps"])
-    live.pause()
     print(live.kill("agent-2"))           # SIGKILL: restarted from its last state
     print(live.dos_start(steps=8))        # DoS on every twin-layer link for 8 steps
     print(live.aa_set(3, "0.02*t"))       # a ramp on follower 3's actuator

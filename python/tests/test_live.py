@@ -37,10 +37,9 @@ def member(status, name):
 def test_a_live_run_controlled_from_python_replays_identically(tmp_path):
     """Guards run(): pause, step, attacks and resume from Python take effect
     and are recorded, and `twinlayer replay` of the folder gives the same bits."""
-    with tl.run("paper", steps=400, rate=200, out=tmp_path / "live") as live:
-        live.pause()
-        assert live.status()["paused"]
-        live.step(3)
+    with tl.run("paper", steps=400, rate=200, paused=True, out=tmp_path / "live") as live:
+        assert live.status()["paused"] and live.status()["step"] == 0  # nothing recorded yet
+        live.step(3)  # k stays in 1..4, before any scheduled DoS: no request below depends on timing
         live.aa_set(2, "0.05*t")
         live.aa_clear(2)
         live.dos_start(steps=6)

@@ -711,6 +711,7 @@ def run(
     force: bool = False,
     window: Optional[int] = None,
     rate: Optional[float] = None,
+    paused: bool = False,
     hosts: Optional[PathLike] = None,
     keys: Optional[PathLike] = None,
     members: Optional[Mapping[str, PathLike]] = None,
@@ -723,7 +724,9 @@ def run(
 
     ``members={"agent-2": "plant.py"}`` (or ``"plant.py:valve"``) runs that
     agent as a process of this package with the Python plant ``plant(y, u, k)``
-    (restarted after a kill like any member). ``hosts``/``keys``: members on
+    (restarted after a kill like any member). ``paused=True``: the clock waits
+    before step 1 until :meth:`Run.resume` or :meth:`Run.step`, so attacks and
+    kills set up first act at known steps. ``hosts``/``keys``: members on
     other hosts (docs/hosts.md). ``args``: more ``twinlayer run`` flags.
     The run folder is ``out`` (default ``runs/NAME-…`` as the CLI makes it)."""
     s = _scenario(scenario, steps, seed)
@@ -744,6 +747,8 @@ def run(
         argv += ["--window", str(window)]
     if rate is not None:
         argv += ["--rate", str(rate)]
+    if paused:
+        argv.append("--paused")
     if hosts is not None:
         argv += ["--hosts", os.fspath(hosts)]
     if keys is not None:

@@ -348,6 +348,7 @@ fn run_rate(
         window,
         on_fault: FaultPolicy::Stop,
         chaos: None,
+        paused: false,
         journal: None,
     };
     let id = format!("bench-w{window}@{}", dir.display());

@@ -35,6 +35,11 @@ pub struct RunArgs {
     /// Steps per second of wall time, so a person can watch (default: as fast as possible).
     #[arg(long, value_name = "HZ", value_parser = parse_rate)]
     pub rate: Option<f64>,
+    /// Start paused before step 1, with every member up: set up attacks,
+    /// kills or joins with `twinlayer ctl` first, then `ctl resume` or
+    /// `ctl step N`.
+    #[arg(long)]
+    pub paused: bool,
     /// Windowed grants: the clock lets members run up to W steps ahead of the
     /// record, driven by their data (1: strict lockstep). Results are the same
     /// for every W.
@@ -231,6 +236,7 @@ impl Default for RunArgs {
         Self {
             sim: SimArgs::default(),
             rate: None,
+            paused: false,
             step_deadline: 2000,
             window: 1,
             on_fault: OnFault::Respawn,
@@ -311,6 +317,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         window: args.window,
         on_fault: args.on_fault.into(),
         chaos: args.chaos,
+        paused: args.paused,
         journal: Some(dir.journal()),
     };
     let progress = !crate::logging::is_quiet() && std::io::IsTerminal::is_terminal(&std::io::stderr());
