@@ -163,7 +163,9 @@ impl Gateways {
 
 impl Drop for Gateways {
     fn drop(&mut self) {
-        for (bus, services, gateway) in &mut self.hosts {
+        // The client host's first: a Zenoh router closed while a client is
+        // still connected waits out its close timeout (10 s) for that face.
+        for (bus, services, gateway) in self.hosts.iter_mut().rev() {
             *gateway = None;
             *services = None;
             let _ = bus;

@@ -202,23 +202,32 @@ fn a_full_disk_leaves_whole_lines_only() {
 /// not reached): it leaves nothing in its `--out` — a folder it made is
 /// removed, an empty one given stays empty — so the same command run again
 /// is refused for the same reason, not because the folder is not empty.
+/// The host is a closed TCP port (a QUIC host that does not answer:
+/// runtime.rs and security.rs); each run waits out the connect timeout, so
+/// the two folders are tried at once.
 #[test]
 fn a_run_refused_before_it_starts_leaves_the_folder_as_it_was() {
     let _g = serial();
     let w = Work::new();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     w.write(
         "hosts.toml",
-        &format!("[[host]]\nname = \"edge\"\nendpoint = \"quic/127.0.0.1:{port}\"\nmembers = [\"agent-*\"]\n"),
+        &format!("[[host]]\nname = \"edge\"\nendpoint = \"tcp/127.0.0.1:{port}\"\nmembers = [\"agent-*\"]\n"),
     );
-    w.keys("main", &["127.0.0.1"]);
     std::fs::create_dir(w.path("given")).unwrap();
-    for out in ["made", "made", "given", "given"] {
-        let args = ["-q", "run", "paper", "--steps", "20", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", out];
-        let o = w.run(&args);
-        assert_eq!(o.status.code(), Some(1), "{out}: {}", stderr(&o));
-        assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
-    }
+    std::thread::scope(|s| {
+        for out in ["made", "given"] {
+            let w = &w;
+            s.spawn(move || {
+                for _ in 0..2 {
+                    let args = ["-q", "run", "paper", "--steps", "20", "--hosts", "hosts.toml", "--insecure", "--out", out];
+                    let o = w.run(&args);
+                    assert_eq!(o.status.code(), Some(1), "{out}: {}", stderr(&o));
+                    assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
+                }
+            });
+        }
+    });
     assert!(!w.path("made").exists(), "the folder made for a refused run is left");
     assert_eq!(names(&w.path("given")), Vec::<String>::new());
 }

@@ -58,7 +58,7 @@ fn count(events: &[serde_json::Value], kind: &str) -> usize {
 /// change; then checks the record and that `replay` reproduces it exactly.
 fn live_session(extra: &[&str]) {
     let w = Work::new();
-    let mut args = vec!["run", "paper", "--rate", "250", "--out", "r"];
+    let mut args = vec!["run", "--no-figures", "paper", "--rate", "250", "--out", "r"];
     args.extend_from_slice(extra);
     let run = start(&w, &args, &[]);
     // Past the scenario's own DoS (the last ends at k = 208), so that the
@@ -98,7 +98,7 @@ fn live_session(extra: &[&str]) {
     assert_eq!(summary["complete"], true);
 
     // The changes changed the trajectory; the replay reproduces it exactly.
-    assert!(w.run(&["sim", "paper", "--out", "plain", "-q"]).status.success());
+    assert!(w.run(&["sim", "--no-figures", "paper", "--out", "plain", "-q"]).status.success());
     let traj = read(&w.path("r/trajectory.csv"));
     assert_ne!(traj, read(&w.path("plain/trajectory.csv")), "the live changes had no effect");
     assert_replays(&w, "r", &traj);
@@ -149,9 +149,9 @@ fn alarms_up_at(events: &[serde_json::Value], k: u64) -> Vec<String> {
 fn status_lists_the_alarms_up() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["sim", "paper-replay", "--no-figures", "--out", "plain", "-q"]).status.success());
+    assert!(w.run(&["sim", "--no-figures", "paper-replay", "--out", "plain", "-q"]).status.success());
     let sim = events(&w, "plain");
-    let run = start(&w, &["run", "paper-replay", "--rate", "50", "--no-figures", "--out", "r"], &[]);
+    let run = start(&w, &["run", "--no-figures", "paper-replay", "--rate", "50", "--out", "r"], &[]);
     wait_for_step(&w, "r", 300);
     ctl(&w, "r", &["pause"]);
     let json_status = || -> serde_json::Value { serde_json::from_str(&ctl(&w, "r", &["status", "--json"])).unwrap() };
@@ -194,7 +194,7 @@ fn bad_commands_are_refused_and_change_nothing() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("no twinlayer run is running"), "{}", stderr(&o));
 
-    let run = start(&w, &["run", "paper", "--rate", "200", "--out", "r"], &[]);
+    let run = start(&w, &["run", "--no-figures", "paper", "--rate", "200", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     {
@@ -235,7 +235,7 @@ fn bad_commands_are_refused_and_change_nothing() {
     let ev = events(&w, "r");
     assert_eq!(count(&ev, "changed"), 0, "a refused command changed the model: {ev:?}");
     // The steps run are the sim's, row for row.
-    assert!(w.run(&["sim", "paper", "--out", "plain", "-q"]).status.success());
+    assert!(w.run(&["sim", "--no-figures", "paper", "--out", "plain", "-q"]).status.success());
     let rows = read(&w.path("r/trajectory.csv"));
     assert!(read(&w.path("plain/trajectory.csv")).starts_with(&rows));
     assert_eq!(rows.lines().count() as u64, 1 + 4 * (last + 1));
@@ -253,9 +253,9 @@ fn bad_commands_are_refused_and_change_nothing() {
 fn chaos_keeps_every_step_and_every_bit() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["sim", "paper", "--steps", "5050", "--out", "plain", "-q"]).status.success());
+    assert!(w.run(&["sim", "--no-figures", "paper", "--steps", "5050", "--out", "plain", "-q"]).status.success());
     for (out, extra) in [("c100", &["--chaos", "100"][..]), ("c37", &["--chaos", "37:5", "--window", "8"][..])] {
-        let mut args = vec!["run", "paper", "--steps", "5050", "--out", out];
+        let mut args = vec!["run", "--no-figures", "paper", "--steps", "5050", "--out", out];
         args.extend_from_slice(extra);
         let o = w.run(&args);
         assert!(o.status.success(), "{out}: {}", stderr(&o));
@@ -284,9 +284,9 @@ fn chaos_keeps_every_step_and_every_bit() {
 fn chaos_with_a_law_per_follower_keeps_every_bit() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["sim", "paper-laws", "--out", "sim", "-q"]).status.success());
+    assert!(w.run(&["sim", "--no-figures", "paper-laws", "--out", "sim", "-q"]).status.success());
     for (out, extra) in [("c7", &["--chaos", "7:5"][..]), ("c9", &["--chaos", "9:2", "--window", "8"][..])] {
-        let mut args = vec!["run", "paper-laws", "--out", out, "-q"];
+        let mut args = vec!["run", "--no-figures", "paper-laws", "--out", out, "-q"];
         args.extend_from_slice(extra);
         let o = w.run(&args);
         assert!(o.status.success(), "{out}: {}", stderr(&o));
@@ -320,9 +320,9 @@ fn chaos_kills_of_the_adversary_mid_attack_keep_every_bit() {
     ];
     for (name, attacked, chaos, extra) in cases {
         let sim = format!("{name}-sim");
-        assert!(w.run(&["sim", name, "--out", &sim, "-q"]).status.success());
+        assert!(w.run(&["sim", "--no-figures", name, "--out", &sim, "-q"]).status.success());
         let out = format!("{name}-chaos");
-        let mut args = vec!["run", name, "--out", &out, "--chaos", chaos, "-q"];
+        let mut args = vec!["run", "--no-figures", name, "--out", &out, "--chaos", chaos, "-q"];
         args.extend_from_slice(extra);
         let o = w.run(&args);
         assert!(o.status.success(), "{name}: {}", stderr(&o));
@@ -364,7 +364,7 @@ fn replay_refuses_what_is_not_a_run() {
     let o = w.run(&["replay", "empty"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("is not a run folder"), "{}", stderr(&o));
-    assert!(w.run(&["sim", "paper", "--steps", "20", "--out", "s", "-q"]).status.success());
+    assert!(w.run(&["sim", "--no-figures", "paper", "--steps", "20", "--out", "s", "-q"]).status.success());
     let o = w.run(&["replay", "s", "--out", "s", "--force"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("never over the original"), "{}", stderr(&o));
@@ -399,7 +399,7 @@ fn a_follower_joins_a_running_system() {
     let _g = serial();
     for extra in [&[][..], &["--window", "8"][..]] {
         let w = Work::new();
-        let mut args = vec!["run", "paper", "--rate", "300", "--out", "r"];
+        let mut args = vec!["run", "--no-figures", "paper", "--rate", "300", "--out", "r"];
         args.extend_from_slice(extra);
         let run = start(&w, &args, &[]);
         wait_until_stepping(&w, "r");
@@ -435,7 +435,7 @@ fn a_follower_joins_a_running_system() {
 fn drop_policy_shrinks_the_topology() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["run", "paper", "--rate", "300", "--on-fault", "drop", "--out", "r"], &[]);
+    let run = start(&w, &["run", "--no-figures", "paper", "--rate", "300", "--on-fault", "drop", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     ctl(&w, "r", &["kill", "agent", "1"]);
     assert!(eventually(Duration::from_secs(5), || !ctl(&w, "r", &["status"]).contains("twin-1 ")));
@@ -472,7 +472,7 @@ fn drop_policy_shrinks_the_topology() {
 fn processes_started_by_hand_join() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["run", "paper", "--rate", "300", "--out", "r"], &[]);
+    let run = start(&w, &["run", "--no-figures", "paper", "--rate", "300", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let o = w.run(&["twin", "--run", "r", "--join", "--id", "2", "--model", "u", "--hears", "1"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
@@ -524,7 +524,7 @@ fn processes_started_by_hand_join() {
 fn a_change_waiting_while_a_follower_is_dropped() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["run", "paper", "--rate", "100", "--window", "16", "--on-fault", "drop", "--out", "r"], &[]);
+    let run = start(&w, &["run", "--no-figures", "paper", "--rate", "100", "--window", "16", "--on-fault", "drop", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     ctl(&w, "r", &["dos", "start", "--links", "0->1", "--for", "5"]);
     ctl(&w, "r", &["kill", "agent", "3"]);
@@ -554,7 +554,7 @@ fn a_change_waiting_while_a_follower_is_dropped() {
 fn hand_started_members_outlive_no_killed_orchestrator() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "r"], &[]);
+    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "200", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     let by_hand = |role: &str, args: &[&str]| {
@@ -573,7 +573,7 @@ fn hand_started_members_outlive_no_killed_orchestrator() {
         }),
         "a hand-started member outlived the orchestrator"
     );
-    let o = w.run(&["-q", "run", "paper", "--steps", "5", "--out", "next"]);
+    let o = w.run(&["-q", "run", "--no-figures", "paper", "--steps", "5", "--out", "next"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(bus(&w, &id).shm_files().is_empty(), "the next start removed the killed run's shared memory");
     assert_clean(&w, &id);
@@ -588,7 +588,7 @@ fn hand_started_members_outlive_no_killed_orchestrator() {
 fn a_run_of_the_user_beside_the_suite_is_not_seen() {
     let _g = serial();
     let (user, w) = (Work::new(), Work::new());
-    let mut theirs = user.command(&["-q", "run", "paper", "--rate", "20", "--steps", "100000", "--out", "theirs"]);
+    let mut theirs = user.command(&["-q", "run", "--no-figures", "paper", "--rate", "20", "--steps", "100000", "--out", "theirs"]);
     theirs.env_remove(twinlayer_ipc::registry::ROOT_ENV);
     let mut theirs = theirs.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let as_user = |args: &[&str]| {
@@ -603,7 +603,7 @@ fn a_run_of_the_user_beside_the_suite_is_not_seen() {
     let o = w.run(&["ctl", "status"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("no twinlayer run is running"), "{}", stderr(&o));
-    let run = start(&w, &["run", "paper", "--rate", "2000", "--out", "r"], &[]);
+    let run = start(&w, &["run", "--no-figures", "paper", "--rate", "2000", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     assert!(!stdout(&as_user(&["ctl", "ls"])).contains(&w.path("r").display().to_string()));
     assert!(ctl(&w, "r", &["stop"]).contains("the run ends here"));
@@ -628,7 +628,7 @@ fn a_run_of_the_user_beside_the_suite_is_not_seen() {
 fn live_commands_that_would_crash_are_refused() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["-q", "run", "paper", "--rate", "300", "--steps", "600", "--out", "r"], &[]);
+    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--rate", "300", "--steps", "600", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let far = ["add", "follower", "--id", "7", "--plant", "u", "--twin", "u", "--pinned", "--y0", "2e6"];
     assert!(ctl_fails(&w, "r", &far, 2).contains("follower 7 cannot start"));
@@ -653,7 +653,7 @@ fn live_commands_that_would_crash_are_refused() {
     let o = run.wait();
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(count(&events(&w, "r"), "changed"), 0);
-    assert!(w.run(&["-q", "sim", "paper", "--steps", "600", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--steps", "600", "--out", "sim"]).status.success());
     assert!(read(&w.path("r/trajectory.csv")) == read(&w.path("sim/trajectory.csv")));
 }
 
@@ -663,7 +663,7 @@ fn live_commands_that_would_crash_are_refused() {
 fn thirty_ctl_calls_at_once_are_all_answered() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["-q", "run", "paper", "--rate", "200", "--steps", "100000", "--out", "r"], &[]);
+    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--rate", "200", "--steps", "100000", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let piped = |mut c: std::process::Command| {
         c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap()

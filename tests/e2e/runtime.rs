@@ -58,11 +58,11 @@ fn run_equals_sim_for_every_shipped_scenario() {
     ];
     for (i, (name, extra)) in cases.iter().enumerate() {
         let (run, sim) = (format!("run{i}"), format!("sim{i}"));
-        let mut args = vec!["-q", "run", name, "--out", &run];
+        let mut args = vec!["-q", "run", "--no-figures", name, "--out", &run];
         args.extend_from_slice(extra);
         let o = w.run(&args);
         assert!(o.status.success(), "{name} {extra:?}: {}", stderr(&o));
-        let mut args = vec!["-q", "sim", name, "--out", &sim];
+        let mut args = vec!["-q", "sim", "--no-figures", name, "--out", &sim];
         // `sim` has no window: the same scenario overrides only.
         let mut rest = extra.iter();
         while let Some(&a) = rest.next() {
@@ -106,7 +106,7 @@ fn interrupt_stops_cleanly() {
     let _g = serial();
     for (sig, out) in [("-INT", "int"), ("-TERM", "term")] {
         let w = Work::new();
-        let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "500", "--out", out], &[]);
+        let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "500", "--out", out], &[]);
         wait_until_stepping(&w, out);
         let id = run_id(&w, out);
         assert!(Command::new("kill").arg(sig).arg(run.pid().to_string()).status().unwrap().success());
@@ -137,7 +137,7 @@ fn signal(signal: &str, pid: u32) -> bool {
 fn a_hung_member_misses_the_deadline() {
     let _g = serial();
     let w = Work::new();
-    let args = ["run", "paper", "--rate", "100", "--step-deadline", "300", "--on-fault", "stop", "--out", "r"];
+    let args = ["run", "--no-figures", "paper", "--rate", "100", "--step-deadline", "300", "--on-fault", "stop", "--out", "r"];
     let run = start(&w, &args, &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
@@ -161,7 +161,7 @@ fn a_hung_member_misses_the_deadline() {
 fn a_dead_member_is_reported() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["run", "paper", "--rate", "200", "--on-fault", "stop", "--out", "r"], &[]);
+    let run = start(&w, &["run", "--no-figures", "paper", "--rate", "200", "--on-fault", "stop", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     let (pid, _) = member_of(&w, "r", "twin-3").expect("twin-3 runs");
@@ -181,14 +181,14 @@ fn a_dead_member_is_reported() {
 fn two_runs_at_once_never_see_each_other() {
     let _g = serial();
     let w = Work::new();
-    let a = start(&w, &["-q", "run", "paper", "--out", "a", "--rate", "2000"], &[]);
-    let b = start(&w, &["-q", "run", "paper-random-dos", "--out", "b"], &[]);
+    let a = start(&w, &["-q", "run", "--no-figures", "paper", "--out", "a", "--rate", "2000"], &[]);
+    let b = start(&w, &["-q", "run", "--no-figures", "paper-random-dos", "--out", "b"], &[]);
     let (oa, ob) = (a.wait(), b.wait());
     assert!(oa.status.success(), "{}", stderr(&oa));
     assert!(ob.status.success(), "{}", stderr(&ob));
     for (run, name) in [("a", "paper"), ("b", "paper-random-dos")] {
         let sim = format!("sim-{run}");
-        assert!(w.run(&["-q", "sim", name, "--out", &sim]).status.success());
+        assert!(w.run(&["-q", "sim", "--no-figures", name, "--out", &sim]).status.success());
         assert_eq!(
             read(&w.path(&format!("{run}/trajectory.csv"))),
             read(&w.path(&format!("{sim}/trajectory.csv"))),
@@ -204,7 +204,7 @@ fn two_runs_at_once_never_see_each_other() {
 fn a_killed_orchestrator_leaves_nothing_for_long() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["-q", "run", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"], &[]);
+    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"], &[]);
     wait_until_stepping(&w, "killed");
     let id = run_id(&w, "killed");
     let bus = bus(&w, &id);
@@ -215,7 +215,7 @@ fn a_killed_orchestrator_leaves_nothing_for_long() {
         eventually(Duration::from_secs(3), || processes_with(&id).is_empty()),
         "children outlived the orchestrator"
     );
-    let o = w.run(&["-q", "run", "paper", "--steps", "5", "--out", "next"]);
+    let o = w.run(&["-q", "run", "--no-figures", "paper", "--steps", "5", "--out", "next"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(bus.shm_files(), Vec::<PathBuf>::new(), "the next start removed the killed run's shared memory");
     assert!(!bus.root().exists());
@@ -232,10 +232,10 @@ fn a_killed_orchestrator_leaves_nothing_for_long() {
 fn a_killed_orchestrator_leaves_a_record_that_plots_and_replays() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--out", "sim"]).status.success());
     let sim = read(&w.path("sim/trajectory.csv"));
     for (out, at, window) in [("k1", 3, "1"), ("k2", 400, "1"), ("k3", 700, "8")] {
-        let args = ["-q", "run", "paper", "--rate", "500", "--window", window, "--out", out];
+        let args = ["-q", "run", "--no-figures", "paper", "--rate", "500", "--window", window, "--out", out];
         let run = start(&w, &args, &[]);
         wait_for_step(&w, out, at);
         let id = run_id(&w, out);
@@ -279,7 +279,7 @@ fn a_killed_orchestrator_leaves_a_record_that_plots_and_replays() {
 fn respawn_keeps_the_trajectory() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--out", "sim"]).status.success());
     let want = read(&w.path("sim/trajectory.csv"));
     let faults: &[(&str, &str, &[&str])] = &[
         ("KILL", "leader", &[]),
@@ -290,7 +290,7 @@ fn respawn_keeps_the_trajectory() {
     ];
     for (i, (sig, member, extra)) in faults.iter().enumerate() {
         let out = format!("r{i}");
-        let mut args = vec!["-q", "run", "paper", "--rate", "500", "--out", &out];
+        let mut args = vec!["-q", "run", "--no-figures", "paper", "--rate", "500", "--out", &out];
         args.extend_from_slice(extra);
         let run = start(&w, &args, &[]);
         wait_until_stepping(&w, &out);
@@ -328,8 +328,8 @@ fn ctl_ok(w: &Work, run: &str, args: &[&str]) -> bool {
 fn random_kill_9_keeps_the_trajectory() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--steps", "2000", "--out", "sim"]).status.success());
-    let run = start(&w, &["-q", "run", "paper", "--steps", "2000", "--rate", "1000", "--out", "r"], &[]);
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--steps", "2000", "--out", "sim"]).status.success());
+    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "2000", "--rate", "1000", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
@@ -373,8 +373,8 @@ fn kill_all_rounds_keep_the_trajectory() {
     let w = Work::new();
     // 8 s at 500 steps/s: the three rounds end long before the run, even
     // on a loaded machine (each round's `ctl status` is a process).
-    assert!(w.run(&["-q", "sim", "paper", "--steps", "4000", "--out", "sim"]).status.success());
-    let run = start(&w, &["-q", "run", "paper", "--steps", "4000", "--rate", "500", "--out", "r"], &[]);
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--steps", "4000", "--out", "sim"]).status.success());
+    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "4000", "--rate", "500", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     let mut killed = 0;
@@ -407,10 +407,10 @@ fn kill_all_rounds_keep_the_trajectory() {
 fn processes_over_zenoh_equal_sim_under_chaos() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--out", "sim"]).status.success());
     let want = read(&w.path("sim/trajectory.csv"));
     for (out, extra) in [("z1", &[][..]), ("z8", &["--window", "8", "--chaos", "77"][..])] {
-        let mut args = vec!["-q", "run", "paper", "--transport", "zenoh", "--out", out];
+        let mut args = vec!["-q", "run", "--no-figures", "paper", "--transport", "zenoh", "--out", out];
         args.extend_from_slice(extra);
         let o = w.run(&args);
         assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
@@ -446,7 +446,7 @@ pub(crate) fn daemon(w: &Work, name: &str, extra: &[&str]) -> Daemon {
 fn members_on_another_host_keep_the_trajectory() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--out", "sim"]).status.success());
     let want = read(&w.path("sim/trajectory.csv"));
     let mut edge = daemon(&w, "edge", &[]);
     let hosts =
@@ -477,7 +477,7 @@ fn members_on_another_host_keep_the_trajectory() {
 
     let run = start(
         &w,
-        &["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "300", "--out", "lost"],
+        &["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "300", "--out", "lost"],
         &[],
     );
     wait_for_step(&w, "lost", 20);
@@ -492,7 +492,7 @@ fn members_on_another_host_keep_the_trajectory() {
     assert_clean(&w, &run_id(&w, "lost"));
 
     // Nobody listens there any more.
-    let o = w.run(&["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", "nohost"]);
+    let o = w.run(&["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", "nohost"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
     // The killed daemon's shared memory goes when a daemon starts there again.
@@ -573,7 +573,7 @@ fn a_lost_hosts_followers_leave_under_drop() {
 fn one_daemon_serves_two_runs_at_once() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--out", "sim"]).status.success());
     let want = read(&w.path("sim/trajectory.csv"));
     let mut edge = daemon(&w, "edge", &[]);
     w.write(
@@ -582,7 +582,7 @@ fn one_daemon_serves_two_runs_at_once() {
     );
     let first = start(
         &w,
-        &["-q", "run", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "500", "--out", "one"],
+        &["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "500", "--out", "one"],
         &[],
     );
     wait_for_step(&w, "one", 10);
@@ -801,7 +801,7 @@ fn allowed_cpus() -> Vec<usize> {
 fn every_placement_keeps_the_trajectory() {
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper", "--steps", "2000", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--steps", "2000", "--out", "sim"]).status.success());
     let want = read(&w.path("sim/trajectory.csv"));
     let cpus = allowed_cpus();
     let (one, all) = (cpus[cpus.len() - 1].to_string(), format!("{}-{}", cpus[0], cpus[cpus.len() - 1]));
@@ -815,7 +815,7 @@ fn every_placement_keeps_the_trajectory() {
     ];
     for (i, extra) in cases.iter().enumerate() {
         let out = format!("r{i}");
-        let mut args = vec!["-q", "run", "paper", "--steps", "2000", "--out", &out];
+        let mut args = vec!["-q", "run", "--no-figures", "paper", "--steps", "2000", "--out", &out];
         args.extend_from_slice(extra);
         let o = w.run(&args);
         assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
@@ -831,7 +831,7 @@ fn every_placement_keeps_the_trajectory() {
         assert_clean(&w, &run_id(&w, &out));
     }
     // Where the members are: every one on the CPU asked for.
-    let run = start(&w, &["-q", "run", "paper", "--rate", "200", "--cpus", &one, "--out", "live"], &[]);
+    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--rate", "200", "--cpus", &one, "--out", "live"], &[]);
     wait_until_stepping(&w, "live");
     for member in ["leader", "attacker", "twin-1", "agent-4"] {
         let (pid, _) = member_of(&w, "live", member).expect("the member runs");
@@ -844,7 +844,7 @@ fn every_placement_keeps_the_trajectory() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_clean(&w, &run_id(&w, "live"));
     // A CPU this process may not run on: refused, nothing made.
-    let o = w.run(&["-q", "run", "paper", "--cpus", "1000", "--out", "refused"]);
+    let o = w.run(&["-q", "run", "--no-figures", "paper", "--cpus", "1000", "--out", "refused"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("CPU 1000 is not one this process may run on"), "{}", stderr(&o));
     assert!(!w.path("refused").exists());
@@ -861,7 +861,7 @@ fn received_by(
 ) -> std::collections::BTreeMap<u64, Vec<f64>> {
     use twinlayer_wire::msg::Header;
     let out = format!("{name}-run-{member}");
-    let run = start(w, &["-q", "run", name, "--rate", "300", "--out", &out], &[]);
+    let run = start(w, &["-q", "run", "--no-figures", name, "--rate", "300", "--out", &out], &[]);
     wait_until_stepping(w, &out);
     let bus = bus(w, &run_id(w, &out));
     let node = bus.named_node("spy").unwrap();
@@ -880,6 +880,8 @@ fn received_by(
         }
     }
     drop(spy);
+    // What was to be seen is seen: the rest of the run would show nothing more.
+    let _ = w.run(&["ctl", "--run", &out, "stop"]);
     let o = run.wait();
     assert!(o.status.success(), "{name}: {}", stderr(&o));
     seen
@@ -904,7 +906,7 @@ fn the_adversary_process_passes_the_attacked_readings() {
     use twinlayer_wire::payload::{Payload, Readings};
     let _g = serial();
     let w = Work::new();
-    assert!(w.run(&["-q", "sim", "paper-sensor", "--out", "sim"]).status.success());
+    assert!(w.run(&["-q", "sim", "--no-figures", "paper-sensor", "--out", "sim"]).status.success());
     let y3: std::collections::BTreeMap<u64, f64> = read(&w.path("sim/trajectory.csv"))
         .lines()
         .skip(1)
@@ -952,7 +954,7 @@ fn the_adversary_process_publishes_the_attacked_values() {
     ];
     for (name, last, want) in cases {
         let sim = format!("{name}-sim");
-        assert!(w.run(&["-q", "sim", name, "--out", &sim]).status.success());
+        assert!(w.run(&["-q", "sim", "--no-figures", name, "--out", &sim]).status.success());
         // y₀(k) and ỹ₄(k) by step, as the leader and twin 4 sent them.
         let rows: Vec<Vec<String>> = read(&w.path(&format!("{sim}/trajectory.csv")))
             .lines()

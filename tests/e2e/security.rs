@@ -145,11 +145,22 @@ fn a_client_without_the_authoritys_certificate_is_refused() {
     let other = Work::new();
     let intruder = other.keys("intruder", &["127.0.0.1"]);
     let friend = w.keys("friend", &["127.0.0.1"]);
+    // The six refused knocks at once: each waits out its client's timeout.
+    let refused = [
+        ("plain TCP", Knock::Cleartext),
+        ("a client without a certificate", Knock::NoCertificate { ca: &ca }),
+        ("a certificate of another authority", Knock::Certificate { ca: &ca, keys: &intruder }),
+    ];
+    std::thread::scope(|s| {
+        let knocks: Vec<_> = [&edge.endpoint, &router]
+            .into_iter()
+            .flat_map(|door| refused.iter().map(move |(what, knock)| (door, *what, s.spawn(move || admitted(door, knock)))))
+            .collect();
+        for (door, what, knock) in knocks {
+            assert!(!knock.join().unwrap(), "{door} admitted {what}");
+        }
+    });
     for door in [&edge.endpoint, &router] {
-        assert!(!admitted(door, &Knock::Cleartext), "{door} admitted plain TCP");
-        assert!(!admitted(door, &Knock::NoCertificate { ca: &ca }), "{door} admitted a client without a certificate");
-        let wrong = Knock::Certificate { ca: &ca, keys: &intruder };
-        assert!(!admitted(door, &wrong), "{door} admitted a certificate of another authority");
         assert!(admitted(door, &Knock::Certificate { ca: &ca, keys: &friend }), "{door} refused the deployment's own");
     }
     assert!(w.run(&["ctl", "--run", "live", "stop"]).status.success());
