@@ -69,10 +69,10 @@ pub enum DrawError {
     Plot(Box<dyn std::error::Error + Send + Sync>),
     /// The pixels drawn could not be encoded as PNG.
     #[error("cannot encode the PNG")]
-    Png(#[source] image::ImageError),
+    Png(#[source] png::EncodingError),
     /// The SVG drawn does not parse, so it cannot become a PDF.
     #[error("the SVG does not parse")]
-    Svg(#[source] svg2pdf::usvg::Error),
+    Svg(#[source] usvg::Error),
     /// The SVG could not be converted to PDF (its error is no
     /// `std::error::Error`, so it is said here rather than chained).
     #[error("cannot convert to PDF: {0}")]
@@ -121,25 +121,26 @@ fn render(size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<Vec<u8>, D
             let mut rgb = vec![0; size.0 as usize * size.1 as usize * 3];
             figure.paint(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())?;
             let mut png = Vec::new();
-            image::ImageEncoder::write_image(
-                image::codecs::png::PngEncoder::new(&mut png),
-                &rgb,
-                size.0,
-                size.1,
-                image::ColorType::Rgb8,
-            )
-            .map_err(DrawError::Png)?;
+            let mut encoder = png::Encoder::new(&mut png, size.0, size.1);
+            encoder.set_color(png::ColorType::Rgb);
+            encoder.set_depth(png::BitDepth::Eight);
+            encoder.set_compression(png::Compression::Fast);
+            encoder.set_filter(png::FilterType::Sub);
+            encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+            let mut writer = encoder.write_header().map_err(DrawError::Png)?;
+            writer.write_image_data(&rgb).map_err(DrawError::Png)?;
+            writer.finish().map_err(DrawError::Png)?;
             Ok(png)
         }
     }
 }
 
 /// The fonts a PDF may use: the embedded one, as every family.
-fn fonts() -> std::sync::Arc<svg2pdf::usvg::fontdb::Database> {
-    static FONTS: std::sync::OnceLock<std::sync::Arc<svg2pdf::usvg::fontdb::Database>> = std::sync::OnceLock::new();
+fn fonts() -> std::sync::Arc<usvg::fontdb::Database> {
+    static FONTS: std::sync::OnceLock<std::sync::Arc<usvg::fontdb::Database>> = std::sync::OnceLock::new();
     FONTS
         .get_or_init(|| {
-            let mut db = svg2pdf::usvg::fontdb::Database::new();
+            let mut db = usvg::fontdb::Database::new();
             db.load_font_data(FONT.to_vec());
             db.set_sans_serif_family("DejaVu Sans");
             db.set_serif_family("DejaVu Sans");
@@ -149,10 +150,14 @@ fn fonts() -> std::sync::Arc<svg2pdf::usvg::fontdb::Database> {
         .clone()
 }
 
-/// `svg` as a one-page PDF.
+/// `svg` as a one-page PDF, its text as outlines: laid out with the
+/// embedded font and written back as paths, so the PDF looks the same in
+/// every viewer and needs no font of its own.
 fn pdf(svg: &str) -> Result<Vec<u8>, DrawError> {
-    let options = svg2pdf::usvg::Options { fontdb: fonts(), ..Default::default() };
-    let tree = svg2pdf::usvg::Tree::from_str(svg, &options).map_err(DrawError::Svg)?;
+    let options = usvg::Options { fontdb: fonts(), ..Default::default() };
+    let tree = usvg::Tree::from_str(svg, &options).map_err(DrawError::Svg)?;
+    let outlined = tree.to_string(&usvg::WriteOptions::default());
+    let tree = usvg::Tree::from_str(&outlined, &usvg::Options::default()).map_err(DrawError::Svg)?;
     svg2pdf::to_pdf(&tree, svg2pdf::ConversionOptions::default(), svg2pdf::PageOptions::default())
         .map_err(DrawError::Pdf)
 }

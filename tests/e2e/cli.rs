@@ -381,7 +381,7 @@ fn scenarios_list_and_show() {
 }
 
 /// Guards the figures of a run folder: `sim` writes every figure (SVG,
-/// PNG and PDF, not empty; the PDF's text selectable), `plot` draws the same SVGs again from the saved record
+/// PNG and PDF, not empty; the PDF's text drawn as outlines), `plot` draws the same SVGs again from the saved record
 /// alone, draws a window of steps and followers, and refuses bad requests.
 #[test]
 fn figures_and_plot_round_trip() {
@@ -394,14 +394,26 @@ fn figures_and_plot_round_trip() {
             assert!(std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0) > 2000, "{} missing or empty", p.display());
         }
     }
-    // A PDF is a PDF, one page, its font embedded, its text text: every
-    // letter of the title is in the font's map to Unicode.
+    // A PDF is a PDF, one page, and its text is drawn as outlines: no font,
+    // no text operator, and at least a curve per letter of the SVG's text
+    // (the plot's own lines are straight: a PDF that dropped the text has none).
     let pdf = std::fs::read(w.path("s/fig-tl.pdf")).unwrap();
     let text = String::from_utf8_lossy(&pdf);
     assert!(pdf.starts_with(b"%PDF-") && text.trim_end().ends_with("%%EOF"), "not a PDF");
     assert_eq!(text.matches("/Type /Page\n").count() + text.matches("/Type /Page ").count(), 1, "one page");
-    assert!(text.contains("/FontFile2") && text.contains("DejaVuSans"), "the font is not embedded");
-    assert!(pdf_characters(&text).is_superset(&"Twin layer: leader and twins step k".chars().collect()), "the text");
+    assert!(!text.contains("/Font"), "the PDF needs a font");
+    let ops = pdf_operators(&pdf);
+    assert_eq!(ops.get("Tj").copied().unwrap_or(0) + ops.get("TJ").copied().unwrap_or(0), 0, "text left as text");
+    let svg = read(&w.path("s/fig-tl.svg"));
+    let letters: usize = svg
+        .split("<text")
+        .skip(1)
+        .filter_map(|t| t.split_once('>').and_then(|(_, rest)| rest.split_once("</text>")))
+        .map(|(inner, _)| inner.chars().filter(|c| !c.is_whitespace()).count())
+        .sum();
+    assert!(letters > 100, "the SVG has {letters} letters");
+    let curves = ops.get("c").copied().unwrap_or(0);
+    assert!(curves >= letters, "{curves} curves for {letters} letters: the text is not drawn");
     let md = read(&w.path("s/summary.md"));
     for text in
         ["## Tracking-error bounds", "| TL | 0.8296 | 0.4925 | 2 @ 909 |", "![", "fig-cpl-error.png", "Theorem 1 (a)"]
@@ -432,22 +444,25 @@ fn figures_and_plot_round_trip() {
     }
 }
 
-/// The characters a PDF's fonts map to Unicode (its `ToUnicode` CMaps'
-/// `bfchar` entries, `<glyph> <UTF-16BE>`): the text a reader can select.
-fn pdf_characters(pdf: &str) -> std::collections::BTreeSet<char> {
-    let mut chars = std::collections::BTreeSet::new();
-    for block in pdf.split("beginbfchar").skip(1) {
-        let block = block.split("endbfchar").next().unwrap_or("");
-        let hex: Vec<&str> = block.split(['<', '>']).map(str::trim).filter(|s| !s.is_empty()).collect();
-        for pair in hex.chunks(2) {
-            if let [_, unicode] = pair
-                && let Ok(u) = u32::from_str_radix(&unicode[..4.min(unicode.len())], 16)
-            {
-                chars.extend(char::from_u32(u));
+/// How often each operator occurs in a PDF's content streams (those
+/// compressed with Flate, inflated): its words that are no number.
+fn pdf_operators(pdf: &[u8]) -> std::collections::BTreeMap<String, usize> {
+    let mut ops = std::collections::BTreeMap::new();
+    let mut rest = pdf;
+    while let Some(at) = rest.windows(6).position(|w| w == b"stream") {
+        let body = &rest[at + 6..];
+        let body = body.strip_prefix(b"\r\n").or_else(|| body.strip_prefix(b"\n")).unwrap_or(body);
+        let Some(end) = body.windows(9).position(|w| w == b"endstream") else { break };
+        if let Ok(inflated) = miniz_oxide::inflate::decompress_to_vec_zlib(&body[..end]) {
+            for word in String::from_utf8_lossy(&inflated).split_ascii_whitespace() {
+                if word.parse::<f64>().is_err() {
+                    *ops.entry(word.to_owned()).or_insert(0) += 1;
+                }
             }
         }
+        rest = &body[end + 9..];
     }
-    chars
+    ops
 }
 
 /// Guards drawing at the edges: values near f64::MAX (below a raised

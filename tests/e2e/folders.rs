@@ -220,10 +220,15 @@ fn a_run_refused_before_it_starts_leaves_the_folder_as_it_was() {
             let w = &w;
             s.spawn(move || {
                 for _ in 0..2 {
-                    let args = ["-q", "run", "paper", "--steps", "20", "--hosts", "hosts.toml", "--insecure", "--out", out];
+                    let args =
+                        ["-q", "run", "paper", "--steps", "20", "--hosts", "hosts.toml", "--insecure", "--out", out];
                     let o = w.run(&args);
                     assert_eq!(o.status.code(), Some(1), "{out}: {}", stderr(&o));
-                    assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
+                    assert!(
+                        stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"),
+                        "{}",
+                        stderr(&o)
+                    );
                 }
             });
         }

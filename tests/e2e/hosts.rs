@@ -217,7 +217,8 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     assert!(!w.path("refused/trajectory.csv").exists(), "a refused run ran");
 
     for (out, extra) in [("strict", &["--router-port", "7500"][..]), ("w8", &["--window", "8", "--chaos", "60"][..])] {
-        let mut args = vec!["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", out];
+        let mut args =
+            vec!["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", out];
         args.extend_from_slice(extra);
         let o = hosts.run(&w, "main", &args);
         assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
@@ -235,7 +236,8 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     for (name, extra) in [("paper-fdi", &[][..]), ("paper-delay", &["--window", "8"][..]), ("paper-laws", &[][..])] {
         let (sim, out) = (format!("{name}-sim"), format!("{name}-hosts"));
         assert!(w.run(&["-q", "sim", "--no-figures", name, "--out", &sim]).status.success());
-        let mut args = vec!["-q", "run", "--no-figures", name, "--hosts", "hosts.toml", "--keys", "ca/main", "--out", &out];
+        let mut args =
+            vec!["-q", "run", "--no-figures", name, "--hosts", "hosts.toml", "--keys", "ca/main", "--out", &out];
         args.extend_from_slice(extra);
         let o = hosts.run(&w, "main", &args);
         assert!(o.status.success(), "{name}: {}", stderr(&o));
@@ -247,7 +249,20 @@ fn hosts_on_separate_network_stacks_equal_sim() {
 
     // Live: `ctl ls` and `ctl status` say where members run; a follower that
     // joins goes where `--host` says (or the globs), and the record replays.
-    let args = ["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "200", "--steps", "600"];
+    let args = [
+        "-q",
+        "run",
+        "--no-figures",
+        "paper",
+        "--hosts",
+        "hosts.toml",
+        "--keys",
+        "ca/main",
+        "--rate",
+        "200",
+        "--steps",
+        "600",
+    ];
     let run = hosts.start(&w, "main", &[&args[..], &["--out", "live"]].concat());
     hosts.wait_for_step(&w, "live", 5);
     let ls = stdout(&hosts.run(&w, "main", &["ctl", "ls"]));
@@ -303,7 +318,20 @@ fn a_host_lost_on_the_network_is_replaced() {
     let run = hosts.start(
         &w,
         "main",
-        &["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "250", "--out", "killed"],
+        &[
+            "-q",
+            "run",
+            "--no-figures",
+            "paper",
+            "--hosts",
+            "hosts.toml",
+            "--keys",
+            "ca/main",
+            "--rate",
+            "250",
+            "--out",
+            "killed",
+        ],
     );
     hosts.wait_for_step(&w, "killed", 20);
     for pid in hosts.pids("edge") {
@@ -320,7 +348,20 @@ fn a_host_lost_on_the_network_is_replaced() {
     let run = hosts.start(
         &w,
         "main",
-        &["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "250", "--out", "cut"],
+        &[
+            "-q",
+            "run",
+            "--no-figures",
+            "paper",
+            "--hosts",
+            "hosts.toml",
+            "--keys",
+            "ca/main",
+            "--rate",
+            "250",
+            "--out",
+            "cut",
+        ],
     );
     hosts.wait_for_step(&w, "cut", 20);
     let before = hosts.pids("edge").len();
@@ -446,7 +487,19 @@ fn a_slow_link_keeps_the_trajectory() {
     let o = hosts.run(
         &w,
         "main",
-        &["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--insecure", "--router-port", "7500", "--out", "slow"],
+        &[
+            "-q",
+            "run",
+            "--no-figures",
+            "paper",
+            "--hosts",
+            "hosts.toml",
+            "--insecure",
+            "--router-port",
+            "7500",
+            "--out",
+            "slow",
+        ],
     );
     let took = started.elapsed();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -556,8 +609,11 @@ fn nothing_crosses_the_network_in_clear() {
         w.write("hosts.toml", &file);
     };
     let run = |extra: &[&str], out: &str| {
-        let args =
-            [&["-q", "run", "--no-figures", "paper", "--steps", "400", "--hosts", "hosts.toml", "--out", out][..], extra].concat();
+        let args = [
+            &["-q", "run", "--no-figures", "paper", "--steps", "400", "--hosts", "hosts.toml", "--out", out][..],
+            extra,
+        ]
+        .concat();
         let capture = Capture::start(&hosts);
         let o = hosts.run(&w, "main", &args);
         assert!(o.status.success(), "{extra:?}: {}", stderr(&o));

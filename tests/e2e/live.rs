@@ -524,7 +524,11 @@ fn processes_started_by_hand_join() {
 fn a_change_waiting_while_a_follower_is_dropped() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["run", "--no-figures", "paper", "--rate", "100", "--window", "16", "--on-fault", "drop", "--out", "r"], &[]);
+    let run = start(
+        &w,
+        &["run", "--no-figures", "paper", "--rate", "100", "--window", "16", "--on-fault", "drop", "--out", "r"],
+        &[],
+    );
     wait_until_stepping(&w, "r");
     ctl(&w, "r", &["dos", "start", "--links", "0->1", "--for", "5"]);
     ctl(&w, "r", &["kill", "agent", "3"]);
@@ -554,7 +558,8 @@ fn a_change_waiting_while_a_follower_is_dropped() {
 fn hand_started_members_outlive_no_killed_orchestrator() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "200", "--out", "r"], &[]);
+    let run =
+        start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "200", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     let by_hand = |role: &str, args: &[&str]| {
@@ -588,7 +593,8 @@ fn hand_started_members_outlive_no_killed_orchestrator() {
 fn a_run_of_the_user_beside_the_suite_is_not_seen() {
     let _g = serial();
     let (user, w) = (Work::new(), Work::new());
-    let mut theirs = user.command(&["-q", "run", "--no-figures", "paper", "--rate", "20", "--steps", "100000", "--out", "theirs"]);
+    let mut theirs =
+        user.command(&["-q", "run", "--no-figures", "paper", "--rate", "20", "--steps", "100000", "--out", "theirs"]);
     theirs.env_remove(twinlayer_ipc::registry::ROOT_ENV);
     let mut theirs = theirs.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let as_user = |args: &[&str]| {
@@ -663,7 +669,8 @@ fn live_commands_that_would_crash_are_refused() {
 fn thirty_ctl_calls_at_once_are_all_answered() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--rate", "200", "--steps", "100000", "--out", "r"], &[]);
+    let run =
+        start(&w, &["-q", "run", "--no-figures", "paper", "--rate", "200", "--steps", "100000", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let piped = |mut c: std::process::Command| {
         c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap()

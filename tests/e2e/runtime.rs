@@ -106,7 +106,8 @@ fn interrupt_stops_cleanly() {
     let _g = serial();
     for (sig, out) in [("-INT", "int"), ("-TERM", "term")] {
         let w = Work::new();
-        let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "500", "--out", out], &[]);
+        let run =
+            start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "500", "--out", out], &[]);
         wait_until_stepping(&w, out);
         let id = run_id(&w, out);
         assert!(Command::new("kill").arg(sig).arg(run.pid().to_string()).status().unwrap().success());
@@ -137,7 +138,8 @@ fn signal(signal: &str, pid: u32) -> bool {
 fn a_hung_member_misses_the_deadline() {
     let _g = serial();
     let w = Work::new();
-    let args = ["run", "--no-figures", "paper", "--rate", "100", "--step-deadline", "300", "--on-fault", "stop", "--out", "r"];
+    let args =
+        ["run", "--no-figures", "paper", "--rate", "100", "--step-deadline", "300", "--on-fault", "stop", "--out", "r"];
     let run = start(&w, &args, &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
@@ -204,7 +206,11 @@ fn two_runs_at_once_never_see_each_other() {
 fn a_killed_orchestrator_leaves_nothing_for_long() {
     let _g = serial();
     let w = Work::new();
-    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"], &[]);
+    let run = start(
+        &w,
+        &["-q", "run", "--no-figures", "paper", "--steps", "100000", "--rate", "200", "--out", "killed"],
+        &[],
+    );
     wait_until_stepping(&w, "killed");
     let id = run_id(&w, "killed");
     let bus = bus(&w, &id);
@@ -329,7 +335,8 @@ fn random_kill_9_keeps_the_trajectory() {
     let _g = serial();
     let w = Work::new();
     assert!(w.run(&["-q", "sim", "--no-figures", "paper", "--steps", "2000", "--out", "sim"]).status.success());
-    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "2000", "--rate", "1000", "--out", "r"], &[]);
+    let run =
+        start(&w, &["-q", "run", "--no-figures", "paper", "--steps", "2000", "--rate", "1000", "--out", "r"], &[]);
     wait_until_stepping(&w, "r");
     let id = run_id(&w, "r");
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
@@ -477,7 +484,20 @@ fn members_on_another_host_keep_the_trajectory() {
 
     let run = start(
         &w,
-        &["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "300", "--out", "lost"],
+        &[
+            "-q",
+            "run",
+            "--no-figures",
+            "paper",
+            "--hosts",
+            "hosts.toml",
+            "--keys",
+            "ca/main",
+            "--rate",
+            "300",
+            "--out",
+            "lost",
+        ],
         &[],
     );
     wait_for_step(&w, "lost", 20);
@@ -492,7 +512,8 @@ fn members_on_another_host_keep_the_trajectory() {
     assert_clean(&w, &run_id(&w, "lost"));
 
     // Nobody listens there any more.
-    let o = w.run(&["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", "nohost"]);
+    let o =
+        w.run(&["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", "nohost"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
     // The killed daemon's shared memory goes when a daemon starts there again.
@@ -582,7 +603,20 @@ fn one_daemon_serves_two_runs_at_once() {
     );
     let first = start(
         &w,
-        &["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--rate", "500", "--out", "one"],
+        &[
+            "-q",
+            "run",
+            "--no-figures",
+            "paper",
+            "--hosts",
+            "hosts.toml",
+            "--keys",
+            "ca/main",
+            "--rate",
+            "500",
+            "--out",
+            "one",
+        ],
         &[],
     );
     wait_for_step(&w, "one", 10);

@@ -154,7 +154,9 @@ fn a_client_without_the_authoritys_certificate_is_refused() {
     std::thread::scope(|s| {
         let knocks: Vec<_> = [&edge.endpoint, &router]
             .into_iter()
-            .flat_map(|door| refused.iter().map(move |(what, knock)| (door, *what, s.spawn(move || admitted(door, knock)))))
+            .flat_map(|door| {
+                refused.iter().map(move |(what, knock)| (door, *what, s.spawn(move || admitted(door, knock))))
+            })
             .collect();
         for (door, what, knock) in knocks {
             assert!(!knock.join().unwrap(), "{door} admitted {what}");
