@@ -128,14 +128,17 @@ impl Watch {
     /// a zombie (1–2 ms measured here) before the word is distrusted.
     const TEARDOWN: Duration = Duration::from_millis(500);
 
-    fn start(member: Member, bell: Doorbell, alarm: Arc<AtomicBool>, clock: Doorbell) -> std::io::Result<Self> {
+    /// Watches `member`'s life word; at its end, raises `alarms` and rings `clock`.
+    fn start(member: Member, bell: Doorbell, alarms: [Arc<AtomicBool>; 2], clock: Doorbell) -> std::io::Result<Self> {
         let (ended, stop) = (Arc::new(std::sync::OnceLock::new()), Arc::new(AtomicBool::new(false)));
         let (e, s, b) = (Arc::clone(&ended), Arc::clone(&stop), bell.clone());
         std::thread::Builder::new().name(format!("watch {member}")).stack_size(64 * 1024).spawn(move || {
             while !s.load(Ordering::SeqCst) {
                 if b.watch_life(Self::PATROL) == Life::Ended {
                     let _ = e.set(Instant::now());
-                    alarm.store(true, Ordering::SeqCst);
+                    for alarm in &alarms {
+                        alarm.store(true, Ordering::SeqCst);
+                    }
                     clock.alert();
                     return;
                 }
@@ -207,9 +210,13 @@ impl ProcessSupervisor {
         }
         let child = self.spawn(member, how)?;
         let watch = match (bell, &self.clock_bell) {
-            (Some(b), Some(clock)) => Watch::start(member, b, Arc::clone(&self.child_exited), clock.clone())
-                .map_err(|e| warn!(member = %member, "cannot watch its life word (its end is seen by SIGCHLD): {e}"))
-                .ok(),
+            (Some(b), Some(clock)) => {
+                Watch::start(member, b, [Arc::clone(&self.child_exited), Arc::clone(&self.reap_due)], clock.clone())
+                    .map_err(
+                        |e| warn!(member = %member, "cannot watch its life word (its end is seen by SIGCHLD): {e}"),
+                    )
+                    .ok()
+            }
             _ => None,
         };
         self.procs.push((member, Process::Child(child, watch)));
@@ -235,11 +242,23 @@ impl ProcessSupervisor {
         p.kill().map_err(|source| KillError::Signal { member, pid: p.id(), source })
     }
 
-    /// A process on this host that has ended, if one has.
+    /// A process on this host that has ended, if one has. The clock asks at
+    /// every poll of a wait (2 ms), and a waitpid(2) walks the kernel's list
+    /// of all this process's children: a look at every child would cost the
+    /// square of their number (515 at 256 followers). So the children are
+    /// looked at only after a SIGCHLD or a life word's end since the last
+    /// look (and again after one is found: others may have ended too); the
+    /// members started by hand, of which no signal tells, at every call.
     pub(super) fn exited_here(&mut self) -> Option<Exited> {
-        self.procs.iter_mut().find_map(|(m, p)| {
-            p.exited().map(|(status, seen)| Exited { member: *m, pid: p.id(), status, seen, host_lost: false })
-        })
+        let due = self.reap_due.swap(false, Ordering::SeqCst);
+        let found =
+            self.procs.iter_mut().filter(|(_, p)| due || matches!(p, Process::External(_))).find_map(|(m, p)| {
+                p.exited().map(|(status, seen)| Exited { member: *m, pid: p.id(), status, seen, host_lost: false })
+            });
+        if found.is_some() {
+            self.reap_due.store(true, Ordering::SeqCst);
+        }
+        found
     }
 
     /// Waits up to `grace` for the processes of `members` on this host, kills

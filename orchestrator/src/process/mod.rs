@@ -76,6 +76,9 @@ pub struct ProcessSupervisor {
     scenarios: HashMap<u64, PathBuf>,
     procs: Vec<(Member, Process)>,
     child_exited: Arc<AtomicBool>,
+    /// Whether a child may have ended since the children were last looked
+    /// at (a SIGCHLD, or a life word's end): see `exited_here`.
+    reap_due: Arc<AtomicBool>,
     limits: Option<Limits>,
     /// Members whose services exist (they outlive a member that leaves, so
     /// an id that comes back reuses them).
@@ -127,8 +130,11 @@ impl ProcessSupervisor {
         // timeout the kernel rounds up to its tick (4–8 ms measured here). The
         // flag closes the race of an exit just before a wait blocks.
         let child_exited = Arc::new(AtomicBool::new(false));
-        signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(&child_exited))
-            .map_err(|e| EngineError::Signal("SIGCHLD", e))?;
+        let reap_due = Arc::new(AtomicBool::new(true));
+        for flag in [&child_exited, &reap_due] {
+            signal_hook::flag::register(signal_hook::consts::SIGCHLD, Arc::clone(flag))
+                .map_err(|e| EngineError::Signal("SIGCHLD", e))?;
+        }
         let bus = RunBus::new(run_id)?;
         if bus.in_use() {
             return Err(EngineError::InUse(run_id.to_owned()));
@@ -147,6 +153,7 @@ impl ProcessSupervisor {
             scenarios: HashMap::from([(0, scenario_path.to_path_buf())]),
             procs: Vec::new(),
             child_exited,
+            reap_due,
             limits: None,
             prepared: Vec::new(),
             services: Vec::new(),
