@@ -117,6 +117,12 @@ pub fn json(p: &Path) -> serde_json::Value {
 /// One heavy process test at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
 
+/// The start of the tests' `--hosts` runs: the paper, its members placed by
+/// the test's `hosts.toml`, over keys of the test's authority (`ca/main`),
+/// no figures (no test of hosts reads one). Extend it with what a run adds.
+pub const PAPER_ON_HOSTS: [&str; 8] =
+    ["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main"];
+
 /// Takes the lock that runs heavy process tests one at a time.
 pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())

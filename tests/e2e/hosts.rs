@@ -19,7 +19,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::common::{BIN, Daemon, Work, eventually, read, serial, stderr, stdout};
+use crate::common::{BIN, Daemon, PAPER_ON_HOSTS, Work, eventually, read, serial, stderr, stdout};
 
 /// The tutorial's script.
 fn script() -> PathBuf {
@@ -217,10 +217,7 @@ fn hosts_on_separate_network_stacks_equal_sim() {
     assert!(!w.path("refused/trajectory.csv").exists(), "a refused run ran");
 
     for (out, extra) in [("strict", &["--router-port", "7500"][..]), ("w8", &["--window", "8", "--chaos", "60"][..])] {
-        let mut args =
-            vec!["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", out];
-        args.extend_from_slice(extra);
-        let o = hosts.run(&w, "main", &args);
+        let o = hosts.run(&w, "main", &[&PAPER_ON_HOSTS[..], &["--out", out], extra].concat());
         assert!(o.status.success(), "{extra:?}: {}", stderr(&o));
         assert!(read(&w.path(&format!("{out}/trajectory.csv"))) == want, "{extra:?}: the trajectory changed");
         let placement = read(&w.path(&format!("{out}/placement.toml")));
@@ -249,21 +246,8 @@ fn hosts_on_separate_network_stacks_equal_sim() {
 
     // Live: `ctl ls` and `ctl status` say where members run; a follower that
     // joins goes where `--host` says (or the globs), and the record replays.
-    let args = [
-        "-q",
-        "run",
-        "--no-figures",
-        "paper",
-        "--hosts",
-        "hosts.toml",
-        "--keys",
-        "ca/main",
-        "--rate",
-        "200",
-        "--steps",
-        "600",
-    ];
-    let run = hosts.start(&w, "main", &[&args[..], &["--out", "live"]].concat());
+    let args = [&PAPER_ON_HOSTS[..], &["--rate", "200", "--steps", "600", "--out", "live"]].concat();
+    let run = hosts.start(&w, "main", &args);
     hosts.wait_for_step(&w, "live", 5);
     let ls = stdout(&hosts.run(&w, "main", &["ctl", "ls"]));
     assert!(ls.contains("hosts edge,cloud"), "{ls}");
@@ -315,24 +299,7 @@ fn a_host_lost_on_the_network_is_replaced() {
     hosts_file(&w, &hosts);
 
     let edge = hosts.daemon(&w, "edge", None, &[]);
-    let run = hosts.start(
-        &w,
-        "main",
-        &[
-            "-q",
-            "run",
-            "--no-figures",
-            "paper",
-            "--hosts",
-            "hosts.toml",
-            "--keys",
-            "ca/main",
-            "--rate",
-            "250",
-            "--out",
-            "killed",
-        ],
-    );
+    let run = hosts.start(&w, "main", &[&PAPER_ON_HOSTS[..], &["--rate", "250", "--out", "killed"]].concat());
     hosts.wait_for_step(&w, "killed", 20);
     for pid in hosts.pids("edge") {
         let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
@@ -345,24 +312,7 @@ fn a_host_lost_on_the_network_is_replaced() {
     assert!(events.contains("\"event\":\"host-lost\",\"host\":\"edge\""), "the loss is not recorded: {events}");
 
     let edge = hosts.daemon(&w, "edge", None, &[]);
-    let run = hosts.start(
-        &w,
-        "main",
-        &[
-            "-q",
-            "run",
-            "--no-figures",
-            "paper",
-            "--hosts",
-            "hosts.toml",
-            "--keys",
-            "ca/main",
-            "--rate",
-            "250",
-            "--out",
-            "cut",
-        ],
-    );
+    let run = hosts.start(&w, "main", &[&PAPER_ON_HOSTS[..], &["--rate", "250", "--out", "cut"]].concat());
     hosts.wait_for_step(&w, "cut", 20);
     let before = hosts.pids("edge").len();
     assert!(before >= 5, "the daemon and its 4 agents run on edge: {:?}", hosts.pids("edge"));

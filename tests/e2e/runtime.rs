@@ -12,8 +12,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use crate::common::{
-    Daemon, Work, assert_clean, assert_host_clean, bus, eventually, json, member_of, processes_with, read, run_id,
-    serial, start, status, stderr, stdout, wait_for_step, wait_until_stepping,
+    Daemon, PAPER_ON_HOSTS, Work, assert_clean, assert_host_clean, bus, eventually, json, member_of, processes_with,
+    read, run_id, serial, start, status, stderr, stdout, wait_for_step, wait_until_stepping,
 };
 
 /// Guards the core promise: for every shipped scenario (the 64-follower ring
@@ -459,21 +459,7 @@ fn members_on_another_host_keep_the_trajectory() {
     let hosts =
         |endpoint: &str| format!("[[host]]\nname = \"edge\"\nendpoint = \"{endpoint}\"\nmembers = [\"agent-*\"]\n");
     w.write("hosts.toml", &hosts(&edge.endpoint));
-    let o = w.run(&[
-        "-q",
-        "run",
-        "paper",
-        "--hosts",
-        "hosts.toml",
-        "--keys",
-        "ca/main",
-        "--window",
-        "4",
-        "--chaos",
-        "50",
-        "--out",
-        "h",
-    ]);
+    let o = w.run(&[&PAPER_ON_HOSTS[..], &["--window", "4", "--chaos", "50", "--out", "h"]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(read(&w.path("h/trajectory.csv")) == want, "with agents on another host the trajectory changed");
     let events = read(&w.path("h/events.jsonl"));
@@ -482,24 +468,7 @@ fn members_on_another_host_keep_the_trajectory() {
     assert_clean(&w, &run_id(&w, "h"));
     assert_host_clean(&w, &run_id(&w, "h"), "edge");
 
-    let run = start(
-        &w,
-        &[
-            "-q",
-            "run",
-            "--no-figures",
-            "paper",
-            "--hosts",
-            "hosts.toml",
-            "--keys",
-            "ca/main",
-            "--rate",
-            "300",
-            "--out",
-            "lost",
-        ],
-        &[],
-    );
+    let run = start(&w, &[&PAPER_ON_HOSTS[..], &["--rate", "300", "--out", "lost"]].concat(), &[]);
     wait_for_step(&w, "lost", 20);
     assert!(signal("KILL", edge.child.id()));
     let _ = edge.child.wait();
@@ -512,8 +481,7 @@ fn members_on_another_host_keep_the_trajectory() {
     assert_clean(&w, &run_id(&w, "lost"));
 
     // Nobody listens there any more.
-    let o =
-        w.run(&["-q", "run", "--no-figures", "paper", "--hosts", "hosts.toml", "--keys", "ca/main", "--out", "nohost"]);
+    let o = w.run(&[&PAPER_ON_HOSTS[..], &["--out", "nohost"]].concat());
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("host edge") && stderr(&o).contains("cannot be reached"), "{}", stderr(&o));
     // The killed daemon's shared memory goes when a daemon starts there again.
@@ -542,21 +510,7 @@ fn a_lost_hosts_followers_leave_under_drop() {
             edge.endpoint
         ),
     );
-    let args = [
-        "-q",
-        "run",
-        "paper",
-        "--hosts",
-        "hosts.toml",
-        "--keys",
-        "ca/main",
-        "--on-fault",
-        "drop",
-        "--rate",
-        "300",
-        "--out",
-        "drop",
-    ];
+    let args = [&PAPER_ON_HOSTS[..], &["--on-fault", "drop", "--rate", "300", "--out", "drop"]].concat();
     let run = start(&w, &args, &[]);
     wait_for_step(&w, "drop", 20);
     assert!(signal("KILL", edge.child.id()));
@@ -601,44 +555,9 @@ fn one_daemon_serves_two_runs_at_once() {
         "hosts.toml",
         &format!("[[host]]\nname = \"edge\"\nendpoint = \"{}\"\nmembers = [\"agent-*\"]\n", edge.endpoint),
     );
-    let first = start(
-        &w,
-        &[
-            "-q",
-            "run",
-            "--no-figures",
-            "paper",
-            "--hosts",
-            "hosts.toml",
-            "--keys",
-            "ca/main",
-            "--rate",
-            "500",
-            "--out",
-            "one",
-        ],
-        &[],
-    );
+    let first = start(&w, &[&PAPER_ON_HOSTS[..], &["--rate", "500", "--out", "one"]].concat(), &[]);
     wait_for_step(&w, "one", 10);
-    let second = start(
-        &w,
-        &[
-            "-q",
-            "run",
-            "paper",
-            "--hosts",
-            "hosts.toml",
-            "--keys",
-            "ca/main",
-            "--window",
-            "4",
-            "--rate",
-            "500",
-            "--out",
-            "two",
-        ],
-        &[],
-    );
+    let second = start(&w, &[&PAPER_ON_HOSTS[..], &["--window", "4", "--rate", "500", "--out", "two"]].concat(), &[]);
     wait_for_step(&w, "two", 10);
     assert!(status(&w, "one").is_some(), "the first run ended before the second was under way");
     for (run, out) in [(first, "one"), (second, "two")] {
