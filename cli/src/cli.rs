@@ -202,12 +202,18 @@ pub(crate) enum BadValue {
     /// `run --chaos`: the part before `:`.
     #[error("`{0}` is not a number of steps ≥ 1 (write EVERY or EVERY:SEED)")]
     Every(String),
-    /// `plot --size`.
+    /// `--size`.
     #[error("`{0}` is not WIDTH,HEIGHT in inches (each 1 to 40), e.g. 3.5,2.4")]
     Size(String),
-    /// `plot --font-size`.
+    /// `--font-size`.
     #[error("`{0}` is not a font size in points from 4 to 72")]
     Font(String),
+    /// `--dpi`.
+    #[error("`{0}` is not a resolution in pixels per inch from 36 to 1200")]
+    Dpi(String),
+    /// `--line-width`.
+    #[error("`{0}` is not a line width in points from 0.1 to 10")]
+    LineWidth(String),
 }
 
 pub(crate) fn parse_set(s: &str) -> Result<(String, String), BadValue> {
@@ -235,4 +241,88 @@ pub struct SimArgs {
     /// Draw no figures (the record and summary only; `twinlayer plot` draws them later).
     #[arg(long)]
     pub no_figures: bool,
+    /// How the figures look.
+    #[command(flatten)]
+    pub figures: FigureArgs,
+}
+
+/// How figures look on the page (sim, run, replay, plot, sweep, compare).
+#[derive(Debug, Clone, Args)]
+#[command(next_help_heading = "Figures")]
+pub struct FigureArgs {
+    /// Each figure's size in inches, WIDTH,HEIGHT (default 7,3.8; the
+    /// estimates 7,5.6; a sweep's heat map 7,5), e.g. 3.5,2.4 for one
+    /// column of a paper. A size too small for a figure's text is refused
+    /// with the smallest that fits.
+    #[arg(long, value_name = "W,H", value_parser = parse_size)]
+    pub size: Option<(f64, f64)>,
+    /// The PNGs' resolution in pixels per inch (default 150): 3.5 in at 300
+    /// dpi is 1050 pixels.
+    #[arg(long, value_name = "DPI", value_parser = parse_dpi)]
+    pub dpi: Option<f64>,
+    /// The text's size in points at that size (default 10): axis labels,
+    /// ticks and legends; titles 10 % larger, event labels 15 % smaller.
+    #[arg(long, value_name = "PT", value_parser = parse_font)]
+    pub font_size: Option<f64>,
+    /// A follower's line width in points (default 1; the leader's 1.5
+    /// times it, grid and markers half).
+    #[arg(long, value_name = "PT", value_parser = parse_line_width)]
+    pub line_width: Option<f64>,
+    /// Where legends go: `auto` (inside the axes where they cover no data,
+    /// else below them), `inside` (where they cover the least), `outside`
+    /// (below the axes) or `off`.
+    #[arg(long, value_name = "WHERE", default_value = "auto", value_parser = ["auto", "inside", "outside", "off"])]
+    pub legend: String,
+}
+
+impl Default for FigureArgs {
+    fn default() -> Self {
+        Self { size: None, dpi: None, font_size: None, line_width: None, legend: "auto".into() }
+    }
+}
+
+impl FigureArgs {
+    /// The style these options ask for.
+    pub fn style(&self) -> twinlayer_report::page::Style {
+        use twinlayer_report::page::{DEFAULT_DPI, DEFAULT_FONT_PT, DEFAULT_LINE_PT, Style};
+        Style {
+            size: self.size,
+            dpi: self.dpi.unwrap_or(DEFAULT_DPI),
+            font_size: self.font_size.unwrap_or(DEFAULT_FONT_PT),
+            line_width: self.line_width.unwrap_or(DEFAULT_LINE_PT),
+            // clap has checked the value.
+            legend: self.legend.parse().unwrap_or_default(),
+        }
+    }
+}
+
+/// `W,H` in inches, each from 1 to 40.
+fn parse_size(text: &str) -> Result<(f64, f64), BadValue> {
+    let bad = || BadValue::Size(text.to_owned());
+    let (w, h) = text.split_once(',').ok_or_else(bad)?;
+    let (w, h): (f64, f64) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
+    if (1.0..=40.0).contains(&w) && (1.0..=40.0).contains(&h) { Ok((w, h)) } else { Err(bad()) }
+}
+
+/// A number within `range`, else `bad`.
+fn parse_within(text: &str, range: std::ops::RangeInclusive<f64>, bad: fn(String) -> BadValue) -> Result<f64, BadValue> {
+    match text.trim().parse::<f64>() {
+        Ok(x) if range.contains(&x) => Ok(x),
+        _ => Err(bad(text.to_owned())),
+    }
+}
+
+/// A font size in points, from 4 to 72.
+fn parse_font(text: &str) -> Result<f64, BadValue> {
+    parse_within(text, 4.0..=72.0, BadValue::Font)
+}
+
+/// Pixels per inch, from 36 to 1200.
+fn parse_dpi(text: &str) -> Result<f64, BadValue> {
+    parse_within(text, 36.0..=1200.0, BadValue::Dpi)
+}
+
+/// A line width in points, from 0.1 to 10.
+fn parse_line_width(text: &str) -> Result<f64, BadValue> {
+    parse_within(text, 0.1..=10.0, BadValue::LineWidth)
 }

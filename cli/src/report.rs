@@ -10,6 +10,8 @@ use twinlayer_core::sim::SimOutput;
 
 use crate::Exit;
 use twinlayer_report::ReportError;
+use twinlayer_report::figures::Options;
+use twinlayer_report::page::Style;
 use twinlayer_report::run_dir::{RunDir, files};
 use twinlayer_report::summary::{FaultLatencies, Performance, Provenance, Summary};
 
@@ -82,7 +84,7 @@ pub enum Engine {
 
 /// Writes the record and summary of `out`, prints the warnings and the table,
 /// and says how the command should exit. `wall` is the stepping time; with
-/// `figures`, the figures are drawn too.
+/// `figures`, the figures are drawn too, in that style.
 pub fn finish(
     scenario: &Scenario,
     dir: &RunDir,
@@ -90,7 +92,7 @@ pub fn finish(
     out: &SimOutput,
     engine: &Engine,
     wall: f64,
-    figures: bool,
+    figures: Option<&Style>,
 ) -> anyhow::Result<Exit> {
     warn_assumptions(out);
     if let Some(e) = &out.journal_error {
@@ -147,7 +149,7 @@ pub fn write_record(
     dir: &RunDir,
     out: &SimOutput,
     summary: &Summary,
-    figures: bool,
+    figures: Option<&Style>,
 ) -> Result<(), ReportError> {
     // A record that streamed to the folder as the run went is there already.
     if !out.journaled {
@@ -155,11 +157,12 @@ pub fn write_record(
         dir.write_events(&out.events)?;
     }
     dir.write(files::SUMMARY, summary.to_json().as_bytes())?;
-    let drawn = if figures {
-        let opts = Default::default();
-        drawn(twinlayer_report::figures::draw(dir.folder(), &out.rows, &out.events, scenario.transient, &opts))?
-    } else {
-        Vec::new()
+    let drawn = match figures {
+        Some(style) => {
+            let opts = Options { style: style.clone(), ..Options::default() };
+            drawn(twinlayer_report::figures::draw(dir.folder(), &out.rows, &out.events, scenario.transient, &opts))?
+        }
+        None => Vec::new(),
     };
     dir.write(files::SUMMARY_MD, summary.markdown(&drawn).as_bytes())?;
     dir.complete()

@@ -72,6 +72,7 @@ pub fn sweep(
         out: Some(out.clone()),
         force,
         no_figures: !figures,
+        figures: Default::default(),
     };
     let source = twinlayer::source::Source { name: name.to_owned(), text: text.to_owned() };
     let tell = progress.map(|cb| {

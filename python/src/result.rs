@@ -249,7 +249,8 @@ impl Result {
         py.detach(|| {
             let dir = twinlayer::report::output_folder(Some(&folder), "runs", &sim.scenario.name, force)?;
             dir.write(files::SCENARIO, sim.resolved().as_bytes())?;
-            twinlayer::report::write_record(&sim.scenario, &dir, &sim.out, sim.summary(), figures)?;
+            let style = figures.then(twinlayer_report::page::Style::default);
+            twinlayer::report::write_record(&sim.scenario, &dir, &sim.out, sim.summary(), style.as_ref())?;
             Ok(dir.path().to_owned())
         })
         .map_err(|e: anyhow::Error| to_py(&e))

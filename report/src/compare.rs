@@ -5,14 +5,15 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use plotters::coord::Shift;
 use plotters::prelude::*;
 use twinlayer_core::metrics::{self, Metrics};
 use twinlayer_core::record::Row;
 use twinlayer_core::topology::FollowerId;
 
 use crate::ReportError;
-use crate::figures::{COLORS, DrawError, FORMATS, Paint, register_font, save, tick};
+use crate::figures::{COLORS, FORMATS, Line, Panel, Record, RunFigure, SIZE_IN, Whose};
+use crate::page::Style;
+use crate::render::save;
 use crate::folder::Folder;
 
 /// One run to compare.
@@ -181,72 +182,14 @@ fn series(entries: &[Entry], error: impl Fn(&Row) -> Option<f64>, followers: &[F
     out
 }
 
-/// One layer's lines of every run, overlaid.
-struct Overlaid<'a> {
-    title: &'a str,
-    y: &'a str,
-    lines: &'a [Series],
-}
-
-impl Paint for Overlaid<'_> {
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
-    where
-        DB::ErrorType: 'static,
-    {
-        draw_on(root, self.title, self.y, self.lines)
-    }
-}
-
-fn draw_on<DB: DrawingBackend>(
-    root: DrawingArea<DB, Shift>,
-    title: &str,
-    y: &str,
-    lines: &[Series],
-) -> Result<(), DrawError>
-where
-    DB::ErrorType: 'static,
-{
-    root.fill(&WHITE)?;
-    let x1 = lines.iter().flat_map(|l| l.points.last()).map(|p| p.0).fold(1.0, f64::max);
-    let lo = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).fold(0.0, f64::min);
-    let hi = lines.iter().flat_map(|l| l.points.iter().map(|p| p.1)).fold(0.0, f64::max);
-    let pad = ((hi - lo) * 0.08).max(1e-3);
-    let (y0, y1) = (lo - if lo < 0.0 { pad } else { 0.0 }, hi + pad);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..x1, y0..y1)?;
-    chart
-        .configure_mesh()
-        .x_desc("step k")
-        .y_desc(y)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .y_label_formatter(&|v| tick(*v, y1 - y0))
-        .label_style(("sans-serif", 16))
-        .axis_desc_style(("sans-serif", 18))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
-    for l in lines {
-        let (color, style) = (l.color, l.color.stroke_width(2));
-        let drawn = if l.dashed {
-            chart.draw_series(DashedLineSeries::new(l.points.clone(), 6, 4, style))?
-        } else {
-            chart.draw_series(LineSeries::new(l.points.clone(), style))?
-        };
-        drawn
-            .label(l.label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-    }
-    crate::figures::legend(&mut chart)?;
-    Ok(root.present()?)
-}
-
 /// Draws `compare-tl` (when some run has a twin layer) and `compare-cpl`
 /// into `dir`, SVG and PNG; returns the files.
-pub fn figures(dir: &Folder, entries: &[Entry], followers: &[FollowerId]) -> Result<Vec<PathBuf>, ReportError> {
-    register_font();
+pub fn figures(
+    dir: &Folder,
+    entries: &[Entry],
+    followers: &[FollowerId],
+    style: &Style,
+) -> Result<Vec<PathBuf>, ReportError> {
     let what = if followers.is_empty() { "worst follower's |error| at each step" } else { "errors" };
     let layers: [(&str, String, &str, Vec<Series>); 2] = [
         ("compare-tl", format!("Twin layer: {what}"), "|ẽ|", series(entries, Row::et, followers)),
@@ -257,8 +200,28 @@ pub fn figures(dir: &Folder, entries: &[Entry], followers: &[FollowerId]) -> Res
         if lines.is_empty() {
             continue;
         }
+        let last = lines.iter().flat_map(|l| l.points.last()).map(|p| p.0 as u64).max().unwrap_or(1);
+        let rec = Record::steps(vec![0, last.max(1)]);
+        let panel = Panel {
+            title: title.clone(),
+            y_label: (*y).to_owned(),
+            lines: lines
+                .iter()
+                .map(|s| Line {
+                    whose: Whose::Named(s.label.clone()),
+                    color: s.color,
+                    width: 1.0,
+                    dashed: s.dashed,
+                    points: s.points.clone(),
+                })
+                .collect(),
+            envelope: None,
+            band: None,
+            alarms: Vec::new(),
+        };
+        let figure = RunFigure { rec: &rec, panels: std::slice::from_ref(&panel) };
         for ext in FORMATS {
-            written.push(save(dir, &format!("{stem}.{ext}"), (1100, 600), ext, &Overlaid { title, y, lines })?);
+            written.push(save(dir, &format!("{stem}.{ext}"), style.inches(SIZE_IN), ext, style, &figure)?);
         }
     }
     Ok(written)

@@ -8,17 +8,21 @@
 //! triangles on the trajectories' bottom edge, the twins' on the TL figure
 //! and the agents' on the CPL figure.
 //!
-//! Text is drawn with a font embedded in the binary (DejaVu Sans, see
-//! `assets/DejaVuSans-LICENSE`), so a fresh machine needs no system fonts.
-//! With more than [`ALL_UP_TO`] followers a figure shows their envelope and a
-//! few of them highlighted (the worst, every attacked one, the lowest ids).
+//! Sizes are physical ([`crate::page`]): a figure is its inches on the
+//! page, its text and lines in points. With more than [`ALL_UP_TO`]
+//! followers a figure shows their envelope and a few of them highlighted
+//! (the worst, every attacked one, the lowest ids). The legend goes where it
+//! covers no data ([`crate::legend`]); event labels stand in a strip above
+//! the axes, their markers thin lines behind the data.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::Ranged;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use twinlayer_core::breakdown::Layer;
 use twinlayer_core::metrics;
 use twinlayer_core::record::{Event, EventKind, Row};
@@ -26,14 +30,21 @@ use twinlayer_core::topology::FollowerId;
 
 use crate::ReportError;
 use crate::folder::Folder;
-
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+use crate::legend::{self, Entry, Swatch};
+use crate::page::{LegendAt, Map, Obstacles, Page, Rect, Style};
+pub use crate::render::{DrawError, FORMATS};
+use crate::render::{Paint, save};
 
 /// The followers drawn one by one; with more, the envelope and a few.
 pub const ALL_UP_TO: usize = 8;
 const HIGHLIGHTED: usize = 4;
-const SIZE: (u32, u32) = (1100, 600);
-const ESTIMATES_SIZE: (u32, u32) = (1100, 900);
+/// Up to this many followers drawn, the legend names each; with more, one
+/// entry shows their colours (and each attacked one has its own).
+const NAMED_UP_TO: usize = 4;
+/// A run figure's size in inches: a page's width.
+pub const SIZE_IN: (f64, f64) = (7.0, 3.8);
+/// The estimates' figure (three panels).
+pub const ESTIMATES_IN: (f64, f64) = (7.0, 5.6);
 
 /// What to draw.
 #[derive(Debug, Clone, Default)]
@@ -46,128 +57,8 @@ pub struct Options {
     pub followers: Option<Vec<FollowerId>>,
     /// Which files: `svg`, `png`, `pdf` (default: all three).
     pub formats: Vec<&'static str>,
-    /// Width and height in inches (default 11 × 6; the estimates' figure
-    /// 11 × 9), at 100 pixels per inch.
-    pub size: Option<(f64, f64)>,
-    /// The axis labels' font size in points (default 16); titles, ticks and
-    /// legends scale with it.
-    pub font_size: Option<f64>,
-}
-
-/// Pixels per inch of the figures (and points per inch of their PDFs: 72).
-pub const PIXELS_PER_INCH: f64 = 100.0;
-
-/// Every format: SVG and PNG drawn, PDF converted from the SVG (text kept
-/// as text, the font embedded).
-pub const FORMATS: [&str; 3] = ["svg", "png", "pdf"];
-
-/// Why a figure could not be drawn in memory (so no file of it was written).
-#[derive(Debug, thiserror::Error)]
-pub enum DrawError {
-    /// The drawing library failed on its backend (the SVG text or the pixels).
-    #[error(transparent)]
-    Plot(Box<dyn std::error::Error + Send + Sync>),
-    /// The pixels drawn could not be encoded as PNG.
-    #[error("cannot encode the PNG")]
-    Png(#[source] png::EncodingError),
-    /// The SVG drawn does not parse, so it cannot become a PDF.
-    #[error("the SVG does not parse")]
-    Svg(#[source] usvg::Error),
-    /// The SVG could not be converted to PDF (its error is no
-    /// `std::error::Error`, so it is said here rather than chained).
-    #[error("cannot convert to PDF: {0}")]
-    Pdf(svg2pdf::ConversionError),
-}
-
-impl<E: std::error::Error + Send + Sync + 'static> From<DrawingAreaErrorKind<E>> for DrawError {
-    fn from(e: DrawingAreaErrorKind<E>) -> Self {
-        Self::Plot(Box::new(e))
-    }
-}
-
-/// A figure that can be drawn on any plotters backend.
-pub(crate) trait Paint {
-    /// Draws the whole figure on `root`.
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
-    where
-        DB::ErrorType: 'static;
-}
-
-/// Writes `figure` as `name` (`ext`: `svg`, `png` or `pdf`) in `dir`, whole
-/// or not at all: drawn in memory, then written by [`Folder::write`].
-pub(crate) fn save(
-    dir: &Folder,
-    name: &str,
-    size: (u32, u32),
-    ext: &str,
-    figure: &impl Paint,
-) -> Result<PathBuf, ReportError> {
-    let path = dir.path().join(name);
-    let drawn = render(size, ext, figure).map_err(|source| ReportError::Figure { path: path.clone(), source })?;
-    dir.write(name, &drawn)?;
-    Ok(path)
-}
-
-/// `figure`'s bytes as `ext`.
-fn render(size: (u32, u32), ext: &str, figure: &impl Paint) -> Result<Vec<u8>, DrawError> {
-    let svg = || {
-        let mut svg = String::new();
-        figure.paint(SVGBackend::with_string(&mut svg, size).into_drawing_area()).map(|()| svg)
-    };
-    match ext {
-        "svg" => svg().map(String::into_bytes),
-        "pdf" => pdf(&svg()?),
-        _ => {
-            let mut rgb = vec![0; size.0 as usize * size.1 as usize * 3];
-            figure.paint(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area())?;
-            let mut png = Vec::new();
-            let mut encoder = png::Encoder::new(&mut png, size.0, size.1);
-            encoder.set_color(png::ColorType::Rgb);
-            encoder.set_depth(png::BitDepth::Eight);
-            encoder.set_compression(png::Compression::Fast);
-            encoder.set_filter(png::FilterType::Sub);
-            encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
-            let mut writer = encoder.write_header().map_err(DrawError::Png)?;
-            writer.write_image_data(&rgb).map_err(DrawError::Png)?;
-            writer.finish().map_err(DrawError::Png)?;
-            Ok(png)
-        }
-    }
-}
-
-/// The fonts a PDF may use: the embedded one, as every family.
-fn fonts() -> std::sync::Arc<usvg::fontdb::Database> {
-    static FONTS: std::sync::OnceLock<std::sync::Arc<usvg::fontdb::Database>> = std::sync::OnceLock::new();
-    FONTS
-        .get_or_init(|| {
-            let mut db = usvg::fontdb::Database::new();
-            db.load_font_data(FONT.to_vec());
-            db.set_sans_serif_family("DejaVu Sans");
-            db.set_serif_family("DejaVu Sans");
-            db.set_monospace_family("DejaVu Sans");
-            std::sync::Arc::new(db)
-        })
-        .clone()
-}
-
-/// `svg` as a one-page PDF, its text as outlines: laid out with the
-/// embedded font and written back as paths, so the PDF looks the same in
-/// every viewer and needs no font of its own.
-fn pdf(svg: &str) -> Result<Vec<u8>, DrawError> {
-    let options = usvg::Options { fontdb: fonts(), ..Default::default() };
-    let tree = usvg::Tree::from_str(svg, &options).map_err(DrawError::Svg)?;
-    let outlined = tree.to_string(&usvg::WriteOptions::default());
-    let tree = usvg::Tree::from_str(&outlined, &usvg::Options::default()).map_err(DrawError::Svg)?;
-    svg2pdf::to_pdf(&tree, svg2pdf::ConversionOptions::default(), svg2pdf::PageOptions::default())
-        .map_err(DrawError::Pdf)
-}
-
-pub(crate) fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
-            .unwrap_or_else(|_| panic!("the embedded font is a valid TrueType font"));
-    });
+    /// Size, resolution, type, lines, legend.
+    pub style: Style,
 }
 
 pub(crate) const COLORS: [RGBColor; 10] = [
@@ -183,31 +74,54 @@ pub(crate) const COLORS: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-struct Line {
-    label: String,
-    color: RGBColor,
-    width: u32,
-    dashed: bool,
-    points: Vec<(f64, f64)>,
+/// The leader's line: near black, so no axis or frame is taken for it.
+const LEADER: RGBColor = RGBColor(20, 20, 20);
+/// The frame around each plot: a colour no data uses, so a test finds it.
+pub const FRAME: RGBColor = RGBColor(64, 64, 64);
+/// Event markers and their labels.
+const MARK: RGBColor = RGBColor(120, 0, 160);
+/// The detectors' alarms.
+const ALARM: RGBColor = RGBColor(170, 0, 20);
+
+/// Whose line it is, for the legend.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum Whose {
+    Leader,
+    /// A follower's estimate or value.
+    Follower(FollowerId),
+    /// A follower's true attack increment (dashed).
+    Truth(FollowerId),
+    /// A line named in the legend as it is (a run compared).
+    Named(String),
+}
+
+pub(crate) struct Line {
+    pub(crate) whose: Whose,
+    pub(crate) color: RGBColor,
+    /// Times the line width.
+    pub(crate) width: f64,
+    pub(crate) dashed: bool,
+    pub(crate) points: Vec<(f64, f64)>,
 }
 
 /// A label and, per step k, the least and the greatest value: (k, min, max).
 type Envelope = (String, Vec<(f64, f64, f64)>);
 
-struct Panel {
-    title: String,
-    y_label: String,
-    lines: Vec<Line>,
+pub(crate) struct Panel {
+    pub(crate) title: String,
+    pub(crate) y_label: String,
+    pub(crate) lines: Vec<Line>,
     /// min and max over every follower at each step, with its label.
-    envelope: Option<Envelope>,
+    pub(crate) envelope: Option<Envelope>,
     /// ± this bound, with its label.
-    band: Option<(f64, String)>,
+    pub(crate) band: Option<(f64, String)>,
     /// The detectors' alarms raised at each step shown: (k, how many).
-    alarms: Vec<(u64, usize)>,
+    pub(crate) alarms: Vec<(u64, usize)>,
 }
 
 /// The record, arranged for drawing.
-struct Record<'a> {
+#[derive(Default)]
+pub(crate) struct Record<'a> {
     ks: Vec<u64>,
     y0: Vec<(f64, f64)>,
     by_id: BTreeMap<FollowerId, Vec<&'a Row>>,
@@ -218,8 +132,6 @@ struct Record<'a> {
     /// The alarms raised (rising edges) at steps shown, with the layer whose detector raised each.
     alarms: Vec<(u64, Layer)>,
     twin_layer: bool,
-    /// Font sizes relative to the default.
-    font: f64,
     /// Followers with an actuation attack at some step shown.
     attacked: Vec<FollowerId>,
 }
@@ -268,9 +180,10 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
                 EventKind::Killed { member, .. } => format!("kill {member}"),
                 EventKind::Respawned { member, .. } => format!("respawn {member}"),
                 EventKind::Changed { change, .. } => short_change(change)?,
-                // An attack on links, from the file or live: "fdi 0->1 on", "fdi 0->1 off".
-                EventKind::AttackStart { attack } => format!("{} on", short_attack(attack)),
-                EventKind::AttackStop { attack } => format!("{} off", short_attack(attack)),
+                // An attack on links, from the file or live: "fdi 0->1" where it
+                // starts; where it stops a marker without a label (its shading ends there).
+                EventKind::AttackStart { attack } => short_attack(attack),
+                EventKind::AttackStop { .. } => String::new(),
                 _ => return None,
             };
             Some((e.step, what))
@@ -285,9 +198,8 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
         })
         .collect();
     let twin_layer = shown.first().is_some_and(|r| r.twin.is_some());
-    let font = opts.font_size.map_or(1.0, |f| f / 16.0);
     let attacked = by_id.iter().filter(|(_, rows)| rows.iter().any(|r| r.chi != 0.0)).map(|(id, _)| *id).collect();
-    Record { ks, y0, by_id, dos, linked, marks, alarms, twin_layer, font, attacked }
+    Record { ks, y0, by_id, dos, linked, marks, alarms, twin_layer, attacked }
 }
 
 /// The alarms of `layer`'s detectors as markers: one per step with any,
@@ -320,29 +232,6 @@ fn attack_spans(events: &[Event], from: u64, end: u64) -> Vec<(u64, u64)> {
     }
     spans.extend(open.into_iter().map(|(_, on)| (on, end)));
     spans.into_iter().map(|(on, off)| (on.max(from), off.min(end))).filter(|(on, off)| on < off).collect()
-}
-
-/// Shades the steps of `spans` across the chart, with one legend entry.
-fn shade<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
-    spans: &[(u64, u64)],
-    (y0, y1, x1): (f64, f64, f64),
-    color: RGBAColor,
-    label: &str,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    for &(on, off) in spans {
-        let r = Rectangle::new([(on as f64, y0), ((off as f64).min(x1), y1)], color.filled());
-        chart.draw_series(std::iter::once(r))?;
-    }
-    if !spans.is_empty() {
-        // The legend's entry on a series of no element: a rectangle of no
-        // size would be written as width="0", which the PDF's SVG reader warns of.
-        chart
-            .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?
-            .label(label)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], color.filled()));
-    }
-    Ok(())
 }
 
 /// `fdi on 0->1: v + 0.3` as `fdi 0->1`.
@@ -428,33 +317,6 @@ fn grouped(marks: &[(u64, String)], x0: f64, x1: f64) -> Vec<(f64, String)> {
         .collect()
 }
 
-/// Where the legend covers the fewest points of the panel's lines: the
-/// corner (30 % of the width, 35 % of the height) with the least data.
-fn legend_corner(p: &Panel, x: (f64, f64), y: (f64, f64)) -> SeriesLabelPosition {
-    let (w, h) = ((x.1 - x.0) * 0.3, (y.1 - y.0) * 0.35);
-    let corners = [
-        (SeriesLabelPosition::UpperRight, x.1 - w, y.1 - h),
-        (SeriesLabelPosition::UpperLeft, x.0, y.1 - h),
-        (SeriesLabelPosition::LowerRight, x.1 - w, y.0),
-        (SeriesLabelPosition::LowerLeft, x.0, y.0),
-    ];
-    let inside = |cx: f64, cy: f64| {
-        p.lines
-            .iter()
-            .flat_map(|l| l.points.iter())
-            .filter(|(px, py)| *px >= cx && *px <= cx + w && *py >= cy && *py <= cy + h)
-            .count()
-    };
-    let mut best = (SeriesLabelPosition::UpperRight, usize::MAX);
-    for (pos, cx, cy) in corners {
-        let n = inside(cx, cy);
-        if n < best.1 {
-            best = (pos, n);
-        }
-    }
-    best.0
-}
-
 /// One panel of `value` per follower.
 fn panel(
     rec: &Record<'_>,
@@ -468,19 +330,15 @@ fn panel(
     let shown = highlighted(rec, score);
     let mut lines = Vec::new();
     if with_leader {
-        lines.push(Line { label: "leader y₀".into(), color: BLACK, width: 3, dashed: false, points: rec.y0.clone() });
+        lines.push(Line { whose: Whose::Leader, color: LEADER, width: 1.5, dashed: false, points: rec.y0.clone() });
     }
     for id in &shown {
         // A follower's colour follows its id, so it is the same in every panel.
         let n = (*id as usize).saturating_sub(1);
         let points = rec.by_id[id].iter().filter_map(|r| value(r).map(|v| (r.k as f64, v))).collect();
-        lines.push(Line {
-            label: format!("follower {id}"),
-            color: COLORS[n % COLORS.len()],
-            width: 2,
-            dashed: false,
-            points,
-        });
+        // An attacked follower's line stands out.
+        let width = if rec.attacked.contains(id) { 1.6 } else { 1.0 };
+        lines.push(Line { whose: Whose::Follower(*id), color: COLORS[n % COLORS.len()], width, dashed: false, points });
     }
     let envelope = (rec.by_id.len() > shown.len()).then(|| {
         let mut per_k: BTreeMap<u64, (f64, f64)> = BTreeMap::new();
@@ -536,11 +394,21 @@ fn y_range(p: &Panel) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// A y tick label with as many decimals as the axis' span needs, and no "-0".
-/// A tick label for `y` on an axis spanning `span`: as many decimals as the
-/// span needs, the same for every tick.
-pub(crate) fn tick(y: f64, span: f64) -> String {
-    let digits = ((-span.max(1e-12).log10()).ceil() as i32 + 2).clamp(0, 8) as usize;
+/// A tick label for `y` on an axis whose ticks are `step` apart: as many
+/// decimals as the step's first digit needs (0.2 → one, 0.05 → two), the
+/// same for every tick, and no "-0".
+pub(crate) fn tick(y: f64, step: f64) -> String {
+    let step = step.abs().max(1e-300);
+    let big = y.abs().max(step);
+    // Far from 1 (a value near breaking down), in powers of ten: 1.5e308.
+    if !(1e-4..1e6).contains(&big) {
+        if y == 0.0 {
+            return "0".into();
+        }
+        let digits = ((big / step).log10().ceil() as i32).clamp(0, 6) as usize;
+        return format!("{y:.digits$e}");
+    }
+    let digits = ((-step.log10()).ceil() as i32).clamp(0, 8) as usize;
     let text = format!("{y:.digits$}");
     if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
         text.trim_start_matches('-').to_owned()
@@ -549,175 +417,575 @@ pub(crate) fn tick(y: f64, span: f64) -> String {
     }
 }
 
-// Long on purpose: one panel's chart, axes, shading, series, band, markers
-// and legend, in the order plotters draws them; split, the pieces would only
-// pass the same chart builder along.
-fn draw_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
-    rec: &Record<'_>,
-    p: &Panel,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    let (x0, x1) = match (rec.ks.first(), rec.ks.last()) {
+/// A chart of f64 against f64.
+pub(crate) type Chart2d<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Text sizes relative to the font size: titles, event and alarm labels.
+const TITLE: f64 = 1.1;
+const SMALL: f64 = 0.85;
+/// Rows of event labels above the axes; labels that fit in none are merged
+/// into the one before ("kill agent-2 (+1)").
+const LABEL_ROWS: usize = 3;
+/// The least height a plot may have, in font sizes: below it a figure is
+/// refused (after dropping its panels' titles).
+const MIN_PLOT_H: f64 = 2.0;
+/// The least width of a plot, in font sizes.
+const MIN_PLOT_W: f64 = 8.0;
+
+/// Shading colours: where nothing was received on some link, where an
+/// attack on links acts; the envelope of many followers.
+fn dos_shade() -> RGBAColor {
+    RGBColor(200, 200, 200).mix(0.45)
+}
+fn link_shade() -> RGBAColor {
+    RGBColor(255, 160, 60).mix(0.18)
+}
+fn envelope_fill() -> RGBAColor {
+    RGBColor(70, 130, 180).mix(0.25)
+}
+
+/// "followers 1–6", "followers 1, 3", "12 followers".
+fn followers_label(ids: &[FollowerId]) -> String {
+    match ids {
+        [] => String::new(),
+        [one] => format!("follower {one}"),
+        [first, .., last] if (*last - *first) as usize + 1 == ids.len() => format!("followers {first}–{last}"),
+        _ if ids.len() <= 4 => {
+            format!("followers {}", ids.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "))
+        }
+        _ => format!("{} followers", ids.len()),
+    }
+}
+
+/// The legend of a run figure: the leader; the followers drawn, each by
+/// name up to [`NAMED_UP_TO`], else (or `compact`) one entry of their
+/// colours — and then each attacked one by name, but for `compact`: its
+/// line is wider —; the true increments; envelope, band, shading, alarms.
+fn entries(rec: &Record<'_>, panels: &[Panel], compact: bool) -> Vec<Entry> {
+    let lines = || panels.iter().flat_map(|p| p.lines.iter());
+    let line = |label: String, color: RGBColor, width: f64, dashed: bool| Entry {
+        label,
+        swatch: Swatch::Line { color, width, dashed },
+    };
+    let mut out = Vec::new();
+    if lines().any(|l| l.whose == Whose::Leader) {
+        out.push(line("leader y₀".into(), LEADER, 1.5, false));
+    }
+    let mut drawn: Vec<(FollowerId, RGBColor)> = lines()
+        .filter_map(|l| match l.whose {
+            Whose::Follower(id) => Some((id, l.color)),
+            _ => None,
+        })
+        .collect();
+    drawn.sort_by_key(|d| d.0);
+    drawn.dedup_by_key(|d| d.0);
+    let attacked = |id: &FollowerId| rec.attacked.contains(id);
+    if compact && drawn.len() > 1 {
+        let ids: Vec<FollowerId> = drawn.iter().map(|d| d.0).collect();
+        out.push(Entry { label: followers_label(&ids), swatch: Swatch::Strip(drawn.iter().map(|d| d.1).collect()) });
+    } else if drawn.len() <= NAMED_UP_TO {
+        for (id, color) in &drawn {
+            let width = if attacked(id) { 1.6 } else { 1.0 };
+            out.push(line(format!("follower {id}"), *color, width, false));
+        }
+    } else {
+        let plain: Vec<&(FollowerId, RGBColor)> = drawn.iter().filter(|d| !attacked(&d.0)).collect();
+        if !plain.is_empty() {
+            let ids: Vec<FollowerId> = plain.iter().map(|d| d.0).collect();
+            out.push(Entry { label: followers_label(&ids), swatch: Swatch::Strip(plain.iter().map(|d| d.1).collect()) });
+        }
+        for (id, color) in drawn.iter().filter(|d| attacked(&d.0)) {
+            out.push(line(format!("follower {id} (attacked)"), *color, 1.6, false));
+        }
+    }
+    for l in lines() {
+        if let Whose::Named(name) = &l.whose {
+            out.push(line(name.clone(), l.color, l.width, l.dashed));
+        }
+    }
+    if lines().any(|l| matches!(l.whose, Whose::Truth(_))) {
+        out.push(line("true Δχᵢ (dashed)".into(), RGBColor(90, 90, 90), 0.8, true));
+    }
+    if let Some((label, _)) = panels.iter().find_map(|p| p.envelope.as_ref()) {
+        out.push(Entry { label: label.clone(), swatch: Swatch::Fill(envelope_fill()) });
+    }
+    if let Some((_, label)) = panels.iter().find_map(|p| p.band.as_ref()) {
+        out.push(line(label.clone(), LEADER, 1.0, true));
+    }
+    if !rec.dos.is_empty() {
+        out.push(Entry { label: "no data (DoS, loss, delay)".into(), swatch: Swatch::Fill(dos_shade()) });
+    }
+    if !rec.linked.is_empty() {
+        out.push(Entry { label: "attack on links".into(), swatch: Swatch::Fill(link_shade()) });
+    }
+    if panels.iter().any(|p| !p.alarms.is_empty()) {
+        out.push(Entry { label: "alarm (χ²/CUSUM)".into(), swatch: Swatch::Marker(ALARM) });
+    }
+    out
+}
+
+/// Labels at x positions (units) placed in rows so none overlaps another:
+/// each in the first row where it fits between the plot's edges, else
+/// merged into the label before it with a count. Returns (x, row, text).
+fn rows_of_labels(page: &Page, labels: &[(f64, String)], (left, right): (i32, i32), rows: usize) -> Vec<(i32, usize, String)> {
+    // (x, first text, how many more)
+    let mut groups: Vec<(f64, String, usize)> = labels.iter().map(|(x, t)| (*x, t.clone(), 0)).collect();
+    let text = |g: &(f64, String, usize)| if g.2 == 0 { g.1.clone() } else { format!("{} (+{})", g.1, g.2) };
+    let sep = page.pt(3.0);
+    'again: loop {
+        let mut ends: Vec<i32> = vec![i32::MIN; rows];
+        let mut placed = Vec::with_capacity(groups.len());
+        for (i, g) in groups.iter().enumerate() {
+            let t = text(g);
+            let w = page.text_size(&t, SMALL).0;
+            // Just right of its marker, or ending at the plot's right edge.
+            let x = ((g.0.round() as i32) + page.pt(1.5)).min(right - w).max(left);
+            match (0..rows).find(|&r| ends[r] + sep <= x) {
+                Some(r) => {
+                    ends[r] = x + w;
+                    placed.push((x, r, t));
+                }
+                None if i > 0 => {
+                    let (_, _, more) = groups.remove(i);
+                    groups[i - 1].2 += 1 + more;
+                    continue 'again;
+                }
+                None => placed.push((x, 0, t)),
+            }
+        }
+        return placed;
+    }
+}
+
+/// A run figure laid out on its page, in units.
+struct Layout {
+    m: i32,
+    y_axis_w: i32,
+    right: i32,
+    x_axis_h: i32,
+    /// The panels' titles with their size (none when they do not fit).
+    titles: Option<Vec<(String, f64)>>,
+    title_h: i32,
+    /// The event labels above the first panel: (x, row, text).
+    labels: Vec<(i32, usize, String)>,
+    strip_h: i32,
+    plot_h: i32,
+    gap: i32,
+    below: Option<legend::Shape>,
+    x: (f64, f64),
+    x_ticks: usize,
+}
+
+impl Layout {
+    /// Panel `i`'s plotting area.
+    fn plot(&self, page: &Page, i: usize) -> Rect {
+        let first = self.m + self.title_h + self.strip_h + self.gap / 2;
+        let top = first + i as i32 * (self.plot_h + self.gap + self.title_h);
+        Rect { x0: self.m + self.y_axis_w, y0: top, x1: page.size.0 as i32 - self.right, y1: top + self.plot_h }
+    }
+
+    /// Panel `i`'s mapping of data to units.
+    fn map(&self, page: &Page, i: usize, p: &Panel) -> Map {
+        Map { plot: self.plot(page, i), x: self.x, y: y_range(p) }
+    }
+}
+
+/// `title` at `TITLE` times the font size, smaller (to 0.8) or cut if it
+/// is wider than `width`.
+fn fit_title(page: &Page, title: &str, width: i32) -> (String, f64) {
+    crate::text::fit(page, title, TITLE, 0.8, width)
+}
+
+/// The x range shown.
+fn x_range(rec: &Record<'_>) -> (f64, f64) {
+    match (rec.ks.first(), rec.ks.last()) {
         (Some(&a), Some(&b)) if b > a => (a as f64, b as f64),
         (Some(&a), _) => (a as f64, a as f64 + 1.0),
         _ => (0.0, 1.0),
+    }
+}
+
+/// The frame around a plot: a closed line (a rectangle's outline would
+/// not take the stroke's width in SVG).
+pub(crate) fn frame<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    page: &Page,
+    plot: &Rect,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let Rect { x0, y0, x1, y1 } = *plot;
+    let outline = vec![(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)];
+    root.draw(&PathElement::new(outline, FRAME.stroke_width(page.stroke(0.8))))
+}
+
+/// How many y ticks to ask plotters for on a plot `h` units high: the most
+/// whose labels have room (a line and a half of text apart), else the
+/// fewest that make two ticks (their labels thinned by [`y_ticks`]).
+pub(crate) fn y_tick_count(page: &Page, h: i32, range: (f64, f64)) -> usize {
+    let room = ((f64::from(h) / (1.5 * f64::from(page.line_height(1.0)))) as usize).clamp(2, 8);
+    let axis: RangedCoordf64 = (range.0..range.1).into();
+    let count = |n: usize| axis.key_points(n).len();
+    (2..=8).rev().find(|&n| count(n) <= room && count(n) >= 2).or_else(|| (2..=8).find(|&n| count(n) >= 2)).unwrap_or(2)
+}
+
+/// The y ticks' labels of a plot over `range` with `n` asked for: at
+/// plotters' key points (where its grid lines are), every label that has
+/// room.
+pub(crate) fn y_ticks<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    page: &Page,
+    map: &Map,
+    n: usize,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let axis: RangedCoordf64 = (map.y.0..map.y.1).into();
+    let step = tick_step(map.y, n);
+    let mut at: Vec<(f64, String)> = axis.key_points(n).into_iter().map(|y| (map.at((map.x.0, y)).1, tick(y, step))).collect();
+    // From the bottom up, as the axis reads.
+    at.sort_by(|a, b| b.0.total_cmp(&a.0));
+    crate::chart::ticks(root, page, &map.plot, crate::chart::Side::Left, &at)
+}
+
+/// The y tick labels an axis of `range` may have (at most eight, so the
+/// widest any number of them has).
+pub(crate) fn y_tick_labels(range: (f64, f64)) -> Vec<String> {
+    let step = tick_step(range, 8);
+    let axis: RangedCoordf64 = (range.0..range.1).into();
+    axis.key_points(8).into_iter().map(|y| tick(y, step)).collect()
+}
+
+/// The distance between the ticks plotters places on `range` when asked
+/// for `n` (the span when it places fewer than two).
+pub(crate) fn tick_step(range: (f64, f64), n: usize) -> f64 {
+    let axis: RangedCoordf64 = (range.0..range.1).into();
+    match axis.key_points(n).as_slice() {
+        [a, b, ..] => b - a,
+        _ => range.1 - range.0,
+    }
+}
+
+/// Lays the figure out with the legend below (or none), or says how many
+/// units it is short.
+fn layout(page: &Page, rec: &Record<'_>, panels: &[Panel], legend_below: Option<&[Entry]>) -> Result<Layout, (i32, i32)> {
+    let (w, h) = (page.size.0 as i32, page.size.1 as i32);
+    let n = panels.len() as i32;
+    let m = page.pt(4.0);
+    let lh = page.line_height(1.0);
+    let label_dist = 2 * page.pt(2.5);
+    let widest_y = panels
+        .iter()
+        .flat_map(|p| y_tick_labels(y_range(p)))
+        .map(|t| page.text_size(&t, 1.0).0)
+        .max()
+        .unwrap_or(0);
+    let y_axis_w = lh + page.pt(3.0) + widest_y + label_dist;
+    let x = x_range(rec);
+    let x_label_w = [x.0, x.1].iter().map(|v| page.text_size(&format!("{v:.0}"), 1.0).0).max().unwrap_or(0);
+    let right = page.pt(6.0).max(x_label_w / 2 + page.pt(1.0));
+    let x_axis_h = label_dist + lh + page.pt(2.0) + lh;
+    let plot_w = w - m - y_axis_w - right;
+    let min_w = page.pt(MIN_PLOT_W * page.style.font_size);
+    // Whole steps: at most one tick per step on a short window.
+    let x_ticks = ((plot_w / (x_label_w + 2 * lh).max(1)) as usize).clamp(2, 10).min((x.1 - x.0) as usize + 1);
+    let plot_x = (m + y_axis_w, w - right);
+    let labelled: Vec<(u64, String)> = rec.marks.iter().filter(|m| !m.1.is_empty()).cloned().collect();
+    let marks: Vec<(f64, String)> = grouped(&labelled, x.0, x.1)
+        .into_iter()
+        .map(|(k, t)| (f64::from(plot_x.0) + (k - x.0) / (x.1 - x.0) * f64::from(plot_w), t))
+        .collect();
+    let labels = rows_of_labels(page, &marks, plot_x, LABEL_ROWS);
+    let strip_h = labels.iter().map(|l| l.1 + 1).max().unwrap_or(0) as i32 * page.line_height(SMALL);
+    let below = legend_below.and_then(|e| legend::below(page, e, w - 2 * m));
+    let legend_h = below.as_ref().map_or(0, |s| s.h + page.pt(4.0));
+    // Room for half a tick label above each plot and below it (the
+    // x axis' own room is below the last).
+    let pad = lh / 2;
+    let title_h = page.line_height(TITLE) + page.pt(2.0);
+    let fixed = 2 * m + strip_h + pad + (n - 1) * 2 * pad + x_axis_h + legend_h;
+    let min_h = page.pt(MIN_PLOT_H * page.style.font_size);
+    let with_titles = (h - fixed - n * title_h) / n;
+    let (titles, title_h, plot_h) = if with_titles >= min_h {
+        (Some(panels.iter().map(|p| fit_title(page, &p.title, w - 2 * m)).collect()), title_h, with_titles)
+    } else {
+        (None, 0, (h - fixed) / n)
     };
-    let (y0, y1) = y_range(p);
+    let gap = 2 * pad;
+    if plot_h < min_h || plot_w < min_w {
+        return Err(((min_w - plot_w).max(0), ((min_h - plot_h) * n).max(0)));
+    }
+    Ok(Layout { m, y_axis_w, right, x_axis_h, titles, title_h, labels, strip_h, plot_h, gap, below, x, x_ticks })
+}
+
+/// What a legend inside panel `p` must not cover: its lines, envelope,
+/// band and alarms.
+fn obstacles(page: &Page, p: &Panel, map: &Map) -> Obstacles {
+    let (y0, y1) = map.y;
+    let span = y1 - y0;
+    let near = |y: f64| y.clamp(y0 - span, y1 + span);
+    let mut o = Obstacles::default();
+    for l in &p.lines {
+        o.line(map, l.points.iter().map(|&(x, y)| (x, near(y))));
+    }
+    if let Some((_, env)) = &p.envelope {
+        o.line(map, env.iter().map(|&(k, lo, _)| (k, near(lo))));
+        o.line(map, env.iter().map(|&(k, _, hi)| (k, near(hi))));
+    }
+    if let Some((b, _)) = &p.band {
+        for y in [*b, -*b] {
+            o.line(map, [(map.x.0, near(y)), (map.x.1, near(y))]);
+        }
+    }
+    o.rects.extend(alarm_marks_placed(page, p, map).into_iter().map(|a| a.0));
+    o
+}
+
+/// An alarm's mark in units: a triangle at its step on the plot's bottom
+/// edge, or the count of a group of them above the triangles.
+enum AlarmMark {
+    Triangle((i32, i32)),
+    Count((i32, i32), String),
+}
+
+/// The alarms' marks of panel `p` with what each covers.
+fn alarm_marks_placed(page: &Page, p: &Panel, map: &Map) -> Vec<(Rect, AlarmMark)> {
+    let size = page.pt(2.5);
+    let y = map.plot.y1 - page.pt(4.0);
+    let each: Vec<(u64, String)> = p.alarms.iter().flat_map(|&(k, n)| std::iter::repeat_n((k, String::new()), n)).collect();
+    let counted: Vec<(f64, String)> = grouped(&each, map.x.0, map.x.1)
+        .into_iter()
+        .filter(|(_, more)| !more.is_empty())
+        .map(|(k, more)| (map.at((k, 0.0)).0, more.trim_start().to_owned()))
+        .collect();
+    let label_y = y - size - page.line_height(SMALL);
+    let mut out: Vec<(Rect, AlarmMark)> = p
+        .alarms
+        .iter()
+        .map(|&(k, _)| {
+            let x = map.at((k as f64, 0.0)).0.round() as i32;
+            (Rect::at(x - size, y - size, 2 * size, 2 * size), AlarmMark::Triangle((x, y)))
+        })
+        .collect();
+    for (x, _, t) in rows_of_labels(page, &counted, (map.plot.x0, map.plot.x1), 1) {
+        let (tw, th) = page.text_size(&t, SMALL);
+        out.push((Rect::at(x, label_y, tw, th), AlarmMark::Count((x, label_y), t)));
+    }
+    out
+}
+
+/// Where the legend goes: inside a panel where it covers nothing (the
+/// first panel that has such a place), inside where it covers least
+/// (`--legend inside`), or below the axes.
+enum Placement {
+    None,
+    Inside(legend::Shape, Rect),
+    Below(legend::Shape),
+}
+
+/// A run figure: panels one above the other, sharing the step axis.
+pub(crate) struct RunFigure<'r, 'a> {
+    pub(crate) rec: &'r Record<'a>,
+    pub(crate) panels: &'r [Panel],
+}
+
+impl Record<'_> {
+    /// A record of no rows over steps `ks` (for lines that are no run's own).
+    pub(crate) fn steps(ks: Vec<u64>) -> Self {
+        Self { ks, ..Self::default() }
+    }
+}
+
+impl RunFigure<'_, '_> {
+    /// The layout and where the legend goes on `page`.
+    fn arrange(&self, page: &Page, entries: &[Entry]) -> Result<(Layout, Placement), DrawError> {
+        let too_small = |missing| DrawError::too_small(page, missing);
+        let style = page.style.legend;
+        if entries.is_empty() || style == LegendAt::Off {
+            return Ok((layout(page, self.rec, self.panels, None).map_err(too_small)?, Placement::None));
+        }
+        if matches!(style, LegendAt::Auto | LegendAt::Inside) {
+            let lay = layout(page, self.rec, self.panels, None).map_err(too_small)?;
+            let shape = legend::column(page, entries);
+            let maps: Vec<(Map, Obstacles)> = (0..self.panels.len())
+                .map(|i| {
+                    let map = lay.map(page, i, &self.panels[i]);
+                    let o = obstacles(page, &self.panels[i], &map);
+                    (map, o)
+                })
+                .collect();
+            for (map, o) in &maps {
+                if let Some(at) = legend::inside(page, &shape, &map.plot, o, false) {
+                    return Ok((lay, Placement::Inside(shape, at)));
+                }
+            }
+            if style == LegendAt::Inside {
+                let best = maps
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, (map, o))| legend::inside(page, &shape, &map.plot, o, true).map(|at| (o.hits(&at), i, at)))
+                    .min_by_key(|b| (b.0, b.1));
+                if let Some((_, _, at)) = best {
+                    return Ok((lay, Placement::Inside(shape, at)));
+                }
+            }
+        }
+        let lay = layout(page, self.rec, self.panels, Some(entries)).map_err(too_small)?;
+        let placement = lay.below.clone().map_or(Placement::None, Placement::Below);
+        Ok((lay, placement))
+    }
+
+    /// The legend's entries and where they go: by name, or (when that does
+    /// not fit, or takes more than a third of the page below the axes) with
+    /// the followers as one entry of their colours.
+    fn legend(&self, page: &Page) -> Result<(Vec<Entry>, Layout, Placement), DrawError> {
+        let named = entries(self.rec, self.panels, false);
+        let compact = entries(self.rec, self.panels, true);
+        let first = self.arrange(page, &named);
+        let roomy = |(lay, placed): &(Layout, Placement)| match placed {
+            Placement::Below(_) => lay.below.as_ref().is_none_or(|s| s.h * 3 <= page.size.1 as i32),
+            _ => true,
+        };
+        match first {
+            Ok(done) if roomy(&done) || compact.len() == named.len() => Ok((named, done.0, done.1)),
+            first => match (self.arrange(page, &compact), first) {
+                (Ok(done), _) => Ok((compact, done.0, done.1)),
+                (Err(_), Ok(done)) => Ok((named, done.0, done.1)),
+                (Err(e), Err(_)) => Err(e),
+            },
+        }
+    }
+}
+
+impl Paint for RunFigure<'_, '_> {
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>, page: &Page) -> Result<(), DrawError>
+    where
+        DB::ErrorType: 'static,
+    {
+        let (entries, lay, placement) = self.legend(page)?;
+        root.fill(&WHITE)?;
+        let last = self.panels.len() - 1;
+        for (i, p) in self.panels.iter().enumerate() {
+            let plot = lay.plot(page, i);
+            if let Some(titles) = &lay.titles {
+                let (t, rel) = &titles[i];
+                let above = lay.title_h + if i == 0 { lay.strip_h + lay.gap / 2 } else { 0 };
+                let at = (page.size.0 as i32 / 2, plot.y0 - above);
+                crate::text::draw(&root, page, t, at, *rel, &BLACK, Pos::new(HPos::Center, VPos::Top), false)?;
+            }
+            draw_panel(&root, page, self.rec, p, &lay, i, i == last)?;
+        }
+        // The event labels, above the first panel, each by its marker.
+        let first = lay.plot(page, 0);
+        let font = page.font(SMALL).color(&MARK).pos(Pos::new(HPos::Left, VPos::Top));
+        for (x, row, t) in &lay.labels {
+            let y = first.y0 - lay.gap / 2 - lay.strip_h + *row as i32 * page.line_height(SMALL);
+            root.draw(&Text::new(t.clone(), (*x, y), font.clone()))?;
+        }
+        match placement {
+            Placement::None => {}
+            Placement::Inside(shape, at) => legend::draw(&root, page, &entries, &shape, &at)?,
+            Placement::Below(shape) => {
+                let plot = lay.plot(page, last);
+                let y = plot.y1 + lay.x_axis_h + page.pt(4.0);
+                let at = Rect::at(lay.m, y, shape.w, shape.h);
+                legend::draw(&root, page, &entries, &shape, &at)?;
+            }
+        }
+        Ok(root.present()?)
+    }
+}
+
+// Long on purpose: one panel's chart, axes, shading, markers, series, band
+// and alarms, in the order they are drawn (back to front); split, the
+// pieces would only pass the same chart along.
+fn draw_panel<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    page: &Page,
+    rec: &Record<'_>,
+    p: &Panel,
+    lay: &Layout,
+    i: usize,
+    last: bool,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let map = lay.map(page, i, p);
+    let plot = map.plot;
+    let ((x0, x1), (y0, y1)) = (map.x, map.y);
     // Values far beyond the axis (which stops at ±1e300) are drawn one span
     // past it: off the chart all the same, at pixels that fit plotters' i32.
     let span = y1 - y0;
     let near = |y: f64| y.clamp(y0 - span, y1 + span);
-    // Whole steps: at most one tick per step on a short window.
-    let x_ticks = ((x1 - x0) as usize + 1).min(10);
-    let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, ("sans-serif", 24.0 * rec.font))
-        .margin(12)
-        .margin_right(32)
-        .x_label_area_size(44)
-        .y_label_area_size(70)
+    let x_area = if last { lay.x_axis_h } else { 0 };
+    let area = root.clone().shrink((lay.m, plot.y0), ((plot.x1 - lay.m) as u32, (plot.h() + x_area) as u32));
+    let mut chart = ChartBuilder::on(&area)
+        .y_label_area_size(lay.y_axis_w)
+        .x_label_area_size(x_area)
         .build_cartesian_2d(x0..x1, y0..y1)?;
-    chart
-        .configure_mesh()
-        .x_labels(x_ticks)
-        .x_desc("step k")
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .y_label_formatter(&|y| tick(*y, y1 - y0))
-        .y_desc(p.y_label.as_str())
-        .label_style(("sans-serif", 16.0 * rec.font))
-        .axis_desc_style(("sans-serif", 18.0 * rec.font))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
-    let grey = RGBColor(200, 200, 200).mix(0.45);
-    shade(&mut chart, &rec.dos, (y0, y1, x1), grey, "nothing on some link (DoS, loss, delay)")?;
-    shade(&mut chart, &rec.linked, (y0, y1, x1), RGBColor(255, 160, 60).mix(0.18), "attack on links")?;
-    if let Some((label, env)) = &p.envelope {
+    let y_ticks_n = y_tick_count(page, plot.h(), (y0, y1));
+    let grid = page.stroke(0.5);
+    let (x_fmt, y_fmt) = (|x: &f64| format!("{x:.0}"), |_: &f64| String::new());
+    let mut mesh = chart.configure_mesh();
+    mesh.x_labels(lay.x_ticks)
+        .y_labels(y_ticks_n)
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
+        .label_style(page.font(1.0))
+        .set_all_tick_mark_size(page.pt(2.5))
+        .max_light_lines(0)
+        .bold_line_style(RGBColor(228, 228, 228).stroke_width(grid))
+        .axis_style(FRAME.stroke_width(page.stroke(0.8)));
+    mesh.draw()?;
+    y_ticks(root, page, &map, y_ticks_n)?;
+    let (centre, ink) = ((plot.y0 + plot.y1) / 2, &BLACK);
+    let (label, rel) = crate::text::fit(page, &p.y_label, 1.0, 0.8, plot.h());
+    crate::text::draw(root, page, &label, (lay.m, centre), rel, ink, Pos::new(HPos::Center, VPos::Top), true)?;
+    if last {
+        let at = ((plot.x0 + plot.x1) / 2, plot.y1 + lay.x_axis_h);
+        crate::text::draw(root, page, "step k", at, 1.0, ink, Pos::new(HPos::Center, VPos::Bottom), false)?;
+    }
+    for (spans, color) in [(&rec.dos, dos_shade()), (&rec.linked, link_shade())] {
+        chart.draw_series(
+            spans.iter().map(|&(on, off)| Rectangle::new([(on as f64, y0), ((off as f64).min(x1), y1)], color.filled())),
+        )?;
+    }
+    // Markers behind the data, thinner than it.
+    for (k, _) in &rec.marks {
+        let x = *k as f64;
+        let style = MARK.mix(0.6).stroke_width(page.stroke(0.5));
+        chart.draw_series(DashedLineSeries::new(vec![(x, y0), (x, y1)], page.len(2.0), page.len(2.0), style))?;
+    }
+    if let Some((_, env)) = &p.envelope {
         let mut outline: Vec<(f64, f64)> = env.iter().map(|&(k, lo, _)| (k, near(lo))).collect();
         outline.extend(env.iter().rev().map(|&(k, _, hi)| (k, near(hi))));
-        let fill = RGBColor(70, 130, 180).mix(0.25);
-        chart
-            .draw_series(std::iter::once(Polygon::new(outline, fill.filled())))?
-            .label(label.as_str())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill.filled()));
+        chart.draw_series(std::iter::once(Polygon::new(outline, envelope_fill().filled())))?;
     }
-    if let Some((b, label)) = &p.band {
-        // Black, dashed: no follower's colour.
-        let ink = BLACK;
+    if let Some((b, _)) = &p.band {
         for y in [*b, -*b] {
-            let line = DashedLineSeries::new(vec![(x0, near(y)), (x1, near(y))], 8, 5, ink.stroke_width(2));
-            let s = chart.draw_series(line)?;
-            if y > 0.0 {
-                s.label(label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ink.stroke_width(2)));
-            }
+            let style = LEADER.stroke_width(page.stroke(1.0));
+            chart.draw_series(DashedLineSeries::new(vec![(x0, near(y)), (x1, near(y))], page.len(4.0), page.len(2.5), style))?;
         }
     }
     for l in &p.lines {
-        let style = l.color.stroke_width(l.width);
-        let color = l.color;
-        let width = l.width;
+        let style = l.color.stroke_width(page.stroke(l.width));
         let points: Vec<(f64, f64)> = l.points.iter().map(|&(x, y)| (x, near(y))).collect();
-        let s = if points.len() == 1 {
+        if points.len() == 1 {
             // One step: a line of one point draws nothing.
-            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, style.filled())))?
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, page.len(1.5), style.filled())))?;
+        } else if page.raster && !l.dashed && style.stroke_width > 1 {
+            // On pixels a wide line's joins are mitred without a limit on
+            // their inner side: a sharp turn spikes far off. Segments have no joins.
+            chart.draw_series(points.windows(2).map(|w| PathElement::new(vec![w[0], w[1]], style)))?;
         } else if l.dashed {
-            chart.draw_series(DashedLineSeries::new(points, 6, 4, style))?
+            chart.draw_series(DashedLineSeries::new(points, page.len(3.0), page.len(2.0), style))?;
         } else {
-            chart.draw_series(LineSeries::new(points, style))?
-        };
-        s.label(l.label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width)));
-    }
-    draw_alarms(&mut chart, &p.alarms, (x0, x1, y0, y1), rec.font)?;
-    let purple = RGBColor(120, 0, 160);
-    for (k, _) in &rec.marks {
-        let x = *k as f64;
-        chart.draw_series(DashedLineSeries::new(vec![(x, y0), (x, y1)], 4, 4, purple.stroke_width(1)))?;
-    }
-    // Labels of markers close together are one, with a count; neighbouring
-    // labels alternate between two heights, so none overlaps another.
-    for (i, (x, what)) in grouped(&rec.marks, x0, x1).into_iter().enumerate() {
-        let y = y1 - (y1 - y0) * if i % 2 == 0 { 0.02 } else { 0.08 };
-        let text = Text::new(what, (x, y), ("sans-serif", 14.0 * rec.font).into_font().color(&purple));
-        chart.draw_series(std::iter::once(text))?;
-    }
-    legend_at(&mut chart, legend_corner(p, (x0, x1), (y0, y1)), rec.font)?;
-    Ok(())
-}
-
-/// The alarms' markers: a small triangle at each step with alarms on the
-/// chart's bottom edge, below most of the data; alarms close together
-/// share one count label, "(+2)" for two more than the first, as the
-/// event markers' labels do.
-fn draw_alarms<DB: DrawingBackend>(
-    chart: &mut Chart2d<'_, DB>,
-    alarms: &[(u64, usize)],
-    (x0, x1, y0, y1): (f64, f64, f64, f64),
-    font: f64,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    if alarms.is_empty() {
-        return Ok(());
-    }
-    let red = RGBColor(170, 0, 20);
-    let y = y0 + (y1 - y0) * 0.025;
-    chart
-        .draw_series(alarms.iter().map(|&(k, _)| TriangleMarker::new((k as f64, y), 5, red.filled())))?
-        .label("alarm (χ²/CUSUM)")
-        .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 5, red.filled()));
-    // One label per group of nearby alarms, when the group is more than one.
-    let each: Vec<(u64, String)> =
-        alarms.iter().flat_map(|&(k, n)| std::iter::repeat_n((k, String::new()), n)).collect();
-    let style = ("sans-serif", 12.0 * font).into_font().color(&red);
-    let labels = grouped(&each, x0, x1).into_iter().filter(|(_, more)| !more.is_empty());
-    chart.draw_series(
-        labels.map(|(x, more)| Text::new(more.trim_start().to_owned(), (x, y0 + (y1 - y0) * 0.06), style.clone())),
-    )?;
-    Ok(())
-}
-
-/// A chart of f64 against f64.
-pub(crate) type Chart2d<'a, DB> =
-    ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
-
-/// The legend of a chart, as every figure draws it: upper right, on white.
-pub(crate) fn legend<'a, DB: DrawingBackend + 'a>(
-    chart: &mut Chart2d<'a, DB>,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    legend_at(chart, SeriesLabelPosition::UpperRight, 1.0)
-}
-
-/// The legend at `at`, its font scaled by `font`.
-fn legend_at<'a, DB: DrawingBackend + 'a>(
-    chart: &mut Chart2d<'a, DB>,
-    at: SeriesLabelPosition,
-    font: f64,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(180, 180, 180))
-        .label_font(("sans-serif", 15.0 * font))
-        .position(at)
-        .draw()
-}
-
-/// A run figure: panels one above the other.
-struct RunFigure<'r, 'a> {
-    rec: &'r Record<'a>,
-    panels: &'r [Panel],
-}
-
-impl Paint for RunFigure<'_, '_> {
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
-    where
-        DB::ErrorType: 'static,
-    {
-        root.fill(&WHITE)?;
-        let areas = root.split_evenly((self.panels.len(), 1));
-        for (area, p) in areas.iter().zip(self.panels) {
-            draw_panel(area, self.rec, p)?;
+            chart.draw_series(LineSeries::new(points, style))?;
         }
-        Ok(root.present()?)
     }
+    frame(root, page, &plot)?;
+    let font = page.font(SMALL).color(&ALARM).pos(Pos::new(HPos::Left, VPos::Top));
+    for (_, mark) in alarm_marks_placed(page, p, &map) {
+        match mark {
+            AlarmMark::Triangle(centre) => root.draw(&TriangleMarker::new(centre, page.pt(2.5), ALARM.filled()))?,
+            AlarmMark::Count(at, t) => root.draw(&Text::new(t, at, font.clone()))?,
+        }
+    }
+    Ok(())
 }
 
 /// The figure files of a run folder, by stem.
@@ -733,7 +1001,6 @@ pub fn draw(
     transient: u64,
     opts: &Options,
 ) -> Result<Vec<PathBuf>, ReportError> {
-    register_font();
     let rec = arrange(rows, events, opts);
     if rec.ks.is_empty() {
         return Ok(Vec::new());
@@ -743,16 +1010,16 @@ pub fn draw(
     let band = |b: Option<f64>| b.map(|b| (b, format!("measured bound ±{b:.3} (k ≥ {transient})")));
     let tl_band = band(m.tl.as_ref().and_then(|l| l.max_abs_after));
     let cpl_band = band(m.cpl.max_abs_after);
-    let mut figures: Vec<(&str, (u32, u32), Vec<Panel>)> = Vec::new();
+    let mut figures: Vec<(&str, (f64, f64), Vec<Panel>)> = Vec::new();
     if rec.twin_layer {
         let yt: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.yt);
         let et: &dyn Fn(&Row) -> Option<f64> = &|r| r.et();
         let mut tl = panel(&rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None);
         tl.alarms = alarm_marks(&rec.alarms, Layer::Tl);
-        figures.push(("fig-tl", SIZE, vec![tl]));
+        figures.push(("fig-tl", SIZE_IN, vec![tl]));
         figures.push((
             "fig-tl-error",
-            SIZE,
+            SIZE_IN,
             vec![panel(&rec, "Twin layer: tracking errors ẽᵢ = y₀ − ỹᵢ", "error", et, false, tl_band)],
         ));
     }
@@ -760,31 +1027,39 @@ pub fn draw(
     let e: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.e());
     let mut cpl = panel(&rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None);
     cpl.alarms = alarm_marks(&rec.alarms, Layer::Cpl);
-    figures.push(("fig-cpl", SIZE, vec![cpl]));
+    figures.push(("fig-cpl", SIZE_IN, vec![cpl]));
     figures.push((
         "fig-cpl-error",
-        SIZE,
+        SIZE_IN,
         vec![panel(&rec, "Cyber-physical layer: tracking errors eᵢ = y₀ − yᵢ", "error", e, false, cpl_band)],
     ));
     let mut est = Vec::new();
     if rec.twin_layer {
         let phit: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.phit);
-        est.push(panel(&rec, "PPD estimates of the twins, Φᵢ (estimated)", "Φ estimate", phit, false, None));
+        est.push(panel(&rec, "Twins' PPD estimates Φ̂ᵢ", "Φ̂ᵢ", phit, false, None));
     }
     let phi: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.phi);
-    est.push(panel(&rec, "PPD estimates of the plants, φᵢ (estimated)", "φ estimate", phi, false, None));
+    est.push(panel(&rec, "Plants' PPD estimates φ̂ᵢ", "φ̂ᵢ", phi, false, None));
     est.push(attack_panel(&rec, rows));
-    figures.push(("fig-estimates", ESTIMATES_SIZE, est));
+    figures.push(("fig-estimates", ESTIMATES_IN, est));
 
+    let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
+    // Every figure laid out before any is written: one that does not fit
+    // leaves none drawn at that size, rather than some.
+    for (stem, size, panels) in &figures {
+        for ext in formats {
+            let page = Page::new(opts.style.inches(*size), ext, &opts.style);
+            if let Err(source) = (RunFigure { rec: &rec, panels }).legend(&page) {
+                return Err(ReportError::Figure { path: dir.path().join(format!("{stem}.{ext}")), source });
+            }
+        }
+    }
     let mut written = Vec::new();
     for (stem, size, panels) in &figures {
-        let size = &match opts.size {
-            Some((w, h)) => ((w * PIXELS_PER_INCH).round() as u32, (h * PIXELS_PER_INCH).round() as u32),
-            None => *size,
-        };
-        let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
+        let inches = opts.style.inches(*size);
         for ext in formats {
-            written.push(save(dir, &format!("{stem}.{ext}"), *size, ext, &RunFigure { rec: &rec, panels })?);
+            let figure = RunFigure { rec: &rec, panels };
+            written.push(save(dir, &format!("{stem}.{ext}"), inches, ext, &opts.style, &figure)?);
         }
     }
     Ok(written)
@@ -793,7 +1068,7 @@ pub fn draw(
 /// Δχ̂ᵢ (solid) against the true Δχᵢ(k) = χᵢ(k) − χᵢ(k−1) (dashed, same colour).
 fn attack_panel(rec: &Record<'_>, all: &[Row]) -> Panel {
     let dchi = |r: &Row| Some(r.dchi_hat);
-    let mut p = panel(rec, "Attack increments: estimated Δχᵢ (solid) and true Δχᵢ (dashed)", "Δχ", &dchi, false, None);
+    let mut p = panel(rec, "Attack increments Δχ̂ᵢ (solid) and Δχᵢ (dashed)", "Δχ̂ᵢ", &dchi, false, None);
     // The true increment needs the row of k − 1, even before the window shown.
     let mut prev: BTreeMap<(FollowerId, u64), f64> = BTreeMap::new();
     for r in all {
@@ -801,14 +1076,14 @@ fn attack_panel(rec: &Record<'_>, all: &[Row]) -> Panel {
     }
     let mut truth = Vec::new();
     for line in &p.lines {
-        let Some(id) = line.label.strip_prefix("follower ").and_then(|s| s.parse::<FollowerId>().ok()) else {
+        let Whose::Follower(id) = line.whose else {
             continue;
         };
         let points = rec.by_id[&id]
             .iter()
             .filter_map(|r| Some((r.k as f64, r.chi - *prev.get(&(id, r.k.checked_sub(1)?))?)))
             .collect();
-        truth.push(Line { label: format!("true Δχ{id}"), color: line.color, width: 1, dashed: true, points });
+        truth.push(Line { whose: Whose::Truth(id), color: line.color, width: 0.8, dashed: true, points });
     }
     p.lines.extend(truth);
     p
@@ -863,7 +1138,7 @@ mod tests {
             "leader y₀",
             "follower 1",
             "follower 4",
-            "nothing on some link (DoS, loss, delay)",
+            "no data (DoS, loss, delay)",
             "step k",
             "kill agent-2",
         ] {
@@ -872,7 +1147,7 @@ mod tests {
         assert!(svg("fig-tl-error").contains("measured bound ±0.493 (k ≥ 200)"));
         assert!(svg("fig-cpl-error").contains("measured bound ±0.586 (k ≥ 200)"));
         let est = svg("fig-estimates");
-        for text in ["Φ estimate", "φ estimate", "true Δχ2"] {
+        for text in ["Φ̂ᵢ", "φ̂ᵢ", "Δχ̂ᵢ", "true Δχᵢ (dashed)"] {
             assert!(est.contains(text), "fig-estimates.svg lacks {text:?}");
         }
         let png = std::fs::read(dir.path().join("fig-cpl.png")).unwrap();
@@ -952,13 +1227,14 @@ mod tests {
         for k in [30, 31, 32] {
             events.push(Event { step: k, kind: EventKind::Killed { member: format!("agent-{k}"), by: "ctl".into() } });
         }
-        let opts = Options { size: Some((3.5, 2.4)), font_size: Some(9.0), formats: vec!["svg"], ..Options::default() };
+        let style = Style { size: Some((3.5, 2.4)), font_size: 9.0, ..Style::default() };
+        let opts = Options { style, formats: vec!["svg"], ..Options::default() };
         draw(&Folder::open(dir.path()).unwrap(), &out.rows, &events, 20, &opts).unwrap();
         let est = std::fs::read_to_string(dir.path().join("fig-estimates.svg")).unwrap();
         assert!(est.contains("follower 5"), "the attacked follower is not drawn");
         let cpl = std::fs::read_to_string(dir.path().join("fig-cpl.svg")).unwrap();
         assert!(cpl.contains("kill agent-30 (+2)") && !cpl.contains("kill agent-31"), "markers not grouped");
-        assert!(cpl.contains("width=\"350\"") && cpl.contains("height=\"240\""), "the size in inches");
+        assert!(cpl.contains("width=\"3.5in\" height=\"2.4in\""), "the size in inches");
     }
 
     /// Guards legibility with many followers: 64 followers are drawn as an

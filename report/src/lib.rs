@@ -13,9 +13,14 @@
 //! - [`summary`]: `summary.json`, the table and `summary.md`.
 //! - [`figures`]: the paper's figures for every run, SVG and PNG.
 
+mod chart;
 pub mod compare;
 pub mod figures;
 pub mod folder;
+pub mod legend;
+pub mod page;
+mod render;
+mod text;
 pub mod run_dir;
 pub mod summary;
 pub mod sweep;

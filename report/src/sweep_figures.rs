@@ -11,7 +11,13 @@ use plotters::prelude::*;
 use twinlayer_core::sweep::Axis;
 
 use crate::ReportError;
-use crate::figures::{COLORS, Chart2d, DrawError, FORMATS, Paint, register_font, save};
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use crate::chart::{self, Frame, Side};
+use crate::figures::{COLORS, Chart2d, FORMATS, FRAME};
+use crate::legend::{self, Entry, Swatch};
+use crate::page::{LegendAt, Map, Obstacles, Page, Rect, Style};
+use crate::render::{DrawError, Paint, save};
 use crate::folder::Folder;
 use crate::sweep::{Done, PointStats, per_point};
 
@@ -75,11 +81,17 @@ impl<'a> Index<'a> {
     }
 }
 
+/// The figures' sizes in inches: the line over one field, a heat map, a
+/// box-plot panel (one per layer).
+const SIZE_IN: (f64, f64) = (7.0, 3.8);
+const HEAT_IN: (f64, f64) = (7.0, 5.0);
+const BOX_PANEL_IN: f64 = 2.6;
+
 /// The theorems whose conditions the layers' figures draw.
 const THEOREMS: [&str; 2] = ["Theorem 1", "Theorem 2"];
 
 /// What draws one figure on a canvas.
-type Painter<'a> = Box<dyn Fn(&mut dyn Canvas) -> Result<(), DrawError> + 'a>;
+type Painter<'a> = Box<dyn Fn(&mut dyn Canvas, &Page) -> Result<(), DrawError> + 'a>;
 
 /// Draws what suits the sweep's shape into `dir`; returns the files.
 pub fn draw(
@@ -87,8 +99,8 @@ pub fn draw(
     axes: &[Axis],
     done: &[Done],
     claimed: (Option<f64>, Option<f64>),
+    style: &Style,
 ) -> Result<Vec<PathBuf>, ReportError> {
-    register_font();
     let points = per_point(done);
     if points.is_empty() {
         return Ok(Vec::new());
@@ -102,19 +114,19 @@ pub fn draw(
     .filter(|l| points.iter().any(|p| l.stats(p).is_some()))
     .collect();
     let seeds = points.iter().map(|p| p.runs).max().unwrap_or(1);
-    let mut figures: Vec<(String, (u32, u32), Painter<'_>)> = Vec::new();
+    let mut figures: Vec<(String, (f64, f64), Painter<'_>)> = Vec::new();
     match axes {
         [axis] => figures.push((
             "sweep-bounds".into(),
-            (1100, 600),
-            Box::new(|c: &mut dyn Canvas| c.line(axis, &points, &layers, ix)),
+            SIZE_IN,
+            Box::new(|c: &mut dyn Canvas, page: &Page| c.line(page, axis, &points, &layers, ix)),
         )),
         [ax, ay] => {
             for &layer in &layers {
                 figures.push((
                     format!("sweep-heat-{}", layer.name.to_lowercase()),
-                    (1100, 800),
-                    Box::new(move |c: &mut dyn Canvas| c.heat(ax, ay, layer, ix)),
+                    HEAT_IN,
+                    Box::new(move |c: &mut dyn Canvas, page: &Page| c.heat(page, ax, ay, layer, ix)),
                 ));
             }
         }
@@ -123,14 +135,14 @@ pub fn draw(
     if seeds > 1 && !layers.is_empty() {
         figures.push((
             "sweep-box".into(),
-            (1100, 400 * layers.len() as u32),
-            Box::new(|c: &mut dyn Canvas| c.boxes(axes, &points, &layers)),
+            (SIZE_IN.0, BOX_PANEL_IN * layers.len() as f64),
+            Box::new(|c: &mut dyn Canvas, page: &Page| c.boxes(page, axes, &points, &layers)),
         ));
     }
     let mut written = Vec::new();
     for (stem, size, draw) in &figures {
         for ext in FORMATS {
-            written.push(save(dir, &format!("{stem}.{ext}"), *size, ext, &Painted(draw))?);
+            written.push(save(dir, &format!("{stem}.{ext}"), style.inches(*size), ext, style, &Painted(draw))?);
         }
     }
     Ok(written)
@@ -140,19 +152,20 @@ pub fn draw(
 struct Painted<'p, 'a>(&'p Painter<'a>);
 
 impl Paint for Painted<'_, '_> {
-    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), DrawError>
+    fn paint<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>, page: &Page) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
-        (self.0)(&mut On(root))
+        (self.0)(&mut On(root), page)
     }
 }
 
 /// A drawing area of either backend, as the figures need it.
 trait Canvas {
-    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), DrawError>;
-    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), DrawError>;
-    fn boxes(&mut self, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), DrawError>;
+    fn line(&mut self, page: &Page, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>)
+    -> Result<(), DrawError>;
+    fn heat(&mut self, page: &Page, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), DrawError>;
+    fn boxes(&mut self, page: &Page, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), DrawError>;
 }
 
 struct On<DB: DrawingBackend>(DrawingArea<DB, Shift>);
@@ -183,11 +196,10 @@ impl<DB: DrawingBackend> Canvas for On<DB>
 where
     DB::ErrorType: 'static,
 {
-    fn line(&mut self, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), DrawError> {
+    fn line(&mut self, page: &Page, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), DrawError> {
         let root = &self.0;
         root.fill(&WHITE)?;
         let xs: Vec<f64> = numeric(axis).unwrap_or_else(|| (0..axis.values.len()).map(|i| i as f64).collect());
-        let categorical = numeric(axis).is_none();
         let (x0, x1) =
             (xs.iter().copied().fold(f64::INFINITY, f64::min), xs.iter().copied().fold(f64::NEG_INFINITY, f64::max));
         let pad = ((x1 - x0) * 0.05).max(0.5 * f64::from(u8::from(x1 == x0)));
@@ -198,48 +210,54 @@ where
             .fold(0.0, f64::max)
             * 1.1;
         let top = if top > 0.0 { top } else { 1.0 };
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("Bounds after the transient over {}", axis.path), ("sans-serif", 24))
-            .margin(14)
-            .x_label_area_size(48)
-            .y_label_area_size(70)
-            .build_cartesian_2d((x0 - pad)..(x1 + pad), 0.0..top)?;
-        let labels = axis.values.clone();
-        chart
-            .configure_mesh()
-            .x_desc(axis.path.as_str())
-            .y_desc("max |error|, k ≥ transient")
-            .x_labels(xs.len().min(12))
-            .x_label_formatter(&|x| {
-                if categorical {
-                    labels.get(x.round() as usize).cloned().unwrap_or_default()
-                } else {
-                    crate::figures::tick(*x, x1 - x0)
-                }
-            })
-            .y_label_formatter(&|y| crate::figures::tick(*y, top))
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()?;
-        for &l in layers {
-            let series: Vec<(f64, &PointStats)> = xs.iter().copied().zip(points).collect();
-            layer_line(&mut chart, l, &series, ix, (x0 - pad, x1 + pad))?;
+        let title = format!("Bounds after the transient over {}", axis.path);
+        let entries = line_entries(layers, points, ix);
+        let series: Vec<(f64, &PointStats)> = xs.iter().copied().zip(points).collect();
+        let whole = Rect::at(0, 0, page.size.0 as i32, page.size.1 as i32);
+        let mut frame = Frame { title: Some(&title), y_labels: crate::figures::y_tick_labels((0.0, top)), ..Frame::default() };
+        let x_range = (x0 - pad, x1 + pad);
+        let mut laid = chart::lay(page, whole, &frame)?;
+        let mut inside = None;
+        if matches!(page.style.legend, LegendAt::Auto | LegendAt::Inside) && !entries.is_empty() {
+            let map = Map { plot: laid.plot, x: x_range, y: (0.0, top) };
+            let o = line_obstacles(page, &map, layers, &series);
+            let shape = legend::column(page, &entries);
+            inside = legend::inside(page, &shape, &laid.plot, &o, page.style.legend == LegendAt::Inside)
+                .map(|at| (shape, at));
         }
-        crate::figures::legend(&mut chart)?;
-        let note = format!(
-            "hollow: a {} condition fails there",
-            layers.iter().map(|l| l.theorem).collect::<Vec<_>>().join(" / ")
-        );
-        root.draw(&Text::new(note, (80, 585), ("sans-serif", 14).into_font().color(&RGBColor(90, 90, 90))))?;
+        let below = if inside.is_none() { legend::below(page, &entries, whole.w() - 2 * page.pt(4.0)) } else { None };
+        if let Some(shape) = &below {
+            frame.below = shape.h + page.pt(4.0);
+            laid = chart::lay(page, whole, &frame)?;
+        }
+        laid.title(root, page, &title)?;
+        let area = laid.area(root);
+        let mut chart = ChartBuilder::on(&area)
+            .x_label_area_size(laid.x_axis_h)
+            .y_label_area_size(laid.y_axis_w)
+            .build_cartesian_2d(x_range.0..x_range.1, 0.0..top)?;
+        let map = Map { plot: laid.plot, x: x_range, y: (0.0, top) };
+        mesh(&mut chart, root, page, &map)?;
+        laid.descriptions(root, page, &axis.path, "max |error|")?;
+        let at: Vec<(f64, String)> = xs.iter().zip(&axis.values).map(|(x, v)| (map.at((*x, 0.0)).0, v.clone())).collect();
+        chart::ticks(root, page, &laid.plot, Side::Bottom, &at)?;
+        for &l in layers {
+            layer_line(&mut chart, page, l, &series, ix, x_range)?;
+        }
+        frame_plot(root, page, &laid.plot)?;
+        if let Some((shape, at)) = inside {
+            legend::draw(root, page, &entries, &shape, &at)?;
+        } else if let Some(shape) = below {
+            let at = Rect::at(page.pt(4.0), laid.plot.y1 + laid.x_axis_h + page.pt(4.0), shape.w, shape.h);
+            legend::draw(root, page, &entries, &shape, &at)?;
+        }
         Ok(root.present()?)
     }
 
-    fn heat(&mut self, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), DrawError> {
+    fn heat(&mut self, page: &Page, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), DrawError> {
         let root = &self.0;
         root.fill(&WHITE)?;
         let (nx, ny) = (ax.values.len(), ay.values.len());
-        let (main, bar) = root.split_horizontally(root.dim_in_pixel().0 - 150);
         let all: Vec<f64> = ix.stats.values().filter_map(|p| layer.stats(p).map(|s| s.mean)).collect();
         let lo = all.iter().copied().chain(layer.claimed).fold(f64::INFINITY, f64::min);
         let hi = all.iter().copied().chain(layer.claimed).fold(f64::NEG_INFINITY, f64::max);
@@ -247,27 +265,6 @@ where
         // Bounds that span more than a decade (a point near breaking down)
         // are coloured by their logarithm, so the rest keep their contrast.
         let scale = Scale { lo, hi, log: lo > 0.0 && hi / lo > 10.0 };
-        let mut chart = ChartBuilder::on(&main)
-            .caption(format!("{} bound after the transient (mean over seeds)", layer.name), ("sans-serif", 24))
-            .margin(14)
-            .x_label_area_size(52)
-            .y_label_area_size(80)
-            .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)?;
-        let (xl, yl) = (ax.values.clone(), ay.values.clone());
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc(ax.path.as_str())
-            .y_desc(ay.path.as_str())
-            .x_labels(nx * 2 + 1)
-            .y_labels(ny * 2 + 1)
-            .x_label_formatter(&|x| cell_label(&xl, *x))
-            .y_label_formatter(&|y| cell_label(&yl, *y))
-            .label_style(("sans-serif", 15))
-            .axis_desc_style(("sans-serif", 18))
-            .draw()?;
-        heat_cells(&mut chart, (nx, ny), layer, ix, scale)?;
-        heat_boundary(&mut chart, (nx, ny), layer, ix)?;
         let fails = (0..nx)
             .flat_map(|i| (0..ny).map(move |j| (i, j)))
             .filter(|&(i, j)| ix.holds(i * ny + j, layer.theorem) == Some(false))
@@ -278,24 +275,178 @@ where
             nx * ny,
             layer.claimed.map_or(String::new(), |c| format!("; red outline: at or below the claimed {c}"))
         );
-        main.draw(&Text::new(
-            note,
-            (90, main.dim_in_pixel().1 as i32 - 14),
-            ("sans-serif", 14).into_font().color(&RGBColor(60, 60, 60)),
-        ))?;
-        colour_bar(&bar, layer, scale)?;
+        let whole = Rect::at(0, 0, page.size.0 as i32, page.size.1 as i32);
+        let note_lines = wrap(page, &note, SMALL, whole.w() - 2 * page.pt(4.0));
+        let bar_w = page.pt(8.0) + page.pt(4.0) + colour_bar_labels_w(page, scale, layer);
+        let title = format!("{} bound after the transient (mean over seeds)", layer.name);
+        let frame = Frame {
+            title: Some(&title),
+            y_labels: ay.values.clone(),
+            below: note_lines.len() as i32 * page.line_height(SMALL) + page.pt(2.0),
+            right: bar_w,
+            ..Frame::default()
+        };
+        let laid = chart::lay(page, whole, &frame)?;
+        laid.title(root, page, &title)?;
+        let area = laid.area(root);
+        let mut chart = ChartBuilder::on(&area)
+            .x_label_area_size(laid.x_axis_h)
+            .y_label_area_size(laid.y_axis_w)
+            .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(0)
+            .y_labels(0)
+            .axis_style(FRAME.stroke_width(page.stroke(0.8)))
+            .draw()?;
+        laid.descriptions(root, page, &ax.path, &ay.path)?;
+        let map = Map { plot: laid.plot, x: (0.0, nx as f64), y: (0.0, ny as f64) };
+        let xt: Vec<(f64, String)> =
+            ax.values.iter().enumerate().map(|(i, v)| (map.at((i as f64 + 0.5, 0.0)).0, v.clone())).collect();
+        let yt: Vec<(f64, String)> =
+            ay.values.iter().enumerate().map(|(j, v)| (map.at((0.0, j as f64 + 0.5)).1, v.clone())).collect();
+        chart::ticks(root, page, &laid.plot, Side::Bottom, &xt)?;
+        chart::ticks(root, page, &laid.plot, Side::Left, &yt)?;
+        let cell = (laid.plot.w() / nx.max(1) as i32, laid.plot.h() / ny.max(1) as i32);
+        heat_cells(&mut chart, page, cell, (nx, ny), layer, ix, scale)?;
+        heat_boundary(&mut chart, page, (nx, ny), layer, ix)?;
+        frame_plot(root, page, &laid.plot)?;
+        let font = page.font(SMALL).color(&RGBColor(60, 60, 60)).pos(Pos::new(HPos::Left, VPos::Top));
+        let note_y = laid.plot.y1 + laid.x_axis_h + page.pt(2.0);
+        for (i, line) in note_lines.into_iter().enumerate() {
+            root.draw(&Text::new(line, (page.pt(4.0), note_y + i as i32 * page.line_height(SMALL)), font.clone()))?;
+        }
+        // Half a line inside the plot's height: the end labels stay beside it.
+        let half = page.line_height(SMALL) / 2;
+        let bar = Rect {
+            x0: laid.plot.x1 + page.pt(8.0),
+            y0: laid.plot.y0 + half,
+            x1: laid.plot.x1 + page.pt(16.0),
+            y1: laid.plot.y1 - half,
+        };
+        colour_bar(root, page, &bar, layer, scale)?;
         Ok(root.present()?)
     }
 
-    fn boxes(&mut self, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), DrawError> {
+    fn boxes(&mut self, page: &Page, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), DrawError> {
         let root = &self.0;
         root.fill(&WHITE)?;
-        let areas = root.split_evenly((layers.len(), 1));
-        for (area, &l) in areas.iter().zip(layers) {
-            box_panel(area, axes, points, l)?;
+        let (w, h) = (page.size.0 as i32, page.size.1 as i32);
+        let n = layers.len().max(1) as i32;
+        for (i, &l) in layers.iter().enumerate() {
+            let area = Rect { x0: 0, y0: h * i as i32 / n, x1: w, y1: h * (i as i32 + 1) / n };
+            box_panel(root, page, area, axes, points, l, i + 1 == layers.len())?;
         }
         Ok(root.present()?)
     }
+}
+
+/// Text at `SMALL` times the font size: notes, cell values.
+const SMALL: f64 = 0.85;
+
+/// The mesh of a chart: a light grid, y ticks by plotters, no x labels (the
+/// caller places its own at every value), the axes described.
+fn mesh<DB: DrawingBackend>(
+    chart: &mut Chart2d<'_, DB>,
+    root: &DrawingArea<DB, Shift>,
+    page: &Page,
+    map: &Map,
+) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    let grid = page.stroke(0.5);
+    let y_ticks = crate::figures::y_tick_count(page, map.plot.h(), map.y);
+    let y_fmt = |_: &f64| String::new();
+    let mut mesh = chart.configure_mesh();
+    mesh.x_labels(0)
+        .disable_x_mesh()
+        .y_labels(y_ticks)
+        .y_label_formatter(&y_fmt)
+        .label_style(page.font(1.0))
+        .set_all_tick_mark_size(page.pt(chart::TICK_PT))
+        .max_light_lines(0)
+        .bold_line_style(RGBColor(228, 228, 228).stroke_width(grid))
+        .axis_style(FRAME.stroke_width(page.stroke(0.8)));
+    mesh.draw()?;
+    crate::figures::y_ticks(root, page, map, y_ticks)?;
+    Ok(())
+}
+
+/// The frame around a plot.
+fn frame_plot<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, page: &Page, plot: &Rect) -> Result<(), DrawError>
+where
+    DB::ErrorType: 'static,
+{
+    Ok(crate::figures::frame(root, page, plot)?)
+}
+
+/// `text` in lines no wider than `width` units at `rel` times the font size,
+/// broken between words.
+fn wrap(page: &Page, text: &str, rel: f64, width: i32) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for word in text.split(' ') {
+        match lines.last_mut() {
+            Some(line) if page.text_size(&format!("{line} {word}"), rel).0 <= width => {
+                line.push(' ');
+                line.push_str(word);
+            }
+            _ => lines.push(word.to_owned()),
+        }
+    }
+    lines
+}
+
+/// The legend of the line over one field: per layer its spread (where it
+/// has one), its mean, its claimed bound; and what a hollow dot means
+/// (where one is).
+fn line_entries(layers: &[Layer], points: &[PointStats], ix: &Index<'_>) -> Vec<Entry> {
+    let mut out = Vec::new();
+    for l in layers {
+        if points.iter().filter_map(|p| l.stats(p)).any(|s| s.max > s.min) {
+            out.push(Entry { label: format!("{} min–max over seeds", l.name), swatch: Swatch::Fill(l.color.mix(0.2)) });
+        }
+        out.push(Entry {
+            label: format!("{} bound (mean over seeds)", l.name),
+            swatch: Swatch::Line { color: l.color, width: 1.0, dashed: false },
+        });
+        if let Some(b) = l.claimed {
+            out.push(Entry {
+                label: format!("{} bound claimed: {b}", l.name),
+                swatch: Swatch::Line { color: l.color, width: 0.7, dashed: true },
+            });
+        }
+    }
+    let fails = |l: &Layer| points.iter().any(|p| l.stats(p).is_some() && ix.holds(p.point, l.theorem) == Some(false));
+    let failing: Vec<&str> = layers.iter().filter(|l| fails(l)).map(|l| l.theorem).collect();
+    if !failing.is_empty() {
+        let label = format!("hollow: a {} condition fails", failing.join(" / "));
+        out.push(Entry { label, swatch: Swatch::Ring(RGBColor(90, 90, 90)) });
+    }
+    out
+}
+
+/// What the line's legend must not cover: the means, the spreads' edges,
+/// the claimed bounds, the dots.
+fn line_obstacles(page: &Page, map: &Map, layers: &[Layer], series: &[(f64, &PointStats)]) -> Obstacles {
+    let mut o = Obstacles::default();
+    for &l in layers {
+        let stats: Vec<(f64, twinlayer_core::sweep::Stats)> =
+            series.iter().filter_map(|(x, p)| l.stats(p).map(|s| (*x, s))).collect();
+        o.line(map, stats.iter().map(|(x, s)| (*x, s.mean)));
+        o.line(map, stats.iter().map(|(x, s)| (*x, s.min)));
+        o.line(map, stats.iter().map(|(x, s)| (*x, s.max)));
+        let r = page.pt(2.5);
+        for (x, s) in &stats {
+            let (px, py) = map.at((*x, s.mean));
+            o.rects.push(Rect::at(px as i32 - r, py as i32 - r, 2 * r, 2 * r));
+        }
+        if let Some(b) = l.claimed {
+            o.line(map, [(map.x.0, b), (map.x.1, b)]);
+        }
+    }
+    o
 }
 
 /// One layer's line over the axis: its spread over seeds (shaded), its mean
@@ -303,6 +454,7 @@ where
 /// its claimed bound (dashed, across `x_range`).
 fn layer_line<DB: DrawingBackend>(
     chart: &mut Chart2d<'_, DB>,
+    page: &Page,
     l: Layer,
     series: &[(f64, &PointStats)],
     ix: &Index<'_>,
@@ -316,32 +468,21 @@ where
     if spread.iter().any(|s| s.2 > s.1) {
         let mut outline: Vec<(f64, f64)> = spread.iter().map(|s| (s.0, s.1)).collect();
         outline.extend(spread.iter().rev().map(|s| (s.0, s.2)));
-        let fill = l.color.mix(0.2);
-        chart
-            .draw_series(std::iter::once(Polygon::new(outline, fill.filled())))?
-            .label(format!("{} min–max over seeds", l.name))
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill.filled()));
+        chart.draw_series(std::iter::once(Polygon::new(outline, l.color.mix(0.2).filled())))?;
     }
     let means: Vec<(f64, f64)> = series.iter().filter_map(|(x, p)| l.stats(p).map(|s| (*x, s.mean))).collect();
-    let color = l.color;
-    chart
-        .draw_series(LineSeries::new(means.clone(), color.stroke_width(2)))?
-        .label(format!("{} bound (mean over seeds)", l.name))
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    chart.draw_series(LineSeries::new(means, l.color.stroke_width(page.stroke(1.0))))?;
     // Filled where the layer's theorem conditions hold, hollow where not.
     for (x, p) in series {
         if let Some(s) = l.stats(p) {
             let ok = ix.holds(p.point, l.theorem) != Some(false);
-            let style = if ok { color.filled() } else { color.stroke_width(2) };
-            chart.draw_series(std::iter::once(Circle::new((*x, s.mean), 5, style)))?;
+            let style = if ok { l.color.filled() } else { l.color.stroke_width(page.stroke(1.0)) };
+            chart.draw_series(std::iter::once(Circle::new((*x, s.mean), page.len(2.5), style)))?;
         }
     }
     if let Some(b) = l.claimed {
-        let dash = DashedLineSeries::new(vec![(x_range.0, b), (x_range.1, b)], 10, 6, color.stroke_width(1));
-        chart
-            .draw_series(dash)?
-            .label(format!("{} bound claimed: {b}", l.name))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
+        let style = l.color.stroke_width(page.stroke(0.7));
+        chart.draw_series(DashedLineSeries::new(vec![(x_range.0, b), (x_range.1, b)], page.len(4.0), page.len(2.5), style))?;
     }
     Ok(())
 }
@@ -370,9 +511,12 @@ impl Scale {
 }
 
 /// The heat map's cells: each point's bound as a colour and a number
-/// (outlined red at or below the claimed bound), or why it has none.
+/// (outlined red at or below the claimed bound), or why it has none; a
+/// number only where it fits its cell of `cell` units.
 fn heat_cells<DB: DrawingBackend>(
     chart: &mut Chart2d<'_, DB>,
+    page: &Page,
+    cell: (i32, i32),
     (nx, ny): (usize, usize),
     layer: Layer,
     ix: &Index<'_>,
@@ -382,36 +526,30 @@ where
     DB::ErrorType: 'static,
 {
     let bound = |i: usize, j: usize| ix.stats.get(&(i * ny + j)).and_then(|p| layer.stats(p));
+    let centred = Pos::new(HPos::Center, VPos::Center);
+    let fits = |t: &str| {
+        let (w, h) = page.text_size(t, SMALL);
+        w + page.pt(2.0) <= cell.0 && h <= cell.1
+    };
     for i in 0..nx {
         for j in 0..ny {
             let (x, y) = (i as f64, j as f64);
-            let cell = [(x, y), (x + 1.0, y + 1.0)];
-            match bound(i, j) {
+            let rect = [(x, y), (x + 1.0, y + 1.0)];
+            let (fill, text, ink) = match bound(i, j) {
                 Some(s) => {
-                    let color = ramp(scale.t(s.mean));
-                    chart.draw_series(std::iter::once(Rectangle::new(cell, color.filled())))?;
-                    let ink = if scale.t(s.mean) > 0.6 { BLACK } else { WHITE };
-                    let label = Text::new(
-                        format!("{:.3}", s.mean),
-                        (x + 0.5, y + 0.5),
-                        ("sans-serif", 14).into_font().color(&ink).pos(plotters::style::text_anchor::Pos::new(
-                            plotters::style::text_anchor::HPos::Center,
-                            plotters::style::text_anchor::VPos::Center,
-                        )),
-                    );
-                    chart.draw_series(std::iter::once(label))?;
-                    if layer.claimed.is_some_and(|c| s.mean <= c) {
-                        let outline = Rectangle::new([(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)], RED.stroke_width(3));
-                        chart.draw_series(std::iter::once(outline))?;
-                    }
+                    let t = scale.t(s.mean);
+                    (ramp(t), format!("{:.3}", s.mean), if t > 0.6 { BLACK } else { WHITE })
                 }
-                None => {
-                    let gray = RGBColor(200, 200, 200);
-                    chart.draw_series(std::iter::once(Rectangle::new(cell, gray.filled())))?;
-                    let why = ix.missing(i * ny + j);
-                    let label = Text::new(why, (x + 0.1, y + 0.5), ("sans-serif", 13).into_font().color(&BLACK));
-                    chart.draw_series(std::iter::once(label))?;
-                }
+                None => (RGBColor(200, 200, 200), ix.missing(i * ny + j).to_owned(), BLACK),
+            };
+            chart.draw_series(std::iter::once(Rectangle::new(rect, fill.filled())))?;
+            if fits(&text) {
+                let label = Text::new(text, (x + 0.5, y + 0.5), page.font(SMALL).color(&ink).pos(centred));
+                chart.draw_series(std::iter::once(label))?;
+            }
+            if bound(i, j).is_some_and(|s| layer.claimed.is_some_and(|c| s.mean <= c)) {
+                let outline = Rectangle::new([(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)], RED.stroke_width(page.stroke(1.5)));
+                chart.draw_series(std::iter::once(outline))?;
             }
         }
     }
@@ -422,6 +560,7 @@ where
 /// one side and not on the other.
 fn heat_boundary<DB: DrawingBackend>(
     chart: &mut Chart2d<'_, DB>,
+    page: &Page,
     (nx, ny): (usize, usize),
     layer: Layer,
     ix: &Index<'_>,
@@ -432,7 +571,7 @@ where
     let ok = |i: usize, j: usize| ix.holds(i * ny + j, layer.theorem);
     // Only between cells that both ran.
     let differ = |a: Option<bool>, b: Option<bool>| matches!((a, b), (Some(a), Some(b)) if a != b);
-    let edge = BLACK.stroke_width(4);
+    let edge = BLACK.stroke_width(page.stroke(2.0));
     for i in 0..nx {
         for j in 0..ny {
             if i + 1 < nx && differ(ok(i, j), ok(i + 1, j)) {
@@ -448,54 +587,87 @@ where
     Ok(())
 }
 
-/// The colour bar in t (0 to 1), labelled with the bound at each tick, with
-/// the claimed bound on it.
-fn colour_bar<DB: DrawingBackend>(bar: &DrawingArea<DB, Shift>, layer: Layer, scale: Scale) -> Result<(), DrawError>
+/// The colour bar's tick values, and the claimed bound's label.
+fn colour_bar_ticks(scale: Scale, layer: Layer) -> Vec<(f64, String)> {
+    let Scale { lo, hi, log } = scale;
+    let mut out: Vec<(f64, String)> = (0..=5)
+        .map(|i| {
+            let t = f64::from(i) / 5.0;
+            let v = scale.value_at(t);
+            // A digit finer than the ticks' distance: the scale tells cells apart.
+            let step = if log { v / 10.0 } else { (hi - lo) / 50.0 };
+            (t, crate::figures::tick(v, step.max(v.abs() * 1e-3)))
+        })
+        .collect();
+    if let Some(c) = layer.claimed {
+        out.push((scale.t(c), format!("claimed {c}")));
+    }
+    out
+}
+
+/// The colour bar's labels' width in units.
+fn colour_bar_labels_w(page: &Page, scale: Scale, layer: Layer) -> i32 {
+    let widest = colour_bar_ticks(scale, layer).iter().map(|(_, t)| page.text_size(t, SMALL).0).max().unwrap_or(0);
+    widest + page.pt(2.0 * chart::TICK_PT + 2.0)
+}
+
+/// The colour bar in `bar`: the ramp bottom (least) to top, labelled with
+/// the bound at each tick on its right, the claimed bound marked across it.
+fn colour_bar<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    page: &Page,
+    bar: &Rect,
+    layer: Layer,
+    scale: Scale,
+) -> Result<(), DrawError>
 where
     DB::ErrorType: 'static,
 {
-    let Scale { lo, hi, log } = scale;
-    let mut chart = ChartBuilder::on(bar)
-        .caption(if log { "log scale" } else { "" }, ("sans-serif", 13))
-        .margin_top(30)
-        .margin_bottom(66)
-        .margin_right(70)
-        .y_label_area_size(0)
-        .right_y_label_area_size(60)
-        .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .disable_x_axis()
-        .y_labels(6)
-        .y_label_formatter(&|t| {
-            let v = scale.value_at(*t);
-            crate::figures::tick(v, if log { v } else { hi - lo })
-        })
-        .label_style(("sans-serif", 14))
-        .draw()?;
     let steps = 60;
+    let at = |t: f64| bar.y1 - (t * f64::from(bar.h())).round() as i32;
     for k in 0..steps {
         let (a, b) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
-        chart.draw_series(std::iter::once(Rectangle::new([(0.0, a), (1.0, b)], ramp(a).filled())))?;
+        root.draw(&Rectangle::new([(bar.x0, at(b)), (bar.x1, at(a))], ramp(a).filled()))?;
     }
-    if let Some(c) = layer.claimed {
-        let at = scale.t(c);
-        chart.draw_series(std::iter::once(PathElement::new(vec![(0.0, at), (1.0, at)], RED.stroke_width(3))))?;
-        let label = Text::new(format!("claimed {c}"), (0.05, at), ("sans-serif", 13).into_font().color(&WHITE));
-        chart.draw_series(std::iter::once(label))?;
+    root.draw(&Rectangle::new(bar.corners(), FRAME.stroke_width(page.stroke(0.5))))?;
+    let font = page.font(SMALL).color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center));
+    let tick = page.pt(chart::TICK_PT);
+    let mut taken: Vec<Rect> = Vec::new();
+    // The claimed bound first: its label wins a place over a tick's.
+    let mut ticks = colour_bar_ticks(scale, layer);
+    ticks.rotate_right(usize::from(layer.claimed.is_some()));
+    for (i, (t, label)) in ticks.iter().enumerate() {
+        let y = at(t.clamp(0.0, 1.0));
+        let claimed = layer.claimed.is_some() && i == 0;
+        let ink = if claimed { RED.stroke_width(page.stroke(1.5)) } else { FRAME.stroke_width(page.stroke(0.8)) };
+        let (x0, x1) = if claimed { (bar.x0, bar.x1 + tick) } else { (bar.x1, bar.x1 + tick) };
+        root.draw(&PathElement::new(vec![(x0, y), (x1, y)], ink))?;
+        let (w, h) = page.text_size(label, SMALL);
+        let r = Rect::at(bar.x1 + 2 * tick, y - h / 2, w, h);
+        if taken.iter().any(|o| o.overlaps(&r)) {
+            continue;
+        }
+        taken.push(r);
+        root.draw(&Text::new(label.clone(), (r.x0, y), font.clone()))?;
+    }
+    if scale.log {
+        let font = page.font(SMALL).color(&BLACK).pos(Pos::new(HPos::Left, VPos::Bottom));
+        root.draw(&Text::new("log scale", (bar.x0, bar.y0 - page.pt(2.0)), font))?;
     }
     Ok(())
 }
 
-/// One layer's box plots on `area`: per point, the quartiles of its bound
+/// One layer's box plots in `area`: per point, the quartiles of its bound
 /// over seeds and the whiskers to their least and greatest, the claimed
 /// bound dashed across.
 fn box_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
+    root: &DrawingArea<DB, Shift>,
+    page: &Page,
+    area: Rect,
     axes: &[Axis],
     points: &[PointStats],
     l: Layer,
+    last: bool,
 ) -> Result<(), DrawError>
 where
     DB::ErrorType: 'static,
@@ -503,42 +675,49 @@ where
     let n = points.len();
     let top = points.iter().filter_map(|p| l.stats(p).map(|s| s.max)).chain(l.claimed).fold(0.0, f64::max) * 1.1;
     let top = if top > 0.0 { top } else { 1.0 };
-    let mut chart = ChartBuilder::on(area)
-        .caption(format!("{} bound over seeds, per point", l.name), ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(if axes.len() == 1 { 44 } else { 60 })
-        .y_label_area_size(70)
-        .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)?;
-    let names: Vec<String> = points.iter().map(|p| p.values.join(", ")).collect();
-    chart
-        .configure_mesh()
-        .x_labels(n.min(24))
-        .x_label_formatter(&|x| {
-            let i = x.round();
-            if (x - i).abs() < 1e-6 { names.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
-        })
-        .x_desc(axes.iter().map(|a| a.path.as_str()).collect::<Vec<_>>().join(", "))
-        .y_label_formatter(&|y| crate::figures::tick(*y, top))
-        .label_style(("sans-serif", 13))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
+    let title = format!("{} bound over seeds, per point", l.name);
+    let y_labels = crate::figures::y_tick_labels((0.0, top));
+    let frame = Frame { title: Some(&title), y_labels, no_x_desc: !last, ..Frame::default() };
+    let laid = chart::lay(page, area, &frame)?;
+    laid.title(root, page, &title)?;
+    let drawn = laid.area(root);
+    let x_range = (-0.5, n as f64 - 0.5);
+    let mut chart = ChartBuilder::on(&drawn)
+        .x_label_area_size(laid.x_axis_h)
+        .y_label_area_size(laid.y_axis_w)
+        .build_cartesian_2d(x_range.0..x_range.1, 0.0..top)?;
+    let x_desc = if last { axes.iter().map(|a| a.path.as_str()).collect::<Vec<_>>().join(", ") } else { String::new() };
+    let map = Map { plot: laid.plot, x: x_range, y: (0.0, top) };
+    mesh(&mut chart, root, page, &map)?;
+    laid.descriptions(root, page, &x_desc, "max |error|")?;
+    let at: Vec<(f64, String)> =
+        points.iter().enumerate().map(|(i, p)| (map.at((i as f64, 0.0)).0, p.values.join(", "))).collect();
+    chart::ticks(root, page, &laid.plot, Side::Bottom, &at)?;
     for (i, p) in points.iter().enumerate() {
         let mut v = l.values(p).to_vec();
         if v.is_empty() {
             continue;
         }
         v.sort_by(f64::total_cmp);
-        one_box(&mut chart, i as f64, &v, l.color)?;
+        one_box(&mut chart, page, i as f64, &v, l.color)?;
     }
     if let Some(c) = l.claimed {
-        chart.draw_series(DashedLineSeries::new(vec![(-0.5, c), (n as f64 - 0.5, c)], 10, 6, RED.stroke_width(1)))?;
+        let style = RED.stroke_width(page.stroke(0.7));
+        chart.draw_series(DashedLineSeries::new(vec![(x_range.0, c), (x_range.1, c)], page.len(4.0), page.len(2.5), style))?;
     }
+    frame_plot(root, page, &laid.plot)?;
     Ok(())
 }
 
 /// The box of `v` (sorted, not empty) at `x`: from the first to the third
-/// quartile, the median across, whiskers to the ends.
-fn one_box<DB: DrawingBackend>(chart: &mut Chart2d<'_, DB>, x: f64, v: &[f64], color: RGBColor) -> Result<(), DrawError>
+/// quartile, the median across, whiskers to the ends with caps.
+fn one_box<DB: DrawingBackend>(
+    chart: &mut Chart2d<'_, DB>,
+    page: &Page,
+    x: f64,
+    v: &[f64],
+    color: RGBColor,
+) -> Result<(), DrawError>
 where
     DB::ErrorType: 'static,
 {
@@ -547,26 +726,22 @@ where
         let (a, b) = (pos.floor() as usize, pos.ceil() as usize);
         v[a] + (v[b] - v[a]) * (pos - a as f64)
     };
-    let w = 0.3;
-    let style = color.stroke_width(2);
+    let (w, cap) = (0.3, 0.15);
+    let style = color.stroke_width(page.stroke(1.0));
+    let (lo, hi) = (v[0], v[v.len() - 1]);
     chart
         .draw_series(std::iter::once(Rectangle::new([(x - w, q(0.25)), (x + w, q(0.75))], color.mix(0.25).filled())))?;
     chart.draw_series(std::iter::once(Rectangle::new([(x - w, q(0.25)), (x + w, q(0.75))], style)))?;
-    chart.draw_series(std::iter::once(PathElement::new(
-        vec![(x - w, q(0.5)), (x + w, q(0.5))],
-        BLACK.stroke_width(2),
-    )))?;
-    chart.draw_series(std::iter::once(PathElement::new(vec![(x, v[0]), (x, q(0.25))], style)))?;
-    chart.draw_series(std::iter::once(PathElement::new(vec![(x, q(0.75)), (x, v[v.len() - 1])], style)))?;
-    Ok(())
-}
-
-/// The label of the cell whose centre is at `x`, else none (ticks fall on edges too).
-fn cell_label(values: &[String], x: f64) -> String {
-    let i = (x - 0.5).round();
-    if (x - 0.5 - i).abs() < 1e-6 && i >= 0.0 {
-        values.get(i as usize).cloned().unwrap_or_default()
-    } else {
-        String::new()
+    let segments = [
+        [(x - w, q(0.5)), (x + w, q(0.5))],
+        [(x, lo), (x, q(0.25))],
+        [(x, q(0.75)), (x, hi)],
+        [(x - cap, lo), (x + cap, lo)],
+        [(x - cap, hi), (x + cap, hi)],
+    ];
+    for (i, s) in segments.into_iter().enumerate() {
+        let ink = if i == 0 { BLACK.stroke_width(page.stroke(1.0)) } else { style };
+        chart.draw_series(std::iter::once(PathElement::new(s.to_vec(), ink)))?;
     }
+    Ok(())
 }

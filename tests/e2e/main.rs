@@ -4,6 +4,8 @@
 //! runs' root of its own.
 //!
 //! - [`cli`]: the commands a user types, their files, figures and errors.
+//! - [`figures`]: every figure type at a paper's column size, checked
+//!   from its PDF, PNG and SVG.
 //! - [`runtime`]: `twinlayer run`: run == sim, signals, kill -9 and SIGSTOP
 //!   of members, two runs at once, a killed orchestrator.
 //! - [`hosts`]: several hosts on separate network and mount namespaces
@@ -22,6 +24,7 @@
 
 mod cli;
 mod common;
+mod figures;
 mod folders;
 mod hosts;
 mod live;

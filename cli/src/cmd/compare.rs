@@ -48,6 +48,9 @@ pub struct CompareArgs {
     /// Write into --out even if it is not empty.
     #[arg(long)]
     pub force: bool,
+    /// How the figures look.
+    #[command(flatten)]
+    pub figures: crate::cli::FigureArgs,
 }
 
 /// A variant of one scenario: its label and the overrides that make it.
@@ -171,7 +174,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<Exit> {
     out.write("compare.md", table.as_bytes())?;
     out.write("compare.csv", compare::csv(&entries).as_bytes())?;
     // After the table: a figure that cannot be drawn loses nothing else.
-    crate::report::drawn(compare::figures(out.folder(), &entries, &args.followers))?;
+    crate::report::drawn(compare::figures(out.folder(), &entries, &args.followers, &args.figures.style()))?;
     if !crate::logging::is_quiet() {
         crate::say_raw!("{table}");
     }
@@ -190,6 +193,7 @@ fn simulate(scenario: &str, variants: &[Variant], out: &RunDir) -> anyhow::Resul
             out: Some(folder.clone()),
             force: true,
             no_figures: true,
+            ..SimArgs::default()
         };
         let quiet = crate::logging::is_quiet();
         crate::logging::set_quiet(true);

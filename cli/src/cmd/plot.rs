@@ -9,7 +9,7 @@ use twinlayer_report::figures::{self, Options};
 use twinlayer_report::folder::Folder;
 use twinlayer_report::run_dir::Saved;
 
-use crate::cli::BadValue;
+use crate::cli::FigureArgs;
 use crate::{Exit, Invalid};
 
 /// `twinlayer plot`.
@@ -29,14 +29,9 @@ pub struct PlotArgs {
     /// Where the figures go (default: the run folder itself).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// The figures' size in inches, as WIDTH,HEIGHT (default 11,6; the
-    /// estimates 11,9), e.g. `--size 3.5,2.4` for one column of a paper.
-    #[arg(long, value_name = "W,H", value_parser = parse_size)]
-    pub size: Option<(f64, f64)>,
-    /// The axis labels' font size in points (default 16); titles, ticks
-    /// and legends scale with it.
-    #[arg(long, value_name = "PT", value_parser = parse_font)]
-    pub font_size: Option<f64>,
+    /// How the figures look.
+    #[command(flatten)]
+    pub figures: FigureArgs,
     /// Which files: `svg`, `png`, `pdf` or `all`.
     #[arg(long, default_value = "all", value_parser = ["svg", "png", "pdf", "all"])]
     pub format: String,
@@ -77,8 +72,7 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
             "pdf" => vec!["pdf"],
             _ => Vec::new(),
         },
-        size: args.size,
-        font_size: args.font_size,
+        style: args.figures.style(),
     };
     let written = figures::draw(&out, &rows, &events, s.transient, &opts)?;
     if written.is_empty() {
@@ -88,20 +82,4 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
         crate::say!("{}", f.display());
     }
     Ok(Exit::Ok)
-}
-
-/// `W,H` in inches, each from 1 to 40.
-fn parse_size(text: &str) -> Result<(f64, f64), BadValue> {
-    let bad = || BadValue::Size(text.to_owned());
-    let (w, h) = text.split_once(',').ok_or_else(bad)?;
-    let (w, h): (f64, f64) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
-    if (1.0..=40.0).contains(&w) && (1.0..=40.0).contains(&h) { Ok((w, h)) } else { Err(bad()) }
-}
-
-/// A font size in points, from 4 to 72.
-fn parse_font(text: &str) -> Result<f64, BadValue> {
-    match text.parse::<f64>() {
-        Ok(pt) if (4.0..=72.0).contains(&pt) => Ok(pt),
-        _ => Err(BadValue::Font(text.to_owned())),
-    }
 }

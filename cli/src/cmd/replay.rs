@@ -30,6 +30,9 @@ pub struct ReplayArgs {
     /// Draw no figures (the record and summary only; `twinlayer plot` draws them later).
     #[arg(long)]
     pub no_figures: bool,
+    /// How the figures look.
+    #[command(flatten)]
+    pub figures: crate::cli::FigureArgs,
 }
 
 /// The live changes among a run's events, with their steps.
@@ -98,5 +101,5 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     let started = Instant::now();
     let out = rerun(&args.run_dir, &saved, Some(journal))?;
     let wall = started.elapsed().as_secs_f64();
-    crate::report::finish(scenario, &dir, text, &out, &Engine::Sim, wall, !args.no_figures)
+    crate::report::finish(scenario, &dir, text, &out, &Engine::Sim, wall, (!args.no_figures).then(|| args.figures.style()).as_ref())
 }

@@ -369,7 +369,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         &outcome.out,
         &engine,
         outcome.stepping.as_secs_f64(),
-        !args.sim.no_figures,
+        (!args.sim.no_figures).then(|| args.sim.figures.style()).as_ref(),
     )
 }
 

@@ -26,5 +26,5 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
         .map_err(|(k, e)| anyhow::anyhow!("step {k}: {e}"))?;
     let wall = started.elapsed().as_secs_f64();
 
-    crate::report::finish(&scenario, &dir, &resolved, &out, &Engine::Sim, wall, !args.no_figures)
+    crate::report::finish(&scenario, &dir, &resolved, &out, &Engine::Sim, wall, (!args.no_figures).then(|| args.figures.style()).as_ref())
 }

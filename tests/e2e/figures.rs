@@ -1,0 +1,255 @@
+//! Figures at a paper's size, checked from the files themselves: every
+//! figure type the commands draw, at one column (3.5 × 2.4 in, 9 pt text):
+//! its page, its panels, its text and its legend.
+
+use std::path::Path;
+
+use crate::common::*;
+
+/// One column of a paper, as the figures are asked for.
+const COLUMN: [&str; 8] = ["--size", "3.5,2.4", "--font-size", "9", "--dpi", "300", "--legend", "auto"];
+
+/// The plot frames', the legend box's and the data's colours (as the
+/// report crate draws them: `figures::FRAME`, `legend::EDGE`, the palette
+/// and the leader's near black).
+const FRAME: (u8, u8, u8) = (64, 64, 64);
+const LEGEND_EDGE: (u8, u8, u8) = (170, 170, 170);
+const DATA: [(u8, u8, u8); 11] = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+    (20, 20, 20),
+];
+
+/// An axis-aligned box in the SVG's user units.
+#[derive(Debug, Clone, Copy)]
+struct Box2 {
+    x0: f32,
+    y0: f32,
+    x1: f32,
+    y1: f32,
+}
+
+impl Box2 {
+    fn of(r: usvg::Rect) -> Self {
+        Self { x0: r.left(), y0: r.top(), x1: r.right(), y1: r.bottom() }
+    }
+
+    fn overlaps(&self, o: &Box2, slack: f32) -> bool {
+        self.x0 + slack < o.x1 && o.x0 + slack < self.x1 && self.y0 + slack < o.y1 && o.y0 + slack < self.y1
+    }
+
+    fn holds(&self, (x, y): (f32, f32)) -> bool {
+        x > self.x0 && x < self.x1 && y > self.y0 && y < self.y1
+    }
+
+    fn within(&self, o: &Box2) -> bool {
+        self.x0 >= o.x0 && self.x1 <= o.x1 && self.y0 >= o.y0 && self.y1 <= o.y1
+    }
+}
+
+/// What a figure's SVG holds, laid out as its PDF is (usvg, the embedded font).
+#[derive(Default, Debug)]
+struct Drawn {
+    size: (f32, f32),
+    texts: Vec<(String, Box2)>,
+    frames: Vec<Box2>,
+    legends: Vec<Box2>,
+    /// Each data path's bounding box and points.
+    data: Vec<(Box2, Vec<(f32, f32)>)>,
+}
+
+fn stroke_of(p: &usvg::Path) -> Option<(u8, u8, u8)> {
+    match p.stroke()?.paint() {
+        usvg::Paint::Color(c) => Some((c.red, c.green, c.blue)),
+        _ => None,
+    }
+}
+
+fn points_of(p: &usvg::Path) -> Vec<(f32, f32)> {
+    let t = p.abs_transform();
+    p.data()
+        .points()
+        .iter()
+        .map(|q| {
+            let mut q = *q;
+            t.map_point(&mut q);
+            (q.x, q.y)
+        })
+        .collect()
+}
+
+fn walk(g: &usvg::Group, out: &mut Drawn) {
+    for node in g.children() {
+        match node {
+            usvg::Node::Group(g) => walk(g, out),
+            usvg::Node::Text(t) => {
+                let text: String = t.chunks().iter().map(|c| c.text()).collect();
+                if !text.trim().is_empty() {
+                    out.texts.push((text, Box2::of(t.abs_bounding_box())));
+                }
+            }
+            usvg::Node::Path(p) => {
+                let b = Box2::of(p.abs_bounding_box());
+                match stroke_of(p) {
+                    Some(FRAME) if b.x1 - b.x0 > 1.0 && b.y1 - b.y0 > 0.0 && points_of(p).len() == 5 => out.frames.push(b),
+                    Some(FRAME) if points_of(p).len() == 5 => out.frames.push(b),
+                    Some(LEGEND_EDGE) => out.legends.push(b),
+                    Some(c) if DATA.contains(&c) => out.data.push((b, points_of(p))),
+                    _ => {}
+                }
+            }
+            usvg::Node::Image(_) => {}
+        }
+    }
+}
+
+fn fonts() -> std::sync::Arc<usvg::fontdb::Database> {
+    let mut db = usvg::fontdb::Database::new();
+    let font = Path::new(env!("CARGO_MANIFEST_DIR")).join("../report/assets/DejaVuSans.ttf");
+    db.load_font_data(std::fs::read(&font).expect("the embedded font"));
+    db.set_sans_serif_family("DejaVu Sans");
+    std::sync::Arc::new(db)
+}
+
+fn drawn(svg: &Path) -> Drawn {
+    let text = read(svg);
+    let options = usvg::Options { fontdb: fonts(), dpi: 72.0, ..Default::default() };
+    let tree = usvg::Tree::from_str(&text, &options).unwrap_or_else(|e| panic!("{}: {e}", svg.display()));
+    let mut out = Drawn { size: (tree.size().width(), tree.size().height()), ..Drawn::default() };
+    walk(tree.root(), &mut out);
+    out
+}
+
+/// The page of a one-page PDF, in points.
+fn media_box(pdf: &Path) -> [f64; 4] {
+    let bytes = std::fs::read(pdf).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    let at = text.find("/MediaBox [").unwrap_or_else(|| panic!("{}: no /MediaBox", pdf.display()));
+    let inner = &text[at + "/MediaBox [".len()..];
+    let inner = &inner[..inner.find(']').unwrap()];
+    let v: Vec<f64> = inner.split_whitespace().map(|x| x.parse().unwrap()).collect();
+    [v[0], v[1], v[2], v[3]]
+}
+
+/// A PNG's width and height (its IHDR).
+fn png_size(png: &Path) -> (u32, u32) {
+    let b = std::fs::read(png).unwrap();
+    assert_eq!(&b[1..4], b"PNG", "{}", png.display());
+    (u32::from_be_bytes(b[16..20].try_into().unwrap()), u32::from_be_bytes(b[20..24].try_into().unwrap()))
+}
+
+/// Checks one figure, drawn as SVG, PNG and PDF from `stem` in `dir`.
+fn check_figure(dir: &Path, stem: &str) {
+    let name = |ext: &str| dir.join(format!("{stem}.{ext}"));
+    // The page: 3.5 × 2.4 in is 252 × 172.8 pt; at 300 dpi 1050 × 720 pixels.
+    let page = media_box(&name("pdf"));
+    assert!(
+        (page[2] - page[0] - 252.0).abs() < 0.01 && (page[3] - page[1] - 172.8).abs() < 0.01,
+        "{stem}.pdf: page {page:?}"
+    );
+    assert_eq!(png_size(&name("png")), (1050, 720), "{stem}.png");
+    let d = drawn(&name("svg"));
+    assert!((d.size.0 - 252.0).abs() < 0.01 && (d.size.1 - 172.8).abs() < 0.01, "{stem}.svg: {:?}", d.size);
+    // Every panel has room: at least twice the text's height.
+    assert!(!d.frames.is_empty(), "{stem}: no plot frame found");
+    for f in &d.frames {
+        assert!(f.y1 - f.y0 >= 18.0 && f.x1 - f.x0 >= 72.0, "{stem}: a panel of {:.1} × {:.1} pt", f.x1 - f.x0, f.y1 - f.y0);
+    }
+    // No two texts overlap (a tenth of a point of slack for glyphs that touch).
+    for (i, (a, ba)) in d.texts.iter().enumerate() {
+        for (b, bb) in &d.texts[i + 1..] {
+            assert!(!ba.overlaps(bb, 0.1), "{stem}: {a:?} {ba:?} overlaps {b:?} {bb:?}");
+        }
+        assert!(
+            ba.x0 >= -0.1 && ba.y0 >= -0.1 && ba.x1 <= d.size.0 + 0.1 && ba.y1 <= d.size.1 + 0.1,
+            "{stem}: {a:?} {ba:?} leaves the page"
+        );
+    }
+    // A legend where there is one to draw (a heat map has a colour bar), data
+    // wherever there is a plot: the checks below look at something.
+    let wants_legend = !stem.starts_with("sweep-heat") && stem != "sweep-box";
+    assert_eq!(d.legends.len(), usize::from(wants_legend), "{stem}: legends");
+    assert!(stem.starts_with("sweep-heat") || !d.data.is_empty(), "{stem}: no data found");
+    // No data point under a legend (its own swatches aside).
+    for l in &d.legends {
+        for (b, points) in &d.data {
+            if b.within(l) {
+                continue;
+            }
+            if let Some(p) = points.iter().find(|p| l.holds(**p)) {
+                panic!("{stem}: the legend {l:?} covers the data point {p:?}");
+            }
+        }
+    }
+}
+
+fn figures_in(dir: &Path) -> Vec<String> {
+    let mut stems: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.ok()?.path();
+            (p.extension()? == "svg").then(|| p.file_stem().unwrap().to_string_lossy().into_owned())
+        })
+        .collect();
+    stems.sort();
+    stems
+}
+
+fn ok(w: &Work, args: &[&str]) {
+    let o = w.run(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    assert!(!stderr(&o).contains("WARN"), "{args:?} warned: {}", stderr(&o));
+}
+
+fn with_column<'a>(args: &[&'a str]) -> Vec<&'a str> {
+    args.iter().copied().chain(COLUMN).collect()
+}
+
+/// Guards the figures a paper takes as they are (finding: `--size 3.5,2.4
+/// --font-size 9` collapsed the estimates' panels and overlapped their
+/// text, `--size` was not inches, legends covered data): every figure type
+/// — the run's five (with many followers and with attacks on links marked
+/// too), a sweep's line, heat maps and box plots, a comparison's — drawn at
+/// 3.5 × 2.4 in with 9 pt text has a page of 252 × 172.8 pt, a PNG of
+/// 1050 × 720 pixels at 300 dpi, panels of room, no two texts overlapping,
+/// and no legend over a data point, all read from the files.
+#[test]
+fn every_figure_at_a_papers_column_size() {
+    let w = Work::new();
+    let run = ["fig-cpl", "fig-cpl-error", "fig-estimates", "fig-tl", "fig-tl-error"];
+    let attack = "attack.actuation=[{ follower = 5, signal = \"0.01*k\" }]";
+    let ring = [
+        "sim", "ring64", "--out", "ring", "--set", "topology.n=10", "--set", "topology.pinned=[1]", "--set", "follower=[]",
+        "--set", attack, "--steps", "120",
+    ];
+    let line = ["sweep", "paper", "--vary", "twin_control.gamma=0.2:1.0:0.2", "--steps", "300", "--out", "line"];
+    let grid = [
+        "sweep", "paper-random-dos", "--vary", "twin_control.gamma=0.3,0.6", "--vary", "twin_control.lambda=0.5,1,2",
+        "--seeds", "1..3", "--steps", "300", "--out", "grid",
+    ];
+    let cases: [(&str, &[&str], &[&str]); 6] = [
+        ("paper", &["sim", "paper", "--out", "paper"], &run),
+        // Attacks on links: event labels above the axes, another shading.
+        ("fdi", &["sim", "paper-fdi", "--out", "fdi"], &run),
+        // Ten followers, one attacked: their colours as one entry.
+        ("ring", &ring, &run),
+        ("line", &line, &["sweep-bounds"]),
+        ("grid", &grid, &["sweep-box", "sweep-heat-cpl", "sweep-heat-tl"]),
+        ("cmp", &["compare", "--ablation", "paper", "--out", "cmp"], &["compare-cpl", "compare-tl"]),
+    ];
+    for (dir, args, stems) in cases {
+        ok(&w, &with_column(args));
+        assert_eq!(figures_in(&w.path(dir)), *stems, "{dir}: the figures drawn");
+        for stem in stems {
+            check_figure(&w.path(dir), stem);
+        }
+    }
+}
