@@ -82,6 +82,19 @@ pub enum Engine {
     },
 }
 
+/// The figures' style for a run of `scenario` (none with `--no-figures`),
+/// refused before anything runs when the figures cannot fit its size.
+pub fn figure_style(no_figures: bool, args: &crate::cli::FigureArgs, scenario: &Scenario) -> anyhow::Result<Option<Style>> {
+    if no_figures {
+        return Ok(None);
+    }
+    let style = args.style();
+    let ids = scenario.topology.ids();
+    twinlayer_report::figures::preview(&style, scenario.steps, &ids, scenario.twin_layer)
+        .map_err(|e| crate::Invalid(format!("{:#}", anyhow::Error::from(e))))?;
+    Ok(Some(style))
+}
+
 /// Writes the record and summary of `out`, prints the warnings and the table,
 /// and says how the command should exit. `wall` is the stepping time; with
 /// `figures`, the figures are drawn too, in that style.

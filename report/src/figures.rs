@@ -991,9 +991,107 @@ fn draw_panel<DB: DrawingBackend>(
 /// The figure files of a run folder, by stem.
 pub const FIGURES: [&str; 5] = ["fig-tl", "fig-tl-error", "fig-cpl", "fig-cpl-error", "fig-estimates"];
 
+/// A figure's stem, default size and panels.
+type Planned<'r> = (&'static str, (f64, f64), Vec<Panel>);
+
+/// The figures of `rec` (drawn from `rows`; the band after `transient`).
+fn plan<'r>(rec: &Record<'r>, rows: &'r [Row], transient: u64) -> Vec<Planned<'r>> {
+    // The band: the bound measured after the transient, over the whole record.
+    let m = metrics::compute(rows, transient);
+    let band = |b: Option<f64>| b.map(|b| (b, format!("measured bound ±{b:.3} (k ≥ {transient})")));
+    let tl_band = band(m.tl.as_ref().and_then(|l| l.max_abs_after));
+    let cpl_band = band(m.cpl.max_abs_after);
+    let mut figures: Vec<Planned<'r>> = Vec::new();
+    if rec.twin_layer {
+        let yt: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.yt);
+        let et: &dyn Fn(&Row) -> Option<f64> = &|r| r.et();
+        let mut tl = panel(rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None);
+        tl.alarms = alarm_marks(&rec.alarms, Layer::Tl);
+        figures.push(("fig-tl", SIZE_IN, vec![tl]));
+        figures.push((
+            "fig-tl-error",
+            SIZE_IN,
+            vec![panel(rec, "Twin layer: tracking errors ẽᵢ = y₀ − ỹᵢ", "error", et, false, tl_band)],
+        ));
+    }
+    let y: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.y);
+    let e: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.e());
+    let mut cpl = panel(rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None);
+    cpl.alarms = alarm_marks(&rec.alarms, Layer::Cpl);
+    figures.push(("fig-cpl", SIZE_IN, vec![cpl]));
+    figures.push((
+        "fig-cpl-error",
+        SIZE_IN,
+        vec![panel(rec, "Cyber-physical layer: tracking errors eᵢ = y₀ − yᵢ", "error", e, false, cpl_band)],
+    ));
+    let mut est = Vec::new();
+    if rec.twin_layer {
+        let phit: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.phit);
+        est.push(panel(rec, "Twins' PPD estimates Φ̂ᵢ", "Φ̂ᵢ", phit, false, None));
+    }
+    let phi: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.phi);
+    est.push(panel(rec, "Plants' PPD estimates φ̂ᵢ", "φ̂ᵢ", phi, false, None));
+    est.push(attack_panel(rec, rows));
+    figures.push(("fig-estimates", ESTIMATES_IN, est));
+    figures
+}
+
+/// Lays every figure out in every format: the first that does not fit
+/// (`stem.ext`, why), the size it says being one every figure fits.
+fn lay_out(rec: &Record<'_>, figures: &[Planned<'_>], formats: &[&str], style: &Style) -> Result<(), (String, DrawError)> {
+    let first_misfit = |style: &Style| {
+        figures.iter().find_map(|(stem, size, panels)| {
+            formats.iter().find_map(|ext| {
+                let page = Page::new(style.inches(*size), ext, style);
+                (RunFigure { rec, panels }).legend(&page).err().map(|e| (format!("{stem}.{ext}"), e))
+            })
+        })
+    };
+    let Some((name, mut why)) = first_misfit(style) else { return Ok(()) };
+    // Grown until every figure fits (each growth only adds room).
+    for _ in 0..8 {
+        let DrawError::TooSmall { needs, .. } = why else { break };
+        let grown = Style { size: Some(needs), ..style.clone() };
+        match first_misfit(&grown) {
+            None => break,
+            Some((_, e)) => {
+                let DrawError::TooSmall { needs: more, .. } = e else { break };
+                let needs = (needs.0.max(more.0), needs.1.max(more.1));
+                if let DrawError::TooSmall { needs: n, .. } = &mut why {
+                    *n = needs;
+                }
+            }
+        }
+    }
+    Err((name, why))
+}
+
+/// Whether a run's figures fit `style`: laid out with stand-in data (every
+/// follower of `ids` over `steps` steps, values whose tick labels are as
+/// wide as a run's usually are, DoS shaded, a measured bound) before a run,
+/// so a size too small for its text is refused before anything runs. The
+/// record's own figures are laid out again when drawn (their labels may be
+/// wider still).
+pub fn preview(style: &Style, steps: u64, ids: &[FollowerId], twin_layer: bool) -> Result<(), ReportError> {
+    let mut rows = Vec::new();
+    // Ticks 0.05 apart on the trajectories ("-0.15"), 0.005 on the increments ("-0.015").
+    for (k, v) in [(0, -0.17), (steps.max(1), 0.13)] {
+        for &id in ids {
+            let twin = twin_layer.then_some(twinlayer_core::record::TwinColumns { yt: v, ut: v, phit: 1.0 + v });
+            let (y, u, phi, dchi_hat) = (v, v, 1.0 - v, v / 10.0);
+            rows.push(Row { k, id, y0: -v, dos: k == 0, twin, y, u, ubar: u, phi, dchi_hat, chi: 0.0 });
+        }
+    }
+    let rec = arrange(&rows, &[], &Options::default());
+    let figures = plan(&rec, &rows, 0);
+    lay_out(&rec, &figures, &FORMATS, style).map_err(|(path, source)| ReportError::Figure { path: path.into(), source })
+}
+
 /// Draws every figure of the record into `dir` (SVG, PNG and PDF each, or
 /// the formats asked for), each file whole or not at all; returns the files
-/// written. The first that cannot be drawn or written ends it.
+/// written. Every figure is laid out first: one too small for its text
+/// leaves none drawn (the error names the size that fits). The first that
+/// cannot be drawn or written ends it.
 pub fn draw(
     dir: &Folder,
     rows: &[Row],
@@ -1005,55 +1103,10 @@ pub fn draw(
     if rec.ks.is_empty() {
         return Ok(Vec::new());
     }
-    // The band: the bound measured after the transient, over the whole record.
-    let m = metrics::compute(rows, transient);
-    let band = |b: Option<f64>| b.map(|b| (b, format!("measured bound ±{b:.3} (k ≥ {transient})")));
-    let tl_band = band(m.tl.as_ref().and_then(|l| l.max_abs_after));
-    let cpl_band = band(m.cpl.max_abs_after);
-    let mut figures: Vec<(&str, (f64, f64), Vec<Panel>)> = Vec::new();
-    if rec.twin_layer {
-        let yt: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.yt);
-        let et: &dyn Fn(&Row) -> Option<f64> = &|r| r.et();
-        let mut tl = panel(&rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None);
-        tl.alarms = alarm_marks(&rec.alarms, Layer::Tl);
-        figures.push(("fig-tl", SIZE_IN, vec![tl]));
-        figures.push((
-            "fig-tl-error",
-            SIZE_IN,
-            vec![panel(&rec, "Twin layer: tracking errors ẽᵢ = y₀ − ỹᵢ", "error", et, false, tl_band)],
-        ));
-    }
-    let y: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.y);
-    let e: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.e());
-    let mut cpl = panel(&rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None);
-    cpl.alarms = alarm_marks(&rec.alarms, Layer::Cpl);
-    figures.push(("fig-cpl", SIZE_IN, vec![cpl]));
-    figures.push((
-        "fig-cpl-error",
-        SIZE_IN,
-        vec![panel(&rec, "Cyber-physical layer: tracking errors eᵢ = y₀ − yᵢ", "error", e, false, cpl_band)],
-    ));
-    let mut est = Vec::new();
-    if rec.twin_layer {
-        let phit: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.phit);
-        est.push(panel(&rec, "Twins' PPD estimates Φ̂ᵢ", "Φ̂ᵢ", phit, false, None));
-    }
-    let phi: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.phi);
-    est.push(panel(&rec, "Plants' PPD estimates φ̂ᵢ", "φ̂ᵢ", phi, false, None));
-    est.push(attack_panel(&rec, rows));
-    figures.push(("fig-estimates", ESTIMATES_IN, est));
-
+    let figures = plan(&rec, rows, transient);
     let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
-    // Every figure laid out before any is written: one that does not fit
-    // leaves none drawn at that size, rather than some.
-    for (stem, size, panels) in &figures {
-        for ext in formats {
-            let page = Page::new(opts.style.inches(*size), ext, &opts.style);
-            if let Err(source) = (RunFigure { rec: &rec, panels }).legend(&page) {
-                return Err(ReportError::Figure { path: dir.path().join(format!("{stem}.{ext}")), source });
-            }
-        }
-    }
+    lay_out(&rec, &figures, formats, &opts.style)
+        .map_err(|(name, source)| ReportError::Figure { path: dir.path().join(name), source })?;
     let mut written = Vec::new();
     for (stem, size, panels) in &figures {
         let inches = opts.style.inches(*size);

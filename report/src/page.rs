@@ -111,6 +111,8 @@ pub struct Page {
 impl Page {
     /// The canvas of a figure of `inches` in format `ext`.
     pub fn new(inches: (f64, f64), ext: &str, style: &Style) -> Self {
+        // Text is measured in the embedded font: it must be known first.
+        crate::render::register_font();
         let u = if ext == "png" { style.dpi / 72.0 } else { SVG_UNITS_PER_PT };
         let size = ((inches.0 * 72.0 * u).round() as u32, (inches.1 * 72.0 * u).round() as u32);
         Self { u, size, inches, style: style.clone(), raster: ext == "png" }

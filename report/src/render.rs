@@ -24,8 +24,8 @@ pub const FORMATS: [&str; 3] = ["svg", "png", "pdf"];
 pub enum DrawError {
     /// The figure's content does not fit the size asked for.
     #[error(
-        "{width}×{height} in is too small for this figure with {font} pt text: it needs at least \
-         {}×{} in (--size {},{}) or a smaller --font-size",
+        "{width}×{height} in is too small for {font} pt text: the figures need at least {}×{} in \
+         (--size {},{}) or a smaller --font-size",
         needs.0, needs.1, needs.0, needs.1
     )]
     TooSmall {

@@ -253,3 +253,34 @@ fn every_figure_at_a_papers_column_size() {
         }
     }
 }
+
+/// The `--size W,H` a refusal names.
+fn size_named(why: &str) -> String {
+    let at = why.find("(--size ").unwrap_or_else(|| panic!("no size named: {why}"));
+    why[at + "(--size ".len()..].split(')').next().unwrap().to_owned()
+}
+
+/// Guards the refusal of a size too small for its text (finding: the
+/// estimates' panels collapsed to height 0 and the command still exited
+/// 0): `sim` refuses before it runs (exit 2, no folder), naming a size;
+/// that size draws every figure; `plot` refuses the same way, writes no
+/// figure, and the size it names (from the record itself) draws them.
+#[test]
+fn a_size_too_small_for_its_text_is_refused_with_one_that_fits() {
+    let w = Work::new();
+    let small = ["--size", "2,1.5", "--font-size", "14"];
+    let o = w.run(&[&["sim", "paper", "--out", "s"][..], &small].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is too small for 14 pt text"), "{}", stderr(&o));
+    assert!(!w.path("s").exists(), "a refused run made its folder");
+    let fits = size_named(&stderr(&o));
+    let o = w.run(&["sim", "paper", "--out", "s", "--size", &fits, "--font-size", "14"]);
+    assert!(o.status.success() && !stderr(&o).contains("WARN"), "--size {fits}: {}", stderr(&o));
+    assert_eq!(figures_in(&w.path("s")).len(), 5, "every figure at the size named");
+    let o = w.run(&[&["plot", "s", "--out", "p"][..], &small].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!w.path("p").exists() || figures_in(&w.path("p")).is_empty(), "a refused plot drew");
+    let fits = size_named(&stderr(&o));
+    let o = w.run(&["plot", "s", "--out", "p", "--size", &fits, "--font-size", "14"]);
+    assert!(o.status.success() && !stderr(&o).contains("WARN"), "plot --size {fits}: {}", stderr(&o));
+}

@@ -87,6 +87,7 @@ pub(crate) fn rerun(dir: &Path, saved: &Saved, journal: Option<JournalHandle>) -
 pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     let saved = Saved::read(&args.run_dir)?;
     let (scenario, text) = (&saved.scenario, &saved.scenario_text);
+    let style = crate::report::figure_style(args.no_figures, &args.figures, scenario)?;
     let plan = recorded_changes(&saved.events);
     let out = args.out.clone().unwrap_or_else(|| default_out(&args.run_dir));
     if out.canonicalize().ok().is_some_and(|o| args.run_dir.canonicalize().is_ok_and(|r| o == r)) {
@@ -101,5 +102,5 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<Exit> {
     let started = Instant::now();
     let out = rerun(&args.run_dir, &saved, Some(journal))?;
     let wall = started.elapsed().as_secs_f64();
-    crate::report::finish(scenario, &dir, text, &out, &Engine::Sim, wall, (!args.no_figures).then(|| args.figures.style()).as_ref())
+    crate::report::finish(scenario, &dir, text, &out, &Engine::Sim, wall, style.as_ref())
 }

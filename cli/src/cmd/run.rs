@@ -293,6 +293,7 @@ pub(crate) fn parse_rate(s: &str) -> Result<f64, BadValue> {
 /// Runs the scenario as separate processes and writes the run folder.
 pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.sim.scenario)?;
+    let style = crate::report::figure_style(args.sim.no_figures, &args.sim.figures, &scenario)?;
     args.cpus.check()?;
     let mut placement = Placement::read(args.hosts.as_deref(), &args.security, &scenario)?;
     placement.port = args.router_port;
@@ -369,7 +370,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         &outcome.out,
         &engine,
         outcome.stepping.as_secs_f64(),
-        (!args.sim.no_figures).then(|| args.sim.figures.style()).as_ref(),
+        style.as_ref(),
     )
 }
 

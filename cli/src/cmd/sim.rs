@@ -15,6 +15,7 @@ use twinlayer_report::run_dir::files;
 /// Simulates the scenario and writes the run folder.
 pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
     let scenario = source::load(&args.scenario)?;
+    let style = crate::report::figure_style(args.no_figures, &args.figures, &scenario)?;
     let dir = crate::report::output_folder(args.out.as_deref(), "runs", &scenario.name, args.force)?;
     info!(folder = %dir.path().display(), "run folder");
     let resolved = scenario.resolved_toml();
@@ -26,5 +27,5 @@ pub fn run(args: &SimArgs) -> anyhow::Result<Exit> {
         .map_err(|(k, e)| anyhow::anyhow!("step {k}: {e}"))?;
     let wall = started.elapsed().as_secs_f64();
 
-    crate::report::finish(&scenario, &dir, &resolved, &out, &Engine::Sim, wall, (!args.no_figures).then(|| args.figures.style()).as_ref())
+    crate::report::finish(&scenario, &dir, &resolved, &out, &Engine::Sim, wall, style.as_ref())
 }
