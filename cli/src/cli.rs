@@ -305,7 +305,11 @@ fn parse_size(text: &str) -> Result<(f64, f64), BadValue> {
 }
 
 /// A number within `range`, else `bad`.
-fn parse_within(text: &str, range: std::ops::RangeInclusive<f64>, bad: fn(String) -> BadValue) -> Result<f64, BadValue> {
+fn parse_within(
+    text: &str,
+    range: std::ops::RangeInclusive<f64>,
+    bad: fn(String) -> BadValue,
+) -> Result<f64, BadValue> {
     match text.trim().parse::<f64>() {
         Ok(x) if range.contains(&x) => Ok(x),
         _ => Err(bad(text.to_owned())),

@@ -84,7 +84,11 @@ pub enum Engine {
 
 /// The figures' style for a run of `scenario` (none with `--no-figures`),
 /// refused before anything runs when the figures cannot fit its size.
-pub fn figure_style(no_figures: bool, args: &crate::cli::FigureArgs, scenario: &Scenario) -> anyhow::Result<Option<Style>> {
+pub fn figure_style(
+    no_figures: bool,
+    args: &crate::cli::FigureArgs,
+    scenario: &Scenario,
+) -> anyhow::Result<Option<Style>> {
     if no_figures {
         return Ok(None);
     }

@@ -76,7 +76,8 @@ impl Laid {
     /// and `x_label_area_size(x_axis_h)` makes this plot on.
     pub fn area<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawingArea<DB, Shift> {
         let left = self.plot.x0 - self.y_axis_w;
-        root.clone().shrink((left, self.plot.y0), ((self.plot.x1 - left) as u32, (self.plot.h() + self.x_axis_h) as u32))
+        root.clone()
+            .shrink((left, self.plot.y0), ((self.plot.x1 - left) as u32, (self.plot.h() + self.x_axis_h) as u32))
     }
 
     /// Draws the title, centred over the region.
@@ -140,7 +141,8 @@ pub fn ticks<DB: DrawingBackend>(
             Side::Left => (b.0 - a.0).abs() >= f64::from(size(&a.1).1 + gap),
         }
     };
-    let every = (1..=at.len().max(1)).find(|&n| at.iter().step_by(n).collect::<Vec<_>>().windows(2).all(|w| room(w[0], w[1])))
+    let every = (1..=at.len().max(1))
+        .find(|&n| at.iter().step_by(n).collect::<Vec<_>>().windows(2).all(|w| room(w[0], w[1])))
         .unwrap_or(at.len().max(1));
     for (i, (pos, label)) in at.iter().enumerate() {
         let p = pos.round() as i32;

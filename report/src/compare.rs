@@ -12,9 +12,9 @@ use twinlayer_core::topology::FollowerId;
 
 use crate::ReportError;
 use crate::figures::{COLORS, FORMATS, Line, Panel, Record, RunFigure, SIZE_IN, Whose};
+use crate::folder::Folder;
 use crate::page::Style;
 use crate::render::save;
-use crate::folder::Folder;
 
 /// One run to compare.
 pub struct Entry {

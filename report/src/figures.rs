@@ -492,7 +492,10 @@ fn entries(rec: &Record<'_>, panels: &[Panel], compact: bool) -> Vec<Entry> {
         let plain: Vec<&(FollowerId, RGBColor)> = drawn.iter().filter(|d| !attacked(&d.0)).collect();
         if !plain.is_empty() {
             let ids: Vec<FollowerId> = plain.iter().map(|d| d.0).collect();
-            out.push(Entry { label: followers_label(&ids), swatch: Swatch::Strip(plain.iter().map(|d| d.1).collect()) });
+            out.push(Entry {
+                label: followers_label(&ids),
+                swatch: Swatch::Strip(plain.iter().map(|d| d.1).collect()),
+            });
         }
         for (id, color) in drawn.iter().filter(|d| attacked(&d.0)) {
             out.push(line(format!("follower {id} (attacked)"), *color, 1.6, false));
@@ -527,7 +530,12 @@ fn entries(rec: &Record<'_>, panels: &[Panel], compact: bool) -> Vec<Entry> {
 /// Labels at x positions (units) placed in rows so none overlaps another:
 /// each in the first row where it fits between the plot's edges, else
 /// merged into the label before it with a count. Returns (x, row, text).
-fn rows_of_labels(page: &Page, labels: &[(f64, String)], (left, right): (i32, i32), rows: usize) -> Vec<(i32, usize, String)> {
+fn rows_of_labels(
+    page: &Page,
+    labels: &[(f64, String)],
+    (left, right): (i32, i32),
+    rows: usize,
+) -> Vec<(i32, usize, String)> {
     // (x, first text, how many more)
     let mut groups: Vec<(f64, String, usize)> = labels.iter().map(|(x, t)| (*x, t.clone(), 0)).collect();
     let text = |g: &(f64, String, usize)| if g.2 == 0 { g.1.clone() } else { format!("{} (+{})", g.1, g.2) };
@@ -638,7 +646,8 @@ pub(crate) fn y_ticks<DB: DrawingBackend>(
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let axis: RangedCoordf64 = (map.y.0..map.y.1).into();
     let step = tick_step(map.y, n);
-    let mut at: Vec<(f64, String)> = axis.key_points(n).into_iter().map(|y| (map.at((map.x.0, y)).1, tick(y, step))).collect();
+    let mut at: Vec<(f64, String)> =
+        axis.key_points(n).into_iter().map(|y| (map.at((map.x.0, y)).1, tick(y, step))).collect();
     // From the bottom up, as the axis reads.
     at.sort_by(|a, b| b.0.total_cmp(&a.0));
     crate::chart::ticks(root, page, &map.plot, crate::chart::Side::Left, &at)
@@ -664,18 +673,19 @@ pub(crate) fn tick_step(range: (f64, f64), n: usize) -> f64 {
 
 /// Lays the figure out with the legend below (or none), or says how many
 /// units it is short.
-fn layout(page: &Page, rec: &Record<'_>, panels: &[Panel], legend_below: Option<&[Entry]>) -> Result<Layout, (i32, i32)> {
+fn layout(
+    page: &Page,
+    rec: &Record<'_>,
+    panels: &[Panel],
+    legend_below: Option<&[Entry]>,
+) -> Result<Layout, (i32, i32)> {
     let (w, h) = (page.size.0 as i32, page.size.1 as i32);
     let n = panels.len() as i32;
     let m = page.pt(4.0);
     let lh = page.line_height(1.0);
     let label_dist = 2 * page.pt(2.5);
-    let widest_y = panels
-        .iter()
-        .flat_map(|p| y_tick_labels(y_range(p)))
-        .map(|t| page.text_size(&t, 1.0).0)
-        .max()
-        .unwrap_or(0);
+    let widest_y =
+        panels.iter().flat_map(|p| y_tick_labels(y_range(p))).map(|t| page.text_size(&t, 1.0).0).max().unwrap_or(0);
     let y_axis_w = lh + page.pt(3.0) + widest_y + label_dist;
     let x = x_range(rec);
     let x_label_w = [x.0, x.1].iter().map(|v| page.text_size(&format!("{v:.0}"), 1.0).0).max().unwrap_or(0);
@@ -748,7 +758,8 @@ enum AlarmMark {
 fn alarm_marks_placed(page: &Page, p: &Panel, map: &Map) -> Vec<(Rect, AlarmMark)> {
     let size = page.pt(2.5);
     let y = map.plot.y1 - page.pt(4.0);
-    let each: Vec<(u64, String)> = p.alarms.iter().flat_map(|&(k, n)| std::iter::repeat_n((k, String::new()), n)).collect();
+    let each: Vec<(u64, String)> =
+        p.alarms.iter().flat_map(|&(k, n)| std::iter::repeat_n((k, String::new()), n)).collect();
     let counted: Vec<(f64, String)> = grouped(&each, map.x.0, map.x.1)
         .into_iter()
         .filter(|(_, more)| !more.is_empty())
@@ -819,7 +830,9 @@ impl RunFigure<'_, '_> {
                 let best = maps
                     .iter()
                     .enumerate()
-                    .filter_map(|(i, (map, o))| legend::inside(page, &shape, &map.plot, o, true).map(|at| (o.hits(&at), i, at)))
+                    .filter_map(|(i, (map, o))| {
+                        legend::inside(page, &shape, &map.plot, o, true).map(|at| (o.hits(&at), i, at))
+                    })
                     .min_by_key(|b| (b.0, b.1));
                 if let Some((_, _, at)) = best {
                     return Ok((lay, Placement::Inside(shape, at)));
@@ -941,7 +954,9 @@ fn draw_panel<DB: DrawingBackend>(
     }
     for (spans, color) in [(&rec.dos, dos_shade()), (&rec.linked, link_shade())] {
         chart.draw_series(
-            spans.iter().map(|&(on, off)| Rectangle::new([(on as f64, y0), ((off as f64).min(x1), y1)], color.filled())),
+            spans
+                .iter()
+                .map(|&(on, off)| Rectangle::new([(on as f64, y0), ((off as f64).min(x1), y1)], color.filled())),
         )?;
     }
     // Markers behind the data, thinner than it.
@@ -958,7 +973,12 @@ fn draw_panel<DB: DrawingBackend>(
     if let Some((b, _)) = &p.band {
         for y in [*b, -*b] {
             let style = LEADER.stroke_width(page.stroke(1.0));
-            chart.draw_series(DashedLineSeries::new(vec![(x0, near(y)), (x1, near(y))], page.len(4.0), page.len(2.5), style))?;
+            chart.draw_series(DashedLineSeries::new(
+                vec![(x0, near(y)), (x1, near(y))],
+                page.len(4.0),
+                page.len(2.5),
+                style,
+            ))?;
         }
     }
     for l in &p.lines {
@@ -1038,7 +1058,12 @@ fn plan<'r>(rec: &Record<'r>, rows: &'r [Row], transient: u64) -> Vec<Planned<'r
 
 /// Lays every figure out in every format: the first that does not fit
 /// (`stem.ext`, why), the size it says being one every figure fits.
-fn lay_out(rec: &Record<'_>, figures: &[Planned<'_>], formats: &[&str], style: &Style) -> Result<(), (String, DrawError)> {
+fn lay_out(
+    rec: &Record<'_>,
+    figures: &[Planned<'_>],
+    formats: &[&str],
+    style: &Style,
+) -> Result<(), (String, DrawError)> {
     let first_misfit = |style: &Style| {
         figures.iter().find_map(|(stem, size, panels)| {
             formats.iter().find_map(|ext| {

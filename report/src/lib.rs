@@ -20,11 +20,11 @@ pub mod folder;
 pub mod legend;
 pub mod page;
 mod render;
-mod text;
 pub mod run_dir;
 pub mod summary;
 pub mod sweep;
 pub mod sweep_figures;
+mod text;
 
 use std::path::PathBuf;
 

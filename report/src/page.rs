@@ -260,7 +260,10 @@ impl Map {
     pub fn at(&self, (x, y): (f64, f64)) -> (f64, f64) {
         let fx = (x - self.x.0) / (self.x.1 - self.x.0);
         let fy = (y - self.y.0) / (self.y.1 - self.y.0);
-        (f64::from(self.plot.x0) + fx * f64::from(self.plot.w()), f64::from(self.plot.y1) - fy * f64::from(self.plot.h()))
+        (
+            f64::from(self.plot.x0) + fx * f64::from(self.plot.w()),
+            f64::from(self.plot.y1) - fy * f64::from(self.plot.h()),
+        )
     }
 }
 
@@ -290,7 +293,8 @@ impl Obstacles {
 
     /// How many obstacles `r` touches.
     pub fn hits(&self, r: &Rect) -> usize {
-        self.segments.iter().filter(|(a, b)| r.meets(*a, *b)).count() + self.rects.iter().filter(|o| o.overlaps(r)).count()
+        self.segments.iter().filter(|(a, b)| r.meets(*a, *b)).count()
+            + self.rects.iter().filter(|o| o.overlaps(r)).count()
     }
 
     /// Whether `r` touches none.

@@ -92,7 +92,8 @@ pub(crate) fn save(
     figure: &impl Paint,
 ) -> Result<PathBuf, ReportError> {
     let path = dir.path().join(name);
-    let drawn = render(inches, ext, style, figure).map_err(|source| ReportError::Figure { path: path.clone(), source })?;
+    let drawn =
+        render(inches, ext, style, figure).map_err(|source| ReportError::Figure { path: path.clone(), source })?;
     dir.write(name, &drawn)?;
     Ok(path)
 }

@@ -15,10 +15,10 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::chart::{self, Frame, Side};
 use crate::figures::{COLORS, Chart2d, FORMATS, FRAME};
+use crate::folder::Folder;
 use crate::legend::{self, Entry, Swatch};
 use crate::page::{LegendAt, Map, Obstacles, Page, Rect, Style};
 use crate::render::{DrawError, Paint, save};
-use crate::folder::Folder;
 use crate::sweep::{Done, PointStats, per_point};
 
 /// One layer's numbers: its name, the theorem its conditions come from,
@@ -162,8 +162,14 @@ impl Paint for Painted<'_, '_> {
 
 /// A drawing area of either backend, as the figures need it.
 trait Canvas {
-    fn line(&mut self, page: &Page, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>)
-    -> Result<(), DrawError>;
+    fn line(
+        &mut self,
+        page: &Page,
+        axis: &Axis,
+        points: &[PointStats],
+        layers: &[Layer],
+        ix: &Index<'_>,
+    ) -> Result<(), DrawError>;
     fn heat(&mut self, page: &Page, ax: &Axis, ay: &Axis, layer: Layer, ix: &Index<'_>) -> Result<(), DrawError>;
     fn boxes(&mut self, page: &Page, axes: &[Axis], points: &[PointStats], layers: &[Layer]) -> Result<(), DrawError>;
 }
@@ -196,7 +202,14 @@ impl<DB: DrawingBackend> Canvas for On<DB>
 where
     DB::ErrorType: 'static,
 {
-    fn line(&mut self, page: &Page, axis: &Axis, points: &[PointStats], layers: &[Layer], ix: &Index<'_>) -> Result<(), DrawError> {
+    fn line(
+        &mut self,
+        page: &Page,
+        axis: &Axis,
+        points: &[PointStats],
+        layers: &[Layer],
+        ix: &Index<'_>,
+    ) -> Result<(), DrawError> {
         let root = &self.0;
         root.fill(&WHITE)?;
         let xs: Vec<f64> = numeric(axis).unwrap_or_else(|| (0..axis.values.len()).map(|i| i as f64).collect());
@@ -214,7 +227,8 @@ where
         let entries = line_entries(layers, points, ix);
         let series: Vec<(f64, &PointStats)> = xs.iter().copied().zip(points).collect();
         let whole = Rect::at(0, 0, page.size.0 as i32, page.size.1 as i32);
-        let mut frame = Frame { title: Some(&title), y_labels: crate::figures::y_tick_labels((0.0, top)), ..Frame::default() };
+        let mut frame =
+            Frame { title: Some(&title), y_labels: crate::figures::y_tick_labels((0.0, top)), ..Frame::default() };
         let x_range = (x0 - pad, x1 + pad);
         let mut laid = chart::lay(page, whole, &frame)?;
         let mut inside = None;
@@ -239,7 +253,8 @@ where
         let map = Map { plot: laid.plot, x: x_range, y: (0.0, top) };
         mesh(&mut chart, root, page, &map)?;
         laid.descriptions(root, page, &axis.path, "max |error|")?;
-        let at: Vec<(f64, String)> = xs.iter().zip(&axis.values).map(|(x, v)| (map.at((*x, 0.0)).0, v.clone())).collect();
+        let at: Vec<(f64, String)> =
+            xs.iter().zip(&axis.values).map(|(x, v)| (map.at((*x, 0.0)).0, v.clone())).collect();
         chart::ticks(root, page, &laid.plot, Side::Bottom, &at)?;
         for &l in layers {
             layer_line(&mut chart, page, l, &series, ix, x_range)?;
@@ -405,7 +420,9 @@ fn line_entries(layers: &[Layer], points: &[PointStats], ix: &Index<'_>) -> Vec<
     let mut out = Vec::new();
     for l in layers {
         if points.iter().filter_map(|p| l.stats(p)).any(|s| s.max > s.min) {
-            out.push(Entry { label: format!("{} min–max over seeds", l.name), swatch: Swatch::Fill(l.color.mix(0.2)) });
+            out.push(Entry {
+                label: format!("{} min–max over seeds", l.name), swatch: Swatch::Fill(l.color.mix(0.2))
+            });
         }
         out.push(Entry {
             label: format!("{} bound (mean over seeds)", l.name),
@@ -482,7 +499,12 @@ where
     }
     if let Some(b) = l.claimed {
         let style = l.color.stroke_width(page.stroke(0.7));
-        chart.draw_series(DashedLineSeries::new(vec![(x_range.0, b), (x_range.1, b)], page.len(4.0), page.len(2.5), style))?;
+        chart.draw_series(DashedLineSeries::new(
+            vec![(x_range.0, b), (x_range.1, b)],
+            page.len(4.0),
+            page.len(2.5),
+            style,
+        ))?;
     }
     Ok(())
 }
@@ -548,7 +570,8 @@ where
                 chart.draw_series(std::iter::once(label))?;
             }
             if bound(i, j).is_some_and(|s| layer.claimed.is_some_and(|c| s.mean <= c)) {
-                let outline = Rectangle::new([(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)], RED.stroke_width(page.stroke(1.5)));
+                let outline =
+                    Rectangle::new([(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)], RED.stroke_width(page.stroke(1.5)));
                 chart.draw_series(std::iter::once(outline))?;
             }
         }
@@ -703,7 +726,12 @@ where
     }
     if let Some(c) = l.claimed {
         let style = RED.stroke_width(page.stroke(0.7));
-        chart.draw_series(DashedLineSeries::new(vec![(x_range.0, c), (x_range.1, c)], page.len(4.0), page.len(2.5), style))?;
+        chart.draw_series(DashedLineSeries::new(
+            vec![(x_range.0, c), (x_range.1, c)],
+            page.len(4.0),
+            page.len(2.5),
+            style,
+        ))?;
     }
     frame_plot(root, page, &laid.plot)?;
     Ok(())

@@ -13,6 +13,7 @@ const COLUMN: [&str; 8] = ["--size", "3.5,2.4", "--font-size", "9", "--dpi", "30
 /// report crate draws them: `figures::FRAME`, `legend::EDGE`, the palette
 /// and the leader's near black).
 const FRAME: (u8, u8, u8) = (64, 64, 64);
+const MARKER: (u8, u8, u8) = (120, 0, 160);
 const LEGEND_EDGE: (u8, u8, u8) = (170, 170, 170);
 const DATA: [(u8, u8, u8); 11] = [
     (31, 119, 180),
@@ -50,6 +51,10 @@ impl Box2 {
         x > self.x0 && x < self.x1 && y > self.y0 && y < self.y1
     }
 
+    fn grow(&self, d: f32) -> Self {
+        Self { x0: self.x0 - d, y0: self.y0 - d, x1: self.x1 + d, y1: self.y1 + d }
+    }
+
     fn within(&self, o: &Box2) -> bool {
         self.x0 >= o.x0 && self.x1 <= o.x1 && self.y0 >= o.y0 && self.y1 <= o.y1
     }
@@ -64,6 +69,12 @@ struct Drawn {
     legends: Vec<Box2>,
     /// Each data path's bounding box and points.
     data: Vec<(Box2, Vec<(f32, f32)>)>,
+    /// Where each data path and each event marker is in the drawing order.
+    data_at: Vec<(usize, Box2)>,
+    markers_at: Vec<(usize, Box2)>,
+    /// The SVG's view box: its units.
+    view_box: (f32, f32),
+    paths: usize,
 }
 
 fn stroke_of(p: &usvg::Path) -> Option<(u8, u8, u8)> {
@@ -98,11 +109,15 @@ fn walk(g: &usvg::Group, out: &mut Drawn) {
             }
             usvg::Node::Path(p) => {
                 let b = Box2::of(p.abs_bounding_box());
+                out.paths += 1;
                 match stroke_of(p) {
-                    Some(FRAME) if b.x1 - b.x0 > 1.0 && b.y1 - b.y0 > 0.0 && points_of(p).len() == 5 => out.frames.push(b),
                     Some(FRAME) if points_of(p).len() == 5 => out.frames.push(b),
                     Some(LEGEND_EDGE) => out.legends.push(b),
-                    Some(c) if DATA.contains(&c) => out.data.push((b, points_of(p))),
+                    Some(MARKER) => out.markers_at.push((out.paths, b)),
+                    Some(c) if DATA.contains(&c) => {
+                        out.data.push((b, points_of(p)));
+                        out.data_at.push((out.paths, b));
+                    }
                     _ => {}
                 }
             }
@@ -123,7 +138,14 @@ fn drawn(svg: &Path) -> Drawn {
     let text = read(svg);
     let options = usvg::Options { fontdb: fonts(), dpi: 72.0, ..Default::default() };
     let tree = usvg::Tree::from_str(&text, &options).unwrap_or_else(|e| panic!("{}: {e}", svg.display()));
-    let mut out = Drawn { size: (tree.size().width(), tree.size().height()), ..Drawn::default() };
+    let view_box = text
+        .split("viewBox=\"0 0 ")
+        .nth(1)
+        .and_then(|v| v.split('"').next())
+        .and_then(|v| v.split_once(' '))
+        .map(|(w, h)| (w.parse().unwrap(), h.parse().unwrap()))
+        .unwrap_or_else(|| panic!("{}: no view box", svg.display()));
+    let mut out = Drawn { size: (tree.size().width(), tree.size().height()), view_box, ..Drawn::default() };
     walk(tree.root(), &mut out);
     out
 }
@@ -146,22 +168,38 @@ fn png_size(png: &Path) -> (u32, u32) {
     (u32::from_be_bytes(b[16..20].try_into().unwrap()), u32::from_be_bytes(b[20..24].try_into().unwrap()))
 }
 
-/// Checks one figure, drawn as SVG, PNG and PDF from `stem` in `dir`.
-fn check_figure(dir: &Path, stem: &str) {
+/// Checks one figure of `inches` at `dpi`, drawn as SVG, PNG and PDF from
+/// `stem` in `dir`.
+fn check_figure(dir: &Path, stem: &str, inches: (f64, f64), dpi: f64) {
     let name = |ext: &str| dir.join(format!("{stem}.{ext}"));
     // The page: 3.5 × 2.4 in is 252 × 172.8 pt; at 300 dpi 1050 × 720 pixels.
+    let (w, h) = (inches.0 * 72.0, inches.1 * 72.0);
     let page = media_box(&name("pdf"));
-    assert!(
-        (page[2] - page[0] - 252.0).abs() < 0.01 && (page[3] - page[1] - 172.8).abs() < 0.01,
-        "{stem}.pdf: page {page:?}"
-    );
-    assert_eq!(png_size(&name("png")), (1050, 720), "{stem}.png");
+    assert!((page[2] - page[0] - w).abs() < 0.01 && (page[3] - page[1] - h).abs() < 0.01, "{stem}.pdf: page {page:?}");
+    let pixels = ((inches.0 * dpi).round() as u32, (inches.1 * dpi).round() as u32);
+    assert_eq!(png_size(&name("png")), pixels, "{stem}.png");
     let d = drawn(&name("svg"));
-    assert!((d.size.0 - 252.0).abs() < 0.01 && (d.size.1 - 172.8).abs() < 0.01, "{stem}.svg: {:?}", d.size);
+    assert!(
+        (f64::from(d.size.0) - w).abs() < 0.01 && (f64::from(d.size.1) - h).abs() < 0.01,
+        "{stem}.svg: {:?}",
+        d.size
+    );
+    // Coordinates to a tenth of a point (finding: whole units made staircases).
+    assert_eq!(d.view_box, ((w * 10.0).round() as f32, (h * 10.0).round() as f32), "{stem}.svg: its units");
+    // Event markers behind the data of their plot (finding: a spike hid under them).
+    for (m, mb) in &d.markers_at {
+        let before = d.data_at.iter().filter(|(_, db)| db.overlaps(mb, 0.0)).all(|(i, _)| i > m);
+        assert!(before, "{stem}: an event marker drawn over the data");
+    }
     // Every panel has room: at least twice the text's height.
     assert!(!d.frames.is_empty(), "{stem}: no plot frame found");
     for f in &d.frames {
-        assert!(f.y1 - f.y0 >= 18.0 && f.x1 - f.x0 >= 72.0, "{stem}: a panel of {:.1} × {:.1} pt", f.x1 - f.x0, f.y1 - f.y0);
+        assert!(
+            f.y1 - f.y0 >= 18.0 && f.x1 - f.x0 >= 72.0,
+            "{stem}: a panel of {:.1} × {:.1} pt",
+            f.x1 - f.x0,
+            f.y1 - f.y0
+        );
     }
     // No two texts overlap (a tenth of a point of slack for glyphs that touch).
     for (i, (a, ba)) in d.texts.iter().enumerate() {
@@ -227,13 +265,35 @@ fn every_figure_at_a_papers_column_size() {
     let run = ["fig-cpl", "fig-cpl-error", "fig-estimates", "fig-tl", "fig-tl-error"];
     let attack = "attack.actuation=[{ follower = 5, signal = \"0.01*k\" }]";
     let ring = [
-        "sim", "ring64", "--out", "ring", "--set", "topology.n=10", "--set", "topology.pinned=[1]", "--set", "follower=[]",
-        "--set", attack, "--steps", "120",
+        "sim",
+        "ring64",
+        "--out",
+        "ring",
+        "--set",
+        "topology.n=10",
+        "--set",
+        "topology.pinned=[1]",
+        "--set",
+        "follower=[]",
+        "--set",
+        attack,
+        "--steps",
+        "120",
     ];
     let line = ["sweep", "paper", "--vary", "twin_control.gamma=0.2:1.0:0.2", "--steps", "300", "--out", "line"];
     let grid = [
-        "sweep", "paper-random-dos", "--vary", "twin_control.gamma=0.3,0.6", "--vary", "twin_control.lambda=0.5,1,2",
-        "--seeds", "1..3", "--steps", "300", "--out", "grid",
+        "sweep",
+        "paper-random-dos",
+        "--vary",
+        "twin_control.gamma=0.3,0.6",
+        "--vary",
+        "twin_control.lambda=0.5,1,2",
+        "--seeds",
+        "1..3",
+        "--steps",
+        "300",
+        "--out",
+        "grid",
     ];
     let cases: [(&str, &[&str], &[&str]); 6] = [
         ("paper", &["sim", "paper", "--out", "paper"], &run),
@@ -249,7 +309,7 @@ fn every_figure_at_a_papers_column_size() {
         ok(&w, &with_column(args));
         assert_eq!(figures_in(&w.path(dir)), *stems, "{dir}: the figures drawn");
         for stem in stems {
-            check_figure(&w.path(dir), stem);
+            check_figure(&w.path(dir), stem, (3.5, 2.4), 300.0);
         }
     }
 }
@@ -283,4 +343,67 @@ fn a_size_too_small_for_its_text_is_refused_with_one_that_fits() {
     let fits = size_named(&stderr(&o));
     let o = w.run(&["plot", "s", "--out", "p", "--size", &fits, "--font-size", "14"]);
     assert!(o.status.success() && !stderr(&o).contains("WARN"), "plot --size {fits}: {}", stderr(&o));
+}
+
+/// The run figures' sizes when none is asked for.
+fn default_inches(stem: &str) -> (f64, f64) {
+    if stem == "fig-estimates" { (7.0, 5.6) } else { (7.0, 3.8) }
+}
+
+/// Guards the figures of a run with many events, at the default size and
+/// at a column's (findings: marker labels overlapped, "DoS start (+2)" over
+/// "χ2 set (+6)"; legends covered the leader's dip after the DoS and the
+/// −0.586 bound; six followers made a legend of 13 entries cut at the
+/// axes): kills and respawns close together and far apart, six followers
+/// with one attacked, redrawn by `plot` — no two texts overlap, no legend
+/// covers data, markers stay behind the data, and six followers make a
+/// legend of at most six entries.
+#[test]
+fn crowded_runs_keep_labels_apart_and_legends_off_the_data() {
+    let w = Work::new();
+    let six = [
+        "sim",
+        "ring64",
+        "--out",
+        "six",
+        "--set",
+        "topology.n=6",
+        "--set",
+        "topology.pinned=[1]",
+        "--set",
+        "follower=[]",
+        "--set",
+        "attack.actuation=[{ follower = 3, signal = \"0.01*k\" }]",
+        "--steps",
+        "600",
+    ];
+    ok(&w, &six);
+    ok(&w, &["sim", "paper", "--out", "paper"]);
+    for dir in ["six", "paper"] {
+        let events = w.path(&format!("{dir}/events.jsonl"));
+        let mut text = read(&events);
+        for (k, member) in [(300, "agent-2"), (301, "twin-2"), (303, "agent-3"), (320, "agent-4"), (335, "twin-1")]
+            .into_iter()
+            .chain((0..12).map(|i| (400 + 9 * i, "agent-1")))
+        {
+            text.push_str(&format!("{{\"step\":{k},\"event\":\"killed\",\"member\":\"{member}\",\"by\":\"ctl\"}}\n"));
+            let respawned = format!(
+                "{{\"step\":{k},\"event\":\"respawned\",\"member\":\"{member}\",\"incarnation\":1,\"cause\":\"killed\"}}\n"
+            );
+            text.push_str(&respawned);
+        }
+        std::fs::write(&events, text).unwrap();
+        ok(&w, &["plot", dir, "--out", &format!("{dir}-default")]);
+        ok(&w, &with_column(&["plot", dir, "--out", &format!("{dir}-column")]));
+        for stem in ["fig-cpl", "fig-cpl-error", "fig-estimates", "fig-tl", "fig-tl-error"] {
+            check_figure(&w.path(&format!("{dir}-default")), stem, default_inches(stem), 150.0);
+            check_figure(&w.path(&format!("{dir}-column")), stem, (3.5, 2.4), 300.0);
+        }
+    }
+    for size in ["default", "column"] {
+        let d = drawn(&w.path(&format!("six-{size}/fig-estimates.svg")));
+        let legend = d.legends[0];
+        let entries = d.texts.iter().filter(|(_, b)| b.within(&legend.grow(0.5))).count();
+        assert!(entries <= 6, "six followers' estimates at the {size} size: a legend of {entries} entries");
+    }
 }

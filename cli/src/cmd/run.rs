@@ -363,15 +363,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<Exit> {
         faults: FaultLatencies::of(&outcome.fault_times.detection, &outcome.fault_times.respawn),
         cpus: cpus.why,
     };
-    report::finish(
-        &scenario,
-        &dir,
-        &resolved,
-        &outcome.out,
-        &engine,
-        outcome.stepping.as_secs_f64(),
-        style.as_ref(),
-    )
+    report::finish(&scenario, &dir, &resolved, &outcome.out, &engine, outcome.stepping.as_secs_f64(), style.as_ref())
 }
 
 /// Runs `scenario` (saved at `scenario_path`) as one OS process per member

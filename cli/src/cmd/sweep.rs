@@ -113,7 +113,13 @@ pub fn run_with(args: &SweepArgs, source: &source::Source, progress: Option<Prog
     dir.write(twinlayer_report::run_dir::files::SCENARIO, first.resolved_toml().as_bytes())?;
     // After sweep.csv and sweep.md: a figure that cannot be drawn loses nothing else.
     if !args.no_figures {
-        crate::report::drawn(twinlayer_report::sweep_figures::draw(dir.folder(), &args.vary, &done, about.claimed, &args.figures.style()))?;
+        crate::report::drawn(twinlayer_report::sweep_figures::draw(
+            dir.folder(),
+            &args.vary,
+            &done,
+            about.claimed,
+            &args.figures.style(),
+        ))?;
     }
     if !crate::logging::is_quiet() {
         crate::say!(
