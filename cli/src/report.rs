@@ -94,7 +94,7 @@ pub fn figure_style(
     }
     let style = args.style();
     let ids = scenario.topology.ids();
-    twinlayer_report::figures::preview(&style, scenario.steps, &ids, scenario.twin_layer)
+    twinlayer_report::figures::preview(&style, scenario.steps, ids, scenario.twin_layer)
         .map_err(|e| crate::Invalid(format!("{:#}", anyhow::Error::from(e))))?;
     Ok(Some(style))
 }
