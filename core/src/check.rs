@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use crate::breakdown::Layer;
 use crate::expr::Expr;
 use crate::leader::LeaderModel;
 use crate::scenario::Scenario;
@@ -56,6 +57,34 @@ pub struct Condition {
     pub holds: Option<bool>,
     /// How it was evaluated, or why not.
     pub note: String,
+}
+
+/// Every condition's short stable name (a column of `sweep.csv`) and the
+/// layer it is about, by its source.
+const NAMES: [(&str, &str, Layer); 8] = [
+    ("Theorem 1 (a)", "t1a", Layer::Tl),
+    ("Theorem 1 (b)", "t1b", Layer::Tl),
+    ("Theorem 1", "t1", Layer::Tl),
+    ("eq. (16) and the twin's control law", "eq16", Layer::Tl),
+    ("Theorem 2 (c)", "t2c", Layer::Cpl),
+    ("Theorem 2, proof (R6)", "r6", Layer::Cpl),
+    ("the compensator's gain bound", "compensator", Layer::Cpl),
+    ("Theorem 2", "t2", Layer::Cpl),
+];
+
+impl Condition {
+    /// Its short stable name: `t1a`, `t1b`, `eq16`, `t2c`, `r6`,
+    /// `compensator` (`t1`, `t2` where a theorem does not apply).
+    pub fn id(&self) -> &'static str {
+        NAMES.iter().find(|n| n.0 == self.source).map_or("other", |n| n.1)
+    }
+
+    /// The layer whose bound it is a condition of: the twin layer's
+    /// (Theorem 1, eq. 16) or the cyber-physical layer's (Theorem 2, R6,
+    /// the compensator's gain).
+    pub fn layer(&self) -> Layer {
+        NAMES.iter().find(|n| n.0 == self.source).map_or(Layer::Cpl, |n| n.2)
+    }
 }
 
 /// A sign change of a model's control direction found in the operating range.
@@ -457,4 +486,49 @@ fn attack_notes(s: &Scenario) -> Vec<String> {
         }
     }
     notes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::{self, Overrides};
+
+    /// Guards the conditions' names and layers (a sweep's columns, the heat
+    /// maps' lines): every condition of every shipped scenario, with the
+    /// twin layer off and with other laws too, has a name of the table,
+    /// none twice in one check.
+    #[test]
+    fn every_condition_has_a_name_and_a_layer() {
+        let set = |k: &str, v: &str| (k.to_owned(), v.to_owned());
+        let variants = [
+            vec![],
+            vec![set("twin_layer", "false")],
+            vec![
+                set("twin_control.law", "\"pid\""),
+                set("twin_control.pid", "{ kp = 0.1, ki = 0.2 }"),
+                set("agent_control.law", "\"pid\""),
+                set("agent_control.pid", "{ kp = 0.3, ki = 0.3 }"),
+            ],
+        ];
+        for v in &variants {
+            let mut checked = 0;
+            for e in scenario::EMBEDDED {
+                let o = Overrides { set: v.clone(), ..Default::default() };
+                let Ok(s) = scenario::load(e.name, e.text, &o) else { continue };
+                checked += 1;
+                let report = check(&s);
+                let mut ids: Vec<&str> = report.conditions.iter().map(Condition::id).collect();
+                assert!(!ids.contains(&"other"), "{}: {:?}", e.name, report.conditions);
+                let n = ids.len();
+                ids.sort_unstable();
+                ids.dedup();
+                assert_eq!(ids.len(), n, "{}: a name twice", e.name);
+                for c in &report.conditions {
+                    let tl = c.source.starts_with("Theorem 1") || c.source.starts_with("eq. (16)");
+                    assert_eq!(c.layer() == Layer::Tl, tl, "{}: {}", e.name, c.source);
+                }
+            }
+            assert!(checked >= 3, "{v:?}: only {checked} scenarios load");
+        }
+    }
 }

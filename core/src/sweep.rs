@@ -273,6 +273,10 @@ pub struct ConditionAt {
     pub value: Option<f64>,
     /// Whether it holds, when that is known.
     pub holds: Option<bool>,
+    /// Its short stable name (`t1a`, `r6`, …: [`crate::check::Condition::id`]).
+    pub id: &'static str,
+    /// The layer it is a condition of.
+    pub layer: crate::breakdown::Layer,
 }
 
 /// What one simulation of a point gave.
@@ -324,6 +328,8 @@ pub fn evaluate(scenario: &Scenario) -> Outcome {
                 condition: c.condition.clone(),
                 value: c.value,
                 holds: c.holds,
+                id: c.id(),
+                layer: c.layer(),
             })
             .collect(),
         detection: scenario.armed().map(|armed| detect::report(&out.events, armed)),

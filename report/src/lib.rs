@@ -24,6 +24,7 @@ pub mod run_dir;
 pub mod summary;
 pub mod sweep;
 pub mod sweep_figures;
+pub mod symbols;
 mod text;
 
 use std::path::PathBuf;

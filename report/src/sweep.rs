@@ -3,6 +3,7 @@
 
 use std::fmt::Write as _;
 
+use twinlayer_core::breakdown::Layer;
 use twinlayer_core::detect::DetectionReport;
 use twinlayer_core::sweep::{Axis, Outcome, Stats};
 
@@ -49,6 +50,30 @@ pub fn conditions(done: &[Done]) -> Vec<(String, String)> {
         }
     }
     all
+}
+
+/// The conditions that fail at every run of the sweep, as (source,
+/// condition): they tell nothing about where in the grid a bound holds, so
+/// the best point and the heat maps' lines leave them out, and say so.
+pub fn failing_everywhere(done: &[Done]) -> Vec<(String, String)> {
+    conditions(done)
+        .into_iter()
+        .filter(|(source, _)| {
+            !done.is_empty()
+                && done.iter().all(|d| d.outcome.conditions.iter().any(|c| c.source == *source && c.holds == Some(false)))
+        })
+        .collect()
+}
+
+/// Whether the conditions of run `d` hold — those of `layer` only, when
+/// given — leaving out those named in `except`.
+pub fn holds_except(d: &Done, layer: Option<Layer>, except: &[(String, String)]) -> bool {
+    d.outcome
+        .conditions
+        .iter()
+        .filter(|c| layer.is_none_or(|l| c.layer == l))
+        .filter(|c| !except.iter().any(|(s, _)| *s == c.source))
+        .all(|c| c.holds != Some(false))
 }
 
 /// How the detectors did at one run, in the numbers a detection curve needs.
@@ -158,6 +183,9 @@ pub struct PointStats {
     pub cpl: Option<Stats>,
     /// Every condition held at every seed.
     pub conditions_hold: bool,
+    /// Every condition that holds somewhere in the sweep held at every
+    /// seed here (those failing everywhere left out).
+    pub telling_conditions_hold: bool,
     /// The TL and CPL bounds at each seed that reached the transient.
     pub tl_values: Vec<f64>,
     /// The CPL bounds.
@@ -168,6 +196,7 @@ pub struct PointStats {
 
 /// Groups `done` (in grid order) by point.
 pub fn per_point(done: &[Done]) -> Vec<PointStats> {
+    let everywhere = failing_everywhere(done);
     let mut out: Vec<PointStats> = Vec::new();
     for d in done {
         if out.last().is_none_or(|p| p.point != d.point) {
@@ -179,6 +208,7 @@ pub fn per_point(done: &[Done]) -> Vec<PointStats> {
                 tl: None,
                 cpl: None,
                 conditions_hold: true,
+                telling_conditions_hold: true,
                 tl_values: Vec::new(),
                 cpl_values: Vec::new(),
                 detection: Vec::new(),
@@ -188,6 +218,7 @@ pub fn per_point(done: &[Done]) -> Vec<PointStats> {
         p.runs += 1;
         p.breakdowns += usize::from(d.outcome.breakdown.is_some());
         p.conditions_hold &= d.outcome.conditions_hold();
+        p.telling_conditions_hold &= holds_except(d, None, &everywhere);
         p.detection.extend(d.outcome.detection.as_ref().map(Detected::of));
         if d.outcome.breakdown.is_none() {
             p.tl_values.extend(d.outcome.tl_bound);
@@ -202,11 +233,12 @@ pub fn per_point(done: &[Done]) -> Vec<PointStats> {
 }
 
 /// The point with the least mean CPL bound among those where every
-/// theorem condition holds and no seed broke down.
+/// theorem condition holds (but those failing at every point) and no seed
+/// broke down.
 pub fn best(points: &[PointStats]) -> Option<&PointStats> {
     points
         .iter()
-        .filter(|p| p.conditions_hold && p.breakdowns == 0 && p.cpl.is_some())
+        .filter(|p| p.telling_conditions_hold && p.breakdowns == 0 && p.cpl.is_some())
         .min_by(|a, b| a.cpl.map(|s| s.mean).partial_cmp(&b.cpl.map(|s| s.mean)).expect("bounds are finite"))
 }
 
@@ -304,7 +336,18 @@ pub fn markdown(about: &About<'_>, axes: &[Axis], done: &[Done]) -> String {
         let _ = writeln!(o, "- claimed by the scenario's source: TL {}, CPL {}", show(tl), show(cpl));
     }
     let conds = conditions(done);
+    let everywhere = failing_everywhere(done);
     let _ = writeln!(o, "\n## Best point where every theorem condition holds\n");
+    if !everywhere.is_empty() {
+        let named: Vec<String> = everywhere.iter().map(|(s, c)| format!("{s} ({c})")).collect();
+        let _ = writeln!(
+            o,
+            "{} {} at every point, so {} left out here: the best point is where every other condition holds.\n",
+            named.join("; "),
+            if named.len() == 1 { "fails" } else { "fail" },
+            if named.len() == 1 { "it is" } else { "they are" },
+        );
+    }
     match best(&points) {
         Some(b) => {
             let at: Vec<String> = axes.iter().zip(&b.values).map(|(a, v)| format!("`{}` = {v}", a.path)).collect();

@@ -19,14 +19,16 @@ use crate::folder::Folder;
 use crate::legend::{self, Entry, Swatch};
 use crate::page::{LegendAt, Map, Obstacles, Page, Rect, Style};
 use crate::render::{DrawError, Paint, save};
+use crate::symbols::symbol;
+use twinlayer_core::breakdown::Layer as CoreLayer;
 use crate::sweep::{Done, PointStats, per_point};
 
-/// One layer's numbers: its name, the theorem its conditions come from,
-/// the bound at a point, and the claimed bound.
+/// One layer's numbers: its name, which layer its conditions are of, its
+/// colour, and the claimed bound.
 #[derive(Clone, Copy)]
 struct Layer {
     name: &'static str,
-    theorem: &'static str,
+    layer: twinlayer_core::breakdown::Layer,
     color: RGBColor,
     claimed: Option<f64>,
 }
@@ -45,30 +47,55 @@ impl Layer {
 /// up per cell and per format).
 struct Index<'a> {
     stats: HashMap<usize, &'a PointStats>,
-    /// Per point and theorem: whether its conditions hold at every seed.
-    holds: HashMap<(usize, &'static str), bool>,
+    /// Per point and layer: whether its conditions (but those failing at
+    /// every point) hold at every seed.
+    holds: HashMap<(usize, CoreLayer), bool>,
+    /// Per layer, the short names of its conditions that hold at some
+    /// points and fail at others (they make the heat maps' lines).
+    varying: HashMap<CoreLayer, Vec<&'static str>>,
+    /// Per layer, its conditions that fail at every point, as `check` names them.
+    everywhere: HashMap<CoreLayer, Vec<String>>,
 }
 
 impl<'a> Index<'a> {
     fn new(points: &'a [PointStats], done: &[Done]) -> Self {
-        let mut holds: HashMap<(usize, &'static str), bool> = HashMap::new();
+        let failing = crate::sweep::failing_everywhere(done);
+        let mut holds: HashMap<(usize, CoreLayer), bool> = HashMap::new();
+        let mut seen: HashMap<(&'static str, CoreLayer), (bool, bool)> = HashMap::new();
         for d in done {
-            for theorem in THEOREMS {
-                let ok = d
-                    .outcome
-                    .conditions
-                    .iter()
-                    .filter(|c| c.source.starts_with(theorem))
-                    .all(|c| c.holds != Some(false));
-                *holds.entry((d.point, theorem)).or_insert(true) &= ok;
+            for layer in [CoreLayer::Tl, CoreLayer::Cpl] {
+                *holds.entry((d.point, layer)).or_insert(true) &= crate::sweep::holds_except(d, Some(layer), &failing);
+            }
+            for c in &d.outcome.conditions {
+                let e = seen.entry((c.id, c.layer)).or_insert((false, false));
+                e.0 |= c.holds == Some(true);
+                e.1 |= c.holds == Some(false);
             }
         }
-        Self { stats: points.iter().map(|p| (p.point, p)).collect(), holds }
+        let mut ids: Vec<(&(&'static str, CoreLayer), &(bool, bool))> = seen.iter().collect();
+        ids.sort_by_key(|(k, _)| k.0);
+        let mut varying: HashMap<CoreLayer, Vec<&'static str>> = HashMap::new();
+        for ((id, layer), (held, failed)) in ids {
+            if *held && *failed {
+                varying.entry(*layer).or_default().push(id);
+            }
+        }
+        let mut everywhere: HashMap<CoreLayer, Vec<String>> = HashMap::new();
+        for (source, condition) in &failing {
+            let layer = done
+                .iter()
+                .flat_map(|d| d.outcome.conditions.iter())
+                .find(|c| c.source == *source)
+                .map_or(CoreLayer::Cpl, |c| c.layer);
+            everywhere.entry(layer).or_default().push(format!("{source} ({condition})"));
+        }
+        Self { stats: points.iter().map(|p| (p.point, p)).collect(), holds, varying, everywhere }
     }
 
-    /// Whether the layer's theorem conditions hold at every seed of `point` (None: not run).
-    fn holds(&self, point: usize, theorem: &'static str) -> Option<bool> {
-        self.holds.get(&(point, theorem)).copied()
+    /// Whether `layer`'s conditions (but those failing everywhere) hold at
+    /// every seed of `point` (None: not run).
+    fn holds(&self, point: usize, layer: Layer) -> Option<bool> {
+        self.holds.get(&(point, layer.layer)).copied()
     }
 
     /// Why a cell of `layer` has no bound.
@@ -87,9 +114,6 @@ const SIZE_IN: (f64, f64) = (7.0, 3.8);
 const HEAT_IN: (f64, f64) = (7.0, 5.0);
 const BOX_PANEL_IN: f64 = 2.6;
 
-/// The theorems whose conditions the layers' figures draw.
-const THEOREMS: [&str; 2] = ["Theorem 1", "Theorem 2"];
-
 /// What draws one figure on a canvas.
 type Painter<'a> = Box<dyn Fn(&mut dyn Canvas, &Page) -> Result<(), DrawError> + 'a>;
 
@@ -107,8 +131,8 @@ pub fn draw(
     }
     let ix = &Index::new(&points, done);
     let layers: Vec<Layer> = [
-        Layer { name: "TL", theorem: "Theorem 1", color: COLORS[0], claimed: claimed.0 },
-        Layer { name: "CPL", theorem: "Theorem 2", color: COLORS[1], claimed: claimed.1 },
+        Layer { name: "TL", layer: twinlayer_core::breakdown::Layer::Tl, color: COLORS[0], claimed: claimed.0 },
+        Layer { name: "CPL", layer: twinlayer_core::breakdown::Layer::Cpl, color: COLORS[1], claimed: claimed.1 },
     ]
     .into_iter()
     .filter(|l| points.iter().any(|p| l.stats(p).is_some()))
@@ -223,7 +247,7 @@ where
             .fold(0.0, f64::max)
             * 1.1;
         let top = if top > 0.0 { top } else { 1.0 };
-        let title = format!("Bounds after the transient over {}", axis.path);
+        let title = format!("Bounds after the transient over {}", symbol(&axis.path));
         let entries = line_entries(layers, points, ix);
         let series: Vec<(f64, &PointStats)> = xs.iter().copied().zip(points).collect();
         let whole = Rect::at(0, 0, page.size.0 as i32, page.size.1 as i32);
@@ -252,7 +276,7 @@ where
             .build_cartesian_2d(x_range.0..x_range.1, 0.0..top)?;
         let map = Map { plot: laid.plot, x: x_range, y: (0.0, top) };
         mesh(&mut chart, root, page, &map)?;
-        laid.descriptions(root, page, &axis.path, "max |error|")?;
+        laid.descriptions(root, page, &symbol(&axis.path), "max |error|")?;
         let at: Vec<(f64, String)> =
             xs.iter().zip(&axis.values).map(|(x, v)| (map.at((*x, 0.0)).0, v.clone())).collect();
         chart::ticks(root, page, &laid.plot, Side::Bottom, &at)?;
@@ -274,22 +298,12 @@ where
         root.fill(&WHITE)?;
         let (nx, ny) = (ax.values.len(), ay.values.len());
         let all: Vec<f64> = ix.stats.values().filter_map(|p| layer.stats(p).map(|s| s.mean)).collect();
-        let lo = all.iter().copied().chain(layer.claimed).fold(f64::INFINITY, f64::min);
-        let hi = all.iter().copied().chain(layer.claimed).fold(f64::NEG_INFINITY, f64::max);
-        let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
-        // Bounds that span more than a decade (a point near breaking down)
-        // are coloured by their logarithm, so the rest keep their contrast.
-        let scale = Scale { lo, hi, log: lo > 0.0 && hi / lo > 10.0 };
+        let scale = Scale::robust(&all, layer.claimed);
         let fails = (0..nx)
             .flat_map(|i| (0..ny).map(move |j| (i, j)))
-            .filter(|&(i, j)| ix.holds(i * ny + j, layer.theorem) == Some(false))
+            .filter(|&(i, j)| ix.holds(i * ny + j, layer) == Some(false))
             .count();
-        let note = format!(
-            "black line: where {}'s conditions stop holding ({fails} of {} cells fail){}",
-            layer.theorem,
-            nx * ny,
-            layer.claimed.map_or(String::new(), |c| format!("; red outline: at or below the claimed {c}"))
-        );
+        let note = heat_note(layer, ix, fails, nx * ny, &all, scale);
         let whole = Rect::at(0, 0, page.size.0 as i32, page.size.1 as i32);
         let note_lines = wrap(page, &note, SMALL, whole.w() - 2 * page.pt(4.0));
         let bar_w = page.pt(8.0) + page.pt(4.0) + colour_bar_labels_w(page, scale, layer);
@@ -315,7 +329,7 @@ where
             .y_labels(0)
             .axis_style(FRAME.stroke_width(page.stroke(0.8)))
             .draw()?;
-        laid.descriptions(root, page, &ax.path, &ay.path)?;
+        laid.descriptions(root, page, &symbol(&ax.path), &symbol(&ay.path))?;
         let map = Map { plot: laid.plot, x: (0.0, nx as f64), y: (0.0, ny as f64) };
         let xt: Vec<(f64, String)> =
             ax.values.iter().enumerate().map(|(i, v)| (map.at((i as f64 + 0.5, 0.0)).0, v.clone())).collect();
@@ -435,8 +449,8 @@ fn line_entries(layers: &[Layer], points: &[PointStats], ix: &Index<'_>) -> Vec<
             });
         }
     }
-    let fails = |l: &Layer| points.iter().any(|p| l.stats(p).is_some() && ix.holds(p.point, l.theorem) == Some(false));
-    let failing: Vec<&str> = layers.iter().filter(|l| fails(l)).map(|l| l.theorem).collect();
+    let fails = |l: &Layer| points.iter().any(|p| l.stats(p).is_some() && ix.holds(p.point, *l) == Some(false));
+    let failing: Vec<&str> = layers.iter().filter(|l| fails(l)).map(|l| l.name).collect();
     if !failing.is_empty() {
         let label = format!("hollow: a {} condition fails", failing.join(" / "));
         out.push(Entry { label, swatch: Swatch::Ring(RGBColor(90, 90, 90)) });
@@ -492,7 +506,7 @@ where
     // Filled where the layer's theorem conditions hold, hollow where not.
     for (x, p) in series {
         if let Some(s) = l.stats(p) {
-            let ok = ix.holds(p.point, l.theorem) != Some(false);
+            let ok = ix.holds(p.point, l) != Some(false);
             let style = if ok { l.color.filled() } else { l.color.stroke_width(page.stroke(1.0)) };
             chart.draw_series(std::iter::once(Circle::new((*x, s.mean), page.len(2.5), style)))?;
         }
@@ -509,9 +523,9 @@ where
     Ok(())
 }
 
-/// How a heat map colours a bound: from `lo` to `hi`, by its logarithm
-/// when `log`.
-#[derive(Clone, Copy)]
+/// How a heat map colours a bound: from `lo` to `hi` (bounds beyond are
+/// the ends' colours, and marked), by its logarithm when `log`.
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct Scale {
     lo: f64,
     hi: f64,
@@ -519,7 +533,33 @@ struct Scale {
 }
 
 impl Scale {
-    /// Where `v` is on the colour ramp, 0 to 1.
+    /// A scale over `values` that one near-divergent cell does not flatten
+    /// (finding: a cell at 22 808 gave every cell in 0.46–1.5 one colour):
+    /// from the least to the greatest value within three interquartile
+    /// ranges of the quartiles, the claimed bound included; by the
+    /// logarithm only if that still spans more than a decade.
+    fn robust(values: &[f64], claimed: Option<f64>) -> Self {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        if v.is_empty() {
+            let c = claimed.unwrap_or(0.5);
+            return Self { lo: c - 0.5, hi: c + 0.5, log: false };
+        }
+        let q = |f: f64| {
+            let pos = f * (v.len() - 1) as f64;
+            let (a, b) = (pos.floor() as usize, pos.ceil() as usize);
+            v[a] + (v[b] - v[a]) * (pos - a as f64)
+        };
+        let (q1, q3) = (q(0.25), q(0.75));
+        let reach = 3.0 * (q3 - q1);
+        let inside = v.iter().copied().filter(|x| *x >= q1 - reach && *x <= q3 + reach);
+        let lo = inside.clone().chain(claimed).fold(f64::INFINITY, f64::min);
+        let hi = inside.chain(claimed).fold(f64::NEG_INFINITY, f64::max);
+        let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
+        Self { lo, hi, log: lo > 0.0 && hi / lo > 10.0 }
+    }
+
+    /// Where `v` is on the colour ramp, 0 to 1 (beyond it: outside the scale).
     fn t(self, v: f64) -> f64 {
         let Self { lo, hi, log } = self;
         if log { (v / lo).ln() / (hi / lo).ln() } else { (v - lo) / (hi - lo) }
@@ -530,6 +570,53 @@ impl Scale {
         let Self { lo, hi, log } = self;
         if log { lo * (hi / lo).powf(t) } else { lo + (hi - lo) * t }
     }
+}
+
+/// What a heat map's note says: which conditions make the line and which
+/// side fails, which fail everywhere, how many cells are beyond the colour
+/// scale, what the red outline means.
+fn heat_note(layer: Layer, ix: &Index<'_>, fails: usize, cells: usize, all: &[f64], scale: Scale) -> String {
+    let varying = ix.varying.get(&layer.layer).cloned().unwrap_or_default();
+    let mut parts = Vec::new();
+    if varying.is_empty() {
+        parts.push(format!("{} conditions the same in every cell ({fails} of {cells} fail)", layer.name));
+    } else {
+        let names: Vec<&str> = varying.iter().map(|id| condition_name(id)).collect();
+        parts.push(format!(
+            "black line: where {} stops holding, the side that fails hatched ({fails} of {cells} cells)",
+            names.join(", ")
+        ));
+    }
+    if let Some(e) = ix.everywhere.get(&layer.layer) {
+        parts.push(format!("failing everywhere, left out: {}", e.join("; ")));
+    }
+    let above = all.iter().filter(|v| scale.t(**v) > 1.0 + 1e-9).count();
+    let below = all.iter().filter(|v| scale.t(**v) < -1e-9).count();
+    if above + below > 0 {
+        parts.push(format!("beyond the colour scale (▲ above, ▼ below): {}", above + below));
+    }
+    if let Some(c) = layer.claimed {
+        parts.push(format!("red outline: at or below the claimed {c}"));
+    }
+    parts.join("; ")
+}
+
+/// A condition's name as `check` prints it, from its short name.
+fn condition_name(id: &str) -> &'static str {
+    match id {
+        "t1a" => "Theorem 1 (a)",
+        "t1b" => "Theorem 1 (b)",
+        "eq16" => "eq. (16)",
+        "t2c" => "Theorem 2 (c)",
+        "r6" => "R6 (η_c < 1)",
+        "compensator" => "the compensator's gain bound",
+        _ => "a condition",
+    }
+}
+
+/// A bound as a cell says it: three decimals, or in powers of ten when large.
+fn cell_number(v: f64) -> String {
+    if v.abs() >= 1000.0 { format!("{v:.1e}") } else { format!("{v:.3}") }
 }
 
 /// The heat map's cells: each point's bound as a colour and a number
@@ -591,7 +678,7 @@ fn heat_boundary<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    let ok = |i: usize, j: usize| ix.holds(i * ny + j, layer.theorem);
+    let ok = |i: usize, j: usize| ix.holds(i * ny + j, layer);
     // Only between cells that both ran.
     let differ = |a: Option<bool>, b: Option<bool>| matches!((a, b), (Some(a), Some(b)) if a != b);
     let edge = BLACK.stroke_width(page.stroke(2.0));
@@ -709,7 +796,7 @@ where
         .x_label_area_size(laid.x_axis_h)
         .y_label_area_size(laid.y_axis_w)
         .build_cartesian_2d(x_range.0..x_range.1, 0.0..top)?;
-    let x_desc = if last { axes.iter().map(|a| a.path.as_str()).collect::<Vec<_>>().join(", ") } else { String::new() };
+    let x_desc = if last { axes.iter().map(|a| symbol(&a.path)).collect::<Vec<_>>().join(", ") } else { String::new() };
     let map = Map { plot: laid.plot, x: x_range, y: (0.0, top) };
     mesh(&mut chart, root, page, &map)?;
     laid.descriptions(root, page, &x_desc, "max |error|")?;
