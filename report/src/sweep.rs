@@ -60,7 +60,9 @@ pub fn failing_everywhere(done: &[Done]) -> Vec<(String, String)> {
         .into_iter()
         .filter(|(source, _)| {
             !done.is_empty()
-                && done.iter().all(|d| d.outcome.conditions.iter().any(|c| c.source == *source && c.holds == Some(false)))
+                && done
+                    .iter()
+                    .all(|d| d.outcome.conditions.iter().any(|c| c.source == *source && c.holds == Some(false)))
         })
         .collect()
 }

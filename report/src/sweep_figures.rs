@@ -19,9 +19,9 @@ use crate::folder::Folder;
 use crate::legend::{self, Entry, Swatch};
 use crate::page::{LegendAt, Map, Obstacles, Page, Rect, Style};
 use crate::render::{DrawError, Paint, save};
+use crate::sweep::{Done, PointStats, per_point};
 use crate::symbols::symbol;
 use twinlayer_core::breakdown::Layer as CoreLayer;
-use crate::sweep::{Done, PointStats, per_point};
 
 /// One layer's numbers: its name, which layer its conditions are of, its
 /// colour, and the claimed bound.
@@ -614,6 +614,9 @@ fn condition_name(id: &str) -> &'static str {
     }
 }
 
+/// What a cell without a bound says when its reason does not fit it.
+const MISSING_MARK: &str = "×";
+
 /// A bound as a cell says it: three decimals, or in powers of ten when large.
 fn cell_number(v: f64) -> String {
     if v.abs() >= 1000.0 { format!("{v:.1e}") } else { format!("{v:.3}") }
@@ -640,6 +643,7 @@ where
         let (w, h) = page.text_size(t, SMALL);
         w + page.pt(2.0) <= cell.0 && h <= cell.1
     };
+    let hatch = BLACK.mix(0.4).stroke_width(page.stroke(0.6));
     for i in 0..nx {
         for j in 0..ny {
             let (x, y) = (i as f64, j as f64);
@@ -647,11 +651,32 @@ where
             let (fill, text, ink) = match bound(i, j) {
                 Some(s) => {
                     let t = scale.t(s.mean);
-                    (ramp(t), format!("{:.3}", s.mean), if t > 0.6 { BLACK } else { WHITE })
+                    // Beyond the scale: the end's colour, marked which way.
+                    let mark = if t > 1.0 + 1e-9 {
+                        "▲"
+                    } else if t < -1e-9 {
+                        "▼"
+                    } else {
+                        ""
+                    };
+                    (ramp(t), format!("{mark}{}", cell_number(s.mean)), if t > 0.6 { BLACK } else { WHITE })
                 }
-                None => (RGBColor(200, 200, 200), ix.missing(i * ny + j).to_owned(), BLACK),
+                None => {
+                    let why = ix.missing(i * ny + j);
+                    let text = if fits(why) { why.to_owned() } else { MISSING_MARK.to_owned() };
+                    (RGBColor(200, 200, 200), text, BLACK)
+                }
             };
             chart.draw_series(std::iter::once(Rectangle::new(rect, fill.filled())))?;
+            // The side where the layer's conditions fail, hatched.
+            if ix.holds(i * ny + j, layer) == Some(false) {
+                let lines = (1..8).map(|k| {
+                    let s = f64::from(k) / 4.0;
+                    let (a, b) = ((s - 1.0).max(0.0), s.min(1.0));
+                    PathElement::new(vec![(x + a, y + b), (x + b, y + a)], hatch)
+                });
+                chart.draw_series(lines)?;
+            }
             if fits(&text) {
                 let label = Text::new(text, (x + 0.5, y + 0.5), page.font(SMALL).color(&ink).pos(centred));
                 chart.draw_series(std::iter::once(label))?;

@@ -7,15 +7,8 @@
 const LAYERS: [(&str, &str); 2] = [("twin_control", "t"), ("agent_control", "c")];
 
 /// A gain of a layer's law and its letter (the subscript added).
-const GAINS: [(&str, &str); 7] = [
-    ("eta", "η"),
-    ("mu", "μ"),
-    ("gamma", "γ"),
-    ("lambda", "λ"),
-    ("epsilon", "ε"),
-    ("trigger", "δ"),
-    ("law", "law"),
-];
+const GAINS: [(&str, &str); 7] =
+    [("eta", "η"), ("mu", "μ"), ("gamma", "γ"), ("lambda", "λ"), ("epsilon", "ε"), ("trigger", "δ"), ("law", "law")];
 
 /// The symbol of field `path`, or the path itself when it has none.
 pub fn symbol(path: &str) -> String {

@@ -113,13 +113,16 @@ pub fn draw<DB: DrawingBackend>(
     let total = width(page, text, rel);
     // In the label's own frame: x along it from its left, y down from its
     // top, the baseline at 0.76 em (a little lower when marks stand above).
-    let marked = text.chars().any(is_mark);
+    // The label's box: its marks above (on pixels), its subscripts below.
+    let above = if page.raster && text.chars().any(is_mark) { 0.3 * em } else { 0.0 };
+    let below = if pieces.iter().any(|p| p.1) { SUB_DROP * em } else { 0.0 };
+    let height = above + em + below;
     let top = match pos.v_pos {
         VPos::Top => 0.0,
-        VPos::Center => -0.5 * em,
-        VPos::Bottom => -em,
+        VPos::Center => -0.5 * height,
+        VPos::Bottom => -height,
     };
-    let baseline = top + 0.76 * em + if marked && page.raster { 0.3 * em } else { 0.0 };
+    let baseline = top + above + 0.76 * em;
     let left = match pos.h_pos {
         HPos::Left => 0,
         HPos::Center => -total / 2,

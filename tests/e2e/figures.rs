@@ -407,3 +407,84 @@ fn crowded_runs_keep_labels_apart_and_legends_off_the_data() {
         assert!(entries <= 6, "six followers' estimates at the {size} size: a legend of {entries} entries");
     }
 }
+
+/// The fill of the smallest filled shape under the centre of the text
+/// `label` in `svg` (a heat map's cell under its number).
+fn fill_under(svg: &Path, label: &str) -> (u8, u8, u8) {
+    fn fills(g: &usvg::Group, out: &mut Vec<(Box2, (u8, u8, u8))>) {
+        for node in g.children() {
+            match node {
+                usvg::Node::Group(g) => fills(g, out),
+                usvg::Node::Path(p) => {
+                    if let Some(usvg::Paint::Color(c)) = p.fill().map(|f| f.paint()) {
+                        out.push((Box2::of(p.abs_bounding_box()), (c.red, c.green, c.blue)));
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    let d = drawn(svg);
+    let (_, b) = d.texts.iter().find(|(t, _)| t == label).unwrap_or_else(|| panic!("{}: no {label:?}", svg.display()));
+    let centre = ((b.x0 + b.x1) / 2.0, (b.y0 + b.y1) / 2.0);
+    let options = usvg::Options { fontdb: fonts(), dpi: 72.0, ..Default::default() };
+    let tree = usvg::Tree::from_str(&read(svg), &options).unwrap();
+    let mut all = Vec::new();
+    fills(tree.root(), &mut all);
+    all.into_iter()
+        .filter(|(r, _)| r.holds(centre))
+        .min_by(|a, b| ((a.0.x1 - a.0.x0) * (a.0.y1 - a.0.y0)).total_cmp(&((b.0.x1 - b.0.x0) * (b.0.y1 - b.0.y0))))
+        .map(|(_, c)| c)
+        .unwrap_or_else(|| panic!("{}: nothing under {label:?}", svg.display()))
+}
+
+/// Guards the heat maps (findings: one near-divergent cell at 22 808 set a
+/// log colour scale under which every cell in 0.46–1.5 had one colour; the
+/// CPL map said "0 of 6 cells fail" while two CPL conditions failed; the
+/// axes said `twin_control.gamma`): the README's sweep colours 0.462 and
+/// 1.490 apart and marks the cells beyond its scale; a sweep where two CPL
+/// conditions fail at some points names both, counts the cells, names the
+/// condition failing everywhere, and labels its axes γ_c, λ_c.
+#[test]
+fn heat_maps_tell_their_cells_and_conditions_apart() {
+    let w = Work::new();
+    let readme =
+        ["sweep", "paper", "--vary", "twin_control.gamma=0.2:1.0:0.1", "--vary", "twin_control.lambda=0.25,0.5,1,2,4"];
+    ok(&w, &[&readme[..], &["--out", "readme"]].concat());
+    let heat = w.path("readme/sweep-heat-tl.svg");
+    let (a, b) = (fill_under(&heat, "0.462"), fill_under(&heat, "1.490"));
+    let distance = |a: (u8, u8, u8), b: (u8, u8, u8)| {
+        [(a.0, b.0), (a.1, b.1), (a.2, b.2)]
+            .iter()
+            .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    assert!(distance(a, b) > 150.0, "0.462 in {a:?} and 1.490 in {b:?}: too alike");
+    let texts: String = drawn(&heat).texts.into_iter().map(|(t, _)| t + " ").collect();
+    assert!(texts.contains("▲2.3e4") && texts.contains("beyond the colour scale"), "{texts}");
+
+    let cpl = [
+        "sweep",
+        "paper",
+        "--vary",
+        "agent_control.gamma=0.4,0.8,3",
+        "--vary",
+        "agent_control.lambda=1,2",
+        "--steps",
+        "300",
+    ];
+    ok(&w, &[&cpl[..], &["--out", "cpl"]].concat());
+    let texts: String = drawn(&w.path("cpl/sweep-heat-cpl.svg")).texts.into_iter().map(|(t, _)| t + " ").collect();
+    for says in [
+        "Theorem 2 (c)",
+        "the compensator's gain bound",
+        "(4 of 6 cells)",
+        "failing everywhere, left out: Theorem 2, proof (R6)",
+        "γ",
+        "λ",
+    ] {
+        assert!(texts.contains(says), "the CPL heat map lacks {says:?}: {texts}");
+    }
+    assert!(!texts.contains("agent_control.gamma"), "the axis by its path: {texts}");
+}

@@ -46,14 +46,21 @@ fn the_papers_gain_grid() {
     // Some points break down (γ_t large, λ_t small), said in the row.
     assert!(rows.iter().any(|r| !r[column(&head, "breakdown_step")].is_empty()));
     let heat = read(&w.path("s/sweep-heat-tl.svg"));
-    assert!(heat.contains("where Theorem 1") && heat.contains("claimed 0.32"), "the heat map's notes");
-    // Theorem 1 (a) holds on part of the grid only, so the boundary runs through it.
-    assert!(heat.contains("(18 of 45 cells fail)"), "the boundary's cells");
+    assert!(
+        heat.contains("where eq. (16), Theorem 1 (a) stops") && heat.contains("claimed 0.32"),
+        "the heat map's notes"
+    );
+    // Theorem 1 (a) and eq. (16) (γ_t < 1) hold on part of the grid only, so the boundary runs through it.
+    assert!(heat.contains("(19 of 45 cells)"), "the boundary's cells");
     for f in ["sweep-heat-tl.png", "sweep-heat-cpl.svg", "sweep-heat-cpl.png", "sweep.md", "scenario.toml"] {
         assert!(std::fs::metadata(w.path(&format!("s/{f}"))).is_ok_and(|m| m.len() > 0), "{f}");
     }
     let md = read(&w.path("s/sweep.md"));
     assert!(md.contains("| 0.6 | 1 | 0.4925 | 0.5857 | 0/1 |"), "{md}");
+    // R6 (η_c = 1) fails everywhere: the best point is where the rest hold
+    // (finding: "best point: None", without saying why).
+    assert!(md.contains("Theorem 2, proof (R6) (0 < η_c < 1) fails at every point"), "{md}");
+    assert!(md.contains("`twin_control.gamma` = 0.6, `twin_control.lambda` = 1: CPL bound 0.5857"), "{md}");
     let mut one = vec!["sweep", "paper", "--jobs", "1", "--no-figures", "--out", "one"];
     one.extend(grid);
     assert!(w.run(&one).status.success());
