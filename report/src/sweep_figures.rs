@@ -72,12 +72,12 @@ impl<'a> Index<'a> {
                 e.1 |= c.holds == Some(false);
             }
         }
-        let mut ids: Vec<(&(&'static str, CoreLayer), &(bool, bool))> = seen.iter().collect();
+        let mut ids: Vec<_> = seen.into_iter().collect();
         ids.sort_by_key(|(k, _)| k.0);
         let mut varying: HashMap<CoreLayer, Vec<&'static str>> = HashMap::new();
         for ((id, layer), (held, failed)) in ids {
-            if *held && *failed {
-                varying.entry(*layer).or_default().push(id);
+            if held && failed {
+                varying.entry(layer).or_default().push(id);
             }
         }
         let mut everywhere: HashMap<CoreLayer, Vec<String>> = HashMap::new();
