@@ -8,6 +8,7 @@ use crate::detect::{self, DetectionReport};
 use crate::metrics;
 use crate::scenario::Scenario;
 use crate::sim;
+use crate::topology::FollowerId;
 
 /// One varied field and its values, as TOML texts (`0.6`, `true`, `"u"`).
 #[derive(Debug, Clone, PartialEq)]
@@ -290,10 +291,22 @@ pub struct Outcome {
     pub tl_rms: Option<f64>,
     /// CPL RMS.
     pub cpl_rms: f64,
+    /// The followers whose errors set the bounds (TL, CPL).
+    pub worst: (Option<FollowerId>, Option<FollowerId>),
+    /// Each follower's bounds after the transient: (id, TL, CPL).
+    pub per_follower: Vec<(FollowerId, Option<f64>, Option<f64>)>,
+    /// The share of steps a link into a follower was cut, mean over followers.
+    pub dos_share: f64,
+    /// Δχ̂ − Δχ over followers and steps k ≥ transient: (RMS, max |·|);
+    /// none when no step after the transient has both.
+    pub dchi_error: Option<(f64, f64)>,
+    /// Assumption warnings raised (the `WARN`s `sim` prints), per
+    /// assumption of the paper: (its number, how many).
+    pub assumption_violations: Vec<(u8, u64)>,
     /// The last step computed.
     pub last_step: u64,
-    /// The breakdown's step and what happened, if it broke down.
-    pub breakdown: Option<(u64, String)>,
+    /// The breakdown, if it broke down.
+    pub breakdown: Option<crate::breakdown::Breakdown>,
     /// The theorem conditions of `twinlayer check`.
     pub conditions: Vec<ConditionAt>,
     /// The detectors scored against the attack windows, when the scenario
@@ -313,13 +326,31 @@ pub fn evaluate(scenario: &Scenario) -> Outcome {
     let out = sim::simulate(scenario);
     let m = metrics::compute(&out.rows, scenario.transient);
     let report = check::check(scenario);
+    // A run that broke down has no bound: its last steps are the breakdown's.
+    let fine = out.breakdown.is_none();
+    let n = m.followers.len().max(1) as f64;
     Outcome {
-        tl_bound: m.tl.as_ref().and_then(|l| l.max_abs_after),
-        cpl_bound: m.cpl.max_abs_after,
+        tl_bound: m.tl.as_ref().and_then(|l| l.max_abs_after).filter(|_| fine),
+        cpl_bound: m.cpl.max_abs_after.filter(|_| fine),
         tl_rms: m.tl.as_ref().map(|l| l.rms),
         cpl_rms: m.cpl.rms,
+        worst: (
+            m.tl.as_ref().filter(|l| fine && l.max_abs_after.is_some()).map(|l| l.worst_follower),
+            (fine && m.cpl.max_abs_after.is_some()).then_some(m.cpl.worst_follower),
+        ),
+        per_follower: m
+            .followers
+            .iter()
+            .map(|f| {
+                let after = |e: &metrics::ErrorStats| e.max_abs_after.filter(|_| fine);
+                (f.id, f.tl.as_ref().and_then(after), after(&f.cpl))
+            })
+            .collect(),
+        dos_share: m.followers.iter().map(|f| f.dos_share).sum::<f64>() / n,
+        dchi_error: dchi_error(&out.rows, scenario.transient),
+        assumption_violations: violations(&out.events),
         last_step: out.last_step,
-        breakdown: out.breakdown.map(|b| (b.step, b.to_string())),
+        breakdown: out.breakdown,
         conditions: report
             .conditions
             .iter()
@@ -334,6 +365,36 @@ pub fn evaluate(scenario: &Scenario) -> Outcome {
             .collect(),
         detection: scenario.armed().map(|armed| detect::report(&out.events, armed)),
     }
+}
+
+/// The assumption warnings among `events`, counted per assumption.
+fn violations(events: &[crate::record::Event]) -> Vec<(u8, u64)> {
+    let mut by: std::collections::BTreeMap<u8, u64> = std::collections::BTreeMap::new();
+    for e in events {
+        if let crate::record::EventKind::AssumptionViolated { assumption, .. } = e.kind {
+            *by.entry(assumption).or_insert(0) += 1;
+        }
+    }
+    by.into_iter().collect()
+}
+
+/// Δχ̂(k) − (χ(k) − χ(k−1)) over every follower and step k ≥ `transient`
+/// whose step before is recorded: (RMS, max |·|).
+fn dchi_error(rows: &[crate::record::Row], transient: u64) -> Option<(f64, f64)> {
+    let mut last: std::collections::BTreeMap<FollowerId, (u64, f64)> = std::collections::BTreeMap::new();
+    let (mut sq, mut max, mut n) = (0.0, 0.0_f64, 0u64);
+    for r in rows {
+        if let Some((k, chi)) = last.insert(r.id, (r.k, r.chi))
+            && k + 1 == r.k
+            && r.k >= transient
+        {
+            let e = r.dchi_hat - (r.chi - chi);
+            sq += e * e;
+            max = max.max(e.abs());
+            n += 1;
+        }
+    }
+    (n > 0).then(|| ((sq / n as f64).sqrt(), max))
 }
 
 /// Statistics of one number over seeds.

@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use twinlayer_core::breakdown::Layer;
+use twinlayer_core::breakdown::{Cause, Layer};
 use twinlayer_core::detect::DetectionReport;
 use twinlayer_core::sweep::{Axis, Outcome, Stats};
 
@@ -24,19 +24,6 @@ pub struct Done {
 /// A CSV field, quoted when it must be.
 pub(crate) fn field(text: &str) -> String {
     if text.contains([',', '"', '\n']) { format!("\"{}\"", text.replace('"', "\"\"")) } else { text.to_owned() }
-}
-
-/// `Theorem 2, proof (R6)` → `theorem_2_proof_r6`.
-pub fn slug(text: &str) -> String {
-    let mut out = String::new();
-    for c in text.chars() {
-        if c.is_ascii_alphanumeric() {
-            out.push(c.to_ascii_lowercase());
-        } else if !out.ends_with('_') && !out.is_empty() {
-            out.push('_');
-        }
-    }
-    out.trim_end_matches('_').to_owned()
 }
 
 /// The theorem conditions of the sweep, in the order first met: (source, condition).
@@ -114,43 +101,124 @@ pub(crate) fn number(v: Option<f64>) -> String {
     v.map_or(String::new(), |v| format!("{v}"))
 }
 
-/// `sweep.csv`: one row per point and seed, in grid order then seed order.
+/// The version of `sweep.csv`'s and `sweep-summary.csv`'s columns (the
+/// README's "Sweep tables"): 2 has short stable condition names, the
+/// breakdown as fields and no bound for a run that broke down.
+pub const SCHEMA: u32 = 2;
+
+/// The theorem conditions' columns, in order: (short name, whether it has
+/// a value column besides its `_holds`).
+const CONDITION_COLUMNS: [(&str, bool); 6] =
+    [("t1a", true), ("t1b", true), ("eq16", false), ("t2c", true), ("r6", true), ("compensator", true)];
+
+/// A layer as a column says it.
+fn layer_name(l: Layer) -> &'static str {
+    match l {
+        Layer::Leader => "leader",
+        Layer::Tl => "tl",
+        Layer::Cpl => "cpl",
+        Layer::Attack => "attack",
+    }
+}
+
+/// The followers of the sweep's runs, in id order.
+fn followers(done: &[Done]) -> Vec<twinlayer_core::topology::FollowerId> {
+    let mut ids: Vec<_> = done.iter().flat_map(|d| d.outcome.per_follower.iter().map(|f| f.0)).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids
+}
+
+/// `sweep.csv` (schema [`SCHEMA`]): one row per point and seed, in grid
+/// order then seed order.
 pub fn csv(axes: &[Axis], done: &[Done]) -> String {
-    let conds = conditions(done);
+    let ids = followers(done);
     let mut out = String::new();
     let mut head: Vec<String> = axes.iter().map(|a| field(&a.path)).collect();
     head.extend(
-        ["seed", "tl_bound", "cpl_bound", "tl_rms", "cpl_rms", "last_step", "breakdown_step", "breakdown"]
-            .map(String::from),
+        [
+            "seed",
+            "tl_bound",
+            "cpl_bound",
+            "tl_worst_follower",
+            "cpl_worst_follower",
+            "tl_rms",
+            "cpl_rms",
+            "dos_share",
+            "dchi_error_rms",
+            "dchi_error_max",
+            "assumption_violations",
+            "last_step",
+            "breakdown_step",
+            "breakdown_layer",
+            "breakdown_follower",
+            "breakdown_cause",
+            "breakdown_quantity",
+        ]
+        .map(String::from),
     );
-    for (source, _) in &conds {
-        let s = slug(source);
-        head.push(s.clone());
-        head.push(format!("{s}_holds"));
+    for (id, valued) in CONDITION_COLUMNS {
+        if valued {
+            head.push(id.into());
+        }
+        head.push(format!("{id}_holds"));
     }
     head.push("conditions_hold".into());
+    for id in &ids {
+        head.push(format!("tl_bound_{id}"));
+        head.push(format!("cpl_bound_{id}"));
+    }
     let detectors = done.iter().any(|d| d.outcome.detection.is_some());
     if detectors {
         head.extend(DETECTION_COLUMNS.map(String::from));
     }
     let _ = writeln!(out, "{}", head.join(","));
+    let opt = |v: Option<u64>| v.map_or(String::new(), |v| v.to_string());
     for d in done {
         let o = &d.outcome;
         let mut row: Vec<String> = d.values.iter().map(|v| field(v)).collect();
         row.push(d.seed.to_string());
         row.push(number(o.tl_bound));
         row.push(number(o.cpl_bound));
+        row.push(opt(o.worst.0.map(u64::from)));
+        row.push(opt(o.worst.1.map(u64::from)));
         row.push(number(o.tl_rms));
         row.push(format!("{}", o.cpl_rms));
+        row.push(format!("{}", o.dos_share));
+        row.push(number(o.dchi_error.map(|e| e.0)));
+        row.push(number(o.dchi_error.map(|e| e.1)));
+        row.push(o.assumption_violations.iter().map(|v| v.1).sum::<u64>().to_string());
         row.push(o.last_step.to_string());
-        row.push(o.breakdown.as_ref().map_or(String::new(), |b| b.0.to_string()));
-        row.push(o.breakdown.as_ref().map_or(String::new(), |b| field(&b.1)));
-        for (source, _) in &conds {
-            let c = o.conditions.iter().find(|c| c.source == *source);
-            row.push(number(c.and_then(|c| c.value)));
+        match &o.breakdown {
+            Some(b) => {
+                let (cause, quantity) = match &b.cause {
+                    Cause::NonFinite { quantity } => ("non-finite", quantity.as_str()),
+                    Cause::Divergence { quantity, .. } => ("divergence", quantity.as_str()),
+                    Cause::Denominator { model, .. } => ("denominator", model.as_str()),
+                };
+                row.extend([
+                    b.step.to_string(),
+                    layer_name(b.layer).into(),
+                    opt(b.follower.map(u64::from)),
+                    cause.into(),
+                    field(quantity),
+                ]);
+            }
+            None => row.extend((0..5).map(|_| String::new())),
+        }
+        for (id, valued) in CONDITION_COLUMNS {
+            let c = o.conditions.iter().find(|c| c.id == id);
+            if valued {
+                row.push(number(c.and_then(|c| c.value)));
+            }
             row.push(c.and_then(|c| c.holds).map_or(String::new(), |h| h.to_string()));
         }
         row.push(o.conditions_hold().to_string());
+        for id in &ids {
+            let f = o.per_follower.iter().find(|f| f.0 == *id);
+            row.push(number(f.and_then(|f| f.1)));
+            row.push(number(f.and_then(|f| f.2)));
+        }
         if detectors {
             match o.detection.as_ref().map(Detected::of) {
                 Some(d) => row.extend([
@@ -163,6 +231,39 @@ pub fn csv(axes: &[Axis], done: &[Done]) -> String {
                 None => row.extend(DETECTION_COLUMNS.map(|_| String::new())),
             }
         }
+        let _ = writeln!(out, "{}", row.join(","));
+    }
+    out
+}
+
+/// `sweep-summary.csv` (schema [`SCHEMA`]): one row per point, its
+/// statistics over seeds — those `sweep.md` prints, unrounded.
+pub fn summary_csv(axes: &[Axis], done: &[Done]) -> String {
+    let points = per_point(done);
+    let mut out = String::new();
+    let mut head: Vec<String> = axes.iter().map(|a| field(&a.path)).collect();
+    head.extend(["runs", "breakdowns"].map(String::from));
+    for layer in ["tl", "cpl"] {
+        for s in ["mean", "std", "ci95_low", "ci95_high", "min", "max"] {
+            head.push(format!("{layer}_{s}"));
+        }
+    }
+    head.extend(["assumption_violations", "conditions_hold", "telling_conditions_hold"].map(String::from));
+    let _ = writeln!(out, "{}", head.join(","));
+    for p in &points {
+        let mut row: Vec<String> = p.values.iter().map(|v| field(v)).collect();
+        row.push(p.runs.to_string());
+        row.push(p.breakdowns.to_string());
+        for s in [p.tl, p.cpl] {
+            let cells = match s {
+                Some(s) => [s.mean, s.std, s.ci95.0, s.ci95.1, s.min, s.max].map(|v| format!("{v}")),
+                None => std::array::from_fn(|_| String::new()),
+            };
+            row.extend(cells);
+        }
+        row.push(p.assumption_violations.iter().map(|v| v.1).sum::<u64>().to_string());
+        row.push(p.conditions_hold.to_string());
+        row.push(p.telling_conditions_hold.to_string());
         let _ = writeln!(out, "{}", row.join(","));
     }
     out
@@ -194,6 +295,8 @@ pub struct PointStats {
     pub cpl_values: Vec<f64>,
     /// How the detectors did at each seed that had them.
     pub detection: Vec<Detected>,
+    /// Assumption warnings over its seeds, per assumption: (number, how many).
+    pub assumption_violations: Vec<(u8, u64)>,
 }
 
 /// Groups `done` (in grid order) by point.
@@ -214,6 +317,7 @@ pub fn per_point(done: &[Done]) -> Vec<PointStats> {
                 tl_values: Vec::new(),
                 cpl_values: Vec::new(),
                 detection: Vec::new(),
+                assumption_violations: Vec::new(),
             });
         }
         let p = out.last_mut().expect("just pushed");
@@ -222,6 +326,13 @@ pub fn per_point(done: &[Done]) -> Vec<PointStats> {
         p.conditions_hold &= d.outcome.conditions_hold();
         p.telling_conditions_hold &= holds_except(d, None, &everywhere);
         p.detection.extend(d.outcome.detection.as_ref().map(Detected::of));
+        for &(a, n) in &d.outcome.assumption_violations {
+            match p.assumption_violations.iter_mut().find(|v| v.0 == a) {
+                Some(v) => v.1 += n,
+                None => p.assumption_violations.push((a, n)),
+            }
+        }
+        p.assumption_violations.sort_unstable();
         if d.outcome.breakdown.is_none() {
             p.tl_values.extend(d.outcome.tl_bound);
             p.cpl_values.extend(d.outcome.cpl_bound);
@@ -274,6 +385,14 @@ fn stat_cells(s: Option<Stats>, seeds: usize) -> String {
         }
         Some(s) => format!("{:.4}", s.mean),
     }
+}
+
+/// A point's assumption warnings: "A6: 12, A4: 1", or "–".
+fn warnings_cell(v: &[(u8, u64)]) -> String {
+    if v.is_empty() {
+        return "–".into();
+    }
+    v.iter().map(|(a, n)| format!("A{a}: {n}")).collect::<Vec<_>>().join(", ")
 }
 
 /// The mean of `values` for a table cell: as is for one run, two decimals
@@ -375,7 +494,13 @@ pub fn markdown(about: &About<'_>, axes: &[Axis], done: &[Done]) -> String {
         if multi { format!("{layer} mean | std | 95 % CI | min | max") } else { format!("{layer} bound") }
     };
     let mut head: Vec<String> = axes.iter().map(|a| format!("`{}`", a.path)).collect();
-    head.extend([stat_head("TL"), stat_head("CPL"), "breakdowns".into(), "conditions hold".into()]);
+    head.extend([
+        stat_head("TL"),
+        stat_head("CPL"),
+        "breakdowns".into(),
+        "conditions hold".into(),
+        "assumption warnings".into(),
+    ]);
     let detectors = points.iter().any(|p| !p.detection.is_empty());
     if detectors {
         let mean = if multi { " (mean)" } else { "" };
@@ -392,11 +517,25 @@ pub fn markdown(about: &About<'_>, axes: &[Axis], done: &[Done]) -> String {
         row.push(stat_cells(p.cpl, about.seeds.len()));
         row.push(format!("{}/{}", p.breakdowns, p.runs));
         row.push(if p.conditions_hold { "yes" } else { "no" }.into());
+        row.push(warnings_cell(&p.assumption_violations));
         if detectors {
             row.extend(detection_cells(&p.detection));
         }
         let _ = writeln!(o, "| {} |", row.join(" | "));
     }
+    let warned: Vec<&PointStats> = points.iter().filter(|p| !p.assumption_violations.is_empty()).collect();
+    if !warned.is_empty() {
+        let _ = writeln!(
+            o,
+            "\nAssumption warnings (the `WARN`s `sim` would print, over all seeds; \"A6: 3\" is Assumption 6 three times): {} of {} points warned.",
+            warned.len(),
+            points.len()
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\n`sweep.csv` (a row per run) and `sweep-summary.csv` (a row per point, this table unrounded) follow schema {SCHEMA} (README, \"Sweep tables\")."
+    );
     if detectors {
         let _ = writeln!(
             o,

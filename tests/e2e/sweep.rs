@@ -42,7 +42,7 @@ fn the_papers_gain_grid() {
         let got: f64 = row[column(&head, col)].parse().unwrap();
         assert_eq!(got.to_bits(), want.as_f64().unwrap().to_bits(), "{col}");
     }
-    assert_eq!(row[column(&head, "theorem_1_a_holds")], "true");
+    assert_eq!(row[column(&head, "t1a_holds")], "true");
     // Some points break down (γ_t large, λ_t small), said in the row.
     assert!(rows.iter().any(|r| !r[column(&head, "breakdown_step")].is_empty()));
     let heat = read(&w.path("s/sweep-heat-tl.svg"));
@@ -83,7 +83,7 @@ fn a_sweep_over_the_law() {
     assert!(o.status.success(), "{}", stderr(&o));
     let (head, rows) = table(&read(&w.path("s/sweep.csv")));
     assert_eq!(rows.len(), 6);
-    let (law, t1) = (column(&head, "twin_control.law"), column(&head, "theorem_1_a_holds"));
+    let (law, t1) = (column(&head, "twin_control.law"), column(&head, "t1a_holds"));
     for name in ["dmfac", "pid", "wmsr"] {
         let row = rows.iter().find(|r| r[law] == name).expect(name);
         let mut sim = vec!["-q", "sim", "paper", "--no-figures", "--out", name, "--set"];
@@ -167,6 +167,131 @@ fn statistics_over_seeds() {
     for f in ["sweep-bounds.svg", "sweep-bounds.png", "sweep-box.svg", "sweep-box.png"] {
         assert!(w.path(&format!("s/{f}")).exists(), "{f}");
     }
+    // sweep-summary.csv is sweep.md's table unrounded (finding: mean, std
+    // and CI were in the Markdown only).
+    let (shead, srows) = table(&read(&w.path("s/sweep-summary.csv")));
+    assert_eq!(srows.len(), 2);
+    for r in &srows {
+        let v = |name: &str| r[column(&shead, name)].parse::<f64>().unwrap();
+        let cells = format!(
+            "| {} | {:.4} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.4} | {:.4} | {:.4} | [{:.4}, {:.4}] | {:.4} | {:.4} | {}/{} |",
+            r[0],
+            v("tl_mean"),
+            v("tl_std"),
+            v("tl_ci95_low"),
+            v("tl_ci95_high"),
+            v("tl_min"),
+            v("tl_max"),
+            v("cpl_mean"),
+            v("cpl_std"),
+            v("cpl_ci95_low"),
+            v("cpl_ci95_high"),
+            v("cpl_min"),
+            v("cpl_max"),
+            r[column(&shead, "breakdowns")],
+            r[column(&shead, "runs")],
+        );
+        assert!(md.contains(&cells), "sweep.md lacks {cells}\n{md}");
+    }
+}
+
+/// The columns of schema 2 of `sweep.csv` after the varied fields, when no
+/// run has detectors, before the per-follower bounds.
+const SCHEMA_2: [&str; 29] = [
+    "seed",
+    "tl_bound",
+    "cpl_bound",
+    "tl_worst_follower",
+    "cpl_worst_follower",
+    "tl_rms",
+    "cpl_rms",
+    "dos_share",
+    "dchi_error_rms",
+    "dchi_error_max",
+    "assumption_violations",
+    "last_step",
+    "breakdown_step",
+    "breakdown_layer",
+    "breakdown_follower",
+    "breakdown_cause",
+    "breakdown_quantity",
+    "t1a",
+    "t1a_holds",
+    "t1b",
+    "t1b_holds",
+    "eq16_holds",
+    "t2c",
+    "t2c_holds",
+    "r6",
+    "r6_holds",
+    "compensator",
+    "compensator_holds",
+    "conditions_hold",
+];
+
+/// Guards `sweep.csv`'s schema (findings: names made from prose such as
+/// `the_compensator_s_gain_bound`, a column always empty, a broken-down run
+/// with `tl_bound=910304.3`, the breakdown a sentence, no per-follower
+/// bounds, no warning for an attack beyond d̄): the columns are schema 2's
+/// exactly, then each follower's bounds; numbers parse, holds are true,
+/// false or empty; a run that broke down has no bound and its breakdown as
+/// fields; an attack beyond d̄ counts its warnings; the per-follower bounds'
+/// greatest is the layer's bound, at the worst follower.
+#[test]
+fn the_sweep_tables_schema() {
+    let w = Work::new();
+    let o = w.run(&[
+        "sweep",
+        "paper",
+        "--vary",
+        "twin_control.gamma=0.6,0.9",
+        "--vary",
+        "twin_control.lambda=0.25,1",
+        "--set",
+        "agent_control.d_bar=0.005",
+        "--out",
+        "s",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (head, rows) = table(&read(&w.path("s/sweep.csv")));
+    let mut want: Vec<String> = ["twin_control.gamma", "twin_control.lambda"].map(String::from).to_vec();
+    want.extend(SCHEMA_2.map(String::from));
+    for id in 1..=4 {
+        want.extend([format!("tl_bound_{id}"), format!("cpl_bound_{id}")]);
+    }
+    assert_eq!(head, want, "the columns of schema 2");
+    let c = |name: &str| column(&head, name);
+    for r in &rows {
+        for (name, cell) in head.iter().zip(r) {
+            let truth = name.ends_with("_holds") || name == "conditions_hold";
+            let numeric = !truth && (!name.starts_with("breakdown_") || name == "breakdown_step");
+            if truth {
+                assert!(["true", "false", ""].contains(&cell.as_str()), "{name} = {cell}");
+            } else if numeric && !cell.is_empty() {
+                assert!(cell.parse::<f64>().is_ok(), "{name} = {cell} is no number");
+            }
+        }
+        let broke = !r[c("breakdown_step")].is_empty();
+        if broke {
+            for name in ["tl_bound", "cpl_bound", "tl_worst_follower", "tl_bound_1", "cpl_bound_4"] {
+                assert_eq!(r[c(name)], "", "a run that broke down has {name} = {}", r[c(name)]);
+            }
+            assert!(["tl", "cpl", "leader", "attack"].contains(&r[c("breakdown_layer")].as_str()));
+            assert!(["non-finite", "divergence", "denominator"].contains(&r[c("breakdown_cause")].as_str()));
+        } else {
+            let worst: usize = r[c("cpl_worst_follower")].parse().unwrap();
+            let bound = r[c("cpl_bound")].as_str();
+            assert_eq!(r[c(&format!("cpl_bound_{worst}"))], bound, "the worst follower's bound is the layer's");
+            let most = (1..=4).map(|id| r[c(&format!("cpl_bound_{id}"))].parse::<f64>().unwrap()).fold(0.0, f64::max);
+            assert_eq!(most.to_string(), bound);
+        }
+        // The paper's ramps have |Δχ| = 0.01 and 0.02 > d̄ = 0.005: Assumption 6 warns.
+        assert!(r[c("assumption_violations")].parse::<u64>().unwrap() > 0, "no warning counted");
+        assert_eq!(r[c("r6_holds")], "false", "η_c = 1");
+    }
+    assert!(rows.iter().any(|r| !r[c("breakdown_step")].is_empty()), "γ_t = 0.9, λ_t = 0.25 breaks down");
+    let md = read(&w.path("s/sweep.md"));
+    assert!(md.contains("A6: ") && md.contains("follow schema 2"), "{md}");
 }
 
 /// Guards bad sweeps: a grid leaving a field's valid range is refused

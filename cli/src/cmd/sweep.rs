@@ -109,6 +109,7 @@ pub fn run_with(args: &SweepArgs, source: &source::Source, progress: Option<Prog
         claimed: (first.claimed.tl, first.claimed.cpl),
     };
     dir.write("sweep.csv", twinlayer_report::sweep::csv(&args.vary, &done).as_bytes())?;
+    dir.write("sweep-summary.csv", twinlayer_report::sweep::summary_csv(&args.vary, &done).as_bytes())?;
     dir.write("sweep.md", twinlayer_report::sweep::markdown(&about, &args.vary, &done).as_bytes())?;
     dir.write(twinlayer_report::run_dir::files::SCENARIO, first.resolved_toml().as_bytes())?;
     // After sweep.csv and sweep.md: a figure that cannot be drawn loses nothing else.
