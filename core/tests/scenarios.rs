@@ -91,6 +91,26 @@ fn unknown_fields() {
     assert_has(&msg, &["small.toml:16:1", "unknown field `gama`"]);
 }
 
+/// Guards every unknown field at once (finding: of two `mue` typos in one
+/// file only the second was reported): each with its line and a
+/// suggestion, in the file's order, then the file's other problems — a
+/// typo of a required field (`mue` for `mu`) does not hide the rest.
+#[test]
+fn every_unknown_field_at_once() {
+    let text = edit("mu = 1.0", "mue = 1.0");
+    let text = text.replacen("mu = 1.0", "mue = 1.0", 1);
+    let text = text.replacen("seed = 3", "seed = 3\nsteps_max = 9", 1).replacen("gamma = 0.8", "gamma = -0.8", 1);
+    let msg = error(&text);
+    assert_has(
+        &msg,
+        &["has 4 problems", "small.toml:4:1: steps_max", "twin_control.mue", "agent_control.mue", "did you mean `mu`"],
+    );
+    assert_has(&msg, &["agent_control.gamma: must be positive, not -0.8"]);
+    let at = |s: &str| msg.find(s).unwrap();
+    assert!(at("steps_max") < at("twin_control.mue") && at("twin_control.mue") < at("agent_control.mue"), "{msg}");
+    assert!(at("agent_control.mue") < at("must be positive"), "unknown fields first: {msg}");
+}
+
 /// Guards a missing required field.
 #[test]
 fn missing_field() {

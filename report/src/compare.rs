@@ -200,9 +200,12 @@ pub fn figures(
         if lines.is_empty() {
             continue;
         }
-        let last = lines.iter().flat_map(|l| l.points.last()).map(|p| p.0 as u64).max().unwrap_or(1);
-        let rec = Record::steps(vec![0, last.max(1)]);
+        let mut ks: Vec<u64> = lines.iter().flat_map(|l| l.points.iter().map(|p| p.0 as u64)).collect();
+        ks.sort_unstable();
+        ks.dedup();
+        let rec = Record::steps(ks);
         let panel = Panel {
+            key: "error",
             title: title.clone(),
             y_label: (*y).to_owned(),
             lines: lines
@@ -223,6 +226,9 @@ pub fn figures(
         for ext in FORMATS {
             written.push(save(dir, &format!("{stem}.{ext}"), style.inches(SIZE_IN), ext, style, &figure)?);
         }
+        let name = format!("{stem}.csv");
+        dir.write(&name, crate::figures::data_csv(&rec, std::slice::from_ref(&panel)).as_bytes())?;
+        written.push(dir.path().join(name));
     }
     Ok(written)
 }

@@ -16,6 +16,7 @@
 //! the axes, their markers thin lines behind the data.
 
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use plotters::coord::Shift;
@@ -108,6 +109,8 @@ pub(crate) struct Line {
 type Envelope = (String, Vec<(f64, f64, f64)>);
 
 pub(crate) struct Panel {
+    /// The quantity's name in the figure's data (`y`, `et`, `phi`, …).
+    pub(crate) key: &'static str,
     pub(crate) title: String,
     pub(crate) y_label: String,
     pub(crate) lines: Vec<Line>,
@@ -129,6 +132,9 @@ pub(crate) struct Record<'a> {
     /// Steps [on, off) an attack on links acts (false data, replay, delay, loss).
     linked: Vec<(u64, u64)>,
     marks: Vec<(u64, String)>,
+    /// Every marker's event in full (merged labels and unlabelled stops
+    /// too), for `fig-events.csv`.
+    events_table: Vec<(u64, String)>,
     /// The alarms raised (rising edges) at steps shown, with the layer whose detector raised each.
     alarms: Vec<(u64, Layer)>,
     twin_layer: bool,
@@ -172,23 +178,27 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
         dos.push((s, last + 1));
     }
     let linked = attack_spans(events, from, ks.last().map_or(from, |&l| l + 1));
-    let marks = events
+    // (step, label, what the events table says)
+    let marked: Vec<(u64, String, String)> = events
         .iter()
         .filter(|e| e.step >= from && e.step <= to)
         .filter_map(|e| {
-            let what = match &e.kind {
-                EventKind::Killed { member, .. } => format!("kill {member}"),
-                EventKind::Respawned { member, .. } => format!("respawn {member}"),
-                EventKind::Changed { change, .. } => short_change(change)?,
+            let (what, said) = match &e.kind {
+                EventKind::Killed { member, .. } => (format!("kill {member}"), None),
+                EventKind::Respawned { member, .. } => (format!("respawn {member}"), None),
+                EventKind::Changed { change, .. } => (short_change(change)?, None),
                 // An attack on links, from the file or live: "fdi 0->1" where it
                 // starts; where it stops a marker without a label (its shading ends there).
-                EventKind::AttackStart { attack } => short_attack(attack),
-                EventKind::AttackStop { .. } => String::new(),
+                EventKind::AttackStart { attack } => (short_attack(attack), None),
+                EventKind::AttackStop { attack } => (String::new(), Some(format!("{} stops", short_attack(attack)))),
                 _ => return None,
             };
-            Some((e.step, what))
+            let said = said.unwrap_or_else(|| what.clone());
+            Some((e.step, what, said))
         })
         .collect();
+    let marks = marked.iter().map(|(k, what, _)| (*k, what.clone())).collect();
+    let events_table = marked.into_iter().map(|(k, _, said)| (k, said)).collect();
     let alarms = events
         .iter()
         .filter(|e| e.step >= from && e.step <= to)
@@ -199,7 +209,7 @@ fn arrange<'a>(rows: &'a [Row], events: &[Event], opts: &Options) -> Record<'a> 
         .collect();
     let twin_layer = shown.first().is_some_and(|r| r.twin.is_some());
     let attacked = by_id.iter().filter(|(_, rows)| rows.iter().any(|r| r.chi != 0.0)).map(|(id, _)| *id).collect();
-    Record { ks, y0, by_id, dos, linked, marks, alarms, twin_layer, attacked }
+    Record { ks, y0, by_id, dos, linked, marks, events_table, alarms, twin_layer, attacked }
 }
 
 /// The alarms of `layer`'s detectors as markers: one per step with any,
@@ -360,7 +370,7 @@ fn panel(
         };
         (label, per_k.into_iter().map(|(k, (lo, hi))| (k as f64, lo, hi)).collect())
     });
-    Panel { title: title.into(), y_label: y_label.into(), lines, envelope, band, alarms: Vec::new() }
+    Panel { key: "value", title: title.into(), y_label: y_label.into(), lines, envelope, band, alarms: Vec::new() }
 }
 
 fn y_range(p: &Panel) -> (f64, f64) {
@@ -1008,8 +1018,77 @@ fn draw_panel<DB: DrawingBackend>(
     Ok(())
 }
 
+/// The events marked on a run's figures, in full.
+pub const EVENTS_CSV: &str = "fig-events.csv";
+
 /// The figure files of a run folder, by stem.
 pub const FIGURES: [&str; 5] = ["fig-tl", "fig-tl-error", "fig-cpl", "fig-cpl-error", "fig-estimates"];
+
+/// `p` with its quantity named `key` in the figure's data.
+fn keyed(key: &'static str, p: Panel) -> Panel {
+    Panel { key, ..p }
+}
+
+/// The data behind a figure, pgfplots-friendly: a row per step shown, a
+/// column per line drawn (`y0`, `{key}_{id}`, the true increments
+/// `dchi_{id}`, a compared run's label), an envelope's `{key}_min` and
+/// `{key}_max`, a band's `{key}_bound`, then `dos` and `attack_on_links`
+/// (1 where shaded) and `alarms` (how many were raised at the step);
+/// `nan` where a line has no value.
+pub(crate) fn data_csv(rec: &Record<'_>, panels: &[Panel]) -> String {
+    let mut names: Vec<String> = vec!["k".into()];
+    let mut columns: Vec<BTreeMap<u64, f64>> = Vec::new();
+    let mut add = |name: String, points: BTreeMap<u64, f64>, names: &mut Vec<String>| {
+        if !names.contains(&name) {
+            names.push(name);
+            columns.push(points);
+        }
+    };
+    let points = |ps: &[(f64, f64)]| ps.iter().map(|&(k, v)| (k as u64, v)).collect::<BTreeMap<u64, f64>>();
+    for p in panels {
+        for l in &p.lines {
+            let name = match &l.whose {
+                Whose::Leader => "y0".to_owned(),
+                Whose::Follower(id) => format!("{}_{id}", p.key),
+                Whose::Truth(id) => format!("dchi_{id}"),
+                Whose::Named(label) => label.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect(),
+            };
+            add(name, points(&l.points), &mut names);
+        }
+        if let Some((_, env)) = &p.envelope {
+            add(format!("{}_min", p.key), env.iter().map(|&(k, lo, _)| (k as u64, lo)).collect(), &mut names);
+            add(format!("{}_max", p.key), env.iter().map(|&(k, _, hi)| (k as u64, hi)).collect(), &mut names);
+        }
+        if let Some((b, _)) = &p.band {
+            add(format!("{}_bound", p.key), rec.ks.iter().map(|&k| (k, *b)).collect(), &mut names);
+        }
+    }
+    let within = |spans: &[(u64, u64)], k: u64| u8::from(spans.iter().any(|&(on, off)| k >= on && k < off));
+    let alarms: BTreeMap<u64, usize> = panels.iter().flat_map(|p| p.alarms.iter().copied()).collect();
+    names.extend(["dos", "attack_on_links", "alarms"].map(String::from));
+    let mut out = names.join(",");
+    out.push('\n');
+    for &k in &rec.ks {
+        let mut row = vec![k.to_string()];
+        row.extend(columns.iter().map(|c| c.get(&k).map_or("nan".to_owned(), |v| format!("{v}"))));
+        row.push(within(&rec.dos, k).to_string());
+        row.push(within(&rec.linked, k).to_string());
+        row.push(alarms.get(&k).copied().unwrap_or(0).to_string());
+        out.push_str(&row.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+/// The events marked on the figures, each in full (those a label merged
+/// too): `k,event`.
+fn events_csv(rec: &Record<'_>) -> String {
+    let mut out = String::from("k,event\n");
+    for (k, what) in &rec.events_table {
+        let _ = writeln!(out, "{k},{}", crate::sweep::field(what));
+    }
+    out
+}
 
 /// A figure's stem, default size and panels.
 type Planned<'r> = (&'static str, (f64, f64), Vec<Panel>);
@@ -1025,32 +1104,32 @@ fn plan<'r>(rec: &Record<'r>, rows: &'r [Row], transient: u64) -> Vec<Planned<'r
     if rec.twin_layer {
         let yt: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.yt);
         let et: &dyn Fn(&Row) -> Option<f64> = &|r| r.et();
-        let mut tl = panel(rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None);
+        let mut tl = keyed("yt", panel(rec, "Twin layer: leader and twins ỹᵢ", "output", yt, true, None));
         tl.alarms = alarm_marks(&rec.alarms, Layer::Tl);
         figures.push(("fig-tl", SIZE_IN, vec![tl]));
         figures.push((
             "fig-tl-error",
             SIZE_IN,
-            vec![panel(rec, "Twin layer: tracking errors ẽᵢ = y₀ − ỹᵢ", "error", et, false, tl_band)],
+            vec![keyed("et", panel(rec, "Twin layer: tracking errors ẽᵢ = y₀ − ỹᵢ", "error", et, false, tl_band))],
         ));
     }
     let y: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.y);
     let e: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.e());
-    let mut cpl = panel(rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None);
+    let mut cpl = keyed("y", panel(rec, "Cyber-physical layer: leader and followers yᵢ", "output", y, true, None));
     cpl.alarms = alarm_marks(&rec.alarms, Layer::Cpl);
     figures.push(("fig-cpl", SIZE_IN, vec![cpl]));
     figures.push((
         "fig-cpl-error",
         SIZE_IN,
-        vec![panel(rec, "Cyber-physical layer: tracking errors eᵢ = y₀ − yᵢ", "error", e, false, cpl_band)],
+        vec![keyed("e", panel(rec, "Cyber-physical layer: tracking errors eᵢ = y₀ − yᵢ", "error", e, false, cpl_band))],
     ));
     let mut est = Vec::new();
     if rec.twin_layer {
         let phit: &dyn Fn(&Row) -> Option<f64> = &|r| r.twin.map(|t| t.phit);
-        est.push(panel(rec, "Twins' PPD estimates Φ̂ᵢ", "Φ̂ᵢ", phit, false, None));
+        est.push(keyed("phit", panel(rec, "Twins' PPD estimates Φ̂ᵢ", "Φ̂ᵢ", phit, false, None)));
     }
     let phi: &dyn Fn(&Row) -> Option<f64> = &|r| Some(r.phi);
-    est.push(panel(rec, "Plants' PPD estimates φ̂ᵢ", "φ̂ᵢ", phi, false, None));
+    est.push(keyed("phi", panel(rec, "Plants' PPD estimates φ̂ᵢ", "φ̂ᵢ", phi, false, None)));
     est.push(attack_panel(rec, rows));
     figures.push(("fig-estimates", ESTIMATES_IN, est));
     figures
@@ -1139,6 +1218,13 @@ pub fn draw(
             let figure = RunFigure { rec: &rec, panels };
             written.push(save(dir, &format!("{stem}.{ext}"), inches, ext, &opts.style, &figure)?);
         }
+        let name = format!("{stem}.csv");
+        dir.write(&name, data_csv(&rec, panels).as_bytes())?;
+        written.push(dir.path().join(name));
+    }
+    if !rec.events_table.is_empty() {
+        dir.write(EVENTS_CSV, events_csv(&rec).as_bytes())?;
+        written.push(dir.path().join(EVENTS_CSV));
     }
     Ok(written)
 }
@@ -1146,7 +1232,8 @@ pub fn draw(
 /// Δχ̂ᵢ (solid) against the true Δχᵢ(k) = χᵢ(k) − χᵢ(k−1) (dashed, same colour).
 fn attack_panel(rec: &Record<'_>, all: &[Row]) -> Panel {
     let dchi = |r: &Row| Some(r.dchi_hat);
-    let mut p = panel(rec, "Attack increments Δχ̂ᵢ (solid) and Δχᵢ (dashed)", "Δχ̂ᵢ", &dchi, false, None);
+    let mut p =
+        keyed("dchi_hat", panel(rec, "Attack increments Δχ̂ᵢ (solid) and Δχᵢ (dashed)", "Δχ̂ᵢ", &dchi, false, None));
     // The true increment needs the row of k − 1, even before the window shown.
     let mut prev: BTreeMap<(FollowerId, u64), f64> = BTreeMap::new();
     for r in all {

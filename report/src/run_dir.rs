@@ -33,7 +33,7 @@ pub mod files {
 
     /// The files twinlayer writes into a folder (a run's, a sweep's, a
     /// comparison's, figures), which `--force` removes before writing there.
-    const OUTPUTS: [&str; 12] = [
+    const OUTPUTS: [&str; 21] = [
         SCENARIO,
         TRAJECTORY,
         EVENTS,
@@ -46,6 +46,16 @@ pub mod files {
         "sweep.md",
         "compare.md",
         "compare.csv",
+        "sweep-summary.csv",
+        // The data behind the figures.
+        "fig-tl.csv",
+        "fig-tl-error.csv",
+        "fig-cpl.csv",
+        "fig-cpl-error.csv",
+        "fig-estimates.csv",
+        "fig-events.csv",
+        "compare-tl.csv",
+        "compare-cpl.csv",
     ];
 
     /// Whether `name` is a file twinlayer writes: one of the record's,
@@ -355,13 +365,30 @@ mod tests {
             "fig-estimates.pdf",
             "sweep-heat-cpl.png",
             "compare.csv",
+            "fig-cpl.csv",
+            "fig-events.csv",
+            "sweep-summary.csv",
             ".summary.json.tmp",
             ".summary.md.a1B2c3.tmp",
             ".fig-cpl.png.xyzxyz.tmp",
         ] {
             assert!(is_output(name), "{name}");
         }
-        for name in ["notes.txt", "fig-notes.txt", "my.svg", "trajectory.csv.bak", ".notes.tmp", ".fig-.tmp", "runs"] {
+        // Every figure's data, as the figures write it.
+        for stem in crate::figures::FIGURES {
+            assert!(is_output(&format!("{stem}.csv")), "{stem}.csv");
+        }
+        assert!(is_output(crate::figures::EVENTS_CSV));
+        for name in [
+            "notes.txt",
+            "fig-notes.txt",
+            "fig-mine.csv",
+            "my.svg",
+            "trajectory.csv.bak",
+            ".notes.tmp",
+            ".fig-.tmp",
+            "runs",
+        ] {
             assert!(!is_output(name), "{name}");
         }
     }

@@ -488,3 +488,38 @@ fn heat_maps_tell_their_cells_and_conditions_apart() {
     }
     assert!(!texts.contains("agent_control.gamma"), "the axis by its path: {texts}");
 }
+
+/// Guards the data behind the figures (finding: no way to redraw a figure
+/// in one's own tool): beside each figure a CSV, a row per step and a
+/// column per line, with the values of `trajectory.csv` bit for bit; the
+/// band, the shading and the events marked (an attack's stop too, which
+/// has no label on the figure) in their own columns and file.
+#[test]
+fn the_data_behind_each_figure() {
+    let w = Work::new();
+    ok(&w, &["sim", "paper-fdi", "--out", "s"]);
+    let csv = |name: &str| read(&w.path(&format!("s/{name}")));
+    let cpl = csv("fig-cpl.csv");
+    let mut lines = cpl.lines();
+    assert_eq!(lines.next(), Some("k,y0,y_1,y_2,y_3,y_4,dos,attack_on_links,alarms"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 1001, "a row per step 0..=1000");
+    let trajectory = csv("trajectory.csv");
+    let head: Vec<&str> = trajectory.lines().next().unwrap().split(',').collect();
+    let (k, id, y) = (head.iter().position(|h| *h == "k").unwrap(), 1, head.iter().position(|h| *h == "y").unwrap());
+    for line in trajectory.lines().skip(1).filter(|l| l.split(',').nth(k) == Some("500")) {
+        let f: Vec<&str> = line.split(',').collect();
+        let follower: usize = f[id].parse().unwrap();
+        let mine: f64 = rows[500][1 + follower].parse().unwrap();
+        let theirs: f64 = f[y].parse().unwrap();
+        assert_eq!(mine.to_bits(), theirs.to_bits(), "y_{follower} at k = 500");
+    }
+    // The attack on links (300..500) is shaded in its column.
+    assert_eq!((rows[299][7], rows[300][7], rows[499][7], rows[500][7]), ("0", "1", "1", "0"));
+    let error = csv("fig-cpl-error.csv");
+    assert!(error.lines().next().unwrap().contains("e_bound"), "the band's column");
+    let estimates = csv("fig-estimates.csv");
+    assert!(estimates.lines().next().unwrap().contains("dchi_hat_1") && estimates.contains("dchi_4"));
+    let events = csv("fig-events.csv");
+    assert!(events.contains("300,fdi 0->1\n") && events.contains("500,fdi 0->1 stops\n"), "{events}");
+}

@@ -114,6 +114,26 @@ impl<'t> Spans<'t> {
         best.map(|offset| self.offset_to_location(offset))
     }
 
+    /// The location of the key that ends `path` (an unknown field is
+    /// reported there), else of `path` as [`Spans::locate`] finds it.
+    pub fn locate_key(&self, path: &[Seg<'_>]) -> Option<Location> {
+        let key_at = (|| {
+            let (Seg::Key(last), parents) = path.split_last()? else { return None };
+            let mut node = self.root.as_ref()?;
+            for seg in parents {
+                node = match seg {
+                    Seg::Key(k) => node.get_ref().get(*k)?,
+                    Seg::Index(i) => node.get_ref().get(*i)?,
+                };
+            }
+            match node.get_ref() {
+                DeValue::Table(t) => t.iter().find(|(k, _)| k.get_ref() == last).map(|(k, _)| k.span().start),
+                _ => None,
+            }
+        })();
+        key_at.map(|offset| self.offset_to_location(offset)).or_else(|| self.locate(path))
+    }
+
     /// The path of the innermost field whose key or value holds byte
     /// `offset` (where a parse error points), if any. A `[table]` header's
     /// span is the header alone, so every branch is searched.

@@ -4,7 +4,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use super::file::*;
 use super::overrides;
-use super::spans::{Seg, Spans, borrowed, render, render_owned};
+use super::spans::{OwnedSeg, Seg, Spans, borrowed, render, render_owned};
 use super::{
     Assumptions, Follower, Issue, LEADER_NEXT_VARS, LEADER_OUTPUT_VARS, MODEL_VARS, Overrides, SIGNAL_VARS, Scenario,
     ScenarioError,
@@ -129,7 +129,7 @@ impl Checker<'_> {
 pub(super) fn load(source_name: &str, text: &str, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
     let fail = |issues| ScenarioError { source_name: source_name.to_owned(), issues };
     let spans = Spans::new(text);
-    let (mut file, mut overridden) = parse(text, &overrides.set, &spans).map_err(|issue| fail(vec![issue]))?;
+    let (mut file, mut overridden, unknown) = parse(text, &overrides.set, &spans).map_err(fail)?;
     if let Some(steps) = overrides.steps {
         file.steps = steps;
     }
@@ -141,58 +141,138 @@ pub(super) fn load(source_name: &str, text: &str, overrides: &Overrides) -> Resu
     let mut c = Checker { spans, issues: vec![], overridden };
     let scenario = validate(&mut c, file);
     match scenario {
-        Some(s) if c.issues.is_empty() => Ok(s),
+        Some(s) if c.issues.is_empty() && unknown.is_empty() => Ok(s),
         _ => {
+            // Every unknown field first (each with its line), then the rest.
+            let mut unknown = unknown;
+            unknown.sort_by_key(|i| i.location.map(|l| (l.line, l.col)));
             let mut issues = c.issues;
             issues.sort_by_key(|i| i.location.map(|l| (l.line, l.col)));
-            Err(fail(issues))
+            Err(fail(unknown.into_iter().chain(issues).collect()))
         }
     }
 }
 
+/// Most unknown fields one file reports (each costs a parse of the file).
+const MOST_UNKNOWN: usize = 64;
+
+/// Whether `e` is serde's unknown field.
+fn is_unknown(e: &toml::de::Error) -> bool {
+    e.message().starts_with("unknown field")
+}
+
+/// Takes the key at `path` out of `table`, or renames it to `to` when that
+/// key is not taken.
+fn rename_at(table: &mut toml::Table, path: &[OwnedSeg], to: Option<&str>) -> bool {
+    let Some((OwnedSeg::Key(last), parents)) = path.split_last() else { return false };
+    let mut node: &mut toml::Table = table;
+    let mut parents = parents.iter();
+    while let Some(seg) = parents.next() {
+        let next = match seg {
+            OwnedSeg::Key(k) => node.get_mut(k),
+            OwnedSeg::Index(_) => return false,
+        };
+        // A table, or an array of tables indexed by the next step.
+        node = match next {
+            Some(toml::Value::Table(t)) => t,
+            Some(toml::Value::Array(a)) => match parents.next() {
+                Some(OwnedSeg::Index(i)) => match a.get_mut(*i) {
+                    Some(toml::Value::Table(t)) => t,
+                    _ => return false,
+                },
+                _ => return false,
+            },
+            _ => return false,
+        };
+    }
+    let Some(value) = node.remove(last) else { return false };
+    if let Some(to) = to
+        && !node.contains_key(to)
+    {
+        node.insert(to.to_owned(), value);
+    }
+    true
+}
+
 /// TOML → [`ScenarioFile`], applying `--set` overrides to the tree first;
-/// with the fields each override set (as messages name them) and the option.
-fn parse(text: &str, set: &[(String, String)], spans: &Spans<'_>) -> Result<(ScenarioFile, Overridden), Issue> {
+/// with the fields each override set (as messages name them) and the
+/// option, and every unknown field (each taken out so the next is found).
+fn parse(
+    text: &str,
+    set: &[(String, String)],
+    spans: &Spans<'_>,
+) -> Result<(ScenarioFile, Overridden, Vec<Issue>), Vec<Issue>> {
     let located = |e: toml::de::Error, field: Option<String>| Issue {
         field,
         location: e.span().map(|s| spans.offset_to_location(s.start)),
         message: super::with_suggestion(e.message().trim_end()),
     };
     if set.is_empty() {
-        return toml::from_str(text).map(|f| (f, Vec::new())).map_err(|e| located(e, None));
+        // The text as it is, so an error's place is its own; unknown fields
+        // are found all at once on the tree below.
+        match toml::from_str(text) {
+            Ok(f) => return Ok((f, Vec::new(), Vec::new())),
+            Err(e) if !is_unknown(&e) => return Err(vec![located(e, None)]),
+            Err(_) => {}
+        }
     }
-    let mut table: toml::Table = toml::from_str(text).map_err(|e| located(e, None))?;
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| vec![located(e, None)])?;
     let mut overridden = Vec::new();
     for (key, value) in set {
-        let at = overrides::set(&mut table, key, overrides::value(value)).map_err(|e| Issue {
-            field: Some(key.clone()),
-            location: None,
-            message: e.to_string(),
-        })?;
+        let at = overrides::set(&mut table, key, overrides::value(value))
+            .map_err(|e| vec![Issue { field: Some(key.clone()), location: None, message: e.to_string() }])?;
         overridden.push((render_owned(&at), format!("--set {key}={value}")));
     }
-    // Read back from text, so that an error has a place: in an override, the
-    // override is named; elsewhere, the file's line.
-    let modified = toml::to_string(&table).map_err(|e| Issue {
-        field: None,
-        location: None,
-        message: format!("after --set: the scenario cannot be written back as TOML: {e}"),
-    })?;
-    let file = toml::from_str(&modified).map_err(|e: toml::de::Error| {
-        let message = super::with_suggestion(e.message().trim_end());
-        let path = e.span().and_then(|s| Spans::new(&modified).path_at(s.start));
-        let Some(path) = path else {
-            return Issue { field: None, location: None, message: format!("after --set: {message}") };
+    let mut unknown = Vec::new();
+    loop {
+        // Read back from text, so that an error has a place: in an override,
+        // the override is named; elsewhere, the file's line.
+        let modified = toml::to_string(&table).map_err(|e| {
+            vec![Issue {
+                field: None,
+                location: None,
+                message: format!("the scenario cannot be written back as TOML: {e}"),
+            }]
+        })?;
+        let e: toml::de::Error = match toml::from_str(&modified) {
+            Ok(file) => return Ok((file, overridden, unknown)),
+            Err(e) => e,
         };
-        let field = render_owned(&path);
-        match overridden.iter().find(|(key, _)| within(&field, key)) {
-            Some((_, option)) => {
-                Issue { field: Some(field), location: None, message: format!("{message} (as set by `{option}`)") }
+        let message = super::with_suggestion(e.message().trim_end());
+        let meant = suggested(&message);
+        let path = e.span().and_then(|s| Spans::new(&modified).path_at(s.start));
+        let issue = match &path {
+            None => Issue { field: None, location: None, message: format!("after --set: {message}") },
+            Some(path) => {
+                let field = render_owned(path);
+                match overridden.iter().find(|(key, _)| within(&field, key)) {
+                    Some((_, option)) => Issue {
+                        field: Some(field),
+                        location: None,
+                        message: format!("{message} (as set by `{option}`)"),
+                    },
+                    None => Issue { field: Some(field), location: spans.locate_key(&borrowed(path)), message },
+                }
             }
-            None => Issue { field: Some(field), location: spans.locate(&borrowed(&path)), message },
+        };
+        // An unknown field is taken out — renamed to the field it was likely
+        // meant as, so a required one is not then missing — and the file
+        // read again for the next.
+        let taken = is_unknown(&e)
+            && unknown.len() < MOST_UNKNOWN
+            && path.as_ref().is_some_and(|p| rename_at(&mut table, p, meant.as_deref()));
+        unknown.push(issue);
+        if !taken {
+            unknown.sort_by_key(|i| i.location.map(|l| (l.line, l.col)));
+            return Err(unknown);
         }
-    })?;
-    Ok((file, overridden))
+    }
+}
+
+/// The field a message's "did you mean" names.
+fn suggested(message: &str) -> Option<String> {
+    let rest = message.split("; did you mean `").nth(1)?;
+    Some(rest.split('`').next()?.to_owned())
 }
 
 /// Fields set on the command line: (the field as messages name it, the option as typed).
