@@ -101,14 +101,18 @@ fn every_unknown_field_at_once() {
     let text = text.replacen("mu = 1.0", "mue = 1.0", 1);
     let text = text.replacen("seed = 3", "seed = 3\nsteps_max = 9", 1).replacen("gamma = 0.8", "gamma = -0.8", 1);
     let msg = error(&text);
-    assert_has(
-        &msg,
-        &["has 4 problems", "small.toml:4:1: steps_max", "twin_control.mue", "agent_control.mue", "did you mean `mu`"],
-    );
-    assert_has(&msg, &["agent_control.gamma: must be positive, not -0.8"]);
+    let lines: Vec<String> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| l.starts_with("mue"))
+        .map(|(i, _)| format!("small.toml:{}:1: unknown field `mue`", i + 1))
+        .collect();
+    assert_eq!(lines.len(), 2);
+    assert_has(&msg, &["has 4 problems", "small.toml:4:1: unknown field `steps_max`", &lines[0], &lines[1]]);
+    assert_has(&msg, &["did you mean `mu`", "agent_control.gamma: must be positive, not -0.8"]);
     let at = |s: &str| msg.find(s).unwrap();
-    assert!(at("steps_max") < at("twin_control.mue") && at("twin_control.mue") < at("agent_control.mue"), "{msg}");
-    assert!(at("agent_control.mue") < at("must be positive"), "unknown fields first: {msg}");
+    assert!(at("steps_max") < at(&lines[0]) && at(&lines[0]) < at(&lines[1]), "{msg}");
+    assert!(at(&lines[1]) < at("must be positive"), "unknown fields first: {msg}");
 }
 
 /// Guards a missing required field.

@@ -140,27 +140,92 @@ fn render_members(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect
     );
 }
 
+/// `text` in lines of at most `width` characters, broken between words
+/// (a word longer than a line across lines).
+fn wrapped(text: &str, width: usize) -> Vec<String> {
+    let width = width.max(1);
+    let mut lines: Vec<String> = Vec::new();
+    let mut line = String::new();
+    for word in text.split(' ') {
+        let mut word: Vec<char> = word.chars().collect();
+        loop {
+            let used = line.chars().count();
+            let room = if used == 0 { width } else { width.saturating_sub(used + 1) };
+            if word.len() <= room {
+                if used > 0 {
+                    line.push(' ');
+                }
+                line.extend(word);
+                break;
+            }
+            if used > 0 {
+                lines.push(std::mem::take(&mut line));
+                continue;
+            }
+            lines.push(word.drain(..width).collect());
+        }
+    }
+    lines.push(line);
+    lines
+}
+
+/// The items of a panel `area` wide and high, each wrapped to its width:
+/// from the first (or, `newest`, the last) as many as fit whole, then a
+/// line saying how many more there are (finding: the attacks' panel showed
+/// three of four and said nothing, long lines were cut).
+fn fitted(items: &[(String, Style)], area: ratatui::layout::Rect, newest: bool) -> Vec<ListItem<'static>> {
+    let (width, rows) = (area.width.saturating_sub(2) as usize, area.height.saturating_sub(2) as usize);
+    let wrapped: Vec<(Vec<String>, Style)> = items.iter().map(|(t, s)| (wrapped(t, width), *s)).collect();
+    let total: usize = wrapped.iter().map(|w| w.0.len()).sum();
+    let order: Vec<usize> = if newest { (0..wrapped.len()).rev().collect() } else { (0..wrapped.len()).collect() };
+    let room = if total <= rows { rows } else { rows.saturating_sub(1) };
+    let (mut used, mut shown) = (0, Vec::new());
+    for i in order {
+        if used + wrapped[i].0.len() > room {
+            break;
+        }
+        used += wrapped[i].0.len();
+        shown.push(i);
+    }
+    shown.sort_unstable();
+    let hidden = wrapped.len() - shown.len();
+    let mut out: Vec<ListItem<'static>> = Vec::new();
+    let more = ListItem::new(format!("… {hidden} more in `ctl status`")).style(Style::default().fg(Color::DarkGray));
+    if hidden > 0 && newest {
+        out.push(more.clone());
+    }
+    for i in shown {
+        let (lines, style) = &wrapped[i];
+        out.push(ListItem::new(lines.iter().map(|l| Line::from(l.clone())).collect::<Vec<_>>()).style(*style));
+    }
+    if hidden > 0 && !newest {
+        out.push(more);
+    }
+    out
+}
+
 /// The attacks in force, the alarms up (the oldest, and how many more) and
 /// the changes pending.
 fn render_attacks(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect) {
-    let mut attacks: Vec<ListItem> = s.attacks.iter().map(|a| ListItem::new(a.as_str())).collect();
+    let plain = Style::default();
+    let mut attacks: Vec<(String, Style)> = s.attacks.iter().map(|a| (a.clone(), plain)).collect();
     if !s.alarms.is_empty() {
         let alarms = crate::cmd::ctl::alarms_shown(&s.alarms, 1).join(", ");
-        attacks.push(ListItem::new(format!("alarms: {alarms}")).style(Style::default().fg(Color::Red)));
+        attacks.push((format!("alarms: {alarms}"), Style::default().fg(Color::Red)));
     }
-    attacks.extend(s.pending.iter().map(|p| ListItem::new(format!("pending: {p}"))));
+    attacks.extend(s.pending.iter().map(|p| (format!("pending: {p}"), plain)));
     if attacks.is_empty() {
-        attacks.push(ListItem::new("none"));
+        attacks.push(("none".into(), plain));
     }
-    frame.render_widget(List::new(attacks).block(Block::default().borders(Borders::ALL).title(" attacks ")), area);
+    let list = List::new(fitted(&attacks, area, false));
+    frame.render_widget(list.block(Block::default().borders(Borders::ALL).title(" attacks ")), area);
 }
 
 /// The newest events, as many as fit.
 fn render_events(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect) {
-    let fit = area.height.saturating_sub(2) as usize;
-    let events: Vec<ListItem> =
-        s.events.iter().skip(s.events.len().saturating_sub(fit)).map(|e| ListItem::new(e.as_str())).collect();
-    frame.render_widget(List::new(events).block(Block::default().borders(Borders::ALL).title(" last events ")), area);
+    let events: Vec<(String, Style)> = s.events.iter().map(|e| (e.clone(), Style::default())).collect();
+    let list = List::new(fitted(&events, area, true));
+    frame.render_widget(list.block(Block::default().borders(Borders::ALL).title(" last events ")), area);
 }
 
 /// The run folder's name (its path is in `ctl status`).
@@ -183,13 +248,20 @@ fn render_errors(frame: &mut Frame<'_>, s: &Status, area: ratatui::layout::Rect)
         Dataset::default().name(name).marker(Marker::Braille).graph_type(GraphType::Line).style(style).data(data)
     }
     let mut datasets = Vec::new();
+    // The legend is the title: inside the plot it stood where new steps
+    // arrive (finding).
+    let mut title = vec![Span::raw(" max |error|: ")];
     if !tl.is_empty() {
         datasets.push(line("TL max |ẽ|", Color::Cyan, &tl));
+        title.push(Span::styled("TL ẽ", Style::default().fg(Color::Cyan)));
+        title.push(Span::raw(", "));
     }
     datasets.push(line("CPL max |e|", Color::Yellow, &cpl));
+    title.push(Span::styled("CPL e", Style::default().fg(Color::Yellow)));
+    title.push(Span::raw(" "));
     let chart = Chart::new(datasets)
-        .hidden_legend_constraints((Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)))
-        .block(Block::default().borders(Borders::ALL).title(" max |error| over followers "))
+        .legend_position(None)
+        .block(Block::default().borders(Borders::ALL).title(Line::from(title)))
         .x_axis(Axis::default().title("k").bounds([x0, x1]).labels([format!("{x0:.0}"), format!("{x1:.0}")]))
         .y_axis(Axis::default().bounds([0.0, top]).labels(["0".to_owned(), format!("{top:.2}")]));
     frame.render_widget(chart, area);
@@ -332,8 +404,7 @@ mod tests {
             "DoS on every link until k = 430",
             "alarms: chi2 on 0->1 (TL) since 400, +2 more",
             "398: agent-2 killed by ctl",
-            "TL max |ẽ|",
-            "CPL max |e|",
+            "max |error|: TL ẽ, CPL e",
             "p pause  r resume",
             "paused before step 413",
         ] {
@@ -388,5 +459,37 @@ mod tests {
         s.members[3].host = Some("edge".into());
         let placed = screen(&s, 80, 24);
         assert!(placed.contains("host") && placed.contains("412      edge"), "{placed}");
+    }
+
+    /// Guards the panels at 80×24 (findings: the plot's legend sat where
+    /// new steps arrive; the attacks' panel showed three attacks of four
+    /// with no word of the fourth; long lines were cut): the legend is the
+    /// plot's title, on its border; a long attack wraps and ends on
+    /// screen; attacks that do not fit say how many more there are.
+    #[test]
+    fn panels_say_what_does_not_fit() {
+        let screen = |s: &Status| {
+            let mut terminal = Terminal::new(TestBackend::new(80, 24)).unwrap();
+            terminal.draw(|f| render(f, Some(s), &View::default())).unwrap();
+            let buffer = terminal.backend().buffer().clone();
+            (0..24).map(|y| (0..80).map(|x| buffer[(x, y)].symbol().to_owned()).collect::<String>()).collect::<Vec<_>>()
+        };
+        let mut s = status();
+        s.attacks = vec![
+            "fdi on 0->1: v + 0.3 from k = 300 until k = 500, then the link's own value again".into(),
+            "replay on 3->2 of [100, 200) looping".into(),
+        ];
+        let lines = screen(&s);
+        let legend = lines.iter().find(|l| l.contains("max |error|: TL ẽ, CPL e")).expect("the legend");
+        assert!(legend.contains("┌") || legend.contains("─"), "the legend is not on the plot's border: {legend}");
+        let all = lines.join("\n");
+        assert!(all.contains("until k = 500") && all.contains("value again"), "the long attack is cut:\n{all}");
+        s.attacks = (1..=9).map(|i| format!("attack number {i}")).collect();
+        let all = screen(&s).join("\n");
+        assert!(all.contains("attack number 1") && all.contains("more in `ctl status`"), "{all}");
+        // Nine attacks and the alarms' line: what is not shown is counted.
+        let shown = (1..=9).filter(|i| all.contains(&format!("attack number {i}"))).count();
+        let hidden = 10 - shown - usize::from(all.contains("alarms: "));
+        assert!(all.contains(&format!("… {hidden} more in `ctl status`")), "{all}");
     }
 }

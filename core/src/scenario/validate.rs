@@ -242,16 +242,23 @@ fn parse(
         let meant = suggested(&message);
         let path = e.span().and_then(|s| Spans::new(&modified).path_at(s.start));
         let issue = match &path {
+            None if set.is_empty() => Issue { field: None, location: None, message },
             None => Issue { field: None, location: None, message: format!("after --set: {message}") },
             Some(path) => {
                 let field = render_owned(path);
+                // A missing field is said where its table is (the error points
+                // at the table's first key); an unknown one at its key, by name.
+                let missing = e.message().starts_with("missing field");
+                let table = &path[..path.len().saturating_sub(usize::from(missing))];
+                let at = if missing { spans.locate(&borrowed(table)) } else { spans.locate_key(&borrowed(path)) };
+                let named = if is_unknown(&e) || table.is_empty() { None } else { Some(render_owned(table)) };
                 match overridden.iter().find(|(key, _)| within(&field, key)) {
                     Some((_, option)) => Issue {
                         field: Some(field),
                         location: None,
                         message: format!("{message} (as set by `{option}`)"),
                     },
-                    None => Issue { field: Some(field), location: spans.locate_key(&borrowed(path)), message },
+                    None => Issue { field: named, location: at, message },
                 }
             }
         };
@@ -261,11 +268,13 @@ fn parse(
         let taken = is_unknown(&e)
             && unknown.len() < MOST_UNKNOWN
             && path.as_ref().is_some_and(|p| rename_at(&mut table, p, meant.as_deref()));
-        unknown.push(issue);
         if !taken {
+            // The unknown fields in the file's order, then what stopped the reading.
             unknown.sort_by_key(|i| i.location.map(|l| (l.line, l.col)));
+            unknown.push(issue);
             return Err(unknown);
         }
+        unknown.push(issue);
     }
 }
 
