@@ -56,7 +56,8 @@ pub struct Options {
     pub to: Option<u64>,
     /// Only these followers (default: all, or the envelope and a few).
     pub followers: Option<Vec<FollowerId>>,
-    /// Which files: `svg`, `png`, `pdf` (default: all three).
+    /// Which files: `svg`, `png`, `pdf`, and `csv` for the data behind
+    /// them (default: all four).
     pub formats: Vec<&'static str>,
     /// Size, resolution, type, lines, legend.
     pub style: Style,
@@ -347,7 +348,7 @@ fn panel(
         let n = (*id as usize).saturating_sub(1);
         let points = rec.by_id[id].iter().filter_map(|r| value(r).map(|v| (r.k as f64, v))).collect();
         // An attacked follower's line stands out.
-        let width = if rec.attacked.contains(id) { 1.6 } else { 1.0 };
+        let width = if rec.singled_out(*id) { 1.6 } else { 1.0 };
         lines.push(Line { whose: Whose::Follower(*id), color: COLORS[n % COLORS.len()], width, dashed: false, points });
     }
     let envelope = (rec.by_id.len() > shown.len()).then(|| {
@@ -489,7 +490,7 @@ fn entries(rec: &Record<'_>, panels: &[Panel], compact: bool) -> Vec<Entry> {
         .collect();
     drawn.sort_by_key(|d| d.0);
     drawn.dedup_by_key(|d| d.0);
-    let attacked = |id: &FollowerId| rec.attacked.contains(id);
+    let attacked = |id: &FollowerId| rec.singled_out(*id);
     if compact && drawn.len() > 1 {
         let ids: Vec<FollowerId> = drawn.iter().map(|d| d.0).collect();
         out.push(Entry { label: followers_label(&ids), swatch: Swatch::Strip(drawn.iter().map(|d| d.1).collect()) });
@@ -807,6 +808,12 @@ pub(crate) struct RunFigure<'r, 'a> {
 }
 
 impl Record<'_> {
+    /// Whether follower `id`'s line stands out as attacked: it is, and not
+    /// every follower shown is (the paper attacks all four).
+    fn singled_out(&self, id: FollowerId) -> bool {
+        self.attacked.contains(&id) && self.attacked.len() < self.by_id.len()
+    }
+
     /// A record of no rows over steps `ks` (for lines that are no run's own).
     pub(crate) fn steps(ks: Vec<u64>) -> Self {
         Self { ks, ..Self::default() }
@@ -1208,7 +1215,11 @@ pub fn draw(
         return Ok(Vec::new());
     }
     let figures = plan(&rec, rows, transient);
-    let formats: &[&str] = if opts.formats.is_empty() { &FORMATS } else { &opts.formats };
+    let all = opts.formats.is_empty();
+    let data = all || opts.formats.contains(&"csv");
+    let images: Vec<&str> =
+        if all { FORMATS.to_vec() } else { opts.formats.iter().copied().filter(|f| *f != "csv").collect() };
+    let formats = images.as_slice();
     lay_out(&rec, &figures, formats, &opts.style)
         .map_err(|(name, source)| ReportError::Figure { path: dir.path().join(name), source })?;
     let mut written = Vec::new();
@@ -1218,11 +1229,13 @@ pub fn draw(
             let figure = RunFigure { rec: &rec, panels };
             written.push(save(dir, &format!("{stem}.{ext}"), inches, ext, &opts.style, &figure)?);
         }
-        let name = format!("{stem}.csv");
-        dir.write(&name, data_csv(&rec, panels).as_bytes())?;
-        written.push(dir.path().join(name));
+        if data {
+            let name = format!("{stem}.csv");
+            dir.write(&name, data_csv(&rec, panels).as_bytes())?;
+            written.push(dir.path().join(name));
+        }
     }
-    if !rec.events_table.is_empty() {
+    if data && !rec.events_table.is_empty() {
         dir.write(EVENTS_CSV, events_csv(&rec).as_bytes())?;
         written.push(dir.path().join(EVENTS_CSV));
     }
@@ -1292,10 +1305,12 @@ mod tests {
         events.push(Event { step: 500, kind: EventKind::Killed { member: "agent-2".into(), by: "ctl".into() } });
         let dir = tempfile::tempdir().unwrap();
         let files = draw(&Folder::open(dir.path()).unwrap(), &rows, &events, 200, &Options::default()).unwrap();
-        assert_eq!(files.len(), 15, "five figures, as SVG, PNG and PDF");
-        for f in &files {
+        assert_eq!(files.len(), 21, "five figures, as SVG, PNG and PDF, their data and the events'");
+        for f in files.iter().filter(|f| f.extension().is_some_and(|e| e != "csv")) {
             assert!(std::fs::metadata(f).unwrap().len() > 2000, "{} is nearly empty", f.display());
         }
+        let events = std::fs::read_to_string(dir.path().join(EVENTS_CSV)).unwrap();
+        assert_eq!(events, "k,event\n500,kill agent-2\n");
         let svg = |stem: &str| std::fs::read_to_string(dir.path().join(format!("{stem}.svg"))).unwrap();
         let tl = svg("fig-tl");
         for text in [

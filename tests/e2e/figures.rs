@@ -170,7 +170,7 @@ fn png_size(png: &Path) -> (u32, u32) {
 
 /// Checks one figure of `inches` at `dpi`, drawn as SVG, PNG and PDF from
 /// `stem` in `dir`.
-fn check_figure(dir: &Path, stem: &str, inches: (f64, f64), dpi: f64) {
+fn check_figure(dir: &Path, stem: &str, inches: (f64, f64), dpi: f64, font: f64) {
     let name = |ext: &str| dir.join(format!("{stem}.{ext}"));
     // The page: 3.5 × 2.4 in is 252 × 172.8 pt; at 300 dpi 1050 × 720 pixels.
     let (w, h) = (inches.0 * 72.0, inches.1 * 72.0);
@@ -186,6 +186,17 @@ fn check_figure(dir: &Path, stem: &str, inches: (f64, f64), dpi: f64) {
     );
     // Coordinates to a tenth of a point (finding: whole units made staircases).
     assert_eq!(d.view_box, ((w * 10.0).round() as f32, (h * 10.0).round() as f32), "{stem}.svg: its units");
+    // The text at the size asked for (finding: 9 pt came out at 6.5 pt):
+    // ticks and axes at the font size (in tenths of a point), nothing
+    // smaller than a subscript's 70 % of it.
+    let sizes: Vec<f64> = read(&name("svg"))
+        .split("font-size=\"")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(sizes.iter().any(|s| (s - font * 10.0).abs() < 0.5), "{stem}.svg: no text at {font} pt: {sizes:?}");
+    let least = sizes.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(least >= 0.69 * font * 10.0, "{stem}.svg: text of {} pt", least / 10.0);
     // Event markers behind the data of their plot (finding: a spike hid under them).
     for (m, mb) in &d.markers_at {
         let before = d.data_at.iter().filter(|(_, db)| db.overlaps(mb, 0.0)).all(|(i, _)| i > m);
@@ -309,9 +320,18 @@ fn every_figure_at_a_papers_column_size() {
         ok(&w, &with_column(args));
         assert_eq!(figures_in(&w.path(dir)), *stems, "{dir}: the figures drawn");
         for stem in stems {
-            check_figure(&w.path(dir), stem, (3.5, 2.4), 300.0);
+            check_figure(&w.path(dir), stem, (3.5, 2.4), 300.0, 9.0);
         }
     }
+    // A tick at every value varied, two values too (finding: two values, one tick).
+    let heat: String = drawn(&w.path("grid/sweep-heat-tl.svg")).texts.into_iter().map(|(t, _)| t + "|").collect();
+    for v in ["|0.3|", "|0.6|", "|0.5|", "|1|", "|2|"] {
+        assert!(heat.contains(v), "no tick {v}: {heat}");
+    }
+    // Lines of the width asked for, in points (tenths of a point in the SVG).
+    ok(&w, &["plot", "paper", "--out", "wide", "--line-width", "2", "--format", "svg"]);
+    let svg = read(&w.path("wide/fig-cpl.svg"));
+    assert!(svg.contains("stroke=\"#1F77B4\" stroke-width=\"20\""), "a follower's 2 pt line");
 }
 
 /// The `--size W,H` a refusal names.
@@ -396,8 +416,8 @@ fn crowded_runs_keep_labels_apart_and_legends_off_the_data() {
         ok(&w, &["plot", dir, "--out", &format!("{dir}-default")]);
         ok(&w, &with_column(&["plot", dir, "--out", &format!("{dir}-column")]));
         for stem in ["fig-cpl", "fig-cpl-error", "fig-estimates", "fig-tl", "fig-tl-error"] {
-            check_figure(&w.path(&format!("{dir}-default")), stem, default_inches(stem), 150.0);
-            check_figure(&w.path(&format!("{dir}-column")), stem, (3.5, 2.4), 300.0);
+            check_figure(&w.path(&format!("{dir}-default")), stem, default_inches(stem), 150.0, 10.0);
+            check_figure(&w.path(&format!("{dir}-column")), stem, (3.5, 2.4), 300.0, 9.0);
         }
     }
     for size in ["default", "column"] {
@@ -487,6 +507,9 @@ fn heat_maps_tell_their_cells_and_conditions_apart() {
         assert!(texts.contains(says), "the CPL heat map lacks {says:?}: {texts}");
     }
     assert!(!texts.contains("agent_control.gamma"), "the axis by its path: {texts}");
+    // The failing side hatched (finding: nothing marked which side fails).
+    let hatches = read(&w.path("cpl/sweep-heat-cpl.svg")).matches("stroke=\"#000000\" stroke-width=\"6\"").count();
+    assert!(hatches >= 4 * 7, "{hatches} hatch lines for four failing cells");
 }
 
 /// Guards the data behind the figures (finding: no way to redraw a figure

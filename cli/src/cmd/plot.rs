@@ -32,8 +32,9 @@ pub struct PlotArgs {
     /// How the figures look.
     #[command(flatten)]
     pub figures: FigureArgs,
-    /// Which files: `svg`, `png`, `pdf` or `all`.
-    #[arg(long, default_value = "all", value_parser = ["svg", "png", "pdf", "all"])]
+    /// Which files: `svg`, `png`, `pdf`, `csv` (the data behind each
+    /// figure) or `all`.
+    #[arg(long, default_value = "all", value_parser = ["svg", "png", "pdf", "csv", "all"])]
     pub format: String,
 }
 
@@ -70,6 +71,7 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<Exit> {
             "svg" => vec!["svg"],
             "png" => vec!["png"],
             "pdf" => vec!["pdf"],
+            "csv" => vec!["csv"],
             _ => Vec::new(),
         },
         style: args.figures.style(),
