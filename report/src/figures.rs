@@ -400,8 +400,10 @@ fn y_range(p: &Panel) -> (f64, f64) {
         return (-1.0, 1.0);
     }
     // Scaled before subtracting: hi − lo overflows for values near f64::MAX.
-    let (lo, hi) = (lo.max(-1e300), hi.min(1e300));
-    let pad = (0.06 * hi - 0.06 * lo).max(1e-6);
+    let (lo, hi) = (lo.clamp(-1e300, 1e300), hi.clamp(-1e300, 1e300));
+    // A constant series gets a span of its own size (an absolute pad
+    // vanishes beside 1e10).
+    let pad = (0.06 * hi - 0.06 * lo).max(1e-6 * hi.abs().max(lo.abs()).max(1.0));
     (lo - pad, hi + pad)
 }
 
@@ -558,7 +560,7 @@ fn rows_of_labels(
             let t = text(g);
             let w = page.text_size(&t, SMALL).0;
             // Just right of its marker, or ending at the plot's right edge.
-            let x = ((g.0.round() as i32) + page.pt(1.5)).min(right - w).max(left);
+            let x = (g.0.round() as i32).saturating_add(page.pt(1.5)).min(right - w).max(left);
             match (0..rows).find(|&r| ends[r] + sep <= x) {
                 Some(r) => {
                     ends[r] = x + w;
@@ -641,6 +643,9 @@ pub(crate) fn frame<DB: DrawingBackend>(
 /// fewest that make two ticks (their labels thinned by [`y_ticks`]).
 pub(crate) fn y_tick_count(page: &Page, h: i32, range: (f64, f64)) -> usize {
     let room = ((f64::from(h) / (1.5 * f64::from(page.line_height(1.0)))) as usize).clamp(2, 8);
+    if !tickable(range) {
+        return room;
+    }
     let axis: RangedCoordf64 = (range.0..range.1).into();
     let count = |n: usize| axis.key_points(n).len();
     (2..=8).rev().find(|&n| count(n) <= room && count(n) >= 2).or_else(|| (2..=8).find(|&n| count(n) >= 2)).unwrap_or(2)
@@ -655,6 +660,9 @@ pub(crate) fn y_ticks<DB: DrawingBackend>(
     map: &Map,
     n: usize,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    if !tickable(map.y) {
+        return Ok(());
+    }
     let axis: RangedCoordf64 = (map.y.0..map.y.1).into();
     let step = tick_step(map.y, n);
     let mut at: Vec<(f64, String)> =
@@ -664,9 +672,17 @@ pub(crate) fn y_ticks<DB: DrawingBackend>(
     crate::chart::ticks(root, page, &map.plot, crate::chart::Side::Left, &at)
 }
 
+/// Whether plotters can place ticks on `range`: finite, and not empty.
+fn tickable(range: (f64, f64)) -> bool {
+    range.0.is_finite() && range.1.is_finite() && range.1 > range.0
+}
+
 /// The y tick labels an axis of `range` may have (at most eight, so the
 /// widest any number of them has).
 pub(crate) fn y_tick_labels(range: (f64, f64)) -> Vec<String> {
+    if !tickable(range) {
+        return Vec::new();
+    }
     let step = tick_step(range, 8);
     let axis: RangedCoordf64 = (range.0..range.1).into();
     axis.key_points(8).into_iter().map(|y| tick(y, step)).collect()
@@ -675,6 +691,9 @@ pub(crate) fn y_tick_labels(range: (f64, f64)) -> Vec<String> {
 /// The distance between the ticks plotters places on `range` when asked
 /// for `n` (the span when it places fewer than two).
 pub(crate) fn tick_step(range: (f64, f64), n: usize) -> f64 {
+    if !tickable(range) {
+        return 1.0;
+    }
     let axis: RangedCoordf64 = (range.0..range.1).into();
     match axis.key_points(n).as_slice() {
         [a, b, ..] => b - a,
@@ -743,11 +762,15 @@ fn obstacles(page: &Page, p: &Panel, map: &Map) -> Obstacles {
     let near = |y: f64| y.clamp(y0 - span, y1 + span);
     let mut o = Obstacles::default();
     for l in &p.lines {
-        o.line(map, l.points.iter().map(|&(x, y)| (x, near(y))));
+        o.line(map, l.points.iter().filter(|p| p.1.is_finite()).map(|&(x, y)| (x, near(y))));
     }
     if let Some((_, env)) = &p.envelope {
         o.line(map, env.iter().map(|&(k, lo, _)| (k, near(lo))));
         o.line(map, env.iter().map(|&(k, _, hi)| (k, near(hi))));
+        // Its inside too: a box within the band is over data.
+        for &(k, lo, hi) in env {
+            o.line(map, [(k, near(lo)), (k, near(hi))]);
+        }
     }
     if let Some((b, _)) = &p.band {
         for y in [*b, -*b] {
@@ -1000,7 +1023,8 @@ fn draw_panel<DB: DrawingBackend>(
     }
     for l in &p.lines {
         let style = l.color.stroke_width(page.stroke(l.width));
-        let points: Vec<(f64, f64)> = l.points.iter().map(|&(x, y)| (x, near(y))).collect();
+        // A value that is no number is not drawn (nor counted by the legend's place).
+        let points: Vec<(f64, f64)> = l.points.iter().filter(|p| p.1.is_finite()).map(|&(x, y)| (x, near(y))).collect();
         if points.len() == 1 {
             // One step: a line of one point draws nothing.
             chart.draw_series(points.iter().map(|&p| Circle::new(p, page.len(1.5), style.filled())))?;
@@ -1058,7 +1082,18 @@ pub(crate) fn data_csv(rec: &Record<'_>, panels: &[Panel]) -> String {
                 Whose::Leader => "y0".to_owned(),
                 Whose::Follower(id) => format!("{}_{id}", p.key),
                 Whose::Truth(id) => format!("dchi_{id}"),
-                Whose::Named(label) => label.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect(),
+                Whose::Named(label) => {
+                    let flat: String = label.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
+                    // Never one of the other columns, nor a compared run's twice.
+                    let base = format!("run_{flat}");
+                    let mut name = base.clone();
+                    let mut n = 1;
+                    while names.contains(&name) {
+                        n += 1;
+                        name = format!("{base}_{n}");
+                    }
+                    name
+                }
             };
             add(name, points(&l.points), &mut names);
         }
@@ -1154,7 +1189,9 @@ fn lay_out(
         figures.iter().find_map(|(stem, size, panels)| {
             formats.iter().find_map(|ext| {
                 let page = Page::new(style.inches(*size), ext, style);
-                (RunFigure { rec, panels }).legend(&page).err().map(|e| (format!("{stem}.{ext}"), e))
+                let fits =
+                    DrawError::too_large(&page).map_or_else(|| (RunFigure { rec, panels }).legend(&page).err(), Some);
+                fits.map(|e| (format!("{stem}.{ext}"), e))
             })
         })
     };

@@ -125,8 +125,8 @@ pub fn inside(page: &Page, shape: &Shape, plot: &Rect, obstacles: &Obstacles, le
         }
     }
     places.sort_by_key(|p| p.0);
-    // A margin around the box: no data touches it.
-    let clear = page.pt(1.5);
+    // A margin around the box, past the widest line's half width: no ink touches it.
+    let clear = page.pt(1.5 + page.style.line_width * 1.6 / 2.0);
     if let Some((_, r)) = places.iter().find(|(_, r)| obstacles.free(&r.grow(clear))) {
         return Some(*r);
     }

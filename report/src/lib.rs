@@ -67,6 +67,9 @@ impl ReportError {
     /// Whether the user asked for something that cannot be (exit 2 in the CLI).
     pub fn is_usage(&self) -> bool {
         matches!(self, Self::Refused(_) | Self::NotARun(_) | Self::Scenario(_))
-            || matches!(self, Self::Figure { source: figures::DrawError::TooSmall { .. }, .. })
+            || matches!(
+                self,
+                Self::Figure { source: figures::DrawError::TooSmall { .. } | figures::DrawError::TooLarge { .. }, .. }
+            )
     }
 }

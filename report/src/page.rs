@@ -286,6 +286,10 @@ impl Obstacles {
                 continue;
             }
             let at = map.at(p);
+            if !(at.0.is_finite() && at.1.is_finite()) {
+                last = None;
+                continue;
+            }
             self.segments.push((last.unwrap_or(at), at));
             last = Some(at);
         }

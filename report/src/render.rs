@@ -38,6 +38,22 @@ pub enum DrawError {
         /// The smallest size that fits, in inches.
         needs: (f64, f64),
     },
+    /// A PNG of more pixels than [`MOST_PIXELS`].
+    #[error(
+        "a PNG of {width}×{height} in at {dpi} dpi is {:.0} million pixels, more than the {} million \
+         a figure may have: lower --dpi or --size",
+        *pixels as f64 / 1e6, MOST_PIXELS / 1_000_000
+    )]
+    TooLarge {
+        /// The width asked for, in inches.
+        width: f64,
+        /// The height asked for, in inches.
+        height: f64,
+        /// The resolution asked for.
+        dpi: f64,
+        /// Its pixels.
+        pixels: u64,
+    },
     /// The drawing library failed on its backend (the SVG text or the pixels).
     #[error(transparent)]
     Plot(Box<dyn std::error::Error + Send + Sync>),
@@ -53,7 +69,21 @@ pub enum DrawError {
     Pdf(svg2pdf::ConversionError),
 }
 
+/// The most pixels a PNG may have (100 million: 300 MB drawn in memory).
+pub const MOST_PIXELS: u64 = 100_000_000;
+
 impl DrawError {
+    /// Whether `page` (a PNG's) has more pixels than a figure may.
+    pub fn too_large(page: &Page) -> Option<Self> {
+        let pixels = u64::from(page.size.0) * u64::from(page.size.1);
+        (page.raster && pixels > MOST_PIXELS).then(|| Self::TooLarge {
+            width: page.inches.0,
+            height: page.inches.1,
+            dpi: page.style.dpi,
+            pixels,
+        })
+    }
+
     /// The figure needs more room than `page` has: `missing` units more in
     /// each direction.
     pub fn too_small(page: &Page, missing: (i32, i32)) -> Self {
@@ -115,6 +145,9 @@ pub(crate) fn render(inches: (f64, f64), ext: &str, style: &Style, figure: &impl
         "svg" => svg().map(String::into_bytes),
         "pdf" => pdf(&svg()?),
         _ => {
+            if let Some(e) = DrawError::too_large(&page) {
+                return Err(e);
+            }
             let mut rgb = vec![0; size.0 as usize * size.1 as usize * 3];
             figure.paint(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(), &page)?;
             let mut png = Vec::new();

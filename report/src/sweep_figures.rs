@@ -240,16 +240,14 @@ where
         let (x0, x1) =
             (xs.iter().copied().fold(f64::INFINITY, f64::min), xs.iter().copied().fold(f64::NEG_INFINITY, f64::max));
         let pad = ((x1 - x0) * 0.05).max(0.5 * f64::from(u8::from(x1 == x0)));
-        let top = points
-            .iter()
-            .flat_map(|p| layers.iter().filter_map(|l| l.stats(p).map(|s| s.max)))
-            .chain(layers.iter().filter_map(|l| l.claimed))
-            .fold(0.0, f64::max)
-            * 1.1;
-        let top = if top > 0.0 { top } else { 1.0 };
+        let top = axis_top(
+            points.iter().flat_map(|p| layers.iter().filter_map(|l| l.stats(p).map(|s| s.max))),
+            layers.iter().filter_map(|l| l.claimed),
+        );
         let title = format!("Bounds after the transient over {}", symbol(&axis.path));
         let entries = line_entries(layers, points, ix);
-        let series: Vec<(f64, &PointStats)> = xs.iter().copied().zip(points).collect();
+        // Each point at its own value (a sweep cut short has points missing).
+        let series: Vec<(f64, &PointStats)> = points.iter().filter_map(|p| Some((*xs.get(p.point)?, p))).collect();
         let whole = Rect::at(0, 0, page.size.0 as i32, page.size.1 as i32);
         let mut frame =
             Frame { title: Some(&title), y_labels: crate::figures::y_tick_labels((0.0, top)), ..Frame::default() };
@@ -371,6 +369,14 @@ where
     }
 }
 
+/// The top of a bounds axis: 10 % above the greatest of `bounds` and
+/// `claimed`, each taken up to 1e300 (a claimed bound of 1.7e308 once made
+/// it infinite, and plotters' ticks never ended); 1 when there is none.
+fn axis_top(bounds: impl Iterator<Item = f64>, claimed: impl IntoIterator<Item = f64>) -> f64 {
+    let top = bounds.chain(claimed).filter(|v| v.is_finite()).map(|v| v.min(1e300)).fold(0.0, f64::max) * 1.1;
+    if top > 0.0 { top } else { 1.0 }
+}
+
 /// Text at `SMALL` times the font size: notes, cell values.
 const SMALL: f64 = 0.85;
 
@@ -468,6 +474,10 @@ fn line_obstacles(page: &Page, map: &Map, layers: &[Layer], series: &[(f64, &Poi
         o.line(map, stats.iter().map(|(x, s)| (*x, s.mean)));
         o.line(map, stats.iter().map(|(x, s)| (*x, s.min)));
         o.line(map, stats.iter().map(|(x, s)| (*x, s.max)));
+        // The spread's inside too.
+        for (x, s) in &stats {
+            o.line(map, [(*x, s.min), (*x, s.max)]);
+        }
         let r = page.pt(2.5);
         for (x, s) in &stats {
             let (px, py) = map.at((*x, s.mean));
@@ -595,6 +605,9 @@ fn heat_note(layer: Layer, ix: &Index<'_>, fails: usize, cells: usize, all: &[f6
     if above + below > 0 {
         parts.push(format!("beyond the colour scale (▲ above, ▼ below): {}", above + below));
     }
+    if ix.stats.values().any(|p| p.breakdowns > 0 && layer.stats(p).is_some()) {
+        parts.push("*: some seeds broke down, the mean is of the others".into());
+    }
     if let Some(c) = layer.claimed {
         parts.push(format!("red outline: at or below the claimed {c}"));
     }
@@ -659,7 +672,10 @@ where
                     } else {
                         ""
                     };
-                    (ramp(t), format!("{mark}{}", cell_number(s.mean)), if t > 0.6 { BLACK } else { WHITE })
+                    // "*": the mean of the seeds that did not break down.
+                    let some_broke = ix.stats.get(&(i * ny + j)).is_some_and(|p| p.breakdowns > 0);
+                    let star = if some_broke { "*" } else { "" };
+                    (ramp(t), format!("{mark}{}{star}", cell_number(s.mean)), if t > 0.6 { BLACK } else { WHITE })
                 }
                 None => {
                     let why = ix.missing(i * ny + j);
@@ -681,7 +697,8 @@ where
                 let label = Text::new(text, (x + 0.5, y + 0.5), page.font(SMALL).color(&ink).pos(centred));
                 chart.draw_series(std::iter::once(label))?;
             }
-            if bound(i, j).is_some_and(|s| layer.claimed.is_some_and(|c| s.mean <= c)) {
+            let whole = ix.stats.get(&(i * ny + j)).is_some_and(|p| p.breakdowns == 0);
+            if whole && bound(i, j).is_some_and(|s| layer.claimed.is_some_and(|c| s.mean <= c)) {
                 let outline =
                     Rectangle::new([(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)], RED.stroke_width(page.stroke(1.5)));
                 chart.draw_series(std::iter::once(outline))?;
@@ -808,8 +825,7 @@ where
     DB::ErrorType: 'static,
 {
     let n = points.len();
-    let top = points.iter().filter_map(|p| l.stats(p).map(|s| s.max)).chain(l.claimed).fold(0.0, f64::max) * 1.1;
-    let top = if top > 0.0 { top } else { 1.0 };
+    let top = axis_top(points.iter().filter_map(|p| l.stats(p).map(|s| s.max)), l.claimed);
     let title = format!("{} bound over seeds, per point", l.name);
     let y_labels = crate::figures::y_tick_labels((0.0, top));
     let frame = Frame { title: Some(&title), y_labels, no_x_desc: !last, ..Frame::default() };

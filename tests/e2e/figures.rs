@@ -546,3 +546,24 @@ fn the_data_behind_each_figure() {
     let events = csv("fig-events.csv");
     assert!(events.contains("300,fdi 0->1\n") && events.contains("500,fdi 0->1 stops\n"), "{events}");
 }
+
+/// Guards figures at the edges of their inputs (a review's findings): a
+/// claimed bound near f64::MAX once made a sweep's axis infinite and its
+/// ticks loop forever; `--size 40,40 --dpi 1200` would allocate 6.9 GB for
+/// one PNG; compared runs whose labels differ only in symbols shared one
+/// column of the figure's data. Each now ends, refuses or keeps apart.
+#[test]
+fn figures_at_the_edges_of_their_inputs() {
+    let w = Work::new();
+    let huge = ["--set", "metrics.claimed={ tl = 0.32, cpl = 1.7e308 }", "--steps", "60", "--out", "sw"];
+    ok(&w, &[&["sweep", "paper", "--vary", "twin_control.gamma=0.5,0.6"][..], &huge].concat());
+    assert!(w.path("sw/sweep-bounds.svg").exists(), "the sweep's figure");
+    ok(&w, &["sim", "paper", "--steps", "60", "--out", "s", "--no-figures"]);
+    let o = w.run(&["plot", "s", "--size", "40,40", "--dpi", "1200", "--out", "big"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("million pixels"), "{}", stderr(&o));
+    ok(&w, &["sim", "paper", "--steps", "60", "--out", "a", "--no-figures"]);
+    ok(&w, &["compare", "s", "a", "--labels", "γ=0.5,λ=0.5", "--out", "c"]);
+    let head = read(&w.path("c/compare-cpl.csv")).lines().next().unwrap().to_owned();
+    assert_eq!(head.matches("run_").count(), 2, "two runs, two columns: {head}");
+}
