@@ -170,7 +170,7 @@ impl Default for ScenarioArgs {
 /// Why a value on the command line is refused as its option is read (clap
 /// prints it after the option's name). Each holds the text given.
 #[derive(Debug, thiserror::Error)]
-pub(crate) enum BadValue {
+pub enum BadValue {
     /// `--python-plant`: not ID=FILE[:FUNCTION].
     #[error("`{0}` is not ID=FILE[:FUNCTION] (e.g. `2=plant.py` or `2=models.py:valve`)")]
     PythonPlant(String),
@@ -214,6 +214,9 @@ pub(crate) enum BadValue {
     /// `--line-width`.
     #[error("`{0}` is not a line width in points from 0.1 to 10")]
     LineWidth(String),
+    /// `--legend`.
+    #[error("{0}")]
+    Legend(String),
 }
 
 pub(crate) fn parse_set(s: &str) -> Result<(String, String), BadValue> {
@@ -282,6 +285,26 @@ impl Default for FigureArgs {
 }
 
 impl FigureArgs {
+    /// The style these options ask for, each value checked against the
+    /// command line's limits (for callers that give numbers, not text: the
+    /// Python package).
+    pub fn checked_style(&self) -> Result<twinlayer_report::page::Style, BadValue> {
+        let within = |v: Option<f64>, range: std::ops::RangeInclusive<f64>, bad: fn(String) -> BadValue| match v {
+            Some(x) if !range.contains(&x) => Err(bad(x.to_string())),
+            _ => Ok(()),
+        };
+        if let Some((w, h)) = self.size
+            && !((1.0..=40.0).contains(&w) && (1.0..=40.0).contains(&h))
+        {
+            return Err(BadValue::Size(format!("{w},{h}")));
+        }
+        within(self.font_size, 4.0..=72.0, BadValue::Font)?;
+        within(self.dpi, 36.0..=1200.0, BadValue::Dpi)?;
+        within(self.line_width, 0.1..=10.0, BadValue::LineWidth)?;
+        self.legend.parse::<twinlayer_report::page::LegendAt>().map_err(BadValue::Legend)?;
+        Ok(self.style())
+    }
+
     /// The style these options ask for.
     pub fn style(&self) -> twinlayer_report::page::Style {
         use twinlayer_report::page::{DEFAULT_DPI, DEFAULT_FONT_PT, DEFAULT_LINE_PT, Style};

@@ -237,8 +237,20 @@ impl Result {
     /// events.jsonl, summary.json and .md, and with `figures` the figures —
     /// into `folder` (refused when it holds a record, unless `force`);
     /// returns its path.
-    #[pyo3(signature = (folder, force = false, figures = true))]
-    fn save(&self, py: Python<'_>, folder: PathBuf, force: bool, figures: bool) -> PyResult<PathBuf> {
+    #[pyo3(signature = (folder, force = false, figures = true, size = None, font_size = None, dpi = None, line_width = None, legend = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn save(
+        &self,
+        py: Python<'_>,
+        folder: PathBuf,
+        force: bool,
+        figures: bool,
+        size: Option<(f64, f64)>,
+        font_size: Option<f64>,
+        dpi: Option<f64>,
+        line_width: Option<f64>,
+        legend: Option<String>,
+    ) -> PyResult<PathBuf> {
         let Record::Sim(sim) = &self.record else {
             let from = self.folder().unwrap_or_default();
             return Err(TwinlayerError::new_err(format!(
@@ -246,10 +258,24 @@ impl Result {
                 from.display()
             )));
         };
+        let args = twinlayer::cli::FigureArgs {
+            size,
+            dpi,
+            font_size,
+            line_width,
+            legend: legend.unwrap_or_else(|| "auto".into()),
+        };
+        let style = args.checked_style().map_err(|e| ScenarioError::new_err(e.to_string()))?;
+        if figures {
+            // Refused before anything is written, as `sim` refuses before it runs.
+            let ids = sim.scenario.topology.ids();
+            twinlayer_report::figures::preview(&style, sim.scenario.steps, ids, sim.scenario.twin_layer)
+                .map_err(|e| ScenarioError::new_err(format!("{:#}", anyhow::Error::from(e))))?;
+        }
         py.detach(|| {
             let dir = twinlayer::report::output_folder(Some(&folder), "runs", &sim.scenario.name, force)?;
             dir.write(files::SCENARIO, sim.resolved().as_bytes())?;
-            let style = figures.then(twinlayer_report::page::Style::default);
+            let style = figures.then_some(style);
             twinlayer::report::write_record(&sim.scenario, &dir, &sim.out, sim.summary(), style.as_ref())?;
             Ok(dir.path().to_owned())
         })

@@ -131,3 +131,21 @@ def test_a_result_shows_its_table_and_figures():
     page = r._repr_html_()
     assert "<table>" in page and "CPL bound" in page and page.count("<svg") >= 4
     assert set(r.figures()) >= {"fig-tl", "fig-cpl", "fig-estimates"}
+
+
+def test_save_draws_the_figures_at_the_size_asked_for(tmp_path):
+    """Guards the figure style from Python: a column's size and text in the
+    SVG (inches, tenths of a point), the PNG's pixels at the dpi asked for,
+    and a size too small for the text refused before anything is written,
+    naming one that fits."""
+    r = tl.sim("paper", steps=120)
+    out = r.save(tmp_path / "col", size=(3.5, 2.4), font_size=9, dpi=300)
+    svg = (out / "fig-cpl.svg").read_text()
+    assert 'width="3.5in" height="2.4in"' in svg and 'font-size="90"' in svg
+    png = (out / "fig-cpl.png").read_bytes()
+    assert int.from_bytes(png[16:20], "big") == 1050 and int.from_bytes(png[20:24], "big") == 720
+    with pytest.raises(tl.ScenarioError, match=r"too small for 30 pt text.*--size"):
+        r.save(tmp_path / "tiny", size=(1.5, 1.2), font_size=30)
+    assert not (tmp_path / "tiny").exists()
+    with pytest.raises(tl.ScenarioError, match="legend place"):
+        r.save(tmp_path / "bad", legend="above")

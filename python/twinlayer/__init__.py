@@ -315,9 +315,23 @@ class Result:
         """The resolved scenario it ran (``scenario.toml``)."""
         return self._n.scenario_toml()
 
-    def save(self, folder: PathLike, force: bool = False, figures: bool = True) -> pathlib.Path:
-        """Writes the run folder ``twinlayer sim --out FOLDER`` writes; returns its path."""
-        return pathlib.Path(self._n.save(os.fspath(folder), force=force, figures=figures))
+    def save(self, folder: PathLike, force: bool = False, figures: bool = True, **style: Any) -> pathlib.Path:
+        """Writes the run folder ``twinlayer sim --out FOLDER`` writes; returns its path.
+
+        The figures look as the command line's options make them: ``size``
+        (width, height) in inches, ``font_size`` and ``line_width`` in points,
+        ``dpi`` for the PNGs, ``legend`` ``"auto"``, ``"inside"``,
+        ``"outside"`` or ``"off"`` — e.g. ``size=(3.5, 2.4), font_size=9``
+        for one column of a paper. A size too small for the text raises
+        :class:`ScenarioError` naming one that fits, before anything is written.
+        """
+        known = {"size", "font_size", "dpi", "line_width", "legend"}
+        unknown = sorted(set(style) - known)
+        if unknown:
+            raise TypeError(f"save() has no option {unknown[0]!r}; the figures' are {', '.join(sorted(known))}")
+        if style.get("size") is not None:
+            style["size"] = (float(style["size"][0]), float(style["size"][1]))
+        return pathlib.Path(self._n.save(os.fspath(folder), force=force, figures=figures, **style))
 
     def figures(self) -> Dict[str, str]:
         """The figures as SVG texts by name (``fig-tl``, ``fig-cpl``, …)."""
