@@ -14,7 +14,7 @@ use crate::ReportError;
 use crate::figures::{COLORS, FORMATS, Line, Panel, Record, RunFigure, SIZE_IN, Whose};
 use crate::folder::Folder;
 use crate::page::Style;
-use crate::render::save;
+use crate::render::save_all;
 
 /// One run to compare.
 pub struct Entry {
@@ -223,9 +223,7 @@ pub fn figures(
             alarms: Vec::new(),
         };
         let figure = RunFigure { rec: &rec, panels: std::slice::from_ref(&panel) };
-        for ext in FORMATS {
-            written.push(save(dir, &format!("{stem}.{ext}"), style.inches(SIZE_IN), ext, style, &figure)?);
-        }
+        written.extend(save_all(dir, stem, style.inches(SIZE_IN), &FORMATS, style, &figure)?);
         let name = format!("{stem}.csv");
         dir.write(&name, crate::figures::data_csv(&rec, std::slice::from_ref(&panel)).as_bytes())?;
         written.push(dir.path().join(name));

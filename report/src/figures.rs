@@ -34,7 +34,7 @@ use crate::folder::Folder;
 use crate::legend::{self, Entry, Swatch};
 use crate::page::{LegendAt, Map, Obstacles, Page, Rect, Style};
 pub use crate::render::{DrawError, FORMATS};
-use crate::render::{Paint, save};
+use crate::render::{Paint, save_all};
 
 /// The followers drawn one by one; with more, the envelope and a few.
 pub const ALL_UP_TO: usize = 8;
@@ -611,12 +611,6 @@ impl Layout {
     }
 }
 
-/// `title` at `TITLE` times the font size, smaller (to 0.8) or cut if it
-/// is wider than `width`.
-fn fit_title(page: &Page, title: &str, width: i32) -> (String, f64) {
-    crate::text::fit(page, title, TITLE, 0.8, width)
-}
-
 /// The x range shown.
 fn x_range(rec: &Record<'_>) -> (f64, f64) {
     match (rec.ks.first(), rec.ks.last()) {
@@ -743,7 +737,11 @@ fn layout(
     let min_h = page.pt(MIN_PLOT_H * page.style.font_size);
     let with_titles = (h - fixed - n * title_h) / n;
     let (titles, title_h, plot_h) = if with_titles >= min_h {
-        (Some(panels.iter().map(|p| fit_title(page, &p.title, w - 2 * m)).collect()), title_h, with_titles)
+        (
+            Some(panels.iter().map(|p| crate::text::fit(page, &p.title, TITLE, 0.8, w - 2 * m)).collect()),
+            title_h,
+            with_titles,
+        )
     } else {
         (None, 0, (h - fixed) / n)
     };
@@ -1187,7 +1185,8 @@ fn lay_out(
 ) -> Result<(), (String, DrawError)> {
     let first_misfit = |style: &Style| {
         figures.iter().find_map(|(stem, size, panels)| {
-            formats.iter().find_map(|ext| {
+            // A PDF is its SVG: one lay-out for both.
+            formats.iter().filter(|ext| **ext != "pdf" || !formats.contains(&"svg")).find_map(|ext| {
                 let page = Page::new(style.inches(*size), ext, style);
                 let fits =
                     DrawError::too_large(&page).map_or_else(|| (RunFigure { rec, panels }).legend(&page).err(), Some);
@@ -1261,11 +1260,8 @@ pub fn draw(
         .map_err(|(name, source)| ReportError::Figure { path: dir.path().join(name), source })?;
     let mut written = Vec::new();
     for (stem, size, panels) in &figures {
-        let inches = opts.style.inches(*size);
-        for ext in formats {
-            let figure = RunFigure { rec: &rec, panels };
-            written.push(save(dir, &format!("{stem}.{ext}"), inches, ext, &opts.style, &figure)?);
-        }
+        let figure = RunFigure { rec: &rec, panels };
+        written.extend(save_all(dir, stem, opts.style.inches(*size), formats, &opts.style, &figure)?);
         if data {
             let name = format!("{stem}.csv");
             dir.write(&name, data_csv(&rec, panels).as_bytes())?;

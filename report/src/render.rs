@@ -110,66 +110,75 @@ pub(crate) trait Paint {
         DB::ErrorType: 'static;
 }
 
-/// Writes `figure` as `name` (`ext`: `svg`, `png` or `pdf`) in `dir` at
-/// `inches` in `style`, whole or not at all: drawn in memory, then written
-/// by [`Folder::write`].
-pub(crate) fn save(
+/// Writes `figure` as `stem.ext` for each of `formats` (`svg`, `png`,
+/// `pdf`) in `dir` at `inches` in `style`, each file whole or not at all:
+/// drawn in memory, then written by [`Folder::write`]. The SVG is drawn
+/// once for both the SVG and the PDF made from it.
+pub(crate) fn save_all(
     dir: &Folder,
-    name: &str,
+    stem: &str,
     inches: (f64, f64),
-    ext: &str,
+    formats: &[&str],
     style: &Style,
     figure: &impl Paint,
-) -> Result<PathBuf, ReportError> {
-    let path = dir.path().join(name);
-    let drawn =
-        render(inches, ext, style, figure).map_err(|source| ReportError::Figure { path: path.clone(), source })?;
-    dir.write(name, &drawn)?;
-    Ok(path)
+) -> Result<Vec<PathBuf>, ReportError> {
+    let mut svg: Option<String> = None;
+    let mut written = Vec::with_capacity(formats.len());
+    for ext in formats {
+        let name = format!("{stem}.{ext}");
+        let path = dir.path().join(&name);
+        let failed = |source| ReportError::Figure { path: path.clone(), source };
+        let drawn = match *ext {
+            "svg" | "pdf" => {
+                if svg.is_none() {
+                    svg = Some(render_svg(inches, style, figure).map_err(failed)?);
+                }
+                let text = svg.as_deref().unwrap_or_default();
+                if *ext == "svg" { text.as_bytes().to_vec() } else { pdf(text).map_err(failed)? }
+            }
+            _ => render_png(inches, style, figure).map_err(failed)?,
+        };
+        dir.write(&name, &drawn)?;
+        written.push(path);
+    }
+    Ok(written)
 }
 
-/// `figure`'s bytes as `ext`.
-pub(crate) fn render(inches: (f64, f64), ext: &str, style: &Style, figure: &impl Paint) -> Result<Vec<u8>, DrawError> {
-    register_font();
-    let page = Page::new(inches, ext, style);
+/// `figure` as SVG text, its size in inches over a view box of units.
+fn render_svg(inches: (f64, f64), style: &Style, figure: &impl Paint) -> Result<String, DrawError> {
+    let page = Page::new(inches, "svg", style);
     let size = page.size;
-    let svg = || {
-        let mut svg = String::new();
-        figure.paint(SVGBackend::with_string(&mut svg, size).into_drawing_area(), &page)?;
-        // The size on the page, over the view box of units plotters wrote.
-        let drawn = format!("width=\"{}\" height=\"{}\"", size.0, size.1);
-        let physical = format!("width=\"{}in\" height=\"{}in\"", inches.0, inches.1);
-        Ok::<_, DrawError>(svg.replacen(&drawn, &physical, 1))
-    };
-    match ext {
-        "svg" => svg().map(String::into_bytes),
-        "pdf" => pdf(&svg()?),
-        _ => {
-            if let Some(e) = DrawError::too_large(&page) {
-                return Err(e);
-            }
-            let mut rgb = vec![0; size.0 as usize * size.1 as usize * 3];
-            figure.paint(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(), &page)?;
-            let mut png = Vec::new();
-            let mut encoder = png::Encoder::new(&mut png, size.0, size.1);
-            encoder.set_color(png::ColorType::Rgb);
-            encoder.set_depth(png::BitDepth::Eight);
-            encoder.set_compression(png::Compression::Fast);
-            encoder.set_filter(png::FilterType::Sub);
-            encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
-            // The resolution, so a document places the image at its size.
-            let per_metre = (style.dpi / 0.0254).round() as u32;
-            encoder.set_pixel_dims(Some(png::PixelDimensions {
-                xppu: per_metre,
-                yppu: per_metre,
-                unit: png::Unit::Meter,
-            }));
-            let mut writer = encoder.write_header().map_err(DrawError::Png)?;
-            writer.write_image_data(&rgb).map_err(DrawError::Png)?;
-            writer.finish().map_err(DrawError::Png)?;
-            Ok(png)
-        }
+    let mut svg = String::new();
+    figure.paint(SVGBackend::with_string(&mut svg, size).into_drawing_area(), &page)?;
+    // The size on the page, over the view box of units plotters wrote.
+    let drawn = format!("width=\"{}\" height=\"{}\"", size.0, size.1);
+    let physical = format!("width=\"{}in\" height=\"{}in\"", inches.0, inches.1);
+    Ok(svg.replacen(&drawn, &physical, 1))
+}
+
+/// `figure` as a PNG of `inches` × dpi pixels, its resolution recorded.
+fn render_png(inches: (f64, f64), style: &Style, figure: &impl Paint) -> Result<Vec<u8>, DrawError> {
+    let page = Page::new(inches, "png", style);
+    if let Some(e) = DrawError::too_large(&page) {
+        return Err(e);
     }
+    let size = page.size;
+    let mut rgb = vec![0; size.0 as usize * size.1 as usize * 3];
+    figure.paint(BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(), &page)?;
+    let mut png = Vec::new();
+    let mut encoder = png::Encoder::new(&mut png, size.0, size.1);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.set_compression(png::Compression::Fast);
+    encoder.set_filter(png::FilterType::Sub);
+    encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+    // The resolution, so a document places the image at its size.
+    let per_metre = (style.dpi / 0.0254).round() as u32;
+    encoder.set_pixel_dims(Some(png::PixelDimensions { xppu: per_metre, yppu: per_metre, unit: png::Unit::Meter }));
+    let mut writer = encoder.write_header().map_err(DrawError::Png)?;
+    writer.write_image_data(&rgb).map_err(DrawError::Png)?;
+    writer.finish().map_err(DrawError::Png)?;
+    Ok(png)
 }
 
 /// The fonts a PDF may use: the embedded one, as every family.

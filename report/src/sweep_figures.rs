@@ -18,7 +18,7 @@ use crate::figures::{COLORS, Chart2d, FORMATS, FRAME};
 use crate::folder::Folder;
 use crate::legend::{self, Entry, Swatch};
 use crate::page::{LegendAt, Map, Obstacles, Page, Rect, Style};
-use crate::render::{DrawError, Paint, save};
+use crate::render::{DrawError, Paint, save_all};
 use crate::sweep::{Done, PointStats, per_point};
 use crate::symbols::symbol;
 use twinlayer_core::breakdown::Layer as CoreLayer;
@@ -165,9 +165,7 @@ pub fn draw(
     }
     let mut written = Vec::new();
     for (stem, size, draw) in &figures {
-        for ext in FORMATS {
-            written.push(save(dir, &format!("{stem}.{ext}"), style.inches(*size), ext, style, &Painted(draw))?);
-        }
+        written.extend(save_all(dir, stem, style.inches(*size), &FORMATS, style, &Painted(draw))?);
     }
     Ok(written)
 }
