@@ -215,7 +215,7 @@ impl Fabric for Gateways {
         // Every inbox known on the other host before anything is sent.
         for (i, &m) in members.iter().enumerate() {
             let other = self.hosts[1 - host_of(i)].2.as_ref().unwrap();
-            assert!(other.reaches(m, 0, Duration::from_secs(10)), "{m}'s inbox is not known on the other host");
+            other.reach(m, 0, Duration::from_secs(10)).unwrap();
         }
         members
             .iter()
@@ -549,7 +549,8 @@ fn zenoh_skips_bytes_that_are_no_message() {
 /// Guards the gateways' routes: a member started again on the other host
 /// (its host lost) is reached there at its new incarnation, from both hosts,
 /// at once; its old process, still alive on the first host, gets nothing
-/// more from the other; a joiner whose services do not exist yet is refused with the
+/// more from the other; a member's inbox is reached from another host only
+/// once subscribed there; a joiner whose services do not exist yet is refused with the
 /// reason, and is reached once they do; and once the gateways and ports are gone nothing is left in
 /// /dev/shm.
 #[test]
@@ -586,9 +587,13 @@ fn gateways_follow_a_member_to_another_host() {
     let services_a = create_services(&creator_a, &[z], limits).unwrap();
     f.hosts[0].2.as_ref().unwrap().add(&[z]).unwrap();
     f.hosts[1].2.as_ref().unwrap().add(&[z]).unwrap();
+    // Nobody subscribes to its inbox yet: a start would wait, not send into nothing.
+    let unreached = f.hosts[0].2.as_ref().unwrap().reach(z, 0, Duration::from_millis(200)).unwrap_err();
+    assert!(matches!(unreached, crate::gateway::GatewayError::Unreached { member, .. } if member == z), "{unreached}");
     f.hosts[1].2.as_ref().unwrap().here(z, 0).unwrap();
+    f.hosts[0].2.as_ref().unwrap().reach(z, 0, Duration::from_secs(10)).unwrap();
     let mut ez = IpcEndpoint::open(bus_b.node(z).unwrap(), z, 0, 64).unwrap().placed(twinlayer_ipc::Placement::Alone);
-    assert!(f.hosts[1].2.as_ref().unwrap().reaches(x, 1, Duration::from_secs(10)));
+    f.hosts[1].2.as_ref().unwrap().reach(x, 1, Duration::from_secs(10)).unwrap();
     ez.send(x, Kind::Command, 3, &[3.0]).unwrap();
     let m = new_x.recv(Duration::from_secs(5)).unwrap().expect("from host b");
     assert_eq!((m.kind, m.from, m.payload.as_slice()), (Kind::Command, z, &[3.0][..]));

@@ -42,6 +42,11 @@ use twinlayer_wire::transport::{Cause, OpenError, cause};
 /// How long a change of the routes may take before it is an error.
 const APPLY: Duration = Duration::from_secs(5);
 
+/// How long the inbox of a member started on another host may take to be
+/// known here ([`Gateway::reach`]): under the 5 s the orchestrator gives a
+/// host to answer.
+pub const REACH: Duration = Duration::from_secs(3);
+
 /// The gateway's own bell, rung when the routes change or it is to stop.
 const BELL: &str = "twinlayer/gateway/bell";
 
@@ -96,6 +101,17 @@ pub enum GatewayError {
     /// member's port or a Zenoh publisher).
     #[error("the gateway did not apply a change within {0:?}")]
     Timeout(Duration),
+    /// The Zenoh inbox of a member started on another host is not known
+    /// here in time: what is sent to it from here would be lost.
+    #[error("{member}'s inbox (incarnation {incarnation}) is not known here after {after:?}")]
+    Unreached {
+        /// The member elsewhere.
+        member: Member,
+        /// Its incarnation.
+        incarnation: u32,
+        /// How long it was waited for.
+        after: Duration,
+    },
     /// The gateway's *in* thread is gone or did not reply in time, and no
     /// thread said why.
     #[error("the gateway does not answer")]
@@ -271,11 +287,22 @@ impl Gateway {
 
     /// Waits up to `timeout` until this host's session knows the Zenoh inbox
     /// of incarnation `incarnation` of `member` (the gateway of its host
-    /// subscribed, and the subscription reached here); whether it does.
-    pub fn reaches(&self, member: Member, incarnation: u32, timeout: Duration) -> bool {
+    /// subscribed, and the subscription reached here).
+    ///
+    /// What is published before then is dropped, not kept for the inbox:
+    /// Zenoh routes a sample to the subscribers known when it passes, and a
+    /// subscription travels on its own (over QUIC, on a stream of its own,
+    /// so it may come after messages sent later). Whoever starts a member
+    /// on one host therefore waits for this on every other before anything
+    /// is sent to it.
+    pub fn reach(&self, member: Member, incarnation: u32, timeout: Duration) -> Result<(), GatewayError> {
         let (done, reply) = mpsc::channel();
-        self.to_in.send(In::Reaches { member, incarnation, timeout, done }).is_ok()
-            && reply.recv_timeout(timeout + APPLY).unwrap_or(false)
+        self.to_in.send(In::Reaches { member, incarnation, timeout, done }).map_err(|_| self.why_gone())?;
+        match reply.recv_timeout(timeout + APPLY) {
+            Ok(true) => Ok(()),
+            Ok(false) => Err(GatewayError::Unreached { member, incarnation, after: timeout }),
+            Err(_) => Err(self.why_gone()),
+        }
     }
 
     /// `member` runs on this host now, as incarnation `incarnation`.
@@ -458,25 +485,29 @@ impl Inbound {
 }
 
 /// Whether a subscriber of the Zenoh inbox of `member`'s `incarnation` is
-/// known here within `timeout`.
+/// known here within `timeout`: told by a matching listener, no polling.
 fn await_subscriber(net: &ZenohBus, member: Member, incarnation: u32, timeout: Duration) -> bool {
-    let probe = match net.session().declare_publisher(net.inbox(member, incarnation)).wait() {
-        Ok(p) => p,
-        Err(e) => {
-            tracing::debug!(member = %member, incarnation, "gateway: cannot look for its inbox: {e}");
-            return false;
+    let looked = || -> zenoh::Result<bool> {
+        let probe = net.session().declare_publisher(net.inbox(member, incarnation)).wait()?;
+        // The listener first, then the status: a change between the two is not missed.
+        let changes = probe.matching_listener().wait()?;
+        if probe.matching_status().wait()?.matching() {
+            return Ok(true);
+        }
+        let until = std::time::Instant::now() + timeout;
+        loop {
+            let left = until.saturating_duration_since(std::time::Instant::now());
+            match changes.recv_timeout(left) {
+                Ok(Some(status)) if status.matching() => return Ok(true),
+                Ok(Some(_)) => {}
+                Ok(None) | Err(_) => return Ok(false),
+            }
         }
     };
-    let until = std::time::Instant::now() + timeout;
-    loop {
-        if probe.matching_status().wait().is_ok_and(|s| s.matching()) {
-            return true;
-        }
-        if std::time::Instant::now() >= until {
-            return false;
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    looked().unwrap_or_else(|e| {
+        tracing::debug!(member = %member, incarnation, "gateway: cannot look for its inbox: {e}");
+        false
+    })
 }
 
 /// A proxy: the ports of a member of another host, on this one.

@@ -71,7 +71,9 @@ pub enum HostRequest {
         /// Who.
         members: Vec<String>,
     },
-    /// `member` of `run` runs on another host now, as `incarnation`.
+    /// `member` of `run` runs on another host now, as `incarnation`;
+    /// answered once its inbox there is known here (what is sent to it
+    /// before would be lost).
     Route {
         /// The run id.
         run: String,

@@ -25,7 +25,7 @@ use tokio::sync::{mpsc, oneshot};
 use tracing::{info, warn};
 use twinlayer_ipc::registry;
 use twinlayer_ipc::{Limits, RunBus, RunNode, Services, create_services};
-use twinlayer_net::gateway::{Gateway, Session};
+use twinlayer_net::gateway::{Gateway, REACH, Session};
 use twinlayer_net::host::{
     HostAnswer, HostExit, HostReply, HostRequest, alive_key, exits_key, orchestrator_key, request_key,
 };
@@ -273,6 +273,7 @@ impl Host<'_> {
                 let m: Member = member.parse()?;
                 let here = self.runs.get(&run).ok_or_else(|| format!("run {run} is not open here"))?;
                 here.gateway.elsewhere(m, incarnation)?;
+                here.gateway.reach(m, incarnation, REACH)?;
                 Ok(HostAnswer::Done)
             }
             HostRequest::Start { run, member, incarnation, epoch, window } => {

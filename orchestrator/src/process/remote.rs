@@ -363,7 +363,8 @@ impl ProcessSupervisor {
     }
 
     /// Every other host's gateway but `host`'s learns that `member` runs
-    /// now as `incarnation` (a respawn); a host that does not answer is lost.
+    /// now as `incarnation`, and answers once it knows its inbox; a host
+    /// that does not answer is lost.
     pub(super) fn route_on_hosts(&mut self, member: Member, incarnation: u32, host: Option<&str>) {
         let request = HostRequest::Route { run: self.bus.run_id().to_owned(), member: member.to_string(), incarnation };
         for other in self.host_names().into_iter().filter(|h| Some(h.as_str()) != host) {
@@ -414,7 +415,8 @@ impl ProcessSupervisor {
         }
     }
 
-    /// Starts `member` on `host`: routes first, then the daemon's start.
+    /// Starts `member` on `host`: this host's route first, then the
+    /// daemon's start, then every host knows its inbox.
     fn start_on(&mut self, host: &str, member: Member, how: Start) -> Result<u32, EngineError> {
         self.route(member, how.incarnation, Some(host))?;
         let request = HostRequest::Start {
@@ -424,10 +426,17 @@ impl ProcessSupervisor {
             epoch: how.epoch,
             window: how.window,
         };
-        match self.ask(host, &format!("start {member}"), &request)? {
-            HostAnswer::Pid(pid) => Ok(pid),
-            _ => Ok(0),
+        let pid = match self.ask(host, &format!("start {member}"), &request)? {
+            HostAnswer::Pid(pid) => pid,
+            _ => 0,
+        };
+        if let Err(e) = self.reached(member, how.incarnation, Some(host)) {
+            // Unreachable, it is started again elsewhere as the same
+            // incarnation: this process must not send as well.
+            let _ = self.kill_on(host, member);
+            return Err(e);
         }
+        Ok(pid)
     }
 
     /// Has `host`'s daemon kill `member`.

@@ -10,7 +10,7 @@ use std::collections::BTreeSet;
 use std::sync::{Arc, RwLock};
 
 use twinlayer_ipc::registry;
-use twinlayer_net::gateway::{Gateway, Session};
+use twinlayer_net::gateway::{Gateway, REACH, Session};
 use twinlayer_net::zenoh::{Members, Mode, Security, ZenohBus, ZenohConfig, unix_endpoint};
 use twinlayer_wire::msg::Member;
 use twinlayer_wire::transport::OpenError;
@@ -157,10 +157,9 @@ impl ProcessSupervisor {
         EngineError::HostRefused { host: "this one".to_owned(), what: "route through its gateway".to_owned(), why }
     }
 
-    /// Tells every gateway that `member` runs as `incarnation` on `host`
-    /// (`None`: this one), before it starts: this host's at once, the
-    /// others' when it is an incarnation they do not expect (a respawn).
-    /// A host that does not answer is lost.
+    /// Tells this host's gateway that `member` runs as `incarnation` on
+    /// `host` (`None`: this one), before it starts; a member started here
+    /// is then made known to every other host ([`Self::reached`]).
     pub(super) fn route(&mut self, member: Member, incarnation: u32, host: Option<&str>) -> Result<(), EngineError> {
         let Some(g) = self.zenoh.as_ref().and_then(|z| z.gateway.as_ref()) else { return Ok(()) };
         let routed = match host {
@@ -175,9 +174,27 @@ impl ProcessSupervisor {
                 e.remove(&member);
             }
         }
-        if incarnation > 0 {
-            self.route_on_hosts(member, incarnation, host);
+        if host.is_none() {
+            self.reached(member, incarnation, None)?;
         }
+        Ok(())
+    }
+
+    /// Waits until `member`'s inbox as `incarnation`, subscribed to on
+    /// `host` (`None`: this one), is known on every other host, routing
+    /// their gateways to it: what is sent to it before would be lost
+    /// ([`Gateway::reach`]). This host's gateway must know it; another host
+    /// that does not answer is lost.
+    pub(super) fn reached(&mut self, member: Member, incarnation: u32, host: Option<&str>) -> Result<(), EngineError> {
+        let Some(g) = self.zenoh.as_ref().and_then(|z| z.gateway.as_ref()) else { return Ok(()) };
+        if host.is_some() {
+            g.gateway.reach(member, incarnation, REACH).map_err(|why| EngineError::HostRefused {
+                host: host.unwrap_or_default().to_owned(),
+                what: format!("start {member}"),
+                why: why.to_string(),
+            })?;
+        }
+        self.route_on_hosts(member, incarnation, host);
         Ok(())
     }
 
