@@ -37,11 +37,15 @@
 //!
 //! # Ticks
 //!
-//! The clock grants steps with `Tick{k}` (every step up to k). In strict
-//! lockstep (W = 1) only the leader and the adversary are ticked: a
-//! follower's step starts when the adversary's delivery reaches it, which
-//! the adversary sends only once ticked itself. With a window (W > 1) every
-//! member is ticked, up to W steps ahead, in chunks of W/2 ([`Protocol::next_grant`]).
+//! The clock grants steps with `Tick{k}` (every step up to k), up to W steps
+//! ahead, in chunks of W/2 ([`Protocol::next_grant`]; every step in strict
+//! lockstep, W = 1). Only the leader and the adversary are ticked: a
+//! follower's step starts when the adversary's delivery (or readings)
+//! reaches it, which the adversary sends only once ticked itself, so a
+//! follower never runs past the grant either. (Ticking the followers as
+//! well, as a window once did, woke each of them once more per W/2 steps
+//! for nothing: at N = 64 and W = 8, 218 wake-ups a step against 196 in
+//! strict lockstep.)
 //!
 //! So the answer to "who wakes the adversary at W = 8, and why?": the
 //! clock's tick (rung, once per W/2 = 4 steps), then per step the last
@@ -216,14 +220,15 @@ impl Protocol {
         self.twin_layer
     }
 
-    /// Whether the clock ticks members of `role`: in strict lockstep only
-    /// the leader and the adversary (a follower is granted a step by its
-    /// data); with a window everyone.
+    /// Whether the clock ticks members of `role`: only the leader and the
+    /// adversary, whatever the window. A follower is granted a step by its
+    /// data: each of its steps begins with a wait for what the adversary
+    /// sends it of that step (a delivery, readings, or the twin's reference
+    /// after its delivery), which the adversary sends only once granted.
     pub fn ticked(&self, role: Role) -> bool {
         match role {
-            Role::Orchestrator => false,
+            Role::Orchestrator | Role::Twin | Role::Agent => false,
             Role::Leader | Role::Attacker => true,
-            Role::Twin | Role::Agent => self.windowed(),
         }
     }
 
@@ -596,23 +601,24 @@ mod tests {
         assert_eq!(sent, vec![(1, 8), (5, 12), (9, 16), (13, 18)]);
     }
 
-    /// Guards the tick rule, the one place it is written: followers are
-    /// ticked only with a window.
+    /// Guards the tick rule, the one place it is written: the leader and
+    /// the adversary are ticked, the followers never (their data grants
+    /// them), with or without a window.
     #[test]
-    fn strict_lockstep_ticks_the_leader_and_the_adversary_only() {
+    fn only_the_leader_and_the_adversary_are_ticked() {
         let strict = Protocol::new(1, true).unwrap();
         let w = Protocol::new(4, true).unwrap();
         for role in [Role::Leader, Role::Attacker] {
             assert!(strict.ticked(role) && w.ticked(role));
+            let mut g = Grants::new(&w, role);
+            assert!(g.needs(1));
+            g.granted(4);
+            assert!(!g.needs(4) && g.needs(5));
         }
         for role in [Role::Twin, Role::Agent] {
-            assert!(!strict.ticked(role) && w.ticked(role));
+            assert!(!strict.ticked(role) && !w.ticked(role));
+            assert!(!Grants::new(&w, role).needs(1));
         }
-        assert!(!Grants::new(&strict, Role::Twin).needs(1));
-        let mut g = Grants::new(&w, Role::Twin);
-        assert!(g.needs(1));
-        g.granted(4);
-        assert!(!g.needs(4) && g.needs(5));
     }
 
     /// Guards the placement rule: a member alone beside its gateway rings
