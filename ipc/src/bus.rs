@@ -31,9 +31,16 @@ use twinlayer_wire::transport::{Endpoint, OpenError, RecvError, SendError, cause
 /// The folder under which every run of this user keeps its iceoryx2 files
 /// other than shared memory: the folder named by [`crate::registry::ROOT_ENV`]
 /// (the tests give each test its own), else `$XDG_RUNTIME_DIR/twinlayer`
-/// (the user's own, made by the system), else `/tmp/twinlayer-<uid>`, so
-/// that users never share (or block) one another's folder. [`secure_root`]
-/// makes sure it is this user's.
+/// (the user's own, made by the system), else `/dev/shm/twinlayer-<uid>`
+/// where `/dev/shm` is a folder, else `/tmp/twinlayer-<uid>`, so that users
+/// never share (or block) one another's folder. [`secure_root`] makes sure
+/// it is this user's.
+///
+/// A run makes thousands of small files there (iceoryx2's nodes and
+/// services) and removes them at its end: in memory, as `/dev/shm` and
+/// `$XDG_RUNTIME_DIR` are, rather than on a disk's file system. On ext4,
+/// `run ring64 --steps 50` took 3.0 s against 1.2–1.4 s in memory, most of
+/// the difference in creating files.
 pub fn root_base() -> PathBuf {
     use std::os::unix::fs::MetadataExt as _;
     if let Some(dir) = std::env::var_os(crate::registry::ROOT_ENV).filter(|d| !d.is_empty()) {
@@ -43,7 +50,9 @@ pub fn root_base() -> PathBuf {
         return PathBuf::from(dir).join("twinlayer");
     }
     let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
-    PathBuf::from(format!("/tmp/twinlayer-{uid}"))
+    let shm = std::path::Path::new("/dev/shm");
+    let parent = if shm.is_dir() { shm } else { std::path::Path::new("/tmp") };
+    parent.join(format!("twinlayer-{uid}"))
 }
 
 /// Makes [`root_base`] this user's own folder, or says why it is not: made

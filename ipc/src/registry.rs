@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::{RunBus, root_base};
 
-/// Environment variable that moves the runs' root folder (default
-/// `/tmp/twinlayer-<uid>`). Runs under different roots never see each other.
+/// Environment variable that moves the runs' root folder (default: see
+/// [`crate::root_base`]). Runs under different roots never see each other.
 pub const ROOT_ENV: &str = "TWINLAYER_RUNTIME_DIR";
 
 /// What `ctl ls` (and a joining process) finds of a run.

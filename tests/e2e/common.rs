@@ -1,8 +1,8 @@
 //! What the end-to-end test binaries share: a temporary working folder per
 //! test in which the real `twinlayer` executable runs, and output helpers.
 //!
-//! Every test's runs live under a runs' root of their own (the folder's
-//! `rt/`, by `TWINLAYER_RUNTIME_DIR`): `ctl` in a test finds only that test's
+//! Every test's runs live under a runs' root of their own (a folder in
+//! /dev/shm, by `TWINLAYER_RUNTIME_DIR`): `ctl` in a test finds only that test's
 //! runs, and a `twinlayer run` of the user's (or another copy of the suite)
 //! beside the suite is never seen by it.
 
@@ -17,14 +17,22 @@ use twinlayer_ipc::RunBus;
 /// The binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_twinlayer");
 
-/// A temporary working folder for one test; removed when dropped.
+/// A temporary working folder for one test, and its runs' root; both
+/// removed when dropped.
 pub struct Work {
     dir: TempDir,
+    rt: TempDir,
 }
 
 impl Work {
     pub fn new() -> Self {
-        Self { dir: tempfile::tempdir().expect("temp dir") }
+        // The runs' root in memory where there is /dev/shm, as a user's is
+        // (`twinlayer_ipc::root_base`): a run makes thousands of files there.
+        let rt = match Path::new("/dev/shm").is_dir() {
+            true => tempfile::Builder::new().prefix("twinlayer-test-").tempdir_in("/dev/shm"),
+            false => tempfile::tempdir(),
+        };
+        Self { dir: tempfile::tempdir().expect("temp dir"), rt: rt.expect("temp dir for the runs' root") }
     }
 
     pub fn path(&self, rel: &str) -> PathBuf {
@@ -33,7 +41,7 @@ impl Work {
 
     /// The runs' root of this test's runs.
     pub fn runtime_dir(&self) -> PathBuf {
-        self.path("rt")
+        self.rt.path().to_owned()
     }
 
     /// `twinlayer ARGS` in the folder, with roles started from the binary
@@ -351,7 +359,9 @@ impl OtherUser {
 
 impl Drop for OtherUser {
     fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(format!("/tmp/twinlayer-{}", self.uid));
+        for parent in ["/tmp", "/dev/shm"] {
+            let _ = std::fs::remove_dir_all(format!("{parent}/twinlayer-{}", self.uid));
+        }
         // Whatever it made in /dev/shm (nothing, if all went well).
         let _ = Command::new("find")
             .args(["/dev/shm", "-maxdepth", "1", "-user", &self.uid.to_string(), "-delete"])

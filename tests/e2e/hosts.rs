@@ -119,9 +119,15 @@ impl Hosts {
         stdout(&o).split_whitespace().filter_map(|p| p.parse().ok()).collect()
     }
 
-    /// What is in `host`'s /dev/shm.
+    /// What is in `host`'s /dev/shm: every file and folder but its runs'
+    /// root (`twinlayer-<uid>`, which stays) and that root's salt.
     fn shm(&self, host: &str) -> String {
-        stdout(&self.script().args(["on", host, "ls", "-A", "/dev/shm"]).output().unwrap())
+        let o = self.script().args(["on", host, "find", "/dev/shm", "-mindepth", "1"]).output().unwrap();
+        let kept = |p: &str| {
+            let rest = p.strip_prefix("/dev/shm/twinlayer-").unwrap_or("/");
+            !rest.contains('/') || rest.split_once('/').is_some_and(|(_, f)| f == "salt")
+        };
+        stdout(&o).lines().filter(|p| !kept(p)).collect::<Vec<_>>().join("\n")
     }
 
     /// Unplugs (or plugs back) `host`'s cable.

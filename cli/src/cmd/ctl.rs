@@ -1,7 +1,8 @@
 //! `twinlayer ctl`: talks to a running orchestrator over its control service.
 //!
 //! Runs are found through the `run.json` each orchestrator writes into its
-//! run's private folder under `/tmp/twinlayer-<uid>/` — owner-only, like the
+//! run's private folder under the runs' root (`/dev/shm/twinlayer-<uid>/`
+//! unless `$XDG_RUNTIME_DIR` is set: see `twinlayer_ipc::root_base`) — owner-only, like the
 //! run's shared memory, so only the user who started a run can reach it.
 
 use std::path::Path;
