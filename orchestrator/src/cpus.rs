@@ -166,8 +166,15 @@ impl CpuPlan {
 
 /// Puts process `pid` (`None`: the calling thread) on `cpu`.
 pub fn pin(pid: Option<u32>, cpu: usize) -> std::io::Result<()> {
+    pin_to(pid, &[cpu])
+}
+
+/// Lets process `pid` (`None`: the calling thread) run on `cpus` only.
+pub fn pin_to(pid: Option<u32>, cpus: &[usize]) -> std::io::Result<()> {
     let mut set = CpuSet::new();
-    set.set(cpu);
+    for &cpu in cpus {
+        set.set(cpu);
+    }
     let pid = match pid {
         Some(p) => Some(rustix::process::Pid::from_raw(p as i32).ok_or(std::io::ErrorKind::InvalidInput)?),
         None => None,
@@ -230,8 +237,8 @@ pub fn plan(s: &Scenario, cpus: &Cpus) -> Result<CpuPlan, CpusError> {
 }
 
 /// The placements to try for `s`, the predicted best first: one but for
-/// `--cpus auto` on more than one CPU, where the clock times both (one CPU,
-/// spread) and keeps the faster.
+/// `--cpus auto` on more than one CPU, where the clock times each (one CPU,
+/// spread, and where the operating system puts them) and keeps the fastest.
 pub fn candidates(s: &Scenario, cpus: &Cpus) -> Result<Vec<CpuPlan>, CpusError> {
     let allowed = allowed();
     let list = match cpus {
@@ -253,7 +260,7 @@ pub fn candidates(s: &Scenario, cpus: &Cpus) -> Result<Vec<CpuPlan>, CpusError> 
 
 /// `plan`'s sentence once the clock timed the candidates: `rates` their steps/s.
 pub fn timed(plans: &[CpuPlan], best: usize, rates: &[f64], steps: u64) -> String {
-    let each: Vec<String> = plans.iter().zip(rates).map(|(p, r)| format!("{r:.0} steps/s with {}", p.what)).collect();
+    let each: Vec<String> = plans.iter().zip(rates).map(|(p, r)| format!("{r:.0} steps/s: {}", p.what)).collect();
     format!("{} (--cpus auto, timed {steps} steps each, by the median step: {})", plans[best].what, each.join("; "))
 }
 
@@ -292,7 +299,12 @@ fn auto(s: &Scenario, allowed: &[usize]) -> Vec<CpuPlan> {
     );
     one.why = format!("{} (--cpus auto: {predicted})", one.what);
     many.why = format!("{} (--cpus auto: {predicted})", many.what);
-    if t_one <= t_many { vec![one, many] } else { vec![many, one] }
+    // The operating system's placement is timed too, last: pinned, a CPU
+    // idles while the other's processes wait on the hubs (at N = 256, 46
+    // steps/s pinned against 62 where the system put them), so auto is
+    // never slower than `os` by more than the timing's noise.
+    let os = CpuPlan::os(format!("where the operating system puts them (--cpus auto: {predicted})"));
+    if t_one <= t_many { vec![one, many, os] } else { vec![many, one, os] }
 }
 
 /// `0-3,5` for [0, 1, 2, 3, 5].

@@ -930,3 +930,27 @@ fn the_adversary_process_publishes_the_attacked_values() {
         }
     }
 }
+
+/// Guards the cost growing with the system, not faster (a run of 256
+/// followers once missed the first step's deadline with 283 members and
+/// never got past it): 256 followers on a ring, 515 processes, run 1 000
+/// steps in strict lockstep with no step's deadline missed and no member
+/// respawned — the deadline fixed per step (2 s, whatever the system's
+/// size) — and write the sim's trajectory byte for byte.
+#[test]
+fn two_hundred_and_fifty_six_followers_miss_no_deadline() {
+    let _g = serial();
+    let w = Work::new();
+    let pinned: Vec<String> = (1..=256).step_by(4).map(|i| i.to_string()).collect();
+    let pinned = format!("topology.pinned=[{}]", pinned.join(","));
+    let scenario = ["ring64", "--set", "topology.n=256", "--set", &pinned, "--steps", "1000"];
+    let sim = [&["-q", "sim", "--no-figures"][..], &scenario, &["--out", "sim"]].concat();
+    assert!(w.run(&sim).status.success());
+    let o = w.run(&[&["-q", "run", "--no-figures"][..], &scenario, &["--out", "run"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read(&w.path("run/trajectory.csv")) == read(&w.path("sim/trajectory.csv")), "the trajectory changed");
+    let events = read(&w.path("run/events.jsonl"));
+    assert!(!events.contains("respawned") && !events.contains("deadline"), "{events}");
+    assert_eq!(json(&w.path("run/summary.json"))["steps"].as_u64(), Some(1000));
+    assert_clean(&w, &run_id(&w, "run"));
+}

@@ -53,8 +53,28 @@ impl ProcessSupervisor {
         }
     }
 
+    /// Gives the clock and every member process started here back every
+    /// CPU the run may use: a placement the operating system makes, timed
+    /// after one that pinned them.
+    fn unpin(&self) {
+        let all = crate::cpus::allowed();
+        if let Some(set) = &self.clock_cpus {
+            crate::cpus::restore(set);
+        }
+        for (m, p) in &self.procs {
+            if let Process::Child(c, _) = p
+                && let Err(e) = crate::cpus::pin_to(Some(c.id()), &all)
+            {
+                warn!(member = %m, "cannot give it back every CPU: {e}");
+            }
+        }
+    }
+
     /// Puts the clock thread and every member process started here where `self.cpus` says.
     fn repin(&mut self) {
+        if !self.cpus.pins() {
+            return self.unpin();
+        }
         if let Some(cpu) = self.cpus.cpu_of(Member::ORCHESTRATOR)
             && let Err(e) = crate::cpus::pin(None, cpu)
         {
