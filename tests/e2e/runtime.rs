@@ -784,7 +784,10 @@ fn every_placement_keeps_the_trajectory() {
         assert_clean(&w, &run_id(&w, &out));
     }
     // Where the members are: every one on the CPU asked for.
-    let run = start(&w, &["-q", "run", "--no-figures", "paper", "--rate", "200", "--cpus", &one, "--out", "live"], &[]);
+    // Steps enough that it is still running when stopped, however slow the checks.
+    let live =
+        ["-q", "run", "--no-figures", "paper", "--rate", "200", "--steps", "1000000", "--cpus", &one, "--out", "live"];
+    let run = start(&w, &live, &[]);
     wait_until_stepping(&w, "live");
     for member in ["leader", "attacker", "twin-1", "agent-4"] {
         let (pid, _) = member_of(&w, "live", member).expect("the member runs");
