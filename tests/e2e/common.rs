@@ -276,6 +276,8 @@ pub struct Daemon {
     pub child: Child,
     /// Where it listens.
     pub endpoint: String,
+    /// Its log, kept to be printed if the test fails.
+    log: std::sync::Arc<Mutex<String>>,
 }
 
 impl Daemon {
@@ -293,8 +295,16 @@ impl Daemon {
             assert!(n > 0, "the daemon ended: {log}");
         }
         // Keep reading its log, so that it never blocks on a full pipe.
-        std::thread::spawn(move || std::io::copy(&mut said, &mut std::io::sink()));
-        Self { child, endpoint }
+        let kept = std::sync::Arc::new(Mutex::new(log));
+        let to = std::sync::Arc::clone(&kept);
+        std::thread::spawn(move || {
+            let mut line = String::new();
+            while std::io::BufRead::read_line(&mut said, &mut line).is_ok_and(|n| n > 0) {
+                to.lock().unwrap_or_else(|e| e.into_inner()).push_str(&line);
+                line.clear();
+            }
+        });
+        Self { child, endpoint, log: kept }
     }
 }
 
@@ -302,6 +312,13 @@ impl Drop for Daemon {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        // A failing test shows what its daemons said (the last 200 lines).
+        if std::thread::panicking() {
+            let log = self.log.lock().unwrap_or_else(|e| e.into_inner());
+            let lines: Vec<&str> = log.lines().collect();
+            let tail = lines[lines.len().saturating_sub(200)..].join("\n");
+            eprintln!("--- the log of the daemon on {} ---\n{tail}", self.endpoint);
+        }
     }
 }
 
