@@ -123,9 +123,10 @@ impl Hosts {
     /// root (`twinlayer-<uid>`, which stays) and that root's salt.
     fn shm(&self, host: &str) -> String {
         let o = self.script().args(["on", host, "find", "/dev/shm", "-mindepth", "1"]).output().unwrap();
+        // The root itself, or its salt; anything else is left over.
         let kept = |p: &str| {
-            let rest = p.strip_prefix("/dev/shm/twinlayer-").unwrap_or("/");
-            !rest.contains('/') || rest.split_once('/').is_some_and(|(_, f)| f == "salt")
+            p.strip_prefix("/dev/shm/twinlayer-")
+                .is_some_and(|rest| rest.split_once('/').is_none_or(|(_, f)| f == "salt"))
         };
         stdout(&o).lines().filter(|p| !kept(p)).collect::<Vec<_>>().join("\n")
     }

@@ -187,9 +187,9 @@ impl ProcessSupervisor {
     /// that does not answer is lost.
     pub(super) fn reached(&mut self, member: Member, incarnation: u32, host: Option<&str>) -> Result<(), EngineError> {
         let Some(g) = self.zenoh.as_ref().and_then(|z| z.gateway.as_ref()) else { return Ok(()) };
-        if host.is_some() {
+        if let Some(host) = host {
             g.gateway.reach(member, incarnation, REACH).map_err(|why| EngineError::HostRefused {
-                host: host.unwrap_or_default().to_owned(),
+                host: host.to_owned(),
                 what: format!("start {member}"),
                 why: why.to_string(),
             })?;
