@@ -54,11 +54,16 @@ pub fn run<E: Endpoint>(
                     if r.reference { Guidance::Reference { yt_next: r.yt_next, yt: r.yt } } else { Guidance::Held };
                 cfg.control(&state, guidance, y_seen)
             } else {
+                // Counted when the adversary is pipelined: it wakes the agent only now.
+                mb.expect(1);
                 let (_, r): (_, Reference) = role::receive(mb, Some(twin), k, go_on)?;
                 cfg.control(&state, Guidance::Reference { yt_next: r.yt_next, yt: r.yt }, y_seen)
             };
             let Ok(command) = command else { return role::failed(mb, k, go_on) };
             role::send(mb, protocol, Flow::Command, Member::ATTACKER, k, &Command { u: command.u })?;
+            // The actuation rings; the twin's reference for k+1, which may come
+            // first, is for the next wait (Protocol::pipelined).
+            mb.expect_none();
             let (_, a): (_, Actuation) = role::receive(mb, Some(Member::ATTACKER), k, go_on)?;
             state = match cfg.actuate(&state, command, a.ubar) {
                 Ok(s) => s,

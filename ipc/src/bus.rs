@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
 use iceoryx2::port::listener::{Listener, ListenerCreateError};
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::prelude::{
@@ -20,6 +20,7 @@ use iceoryx2::prelude::{
     ipc_threadsafe,
 };
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::doorbell::{Doorbell, Woken};
@@ -314,18 +315,7 @@ impl RunBus {
                 let _ = std::fs::remove_file(f);
             }
         }
-        let mut dead = Vec::new();
-        let _ = Node::<ipc::Service>::list(&self.config, |state| {
-            if let NodeState::Dead(d) = state {
-                dead.push(d);
-            }
-            CallbackProgression::Continue
-        });
-        let n = dead.len();
-        for d in dead {
-            let _ = d.try_remove_stale_resources();
-        }
-        n
+        remove_dead_nodes(&self.config)
     }
 
     /// Removes the run's files after every port and node of it is gone.
@@ -404,14 +394,48 @@ impl RunBus {
 /// How the orchestrator sizes the services of a run.
 #[derive(Debug, Clone, Copy)]
 pub struct Limits {
-    /// Senders an inbox accepts at once (publishers and notifiers).
+    /// Senders the clock's and the adversary's inboxes accept at once
+    /// (publishers and notifiers): every member of the run may send there.
     pub senders: usize,
+    /// Senders any other member's inbox accepts at once: the few members
+    /// that send to it ([`twinlayer_wire::protocol::Protocol::senders_to`]).
+    /// Every iceoryx2 receive scans every publisher slot of its inbox, so
+    /// this is what a follower's receive costs.
+    pub few_senders: usize,
     /// Nodes that may open a service at once.
     pub nodes: usize,
     /// Longest payload, in f64 values.
     pub max_len: usize,
     /// Messages buffered per sender and receiver.
     pub buffer: usize,
+}
+
+impl Limits {
+    /// Senders `m`'s inbox accepts at once.
+    pub fn senders_to(&self, m: Member) -> usize {
+        use twinlayer_wire::msg::Role;
+        match m.role {
+            Role::Orchestrator | Role::Attacker => self.senders,
+            Role::Leader | Role::Twin | Role::Agent => self.few_senders,
+        }
+    }
+}
+
+/// Removes the nodes of dead processes under `config`, and their ports;
+/// returns how many there were.
+fn remove_dead_nodes(config: &Config) -> usize {
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(d) = state {
+            dead.push(d);
+        }
+        CallbackProgression::Continue
+    });
+    let n = dead.len();
+    for d in dead {
+        let _ = d.try_remove_stale_resources();
+    }
+    n
 }
 
 /// The file of the runs' folder that holds its secret ([`tag`]).
@@ -536,7 +560,7 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
             node.service_builder(&service_name(m, "inbox", &inbox_name(config, m)?)?)
                 .publish_subscribe::<[f64]>()
                 .user_header::<ShmHeader>()
-                .max_publishers(limits.senders)
+                .max_publishers(limits.senders_to(m))
                 .max_subscribers(SUBSCRIBERS)
                 .max_nodes(limits.nodes)
                 .history_size(0)
@@ -548,7 +572,7 @@ pub fn create_services(node: &Node<ipc::Service>, members: &[Member], limits: Li
         bells.push(
             node.service_builder(&service_name(m, "bell", &bell_name(config, m)?)?)
                 .event()
-                .max_notifiers(limits.senders)
+                .max_notifiers(limits.senders_to(m))
                 .max_listeners(SUBSCRIBERS)
                 .max_nodes(limits.nodes)
                 .create()
@@ -572,13 +596,16 @@ impl<S: iceoryx2::service::Service> Peer<S> {
     pub fn open(node: &Node<S>, to: Member, max_len: usize) -> Result<Self, OpenError> {
         let services = open_services(node, to)?;
         let err = |what, source| OpenError::Service { what, member: to, source };
-        let publisher = services
-            .0
-            .publisher_builder()
-            .initial_max_slice_len(max_len)
-            .create()
-            .map_err(|e| err("publisher", cause(e)))?;
-        let notifier = services.1.notifier_builder().create().map_err(|e| err("notifier", cause(e)))?;
+        let taken = |what| OpenError::Taken { what, member: to, limit: services.0.static_config().max_publishers() };
+        let publisher =
+            services.0.publisher_builder().initial_max_slice_len(max_len).create().map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => taken("publisher"),
+                e => err("publisher", cause(e)),
+            })?;
+        let notifier = services.1.notifier_builder().create().map_err(|e| match e {
+            NotifierCreateError::ExceedsMaxSupportedNotifiers => taken("notifier"),
+            e => err("notifier", cause(e)),
+        })?;
         let doorbell = open_doorbell(node.config(), to)?;
         Ok(Self { publisher, doorbell, notifier, _services: services })
     }
@@ -821,7 +848,14 @@ impl IpcEndpoint {
     /// The ports to `to`, opened at the first call.
     fn peer(&mut self, to: Member) -> Result<&Peer, OpenError> {
         if self.peers.get(to).is_none() {
-            let peer = Peer::open(&self.node, to, Protocol::room(Some(self.me), to, self.max_len))?;
+            let room = Protocol::room(Some(self.me), to, self.max_len);
+            let peer = match Peer::open(&self.node, to, room) {
+                // Ports of a dead incarnation hold slots until their node is removed.
+                Err(OpenError::Taken { .. }) if remove_dead_nodes(self.node.config()) > 0 => {
+                    Peer::open(&self.node, to, room)?
+                }
+                opened => opened?,
+            };
             self.peers.insert(to, peer);
         }
         Ok(self.peers.get(to).expect("just opened"))

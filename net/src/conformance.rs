@@ -61,7 +61,7 @@ impl Fabric for Ipc {
     type E = IpcEndpoint;
     fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
         let creator = self.bus.node(Member::ORCHESTRATOR).unwrap();
-        let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+        let limits = Limits { senders: 8, few_senders: 8, nodes: 16, max_len: 64, buffer: 8 };
         self._services = Some(create_services(&creator, members, limits).unwrap());
         self._creator = Some(creator);
         members.iter().map(|&m| IpcEndpoint::open(self.bus.node(m).unwrap(), m, 0, 64).unwrap()).collect()
@@ -182,7 +182,7 @@ impl Fabric for Gateways {
     fn endpoints(&mut self, members: &[Member]) -> Vec<Self::E> {
         use crate::gateway::{Gateway, Session};
         let host_of = |i: usize| i % 2;
-        let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+        let limits = Limits { senders: 8, few_senders: 8, nodes: 16, max_len: 64, buffer: 8 };
         for (h, (bus, services, gateway)) in self.hosts.iter_mut().enumerate() {
             let creator = bus.node(Member::ORCHESTRATOR).unwrap();
             *services = Some(create_services(&creator, members, limits).unwrap());
@@ -581,7 +581,7 @@ fn gateways_follow_a_member_to_another_host() {
     assert!(matches!(err, crate::gateway::GatewayError::NoProxy { member, .. } if member == z), "{err}");
     assert!(err.to_string().contains("agent-2 has no inbox"), "{err}");
     let creator = bus_b.node(Member::ORCHESTRATOR).unwrap();
-    let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+    let limits = Limits { senders: 8, few_senders: 8, nodes: 16, max_len: 64, buffer: 8 };
     let services = create_services(&creator, &[z], limits).unwrap();
     let creator_a = bus_a.node(Member::ORCHESTRATOR).unwrap();
     let services_a = create_services(&creator_a, &[z], limits).unwrap();
@@ -609,6 +609,21 @@ fn gateways_follow_a_member_to_another_host() {
     }
 }
 
+/// Runs `n` processes of this test binary's `test`, one after the other,
+/// each with `f`'s run id in the environment variable `child` (what makes
+/// the test play the child), and checks that each succeeded.
+fn run_children(n: usize, test: &str, child: &str, f: &Ipc) {
+    for _ in 0..n {
+        let status = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", &format!("conformance::{test}"), "--nocapture"])
+            .env(child, f.bus.run_id())
+            .stdout(std::process::Stdio::null())
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+}
+
 /// Guards a member started again after several quick kills (finding: three
 /// kill-all rounds in one second ended a run with iceoryx2's
 /// `ExceedsMaxSupportedSubscribers`): with every receiving port of an inbox
@@ -628,23 +643,52 @@ fn an_inbox_held_by_dead_processes_is_cleaned_and_opened() {
     let mut f = Ipc::new("dead-receivers");
     let _ = f.endpoints(&[Member::LEADER]);
     let creator = f.bus.node(Member::ORCHESTRATOR).unwrap();
-    let limits = Limits { senders: 8, nodes: 16, max_len: 64, buffer: 8 };
+    let limits = Limits { senders: 8, few_senders: 8, nodes: 16, max_len: 64, buffer: 8 };
     let services = create_services(&creator, &[x], limits).unwrap();
-    for _ in 0..twinlayer_ipc::SUBSCRIBERS {
-        let status = std::process::Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "conformance::an_inbox_held_by_dead_processes_is_cleaned_and_opened", "--nocapture"])
-            .env(CHILD, f.bus.run_id())
-            .stdout(std::process::Stdio::null())
-            .status()
-            .unwrap();
-        assert!(status.success());
-    }
+    run_children(twinlayer_ipc::SUBSCRIBERS, "an_inbox_held_by_dead_processes_is_cleaned_and_opened", CHILD, &f);
     let full = IpcEndpoint::open(f.bus.node(x).unwrap(), x, 1, 64).map(|_| ()).unwrap_err();
     assert!(matches!(full, OpenError::Taken { what: "subscriber", .. }), "{full}");
-    assert!(full.to_string().contains("earlier processes of twin-1 are still registered"), "{full}");
+    assert!(full.to_string().contains("processes that ended and are still registered"), "{full}");
     let mut ep = f.bus.endpoint(x, 1, 64).expect("opened once the dead are cleaned");
     let mut leader = IpcEndpoint::open(f.bus.node(Member::LEADER).unwrap(), Member::LEADER, 0, 64).unwrap();
     leader.send(x, Kind::LeaderOutput, 1, &[0.5]).unwrap();
     assert_eq!(ep.recv(Duration::from_secs(5)).unwrap().expect("delivered").k, 1);
     drop((ep, leader, services, creator));
+}
+
+/// Guards the few sending ports a follower's inbox takes
+/// ([`Limits::few_senders`], sized by `Protocol::senders_to`, so that a
+/// follower's receive scans a few publisher slots, not one per member of
+/// the run): with every one of them held by dead senders, opening one more
+/// says so by name, and a live sender's first send to it cleans the dead
+/// ones and gets through.
+#[test]
+fn an_inbox_whose_senders_died_is_cleaned_and_sent_to() {
+    const CHILD: &str = "TWINLAYER_TEST_DEAD_SENDER";
+    const FEW: usize = 2;
+    let x = Member::twin(1);
+    if let Ok(run) = std::env::var(CHILD) {
+        // The child: takes a sending port to x and dies without giving it back.
+        let bus = RunBus::new(&run).unwrap();
+        let node = bus.node(Member::LEADER).unwrap();
+        let peer = twinlayer_ipc::Peer::open(&node, x, 64).unwrap();
+        std::mem::forget((peer, node));
+        std::process::exit(0);
+    }
+    let f = Ipc::new("dead-senders");
+    let creator = f.bus.node(Member::ORCHESTRATOR).unwrap();
+    let limits = Limits { senders: 8, few_senders: FEW, nodes: 16, max_len: 64, buffer: 8 };
+    assert_eq!((limits.senders_to(x), limits.senders_to(Member::ATTACKER)), (FEW, 8));
+    let services = create_services(&creator, &[x, Member::ATTACKER], limits).unwrap();
+    run_children(FEW, "an_inbox_whose_senders_died_is_cleaned_and_sent_to", CHILD, &f);
+    let node = f.bus.node(Member::ATTACKER).unwrap();
+    let full = twinlayer_ipc::Peer::open(&node, x, 64).map(|_| ()).unwrap_err();
+    assert!(matches!(full, OpenError::Taken { what: "publisher", limit: FEW, .. }), "{full}");
+    assert!(full.to_string().contains("twin-1's inbox are all taken (2)"), "{full}");
+    drop(node);
+    let mut ep = f.bus.endpoint(x, 1, 64).unwrap();
+    let mut sender = IpcEndpoint::open(f.bus.node(Member::ATTACKER).unwrap(), Member::ATTACKER, 0, 64).unwrap();
+    sender.send(x, Kind::Delivery, 1, &[0.5]).expect("sent once the dead are cleaned");
+    assert_eq!(ep.recv(Duration::from_secs(5)).unwrap().expect("delivered").k, 1);
+    drop((ep, sender, services, creator));
 }

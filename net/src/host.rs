@@ -54,8 +54,10 @@ pub enum HostRequest {
         router: String,
         /// The run's members.
         members: Vec<String>,
-        /// Senders an inbox accepts at once.
+        /// Senders the clock's and the adversary's inboxes accept at once.
         senders: usize,
+        /// Senders any other inbox accepts at once.
+        few_senders: usize,
         /// Nodes that may open a service at once.
         nodes: usize,
         /// Longest payload, in f64 values.

@@ -258,8 +258,8 @@ impl Host<'_> {
                 std::fs::write(&path, scenario).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
                 Ok(HostAnswer::Done)
             }
-            HostRequest::Open { run, router, members, senders, nodes, max_len, buffer } => {
-                self.open(run, router, &members, Limits { senders, nodes, max_len, buffer })
+            HostRequest::Open { run, router, members, senders, few_senders, nodes, max_len, buffer } => {
+                self.open(run, router, &members, Limits { senders, few_senders, nodes, max_len, buffer })
             }
             HostRequest::Prepare { run, members } => {
                 let members: Vec<Member> = members.iter().map(|n| n.parse()).collect::<Result<_, _>>()?;

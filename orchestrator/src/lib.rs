@@ -337,6 +337,12 @@ fn payload(links: usize, followers: usize) -> usize {
     (2 * links).max(3 + followers)
 }
 
+/// The most members that send to one member other than the hubs.
+fn few_senders() -> usize {
+    use twinlayer_wire::msg::Role;
+    [Role::Leader, Role::Twin, Role::Agent].into_iter().filter_map(Protocol::senders_to).max().unwrap_or(0)
+}
+
 /// How the transport of a run of `s` under `protocol` is sized.
 pub fn sizing(s: &Scenario, protocol: &Protocol) -> Sizing {
     let members = members(s).len();
@@ -344,6 +350,11 @@ pub fn sizing(s: &Scenario, protocol: &Protocol) -> Sizing {
         // Room for respawned and joining members: a dead incarnation holds
         // its slots until it is cleaned up.
         senders: members + 32,
+        // Each of the few senders to another inbox (Protocol::senders_to)
+        // as a live process, a dead one not cleaned yet, and this host's
+        // gateway standing in for it on another host; and room for others
+        // (a monitor's probe, a conformance test's).
+        few_senders: 3 * few_senders() + 8,
         nodes: members + 64,
         max_len: max_payload(s),
         // What 12 → 17 MB of /dev/shm at N = 64 buys: see the protocol.

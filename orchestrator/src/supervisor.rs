@@ -25,8 +25,10 @@ use crate::EngineError;
 /// respawned and joining ones.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Sizing {
-    /// Senders an inbox accepts at once.
+    /// Senders the clock's and the adversary's inboxes accept at once.
     pub senders: usize,
+    /// Senders any other member's inbox accepts at once.
+    pub few_senders: usize,
     /// Nodes (processes) that may hold a service at once.
     pub nodes: usize,
     /// Longest payload, in f64 values.

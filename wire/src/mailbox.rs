@@ -225,6 +225,13 @@ impl<E: Endpoint> Mailbox<E> {
         self.ep.expect(n);
     }
 
+    /// Awaits no counted message: none wakes this member until its next
+    /// [`Mailbox::expect`]. For a wait on a message that rings while counted
+    /// ones for a later wait may come ([`crate::protocol::Protocol::pipelined`]).
+    pub fn expect_none(&mut self) {
+        self.ep.expect(crate::transport::NONE_AWAITED);
+    }
+
     /// Waits for a `kind` message for step `k` from `from` (any sender when
     /// `None`). Between polls, `go_on()` decides whether to keep waiting.
     pub fn wait(

@@ -52,6 +52,28 @@
 //! follower output (counted: it awaits all of them), the leader's output
 //! (rung: nothing ticks for it), and the last command (counted).
 //!
+//! # The adversary's pipeline
+//!
+//! With a window (W > 1), the twin layer and the readings direct, the adversary
+//! keeps one step open on each layer ([`Protocol::pipelined`]): having
+//! delivered step k to the twins, it takes the twins' outputs for k+1 (each
+//! twin sends its output for k+1 before its reference for k, so they come before
+//! the agents' commands for k), delivers step k+1, and only then answers step
+//! k's commands with their actuations. The twin layer needs nothing of the
+//! physical one, so this changes no number: an actuation of step k is
+//! ū = f(u, χ(k)) with χ(k) kept from step k (DESIGN.md §2). What it changes is
+//! who sleeps: the twin's reference for k+1 now reaches its agent while the
+//! agent awaits its actuation for k, so the reference is counted and the agent
+//! awaits none while it waits for the actuation (`Mailbox::expect_none`); when
+//! the actuation wakes it, the next reference is already in its inbox. An agent
+//! then wakes once a step, not twice. The adversary never waits for a grant
+//! while a step's commands are open (the grant may wait on that step's dones),
+//! and a breakdown of step k+1 is reported after step k's actuations. Its done
+//! of step k (the state after step k, kept) follows its actuations of step k:
+//! a done says that the member owes nothing more of its step, so that a hung
+//! adversary is the one that misses the step's deadline, not the agents it
+//! owes actuations.
+//!
 //! # Placement
 //!
 //! A host's gateway forwards only what a ring woke it for, and counts
@@ -220,6 +242,16 @@ impl Protocol {
         self.twin_layer
     }
 
+    /// Whether the adversary runs the twin layer's step k+1 before it
+    /// answers step k's actuator commands (see the module's docs): with a
+    /// window, where step k+1 may be granted before step k is done; with
+    /// the twin layer, which never waits on the physical one; and with the
+    /// readings direct (through the adversary, its readings of step k+1
+    /// would wait on the measurements step k's actuations make).
+    pub fn pipelined(&self) -> bool {
+        self.windowed() && self.twin_layer && !self.readings
+    }
+
     /// Whether the clock ticks members of `role`: only the leader and the
     /// adversary, whatever the window. A follower is granted a step by its
     /// data: each of its steps begins with a wait for what the adversary
@@ -235,8 +267,10 @@ impl Protocol {
     /// How `flow` rings its receiver.
     pub fn ring(&self, flow: Flow) -> Ring {
         match flow {
-            // Through the adversary, it awaits every twin's reference.
-            Flow::Reference if self.readings => Ring::Counted,
+            // Through the adversary, it awaits every twin's reference; to an
+            // agent in the adversary's pipeline, the reference for k+1 comes
+            // while the agent awaits its actuation for k, which rings.
+            Flow::Reference if self.readings || self.pipelined() => Ring::Counted,
             Flow::Tick | Flow::Restated | Flow::Delivery | Flow::Reference | Flow::Actuation | Flow::Readings => {
                 Ring::Now
             }
@@ -380,6 +414,32 @@ impl Protocol {
             flows.iter().map(|&(_, from, to)| between(from, to)).max().unwrap_or(0)
         };
         most(Self { twin_layer: true, ..*self }).max(most(Self { twin_layer: false, ..*self }))
+    }
+
+    /// The most members that publish to one member of `role`, in any run
+    /// whatever its layers and its readings' route: the clock (its control
+    /// messages go to everyone) and the senders of the flows to it — one
+    /// member for a hub's flow or a follower's own twin's, every follower's
+    /// for the clock's and the adversary's inboxes (`None`: that grows with
+    /// the run). An iceoryx2 receive scans every publisher slot of its inbox,
+    /// so an inbox sized for the run's every member would cost each receive
+    /// of a follower O(N) (`twinlayer_ipc::Limits`).
+    pub fn senders_to(role: Role) -> Option<usize> {
+        let follower = |r: Role| matches!(r, Role::Twin | Role::Agent);
+        let mut from = BTreeSet::from([Role::Orchestrator]);
+        for (twin_layer, readings) in [(true, false), (true, true), (false, false), (false, true)] {
+            let p = Self { window: 1, twin_layer, readings };
+            for (_, f, t) in p.flows() {
+                if t != role {
+                    continue;
+                }
+                if follower(f) && !follower(t) {
+                    return None;
+                }
+                from.insert(f);
+            }
+        }
+        Some(from.len())
     }
 
     /// The member of `role` for follower `id` (the singletons' id is 0).
@@ -564,6 +624,33 @@ mod tests {
         let single = Protocol::strict(false);
         assert_eq!(single.receivers(Member::ATTACKER, &ids), [o, Member::agent(1), Member::agent(2)]);
         assert_eq!(single.receivers(Member::agent(1), &ids), [o, Member::ATTACKER]);
+    }
+
+    /// Guards the inboxes' sizing: a follower's and the leader's hear from
+    /// a few members whatever the run's size, and every sender of a flow
+    /// to them is counted (a sender left out would find the inbox full).
+    #[test]
+    fn only_the_hubs_hear_from_every_follower() {
+        assert_eq!(Protocol::senders_to(Role::Orchestrator), None);
+        assert_eq!(Protocol::senders_to(Role::Attacker), None);
+        // The clock.
+        assert_eq!(Protocol::senders_to(Role::Leader), Some(1));
+        // The clock and the adversary (deliveries).
+        assert_eq!(Protocol::senders_to(Role::Twin), Some(2));
+        // The clock, the adversary (actuations, readings) and its twin (references).
+        assert_eq!(Protocol::senders_to(Role::Agent), Some(3));
+        for (twin_layer, readings) in [(true, false), (true, true), (false, false), (false, true)] {
+            let p = Protocol::strict(twin_layer).with_readings(readings);
+            for role in [Role::Leader, Role::Twin, Role::Agent] {
+                let me = Member { role, id: if role == Role::Leader { 0 } else { 2 } };
+                let senders: BTreeSet<Member> = [Member::ORCHESTRATOR, Member::LEADER, Member::ATTACKER]
+                    .into_iter()
+                    .chain([1, 2, 3].into_iter().flat_map(|id| [Member::twin(id), Member::agent(id)]))
+                    .filter(|&m| p.receivers(m, &[1, 2, 3]).contains(&me) || m == Member::ORCHESTRATOR)
+                    .collect();
+                assert!(senders.len() <= Protocol::senders_to(role).unwrap(), "{role:?}: {senders:?}");
+            }
+        }
     }
 
     /// Guards the room for the adversary's state: only between it and the

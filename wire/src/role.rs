@@ -87,7 +87,20 @@ pub fn receive<P: Payload, E: Endpoint>(
     k: u64,
     go_on: &mut dyn FnMut() -> bool,
 ) -> Result<(Member, P), RoleError> {
-    let m = mb.wait(P::KIND, from, k, go_on)?;
+    receive_since(mb, from, k, k, go_on)
+}
+
+/// Like [`receive`], keeping what comes for steps from `open` on (at most
+/// `k`): the step a pipelined adversary has still open on the other layer.
+pub fn receive_since<P: Payload, E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    from: Option<Member>,
+    k: u64,
+    open: u64,
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<(Member, P), RoleError> {
+    let wanted = |m: &Message| m.kind == P::KIND && m.k == k && from.is_none_or(|f| f == m.from);
+    let m = mb.wait_match(Some(open.min(k)), &wanted, go_on)?;
     Ok((m.from, P::decode(&m.payload)?))
 }
 
@@ -127,7 +140,18 @@ pub fn done<S: Wire, E: Endpoint>(
 ) -> Result<(), SendError> {
     buf.clear();
     state.encode(buf);
-    mb.send_as(protocol.ring(Flow::Done), Member::ORCHESTRATOR, Kind::Done, k, buf)
+    done_encoded(mb, protocol, k, buf)
+}
+
+/// Like [`done`], with the state already encoded (a done sent later than
+/// its state was known: the pipelined adversary's).
+pub fn done_encoded<E: Endpoint>(
+    mb: &mut Mailbox<E>,
+    protocol: &Protocol,
+    k: u64,
+    encoded: &[f64],
+) -> Result<(), SendError> {
+    mb.send_as(protocol.ring(Flow::Done), Member::ORCHESTRATOR, Kind::Done, k, encoded)
 }
 
 /// Reports that step `k` broke down, then waits for the orchestrator's stop.

@@ -31,11 +31,15 @@ pub enum OpenError {
         #[source]
         source: Cause,
     },
-    /// Every receiving port of a member's inbox or bell is taken: its
-    /// earlier processes are still registered (dead, not cleaned yet).
-    #[error("the {what}s of {member} are all taken ({limit}): earlier processes of {member} are still registered")]
+    /// Every port of one kind of a member's inbox or bell is taken: by
+    /// processes that ended and are still registered (dead, not cleaned
+    /// yet), or by more senders than the run was sized for.
+    #[error(
+        "the {what}s of {member}'s inbox are all taken ({limit}): by processes that ended and are still registered, or by more senders than the run was sized for"
+    )]
     Taken {
-        /// `subscriber` or `listener`.
+        /// `subscriber` or `listener` (the member's own), `publisher` or
+        /// `notifier` (a sender's).
         what: &'static str,
         /// Whose.
         member: Member,
@@ -158,6 +162,11 @@ pub enum BusError {
     Control(#[from] CallError),
 }
 
+/// What [`Endpoint::expect`] is given for no counted message awaited: more
+/// than a wait ever sees (the counts wrap at 2³², compared as signed), so
+/// that none of them rings until the next `expect`.
+pub const NONE_AWAITED: usize = i32::MAX as usize;
+
 /// One process's end of the run's bus.
 pub trait Endpoint {
     /// Who this endpoint is.
@@ -177,7 +186,8 @@ pub trait Endpoint {
 
     /// This endpoint awaits `n` more counted messages ([`Ring::Counted`]):
     /// its waits may sleep until the last of them (or any message that
-    /// rings) arrives. 0, the default, wakes it for each.
+    /// rings) arrives. 0, the default, wakes it for each;
+    /// [`NONE_AWAITED`], for none.
     fn expect(&mut self, n: usize) {
         let _ = n;
     }

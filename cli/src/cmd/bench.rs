@@ -522,7 +522,8 @@ fn ping_pong_pinned(round_trips: u32, child_cpu: Option<usize>) -> anyhow::Resul
     let result = (|| -> anyhow::Result<f64> {
         let node = bus.node(Member::ORCHESTRATOR)?;
         let members = [Member::ORCHESTRATOR, Member::LEADER];
-        let _services = create_services(&node, &members, Limits { senders: 4, nodes: 4, max_len: 4, buffer: 4 })?;
+        let _services =
+            create_services(&node, &members, Limits { senders: 4, few_senders: 4, nodes: 4, max_len: 4, buffer: 4 })?;
         let mut mb = Mailbox::new(IpcEndpoint::open(node, Member::ORCHESTRATOR, 0, 4)?, Duration::from_millis(100));
         let program = role_exe()?;
         let mut child = std::process::Command::new(&program.exe)

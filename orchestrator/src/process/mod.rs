@@ -193,8 +193,13 @@ impl Supervisor for ProcessSupervisor {
         if let Some(z) = self.all_over_zenoh() {
             return z.open_clock(self.bus.key(), members);
         }
-        let limits =
-            Limits { senders: sizing.senders, nodes: sizing.nodes, max_len: sizing.max_len, buffer: sizing.buffer };
+        let limits = Limits {
+            senders: sizing.senders,
+            few_senders: sizing.few_senders,
+            nodes: sizing.nodes,
+            max_len: sizing.max_len,
+            buffer: sizing.buffer,
+        };
         self.limits = Some(limits);
         self.pin_clock();
         self.services.push(create_services(self.node(), members, limits)?);

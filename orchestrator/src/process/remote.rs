@@ -340,6 +340,7 @@ impl ProcessSupervisor {
                 router: router.unwrap_or_default(),
                 members: names.clone(),
                 senders: limits.senders,
+                few_senders: limits.few_senders,
                 nodes: limits.nodes,
                 max_len: limits.max_len,
                 buffer: limits.buffer,

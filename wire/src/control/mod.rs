@@ -24,4 +24,4 @@ pub use request::{Command, Join, JoinPart};
 /// The protocol version this build speaks: 4 since `Status` has the alarms
 /// up (postcard has no optional fields, so a reply of version 3 is refused
 /// by name rather than misread).
-pub const VERSION: u16 = 4;
+pub const VERSION: u16 = 5;
