@@ -280,7 +280,7 @@ impl<E: Endpoint> Endpoint for Spy<E> {
     fn recv(&mut self, timeout: Duration) -> Result<Option<Message>, RecvError> {
         let m = self.ep.recv(timeout)?;
         if let Some(m) = m.as_ref().filter(|m| m.kind == self.kind) {
-            self.seen.lock().unwrap().push((m.k, m.payload.clone()));
+            self.seen.lock().unwrap().push((m.k, m.payload.to_vec()));
         }
         Ok(m)
     }

@@ -268,17 +268,21 @@ mod tests {
         let mut members = vec![Member::ORCHESTRATOR, Member::LEADER, Member::ATTACKER];
         members.extend(ids.iter().flat_map(|&id| [Member::twin(id), Member::agent(id)]));
         bus.register(&members);
-        let adversary = {
-            let (s, mut mb) = (s.clone(), mailbox(&bus, Member::ATTACKER));
-            std::thread::spawn(move || run(&s, &protocol, &mut mb, &mut || true))
-        };
+        // Every inbox before the adversary starts: what is sent to an inbox
+        // not opened yet is lost.
         let mut clock = mailbox(&bus, Member::ORCHESTRATOR);
         let (mut leader, mut twins, mut agents) = (
             mailbox(&bus, Member::LEADER),
             ids.iter().map(|&id| mailbox(&bus, Member::twin(id))).collect::<Vec<_>>(),
             ids.iter().map(|&id| mailbox(&bus, Member::agent(id))).collect::<Vec<_>>(),
         );
-        clock.wait_any_step(Kind::Hello, Some(Member::ATTACKER), &mut || true).expect("its hello");
+        let adversary = {
+            let (s, mut mb) = (s.clone(), mailbox(&bus, Member::ATTACKER));
+            std::thread::spawn(move || run(&s, &protocol, &mut mb, &mut || true))
+        };
+        let until = Instant::now() + Duration::from_secs(10);
+        let mut in_time = || Instant::now() < until;
+        clock.wait_any_step(Kind::Hello, Some(Member::ATTACKER), &mut in_time).expect("its hello");
         let start = s.attack.at(0, &s.limits).expect("the state at step 0");
         let mut buf = Vec::new();
         start.encode(&mut buf);
@@ -303,7 +307,7 @@ mod tests {
             let got = from_adversary::<Actuation>(a, 1).ubar;
             assert_eq!(got.to_bits(), s.attack.ubar(i, 1, 1.0 + i as f64, want.chi[i]).to_bits(), "agent {i}");
         }
-        let done = clock.wait(Kind::Done, Some(Member::ATTACKER), 1, &mut || true).expect("its done of step 1");
+        let done = clock.wait(Kind::Done, Some(Member::ATTACKER), 1, &mut in_time).expect("its done of step 1");
         let state = AttackerState::decode(&done.payload).expect("a state");
         assert_eq!((state.k, &state.chi), (1, &want.chi));
         clock.send(Member::ATTACKER, Kind::Stop, 0, &[]).unwrap();

@@ -378,7 +378,7 @@ fn earlier_incarnations_are_fenced<F: Fabric>(f: &mut F) {
     // The attacker's incarnation 0 sent for step 7 before it was replaced: kept early.
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 7, 0), &[0.7]);
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 5, 0), &[0.5]);
-    assert_eq!(mb.wait(Kind::Delivery, Some(a), 5, &mut || true).unwrap().payload, [0.5]);
+    assert_eq!(mb.wait(Kind::Delivery, Some(a), 5, &mut || true).unwrap().payload[..], [0.5]);
     // The orchestrator says the attacker is now its incarnation 1, from step 6;
     // its new process's step-8 message came before the word (and after the
     // old one's, kept): the new one stays, the fence takes the old.
@@ -397,15 +397,19 @@ fn earlier_incarnations_are_fenced<F: Fabric>(f: &mut F) {
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 0, 6, 0), &[0.6]);
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 1, 6, 0), &[1.6]);
     f.inject(&mut ea, b, Header::new(Kind::Delivery, a, 1, 7, 0), &[1.7]);
-    assert_eq!(mb.wait(Kind::Delivery, Some(a), 6, &mut || true).unwrap().payload, [1.6]);
-    assert_eq!(mb.wait(Kind::Delivery, Some(a), 7, &mut || true).unwrap().payload, [1.7], "the kept 0.7 was fenced");
+    assert_eq!(mb.wait(Kind::Delivery, Some(a), 6, &mut || true).unwrap().payload[..], [1.6]);
+    assert_eq!(
+        mb.wait(Kind::Delivery, Some(a), 7, &mut || true).unwrap().payload[..],
+        [1.7],
+        "the kept 0.7 was fenced"
+    );
     let mut polls = 0;
     let mut patience = move || {
         polls += 1;
         polls < 40
     };
     let kept = mb.wait(Kind::Delivery, Some(a), 8, &mut patience).expect("the new process's step-8 message was kept");
-    assert_eq!(kept.payload, [1.8]);
+    assert_eq!(kept.payload[..], [1.8]);
     assert_eq!(mb.stale(), stale + 3, "the old incarnation's kept and late messages were counted as dropped");
 }
 

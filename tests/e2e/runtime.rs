@@ -831,7 +831,7 @@ fn received_by(
             if let Ok(m) = Header::from(*sample.user_header()).message(sample.payload())
                 && m.kind == kind
             {
-                seen.entry(m.k).or_insert(m.payload);
+                seen.entry(m.k).or_insert(m.payload.to_vec());
             }
         }
     }

@@ -227,8 +227,16 @@ pub struct Message {
     /// Membership version.
     pub epoch: u64,
     /// The values.
-    pub payload: Vec<f64>,
+    pub payload: Values,
 }
+
+/// A message's values: up to [`INLINE`] of them in the message itself, so
+/// that receiving the step's small messages (outputs, commands, actuations,
+/// references, a sparse graph's deliveries) allocates nothing.
+pub type Values = smallvec::SmallVec<[f64; INLINE]>;
+
+/// Values a [`Message`] holds without allocating.
+pub const INLINE: usize = 8;
 
 /// A header that names no known kind or sender.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -251,7 +259,7 @@ impl Header {
             incarnation: self.incarnation,
             k: self.k,
             epoch: self.epoch,
-            payload: payload.to_vec(),
+            payload: Values::from_slice(payload),
         })
     }
 }
