@@ -241,7 +241,21 @@ impl<E: Endpoint> Mailbox<E> {
         k: u64,
         go_on: &mut dyn FnMut() -> bool,
     ) -> Result<Message, WaitError> {
-        self.wait_for(kind, from, Some(k), go_on)
+        self.wait_since(kind, from, k, k, go_on)
+    }
+
+    /// Like [`Mailbox::wait`], keeping what comes for steps from `since` on
+    /// (at most `k`) rather than from `k` on: a step still open on another
+    /// layer (the pipelined adversary's, [`crate::protocol::Protocol::pipelined`]).
+    pub fn wait_since(
+        &mut self,
+        kind: Kind,
+        from: Option<Member>,
+        k: u64,
+        since: u64,
+        go_on: &mut dyn FnMut() -> bool,
+    ) -> Result<Message, WaitError> {
+        self.wait_for(kind, from, Some((k, since.min(k))), go_on)
     }
 
     /// Like [`Mailbox::wait`], for a message of any step (`Restore`).
@@ -254,15 +268,18 @@ impl<E: Endpoint> Mailbox<E> {
         self.wait_for(kind, from, None, go_on)
     }
 
+    /// Waits for a `kind` message from `from` of step `k`, keeping what
+    /// comes for steps from `since` on (`step`: `(k, since)`), or of any step.
     fn wait_for(
         &mut self,
         kind: Kind,
         from: Option<Member>,
-        step: Option<u64>,
+        step: Option<(u64, u64)>,
         go_on: &mut dyn FnMut() -> bool,
     ) -> Result<Message, WaitError> {
-        let wanted = |m: &Message| m.kind == kind && step.is_none_or(|k| m.k == k) && from.is_none_or(|f| f == m.from);
-        self.wait_match(step, &wanted, go_on)
+        let wanted =
+            |m: &Message| m.kind == kind && step.is_none_or(|(k, _)| m.k == k) && from.is_none_or(|f| f == m.from);
+        self.wait_match(step.map(|(_, since)| since), &wanted, go_on)
     }
 
     /// Handles the orchestrator's `Reload` and `Resend`, which come to any

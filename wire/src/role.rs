@@ -99,8 +99,7 @@ pub fn receive_since<P: Payload, E: Endpoint>(
     open: u64,
     go_on: &mut dyn FnMut() -> bool,
 ) -> Result<(Member, P), RoleError> {
-    let wanted = |m: &Message| m.kind == P::KIND && m.k == k && from.is_none_or(|f| f == m.from);
-    let m = mb.wait_match(Some(open.min(k)), &wanted, go_on)?;
+    let m = mb.wait_since(P::KIND, from, k, open, go_on)?;
     Ok((m.from, P::decode(&m.payload)?))
 }
 
