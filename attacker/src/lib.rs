@@ -32,8 +32,8 @@ pub fn run<E: Endpoint>(
         let mut state: AttackerState = role::restore(mb, go_on)?;
         let (mut outputs, mut delivery, mut buf) = (vec![0.0; n], Delivery::default(), Vec::new());
         let (mut got, mut measured) = (vec![false; n], vec![0.0; n]);
-        // The step whose commands are still to be answered, with its χ
-        // (pipelined: the twin layer's next step is taken first).
+        // Pipelined: the step whose commands are still to be answered, with
+        // its χ and its done (the twin layer's next step is taken first).
         let mut open = Open::new(n);
         loop {
             let k = state.k + 1;
@@ -81,54 +81,48 @@ pub fn run<E: Endpoint>(
                 // The step before's actuations, then its done: a done of the
                 // adversary's says it owes nothing more of its step.
                 open.answer(scenario, protocol, mb, &mut got, go_on)?;
-                open.open(k, &state, true);
+                open.open(k, &state);
                 continue;
             }
             // Done once the tape holds step k's values, before the commands
             // (the protocol's order: the last done of a step is an agent's).
             role::done(mb, protocol, k, &state, &mut buf)?;
-            open.open(k, &state, false);
             if protocol.readings_through_adversary()
                 && !pass_readings(scenario, protocol, mb, k, &mut measured, &mut got, go_on)?
             {
                 return role::failed(mb, k, go_on);
             }
-            open.answer(scenario, protocol, mb, &mut got, go_on)?;
+            actuate(scenario, protocol, mb, k, &state.chi, &mut got, go_on)?;
         }
     })
 }
 
-/// A step whose actuator commands the adversary has still to answer.
+/// A step whose actuator commands the pipelined adversary has still to
+/// answer, and whose done it owes.
 struct Open {
     /// The step, if one is open.
     k: Option<u64>,
-    /// χ_i of that step per follower index: the state may have moved on.
+    /// χ_i of that step per follower index: the state has moved on.
     chi: Vec<f64>,
-    /// The state after that step, encoded, if its done is still to be sent.
-    done: Option<Vec<f64>>,
+    /// The state after that step, encoded.
+    done: Vec<f64>,
 }
 
 impl Open {
     fn new(followers: usize) -> Self {
-        Self { k: None, chi: Vec::with_capacity(followers), done: None }
+        Self { k: None, chi: Vec::with_capacity(followers), done: Vec::new() }
     }
 
-    /// Opens step `k`, the state being `state` after it; its done is sent
-    /// once its commands are answered if `owed`.
-    fn open(&mut self, k: u64, state: &AttackerState, owed: bool) {
+    /// Opens step `k`, the state being `state` after it.
+    fn open(&mut self, k: u64, state: &AttackerState) {
         self.k = Some(k);
         self.chi.clone_from(&state.chi);
-        self.done = owed.then(|| {
-            let mut buf = self.done.take().unwrap_or_default();
-            buf.clear();
-            state.encode(&mut buf);
-            buf
-        });
+        self.done.clear();
+        state.encode(&mut self.done);
     }
 
-    /// Answers each command of the open step, if any, with its actuation,
-    /// attacked, as it comes, then sends the step's done if it is owed;
-    /// then nothing is open.
+    /// Answers the open step's commands, if one is open, then sends its
+    /// done; then nothing is open.
     fn answer<E: Endpoint>(
         &mut self,
         scenario: &Scenario,
@@ -138,16 +132,27 @@ impl Open {
         go_on: &mut dyn FnMut() -> bool,
     ) -> Result<(), RoleError> {
         let Some(k) = self.k.take() else { return Ok(()) };
-        let (topo, chi) = (&scenario.topology, &self.chi);
-        from_each(mb, topo, Member::agent, k, k, got, go_on, |mb, i, c: Command| {
-            let actuation = Actuation { ubar: scenario.attack.ubar(i, k, c.u, chi[i]) };
-            role::send(mb, protocol, Flow::Actuation, Member::agent(topo.ids()[i]), k, &actuation)
-        })?;
-        if let Some(done) = &self.done {
-            role::done_encoded(mb, protocol, k, done)?;
-        }
-        Ok(())
+        actuate(scenario, protocol, mb, k, &self.chi, got, go_on)?;
+        Ok(role::done_encoded(mb, protocol, k, &self.done)?)
     }
+}
+
+/// Answers each command of step `k` with its actuation, attacked with
+/// `chi` (χ_i(k) per follower index), as it comes.
+fn actuate<E: Endpoint>(
+    scenario: &Scenario,
+    protocol: &Protocol,
+    mb: &mut Mailbox<E>,
+    k: u64,
+    chi: &[f64],
+    got: &mut [bool],
+    go_on: &mut dyn FnMut() -> bool,
+) -> Result<(), RoleError> {
+    let topo = &scenario.topology;
+    from_each(mb, topo, Member::agent, k, k, got, go_on, |mb, i, c: Command| {
+        let actuation = Actuation { ubar: scenario.attack.ubar(i, k, c.u, chi[i]) };
+        role::send(mb, protocol, Flow::Actuation, Member::agent(topo.ids()[i]), k, &actuation)
+    })
 }
 
 /// Passes each agent what its controller reads at step k (DESIGN.md §10):
